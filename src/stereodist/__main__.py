@@ -1,0 +1,5 @@
+import sys
+
+from stereodist.cli.main import main
+
+sys.exit(main())

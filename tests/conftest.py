@@ -1,0 +1,33 @@
+"""Shared fixtures. Tests mirror the package tree (tests/<subpackage>/test_<module>.py).
+
+Real external data lives in ``../shared/data`` next to the clone (CI has it, a user's
+fresh clone does not). The ONLY way tests reach it is the ``shared_data`` fixture,
+which skips with a clear reason when it is absent. Override the location with
+``STEREODIST_SHARED_DATA``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _shared_data_dir() -> Path:
+    env = os.environ.get("STEREODIST_SHARED_DATA")
+    return Path(env) if env else REPO.parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """Path of ``../shared/data`` (real, externally produced datasets), or skip."""
+    d = _shared_data_dir()
+    if not d.is_dir():
+        pytest.skip(
+            f"real datasets not found at {d} (a fresh clone has no ../shared/data; "
+            "set STEREODIST_SHARED_DATA to its location)"
+        )
+    return d
