@@ -1,0 +1,278 @@
+"""Two ``cv2.VideoCapture`` objects read as one synchronised pair: grab both, then retrieve.
+
+This is the seed's synchronisation (``grab()`` takes the raw capture of each camera as
+close together in time as possible, ``retrieve()`` then decodes them), shared by the USB
+source (two V4L2 devices), the video source (two files) and the printf-pattern image
+source (OpenCV's image-sequence backend). The same code runs in the tests on two real
+captures opened on video files.
+
+Timestamps:
+
+- ``clock="monotonic"`` (live devices): ``time.monotonic()`` is read before the left
+  grab, between the grabs and after the right grab; each camera's timestamp is the
+  midpoint of its own ``grab()`` call, so ``skew_s`` is the measured time between the two
+  grabs. ``meta["grab_ms"]`` has the duration of each grab.
+- ``clock="stream"`` (files): the stream's own clock, ``CAP_PROP_POS_MSEC`` of the frame
+  just grabbed, or ``index / fps`` when the backend has none (image sequences).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from stereodist.errors import EndOfStreamError, SourceOpenError, StreamLostError
+from stereodist.sources.base import FramePair, SideLostError, Source
+
+SIDES = ("left", "right")
+
+
+def fourcc_text(code: float) -> str:
+    """``CAP_PROP_FOURCC`` as text (``1196444237.0`` -> ``"MJPG"``)."""
+    c = int(code)
+    if c <= 0:
+        return ""
+    return "".join(chr((c >> (8 * k)) & 0xFF) for k in range(4))
+
+
+def capture_properties(cap: cv2.VideoCapture) -> dict[str, Any]:
+    """Width, height, fps, fourcc and backend name of an open capture."""
+    try:
+        backend = cap.getBackendName()
+    except cv2.error:
+        backend = "unknown"
+    return {
+        "width": int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)),
+        "height": int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)),
+        "fps": float(cap.get(cv2.CAP_PROP_FPS)),
+        "fourcc": fourcc_text(cap.get(cv2.CAP_PROP_FOURCC)),
+        "backend": backend,
+    }
+
+
+def grab_retrieve(
+    caps: tuple[cv2.VideoCapture, cv2.VideoCapture],
+    *,
+    clock: Callable[[], float] = time.monotonic,
+) -> tuple[list[NDArray[np.uint8] | None], list[float], list[float]]:
+    """Grab both captures back to back, then retrieve (decode) both.
+
+    Parameters
+    ----------
+    caps : (left, right) open ``cv2.VideoCapture``
+    clock : callable returning seconds
+
+    Returns
+    -------
+    images : [left, right], each (H, W, 3) uint8 or None when that side failed
+    t_mid_s : [left, right] midpoint of each ``grab()`` call on ``clock`` (seconds)
+    grab_ms : [left, right] duration of each ``grab()`` call (milliseconds)
+    """
+    t0 = clock()
+    ok_l = caps[0].grab()
+    t1 = clock()
+    ok_r = caps[1].grab()
+    t2 = clock()
+    images: list[NDArray[np.uint8] | None] = []
+    for cap, ok in zip(caps, (ok_l, ok_r), strict=True):
+        img = None
+        if ok:
+            ok2, img = cap.retrieve()
+            if not ok2 or img is None or img.size == 0:
+                img = None
+            elif img.ndim == 2:
+                img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+        images.append(img)
+    return images, [0.5 * (t0 + t1), 0.5 * (t1 + t2)], [(t1 - t0) * 1e3, (t2 - t1) * 1e3]
+
+
+class CapturePairSource(Source):
+    """A stereo source on two already-created ``cv2.VideoCapture`` objects.
+
+    Parameters
+    ----------
+    left, right : cv2.VideoCapture
+        Captures this source takes ownership of (released on close).
+    clock : {"monotonic", "stream"}
+        Where timestamps come from (module docstring).
+    finite : bool
+        True for files: both sides failing to grab is the end of the stream
+        (EndOfStreamError). False for devices: it is a lost stream (StreamLostError).
+    names : (str, str)
+        What each capture is (device or file), for messages.
+    fps : float or None
+        Frame rate used for ``index / fps`` timestamps when the stream has no clock
+        (default: the capture's own ``CAP_PROP_FPS``, else 30).
+    kind : str
+        Backend name reported in ``properties``.
+
+    Notes
+    -----
+    One side failing while the other still delivers raises
+    :class:`~stereodist.sources.base.SideLostError` naming that side; the pair index
+    still advances, so a replayed file keeps its frame numbering.
+    """
+
+    def __init__(
+        self,
+        left: cv2.VideoCapture | None,
+        right: cv2.VideoCapture | None,
+        *,
+        clock: Literal["monotonic", "stream"] = "monotonic",
+        finite: bool = False,
+        names: tuple[str, str] = ("left capture", "right capture"),
+        fps: float | None = None,
+        kind: str = "capture",
+    ) -> None:
+        super().__init__()
+        if clock not in ("monotonic", "stream"):
+            raise ValueError(f"clock must be 'monotonic' or 'stream', got {clock!r}")
+        self._caps: tuple[cv2.VideoCapture, cv2.VideoCapture] | None = (
+            (left, right) if left is not None and right is not None else None
+        )
+        self._clock_kind = clock
+        self._finite = finite
+        self.names = names
+        self._fps_override = fps
+        self.kind = kind
+        self._ended = [False, False]
+        self._grabbed = [0, 0]
+
+    def describe(self) -> str:
+        return f"{self.kind} source ({self.names[0]}, {self.names[1]})"
+
+    # -- hooks -----------------------------------------------------------------------
+    def _create_captures(self) -> tuple[cv2.VideoCapture, cv2.VideoCapture]:
+        """Create the two captures (subclasses opening devices/files override this)."""
+        if self._caps is None:
+            raise SourceOpenError(f"{self.describe()}: no captures given")
+        return self._caps
+
+    def _open(self) -> None:
+        caps = self._create_captures()
+        for side, cap, name in zip(SIDES, caps, self.names, strict=True):
+            if cap is None or not cap.isOpened():
+                for c in caps:
+                    if c is not None:
+                        c.release()
+                raise SourceOpenError(f"{self.describe()}: cannot open {side} ({name})")
+        self._caps = caps
+        self._ended = [False, False]
+        self._grabbed = [0, 0]
+
+    def _close(self) -> None:
+        if self._caps is not None:
+            for cap in self._caps:
+                cap.release()
+
+    def _fps(self) -> float:
+        if self._fps_override:
+            return float(self._fps_override)
+        assert self._caps is not None
+        fps = float(self._caps[0].get(cv2.CAP_PROP_FPS))
+        return fps if np.isfinite(fps) and fps > 0 else 30.0
+
+    def _stream_time(self, cap: cv2.VideoCapture, frame_number: int) -> float:
+        msec = float(cap.get(cv2.CAP_PROP_POS_MSEC))
+        # CAP_IMAGES returns -1; a backend without a clock returns 0 for every frame.
+        if np.isfinite(msec) and msec >= 0 and (msec > 0 or frame_number == 0):
+            return msec / 1000.0
+        return frame_number / self._fps()
+
+    def _read(self, index: int) -> FramePair:
+        assert self._caps is not None
+        caps = self._caps
+        # A side that already ended is not grabbed again (a video past its end).
+        live = [not e for e in self._ended]
+        if not any(live):
+            raise self._both_failed(index)
+        if all(live):
+            images, t_mid, grab_ms = grab_retrieve(caps)
+        else:
+            k = live.index(True)
+            t0 = time.monotonic()
+            ok = caps[k].grab()
+            t1 = time.monotonic()
+            img = None
+            if ok:
+                ok2, img = caps[k].retrieve()
+                img = img if ok2 and img is not None and img.size else None
+            images = [None, None]
+            images[k] = img
+            t_mid, grab_ms = [0.5 * (t0 + t1)] * 2, [(t1 - t0) * 1e3] * 2
+        for k in range(2):
+            if images[k] is None:
+                if self._finite:
+                    self._ended[k] = True
+            else:
+                self._grabbed[k] += 1
+        failed = [img is None for img in images]
+        if all(failed):
+            raise self._both_failed(index)
+        if any(failed):
+            k = failed.index(True)
+            other = 1 - k
+            what = "ended" if self._finite else "stopped delivering"
+            raise SideLostError(
+                f"{self.describe()}: {SIDES[k]} ({self.names[k]}) {what} at pair {index} "
+                f"while {SIDES[other]} continues",
+                side=SIDES[k],  # type: ignore[arg-type]
+                index=index,
+            )
+        left, right = images
+        assert left is not None and right is not None
+        if self._clock_kind == "stream":
+            t_left = self._stream_time(caps[0], self._grabbed[0] - 1)
+            t_right = self._stream_time(caps[1], self._grabbed[1] - 1)
+        else:
+            t_left, t_right = t_mid
+        return FramePair(
+            index=index,
+            left=left,
+            right=right,
+            t_left_s=t_left,
+            t_right_s=t_right,
+            meta={"grab_ms": grab_ms},
+        )
+
+    def _both_failed(self, index: int) -> Exception:
+        if self._finite:
+            return EndOfStreamError(f"{self.describe()}: no more frames after pair {index - 1}")
+        return StreamLostError(
+            f"{self.describe()}: both cameras stopped delivering at pair {index}"
+        )
+
+    def _properties(self) -> dict[str, Any]:
+        if self._caps is None or not self._opened:
+            return {"names": list(self.names)}
+        left, right = (capture_properties(c) for c in self._caps)
+        return {
+            "width": left["width"],
+            "height": left["height"],
+            "fps": self._fps() if self._clock_kind == "stream" else left["fps"],
+            "backend": left["backend"],
+            "clock": self._clock_kind,
+            "names": list(self.names),
+            "left": left,
+            "right": right,
+        }
+
+
+def open_file_capture(path: str | Path, *, role: str, api: int = cv2.CAP_ANY) -> cv2.VideoCapture:
+    """Open a video file (or an image-sequence pattern) with OpenCV; SourceOpenError if not."""
+    p = str(path)
+    if "%" not in p and not Path(p).is_file():
+        raise SourceOpenError(f"{role} video {p}: no such file")
+    cap = cv2.VideoCapture(p, api)
+    if not cap.isOpened():
+        cap.release()
+        raise SourceOpenError(
+            f"{role} video {p}: OpenCV cannot open it (not a video it can decode)"
+        )
+    return cap

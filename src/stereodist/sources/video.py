@@ -1,0 +1,64 @@
+"""Two video files as a stereo source, through OpenCV's real ``VideoCapture``.
+
+SYNOPSIS
+    >>> from stereodist.sources.video import VideoPairSource
+    >>> src = VideoPairSource("left.avi", "right.avi")      # doctest: +SKIP
+    >>> with src:                                             # doctest: +SKIP
+    ...     pair = src.read()
+
+Timestamps are each file's own clock (``CAP_PROP_POS_MSEC`` of the frame just read,
+seconds, 0 for the first frame), so a file written at 30 fps gives ``i / 30``.
+When one file ends before the other, ``read()`` raises
+:class:`~stereodist.sources.base.SideLostError` naming the side that ended, once per
+remaining frame of the other file; when both have ended it raises
+:class:`~stereodist.errors.EndOfStreamError`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+
+from stereodist.sources.capture import CapturePairSource, open_file_capture
+
+
+class VideoPairSource(CapturePairSource):
+    """Two video files (any container/codec OpenCV's FFMPEG backend decodes).
+
+    Parameters
+    ----------
+    left, right : path
+        The two files.
+    fps : float, optional
+        Overrides the files' frame rate for timestamps when a file has no clock.
+    """
+
+    kind = "video"
+
+    def __init__(self, left: str | Path, right: str | Path, *, fps: float | None = None) -> None:
+        super().__init__(
+            None,
+            None,
+            clock="stream",
+            finite=True,
+            names=(str(left), str(right)),
+            fps=fps,
+            kind="video",
+        )
+        self.paths = (Path(left), Path(right))
+
+    def _create_captures(self) -> tuple[cv2.VideoCapture, cv2.VideoCapture]:
+        left = open_file_capture(self.paths[0], role="left")
+        try:
+            right = open_file_capture(self.paths[1], role="right")
+        except Exception:
+            left.release()
+            raise
+        return left, right
+
+    def _properties(self) -> dict:
+        props = super()._properties()
+        if self._caps is not None and self._opened:
+            props["frame_count"] = [int(c.get(cv2.CAP_PROP_FRAME_COUNT)) for c in self._caps]
+        return props
