@@ -1,0 +1,143 @@
+"""The two red circles as a live target (``--targets red-circles``).
+
+Detection and matching are ``stereodist.targets.circles`` (subpixel ellipse fit,
+perspective-correct centres, epipolar matching); this module adds what a video
+stream needs: search in a small window around each circle's last position (the
+whole image only when a circle was not seen on the previous pair), and stable names
+``red-circle-1`` / ``red-circle-2`` (numbered left to right in the left image when
+first seen, then kept by proximity to the last position while tracked).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stereodist.targets.circles import Circle, find_red_circles, match_circles, true_centre_pixels
+from stereodist.targets.registry import PointObservation
+
+NAMES = ("red-circle-1", "red-circle-2")
+
+
+class RedCirclePair:
+    """Live target yielding the two red circles' true centres.
+
+    ARGUMENTS
+        roi_scale: the search window around a circle's last position has half-size
+            ``roi_scale * radius + roi_pad`` px.
+        roi_pad: see roi_scale (px); the disc may move that far between two pairs.
+        depth_range_mm: plausible depths for matching (wider than the safety range so
+            that an implausible disparity is reported as such, not as "one view").
+        perspective_correction: use the true projected centre of each disc
+            (:func:`~stereodist.targets.circles.true_centre_pixels`) instead of the
+            fitted ellipse's centre.
+        find_options: passed to :func:`~stereodist.targets.circles.find_red_circles`.
+    """
+
+    def __init__(
+        self,
+        *,
+        roi_scale: float = 1.6,
+        roi_pad: float = 10.0,
+        depth_range_mm: tuple[float, float] = (30.0, 600.0),
+        perspective_correction: bool = True,
+        **find_options: Any,
+    ) -> None:
+        self.names = NAMES
+        self.roi_scale = float(roi_scale)
+        self.roi_pad = float(roi_pad)
+        self.depth_range_mm = depth_range_mm
+        self.perspective_correction = perspective_correction
+        self.find_options = {"initial": "blobs", **find_options}
+        self._last: dict[str, list[Circle] | None] = {"left": None, "right": None}
+        self.stats = {"roi_searches": 0, "full_searches": 0}
+
+    def reset(self) -> None:
+        self._last = {"left": None, "right": None}
+
+    def _roi(self, c: Circle, size: tuple[int, int]) -> tuple[int, int, int, int]:
+        h = self.roi_scale * max(c.radius, 2.0) + self.roi_pad
+        x0, y0 = int(np.floor(c.x - h)), int(np.floor(c.y - h))
+        n = int(np.ceil(2 * h)) + 1
+        return x0, y0, n, n
+
+    def _find(self, image: NDArray[np.uint8], side: str) -> list[Circle]:
+        last = self._last[side]
+        size = (image.shape[1], image.shape[0])
+        if last is not None:
+            found: list[Circle] = []
+            for c in last:
+                self.stats["roi_searches"] += 1
+                cands = find_red_circles(image, roi=self._roi(c, size), **self.find_options)
+                if not cands:
+                    found = []
+                    break
+                found.append(min(cands, key=lambda k: (k.x - c.x) ** 2 + (k.y - c.y) ** 2))
+            if len(found) == len(last) and len({(round(f.x), round(f.y)) for f in found}) == len(
+                found
+            ):
+                return found
+        self.stats["full_searches"] += 1
+        return find_red_circles(image, **self.find_options)
+
+    def locate(
+        self, left: NDArray[np.uint8], right: NDArray[np.uint8], stereo: Any
+    ) -> list[PointObservation]:
+        """Two observations, ``red-circle-1`` and ``red-circle-2``."""
+        rig = stereo.rig
+        cl = self._find(left, "left")
+        cr = self._find(right, "right")
+        matches, _reasons = match_circles(rig, cl, cr, depth_range_mm=self.depth_range_mm)
+        obs = {n: PointObservation(n) for n in NAMES}
+        prev = self._last["left"]
+        # name the matched circles: by proximity to the last left positions, else left to right
+        matched = sorted(matches, key=lambda m: cl[m.left].x)
+        if prev is not None and len(prev) == 2 and matched:
+            order = []
+            for m in matched:
+                c = cl[m.left]
+                d = [(c.x - p.x) ** 2 + (c.y - p.y) ** 2 for p in prev]
+                order.append(int(np.argmin(d)))
+            if len(set(order)) != len(order):
+                order = list(range(len(matched)))
+        else:
+            order = list(range(len(matched)))
+        if len(matched) > 2:  # more than two red discs: cannot tell which two are meant
+            for n in NAMES:
+                obs[n].ambiguous = True
+                obs[n].note = f"{len(matched)} red discs matched, expected 2"
+            self.reset()
+            return [obs[n] for n in NAMES]
+        used_l = {m.left for m in matched}
+        used_r = {m.right for m in matched}
+        new_last: dict[str, list[Circle]] = {"left": [None, None], "right": [None, None]}  # type: ignore[dict-item]
+        for k, m in zip(order, matched, strict=True):
+            o = obs[NAMES[k]]
+            a, b = cl[m.left], cr[m.right]
+            qL, qR = a.centre, b.centre
+            if self.perspective_correction and len(a.edge_px) >= 5 and len(b.edge_px) >= 5:
+                tc = true_centre_pixels(rig, a.edge_px, b.edge_px)
+                if tc is not None:
+                    qL, qR = tc[0], tc[1]
+            o.left_px, o.right_px = np.asarray(qL, float), np.asarray(qR, float)
+            o.sigma_px = float(max(a.sigma_px, b.sigma_px, 0.02))
+            new_last["left"][k] = a
+            new_last["right"][k] = b
+        # unmatched circles: one view only
+        free_names = [n for i, n in enumerate(NAMES) if new_last["left"][i] is None]
+        singles = [("left", c) for i, c in enumerate(cl) if i not in used_l] + [
+            ("right", c) for j, c in enumerate(cr) if j not in used_r
+        ]
+        for n, (side, c) in zip(free_names, singles, strict=False):
+            if side == "left":
+                obs[n].left_px = c.centre
+            else:
+                obs[n].right_px = c.centre
+            obs[n].note = f"seen in the {side} image only"
+        if all(v is not None for v in new_last["left"]):
+            self._last = new_last  # type: ignore[assignment]
+        else:
+            self._last = {"left": None, "right": None}
+        return [obs[n] for n in NAMES]

@@ -1,0 +1,583 @@
+"""The real-time pipeline: latest frame in, one measurement out, per pair.
+
+Two layers:
+
+- :class:`MeasurementPipeline` processes one :class:`~stereodist.sources.base.FramePair`
+  synchronously: frozen-frame check, target detection in the *raw* images (in a small
+  window around the last position when the target was seen on the previous pair),
+  sparse rectification of the detected points only, triangulation, distance and its
+  σ, the safety rules, and the temporal filter. No image is ever remapped.
+- :func:`run_live` runs a source through it in real time: a capture thread reads
+  pairs into a :class:`LatestSlot` (capacity one; a new pair replaces a pair not yet
+  taken, and the drop is counted, so latency cannot grow), the caller's thread
+  processes and publishes, and a :class:`~stereodist.live.watchdog.Watchdog` emits
+  INVALID ``stale`` messages when nothing new is published in time.
+
+Finite sources (video files, image sequences, recordings) are by default read without
+dropping (every pair is measured, at the speed of the pipeline); live cameras and the
+simulator drop stale pairs. ``drop_stale=`` overrides either.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import defaultdict
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from stereodist.errors import EndOfStreamError, InputError, StreamLostError
+from stereodist.live.filter import DistanceFilter, FilterConfig
+from stereodist.live.measurement import measurement, target_entry
+from stereodist.live.safety import (
+    INVALID,
+    PairFacts,
+    SafetyConfig,
+    SafetyMonitor,
+    TargetFacts,
+    check_pair,
+)
+from stereodist.live.stereo import SparseStereo
+from stereodist.rig import StereoRig
+from stereodist.targets.registry import LiveTarget, PointObservation, build_targets, parse_targets
+
+STAGES = ("detect", "rectify", "triangulate", "filter", "publish")
+
+# Sources whose timestamps are time.monotonic() of the capture (latency from capture).
+MONOTONIC_KINDS = ("usb", "sbs")
+# Sources that are live (drop stale pairs by default).
+LIVE_KINDS = ("usb", "sbs", "sim")
+
+
+@dataclass
+class StageTimer:
+    """Accumulated wall time per pipeline stage (s) and pair count."""
+
+    totals: dict[str, float] = field(default_factory=lambda: defaultdict(float))
+    pairs: int = 0
+
+    def add(self, stage: str, seconds: float) -> None:
+        self.totals[stage] += seconds
+
+    def per_pair_ms(self) -> dict[str, float]:
+        n = max(self.pairs, 1)
+        return {k: 1000.0 * v / n for k, v in self.totals.items()}
+
+
+class MeasurementPipeline:
+    """Per-pair measurement (see the module docstring).
+
+    ARGUMENTS
+        rig: the calibrated rig (its attached rectification is used if present).
+        targets: two target specs as for ``--targets`` (a string) or live target
+            objects whose names give exactly two points.
+        safety, filter: configurations.
+    """
+
+    def __init__(
+        self,
+        rig: StereoRig,
+        targets: str | Sequence[LiveTarget],
+        *,
+        safety: SafetyConfig | None = None,
+        filter: FilterConfig | None = None,
+    ) -> None:
+        self.safety_config = safety or SafetyConfig()
+        self.stereo = SparseStereo(rig, depth_range_mm=self.safety_config.depth_range_mm)
+        if isinstance(targets, str):
+            targets = build_targets(parse_targets(targets))
+        self.targets: list[LiveTarget] = list(targets)
+        self.names = [n for t in self.targets for n in t.names]
+        if len(self.names) != 2:
+            raise InputError(f"the live pipeline needs exactly two target points, got {self.names}")
+        self.monitor = SafetyMonitor(
+            self.safety_config, f_px=self.stereo.f_px, baseline_mm=self.stereo.baseline_mm
+        )
+        self.filter = DistanceFilter(filter or FilterConfig())
+        self.timer = StageTimer()
+        self._prev_hash: tuple[str | None, str | None] = (None, None)
+        self._found_last = dict.fromkeys(self.names, True)  # no "recovered" on the first pair
+        self._stale = threading.Event()
+        self.last_frame = -1
+
+    # -- state changes from outside ----------------------------------------------------
+    def mark_stale(self) -> None:
+        """The watchdog fired: the next pair restarts the filter and the hysteresis."""
+        self._stale.set()
+
+    def _invalid_reset(self, reason: str) -> None:
+        self.filter.reset()
+        self.monitor.invalidate(reason)
+        for t in self.targets:
+            t.reset()
+
+    # -- messages without a pair ---------------------------------------------------------
+    def stopped_message(
+        self, index: int, side: str, detail: str, *, t_now: float, fps: float | None = None
+    ) -> dict[str, Any]:
+        """INVALID message for a pair that could not be read (one or both cameras stopped)."""
+        reason = f"stopped:{side}: {detail}"
+        self._invalid_reset(reason)
+        self._prev_hash = (None, None)
+        self.last_frame = max(self.last_frame, index)
+        return measurement(
+            frame=index,
+            t_capture_s=None,
+            latency_ms=None,
+            distance_mm=None,
+            sigma_mm=None,
+            state=INVALID,
+            reasons=[reason],
+            targets=[target_entry(n) for n in self.names],
+            skew_ms=None,
+            fps=fps,
+            distance_raw_mm=None,
+        )
+
+    def stale_message(self, ms_since: float, *, fps: float | None = None) -> dict[str, Any]:
+        """INVALID watchdog message ``stale: no new pair for X ms``; marks the pipeline."""
+        self.mark_stale()
+        return measurement(
+            frame=self.last_frame,
+            t_capture_s=None,
+            latency_ms=None,
+            distance_mm=None,
+            sigma_mm=None,
+            state=INVALID,
+            reasons=[f"stale: no new pair for {ms_since:.0f} ms"],
+            targets=[target_entry(n) for n in self.names],
+            skew_ms=None,
+            fps=fps,
+            distance_raw_mm=None,
+        )
+
+    # -- the per-pair path ---------------------------------------------------------------
+    def process(
+        self,
+        pair: Any,
+        *,
+        t_ref_s: float | None = None,
+        drop_rate: float = 0.0,
+        fps: float | None = None,
+        extra: dict[str, Any] | None = None,
+    ) -> dict[str, Any]:
+        """Measure one pair and return its measurement dict.
+
+        ARGUMENTS
+            pair: a FramePair (``index``, ``left``, ``right``, ``t_left_s``, ``t_right_s``).
+            t_ref_s: the ``time.monotonic()`` the latency is counted from (the capture
+                time for live cameras, the arrival of the pair otherwise); default: now.
+            drop_rate: recent fraction of dropped pairs (for the DEGRADED rule).
+            fps: measured pair rate to report.
+        """
+        clock = time.perf_counter
+        if t_ref_s is None:
+            t_ref_s = time.monotonic()
+        if self._stale.is_set():
+            self._stale.clear()
+            self._invalid_reset("stale")
+        self.last_frame = int(pair.index)
+        # 1. frozen frames (bit-identical to the previous image of the same camera)
+        h = (_digest(pair.left), _digest(pair.right))
+        frozen_l = h[0] == self._prev_hash[0]
+        frozen_r = h[1] == self._prev_hash[1]
+        self._prev_hash = h
+        # 2. detection in the raw images
+        t0 = clock()
+        obs: list[PointObservation] = []
+        for t in self.targets:
+            obs += t.locate(pair.left, pair.right, self.stereo)
+        t1 = clock()
+        # 3. rectify the detected points only
+        both = [o for o in obs if o.in_both]
+        need_l = [o for o in both if o.rect_left is None]
+        need_r = [o for o in both if o.rect_right is None]
+        if need_l:
+            rl = self.stereo.rectify_left(np.array([o.left_px for o in need_l]))
+            for o, r in zip(need_l, rl, strict=True):
+                o.rect_left = r
+        if need_r:
+            rr = self.stereo.rectify_right(np.array([o.right_px for o in need_r]))
+            for o, r in zip(need_r, rr, strict=True):
+                o.rect_right = r
+        t2 = clock()
+        # 4. triangulate, distance, sigma
+        xyz: dict[str, np.ndarray] = {}
+        cov: dict[str, np.ndarray] = {}
+        if both:
+            RL = np.array([o.rect_left for o in both])
+            RR = np.array([o.rect_right for o in both])
+            X = self.stereo.triangulate(RL, RR)
+            C = self.stereo.covariance(
+                np.array(
+                    [
+                        o.left_px
+                        if o.xyz_mm is None
+                        else self.stereo.unrectify(o.rect_left, side="left")
+                        for o in both
+                    ]
+                ),
+                np.array(
+                    [
+                        o.right_px
+                        if o.xyz_mm is None
+                        else self.stereo.unrectify(o.rect_right, side="right")
+                        for o in both
+                    ]
+                ),
+                RL,
+                RR,
+                np.array([o.sigma_px for o in both]),
+            )
+            for o, x, c in zip(both, X, C, strict=True):
+                xyz[o.name] = o.xyz_mm if o.xyz_mm is not None else x
+                cov[o.name] = c
+        raw_d = raw_sigma = None
+        a, b = self.names
+        if a in xyz and b in xyz and np.all(np.isfinite(xyz[a])) and np.all(np.isfinite(xyz[b])):
+            diff = xyz[a] - xyz[b]
+            raw_d = float(np.linalg.norm(diff))
+            g = diff / max(raw_d, 1e-9)
+            raw_sigma = float(np.sqrt(max(g @ (cov[a] + cov[b]) @ g, 0.0)))
+        t3 = clock()
+        # 5. safety facts
+        tfacts = []
+        for o in obs:
+            found = o.in_both
+            tfacts.append(
+                TargetFacts(
+                    name=o.name,
+                    in_left=o.left_px is not None,
+                    in_right=o.right_px is not None,
+                    ambiguous=o.ambiguous,
+                    disparity_px=float(o.rect_left[0] - o.rect_right[0]) if found else None,
+                    dy_px=float(o.rect_left[1] - o.rect_right[1]) if found else None,
+                    recovered=found and not self._found_last.get(o.name, True),
+                )
+            )
+            self._found_last[o.name] = found
+        skew_ms = 1000.0 * float(pair.t_right_s - pair.t_left_s)
+        facts = PairFacts(
+            frame=int(pair.index),
+            skew_ms=skew_ms,
+            frozen_left=frozen_l,
+            frozen_right=frozen_r,
+            targets=tfacts,
+            drop_rate=drop_rate,
+        )
+        bad, _ = check_pair(
+            facts, self.safety_config, disparity_px_range=self.monitor.disparity_px_range
+        )
+        # 6. temporal filter (reset on INVALID: nothing from before a fault survives it)
+        dist = sigma = None
+        reset_text = None
+        if bad or raw_d is None:
+            self.filter.reset()
+        else:
+            f = self.filter.update(raw_d, raw_sigma, t_s=float(pair.t_left_s))
+            rel = self.stereo.calibration_rel_sigma()
+            dist = f.distance_mm
+            sigma = float(np.hypot(f.sigma_mm, rel * f.distance_mm))
+            reset_text = f.reset
+        facts = PairFacts(
+            frame=facts.frame,
+            skew_ms=skew_ms,
+            frozen_left=frozen_l,
+            frozen_right=frozen_r,
+            targets=tfacts,
+            sigma_mm=sigma,
+            drop_rate=drop_rate,
+            filter_reset=reset_text,
+        )
+        assessment = self.monitor.assess(facts)
+        if assessment.state == INVALID:
+            for t in self.targets:
+                if any(not o.in_both for o in obs if o.name in t.names):
+                    t.reset()
+        t4 = clock()
+        tmap = {tf.name: tf for tf in tfacts}
+        entries = [
+            target_entry(
+                o.name,
+                xyz_mm=xyz.get(o.name),
+                left_px=o.left_px,
+                right_px=o.right_px,
+                disparity_px=tmap[o.name].disparity_px,
+                dy_px=tmap[o.name].dy_px,
+            )
+            for o in obs
+        ]
+        self.timer.add("detect", t1 - t0)
+        self.timer.add("rectify", t2 - t1)
+        self.timer.add("triangulate", t3 - t2)
+        self.timer.add("filter", t4 - t3)
+        self.timer.pairs += 1
+        return measurement(
+            frame=int(pair.index),
+            t_capture_s=float(pair.t_left_s),
+            latency_ms=1000.0 * (time.monotonic() - t_ref_s),
+            distance_mm=dist,
+            sigma_mm=sigma,
+            state=assessment.state,
+            reasons=assessment.reasons,
+            targets=entries,
+            skew_ms=skew_ms,
+            fps=fps,
+            distance_raw_mm=raw_d,
+            **(extra or {}),
+        )
+
+
+def _digest(img: np.ndarray) -> str:
+    """Content digest for the frozen-frame rule (CRC-32 of every other row; a real
+    camera's sensor noise changes every row of a new frame)."""
+    import zlib
+
+    return f"{zlib.crc32(np.ascontiguousarray(img[::2])):08x}"
+
+
+# ---------------------------------------------------------------------------------------
+# The real-time runner
+# ---------------------------------------------------------------------------------------
+class LatestSlot:
+    """A one-place mailbox between the capture thread and the pipeline.
+
+    ``put`` replaces an item not yet taken (counted in :attr:`dropped`) when
+    ``drop_stale``; otherwise it waits until the slot is free (no pair is lost, the
+    source is paced by the pipeline).
+    """
+
+    def __init__(self, *, drop_stale: bool) -> None:
+        self.drop_stale = drop_stale
+        self._item: Any = None
+        self._full = False
+        self._cv = threading.Condition()
+        self.dropped = 0
+        self.put_count = 0
+        self._closed = False
+
+    def put(self, item: Any, *, force: bool = False) -> bool:
+        """Store ``item``; returns False if the slot was closed. ``force`` never drops
+        ``item`` but may wait (end-of-stream markers)."""
+        with self._cv:
+            if not self.drop_stale or force:
+                while self._full and not self._closed:
+                    self._cv.wait(0.05)
+            if self._closed:
+                return False
+            if self._full:
+                self.dropped += 1
+            self._item = item
+            self._full = True
+            self.put_count += 1
+            self._cv.notify_all()
+            return True
+
+    def get(self, timeout: float) -> Any:
+        """The latest item, or None after ``timeout`` seconds."""
+        with self._cv:
+            if not self._full:
+                self._cv.wait(timeout)
+            if not self._full:
+                return None
+            item = self._item
+            self._item = None
+            self._full = False
+            self._cv.notify_all()
+            return item
+
+    def close(self) -> None:
+        with self._cv:
+            self._closed = True
+            self._cv.notify_all()
+
+
+@dataclass
+class LiveSummary:
+    """What a :func:`run_live` run did."""
+
+    pairs: int = 0
+    messages: int = 0
+    dropped: int = 0
+    stale_alarms: int = 0
+    states: dict[str, int] = field(default_factory=lambda: defaultdict(int))
+    end_reason: str = ""
+    wall_s: float = 0.0
+    stage_ms: dict[str, float] = field(default_factory=dict)
+    source: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def fps(self) -> float:
+        return self.pairs / self.wall_s if self.wall_s > 0 else 0.0
+
+
+class _Rate:
+    """Pairs per second over the last ``window_s`` seconds."""
+
+    def __init__(self, window_s: float = 1.0) -> None:
+        self.window_s = window_s
+        self._t: list[float] = []
+
+    def tick(self, t: float) -> float | None:
+        self._t.append(t)
+        while self._t and self._t[0] < t - self.window_s:
+            self._t.pop(0)
+        if len(self._t) < 2:
+            return None
+        return (len(self._t) - 1) / max(self._t[-1] - self._t[0], 1e-9)
+
+
+def run_live(
+    source: Any,
+    rig: StereoRig,
+    targets: str | Sequence[LiveTarget],
+    *,
+    publishers: Iterable[Any] = (),
+    duration_s: float | None = None,
+    max_pairs: int | None = None,
+    safety: SafetyConfig | None = None,
+    filter: FilterConfig | None = None,
+    drop_stale: bool | None = None,
+    on_message: Callable[[dict[str, Any]], None] | None = None,
+) -> LiveSummary:
+    """Run a source through the live pipeline until it ends, ``duration_s`` passes, or
+    ``max_pairs`` pairs were measured.
+
+    ARGUMENTS
+        source: a :class:`~stereodist.sources.base.Source` (opened here if needed) or a
+            source spec string for ``stereodist.sources.open_source``.
+        rig: the calibrated rig. targets: ``--targets`` string or live targets.
+        publishers: objects with ``publish(msg)`` (closed by the caller).
+        safety, filter: configurations. drop_stale: latest-frame semantics (None:
+            yes for live cameras and the simulator, no for finite sources).
+        on_message: called with every message after publishing (status lines, tests).
+
+    RETURNED VALUE
+        A :class:`LiveSummary`. Exceptions from the source other than end of stream and
+        stream loss propagate (after the threads are stopped).
+    """
+    from stereodist.live.watchdog import Watchdog
+
+    if isinstance(source, str):
+        from stereodist.sources import open_source
+
+        source = open_source(source)
+    safety = safety or SafetyConfig()
+    pipe = MeasurementPipeline(rig, targets, safety=safety, filter=filter)
+    source.open()
+    props = dict(source.properties)
+    kind = str(props.get("kind", getattr(source, "kind", "")))
+    if drop_stale is None:
+        drop_stale = kind in LIVE_KINDS
+    monotonic_clock = kind in MONOTONIC_KINDS or props.get("clock") == "monotonic"
+    publishers = list(publishers)
+    slot = LatestSlot(drop_stale=drop_stale)
+    stop = threading.Event()
+    summary = LiveSummary(source=props)
+    emit_lock = threading.Lock()
+    rate = _Rate()
+    fps_now: list[float | None] = [None]
+    capture_error: list[BaseException] = []
+
+    def emit(msg: dict[str, Any]) -> None:
+        with emit_lock:
+            t0 = time.perf_counter()
+            for p in publishers:
+                p.publish(msg)
+            pipe.timer.add("publish", time.perf_counter() - t0)
+            summary.messages += 1
+            summary.states[msg["state"]] += 1
+            if on_message is not None:
+                on_message(msg)
+            dog.kick()
+
+    def on_stale(ms: float) -> None:
+        summary.stale_alarms += 1
+        emit(pipe.stale_message(ms, fps=fps_now[0]))
+
+    def capture() -> None:
+        from stereodist.sources.base import SideLostError
+
+        while not stop.is_set():
+            try:
+                pair = source.read()
+            except SideLostError as exc:
+                if not slot.put(
+                    ("lost", exc.index, exc.side, str(exc), time.monotonic()), force=True
+                ):
+                    return
+                continue
+            except EndOfStreamError as exc:
+                slot.put(("end", str(exc)), force=True)
+                return
+            except StreamLostError as exc:
+                slot.put(("lost-all", str(exc)), force=True)
+                return
+            except BaseException as exc:  # surfaced by the caller's thread below
+                capture_error.append(exc)
+                slot.put(("error", repr(exc)), force=True)
+                return
+            if not slot.put(("pair", pair, time.monotonic())):
+                return
+
+    dog = Watchdog(timeout_ms=safety.stale_after_ms, on_stale=on_stale)
+    reader = threading.Thread(target=capture, name="stereodist-capture", daemon=True)
+    t_start = time.monotonic()
+    dog.start()
+    reader.start()
+    try:
+        while True:
+            if duration_s is not None and time.monotonic() - t_start >= duration_s:
+                summary.end_reason = "duration"
+                break
+            if max_pairs is not None and summary.pairs >= max_pairs:
+                summary.end_reason = "max_pairs"
+                break
+            item = slot.get(0.05)
+            if item is None:
+                continue
+            kind_ = item[0]
+            if kind_ == "pair":
+                _, pair, t_arr = item
+                fps_now[0] = rate.tick(t_arr)
+                drops = slot.dropped
+                drop_rate = drops / max(slot.put_count, 1)
+                t_ref = pair.t_s if monotonic_clock else t_arr
+                msg = pipe.process(
+                    pair, t_ref_s=t_ref, drop_rate=drop_rate, fps=fps_now[0], extra={"drops": drops}
+                )
+                summary.pairs += 1
+                emit(msg)
+            elif kind_ == "lost":
+                _, index, side, text, _t = item
+                emit(
+                    pipe.stopped_message(index, side, text, t_now=time.monotonic(), fps=fps_now[0])
+                )
+            elif kind_ == "lost-all":
+                emit(
+                    pipe.stopped_message(
+                        pipe.last_frame + 1, "stream", item[1], t_now=time.monotonic()
+                    )
+                )
+                summary.end_reason = f"stream lost: {item[1]}"
+                break
+            elif kind_ == "end":
+                summary.end_reason = "end of stream"
+                break
+            else:
+                summary.end_reason = f"capture failed: {item[1]}"
+                break
+    finally:
+        stop.set()
+        slot.close()
+        dog.stop()
+        reader.join(timeout=2.0)
+        summary.wall_s = time.monotonic() - t_start
+        summary.dropped = slot.dropped
+        summary.stage_ms = pipe.timer.per_pair_ms()
+    if capture_error:
+        raise capture_error[0]
+    return summary

@@ -1,0 +1,158 @@
+"""The sparse stereo geometry of the live path: points only, never whole images.
+
+:class:`SparseStereo` holds a rig and its rectification and maps *detected pixels*
+(raw, distorted) to rectified coordinates, disparities, 3D points in the left camera
+frame L and their covariances. Rectifying a point costs a few microseconds
+(``cv2.undistortPoints`` with R, P); remapping a 640x480 image costs milliseconds
+(docs/live.md has the numbers).
+
+SYNOPSIS
+    >>> import numpy as np
+    >>> from stereodist.rig import Camera, StereoRig
+    >>> K = np.array([[350.0, 0, 319.5], [0, 350, 239.5], [0, 0, 1]])
+    >>> cam = Camera(K=K, dist=np.zeros(5), image_size=(640, 480))
+    >>> rig = StereoRig(left=cam, right=cam, R=np.eye(3), T=np.array([-60.0, 0, 0]))
+    >>> st = SparseStereo(rig)
+    >>> X = np.array([[10.0, 5.0, 150.0]])
+    >>> xl, xr = cam.project(X), cam.project(X + rig.T)
+    >>> st.triangulate(st.rectify_left(xl), st.rectify_right(xr)).round(6).tolist()
+    [[10.0, 5.0, 150.0]]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from stereodist.geometry.triangulation import rectification_of, rectify_points
+from stereodist.live.safety import disparity_range
+from stereodist.rig import StereoRig
+
+
+class SparseStereo:
+    """Point-wise rectification and triangulation for one rig.
+
+    ARGUMENTS
+        rig: the calibrated rig; its attached rectification is used, or a Bouguet
+            rectification is computed (uncropped, so every raw pixel maps somewhere).
+        depth_range_mm: the working range (min, max) of depths, which sets
+            :attr:`disparity_px_range`, the plausible disparities.
+    """
+
+    def __init__(
+        self, rig: StereoRig, *, depth_range_mm: tuple[float, float] = (50.0, 300.0)
+    ) -> None:
+        self.rig = rig
+        self.rect = rectification_of(rig)
+        if self.rect.method != "bouguet":
+            from stereodist.errors import InputError
+
+            raise InputError("the live path needs a Bouguet (rotation) rectification, got hartley")
+        r = self.rect
+        self.f_px = r.f_px
+        self.baseline_mm = abs(r.baseline_mm)
+        self._R1T = r.R1.T
+        self.disparity_px_range = disparity_range(self.f_px, self.baseline_mm, depth_range_mm)
+        self._Pinv = [np.linalg.inv(r.P1[:, :3]), np.linalg.inv(r.P2[:, :3])]
+
+    # -- raw <-> rectified ------------------------------------------------------------
+    def rectify_left(self, px: ArrayLike) -> NDArray[np.float64]:
+        """(N, 2) raw left pixels -> (N, 2) rectified left pixels."""
+        return rectify_points(
+            np.asarray(px, np.float64).reshape(-1, 2), self.rig.left, self.rect.R1, self.rect.P1
+        )
+
+    def rectify_right(self, px: ArrayLike) -> NDArray[np.float64]:
+        """(N, 2) raw right pixels -> (N, 2) rectified right pixels."""
+        return rectify_points(
+            np.asarray(px, np.float64).reshape(-1, 2), self.rig.right, self.rect.R2, self.rect.P2
+        )
+
+    def unrectify(self, uv: ArrayLike, *, side: str) -> NDArray[np.float64]:
+        """(..., 2) rectified pixels -> (..., 2) raw (distorted) pixels of ``side``.
+
+        The exact inverse of :meth:`rectify_left` / :meth:`rectify_right`: a
+        rectified pixel is a ray in the rectified frame, rotated back and projected
+        through the camera's distortion.
+        """
+        uv = np.asarray(uv, np.float64)
+        i = 0 if side == "left" else 1
+        cam = self.rig.left if i == 0 else self.rig.right
+        Rr = self.rect.R1 if i == 0 else self.rect.R2
+        h = np.concatenate([uv, np.ones((*uv.shape[:-1], 1))], axis=-1)
+        rays = h @ (Rr.T @ self._Pinv[i]).T
+        return cam.project(rays)
+
+    def rectify_jacobians(self, px: ArrayLike, *, side: str, h: float = 0.5) -> NDArray[np.float64]:
+        """(N, 2, 2) Jacobians d(rectified)/d(raw) at raw pixels ``px`` (central differences)."""
+        p = np.asarray(px, np.float64).reshape(-1, 2)
+        n = len(p)
+        offs = np.array([[h, 0], [-h, 0], [0, h], [0, -h]])
+        q = (p[:, None, :] + offs[None]).reshape(-1, 2)
+        r = (self.rectify_left(q) if side == "left" else self.rectify_right(q)).reshape(n, 4, 2)
+        J = np.empty((n, 2, 2))
+        J[:, :, 0] = (r[:, 0] - r[:, 1]) / (2 * h)
+        J[:, :, 1] = (r[:, 2] - r[:, 3]) / (2 * h)
+        return J
+
+    # -- rectified -> 3D ----------------------------------------------------------------
+    def _homog(self, rl: NDArray[np.float64], rr: NDArray[np.float64]):
+        y = 0.5 * (rl[:, 1] + rr[:, 1])
+        d = rl[:, 0] - rr[:, 0]
+        u = np.stack([rl[:, 0], y, d, np.ones_like(d)], axis=1)
+        hq = u @ self.rect.Q.T
+        return hq
+
+    def triangulate(self, rect_left: ArrayLike, rect_right: ArrayLike) -> NDArray[np.float64]:
+        """(N, 2) rectified left and right pixels -> (N, 3) points in frame L (mm).
+
+        The rectified y of the two views is averaged; the disparity is
+        ``x_L' - x_R'``. Points with zero disparity give infinities.
+        """
+        rl = np.asarray(rect_left, np.float64).reshape(-1, 2)
+        rr = np.asarray(rect_right, np.float64).reshape(-1, 2)
+        hq = self._homog(rl, rr)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            Xr = hq[:, :3] / hq[:, 3:4]
+        return Xr @ self._R1T.T
+
+    def covariance(
+        self,
+        raw_left: ArrayLike,
+        raw_right: ArrayLike,
+        rect_left: ArrayLike,
+        rect_right: ArrayLike,
+        sigma_px: ArrayLike,
+    ) -> NDArray[np.float64]:
+        """(N, 3, 3) covariances (mm²) in frame L of triangulated points.
+
+        First-order propagation of isotropic raw-pixel noise ``sigma_px`` ((N,) or a
+        scalar, px, independent in each view and coordinate) through rectification
+        and triangulation.
+        """
+        rl = np.asarray(rect_left, np.float64).reshape(-1, 2)
+        rr = np.asarray(rect_right, np.float64).reshape(-1, 2)
+        n = len(rl)
+        s2 = np.broadcast_to(np.asarray(sigma_px, np.float64) ** 2, (n,))
+        JL = self.rectify_jacobians(raw_left, side="left")
+        JR = self.rectify_jacobians(raw_right, side="right")
+        hq = self._homog(rl, rr)
+        Q = self.rect.Q
+        w = hq[:, 3]
+        X = hq[:, :3] / w[:, None]
+        # dX'/d(x, y, d): (N, 3, 3)
+        dX = (Q[None, :3, :3] - X[:, :, None] * Q[None, 3:4, :3]) / w[:, None, None]
+        # (x, y, d) from (xl, yl, xr, yr): A (3, 4)
+        A = np.array([[1, 0, 0, 0], [0, 0.5, 0, 0.5], [1, 0, -1, 0]], np.float64)
+        cov_rect = np.zeros((n, 4, 4))
+        cov_rect[:, :2, :2] = JL @ JL.transpose(0, 2, 1) * s2[:, None, None]
+        cov_rect[:, 2:, 2:] = JR @ JR.transpose(0, 2, 1) * s2[:, None, None]
+        M = dX @ A  # (N, 3, 4)
+        cov_Lp = M @ cov_rect @ M.transpose(0, 2, 1)
+        R1T = self._R1T
+        return R1T[None] @ cov_Lp @ R1T.T[None]
+
+    def calibration_rel_sigma(self) -> float:
+        """Relative 1-σ scale error of distances from the calibration (σ_B / B), or 0."""
+        s = self.rig.sigma.get("baseline_mm") if self.rig.sigma else None
+        return float(s) / self.rig.baseline_mm if s else 0.0

@@ -1,0 +1,219 @@
+"""ArUco marker targets: the marker centre, or a point at a fixed offset from it.
+
+Detection uses OpenCV's ``cv2.aruco.ArucoDetector`` with sub-pixel corner refinement
+(``CORNER_REFINE_SUBPIX``) on the raw image, in a small region of interest around the
+marker's last corners when it was seen on the previous pair, else in the whole image.
+
+Geometry, in each view:
+- the four corners are rectified (sparse, no image remap);
+- the marker centre is the intersection of the corner diagonals *in the rectified
+  image*, a pinhole image of the marker plane, where the intersection is the exact image
+  of the square's centre (the mean of the corners is not: perspective shifts it);
+- the centre is triangulated like any other point.
+
+With an offset ``(dx, dy, dz)`` mm (``marker:ID@dx,dy,dz``), the four corners are
+triangulated too, the marker frame is fitted to them (Kabsch, on the ideal square of
+the measured size), and the target point is ``centre + R_L_marker @ offset``. The
+marker frame follows ``stereodist.boards``: x along the top edge (corner 0 -> 1),
+y down the left edge (corner 0 -> 3), z = x × y, into the marker.
+
+SYNOPSIS
+    >>> import cv2, numpy as np
+    >>> d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    >>> img = np.full((480, 640), 255, np.uint8)
+    >>> img[100:300, 200:400] = cv2.aruco.generateImageMarker(d, 7, 200)
+    >>> det = MarkerDetector("DICT_4X4_50")
+    >>> det.detect(img, 7).round(1).tolist()   # corners (4, 2), pixel centres at integers
+    [[199.6, 99.6], [399.4, 99.6], [399.4, 299.4], [199.6, 299.4]]
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from stereodist.errors import InputError
+from stereodist.targets.registry import PointObservation
+
+# 1-σ of a refined marker corner on a sharp image (px); the centre from two diagonals
+# of four such corners is better by ~1/sqrt(2). Measured on simulated markers in
+# tests/targets/test_markers.py (the test checks the centre error against it).
+CORNER_SIGMA_PX = 0.08
+
+
+def diagonal_intersection(corners: ArrayLike) -> NDArray[np.float64]:
+    """Intersection of the diagonals (c0, c2) and (c1, c3) of (..., 4, 2) quads -> (..., 2).
+
+    >>> diagonal_intersection(np.array([[0.0, 0], [4, 0], [4, 2], [0, 2]])).tolist()
+    [2.0, 1.0]
+    """
+    c = np.asarray(corners, np.float64)
+    h = np.concatenate([c, np.ones((*c.shape[:-1], 1))], axis=-1)
+    l1 = np.cross(h[..., 0, :], h[..., 2, :])
+    l2 = np.cross(h[..., 1, :], h[..., 3, :])
+    p = np.cross(l1, l2)
+    return p[..., :2] / p[..., 2:3]
+
+
+def fit_marker_frame(
+    corners_L: ArrayLike,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """Pose of a square from its (4, 3) corners in frame L (TL, TR, BR, BL order).
+
+    RETURNED VALUE
+        ``(R_L_marker (3, 3), centre_L (3,), side_mm)``: the rotation whose columns
+        are the marker's x (top edge), y (left edge, downwards) and z = x × y axes,
+        fitted by Kabsch to the ideal square of side ``side_mm`` (the mean edge).
+    """
+    X = np.asarray(corners_L, np.float64).reshape(4, 3)
+    side = float(np.mean(np.linalg.norm(X - np.roll(X, -1, axis=0), axis=1)))
+    model = 0.5 * side * np.array([[-1.0, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]])
+    c = X.mean(axis=0)
+    H = model.T @ (X - c)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return R, c, side
+
+
+class MarkerDetector:
+    """ArUco detection with sub-pixel corners, optionally inside a region of interest.
+
+    ARGUMENTS
+        dictionary: OpenCV predefined dictionary name (``"DICT_4X4_50"``, ...).
+    """
+
+    def __init__(self, dictionary: str = "DICT_4X4_50") -> None:
+        if not hasattr(cv2.aruco, dictionary):
+            raise InputError(f"unknown ArUco dictionary {dictionary!r}")
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
+        p = cv2.aruco.DetectorParameters()
+        p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        p.cornerRefinementWinSize = 4
+        p.cornerRefinementMinAccuracy = 0.01
+        p.cornerRefinementMaxIterations = 50
+        self._detector = cv2.aruco.ArucoDetector(d, p)
+
+    def detect(
+        self, image: NDArray[np.uint8], marker_id: int, *, roi: Sequence[int] | None = None
+    ) -> NDArray[np.float64] | None:
+        """Corners (4, 2) of marker ``marker_id`` in raw pixels, or None if not found.
+
+        image: (H, W) or (H, W, 3) uint8. roi: (x, y, w, h) search window.
+        """
+        x0 = y0 = 0
+        sub = image
+        if roi is not None:
+            x0, y0, w, h = (int(v) for v in roi)
+            sub = image[y0 : y0 + h, x0 : x0 + w]
+        if sub.ndim == 3:
+            sub = cv2.cvtColor(sub, cv2.COLOR_BGR2GRAY)
+        corners, ids, _ = self._detector.detectMarkers(sub)
+        if ids is None:
+            return None
+        hits = [
+            np.asarray(c, np.float64).reshape(4, 2)
+            for c, i in zip(corners, ids.ravel(), strict=True)
+            if i == marker_id
+        ]
+        if len(hits) != 1:
+            return None
+        return hits[0] + np.array([x0, y0], np.float64)
+
+
+def roi_around(
+    points: NDArray[np.float64], image_size: tuple[int, int], *, margin: float, min_pad: int
+) -> tuple[int, int, int, int]:
+    """(x, y, w, h) window around (N, 2) points, grown by ``margin`` × size (+ ``min_pad`` px)."""
+    lo = points.min(axis=0)
+    hi = points.max(axis=0)
+    pad = np.maximum((hi - lo) * margin, 0) + min_pad
+    x0, y0 = np.floor(lo - pad).astype(int)
+    x1, y1 = np.ceil(hi + pad).astype(int)
+    W, H = image_size
+    x0, y0 = max(x0, 0), max(y0, 0)
+    x1, y1 = min(x1, W - 1), min(y1, H - 1)
+    return int(x0), int(y0), int(max(x1 - x0 + 1, 1)), int(max(y1 - y0 + 1, 1))
+
+
+class MarkerTarget:
+    """Live target: ArUco marker ``marker_id`` (centre, or a point at ``offset_mm``).
+
+    ARGUMENTS
+        marker_id: the marker's id. offset_mm: optional (3,) offset in the marker frame
+        (mm). name: target name (default ``marker:ID``). dictionary: ArUco dictionary.
+        roi_margin: the search window around the last corners grows by this fraction of
+        the marker's size on each side (+ 8 px); the marker may move that far between
+        two pairs and still be found in the window (else the whole image is searched
+        on the same pair).
+    """
+
+    def __init__(
+        self,
+        marker_id: int,
+        *,
+        offset_mm: Sequence[float] | None = None,
+        name: str | None = None,
+        dictionary: str = "DICT_4X4_50",
+        roi_margin: float = 0.5,
+    ) -> None:
+        self.marker_id = int(marker_id)
+        self.offset_mm = None if offset_mm is None else np.asarray(offset_mm, np.float64).reshape(3)
+        self.name = name or f"marker:{self.marker_id}"
+        self.names = (self.name,)
+        self.roi_margin = float(roi_margin)
+        self._det = MarkerDetector(dictionary)
+        self._last: dict[str, NDArray[np.float64] | None] = {"left": None, "right": None}
+        self.stats = {"roi_hits": 0, "full_searches": 0}
+
+    def reset(self) -> None:
+        self._last = {"left": None, "right": None}
+
+    def _find(self, image: NDArray[np.uint8], side: str) -> NDArray[np.float64] | None:
+        last = self._last[side]
+        size = (image.shape[1], image.shape[0])
+        if last is not None:
+            roi = roi_around(last, size, margin=self.roi_margin, min_pad=8)
+            c = self._det.detect(image, self.marker_id, roi=roi)
+            if c is not None:
+                self.stats["roi_hits"] += 1
+                self._last[side] = c
+                return c
+        self.stats["full_searches"] += 1
+        c = self._det.detect(image, self.marker_id)
+        self._last[side] = c
+        return c
+
+    def locate(
+        self, left: NDArray[np.uint8], right: NDArray[np.uint8], stereo: Any
+    ) -> list[PointObservation]:
+        """One observation: the marker centre (or offset point), see the module docstring."""
+        cl = self._find(left, "left")
+        cr = self._find(right, "right")
+        obs = PointObservation(self.name, sigma_px=CORNER_SIGMA_PX / np.sqrt(2))
+        if cl is None or cr is None:
+            obs.left_px = None if cl is None else cl.mean(axis=0)
+            obs.right_px = None if cr is None else cr.mean(axis=0)
+            obs.note = "marker not detected"
+            return [obs]
+        rl = stereo.rectify_left(cl)
+        rr = stereo.rectify_right(cr)
+        obs.rect_left = diagonal_intersection(rl)
+        obs.rect_right = diagonal_intersection(rr)
+        obs.left_px = stereo.unrectify(obs.rect_left, side="left")
+        obs.right_px = stereo.unrectify(obs.rect_right, side="right")
+        obs.extra = {"corners_left": cl, "corners_right": cr}
+        if self.offset_mm is not None:
+            X = stereo.triangulate(rl, rr)
+            centre = stereo.triangulate(obs.rect_left[None], obs.rect_right[None])[0]
+            R, _, side = fit_marker_frame(X)
+            p = centre + R @ self.offset_mm
+            obs.xyz_mm = p
+            obs.extra["marker_side_mm"] = side
+            obs.left_px = stereo.rig.left.project(p[None])[0]
+            obs.right_px = stereo.rig.right.project((stereo.rig.R @ p + stereo.rig.T)[None])[0]
+        return [obs]
