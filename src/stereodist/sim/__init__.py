@@ -1,0 +1,48 @@
+"""The simulator: a virtual stereo rig like the seed's, planar scenes, exact truth.
+
+Everything the rest of stereodist needs from the simulator is re-exported here
+(the names agreed in ``notes/api.md``); see ``docs/simulator.md`` for the camera
+model, the renderer and measured accuracy and speed.
+
+SYNOPSIS
+    >>> from stereodist.boards import Chessboard
+    >>> from stereodist.sim import render_calibration_set, seed_rig
+    >>> rig = seed_rig()
+    >>> cs = render_calibration_set(rig, Chessboard(inner=(9, 6), square_mm=10.0), n=2, workers=1)
+    >>> len(cs.pairs), cs.pairs[0].left.shape
+    (2, (480, 640, 3))
+"""
+
+from stereodist.sim.calibration import CalibrationSet, calibration_poses, render_calibration_set
+from stereodist.sim.effects import Effects
+from stereodist.sim.render import ObjectTruth, RenderedPair, render_pair
+from stereodist.sim.rigs import seed_rig
+from stereodist.sim.scene import (
+    CharucoTarget,
+    ChessboardTarget,
+    DiscSheet,
+    Pose,
+    TexturedPlane,
+    aruco_marker_plane,
+    pose_facing,
+    target_for_board,
+)
+
+__all__ = [
+    "CalibrationSet",
+    "CharucoTarget",
+    "ChessboardTarget",
+    "DiscSheet",
+    "Effects",
+    "ObjectTruth",
+    "Pose",
+    "RenderedPair",
+    "TexturedPlane",
+    "aruco_marker_plane",
+    "calibration_poses",
+    "pose_facing",
+    "render_calibration_set",
+    "render_pair",
+    "seed_rig",
+    "target_for_board",
+]
