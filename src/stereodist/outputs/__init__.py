@@ -1,0 +1,29 @@
+"""Outputs for the robot: every publisher takes the measurement message dict.
+
+- :class:`~stereodist.outputs.jsonl.JsonLinesPublisher`: JSON lines to stdout or a file;
+- :class:`~stereodist.outputs.udp.UdpPublisher`: one JSON datagram per message;
+- :class:`~stereodist.outputs.websocket.WebSocketPublisher`: a broadcast WebSocket server;
+- :class:`~stereodist.outputs.mcap.McapRecorder`: frame pairs and messages to an MCAP file.
+
+Each has ``publish(msg: dict) -> None`` and ``close()`` and is a context manager. The
+message schema ``stereodist.measurement/1`` is in :mod:`stereodist.outputs.schema` and
+``docs/stream-schema.md``; UDP and WebSocket bind to 127.0.0.1 unless given a token
+(:mod:`stereodist.outputs.net`).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+from stereodist.outputs.schema import SCHEMA_NAME, SchemaError, to_json, validate
+
+__all__ = ["SCHEMA_NAME", "Publisher", "SchemaError", "to_json", "validate"]
+
+
+@runtime_checkable
+class Publisher(Protocol):
+    """What the live pipeline publishes to."""
+
+    def publish(self, msg: dict[str, Any]) -> None: ...
+
+    def close(self) -> None: ...

@@ -1,0 +1,72 @@
+"""JSON lines: one measurement message per line, to stdout or a file.
+
+SYNOPSIS
+    >>> import io
+    >>> buf = io.StringIO()
+    >>> with JsonLinesPublisher(buf) as out:
+    ...     out.publish({"schema": "stereodist.measurement/1", "frame": 0})
+    >>> buf.getvalue()
+    '{"schema":"stereodist.measurement/1","frame":0}\\n'
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any, Self
+
+from stereodist.errors import InputError
+from stereodist.outputs.schema import to_json
+
+
+class JsonLinesPublisher:
+    """Write each message as one compact JSON line, flushed at once (a pipe sees it live).
+
+    Parameters
+    ----------
+    target : "-", path or text stream
+        ``"-"`` is standard output; a path is created/truncated (``append=True`` to
+        append); a stream is written to and not closed.
+    """
+
+    def __init__(self, target: str | Path | IO[str], *, append: bool = False) -> None:
+        self._owned = False
+        if isinstance(target, str | Path):
+            if str(target) == "-":
+                self._stream: IO[str] = sys.stdout
+                self.name = "<stdout>"
+            else:
+                try:
+                    self._stream = open(target, "a" if append else "w", encoding="utf-8")
+                except OSError as exc:
+                    raise InputError(
+                        f"--json-lines {target}: cannot open ({exc.strerror})"
+                    ) from exc
+                self._owned = True
+                self.name = str(target)
+        else:
+            self._stream = target
+            self.name = getattr(target, "name", "<stream>")
+        self.count = 0
+
+    def publish(self, msg: dict[str, Any]) -> None:
+        """Write one message line and flush."""
+        self._stream.write(to_json(msg) + "\n")
+        self._stream.flush()
+        self.count += 1
+
+    def close(self) -> None:
+        if self._owned and not self._stream.closed:
+            self._stream.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

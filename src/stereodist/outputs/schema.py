@@ -1,0 +1,306 @@
+"""The measurement message ``stereodist.measurement/1``: JSON Schema, validator, encoder.
+
+One JSON object per measured frame pair, the same on every output (JSON lines, UDP,
+WebSocket, MCAP). ``docs/stream-schema.md`` is the human description and versioning
+policy; :data:`MEASUREMENT_SCHEMA` is the machine-checkable one (JSON Schema 2020-12,
+usable with any JSON Schema library), and :func:`validate` checks a message against it
+with no extra dependency (a small interpreter of the keywords the schema uses, so the
+dict and the check cannot drift apart).
+
+SYNOPSIS
+    >>> msg = example_measurement()
+    >>> validate(msg)            # returns None when the message is valid
+    >>> bad = dict(msg, state="OK")
+    >>> validate(bad)
+    Traceback (most recent call last):
+    ...
+    stereodist.outputs.schema.SchemaError: stereodist.measurement/1: state: 'OK' is not one of \
+['VALID', 'DEGRADED', 'INVALID']
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from typing import Any
+
+import numpy as np
+
+from stereodist.errors import InputError
+
+SCHEMA_NAME = "stereodist.measurement/1"
+FRAME_PAIR_SCHEMA_NAME = "stereodist.frame_pair/1"
+STATES = ("VALID", "DEGRADED", "INVALID")
+
+_NUM = {"type": "number"}
+_NUM_OR_NULL = {"type": ["number", "null"]}
+_NONNEG_OR_NULL = {"type": ["number", "null"], "minimum": 0}
+
+MEASUREMENT_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "$id": "stereodist.measurement/1",
+    "title": SCHEMA_NAME,
+    "description": "One stereodist measurement (one processed frame pair). Units: mm, px, s, ms. "
+    "3D points are in the left camera frame L (docs/conventions.md). Consumers must ignore "
+    "fields they do not know; a change of meaning or type bumps the version.",
+    "type": "object",
+    "required": [
+        "schema",
+        "frame",
+        "t_capture_s",
+        "latency_ms",
+        "distance_mm",
+        "sigma_mm",
+        "state",
+        "reasons",
+        "targets",
+        "skew_ms",
+        "fps",
+    ],
+    "properties": {
+        "schema": {"const": SCHEMA_NAME},
+        "frame": {"type": "integer", "minimum": 0, "description": "pair index from 0"},
+        "t_capture_s": {**_NUM, "description": "capture time of the pair (source clock), s"},
+        "latency_ms": {
+            "type": "number",
+            "minimum": 0,
+            "description": "capture to publish, ms",
+        },
+        "distance_mm": {
+            **_NONNEG_OR_NULL,
+            "description": "distance between the two named targets; null unless measured",
+        },
+        "sigma_mm": {**_NONNEG_OR_NULL, "description": "1-sigma of distance_mm"},
+        "state": {"enum": list(STATES)},
+        "reasons": {
+            "type": "array",
+            "items": {"type": "string", "minLength": 1},
+            "description": "why the state is not VALID (may be empty when VALID)",
+        },
+        "targets": {"type": "array", "items": {"$ref": "#/$defs/target"}},
+        "skew_ms": {**_NUM_OR_NULL, "description": "t_right - t_left of the pair, ms"},
+        "fps": {**_NONNEG_OR_NULL, "description": "measured processing rate, pairs/s"},
+    },
+    "additionalProperties": True,
+    "allOf": [
+        {
+            "if": {"properties": {"state": {"const": "VALID"}}},
+            "then": {"properties": {"distance_mm": {"type": "number"}}},
+        },
+        {
+            "if": {"properties": {"state": {"enum": ["DEGRADED", "INVALID"]}}},
+            "then": {"properties": {"reasons": {"minItems": 1}}},
+        },
+    ],
+    "$defs": {
+        "target": {
+            "type": "object",
+            "required": ["name", "xyz_mm"],
+            "properties": {
+                "name": {"type": "string", "minLength": 1},
+                "xyz_mm": {"$ref": "#/$defs/vec3_or_null"},
+                "left_px": {"$ref": "#/$defs/vec2_or_null"},
+                "right_px": {"$ref": "#/$defs/vec2_or_null"},
+                "disparity_px": _NUM_OR_NULL,
+            },
+            "additionalProperties": True,
+        },
+        "vec3_or_null": {
+            "type": ["array", "null"],
+            "items": _NUM,
+            "minItems": 3,
+            "maxItems": 3,
+        },
+        "vec2_or_null": {
+            "type": ["array", "null"],
+            "items": _NUM,
+            "minItems": 2,
+            "maxItems": 2,
+        },
+    },
+}
+
+#: Per-pair record of an MCAP recording (channel ``/stereodist/pair``).
+FRAME_PAIR_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": FRAME_PAIR_SCHEMA_NAME,
+    "type": "object",
+    "required": ["schema", "index", "t_left_s", "t_right_s", "format"],
+    "properties": {
+        "schema": {"const": FRAME_PAIR_SCHEMA_NAME},
+        "index": {"type": "integer", "minimum": 0},
+        "t_left_s": _NUM,
+        "t_right_s": _NUM,
+        "format": {"enum": ["jpeg", "png"]},
+        "source_left_hash": {"type": "string"},
+        "source_right_hash": {"type": "string"},
+        "truth": {"type": ["object", "null"]},
+        "meta": {"type": "object"},
+    },
+}
+
+
+class SchemaError(InputError):
+    """A message does not conform to its schema; the text names the field and the problem."""
+
+
+# --- a small JSON Schema interpreter (the keywords used above) -----------------------------
+
+_TYPES = {
+    "object": lambda v: isinstance(v, dict),
+    "array": lambda v: isinstance(v, list | tuple),
+    "string": lambda v: isinstance(v, str),
+    "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
+    "number": lambda v: isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v),
+    "boolean": lambda v: isinstance(v, bool),
+    "null": lambda v: v is None,
+}
+
+
+def _resolve(ref: str, root: dict[str, Any]) -> dict[str, Any]:
+    if not ref.startswith("#/"):
+        raise ValueError(f"only local $ref supported, got {ref!r}")
+    node: Any = root
+    for part in ref[2:].split("/"):
+        node = node[part]
+    return node
+
+
+def _check(value: Any, schema: dict[str, Any], root: dict[str, Any], path: str) -> list[str]:
+    where = path or "message"
+    if "$ref" in schema:
+        return _check(value, _resolve(schema["$ref"], root), root, path)
+    errs: list[str] = []
+    if "type" in schema:
+        types = schema["type"] if isinstance(schema["type"], list) else [schema["type"]]
+        if not any(_TYPES[t](value) for t in types):
+            got = type(value).__name__
+            if isinstance(value, float) and not math.isfinite(value):
+                got = f"non-finite number {value}"
+            return [f"{where}: expected {' or '.join(types)}, got {got}"]
+    if "const" in schema and value != schema["const"]:
+        errs.append(f"{where}: must be {schema['const']!r}, got {value!r}")
+    if "enum" in schema and value not in schema["enum"]:
+        errs.append(f"{where}: {value!r} is not one of {schema['enum']}")
+    if _TYPES["number"](value):
+        if "minimum" in schema and value < schema["minimum"]:
+            errs.append(f"{where}: {value} is below the minimum {schema['minimum']}")
+        if "maximum" in schema and value > schema["maximum"]:
+            errs.append(f"{where}: {value} is above the maximum {schema['maximum']}")
+    if isinstance(value, str):
+        if "minLength" in schema and len(value) < schema["minLength"]:
+            errs.append(f"{where}: string shorter than {schema['minLength']}")
+        if "pattern" in schema and not re.search(schema["pattern"], value):
+            errs.append(f"{where}: {value!r} does not match {schema['pattern']!r}")
+    if isinstance(value, list | tuple):
+        if "minItems" in schema and len(value) < schema["minItems"]:
+            errs.append(f"{where}: expected at least {schema['minItems']} items, got {len(value)}")
+        if "maxItems" in schema and len(value) > schema["maxItems"]:
+            errs.append(f"{where}: expected at most {schema['maxItems']} items, got {len(value)}")
+        if "items" in schema:
+            for i, item in enumerate(value):
+                errs += _check(item, schema["items"], root, f"{path}[{i}]")
+    if isinstance(value, dict):
+        for key in schema.get("required", []):
+            if key not in value:
+                errs.append(f"{where}: missing required field {key!r}")
+        props = schema.get("properties", {})
+        for key, sub in props.items():
+            if key in value:
+                errs += _check(value[key], sub, root, f"{path}.{key}" if path else key)
+        if schema.get("additionalProperties", True) is False:
+            extra = sorted(set(value) - set(props))
+            if extra:
+                errs.append(f"{where}: unexpected field(s) {extra}")
+    for sub in schema.get("allOf", []):
+        errs += _check(value, sub, root, path)
+    if "if" in schema:
+        branch = "then" if not _check(value, schema["if"], root, path) else "else"
+        if branch in schema:
+            errs += _check(value, schema[branch], root, path)
+    return errs
+
+
+def schema_errors(msg: Any, schema: dict[str, Any] = MEASUREMENT_SCHEMA) -> list[str]:
+    """Every problem of ``msg`` against ``schema`` (empty list: valid)."""
+    return _check(msg, schema, schema, "")
+
+
+def validate(msg: Any, schema: dict[str, Any] = MEASUREMENT_SCHEMA) -> None:
+    """Raise :class:`SchemaError` naming the first problems when ``msg`` is not valid.
+
+    Parameters
+    ----------
+    msg : dict
+        A decoded message (e.g. ``json.loads`` of a JSON line or datagram).
+    schema : dict
+        Default :data:`MEASUREMENT_SCHEMA`.
+    """
+    errs = schema_errors(msg, schema)
+    if errs:
+        more = f" (and {len(errs) - 3} more)" if len(errs) > 3 else ""
+        raise SchemaError(f"{schema.get('title', 'message')}: {'; '.join(errs[:3])}{more}")
+
+
+# --- encoding -------------------------------------------------------------------------------
+
+
+def _default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+def to_json(msg: dict[str, Any]) -> str:
+    """Compact JSON text of a message (numpy scalars/arrays converted).
+
+    Raises
+    ------
+    InputError
+        A value is NaN or infinite (JSON cannot carry it; a message would be silently
+        wrong), or not serialisable.
+    """
+    try:
+        return json.dumps(msg, separators=(",", ":"), allow_nan=False, default=_default)
+    except ValueError as exc:
+        raise InputError(
+            f"message frame {msg.get('frame')!r}: cannot encode as JSON ({exc}); "
+            "use null for values that could not be measured"
+        ) from exc
+    except TypeError as exc:
+        raise InputError(f"message frame {msg.get('frame')!r}: {exc}") from exc
+
+
+def example_measurement() -> dict[str, Any]:
+    """A valid, realistic example message (the one in ``docs/stream-schema.md``)."""
+    return {
+        "schema": SCHEMA_NAME,
+        "frame": 412,
+        "t_capture_s": 13.7333,
+        "latency_ms": 2.41,
+        "distance_mm": 63.08,
+        "sigma_mm": 0.07,
+        "state": "VALID",
+        "reasons": [],
+        "targets": [
+            {
+                "name": "red-circle-1",
+                "xyz_mm": [-21.402, 8.115, 148.93],
+                "left_px": [270.14, 258.87],
+                "right_px": [133.52, 259.02],
+                "disparity_px": 136.62,
+            },
+            {
+                "name": "red-circle-2",
+                "xyz_mm": [39.377, 12.64, 165.2],
+                "left_px": [403.77, 266.31],
+                "right_px": [280.05, 266.44],
+                "disparity_px": 123.72,
+            },
+        ],
+        "skew_ms": 0.0,
+        "fps": 30.0,
+    }
