@@ -1,0 +1,241 @@
+"""1-σ uncertainty of triangulated points and distances.
+
+Two sources, combined in quadrature (they are independent):
+
+- **pixel noise** of the detections: each raw pixel coordinate has a 1-σ (per axis,
+  from the detector's fit residuals); it is propagated through the sparse
+  triangulation (:func:`stereodist.geometry.triangulation.triangulate`) with a
+  central-difference Jacobian;
+- **calibration**: when the rig carries the 1-σ of its parameters (``rig.sigma``,
+  keyed ``fx_left``, ``k1_right``, ``rx``, ``tx_mm``, ... as written by
+  ``stereodist.calib``) and optionally their covariance (``rig.meta["covariance"]``:
+  ``{"names": [...], "matrix": [[...]]}``), the distance is differentiated with
+  respect to each parameter (ray-midpoint triangulation, which needs no
+  rectification) and ``σ² = J Σ Jᵀ``; without a covariance the parameters are taken
+  as independent.
+
+Linear propagation: valid while σ is small against the geometry (always the case
+here: pixel σ of hundredths of a pixel, calibration σ ~1e-3 relative).
+
+SYNOPSIS
+    s = distance_sigma(rig, qL (2, 2), qR (2, 2), sigma_left (2,), sigma_right (2,))
+    s.total_mm, s.pixel_mm, s.calibration_mm
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from stereodist.geometry.triangulation import (
+    rectification_of,
+    triangulate,
+    triangulate_midpoint,
+)
+from stereodist.rig import Camera, StereoRig
+
+__all__ = [
+    "DistanceSigma",
+    "calibration_covariance",
+    "distance_sigma",
+    "point_covariances",
+]
+
+_PIXEL_STEP = 1e-3  # px; the triangulation is smooth, central differences are exact to ~1e-9
+_DIST_NAMES = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4", "tx", "ty")
+
+
+@dataclass(frozen=True)
+class DistanceSigma:
+    """1-σ of a distance (mm): total, and its pixel-noise and calibration parts."""
+
+    total_mm: float
+    pixel_mm: float
+    calibration_mm: float
+
+
+def _sig_array(s: ArrayLike, n: int, name: str) -> NDArray[np.float64]:
+    a = np.asarray(s, np.float64)
+    if a.ndim == 0:
+        a = np.full(n, float(a))
+    a = a.reshape(-1)
+    if a.shape[0] != n:
+        raise ValueError(f"{name}: expected {n} values, got {a.shape[0]}")
+    return a
+
+
+def _pixel_jacobian(
+    rig: StereoRig, qL: NDArray[np.float64], qR: NDArray[np.float64], fn
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Value of fn(points (N, 3)) and its Jacobian w.r.t. the 4N pixel coordinates,
+    ordered [qL (N, 2) raveled, qR (N, 2) raveled]. One batched triangulation."""
+    N = qL.shape[0]
+    base = np.concatenate([qL.ravel(), qR.ravel()])
+    P = base.size
+    sets = np.tile(base, (2 * P + 1, 1))
+    for k in range(P):
+        sets[1 + 2 * k, k] += _PIXEL_STEP
+        sets[2 + 2 * k, k] -= _PIXEL_STEP
+    L = sets[:, : 2 * N].reshape(-1, 2)
+    R = sets[:, 2 * N :].reshape(-1, 2)
+    X = triangulate(rig, L, R, rectification=rectification_of(rig)).points_L.reshape(
+        2 * P + 1, N, 3
+    )
+    vals = np.array([np.atleast_1d(fn(x)) for x in X])  # (2P+1, M)
+    J = (vals[1::2] - vals[2::2]).T / (2 * _PIXEL_STEP)  # (M, P)
+    return vals[0], J
+
+
+def point_covariances(
+    rig: StereoRig,
+    px_left: ArrayLike,
+    px_right: ArrayLike,
+    sigma_left: ArrayLike,
+    sigma_right: ArrayLike,
+) -> NDArray[np.float64]:
+    """(N, 3, 3) covariances (mm², frame L) of triangulated points from pixel noise.
+
+    ARGUMENTS
+        rig: the rig. px_left, px_right: (N, 2) raw pixels of N matched points.
+        sigma_left, sigma_right: (N,) or scalar 1-σ per pixel axis (px), isotropic,
+            independent between points and cameras.
+    """
+    qL = np.asarray(px_left, np.float64).reshape(-1, 2)
+    qR = np.asarray(px_right, np.float64).reshape(-1, 2)
+    N = qL.shape[0]
+    sL = _sig_array(sigma_left, N, "sigma_left")
+    sR = _sig_array(sigma_right, N, "sigma_right")
+    out = np.zeros((N, 3, 3))
+    for i in range(N):
+        _, J = _pixel_jacobian(rig, qL[i : i + 1], qR[i : i + 1], lambda X: X[0])
+        S = np.diag(np.repeat([sL[i], sR[i]], 2) ** 2)
+        out[i] = J @ S @ J.T
+    return out
+
+
+def _param_vector(rig: StereoRig) -> tuple[list[str], NDArray[np.float64]]:
+    names: list[str] = []
+    vals: list[float] = []
+    for side, cam in (("left", rig.left), ("right", rig.right)):
+        for k, v in (("fx", cam.fx), ("fy", cam.fy), ("cx", cam.cx), ("cy", cam.cy)):
+            names.append(f"{k}_{side}")
+            vals.append(v)
+        for i, v in enumerate(cam.dist):
+            names.append(f"{_DIST_NAMES[i]}_{side}")
+            vals.append(float(v))
+    om = cv2.Rodrigues(rig.R)[0].ravel()
+    names += ["rx", "ry", "rz", "tx_mm", "ty_mm", "tz_mm"]
+    vals += [*om.tolist(), *rig.T.tolist()]
+    return names, np.array(vals)
+
+
+def _rig_from(rig: StereoRig, names: list[str], p: NDArray[np.float64]) -> StereoRig:
+    d = dict(zip(names, p, strict=True))
+
+    def cam(side: str, c: Camera) -> Camera:
+        K = np.array(
+            [
+                [d[f"fx_{side}"], c.K[0, 1], d[f"cx_{side}"]],
+                [0.0, d[f"fy_{side}"], d[f"cy_{side}"]],
+                [0.0, 0.0, 1.0],
+            ]
+        )
+        dist = np.array([d[f"{_DIST_NAMES[i]}_{side}"] for i in range(c.dist.size)])
+        return Camera(K=K, dist=dist, image_size=c.image_size)
+
+    R = cv2.Rodrigues(np.array([d["rx"], d["ry"], d["rz"]]))[0]
+    T = np.array([d["tx_mm"], d["ty_mm"], d["tz_mm"]])
+    return StereoRig(left=cam("left", rig.left), right=cam("right", rig.right), R=R, T=T)
+
+
+def calibration_covariance(rig: StereoRig) -> tuple[list[str], NDArray[np.float64]] | None:
+    """(names, (P, P) covariance) of the rig's parameters, or None if it has no σ.
+
+    From ``rig.meta["covariance"]`` (``names`` + ``matrix``) when present, else a
+    diagonal matrix of ``rig.sigma`` (names the rig model does not have are ignored;
+    ``baseline_mm`` is a derived quantity and is not used when ``tx_mm``... are given).
+    """
+    names, _ = _param_vector(rig)
+    cov_meta = rig.meta.get("covariance") if isinstance(rig.meta, dict) else None
+    if isinstance(cov_meta, dict) and "names" in cov_meta and "matrix" in cov_meta:
+        cn = [str(n) for n in cov_meta["names"]]
+        C = np.asarray(cov_meta["matrix"], np.float64)
+        if C.shape == (len(cn), len(cn)):
+            keep = [i for i, n in enumerate(cn) if n in names]
+            if keep:
+                return [cn[i] for i in keep], C[np.ix_(keep, keep)]
+    sig = {k: float(v) for k, v in (rig.sigma or {}).items() if k in names and v > 0}
+    if not sig and "baseline_mm" in (rig.sigma or {}):
+        # only a baseline σ: model it as σ of |T| along T
+        sb = float(rig.sigma["baseline_mm"])
+        g = rig.T / np.linalg.norm(rig.T)
+        tn = ["tx_mm", "ty_mm", "tz_mm"]
+        return tn, np.outer(g, g) * sb**2
+    if not sig:
+        return None
+    n = list(sig)
+    return n, np.diag([sig[k] ** 2 for k in n])
+
+
+def distance_sigma(
+    rig: StereoRig,
+    px_left: ArrayLike,
+    px_right: ArrayLike,
+    sigma_left: ArrayLike,
+    sigma_right: ArrayLike,
+    *,
+    include_calibration: bool = True,
+) -> DistanceSigma:
+    """1-σ of the distance between two triangulated points.
+
+    SYNOPSIS
+        s = distance_sigma(rig, qL, qR, [0.02, 0.02], [0.02, 0.03])
+
+    ARGUMENTS
+        rig: the rig; its ``sigma`` / ``meta["covariance"]`` give the calibration part.
+        px_left, px_right: (2, 2) raw pixels of the two points in each image.
+        sigma_left, sigma_right: (2,) or scalar pixel 1-σ per axis of each detection.
+        include_calibration: add the calibration part (when the rig has σ).
+
+    RETURNED VALUE
+        :class:`DistanceSigma` (mm). NaN if a point cannot be triangulated.
+    """
+    qL = np.asarray(px_left, np.float64).reshape(-1, 2)
+    qR = np.asarray(px_right, np.float64).reshape(-1, 2)
+    if qL.shape != (2, 2) or qR.shape != (2, 2):
+        raise ValueError(f"expected (2, 2) pixels per image, got {qL.shape} and {qR.shape}")
+    sL = _sig_array(sigma_left, 2, "sigma_left")
+    sR = _sig_array(sigma_right, 2, "sigma_right")
+
+    def dist(X: NDArray[np.float64]) -> float:
+        return float(np.linalg.norm(X[0] - X[1]))
+
+    _, J = _pixel_jacobian(rig, qL, qR, dist)
+    s_pix = np.concatenate([np.repeat(sL, 2), np.repeat(sR, 2)])
+    var_pix = float(np.sum((J[0] * s_pix) ** 2))
+    var_cal = 0.0
+    cc = calibration_covariance(rig) if include_calibration else None
+    if cc is not None:
+        names_used, C = cc
+        names, p0 = _param_vector(rig)
+        idx = [names.index(n) for n in names_used]
+        steps = np.sqrt(np.maximum(np.diag(C), 0.0))
+        g = np.zeros(len(idx))
+        for k, (i, h) in enumerate(zip(idx, steps, strict=True)):
+            if h == 0:
+                continue
+            vals = []
+            for sgn in (1.0, -1.0):
+                p = p0.copy()
+                p[i] += sgn * h
+                vals.append(dist(triangulate_midpoint(_rig_from(rig, names, p), qL, qR)))
+            g[k] = (vals[0] - vals[1]) / (2 * h)
+        var_cal = float(g @ C @ g)
+    return DistanceSigma(
+        total_mm=float(np.sqrt(var_pix + var_cal)),
+        pixel_mm=float(np.sqrt(var_pix)),
+        calibration_mm=float(np.sqrt(max(var_cal, 0.0))),
+    )

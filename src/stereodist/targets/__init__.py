@@ -1,0 +1,3 @@
+"""Measurement targets located in raw images: red circles (``circles``), markers and
+tracked points (live system). Each finder works on one raw BGR image and returns
+subpixel image positions; matching and triangulation use the rig."""

@@ -1,0 +1,814 @@
+"""Red circular targets: detection, subpixel edge fit, perspective-correct centres, matching.
+
+Pipeline (each step a function, usable alone):
+
+1. :func:`find_red_circles` on one raw image (optionally a small ROI): a red mask,
+   Hough circles on it as the first guess (the seed's method), then a subpixel
+   refinement: the disc's antialiased edge is located along radial intensity
+   profiles (the 50 % crossing between the local inner and outer levels, so
+   vignetting and exposure differences cancel) and an ellipse is fitted to those
+   edge points with outlier rejection. The fit's residuals give the centre's σ.
+2. :func:`true_centre_pixels`: the fitted ellipse's centre is *not* the image of the
+   disc's centre (perspective moves it towards the near side of a tilted disc, and
+   lens distortion bends the ellipse). The edge points are undistorted to the
+   normalised image plane, where the disc's image is an exact conic ``C``; the
+   plane's normal ``n`` follows from ``C``'s eigen-decomposition up to a two-fold
+   ambiguity that the second camera resolves, and the centre's image is the pole of
+   the plane's vanishing line: ``c ~ C⁻¹ n``. This is exact under the pinhole +
+   distortion model, whatever the tilt, depth or position in the image.
+3. :func:`match_circles` pairs left/right circles along epipolar lines (rectified y
+   within a tolerance, a positive, plausible disparity), and says why when a circle
+   is seen in one image only or the match is ambiguous.
+4. :func:`measure_red_circles`: all of the above for an image pair, triangulation
+   (sparse path) and the distance of exactly two discs with its 1-σ.
+
+SYNOPSIS
+    circles = find_red_circles(left_bgr)                 # list[Circle], raw pixels
+    m = measure_red_circles(rig, left_bgr, right_bgr)
+    m.valid, m.distance_mm, m.distance_sigma_mm, m.reason
+
+Conventions (docs/conventions.md): pixels (x, y), pixel centres at integers, mm.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from stereodist.errors import InputError
+from stereodist.geometry.projection import undistort
+from stereodist.geometry.triangulation import rectification_of, rectify_points, triangulate
+from stereodist.rig import Camera, StereoRig
+
+__all__ = [
+    "Circle",
+    "CircleMatch",
+    "CircleMeasurement",
+    "disc_conic",
+    "disc_normals",
+    "find_red_circles",
+    "fit_ellipse",
+    "match_circles",
+    "measure_red_circles",
+    "red_mask",
+    "refine_circle",
+    "true_centre_pixels",
+]
+
+# Model floor of a centre's σ (px per axis), added in quadrature to the fit's own
+# σ: the residual error of edge location on noise-free area-sampled sharp discs
+# (blur + pixel integration + bilinear sampling) is 0.005 px rms per axis
+# (docs/measurement.md). Without it σ would claim ~0.001 px on clean images.
+CENTRE_SIGMA_FLOOR_PX = 0.006
+
+
+@dataclass(frozen=True, eq=False)
+class Circle:
+    """A red disc in one raw image.
+
+    x, y: subpixel centre of the fitted ellipse (raw, distorted pixels).
+    radius: mean radius sqrt(a b) of the ellipse (px). axes: (a, b) semi-axes (px),
+    angle_deg: orientation of the a axis. score: fraction of the radial profiles that
+    gave an inlier edge point (0..1). sigma_px: 1-σ of the centre per axis (px).
+    edge_px: (N, 2) the inlier subpixel edge points (raw pixels), for
+    :func:`true_centre_pixels`.
+    """
+
+    x: float
+    y: float
+    radius: float
+    score: float
+    sigma_px: float
+    axes: tuple[float, float] = (0.0, 0.0)
+    angle_deg: float = 0.0
+    edge_px: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
+
+    @property
+    def centre(self) -> NDArray[np.float64]:
+        """(2,) ellipse centre (x, y) in raw pixels."""
+        return np.array([self.x, self.y])
+
+
+# ----------------------------------------------------------------------------- mask + guess
+def red_mask(
+    image: NDArray[np.uint8], *, min_redness: int = 40, min_ratio: float = 1.5
+) -> NDArray[np.uint8]:
+    """Binary mask (0/255) of red pixels: ``R - max(G, B) >= min_redness`` and
+    ``R >= min_ratio * max(G, B)`` (a ratio, so it holds under vignetting and gain).
+
+    image: (H, W, 3) BGR uint8. Returns (H, W) uint8.
+    """
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise InputError(f"red_mask: expected an (H, W, 3) BGR image, got shape {image.shape}")
+    b, g, r = cv2.split(image)
+    gb = cv2.max(g, b)
+    diff = cv2.subtract(r, gb)  # saturating
+    m1 = diff >= min_redness
+    m2 = r.astype(np.float32) >= min_ratio * gb.astype(np.float32)
+    return ((m1 & m2) * np.uint8(255)).astype(np.uint8)
+
+
+def _guesses_hough(mask: NDArray[np.uint8], min_r: float, max_r: float) -> list[tuple]:
+    """Hough circles on the blurred red mask (the seed's detector): (x, y, r, r, 0)."""
+    blur = cv2.GaussianBlur(mask, (5, 5), 1.2)
+    found = cv2.HoughCircles(
+        blur,
+        cv2.HOUGH_GRADIENT,
+        dp=1,
+        minDist=max(2.0 * min_r, 6.0),
+        param1=100,
+        param2=max(6.0, 0.6 * min_r),
+        minRadius=max(int(min_r) - 1, 1),
+        maxRadius=int(np.ceil(max_r)) + 1,
+    )
+    if found is None:
+        return []
+    return [(float(x), float(y), float(r), float(r), 0.0) for x, y, r in found.reshape(-1, 3)]
+
+
+def _guesses_blobs(mask: NDArray[np.uint8], min_r: float, max_r: float) -> list[tuple]:
+    """Connected components of the red mask with their moment ellipse:
+    (x, y, a, b, angle_rad), largest first."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    out = []
+    for i in range(1, n):
+        area = stats[i, cv2.CC_STAT_AREA]
+        if not (np.pi * (0.5 * min_r) ** 2 <= area <= np.pi * (1.5 * max_r) ** 2):
+            continue
+        x, y, w, h = stats[i, :4]
+        m = cv2.moments((labels[y : y + h, x : x + w] == i).astype(np.uint8), binaryImage=True)
+        cx, cy = x + m["m10"] / m["m00"], y + m["m01"] / m["m00"]
+        cov = np.array([[m["mu20"], m["mu11"]], [m["mu11"], m["mu02"]]]) / m["m00"]
+        w_, v_ = np.linalg.eigh(cov)
+        ea, eb = 2.0 * np.sqrt(np.maximum(w_[::-1], 0.25))  # uniform ellipse: var = a²/4
+        if eb < 0.5 * min_r or np.sqrt(ea * eb) > 1.5 * max_r:
+            continue
+        ang = float(np.arctan2(v_[1, 1], v_[0, 1]))
+        out.append((float(cx), float(cy), float(ea), float(eb), ang, area))
+    out.sort(key=lambda g: -g[5])
+    return [g[:5] for g in out]
+
+
+# ----------------------------------------------------------------------------- ellipse fit
+def fit_ellipse(points: ArrayLike) -> NDArray[np.float64]:
+    """Direct least-squares ellipse fit (Fitzgibbon; Halir & Flusser's stable form).
+
+    points: (N, 2), N >= 5. Returns the conic (6,) ``(A, B, C, D, E, F)`` of
+    ``A x² + B x y + C y² + D x + E y + F = 0`` in the input coordinates, normalised
+    to unit norm, or NaNs when no ellipse fits.
+    """
+    p = np.asarray(points, np.float64)
+    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 5:
+        return np.full(6, np.nan)
+    m = p.mean(axis=0)
+    s = np.sqrt(((p - m) ** 2).sum(axis=1).mean()) or 1.0
+    x, y = ((p - m) / s).T
+    D1 = np.column_stack([x * x, x * y, y * y])
+    D2 = np.column_stack([x, y, np.ones_like(x)])
+    S1, S2, S3 = D1.T @ D1, D1.T @ D2, D2.T @ D2
+    try:
+        T = -np.linalg.solve(S3, S2.T)
+    except np.linalg.LinAlgError:
+        return np.full(6, np.nan)
+    M = S1 + S2 @ T
+    M = np.array([M[2] / 2, -M[1], M[0] / 2])
+    _w, v = np.linalg.eig(M)
+    v = np.real(v)
+    cond = 4 * v[0] * v[2] - v[1] ** 2
+    idx = np.flatnonzero(cond > 0)
+    if idx.size == 0:
+        return np.full(6, np.nan)
+    a1 = v[:, idx[0]]
+    a = np.concatenate([a1, T @ a1])
+    # undo the normalisation x' = (x - m) / s
+    A, B, C, D, E, F = a
+    mx, my = m
+    A2, B2, C2 = A / s**2, B / s**2, C / s**2
+    D2_ = D / s - 2 * A2 * mx - B2 * my
+    E2_ = E / s - 2 * C2 * my - B2 * mx
+    F2_ = A2 * mx**2 + B2 * mx * my + C2 * my**2 - D / s * mx - E / s * my + F
+    out = np.array([A2, B2, C2, D2_, E2_, F2_])
+    return out / np.linalg.norm(out)
+
+
+def _conic_matrix(c: NDArray[np.float64]) -> NDArray[np.float64]:
+    A, B, C, D, E, F = c
+    return np.array([[A, B / 2, D / 2], [B / 2, C, E / 2], [D / 2, E / 2, F]])
+
+
+def _ellipse_params(c: NDArray[np.float64]) -> tuple[float, float, float, float, float] | None:
+    """(cx, cy, a, b, angle_deg) of a conic, or None if it is not a real ellipse."""
+    A, B, C, D, E, F = c
+    den = B * B - 4 * A * C
+    if not np.isfinite(den) or den >= 0:
+        return None
+    cx = (2 * C * D - B * E) / den
+    cy = (2 * A * E - B * D) / den
+    M = np.array([[A, B / 2], [B / 2, C]])
+    F0 = A * cx * cx + B * cx * cy + C * cy * cy + D * cx + E * cy + F
+    w, v = np.linalg.eigh(M)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ax = np.sqrt(-F0 / w)
+    if not np.all(np.isfinite(ax)):
+        return None
+    i = int(np.argmax(ax))
+    ang = float(np.degrees(np.arctan2(v[1, i], v[0, i])))
+    return float(cx), float(cy), float(ax.max()), float(ax.min()), ang
+
+
+def _sampson(c: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
+    A, B, C, D, E, F = c
+    x, y = p[:, 0], p[:, 1]
+    f = A * x * x + B * x * y + C * y * y + D * x + E * y + F
+    gx = 2 * A * x + B * y + D
+    gy = B * x + 2 * C * y + E
+    return f / np.maximum(np.hypot(gx, gy), 1e-300)
+
+
+# ----------------------------------------------------------------------------- refinement
+def _edge_points(
+    gray: NDArray[np.float32],
+    guess: tuple[float, float, float, float, float],
+    *,
+    min_contrast: float,
+) -> tuple[NDArray[np.float64], int]:
+    """Subpixel edge points along radial profiles around an ellipse guess
+    (x, y, a, b, angle_rad); returns ((M, 2) edge points, number of profiles)."""
+    cx, cy, ea, eb, phi = guess
+    h, w = gray.shape
+    n_rays = int(np.clip(np.pi * (ea + eb), 24, 256))
+    n_s = 25
+    th = np.arange(n_rays) * (2 * np.pi / n_rays)
+    ct, st = np.cos(th), np.sin(th)
+    # the guess ellipse's radius in each direction, and a window around it
+    c2, s2 = np.cos(th - phi) ** 2, np.sin(th - phi) ** 2
+    r_th = 1.0 / np.sqrt(c2 / ea**2 + s2 / eb**2)
+    half = np.minimum(np.maximum(2.5, 0.45 * r_th), 0.85 * r_th)
+    step = 2 * half / (n_s - 1)
+    t = (r_th - half)[:, None] + step[:, None] * np.arange(n_s)[None, :]
+    mx = (cx + ct[:, None] * t).astype(np.float32)
+    my = (cy + st[:, None] * t).astype(np.float32)
+    prof = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    ok_ray = ((mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)).all(axis=1)
+    k = 4
+    inner = prof[:, :k].mean(axis=1)
+    outer = prof[:, -k:].mean(axis=1)
+    contrast = outer - inner  # red disc darker than paper in luminance
+    sign = np.sign(np.median(contrast))
+    if sign == 0:
+        return np.zeros((0, 2)), n_rays
+    ok_ray &= contrast * sign >= min_contrast
+    level = 0.5 * (inner + outer)
+    sgn = (prof - level[:, None]) * sign  # negative inside, positive outside
+    cross = (sgn[:, :-1] < 0) & (sgn[:, 1:] >= 0)
+    ok_ray &= cross.any(axis=1)
+    # the crossing nearest to the guessed edge (the window's middle)
+    mid = (n_s - 1) / 2
+    j = np.argmin(np.where(cross, np.abs(np.arange(n_s - 1) + 0.5 - mid), np.inf), axis=1)
+    rows = np.arange(n_rays)
+    s0, s1 = sgn[rows, j], sgn[rows, j + 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = s0 / (s0 - s1)
+    tc = t[rows, j] + frac * step
+    ok_ray &= np.isfinite(tc)
+    tc = np.where(ok_ray, tc, 0.0)
+    pts = np.column_stack([cx + ct * tc, cy + st * tc])
+    return pts[ok_ray], n_rays
+
+
+def refine_circle(
+    gray: NDArray[np.float32],
+    guess: tuple[float, ...],
+    *,
+    min_contrast: float = 15.0,
+    iterations: int = 2,
+) -> Circle | None:
+    """Subpixel ellipse of a dark-on-light (or light-on-dark) disc near ``guess``.
+
+    ARGUMENTS
+        gray: (H, W) float32 intensity image (luminance).
+        guess: (x, y, r) or (x, y, a, b, angle_rad): initial centre and radius or
+            ellipse (px).
+        min_contrast: smallest inner/outer level difference of a usable profile (DN).
+        iterations: re-centre the profiles on the fitted ellipse this many times.
+
+    RETURNED VALUE
+        A :class:`Circle` (edge_px in ``gray``'s coordinates), or None if fewer than
+        half of the profiles gave an edge or no ellipse fits.
+    """
+    g = tuple(float(v) for v in guess)
+    if len(g) == 3:
+        g = (g[0], g[1], g[2], g[2], 0.0)
+    best = None
+    for _ in range(max(1, iterations)):
+        cx, cy, ea, _eb, _phi = g
+        pts, n_rays = _edge_points(gray, g, min_contrast=min_contrast)
+        if pts.shape[0] < max(8, n_rays // 2):
+            return best
+        keep = np.ones(len(pts), bool)
+        conic = None
+        for _ in range(3):
+            conic = fit_ellipse(pts[keep])
+            if not np.all(np.isfinite(conic)):
+                return best
+            res = _sampson(conic, pts)
+            sig = 1.4826 * np.median(np.abs(res[keep])) + 1e-4
+            new = np.abs(res) < max(3.5 * sig, 0.05)
+            if new.sum() < max(8, n_rays // 2):
+                return best
+            if np.array_equal(new, keep):
+                break
+            keep = new
+        par = _ellipse_params(conic)
+        if par is None:
+            return best
+        ex, ey, a, b, ang = par
+        if not (b > 0.2 * a and np.hypot(ex - cx, ey - cy) < max(ea, 2.0)):
+            return best
+        n_in = int(keep.sum())
+        res_in = _sampson(conic, pts[keep])
+        sig_edge = float(np.sqrt(np.sum(res_in**2) / max(n_in - 5, 1)))
+        # centre of a fitted circle: σ per axis = σ_edge sqrt(2 / N); neighbouring
+        # profiles (1 px apart at the edge) share pixels through bilinear sampling,
+        # so about half of them are independent: sqrt(4 / N). Checked against the
+        # scatter of 40 noisy renders per case (docs/measurement.md).
+        sig_c = float(np.hypot(sig_edge * np.sqrt(4.0 / n_in), CENTRE_SIGMA_FLOOR_PX))
+        best = Circle(
+            x=ex,
+            y=ey,
+            radius=float(np.sqrt(a * b)),
+            score=n_in / n_rays,
+            sigma_px=sig_c,
+            axes=(a, b),
+            angle_deg=ang,
+            edge_px=pts[keep],
+        )
+        g = (ex, ey, a, b, np.radians(ang))
+    return best
+
+
+def find_red_circles(
+    image: NDArray[np.uint8],
+    *,
+    roi: tuple[int, int, int, int] | None = None,
+    min_radius_px: float = 3.0,
+    max_radius_px: float = 80.0,
+    min_redness: int = 40,
+    initial: str = "blobs",
+    min_score: float = 0.6,
+) -> list[Circle]:
+    """Red discs in a raw BGR image, with subpixel centres.
+
+    SYNOPSIS
+        circles = find_red_circles(img)                        # whole image
+        circles = find_red_circles(img, roi=(x, y, w, h))      # near a known position
+
+    ARGUMENTS
+        image: (H, W, 3) BGR uint8.
+        roi: optional (x, y, w, h) search window in pixels (clipped to the image);
+            results are in full-image coordinates.
+        min_radius_px, max_radius_px: accepted radius range of the discs.
+        min_redness: the red mask's threshold on ``R - max(G, B)`` (DN).
+        initial: first guess, ``"blobs"`` (connected components of the red mask with
+            their moment ellipse; the default) or ``"hough"`` (Hough circles on the
+            red mask, the seed's detector). Hough splits a strongly foreshortened
+            disc (a 30° tilted sheet seen near the image edge) into two circles and
+            costs ~1.5 ms more per 160x120 ROI; both refine to the same centre.
+        min_score: smallest fraction of radial profiles that must give an inlier edge.
+
+    RETURNED VALUE
+        list of :class:`Circle`, strongest first (by score, then radius); duplicates
+        within one radius merged. An image without red discs gives an empty list.
+    """
+    if not isinstance(image, np.ndarray) or image.ndim != 3 or image.shape[2] != 3:
+        raise InputError(
+            f"find_red_circles: expected an (H, W, 3) BGR image, got "
+            f"{getattr(image, 'shape', type(image))}"
+        )
+    if initial not in ("hough", "blobs"):
+        raise InputError(f"initial must be 'hough' or 'blobs', got {initial!r}")
+    H, W = image.shape[:2]
+    x0 = y0 = 0
+    if roi is not None:
+        rx, ry, rw, rh = (round(v) for v in roi)
+        x0, y0 = max(rx, 0), max(ry, 0)
+        x1, y1 = min(rx + rw, W), min(ry + rh, H)
+        if x1 - x0 < 4 or y1 - y0 < 4:
+            return []
+        image = image[y0:y1, x0:x1]
+    mask = red_mask(image, min_redness=min_redness)
+    if not mask.any():
+        return []
+    guesses = (_guesses_hough if initial == "hough" else _guesses_blobs)(
+        mask, min_radius_px, max_radius_px
+    )
+    if not guesses:
+        return []
+    gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    found: list[Circle] = []
+    for g in guesses:
+        # Hough returns several circles per disc: refine each disc once
+        if any(np.hypot(g[0] - o.x, g[1] - o.y) < o.radius for o in found):
+            continue
+        c = refine_circle(gray, g)
+        if c is None or c.score < min_score:
+            continue
+        if not (min_radius_px <= c.radius <= max_radius_px):
+            continue
+        # the refined ellipse must be red inside (not e.g. a dark ring next to a disc)
+        ix, iy = round(c.x), round(c.y)
+        if not (0 <= iy < mask.shape[0] and 0 <= ix < mask.shape[1] and mask[iy, ix]):
+            continue
+        if any(np.hypot(c.x - o.x, c.y - o.y) < max(o.radius, c.radius) for o in found):
+            continue
+        found.append(c)
+    found.sort(key=lambda c: (-round(c.score, 2), -c.radius))
+    if x0 or y0:
+        off = np.array([x0, y0], np.float64)
+        found = [
+            Circle(
+                x=c.x + x0,
+                y=c.y + y0,
+                radius=c.radius,
+                score=c.score,
+                sigma_px=c.sigma_px,
+                axes=c.axes,
+                angle_deg=c.angle_deg,
+                edge_px=c.edge_px + off,
+            )
+            for c in found
+        ]
+    return found
+
+
+# ----------------------------------------------------------------------------- 3D: true centre
+def disc_conic(edge_px: ArrayLike, camera: Camera) -> NDArray[np.float64]:
+    """The conic of a disc's outline on the normalised image plane of ``camera``.
+
+    ARGUMENTS
+        edge_px: (N, 2) raw (distorted) pixels on the disc's outline, N >= 5.
+        camera: the camera that saw them.
+
+    RETURNED VALUE
+        (3, 3) symmetric ``C`` with ``[u, v, 1] C [u, v, 1]ᵀ = 0`` for normalised
+        coordinates (u, v) = (x/z, y/z) of the outline; the viewing cone of the disc
+        is ``Xᵀ C X = 0``. Lens distortion is removed exactly (iterative undistortion),
+        so ``C`` is the exact perspective image of a circle. NaNs when no ellipse fits.
+    """
+    n = undistort(np.asarray(edge_px, np.float64), camera.K, camera.dist)
+    return _conic_matrix(fit_ellipse(n))
+
+
+def disc_normals(C: ArrayLike) -> NDArray[np.float64]:
+    """The two unit normals of planes that cut the cone ``Xᵀ C X = 0`` in a circle.
+
+    ARGUMENTS
+        C: (3, 3) cone / normalised-image conic of a disc (:func:`disc_conic`).
+
+    RETURNED VALUE
+        (2, 3) unit normals in the camera frame, oriented towards the camera
+        (``n_z < 0``). The true plane is one of the two; a second view tells which
+        (:func:`true_centre_pixels`). For a disc facing the camera they coincide.
+    """
+    C = np.asarray(C, np.float64)
+    w, V = np.linalg.eigh(C)
+    if np.sum(w > 0) == 1:  # make two eigenvalues positive, one negative
+        w, V = -w[::-1], V[:, ::-1]
+    # w ascending: w[0] < 0 < w[1] <= w[2]; name them l3 < 0 < l2 <= l1
+    l3, l2, l1 = w
+    e3, _e2, e1 = V[:, 0], V[:, 1], V[:, 2]
+    a = np.sqrt(max(l1 - l2, 0.0) / (l1 - l3))
+    b = np.sqrt(max(l2 - l3, 0.0) / (l1 - l3))
+    out = np.array([a * e1 + b * e3, -a * e1 + b * e3])
+    out /= np.linalg.norm(out, axis=1, keepdims=True)
+    out[out[:, 2] > 0] *= -1
+    return out
+
+
+def _centre_image(C: NDArray[np.float64], n: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Normalised image (u, v) of the centre of the disc with cone C on a plane with
+    normal n: the pole of the plane's vanishing line, ``C⁻¹ n``."""
+    c = np.linalg.solve(C, n)
+    return c[:2] / c[2]
+
+
+def true_centre_pixels(
+    rig: StereoRig, edge_left: ArrayLike, edge_right: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
+    """Pixels of a disc's true centre in both raw images, from its two outlines.
+
+    SYNOPSIS
+        qL, qR, n_L = true_centre_pixels(rig, circle_l.edge_px, circle_r.edge_px)
+
+    ARGUMENTS
+        rig: the calibrated rig. edge_left, edge_right: (N, 2) raw outline pixels of
+        the same disc in the left and right image (:attr:`Circle.edge_px`).
+
+    RETURNED VALUE
+        (qL (2,), qR (2,), n_L (3,)): the projections of the disc's 3D centre into the
+        raw left and right image, and the disc's unit normal in frame L (towards the
+        cameras). The two-fold normal ambiguity of each view is resolved by choosing
+        the pair of candidates that agree best once the right one is rotated into L;
+        the chosen normal is the mean of that pair. None when a conic is degenerate.
+    """
+    CL = disc_conic(edge_left, rig.left)
+    CR = disc_conic(edge_right, rig.right)
+    if not (np.all(np.isfinite(CL)) and np.all(np.isfinite(CR))):
+        return None
+    nL = disc_normals(CL)
+    nR_in_L = disc_normals(CR) @ rig.R  # rows R.T @ n
+    dots = nL @ nR_in_L.T
+    i, j = np.unravel_index(np.argmax(dots), dots.shape)
+    n = nL[i] + nR_in_L[j]
+    n /= np.linalg.norm(n)
+    try:
+        uL = _centre_image(CL, n)
+        uR = _centre_image(CR, rig.R @ n)
+    except np.linalg.LinAlgError:
+        return None
+    qL = rig.left.project(np.array([uL[0], uL[1], 1.0]))
+    qR = rig.right.project(np.array([uR[0], uR[1], 1.0]))
+    if not (np.all(np.isfinite(qL)) and np.all(np.isfinite(qR))):
+        return None
+    return qL, qR, n
+
+
+# ----------------------------------------------------------------------------- matching
+@dataclass(frozen=True)
+class CircleMatch:
+    """One left/right pair of circles. left, right: indices into the two lists;
+    disparity_px, vertical_px: rectified ``x_l - x_r`` and ``y_l - y_r`` of the
+    ellipse centres."""
+
+    left: int
+    right: int
+    disparity_px: float
+    vertical_px: float
+
+
+def match_circles(
+    rig: StereoRig,
+    left: Sequence[Circle],
+    right: Sequence[Circle],
+    *,
+    max_vertical_px: float = 2.5,
+    depth_range_mm: tuple[float, float] = (30.0, 600.0),
+    max_radius_ratio: float = 1.6,
+) -> tuple[list[CircleMatch], list[str]]:
+    """Pair circles of the left and right image along epipolar lines.
+
+    A pair is a candidate when the rectified centres lie within ``max_vertical_px``
+    of the same row, the disparity gives a depth inside ``depth_range_mm``, and the
+    radii differ by less than ``max_radius_ratio``. Among one-to-one assignments of
+    candidates that keep the left-to-right order of the discs in both images, the
+    one with the most pairs (then the smallest vertical mismatch) wins; when two
+    assignments with as many pairs remain, the ambiguous circles are not matched.
+
+    ARGUMENTS
+        rig: the calibrated rig. left, right: circles found in each raw image.
+
+    RETURNED VALUE
+        (matches, reasons): the pairs, sorted by left x; and one line of text per
+        circle left unmatched or per ambiguity (empty when everything matched).
+    """
+    reasons: list[str] = []
+    if not left and not right:
+        return [], []
+    rect = rectification_of(rig)
+    rl = rectify_points(
+        np.array([c.centre for c in left]).reshape(-1, 2), rig.left, rect.R1, rect.P1
+    )
+    rr = rectify_points(
+        np.array([c.centre for c in right]).reshape(-1, 2), rig.right, rect.R2, rect.P2
+    )
+    fB = rect.f_px * abs(rect.baseline_mm)
+    d_min, d_max = fB / depth_range_mm[1], fB / depth_range_mm[0]
+    cand: list[tuple[int, int, float, float]] = []
+    for i, ci in enumerate(left):
+        for j, cj in enumerate(right):
+            d = float(rl[i, 0] - rr[j, 0])
+            v = float(rl[i, 1] - rr[j, 1])
+            ratio = max(ci.radius, cj.radius) / max(min(ci.radius, cj.radius), 1e-9)
+            if abs(v) <= max_vertical_px and d_min <= d <= d_max and ratio <= max_radius_ratio:
+                cand.append((i, j, d, v))
+    # enumerate order-preserving one-to-one assignments (few circles: brute force)
+    best: list[tuple[int, float, tuple]] = []
+
+    def extend(k: int, chosen: tuple, used_r: frozenset, cost: float) -> None:
+        if k == len(cand):
+            best.append((len(chosen), cost, chosen))
+            return
+        extend(k + 1, chosen, used_r, cost)
+        i, j, _d, v = cand[k]
+        if any(i == a for a, *_ in chosen) or j in used_r:
+            return
+        for a, b, *_ in chosen:  # order: x_left and x_right sorted alike
+            if (rl[a, 0] - rl[i, 0]) * (rr[b, 0] - rr[j, 0]) <= 0:
+                return
+        extend(k + 1, (*chosen, cand[k]), used_r | {j}, cost + v * v)
+
+    if len(cand) <= 16:
+        extend(0, (), frozenset(), 0.0)
+    else:
+        reasons.append(f"too many candidate circle pairs ({len(cand)}) to match reliably")
+        return [], reasons
+    top_n = max(b[0] for b in best) if best else 0
+    tops = [b for b in best if b[0] == top_n]
+    chosen: tuple = ()
+    amb_l: set[int] = set()
+    amb_r: set[int] = set()
+    if top_n:
+        tops.sort(key=lambda b: b[1])
+        chosen = tops[0][2]
+        if len(tops) > 1 and tops[1][1] > 9.0 * tops[0][1] + 0.25:
+            tops = tops[:1]  # the alternatives are clearly off the epipolar lines
+        if len(tops) > 1:
+            # keep only pairs every maximal assignment agrees on
+            common = set(chosen)
+            for b in tops[1:]:
+                common &= set(b[2])
+            amb_left = sorted({p[0] for b in tops for p in b[2]} - {p[0] for p in common})
+            for i in amb_left:
+                js = sorted({p[1] for b in tops for p in b[2] if p[0] == i})
+                amb_r |= set(js)
+                reasons.append(
+                    f"ambiguous match: left circle at ({left[i].x:.1f}, {left[i].y:.1f}) fits "
+                    f"right circles {', '.join(f'({right[j].x:.1f}, {right[j].y:.1f})' for j in js)} "
+                    "along its epipolar line"
+                )
+            amb_l = set(amb_left)
+            chosen = tuple(p for p in chosen if p in common)
+    matched_l = {p[0] for p in chosen} | amb_l
+    matched_r = {p[1] for p in chosen} | amb_r
+    for i, c in enumerate(left):
+        if i not in matched_l:
+            reasons.append(
+                f"left circle at ({c.x:.1f}, {c.y:.1f}) has no partner in the right image "
+                f"(seen in one image only, or its epipolar/disparity check failed)"
+            )
+    for j, c in enumerate(right):
+        if j not in matched_r:
+            reasons.append(
+                f"right circle at ({c.x:.1f}, {c.y:.1f}) has no partner in the left image "
+                f"(seen in one image only, or its epipolar/disparity check failed)"
+            )
+    chosen = tuple(p for p in chosen if p[0] not in amb_l)
+    matches = [CircleMatch(left=i, right=j, disparity_px=d, vertical_px=v) for i, j, d, v in chosen]
+    matches.sort(key=lambda m: left[m.left].x)
+    return matches, reasons
+
+
+# ----------------------------------------------------------------------------- measurement
+@dataclass(frozen=True, eq=False)
+class CircleMeasurement:
+    """Result of :func:`measure_red_circles`.
+
+    valid: True iff exactly two discs were matched and triangulated.
+    reason: None when valid, else one line saying why not.
+    points_L: (M, 3) mm, frame L, of the M matched discs' centres (NaN if invalid).
+    left_px, right_px: (M, 2) raw pixels of the discs' true centres (perspective
+        corrected when asked), disparity_px, vertical_px: (M,) rectified.
+    sigma_px_left, sigma_px_right: (M,) 1-σ of those pixels per axis.
+    distance_mm, distance_sigma_mm: the distance of the two discs and its 1-σ
+        (pixel noise + calibration σ when the rig carries it); None if not valid.
+    circles_left, circles_right, matches, notes: the detections, the pairs and any
+        matching notes (unmatched or ambiguous circles).
+    """
+
+    valid: bool
+    reason: str | None
+    points_L: NDArray[np.float64]
+    left_px: NDArray[np.float64]
+    right_px: NDArray[np.float64]
+    disparity_px: NDArray[np.float64]
+    vertical_px: NDArray[np.float64]
+    sigma_px_left: NDArray[np.float64]
+    sigma_px_right: NDArray[np.float64]
+    distance_mm: float | None
+    distance_sigma_mm: float | None
+    circles_left: list[Circle]
+    circles_right: list[Circle]
+    matches: list[CircleMatch]
+    notes: list[str]
+
+    def to_json(self) -> dict:
+        """The ``measure --json`` object: valid, reason, points, distance_mm, distance_sigma_mm."""
+        pts = []
+        for k in range(len(self.matches)):
+            X = self.points_L[k]
+            pts.append(
+                {
+                    "xyz_mm": [float(v) for v in X] if np.all(np.isfinite(X)) else None,
+                    "left_px": [float(v) for v in self.left_px[k]],
+                    "right_px": [float(v) for v in self.right_px[k]],
+                    "disparity_px": float(self.disparity_px[k]),
+                }
+            )
+        return {
+            "valid": bool(self.valid),
+            "reason": self.reason,
+            "points": pts,
+            "distance_mm": self.distance_mm,
+            "distance_sigma_mm": self.distance_sigma_mm,
+        }
+
+
+def measure_red_circles(
+    rig: StereoRig,
+    left: NDArray[np.uint8],
+    right: NDArray[np.uint8],
+    *,
+    correct_perspective: bool = True,
+    include_calibration_sigma: bool = True,
+    roi_left: tuple[int, int, int, int] | None = None,
+    roi_right: tuple[int, int, int, int] | None = None,
+    max_vertical_px: float = 2.5,
+    initial: str = "blobs",
+) -> CircleMeasurement:
+    """Distance between the two red discs of a raw image pair, with its 1-σ.
+
+    SYNOPSIS
+        m = measure_red_circles(rig, left_bgr, right_bgr)
+        if m.valid: print(m.distance_mm, m.distance_sigma_mm)
+
+    ARGUMENTS
+        rig: the calibrated rig (its image size must match the images).
+        left, right: (H, W, 3) BGR raw images.
+        correct_perspective: use the discs' true centres (:func:`true_centre_pixels`)
+            instead of the ellipse centres.
+        include_calibration_sigma: add the rig's calibration σ (``rig.sigma``) to the
+            distance's σ.
+        roi_left, roi_right: optional search windows (x, y, w, h).
+        max_vertical_px: epipolar tolerance of the matcher.
+        initial: first guess of :func:`find_red_circles`.
+
+    RETURNED VALUE
+        A :class:`CircleMeasurement`; ``valid`` is False (with a reason) unless
+        exactly two discs were matched. Raises InputError for images whose size does
+        not fit the rig.
+    """
+    from stereodist.geometry.uncertainty import distance_sigma
+
+    w, h = rig.image_size
+    for name, img in (("left", left), ("right", right)):
+        if img.ndim != 3 or img.shape[2] != 3:
+            raise InputError(f"{name} image: expected (H, W, 3) BGR, got shape {img.shape}")
+        if (img.shape[1], img.shape[0]) != (w, h):
+            raise InputError(
+                f"{name} image is {img.shape[1]}x{img.shape[0]} but the rig was calibrated "
+                f"for {w}x{h}"
+            )
+    cl = find_red_circles(left, roi=roi_left, initial=initial)
+    cr = find_red_circles(right, roi=roi_right, initial=initial)
+    matches, notes = match_circles(rig, cl, cr, max_vertical_px=max_vertical_px)
+    M = len(matches)
+    qL = np.array([cl[m.left].centre for m in matches]).reshape(-1, 2)
+    qR = np.array([cr[m.right].centre for m in matches]).reshape(-1, 2)
+    sL = np.array([cl[m.left].sigma_px for m in matches])
+    sR = np.array([cr[m.right].sigma_px for m in matches])
+    if correct_perspective:
+        for k, m in enumerate(matches):
+            tc = true_centre_pixels(rig, cl[m.left].edge_px, cr[m.right].edge_px)
+            if tc is not None:
+                qL[k], qR[k] = tc[0], tc[1]
+    tri = triangulate(rig, qL, qR)
+    reason: str | None = None
+    if M != 2:
+        if M == 0 and not cl and not cr:
+            reason = "no red circles found in either image"
+        else:
+            reason = (
+                f"expected exactly 2 matched red circles, matched {M} "
+                f"(found {len(cl)} left, {len(cr)} right)"
+            )
+            if notes:
+                reason += ": " + "; ".join(notes)
+    elif not tri.valid.all():
+        reason = "a matched circle pair has a non-positive disparity"
+    dist = sig = None
+    if reason is None:
+        dist = float(np.linalg.norm(tri.points_L[0] - tri.points_L[1]))
+        sig = distance_sigma(
+            rig, qL, qR, sL, sR, include_calibration=include_calibration_sigma
+        ).total_mm
+    return CircleMeasurement(
+        valid=reason is None,
+        reason=reason,
+        points_L=tri.points_L,
+        left_px=qL,
+        right_px=qR,
+        disparity_px=tri.disparity_px,
+        vertical_px=tri.vertical_px,
+        sigma_px_left=sL,
+        sigma_px_right=sR,
+        distance_mm=dist,
+        distance_sigma_mm=sig,
+        circles_left=cl,
+        circles_right=cr,
+        matches=matches,
+        notes=notes,
+    )
