@@ -33,7 +33,7 @@ def test_example_is_valid_and_round_trips_through_json():
     [
         (lambda m: m.pop("state"), "missing required field 'state'"),
         (lambda m: m.update(schema="stereodist.measurement/2"), "schema: must be"),
-        (lambda m: m.update(frame=-1), "frame: -1 is below the minimum 0"),
+        (lambda m: m.update(frame=-2), "frame: -2 is below the minimum -1"),
         (lambda m: m.update(frame=True), "frame: expected integer, got bool"),
         (lambda m: m.update(frame=1.5), "frame: expected integer"),
         (lambda m: m.update(distance_mm="63"), "distance_mm: expected number or null"),
@@ -45,10 +45,12 @@ def test_example_is_valid_and_round_trips_through_json():
         (lambda m: m["targets"][0].pop("name"), r"targets\[0\]: missing required field 'name'"),
         (lambda m: m.update(reasons=["ok", 3]), r"reasons\[1\]: expected string"),
         (lambda m: m.update(distance_mm=None), "distance_mm: expected number, got NoneType"),
-        (lambda m: m.update(state="INVALID"), "reasons: expected at least 1 items"),
+        (lambda m: m.update(state="INVALID"), "distance_mm: expected null, got float"),
+        (lambda m: m.update(state="DEGRADED"), "reasons: expected at least 1 items"),
+        (lambda m: m.update(latency_ms=-0.5), "latency_ms: -0.5 is below the minimum 0"),
         (
             lambda m: m.update(latency_ms=float("nan")),
-            "latency_ms: expected number, got non-finite",
+            "latency_ms: expected number or null, got non-finite",
         ),
     ],
 )
@@ -63,6 +65,8 @@ def test_each_violation_is_named(mutate, expected):
 def test_invalid_state_without_distance_is_valid_message(message_factory):
     msg = message_factory(7, state="INVALID")
     validate(msg)
+    # a watchdog alarm before any pair arrived
+    validate({**msg, "frame": -1, "t_capture_s": None, "latency_ms": None, "targets": []})
     # unknown extra fields are allowed (consumers ignore them)
     validate({**msg, "x_debug": {"anything": 1}})
 

@@ -17,7 +17,7 @@ from stereodist.sources.images import (
 
 @pytest.fixture
 def png_dirs(tmp_path, frames_factory):
-    fl, fr = frames_factory(7, seed=5), frames_factory(7, seed=6)
+    fl, fr = frames_factory(7, seed=5, size=(320, 240)), frames_factory(7, seed=6, size=(320, 240))
     for side, frames in (("L", fl), ("R", fr)):
         (tmp_path / side).mkdir()
         for i, f in enumerate(frames):
@@ -40,7 +40,7 @@ def test_glob_patterns_in_natural_order_lossless(png_dirs):
         np.testing.assert_array_equal(p.left, fl[i])
         np.testing.assert_array_equal(p.right, fr[i])
         assert p.t_left_s == p.t_right_s == pytest.approx(i / 10.0)
-    assert props["frame_count"] == [7, 7] and props["width"] == 640
+    assert props["frame_count"] == [7, 7] and props["width"] == 320
 
 
 def test_printf_patterns_use_opencv_image_sequence_backend(png_dirs):

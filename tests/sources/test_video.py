@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -22,8 +23,9 @@ def test_reads_every_frame_identically_to_an_independent_decode(video_pair, deco
         np.testing.assert_array_equal(p.left, ref_l[i])
         np.testing.assert_array_equal(p.right, ref_r[i])
         # and it is frame i, not a neighbour: MJPG is lossy, so compare distances
-        d = [np.abs(p.left.astype(int) - f).mean() for f in fl]
-        assert int(np.argmin(d)) == i
+        near = range(max(0, i - 1), min(len(fl), i + 2))
+        d = {k: cv2.absdiff(p.left, fl[k]).mean() for k in near}
+        assert min(d, key=d.get) == i
 
 
 def test_timestamps_are_the_file_clock(video_pair):

@@ -60,13 +60,18 @@ MEASUREMENT_SCHEMA: dict[str, Any] = {
     ],
     "properties": {
         "schema": {"const": SCHEMA_NAME},
-        "frame": {"type": "integer", "minimum": 0, "description": "pair index from 0"},
-        "t_capture_s": {**_NUM, "description": "capture time of the pair (source clock), s"},
-        "latency_ms": {
-            "type": "number",
-            "minimum": 0,
-            "description": "capture to publish, ms",
+        "frame": {
+            "type": "integer",
+            "minimum": -1,
+            "description": "pair index from 0; a watchdog alarm carries the last index seen, "
+            "or -1 before any pair",
         },
+        "t_capture_s": {
+            **_NUM_OR_NULL,
+            "description": "capture time of the pair (source clock), s; null in a watchdog "
+            "alarm before any pair",
+        },
+        "latency_ms": {**_NONNEG_OR_NULL, "description": "capture (or arrival) to publish, ms"},
         "distance_mm": {
             **_NONNEG_OR_NULL,
             "description": "distance between the two named targets; null unless measured",
@@ -87,6 +92,10 @@ MEASUREMENT_SCHEMA: dict[str, Any] = {
         {
             "if": {"properties": {"state": {"const": "VALID"}}},
             "then": {"properties": {"distance_mm": {"type": "number"}}},
+        },
+        {
+            "if": {"properties": {"state": {"const": "INVALID"}}},
+            "then": {"properties": {"distance_mm": {"type": "null"}, "sigma_mm": {"type": "null"}}},
         },
         {
             "if": {"properties": {"state": {"enum": ["DEGRADED", "INVALID"]}}},
