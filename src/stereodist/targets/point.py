@@ -253,9 +253,54 @@ class PointTarget:
         if far.any() and float(prof[far].max()) > peak - self.margin:
             return uL, None, None, True, "second NCC peak within the ambiguity margin"
         uR = np.array([cols[0] + col + r + dx, rws[0] + row + r + dy])
+        uR = self._refine(stereo, right, patch, uR)
         pR = stereo.unrectify(uR[None], side="right")[0]
         self._disp = float(uL[0] - uR[0])
         return uL, uR, pR, False, ""
+
+    def _refine(
+        self,
+        stereo: Any,
+        right: NDArray[np.uint8],
+        patch: NDArray[np.float32],
+        uR: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """Gauss-Newton (Lucas-Kanade) refinement of the rectified right position ``uR``.
+
+        Minimises the difference of the gain/offset-normalised patches over a 2D
+        translation; removes the peak-locking bias of the quadratic NCC fit.
+        """
+        r = self.r
+        k = np.arange(-r, r + 1, dtype=np.float64)
+        gx, gy = np.meshgrid(k, k)
+        grid = np.stack([gx, gy], -1)
+        pl = (patch - patch.mean()) / max(float(patch.std()), 1e-6)
+        offs = np.array([[0, 0], [0.5, 0], [-0.5, 0], [0, 0.5], [0, -0.5]])
+        u = uR.astype(np.float64).copy()
+        for _ in range(6):
+            pts = grid[None] + u + offs[:, None, None, :]
+            raw = stereo.unrectify(pts, side="right")
+            if not np.isfinite(raw).all():
+                return uR
+            lo = np.floor(raw.reshape(-1, 2).min(axis=0)).astype(int) - 1
+            hi = np.ceil(raw.reshape(-1, 2).max(axis=0)).astype(int) + 2
+            g, ox, oy = _gray(right, lo[0], lo[1], hi[0], hi[1])
+            vals, ok = bilinear(g, raw - np.array([ox, oy]))
+            if not ok.all():
+                return uR
+            c = vals[0]
+            sd = max(float(c.std()), 1e-6)
+            pn = (c - c.mean()) / sd
+            J = np.stack([(vals[1] - vals[2]).ravel() / sd, (vals[3] - vals[4]).ravel() / sd], 1)
+            delta, *_ = np.linalg.lstsq(J, (pl - pn).ravel(), rcond=None)
+            if not np.all(np.isfinite(delta)) or np.abs(delta).max() > 1.5:
+                return uR
+            u += delta
+            if np.abs(delta).max() < 1e-3:
+                break
+        if np.abs(u - uR).max() > 1.0:
+            return uR
+        return u
 
     def locate(
         self, left: NDArray[np.uint8], right: NDArray[np.uint8], stereo: Any

@@ -1,0 +1,215 @@
+"""``stereodist live``: real-time distance with a safety state, streamed to the robot."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Any
+
+HELP = "measure in real time from cameras, files or the simulator (JSON lines, UDP, WebSocket)"
+DESCRIPTION = """\
+Measure the distance between two targets on every frame pair, in real time, with a
+1-sigma uncertainty and a safety state (VALID / DEGRADED / INVALID + reasons), and
+stream it as JSON lines (schema stereodist.measurement/1, docs/live.md).
+
+Sources: sim | usb:0,1 | sbs:0 | video:L.avi,R.avi | images:'L/*.png','R/*.png' | mcap:FILE
+Targets: red-circles | marker:ID | marker:ID@DX,DY,DZ (offset in mm, marker frame) | point:X,Y
+"""
+EPILOG = """\
+examples:
+  stereodist live --source sim --duration 5 --json-lines
+  stereodist live --source usb:0,1 --calib rig.yaml --targets marker:7@0,-35,0,marker:3 \\
+      --udp 127.0.0.1:9870 --record run.mcap
+  stereodist live --source video:L.avi,R.avi --calib rig.yaml --targets red-circles \\
+      --json-lines out.jsonl
+
+output (one line per pair):
+  {"schema": "stereodist.measurement/1", "frame": 12, "t_capture_s": 0.4, "latency_ms": 3.1,
+   "distance_mm": 49.98, "sigma_mm": 0.03, "state": "VALID", "reasons": [], "targets": [...],
+   "skew_ms": 0.0, "fps": 30.0, ...}
+"""
+
+
+def _hostport(text: str, what: str) -> tuple[str, int]:
+    from stereodist.errors import InputError
+
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit():
+        raise InputError(f"{what} {text!r}: expected HOST:PORT")
+    return host or "127.0.0.1", int(port)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--source", required=True, help="capture source spec (see above)")
+    p.add_argument("--calib", help="rig file (OpenCV YAML/XML); optional only for --source sim")
+    p.add_argument(
+        "--targets", default="red-circles", help="the two targets (default: red-circles)"
+    )
+    p.add_argument(
+        "--json-lines",
+        nargs="?",
+        const="-",
+        metavar="FILE",
+        help="write JSON lines to FILE (default: stdout)",
+    )
+    p.add_argument("--udp", metavar="HOST:PORT", help="send each message as a UDP datagram")
+    p.add_argument("--ws", metavar="HOST:PORT", help="serve a WebSocket stream")
+    p.add_argument("--token", help="shared secret, required for a non-loopback --udp/--ws")
+    p.add_argument("--record", metavar="FILE.mcap", help="record pairs and messages to MCAP")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--max-pairs", type=int, metavar="N", help="stop after N pairs")
+    p.add_argument("--max-skew-ms", type=float, default=10.0, help="skew bound (default 10)")
+    p.add_argument(
+        "--max-epipolar-px", type=float, default=1.0, help="vertical mismatch bound (default 1)"
+    )
+    p.add_argument(
+        "--stale-ms", type=float, default=250.0, help="watchdog timeout (default 250 ms)"
+    )
+    p.add_argument(
+        "--depth-range-mm",
+        default="50,300",
+        metavar="MIN,MAX",
+        help="working depth range (default 50,300)",
+    )
+    p.add_argument(
+        "--no-filter", action="store_true", help="report raw distances (no Kalman filter)"
+    )
+    drop = p.add_mutually_exclusive_group()
+    drop.add_argument(
+        "--realtime",
+        dest="drop_stale",
+        action="store_const",
+        const=True,
+        help="drop stale pairs (default for cameras and the simulator)",
+    )
+    drop.add_argument(
+        "--every-pair",
+        dest="drop_stale",
+        action="store_const",
+        const=False,
+        help="measure every pair (default for files)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no status line on stderr")
+
+
+class StatusLine:
+    """fps, latency and state on stderr: refreshed in place on a terminal, a line every
+    few seconds otherwise."""
+
+    def __init__(self, stream: Any = None, *, period_s: float | None = None) -> None:
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.period_s = period_s if period_s is not None else (0.25 if self.tty else 5.0)
+        self._last = 0.0
+        self._shown = False
+
+    def __call__(self, msg: dict[str, Any]) -> None:
+        now = time.monotonic()
+        if now - self._last < self.period_s:
+            return
+        self._last = now
+        fps = msg.get("fps")
+        lat = msg.get("latency_ms")
+        d = msg.get("distance_mm")
+        text = (
+            f"frame {msg['frame']:>6}  {fps if fps is not None else 0:5.1f} fps  "
+            f"latency {lat if lat is not None else float('nan'):6.1f} ms  {msg['state']:<8}  "
+            + (f"{d:8.2f} mm" if d is not None else "      -- mm")
+            + (f"  {msg['reasons'][0]}" if msg["reasons"] else "")
+        )
+        if self.tty:
+            self.stream.write("\r" + text[:150] + "\x1b[K")
+            self._shown = True
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def finish(self) -> None:
+        if self._shown:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    from stereodist.errors import InputError
+    from stereodist.live.filter import FilterConfig
+    from stereodist.live.pipeline import run_live
+    from stereodist.live.safety import SafetyConfig
+    from stereodist.rig import StereoRig
+    from stereodist.sources import open_source
+    from stereodist.targets.registry import parse_targets
+
+    parse_targets(args.targets)  # fail early on a bad spec
+    try:
+        lo, hi = (float(v) for v in args.depth_range_mm.split(","))
+    except ValueError:
+        raise InputError(
+            f"--depth-range-mm {args.depth_range_mm!r}: expected MIN,MAX in mm"
+        ) from None
+    safety = SafetyConfig(
+        max_skew_ms=args.max_skew_ms,
+        max_epipolar_px=args.max_epipolar_px,
+        stale_after_ms=args.stale_ms,
+        depth_range_mm=(lo, hi),
+    )
+    source = open_source(args.source)
+    if args.calib:
+        rig = StereoRig.load(args.calib)
+    elif source.kind == "sim":
+        rig = getattr(source, "rig", None)
+        if rig is None:
+            from stereodist.sim import seed_rig
+
+            rig = seed_rig()
+        print("stereodist live: no --calib: using the simulator's true rig", file=sys.stderr)
+    else:
+        raise InputError(f"--source {args.source}: --calib rig.yaml is required")
+
+    publishers: list[Any] = []
+    status = None if args.quiet else StatusLine()
+    try:
+        if args.json_lines is not None:
+            from stereodist.outputs.jsonl import JsonLinesPublisher
+
+            publishers.append(JsonLinesPublisher(args.json_lines))
+        if args.udp:
+            from stereodist.outputs.udp import UdpPublisher
+
+            host, port = _hostport(args.udp, "--udp")
+            publishers.append(UdpPublisher(host, port, token=args.token))
+        if args.ws:
+            from stereodist.outputs.websocket import WebSocketPublisher
+
+            host, port = _hostport(args.ws, "--ws")
+            publishers.append(WebSocketPublisher(host, port, token=args.token))
+        if args.record:
+            from stereodist.outputs.mcap import McapRecorder
+
+            publishers.append(McapRecorder(args.record))
+        with source:
+            summary = run_live(
+                source,
+                rig,
+                args.targets,
+                publishers=publishers,
+                duration_s=args.duration,
+                max_pairs=args.max_pairs,
+                safety=safety,
+                filter=FilterConfig(enabled=not args.no_filter),
+                drop_stale=args.drop_stale,
+                on_message=status,
+            )
+    finally:
+        if status is not None:
+            status.finish()
+        for p in publishers:
+            p.close()
+    states = ", ".join(f"{k} {v}" for k, v in sorted(summary.states.items()))
+    print(
+        f"stereodist live: {summary.pairs} pairs in {summary.wall_s:.1f} s "
+        f"({summary.fps:.1f} pairs/s), {summary.dropped} dropped, {states}; "
+        f"stopped: {summary.end_reason}",
+        file=sys.stderr,
+    )
+    return 0
