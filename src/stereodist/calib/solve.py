@@ -1,0 +1,643 @@
+"""Stereo calibration: detection of many pairs, the solve, outlier rejection, σ.
+
+Pipeline (:func:`calibrate_images` / :func:`calibrate_files`):
+
+1. detect the board in both images of every pair (two worker processes, progress via
+   a flag); a pair whose left or right detection fails is skipped with its reason;
+   stereo uses the corners seen in both images (common ids, for ChArUco);
+2. reject blurred pairs (edge width far above the set's median);
+3. calibrate each camera alone (``calibrateCamera``), and reject pairs whose per-pair
+   relative pose (right board pose ∘ inverse left board pose) disagrees with the
+   robust median: a board that moved between the exposures, or mis-paired files;
+4. joint ``stereoCalibrateExtended`` from the mono intrinsics
+   (``CALIB_USE_INTRINSIC_GUESS``: intrinsics refined with the extrinsics), per-pair
+   RMS, reject pairs whose stereo RMS is a robust outlier, repeat without them;
+5. covariance of all parameters from the joint problem's Jacobian
+   (:mod:`stereodist.calib.uncertainty`).
+
+The lens model and flags were chosen by measurement on the simulator
+(docs/calibration.md): OpenCV's 5-coefficient model, joint refinement.
+
+SYNOPSIS
+    result = calibrate_files(sorted(glob("L/*.png")), sorted(glob("R/*.png")),
+                             Chessboard((9, 6), 10.0), progress=True)
+    result.rig.baseline_mm, result.rig.sigma["baseline_mm"], result.rejected
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from stereodist.boards import Board, CharucoBoard, Chessboard
+from stereodist.calib.detect import Detection, detect_board
+from stereodist.calib.outliers import (
+    pose_deviation,
+    relative_poses,
+    robust_outliers,
+    robust_threshold,
+)
+from stereodist.calib.uncertainty import stereo_covariance
+from stereodist.errors import BoardNotFoundError, CalibrationError, InputError
+from stereodist.rig import Camera, StereoRig
+
+MIN_PAIRS = 3
+# Fewest corners seen in both images for a pair to count.
+MIN_COMMON_CORNERS = 8
+CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+
+
+@dataclass(frozen=True)
+class SolveOptions:
+    """How to solve (chosen by measurement, docs/calibration.md).
+
+    model: "plumb_bob" (5 coefficients k1 k2 p1 p2 k3) or "rational" (8).
+    fix_k3: hold k3 at zero.
+    strategy: "joint" (stereo refines the intrinsics too) or "mono_then_stereo"
+        (intrinsics from each camera alone, ``CALIB_FIX_INTRINSIC``).
+    reject: run the outlier rules.
+    k_mad, ratio: robust outlier threshold ``max(median + k·1.4826·MAD, ratio·median)``.
+    max_rounds: most solve-reject rounds.
+    """
+
+    model: str = "plumb_bob"
+    fix_k3: bool = False
+    strategy: str = "joint"
+    reject: bool = True
+    k_mad: float = 6.0
+    ratio: float = 1.6
+    max_rounds: int = 4
+
+    def __post_init__(self) -> None:
+        if self.model not in ("plumb_bob", "rational"):
+            raise InputError(f"model must be 'plumb_bob' or 'rational', got {self.model!r}")
+        if self.strategy not in ("joint", "mono_then_stereo"):
+            raise InputError(
+                f"strategy must be 'joint' or 'mono_then_stereo', got {self.strategy!r}"
+            )
+
+    @property
+    def mono_flags(self) -> int:
+        f = cv2.CALIB_RATIONAL_MODEL if self.model == "rational" else 0
+        if self.fix_k3:
+            f |= cv2.CALIB_FIX_K3
+        return f
+
+    @property
+    def n_dist(self) -> int:
+        return 8 if self.model == "rational" else 5
+
+    @property
+    def fixed_dist(self) -> tuple[int, ...]:
+        return (4,) if self.fix_k3 else ()
+
+
+@dataclass(frozen=True)
+class PairDetection:
+    """Outcome of detecting the board in one pair."""
+
+    index: int
+    names: tuple[str, str]
+    left: Detection | None
+    right: Detection | None
+    image_size: tuple[int, int] | None
+    reason: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.reason is None
+
+
+@dataclass
+class CalibrationResult:
+    """What :func:`calibrate_images` returns.
+
+    rig: the calibrated :class:`StereoRig` (rms_px, sigma, meta filled in).
+    per_pair_rms: {pair index: stereo RMS (px, both cameras)} of the used pairs.
+    rejected: [(pair names (left, right), reason)] of every skipped or dropped pair.
+    pairs_found: pairs with the board detected in both images; pairs_used: in the
+        final solve. names: (left, right) of every input pair, by index.
+    detections: per input pair its :class:`PairDetection`.
+    used: indices of the pairs of the final solve.
+    covariance: the joint :class:`~stereodist.calib.uncertainty.StereoCovariance`.
+    timing_s: seconds per stage. coverage: filled by ``stereodist.calib.quality``
+    when present. solution: the raw final solve (views, per-view poses, mono results).
+    """
+
+    rig: StereoRig
+    per_pair_rms: dict[int, float]
+    rejected: list[tuple[tuple[str, str], str]]
+    pairs_found: int
+    pairs_used: int
+    names: list[tuple[str, str]]
+    detections: list[PairDetection]
+    used: list[int]
+    board: Board
+    covariance: Any = None
+    timing_s: dict[str, float] = field(default_factory=dict)
+    coverage: Any = None
+    extra: dict[str, Any] = field(default_factory=dict)
+    solution: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``calibrate --json`` object."""
+        d: dict[str, Any] = {
+            "rms_px": self.rig.rms_px,
+            "pairs_found": self.pairs_found,
+            "pairs_used": self.pairs_used,
+            "rejected": [{"pair": list(p), "reason": r} for p, r in self.rejected],
+        }
+        d.update(self.rig.to_dict())
+        d["sigma"] = dict(self.rig.sigma)
+        d["per_pair_rms"] = [
+            {"pair": list(self.names[i]), "rms_px": float(v)} for i, v in self.per_pair_rms.items()
+        ]
+        d["coverage"] = self.coverage
+        d.update(self.extra)
+        return d
+
+
+# -- detection ------------------------------------------------------------------------
+def _read(path: str) -> NDArray[np.uint8]:
+    if not Path(path).is_file():
+        raise InputError(f"image not found: {path}")
+    img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise InputError(f"cannot read image {path} (not an image or corrupt)")
+    return img
+
+
+def _detect_one(
+    index: int, left: Any, right: Any, names: tuple[str, str], board: Board, kw: dict
+) -> PairDetection:
+    if isinstance(left, str):
+        left, right = _read(left), _read(right)
+    sl, sr = (left.shape[1], left.shape[0]), (right.shape[1], right.shape[0])
+    if sl != sr:
+        return PairDetection(
+            index, names, None, None, None, f"image size differs: left {sl}, right {sr}"
+        )
+    dets: list[Detection | None] = []
+    for side, img in (("left", left), ("right", right)):
+        try:
+            dets.append(detect_board(img, board, **kw))
+        except BoardNotFoundError as exc:
+            msg = str(exc)
+            if msg.startswith("no board"):
+                msg = f"no board in {side} image"
+            else:
+                msg = f"{msg} in {side} image"
+            return PairDetection(index, names, None, None, sl, msg)
+    dl, dr = dets
+    assert dl is not None and dr is not None
+    common = np.intersect1d(dl.ids, dr.ids)
+    if common.size < MIN_COMMON_CORNERS:
+        return PairDetection(
+            index, names, dl, dr, sl, f"only {common.size} corners seen in both images"
+        )
+    return PairDetection(index, names, dl, dr, sl)
+
+
+def _worker_init() -> None:
+    cv2.setNumThreads(1)
+
+
+def _detect_star(args: tuple) -> PairDetection:
+    return _detect_one(*args)
+
+
+def detect_pairs(
+    lefts: Sequence[Any],
+    rights: Sequence[Any],
+    board: Board,
+    *,
+    names: Sequence[tuple[str, str]] | None = None,
+    progress: bool | Callable[[int, int], None] = False,
+    workers: int = 2,
+    detect_kw: dict | None = None,
+) -> list[PairDetection]:
+    """Detect the board in every pair (images or file paths), in ``workers`` processes.
+
+    ARGUMENTS
+        lefts, rights: equally long sequences of (H, W[, 3]) uint8 images or paths.
+        board: the board. names: (left, right) name of each pair (default indices).
+        progress: True for a tqdm bar on stderr, or a callback ``(done, total)``.
+        workers: processes (1 = in this process).
+        detect_kw: options passed to :func:`~stereodist.calib.detect.detect_board`.
+
+    RETURNED VALUE
+        one :class:`PairDetection` per pair, in input order.
+
+    RAISES
+        InputError: a file is missing or unreadable, or the counts differ.
+    """
+    if len(lefts) != len(rights):
+        raise InputError(f"{len(lefts)} left images but {len(rights)} right images")
+    n = len(lefts)
+    if names is None:
+        names = [(f"left[{i}]", f"right[{i}]") for i in range(n)]
+    lefts = [str(p) if isinstance(p, Path) else p for p in lefts]
+    rights = [str(p) if isinstance(p, Path) else p for p in rights]
+    jobs = [(i, lefts[i], rights[i], tuple(names[i]), board, detect_kw or {}) for i in range(n)]
+    bar = None
+    if progress is True:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, desc="detecting", unit="pair", leave=False)
+
+    def tick(done: int) -> None:
+        if bar is not None:
+            bar.update(1)
+        elif callable(progress):
+            progress(done, n)
+
+    out: list[PairDetection] = []
+    try:
+        if workers <= 1 or n < 4:
+            for j in jobs:
+                out.append(_detect_star(j))
+                tick(len(out))
+        else:
+            import multiprocessing as mp
+
+            with ProcessPoolExecutor(
+                max_workers=workers,
+                mp_context=mp.get_context("forkserver"),
+                initializer=_worker_init,
+            ) as ex:
+                for r in ex.map(_detect_star, jobs, chunksize=1):
+                    out.append(r)
+                    tick(len(out))
+    finally:
+        if bar is not None:
+            bar.close()
+    return out
+
+
+# -- solve ----------------------------------------------------------------------------
+@dataclass
+class _Views:
+    obj: list[NDArray[np.float32]]
+    left: list[NDArray[np.float32]]
+    right: list[NDArray[np.float32]]
+
+
+def _views(dets: Sequence[PairDetection], board: Board) -> _Views:
+    objp = board.object_points()
+    v = _Views([], [], [])
+    for d in dets:
+        assert d.left is not None and d.right is not None
+        common = np.intersect1d(d.left.ids, d.right.ids)
+        il = np.searchsorted(d.left.ids, common)
+        ir = np.searchsorted(d.right.ids, common)
+        v.obj.append(objp[common].astype(np.float32).reshape(-1, 1, 3))
+        v.left.append(d.left.corners[il].astype(np.float32).reshape(-1, 1, 2))
+        v.right.append(d.right.corners[ir].astype(np.float32).reshape(-1, 1, 2))
+    return v
+
+
+def _mono(views: _Views, side: str, size: tuple[int, int], opt: SolveOptions):
+    pts = views.left if side == "left" else views.right
+    rms, K, D, rv, tv, _, _, err = cv2.calibrateCameraExtended(
+        views.obj, pts, size, None, None, flags=opt.mono_flags, criteria=CRITERIA
+    )
+    return {
+        "rms": float(rms),
+        "K": K,
+        "D": D.ravel(),
+        "rvecs": np.array(rv).reshape(-1, 3),
+        "tvecs": np.array(tv).reshape(-1, 3),
+        "per_view": np.asarray(err).ravel(),
+    }
+
+
+def _stereo(views: _Views, size: tuple[int, int], ml: dict, mr: dict, opt: SolveOptions):
+    flags = opt.mono_flags
+    if opt.strategy == "joint":
+        flags |= cv2.CALIB_USE_INTRINSIC_GUESS
+    else:
+        flags |= cv2.CALIB_FIX_INTRINSIC
+    # initial extrinsics: median of the per-pair relative poses
+    rv, T = relative_poses(ml["rvecs"], ml["tvecs"], mr["rvecs"], mr["tvecs"])
+    R0 = cv2.Rodrigues(np.median(rv, axis=0))[0]
+    T0 = np.median(T, axis=0).reshape(3, 1)
+    out = cv2.stereoCalibrateExtended(
+        views.obj,
+        views.left,
+        views.right,
+        ml["K"].copy(),
+        ml["D"].copy().reshape(1, -1),
+        mr["K"].copy(),
+        mr["D"].copy().reshape(1, -1),
+        size,
+        R0.copy(),
+        T0.copy(),
+        flags=flags | cv2.CALIB_USE_EXTRINSIC_GUESS,
+        criteria=CRITERIA,
+    )
+    rms, K1, D1, K2, D2, R, T, _E, _F, rvecs, tvecs, err = out
+    return {
+        "rms": float(rms),
+        "K1": K1,
+        "D1": D1.ravel(),
+        "K2": K2,
+        "D2": D2.ravel(),
+        "R": R,
+        "T": T.ravel(),
+        "rvecs": np.array(rvecs).reshape(-1, 3),
+        "tvecs": np.array(tvecs).reshape(-1, 3),
+        "per_view": np.asarray(err).reshape(-1, 2),
+    }
+
+
+def _pair_rms(st: dict) -> NDArray[np.float64]:
+    e = st["per_view"]
+    return np.sqrt((e[:, 0] ** 2 + e[:, 1] ** 2) / 2.0)
+
+
+def solve_pairs(
+    dets: Sequence[PairDetection],
+    board: Board,
+    *,
+    options: SolveOptions = SolveOptions(),
+) -> tuple[dict, list[tuple[int, str]], dict[str, float]]:
+    """Calibrate from detected pairs, rejecting outliers. Returns (solution, rejected, timing).
+
+    ``rejected`` holds (pair index, reason) of pairs dropped by the outlier rules;
+    ``solution`` the final stereo solve with ``used`` (pair indices), ``mono_left``,
+    ``mono_right``, ``pair_rms``.
+    """
+    timing: dict[str, float] = {}
+    usable = [d for d in dets if d.ok]
+    rejected: list[tuple[int, str]] = []
+    if len(usable) < MIN_PAIRS:
+        raise CalibrationError(f"too few usable pairs: {len(usable)} (need at least {MIN_PAIRS})")
+    size = usable[0].image_size
+    assert size is not None
+    # 1. blur
+    if options.reject and len(usable) >= 8:
+        ew = np.array([max(d.left.edge_width_px, d.right.edge_width_px) for d in usable])
+        bad = robust_outliers(ew, k=options.k_mad, ratio=options.ratio)
+        med = float(np.nanmedian(ew))
+        for d, e, b in zip(usable, ew, bad, strict=True):
+            if b:
+                rejected.append((d.index, f"blurred: edge width {e:.1f} px vs median {med:.1f} px"))
+        usable = [d for d, b in zip(usable, bad, strict=True) if not b]
+    t0 = time.perf_counter()
+    views = _views(usable, board)
+    ml = _mono(views, "left", size, options)
+    mr = _mono(views, "right", size, options)
+    timing["mono_s"] = time.perf_counter() - t0
+    # 2. per-pair relative pose vs the robust median pose
+    if options.reject and len(usable) >= 8:
+        rv, T = relative_poses(ml["rvecs"], ml["tvecs"], mr["rvecs"], mr["tvecs"])
+        Rm = cv2.Rodrigues(np.median(rv, axis=0))[0]
+        Tm = np.median(T, axis=0)
+        ang, dist = pose_deviation(rv, T, Rm, Tm)
+        # the translation of a per-pair PnP is uncertain mostly along the view
+        # direction, in proportion to the board's distance: normalise by depth.
+        depth = np.linalg.norm(ml["tvecs"], axis=1)
+        rel = dist / depth
+        # gross only: a per-pair pose is noisy; the joint residual rule below is finer
+        bad_a = robust_outliers(ang, k=2 * options.k_mad, ratio=3 * options.ratio)
+        bad_t = robust_outliers(rel, k=2 * options.k_mad, ratio=3 * options.ratio)
+        keep = []
+        for d, a, t, ba, bt in zip(usable, ang, dist, bad_a, bad_t, strict=True):
+            if ba or bt:
+                rejected.append(
+                    (
+                        d.index,
+                        f"stereo-inconsistent: pair's relative pose differs by {a:.2f} deg, "
+                        f"{t:.1f} mm from the median (board moved or files mis-paired)",
+                    )
+                )
+            else:
+                keep.append(d)
+        if len(keep) != len(usable):
+            usable = keep
+            views = _views(usable, board)
+            ml = _mono(views, "left", size, options)
+            mr = _mono(views, "right", size, options)
+    if len(usable) < MIN_PAIRS:
+        raise CalibrationError(f"too few usable pairs after rejection: {len(usable)}")
+    # 3. joint solve, reject by per-pair stereo RMS, repeat
+    t0 = time.perf_counter()
+    st = _stereo(views, size, ml, mr, options)
+    for _ in range(options.max_rounds if options.reject else 0):
+        prms = _pair_rms(st)
+        if len(usable) < 8:
+            break
+        bad = robust_outliers(prms, k=options.k_mad, ratio=options.ratio)
+        if not np.any(bad):
+            break
+        thr = robust_threshold(prms, k=options.k_mad, ratio=options.ratio)
+        for d, e, b in zip(usable, prms, bad, strict=True):
+            if b:
+                el, er = st["per_view"][usable.index(d)]
+                rejected.append(
+                    (
+                        d.index,
+                        f"does not fit: stereo RMS {e:.2f} px (left {el:.2f}, right {er:.2f}) "
+                        f"above the robust limit {thr:.2f} px",
+                    )
+                )
+        usable = [d for d, b in zip(usable, bad, strict=True) if not b]
+        views = _views(usable, board)
+        ml = _mono(views, "left", size, options)
+        mr = _mono(views, "right", size, options)
+        st = _stereo(views, size, ml, mr, options)
+    timing["stereo_s"] = time.perf_counter() - t0
+    st["used"] = [d.index for d in usable]
+    st["mono_left"], st["mono_right"] = ml, mr
+    st["pair_rms"] = _pair_rms(st)
+    st["views"] = views
+    st["size"] = size
+    t0 = time.perf_counter()
+    st["cov"] = stereo_covariance(
+        [o.reshape(-1, 3) for o in views.obj],
+        [p.reshape(-1, 2) for p in views.left],
+        [p.reshape(-1, 2) for p in views.right],
+        st["K1"],
+        st["D1"],
+        st["K2"],
+        st["D2"],
+        st["R"],
+        st["T"],
+        st["rvecs"],
+        st["tvecs"],
+        fixed_dist=options.fixed_dist,
+    )
+    timing["covariance_s"] = time.perf_counter() - t0
+    return st, rejected, timing
+
+
+def _result(
+    dets: list[PairDetection], board: Board, options: SolveOptions, t_detect: float
+) -> CalibrationResult:
+    sizes = {d.image_size for d in dets if d.image_size is not None}
+    if len(sizes) > 1:
+        raise InputError(f"images of different sizes among the pairs: {sorted(sizes)}")
+    names = [d.names for d in dets]
+    found = [d for d in dets if d.ok]
+    if not found:
+        if all(d.reason and "no board" in d.reason for d in dets):
+            raise BoardNotFoundError(f"no board found in any of the {len(dets)} pairs")
+        raise CalibrationError(
+            f"no usable pair among {len(dets)}: "
+            + "; ".join(sorted({d.reason or "" for d in dets}))
+        )
+    st, rej, timing = solve_pairs(dets, board, options=options)
+    timing["detect_s"] = t_detect
+    rejected = [(d.names, d.reason or "") for d in dets if not d.ok]
+    rejected += [(names[i], r) for i, r in rej]
+    order = {n: k for k, n in enumerate(names)}
+    rejected.sort(key=lambda x: order[x[0]])
+    size = st["size"]
+    cov = st["cov"]
+    meta = {
+        "board": board.describe(),
+        "pairs_used": len(st["used"]),
+        "per_pair_rms": {
+            f"{names[i][0]}|{names[i][1]}": float(e)
+            for i, e in zip(st["used"], st["pair_rms"], strict=True)
+        },
+        "rms_left_mono": st["mono_left"]["rms"],
+        "rms_right_mono": st["mono_right"]["rms"],
+        "solve": {"model": options.model, "fix_k3": options.fix_k3, "strategy": options.strategy},
+        "covariance_names": list(cov.names),
+        "covariance": cov.cov.tolist(),
+        "residual_sigma_px": cov.residual_sigma_px,
+    }
+    rig = StereoRig(
+        left=Camera(K=st["K1"], dist=st["D1"], image_size=size),
+        right=Camera(K=st["K2"], dist=st["D2"], image_size=size),
+        R=st["R"],
+        T=st["T"],
+        rms_px=st["rms"],
+        sigma=dict(cov.sigma),
+        meta=meta,
+    )
+    res = CalibrationResult(
+        rig=rig,
+        per_pair_rms=dict(zip(st["used"], (float(v) for v in st["pair_rms"]), strict=True)),
+        rejected=rejected,
+        pairs_found=len(found),
+        pairs_used=len(st["used"]),
+        names=names,
+        detections=dets,
+        used=list(st["used"]),
+        board=board,
+        covariance=cov,
+        timing_s=timing,
+        solution=st,
+    )
+    return res
+
+
+def calibrate_images(
+    pairs: Sequence[tuple[NDArray, NDArray]],
+    board: Board,
+    *,
+    names: Sequence[tuple[str, str]] | None = None,
+    progress: bool | Callable[[int, int], None] = False,
+    workers: int = 2,
+    options: SolveOptions = SolveOptions(),
+    detect_kw: dict | None = None,
+) -> CalibrationResult:
+    """Calibrate a stereo rig from (left, right) image pairs of ``board``.
+
+    ARGUMENTS
+        pairs: (left, right) (H, W[, 3]) uint8 images.
+        board: :class:`~stereodist.boards.Chessboard` or ``CharucoBoard``.
+        names: (left, right) names used in ``rejected`` (default ``left[i]``...).
+        progress: tqdm bar (True) or callback ``(done, total)``.
+        workers: detection processes. options: :class:`SolveOptions`.
+        detect_kw: options for :func:`~stereodist.calib.detect.detect_board`.
+
+    RAISES
+        BoardNotFoundError (no board in any pair), CalibrationError (too few usable
+        pairs), InputError (images of different sizes).
+    """
+    t0 = time.perf_counter()
+    dets = detect_pairs(
+        [p[0] for p in pairs],
+        [p[1] for p in pairs],
+        board,
+        names=names,
+        progress=progress,
+        workers=workers,
+        detect_kw=detect_kw,
+    )
+    return _result(dets, board, options, time.perf_counter() - t0)
+
+
+def calibrate_files(
+    left_paths: Sequence[str | Path],
+    right_paths: Sequence[str | Path],
+    board: Board,
+    *,
+    progress: bool | Callable[[int, int], None] = False,
+    workers: int = 2,
+    options: SolveOptions = SolveOptions(),
+    detect_kw: dict | None = None,
+) -> CalibrationResult:
+    """:func:`calibrate_images` on image files; pairs are (left_paths[i], right_paths[i]).
+
+    RAISES
+        InputError: counts differ, a file is missing/unreadable, or sizes differ.
+    """
+    if len(left_paths) != len(right_paths):
+        raise InputError(f"{len(left_paths)} left images but {len(right_paths)} right images")
+    if not left_paths:
+        raise InputError("no images given")
+    for p in [*left_paths, *right_paths]:
+        if not Path(p).is_file():
+            raise InputError(f"image not found: {p}")
+    names = [(str(a), str(b)) for a, b in zip(left_paths, right_paths, strict=True)]
+    t0 = time.perf_counter()
+    dets = detect_pairs(
+        [str(p) for p in left_paths],
+        [str(p) for p in right_paths],
+        board,
+        names=names,
+        progress=progress,
+        workers=workers,
+        detect_kw=detect_kw,
+    )
+    return _result(dets, board, options, time.perf_counter() - t0)
+
+
+def board_from_args(
+    *,
+    kind: str,
+    inner: str | None = None,
+    squares: str | None = None,
+    square_mm: float,
+    marker_mm: float | None = None,
+    dictionary: str = "4x4_50",
+) -> Board:
+    """Build the board from CLI-style arguments (``9x6`` strings)."""
+    from stereodist.boards import parse_grid
+
+    if kind == "chessboard":
+        if inner is None:
+            if squares is None:
+                raise InputError("a chessboard needs --inner COLSxROWS (inner corners)")
+            c, r = parse_grid(squares)
+            return Chessboard((c - 1, r - 1), square_mm)
+        return Chessboard(parse_grid(inner), square_mm)
+    if kind == "charuco":
+        if squares is None:
+            raise InputError("a ChArUco board needs --squares COLSxROWS")
+        if marker_mm is None:
+            raise InputError("a ChArUco board needs --marker-mm")
+        return CharucoBoard(parse_grid(squares), square_mm, marker_mm, dictionary)
+    raise InputError(f"unknown board kind {kind!r} (chessboard or charuco)")
