@@ -114,6 +114,9 @@ def test_covariance_from_meta_and_baseline_only(rig, two_points) -> None:
     r = rig.replace(meta={"covariance": {"names": names, "matrix": C.tolist()}})
     n, M = calibration_covariance(r)
     assert n == names and np.allclose(M, C)
+    r2 = rig.replace(meta={"covariance": C.tolist(), "covariance_names": names})  # calib's
+    n2, M2 = calibration_covariance(r2)
+    assert n2 == names and np.allclose(M2, C)
     # a baseline σ alone scales the distance: σ_d ≈ d σ_B / B
     rb = rig.replace(sigma={"baseline_mm": 0.05})
     s = distance_sigma(rb, qL, qR, 0.0, 0.0)

@@ -8,8 +8,9 @@ Two sources, combined in quadrature (they are independent):
   central-difference Jacobian;
 - **calibration**: when the rig carries the 1-σ of its parameters (``rig.sigma``,
   keyed ``fx_left``, ``k1_right``, ``rx``, ``tx_mm``, ... as written by
-  ``stereodist.calib``) and optionally their covariance (``rig.meta["covariance"]``:
-  ``{"names": [...], "matrix": [[...]]}``), the distance is differentiated with
+  ``stereodist.calib``) and optionally their covariance (``rig.meta["covariance"]``
+  as ``{"names": [...], "matrix": [[...]]}``, or the matrix with its names in
+  ``rig.meta["covariance_names"]`` as ``stereodist.calib`` writes it), the distance is differentiated with
   respect to each parameter (ray-midpoint triangulation, which needs no
   rectification) and ``σ² = J Σ Jᵀ``; without a covariance the parameters are taken
   as independent.
@@ -154,15 +155,20 @@ def _rig_from(rig: StereoRig, names: list[str], p: NDArray[np.float64]) -> Stere
 def calibration_covariance(rig: StereoRig) -> tuple[list[str], NDArray[np.float64]] | None:
     """(names, (P, P) covariance) of the rig's parameters, or None if it has no σ.
 
-    From ``rig.meta["covariance"]`` (``names`` + ``matrix``) when present, else a
+    From ``rig.meta["covariance"]`` (see the module docstring) when present, else a
     diagonal matrix of ``rig.sigma`` (names the rig model does not have are ignored;
     ``baseline_mm`` is a derived quantity and is not used when ``tx_mm``... are given).
     """
     names, _ = _param_vector(rig)
-    cov_meta = rig.meta.get("covariance") if isinstance(rig.meta, dict) else None
+    meta = rig.meta if isinstance(rig.meta, dict) else {}
+    cov_meta = meta.get("covariance")
+    cn: list[str] = []
+    C = np.zeros((0, 0))
     if isinstance(cov_meta, dict) and "names" in cov_meta and "matrix" in cov_meta:
-        cn = [str(n) for n in cov_meta["names"]]
-        C = np.asarray(cov_meta["matrix"], np.float64)
+        cn, C = [str(n) for n in cov_meta["names"]], np.asarray(cov_meta["matrix"], np.float64)
+    elif cov_meta is not None and "covariance_names" in meta:  # stereodist.calib's layout
+        cn, C = [str(n) for n in meta["covariance_names"]], np.asarray(cov_meta, np.float64)
+    if cn:
         if C.shape == (len(cn), len(cn)):
             keep = [i for i, n in enumerate(cn) if n in names]
             if keep:

@@ -563,7 +563,7 @@ def match_circles(
 
     A pair is a candidate when the rectified centres lie within ``max_vertical_px``
     of the same row, the disparity gives a depth inside ``depth_range_mm``, and the
-    radii differ by less than ``max_radius_ratio``. Among one-to-one assignments of
+    major semi-axes differ by less than ``max_radius_ratio``. Among one-to-one assignments of
     candidates that keep the left-to-right order of the discs in both images, the
     one with the most pairs (then the smallest vertical mismatch) wins; when two
     assignments with as many pairs remain, the ambiguous circles are not matched.
@@ -592,7 +592,11 @@ def match_circles(
         for j, cj in enumerate(right):
             d = float(rl[i, 0] - rr[j, 0])
             v = float(rl[i, 1] - rr[j, 1])
-            ratio = max(ci.radius, cj.radius) / max(min(ci.radius, cj.radius), 1e-9)
+            # compare major axes: foreshortening of a tilted disc shrinks the minor
+            # axis very differently in the two views, the major axis hardly
+            si = ci.axes[0] if ci.axes[0] > 0 else ci.radius
+            sj = cj.axes[0] if cj.axes[0] > 0 else cj.radius
+            ratio = max(si, sj) / max(min(si, sj), 1e-9)
             if abs(v) <= max_vertical_px and d_min <= d <= d_max and ratio <= max_radius_ratio:
                 cand.append((i, j, d, v))
     # enumerate order-preserving one-to-one assignments (few circles: brute force)
