@@ -47,6 +47,9 @@ MAX_HALF_WINDOW = 11
 # A refined corner further than this fraction of its neighbour distance from the
 # detector's estimate is taken as having jumped (onto an edge or a neighbour).
 MAX_SHIFT_FRACTION = 0.2
+# A corner further than this fraction of its neighbour distance from the local
+# homography of its grid neighbours is dropped (see grid_consistency).
+MAX_GRID_OFFSET_FRACTION = 0.1
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 60, 1e-3)
 # Fewest ChArUco corners accepted in one image (a homography needs 4; 6 leaves
 # some redundancy for a pose).
@@ -231,6 +234,35 @@ def refine_corners(
     return refined, hw, ok
 
 
+def grid_consistency(
+    corners: NDArray[np.float64], ids: NDArray[np.int64], cols: int, *, reach: int = 2
+) -> NDArray[np.float64]:
+    """Distance (px) of each corner from where its grid neighbours put it.
+
+    For each corner a homography is fitted (least squares) to the detected corners
+    within ``reach`` grid steps (itself excluded) and evaluated at the corner's grid
+    position. Over a 5x5 neighbourhood a homography follows the lens distortion to a
+    small fraction of a square, so a large distance means the detector or the
+    refinement put this corner on the wrong spot. NaN where fewer than 6 neighbours.
+
+    corners: (N, 2); ids: (N,) grid ids (row-major, ``cols`` per row). Returns (N,).
+    """
+    rc = np.stack(np.divmod(np.asarray(ids), cols), axis=1).astype(np.float64)  # (row, col)
+    out = np.full(len(ids), np.nan)
+    for k in range(len(ids)):
+        d = np.abs(rc - rc[k]).max(axis=1)
+        sel = (d <= reach) & (d > 0)
+        if sel.sum() < 6:
+            continue
+        src = rc[sel][:, ::-1].astype(np.float32)  # (col, row) as (x, y)
+        H, _ = cv2.findHomography(src, corners[sel].astype(np.float32), 0)
+        if H is None:
+            continue
+        p = H @ np.array([rc[k, 1], rc[k, 0], 1.0])
+        out[k] = float(np.linalg.norm(p[:2] / p[2] - corners[k]))
+    return out
+
+
 # -- sharpness ------------------------------------------------------------------------
 def edge_width(
     gray: NDArray[np.uint8], corners: NDArray[np.float64], ids: NDArray[np.int64], cols: int
@@ -330,7 +362,8 @@ def detect_board(
             raise BoardNotFoundError(f"no board in image ({board.describe()})")
         raw = canonical_order(gray, raw, board.inner)
         ids = np.arange(board.n_corners, dtype=np.int64)
-        need = board.n_corners if min_corners is None else min_corners
+        # the detector found every corner; a few may be dropped by the checks below
+        need = int(np.ceil(0.75 * board.n_corners)) if min_corners is None else min_corners
     elif isinstance(board, CharucoBoard):
         cols = board.inner[0]
         detector = _charuco_detector(board)
@@ -355,6 +388,10 @@ def detect_board(
         & (refined[:, 1] <= h - 0.5)
     )
     ok &= inside
+    # a corner its neighbours do not agree with (the detector's estimate was off, as
+    # happens on strongly foreshortened 5-px squares) is dropped
+    off = grid_consistency(refined, ids, cols)
+    ok &= ~(off > MAX_GRID_OFFSET_FRACTION * nd)
     dropped = int((~ok).sum())
     refined, ids, hw = refined[ok], ids[ok], hw[ok]
     if ids.size < need:

@@ -312,7 +312,7 @@ def _mono(views: _Views, side: str, size: tuple[int, int], opt: SolveOptions):
     return {
         "rms": float(rms),
         "K": K,
-        "D": D.ravel(),
+        "D": D.ravel()[: opt.n_dist],
         "rvecs": np.array(rv).reshape(-1, 3),
         "tvecs": np.array(tv).reshape(-1, 3),
         "per_view": np.asarray(err).ravel(),
@@ -347,9 +347,9 @@ def _stereo(views: _Views, size: tuple[int, int], ml: dict, mr: dict, opt: Solve
     return {
         "rms": float(rms),
         "K1": K1,
-        "D1": D1.ravel(),
+        "D1": D1.ravel()[: opt.n_dist],
         "K2": K2,
-        "D2": D2.ravel(),
+        "D2": D2.ravel()[: opt.n_dist],
         "R": R,
         "T": T.ravel(),
         "rvecs": np.array(rvecs).reshape(-1, 3),
