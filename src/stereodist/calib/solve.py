@@ -100,6 +100,9 @@ class SolveOptions:
         return (4,) if self.fix_k3 else ()
 
 
+DEFAULT_OPTIONS = SolveOptions()
+
+
 @dataclass(frozen=True)
 class PairDetection:
     """Outcome of detecting the board in one pair."""

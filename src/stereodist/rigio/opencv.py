@@ -31,6 +31,7 @@ from stereodist.rig import Camera, Rectification, StereoRig
 
 FORMAT_VERSION = 1
 SUPPORTED_VERSIONS = (1,)
+_FS_CHUNK = 3000  # FileStorage refuses strings of 4096 characters or more
 _UNIT_SCALE = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
 
 
@@ -79,7 +80,14 @@ def write_rig(rig: StereoRig, path: str | Path) -> None:
                 fs.write(k, float(v))
             fs.endWriteStruct()
         if rig.meta:
-            fs.write("meta_json", json.dumps(rig.meta, sort_keys=True))
+            text = json.dumps(rig.meta, sort_keys=True)
+            if len(text) <= _FS_CHUNK:
+                fs.write("meta_json", text)
+            else:  # FileStorage strings are limited to 4 KB: write a sequence of chunks
+                fs.startWriteStruct("meta_json", cv2.FileNode_SEQ)
+                for i in range(0, len(text), _FS_CHUNK):
+                    fs.write("", text[i : i + _FS_CHUNK])
+                fs.endWriteStruct()
     finally:
         fs.release()
 
@@ -223,7 +231,11 @@ def _parse(fs: cv2.FileStorage, path: Path) -> StereoRig:
         mnode = fs.getNode("meta_json")
         if not mnode.empty():
             try:
-                meta = json.loads(mnode.string())
+                if mnode.isSeq():
+                    text = "".join(mnode.at(i).string() for i in range(mnode.size()))
+                else:
+                    text = mnode.string()
+                meta = json.loads(text)
             except json.JSONDecodeError as exc:
                 raise RigFileError(path, f"meta_json is not valid JSON: {exc}") from None
         rig = StereoRig(

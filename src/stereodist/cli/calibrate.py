@@ -1,0 +1,157 @@
+"""``stereodist calibrate``: stereo calibration from left/right image pairs."""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import sys
+
+HELP = "calibrate a stereo rig from left/right chessboard or ChArUco pairs"
+DESCRIPTION = """\
+Calibrate both cameras and the pair from images of a chessboard (default) or a
+ChArUco board. Pairs are matched by sorted file name. Pairs whose board is not
+found, and pairs that do not fit the rest (board moved between the two exposures,
+motion blur, mis-paired files), are dropped with their reason.
+"""
+EPILOG = """\
+examples:
+  stereodist calibrate --left 'cap/left*.png' --right 'cap/right*.png' \\
+      --inner 9x6 --square-mm 10 --out rig.yaml
+  stereodist calibrate --left 'L/*.png' --right 'R/*.png' --board charuco \\
+      --squares 10x7 --square-mm 10 --marker-mm 7 --dict 4x4_50 --out rig.yaml --json
+
+output (human):
+  pairs: 40 found, 39 used, 1 rejected
+  RMS 0.21 px   baseline 55.44 ± 0.01 mm
+  ...
+"""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--left", required=True, help="glob of the left images (quote it)")
+    p.add_argument("--right", required=True, help="glob of the right images (quote it)")
+    p.add_argument("--board", choices=("chessboard", "charuco"), default="chessboard")
+    p.add_argument("--inner", help="chessboard inner corners COLSxROWS, e.g. 9x6")
+    p.add_argument("--squares", help="ChArUco squares COLSxROWS, e.g. 10x7")
+    p.add_argument("--square-mm", type=float, required=True, help="square size in mm")
+    p.add_argument("--marker-mm", type=float, help="ChArUco marker size in mm")
+    p.add_argument("--dict", default="4x4_50", help="ChArUco ArUco dictionary (default 4x4_50)")
+    p.add_argument("--out", required=True, help="rig file to write (.yaml or .xml)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--model", choices=("plumb_bob", "rational"), default="plumb_bob")
+    p.add_argument("--no-reject", action="store_true", help="keep pairs that do not fit")
+    p.add_argument(
+        "--cross-validate",
+        action="store_true",
+        help="also calibrate two disjoint halves and compare with the predicted spread",
+    )
+    p.add_argument("--report", metavar="DIR", help="write an HTML report into DIR")
+    p.add_argument("--workers", type=int, default=2, help="detection processes (default 2)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _glob(pattern: str, side: str) -> list[str]:
+    from stereodist.errors import InputError
+
+    files = sorted(glob.glob(pattern))
+    if not files:
+        raise InputError(f"no {side} images match {pattern!r}")
+    return files
+
+
+def _coverage(result) -> object:
+    try:
+        from stereodist.calib import quality
+    except ImportError:
+        return None
+    fn = getattr(quality, "coverage_summary", None)
+    if fn is None:
+        return None
+    used = set(result.used)
+    return fn([d for d in result.detections if d.index in used], board=result.board)
+
+
+def run(args: argparse.Namespace) -> int:
+    from stereodist.calib.solve import SolveOptions, board_from_args, calibrate_files
+    from stereodist.errors import InputError
+
+    board = board_from_args(
+        kind=args.board,
+        inner=args.inner,
+        squares=args.squares,
+        square_mm=args.square_mm,
+        marker_mm=args.marker_mm,
+        dictionary=args.dict,
+    )
+    if args.report:
+        try:
+            from stereodist.calib import report as report_mod
+        except ImportError:
+            report_mod = None
+        if report_mod is None or not hasattr(report_mod, "write_report"):
+            raise InputError("report not available")
+    if args.workers < 1:
+        raise InputError(f"--workers must be >= 1, got {args.workers}")
+    lefts = _glob(args.left, "left")
+    rights = _glob(args.right, "right")
+    if len(lefts) != len(rights):
+        raise InputError(
+            f"{len(lefts)} left images ({args.left!r}) but {len(rights)} right images "
+            f"({args.right!r})"
+        )
+    options = SolveOptions(model=args.model, reject=not args.no_reject)
+    result = calibrate_files(
+        lefts,
+        rights,
+        board,
+        progress=not args.no_progress and sys.stderr.isatty(),
+        workers=args.workers,
+        options=options,
+    )
+    result.coverage = _coverage(result)
+    result.rig.save(args.out)
+    out = result.to_json()
+    if args.cross_validate:
+        from stereodist.calib.crossval import cross_validate
+
+        out["cross_validation"] = cross_validate(result, options=options)
+    if args.report:
+        report_mod.write_report(result, args.report)
+    if args.json:
+        sys.stdout.write(json.dumps(out) + "\n")
+        return 0
+    _print_human(result, out, args.out)
+    return 0
+
+
+def _print_human(result, out: dict, path: str) -> None:
+    rig, s = result.rig, result.rig.sigma
+    w = sys.stdout.write
+    w(
+        f"pairs: {result.pairs_found} found, {result.pairs_used} used, "
+        f"{len(result.rejected)} rejected\n"
+    )
+    w(
+        f"RMS {rig.rms_px:.3f} px   baseline {rig.baseline_mm:.3f} ± "
+        f"{s.get('baseline_mm', float('nan')):.3f} mm (1σ)\n"
+    )
+    w(f"{'':6s}{'fx':>16s}{'fy':>16s}{'cx':>16s}{'cy':>16s}\n")
+    for side, cam in (("left", rig.left), ("right", rig.right)):
+        cells = [
+            f"{getattr(cam, k):9.2f}±{s.get(f'{k}_{side}', float('nan')):<5.2f}"
+            for k in ("fx", "fy", "cx", "cy")
+        ]
+        w(f"{side:6s}" + "".join(f"{c:>16s}" for c in cells) + "\n")
+    w("T_mm  " + " ".join(f"{v:9.3f}" for v in rig.T) + "\n")
+    for (l, r), reason in result.rejected:
+        w(f"rejected {l} | {r}: {reason}\n")
+    if "cross_validation" in out:
+        cv = out["cross_validation"]
+        zb = cv["z"].get("baseline_mm", float("nan"))
+        w(
+            f"cross-validation ({cv['halves'][0]}+{cv['halves'][1]} pairs): baseline "
+            f"difference {cv['difference']['baseline_mm']:+.3f} mm = {zb:+.2f}σ; worst "
+            f"{cv['worst']['parameter']} {cv['worst']['z']:+.2f}σ\n"
+        )
+    w(f"wrote {path}\n")
