@@ -284,32 +284,42 @@ def to_json(msg: dict[str, Any]) -> str:
 
 
 def example_measurement() -> dict[str, Any]:
-    """A valid, realistic example message (the one in ``docs/stream-schema.md``)."""
+    """A valid example message (the one in ``docs/stream-schema.md``).
+
+    A real message: frame 20 of ``stereodist.live.pipeline.run_live`` with
+    ``--targets red-circles`` on the videos of ``sim.animated.write_videos(dir, 60)``
+    (true distance 124.5108 mm; extra fields ``dy_px``, ``distance_raw_mm``, ``drops``
+    are the live pipeline's diagnostics).
+    """
     return {
         "schema": SCHEMA_NAME,
-        "frame": 412,
-        "t_capture_s": 13.7333,
-        "latency_ms": 2.41,
-        "distance_mm": 63.08,
-        "sigma_mm": 0.07,
+        "frame": 20,
+        "t_capture_s": 0.666667,
+        "latency_ms": 23.964,
+        "distance_mm": 124.4758,
+        "sigma_mm": 0.0328,
         "state": "VALID",
         "reasons": [],
         "targets": [
             {
                 "name": "red-circle-1",
-                "xyz_mm": [-21.402, 8.115, 148.93],
-                "left_px": [270.14, 258.87],
-                "right_px": [133.52, 259.02],
-                "disparity_px": 136.62,
+                "xyz_mm": [-61.9332, -16.7562, 188.6832],
+                "left_px": [211.112, 208.4313],
+                "right_px": [115.872, 214.0265],
+                "disparity_px": 92.1021,
+                "dy_px": 0.0284,
             },
             {
                 "name": "red-circle-2",
-                "xyz_mm": [39.377, 12.64, 165.2],
-                "left_px": [403.77, 266.31],
-                "right_px": [280.05, 266.44],
-                "disparity_px": 123.72,
+                "xyz_mm": [62.4235, -12.6773, 185.0886],
+                "left_px": [434.5716, 215.2766],
+                "right_px": [320.2796, 218.1678],
+                "disparity_px": 94.6747,
+                "dy_px": -0.0065,
             },
         ],
         "skew_ms": 0.0,
-        "fps": 30.0,
+        "fps": 103.14,
+        "distance_raw_mm": 124.4755,
+        "drops": 0,
     }
