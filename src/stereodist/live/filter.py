@@ -42,14 +42,15 @@ class FilterConfig:
     """Constant-velocity Kalman filter settings.
 
     accel_mm_s2: 1-σ of the (white) acceleration of the distance (mm/s²). A robot
-        arm bringing a cup to the mouth accelerates at a few hundred mm/s²; larger
-        values follow manoeuvres faster and smooth less.
+        arm bringing a cup to the mouth accelerates at a few hundred mm/s², a person's
+        head moves faster; 1000 mm/s² follows both (a filter that fights real motion
+        is worse than none), and still smooths when the pixel noise is large.
     init_speed_mm_s: 1-σ of the unknown speed when the filter (re)starts (mm/s).
     gate_sigma: innovations beyond this many σ reset the filter to the measurement.
     enabled: False passes measurements through (σ unchanged).
     """
 
-    accel_mm_s2: float = 300.0
+    accel_mm_s2: float = 1000.0
     init_speed_mm_s: float = 300.0
     gate_sigma: float = 4.0
     enabled: bool = True

@@ -44,6 +44,9 @@ from stereodist.live.stereo import SparseStereo
 from stereodist.rig import StereoRig
 from stereodist.targets.registry import LiveTarget, PointObservation, build_targets, parse_targets
 
+# The calibration part of sigma is recomputed at most this often (s of source time).
+CAL_SIGMA_PERIOD_S = 1.0
+
 STAGES = ("detect", "rectify", "triangulate", "filter", "publish")
 
 # Sources whose timestamps are time.monotonic() of the capture (latency from capture).
@@ -98,10 +101,38 @@ class MeasurementPipeline:
         )
         self.filter = DistanceFilter(filter or FilterConfig())
         self.timer = StageTimer()
-        self._prev_hash: tuple[str | None, str | None] = (None, None)
+        self._prev_hash: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
         self._found_last = dict.fromkeys(self.names, True)  # no "recovered" on the first pair
         self._stale = threading.Event()
+        from stereodist.geometry.uncertainty import calibration_covariance
+
+        self._has_cal_sigma = calibration_covariance(rig) is not None
+        self._cal_rel = 0.0
+        self._cal_t: float | None = None
         self.last_frame = -1
+
+    def _calibration_rel_sigma(
+        self, obs: list[PointObservation], distance_mm: float, t_s: float
+    ) -> float:
+        """Relative 1-σ of the distance from the calibration's own uncertainty.
+
+        Systematic (the same error on every pair), so it is added *after* filtering.
+        It changes slowly with the targets' positions: recomputed with
+        ``geometry.uncertainty.distance_sigma`` at most once per ``CAL_SIGMA_PERIOD_S``.
+        """
+        if not self._has_cal_sigma:
+            return 0.0
+        if self._cal_t is not None and abs(t_s - self._cal_t) < CAL_SIGMA_PERIOD_S:
+            return self._cal_rel
+        from stereodist.geometry.uncertainty import distance_sigma
+
+        pl = np.array([self.stereo.unrectify(o.rect_left, side="left") for o in obs])
+        pr = np.array([self.stereo.unrectify(o.rect_right, side="right") for o in obs])
+        s = distance_sigma(self.stereo.rig, pl, pr, 0.0, 0.0, include_calibration=True)
+        if np.isfinite(s.calibration_mm) and distance_mm > 0:
+            self._cal_rel = float(s.calibration_mm) / distance_mm
+            self._cal_t = t_s
+        return self._cal_rel
 
     # -- state changes from outside ----------------------------------------------------
     def mark_stale(self) -> None:
@@ -181,9 +212,10 @@ class MeasurementPipeline:
             self._invalid_reset("stale")
         self.last_frame = int(pair.index)
         # 1. frozen frames (bit-identical to the previous image of the same camera)
-        h = (_digest(pair.left), _digest(pair.right))
-        frozen_l = h[0] == self._prev_hash[0]
-        frozen_r = h[1] == self._prev_hash[1]
+        h = (_sample(pair.left), _sample(pair.right))
+        p = self._prev_hash
+        frozen_l = p[0] is not None and np.array_equal(h[0], p[0])
+        frozen_r = p[1] is not None and np.array_equal(h[1], p[1])
         self._prev_hash = h
         # 2. detection in the raw images
         t0 = clock()
@@ -278,7 +310,7 @@ class MeasurementPipeline:
             self.filter.reset()
         else:
             f = self.filter.update(raw_d, raw_sigma, t_s=float(pair.t_left_s))
-            rel = self.stereo.calibration_rel_sigma()
+            rel = self._calibration_rel_sigma(obs, raw_d, float(pair.t_left_s))
             dist = f.distance_mm
             sigma = float(np.hypot(f.sigma_mm, rel * f.distance_mm))
             reset_text = f.reset
@@ -331,12 +363,12 @@ class MeasurementPipeline:
         )
 
 
-def _digest(img: np.ndarray) -> str:
-    """Content digest for the frozen-frame rule (CRC-32 of every other row; a real
-    camera's sensor noise changes every row of a new frame)."""
-    import zlib
-
-    return f"{zlib.crc32(np.ascontiguousarray(img[::2])):08x}"
+def _sample(img: np.ndarray) -> np.ndarray:
+    """The frozen-frame rule's view of an image: every 16th row (30 rows of a 640x480
+    frame, contiguous, ~10 µs to copy). A new frame of a real camera differs from the
+    previous one in these rows by sensor noise alone; a repeated frame is
+    bit-identical in all of them."""
+    return img[::16].copy()
 
 
 # ---------------------------------------------------------------------------------------
@@ -450,7 +482,9 @@ def run_live(
         source: a :class:`~stereodist.sources.base.Source` (opened here if needed) or a
             source spec string for ``stereodist.sources.open_source``.
         rig: the calibrated rig. targets: ``--targets`` string or live targets.
-        publishers: objects with ``publish(msg)`` (closed by the caller).
+        publishers: objects with ``publish(msg)`` (closed by the caller). Those that
+            also have ``record(pair)`` and ``record_lost(exc, t_s=)`` (the MCAP recorder)
+            get every pair read from the source, including pairs the slot drops.
         safety, filter: configurations. drop_stale: latest-frame semantics (None:
             yes for live cameras and the simulator, no for finite sources).
         on_message: called with every message after publishing (status lines, tests).
@@ -474,6 +508,7 @@ def run_live(
         drop_stale = kind in LIVE_KINDS
     monotonic_clock = kind in MONOTONIC_KINDS or props.get("clock") == "monotonic"
     publishers = list(publishers)
+    recorders = [p for p in publishers if hasattr(p, "record") and hasattr(p, "record_lost")]
     slot = LatestSlot(drop_stale=drop_stale)
     stop = threading.Event()
     summary = LiveSummary(source=props)
@@ -505,6 +540,9 @@ def run_live(
             try:
                 pair = source.read()
             except SideLostError as exc:
+                for r in recorders:
+                    with emit_lock:
+                        r.record_lost(exc, t_s=time.monotonic())
                 if not slot.put(
                     ("lost", exc.index, exc.side, str(exc), time.monotonic()), force=True
                 ):
@@ -520,7 +558,11 @@ def run_live(
                 capture_error.append(exc)
                 slot.put(("error", repr(exc)), force=True)
                 return
-            if not slot.put(("pair", pair, time.monotonic())):
+            t_arrival = time.monotonic()
+            for r in recorders:  # every pair is recorded, also those the slot drops
+                with emit_lock:
+                    r.record(pair)
+            if not slot.put(("pair", pair, t_arrival)):
                 return
 
     dog = Watchdog(timeout_ms=safety.stale_after_ms, on_stale=on_stale)

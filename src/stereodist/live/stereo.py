@@ -151,8 +151,3 @@ class SparseStereo:
         cov_Lp = M @ cov_rect @ M.transpose(0, 2, 1)
         R1T = self._R1T
         return R1T[None] @ cov_Lp @ R1T.T[None]
-
-    def calibration_rel_sigma(self) -> float:
-        """Relative 1-σ scale error of distances from the calibration (σ_B / B), or 0."""
-        s = self.rig.sigma.get("baseline_mm") if self.rig.sigma else None
-        return float(s) / self.rig.baseline_mm if s else 0.0

@@ -39,10 +39,14 @@ from numpy.typing import ArrayLike, NDArray
 from stereodist.errors import InputError
 from stereodist.targets.registry import PointObservation
 
-# 1-σ of a refined marker corner on a sharp image (px); the centre from two diagonals
-# of four such corners is better by ~1/sqrt(2). Measured on simulated markers in
-# tests/targets/test_markers.py (the test checks the centre error against it).
-CORNER_SIGMA_PX = 0.08
+# Sub-pixel corner window relative to the marker's module (bit) size. OpenCV's default
+# (0.3) leaves ~0.5 px RMS corner errors (up to 1.7 px) on simulated 16 mm markers at
+# 15-17 cm (6 px modules); 0.7 gives 0.24 px RMS, max 0.32 px, mostly a symmetric
+# inward shift that cancels in the centre (centre RMS 0.035 px).
+CORNER_WINDOW_REL = 0.7
+# 1-σ of the marker centre (diagonal intersection) per axis (px), from the same
+# measurement; tests/targets/test_markers.py checks centre errors against it.
+CENTRE_SIGMA_PX = 0.05
 
 
 def diagonal_intersection(corners: ArrayLike) -> NDArray[np.float64]:
@@ -52,11 +56,13 @@ def diagonal_intersection(corners: ArrayLike) -> NDArray[np.float64]:
     [2.0, 1.0]
     """
     c = np.asarray(corners, np.float64)
-    h = np.concatenate([c, np.ones((*c.shape[:-1], 1))], axis=-1)
-    l1 = np.cross(h[..., 0, :], h[..., 2, :])
-    l2 = np.cross(h[..., 1, :], h[..., 3, :])
-    p = np.cross(l1, l2)
-    return p[..., :2] / p[..., 2:3]
+    c0, c1, c2, c3 = c[..., 0, :], c[..., 1, :], c[..., 2, :], c[..., 3, :]
+    d1 = c2 - c0
+    d2 = c3 - c1
+    e = c1 - c0
+    den = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
+    t = (e[..., 0] * d2[..., 1] - e[..., 1] * d2[..., 0]) / den
+    return c0 + t[..., None] * d1
 
 
 def fit_marker_frame(
@@ -96,7 +102,32 @@ class MarkerDetector:
         p.cornerRefinementWinSize = 4
         p.cornerRefinementMinAccuracy = 0.01
         p.cornerRefinementMaxIterations = 50
+        p.relativeCornerRefinmentWinSize = CORNER_WINDOW_REL
         self._detector = cv2.aruco.ArucoDetector(d, p)
+        # In a window around the last position the marker fills a good part of the
+        # image: two adaptive-threshold windows (3, 13 px) instead of three (3, 13,
+        # 23) find it as reliably at half the cost.
+        q = cv2.aruco.DetectorParameters()
+        q.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        q.cornerRefinementWinSize = 4
+        q.cornerRefinementMinAccuracy = 0.01
+        q.cornerRefinementMaxIterations = 50
+        q.relativeCornerRefinmentWinSize = CORNER_WINDOW_REL
+        q.adaptiveThreshWinSizeMax = 13
+        self._roi_detector = cv2.aruco.ArucoDetector(d, q)
+
+    def detect_all(self, image: NDArray[np.uint8]) -> dict[int, NDArray[np.float64]]:
+        """All markers of the whole image: {id: corners (4, 2)} (ids seen once only)."""
+        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+        corners, ids, _ = self._detector.detectMarkers(gray)
+        if ids is None:
+            return {}
+        ids = ids.ravel().tolist()
+        return {
+            i: np.asarray(c, np.float64).reshape(4, 2)
+            for c, i in zip(corners, ids, strict=True)
+            if ids.count(i) == 1
+        }
 
     def detect(
         self, image: NDArray[np.uint8], marker_id: int, *, roi: Sequence[int] | None = None
@@ -112,7 +143,8 @@ class MarkerDetector:
             sub = image[y0 : y0 + h, x0 : x0 + w]
         if sub.ndim == 3:
             sub = cv2.cvtColor(sub, cv2.COLOR_BGR2GRAY)
-        corners, ids, _ = self._detector.detectMarkers(sub)
+        det = self._detector if roi is None else self._roi_detector
+        corners, ids, _ = det.detectMarkers(sub)
         if ids is None:
             return None
         hits = [
@@ -159,7 +191,7 @@ class MarkerTarget:
         offset_mm: Sequence[float] | None = None,
         name: str | None = None,
         dictionary: str = "DICT_4X4_50",
-        roi_margin: float = 0.5,
+        roi_margin: float = 1.0,
     ) -> None:
         self.marker_id = int(marker_id)
         self.offset_mm = None if offset_mm is None else np.asarray(offset_mm, np.float64).reshape(3)
@@ -194,7 +226,7 @@ class MarkerTarget:
         """One observation: the marker centre (or offset point), see the module docstring."""
         cl = self._find(left, "left")
         cr = self._find(right, "right")
-        obs = PointObservation(self.name, sigma_px=CORNER_SIGMA_PX / np.sqrt(2))
+        obs = PointObservation(self.name, sigma_px=CENTRE_SIGMA_PX)
         if cl is None or cr is None:
             obs.left_px = None if cl is None else cl.mean(axis=0)
             obs.right_px = None if cr is None else cr.mean(axis=0)
@@ -204,8 +236,11 @@ class MarkerTarget:
         rr = stereo.rectify_right(cr)
         obs.rect_left = diagonal_intersection(rl)
         obs.rect_right = diagonal_intersection(rr)
-        obs.left_px = stereo.unrectify(obs.rect_left, side="left")
-        obs.right_px = stereo.unrectify(obs.rect_right, side="right")
+        # raw pixel of the centre, for the message and the error propagation: the raw
+        # diagonals' intersection (within ~0.01 px of the exact unrectified centre, the
+        # distortion being smooth over a marker; the 3D point uses the exact one)
+        obs.left_px = diagonal_intersection(cl)
+        obs.right_px = diagonal_intersection(cr)
         obs.extra = {"corners_left": cl, "corners_right": cr}
         if self.offset_mm is not None:
             X = stereo.triangulate(rl, rr)

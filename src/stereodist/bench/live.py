@@ -1,0 +1,497 @@
+"""Benchmark of the live path: sparse pipeline vs the naive one, and a soak run.
+
+:func:`run` times, on the same pre-rendered 640x480 pairs in the same process:
+
+- **capture decode**: JPEG decode of both images (what an MJPG camera costs);
+- **sparse** (the live pipeline): detection in the raw images in small windows around
+  the last positions, rectification of the detected points only, triangulation,
+  filter, safety; and publishing (one JSON line to an in-memory stream);
+- **naive** (the textbook recipe): remap both full images with the rectification maps
+  (``cv2.remap``), detect the targets on the whole rectified images, triangulate with Q.
+
+Per-stage times (ms per pair) and pairs/s for both, and their ratio. One core:
+``cv2.setNumThreads(1)``, one process; both cores: two processes, each a full
+pipeline on its own share of the pairs (pairs/s summed).
+
+:func:`soak` runs the real-time runner (capture thread, latest-frame slot, watchdog)
+on a paced source cycling through a few pre-rendered pairs for a given time, and
+samples memory (RSS and tracemalloc) and latency; :class:`SoakResult` reports start,
+middle and end, and the fitted growth per minute.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+
+from stereodist.errors import InputError
+
+KINDS = ("markers", "circles")
+TARGET_SPECS = {"markers": "marker:3,marker:7", "circles": "red-circles"}
+
+
+# --------------------------------------------------------------------------- test scenes
+def _scene(kind: str, k: int, n: int):
+    from stereodist.sim import DiscSheet, aruco_marker_plane, pose_facing
+
+    # one period of a smooth back-and-forth motion over the n frames, so cycling
+    # through them (k mod n) is a continuous motion with accelerations < 600 mm/s²
+    s = 0.5 - 0.5 * np.cos(2 * np.pi * k / n)
+    if kind == "markers":
+        a = aruco_marker_plane(3, size_mm=16.0, name="a")
+        b = aruco_marker_plane(7, size_mm=16.0, name="b")
+        anchor = (12.0, 12.0)
+    else:
+        a = DiscSheet(np.array([[10.0, 10.0]]), radius_mm=4.0, size_mm=(20.0, 20.0), name="a")
+        b = DiscSheet(np.array([[10.0, 10.0]]), radius_mm=4.0, size_mm=(20.0, 20.0), name="b")
+        anchor = (10.0, 10.0)
+    pa = pose_facing((-30.0 + 3 * s, 2.0, 150.0), anchor_obj=anchor, tilt_y_deg=10)
+    pb = pose_facing((28.0 - 4 * s, -4.0 + 2 * s, 170.0 - 8 * s), anchor_obj=anchor)
+    return [(a, pa), (b, pb)]
+
+
+def render_frames(
+    kind: str, *, n: int = 16, seed: int = 0
+) -> tuple[Any, list[tuple[np.ndarray, np.ndarray]]]:
+    """(rig, n rendered BGR pairs) of two moving targets of ``kind`` for the seed-like rig."""
+    from stereodist.sim import render_pair, seed_rig
+
+    if kind not in KINDS:
+        raise InputError(f"bench target kind must be one of {KINDS}, got {kind!r}")
+    rig = seed_rig()
+    frames = []
+    for k in range(n):
+        rp = render_pair(rig, _scene(kind, k, n), seed=seed + k)
+        frames.append((rp.left, rp.right))
+    return rig, frames
+
+
+def cyclic(n: int, count: int) -> list[int]:
+    """Frame indices 0, 1, .., n-1, 0, 1, ... (the frames are one period of the motion)."""
+    return [i % n for i in range(count)]
+
+
+# ------------------------------------------------------------------------------ timings
+@dataclass
+class PathResult:
+    """Per-stage times (ms per pair) and the rate of one path."""
+
+    name: str
+    stage_ms: dict[str, float]
+    pairs: int
+    wall_s: float
+
+    @property
+    def pairs_per_s(self) -> float:
+        return self.pairs / self.wall_s if self.wall_s > 0 else 0.0
+
+    @property
+    def ms_per_pair(self) -> float:
+        return 1000.0 * self.wall_s / max(self.pairs, 1)
+
+
+class _Pair:
+    __slots__ = ("index", "left", "right", "t_left_s", "t_right_s")
+
+    def __init__(self, index: int, left: np.ndarray, right: np.ndarray, t: float) -> None:
+        self.index, self.left, self.right = index, left, right
+        self.t_left_s = self.t_right_s = t
+
+
+def time_decode(jpegs: Sequence[tuple[bytes, bytes]], order: Sequence[int]) -> PathResult:
+    """JPEG decode of both images of each pair."""
+    t0 = time.perf_counter()
+    for i in order:
+        jl, jr = jpegs[i]
+        cv2.imdecode(np.frombuffer(jl, np.uint8), cv2.IMREAD_COLOR)
+        cv2.imdecode(np.frombuffer(jr, np.uint8), cv2.IMREAD_COLOR)
+    wall = time.perf_counter() - t0
+    return PathResult("decode", {"decode": 1000 * wall / len(order)}, len(order), wall)
+
+
+def time_sparse(
+    rig: Any, frames: Sequence[tuple[np.ndarray, np.ndarray]], order: Sequence[int], targets: str
+) -> PathResult:
+    """The live pipeline on decoded frames, plus publishing a JSON line per pair."""
+    from stereodist.live.pipeline import MeasurementPipeline
+    from stereodist.outputs.jsonl import JsonLinesPublisher
+
+    pipe = MeasurementPipeline(rig, targets)
+    pub = JsonLinesPublisher(io.StringIO())
+    pipe.process(_Pair(0, *frames[order[0]], 0.0))  # warm-up: full-image search
+    pipe.timer = type(pipe.timer)()
+    t_pub = 0.0
+    states: dict[str, int] = {}
+    t0 = time.perf_counter()
+    for k, i in enumerate(order, start=1):
+        msg = pipe.process(_Pair(k, *frames[i], k / 30.0))
+        t1 = time.perf_counter()
+        pub.publish(msg)
+        t_pub += time.perf_counter() - t1
+        states[msg["state"]] = states.get(msg["state"], 0) + 1
+    wall = time.perf_counter() - t0
+    stage = pipe.timer.per_pair_ms()
+    stage["publish"] = 1000 * t_pub / len(order)
+    stage["other"] = 1000 * wall / len(order) - sum(stage.values())
+    res = PathResult("sparse", stage, len(order), wall)
+    res.stage_ms["valid_fraction"] = states.get("VALID", 0) / len(order)
+    return res
+
+
+def time_naive(
+    rig: Any, frames: Sequence[tuple[np.ndarray, np.ndarray]], order: Sequence[int], kind: str
+) -> PathResult:
+    """Remap both full images, detect on the whole rectified images, triangulate with Q."""
+    from stereodist.geometry.triangulation import points_from_disparity, rectification_of
+    from stereodist.targets.markers import MarkerDetector, diagonal_intersection
+
+    rect = rectification_of(rig)
+    size = rig.image_size
+    maps = [
+        cv2.initUndistortRectifyMap(c.K, c.dist, R, P, size, cv2.CV_16SC2)
+        for c, R, P in ((rig.left, rect.R1, rect.P1), (rig.right, rect.R2, rect.P2))
+    ]
+    det = MarkerDetector()
+    st = {"remap": 0.0, "detect": 0.0, "triangulate": 0.0}
+    clock = time.perf_counter
+    t0 = clock()
+    for i in order:
+        left, right = frames[i]
+        a = clock()
+        rl = cv2.remap(left, *maps[0], cv2.INTER_LINEAR)
+        rr = cv2.remap(right, *maps[1], cv2.INTER_LINEAR)
+        b = clock()
+        if kind == "markers":
+            fl, fr = det.detect_all(rl), det.detect_all(rr)
+            cl = [fl.get(m) for m in (3, 7)]
+            cr = [fr.get(m) for m in (3, 7)]
+            ok = all(c is not None for c in cl + cr)
+            pl = np.array([diagonal_intersection(c) for c in cl]) if ok else None
+            pr = np.array([diagonal_intersection(c) for c in cr]) if ok else None
+        else:
+            from stereodist.targets.circles import find_red_circles
+
+            fl = find_red_circles(rl, initial="blobs")
+            fr = find_red_circles(rr, initial="blobs")
+            ok = len(fl) >= 2 and len(fr) >= 2
+            pl = np.array([[c.x, c.y] for c in sorted(fl[:2], key=lambda c: c.x)]) if ok else None
+            pr = np.array([[c.x, c.y] for c in sorted(fr[:2], key=lambda c: c.x)]) if ok else None
+        c_ = clock()
+        if ok:
+            X = points_from_disparity(rect.Q, pl, pl[:, 0] - pr[:, 0])
+            float(np.linalg.norm(X[0] - X[1]))
+        d = clock()
+        st["remap"] += b - a
+        st["detect"] += c_ - b
+        st["triangulate"] += d - c_
+    wall = clock() - t0
+    n = len(order)
+    return PathResult("naive", {k: 1000 * v / n for k, v in st.items()}, n, wall)
+
+
+def _worker(args: tuple[str, int, int, int]) -> tuple[int, float]:
+    kind, n_frames, pairs, seed = args
+    cv2.setNumThreads(1)
+    rig, frames = _frames_cached(kind, n_frames, seed)
+    order = cyclic(len(frames), pairs)
+    r = time_sparse(rig, frames, order, TARGET_SPECS[kind])
+    return r.pairs, r.wall_s
+
+
+_CACHE: dict[tuple[str, int, int], Any] = {}
+
+
+def _frames_cached(kind: str, n: int, seed: int):
+    key = (kind, n, seed)
+    if key not in _CACHE:
+        _CACHE[key] = render_frames(kind, n=n, seed=seed)
+    return _CACHE[key]
+
+
+@dataclass
+class BenchResult:
+    """Result of :func:`run` for one target kind."""
+
+    kind: str
+    decode: PathResult
+    sparse: PathResult
+    naive: PathResult
+    two_core_pairs_per_s: float | None = None
+
+    @property
+    def ratio(self) -> float:
+        return self.sparse.pairs_per_s / max(self.naive.pairs_per_s, 1e-9)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "pairs": self.sparse.pairs,
+            "decode_ms": self.decode.stage_ms["decode"],
+            "sparse": {"pairs_per_s": self.sparse.pairs_per_s, "stage_ms": self.sparse.stage_ms},
+            "naive": {"pairs_per_s": self.naive.pairs_per_s, "stage_ms": self.naive.stage_ms},
+            "ratio": self.ratio,
+            "sparse_with_decode_pairs_per_s": 1000.0
+            / (self.sparse.ms_per_pair + self.decode.stage_ms["decode"]),
+            "two_core_sparse_pairs_per_s": self.two_core_pairs_per_s,
+        }
+
+    def table(self) -> str:
+        """A plain-text table of the stages."""
+        lines = [
+            f"targets: {self.kind} ({TARGET_SPECS[self.kind]}), 640x480, {self.sparse.pairs} pairs",
+            f"{'stage':<14}{'sparse ms':>11}{'naive ms':>11}",
+            f"{'decode (JPEG)':<14}{self.decode.stage_ms['decode']:>11.3f}{self.decode.stage_ms['decode']:>11.3f}",
+        ]
+        s, n = self.sparse.stage_ms, self.naive.stage_ms
+        for k in ("remap", "detect", "rectify", "triangulate", "filter", "publish", "other"):
+            a = s.get(k)
+            b = n.get(k)
+            lines.append(
+                f"{k:<14}{'' if a is None else f'{a:.3f}':>11}{'' if b is None else f'{b:.3f}':>11}"
+            )
+        lines.append(
+            f"{'total':<14}{self.sparse.ms_per_pair:>11.3f}{self.naive.ms_per_pair:>11.3f}"
+            "   (decoded frames)"
+        )
+        lines.append(
+            f"one core: sparse {self.sparse.pairs_per_s:.0f} pairs/s, naive "
+            f"{self.naive.pairs_per_s:.0f} pairs/s, ratio {self.ratio:.1f}x"
+        )
+        if self.two_core_pairs_per_s is not None:
+            lines.append(f"two cores (2 processes): sparse {self.two_core_pairs_per_s:.0f} pairs/s")
+        lines.append(f"VALID fraction (sparse): {s.get('valid_fraction', 0):.2f}")
+        return "\n".join(lines)
+
+
+def run(
+    *,
+    kinds: Sequence[str] = KINDS,
+    pairs: int = 600,
+    n_frames: int = 16,
+    two_cores: bool = True,
+    seed: int = 0,
+    progress: Callable[[str], None] | None = None,
+) -> list[BenchResult]:
+    """Benchmark each target kind (see the module docstring); single-threaded OpenCV."""
+    cv2.setNumThreads(1)
+    out = []
+    for kind in kinds:
+        if progress:
+            progress(f"rendering {n_frames} pairs of {kind}")
+        rig, frames = _frames_cached(kind, n_frames, seed)
+        order = cyclic(len(frames), pairs)
+        jpegs = [
+            (
+                cv2.imencode(".jpg", l, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes(),
+                cv2.imencode(".jpg", r, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes(),
+            )
+            for l, r in frames
+        ]
+        if progress:
+            progress(f"timing {kind}: decode, sparse, naive ({pairs} pairs each)")
+        dec = time_decode(jpegs, order)
+        sp = time_sparse(rig, frames, order, TARGET_SPECS[kind])
+        nv = time_naive(rig, frames, order, kind)
+        res = BenchResult(kind, dec, sp, nv)
+        if two_cores:
+            if progress:
+                progress(f"timing {kind}: sparse on 2 processes")
+            with ProcessPoolExecutor(2) as ex:
+                # warm both workers (render + ray tables), then time a parallel run
+                list(ex.map(_worker, [(kind, n_frames, 4, seed)] * 2))
+                t0 = time.perf_counter()
+                parts = list(ex.map(_worker, [(kind, n_frames, pairs // 2, seed)] * 2))
+                wall = time.perf_counter() - t0
+            res.two_core_pairs_per_s = sum(p for p, _ in parts) / wall
+        out.append(res)
+    return out
+
+
+# --------------------------------------------------------------------------------- soak
+def rss_mb() -> float:
+    """Resident set size of this process (MB), from /proc (0 where unavailable)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError):
+        return 0.0
+
+
+class CyclingSource:
+    """A paced source (``fps``) cycling through pre-rendered pairs (one motion period);
+    timestamps are ``time.monotonic()`` at the scheduled capture time."""
+
+    kind = "bench"
+
+    def __init__(self, frames: Sequence[tuple[np.ndarray, np.ndarray]], *, fps: float) -> None:
+        from stereodist.sources.base import FramePair
+
+        self._FramePair = FramePair
+        self.frames = frames
+        self.period = 1.0 / float(fps)
+        self.fps = float(fps)
+        self._k = 0
+        self._t0: float | None = None
+
+    def open(self) -> CyclingSource:
+        self._t0 = time.monotonic()
+        return self
+
+    def close(self) -> None:
+        pass
+
+    @property
+    def properties(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "width": 640,
+            "height": 480,
+            "fps": self.fps,
+            "clock": "monotonic",
+        }
+
+    def read(self):
+        assert self._t0 is not None
+        t = self._t0 + self._k * self.period
+        wait = t - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        left, right = self.frames[self._k % len(self.frames)]
+        pair = self._FramePair(index=self._k, left=left, right=right, t_left_s=t, t_right_s=t)
+        self._k += 1
+        return pair
+
+
+@dataclass
+class SoakResult:
+    """Samples of a soak run: ``t_s``, ``rss_mb``, ``traced_mb``, ``latency_ms`` (each a
+    list, one per sample period) and the run's summary."""
+
+    t_s: list[float] = field(default_factory=list)
+    rss_mb: list[float] = field(default_factory=list)
+    traced_mb: list[float] = field(default_factory=list)
+    latency_ms: list[float] = field(default_factory=list)
+    pairs: int = 0
+    dropped: int = 0
+    states: dict[str, int] = field(default_factory=dict)
+
+    def _third(self, values: list[float], which: int) -> float:
+        n = len(values)
+        if n == 0:
+            return float("nan")
+        a, b = (which * n) // 3, max(((which + 1) * n) // 3, (which * n) // 3 + 1)
+        return float(np.median(values[a:b]))
+
+    def slope_per_min(self, values: list[float]) -> float:
+        """Least-squares growth of ``values`` per minute."""
+        if len(values) < 3:
+            return 0.0
+        t = np.asarray(self.t_s) / 60.0
+        return float(np.polyfit(t, np.asarray(values), 1)[0])
+
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"pairs": self.pairs, "dropped": self.dropped, "states": self.states}
+        for name in ("rss_mb", "traced_mb", "latency_ms"):
+            v = getattr(self, name)
+            out[name] = {
+                "start": self._third(v, 0),
+                "middle": self._third(v, 1),
+                "end": self._third(v, 2),
+                "slope_per_min": self.slope_per_min(v),
+            }
+        return out
+
+    def table(self) -> str:
+        s = self.summary()
+        lines = [f"{'':<12}{'start':>10}{'middle':>10}{'end':>10}{'per min':>10}"]
+        for name, label in (
+            ("rss_mb", "RSS MB"),
+            ("traced_mb", "traced MB"),
+            ("latency_ms", "latency ms"),
+        ):
+            d = s[name]
+            lines.append(
+                f"{label:<12}{d['start']:>10.2f}{d['middle']:>10.2f}{d['end']:>10.2f}{d['slope_per_min']:>+10.3f}"
+            )
+        lines.append(f"pairs {self.pairs}, dropped {self.dropped}, states {self.states}")
+        return "\n".join(lines)
+
+
+def soak(
+    *,
+    seconds: float,
+    fps: float = 30.0,
+    kind: str = "markers",
+    n_frames: int = 16,
+    sample_s: float = 1.0,
+    progress: Callable[[float], None] | None = None,
+) -> SoakResult:
+    """Real-time run of ``seconds`` at ``fps`` (see the module docstring).
+
+    Memory is sampled every ``sample_s``: RSS, and the Python heap traced by
+    ``tracemalloc`` (started here, after the frames are rendered and the pipeline
+    warmed up). Latency per sample is the median of the messages in that period.
+    """
+    import tracemalloc
+
+    from stereodist.live.pipeline import run_live
+
+    rig, frames = _frames_cached(kind, n_frames, 0)
+    res = SoakResult()
+    lat: list[float] = []
+    t_start = [0.0]
+    next_sample = [sample_s]
+
+    def on_message(msg: dict[str, Any]) -> None:
+        if msg.get("latency_ms") is not None:
+            lat.append(msg["latency_ms"])
+        t = time.monotonic() - t_start[0]
+        if t >= next_sample[0]:
+            next_sample[0] += sample_s
+            cur, _ = tracemalloc.get_traced_memory()
+            res.t_s.append(t)
+            res.rss_mb.append(rss_mb())
+            res.traced_mb.append(cur / 2**20)
+            res.latency_ms.append(float(np.median(lat)) if lat else float("nan"))
+            lat.clear()
+            if progress:
+                progress(t)
+
+    # warm-up (ray tables, first full-image searches) outside the measurement
+    run_live(
+        CyclingSource(frames, fps=max(fps, 60.0)),
+        rig,
+        TARGET_SPECS[kind],
+        max_pairs=20,
+        drop_stale=True,
+    )
+    tracemalloc.start()
+    try:
+        t_start[0] = time.monotonic()
+        summary = run_live(
+            CyclingSource(frames, fps=fps),
+            rig,
+            TARGET_SPECS[kind],
+            duration_s=seconds,
+            drop_stale=True,
+            on_message=on_message,
+        )
+    finally:
+        tracemalloc.stop()
+    res.pairs = summary.pairs
+    res.dropped = summary.dropped
+    res.states = dict(summary.states)
+    return res
+
+
+def to_json(results: Sequence[BenchResult]) -> str:
+    return json.dumps([r.to_dict() for r in results], indent=2)
