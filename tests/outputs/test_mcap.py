@@ -45,12 +45,16 @@ def _pairs(n: int, seed: int = 0) -> list[FramePair]:
 def test_png_recording_replays_bit_identical_pairs_and_messages(tmp_path, message_factory):
     path = tmp_path / "run.mcap"
     pairs = _pairs(4)
-    with McapRecorder(path, image_format="png", source_properties={"kind": "test"}) as rec:
+    props = {"kind": "test", "fps": 29.97, "width": 640, "height": 480}
+    with McapRecorder(path, image_format="png", source_properties=props) as rec:
         for p in pairs:
             rec.record(p)
             rec.publish(message_factory(p.index))
     with open_source(f"mcap:{path}") as src:
         back = list(src)
+        got = src.properties
+    assert got["fps"] == 29.97 and got["recorded"]["stereodist.source"] == props
+    assert got["recorded"]["stereodist.recording"]["image_format"] == "png"
     assert len(back) == len(pairs)
     for a, b in zip(pairs, back, strict=True):
         assert b.index == a.index

@@ -307,6 +307,25 @@ def iter_records(path: str | Path, topics: list[str] | None = None):
         raise SourceOpenError(f"mcap {p}: not a readable MCAP recording ({exc})") from exc
 
 
+def recording_metadata(path: str | Path) -> dict[str, dict[str, Any]]:
+    """The metadata records of a recording (``stereodist.recording``, ``stereodist.source``),
+    values JSON-decoded where they are JSON."""
+    out: dict[str, dict[str, Any]] = {}
+    try:
+        with open(path, "rb") as f:
+            for rec in make_reader(f).iter_metadata():
+                vals: dict[str, Any] = {}
+                for k, v in rec.metadata.items():
+                    try:
+                        vals[k] = json.loads(v)
+                    except ValueError:
+                        vals[k] = v
+                out[rec.name] = vals
+    except (McapError, ValueError, OSError, EOFError) as exc:
+        raise SourceOpenError(f"mcap {path}: not a readable MCAP recording ({exc})") from exc
+    return out
+
+
 def read_measurements(path: str | Path) -> list[dict[str, Any]]:
     """Every measurement message of a recording, in recording order."""
     return [msg for _t, msg in iter_records(path, [TOPIC_MEASUREMENT])]

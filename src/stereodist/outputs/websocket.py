@@ -40,7 +40,7 @@ from websockets.asyncio.server import ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 from websockets.frames import CloseCode
 
-from stereodist.errors import InputError
+from stereodist.errors import InputError, StreamLostError
 from stereodist.outputs.net import check_exposure
 from stereodist.outputs.schema import to_json
 
@@ -128,6 +128,8 @@ class WebSocketPublisher:
         """Queue a message for every connected client; returns at once."""
         text = to_json(msg)
         loop = self._loop
+        if self._error is not None:
+            raise StreamLostError(f"--ws {self.host}:{self.port}: server failed ({self._error})")
         if loop is None or loop.is_closed():
             return
         with self._lock:
@@ -195,7 +197,7 @@ class WebSocketPublisher:
     def _run(self) -> None:
         try:
             asyncio.run(self._main())
-        except BaseException as exc:  # reported to the constructor, which raises InputError
+        except Exception as exc:  # raised by the constructor (InputError) or by publish()
             self._error = exc
             self._ready.set()
 

@@ -134,6 +134,11 @@ class FramePair:
                     f"got {type(img).__name__} {getattr(img, 'shape', '')} "
                     f"{getattr(img, 'dtype', '')}"
                 )
+        if self.left.shape != self.right.shape:
+            raise InputError(
+                f"FramePair {self.index}: left {self.left.shape} and right {self.right.shape} "
+                "images differ in size"
+            )
         if not (np.isfinite(self.t_left_s) and np.isfinite(self.t_right_s)):
             raise InputError(f"FramePair {self.index}: timestamps must be finite")
 

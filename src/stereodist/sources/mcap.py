@@ -36,6 +36,7 @@ from stereodist.outputs.mcap import (
     TOPIC_PAIR,
     TOPIC_RIGHT,
     iter_records,
+    recording_metadata,
 )
 from stereodist.sources.base import FramePair, SideLostError, Source
 
@@ -84,6 +85,7 @@ class McapSource(Source):
         self._first: tuple[str, dict[str, Any]] | None = first
         self._it = it
         self._t0 = None
+        self._recorded = recording_metadata(self.path)
 
     def _close(self) -> None:
         if self._it is not None:
@@ -146,7 +148,13 @@ class McapSource(Source):
             time.sleep(delay)
 
     def _properties(self) -> dict[str, Any]:
-        props: dict[str, Any] = {"backend": "mcap", "path": str(self.path)}
+        props: dict[str, Any] = {"backend": "mcap", "path": str(self.path), "clock": "recorded"}
+        recorded = getattr(self, "_recorded", {})
+        source = recorded.get("stereodist.source", {})
+        for key in ("width", "height", "fps"):
+            if key in source:
+                props[key] = source[key]
         if self._shape:
             props.update(width=self._shape[0], height=self._shape[1])
+        props["recorded"] = recorded
         return props
