@@ -17,6 +17,7 @@ Faults rendered into the files:
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -84,6 +85,12 @@ def _scene(k: int, *, occluder: bool):
     return scene
 
 
+def _session_root(tmp_path_factory) -> Path:
+    """The temporary dir shared by all xdist workers of this session (or the basetemp)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
 def _render_frame(k: int):
     from stereodist.sim import render_pair, seed_rig
 
@@ -122,7 +129,7 @@ def clip(tmp_path_factory) -> Clip:
     """
     from stereodist.rig import StereoRig
 
-    root = tmp_path_factory.getbasetemp().parent / "live_clip"
+    root = _session_root(tmp_path_factory) / "live_clip"
     done = root / "done"
     try:
         root.mkdir()
@@ -147,6 +154,47 @@ def clip(tmp_path_factory) -> Clip:
         list(f["right"]),
         occ,
     )
+
+
+SIM_FRAMES = 14
+SIM_FAULTS = "skew:25:4-7"  # right camera 25 ms late on pairs 4..6 (bound: 10 ms)
+
+
+@pytest.fixture(scope="session")
+def sim_cache(tmp_path_factory) -> Path:
+    """A cache dir holding the rendered frames of the sim source with ``SIM_FAULTS``.
+
+    Rendered once per session (the first xdist worker renders, the others wait)."""
+    from stereodist.sources.sim import SimSource
+
+    root = _session_root(tmp_path_factory) / "live_sim_cache"
+    done = root / "done"
+    try:
+        root.mkdir()
+        src = SimSource(n_frames=SIM_FRAMES, prerender=True, faults=SIM_FAULTS, cache_dir=root)
+        src.open()
+        src.close()
+        done.touch()
+    except FileExistsError:
+        t0 = time.monotonic()
+        while not done.exists():
+            if time.monotonic() - t0 > 300:
+                raise TimeoutError(f"waiting for another worker to render {root}") from None
+            time.sleep(0.2)
+    return root
+
+
+@pytest.fixture()
+def sim_source(sim_cache):
+    """A fresh (unopened) sim source over the cached frames."""
+    from stereodist.sources.sim import SimSource
+
+    def _make():
+        return SimSource(
+            n_frames=SIM_FRAMES, prerender=True, faults=SIM_FAULTS, cache_dir=sim_cache
+        )
+
+    return _make
 
 
 @pytest.fixture()

@@ -1,0 +1,97 @@
+"""``stereodist bench``: speed of the live path (sparse vs naive), soak run, calibration."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+HELP = "benchmark the live pipeline (sparse vs naive, 1 and 2 cores) or soak-test it"
+DESCRIPTION = """\
+Times the live measurement path on pre-rendered 640x480 pairs of two moving targets:
+per stage (JPEG decode, detection, point rectification, triangulation, filter,
+publish) for the sparse pipeline and for the naive one (remap both full images, detect
+on them), in the same run, with the ratio; on one core (cv2.setNumThreads(1), one
+process) and on both (two processes).
+
+--soak S runs the real-time runner for S seconds at --fps on a paced source cycling
+through pre-rendered pairs and prints memory (RSS, tracemalloc) and latency at the
+start, middle and end, with the fitted growth per minute.
+"""
+EPILOG = """\
+examples:
+  stereodist bench                       # markers and circles, 1000 pairs each
+  stereodist bench --targets markers --pairs 2000 --json
+  stereodist bench --soak 600 --fps 30   # the 10-minute soak run
+"""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--targets",
+        choices=("markers", "circles", "both"),
+        default="both",
+        help="target kind(s) to time (default both)",
+    )
+    p.add_argument("--pairs", type=int, default=1000, help="pairs per path (default 1000)")
+    p.add_argument("--one-core-only", action="store_true", help="skip the two-process run")
+    p.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
+    p.add_argument("--soak", type=float, metavar="S", help="soak run of S seconds instead")
+    p.add_argument("--fps", type=float, default=30.0, help="soak source rate (default 30)")
+    p.add_argument(
+        "--calibration",
+        action="store_true",
+        help="run the calibration benchmark (stereodist.bench.calibration) instead",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from stereodist.errors import InputError
+
+    if args.pairs < 10:
+        raise InputError(f"--pairs {args.pairs}: need at least 10")
+    if args.calibration:
+        try:
+            from stereodist.bench import calibration
+        except ImportError:
+            raise InputError("the calibration benchmark is not part of this build") from None
+        return int(calibration.run() or 0) if callable(getattr(calibration, "run", None)) else 0
+
+    from tqdm import tqdm
+
+    from stereodist.bench import live
+
+    if args.soak is not None:
+        if not args.soak > 0 or not args.fps > 0:
+            raise InputError("--soak and --fps must be positive")
+        bar = tqdm(total=round(args.soak), unit="s", desc="soak", file=sys.stderr)
+
+        def tick(t: float) -> None:
+            bar.n = min(round(t), bar.total)
+            bar.refresh()
+
+        try:
+            res = live.soak(seconds=args.soak, fps=args.fps, progress=tick)
+        finally:
+            bar.close()
+        if args.json:
+            print(json.dumps(res.summary(), indent=2))
+        else:
+            print(f"soak: {args.soak:.0f} s at {args.fps:g} fps, markers, 640x480")
+            print(res.table())
+        return 0
+
+    kinds = ("markers", "circles") if args.targets == "both" else (args.targets,)
+    results = live.run(
+        kinds=kinds,
+        pairs=args.pairs,
+        two_cores=not args.one_core_only,
+        progress=lambda text: print(f"stereodist bench: {text}", file=sys.stderr),
+    )
+    if args.json:
+        print(live.to_json(results))
+    else:
+        for r in results:
+            print(r.table())
+            print()
+    return 0
