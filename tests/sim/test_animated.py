@@ -203,5 +203,7 @@ def test_write_videos_freeze_and_early_end(tmp_path, rig):
 def test_write_videos_refuses_what_a_video_cannot_hold(tmp_path):
     with pytest.raises(InputError, match="skew"):
         write_videos(tmp_path, 3, faults="skew:20:0-2")
+    with pytest.raises(InputError, match="empty right video"):
+        write_videos(tmp_path, 3, faults="stop:right:0-")
     with pytest.raises(InputError, match="must run to the end"):
         write_videos(tmp_path, 5, faults="stop:left:1-2")

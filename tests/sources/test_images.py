@@ -43,6 +43,17 @@ def test_glob_patterns_in_natural_order_lossless(png_dirs):
     assert props["frame_count"] == [7, 7] and props["width"] == 320
 
 
+def test_a_folder_means_its_image_files(tmp_path, frames_factory):
+    for side in ("L", "R"):
+        (tmp_path / side).mkdir()
+        for i, f in enumerate(frames_factory(3, seed=11, size=(64, 48))):
+            cv2.imwrite(str(tmp_path / side / f"{i}.png"), f)
+        (tmp_path / side / "notes.txt").write_text("not an image")
+    with open_source(f"images:{tmp_path}/L,{tmp_path}/R") as src:
+        assert len(list(src)) == 3
+        assert src.properties["width"] == 64
+
+
 def test_printf_patterns_use_opencv_image_sequence_backend(png_dirs):
     d, fl, fr = png_dirs
     src = open_source(f"images:{d}/L/frame_%04d.png,{d}/R/frame_%04d.png")

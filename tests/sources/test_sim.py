@@ -26,27 +26,28 @@ def _drain(src):
 
 @pytest.fixture(scope="module")
 def faulty_run():
-    """5 pairs with every delivery fault (rendered once for the module, perfect images)."""
+    """4 pairs with every delivery fault (rendered once for the module, perfect images)."""
     spec = (
-        "sim:fps=30,n_frames=5,prerender=true,effects=none,"
-        "faults=freeze:right:1-3+stop:left:3-4+skew:12.5:4-5"
+        "sim:fps=30,n_frames=4,prerender=true,effects=none,"
+        "faults=freeze:right:1-2+stop:left:2-3+skew:12.5:3-4"
     )
     return _drain(open_source(spec))
 
 
 def test_delivery_faults(faulty_run):
-    p0, p1, p2, lost, p4 = faulty_run
+    p0, p1, lost, p3 = faulty_run
     # freeze: the right camera repeats its last image (identical pixels and digest)
-    assert p1.right is p0.right and p2.right_hash == p0.right_hash
+    assert p1.right is p0.right and p1.right_hash == p0.right_hash
     assert p1.truth["delivered"] == {"left": "rendered", "right": "frozen"}
     # ...while the left one goes on (the scene moves: every left image differs)
-    assert len({p.left_hash for p in (p0, p1, p2, p4)}) == 4
+    assert len({p.left_hash for p in (p0, p1, p3)}) == 3
+    assert p3.truth["delivered"] == {"left": "rendered", "right": "rendered"}
     # stop: a SideLostError naming the side, and the index advances past it
-    assert isinstance(lost, SideLostError) and lost.side == "left" and lost.index == 3
-    assert [p.index for p in (p0, p1, p2, p4)] == [0, 1, 2, 4]
+    assert isinstance(lost, SideLostError) and lost.side == "left" and lost.index == 2
+    assert [p.index for p in (p0, p1, p3)] == [0, 1, 3]
     # skew on the right timestamp; the simulated clock gives t = i / fps on the left
-    assert p4.skew_s == pytest.approx(0.0125) and p0.skew_s == p2.skew_s == 0.0
-    for p in (p0, p1, p2, p4):
+    assert p3.skew_s == pytest.approx(0.0125) and p0.skew_s == p1.skew_s == 0.0
+    for p in (p0, p1, p3):
         assert p.t_left_s == pytest.approx(p.index / 30.0)
         assert p.truth["index"] == p.index and p.truth["t_right_s"] == p.t_right_s
 

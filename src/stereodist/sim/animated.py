@@ -508,6 +508,8 @@ def write_videos(
             raise InputError(
                 "write_videos: a skew fault cannot be stored in video files; use the sim source"
             )
+        if f.kind == "stop" and f.start == 0:
+            raise InputError(f"write_videos: stop:{f.side}:0- would write an empty {f.side} video")
         if f.kind == "stop" and f.stop is not None and f.stop < n_frames:
             raise InputError(
                 f"write_videos: stop:{f.side}:{f.start}-{f.stop} must run to the end "

@@ -6,7 +6,7 @@ Two kinds of pattern, one per camera:
   image-sequence ``VideoCapture`` backend (``CAP_IMAGES``), frames in numeric order;
 - a glob pattern such as ``left/*.png``: the matching files in natural order
   (``img_2.png`` before ``img_10.png``; plain sorting for zero-padded names), each read
-  with ``cv2.imread``.
+  with ``cv2.imread``; a directory means every image file in it (by extension).
 
 Timestamps are ``index / fps`` (default 30 fps): image files carry no capture clock.
 One sequence shorter than the other raises
@@ -34,6 +34,7 @@ from stereodist.sources.base import FramePair, SideLostError, Source
 from stereodist.sources.capture import SIDES, CapturePairSource, open_file_capture
 
 _PRINTF = re.compile(r"%0?\d*d")
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")
 
 
 def natural_sort(paths: list[str]) -> list[str]:
@@ -83,7 +84,13 @@ class ImageListPairSource(Source):
     def _open(self) -> None:
         files: list[list[str]] = []
         for side, pat in zip(SIDES, self._patterns, strict=True):
-            if isinstance(pat, str):
+            if isinstance(pat, str) and Path(pat).is_dir():
+                found = natural_sort(
+                    [str(p) for p in Path(pat).iterdir() if p.suffix.lower() in IMAGE_EXTENSIONS]
+                )
+                if not found:
+                    raise SourceOpenError(f"{side} images {pat!r}: no image file in this folder")
+            elif isinstance(pat, str):
                 found = natural_sort(glob.glob(pat))
                 if not found:
                     raise SourceOpenError(f"{side} images {pat!r}: no file matches")
@@ -98,6 +105,7 @@ class ImageListPairSource(Source):
             files.append(found)
         self._files = (files[0], files[1])
         self._shape = None
+        self._size: tuple[int, int] | None = None
 
     def _close(self) -> None:
         pass
@@ -122,15 +130,19 @@ class ImageListPairSource(Source):
                 index=index,
             )
         left, right = self._load(0, index), self._load(1, index)
+        self._size = (int(left.shape[1]), int(left.shape[0]))
         t = index / self.fps
         return FramePair(index=index, left=left, right=right, t_left_s=t, t_right_s=t)
 
     def _properties(self) -> dict[str, Any]:
         props: dict[str, Any] = {"fps": self.fps, "backend": "imread"}
         if self._opened and self._files[0]:
-            img = cv2.imread(self._files[0][0], cv2.IMREAD_COLOR)
-            if img is not None:
-                props.update(width=int(img.shape[1]), height=int(img.shape[0]))
+            if self._size is None:
+                img = cv2.imread(self._files[0][0], cv2.IMREAD_COLOR)
+                if img is not None:
+                    self._size = (int(img.shape[1]), int(img.shape[0]))
+            if self._size is not None:
+                props.update(width=self._size[0], height=self._size[1])
             props["frame_count"] = [len(f) for f in self._files]
         return props
 
