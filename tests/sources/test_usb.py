@@ -63,6 +63,8 @@ def test_grab_retrieve_on_real_captures_measures_skew(video_pair, decode):
         # the skew is the gap between the grab midpoints: half of each grab's duration
         gl, gr = p.meta["grab_ms"]
         assert p.skew_s * 1e3 == pytest.approx(0.5 * (gl + gr), rel=1e-6)
+        # on files POS_MSEC is the file clock: frame i at i/30 s in both
+        np.testing.assert_allclose(p.meta["pos_msec"], [i * 1000 / 30] * 2, atol=1e-6)
     t = np.array([p.t_left_s for p in pairs])
     assert np.all(np.diff(t) > 0)
 

@@ -11,7 +11,10 @@ Timestamps:
 - ``clock="monotonic"`` (live devices): ``time.monotonic()`` is read before the left
   grab, between the grabs and after the right grab; each camera's timestamp is the
   midpoint of its own ``grab()`` call, so ``skew_s`` is the measured time between the two
-  grabs. ``meta["grab_ms"]`` has the duration of each grab.
+  grabs. ``meta["grab_ms"]`` has the duration of each grab, and ``meta["pos_msec"]``
+  each capture's ``CAP_PROP_POS_MSEC`` after its grab: with V4L2 the kernel's buffer
+  timestamps (CLOCK_MONOTONIC, ms), so ``pos_msec[1] - pos_msec[0]`` is the driver-level
+  skew (not verified here without cameras).
 - ``clock="stream"`` (files): the stream's own clock, ``CAP_PROP_POS_MSEC`` of the frame
   just grabbed, or ``index / fps`` when the backend has none (image sequences).
 """
@@ -227,18 +230,21 @@ class CapturePairSource(Source):
             )
         left, right = images
         assert left is not None and right is not None
+        meta: dict[str, Any] = {"grab_ms": grab_ms}
         if self._clock_kind == "stream":
             t_left = self._stream_time(caps[0], self._grabbed[0] - 1)
             t_right = self._stream_time(caps[1], self._grabbed[1] - 1)
         else:
             t_left, t_right = t_mid
+            # V4L2: the kernel's buffer timestamps (CLOCK_MONOTONIC, ms) of the grabbed frames
+            meta["pos_msec"] = [float(c.get(cv2.CAP_PROP_POS_MSEC)) for c in caps]
         return FramePair(
             index=index,
             left=left,
             right=right,
             t_left_s=t_left,
             t_right_s=t_right,
-            meta={"grab_ms": grab_ms},
+            meta=meta,
         )
 
     def _both_failed(self, index: int) -> Exception:
