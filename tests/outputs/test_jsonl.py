@@ -39,3 +39,10 @@ def test_stream_is_not_closed():
 def test_unwritable_path(tmp_path):
     with pytest.raises(InputError, match="cannot open"):
         JsonLinesPublisher(tmp_path / "no" / "such" / "dir.jsonl")
+
+
+def test_dash_is_standard_output(capsys, message_factory):
+    with JsonLinesPublisher("-") as pub:
+        pub.publish(message_factory(9))
+    out = capsys.readouterr().out
+    assert out.endswith("\n") and json.loads(out)["frame"] == 9

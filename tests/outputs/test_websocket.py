@@ -111,3 +111,23 @@ def test_slow_client_never_blocks_publish(server):
     # would hang until its close timeout or forever; 0.25 s is far above a queue append
     # even on a loaded machine.
     assert worst < 0.25, f"a publish() call took {worst:.3f} s"
+
+
+def test_disconnected_clients_are_forgotten(server, message_factory):
+    url = f"ws://127.0.0.1:{server.port}/"
+    with connect(url) as ws:
+        assert server.wait_for_clients(1)
+        server.publish(message_factory(0))
+        assert json.loads(ws.recv(timeout=5))["frame"] == 0
+    deadline = time.monotonic() + 5
+    while server.clients and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert server.clients == 0
+    server.publish(message_factory(1))  # nobody connected: not an error
+
+
+def test_port_in_use_is_an_input_error(server):
+    from stereodist.errors import InputError
+
+    with pytest.raises(InputError, match=f"--ws 127.0.0.1:{server.port}: cannot serve"):
+        WebSocketPublisher("127.0.0.1", server.port)
