@@ -198,6 +198,42 @@ def sim_source(sim_cache):
 
 
 @pytest.fixture()
+def list_source():
+    """A real :class:`~stereodist.sources.base.Source` over in-memory pairs, with an
+    optional stall (the source blocks ``stall_s`` before pair ``stall_at``)."""
+    from stereodist.errors import EndOfStreamError
+    from stereodist.sources.base import FramePair, Source
+
+    class ListSource(Source):
+        kind = "list"
+
+        def __init__(self, frames, *, fps=30.0, stall_at=None, stall_s=0.0):
+            super().__init__()
+            self.frames, self.fps = frames, fps
+            self.stall_at, self.stall_s = stall_at, stall_s
+
+        def _open(self):
+            pass
+
+        def _close(self):
+            pass
+
+        def _read(self, index):
+            if index >= len(self.frames):
+                raise EndOfStreamError(f"list source: {len(self.frames)} pairs delivered")
+            if index == self.stall_at:
+                time.sleep(self.stall_s)
+            left, right = self.frames[index]
+            t = index / self.fps
+            return FramePair(index=index, left=left, right=right, t_left_s=t, t_right_s=t)
+
+        def _properties(self):
+            return {"width": 640, "height": 480, "fps": self.fps, "backend": "test"}
+
+    return ListSource
+
+
+@pytest.fixture()
 def run_cli(tmp_path):
     """Run ``stereodist live ... --json-lines FILE`` in-process; returns the messages."""
     from stereodist.cli.main import main
