@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from stereodist.boards import Board, CharucoBoard, Chessboard
 from stereodist.errors import BoardNotFoundError, InputError
 
+# cornerSubPix's winSize is a HALF-window: winSize=(w, w) searches (2w+1)x(2w+1) px.
 # Refinement half-window as a fraction of the distance to the nearest neighbouring
 # corner. 0.35 keeps the (2w+1)-px window well inside the four squares around the
 # corner (a neighbour is at distance 1.0) while still covering ~2 px of edge on each
@@ -199,8 +200,9 @@ def refine_corners(
         gray: (H, W) uint8 image. corners: (N, 2) initial estimates (px).
         neighbour_px: (N,) distance of each corner to its nearest neighbouring corner.
         fraction: half-window as a fraction of ``neighbour_px``.
-        fixed_half_window: use this half-window for every corner instead (e.g. 5 for
-            OpenCV's textbook (11, 11) window), without the jump check's retry.
+        fixed_half_window: use this half-window for every corner instead (11 for
+            OpenCV's textbook ``winSize=(11, 11)``, a 23x23 px window), without the
+            jump check's retry.
 
     RETURNED VALUE
         refined (N, 2), half_window (N,) used, ok (N,) False where the refinement
@@ -342,7 +344,7 @@ def detect_board(
             :class:`~stereodist.boards.CharucoBoard`.
         window_fraction: refinement half-window / nearest-neighbour distance.
         fixed_half_window: refine every corner with this half-window instead (the
-            textbook ``(11, 11)`` window is 5; for comparisons only).
+            textbook ``winSize=(11, 11)`` is 11: a 23x23 px window; for comparisons).
         min_corners: fewest corners accepted (default: all for a chessboard,
             ``MIN_CHARUCO_CORNERS`` for ChArUco).
 
@@ -378,8 +380,14 @@ def detect_board(
     else:
         raise InputError(f"unknown board type {type(board).__name__}")
     nd = _grid_neighbour_distance(raw, ids, cols)
+    fraction = window_fraction
+    if isinstance(board, CharucoBoard):
+        # the markers start (square - marker)/2 from each corner (diagonally): keep
+        # the window inside that margin so marker edges do not bias the corner
+        margin = (board.square_mm - board.marker_mm) / 2 / board.square_mm
+        fraction = min(fraction, 0.9 * margin)
     refined, hw, ok = refine_corners(
-        gray, raw, nd, fraction=window_fraction, fixed_half_window=fixed_half_window
+        gray, raw, nd, fraction=fraction, fixed_half_window=fixed_half_window
     )
     inside = (
         (refined[:, 0] >= -0.5)

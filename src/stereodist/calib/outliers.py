@@ -29,21 +29,23 @@ from numpy.typing import ArrayLike, NDArray
 MAD_TO_SIGMA = 1.4826
 
 
-def robust_threshold(values: ArrayLike, *, k: float, ratio: float) -> float:
-    """``max(median + k·1.4826·MAD, ratio·median)`` of ``values`` (NaNs ignored)."""
+def robust_threshold(values: ArrayLike, *, k: float, ratio: float, excess: float = 0.0) -> float:
+    """``max(median + k·1.4826·MAD, ratio·median, median + excess)`` (NaNs ignored)."""
     v = np.asarray(values, np.float64)
     v = v[np.isfinite(v)]
     if v.size == 0:
         return float("inf")
     med = float(np.median(v))
     mad = float(np.median(np.abs(v - med)))
-    return max(med + k * MAD_TO_SIGMA * mad, ratio * med)
+    return max(med + k * MAD_TO_SIGMA * mad, ratio * med, med + excess)
 
 
-def robust_outliers(values: ArrayLike, *, k: float = 5.0, ratio: float = 1.5) -> NDArray[np.bool_]:
+def robust_outliers(
+    values: ArrayLike, *, k: float = 5.0, ratio: float = 1.5, excess: float = 0.0
+) -> NDArray[np.bool_]:
     """(N,) bool: ``values`` above :func:`robust_threshold` (one-sided, large is bad)."""
     v = np.asarray(values, np.float64)
-    return v > robust_threshold(v, k=k, ratio=ratio)
+    return v > robust_threshold(v, k=k, ratio=ratio, excess=excess)
 
 
 def relative_poses(

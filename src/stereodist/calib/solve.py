@@ -64,7 +64,11 @@ class SolveOptions:
     strategy: "joint" (stereo refines the intrinsics too) or "mono_then_stereo"
         (intrinsics from each camera alone, ``CALIB_FIX_INTRINSIC``).
     reject: run the outlier rules.
-    k_mad, ratio: robust outlier threshold ``max(median + k·1.4826·MAD, ratio·median)``.
+    k_mad, ratio, excess_px: a pair's stereo RMS is an outlier above
+        ``max(median + k·1.4826·MAD, ratio·median, median + excess_px)``; the last
+        term keeps pairs a few hundredths of a px worse than a very tight median
+        (steep views on clean images) — a board that moved by 0.3 mm at 15 cm already
+        adds ~0.7 px.
     max_rounds: most solve-reject rounds.
     """
 
@@ -74,6 +78,7 @@ class SolveOptions:
     reject: bool = True
     k_mad: float = 6.0
     ratio: float = 1.6
+    excess_px: float = 0.15
     max_rounds: int = 4
 
     def __post_init__(self) -> None:
@@ -388,7 +393,8 @@ def solve_pairs(
     # 1. blur
     if options.reject and len(usable) >= 8:
         ew = np.array([max(d.left.edge_width_px, d.right.edge_width_px) for d in usable])
-        bad = robust_outliers(ew, k=options.k_mad, ratio=options.ratio)
+        # edge widths of sharp views vary by a few tenths of a px with the view angle
+        bad = robust_outliers(ew, k=options.k_mad, ratio=options.ratio, excess=1.0)
         med = float(np.nanmedian(ew))
         for d, e, b in zip(usable, ew, bad, strict=True):
             if b:
@@ -438,10 +444,11 @@ def solve_pairs(
         prms = _pair_rms(st)
         if len(usable) < 8:
             break
-        bad = robust_outliers(prms, k=options.k_mad, ratio=options.ratio)
+        lim = {"k": options.k_mad, "ratio": options.ratio, "excess": options.excess_px}
+        bad = robust_outliers(prms, **lim)
         if not np.any(bad):
             break
-        thr = robust_threshold(prms, k=options.k_mad, ratio=options.ratio)
+        thr = robust_threshold(prms, **lim)
         for d, e, b in zip(usable, prms, bad, strict=True):
             if b:
                 el, er = st["per_view"][usable.index(d)]
