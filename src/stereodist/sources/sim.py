@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import threading
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -180,14 +182,22 @@ class SimSource(Source):
         return left, right, json.loads(paths[2].read_text())
 
     def _store(self, job: FrameJob, frame) -> None:
+        """Write a frame to the cache dir atomically (temp file + rename), so concurrent
+        processes sharing the dir never read a partial file."""
         if self.cache_dir is None:
             return
         self.cache_dir.mkdir(parents=True, exist_ok=True)
         stem = self.cache_dir / self._key(job)
         left, right, truth = frame
-        cv2.imwrite(f"{stem}_left.png", left, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-        cv2.imwrite(f"{stem}_right.png", right, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-        Path(f"{stem}.json").write_text(json.dumps(truth))
+        tag = f"{os.getpid()}-{threading.get_ident()}"
+        for side, img in (("left", left), ("right", right)):
+            tmp = f"{stem}_{side}.{tag}.tmp.png"
+            if not cv2.imwrite(tmp, img, [cv2.IMWRITE_PNG_COMPRESSION, 1]):
+                raise InputError(f"sim cache_dir {self.cache_dir}: cannot write {tmp}")
+            os.replace(tmp, f"{stem}_{side}.png")
+        tmp = f"{stem}.{tag}.tmp.json"
+        Path(tmp).write_text(json.dumps(truth))
+        os.replace(tmp, f"{stem}.json")  # last: its presence marks a complete entry
 
     def render(self, index: int):
         """``(left, right, truth)`` of frame ``index`` (from the cache dir when there)."""
