@@ -109,8 +109,11 @@ class SideBySideCaptureSource(Source):
         left, right = split_side_by_side(frame)
         if self._clock == "stream":
             msec = float(self._cap.get(cv2.CAP_PROP_POS_MSEC))
-            fps = float(self._cap.get(cv2.CAP_PROP_FPS)) or 30.0
-            t = msec / 1000.0 if msec > 0 or self._frames == 0 else self._frames / fps
+            fps = float(self._cap.get(cv2.CAP_PROP_FPS))
+            fps = fps if np.isfinite(fps) and fps > 0 else 30.0
+            # no clock (image sequences: -1; some backends: always 0): index / fps
+            has_clock = np.isfinite(msec) and msec >= 0 and (msec > 0 or self._frames == 0)
+            t = msec / 1000.0 if has_clock else self._frames / fps
         else:
             t = 0.5 * (t0 + t1)
         self._frames += 1
