@@ -144,6 +144,7 @@ def time_sparse(
     stage["other"] = 1000 * wall / len(order) - sum(stage.values())
     res = PathResult("sparse", stage, len(order), wall)
     res.stage_ms["valid_fraction"] = states.get("VALID", 0) / len(order)
+    res.stage_ms["measured_fraction"] = 1.0 - states.get("INVALID", 0) / len(order)
     return res
 
 

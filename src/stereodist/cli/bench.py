@@ -34,6 +34,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="target kind(s) to time (default both)",
     )
     p.add_argument("--pairs", type=int, default=1000, help="pairs per path (default 1000)")
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=16,
+        help="pre-rendered pairs cycled through (one period of the motion; default 16)",
+    )
     p.add_argument("--one-core-only", action="store_true", help="skip the two-process run")
     p.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
     p.add_argument("--soak", type=float, metavar="S", help="soak run of S seconds instead")
@@ -50,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.pairs < 10:
         raise InputError(f"--pairs {args.pairs}: need at least 10")
+    if args.frames < 2:
+        raise InputError(f"--frames {args.frames}: need at least 2")
     if args.calibration:
         try:
             from stereodist.bench import calibration
@@ -71,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
             bar.refresh()
 
         try:
-            res = live.soak(seconds=args.soak, fps=args.fps, progress=tick)
+            res = live.soak(seconds=args.soak, fps=args.fps, n_frames=args.frames, progress=tick)
         finally:
             bar.close()
         if args.json:
@@ -85,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
     results = live.run(
         kinds=kinds,
         pairs=args.pairs,
+        n_frames=args.frames,
         two_cores=not args.one_core_only,
         progress=lambda text: print(f"stereodist bench: {text}", file=sys.stderr),
     )

@@ -154,18 +154,6 @@ def run(args: argparse.Namespace) -> int:
         depth_range_mm=(lo, hi),
     )
     source = open_source(args.source)
-    if args.calib:
-        rig = StereoRig.load(args.calib)
-    elif source.kind == "sim":
-        rig = getattr(source, "rig", None)
-        if rig is None:
-            from stereodist.sim import seed_rig
-
-            rig = seed_rig()
-        print("stereodist live: no --calib: using the simulator's true rig", file=sys.stderr)
-    else:
-        raise InputError(f"--source {args.source}: --calib rig.yaml is required")
-
     publishers: list[Any] = []
     status = None if args.quiet else StatusLine()
     try:
@@ -183,6 +171,17 @@ def run(args: argparse.Namespace) -> int:
 
             host, port = _hostport(args.ws, "--ws")
             publishers.append(WebSocketPublisher(host, port, token=args.token))
+        if args.calib:
+            rig = StereoRig.load(args.calib)
+        elif source.kind == "sim":
+            rig = getattr(source, "rig", None)
+            if rig is None:
+                from stereodist.sim import seed_rig
+
+                rig = seed_rig()
+            print("stereodist live: no --calib: using the simulator's true rig", file=sys.stderr)
+        else:
+            raise InputError(f"--source {args.source}: --calib rig.yaml is required")
         if args.record:
             from stereodist.outputs.mcap import McapRecorder
 

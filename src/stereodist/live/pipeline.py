@@ -565,10 +565,18 @@ def run_live(
             if not slot.put(("pair", pair, t_arrival)):
                 return
 
-    dog = Watchdog(timeout_ms=safety.stale_after_ms, on_stale=on_stale)
+    # The watchdog's deadline is wall-clock time. A simulated source that renders slower
+    # than real time (sim without realtime pacing) has none: no watchdog for it.
+    timeout_ms = safety.stale_after_ms
+    fps = props.get("fps")
+    if isinstance(fps, int | float) and fps > 0:
+        timeout_ms = max(timeout_ms, 3000.0 / fps)  # never less than 3 frame periods
+    watch = not (props.get("clock") == "sim" and not props.get("realtime", False))
+    dog = Watchdog(timeout_ms=timeout_ms, on_stale=on_stale)
     reader = threading.Thread(target=capture, name="stereodist-capture", daemon=True)
     t_start = time.monotonic()
-    dog.start()
+    if watch:
+        dog.start()
     reader.start()
     try:
         while True:

@@ -1,0 +1,115 @@
+"""ArUco marker target: centre and offset point against the simulator's exact truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stereodist.live.stereo import SparseStereo
+from stereodist.targets.markers import (
+    CENTRE_SIGMA_PX,
+    MarkerTarget,
+    diagonal_intersection,
+    fit_marker_frame,
+)
+
+
+def _poses(k: int):
+    from stereodist.sim import pose_facing
+
+    a = pose_facing(
+        (-25.0 + 2 * k, 2.0, 140.0),
+        anchor_obj=(12.0, 12.0),
+        tilt_y_deg=-15,
+        tilt_x_deg=10,
+        roll_deg=5,
+    )
+    b = pose_facing((25.0, 8.0 - 2 * k, 175.0), anchor_obj=(12.0, 12.0), tilt_x_deg=-20)
+    return a, b
+
+
+@pytest.fixture(scope="module")
+def renders():
+    """Three independently rendered pairs of markers 3 and 7 (16 mm), tilted ~20°."""
+    from stereodist.sim import aruco_marker_plane, render_pair, seed_rig
+
+    rig = seed_rig()
+    m3 = aruco_marker_plane(3, size_mm=16.0, name="m3")
+    m7 = aruco_marker_plane(7, size_mm=16.0, name="m7")
+    out = []
+    for k in range(3):
+        pa, pb = _poses(k)
+        out.append((render_pair(rig, [(m3, pa), (m7, pb)], seed=k), pa, pb))
+    return rig, out
+
+
+def test_diagonal_intersection_is_the_projective_centre():
+    # a square seen in perspective: the image of its centre is where the diagonals cross,
+    # not the mean of the corners
+    K = np.array([[350.0, 0, 320], [0, 350, 240], [0, 0, 1]])
+    Rz = np.array([[1, 0, 0], [0, np.cos(0.8), -np.sin(0.8)], [0, np.sin(0.8), np.cos(0.8)]])
+    sq = np.array([[-10.0, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0], [0, 0, 0]])
+    X = sq @ Rz.T + [5.0, 0, 60.0]
+    q = X @ K.T
+    q = q[:, :2] / q[:, 2:]
+    assert np.allclose(diagonal_intersection(q[:4]), q[4], atol=1e-9)
+    assert np.linalg.norm(q[:4].mean(axis=0) - q[4]) > 0.5  # the mean is off
+
+
+def test_fit_marker_frame_recovers_rotation_and_size():
+    from stereodist.sim import pose_facing
+
+    R, t = pose_facing((0.0, 0.0, 100.0), tilt_x_deg=30, tilt_y_deg=-20, roll_deg=40)
+    sq = np.array([[-8.0, -8, 0], [8, -8, 0], [8, 8, 0], [-8, 8, 0]])
+    Rf, c, side = fit_marker_frame(sq @ R.T + t)
+    assert np.allclose(Rf, R, atol=1e-9) and np.allclose(c, t) and side == pytest.approx(16.0)
+
+
+def test_marker_centres_match_truth(renders):
+    rig, out = renders
+    st = SparseStereo(rig)
+    errs_px, errs_mm = [], []
+    for rp, _, _ in out:
+        for mid, name in ((3, "m3"), (7, "m7")):
+            o = MarkerTarget(mid).locate(rp.left, rp.right, st)[0]
+            tr = rp.truth[name]
+            assert o.in_both
+            # rectified centre vs the rectified true centre projection
+            true_rl = st.rectify_left(tr.px_left[4:5])[0]
+            true_rr = st.rectify_right(tr.px_right[4:5])[0]
+            errs_px += [*np.abs(o.rect_left - true_rl), *np.abs(o.rect_right - true_rr)]
+            X = st.triangulate(o.rect_left[None], o.rect_right[None])[0]
+            errs_mm.append(np.linalg.norm(X - tr.points_L[4]))
+    # per-axis centre errors consistent with the stated sigma (max within ~3 sigma)
+    assert np.sqrt(np.mean(np.square(errs_px))) < 1.5 * CENTRE_SIGMA_PX
+    assert max(errs_px) < 4 * CENTRE_SIGMA_PX, errs_px
+    # 3D: depth dominates, ~0.1 mm at 14-18 cm for 0.05 px
+    assert max(errs_mm) < 0.4, errs_mm
+
+
+def test_offset_point_in_the_marker_frame(renders):
+    rig, out = renders
+    st = SparseStereo(rig)
+    off = np.array([0.0, -12.0, 4.0])  # 12 mm "up" the marker, 4 mm behind it
+    for rp, pa, _ in out:
+        o = MarkerTarget(3, offset_mm=off).locate(rp.left, rp.right, st)[0]
+        # marker centre in its object frame: the texture's keypoint 4
+        R, t = pa
+        centre_obj = np.array([12.0, 12.0, 0.0])
+        truth = R @ (centre_obj + off) + t
+        # the offset adds the pose's angular error times 12.6 mm to the centre's error
+        assert np.linalg.norm(o.xyz_mm - truth) < 0.6
+        assert o.extra["marker_side_mm"] == pytest.approx(16.0, abs=0.3)
+
+
+def test_tracking_uses_the_roi_and_recovers_after_loss(renders):
+    rig, out = renders
+    st = SparseStereo(rig)
+    t = MarkerTarget(7)
+    for rp, _, _ in out:
+        assert t.locate(rp.left, rp.right, st)[0].in_both
+    assert t.stats["full_searches"] == 2 and t.stats["roi_hits"] == 4
+    blank = np.full_like(out[0][0].left, 200)
+    o = t.locate(blank, out[0][0].right, st)[0]
+    assert o.left_px is None and o.right_px is not None  # one view only
+    assert t.locate(out[0][0].left, out[0][0].right, st)[0].in_both  # found again
