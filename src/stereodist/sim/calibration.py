@@ -32,7 +32,8 @@ from stereodist.sim.scene import Pose, pose_facing, target_for_board
 
 MAX_TILT_DEG = 40.0
 MAX_ROLL_DEG = 30.0
-MAX_VIEW_ANGLE_DEG = 65.0  # between the board normal and the line of sight, each camera
+MAX_VIEW_ANGLE_DEG = 60.0  # between the board normal and the line of sight, each camera
+MIN_SQUARE_PX = 8.0  # shortest projected side of a square (foreshortened), each camera
 EDGE_MARGIN_PX = 2.0  # full_view: the board outline stays this far inside the image
 PARTIAL_MIN_FRACTION = 0.35  # full_view=False: corners seen by both cameras, at least
 
@@ -76,6 +77,7 @@ def _fits(
     corners: NDArray,
     centre_obj: NDArray,
     full_view: bool,
+    board_inner: tuple[int, int],
 ) -> bool:
     R, t = pose
     normal = R[:, 2]
@@ -86,18 +88,71 @@ def _fits(
         sight = centre - o
         if normal @ sight / np.linalg.norm(sight) < cos_max:  # back side or too oblique
             return False
-    pts = outline if full_view else corners
-    XL = pts @ R.T + t
+    XL = corners @ R.T + t
     if np.any(XL[:, 2] <= 1.0):
         return False
     XR = XL @ rig.R.T + rig.T
+    if full_view:
+        OL = outline @ R.T + t
+        if not (_in_image(rig.left, OL) & _in_image(rig.right, OL @ rig.R.T + rig.T)).all():
+            return False
     vis = _in_image(rig.left, XL) & _in_image(rig.right, XR)
-    return bool(vis.all()) if full_view else bool(vis.mean() >= PARTIAL_MIN_FRACTION)
+    if not (vis.all() if full_view else vis.mean() >= PARTIAL_MIN_FRACTION):
+        return False
+    # squares must stay large enough to be detected, even foreshortened
+    cols, rows = board_inner
+    for cam, X in ((rig.left, XL), (rig.right, XR)):
+        q = project(X, cam.K, cam.dist).reshape(rows, cols, 2)
+        dx = np.linalg.norm(np.diff(q, axis=1), axis=2)
+        dy = np.linalg.norm(np.diff(q, axis=0), axis=2)
+        if min(np.nanmin(dx), np.nanmin(dy)) < MIN_SQUARE_PX:
+            return False
+    return True
 
 
 def _left_ray(rig: StereoRig, px: NDArray) -> NDArray:
     n = undistort(np.asarray(px, np.float64).reshape(1, 2), rig.left.K, rig.left.dist)[0]
     return np.array([n[0], n[1], 1.0])
+
+
+def _slide_to_fit(
+    rig: StereoRig,
+    board: Chessboard | CharucoBoard,
+    target: NDArray,
+    z: float,
+    angles: tuple[float, float, float],
+    full_view: bool,
+) -> Pose | None:
+    """The board centred on left pixel ``target`` at depth z, or slid toward the stereo
+    centre just as far as needed to fit (bisection); None if it fits nowhere."""
+    size = np.array(board.size_mm)
+    centre_obj = np.array([size[0] / 2, size[1] / 2, 0.0])
+    outline = _outline(board, board.square_mm / 2)
+    corners = board.object_points()
+    mid = project(np.array([rig.baseline_mm / 2, 0.0, z]), rig.left.K, rig.left.dist)
+
+    def at(frac: float) -> Pose:
+        ray = _left_ray(rig, mid + (target - mid) * frac)
+        return pose_facing(
+            ray * (z / ray[2]),
+            tilt_x_deg=angles[0],
+            tilt_y_deg=angles[1],
+            roll_deg=angles[2],
+            anchor_obj=centre_obj[:2],
+        )
+
+    def fits(frac: float) -> bool:
+        return _fits(rig, at(frac), outline, corners, centre_obj, full_view, board.inner)
+
+    if fits(1.0):
+        return at(1.0)
+    if not fits(0.0):
+        return None
+    lo, hi = 0.0, 1.0
+    for _ in range(10):
+        f = (lo + hi) / 2
+        lo, hi = (f, hi) if fits(f) else (lo, f)
+    return at(lo)
 
 
 def calibration_poses(
@@ -124,9 +179,15 @@ def calibration_poses(
         n: number of poses; depth_mm: (near, far) board-centre depth in mm.
         seed: seeds the draw (same seed, same poses).
         full_view: True: the whole board with half a square of its white border is
-            inside both images (2 px margin) and faces both cameras within 65°.
-            False: at least 35 % of the corners are in both images (boards may be
-            cut by the image edge, as ChArUco allows).
+            inside both images (2 px margin). False: at least 35 % of the corners
+            are in both images (boards may be cut by the image edge, as ChArUco
+            allows). Either way the board faces both cameras within 60° and no
+            square is imaged shorter than 8 px on a side (detectable).
+
+    At close range the stereo overlap limits where a full board can be: at 10 cm
+    the right camera sees the scene ~210 px to the left of the left camera, so the
+    leftmost strip of the left image (and the rightmost of the right image) is
+    reached only by the farthest boards.
 
     RETURNED VALUE
         list of n Pose ``(R_L_board (3, 3), t_L_board (3,))``.
@@ -143,14 +204,16 @@ def calibration_poses(
     cells = rng.permutation(gx * gy)[:n]
     depth_rank = rng.permutation(n)
     tilt_rank = rng.permutation(n)
-    size = np.array(board.size_mm)
-    centre_obj = np.array([size[0] / 2, size[1] / 2, 0.0])
-    outline = _outline(board, board.square_mm / 2)
-    corners = board.object_points()
     poses: list[Pose] = []
     for i in range(n):
         cx, cy = cells[i] % gx, cells[i] // gx
         target = np.array([(cx + rng.uniform()) * w / gx, (cy + rng.uniform()) * h / gy]) - 0.5
+        # cells on the border aim at the border itself (corner cells at the corner):
+        # the slide then stops where the board just touches it
+        if cx in (0, gx - 1):
+            target[0] = -0.5 if cx == 0 else w - 0.5
+        if cy in (0, gy - 1):
+            target[1] = -0.5 if cy == 0 else h - 0.5
         z = lo + (hi - lo) * (depth_rank[i] + rng.uniform()) / n
         mag = 5.0 + (MAX_TILT_DEG - 5.0) * (tilt_rank[i] + rng.uniform()) / n
         direction = rng.uniform(0, 2 * np.pi)
@@ -158,20 +221,7 @@ def calibration_poses(
         roll = rng.uniform(-MAX_ROLL_DEG, MAX_ROLL_DEG)
         pose = None
         for _ in range(20):
-            mid = project(np.array([rig.baseline_mm / 2, 0.0, z]), rig.left.K, rig.left.dist)
-            for step in range(13):
-                px = mid + (target - mid) * (1 - step / 12)
-                ray = _left_ray(rig, px)
-                cand = pose_facing(
-                    ray * (z / ray[2]),
-                    tilt_x_deg=tilt_x,
-                    tilt_y_deg=tilt_y,
-                    roll_deg=roll,
-                    anchor_obj=centre_obj[:2],
-                )
-                if _fits(rig, cand, outline, corners, centre_obj, full_view):
-                    pose = cand
-                    break
+            pose = _slide_to_fit(rig, board, target, z, (tilt_x, tilt_y, roll), full_view)
             if pose is not None:
                 break
             z *= 1.08

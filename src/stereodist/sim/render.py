@@ -14,9 +14,12 @@ How it works
     * Antialiasing: one sample per pixel (its centre) everywhere; pixels whose 3x3
       neighbourhood is not uniform (an edge passes through it or a neighbour) are
       rendered again with 64 samples of a (0, 6, 2)-net in base 2 (a Hammersley
-      set: one sample in every 1/64 strip, row and column, and every 1/8 x 1/8
-      cell), averaged with equal weights: a box filter over the pixel area
-      ``[x - 0.5, x + 0.5) x [y - 0.5, y + 0.5)`` (pixel centres at integers).
+      set: one sample in every 1/64 column and row of the pixel and in every
+      1/8 x 1/8 cell: a straight edge's coverage is exact to 1/128), and pixels
+      near a junction of edges (a chessboard corner: the neighbour ring changes
+      value 4+ times) with 256, averaged with equal weights: a box filter over the
+      pixel area ``[x - 0.5, x + 0.5) x [y - 0.5, y + 0.5)`` (pixel centres at
+      integers).
     * Then ``stereodist.sim.effects`` applies gain, vignetting, blur, noise, JPEG.
 
 SYNOPSIS
@@ -48,7 +51,8 @@ from stereodist.sim.scene import BACKSIDE_DN, Pose, check_pose
 
 BACKGROUND_BGR = (95.0, 90.0, 85.0)  # a dim far wall where no plane is hit
 LIGHT_POS_L = np.array([20.0, -150.0, 30.0])  # mm: a lamp above the rig (−y is up)
-SUPERSAMPLES = 64
+SUPERSAMPLES = 64  # per edge pixel
+JUNCTION_SUPERSAMPLES = 256  # per pixel near a junction of edges (a chessboard corner)
 _CHUNK_SAMPLES = 1 << 18
 
 
@@ -67,6 +71,19 @@ def _hammersley(n: int) -> NDArray[np.float64]:
 
 
 SAMPLE_OFFSETS = _hammersley(SUPERSAMPLES)
+JUNCTION_OFFSETS = _hammersley(JUNCTION_SUPERSAMPLES)
+
+# the 8 neighbours of a pixel, in order around it
+_RING = ((-1, -1), (-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1))
+
+
+def _junctions(sig: NDArray) -> NDArray[np.bool_]:
+    """(H, W) pixels whose neighbour ring changes value 4+ times (edges meet there)."""
+    h, w = sig.shape
+    pad = np.pad(sig, 1, mode="edge")
+    ring = [pad[1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w] for dy, dx in _RING]
+    changes = sum((ring[k] != ring[(k + 1) % 8]).astype(np.uint8) for k in range(8))
+    return changes >= 4
 
 
 @dataclass(frozen=True)
@@ -87,26 +104,26 @@ class RayTable:
     hyy: NDArray[np.float64]
     cos4: NDArray[np.float64]
 
-    def at(self, rows: NDArray, cols: NDArray, offsets: NDArray) -> NDArray[np.float64]:
-        """Normalised coordinates of sub-pixel samples.
+    def at(
+        self, rows: NDArray, cols: NDArray, offsets: NDArray | None = None
+    ) -> NDArray[np.float64]:
+        """Normalised coordinates of sub-pixel samples (second-order Taylor expansion).
 
         ARGUMENTS
-            rows, cols: (M,) pixel indices; offsets: (S, 2) (dx, dy) in px, |d| <= 0.5.
+            rows, cols: (M,) pixel indices; offsets: (S, 2) (dx, dy) in px, |d| <= 0.5
+                (default: the renderer's SAMPLE_OFFSETS).
 
         RETURNED VALUE
             (M, S, 2) normalised undistorted coordinates of pixel (col + dx, row + dy).
         """
-        dx = offsets[None, :, 0:1]
-        dy = offsets[None, :, 1:2]
+        off = SAMPLE_OFFSETS if offsets is None else np.asarray(offsets, np.float64)
+        dx, dy = off[:, 0], off[:, 1]
+        basis = np.stack([np.ones_like(dx), dx, dy, 0.5 * dx * dx, dx * dy, 0.5 * dy * dy])
         g = (rows, cols)
-        return (
-            self.n[g][:, None]
-            + self.jx[g][:, None] * dx
-            + self.jy[g][:, None] * dy
-            + 0.5 * self.hxx[g][:, None] * dx * dx
-            + self.hxy[g][:, None] * dx * dy
-            + 0.5 * self.hyy[g][:, None] * dy * dy
-        )
+        coef = np.stack(
+            [self.n[g], self.jx[g], self.jy[g], self.hxx[g], self.hxy[g], self.hyy[g]], axis=2
+        )  # (M, 2, 6)
+        return np.swapaxes(coef @ basis, 1, 2)
 
 
 @functools.lru_cache(maxsize=8)
@@ -211,68 +228,89 @@ def _place(scene) -> list[_Placed]:
     return placed
 
 
-def _cast(
-    origin: NDArray, dirs: NDArray, placed: list[_Placed], *, skip: int = -1, s_max: float = np.inf
+def _plane_maps(origin: NDArray, R_L_cam: NDArray, placed: list[_Placed]) -> list[NDArray]:
+    """Per plane, the (3, 3) map from a camera's normalised (x, y, 1) to (u*w, v*w, w).
+
+    For the ray ``origin + s * R_L_cam @ (x, y, 1)`` and a plane with object-frame
+    camera centre ``a = R^T (origin - t)`` and ``G = R^T R_L_cam``: the hit has
+    ``s = -a_z / w``, ``w = G[2] . (x, y, 1)``, and object coordinates
+    ``u = (a_x G[2] - a_z G[0]) . (x, y, 1) / w`` (likewise v): a homography.
+    """
+    maps = []
+    for p in placed:
+        a = p.R.T @ (origin - p.t)
+        G = p.R.T @ R_L_cam
+        H = np.stack([a[0] * G[2] - a[2] * G[0], a[1] * G[2] - a[2] * G[1], G[2]])
+        maps.append((H, float(a[2])))
+    return maps
+
+
+def _cast_xy(
+    xy: NDArray, maps: list, placed: list[_Placed]
 ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-    """Intersect rays ``origin + s * dirs`` (s > 0) with the planes; nearest wins.
+    """Intersect the rays of normalised camera coordinates (N, 2) with the planes.
 
     RETURNED VALUE
-        idx (N,) index into ``placed`` or -1, uv (N, 2) object coordinates of the hit,
-        s (N,) ray parameter, front (N,) bool (the ray hits the printed side).
+        idx (N,) (-1: no hit), uv (N, 2), s (N,) (ray parameter of (x, y, 1)), front (N,).
     """
-    n = len(dirs)
-    best = np.full(n, s_max)
+    n = len(xy)
     idx = np.full(n, -1, np.intp)
     uv = np.zeros((n, 2))
+    best = np.full(n, np.inf)
     front = np.zeros(n, bool)
-    for k, p in enumerate(placed):
-        if k == skip:
-            continue
-        a = p.R.T @ (origin - p.t)
-        b = dirs @ p.R  # rows: R^T d
-        bz = b[:, 2]
+    x, y = xy[:, 0], xy[:, 1]
+    for k, ((H, az), p) in enumerate(zip(maps, placed, strict=True)):
+        # elementwise (a BLAS matmul with an inner size of 2 is slower and multi-threaded)
+        w = x * H[2, 0] + y * H[2, 1] + H[2, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            s = -a[2] / bz
-        u = a[0] + s * b[:, 0]
-        v = a[1] + s * b[:, 1]
+            inv = 1.0 / w
+        s = -az * inv
+        u = (x * H[0, 0] + y * H[0, 1] + H[0, 2]) * inv
+        v = (x * H[1, 0] + y * H[1, 1] + H[1, 2]) * inv
         x0, y0, x1, y1 = p.extent
-        hit = (s > 0) & (s < best) & (u >= x0) & (u < x1) & (v >= y0) & (v < y1)
-        best[hit] = s[hit]
-        idx[hit] = k
-        uv[hit, 0] = u[hit]
-        uv[hit, 1] = v[hit]
-        front[hit] = bz[hit] > 0
+        hit = (s > 0) & (u >= x0) & (u < x1) & (v >= y0) & (v < y1)
+        if k:
+            hit &= s < best
+        idx = np.where(hit, k, idx)
+        best = np.where(hit, s, best)
+        uv = np.where(hit[:, None], np.stack([u, v], axis=1), uv)
+        front = np.where(hit, w > 0, front)
     return idx, uv, best, front
 
 
 def _shade(
-    origin: NDArray, dirs: NDArray, placed: list[_Placed], illumination: float
-) -> tuple[NDArray, NDArray, NDArray]:
-    """Albedo x illumination of rays; also the albedo and hit index (for edge detection)."""
-    idx, uv, s, front = _cast(origin, dirs, placed)
-    albedo = np.empty((len(dirs), 3))
+    xy: NDArray,
+    maps: list,
+    placed: list[_Placed],
+    illumination: float,
+) -> tuple[NDArray, NDArray]:
+    """Radiance (N, 3) (albedo x illumination) of rays of normalised coordinates (N, 2),
+    and a scalar signature (N,) of albedo and hit object, for edge detection."""
+    idx, uv, _, front = _cast_xy(xy, maps, placed)
+    n = len(xy)
+    # every object's albedo (and light) is evaluated on all rays and selected with
+    # np.where: scenes have a few objects, and this avoids slow boolean indexing
+    albedo = np.empty((n, 3))
     albedo[:] = BACKGROUND_BGR
+    light = np.ones(n) if illumination > 0 else None
     for k, p in enumerate(placed):
-        m = idx == k
-        if not m.any():
+        hit = idx == k
+        if not hit.any():
             continue
-        fm = m & front
-        if fm.any():
-            albedo[fm] = p.obj.albedo(uv[fm])
-        albedo[m & ~front] = BACKSIDE_DN
-    radiance = albedo
-    if illumination > 0:
-        light = np.ones(len(dirs))
-        for k, p in enumerate(placed):
-            m = idx == k
-            if not m.any():
-                continue
-            X = origin + s[m, None] * dirs[m]
-            to_light = LIGHT_POS_L - X
-            cos = np.abs(to_light @ p.R[:, 2]) / np.linalg.norm(to_light, axis=1)
-            light[m] = 1 - illumination * (1 - cos)
-        radiance = albedo * light[:, None]
-    return radiance, albedo, idx
+        col = np.where(front[:, None], np.asarray(p.obj.albedo(uv), np.float64), BACKSIDE_DN)
+        albedo = np.where(hit[:, None], col, albedo)
+        if light is not None:
+            # a point lamp: the cosine of incidence on plane k at (u, v) is
+            # |Pz| / |P - (u, v, 0)|, P the lamp in the plane's frame
+            P = p.R.T @ (LIGHT_POS_L - p.t)
+            du = uv[:, 0] - P[0]
+            dv = uv[:, 1] - P[1]
+            cos = abs(P[2]) / np.sqrt(du * du + dv * dv + P[2] * P[2])
+            light = np.where(hit, 1 - illumination * (1 - cos), light)
+    sig = albedo[:, 0] + 3.1 * albedo[:, 1] + 7.3 * albedo[:, 2] + 1e4 * idx
+    if light is not None:
+        albedo = albedo * light[:, None]
+    return albedo, sig
 
 
 def _render_camera(
@@ -280,23 +318,46 @@ def _render_camera(
 ) -> NDArray[np.float32]:
     """(H, W, 3) float32 radiance of one camera (antialiased)."""
     h, w = table.n.shape[:2]
-    nc = table.n.reshape(-1, 2)
-    dirs = np.concatenate([nc, np.ones((len(nc), 1))], axis=1) @ R_L_cam.T
-    radiance, albedo, idx = _shade(origin, dirs, placed, illumination)
-    # a scalar signature per pixel; an edge pixel has a non-uniform 3x3 neighbourhood
-    sig = (albedo @ np.array([1.0, 3.1, 7.3]) + 1e4 * idx).astype(np.float32).reshape(h, w)
+    maps = _plane_maps(origin, R_L_cam, placed)
+    radiance, sig = _shade(table.n.reshape(-1, 2), maps, placed, illumination)
+    # an edge pixel has a non-uniform 3x3 neighbourhood (albedo or object differs)
+    sig = sig.astype(np.float32).reshape(h, w)
     kernel = np.ones((3, 3), np.uint8)
     edge = cv2.dilate(sig, kernel) != cv2.erode(sig, kernel)
-    rows, cols = np.nonzero(edge)
+    junction = _junctions(sig) & edge
     out = radiance.reshape(h, w, 3)
-    per = max(1, _CHUNK_SAMPLES // SUPERSAMPLES)
-    for a in range(0, len(rows), per):
-        r, c = rows[a : a + per], cols[a : a + per]
-        sub = table.at(r, c, SAMPLE_OFFSETS).reshape(-1, 2)
-        d = np.concatenate([sub, np.ones((len(sub), 1))], axis=1) @ R_L_cam.T
-        rad, _, _ = _shade(origin, d, placed, illumination)
-        out[r, c] = rad.reshape(len(r), SUPERSAMPLES, 3).mean(axis=1)
+    for mask, offsets in ((edge & ~junction, SAMPLE_OFFSETS), (junction, JUNCTION_OFFSETS)):
+        rows, cols = np.nonzero(mask)
+        per = max(1, _CHUNK_SAMPLES // len(offsets))
+        for a in range(0, len(rows), per):
+            r, c = rows[a : a + per], cols[a : a + per]
+            sub = table.at(r, c, offsets).reshape(-1, 2)
+            rad, _ = _shade(sub, maps, placed, illumination)
+            out[r, c] = rad.reshape(len(r), len(offsets), 3).mean(axis=1)
     return out.astype(np.float32)
+
+
+def _cast(
+    origin: NDArray, dirs: NDArray, placed: list[_Placed], *, skip: int = -1, s_max: float = np.inf
+) -> NDArray:
+    """Index of the nearest plane hit by rays ``origin + s dirs``, 0 < s < s_max (-1: none)."""
+    n = len(dirs)
+    best = np.full(n, s_max)
+    idx = np.full(n, -1, np.intp)
+    for k, p in enumerate(placed):
+        if k == skip:
+            continue
+        a = p.R.T @ (origin - p.t)
+        b = dirs @ p.R  # rows: R^T d
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = -a[2] / b[:, 2]
+        u = a[0] + s * b[:, 0]
+        v = a[1] + s * b[:, 1]
+        x0, y0, x1, y1 = p.extent
+        hit = (s > 0) & (s < best) & (u >= x0) & (u < x1) & (v >= y0) & (v < y1)
+        best[hit] = s[hit]
+        idx[hit] = k
+    return idx
 
 
 def _visible(
@@ -322,7 +383,7 @@ def _visible(
         d = points_L - origin
         p = placed[k]
         ok &= (d @ p.R)[:, 2] > 0  # the printed side faces this camera
-        idx, _, _, _ = _cast(origin, d, placed, skip=k, s_max=1 - 1e-9)
+        idx = _cast(origin, d, placed, skip=k, s_max=1 - 1e-9)
         ok &= idx < 0
     return ok
 
