@@ -118,3 +118,15 @@ def test_scene_object_validation():
         TexturedPlane(np.zeros((4, 4)), size_mm=(10.0, 10.0))
     with pytest.raises(InputError, match="size_mm"):
         TexturedPlane(np.zeros((4, 4), np.uint8), size_mm=(0.0, 10.0))
+
+
+def test_disc_pair_scenes_keep_both_discs_in_view(rig):
+    from stereodist.sim.discs import disc_pair_scenes
+
+    scenes, info = disc_pair_scenes(rig, n=12, seed=3)
+    assert {i["tilt_deg"] for i in info} == {0.0, 30.0}
+    for scene, inf in zip(scenes, info, strict=True):
+        sheet, pose = scene[0]
+        X = np.c_[sheet.centres_mm, np.zeros(2)] @ pose[0].T + pose[1]
+        assert np.linalg.norm(X[0] - X[1]) == pytest.approx(inf["distance_mm"])
+        assert 80 <= inf["depth_mm"] <= 200 * 1.1**8

@@ -285,8 +285,8 @@ def pair_seed(seed: int, index: int) -> int:
 
 
 def _render_one(args) -> tuple[int, RenderedPair]:
-    i, rig, target, pose, effects, s = args
-    return i, render_pair(rig, [(target, pose)], effects=effects, seed=s)
+    i, rig, scene, effects, s = args
+    return i, render_pair(rig, scene, effects=effects, seed=s)
 
 
 def _executor(workers: int) -> Executor:
@@ -295,6 +295,56 @@ def _executor(workers: int) -> Executor:
     if sys.platform.startswith("linux"):
         ctx = multiprocessing.get_context("fork")
     return ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+
+
+def render_scenes(
+    rig: StereoRig,
+    scenes: Sequence[list],
+    *,
+    seed: int = 0,
+    effects: Effects | None = None,
+    progress: bool = False,
+    workers: int = 2,
+    desc: str = "render",
+) -> list[RenderedPair]:
+    """Render many scenes with the same rig, in ``workers`` processes.
+
+    ARGUMENTS
+        rig: the true rig. scenes: one scene (list of (object, Pose)) per pair.
+        seed: pair i's noise is seeded by ``pair_seed(seed, i)``.
+        effects: image effects (default ``Effects()``). progress: tqdm bar on stderr.
+        workers: processes (1: in this process). The result does not depend on it.
+
+    RETURNED VALUE
+        list of RenderedPair, in scene order.
+    """
+    from tqdm import tqdm
+
+    if effects is None:
+        effects = Effects()
+    if int(workers) != workers or workers < 1:
+        raise InputError(f"workers must be a positive integer, got {workers!r}")
+    ray_table(rig.left), ray_table(rig.right)  # build once, before any fork
+    jobs = [(i, rig, list(sc), effects, pair_seed(seed, i)) for i, sc in enumerate(scenes)]
+    results: list[RenderedPair | None] = [None] * len(jobs)
+    bar = tqdm(total=len(jobs), desc=desc, unit="pair", disable=not progress, file=sys.stderr)
+    try:
+        n_proc = min(int(workers), len(jobs), os.cpu_count() or 1)
+        if n_proc <= 1:
+            for job in jobs:
+                i, pair = _render_one(job)
+                results[i] = pair
+                bar.update()
+        else:
+            with _executor(n_proc) as ex:
+                futures = [ex.submit(_render_one, job) for job in jobs]
+                for fut in as_completed(futures):
+                    i, pair = fut.result()
+                    results[i] = pair
+                    bar.update()
+    finally:
+        bar.close()
+    return list(results)  # type: ignore[arg-type]
 
 
 def render_calibration_set(
@@ -323,37 +373,22 @@ def render_calibration_set(
     RETURNED VALUE
         CalibrationSet (``.pairs`` in pose order).
     """
-    from tqdm import tqdm
-
     if effects is None:
         effects = Effects()
-    if int(workers) != workers or workers < 1:
-        raise InputError(f"workers must be a positive integer, got {workers!r}")
     if poses is None:
         poses = calibration_poses(
             rig, board, n=n, depth_mm=depth_mm, seed=seed, full_view=full_view
         )
     poses = list(poses)
     target = target_for_board(board)
-    ray_table(rig.left), ray_table(rig.right)  # build once, before any fork
-    jobs = [(i, rig, target, p, effects, pair_seed(seed, i)) for i, p in enumerate(poses)]
-    results: list[RenderedPair | None] = [None] * len(jobs)
-    bar = tqdm(total=len(jobs), desc="render", unit="pair", disable=not progress, file=sys.stderr)
-    try:
-        if workers == 1 or len(jobs) == 1:
-            for job in jobs:
-                i, pair = _render_one(job)
-                results[i] = pair
-                bar.update()
-        else:
-            with _executor(min(int(workers), len(jobs), os.cpu_count() or 1)) as ex:
-                futures = [ex.submit(_render_one, job) for job in jobs]
-                for fut in as_completed(futures):
-                    i, pair = fut.result()
-                    results[i] = pair
-                    bar.update()
-    finally:
-        bar.close()
+    pairs = render_scenes(
+        rig,
+        [[(target, p)] for p in poses],
+        seed=seed,
+        effects=effects,
+        progress=progress,
+        workers=workers,
+    )
     return CalibrationSet(
-        rig=rig, board=board, poses=poses, pairs=list(results), effects=effects, seed=int(seed)
+        rig=rig, board=board, poses=poses, pairs=pairs, effects=effects, seed=int(seed)
     )
