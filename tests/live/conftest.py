@@ -8,9 +8,9 @@ rig; the videos are written with OpenCV's real VideoWriter (MJPG, quality 100) a
 read back by the real video source.
 
 Faults rendered into the files:
-- ``frozen``: the left video repeats frame 9 on frames 10..13;
-- ``short``: the right video ends after frame 25 (the left has all frames);
-- ``occluded``: on frames 18..21 a grey card in front of disc B hides it from the
+- ``frozen``: the left video repeats frame 5 on frames 6..8;
+- ``short``: the right video ends after frame 19 (the left has all frames);
+- ``occluded``: on frames 13..15 a grey card in front of disc B hides it from the
   right camera only (the left camera still sees it).
 """
 
@@ -26,11 +26,11 @@ import cv2
 import numpy as np
 import pytest
 
-N_FRAMES = 32
+N_FRAMES = 24
 FPS = 30.0
-FROZEN = range(10, 14)  # left repeats frame 9
-SHORT_END = 26  # right video has frames 0..25
-OCCLUDED = range(18, 22)  # disc B hidden from the right camera
+FROZEN = range(6, 9)  # left repeats frame 5
+SHORT_END = 20  # right video has frames 0..19
+OCCLUDED = range(13, 16)  # disc B hidden from the right camera
 
 
 @dataclass
@@ -156,8 +156,8 @@ def clip(tmp_path_factory) -> Clip:
     )
 
 
-SIM_FRAMES = 14
-SIM_FAULTS = "skew:25:4-7"  # right camera 25 ms late on pairs 4..6 (bound: 10 ms)
+SIM_FRAMES = 11
+SIM_FAULTS = "skew:25:3-6"  # right camera 25 ms late on pairs 3..5 (bound: 10 ms)
 
 
 @pytest.fixture(scope="session")

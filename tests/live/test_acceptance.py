@@ -9,6 +9,8 @@ hysteresis is 2 clean DEGRADED pairs, so VALID on the 3rd clean pair).
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -90,3 +92,17 @@ def test_right_video_ends_early(clip, run_cli):
     late = [m for m in msgs if m["frame"] >= SHORT_END]
     assert late and all(m["state"] == "INVALID" and m["distance_mm"] is None for m in late)
     _check_valid_accuracy(msgs, clip.truth_mm)
+
+
+def test_sim_source_without_calib_uses_the_true_rig(sim_cache, tmp_path, capsys):
+    from stereodist.cli.main import main
+
+    out = tmp_path / "m.jsonl"
+    spec = f"sim:n_frames=3,prerender=true,cache_dir={sim_cache}"  # frames 0-2 are cached
+    rc = main(["live", "--source", spec, "--json-lines", str(out), "--quiet", "--every-pair"])
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert "using the simulator's true rig" in err and "3 pairs" in err
+    msgs = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [m["frame"] for m in msgs] == [0, 1, 2]
+    assert all(m["state"] == "VALID" and m["distance_mm"] > 0 for m in msgs)

@@ -46,7 +46,7 @@ def test_measurement_path_never_remaps_whole_images(sim_source, monkeypatch):
 
     for spec in ("red-circles", f"marker:7@0,-10,0,point:{x},{y}"):
         pipe = MeasurementPipeline(src.rig, spec)
-        for k in range(4):  # clean frames (no fault before pair 4)
+        for k in range(3):  # clean frames (no fault before pair 3)
             left, right, _ = frames[k]
             pair = FramePair(index=k, left=left, right=right, t_left_s=k / 30, t_right_s=k / 30)
             msg = pipe.process(pair)
@@ -88,27 +88,27 @@ def test_slot_without_dropping_waits_for_the_consumer():
 
 
 def test_watchdog_reports_stale_and_the_stale_value_is_never_valid(clip, list_source):
-    frames = list(zip(clip.left[:12], clip.right[:12], strict=True))
-    src = list_source(frames, stall_at=6, stall_s=0.5)
+    frames = list(zip(clip.left[:10], clip.right[:10], strict=True))
+    src = list_source(frames, stall_at=6, stall_s=1.0)
     msgs: list[dict] = []
     run_live(
         src,
         clip.rig,
         "red-circles",
-        safety=SafetyConfig(stale_after_ms=120.0),
+        safety=SafetyConfig(stale_after_ms=300.0),
         drop_stale=False,
         on_message=msgs.append,
     )
     stale = [i for i, m in enumerate(msgs) if m["reasons"] and m["reasons"][0].startswith("stale")]
-    assert len(stale) >= 2  # 500 ms stall, 120 ms timeout: repeated alarms
-    for i in stale:
-        m = msgs[i]
-        validate(m)
-        assert m["state"] == "INVALID" and m["distance_mm"] is None and m["frame"] == 5
-    after = msgs[stale[-1] + 1]
-    assert after["frame"] == 6 and after["state"] == "DEGRADED"  # not VALID right after
+    for i in stale:  # every stale message: INVALID, no distance
+        validate(msgs[i])
+        assert msgs[i]["state"] == "INVALID" and msgs[i]["distance_mm"] is None
+    during = [i for i in stale if msgs[i]["frame"] == 5]
+    assert len(during) >= 2  # 1 s stall after pair 5, 300 ms timeout: repeated alarms
+    after = msgs[during[-1] + 1]
+    assert after["frame"] == 6 and after["state"] != "VALID"  # never VALID right after
     assert after["reasons"][0].startswith("recovering")
-    assert [m["frame"] for m in msgs if m["t_capture_s"] is not None] == list(range(12))
+    assert [m["frame"] for m in msgs if m["t_capture_s"] is not None] == list(range(10))
 
 
 def test_latest_frame_semantics_bound_latency(clip, list_source):

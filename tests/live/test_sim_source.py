@@ -8,7 +8,7 @@ import numpy as np
 from stereodist.live.pipeline import run_live
 from tests.live.conftest import SIM_FRAMES
 
-SKEWED = range(4, 7)
+SKEWED = range(3, 6)
 
 
 def _run(source, targets):

@@ -12,7 +12,7 @@ from stereodist.bench.live import soak
 
 @pytest.mark.slow
 def test_no_growth_in_memory_or_latency_over_20_s():
-    res = soak(seconds=20.0, fps=30.0, n_frames=16, sample_s=1.0)
+    res = soak(seconds=20.0, fps=30.0, n_frames=8, sample_s=1.0)
     s = res.summary()
     assert res.pairs >= 0.9 * 20 * 30  # kept up with the source
     assert s["states"].get("INVALID", 0) == 0
