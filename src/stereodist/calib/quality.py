@@ -211,7 +211,11 @@ def pair_quality(left: Any, right: Any, board: Board, *, name: str = "") -> Pair
     return PairQuality(from_detection(left, board), from_detection(right, board), name=name)
 
 
-def _as_pairs(views: Sequence[Any], board: Board | None) -> list[PairQuality]:
+def as_pair_qualities(views: Sequence[Any], board: Board | None) -> list[PairQuality]:
+    """:class:`PairQuality` of each item: PairQuality, (left, right) Detections or PairDetection.
+
+    Items without both detections (skipped pairs) are left out.
+    """
     out: list[PairQuality] = []
     for v in views:
         if isinstance(v, PairQuality):
@@ -313,7 +317,7 @@ def coverage_summary(
         "missing": [plain-words advice], "notes": [limits that are not the user's
         fault], "ok": bool (nothing missing), "summary": str}``.
     """
-    pairs = _as_pairs(views, board)
+    pairs = as_pair_qualities(views, board)
     n = len(pairs)
     out: dict[str, Any] = {"pairs": n, "grid_shape": list(grid_shape)}
     if n == 0:

@@ -1,0 +1,160 @@
+"""The calibration report: verdict rules, the error curve against the analytic formula,
+the page's sections, and the page in a real headless browser (Chromium via Playwright).
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stereodist.boards import Chessboard
+from stereodist.calib.report import (
+    ReportData,
+    Targets,
+    collect,
+    distance_error_curve,
+    verdict,
+    write_report,
+)
+from stereodist.rig import Camera, StereoRig
+
+BOARD = Chessboard(inner=(9, 6), square_mm=10.0)
+CHROMIUM = "/usr/bin/chromium"
+BROWSER_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+
+@pytest.fixture(scope="module")
+def calibrated():
+    """A real calibration of 8 simulated pairs of a seed-like rig (renders in a few s)."""
+    from stereodist.calib.solve import calibrate_images
+    from stereodist.sim import render_calibration_set, seed_rig
+
+    cs = render_calibration_set(seed_rig(variant=1), BOARD, n=8, seed=4, workers=2)
+    res = calibrate_images([(p.left, p.right) for p in cs.pairs], BOARD, workers=2)
+    return res, cs
+
+
+def _pinhole_rig(**kw) -> StereoRig:
+    K = np.array([[350.0, 0, 319.5], [0, 350.0, 239.5], [0, 0, 1]])
+    cam = Camera(K=K, dist=np.zeros(5), image_size=(640, 480))
+    return StereoRig(left=cam, right=cam, R=np.eye(3), T=np.array([-60.0, 0, 0]), **kw)
+
+
+def test_verdict_rules() -> None:
+    good = _pinhole_rig(rms_px=0.2, sigma={"baseline_mm": 0.02, "tx_mm": 0.02})
+    data = ReportData(
+        rig=good, source="x", per_pair=[{"name": str(i), "rms": 0.2} for i in range(20)]
+    )
+    level, rules = verdict(data)
+    assert level == "good", rules
+    bad = ReportData(rig=_pinhole_rig(rms_px=1.7, sigma={"baseline_mm": 0.02}), source="x")
+    level, rules = verdict(bad)
+    assert level == "redo" and any("1.70 px" in r for _, r in rules)
+    unknown = ReportData(rig=_pinhole_rig(rms_px=0.2), source="x")
+    level, rules = verdict(unknown)
+    assert level == "usable" and any("unknown" in r for _, r in rules)
+    wobbly = ReportData(rig=_pinhole_rig(rms_px=0.2, sigma={"baseline_mm": 0.6}), source="x")
+    assert verdict(wobbly)[0] == "redo"  # 1 % baseline sigma
+    # the calibration part against the target accuracy decides too
+    strict = Targets(target_sigma_mm=0.001)
+    assert verdict(data, strict)[0] == "redo"
+
+
+def test_error_curve_matches_the_stereo_formula() -> None:
+    rig = _pinhole_rig()
+    f, B, s = 350.0, 60.0, 0.1
+    z = np.array([100.0, 200.0, 300.0])
+    c = distance_error_curve(rig, z, distance_mm=50.0, pixel_sigma_px=s, direction="depth")
+    # points at Z -/+ 25 mm on the midline: sigma_Z = Z^2/(f B) * sigma_d, sigma_d = sqrt(2) s
+    # (x_left and x_right independent); the two points add in quadrature. Their x, y
+    # noise barely changes a distance along the axis: the formula holds to ~1 %.
+    expected = np.hypot((z - 25) ** 2, (z + 25) ** 2) / (f * B) * np.sqrt(2) * s
+    np.testing.assert_allclose(c["pixel_mm"], expected, rtol=0.02)
+    assert np.all(c["calibration_mm"] == 0)  # no sigma in the rig
+    lat = distance_error_curve(rig, z, distance_mm=50.0, pixel_sigma_px=s)
+    assert np.all(lat["pixel_mm"] < c["pixel_mm"] / 3)  # across the view is far better
+    near = distance_error_curve(rig, np.array([20.0]), distance_mm=50.0)
+    assert np.isnan(near["total_mm"][0])  # a point outside an image: no value
+
+
+def test_full_report_from_a_calibration(calibrated, tmp_path) -> None:
+    res, cs = calibrated
+    path = write_report(res, tmp_path, images=(cs.pairs[0].left, cs.pairs[0].right), title="sim")
+    text = path.read_text()
+    assert path == tmp_path / "report.html"
+    level, _ = verdict(collect(res), Targets())
+    assert f"<b>{level}</b>" in text
+    for section in ("Per-pair error", "Residual vectors over the image", "Coverage", "Rectified pair",
+                    "Parameters (1-σ)", "Expected distance error vs depth"):  # fmt: skip
+        assert f"<h2>{section}</h2>" in text
+    imgs = re.findall(r'<img alt="([^"]+)" src="data:image/png;base64,', text)
+    assert imgs == ["per-pair RMS", "residual vectors", "coverage heat map",
+                    "rectified pair with guide lines", "distance error vs depth"]  # fmt: skip
+    assert 'src="http' not in text and "<script" not in text  # self-contained, static
+    # the page reports the calibration's own numbers
+    assert f"{res.rig.baseline_mm:.3f}" in text
+    data = collect(res)
+    assert len(data.per_pair) == res.pairs_used
+    # residuals are detected minus reprojected corners: their RMS over both cameras is the
+    # solve's RMS (OpenCV: sqrt(sum |e|^2 / number of image points)), to the 1e-3 of
+    # float32 image points
+    v = np.concatenate([data.residuals["left"][1], data.residuals["right"][1]])
+    assert np.sqrt(np.mean(np.sum(v**2, axis=1))) == pytest.approx(res.rig.rms_px, rel=1e-3)
+
+
+def test_report_from_rig_file_only(calibrated, tmp_path) -> None:
+    res, _ = calibrated
+    res.rig.save(tmp_path / "rig.yaml")
+    rig = StereoRig.load(tmp_path / "rig.yaml")
+    text = write_report(rig, tmp_path / "r").read_text()
+    assert "made from a rig file only" in text
+    assert "No images: the rig file stores none" in text
+    assert 'alt="residual vectors"' not in text and 'alt="distance error vs depth"' in text
+    assert "id='verdict'" in text
+
+
+def _browser():
+    if not Path(CHROMIUM).exists() or shutil.which("chromium") is None:
+        pytest.skip(f"no headless Chromium at {CHROMIUM} (apt-get install chromium)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright is not installed (pip install playwright)")
+    return sync_playwright
+
+
+@pytest.mark.browser
+def test_report_renders_in_headless_chromium(calibrated, tmp_path) -> None:
+    sync_playwright = _browser()
+    res, cs = calibrated
+    path = write_report(res, tmp_path, images=(cs.pairs[0].left, cs.pairs[0].right))
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=BROWSER_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1100, "height": 900})
+            errors: list[str] = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(path.as_uri())
+            page.wait_for_load_state("load")
+            sizes = page.evaluate(
+                "Array.from(document.images).map(i => [i.complete, i.naturalWidth, i.naturalHeight])"
+            )
+            verdict_text = page.inner_text("#verdict")
+            height = page.evaluate("document.body.scrollHeight")
+        finally:
+            browser.close()
+    assert len(sizes) == 5
+    assert all(ok and w > 0 and h > 0 for ok, w, h in sizes), sizes
+    assert re.match(r"(GOOD|USABLE|REDO)\b", verdict_text.strip()), verdict_text
+    assert height > 1500 and not errors
