@@ -9,6 +9,11 @@ difference): 40 pairs of the 10x7-square, 10 mm board at 10-22 cm, as in issue 2
 
 from __future__ import annotations
 
+import fcntl
+import pickle
+from collections.abc import Callable
+from typing import Any
+
 import pytest
 
 from stereodist.boards import Chessboard
@@ -28,10 +33,36 @@ def true_rig() -> StereoRig:
     return seed_rig(variant=SEED_VARIANT)
 
 
+def cached_render(tmp_path_factory, name: str, make: Callable[[], Any]) -> Any:
+    """``make()`` once per test session, shared by the xdist workers through a pickle
+    in the session's common temporary directory (under a file lock)."""
+    root = tmp_path_factory.getbasetemp()
+    if root.name.startswith("popen-gw"):  # xdist worker: share with the other workers
+        root = root.parent
+    path = root / f"calib_{name}.pkl"
+    with open(root / f"calib_{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if path.exists():
+            with open(path, "rb") as f:
+                return pickle.load(f)
+        obj = make()
+        with open(path, "wb") as f:
+            pickle.dump(obj, f)
+        return obj
+
+
 @pytest.fixture(scope="session")
-def seed_set(true_rig, seed_board):
+def render_cache(tmp_path_factory):
+    """render_cache(name, make) -> make() rendered once per session (all workers)."""
+    return lambda name, make: cached_render(tmp_path_factory, name, make)
+
+
+@pytest.fixture(scope="session")
+def seed_set(true_rig, seed_board, render_cache):
     """40 rendered pairs (``CalibrationSet``) of the seed-like rig."""
-    return render_calibration_set(true_rig, seed_board, n=40, seed=1, workers=2)
+    return render_cache(
+        "seed_set", lambda: render_calibration_set(true_rig, seed_board, n=40, seed=1, workers=2)
+    )
 
 
 @pytest.fixture(scope="session")
@@ -45,3 +76,48 @@ def seed_result(seed_pairs, seed_board):
     from stereodist.calib.solve import calibrate_images
 
     return calibrate_images(seed_pairs, seed_board, workers=2)
+
+
+def _leave_one_out(result):
+    """Per held-out pair, adjacent-corner distances (mm) triangulated with the others' rig."""
+    import numpy as np
+
+    from stereodist.calib.solve import SolveOptions, solve_pairs
+    from stereodist.geometry.triangulation import triangulate
+    from stereodist.rig import Camera, StereoRig
+
+    board = result.board
+    cols = board.inner[0]
+    dets = {d.index: d for d in result.detections}
+    errors, depths = [], []
+    for i in result.used:
+        others = [dets[j] for j in result.used if j != i]
+        # the full set's outliers are already out: no rejection rounds, no covariance
+        st, _, _ = solve_pairs(others, board, options=SolveOptions(reject=False), covariance=False)
+        size = st["size"]
+        rig = StereoRig(
+            left=Camera(K=st["K1"], dist=st["D1"], image_size=size),
+            right=Camera(K=st["K2"], dist=st["D2"], image_size=size),
+            R=st["R"],
+            T=st["T"],
+        )
+        d = dets[i]
+        common = np.intersect1d(d.left.ids, d.right.ids)
+        pl = d.left.corners[np.searchsorted(d.left.ids, common)]
+        pr = d.right.corners[np.searchsorted(d.right.ids, common)]
+        X = triangulate(rig, pl, pr).points_L
+        pos = {int(c): k for k, c in enumerate(common)}
+        for k, c in enumerate(common):
+            r, q = divmod(int(c), cols)
+            for nb in ((r, q + 1), (r + 1, q)):
+                j = pos.get(nb[0] * cols + nb[1]) if nb[1] < cols else None
+                if j is not None:
+                    errors.append(np.linalg.norm(X[j] - X[k]) - board.square_mm)
+        depths.append(float(np.nanmean(X[:, 2])))
+    return np.array(errors), np.array(depths)
+
+
+@pytest.fixture(scope="session")
+def leave_one_out():
+    """leave_one_out(result) -> (adjacent-corner errors (mm), mean depth per pair (mm))."""
+    return _leave_one_out

@@ -375,13 +375,14 @@ def solve_pairs(
     dets: Sequence[PairDetection],
     board: Board,
     *,
-    options: SolveOptions = SolveOptions(),
+    options: SolveOptions = DEFAULT_OPTIONS,
+    covariance: bool = True,
 ) -> tuple[dict, list[tuple[int, str]], dict[str, float]]:
     """Calibrate from detected pairs, rejecting outliers. Returns (solution, rejected, timing).
 
     ``rejected`` holds (pair index, reason) of pairs dropped by the outlier rules;
     ``solution`` the final stereo solve with ``used`` (pair indices), ``mono_left``,
-    ``mono_right``, ``pair_rms``.
+    ``mono_right``, ``pair_rms`` and (unless ``covariance=False``) ``cov``.
     """
     timing: dict[str, float] = {}
     usable = [d for d in dets if d.ok]
@@ -449,9 +450,9 @@ def solve_pairs(
         if not np.any(bad):
             break
         thr = robust_threshold(prms, **lim)
-        for d, e, b in zip(usable, prms, bad, strict=True):
+        for k, (d, e, b) in enumerate(zip(usable, prms, bad, strict=True)):
             if b:
-                el, er = st["per_view"][usable.index(d)]
+                el, er = st["per_view"][k]
                 rejected.append(
                     (
                         d.index,
@@ -470,6 +471,8 @@ def solve_pairs(
     st["pair_rms"] = _pair_rms(st)
     st["views"] = views
     st["size"] = size
+    if not covariance:
+        return st, rejected, timing
     t0 = time.perf_counter()
     st["cov"] = stereo_covariance(
         [o.reshape(-1, 3) for o in views.obj],
