@@ -1,0 +1,1 @@
+"""The seed's experiments, reproduced end to end on the simulator (``seed``)."""
