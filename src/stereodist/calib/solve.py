@@ -493,11 +493,25 @@ def solve_pairs(
 
 
 def _result(
-    dets: list[PairDetection], board: Board, options: SolveOptions, t_detect: float
+    dets: list[PairDetection],
+    board: Board,
+    options: SolveOptions,
+    t_detect: float,
+    *,
+    strict_sizes: bool = False,
 ) -> CalibrationResult:
-    sizes = {d.image_size for d in dets if d.image_size is not None}
+    sizes: dict[tuple[int, int], list[str]] = {}
+    for d in dets:
+        if d.image_size is not None:
+            sizes.setdefault(d.image_size, []).append(d.names[0])
+        elif strict_sizes and d.reason and d.reason.startswith("image size differs"):
+            raise InputError(f"{d.names[0]} and {d.names[1]}: {d.reason}")
     if len(sizes) > 1:
-        raise InputError(f"images of different sizes among the pairs: {sorted(sizes)}")
+        common = max(sizes, key=lambda k: len(sizes[k]))
+        odd = next(k for k in sizes if k != common)
+        raise InputError(
+            f"{sizes[odd][0]} is {odd[0]}x{odd[1]} but the other images are {common[0]}x{common[1]}"
+        )
     names = [d.names for d in dets]
     found = [d for d in dets if d.ok]
     if not found:
@@ -562,7 +576,7 @@ def calibrate_images(
     names: Sequence[tuple[str, str]] | None = None,
     progress: bool | Callable[[int, int], None] = False,
     workers: int = 2,
-    options: SolveOptions = SolveOptions(),
+    options: SolveOptions = DEFAULT_OPTIONS,
     detect_kw: dict | None = None,
 ) -> CalibrationResult:
     """Calibrate a stereo rig from (left, right) image pairs of ``board``.
@@ -599,10 +613,14 @@ def calibrate_files(
     *,
     progress: bool | Callable[[int, int], None] = False,
     workers: int = 2,
-    options: SolveOptions = SolveOptions(),
+    options: SolveOptions = DEFAULT_OPTIONS,
     detect_kw: dict | None = None,
+    strict_sizes: bool = True,
 ) -> CalibrationResult:
     """:func:`calibrate_images` on image files; pairs are (left_paths[i], right_paths[i]).
+
+    strict_sizes: an image whose size differs from the rest (or from its partner) is
+    an error naming the file (False: such a pair is skipped with its reason).
 
     RAISES
         InputError: counts differ, a file is missing/unreadable, or sizes differ.
@@ -625,7 +643,7 @@ def calibrate_files(
         workers=workers,
         detect_kw=detect_kw,
     )
-    return _result(dets, board, options, time.perf_counter() - t0)
+    return _result(dets, board, options, time.perf_counter() - t0, strict_sizes=strict_sizes)
 
 
 def board_from_args(
