@@ -21,7 +21,7 @@ SYNOPSIS
 
 from __future__ import annotations
 
-from dataclasses import KW_ONLY, dataclass, field
+from dataclasses import KW_ONLY, dataclass
 
 import cv2
 import numpy as np
@@ -178,10 +178,15 @@ class ChessboardTarget:
 
 @dataclass(frozen=True, eq=False)
 class CharucoTarget:
-    """A ChArUco board, textured from ``CharucoBoard.cv_board().generateImage``.
+    """A ChArUco board with a white border of ``margin_mm`` (default half a square).
 
-    The texture has ``px_per_mm`` texels per mm (default 20) and a white border of
-    ``margin_mm`` (default half a square). Keypoints: ChArUco corners by id.
+    The albedo is analytic: squares by their grid cell, markers by their bit cells
+    (a marker of side ``marker_mm`` centred in each white square, ``bits + 2`` cells
+    across including its one-cell black border). Which squares are black and every
+    marker's bits are read once from OpenCV's own drawing
+    (``CharucoBoard.cv_board().generateImage`` at ``px_per_mm`` texels per mm, sampled
+    at cell centres), so the board is OpenCV's, with exact edges. Keypoints: ChArUco
+    corners by id.
     """
 
     board: CharucoBoard
@@ -189,24 +194,39 @@ class CharucoTarget:
     name: str = "board"
     margin_mm: float | None = None
     px_per_mm: float = 20.0
-    _texture: _Texture = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.board, CharucoBoard):
             raise InputError(f"CharucoTarget needs a CharucoBoard, got {type(self.board).__name__}")
         if self.margin_mm is None:
             object.__setattr__(self, "margin_mm", self.board.square_mm / 2)
-        w, h = self.board.size_mm
-        m = float(self.margin_mm)
+        b = self.board
+        cols, rows = b.squares
+        s, mk = b.square_mm, b.marker_mm
         ppm = float(self.px_per_mm)
-        m_px = round(m * ppm)
-        size = (round(w * ppm) + 2 * m_px, round(h * ppm) + 2 * m_px)
-        img = self.board.cv_board().generateImage(size, marginSize=m_px, borderBits=1)
-        img = np.where(img > 127, LIGHT_DN, DARK_DN).astype(np.float32)
-        # the exact extent covered by the texture, from the rounded texel counts
-        ext = (-m_px / ppm, -m_px / ppm, (size[0] - m_px) / ppm, (size[1] - m_px) / ppm)
-        object.__setattr__(self, "_texture", _Texture(img, ext))
-        object.__setattr__(self, "_extent", ext)
+        size = (round(cols * s * ppm), round(rows * s * ppm))
+        img = b.cv_board().generateImage(size, marginSize=0, borderBits=1)
+        sx, sy = size[0] / (cols * s), size[1] / (rows * s)  # texels per mm
+
+        def sample(u: NDArray, v: NDArray) -> NDArray:
+            x = np.clip(np.floor(u * sx).astype(int), 0, size[0] - 1)
+            y = np.clip(np.floor(v * sy).astype(int), 0, size[1] - 1)
+            return img[y, x] > 127
+
+        nb = int(b.cv_board().getDictionary().markerSize) + 2
+        gap = (s - mk) / 2
+        cell = mk / nb
+        j, i = np.mgrid[0:rows, 0:cols]
+        white = sample((i + 0.5 * gap / s) * s, (j + 0.5 * gap / s) * s)  # outside the marker
+        cy, cx = np.mgrid[0:nb, 0:nb]
+        u = i[:, :, None, None] * s + gap + (cx + 0.5) * cell
+        v = j[:, :, None, None] * s + gap + (cy + 0.5) * cell
+        bits = sample(u, v) & white[:, :, None, None]  # (rows, cols, nb, nb) True = white
+        object.__setattr__(self, "_white", white)
+        object.__setattr__(self, "_bits", bits)
+        object.__setattr__(self, "_geom", (s, gap, cell, nb, cols, rows))
+        m = float(self.margin_mm)
+        object.__setattr__(self, "_extent", (-m, -m, cols * s + m, rows * s + m))
 
     @property
     def extent_mm(self) -> tuple[float, float, float, float]:
@@ -214,7 +234,24 @@ class CharucoTarget:
 
     def albedo(self, uv: NDArray) -> NDArray[np.float64]:
         """(N, 2) object coordinates (mm) -> (N, 3) BGR albedo (DN)."""
-        return self._texture(uv)
+        s, gap, cell, nb, cols, rows = self._geom  # type: ignore[attr-defined]
+        fi = np.floor(uv[:, 0] / s)
+        fj = np.floor(uv[:, 1] / s)
+        inside = (fi >= 0) & (fi < cols) & (fj >= 0) & (fj < rows)
+        i = np.where(inside, fi, 0).astype(np.intp)
+        j = np.where(inside, fj, 0).astype(np.intp)
+        lu = uv[:, 0] - i * s - gap
+        lv = uv[:, 1] - j * s - gap
+        cu = np.floor(lu / cell)
+        cv = np.floor(lv / cell)
+        in_marker = (cu >= 0) & (cu < nb) & (cv >= 0) & (cv < nb)
+        cu = np.where(in_marker, cu, 0).astype(np.intp)
+        cv = np.where(in_marker, cv, 0).astype(np.intp)
+        light = self._white[j, i]  # type: ignore[attr-defined]
+        light = np.where(in_marker & light, self._bits[j, i, cv, cu], light)  # type: ignore[attr-defined]
+        light |= ~inside  # the white border
+        v = np.where(light, LIGHT_DN, DARK_DN)
+        return np.repeat(v[:, None], 3, axis=1)
 
     def keypoints(self) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         p = self.board.object_points()[:, :2]
