@@ -186,7 +186,12 @@ def run(args: argparse.Namespace) -> int:
         "pairs_read": len(dets),
         "pairs_with_board": sum(q is not None for q in qualities),
         "selected": [
-            {"pair": list(names[i]), "written": w, **qualities[i].left.to_dict()}
+            {
+                "pair": list(names[i]),
+                "written": w,
+                "left": qualities[i].left.to_dict(),
+                "right": qualities[i].right.to_dict(),
+            }
             for i, w in zip(sorted(chosen), written, strict=True)
         ],
         "skipped": [{"pair": list(names[i]), "reason": r} for i, r in sorted(reasons.items())],

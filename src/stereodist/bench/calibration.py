@@ -1,0 +1,242 @@
+"""Benchmark: how fast calibration is, on the seed's scale (240 pairs), with both cores.
+
+Measures, on simulated pairs of the seed's rig and board (10x7 squares of 10 mm):
+
+1. corner detection throughput (pairs/s) of board frames, 1 worker vs 2 workers;
+2. the same for boardless noisy frames (what a capture has between board poses);
+3. the fail-fast effect per boardless frame: ``findChessboardCorners`` plain vs with
+   ``CALIB_CB_FAST_CHECK``, the sector detector ``findChessboardCornersSB``, and
+   stereodist's ``detect_board`` (FAST_CHECK first, SB as the fallback);
+4. end to end: ``calibrate_files`` on 240 pairs with 2 workers (detection, mono and
+   stereo solves, covariance), with the recovered baseline against the truth.
+
+Rendered pairs are cached in a temporary directory (``$TMPDIR/stereodist-bench``), so
+a second run measures calibration only. Figures are printed with their ratios; the
+dict of :func:`run` holds the same numbers.
+
+SYNOPSIS
+    python -m stereodist.bench.calibration            # 240 pairs
+    python -m stereodist.bench.calibration --pairs 60 --detect 12 --boardless 6
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+PLAIN_FLAGS = "ADAPTIVE_THRESH|NORMALIZE_IMAGE"
+
+
+def _cache_root(cache_dir: str | Path | None) -> Path:
+    return Path(cache_dir) if cache_dir else Path(tempfile.gettempdir()) / "stereodist-bench"
+
+
+def calibration_pairs(
+    n: int, *, seed: int = 0, cache_dir: str | Path | None = None, progress: bool = False
+) -> tuple[list[Path], list[Path], float]:
+    """(left paths, right paths, render seconds; 0 when cached) of ``n`` rendered pairs."""
+    from stereodist.boards import Chessboard
+    from stereodist.sim import render_calibration_set, seed_rig
+
+    d = _cache_root(cache_dir) / f"calib_n{n}_seed{seed}"
+    lefts, rights = sorted(d.glob("left_*.png")), sorted(d.glob("right_*.png"))
+    if len(lefts) == n and len(rights) == n and (d / "rig_truth.yaml").is_file():
+        return lefts, rights, 0.0
+    t0 = time.perf_counter()
+    board = Chessboard(inner=(9, 6), square_mm=10.0)
+    cs = render_calibration_set(seed_rig(), board, n=n, seed=seed, workers=2, progress=progress)
+    lefts, rights = cs.write(d)
+    return list(lefts), list(rights), time.perf_counter() - t0
+
+
+def boardless_pairs(
+    n: int, *, seed: int = 0, cache_dir: str | Path | None = None
+) -> tuple[list[Path], list[Path]]:
+    """``n`` rendered noisy pairs of an empty scene (no board), cached as PNG files."""
+    import cv2
+
+    from stereodist.sim import render_pair, seed_rig
+
+    d = _cache_root(cache_dir) / f"boardless_n{n}_seed{seed}"
+    lefts, rights = sorted(d.glob("left_*.png")), sorted(d.glob("right_*.png"))
+    if len(lefts) == n and len(rights) == n:
+        return lefts, rights
+    d.mkdir(parents=True, exist_ok=True)
+    rig = seed_rig()
+    lefts, rights = [], []
+    for i in range(n):
+        pair = render_pair(rig, [], seed=seed * 1000 + i)
+        for side, img, out in (("left", pair.left, lefts), ("right", pair.right, rights)):
+            p = d / f"{side}_{i:03d}.png"
+            cv2.imwrite(str(p), img)
+            out.append(p)
+    return lefts, rights
+
+
+def _detect_rate(lefts, rights, board, workers: int) -> tuple[float, int]:
+    from stereodist.calib.solve import detect_pairs
+
+    t0 = time.perf_counter()
+    dets = detect_pairs([str(p) for p in lefts], [str(p) for p in rights], board, workers=workers)
+    dt = time.perf_counter() - t0
+    return len(lefts) / dt, sum(d.ok for d in dets)
+
+
+def _per_frame_ms(images, fn) -> float:
+    times = []
+    for img in images:
+        t0 = time.perf_counter()
+        fn(img)
+        times.append(1000.0 * (time.perf_counter() - t0))
+    return statistics.median(times)
+
+
+def run(
+    *,
+    pairs: int = 240,
+    detect: int = 60,
+    boardless: int = 24,
+    seed: int = 0,
+    cache_dir: str | Path | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Run the benchmark; return its figures (see the module docstring).
+
+    ARGUMENTS
+        pairs: pairs for the end-to-end calibration (the seed used 240).
+        detect: board pairs timed for detection throughput (the first of ``pairs``);
+            each timing includes starting the worker processes (~1 s), as a real run does.
+        boardless: boardless pairs timed.
+        seed: simulation seed; cache_dir: where rendered pairs are kept.
+        progress: tqdm bars on stderr while rendering and calibrating.
+    """
+    import cv2
+
+    from stereodist.boards import Chessboard
+    from stereodist.calib.detect import detect_board
+    from stereodist.calib.solve import calibrate_files
+    from stereodist.errors import BoardNotFoundError
+    from stereodist.rig import StereoRig
+
+    board = Chessboard(inner=(9, 6), square_mm=10.0)
+    lefts, rights, render_s = calibration_pairs(
+        pairs, seed=seed, cache_dir=cache_dir, progress=progress
+    )
+    bl, br = boardless_pairs(boardless, seed=seed, cache_dir=cache_dir)
+    out: dict[str, Any] = {
+        "pairs": pairs,
+        "cpu_count": __import__("os").cpu_count(),
+        "opencv": cv2.__version__,
+        "render_s": render_s,
+    }
+    k = min(detect, pairs)
+    for label, (ls, rs) in (("board", (lefts[:k], rights[:k])), ("boardless", (bl, br))):
+        for w in (1, 2):
+            rate, found = _detect_rate(ls, rs, board, w)
+            out[f"detect_{label}_pairs_per_s_{w}w"] = rate
+            out[f"detect_{label}_found_{w}w"] = found
+        out[f"detect_{label}_speedup_2w"] = (
+            out[f"detect_{label}_pairs_per_s_2w"] / out[f"detect_{label}_pairs_per_s_1w"]
+        )
+    grays = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in bl]
+    plain = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+
+    def _ours(img):
+        try:
+            detect_board(img, board)
+        except BoardNotFoundError:
+            pass
+
+    out["boardless_ms_plain"] = _per_frame_ms(
+        grays, lambda g: cv2.findChessboardCorners(g, board.inner, flags=plain)
+    )
+    out["boardless_ms_fast_check"] = _per_frame_ms(
+        grays,
+        lambda g: cv2.findChessboardCorners(g, board.inner, flags=plain | cv2.CALIB_CB_FAST_CHECK),
+    )
+    out["boardless_ms_sb"] = _per_frame_ms(
+        grays,
+        lambda g: cv2.findChessboardCornersSB(g, board.inner, flags=cv2.CALIB_CB_NORMALIZE_IMAGE),
+    )
+    out["boardless_ms_detect_board"] = _per_frame_ms(grays, _ours)
+    out["fail_fast_ratio"] = out["boardless_ms_plain"] / out["boardless_ms_fast_check"]
+
+    t0 = time.perf_counter()
+    res = calibrate_files(lefts, rights, board, workers=2, progress=progress)
+    out["calibrate_s_2w"] = time.perf_counter() - t0
+    out["calibrate_timing_s"] = dict(res.timing_s)
+    out["calibrate_pairs_used"] = res.pairs_used
+    out["calibrate_rms_px"] = res.rig.rms_px
+    truth = StereoRig.load(Path(lefts[0]).parent / "rig_truth.yaml")
+    out["baseline_mm"] = res.rig.baseline_mm
+    out["baseline_true_mm"] = truth.baseline_mm
+    out["baseline_error_pct"] = 100.0 * (res.rig.baseline_mm / truth.baseline_mm - 1.0)
+    out["calibrate_pairs_per_s"] = pairs / out["calibrate_s_2w"]
+    return out
+
+
+def format_report(r: dict[str, Any]) -> str:
+    """The figures of :func:`run` as printable lines."""
+    t = r["calibrate_timing_s"]
+    lines = [
+        f"stereodist calibration benchmark: {r['pairs']} simulated pairs (640x480, 10x7 x 10 mm), "
+        f"OpenCV {r['opencv']}, {r['cpu_count']} CPUs"
+        + (
+            f", rendered in {r['render_s']:.0f} s (cached for next time)"
+            if r["render_s"]
+            else ", cached renders"
+        ),
+        "corner detection, pairs/s        1 worker   2 workers   ratio",
+        f"  board frames                  {r['detect_board_pairs_per_s_1w']:8.2f}   {r['detect_board_pairs_per_s_2w']:9.2f}   "
+        f"{r['detect_board_speedup_2w']:5.2f}x",
+        f"  boardless noisy frames        {r['detect_boardless_pairs_per_s_1w']:8.2f}   {r['detect_boardless_pairs_per_s_2w']:9.2f}   "
+        f"{r['detect_boardless_speedup_2w']:5.2f}x",
+        "boardless frame, median ms per image:",
+        f"  findChessboardCorners {PLAIN_FLAGS}: {r['boardless_ms_plain']:.0f} ms",
+        f"  ... + FAST_CHECK: {r['boardless_ms_fast_check']:.1f} ms  ({r['fail_fast_ratio']:.0f}x faster)",
+        f"  findChessboardCornersSB: {r['boardless_ms_sb']:.0f} ms",
+        f"  stereodist detect_board (FAST_CHECK, then SB): {r['boardless_ms_detect_board']:.0f} ms",
+        f"end to end: calibrate {r['pairs']} pairs with 2 workers: {r['calibrate_s_2w']:.1f} s "
+        f"({r['calibrate_pairs_per_s']:.1f} pairs/s)",
+        "  stages: " + ", ".join(f"{k.removesuffix('_s')} {v:.1f} s" for k, v in t.items()),
+        f"  {r['calibrate_pairs_used']} pairs used, RMS {r['calibrate_rms_px']:.3f} px, baseline "
+        f"{r['baseline_mm']:.3f} mm vs true {r['baseline_true_mm']:.3f} mm ({r['baseline_error_pct']:+.3f} %)",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m stereodist.bench.calibration", description=__doc__.split("\n\n")[0]
+    )
+    p.add_argument("--pairs", type=int, default=240, help="pairs to calibrate (default 240)")
+    p.add_argument("--detect", type=int, default=60, help="board pairs timed for detection")
+    p.add_argument("--boardless", type=int, default=24, help="boardless pairs timed")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cache-dir", help="where rendered pairs are cached")
+    p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    args = p.parse_args(argv)
+    r = run(
+        pairs=args.pairs,
+        detect=args.detect,
+        boardless=args.boardless,
+        seed=args.seed,
+        cache_dir=args.cache_dir,
+        progress=True,
+    )
+    if args.json:
+        import json
+
+        print(json.dumps(r))
+    else:
+        print(format_report(r))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
