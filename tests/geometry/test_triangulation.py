@@ -148,3 +148,19 @@ def test_shapes_and_empty_input(rig) -> None:
         triangulate(rig, np.zeros((3, 3)), np.zeros((3, 2)))
     with pytest.raises(ValueError, match="differ in shape"):
         triangulate(rig, np.zeros((3, 2)), np.zeros((2, 2)))
+
+
+@pytest.mark.parametrize("variant", [None, 1, 4, 7])
+def test_fast_undistort_criteria_converged(variant) -> None:
+    """The hot path's 40 iterations agree with projection's 200 to < 1e-7 px over the
+    whole sensor of seed-like rigs (the strongest barrel the simulator makes)."""
+    from stereodist.geometry.projection import UNDISTORT_CRITERIA
+    from stereodist.geometry.triangulation import FAST_UNDISTORT_CRITERIA
+    from stereodist.sim import seed_rig
+
+    cam = seed_rig(variant=variant).left
+    yy, xx = np.mgrid[0:480:8, 0:640:8]
+    q = np.c_[xx.ravel(), yy.ravel()].astype(np.float64).reshape(-1, 1, 2)
+    a = cv2.undistortPoints(q, cam.K, cam.dist, criteria=UNDISTORT_CRITERIA)
+    b = cv2.undistortPoints(q, cam.K, cam.dist, criteria=FAST_UNDISTORT_CRITERIA)
+    assert np.abs(a - b).max() * cam.fx < 1e-7

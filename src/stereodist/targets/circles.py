@@ -40,8 +40,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stereodist.errors import InputError
-from stereodist.geometry.projection import undistort
-from stereodist.geometry.triangulation import rectification_of, rectify_points, triangulate
+from stereodist.geometry.triangulation import (
+    FAST_UNDISTORT_CRITERIA,
+    rectification_of,
+    rectify_points,
+    triangulate,
+)
 from stereodist.rig import Camera, StereoRig
 
 __all__ = [
@@ -459,8 +463,11 @@ def disc_conic(edge_px: ArrayLike, camera: Camera) -> NDArray[np.float64]:
         is ``Xᵀ C X = 0``. Lens distortion is removed exactly (iterative undistortion),
         so ``C`` is the exact perspective image of a circle. NaNs when no ellipse fits.
     """
-    n = undistort(np.asarray(edge_px, np.float64), camera.K, camera.dist)
-    return _conic_matrix(fit_ellipse(n))
+    q = np.asarray(edge_px, np.float64).reshape(-1, 1, 2)
+    if q.shape[0] < 5:
+        return np.full((3, 3), np.nan)
+    n = cv2.undistortPoints(q, camera.K, camera.dist, criteria=FAST_UNDISTORT_CRITERIA)
+    return _conic_matrix(fit_ellipse(n.reshape(-1, 2)))
 
 
 def disc_normals(C: ArrayLike) -> NDArray[np.float64]:
