@@ -1,0 +1,32 @@
+"""The live system: real-time measurement with a safety state (``docs/live.md``).
+
+- :func:`run_live` runs a source through the pipeline in real time (capture thread,
+  latest-frame slot, watchdog) and publishes one message per pair;
+- :class:`MeasurementPipeline` is the per-pair step (detect in raw images, rectify
+  the points only, triangulate, safety rules, Kalman filter);
+- :class:`SafetyConfig`, :class:`FilterConfig` configure it.
+
+SYNOPSIS (the demo's short live run on the simulated scene)::
+
+    from stereodist.live import run_live
+    summary = run_live("sim:n_frames=30,prerender=true", None, "red-circles",
+                       on_message=print)
+    summary.states            # {"VALID": 30}
+"""
+
+from __future__ import annotations
+
+from stereodist.live.filter import FilterConfig
+from stereodist.live.pipeline import LiveSummary, MeasurementPipeline, run_live
+from stereodist.live.safety import DEGRADED, INVALID, VALID, SafetyConfig
+
+__all__ = [
+    "DEGRADED",
+    "INVALID",
+    "VALID",
+    "FilterConfig",
+    "LiveSummary",
+    "MeasurementPipeline",
+    "SafetyConfig",
+    "run_live",
+]

@@ -13,9 +13,10 @@ Two layers:
   processes and publishes, and a :class:`~stereodist.live.watchdog.Watchdog` emits
   INVALID ``stale`` messages when nothing new is published in time.
 
-Finite sources (video files, image sequences, recordings) are by default read without
-dropping (every pair is measured, at the speed of the pipeline); live cameras and the
-simulator drop stale pairs. ``drop_stale=`` overrides either.
+Finite sources (video files, image sequences, recordings) and the simulator without
+real-time pacing are by default read without dropping (every pair is measured, at the
+speed of the pipeline); live cameras and the real-time simulator drop stale pairs.
+``drop_stale=`` overrides either.
 """
 
 from __future__ import annotations
@@ -464,7 +465,7 @@ class _Rate:
 
 def run_live(
     source: Any,
-    rig: StereoRig,
+    rig: StereoRig | None,
     targets: str | Sequence[LiveTarget],
     *,
     publishers: Iterable[Any] = (),
@@ -479,14 +480,17 @@ def run_live(
     ``max_pairs`` pairs were measured.
 
     ARGUMENTS
-        source: a :class:`~stereodist.sources.base.Source` (opened here if needed) or a
-            source spec string for ``stereodist.sources.open_source``.
-        rig: the calibrated rig. targets: ``--targets`` string or live targets.
+        source: a :class:`~stereodist.sources.base.Source` (opened here if needed; the
+            caller closes it) or a source spec string for
+            ``stereodist.sources.open_source`` (opened and closed here).
+        rig: the calibrated rig, or None for a source that carries its true rig (the
+            simulator: ``source.rig``). targets: ``--targets`` string or live targets.
         publishers: objects with ``publish(msg)`` (closed by the caller). Those that
             also have ``record(pair)`` and ``record_lost(exc, t_s=)`` (the MCAP recorder)
             get every pair read from the source, including pairs the slot drops.
         safety, filter: configurations. drop_stale: latest-frame semantics (None:
-            yes for live cameras and the simulator, no for finite sources).
+            yes for live cameras and the real-time simulator, no for files and the
+            simulator rendering as fast as it can).
         on_message: called with every message after publishing (status lines, tests).
 
     RETURNED VALUE
@@ -495,17 +499,22 @@ def run_live(
     """
     from stereodist.live.watchdog import Watchdog
 
-    if isinstance(source, str):
+    owned = isinstance(source, str)
+    if owned:
         from stereodist.sources import open_source
 
         source = open_source(source)
+    if rig is None:
+        rig = getattr(source, "rig", None)  # the simulator's true rig
+        if rig is None:
+            raise InputError(f"{source.describe()}: a calibrated rig is required")
     safety = safety or SafetyConfig()
     pipe = MeasurementPipeline(rig, targets, safety=safety, filter=filter)
     source.open()
     props = dict(source.properties)
     kind = str(props.get("kind", getattr(source, "kind", "")))
-    if drop_stale is None:
-        drop_stale = kind in LIVE_KINDS
+    if drop_stale is None:  # a simulator not paced to real time behaves like a file
+        drop_stale = kind in LIVE_KINDS and (kind != "sim" or bool(props.get("realtime")))
     monotonic_clock = kind in MONOTONIC_KINDS or props.get("clock") == "monotonic"
     publishers = list(publishers)
     recorders = [p for p in publishers if hasattr(p, "record") and hasattr(p, "record_lost")]
@@ -628,6 +637,8 @@ def run_live(
         summary.wall_s = time.monotonic() - t_start
         summary.dropped = slot.dropped
         summary.stage_ms = pipe.timer.per_pair_ms()
+        if owned:
+            source.close()
     if capture_error:
         raise capture_error[0]
     return summary
