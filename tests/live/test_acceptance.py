@@ -106,3 +106,21 @@ def test_sim_source_without_calib_uses_the_true_rig(sim_cache, tmp_path, capsys)
     msgs = [json.loads(line) for line in out.read_text().splitlines()]
     assert [m["frame"] for m in msgs] == [0, 1, 2]
     assert all(m["state"] == "VALID" and m["distance_mm"] > 0 for m in msgs)
+
+
+def test_lossless_recording_replays_to_the_same_measurements(clip, run_cli, tmp_path):
+    rec = tmp_path / "run.mcap"
+    src = clip.write("record", occluded=True)
+    live = run_cli(
+        "--source",
+        src,
+        "--calib",
+        str(clip.rig_path),
+        "--record",
+        str(rec),
+        "--record-format",
+        "png",
+    )
+    replay = run_cli("--source", f"mcap:{rec}", "--calib", str(clip.rig_path))
+    key = ("frame", "state", "reasons", "distance_mm", "sigma_mm", "skew_ms")
+    assert [tuple(m[k] for k in key) for m in replay] == [tuple(m[k] for k in key) for m in live]

@@ -57,6 +57,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ws", metavar="HOST:PORT", help="serve a WebSocket stream")
     p.add_argument("--token", help="shared secret, required for a non-loopback --udp/--ws")
     p.add_argument("--record", metavar="FILE.mcap", help="record pairs and messages to MCAP")
+    p.add_argument(
+        "--record-format",
+        choices=("jpeg", "png"),
+        default="jpeg",
+        help="image encoding of --record: jpeg (small) or png (lossless: a replay "
+        "measures exactly what the live run measured)",
+    )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--max-pairs", type=int, metavar="N", help="stop after N pairs")
     p.add_argument("--max-skew-ms", type=float, default=10.0, help="skew bound (default 10)")
@@ -185,7 +192,13 @@ def run(args: argparse.Namespace) -> int:
         if args.record:
             from stereodist.outputs.mcap import McapRecorder
 
-            publishers.append(McapRecorder(args.record))
+            publishers.append(
+                McapRecorder(
+                    args.record,
+                    image_format=args.record_format,
+                    source_properties=dict(source.properties) if source.is_open else None,
+                )
+            )
         with source:
             summary = run_live(
                 source,

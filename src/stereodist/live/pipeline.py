@@ -486,8 +486,9 @@ def run_live(
         rig: the calibrated rig, or None for a source that carries its true rig (the
             simulator: ``source.rig``). targets: ``--targets`` string or live targets.
         publishers: objects with ``publish(msg)`` (closed by the caller). Those that
-            also have ``record(pair)`` and ``record_lost(exc, t_s=)`` (the MCAP recorder)
-            get every pair read from the source, including pairs the slot drops.
+            also have ``record(pair)`` and ``record_lost(exc, t_s=)`` (the MCAP recorder;
+            they must be thread-safe: the capture thread calls them) get every pair read
+            from the source, including pairs the slot drops.
         safety, filter: configurations. drop_stale: latest-frame semantics (None:
             yes for live cameras and the real-time simulator, no for files and the
             simulator rendering as fast as it can).
@@ -549,9 +550,8 @@ def run_live(
             try:
                 pair = source.read()
             except SideLostError as exc:
-                for r in recorders:
-                    with emit_lock:
-                        r.record_lost(exc, t_s=time.monotonic())
+                for r in recorders:  # recorders are thread-safe
+                    r.record_lost(exc, t_s=time.monotonic())
                 if not slot.put(
                     ("lost", exc.index, exc.side, str(exc), time.monotonic()), force=True
                 ):
@@ -569,8 +569,7 @@ def run_live(
                 return
             t_arrival = time.monotonic()
             for r in recorders:  # every pair is recorded, also those the slot drops
-                with emit_lock:
-                    r.record(pair)
+                r.record(pair)
             if not slot.put(("pair", pair, t_arrival)):
                 return
 
