@@ -384,6 +384,7 @@ class SoakResult:
     pairs: int = 0
     dropped: int = 0
     states: dict[str, int] = field(default_factory=dict)
+    reasons: dict[str, int] = field(default_factory=dict)  # by prefix, for non-VALID
 
     def _third(self, values: list[float], which: int) -> float:
         n = len(values)
@@ -400,7 +401,12 @@ class SoakResult:
         return float(np.polyfit(t, np.asarray(values), 1)[0])
 
     def summary(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"pairs": self.pairs, "dropped": self.dropped, "states": self.states}
+        out: dict[str, Any] = {
+            "pairs": self.pairs,
+            "dropped": self.dropped,
+            "states": self.states,
+            "reasons": self.reasons,
+        }
         for name in ("rss_mb", "traced_mb", "latency_ms"):
             v = getattr(self, name)
             out[name] = {
@@ -424,6 +430,8 @@ class SoakResult:
                 f"{label:<12}{d['start']:>10.2f}{d['middle']:>10.2f}{d['end']:>10.2f}{d['slope_per_min']:>+10.3f}"
             )
         lines.append(f"pairs {self.pairs}, dropped {self.dropped}, states {self.states}")
+        if self.reasons:
+            lines.append(f"reasons (non-VALID): {self.reasons}")
         return "\n".join(lines)
 
 
@@ -453,6 +461,9 @@ def soak(
     next_sample = [sample_s]
 
     def on_message(msg: dict[str, Any]) -> None:
+        for r in msg["reasons"]:
+            key = r.split(":")[0]
+            res.reasons[key] = res.reasons.get(key, 0) + 1
         if msg.get("latency_ms") is not None:
             lat.append(msg["latency_ms"])
         t = time.monotonic() - t_start[0]
