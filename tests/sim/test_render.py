@@ -16,7 +16,7 @@ from stereodist.sim import (
     pose_facing,
     render_pair,
 )
-from stereodist.sim.render import BACKGROUND_BGR, SAMPLE_OFFSETS, ray_table
+from stereodist.sim.render import BACKGROUND_DN, SAMPLE_OFFSETS, ray_table
 from stereodist.sim.scene import DARK_DN, LIGHT_DN
 
 
@@ -48,7 +48,7 @@ def _exact_chessboard_image(board, x0, y0, scale):
     val[2, 2] = val[3, 3] = DARK_DN  # same parity: black (square (0, 0) is black)
     out = np.zeros((480, 640, 3))
     for ch in range(3):
-        v = np.where(np.isnan(val), BACKGROUND_BGR[ch], val)
+        v = np.where(np.isnan(val), BACKGROUND_DN, val)
         out[:, :, ch] = wy @ v @ wx.T
     return out
 

@@ -118,7 +118,8 @@ def apply_effects(
     if effects.blur_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), effects.blur_sigma_px, borderType=cv2.BORDER_REFLECT)
     if effects.noise_sigma_dn > 0:
-        img = img + rng.normal(0.0, effects.noise_sigma_dn, size=img.shape).astype(np.float32)
+        noise = rng.standard_normal(size=img.shape, dtype=np.float32)
+        img = img + np.float32(effects.noise_sigma_dn) * noise
     out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
     if effects.jpeg_quality is not None:
         ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(effects.jpeg_quality)])

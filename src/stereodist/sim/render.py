@@ -49,7 +49,7 @@ from stereodist.rig import Camera, StereoRig
 from stereodist.sim.effects import Effects, apply_effects, vignetting_factor
 from stereodist.sim.scene import BACKSIDE_DN, Pose, check_pose
 
-BACKGROUND_BGR = (95.0, 90.0, 85.0)  # a dim far wall where no plane is hit
+BACKGROUND_DN = 90.0  # a dim grey far wall where no plane is hit
 LIGHT_POS_L = np.array([20.0, -150.0, 30.0])  # mm: a lamp above the rig (−y is up)
 SUPERSAMPLES = 64  # per edge pixel
 JUNCTION_SUPERSAMPLES = 256  # per pixel near a junction of edges (a chessboard corner)
@@ -278,27 +278,37 @@ def _cast_xy(
     return idx, uv, best, front
 
 
+def _channels(placed: list[_Placed]) -> int:
+    """1 if every object is grey (``channels == 1``: albedo (N,)), else 3."""
+    return 1 if all(getattr(p.obj, "channels", 3) == 1 for p in placed) else 3
+
+
 def _shade(
     xy: NDArray,
     maps: list,
     placed: list[_Placed],
     illumination: float,
+    channels: int,
 ) -> tuple[NDArray, NDArray]:
-    """Radiance (N, 3) (albedo x illumination) of rays of normalised coordinates (N, 2),
-    and a scalar signature (N,) of albedo and hit object, for edge detection."""
+    """Radiance (N,) or (N, 3) (albedo x illumination, float32) of the rays of normalised
+    coordinates (N, 2), and a scalar signature (N,) of albedo and hit object."""
     idx, uv, _, front = _cast_xy(xy, maps, placed)
     n = len(xy)
+    shape = (n,) if channels == 1 else (n, 3)
     # every object's albedo (and light) is evaluated on all rays and selected with
     # np.where: scenes have a few objects, and this avoids slow boolean indexing
-    albedo = np.empty((n, 3))
-    albedo[:] = BACKGROUND_BGR
-    light = np.ones(n) if illumination > 0 else None
+    albedo = np.full(shape, BACKGROUND_DN, np.float32)
+    light = np.ones(n, np.float32) if illumination > 0 else None
     for k, p in enumerate(placed):
         hit = idx == k
         if not hit.any():
             continue
-        col = np.where(front[:, None], np.asarray(p.obj.albedo(uv), np.float64), BACKSIDE_DN)
-        albedo = np.where(hit[:, None], col, albedo)
+        col = np.asarray(p.obj.albedo(uv), np.float32)
+        if col.ndim == 1 and channels == 3:
+            col = col[:, None]
+        sel = (front, hit) if channels == 1 else (front[:, None], hit[:, None])
+        col = np.where(sel[0], col, np.float32(BACKSIDE_DN))
+        albedo = np.where(sel[1], col, albedo)
         if light is not None:
             # a point lamp: the cosine of incidence on plane k at (u, v) is
             # |Pz| / |P - (u, v, 0)|, P the lamp in the plane's frame
@@ -306,10 +316,13 @@ def _shade(
             du = uv[:, 0] - P[0]
             dv = uv[:, 1] - P[1]
             cos = abs(P[2]) / np.sqrt(du * du + dv * dv + P[2] * P[2])
-            light = np.where(hit, 1 - illumination * (1 - cos), light)
-    sig = albedo[:, 0] + 3.1 * albedo[:, 1] + 7.3 * albedo[:, 2] + 1e4 * idx
+            light = np.where(hit, (1 - illumination * (1 - cos)).astype(np.float32), light)
+    if channels == 1:
+        sig = albedo + 1e4 * idx
+    else:
+        sig = albedo[:, 0] + 3.1 * albedo[:, 1] + 7.3 * albedo[:, 2] + 1e4 * idx
     if light is not None:
-        albedo = albedo * light[:, None]
+        albedo = albedo * (light if channels == 1 else light[:, None])
     return albedo, sig
 
 
@@ -319,22 +332,25 @@ def _render_camera(
     """(H, W, 3) float32 radiance of one camera (antialiased)."""
     h, w = table.n.shape[:2]
     maps = _plane_maps(origin, R_L_cam, placed)
-    radiance, sig = _shade(table.n.reshape(-1, 2), maps, placed, illumination)
+    ch = _channels(placed)
+    radiance, sig = _shade(table.n.reshape(-1, 2), maps, placed, illumination, ch)
     # an edge pixel has a non-uniform 3x3 neighbourhood (albedo or object differs)
     sig = sig.astype(np.float32).reshape(h, w)
     kernel = np.ones((3, 3), np.uint8)
     edge = cv2.dilate(sig, kernel) != cv2.erode(sig, kernel)
     junction = _junctions(sig) & edge
-    out = radiance.reshape(h, w, 3)
+    out = radiance.reshape(h, w, ch)
     for mask, offsets in ((edge & ~junction, SAMPLE_OFFSETS), (junction, JUNCTION_OFFSETS)):
         rows, cols = np.nonzero(mask)
         per = max(1, _CHUNK_SAMPLES // len(offsets))
         for a in range(0, len(rows), per):
             r, c = rows[a : a + per], cols[a : a + per]
             sub = table.at(r, c, offsets).reshape(-1, 2)
-            rad, _ = _shade(sub, maps, placed, illumination)
-            out[r, c] = rad.reshape(len(r), len(offsets), 3).mean(axis=1)
-    return out.astype(np.float32)
+            rad, _ = _shade(sub, maps, placed, illumination, ch)
+            out[r, c] = rad.reshape(len(r), len(offsets), ch).mean(axis=1)
+    if ch == 1:
+        out = np.repeat(out, 3, axis=2)
+    return out
 
 
 def _cast(

@@ -15,7 +15,7 @@ SYNOPSIS
     >>> R, t = pose_facing((0.0, 0.0, 150.0), anchor_obj=(50.0, 35.0))
     >>> (R @ np.array([50.0, 35.0, 0.0]) + t).tolist()
     [0.0, 0.0, 150.0]
-    >>> target.albedo(np.array([[5.0, 5.0], [15.0, 5.0]]))[:, 0].tolist()   # black, white
+    >>> target.albedo(np.array([[5.0, 5.0], [15.0, 5.0]])).tolist()   # black, white (grey DN)
     [25.0, 230.0]
 """
 
@@ -119,15 +119,13 @@ class _Texture:
         y = np.clip(y, 0.0, h - 1.000001)
         i = x.astype(np.intp)
         j = y.astype(np.intp)
-        fx = (x - i)[:, None]
-        fy = (y - j)[:, None]
+        fx = (x - i).astype(np.float32)[:, None]
+        fy = (y - j).astype(np.float32)[:, None]
         im = self.img
         top = im[j, i] * (1 - fx) + im[j, i + 1] * fx
         bot = im[j + 1, i] * (1 - fx) + im[j + 1, i + 1] * fx
         out = top * (1 - fy) + bot * fy
-        if out.shape[1] == 1:
-            out = np.repeat(out, 3, axis=1)
-        return out.astype(np.float64)
+        return out[:, 0] if out.shape[1] == 1 else out
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,16 +157,17 @@ class ChessboardTarget:
         m = float(self.margin_mm)
         return -m, -m, w + m, h + m
 
-    def albedo(self, uv: NDArray) -> NDArray[np.float64]:
-        """(N, 2) object coordinates (mm) -> (N, 3) BGR albedo (DN)."""
+    channels = 1  # grey: albedo returns (N,)
+
+    def albedo(self, uv: NDArray) -> NDArray[np.float32]:
+        """(N, 2) object coordinates (mm) -> (N,) grey albedo (DN)."""
         s = self.board.square_mm
         cols, rows = self.board.squares
         i = np.floor(uv[:, 0] / s)
         j = np.floor(uv[:, 1] / s)
         inside = (i >= 0) & (i < cols) & (j >= 0) & (j < rows)
         black = inside & ((i + j) % 2 == 0)
-        v = np.where(black, DARK_DN, LIGHT_DN)
-        return np.repeat(v[:, None], 3, axis=1)
+        return np.where(black, np.float32(DARK_DN), np.float32(LIGHT_DN))
 
     def keypoints(self) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         """(N, 2) keypoints in the object plane (mm) and their (N,) ids."""
@@ -232,8 +231,10 @@ class CharucoTarget:
     def extent_mm(self) -> tuple[float, float, float, float]:
         return self._extent  # type: ignore[attr-defined]
 
-    def albedo(self, uv: NDArray) -> NDArray[np.float64]:
-        """(N, 2) object coordinates (mm) -> (N, 3) BGR albedo (DN)."""
+    channels = 1  # grey: albedo returns (N,)
+
+    def albedo(self, uv: NDArray) -> NDArray[np.float32]:
+        """(N, 2) object coordinates (mm) -> (N,) grey albedo (DN)."""
         s, gap, cell, nb, cols, rows = self._geom  # type: ignore[attr-defined]
         fi = np.floor(uv[:, 0] / s)
         fj = np.floor(uv[:, 1] / s)
@@ -250,8 +251,7 @@ class CharucoTarget:
         light = self._white[j, i]  # type: ignore[attr-defined]
         light = np.where(in_marker & light, self._bits[j, i, cv, cu], light)  # type: ignore[attr-defined]
         light |= ~inside  # the white border
-        v = np.where(light, LIGHT_DN, DARK_DN)
-        return np.repeat(v[:, None], 3, axis=1)
+        return np.where(light, np.float32(LIGHT_DN), np.float32(DARK_DN))
 
     def keypoints(self) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         p = self.board.object_points()[:, :2]
@@ -307,8 +307,11 @@ class DiscSheet:
     def extent_mm(self) -> tuple[float, float, float, float]:
         return self._extent  # type: ignore[attr-defined]
 
-    def albedo(self, uv: NDArray) -> NDArray[np.float64]:
-        out = np.empty((len(uv), 3))
+    channels = 3
+
+    def albedo(self, uv: NDArray) -> NDArray[np.float32]:
+        """(N, 2) sheet coordinates (mm) -> (N, 3) BGR albedo (DN)."""
+        out = np.empty((len(uv), 3), np.float32)
         out[:] = self.paper_bgr
         r2 = self.radius_mm**2
         for cx, cy in self.centres_mm:
@@ -358,7 +361,13 @@ class TexturedPlane:
         w, h = self.size_mm
         return 0.0, 0.0, float(w), float(h)
 
-    def albedo(self, uv: NDArray) -> NDArray[np.float64]:
+    @property
+    def channels(self) -> int:
+        """1 for a grey (H, W) texture (albedo (N,)), 3 for BGR (albedo (N, 3))."""
+        return 1 if np.ndim(self.texture) == 2 else 3
+
+    def albedo(self, uv: NDArray) -> NDArray[np.float32]:
+        """(N, 2) plane coordinates (mm) -> (N,) or (N, 3) albedo (DN)."""
         return self._tex(uv)  # type: ignore[attr-defined]
 
     def keypoints(self) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
