@@ -105,8 +105,9 @@ def test_watchdog_reports_stale_and_the_stale_value_is_never_valid(clip, list_so
         assert msgs[i]["state"] == "INVALID" and msgs[i]["distance_mm"] is None
     during = [i for i in stale if msgs[i]["frame"] == 5]
     assert len(during) >= 2  # 1 s stall after pair 5, 300 ms timeout: repeated alarms
-    after = msgs[during[-1] + 1]
-    assert after["frame"] == 6 and after["state"] != "VALID"  # never VALID right after
+    # the first real pair after the stall is never VALID (filter and hysteresis restart)
+    after = next(m for m in msgs[during[-1] + 1 :] if m["t_capture_s"] is not None)
+    assert after["frame"] == 6 and after["state"] == "DEGRADED"
     assert after["reasons"][0].startswith("recovering")
     assert [m["frame"] for m in msgs if m["t_capture_s"] is not None] == list(range(10))
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -452,15 +452,30 @@ class _Rate:
 
     def __init__(self, window_s: float = 1.0) -> None:
         self.window_s = window_s
-        self._t: list[float] = []
+        self._t: deque[float] = deque()
 
     def tick(self, t: float) -> float | None:
         self._t.append(t)
         while self._t and self._t[0] < t - self.window_s:
-            self._t.pop(0)
+            self._t.popleft()
         if len(self._t) < 2:
             return None
         return (len(self._t) - 1) / max(self._t[-1] - self._t[0], 1e-9)
+
+
+class _DropRate:
+    """Fraction of the pairs read in the last ``window_s`` seconds that were dropped."""
+
+    def __init__(self, window_s: float = 1.0) -> None:
+        self.window_s = window_s
+        self._hist: deque[tuple[float, int, int]] = deque()
+
+    def rate(self, t: float, dropped: int, read: int) -> float:
+        self._hist.append((t, dropped, read))
+        while len(self._hist) > 1 and self._hist[0][0] < t - self.window_s:
+            self._hist.popleft()
+        _, d0, r0 = self._hist[0]
+        return (dropped - d0) / (read - r0) if read > r0 else 0.0
 
 
 def run_live(
@@ -524,6 +539,7 @@ def run_live(
     summary = LiveSummary(source=props)
     emit_lock = threading.Lock()
     rate = _Rate()
+    drop_window = _DropRate()
     fps_now: list[float | None] = [None]
     capture_error: list[BaseException] = []
 
@@ -602,7 +618,7 @@ def run_live(
                 _, pair, t_arr = item
                 fps_now[0] = rate.tick(t_arr)
                 drops = slot.dropped
-                drop_rate = drops / max(slot.put_count, 1)
+                drop_rate = drop_window.rate(t_arr, drops, slot.put_count)
                 t_ref = pair.t_s if monotonic_clock else t_arr
                 msg = pipe.process(
                     pair, t_ref_s=t_ref, drop_rate=drop_rate, fps=fps_now[0], extra={"drops": drops}
