@@ -367,7 +367,9 @@ def coverage_summary(
     elif progress["size"] < 0.5:
         missing.append("vary the distance more (closer and farther views)")
     notes: list[str] = []
-    all_complete = all(p.complete for p in pairs)
+    # a whole-board capture (chessboard; a stray view with a dropped corner does not
+    # change that): its outer edges are out of reach, see below
+    all_complete = sum(p.complete for p in pairs) >= 0.8 * n
     for cam, grid in grids.items():
         for advice in _edge_advice(grid, cam):
             outer = (cam == "left" and "left edge" in advice) or (

@@ -561,7 +561,9 @@ def render_html(data: ReportData, *, targets: Targets = Targets(), title: str = 
     else:
         parts.append("<p class='na'>No per-pair errors in this input.</p>")
     if data.rejected:
-        parts.append("<table><tr><th>rejected pair</th><th>reason</th></tr>")
+        parts.append(
+            "<table><tr><th>rejected pair</th><th style='text-align:left'>reason</th></tr>"
+        )
         parts += [
             f"<tr><td>{e(n)}</td><td style='text-align:left'>{e(r)}</td></tr>"
             for n, r in data.rejected
