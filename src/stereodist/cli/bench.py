@@ -23,6 +23,7 @@ examples:
   stereodist bench                       # markers and circles, 1000 pairs each
   stereodist bench --targets markers --pairs 2000 --json
   stereodist bench --soak 600 --fps 30   # the 10-minute soak run
+  stereodist bench --calibration         # calibration speed (240 simulated pairs)
 """
 
 
@@ -49,6 +50,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="run the calibration benchmark (stereodist.bench.calibration) instead",
     )
+    p.add_argument(
+        "--calib-pairs",
+        type=int,
+        default=240,
+        metavar="N",
+        help="pairs calibrated end to end by --calibration (default 240, the seed's)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -63,7 +71,9 @@ def run(args: argparse.Namespace) -> int:
             from stereodist.bench import calibration
         except ImportError:
             raise InputError("the calibration benchmark is not part of this build") from None
-        return int(calibration.run() or 0) if callable(getattr(calibration, "run", None)) else 0
+        r = calibration.run(pairs=args.calib_pairs, progress=True)
+        print(json.dumps(r) if args.json else calibration.format_report(r))
+        return 0
 
     from tqdm import tqdm
 

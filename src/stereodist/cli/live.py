@@ -18,7 +18,7 @@ Targets: red-circles | marker:ID | marker:ID@DX,DY,DZ (offset in mm, marker fram
 """
 EPILOG = """\
 examples:
-  stereodist live --source sim --duration 5 --json-lines
+  stereodist live --source sim:n_frames=30,prerender=true --json-lines
   stereodist live --source usb:0,1 --calib rig.yaml --targets marker:7@0,-35,0,marker:3 \\
       --udp 127.0.0.1:9870 --record run.mcap
   stereodist live --source video:L.avi,R.avi --calib rig.yaml --targets red-circles \\
@@ -88,7 +88,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         dest="drop_stale",
         action="store_const",
         const=True,
-        help="drop stale pairs (default for cameras and the simulator)",
+        help="drop stale pairs (default for cameras and the real-time simulator)",
     )
     drop.add_argument(
         "--every-pair",
