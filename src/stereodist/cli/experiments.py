@@ -18,12 +18,18 @@ PNG plots (error vs separation, error vs depth, parallel vs tilted).
 EPILOG = """examples:
   stereodist experiments --out exp/
   stereodist experiments --out exp/ --quick        # 3 scenes per experiment, 20 pairs
-  stereodist experiments --out exp/ --variant 5 --seed 2
+  stereodist experiments --out exp/ --variant 5 --seed 2 --noise 4 --jpeg 80
+  stereodist experiments --speed                   # stage timings vs the textbook recipe
 """
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--out", metavar="DIR", help="output directory (required unless --speed)")
+    p.add_argument(
+        "--speed",
+        action="store_true",
+        help="only time the measurement stages against the textbook recipe and exit",
+    )
     p.add_argument(
         "--variant",
         type=int,
@@ -34,6 +40,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="noise seed of the renders")
     p.add_argument("--quick", action="store_true", help="3 scenes per experiment, 20 pairs")
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument(
+        "--noise", type=float, default=2.0, help="sensor noise σ of all renders, DN (default 2)"
+    )
+    p.add_argument(
+        "--jpeg", type=int, default=None, metavar="Q", help="JPEG-compress all renders at quality Q"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -48,11 +60,21 @@ def run(args: argparse.Namespace) -> int:
         summary_markdown,
         write_outputs,
     )
-    from stereodist.sim import seed_rig
+    from stereodist.sim import Effects, seed_rig
 
+    if args.speed:
+        from stereodist.experiments.speed import speed_table
+
+        print("| stage (640x480, one thread) | median CPU ms | note |\n|---|---|---|")
+        for r in speed_table(variant=args.variant):
+            print(f"| {r['stage']} | {r['ms']:.3f} | {r['note']} |")
+        return 0
+    if not args.out:
+        raise InputError("--out DIR is required (or use --speed)")
     if args.pairs < 5:
         raise InputError(f"--pairs must be at least 5, got {args.pairs}")
     pairs = min(args.pairs, 20) if args.quick else args.pairs
+    effects = Effects(noise_sigma_dn=args.noise, jpeg_quality=args.jpeg)
     rig_true = seed_rig(variant=args.variant)
     print(
         f"[1/3] rendering {pairs} calibration pairs and calibrating (rig variant "
@@ -60,17 +82,24 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     cal = calibrate_simulated(
-        rig_true, n=pairs, seed=args.seed, workers=args.workers, progress=True
+        rig_true, n=pairs, seed=args.seed, workers=args.workers, progress=True, effects=effects
     )
     scenes = plan_scenes(rig_true, quick=args.quick)
     print(f"[2/3] rendering and measuring {len(scenes)} scenes ...", file=sys.stderr)
     rows = run_experiments(
-        rig_true, cal.rig, scenes, seed=args.seed + 1000, workers=args.workers, progress=True
+        rig_true,
+        cal.rig,
+        scenes,
+        effects=effects,
+        seed=args.seed + 1000,
+        workers=args.workers,
+        progress=True,
     )
     print("[3/3] writing the table and plots ...", file=sys.stderr)
     header = (
         f"Simulated rig: seed_rig(variant={args.variant}), calibrated from {pairs} rendered "
-        f"pairs (RMS {cal.rig.rms_px:.3f} px, {cal.result.pairs_used} pairs used).\n"
+        f"pairs (RMS {cal.rig.rms_px:.3f} px, {cal.result.pairs_used} pairs used); "
+        f"effects: noise {args.noise:g} DN, JPEG {args.jpeg or 'off'}.\n"
     )
     paths = write_outputs(rows, args.out, header=header)
     cal.rig.save(f"{args.out}/rig.yaml")

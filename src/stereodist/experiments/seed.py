@@ -413,17 +413,21 @@ def calibrate_simulated(
     seed: int = 0,
     workers: int = 2,
     progress: bool = False,
+    effects: Any = None,
 ) -> SimCalibration:
     """Render ``n`` pairs of the seed's board (10x7 squares of 10 mm, i.e. 9x6 inner
     corners) with the true rig and calibrate them with
     :func:`stereodist.calib.solve.calibrate_images` (what ``stereodist calibrate``
-    runs); attach a Bouguet rectification."""
+    runs); attach a Bouguet rectification. effects: image effects of the renders
+    (default ``Effects()``)."""
     from stereodist.boards import Chessboard
     from stereodist.calib.solve import calibrate_images
     from stereodist.sim import render_calibration_set
 
     board = Chessboard(inner=(9, 6), square_mm=10.0)
-    cs = render_calibration_set(rig_true, board, n=n, seed=seed, workers=workers, progress=progress)
+    cs = render_calibration_set(
+        rig_true, board, n=n, seed=seed, workers=workers, progress=progress, effects=effects
+    )
     res = calibrate_images(
         [(p.left, p.right) for p in cs.pairs], board, workers=workers, progress=progress
     )
@@ -539,10 +543,10 @@ def write_outputs(rows: Sequence[Row], out_dir: str | Path, *, header: str = "")
             d = asdict(r)
             w.writerow(["" if d[c] is None else d[c] for c in COLUMNS])
     paths["csv"] = p
-    md = ["# The seed's five experiments on the simulator\n"]
+    md = ["# The seed's five experiments on the simulator\n\n"]
     if header:
-        md.append(header.rstrip() + "\n")
-    md.append("## Summary\n")
+        md.append(header.rstrip() + "\n\n")
+    md.append("## Summary\n\n")
     md.append(summary_markdown(summarize(rows)))
     md.append(
         "\n## All scenes\n\nerror = measured − true; σ = stated 1-σ; textbook = rectify whole "

@@ -364,6 +364,7 @@ def find_red_circles(
     min_redness: int = 40,
     initial: str = "blobs",
     min_score: float = 0.6,
+    refine_iterations: int = 2,
 ) -> list[Circle]:
     """Red discs in a raw BGR image, with subpixel centres.
 
@@ -383,6 +384,8 @@ def find_red_circles(
             disc (a 30° tilted sheet seen near the image edge) into two circles and
             costs ~1.5 ms more per 160x120 ROI; both refine to the same centre.
         min_score: smallest fraction of radial profiles that must give an inlier edge.
+        refine_iterations: profile passes per disc (2: re-centred on the first fit;
+            1 is ~30 % faster at 0.007 instead of 0.006 px rms on sharp discs).
 
     RETURNED VALUE
         list of :class:`Circle`, strongest first (by score, then radius); duplicates
@@ -418,7 +421,7 @@ def find_red_circles(
         # Hough returns several circles per disc: refine each disc once
         if any(np.hypot(g[0] - o.x, g[1] - o.y) < o.radius for o in found):
             continue
-        c = refine_circle(gray, g)
+        c = refine_circle(gray, g, iterations=refine_iterations)
         if c is None or c.score < min_score:
             continue
         if not (min_radius_px <= c.radius <= max_radius_px):
