@@ -86,7 +86,9 @@ class TestSeedLikeRig:
         R, t = seed_set.poses[5]
         a = np.radians(0.5)
         Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
-        moved = render_pair(true_rig, [(ChessboardTarget(board), (R @ Rz, [*t, 1.0, 0.5, 0]))])
+        moved = render_pair(
+            true_rig, [(ChessboardTarget(board), (R @ Rz, t + np.array([1.0, 0.5, 0.0])))]
+        )
         pairs[5] = (pairs[5][0], moved.right)
         # 2. heavy motion blur (a 31-px horizontal smear) in both images
         k = np.zeros((31, 31), np.float32)
