@@ -21,6 +21,7 @@ speed of the pipeline); live cameras and the real-time simulator drop stale pair
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections import defaultdict, deque
@@ -48,7 +49,6 @@ from stereodist.targets.registry import LiveTarget, PointObservation, build_targ
 # The calibration part of sigma is recomputed at most this often (s of source time).
 CAL_SIGMA_PERIOD_S = 1.0
 
-STAGES = ("detect", "rectify", "triangulate", "filter", "publish")
 
 # Sources whose timestamps are time.monotonic() of the capture (latency from capture).
 MONOTONIC_KINDS = ("usb", "sbs")
@@ -186,6 +186,82 @@ class MeasurementPipeline:
             distance_raw_mm=None,
         )
 
+    # -- steps of process() ---------------------------------------------------------------
+    def _frozen(self, pair: Any) -> tuple[bool, bool]:
+        """1. Is each view bit-identical (on the sampled rows) to its previous image?"""
+        h = (_sample(pair.left), _sample(pair.right))
+        p = self._prev_hash
+        self._prev_hash = h
+        return (
+            p[0] is not None and np.array_equal(h[0], p[0]),
+            p[1] is not None and np.array_equal(h[1], p[1]),
+        )
+
+    def _rectify(self, obs: list[PointObservation]) -> None:
+        """3. Rectified coordinates of the points found in both views (in place)."""
+        both = [o for o in obs if o.in_both]
+        need_l = [o for o in both if o.rect_left is None]
+        need_r = [o for o in both if o.rect_right is None]
+        if need_l:
+            rl = self.stereo.rectify_left(np.array([o.left_px for o in need_l]))
+            for o, r in zip(need_l, rl, strict=True):
+                o.rect_left = r
+        if need_r:
+            rr = self.stereo.rectify_right(np.array([o.right_px for o in need_r]))
+            for o, r in zip(need_r, rr, strict=True):
+                o.rect_right = r
+
+    def _triangulate(
+        self, obs: list[PointObservation]
+    ) -> tuple[dict[str, np.ndarray], float | None, float | None]:
+        """4. 3D points (frame L) by name, the raw distance and its pixel-noise σ."""
+        both = [o for o in obs if o.in_both]
+        if not both:
+            return {}, None, None
+        st = self.stereo
+        RL = np.array([o.rect_left for o in both])
+        RR = np.array([o.rect_right for o in both])
+        X = st.triangulate(RL, RR)
+        # raw pixels of the triangulated points (a marker offset point is not one)
+        pl = [
+            o.left_px if o.xyz_mm is None else st.unrectify(o.rect_left, side="left") for o in both
+        ]
+        pr = [
+            o.right_px if o.xyz_mm is None else st.unrectify(o.rect_right, side="right")
+            for o in both
+        ]
+        C = st.covariance(np.array(pl), np.array(pr), RL, RR, np.array([o.sigma_px for o in both]))
+        xyz = {
+            o.name: (o.xyz_mm if o.xyz_mm is not None else x) for o, x in zip(both, X, strict=True)
+        }
+        cov = {o.name: c for o, c in zip(both, C, strict=True)}
+        a, b = self.names
+        if a not in xyz or b not in xyz or not np.all(np.isfinite([*xyz[a], *xyz[b]])):
+            return xyz, None, None
+        diff = xyz[a] - xyz[b]
+        d = float(np.linalg.norm(diff))
+        g = diff / max(d, 1e-9)
+        return xyz, d, float(np.sqrt(max(g @ (cov[a] + cov[b]) @ g, 0.0)))
+
+    def _target_facts(self, obs: list[PointObservation]) -> list[TargetFacts]:
+        """5. What the safety rules need of each target (updates "found last pair")."""
+        out = []
+        for o in obs:
+            found = o.in_both
+            out.append(
+                TargetFacts(
+                    name=o.name,
+                    in_left=o.left_px is not None,
+                    in_right=o.right_px is not None,
+                    ambiguous=o.ambiguous,
+                    disparity_px=float(o.rect_left[0] - o.rect_right[0]) if found else None,
+                    dy_px=float(o.rect_left[1] - o.rect_right[1]) if found else None,
+                    recovered=found and not self._found_last.get(o.name, True),
+                )
+            )
+            self._found_last[o.name] = found
+        return out
+
     # -- the per-pair path ---------------------------------------------------------------
     def process(
         self,
@@ -212,86 +288,17 @@ class MeasurementPipeline:
             self._stale.clear()
             self._invalid_reset("stale")
         self.last_frame = int(pair.index)
-        # 1. frozen frames (bit-identical to the previous image of the same camera)
-        h = (_sample(pair.left), _sample(pair.right))
-        p = self._prev_hash
-        frozen_l = p[0] is not None and np.array_equal(h[0], p[0])
-        frozen_r = p[1] is not None and np.array_equal(h[1], p[1])
-        self._prev_hash = h
-        # 2. detection in the raw images
+        frozen_l, frozen_r = self._frozen(pair)
         t0 = clock()
-        obs: list[PointObservation] = []
+        obs: list[PointObservation] = []  # 2. detection in the raw images
         for t in self.targets:
             obs += t.locate(pair.left, pair.right, self.stereo)
         t1 = clock()
-        # 3. rectify the detected points only
-        both = [o for o in obs if o.in_both]
-        need_l = [o for o in both if o.rect_left is None]
-        need_r = [o for o in both if o.rect_right is None]
-        if need_l:
-            rl = self.stereo.rectify_left(np.array([o.left_px for o in need_l]))
-            for o, r in zip(need_l, rl, strict=True):
-                o.rect_left = r
-        if need_r:
-            rr = self.stereo.rectify_right(np.array([o.right_px for o in need_r]))
-            for o, r in zip(need_r, rr, strict=True):
-                o.rect_right = r
+        self._rectify(obs)  # 3. the detected points only
         t2 = clock()
-        # 4. triangulate, distance, sigma
-        xyz: dict[str, np.ndarray] = {}
-        cov: dict[str, np.ndarray] = {}
-        if both:
-            RL = np.array([o.rect_left for o in both])
-            RR = np.array([o.rect_right for o in both])
-            X = self.stereo.triangulate(RL, RR)
-            C = self.stereo.covariance(
-                np.array(
-                    [
-                        o.left_px
-                        if o.xyz_mm is None
-                        else self.stereo.unrectify(o.rect_left, side="left")
-                        for o in both
-                    ]
-                ),
-                np.array(
-                    [
-                        o.right_px
-                        if o.xyz_mm is None
-                        else self.stereo.unrectify(o.rect_right, side="right")
-                        for o in both
-                    ]
-                ),
-                RL,
-                RR,
-                np.array([o.sigma_px for o in both]),
-            )
-            for o, x, c in zip(both, X, C, strict=True):
-                xyz[o.name] = o.xyz_mm if o.xyz_mm is not None else x
-                cov[o.name] = c
-        raw_d = raw_sigma = None
-        a, b = self.names
-        if a in xyz and b in xyz and np.all(np.isfinite(xyz[a])) and np.all(np.isfinite(xyz[b])):
-            diff = xyz[a] - xyz[b]
-            raw_d = float(np.linalg.norm(diff))
-            g = diff / max(raw_d, 1e-9)
-            raw_sigma = float(np.sqrt(max(g @ (cov[a] + cov[b]) @ g, 0.0)))
+        xyz, raw_d, raw_sigma = self._triangulate(obs)  # 4.
         t3 = clock()
-        # 5. safety facts
-        tfacts = []
-        for o in obs:
-            found = o.in_both
-            tfacts.append(
-                TargetFacts(
-                    name=o.name,
-                    in_left=o.left_px is not None,
-                    in_right=o.right_px is not None,
-                    ambiguous=o.ambiguous,
-                    disparity_px=float(o.rect_left[0] - o.rect_right[0]) if found else None,
-                    dy_px=float(o.rect_left[1] - o.rect_right[1]) if found else None,
-                    recovered=found and not self._found_last.get(o.name, True),
-                )
-            )
-            self._found_last[o.name] = found
+        tfacts = self._target_facts(obs)  # 5. safety facts
         skew_ms = 1000.0 * float(pair.t_right_s - pair.t_left_s)
         facts = PairFacts(
             frame=int(pair.index),
@@ -306,42 +313,30 @@ class MeasurementPipeline:
         )
         # 6. temporal filter (reset on INVALID: nothing from before a fault survives it)
         dist = sigma = None
-        reset_text = None
-        if bad or raw_d is None:
+        if bad or raw_d is None or raw_sigma is None:
             self.filter.reset()
         else:
             f = self.filter.update(raw_d, raw_sigma, t_s=float(pair.t_left_s))
             rel = self._calibration_rel_sigma(obs, raw_d, float(pair.t_left_s))
             dist = f.distance_mm
             sigma = float(np.hypot(f.sigma_mm, rel * f.distance_mm))
-            reset_text = f.reset
-        facts = PairFacts(
-            frame=facts.frame,
-            skew_ms=skew_ms,
-            frozen_left=frozen_l,
-            frozen_right=frozen_r,
-            targets=tfacts,
-            sigma_mm=sigma,
-            drop_rate=drop_rate,
-            filter_reset=reset_text,
-        )
+            facts = dataclasses.replace(facts, sigma_mm=sigma, filter_reset=f.reset)
         assessment = self.monitor.assess(facts)
         if assessment.state == INVALID:
-            for t in self.targets:
+            for t in self.targets:  # a target not seen in both views: search everywhere
                 if any(not o.in_both for o in obs if o.name in t.names):
                     t.reset()
         t4 = clock()
-        tmap = {tf.name: tf for tf in tfacts}
         entries = [
             target_entry(
                 o.name,
                 xyz_mm=xyz.get(o.name),
                 left_px=o.left_px,
                 right_px=o.right_px,
-                disparity_px=tmap[o.name].disparity_px,
-                dy_px=tmap[o.name].dy_px,
+                disparity_px=tf.disparity_px,
+                dy_px=tf.dy_px,
             )
-            for o in obs
+            for o, tf in zip(obs, tfacts, strict=True)
         ]
         self.timer.add("detect", t1 - t0)
         self.timer.add("rectify", t2 - t1)
