@@ -9,8 +9,10 @@ How it works
       positions to ~1e-5 px.
     * Per render every ray is intersected with every plane; the nearest hit
       inside the plane's extent wins (occlusion). The albedo comes analytically
-      (chessboard squares, discs) or from a bilinear lookup in a high-resolution
-      texture (ChArUco boards, markers), times a smooth illumination.
+      (chessboard squares, ChArUco squares and marker bits, discs) or from a
+      bilinear lookup in a high-resolution texture (TexturedPlane: markers, labels),
+      times a smooth illumination. Scenes of grey objects only are shaded in one
+      channel.
     * Antialiasing: one sample per pixel (its centre) everywhere; pixels whose 3x3
       neighbourhood is not uniform (an edge passes through it or a neighbour) are
       rendered again with 64 samples of a (0, 6, 2)-net in base 2 (a Hammersley
@@ -283,22 +285,43 @@ def _channels(placed: list[_Placed]) -> int:
     return 1 if all(getattr(p.obj, "channels", 3) == 1 for p in placed) else 3
 
 
+def _light(p: _Placed, uv: NDArray, illumination: float) -> NDArray[np.float32]:
+    """(N,) light factor on plane ``p`` at object coordinates ``uv`` (N, 2).
+
+    A point lamp: the cosine of incidence at (u, v) is |Pz| / |P - (u, v, 0)|, with P
+    the lamp in the plane's frame; the factor is ``1 - illumination * (1 - cos)``.
+    """
+    P = p.R.T @ (LIGHT_POS_L - p.t)
+    du = uv[:, 0] - P[0]
+    dv = uv[:, 1] - P[1]
+    cos = abs(P[2]) / np.sqrt(du * du + dv * dv + P[2] * P[2])
+    return (1 - illumination * (1 - cos)).astype(np.float32)
+
+
 def _shade(
     xy: NDArray,
     maps: list,
     placed: list[_Placed],
     illumination: float,
     channels: int,
+    light_table: NDArray | None = None,
+    pixel: NDArray | None = None,
 ) -> tuple[NDArray, NDArray]:
     """Radiance (N,) or (N, 3) (albedo x illumination, float32) of the rays of normalised
-    coordinates (N, 2), and a scalar signature (N,) of albedo and hit object."""
+    coordinates (N, 2), and a scalar signature (N,) of albedo and hit object.
+
+    ``light_table`` (M, K + 1) with ``pixel`` (N,): the light of each object (last
+    column: 1, the background) at the centre of the pixel each ray belongs to, used
+    instead of evaluating the (smooth) light at every sample.
+    """
     idx, uv, _, front = _cast_xy(xy, maps, placed)
     n = len(xy)
     shape = (n,) if channels == 1 else (n, 3)
     # every object's albedo (and light) is evaluated on all rays and selected with
     # np.where: scenes have a few objects, and this avoids slow boolean indexing
     albedo = np.full(shape, BACKGROUND_DN, np.float32)
-    light = np.ones(n, np.float32) if illumination > 0 else None
+    per_ray_light = illumination > 0 and light_table is None
+    light = np.ones(n, np.float32) if per_ray_light else None
     for k, p in enumerate(placed):
         hit = idx == k
         if not hit.any():
@@ -310,20 +333,36 @@ def _shade(
         col = np.where(sel[0], col, np.float32(BACKSIDE_DN))
         albedo = np.where(sel[1], col, albedo)
         if light is not None:
-            # a point lamp: the cosine of incidence on plane k at (u, v) is
-            # |Pz| / |P - (u, v, 0)|, P the lamp in the plane's frame
-            P = p.R.T @ (LIGHT_POS_L - p.t)
-            du = uv[:, 0] - P[0]
-            dv = uv[:, 1] - P[1]
-            cos = abs(P[2]) / np.sqrt(du * du + dv * dv + P[2] * P[2])
-            light = np.where(hit, (1 - illumination * (1 - cos)).astype(np.float32), light)
+            light = np.where(hit, _light(p, uv, illumination), light)
     if channels == 1:
         sig = albedo + 1e4 * idx
     else:
         sig = albedo[:, 0] + 3.1 * albedo[:, 1] + 7.3 * albedo[:, 2] + 1e4 * idx
+    if illumination > 0 and light_table is not None:
+        light = light_table[pixel, idx]  # idx -1 selects the last column (background)
     if light is not None:
         albedo = albedo * (light if channels == 1 else light[:, None])
     return albedo, sig
+
+
+def _centre_light(
+    xy: NDArray, maps: list, placed: list[_Placed], illumination: float
+) -> NDArray[np.float32]:
+    """(M, K + 1): each plane's light where the pixel-centre rays (M, 2) meet it, then 1."""
+    out = np.ones((len(xy), len(placed) + 1), np.float32)
+    x, y = xy[:, 0], xy[:, 1]
+    for k, ((H, _), p) in enumerate(zip(maps, placed, strict=True)):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / (x * H[2, 0] + y * H[2, 1] + H[2, 2])
+        uv = np.stack(
+            [
+                (x * H[0, 0] + y * H[0, 1] + H[0, 2]) * inv,
+                (x * H[1, 0] + y * H[1, 1] + H[1, 2]) * inv,
+            ],
+            axis=1,
+        )
+        out[:, k] = np.nan_to_num(_light(p, uv, illumination), nan=1.0)
+    return out
 
 
 def _render_camera(
@@ -346,7 +385,10 @@ def _render_camera(
         for a in range(0, len(rows), per):
             r, c = rows[a : a + per], cols[a : a + per]
             sub = table.at(r, c, offsets).reshape(-1, 2)
-            rad, _ = _shade(sub, maps, placed, illumination, ch)
+            # the light varies by < 1e-3 across a pixel: evaluate it at the centre
+            lt = _centre_light(table.n[r, c], maps, placed, illumination) if illumination else None
+            pix = np.repeat(np.arange(len(r)), len(offsets))
+            rad, _ = _shade(sub, maps, placed, illumination, ch, lt, pix)
             out[r, c] = rad.reshape(len(r), len(offsets), ch).mean(axis=1)
     if ch == 1:
         out = np.repeat(out, 3, axis=2)
@@ -438,8 +480,10 @@ def render_pair(
     ARGUMENTS
         rig: the true rig (``x_R = R @ x_L + T``, mm).
         scene: list of (object, Pose); objects are ChessboardTarget, CharucoTarget,
-            DiscSheet, TexturedPlane (or anything with ``name``, ``extent_mm``,
-            ``albedo(uv)`` and ``keypoints()``). Names must be unique.
+            DiscSheet, TexturedPlane, or anything with ``name``, ``extent_mm``
+            (x0, y0, x1, y1), ``albedo(uv (N, 2)) -> (N, 3)`` BGR DN (or ``(N,)`` grey
+            if it has ``channels = 1``) and ``keypoints() -> ((N, 2) mm, (N,) ids)``.
+            Names must be unique.
         effects: image effects (default ``Effects()``); ``Effects.none()`` for
             perfect images.
         seed: non-negative integer seeding the sensor noise (deterministic output).
