@@ -22,6 +22,7 @@ SYNOPSIS
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -78,13 +79,34 @@ def boardless_pairs(
     return lefts, rights
 
 
-def _detect_rate(lefts, rights, board, workers: int) -> tuple[float, int]:
+def _detect_rate(lefts, rights, board, workers: int, repeat: int = 3) -> tuple[float, int]:
+    """Best of ``repeat`` runs (pairs/s): the least disturbed by other work on the machine."""
     from stereodist.calib.solve import detect_pairs
 
-    t0 = time.perf_counter()
-    dets = detect_pairs([str(p) for p in lefts], [str(p) for p in rights], board, workers=workers)
-    dt = time.perf_counter() - t0
-    return len(lefts) / dt, sum(d.ok for d in dets)
+    best, found = float("inf"), 0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        dets = detect_pairs(
+            [str(p) for p in lefts], [str(p) for p in rights], board, workers=workers
+        )
+        best = min(best, time.perf_counter() - t0)
+        found = sum(d.ok for d in dets)
+    return len(lefts) / best, found
+
+
+def _pool_start_s(board, repeat: int = 3) -> float:
+    """Seconds ``detect_pairs`` spends starting its 2 worker processes (4 empty 8x8 pairs)."""
+    import numpy as np
+
+    from stereodist.calib.solve import detect_pairs
+
+    tiny = [np.full((8, 8), 128, np.uint8)] * 4
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        detect_pairs(tiny, tiny, board, workers=2)
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def _per_frame_ms(images, fn) -> float:
@@ -100,7 +122,7 @@ def run(
     *,
     pairs: int = 240,
     detect: int = 60,
-    boardless: int = 24,
+    boardless: int = 40,
     seed: int = 0,
     cache_dir: str | Path | None = None,
     progress: bool = False,
@@ -130,11 +152,13 @@ def run(
     bl, br = boardless_pairs(boardless, seed=seed, cache_dir=cache_dir)
     out: dict[str, Any] = {
         "pairs": pairs,
-        "cpu_count": __import__("os").cpu_count(),
+        "cpu_count": os.cpu_count(),
+        "load_average_1min": os.getloadavg()[0],
         "opencv": cv2.__version__,
         "render_s": render_s,
     }
     k = min(detect, pairs)
+    out["pool_start_s"] = _pool_start_s(board)
     for label, (ls, rs) in (("board", (lefts[:k], rights[:k])), ("boardless", (bl, br))):
         for w in (1, 2):
             rate, found = _detect_rate(ls, rs, board, w)
@@ -142,6 +166,13 @@ def run(
             out[f"detect_{label}_found_{w}w"] = found
         out[f"detect_{label}_speedup_2w"] = (
             out[f"detect_{label}_pairs_per_s_2w"] / out[f"detect_{label}_pairs_per_s_1w"]
+        )
+        # the same without the one-off process start (what a long capture sees)
+        n_l = len(ls)
+        t2 = n_l / out[f"detect_{label}_pairs_per_s_2w"] - out["pool_start_s"]
+        out[f"detect_{label}_pairs_per_s_2w_warm"] = n_l / t2 if t2 > 0 else float("nan")
+        out[f"detect_{label}_speedup_2w_warm"] = (
+            out[f"detect_{label}_pairs_per_s_2w_warm"] / out[f"detect_{label}_pairs_per_s_1w"]
         )
     grays = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in bl]
     plain = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
@@ -177,6 +208,8 @@ def run(
     out["baseline_true_mm"] = truth.baseline_mm
     out["baseline_error_pct"] = 100.0 * (res.rig.baseline_mm / truth.baseline_mm - 1.0)
     out["calibrate_pairs_per_s"] = pairs / out["calibrate_s_2w"]
+    out["calibrate_detect_pairs_per_s_2w"] = pairs / res.timing_s["detect_s"]
+    out["load_average_1min_end"] = os.getloadavg()[0]
     return out
 
 
@@ -185,17 +218,21 @@ def format_report(r: dict[str, Any]) -> str:
     t = r["calibrate_timing_s"]
     lines = [
         f"stereodist calibration benchmark: {r['pairs']} simulated pairs (640x480, 10x7 x 10 mm), "
-        f"OpenCV {r['opencv']}, {r['cpu_count']} CPUs"
+        f"OpenCV {r['opencv']}, {r['cpu_count']} CPUs, load average {r['load_average_1min']:.1f} "
+        f"at start / {r['load_average_1min_end']:.1f} at end (> CPUs: other work competed)"
         + (
             f", rendered in {r['render_s']:.0f} s (cached for next time)"
             if r["render_s"]
             else ", cached renders"
         ),
-        "corner detection, pairs/s        1 worker   2 workers   ratio",
-        f"  board frames                  {r['detect_board_pairs_per_s_1w']:8.2f}   {r['detect_board_pairs_per_s_2w']:9.2f}   "
-        f"{r['detect_board_speedup_2w']:5.2f}x",
-        f"  boardless noisy frames        {r['detect_boardless_pairs_per_s_1w']:8.2f}   {r['detect_boardless_pairs_per_s_2w']:9.2f}   "
-        f"{r['detect_boardless_speedup_2w']:5.2f}x",
+        "corner detection, pairs/s (best of 3)   1 worker   2 workers   ratio   2 workers w/o start   ratio",
+        *(
+            f"  {name:<34}{r[f'detect_{key}_pairs_per_s_1w']:8.2f}   {r[f'detect_{key}_pairs_per_s_2w']:9.2f}   "
+            f"{r[f'detect_{key}_speedup_2w']:5.2f}x   {r[f'detect_{key}_pairs_per_s_2w_warm']:19.2f}   "
+            f"{r[f'detect_{key}_speedup_2w_warm']:5.2f}x"
+            for name, key in (("board frames", "board"), ("boardless noisy frames", "boardless"))
+        ),
+        f"  (starting the 2 worker processes takes {r['pool_start_s']:.2f} s per call)",
         "boardless frame, median ms per image:",
         f"  findChessboardCorners {PLAIN_FLAGS}: {r['boardless_ms_plain']:.0f} ms",
         f"  ... + FAST_CHECK: {r['boardless_ms_fast_check']:.1f} ms  ({r['fail_fast_ratio']:.0f}x faster)",
@@ -203,6 +240,8 @@ def format_report(r: dict[str, Any]) -> str:
         f"  stereodist detect_board (FAST_CHECK, then SB): {r['boardless_ms_detect_board']:.0f} ms",
         f"end to end: calibrate {r['pairs']} pairs with 2 workers: {r['calibrate_s_2w']:.1f} s "
         f"({r['calibrate_pairs_per_s']:.1f} pairs/s)",
+        f"  detection of all {r['pairs']} pairs: {r['calibrate_detect_pairs_per_s_2w']:.1f} pairs/s "
+        "(2 workers, one process start for the whole set)",
         "  stages: " + ", ".join(f"{k.removesuffix('_s')} {v:.1f} s" for k, v in t.items()),
         f"  {r['calibrate_pairs_used']} pairs used, RMS {r['calibrate_rms_px']:.3f} px, baseline "
         f"{r['baseline_mm']:.3f} mm vs true {r['baseline_true_mm']:.3f} mm ({r['baseline_error_pct']:+.3f} %)",
@@ -216,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--pairs", type=int, default=240, help="pairs to calibrate (default 240)")
     p.add_argument("--detect", type=int, default=60, help="board pairs timed for detection")
-    p.add_argument("--boardless", type=int, default=24, help="boardless pairs timed")
+    p.add_argument("--boardless", type=int, default=40, help="boardless pairs timed")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cache-dir", help="where rendered pairs are cached")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
