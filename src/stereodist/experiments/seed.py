@@ -322,6 +322,10 @@ def measure_scene(
 _WORKER: dict[str, Any] = {}
 
 
+def _worker_init(rig_true: StereoRig, rig_meas: StereoRig, effects: Any, maps: tuple) -> None:
+    _WORKER.update(rig_true=rig_true, rig_meas=rig_meas, effects=effects, maps=maps)
+
+
 def _worker_job(args) -> tuple[int, Row]:
     i, scene, seed = args
     w = _WORKER
@@ -354,8 +358,8 @@ def run_experiments(
 
     from stereodist.sim import Effects
 
-    eff = effects or Effects()
-    _WORKER.update(rig_true=rig_true, rig_meas=rig_meas, effects=eff, maps=textbook_maps(rig_true))
+    init = (rig_true, rig_meas, effects or Effects(), textbook_maps(rig_true))
+    _worker_init(*init)
     jobs = [(i, s, seed + i) for i, s in enumerate(scenes)]
     rows: list[Row | None] = [None] * len(jobs)
     bar = tqdm(
@@ -383,7 +387,9 @@ def run_experiments(
                 tick()
         else:
             ctx = multiprocessing.get_context("fork") if sys.platform.startswith("linux") else None
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+            with ProcessPoolExecutor(
+                max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=init
+            ) as ex:
                 futs = [ex.submit(_worker_job, j) for j in jobs]
                 for f in as_completed(futs):
                     i, r = f.result()

@@ -46,6 +46,7 @@ from stereodist.geometry.triangulation import (
     rectify_points,
     triangulate,
 )
+from stereodist.geometry.uncertainty import distance_sigma
 from stereodist.rig import Camera, StereoRig
 
 __all__ = [
@@ -765,8 +766,6 @@ def measure_red_circles(
         exactly two discs were matched. Raises InputError for images whose size does
         not fit the rig.
     """
-    from stereodist.geometry.uncertainty import distance_sigma
-
     w, h = rig.image_size
     for name, img in (("left", left), ("right", right)):
         if img.ndim != 3 or img.shape[2] != 3:
