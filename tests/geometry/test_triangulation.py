@@ -164,3 +164,15 @@ def test_fast_undistort_criteria_converged(variant) -> None:
     a = cv2.undistortPoints(q, cam.K, cam.dist, criteria=UNDISTORT_CRITERIA)
     b = cv2.undistortPoints(q, cam.K, cam.dist, criteria=FAST_UNDISTORT_CRITERIA)
     assert np.abs(a - b).max() * cam.fx < 1e-7
+
+
+def test_vertical_mismatch_reveals_a_flexed_rig(rig, scene) -> None:
+    """If the right camera tilts by 0.2° about the baseline after calibration, the
+    matched points no longer share a rectified row: |y_l' - y_r'| ≈ f · 0.0035 rad
+    ≈ 1.2 px, while it is ~0 for the rig as calibrated (the live safety check)."""
+    X, qL, _ = scene
+    flex = cv2.Rodrigues(np.array([np.radians(0.2), 0.0, 0.0]))[0]
+    flexed = rig.replace(R=flex @ rig.R)
+    qR_flexed = flexed.right.project(X @ flexed.R.T + flexed.T)
+    v = triangulate(rig, qL, qR_flexed).vertical_px
+    assert 0.9 < np.median(np.abs(v)) < 1.6
