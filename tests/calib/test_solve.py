@@ -207,3 +207,36 @@ class TestWebcam:
         err, _ = leave_one_out(webcam_result)
         assert np.sqrt(np.mean(err**2)) <= 0.3
         assert np.abs(err).max() < 1.6
+
+
+def test_cli_on_a_written_dataset(seed_set, true_rig, tmp_path, capsys):
+    """`stereodist calibrate --json` on the seed-like set written as PNG files."""
+    from stereodist.cli.main import main
+
+    lefts, _ = seed_set.write(tmp_path / "set")
+    folder = lefts[0].parent
+    code = main(
+        [
+            "calibrate",
+            "--left",
+            str(folder / "left_*.png"),
+            "--right",
+            str(folder / "right_*.png"),
+            "--inner",
+            "9x6",
+            "--square-mm",
+            "10",
+            "--out",
+            str(tmp_path / "rig.yaml"),
+            "--json",
+        ]
+    )
+    out = capsys.readouterr().out
+    assert code == 0
+    d = json.loads(out)
+    assert d["pairs_used"] >= 39
+    assert abs(d["baseline_mm"] / true_rig.baseline_mm - 1) < 0.002
+    assert abs(d["left"]["fx"] / true_rig.left.fx - 1) < 0.003
+    assert abs(d["right"]["fx"] / true_rig.right.fx - 1) < 0.003
+    assert d["rms_px"] < 0.3
+    assert d["coverage"] is None or "summary" in d["coverage"]
