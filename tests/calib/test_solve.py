@@ -66,6 +66,13 @@ class TestSeedLikeRig:
         # per camera; pairs weighted by their corner counts)
         n = np.array([seed_result.detections[i].left.n for i in seed_result.used], float)
         assert np.sqrt(np.sum(n * rms**2) / n.sum()) == pytest.approx(d["rms_px"], rel=0.02)
+        # per-corner residuals: their per-pair RMS is the reported per-pair RMS
+        res = seed_result.corner_residuals()
+        for entry, i in zip(d["per_pair_rms"], seed_result.used, strict=True):
+            rl, rr = res[i]
+            rms_i = np.sqrt(np.mean(np.concatenate([rl, rr]) ** 2) * 2)
+            assert rms_i == pytest.approx(entry["rms_px"], rel=1e-3)
+            assert entry["worst_corner_px"] >= entry["rms_px"] / np.sqrt(2)
         for k in (
             "fx_left",
             "fy_left",
@@ -240,3 +247,23 @@ def test_cli_on_a_written_dataset(seed_set, true_rig, tmp_path, capsys):
     assert abs(d["right"]["fx"] / true_rig.right.fx - 1) < 0.003
     assert d["rms_px"] < 0.3
     assert d["coverage"] is None or "summary" in d["coverage"]
+
+
+def test_detect_pairs_progress_and_skip_reasons(seed_pairs, seed_board):
+    from stereodist.calib.solve import detect_pairs
+
+    blank = np.full((480, 640, 3), 120, np.uint8)
+    lefts = [seed_pairs[0][0], blank, seed_pairs[2][0], seed_pairs[3][0], seed_pairs[4][0]]
+    rights = [seed_pairs[0][1], seed_pairs[1][1], blank, seed_pairs[3][1][:240], seed_pairs[4][1]]
+    calls = []
+    dets = detect_pairs(
+        lefts, rights, seed_board, workers=2, progress=lambda d, n: calls.append((d, n))
+    )
+    assert calls == [(k, 5) for k in range(1, 6)]
+    assert [d.reason for d in dets] == [
+        None,
+        "no board in left image",
+        "no board in right image",
+        "image size differs: left (640, 480), right (640, 240)",
+        None,
+    ]

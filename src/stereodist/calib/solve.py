@@ -155,6 +155,24 @@ class CalibrationResult:
     extra: dict[str, Any] = field(default_factory=dict)
     solution: dict[str, Any] = field(default_factory=dict, repr=False)
 
+    def corner_residuals(self) -> dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        """Per used pair: (left, right) (N, 2) residuals ``projected - detected`` (px) of
+        the corners seen in both images, from the final joint solve."""
+        st = self.solution
+        if not st or "views" not in st:
+            return {}
+        v = st["views"]
+        out = {}
+        for k, i in enumerate(self.used):
+            obj = v.obj[k].reshape(-1, 3).astype(np.float64)
+            rv, tv = st["rvecs"][k], st["tvecs"][k]
+            ql = cv2.projectPoints(obj, rv, tv, st["K1"], st["D1"])[0].reshape(-1, 2)
+            R_L = cv2.Rodrigues(rv)[0]
+            xr = (obj @ R_L.T + tv) @ np.asarray(st["R"]).T + st["T"]
+            qr = cv2.projectPoints(xr, np.zeros(3), np.zeros(3), st["K2"], st["D2"])[0]
+            out[i] = (ql - v.left[k].reshape(-1, 2), qr.reshape(-1, 2) - v.right[k].reshape(-1, 2))
+        return out
+
     def to_json(self) -> dict[str, Any]:
         """The ``calibrate --json`` object."""
         d: dict[str, Any] = {
@@ -165,8 +183,18 @@ class CalibrationResult:
         }
         d.update(self.rig.to_dict())
         d["sigma"] = dict(self.rig.sigma)
+        res = self.corner_residuals()
         d["per_pair_rms"] = [
-            {"pair": list(self.names[i]), "rms_px": float(v)} for i, v in self.per_pair_rms.items()
+            {
+                "pair": list(self.names[i]),
+                "rms_px": float(v),
+                "worst_corner_px": (
+                    float(max(np.linalg.norm(r, axis=1).max() for r in res[i]))
+                    if i in res
+                    else None
+                ),
+            }
+            for i, v in self.per_pair_rms.items()
         ]
         d["coverage"] = self.coverage
         d.update(self.extra)
