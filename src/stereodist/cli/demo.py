@@ -52,13 +52,13 @@ def _rectified_example(rig, rig_true, out) -> str:
     import cv2
     import numpy as np
 
-    from stereodist.experiments.seed import DISC_RADIUS_MM, Scene, _pose, textbook_maps
+    from stereodist.experiments.seed import DISC_RADIUS_MM, Scene, scene_pose, textbook_maps
     from stereodist.sim import DiscSheet, render_pair
 
     x_mid = float((-rig_true.R.T @ rig_true.T)[0] / 2)
     sc = Scene("exp5", 110.0, 50.0, 30.0, x_mid)
     sheet = DiscSheet(np.array([[0.0, 0.0], [sc.separation_mm, 0.0]]), radius_mm=DISC_RADIUS_MM)
-    rp = render_pair(rig_true, [(sheet, _pose(sc))], seed=1)
+    rp = render_pair(rig_true, [(sheet, scene_pose(sc))], seed=1)
     m = textbook_maps(rig)
     rl = cv2.remap(rp.left, m[0], m[1], cv2.INTER_LINEAR)
     rr = cv2.remap(rp.right, m[2], m[3], cv2.INTER_LINEAR)

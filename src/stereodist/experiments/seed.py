@@ -64,6 +64,7 @@ __all__ = [
     "plan_scenes",
     "plot_rows",
     "run_experiments",
+    "scene_pose",
     "summarize",
     "textbook_distance",
     "write_outputs",
@@ -110,7 +111,7 @@ class Row:
 
 # ----------------------------------------------------------------------------- scenes
 def _disc_points_L(scene: Scene, n: int = 24, margin_mm: float = 1.0) -> NDArray[np.float64]:
-    R, t = _pose(scene)
+    R, t = scene_pose(scene)
     th = np.linspace(0, 2 * np.pi, n, endpoint=False)
     rr = DISC_RADIUS_MM + margin_mm
     pts = []
@@ -120,7 +121,8 @@ def _disc_points_L(scene: Scene, n: int = 24, margin_mm: float = 1.0) -> NDArray
     return np.vstack(pts)
 
 
-def _pose(scene: Scene):
+def scene_pose(scene: Scene) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The sheet's pose ``(R_L_obj, t_L_obj)`` of a scene (``stereodist.sim.pose_facing``)."""
     from stereodist.sim import pose_facing
 
     return pose_facing(
@@ -284,7 +286,9 @@ def measure_scene(
     from stereodist.targets.circles import measure_red_circles
 
     sheet = DiscSheet(np.array([[0.0, 0.0], [scene.separation_mm, 0.0]]), radius_mm=DISC_RADIUS_MM)
-    rp = render_pair(rig_true, [(sheet, _pose(scene))], effects=effects or Effects(), seed=seed)
+    rp = render_pair(
+        rig_true, [(sheet, scene_pose(scene))], effects=effects or Effects(), seed=seed
+    )
     t = rp.truth["discs"]
     true = float(np.linalg.norm(t.points_L[0] - t.points_L[1]))
     m = measure_red_circles(rig_meas, rp.left, rp.right)

@@ -35,8 +35,8 @@ def speed_table(*, variant: int = 3, repeat: int = 30) -> list[dict]:
     from stereodist.experiments.seed import (
         DISC_RADIUS_MM,
         Scene,
-        _pose,
         attach_rectification,
+        scene_pose,
         textbook_distance,
         textbook_maps,
     )
@@ -57,7 +57,7 @@ def speed_table(*, variant: int = 3, repeat: int = 30) -> list[dict]:
         x_mid = float((-rig.R.T @ rig.T)[0] / 2)
         sc = Scene("exp5", 120.0, 50.0, 30.0, x_mid)
         sheet = DiscSheet(np.array([[0.0, 0.0], [50.0, 0.0]]), radius_mm=DISC_RADIUS_MM)
-        rp = render_pair(rig, [(sheet, _pose(sc))], seed=1)
+        rp = render_pair(rig, [(sheet, scene_pose(sc))], seed=1)
         L, R = rp.left, rp.right
         cl, cr = find_red_circles(L), find_red_circles(R)
         c = cl[0]
