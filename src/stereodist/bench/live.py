@@ -9,6 +9,9 @@
 - **naive** (the textbook recipe): remap both full images with the rectification maps
   (``cv2.remap``), detect the targets on the whole rectified images, triangulate with Q.
 
+The two paths run in alternating chunks of the same pairs, so both see the same
+machine load (the ratio is what a shared machine can measure reliably).
+
 Per-stage times (ms per pair) and pairs/s for both, and their ratio. One core:
 ``cv2.setNumThreads(1)``, one process; both cores: two processes, each a full
 pipeline on its own share of the pairs (pairs/s summed).
@@ -118,85 +121,150 @@ def time_decode(jpegs: Sequence[tuple[bytes, bytes]], order: Sequence[int]) -> P
     return PathResult("decode", {"decode": 1000 * wall / len(order)}, len(order), wall)
 
 
+class SparsePath:
+    """The live pipeline on decoded frames, plus publishing a JSON line per pair.
+
+    :meth:`run` may be called repeatedly (chunks interleaved with the naive path, so
+    both see the same machine load); times accumulate.
+    """
+
+    def __init__(
+        self, rig: Any, frames: Sequence[tuple[np.ndarray, np.ndarray]], targets: str
+    ) -> None:
+        from stereodist.live.pipeline import MeasurementPipeline
+        from stereodist.outputs.jsonl import JsonLinesPublisher
+
+        self.frames = frames
+        self.pipe = MeasurementPipeline(rig, targets)
+        self.pub = JsonLinesPublisher(io.StringIO())
+        self.pipe.process(_Pair(0, *frames[0], 0.0))  # warm-up: full-image search
+        self.pipe.timer = type(self.pipe.timer)()
+        self.k = 0
+        self.wall = self.t_pub = 0.0
+        self.states: dict[str, int] = {}
+
+    def run(self, order: Sequence[int]) -> None:
+        clock = time.perf_counter
+        t0 = clock()
+        for i in order:
+            self.k += 1
+            msg = self.pipe.process(_Pair(self.k, *self.frames[i], self.k / 30.0))
+            t1 = clock()
+            self.pub.publish(msg)
+            self.t_pub += clock() - t1
+            self.states[msg["state"]] = self.states.get(msg["state"], 0) + 1
+        self.wall += clock() - t0
+
+    def result(self) -> PathResult:
+        n = max(self.k, 1)
+        stage = self.pipe.timer.per_pair_ms()
+        stage["publish"] = 1000 * self.t_pub / n
+        stage["other"] = 1000 * self.wall / n - sum(stage.values())
+        stage["valid_fraction"] = self.states.get("VALID", 0) / n
+        stage["measured_fraction"] = 1.0 - self.states.get("INVALID", 0) / n
+        return PathResult("sparse", stage, self.k, self.wall)
+
+
+class NaivePath:
+    """Remap both full images, detect on the whole rectified images, triangulate with Q."""
+
+    def __init__(
+        self, rig: Any, frames: Sequence[tuple[np.ndarray, np.ndarray]], kind: str
+    ) -> None:
+        from stereodist.geometry.triangulation import rectification_of
+        from stereodist.targets.markers import MarkerDetector
+
+        self.rect = rectification_of(rig)
+        self.frames, self.kind = frames, kind
+        size = rig.image_size
+        self.maps = [
+            cv2.initUndistortRectifyMap(c.K, c.dist, R, P, size, cv2.CV_16SC2)
+            for c, R, P in (
+                (rig.left, self.rect.R1, self.rect.P1),
+                (rig.right, self.rect.R2, self.rect.P2),
+            )
+        ]
+        self.det = MarkerDetector()
+        self.st = {"remap": 0.0, "detect": 0.0, "triangulate": 0.0}
+        self.n = 0
+        self.wall = 0.0
+
+    def _centres(self, rl: np.ndarray, rr: np.ndarray):
+        from stereodist.targets.markers import diagonal_intersection
+
+        if self.kind == "markers":
+            fl, fr = self.det.detect_all(rl), self.det.detect_all(rr)
+            cl = [fl.get(m) for m in (3, 7)]
+            cr = [fr.get(m) for m in (3, 7)]
+            if any(c is None for c in cl + cr):
+                return None
+            return np.array([diagonal_intersection(c) for c in cl]), np.array(
+                [diagonal_intersection(c) for c in cr]
+            )
+        from stereodist.targets.circles import find_red_circles
+
+        fl = find_red_circles(rl, initial="blobs")
+        fr = find_red_circles(rr, initial="blobs")
+        if len(fl) < 2 or len(fr) < 2:
+            return None
+        pl = np.array([[c.x, c.y] for c in sorted(fl[:2], key=lambda c: c.x)])
+        pr = np.array([[c.x, c.y] for c in sorted(fr[:2], key=lambda c: c.x)])
+        return pl, pr
+
+    def run(self, order: Sequence[int]) -> None:
+        from stereodist.geometry.triangulation import points_from_disparity
+
+        clock = time.perf_counter
+        t0 = clock()
+        for i in order:
+            left, right = self.frames[i]
+            a = clock()
+            rl = cv2.remap(left, *self.maps[0], cv2.INTER_LINEAR)
+            rr = cv2.remap(right, *self.maps[1], cv2.INTER_LINEAR)
+            b = clock()
+            got = self._centres(rl, rr)
+            c_ = clock()
+            if got is not None:
+                pl, pr = got
+                X = points_from_disparity(self.rect.Q, pl, pl[:, 0] - pr[:, 0])
+                float(np.linalg.norm(X[0] - X[1]))
+            d = clock()
+            self.st["remap"] += b - a
+            self.st["detect"] += c_ - b
+            self.st["triangulate"] += d - c_
+            self.n += 1
+        self.wall += clock() - t0
+
+    def result(self) -> PathResult:
+        n = max(self.n, 1)
+        return PathResult("naive", {k: 1000 * v / n for k, v in self.st.items()}, self.n, self.wall)
+
+
+def time_paths(
+    rig: Any,
+    frames: Sequence[tuple[np.ndarray, np.ndarray]],
+    order: Sequence[int],
+    kind: str,
+    *,
+    chunks: int = 10,
+) -> tuple[PathResult, PathResult]:
+    """Sparse and naive paths on the same pairs, in alternating chunks (same load)."""
+    sp = SparsePath(rig, frames, TARGET_SPECS[kind])
+    nv = NaivePath(rig, frames, kind)
+    step = max(len(order) // chunks, 1)
+    for c in range(0, len(order), step):
+        sp.run(order[c : c + step])
+        nv.run(order[c : c + step])
+    return sp.result(), nv.result()
+
+
 def time_sparse(
     rig: Any, frames: Sequence[tuple[np.ndarray, np.ndarray]], order: Sequence[int], targets: str
 ) -> PathResult:
-    """The live pipeline on decoded frames, plus publishing a JSON line per pair."""
-    from stereodist.live.pipeline import MeasurementPipeline
-    from stereodist.outputs.jsonl import JsonLinesPublisher
-
-    pipe = MeasurementPipeline(rig, targets)
-    pub = JsonLinesPublisher(io.StringIO())
-    pipe.process(_Pair(0, *frames[order[0]], 0.0))  # warm-up: full-image search
-    pipe.timer = type(pipe.timer)()
-    t_pub = 0.0
-    states: dict[str, int] = {}
-    t0 = time.perf_counter()
-    for k, i in enumerate(order, start=1):
-        msg = pipe.process(_Pair(k, *frames[i], k / 30.0))
-        t1 = time.perf_counter()
-        pub.publish(msg)
-        t_pub += time.perf_counter() - t1
-        states[msg["state"]] = states.get(msg["state"], 0) + 1
-    wall = time.perf_counter() - t0
-    stage = pipe.timer.per_pair_ms()
-    stage["publish"] = 1000 * t_pub / len(order)
-    stage["other"] = 1000 * wall / len(order) - sum(stage.values())
-    res = PathResult("sparse", stage, len(order), wall)
-    res.stage_ms["valid_fraction"] = states.get("VALID", 0) / len(order)
-    res.stage_ms["measured_fraction"] = 1.0 - states.get("INVALID", 0) / len(order)
-    return res
-
-
-def time_naive(
-    rig: Any, frames: Sequence[tuple[np.ndarray, np.ndarray]], order: Sequence[int], kind: str
-) -> PathResult:
-    """Remap both full images, detect on the whole rectified images, triangulate with Q."""
-    from stereodist.geometry.triangulation import points_from_disparity, rectification_of
-    from stereodist.targets.markers import MarkerDetector, diagonal_intersection
-
-    rect = rectification_of(rig)
-    size = rig.image_size
-    maps = [
-        cv2.initUndistortRectifyMap(c.K, c.dist, R, P, size, cv2.CV_16SC2)
-        for c, R, P in ((rig.left, rect.R1, rect.P1), (rig.right, rect.R2, rect.P2))
-    ]
-    det = MarkerDetector()
-    st = {"remap": 0.0, "detect": 0.0, "triangulate": 0.0}
-    clock = time.perf_counter
-    t0 = clock()
-    for i in order:
-        left, right = frames[i]
-        a = clock()
-        rl = cv2.remap(left, *maps[0], cv2.INTER_LINEAR)
-        rr = cv2.remap(right, *maps[1], cv2.INTER_LINEAR)
-        b = clock()
-        if kind == "markers":
-            fl, fr = det.detect_all(rl), det.detect_all(rr)
-            cl = [fl.get(m) for m in (3, 7)]
-            cr = [fr.get(m) for m in (3, 7)]
-            ok = all(c is not None for c in cl + cr)
-            pl = np.array([diagonal_intersection(c) for c in cl]) if ok else None
-            pr = np.array([diagonal_intersection(c) for c in cr]) if ok else None
-        else:
-            from stereodist.targets.circles import find_red_circles
-
-            fl = find_red_circles(rl, initial="blobs")
-            fr = find_red_circles(rr, initial="blobs")
-            ok = len(fl) >= 2 and len(fr) >= 2
-            pl = np.array([[c.x, c.y] for c in sorted(fl[:2], key=lambda c: c.x)]) if ok else None
-            pr = np.array([[c.x, c.y] for c in sorted(fr[:2], key=lambda c: c.x)]) if ok else None
-        c_ = clock()
-        if ok:
-            X = points_from_disparity(rect.Q, pl, pl[:, 0] - pr[:, 0])
-            float(np.linalg.norm(X[0] - X[1]))
-        d = clock()
-        st["remap"] += b - a
-        st["detect"] += c_ - b
-        st["triangulate"] += d - c_
-    wall = clock() - t0
-    n = len(order)
-    return PathResult("naive", {k: 1000 * v / n for k, v in st.items()}, n, wall)
+    """The sparse path alone (see :class:`SparsePath`)."""
+    sp = SparsePath(rig, frames, targets)
+    sp.run(order)
+    return sp.result()
 
 
 def _worker(args: tuple[str, int, int, int]) -> tuple[int, float]:
@@ -300,8 +368,7 @@ def run(
         if progress:
             progress(f"timing {kind}: decode, sparse, naive ({pairs} pairs each)")
         dec = time_decode(jpegs, order)
-        sp = time_sparse(rig, frames, order, TARGET_SPECS[kind])
-        nv = time_naive(rig, frames, order, kind)
+        sp, nv = time_paths(rig, frames, order, kind)
         res = BenchResult(kind, dec, sp, nv)
         if two_cores:
             if progress:

@@ -36,6 +36,9 @@ import numpy as np
 
 from stereodist.errors import InputError
 
+_EYE2 = np.eye(2)
+_H = np.array([1.0, 0.0])  # the measurement picks the distance out of [d, v]
+
 
 @dataclass(frozen=True)
 class FilterConfig:
@@ -119,7 +122,7 @@ class DistanceFilter:
         K = P[:, 0] / S
         self._x = x + K * innov
         # Joseph form keeps P symmetric positive definite.
-        IKH = np.eye(2) - np.outer(K, [1.0, 0.0])
+        IKH = _EYE2 - np.outer(K, _H)
         self._P = IKH @ P @ IKH.T + np.outer(K, K) * r
         self._t = float(t_s)
         return Filtered(float(self._x[0]), math.sqrt(max(self._P[0, 0], 0.0)), float(self._x[1]))

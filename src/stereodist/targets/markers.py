@@ -29,6 +29,7 @@ SYNOPSIS
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -160,16 +161,22 @@ class MarkerDetector:
 def roi_around(
     points: NDArray[np.float64], image_size: tuple[int, int], *, margin: float, min_pad: int
 ) -> tuple[int, int, int, int]:
-    """(x, y, w, h) window around (N, 2) points, grown by ``margin`` × size (+ ``min_pad`` px)."""
-    lo = points.min(axis=0)
-    hi = points.max(axis=0)
-    pad = np.maximum((hi - lo) * margin, 0) + min_pad
-    x0, y0 = np.floor(lo - pad).astype(int)
-    x1, y1 = np.ceil(hi + pad).astype(int)
+    """(x, y, w, h) window around (N, 2) points, grown by ``margin`` × size (+ ``min_pad`` px).
+
+    >>> roi_around(np.array([[100.0, 50.0], [140.0, 90.0]]), (640, 480), margin=0.5, min_pad=8)
+    (72, 22, 97, 97)
+    """
+    xs = points[:, 0].tolist()  # plain floats: ~5x faster than numpy on 4 points
+    ys = points[:, 1].tolist()
+    lo_x, hi_x, lo_y, hi_y = min(xs), max(xs), min(ys), max(ys)
+    pad_x = max(hi_x - lo_x, 0.0) * margin + min_pad
+    pad_y = max(hi_y - lo_y, 0.0) * margin + min_pad
     W, H = image_size
-    x0, y0 = max(x0, 0), max(y0, 0)
-    x1, y1 = min(x1, W - 1), min(y1, H - 1)
-    return int(x0), int(y0), int(max(x1 - x0 + 1, 1)), int(max(y1 - y0 + 1, 1))
+    x0 = max(math.floor(lo_x - pad_x), 0)
+    y0 = max(math.floor(lo_y - pad_y), 0)
+    x1 = min(math.ceil(hi_x + pad_x), W - 1)
+    y1 = min(math.ceil(hi_y + pad_y), H - 1)
+    return x0, y0, max(x1 - x0 + 1, 1), max(y1 - y0 + 1, 1)
 
 
 class MarkerTarget:
@@ -191,7 +198,7 @@ class MarkerTarget:
         offset_mm: Sequence[float] | None = None,
         name: str | None = None,
         dictionary: str = "DICT_4X4_50",
-        roi_margin: float = 1.0,
+        roi_margin: float = 0.75,
     ) -> None:
         self.marker_id = int(marker_id)
         self.offset_mm = None if offset_mm is None else np.asarray(offset_mm, np.float64).reshape(3)
