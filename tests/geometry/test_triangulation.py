@@ -52,6 +52,7 @@ def test_sparse_path_recovers_truth(rig, scene) -> None:
     # exact projections in, exact points out: the only error is the iterative
     # undistortion (~1e-9 px) -> far below 1e-6 mm at these depths
     np.testing.assert_allclose(res.points_L, X, atol=1e-6)
+    assert np.asarray(res).shape == X.shape  # the (N, 3) view of notes/api.md
     np.testing.assert_allclose(res.vertical_px, 0.0, atol=1e-7)
     assert (res.disparity_px > 0).all()
 

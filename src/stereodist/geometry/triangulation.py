@@ -168,6 +168,8 @@ class Triangulation:
         and perfect detections; a growing value means the rig flexed or the
         calibration does not fit).
     valid: (N,) bool, False where the disparity is not positive / not finite.
+
+    ``np.asarray(result)`` is ``points_L`` (the ``(N, 3)`` of notes/api.md).
     """
 
     points_L: NDArray[np.float64]
@@ -176,6 +178,10 @@ class Triangulation:
     disparity_px: NDArray[np.float64]
     vertical_px: NDArray[np.float64]
     valid: NDArray[np.bool_]
+
+    def __array__(self, dtype=None, copy=None) -> NDArray[np.float64]:
+        a = self.points_L if dtype is None else self.points_L.astype(dtype)
+        return a.copy() if copy else a
 
 
 def triangulate(
