@@ -17,6 +17,7 @@ from stereodist.calib.report import (
     Targets,
     collect,
     distance_error_curve,
+    epipolar_error_px,
     verdict,
     write_report,
 )
@@ -109,6 +110,9 @@ def test_full_report_from_a_calibration(calibrated, tmp_path) -> None:
     # residuals are detected minus reprojected corners: their RMS over both cameras is the
     # solve's RMS (OpenCV: sqrt(sum |e|^2 / number of image points)), to the 1e-3 of
     # float32 image points
+    # rectified with the calibration, a corner's rows agree in both images to the
+    # detection noise (the simulated rig is exact; noise ~0.03 px here)
+    assert epipolar_error_px(data) < 0.1
     v = np.concatenate([data.residuals["left"][1], data.residuals["right"][1]])
     assert np.sqrt(np.mean(np.sum(v**2, axis=1))) == pytest.approx(res.rig.rms_px, rel=1e-3)
 

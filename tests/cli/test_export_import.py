@@ -46,6 +46,7 @@ def test_export_then_import_reproduces_rig(rig_file, tmp_path, capsys, fmt) -> N
     np.testing.assert_allclose(b.T, a.T, atol=1e-9)
 
 
+@pytest.mark.shared_data
 def test_import_middlebury(shared_data, tmp_path, capsys) -> None:
     calib = shared_data / "middlebury" / "Motorcycle_MiddEval3_Q" / "calib.txt"
     out = tmp_path / "m.yaml"

@@ -48,6 +48,7 @@ def test_shared_files_parse_to_provenance_values(shared_data, scene) -> None:
     assert rig.rectification.baseline_mm == pytest.approx(b, rel=1e-12)
 
 
+@pytest.mark.shared_data
 def test_whitespace_variant_equals_official_text(shared_data) -> None:
     spaced = read_calib_txt(shared_data / "middlebury" / "Adirondack_MiddEval3_Q" / "calib.txt")
     official = parse_calib_txt(OFFICIAL)
