@@ -38,7 +38,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-n", type=int, default=40, help="pairs to keep (default 40)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--workers", type=int, default=2, help="detection processes (default 2)")
-    p.add_argument("--keep-incomplete", action="store_true", help="allow partly visible boards")
+    p.add_argument(
+        "--keep-incomplete",
+        action="store_true",
+        help="chessboard: also keep pairs with corners missing (ChArUco always may)",
+    )
 
 
 def _files(pattern: str, side: str) -> list[str]:
@@ -145,7 +149,9 @@ def run(args: argparse.Namespace) -> int:
     qualities = [
         pair_quality(d.left, d.right, board, name=d.names[0]) if d.ok else None for d in dets
     ]
-    chosen, skipped = select_diverse(qualities, args.n, require_complete=not args.keep_incomplete)
+    # ChArUco views are usable when partly out of view: only chessboards must be whole
+    require_complete = args.board == "chessboard" and not args.keep_incomplete
+    chosen, skipped = select_diverse(qualities, args.n, require_complete=require_complete)
     reasons = {i: r for i, r in skipped}
     for d in dets:
         if not d.ok:
