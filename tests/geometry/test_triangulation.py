@@ -177,3 +177,24 @@ def test_vertical_mismatch_reveals_a_flexed_rig(rig, scene) -> None:
     qR_flexed = flexed.right.project(X @ flexed.R.T + flexed.T)
     v = triangulate(rig, qL, qR_flexed).vertical_px
     assert 0.9 < np.median(np.abs(v)) < 1.6
+
+
+def test_simulator_truth_round_trip() -> None:
+    """The simulator's exact projections of its true disc centres triangulate back to
+    its true 3D points (both paths; tolerance 1e-6 mm: undistortion converges to
+    ~1e-9 px, and the simulator projects with the same OpenCV model)."""
+    from stereodist.sim import DiscSheet, Effects, pose_facing, render_pair, seed_rig
+
+    rig = seed_rig(variant=2)
+    sheet = DiscSheet(np.array([[0.0, 0.0], [40.0, 0.0], [0.0, 30.0], [40.0, 30.0]]))
+    pose = pose_facing([20.0, -5.0, 110.0], tilt_x_deg=20, tilt_y_deg=-25, anchor_obj=(20, 15))
+    t = render_pair(rig, [(sheet, pose)], effects=Effects.none()).truth["discs"]
+    assert t.in_left.all() and t.in_right.all()
+    res = triangulate(rig, t.px_left, t.px_right)
+    np.testing.assert_allclose(res.points_L, t.points_L, atol=1e-6)
+    np.testing.assert_allclose(
+        triangulate_midpoint(rig, t.px_left, t.px_right), t.points_L, atol=1e-6
+    )
+    rect = rectification_of(rig)
+    X_q = points_from_disparity(rect.Q, res.left_rect, res.disparity_px) @ rect.R1
+    np.testing.assert_allclose(X_q, t.points_L, atol=1e-6)
