@@ -227,15 +227,20 @@ def test_too_few_usable_pairs(bouguet, tmp_path, capsys):
     assert "too few usable pairs" in line
 
 
-def test_report_not_available_or_written(bouguet, tmp_path, capsys):
+def test_report_written_or_not_available(bouguet, tmp_path, capsys):
+    args = _args(tmp_path, "x", "y")
+    args[2], args[4] = str(bouguet / "left0*.jpg"), str(bouguet / "right0*.jpg")
+    args[8] = "30"
+    args += ["--report", str(tmp_path / "rep")]
     try:
         from stereodist.calib import report  # noqa: F401
     except ImportError:
-        args = [*_args(tmp_path), "--report", str(tmp_path / "rep")]
         line = _one_line_error(*_run(args, capsys)[::2])
         assert "report not available" in line
     else:
-        pytest.skip("stereodist.calib.report exists (its CLI path is tested by its owner)")
+        code, _, err = _run(args, capsys)
+        assert code == 0, err
+        assert (tmp_path / "rep" / "report.html").stat().st_size > 1000
 
 
 def test_charuco_needs_marker_size(tmp_path, capsys):
