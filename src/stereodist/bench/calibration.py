@@ -79,19 +79,23 @@ def boardless_pairs(
     return lefts, rights
 
 
-def _detect_rate(lefts, rights, board, workers: int, repeat: int = 3) -> tuple[float, int]:
-    """Best of ``repeat`` runs (pairs/s): the least disturbed by other work on the machine."""
+def _detect_rates(lefts, rights, board, repeat: int = 3) -> dict[int, tuple[float, int]]:
+    """{workers: (pairs/s, pairs found)} for 1 and 2 workers, best of ``repeat``.
+
+    The 1- and 2-worker runs alternate, so both see the same load from other work on
+    the machine; the best run is the least disturbed one.
+    """
     from stereodist.calib.solve import detect_pairs
 
-    best, found = float("inf"), 0
+    best = {1: float("inf"), 2: float("inf")}
+    found = {1: 0, 2: 0}
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        dets = detect_pairs(
-            [str(p) for p in lefts], [str(p) for p in rights], board, workers=workers
-        )
-        best = min(best, time.perf_counter() - t0)
-        found = sum(d.ok for d in dets)
-    return len(lefts) / best, found
+        for w in (1, 2):
+            t0 = time.perf_counter()
+            dets = detect_pairs([str(p) for p in lefts], [str(p) for p in rights], board, workers=w)
+            best[w] = min(best[w], time.perf_counter() - t0)
+            found[w] = sum(d.ok for d in dets)
+    return {w: (len(lefts) / best[w], found[w]) for w in (1, 2)}
 
 
 def _pool_start_s(board, repeat: int = 3) -> float:
@@ -160,8 +164,7 @@ def run(
     k = min(detect, pairs)
     out["pool_start_s"] = _pool_start_s(board)
     for label, (ls, rs) in (("board", (lefts[:k], rights[:k])), ("boardless", (bl, br))):
-        for w in (1, 2):
-            rate, found = _detect_rate(ls, rs, board, w)
+        for w, (rate, found) in _detect_rates(ls, rs, board).items():
             out[f"detect_{label}_pairs_per_s_{w}w"] = rate
             out[f"detect_{label}_found_{w}w"] = found
         out[f"detect_{label}_speedup_2w"] = (
@@ -225,7 +228,8 @@ def format_report(r: dict[str, Any]) -> str:
             if r["render_s"]
             else ", cached renders"
         ),
-        "corner detection, pairs/s (best of 3)   1 worker   2 workers   ratio   2 workers w/o start   ratio",
+        "corner detection, pairs/s (best of 3, 1- and 2-worker runs alternating):",
+        f"{'':36}{'1 worker':>8}   {'2 workers':>9}   {'ratio':>6}   {'2 w., no start':>19}   {'ratio':>6}",
         *(
             f"  {name:<34}{r[f'detect_{key}_pairs_per_s_1w']:8.2f}   {r[f'detect_{key}_pairs_per_s_2w']:9.2f}   "
             f"{r[f'detect_{key}_speedup_2w']:5.2f}x   {r[f'detect_{key}_pairs_per_s_2w_warm']:19.2f}   "
