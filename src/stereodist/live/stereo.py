@@ -28,6 +28,9 @@ from stereodist.geometry.triangulation import rectification_of, rectify_points
 from stereodist.live.safety import disparity_range
 from stereodist.rig import StereoRig
 
+# Grid (px) on which rectification Jacobians are cached for the error propagation.
+JACOBIAN_GRID_PX = 4.0
+
 
 class SparseStereo:
     """Point-wise rectification and triangulation for one rig.
@@ -52,6 +55,7 @@ class SparseStereo:
         self.f_px = r.f_px
         self.baseline_mm = abs(r.baseline_mm)
         self._R1T = r.R1.T
+        self._jcache: dict[tuple[str, int, int], NDArray[np.float64]] = {}
         self.disparity_px_range = disparity_range(self.f_px, self.baseline_mm, depth_range_mm)
         self._Pinv = [np.linalg.inv(r.P1[:, :3]), np.linalg.inv(r.P2[:, :3])]
 
@@ -95,6 +99,23 @@ class SparseStereo:
         J[:, :, 1] = (r[:, 2] - r[:, 3]) / (2 * h)
         return J
 
+    def _jacobians_cached(self, px: ArrayLike, side: str) -> NDArray[np.float64]:
+        """:meth:`rectify_jacobians` on a 4 px grid, cached: the lens's Jacobian changes
+        by < 1 % over 4 px, far below what matters for a σ, and the live path asks for
+        the same places pair after pair."""
+        p = np.asarray(px, np.float64).reshape(-1, 2)
+        keys = [
+            (side, round(x / JACOBIAN_GRID_PX), round(y / JACOBIAN_GRID_PX)) for x, y in p.tolist()
+        ]
+        missing = [k for k in dict.fromkeys(keys) if k not in self._jcache]
+        if missing:
+            if len(self._jcache) > 20000:
+                self._jcache.clear()
+            g = np.array([[k[1], k[2]] for k in missing], np.float64) * JACOBIAN_GRID_PX
+            for k, J in zip(missing, self.rectify_jacobians(g, side=side), strict=True):
+                self._jcache[k] = J
+        return np.array([self._jcache[k] for k in keys])
+
     # -- rectified -> 3D ----------------------------------------------------------------
     def _homog(self, rl: NDArray[np.float64], rr: NDArray[np.float64]):
         y = 0.5 * (rl[:, 1] + rr[:, 1])
@@ -134,8 +155,8 @@ class SparseStereo:
         rr = np.asarray(rect_right, np.float64).reshape(-1, 2)
         n = len(rl)
         s2 = np.broadcast_to(np.asarray(sigma_px, np.float64) ** 2, (n,))
-        JL = self.rectify_jacobians(raw_left, side="left")
-        JR = self.rectify_jacobians(raw_right, side="right")
+        JL = self._jacobians_cached(raw_left, "left")
+        JR = self._jacobians_cached(raw_right, "right")
         hq = self._homog(rl, rr)
         Q = self.rect.Q
         w = hq[:, 3]
