@@ -304,10 +304,11 @@ def detect_pairs(
         else:
             import multiprocessing as mp
 
+            ctx = mp.get_context("forkserver")
+            # the server imports OpenCV and this module once; workers fork from it
+            ctx.set_forkserver_preload(["stereodist.calib.solve"])
             with ProcessPoolExecutor(
-                max_workers=workers,
-                mp_context=mp.get_context("forkserver"),
-                initializer=_worker_init,
+                max_workers=workers, mp_context=ctx, initializer=_worker_init
             ) as ex:
                 for r in ex.map(_detect_star, jobs, chunksize=1):
                     out.append(r)
