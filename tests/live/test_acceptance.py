@@ -124,3 +124,43 @@ def test_lossless_recording_replays_to_the_same_measurements(clip, run_cli, tmp_
     replay = run_cli("--source", f"mcap:{rec}", "--calib", str(clip.rig_path))
     key = ("frame", "state", "reasons", "distance_mm", "sigma_mm", "skew_ms")
     assert [tuple(m[k] for k in key) for m in replay] == [tuple(m[k] for k in key) for m in live]
+
+
+def test_udp_stream_of_a_live_run(clip, tmp_path):
+    """``--udp`` to a real socket on 127.0.0.1: one schema-valid datagram per pair."""
+    import socket
+
+    from stereodist.cli.main import main
+    from stereodist.outputs.schema import validate
+
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    port = rx.getsockname()[1]
+    src = clip.write("udp")
+    rc = main(
+        [
+            "live",
+            "--source",
+            src,
+            "--calib",
+            str(clip.rig_path),
+            "--udp",
+            f"127.0.0.1:{port}",
+            "--quiet",
+        ]
+    )
+    assert rc == 0
+    rx.settimeout(1.0)
+    got = []
+    try:
+        while True:
+            got.append(json.loads(rx.recv(65536)))
+    except TimeoutError:
+        pass
+    finally:
+        rx.close()
+    for m in got:
+        validate(m)
+    assert [m["frame"] for m in got] == list(range(N_FRAMES))
+    assert all(m["state"] == "VALID" for m in got)
