@@ -197,6 +197,32 @@ def sim_source(sim_cache):
     return _make
 
 
+ANIM_FRAMES = 22
+ANIM_FAULTS = "freeze:left:4-6+occlude:right:red-circle-2:10-12+stop:right:18-"
+
+
+@pytest.fixture(scope="session")
+def anim_videos(tmp_path_factory) -> Path:
+    """The SOURCES helper's ``write_videos``: the animated scene (cup marker 7, two red
+    discs, mouth texture) with a frozen left camera (pairs 4-5), red-circle-2 occluded
+    in the right camera (10-11), and the right video ending after pair 17."""
+    from stereodist.sim.animated import write_videos
+
+    root = _session_root(tmp_path_factory) / "live_anim"
+    done = root / "done"
+    try:
+        root.mkdir()
+        write_videos(root, ANIM_FRAMES, faults=ANIM_FAULTS, workers=2)
+        done.touch()
+    except FileExistsError:
+        t0 = time.monotonic()
+        while not done.exists():
+            if time.monotonic() - t0 > 300:
+                raise TimeoutError(f"waiting for another worker to render {root}") from None
+            time.sleep(0.2)
+    return root
+
+
 @pytest.fixture()
 def list_source():
     """A real :class:`~stereodist.sources.base.Source` over in-memory pairs, with an
