@@ -110,7 +110,8 @@ class _Texture:
         self.sy = h / (y1 - y0)
         self.x0, self.y0 = x0, y0
 
-    def __call__(self, uv: NDArray) -> NDArray[np.float64]:
+    def __call__(self, uv: NDArray) -> NDArray[np.float32]:
+        """(N, 2) mm -> (N,) for a one-channel texture, else (N, 3)."""
         h, w = self.img.shape[:2]
         # texel (i, j) covers [i, i+1) / sx mm: its centre is at integer coordinate i
         x = (uv[:, 0] - self.x0) * self.sx - 0.5
