@@ -12,6 +12,7 @@ from stereodist.boards import CharucoBoard
 from stereodist.geometry.projection import project
 from stereodist.rig import StereoRig
 from stereodist.sim import Effects, calibration_poses, render_calibration_set
+from stereodist.sim.dataset import read_truth
 
 
 @pytest.fixture(scope="module")
@@ -94,6 +95,23 @@ def test_write_produces_loadable_dataset(rig, board, tmp_path):
     obj = doc["pairs"][1]["objects"]["board"]
     np.testing.assert_allclose(obj["px_left"], cs.pairs[1].truth["board"].px_left)
     np.testing.assert_allclose(obj["pose"]["t_mm"], cs.poses[1][1])
+    _, truths = read_truth(tmp_path / "set")
+    back = truths[1]["board"]
+    np.testing.assert_array_equal(back.px_right, cs.pairs[1].truth["board"].px_right)
+    np.testing.assert_array_equal(back.in_left, cs.pairs[1].truth["board"].in_left)
     loaded = StereoRig.load(tmp_path / "set" / "rig_truth.yaml")
     np.testing.assert_allclose(loaded.T, rig.T, atol=1e-9)
     np.testing.assert_allclose(loaded.left.dist, rig.left.dist, atol=1e-12)
+
+
+def test_read_truth_rejects_foreign_files(tmp_path):
+    from stereodist.errors import InputError
+
+    with pytest.raises(InputError, match="cannot read"):
+        read_truth(tmp_path)
+    (tmp_path / "truth.json").write_text('{"schema": "other/1"}')
+    with pytest.raises(InputError, match="schema"):
+        read_truth(tmp_path)
+    (tmp_path / "truth.json").write_text("{")
+    with pytest.raises(InputError, match="not valid JSON"):
+        read_truth(tmp_path)

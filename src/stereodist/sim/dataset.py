@@ -21,7 +21,7 @@ import cv2
 
 from stereodist.errors import InputError
 from stereodist.rig import StereoRig
-from stereodist.sim.render import RenderedPair
+from stereodist.sim.render import ObjectTruth, RenderedPair
 
 TRUTH_SCHEMA = "stereodist.simtruth/1"
 
@@ -86,3 +86,43 @@ def write_dataset(
     (out / "truth.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
     rig.save(out / "rig_truth.yaml")
     return lefts, rights
+
+
+def read_truth(directory: str | Path) -> tuple[dict[str, Any], list[dict[str, ObjectTruth]]]:
+    """Read ``truth.json`` written by :func:`write_dataset`.
+
+    RETURNED VALUE
+        (doc, per_pair): the parsed JSON document, and per pair a dict of
+        ObjectTruth by object name (null pixels back to NaN).
+    """
+    import numpy as np
+
+    path = Path(directory) / "truth.json"
+    try:
+        doc = json.loads(path.read_text())
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from exc
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from exc
+    if doc.get("schema") != TRUTH_SCHEMA:
+        raise InputError(f"{path}: schema {doc.get('schema')!r}, expected {TRUTH_SCHEMA!r}")
+
+    def arr(rows: list, width: int) -> np.ndarray:
+        a = np.array([[np.nan if v is None else v for v in r] for r in rows], np.float64)
+        return a.reshape(-1, width)
+
+    pairs = []
+    for entry in doc["pairs"]:
+        objs = {}
+        for name, o in entry["objects"].items():
+            objs[name] = ObjectTruth(
+                points_L=arr(o["points_L_mm"], 3),
+                px_left=arr(o["px_left"], 2),
+                px_right=arr(o["px_right"], 2),
+                in_left=np.array(o["in_left"], bool),
+                in_right=np.array(o["in_right"], bool),
+                ids=np.array(o["ids"], np.int64),
+                pose=(np.array(o["pose"]["R"]), np.array(o["pose"]["t_mm"])),
+            )
+        pairs.append(objs)
+    return doc, pairs
