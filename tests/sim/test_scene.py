@@ -54,10 +54,12 @@ def test_charuco_corners_detected_match_truth(charuco_board, charuco_renders, sa
     # 1.5 mm from each corner, so near the distorted edges its corners are off by up
     # to ~0.5-0.75 px: we only require max <= 1.0 px of them. Re-refined with a 5x5
     # cornerSubPix window they agree to RMS <= 0.12, max <= 0.25 px (cornerSubPix's
-    # pixel locking, up to ~0.08 px per axis on a sharp image; measured 0.08 / 0.16).
-    # The unbiased saddle estimator (conftest) on the board in the middle of the
-    # image shows the truth itself is good to RMS <= 0.03, max <= 0.08 px (measured
-    # 0.015 / 0.04); a misregistered texture would show there.
+    # pixel locking, up to ~0.08 px per axis on a sharp image; measured 0.094 / 0.17).
+    # The saddle estimator (conftest) on the board in the middle of the image shows
+    # the truth itself is good to RMS <= 0.03, max <= 0.08 px (measured 0.021 /
+    # 0.072; the markers 3.5 px from each corner reach its blurred window, which a
+    # plain chessboard does not); a misregistered board would show there. The
+    # renders are noise-free, so these figures are deterministic.
     det = cv2.aruco.CharucoDetector(charuco_board.cv_board())
     n_found = 0
     for name, pair in charuco_renders.items():
