@@ -155,6 +155,7 @@ class PointTarget:
         self.rows = int(rows)
         self.sigma_px = float(sigma_px)
         self._template: NDArray[np.float32] | None = None
+        self._t_offset = np.zeros(2)  # user pixel minus the template's integer centre
         self._pos: NDArray[np.float64] | None = None
         self._disp: float | None = None
 
