@@ -12,7 +12,9 @@ DESCRIPTION = """Runs stereodist end to end on a simulated two-camera rig like t
   2. calibrate the rig from it (the code path of 'stereodist calibrate'),
   3. rectify (Bouguet) and save the rig file and a rectified example pair,
   4. render and measure the seed's five experiments (two red 8 mm discs on a sheet)
-     and compare every distance with the simulator's exact truth.
+     and compare every distance with the simulator's exact truth,
+  5. a short live run on a moving simulated scene (with an injected camera freeze):
+     the real-time pipeline, its safety state, and JSON lines as the robot reads them.
 
 Prints the summary table and where the table and plots are. Takes about two minutes
 on two cores (--quick: well under a minute).
@@ -70,26 +72,67 @@ def _rectified_example(rig, rig_true, out) -> str:
     return path
 
 
-def _live_step(args: argparse.Namespace) -> None:
-    """HOOK for the LIVE helper / lead: a short live run on the simulated scene.
+def _live_step(args: argparse.Namespace, rig, rig_true, out) -> None:
+    """Step 5: a short live run on the simulated moving scene, through the live pipeline.
 
-    Runs only when ``stereodist.live`` provides it; skipped otherwise (and with
-    ``--no-live``). Replace the body with the real call, e.g.
-    ``run_live(source="sim", calib=f"{args.out}/rig.yaml", duration_s=5)``.
+    Two red discs move toward a mouth point; a frozen right camera is injected for three
+    pairs so the safety state is seen to go INVALID and come back. The calibrated rig
+    measures; every VALID distance is compared with the simulator's truth.
     """
     if args.no_live:
         return
+    from stereodist.live import run_live
+    from stereodist.outputs.jsonl import JsonLinesPublisher
+    from stereodist.sources.sim import SimSource
+
+    n = 24 if args.quick else 45
+    freeze = (n // 2, n // 2 + 3)
+    truths: dict[int, float] = {}
+
+    class _TruthKeeping(SimSource):
+        def read(self):
+            pair = super().read()
+            truths[pair.index] = float(pair.truth["distance_mm"])
+            return pair
+
+    _say(
+        f"Step 5/5: a short live run: {n} pairs of two red discs moving toward a mouth point, "
+        f"right camera frozen on pairs {freeze[0]}-{freeze[1] - 1}"
+    )
+    src = _TruthKeeping(
+        rig=rig_true,
+        n_frames=n,
+        prerender=True,
+        workers=args.workers,
+        progress=True,
+        seed=args.seed + 7,
+        faults=f"freeze:right:{freeze[0]}-{freeze[1]}",
+    )
+    msgs: list[dict] = []
+    path = out / "live.jsonl"
+    pub = JsonLinesPublisher(path)
     try:
-        import stereodist.live as live
-    except ImportError:
-        _say("(live step skipped: stereodist.live is not available)")
-        return
-    demo_run = getattr(live, "demo_run", None)
-    if demo_run is None:
-        _say("(live step skipped: stereodist.live has no demo_run yet)")
-        return
-    _say("Step 5/5: a short live run on the simulated moving scene")
-    demo_run(args)
+        summary = run_live(src, rig, "red-circles", publishers=[pub], on_message=msgs.append)
+    finally:
+        pub.close()
+        src.close()
+    errors = [
+        abs(m["distance_mm"] - truths[m["frame"]])
+        for m in msgs
+        if m["state"] == "VALID" and m.get("frame", -1) in truths
+    ]
+    states = "".join(m["state"][0] for m in msgs if m.get("frame", -1) >= 0)
+    print()
+    print(f"live run: {summary.pairs} pairs, states per pair (V valid, D degraded, I invalid):")
+    print(f"  {states}")
+    reasons = sorted({r for m in msgs if m["state"] == "INVALID" for r in m["reasons"]})
+    print(f"  INVALID reasons: {', '.join(reasons) if reasons else 'none'}")
+    if errors:
+        print(
+            f"  {len(errors)} VALID readings, |distance - truth| max {max(errors):.3f} mm, "
+            f"mean {sum(errors) / len(errors):.3f} mm"
+        )
+    print(f"  JSON lines: {path}  (the same stream: stereodist live --source sim --json-lines)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -112,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     n_pairs = 16 if args.quick else 40
+    steps = 4 if args.no_live else 5
     board = Chessboard(inner=(9, 6), square_mm=10.0)
     rig_true = seed_rig(variant=args.variant)
     _say(
@@ -119,11 +163,11 @@ def run(args: argparse.Namespace) -> int:
         f"baseline {rig_true.baseline_mm:.1f} mm, k1 {rig_true.left.dist[0]:+.2f}); "
         f"outputs in {out}/"
     )
-    _say(f"Step 1/4: rendering {n_pairs} calibration pairs of {board.describe()}")
+    _say(f"Step 1/{steps}: rendering {n_pairs} calibration pairs of {board.describe()}")
     cs = render_calibration_set(
         rig_true, board, n=n_pairs, seed=args.seed, workers=args.workers, progress=True
     )
-    _say("Step 2/4: calibrating (the code path of 'stereodist calibrate')")
+    _say(f"Step 2/{steps}: calibrating (the code path of 'stereodist calibrate')")
     res = calibrate_images(
         [(p.left, p.right) for p in cs.pairs], board, workers=args.workers, progress=True
     )
@@ -136,14 +180,14 @@ def run(args: argparse.Namespace) -> int:
         + f" (true {rig_true.baseline_mm:.3f} mm), fx left {rig.left.fx:.2f} px "
         f"(true {rig_true.left.fx:.2f})"
     )
-    _say("Step 3/4: rectifying (Bouguet) and saving the rig")
+    _say(f"Step 3/{steps}: rectifying (Bouguet) and saving the rig")
     rig = attach_rectification(rig)
     rig.save(out / "rig.yaml")
     ex = _rectified_example(rig, rig_true, out)
     _say(f"  rig file {out / 'rig.yaml'}; rectified example pair {ex}")
     scenes = plan_scenes(rig_true, quick=args.quick)
     _say(
-        f"Step 4/4: the seed's five experiments: rendering and measuring {len(scenes)} scenes "
+        f"Step 4/{steps}: the seed's five experiments: rendering and measuring {len(scenes)} scenes "
         "(two red 8 mm discs)"
     )
     rows = run_experiments(
@@ -171,6 +215,6 @@ def run(args: argparse.Namespace) -> int:
         )
     )
     print(f"rig file: {out / 'rig.yaml'}  (try: stereodist measure --calib {out / 'rig.yaml'} ...)")
-    _live_step(args)
+    _live_step(args, rig, rig_true, out)
     _say(f"done in {time.perf_counter() - t0:.0f} s")
     return 0
