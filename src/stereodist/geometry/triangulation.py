@@ -44,6 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stereodist.geometry.projection import pixel_rays
+from stereodist.geometry.rectification import bouguet
 from stereodist.rig import Camera, Rectification, StereoRig
 
 # Iterations of OpenCV's undistortion for the hot path. projection.UNDISTORT_CRITERIA
@@ -143,18 +144,7 @@ def rectification_of(rig: StereoRig) -> Rectification:
     """
     if rig.rectification is not None:
         return rig.rectification
-    R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
-        rig.left.K,
-        rig.left.dist,
-        rig.right.K,
-        rig.right.dist,
-        rig.image_size,
-        rig.R,
-        rig.T.reshape(3, 1),
-        flags=cv2.CALIB_ZERO_DISPARITY,
-        alpha=0.0,
-    )
-    return Rectification(R1=R1, R2=R2, P1=P1, P2=P2, Q=Q, image_size=rig.image_size)
+    return bouguet(rig)
 
 
 @dataclass(frozen=True)

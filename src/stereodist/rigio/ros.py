@@ -110,20 +110,9 @@ def _uncropped_rectification(rig: StereoRig) -> Rectification:
         and rect.image_size == rig.image_size
     ):
         return rect
-    import cv2
+    from stereodist.geometry.rectification import bouguet
 
-    R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
-        rig.left.K,
-        rig.left.dist,
-        rig.right.K,
-        rig.right.dist,
-        rig.image_size,
-        rig.R,
-        rig.T.reshape(3, 1),
-        flags=cv2.CALIB_ZERO_DISPARITY,
-        alpha=0.0,
-    )
-    return Rectification(R1=R1, R2=R2, P1=P1, P2=P2, Q=Q, image_size=rig.image_size)
+    return bouguet(rig)
 
 
 # ---------------------------------------------------------------------------------------
