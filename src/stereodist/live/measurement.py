@@ -26,22 +26,8 @@ import numpy as np
 
 from stereodist.errors import InputError
 from stereodist.live.safety import STATES
-
-SCHEMA = "stereodist.measurement/1"
-
-REQUIRED = (
-    "schema",
-    "frame",
-    "t_capture_s",
-    "latency_ms",
-    "distance_mm",
-    "sigma_mm",
-    "state",
-    "reasons",
-    "targets",
-    "skew_ms",
-    "fps",
-)
+from stereodist.outputs.schema import MEASUREMENT_REQUIRED as REQUIRED
+from stereodist.outputs.schema import SCHEMA_NAME as SCHEMA
 
 
 def _num(v: Any, nd: int = 4) -> float | None:

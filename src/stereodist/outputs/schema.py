@@ -33,6 +33,21 @@ SCHEMA_NAME = "stereodist.measurement/1"
 FRAME_PAIR_SCHEMA_NAME = "stereodist.frame_pair/1"
 STATES = ("VALID", "DEGRADED", "INVALID")
 
+#: The fields every measurement message carries (``MEASUREMENT_SCHEMA["required"]``).
+MEASUREMENT_REQUIRED = (
+    "schema",
+    "frame",
+    "t_capture_s",
+    "latency_ms",
+    "distance_mm",
+    "sigma_mm",
+    "state",
+    "reasons",
+    "targets",
+    "skew_ms",
+    "fps",
+)
+
 _NUM = {"type": "number"}
 _NUM_OR_NULL = {"type": ["number", "null"]}
 _NONNEG_OR_NULL = {"type": ["number", "null"], "minimum": 0}
@@ -45,19 +60,7 @@ MEASUREMENT_SCHEMA: dict[str, Any] = {
     "3D points are in the left camera frame L (docs/conventions.md). Consumers must ignore "
     "fields they do not know; a change of meaning or type bumps the version.",
     "type": "object",
-    "required": [
-        "schema",
-        "frame",
-        "t_capture_s",
-        "latency_ms",
-        "distance_mm",
-        "sigma_mm",
-        "state",
-        "reasons",
-        "targets",
-        "skew_ms",
-        "fps",
-    ],
+    "required": list(MEASUREMENT_REQUIRED),
     "properties": {
         "schema": {"const": SCHEMA_NAME},
         "frame": {
