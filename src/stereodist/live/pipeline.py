@@ -443,17 +443,19 @@ class LiveSummary:
 
 
 class _Rate:
-    """Pairs per second over the last ``window_s`` seconds."""
+    """Pairs per second over the last ``window_s`` seconds (None until ``min_ticks`` pairs:
+    a rate from two back-to-back pairs is noise, e.g. 38 000 fps on a pre-rendered source)."""
 
-    def __init__(self, window_s: float = 1.0) -> None:
+    def __init__(self, window_s: float = 1.0, min_ticks: int = 5) -> None:
         self.window_s = window_s
+        self.min_ticks = min_ticks
         self._t: deque[float] = deque()
 
     def tick(self, t: float) -> float | None:
         self._t.append(t)
         while self._t and self._t[0] < t - self.window_s:
             self._t.popleft()
-        if len(self._t) < 2:
+        if len(self._t) < self.min_ticks:
             return None
         return (len(self._t) - 1) / max(self._t[-1] - self._t[0], 1e-9)
 
