@@ -5,7 +5,8 @@
 - :class:`~stereodist.outputs.websocket.WebSocketPublisher`: a broadcast WebSocket server;
 - :class:`~stereodist.outputs.mcap.McapRecorder`: frame pairs and messages to an MCAP file.
 
-Each has ``publish(msg: dict) -> None`` and ``close()`` and is a context manager. The
+Each has ``publish(msg: dict) -> None`` and ``close()`` and is a context manager (all
+derive from :class:`~stereodist.outputs.base.PublisherBase`). The
 message schema ``stereodist.measurement/1`` is in :mod:`stereodist.outputs.schema` and
 ``docs/stream-schema.md``; UDP and WebSocket bind to 127.0.0.1 unless given a token
 (:mod:`stereodist.outputs.net`).

@@ -13,14 +13,14 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from types import TracebackType
-from typing import IO, Any, Self
+from typing import IO, Any
 
 from stereodist.errors import InputError
+from stereodist.outputs.base import PublisherBase
 from stereodist.outputs.schema import to_json
 
 
-class JsonLinesPublisher:
+class JsonLinesPublisher(PublisherBase):
     """Write each message as one compact JSON line, flushed at once (a pipe sees it live).
 
     Parameters
@@ -59,14 +59,3 @@ class JsonLinesPublisher:
     def close(self) -> None:
         if self._owned and not self._stream.closed:
             self._stream.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

@@ -38,8 +38,7 @@ import base64
 import json
 import threading
 from pathlib import Path
-from types import TracebackType
-from typing import IO, Any, Self
+from typing import IO, Any
 
 import cv2
 from mcap.exceptions import McapError
@@ -48,6 +47,7 @@ from mcap.writer import CompressionType, Writer
 
 import stereodist
 from stereodist.errors import InputError, SourceOpenError, StreamLostError
+from stereodist.outputs.base import PublisherBase
 from stereodist.outputs.schema import (
     FRAME_PAIR_SCHEMA,
     FRAME_PAIR_SCHEMA_NAME,
@@ -114,7 +114,7 @@ def encode_image(image: Any, fmt: str, *, jpeg_quality: int = 90) -> bytes:
     return buf.tobytes()
 
 
-class McapRecorder:
+class McapRecorder(PublisherBase):
     """Record frame pairs and measurement messages to an MCAP file.
 
     Parameters
@@ -272,17 +272,6 @@ class McapRecorder:
             self._closed = True
             self._writer.finish()
             self._file.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def iter_records(path: str | Path, topics: list[str] | None = None):

@@ -21,17 +21,17 @@ SYNOPSIS
 from __future__ import annotations
 
 import socket
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 
 from stereodist.errors import InputError
+from stereodist.outputs.base import PublisherBase
 from stereodist.outputs.net import check_exposure, seal
 from stereodist.outputs.schema import to_json
 
 MAX_DATAGRAM = 65507
 
 
-class UdpPublisher:
+class UdpPublisher(PublisherBase):
     """Send each message as one UDP datagram to ``host:port``.
 
     Parameters
@@ -77,14 +77,3 @@ class UdpPublisher:
 
     def close(self) -> None:
         self._sock.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

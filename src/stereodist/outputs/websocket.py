@@ -32,8 +32,7 @@ import json
 import threading
 import time
 from collections import deque
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 from websockets.asyncio.server import ServerConnection, serve
@@ -41,6 +40,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.frames import CloseCode
 
 from stereodist.errors import InputError, StreamLostError
+from stereodist.outputs.base import PublisherBase
 from stereodist.outputs.net import check_exposure
 from stereodist.outputs.schema import to_json
 
@@ -62,7 +62,7 @@ class _Client:
         self.wake.set()
 
 
-class WebSocketPublisher:
+class WebSocketPublisher(PublisherBase):
     """A WebSocket server that broadcasts every published message.
 
     Parameters
@@ -181,17 +181,6 @@ class WebSocketPublisher:
             with contextlib.suppress(RuntimeError):
                 loop.call_soon_threadsafe(lambda: stop.done() or stop.set_result(None))
         self._thread.join(5.0)
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # -- event loop side -------------------------------------------------------------------
     def _run(self) -> None:
