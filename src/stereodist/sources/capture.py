@@ -282,3 +282,20 @@ def open_file_capture(path: str | Path, *, role: str, api: int = cv2.CAP_ANY) ->
             f"{role} video {p}: OpenCV cannot open it (not a video it can decode)"
         )
     return cap
+
+
+def open_file_pair(
+    left: str | Path, right: str | Path, *, api: int = cv2.CAP_ANY
+) -> tuple[cv2.VideoCapture, cv2.VideoCapture]:
+    """Open the left and the right file with :func:`open_file_capture`.
+
+    The left capture is released again when the right one fails (the exception
+    propagates), so a failed open leaves nothing open.
+    """
+    first = open_file_capture(left, role="left", api=api)
+    try:
+        second = open_file_capture(right, role="right", api=api)
+    except Exception:
+        first.release()
+        raise
+    return first, second

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from stereodist.errors import EndOfStreamError, SourceOpenError
 from stereodist.sources.base import FramePair, SideLostError, Source
-from stereodist.sources.capture import SIDES, CapturePairSource, open_file_capture
+from stereodist.sources.capture import SIDES, CapturePairSource, open_file_pair
 
 _PRINTF = re.compile(r"%0?\d*d")
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")
@@ -164,13 +164,7 @@ class ImageSequencePairSource(CapturePairSource):
         )
 
     def _create_captures(self):
-        left = open_file_capture(self.names[0], role="left", api=cv2.CAP_IMAGES)
-        try:
-            right = open_file_capture(self.names[1], role="right", api=cv2.CAP_IMAGES)
-        except Exception:
-            left.release()
-            raise
-        return left, right
+        return open_file_pair(*self.names, api=cv2.CAP_IMAGES)
 
 
 def image_pair_source(left: str, right: str, *, fps: float = 30.0) -> Source:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import cv2
 
-from stereodist.sources.capture import CapturePairSource, open_file_capture
+from stereodist.sources.capture import CapturePairSource, open_file_pair
 
 
 class VideoPairSource(CapturePairSource):
@@ -49,13 +49,7 @@ class VideoPairSource(CapturePairSource):
         self.paths = (Path(left), Path(right))
 
     def _create_captures(self) -> tuple[cv2.VideoCapture, cv2.VideoCapture]:
-        left = open_file_capture(self.paths[0], role="left")
-        try:
-            right = open_file_capture(self.paths[1], role="right")
-        except Exception:
-            left.release()
-            raise
-        return left, right
+        return open_file_pair(*self.paths)
 
     def _properties(self) -> dict:
         props = super()._properties()
