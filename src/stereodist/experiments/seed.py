@@ -600,41 +600,45 @@ def plot_rows(rows: Sequence[Row], out_dir: str | Path) -> dict[str, Path]:
         s = np.array([r.sigma_mm for r in rs])
         return x, e, s, rs
 
+    def save(fig, name: str) -> None:
+        fig.tight_layout()
+        p = out / f"{name}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths[name] = p
+
+    def error_plot(name: str, key: str, curves, xlabel: str, title: str) -> None:
+        """Error (±σ bars) against ``key`` (cm), one line per (experiment, label)."""
+        fig, ax = plt.subplots(figsize=(7, 4.2))
+        for exp, label in curves:
+            x, e, s, _ = series(exp, key)
+            if x.size:
+                ax.errorbar(x, e, yerr=s, marker="o", ms=4, capsize=3, label=label)
+        band(ax)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("distance error (mm)")
+        ax.set_title(title)
+        ax.set_ylim(-0.5, 0.5)
+        ax.legend(fontsize=8)
+        save(fig, name)
+
     # 1. error vs separation, one line per fixed depth
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    for exp, depth in FIXED_DEPTHS_MM.items():
-        x, e, s, _ = series(exp, "separation_mm")
-        if x.size:
-            ax.errorbar(x, e, yerr=s, marker="o", ms=4, capsize=3, label=f"depth {depth / 10:g} cm")
-    band(ax)
-    ax.set_xlabel("separation of the two discs (cm)")
-    ax.set_ylabel("distance error (mm)")
-    ax.set_title("Experiments 1-3: error vs separation at fixed depth (error bars ±1σ)")
-    ax.set_ylim(-0.5, 0.5)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    p = out / "error_vs_separation.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths["error_vs_separation"] = p
+    error_plot(
+        "error_vs_separation",
+        "separation_mm",
+        [(exp, f"depth {depth / 10:g} cm") for exp, depth in FIXED_DEPTHS_MM.items()],
+        "separation of the two discs (cm)",
+        "Experiments 1-3: error vs separation at fixed depth (error bars ±1σ)",
+    )
 
     # 2. error vs depth, parallel and tilted
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    for exp, lab in (("exp4", "parallel sheet"), ("exp5", f"sheet tilted {TILT_DEG:g}°")):
-        x, e, s, _ = series(exp, "depth_mm")
-        if x.size:
-            ax.errorbar(x, e, yerr=s, marker="o", ms=4, capsize=3, label=lab)
-    band(ax)
-    ax.set_xlabel("depth of the sheet (cm)")
-    ax.set_ylabel("distance error (mm)")
-    ax.set_title("Experiments 4-5: 5 cm separation, error vs depth (error bars ±1σ)")
-    ax.set_ylim(-0.5, 0.5)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    p = out / "error_vs_depth.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths["error_vs_depth"] = p
+    error_plot(
+        "error_vs_depth",
+        "depth_mm",
+        [("exp4", "parallel sheet"), ("exp5", f"sheet tilted {TILT_DEG:g}°")],
+        "depth of the sheet (cm)",
+        "Experiments 4-5: 5 cm separation, error vs depth (error bars ±1σ)",
+    )
 
     # 3. parallel vs tilted: ours, without perspective correction, textbook recipe
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharey=True)
@@ -653,9 +657,5 @@ def plot_rows(rows: Sequence[Row], out_dir: str | Path) -> dict[str, Path]:
         ax.set_xlabel("depth of the sheet (cm)")
     axes[0].set_ylabel("distance error (mm)")
     axes[1].legend(fontsize=8)
-    fig.tight_layout()
-    p = out / "parallel_vs_tilted.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths["parallel_vs_tilted"] = p
+    save(fig, "parallel_vs_tilted")
     return paths
