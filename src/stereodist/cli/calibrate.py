@@ -73,17 +73,11 @@ def _coverage(result) -> object:
 
 
 def run(args: argparse.Namespace) -> int:
-    from stereodist.calib.solve import SolveOptions, board_from_args, calibrate_files
+    from stereodist.calib.solve import SolveOptions, calibrate_files
+    from stereodist.cli._board import board_from_options
     from stereodist.errors import InputError
 
-    board = board_from_args(
-        kind=args.board,
-        inner=args.inner,
-        squares=args.squares,
-        square_mm=args.square_mm,
-        marker_mm=args.marker_mm,
-        dictionary=args.dict,
-    )
+    board = board_from_options(args)
     if args.report:
         try:
             from stereodist.calib import report as report_mod

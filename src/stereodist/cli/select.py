@@ -108,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
 
     from stereodist.calib.quality import coverage_summary, pair_quality
     from stereodist.calib.select import select_diverse
-    from stereodist.calib.solve import board_from_args, detect_pairs
+    from stereodist.calib.solve import detect_pairs
+    from stereodist.cli._board import board_from_options
     from stereodist.errors import InputError
 
     files_mode = args.left is not None or args.right is not None
@@ -121,14 +122,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--left-video and --right-video must both be given")
     if args.n < 1:
         raise InputError(f"-n must be positive, got {args.n}")
-    board = board_from_args(
-        kind=args.board,
-        inner=args.inner,
-        squares=args.squares,
-        square_mm=args.square_mm,
-        marker_mm=args.marker_mm,
-        dictionary=args.dict,
-    )
+    board = board_from_options(args)
     note = ""
     if files_mode:
         lefts, rights = _files(args.left, "left"), _files(args.right, "right")
