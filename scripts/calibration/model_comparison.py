@@ -1,0 +1,69 @@
+"""Lens model and solve strategy compared on the seed-like rendered set.
+
+Detects the board once (``detect_pairs``), then solves with each of the
+``SolveOptions`` of docs/calibration.md's "Solve: model and flags chosen by
+measurement" table: 5 coefficients joint (the default), 5 coefficients mono then
+stereo (``CALIB_FIX_INTRINSIC``), k3 fixed at 0, the rational model, and the default
+without outlier rejection. Prints per option the fx / baseline errors against the
+true rig, the stereo RMS, the solve time (mono + rejection rounds + covariance) and
+the used / rejected pairs.
+
+Usage: ``python scripts/calibration/model_comparison.py [--pairs 40] [--seed 1]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from stereodist.boards import Chessboard
+from stereodist.calib.solve import SolveOptions, detect_pairs, solve_pairs
+from stereodist.sim import render_calibration_set, seed_rig
+
+OPTIONS: dict[str, SolveOptions] = {
+    "5 coeff., joint (default)": SolveOptions(),
+    "5 coeff., mono then stereo": SolveOptions(strategy="mono_then_stereo"),
+    "5 coeff., k3 fixed at 0": SolveOptions(fix_k3=True),
+    "rational (8 coeff.), joint": SolveOptions(model="rational"),
+    "5 coeff., joint, no rejection": SolveOptions(reject=False),
+}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", type=int, default=40, help="rendered pairs (default 40)")
+    ap.add_argument("--seed", type=int, default=1, help="render seed (default 1)")
+    ap.add_argument("--variant", type=int, default=3, help="seed_rig variant (default 3)")
+    ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    args = ap.parse_args()
+    rig = seed_rig(variant=args.variant)
+    board = Chessboard((9, 6), 10.0)
+    cs = render_calibration_set(rig, board, n=args.pairs, seed=args.seed, workers=args.workers)
+    print(f"seed-like set: seed_rig(variant={args.variant}), {args.pairs} pairs, seed {args.seed}")
+    t0 = time.perf_counter()
+    dets = detect_pairs(
+        [p.left for p in cs.pairs], [p.right for p in cs.pairs], board, workers=args.workers
+    )
+    print(
+        f"detection {time.perf_counter() - t0:.2f} s, skipped {[d.reason for d in dets if not d.ok]}"
+    )
+    print(f"{'model / strategy':31s} {'fx L':>8s} {'fx R':>8s} {'baseline':>8s}  RMS px  time")
+    for label, opt in OPTIONS.items():
+        t0 = time.perf_counter()
+        st, rejected, _ = solve_pairs(dets, board, options=opt)
+        dt = time.perf_counter() - t0
+        fxl = (st["K1"][0, 0] / rig.left.fx - 1) * 100
+        fxr = (st["K2"][0, 0] / rig.right.fx - 1) * 100
+        eb = (float(np.linalg.norm(st["T"])) / rig.baseline_mm - 1) * 100
+        print(
+            f"{label:31s} {fxl:+7.3f}% {fxr:+7.3f}% {eb:+7.3f}%  {st['rms']:.3f}  {dt:.2f} s"
+            f"  used {len(st['used'])}, rejected {len(rejected)}"
+        )
+        for index, reason in rejected:
+            print(f"    pair {index}: {reason}")
+
+
+if __name__ == "__main__":
+    main()
