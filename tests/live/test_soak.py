@@ -19,9 +19,11 @@ def test_no_growth_in_memory_or_latency_over_20_s():
     # Tolerances: the Python heap (tracemalloc) may not grow by more than 0.2 MB over
     # the run (a leak of one 640x480 frame every few seconds would be ~6 MB); RSS by
     # not more than 8 MB from the first to the last third (allocator noise); the median
-    # latency of the last third within 5 ms of the first's (a growing queue adds a
-    # frame period, 33 ms, per pair behind).
+    # latency of the last third less than one frame period (33 ms) above the first's: a
+    # growing queue adds a frame period per pair behind, so one pair of backlog fails
+    # the test, while scheduler jitter on a shared 2-core machine (seen: +18 ms at load
+    # ~17) does not. The 10-minute figures (flat to 0.5 ms) are in docs/live.md.
     traced = s["traced_mb"]
     assert traced["end"] - traced["start"] < 0.2, traced
     assert s["rss_mb"]["end"] - s["rss_mb"]["start"] < 8.0, s["rss_mb"]
-    assert s["latency_ms"]["end"] - s["latency_ms"]["start"] < 5.0, s["latency_ms"]
+    assert s["latency_ms"]["end"] - s["latency_ms"]["start"] < 1000.0 / 30.0, s["latency_ms"]

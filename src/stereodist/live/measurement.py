@@ -26,7 +26,6 @@ import numpy as np
 
 from stereodist.errors import InputError
 from stereodist.live.safety import STATES
-from stereodist.outputs.schema import MEASUREMENT_REQUIRED as REQUIRED
 from stereodist.outputs.schema import SCHEMA_NAME as SCHEMA
 
 
@@ -101,23 +100,3 @@ def measurement(
     for k, v in extra.items():
         msg[k] = _num(v) if isinstance(v, float) else v
     return msg
-
-
-def validate(msg: dict[str, Any]) -> None:
-    """Raise InputError if ``msg`` does not follow schema ``stereodist.measurement/1``."""
-    missing = [k for k in REQUIRED if k not in msg]
-    if missing:
-        raise InputError(f"measurement: missing fields {missing}")
-    if msg["schema"] != SCHEMA:
-        raise InputError(f"measurement: schema {msg['schema']!r}, expected {SCHEMA!r}")
-    if msg["state"] not in STATES:
-        raise InputError(f"measurement: bad state {msg['state']!r}")
-    if msg["state"] == "INVALID" and msg["distance_mm"] is not None:
-        raise InputError("measurement: an INVALID message carries a distance")
-    if not isinstance(msg["reasons"], list) or not all(isinstance(r, str) for r in msg["reasons"]):
-        raise InputError("measurement: reasons must be a list of strings")
-    if msg["state"] != "VALID" and not msg["reasons"]:
-        raise InputError(f"measurement: state {msg['state']} without a reason")
-    for t in msg["targets"]:
-        if "name" not in t or "xyz_mm" not in t:
-            raise InputError("measurement: every target needs 'name' and 'xyz_mm'")
