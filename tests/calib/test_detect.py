@@ -100,8 +100,15 @@ class TestChessboard:
         t0 = time.perf_counter()
         with pytest.raises(BoardNotFoundError, match="no board"):
             detect_board(img, Chessboard((9, 6), 10.0))
-        # FAST_CHECK + SB: ~0.2 s; the plain detector alone takes ~0.9 s (FACTS.md)
-        assert time.perf_counter() - t0 < 0.7
+        ours = time.perf_counter() - t0
+        # Baseline in the same run (a ratio, not an absolute time: the machine is
+        # shared): the plain detector without FAST_CHECK spends ~0.9 s on such a frame
+        # (FACTS.md), ours ~0.02-0.2 s. Failing fast means at most half the baseline.
+        t0 = time.perf_counter()
+        found, _ = cv2.findChessboardCorners(img, (9, 6))
+        plain = time.perf_counter() - t0
+        assert not found
+        assert ours < 0.5 * plain, (ours, plain)
 
     def test_grid_consistency_flags_a_moved_corner(self, seed_set):
         px = seed_set.pairs[0].truth["board"].px_left.copy()
