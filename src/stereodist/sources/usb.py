@@ -121,13 +121,14 @@ def configure_v4l2(
 def open_v4l2(device: int | str, *, role: str) -> cv2.VideoCapture:
     """Open a V4L2 device; SourceOpenError naming the device and why when it fails."""
     path = device_path(device)
+    if not Path(path).exists():  # checked first: OpenCV would print its own warnings
+        why = f"{path} does not exist (no camera plugged in, or a different index)"
+        raise SourceOpenError(f"{role} USB camera {device!r}: cannot open: {why}")
     cap = cv2.VideoCapture(device if isinstance(device, int) else path, cv2.CAP_V4L2)
     if cap.isOpened():
         return cap
     cap.release()
-    if not Path(path).exists():
-        why = f"{path} does not exist (no camera plugged in, or a different index)"
-    elif not os.access(path, os.R_OK | os.W_OK):
+    if not os.access(path, os.R_OK | os.W_OK):
         why = f"{path} exists but is not readable/writable by this user (video group?)"
     else:
         why = f"{path} exists but V4L2 cannot open it (busy, or not a capture device)"
