@@ -53,6 +53,20 @@ class RedCirclePair:
         self.find_options = {"initial": "blobs", **find_options}
         self._last: dict[str, list[Circle] | None] = {"left": None, "right": None}
         self.stats = {"roi_searches": 0, "full_searches": 0}
+        self._rig_for: Any = None
+        self._rig: Any = None
+
+    def _rig_with_rectification(self, stereo: Any) -> Any:
+        """``stereo.rig`` carrying ``stereo``'s rectification, so that matching does not
+        recompute it (``cv2.stereoRectify``, ~0.1 ms) on every pair; built once per
+        ``stereo``."""
+        if self._rig_for is not stereo:
+            rig = stereo.rig
+            rect = getattr(stereo, "rect", None)
+            if rig.rectification is None and rect is not None:
+                rig = rig.with_rectification(rect)
+            self._rig_for, self._rig = stereo, rig
+        return self._rig
 
     def reset(self) -> None:
         self._last = {"left": None, "right": None}
@@ -86,7 +100,7 @@ class RedCirclePair:
         self, left: NDArray[np.uint8], right: NDArray[np.uint8], stereo: Any
     ) -> list[PointObservation]:
         """Two observations, ``red-circle-1`` and ``red-circle-2``."""
-        rig = stereo.rig
+        rig = self._rig_with_rectification(stereo)
         cl = self._find(left, "left")
         cr = self._find(right, "right")
         matches, _reasons = match_circles(rig, cl, cr, depth_range_mm=self.depth_range_mm)

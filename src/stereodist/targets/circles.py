@@ -169,35 +169,45 @@ def fit_ellipse(points: ArrayLike) -> NDArray[np.float64]:
     p = np.asarray(points, np.float64)
     if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 5:
         return np.full(6, np.nan)
-    m = p.mean(axis=0)
-    s = np.sqrt(((p - m) ** 2).sum(axis=1).mean()) or 1.0
-    x, y = ((p - m) / s).T
-    D1 = np.column_stack([x * x, x * y, y * y])
-    D2 = np.column_stack([x, y, np.ones_like(x)])
-    S1, S2, S3 = D1.T @ D1, D1.T @ D2, D2.T @ D2
-    try:
-        T = -np.linalg.solve(S3, S2.T)
-    except np.linalg.LinAlgError:
+    n = p.shape[0]
+    m = p.sum(axis=0) / n
+    d = p - m
+    s = float(np.sqrt(np.vdot(d, d) / n)) or 1.0
+    d *= 1.0 / s
+    x, y = d[:, 0], d[:, 1]
+    # design matrix [x², xy, y², x, y, 1]: one product gives S1, S2, S3
+    Dm = np.empty((n, 6))
+    Dm[:, 0] = x * x
+    Dm[:, 1] = x * y
+    Dm[:, 2] = y * y
+    Dm[:, 3:5] = d
+    Dm[:, 5] = 1.0
+    S = Dm.T @ Dm
+    S1, S2 = S[:3, :3], S[:3, 3:]
+    # 3x3 linear algebra through OpenCV (LU inverse, Hessenberg-QR eigenvectors, both
+    # in double): the same results as numpy.linalg at a fifth of the call overhead
+    ok, S3i = cv2.invert(S[3:, 3:].copy())
+    if not ok:
         return np.full(6, np.nan)
+    T = -(S3i @ S2.T)
     M = S1 + S2 @ T
     M = np.array([M[2] / 2, -M[1], M[0] / 2])
-    _w, v = np.linalg.eig(M)
-    v = np.real(v)
-    cond = 4 * v[0] * v[2] - v[1] ** 2
+    _w, vr = cv2.eigenNonSymmetric(M)  # eigenvectors as rows
+    cond = 4 * vr[:, 0] * vr[:, 2] - vr[:, 1] ** 2
     idx = np.flatnonzero(cond > 0)
     if idx.size == 0:
         return np.full(6, np.nan)
-    a1 = v[:, idx[0]]
-    a = np.concatenate([a1, T @ a1])
+    a1 = vr[idx[0]]
+    A, B, C = a1.tolist()
+    D, E, F = (T @ a1).tolist()
     # undo the normalisation x' = (x - m) / s
-    A, B, C, D, E, F = a
-    mx, my = m
+    mx, my = m.tolist()
     A2, B2, C2 = A / s**2, B / s**2, C / s**2
     D2_ = D / s - 2 * A2 * mx - B2 * my
     E2_ = E / s - 2 * C2 * my - B2 * mx
     F2_ = A2 * mx**2 + B2 * mx * my + C2 * my**2 - D / s * mx - E / s * my + F
     out = np.array([A2, B2, C2, D2_, E2_, F2_])
-    return out / np.linalg.norm(out)
+    return out / np.sqrt(np.dot(out, out))
 
 
 def _conic_matrix(c: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -534,17 +544,22 @@ def disc_normals(C: ArrayLike) -> NDArray[np.float64]:
         (``n_z < 0``). The true plane is one of the two; a second view tells which
         (:func:`true_centre_pixels`). For a disc facing the camera they coincide.
     """
-    C = np.asarray(C, np.float64)
-    w, V = np.linalg.eigh(C)
-    if np.sum(w > 0) == 1:  # make two eigenvalues positive, one negative
-        w, V = -w[::-1], V[:, ::-1]
+    C = np.ascontiguousarray(C, np.float64)
+    ok, wd, Vr = cv2.eigen(C)  # symmetric (Jacobi): eigenvalues descending, vectors as rows
+    if not ok:
+        return np.full((2, 3), np.nan)
+    w = wd.ravel()
+    if np.count_nonzero(w > 0) == 1:  # make two eigenvalues positive, one negative
+        w, Vr = -w, Vr
+    else:
+        w, Vr = w[::-1], Vr[::-1]
     # w ascending: w[0] < 0 < w[1] <= w[2]; name them l3 < 0 < l2 <= l1
-    l3, l2, l1 = w
-    e3, _e2, e1 = V[:, 0], V[:, 1], V[:, 2]
+    l3, l2, l1 = w.tolist()
+    e3, e1 = Vr[0], Vr[2]
     a = np.sqrt(max(l1 - l2, 0.0) / (l1 - l3))
     b = np.sqrt(max(l2 - l3, 0.0) / (l1 - l3))
     out = np.array([a * e1 + b * e3, -a * e1 + b * e3])
-    out /= np.linalg.norm(out, axis=1, keepdims=True)
+    out /= np.sqrt((out * out).sum(axis=1))[:, None]
     out[out[:, 2] > 0] *= -1
     return out
 
@@ -552,8 +567,23 @@ def disc_normals(C: ArrayLike) -> NDArray[np.float64]:
 def _centre_image(C: NDArray[np.float64], n: NDArray[np.float64]) -> NDArray[np.float64]:
     """Normalised image (u, v) of the centre of the disc with cone C on a plane with
     normal n: the pole of the plane's vanishing line, ``C⁻¹ n``."""
-    c = np.linalg.solve(C, n)
+    ok, c = cv2.solve(C, n.reshape(3, 1), flags=cv2.DECOMP_LU)
+    if not ok:
+        raise np.linalg.LinAlgError("singular disc conic")
+    c = c.ravel()
     return c[:2] / c[2]
+
+
+_ZERO3 = np.zeros(3)
+
+
+def _project_normalised(camera: Camera, uv: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(2,) raw pixel of the normalised image point (u, v) (z = 1: in front, so
+    ``Camera.project``'s behind-the-camera test is not needed)."""
+    q, _ = cv2.projectPoints(
+        np.array([[[uv[0], uv[1], 1.0]]]), _ZERO3, _ZERO3, camera.K, camera.dist
+    )
+    return q.reshape(2)
 
 
 def true_centre_pixels(
@@ -590,8 +620,8 @@ def true_centre_pixels(
         uR = _centre_image(CR, rig.R @ n)
     except np.linalg.LinAlgError:
         return None
-    qL = rig.left.project(np.array([uL[0], uL[1], 1.0]))
-    qR = rig.right.project(np.array([uR[0], uR[1], 1.0]))
+    qL = _project_normalised(rig.left, uL)
+    qR = _project_normalised(rig.right, uR)
     if not (np.all(np.isfinite(qL)) and np.all(np.isfinite(qR))):
         return None
     return qL, qR, n
