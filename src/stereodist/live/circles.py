@@ -2,8 +2,11 @@
 
 Detection and matching are ``stereodist.targets.circles`` (subpixel ellipse fit,
 perspective-correct centres, epipolar matching); this module adds what a video
-stream needs: search in a small window around each circle's last position (the
-whole image only when a circle was not seen on the previous pair), and stable names
+stream needs: tracking (each circle is refined directly from its ellipse predicted
+by constant velocity, :func:`~stereodist.targets.circles.track_red_circle`, no red
+mask or blob stage), a search in a small window around the predicted position when
+that fails (the whole image only when a circle was not seen on the previous pair or
+is not in its window), and stable names
 ``red-circle-1`` / ``red-circle-2`` (numbered left to right in the left image when
 first seen, then kept by proximity to the last position while tracked).
 """
@@ -15,7 +18,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from stereodist.targets.circles import Circle, find_red_circles, match_circles, true_centre_pixels
+from stereodist.targets.circles import (
+    Circle,
+    find_red_circles,
+    match_circles,
+    track_red_circle,
+    true_centre_pixels,
+)
 from stereodist.targets.registry import PointObservation
 
 NAMES = ("red-circle-1", "red-circle-2")
@@ -33,6 +42,9 @@ class RedCirclePair:
         perspective_correction: use the true projected centre of each disc
             (:func:`~stereodist.targets.circles.true_centre_pixels`) instead of the
             fitted ellipse's centre.
+        track: refine a tracked circle directly from its predicted ellipse
+            (:func:`~stereodist.targets.circles.track_red_circle`: no red mask, no
+            blob stage; ~30 % less detection time) before searching its window.
         find_options: passed to :func:`~stereodist.targets.circles.find_red_circles`.
     """
 
@@ -43,6 +55,7 @@ class RedCirclePair:
         roi_pad: float = 10.0,
         depth_range_mm: tuple[float, float] = (30.0, 600.0),
         perspective_correction: bool = True,
+        track: bool = True,
         **find_options: Any,
     ) -> None:
         self.names = NAMES
@@ -52,7 +65,15 @@ class RedCirclePair:
         self.perspective_correction = perspective_correction
         self.find_options = {"initial": "blobs", **find_options}
         self._last: dict[str, list[Circle] | None] = {"left": None, "right": None}
-        self.stats = {"roi_searches": 0, "full_searches": 0}
+        self.track = bool(track)
+        self._track_options = {
+            k: v
+            for k, v in self.find_options.items()
+            if k
+            in ("min_radius_px", "max_radius_px", "min_redness", "min_score", "refine_iterations")
+        }
+        self._vel: dict[str, list[tuple[float, float]] | None] = {"left": None, "right": None}
+        self.stats = {"roi_searches": 0, "full_searches": 0, "tracked": 0}
         self._rig_for: Any = None
         self._rig: Any = None
 
@@ -70,25 +91,44 @@ class RedCirclePair:
 
     def reset(self) -> None:
         self._last = {"left": None, "right": None}
+        self._vel = {"left": None, "right": None}
 
-    def _roi(self, c: Circle, size: tuple[int, int]) -> tuple[int, int, int, int]:
-        h = self.roi_scale * max(c.radius, 2.0) + self.roi_pad
-        x0, y0 = int(np.floor(c.x - h)), int(np.floor(c.y - h))
+    def _roi(self, x: float, y: float, radius: float) -> tuple[int, int, int, int]:
+        h = self.roi_scale * max(radius, 2.0) + self.roi_pad
+        x0, y0 = int(np.floor(x - h)), int(np.floor(y - h))
         n = int(np.ceil(2 * h)) + 1
         return x0, y0, n, n
 
     def _find(self, image: NDArray[np.uint8], side: str) -> list[Circle]:
+        """The circles of one view: each tracked circle refined from its predicted
+        ellipse (constant velocity over the last two pairs) in a window around it;
+        a window search (blob guess) when that fails; the whole image when a circle
+        is not in its window or none was tracked."""
         last = self._last[side]
-        size = (image.shape[1], image.shape[0])
         if last is not None:
+            vel = self._vel[side] or [(0.0, 0.0)] * len(last)
             found: list[Circle] = []
-            for c in last:
+            for c, (vx, vy) in zip(last, vel, strict=True):
                 self.stats["roi_searches"] += 1
-                cands = find_red_circles(image, roi=self._roi(c, size), **self.find_options)
-                if not cands:
-                    found = []
-                    break
-                found.append(min(cands, key=lambda k: (k.x - c.x) ** 2 + (k.y - c.y) ** 2))
+                px, py = c.x + vx, c.y + vy
+                roi = self._roi(px, py, c.radius)
+                k = None
+                if self.track:
+                    a, b = c.axes if c.axes[0] > 0 else (c.radius, c.radius)
+                    guess = (px, py, a, b, float(np.radians(c.angle_deg)))
+                    k = track_red_circle(image, guess, roi=roi, **self._track_options)
+                    # a disc does not change size much between two pairs
+                    if k is not None and abs(k.radius - c.radius) > 0.25 * c.radius + 1.0:
+                        k = None
+                if k is None:
+                    cands = find_red_circles(image, roi=roi, **self.find_options)
+                    if not cands:
+                        found = []
+                        break
+                    k = min(cands, key=lambda q: (q.x - px) ** 2 + (q.y - py) ** 2)
+                else:
+                    self.stats["tracked"] += 1
+                found.append(k)
             if len(found) == len(last) and len({(round(f.x), round(f.y)) for f in found}) == len(
                 found
             ):
@@ -151,7 +191,14 @@ class RedCirclePair:
                 obs[n].right_px = c.centre
             obs[n].note = f"seen in the {side} image only"
         if all(v is not None for v in new_last["left"]):
+            for side in ("left", "right"):
+                old = self._last[side]
+                self._vel[side] = (
+                    [(n.x - o.x, n.y - o.y) for n, o in zip(new_last[side], old, strict=True)]
+                    if old is not None and len(old) == len(new_last[side])
+                    else None
+                )
             self._last = new_last  # type: ignore[assignment]
         else:
-            self._last = {"left": None, "right": None}
+            self.reset()
         return [obs[n] for n in NAMES]

@@ -61,6 +61,7 @@ __all__ = [
     "measure_red_circles",
     "red_mask",
     "refine_circle",
+    "track_red_circle",
     "true_centre_pixels",
 ]
 
@@ -510,6 +511,66 @@ def find_red_circles(
             for c in found
         ]
     return found
+
+
+def track_red_circle(
+    image: NDArray[np.uint8],
+    guess: tuple[float, float, float, float, float],
+    *,
+    roi: tuple[int, int, int, int],
+    min_radius_px: float = 3.0,
+    max_radius_px: float = 80.0,
+    min_redness: int = 40,
+    min_score: float = 0.6,
+    refine_iterations: int = 2,
+) -> Circle | None:
+    """A red disc refined from a known ellipse (e.g. the previous frame's), without the
+    mask / blob stage of :func:`find_red_circles`.
+
+    SYNOPSIS
+        c = track_red_circle(img, (x, y, a, b, angle_rad), roi=(x0, y0, w, h))
+
+    ARGUMENTS
+        image: (H, W, 3) BGR uint8. guess: ellipse (x, y, a, b, angle_rad) in
+        full-image pixels, within about a third of the radius of the disc (the
+        profiles' window is ±0.45 radius). roi: (x, y, w, h) window containing the
+        disc (clipped to the image); only its pixels are read.
+        Other options as in :func:`find_red_circles`.
+
+    RETURNED VALUE
+        The :class:`Circle` (full-image pixels) when the refinement passes the checks
+        of :func:`find_red_circles` (score, radius range, red at the centre) and the
+        centre stays inside the window; otherwise None (then search with
+        :func:`find_red_circles`). Same fit as :func:`find_red_circles` started from
+        its blob guess: refine_iterations passes re-centre the profiles.
+    """
+    H, W = image.shape[:2]
+    rx, ry, rw, rh = (round(v) for v in roi)
+    x0, y0 = max(rx, 0), max(ry, 0)
+    x1, y1 = min(rx + rw, W), min(ry + rh, H)
+    if x1 - x0 < 4 or y1 - y0 < 4:
+        return None
+    crop = image[y0:y1, x0:x1]
+    gray = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    gx, gy, ga, gb, gphi = guess
+    c = refine_circle(gray, (gx - x0, gy - y0, ga, gb, gphi), iterations=refine_iterations)
+    if c is None or c.score < min_score or not (min_radius_px <= c.radius <= max_radius_px):
+        return None
+    ix, iy = round(c.x), round(c.y)
+    if not (0 <= iy < gray.shape[0] and 0 <= ix < gray.shape[1]):
+        return None
+    if not red_mask(crop[iy : iy + 1, ix : ix + 1], min_redness=min_redness)[0, 0]:
+        return None  # not red inside (e.g. a dark ring next to a disc)
+    return Circle(
+        x=c.x + x0,
+        y=c.y + y0,
+        radius=c.radius,
+        score=c.score,
+        sigma_px=c.sigma_px,
+        axes=c.axes,
+        angle_deg=c.angle_deg,
+        edge_px=c.edge_px + np.array([x0, y0], np.float64),
+    )
 
 
 # ----------------------------------------------------------------------------- 3D: true centre
