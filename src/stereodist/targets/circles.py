@@ -227,15 +227,15 @@ _SAMPLE_IDX = np.arange(_N_SAMPLES, dtype=np.float64)
 _CROSS_DIST = np.abs(np.arange(_N_SAMPLES - 1) + 0.5 - (_N_SAMPLES - 1) / 2)
 _LEVEL_WEIGHTS = np.zeros((_N_SAMPLES, 2), np.float32)
 _LEVEL_WEIGHTS[:_K_LEVEL, 0] = _LEVEL_WEIGHTS[-_K_LEVEL:, 1] = 1.0 / _K_LEVEL
-_RAY_CACHE: dict[int, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]] = {}
+_RAY_CACHE: dict[int, tuple[NDArray, NDArray, NDArray, NDArray]] = {}
 
 
-def _rays(n_rays: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """(angles, cos, sin) of ``n_rays`` equally spaced directions (cached)."""
+def _rays(n_rays: int) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """(angles, cos, sin, indices) of ``n_rays`` equally spaced directions (cached)."""
     r = _RAY_CACHE.get(n_rays)
     if r is None:
         th = np.arange(n_rays) * (2 * np.pi / n_rays)
-        r = _RAY_CACHE[n_rays] = (th, np.cos(th), np.sin(th))
+        r = _RAY_CACHE[n_rays] = (th, np.cos(th), np.sin(th), np.arange(n_rays))
     return r
 
 
@@ -259,7 +259,7 @@ def _edge_points(
     h, w = gray.shape
     n_rays = min(max(int(np.pi * (ea + eb)), 24), 256)
     n_s = _N_SAMPLES
-    th, ct, st = _rays(n_rays)
+    th, ct, st, rows = _rays(n_rays)
     # the guess ellipse's radius in each direction, and a window around it
     c = np.cos(th - phi)
     c2 = c * c
@@ -271,8 +271,10 @@ def _edge_points(
     my = (cy + st[:, None] * t).astype(np.float32)
     prof = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     # rays with a sample outside the image are unusable (BORDER_REPLICATE made them
-    # up); usually the whole fan is inside: four reductions instead of a per-ray test
-    if mx.min() >= 0 and mx.max() <= w - 1 and my.min() >= 0 and my.max() <= h - 1:
+    # up); usually the whole fan, within R of the centre, is inside: one reduction
+    # instead of a per-ray test (the margin covers the float32 rounding of the maps)
+    R = float(t[:, -1].max()) + 1e-3
+    if cx - R >= 0 and cx + R <= w - 1 and cy - R >= 0 and cy + R <= h - 1:
         ok_ray = np.ones(n_rays, bool)
     else:
         ok_ray = ((mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)).all(axis=1)
@@ -290,11 +292,10 @@ def _edge_points(
     # the crossing nearest to the guessed edge (the window's middle)
     dist = np.where(cross, _CROSS_DIST, np.inf)
     j = np.argmin(dist, axis=1)
-    rows = np.arange(n_rays)
     ok_ray &= dist[rows, j] < np.inf  # a crossing exists
     s0, s1 = sgn[rows, j], sgn[rows, j + 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        frac = s0 / (s0 - s1)
+    den = s0 - s1  # < 0 on every ray with a crossing; rays without one are dropped
+    frac = np.divide(s0, den, out=np.zeros_like(den), where=den != 0)
     tc = t[rows, j] + frac * step
     ok_ray &= np.isfinite(tc)
     tc = tc[ok_ray]
@@ -395,7 +396,7 @@ def refine_circle(
             return best
         n_in = int(np.count_nonzero(keep))
         edge = pts[keep]
-        res_in = _sampson_ellipse(ell, edge)
+        res_in = ares[keep]  # the residuals of the final ellipse, computed above
         sig_edge = float(np.sqrt(np.dot(res_in, res_in) / max(n_in - 5, 1)))
         # centre of a fitted circle: σ per axis = σ_edge sqrt(2 / N); neighbouring
         # profiles (1 px apart at the edge) share pixels through bilinear sampling,
@@ -565,7 +566,9 @@ def track_red_circle(
     ix, iy = round(c.x), round(c.y)
     if not (0 <= iy < gray.shape[0] and 0 <= ix < gray.shape[1]):
         return None
-    if not red_mask(crop[iy : iy + 1, ix : ix + 1], min_redness=min_redness)[0, 0]:
+    b_, g_, r_ = (int(v) for v in crop[iy, ix])
+    gb = max(g_, b_)
+    if not (r_ - gb >= min_redness and r_ >= 1.5 * gb):  # red_mask's test, one pixel
         return None  # not red inside (e.g. a dark ring next to a disc)
     return Circle(
         x=c.x + x0,
