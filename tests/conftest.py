@@ -31,3 +31,24 @@ def shared_data() -> Path:
             "set STEREODIST_SHARED_DATA to its location)"
         )
     return d
+
+
+@pytest.fixture(scope="session")
+def calibrate_json_keys() -> tuple[str, ...]:
+    """The keys of ``stereodist calibrate --json`` (issue 2's contract plus issue 4's
+    additions), written here once, independently of the code that produces them."""
+    return (
+        "rms_px",
+        "pairs_found",
+        "pairs_used",
+        "rejected",
+        "image_size",
+        "left",
+        "right",
+        "R",
+        "T_mm",
+        "baseline_mm",
+        "sigma",
+        "per_pair_rms",
+        "coverage",
+    )

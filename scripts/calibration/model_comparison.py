@@ -13,14 +13,12 @@ Usage: ``python scripts/calibration/model_comparison.py [--pairs 40] [--seed 1]`
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
+from _seedset import parse_set_args, render_seed_set
 
-from stereodist.boards import Chessboard
 from stereodist.calib.solve import SolveOptions, detect_pairs, solve_pairs
-from stereodist.sim import render_calibration_set, seed_rig
 
 OPTIONS: dict[str, SolveOptions] = {
     "5 coeff., joint (default)": SolveOptions(),
@@ -32,16 +30,9 @@ OPTIONS: dict[str, SolveOptions] = {
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--pairs", type=int, default=40, help="rendered pairs (default 40)")
-    ap.add_argument("--seed", type=int, default=1, help="render seed (default 1)")
-    ap.add_argument("--variant", type=int, default=3, help="seed_rig variant (default 3)")
-    ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
-    args = ap.parse_args()
-    rig = seed_rig(variant=args.variant)
-    board = Chessboard((9, 6), 10.0)
-    cs = render_calibration_set(rig, board, n=args.pairs, seed=args.seed, workers=args.workers)
-    print(f"seed-like set: seed_rig(variant={args.variant}), {args.pairs} pairs, seed {args.seed}")
+    args = parse_set_args(__doc__.splitlines()[0])
+    cs = render_seed_set(args)
+    rig, board = cs.rig, cs.board
     t0 = time.perf_counter()
     dets = detect_pairs(
         [p.left for p in cs.pairs], [p.right for p in cs.pairs], board, workers=args.workers

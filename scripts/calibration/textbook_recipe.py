@@ -16,16 +16,14 @@ Usage: ``python scripts/calibration/textbook_recipe.py [--pairs 40] [--seed 1]``
 
 from __future__ import annotations
 
-import argparse
-
 import cv2
 import numpy as np
+from _seedset import parse_set_args, render_seed_set
 from numpy.typing import NDArray
 
-from stereodist.boards import Chessboard
 from stereodist.calib.solve import CalibrationResult, calibrate_images
 from stereodist.rig import StereoRig
-from stereodist.sim import CalibrationSet, render_calibration_set, seed_rig
+from stereodist.sim import CalibrationSet
 
 
 def _errors_line(fx_left: float, fx_right: float, baseline: float, rig: StereoRig) -> str:
@@ -104,16 +102,8 @@ def textbook(cs: CalibrationSet) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--pairs", type=int, default=40, help="rendered pairs (default 40)")
-    ap.add_argument("--seed", type=int, default=1, help="render seed (default 1)")
-    ap.add_argument("--variant", type=int, default=3, help="seed_rig variant (default 3)")
-    ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
-    args = ap.parse_args()
-    rig = seed_rig(variant=args.variant)
-    board = Chessboard((9, 6), 10.0)
-    cs = render_calibration_set(rig, board, n=args.pairs, seed=args.seed, workers=args.workers)
-    print(f"seed-like set: seed_rig(variant={args.variant}), {args.pairs} pairs, seed {args.seed}")
+    args = parse_set_args(__doc__.splitlines()[0])
+    cs = render_seed_set(args)
     print("ours (adaptive window + checks):")
     ours(cs, args.workers)
     print("textbook: findChessboardCorners + cornerSubPix((11, 11)), mono then FIX_INTRINSIC:")

@@ -41,23 +41,9 @@ class TestSeedLikeRig:
         for cam, tcam in ((rig.left, true_rig.left), (rig.right, true_rig.right)):
             assert abs(cam.cx - tcam.cx) < 1.0 and abs(cam.cy - tcam.cy) < 1.0
 
-    def test_per_pair_rms_and_json(self, seed_result):
+    def test_per_pair_rms_and_json(self, seed_result, calibrate_json_keys):
         d = json.loads(json.dumps(seed_result.to_json()))
-        for key in (
-            "rms_px",
-            "pairs_found",
-            "pairs_used",
-            "rejected",
-            "image_size",
-            "left",
-            "right",
-            "R",
-            "T_mm",
-            "baseline_mm",
-            "sigma",
-            "per_pair_rms",
-            "coverage",
-        ):
+        for key in calibrate_json_keys:
             assert key in d
         assert d["image_size"] == [640, 480]
         assert len(d["per_pair_rms"]) == d["pairs_used"]

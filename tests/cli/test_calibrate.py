@@ -34,7 +34,7 @@ def bouguet(shared_data):
     return shared_data / "opencv_stereo_chessboard"
 
 
-def test_json_contract_on_real_pairs(bouguet, tmp_path):
+def test_json_contract_on_real_pairs(bouguet, tmp_path, calibrate_json_keys):
     out = tmp_path / "rig.yaml"
     proc = subprocess.run(
         [
@@ -62,21 +62,7 @@ def test_json_contract_on_real_pairs(bouguet, tmp_path):
     assert proc.returncode == 0, proc.stderr
     d = json.loads(proc.stdout)  # exactly one JSON object (json.loads rejects extra data)
     assert proc.stdout.count("\n") == 1
-    for key in (
-        "rms_px",
-        "pairs_found",
-        "pairs_used",
-        "rejected",
-        "image_size",
-        "left",
-        "right",
-        "R",
-        "T_mm",
-        "baseline_mm",
-        "sigma",
-        "per_pair_rms",
-        "coverage",
-    ):
+    for key in calibrate_json_keys:
         assert key in d, key
     assert d["pairs_found"] == d["pairs_used"] == 13 and d["rejected"] == []
     assert d["image_size"] == [640, 480]
