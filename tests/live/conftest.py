@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -89,6 +90,24 @@ def _session_root(tmp_path_factory) -> Path:
     """The temporary dir shared by all xdist workers of this session (or the basetemp)."""
     base = tmp_path_factory.getbasetemp()
     return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+def _render_once(root: Path, render: Callable[[], object]) -> Path:
+    """Run ``render`` into ``root`` once across the xdist workers: the first worker to
+    create ``root`` renders and marks it done; the others wait for the mark."""
+    done = root / "done"
+    try:
+        root.mkdir()
+    except FileExistsError:
+        t0 = time.monotonic()
+        while not done.exists():
+            if time.monotonic() - t0 > 300:
+                raise TimeoutError(f"waiting for another worker to render {root}") from None
+            time.sleep(0.2)
+        return root
+    render()
+    done.touch()
+    return root
 
 
 def _render_frame(k: int):
@@ -168,20 +187,13 @@ def sim_cache(tmp_path_factory) -> Path:
     from stereodist.sources.sim import SimSource
 
     root = _session_root(tmp_path_factory) / "live_sim_cache"
-    done = root / "done"
-    try:
-        root.mkdir()
+
+    def render() -> None:
         src = SimSource(n_frames=SIM_FRAMES, prerender=True, faults=SIM_FAULTS, cache_dir=root)
         src.open()
         src.close()
-        done.touch()
-    except FileExistsError:
-        t0 = time.monotonic()
-        while not done.exists():
-            if time.monotonic() - t0 > 300:
-                raise TimeoutError(f"waiting for another worker to render {root}") from None
-            time.sleep(0.2)
-    return root
+
+    return _render_once(root, render)
 
 
 @pytest.fixture()
@@ -209,18 +221,9 @@ def anim_videos(tmp_path_factory) -> Path:
     from stereodist.sim.animated import write_videos
 
     root = _session_root(tmp_path_factory) / "live_anim"
-    done = root / "done"
-    try:
-        root.mkdir()
-        write_videos(root, ANIM_FRAMES, faults=ANIM_FAULTS, workers=2)
-        done.touch()
-    except FileExistsError:
-        t0 = time.monotonic()
-        while not done.exists():
-            if time.monotonic() - t0 > 300:
-                raise TimeoutError(f"waiting for another worker to render {root}") from None
-            time.sleep(0.2)
-    return root
+    return _render_once(
+        root, lambda: write_videos(root, ANIM_FRAMES, faults=ANIM_FAULTS, workers=2)
+    )
 
 
 @pytest.fixture()
