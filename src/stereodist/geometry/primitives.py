@@ -1,0 +1,131 @@
+"""3D primitives a target yields, and the distance between two of them with its σ.
+
+A target reports either a **point** (a (3,) position) or a **circle** (centre (3,), unit
+normal (3,), radius), each with its covariance in the rig frame L (mm; the circle's is
+(7, 7) over ``(centre, normal, radius)``; the normal's block is singular along the
+normal itself, which is fine for propagation). The distance of a point to a circle is
+the distance to the circle's nearest point (what a lip touches on a cup's rim). The
+distance between two circles is not defined here (no target pair needs it).
+
+σ is propagated to first order: ``sigma² = g_a C_a g_aᵀ + g_b C_b g_bᵀ`` with ``g`` the
+gradient of the distance with respect to each primitive's parameters (the two
+primitives come from independent measurements).
+
+SYNOPSIS
+    >>> import numpy as np
+    >>> c = Circle3D(np.zeros(3), np.array([0.0, 0.0, 1.0]), 40.0, np.eye(7) * 1e-4)
+    >>> p = Point3D(np.array([40.0, 0.0, 10.0]), np.eye(3) * 1e-4)
+    >>> d, s = primitive_distance(p, c)
+    >>> round(d, 6)
+    10.0
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+@dataclass(frozen=True)
+class Point3D:
+    """A 3D point in frame L (mm) and its (3, 3) covariance (mm²)."""
+
+    xyz: NDArray[np.float64]
+    cov: NDArray[np.float64]
+
+    @property
+    def kind(self) -> str:
+        return "point"
+
+
+@dataclass(frozen=True)
+class Circle3D:
+    """A 3D circle in frame L: centre (3,) mm, unit normal (3,), radius mm, and the
+    (7, 7) covariance of ``(centre, normal, radius)``."""
+
+    centre: NDArray[np.float64]
+    normal: NDArray[np.float64]
+    radius: float
+    cov: NDArray[np.float64]
+
+    @property
+    def kind(self) -> str:
+        return "circle"
+
+    def params(self) -> NDArray[np.float64]:
+        """(7,) ``(centre, normal, radius)``."""
+        return np.concatenate([self.centre, self.normal, [self.radius]])
+
+
+Primitive = Point3D | Circle3D
+
+
+def point_circle_distance(
+    p: ArrayLike, centre: ArrayLike, normal: ArrayLike, radius: float
+) -> tuple[float, NDArray[np.float64]]:
+    """Distance from point ``p`` (3,) to the nearest point of a circle.
+
+    The nearest point is ``centre + radius * u`` with ``u`` the unit in-plane direction
+    of ``p - centre``; for ``p`` on the axis every rim point is equally near and the
+    distance is ``sqrt(h² + r²)`` (h the height above the plane).
+
+    RETURNED VALUE
+        (distance mm, nearest point (3,) mm).
+    """
+    p = np.asarray(p, np.float64)
+    c = np.asarray(centre, np.float64)
+    n = np.asarray(normal, np.float64)
+    n = n / np.linalg.norm(n)
+    v = p - c
+    h = float(v @ n)
+    w = v - h * n
+    rho = float(np.linalg.norm(w))
+    if rho < 1e-12:  # on the axis: pick any in-plane direction
+        a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        w = a - (a @ n) * n
+        rho_u = w / np.linalg.norm(w)
+    else:
+        rho_u = w / rho
+    q = c + float(radius) * rho_u
+    return float(np.linalg.norm(p - q)), q
+
+
+def _grad(f, x: NDArray[np.float64], step: NDArray[np.float64]) -> NDArray[np.float64]:
+    g = np.empty_like(x)
+    for i in range(x.size):
+        e = np.zeros_like(x)
+        e[i] = step[i]
+        g[i] = (f(x + e) - f(x - e)) / (2 * step[i])
+    return g
+
+
+def primitive_distance(a: Primitive, b: Primitive) -> tuple[float, float]:
+    """Distance between two primitives (point-point or point-circle) and its 1-σ (mm).
+
+    Raises ValueError for two circles.
+    """
+    if isinstance(a, Circle3D) and isinstance(b, Point3D):
+        a, b = b, a
+    if isinstance(a, Point3D) and isinstance(b, Point3D):
+        diff = a.xyz - b.xyz
+        d = float(np.linalg.norm(diff))
+        g = diff / max(d, 1e-12)
+        var = g @ (a.cov + b.cov) @ g
+        return d, float(np.sqrt(max(var, 0.0)))
+    if isinstance(a, Point3D) and isinstance(b, Circle3D):
+        d, _ = point_circle_distance(a.xyz, b.centre, b.normal, b.radius)
+        gp = _grad(
+            lambda x: point_circle_distance(x, b.centre, b.normal, b.radius)[0],
+            a.xyz,
+            np.full(3, 1e-4),
+        )
+        gc = _grad(
+            lambda q: point_circle_distance(a.xyz, q[:3], q[3:6], q[6])[0],
+            b.params(),
+            np.array([1e-4] * 3 + [1e-6] * 3 + [1e-4]),
+        )
+        var = gp @ a.cov @ gp + gc @ b.cov @ gc
+        return d, float(np.sqrt(max(var, 0.0)))
+    raise ValueError("the distance between two circles is not defined")

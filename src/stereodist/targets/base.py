@@ -1,0 +1,213 @@
+"""The target contract: the observation a target returns, the protocol, the registry.
+
+A *target kind* is one module of ``stereodist.targets`` that defines a class with a
+``kind`` name and a ``from_spec`` constructor and decorates it with :func:`register`.
+``--targets`` is parsed by :func:`parse_targets` against the registry, so a new kind
+is one new module and one import line in ``stereodist/targets/__init__.py``.
+
+Each pair, a target's ``locate(left, right, stereo)`` returns one
+:class:`Observation` per name it measures. An observation carries what was seen in
+the raw images (pixels), and optionally what the target computed itself: a 3D point
+with its covariance (a marker's offset point, a taught fixed point, a face landmark
+mouth) or a 3D circle (a cup's rim). The pipeline triangulates the plain pixel
+observations, builds one :class:`~stereodist.geometry.primitives.Point3D` or
+:class:`~stereodist.geometry.primitives.Circle3D` per name, and measures the
+distance between the two.
+
+A target can raise its own safety flags (``flags``: ``(state, reason)`` with state
+``DEGRADED`` or ``INVALID`` and a reason whose prefix is the target's, e.g.
+``rim:cup-rim: 30 % of the rim visible``); the safety monitor adds them to the pair's.
+
+Spec syntax (comma separated; a comma-separated part that does not start with a
+registered kind name continues the previous item, so numbers may contain commas):
+``KIND`` or ``KIND:ARG`` where ARG is the kind's own syntax (``marker:3@0,-30,0``,
+``point:320,240``, ``cup-rim:40``, ``fixed:12.5,30,80``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stereodist.errors import InputError
+from stereodist.geometry.primitives import Circle3D
+
+DEGRADED = "DEGRADED"
+INVALID = "INVALID"
+
+
+@dataclass
+class Observation:
+    """One named primitive as found in one frame pair.
+
+    name: the target name. kind: the target kind (``red-circle``, ``marker``, ...).
+    left_px, right_px: (2,) raw (distorted) pixel, or None when not found in that
+        view (for a circle: a representative rim pixel, for messages and overlays).
+    rect_left, rect_right: (2,) rectified pixels when the target computed them itself,
+        else None (the pipeline rectifies ``left_px``/``right_px``).
+    xyz_mm: (3,) point in frame L when the target computed it, else None.
+    cov_mm: (3, 3) covariance of ``xyz_mm`` (mm²) when the target computed it (it
+        must include every error that moves the point: e.g. a marker frame's angular
+        error times the offset's lever arm); None: the pipeline computes it from
+        ``sigma_px``.
+    circle: the 3D circle (with its covariance) for circle targets, else None.
+    image_free: the target is not seen in the images (a taught fixed point): it is
+        found whenever ``xyz_mm`` is set, without pixels.
+    sigma_px: 1-σ of the raw pixel positions (px). ambiguous: the left/right match
+        was ambiguous. note: why it was not found (free text, for logs).
+    flags: the target's own safety flags, ``(state, reason)`` pairs.
+    extra: kind-specific details (visible arc, marker side, landmarks, ...); numbers,
+        strings and lists only, they may go into the message.
+    """
+
+    name: str
+    kind: str = "point"
+    left_px: NDArray[np.float64] | None = None
+    right_px: NDArray[np.float64] | None = None
+    rect_left: NDArray[np.float64] | None = None
+    rect_right: NDArray[np.float64] | None = None
+    xyz_mm: NDArray[np.float64] | None = None
+    cov_mm: NDArray[np.float64] | None = None
+    circle: Circle3D | None = None
+    image_free: bool = False
+    sigma_px: float = 0.1
+    ambiguous: bool = False
+    note: str = ""
+    flags: list[tuple[str, str]] = field(default_factory=list)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def in_both(self) -> bool:
+        """Seen in both views (or, for an image-free target, known)."""
+        if self.image_free:
+            return self.xyz_mm is not None
+        return self.left_px is not None and self.right_px is not None and not self.ambiguous
+
+    def flag(self, state: str, reason: str) -> None:
+        """Add a safety flag (``state`` DEGRADED or INVALID)."""
+        if state not in (DEGRADED, INVALID):
+            raise ValueError(f"flag state must be DEGRADED or INVALID, got {state!r}")
+        self.flags.append((state, reason))
+
+
+@runtime_checkable
+class Target(Protocol):
+    """What the pipeline needs of a target.
+
+    kind: the registered kind name. names: the names of the primitives it yields (one,
+    or two for ``red-circles``).
+    """
+
+    kind: ClassVar[str]
+    names: tuple[str, ...]
+
+    def locate(
+        self, left: NDArray[np.uint8], right: NDArray[np.uint8], stereo: Any
+    ) -> list[Observation]:
+        """One observation per name, on raw (H, W, 3) BGR images; ``stereo`` is the
+        pipeline's :class:`~stereodist.live.stereo.SparseStereo`."""
+        ...
+
+    def reset(self) -> None:
+        """Forget the last positions (next search is over the whole image)."""
+        ...
+
+
+@dataclass(frozen=True)
+class KindInfo:
+    """A registered target kind: its name, the spec syntax and a one-line help, and the
+    constructor ``from_spec(arg, **options) -> Target`` (arg: the text after ``KIND:``,
+    or None). ``points``: how many primitives one spec item yields."""
+
+    kind: str
+    syntax: str
+    help: str
+    from_spec: Callable[..., Target]
+    points: int = 1
+
+
+_REGISTRY: dict[str, KindInfo] = {}
+_ALIASES: dict[str, str] = {}
+
+
+def register(
+    kind: str, *, syntax: str, help: str, aliases: Sequence[str] = (), points: int = 1
+) -> Callable[[type], type]:
+    """Class decorator: register a target kind (its class must have ``from_spec``)."""
+
+    def deco(cls: type) -> type:
+        if kind in _REGISTRY and _REGISTRY[kind].from_spec is not cls.from_spec:
+            raise ValueError(f"target kind {kind!r} registered twice")
+        cls.kind = kind
+        _REGISTRY[kind] = KindInfo(kind, syntax, help, cls.from_spec, points)
+        for a in aliases:
+            _ALIASES[a] = kind
+        return cls
+
+    return deco
+
+
+def kinds() -> dict[str, KindInfo]:
+    """The registered kinds by name (importing ``stereodist.targets`` registers all)."""
+    import stereodist.targets  # noqa: F401  (registers the built-in kinds)
+
+    return dict(_REGISTRY)
+
+
+def _kind_of(item: str) -> str | None:
+    head = item.split(":", 1)[0].strip()
+    if head in _REGISTRY:
+        return head
+    return _ALIASES.get(head)
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """One parsed ``--targets`` item: the kind, its argument text (or None), the text."""
+
+    kind: str
+    arg: str | None
+    text: str
+
+
+def split_specs(spec: str) -> list[TargetSpec]:
+    """Split a ``--targets`` string into items against the registry (see the module
+    docstring). Raises InputError naming an item of no known kind."""
+    kinds()
+    items: list[str] = []
+    for part in (p.strip() for p in spec.split(",")):
+        if not part:
+            continue
+        if items and _kind_of(part) is None:
+            items[-1] += "," + part
+        else:
+            items.append(part)
+    out = []
+    for item in items:
+        k = _kind_of(item)
+        if k is None:
+            known = ", ".join(i.syntax for i in _REGISTRY.values())
+            raise InputError(f"--targets: unknown target {item!r} (known: {known})")
+        arg = item.split(":", 1)[1] if ":" in item else None
+        out.append(TargetSpec(k, arg, item))
+    return out
+
+
+def build_targets(spec: str, **options: Any) -> list[Target]:
+    """Parse ``--targets`` and construct the targets; they must name exactly two
+    primitives, distinct. ``options`` go to every kind's ``from_spec`` (each takes what
+    it knows: ``dictionary``, ``image_size``, ...). Raises InputError."""
+    targets = [_REGISTRY[s.kind].from_spec(s.arg, **options) for s in split_specs(spec)]
+    names = [n for t in targets for n in t.names]
+    if len(names) != 2:
+        raise InputError(
+            f"--targets {spec!r}: names {len(names)} primitive(s) ({', '.join(names) or 'none'});"
+            " a distance needs exactly two"
+        )
+    if names[0] == names[1]:
+        raise InputError(f"--targets {spec!r}: the two targets are the same ({names[0]})")
+    return targets
