@@ -134,13 +134,19 @@ _REGISTRY: dict[str, KindInfo] = {}
 _ALIASES: dict[str, str] = {}
 
 
+def _qualname(f: Callable[..., Any]) -> str:
+    return f"{getattr(f, '__module__', '')}.{getattr(f, '__qualname__', repr(f))}"
+
+
 def register(
     kind: str, *, syntax: str, help: str, aliases: Sequence[str] = (), points: int = 1
 ) -> Callable[[type], type]:
     """Class decorator: register a target kind (its class must have ``from_spec``)."""
 
     def deco(cls: type) -> type:
-        if kind in _REGISTRY and _REGISTRY[kind].from_spec is not cls.from_spec:
+        # the same class imported twice (pytest's doctest import) is not a clash
+        old = _REGISTRY.get(kind)
+        if old is not None and _qualname(old.from_spec) != _qualname(cls.from_spec):
             raise ValueError(f"target kind {kind!r} registered twice")
         cls.kind = kind
         _REGISTRY[kind] = KindInfo(kind, syntax, help, cls.from_spec, points)

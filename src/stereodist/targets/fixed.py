@@ -1,0 +1,383 @@
+"""A taught fixed point: ``--targets fixed:X,Y,Z`` or ``--targets fixed:FILE.json``.
+
+The cameras ride on the wearer's helmet, so the mouth is (nearly) a fixed point of the
+rig frame L. This target is *image free*: it is never looked for in the images, its
+observation carries the point (mm, frame L) and its covariance (mm²) on every pair.
+
+Spec syntax (items after the first comma that are ``key=value`` are options):
+
+- ``fixed:X,Y,Z`` — a typed point (mm, frame L); name ``fixed:X,Y,Z``. Its covariance
+  is zero unless ``sigma=S`` (mm, isotropic) is given: a typed point is exact by
+  definition, how far it is from the real mouth is the user's claim, not a measurement.
+- ``fixed:FILE.json`` — a point taught by ``stereodist teach mouth`` (file format:
+  docs/mouth.md, schema ``stereodist.taught_point/1``); name from the file (``mouth``).
+- options: ``name=N`` (the target's name), ``sigma=S`` (typed points only),
+  ``check=face`` (cross-check the point against the face-landmark mouth of
+  :mod:`stereodist.targets.face_mouth` on every pair; see below).
+
+With ``check=face`` the landmark mouth is located each pair; when it is found and
+trusted (its own flags empty) and differs from the taught point by more than
+``CHECK_K`` times the combined σ along the difference, the observation gets the flag
+``(DEGRADED, "mouth: ...")`` (the helmet slipped, or the head is not where it was
+taught). When the landmark mouth is unavailable (a cup over the lips, no face) the
+taught point stands without a flag: the cross-check only speaks when it can see.
+
+Reason prefix of this module's flags: ``mouth:``.
+
+SYNOPSIS
+    >>> t = FixedTarget.from_spec("12.5,30,80")
+    >>> t.names
+    ('fixed:12.5,30,80',)
+    >>> o = t.locate(None, None, None)[0]
+    >>> o.image_free, o.xyz_mm.tolist(), float(o.cov_mm.trace())
+    (True, [12.5, 30.0, 80.0], 0.0)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from stereodist.errors import InputError
+from stereodist.targets.base import DEGRADED, Observation, register
+
+SCHEMA = "stereodist.taught_point/1"
+SCHEMA_NAME = SCHEMA.split("/")[0]
+# The landmark mouth and the taught point disagree when they are more than CHECK_K
+# combined σ apart (along their difference). 3 keeps false alarms rare (a Gaussian's
+# 3σ tail is 0.3 %) while a 10 mm slip is far outside the head-on landmark ± (docs/mouth.md).
+CHECK_K = 3.0
+
+
+class TaughtPointFileError(InputError):
+    """A taught-point file is missing, not JSON, of another schema or malformed."""
+
+    def __init__(self, path: object, problem: str) -> None:
+        self.path = str(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")
+
+
+@dataclass(frozen=True)
+class TaughtPoint:
+    """A point in frame L (mm) with its (3, 3) covariance (mm²) and how it was taught.
+
+    name: the target name. taught: free-form facts of the teaching (method, time,
+    target, pairs used, spread, ...; JSON-ready). rig: identity of the calibration it
+    was taught with (``{"file", "sha256"}``) or None.
+    """
+
+    xyz_mm: NDArray[np.float64]
+    cov_mm: NDArray[np.float64]
+    name: str = "mouth"
+    taught: dict[str, Any] = field(default_factory=dict)
+    rig: dict[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        x = np.asarray(self.xyz_mm, np.float64).reshape(-1)
+        c = np.asarray(self.cov_mm, np.float64)
+        if x.shape != (3,) or not np.all(np.isfinite(x)):
+            raise InputError(f"taught point: expected 3 finite coordinates, got {self.xyz_mm!r}")
+        check_covariance(c, "taught point covariance")
+        object.__setattr__(self, "xyz_mm", x)
+        object.__setattr__(self, "cov_mm", 0.5 * (c + c.T))
+
+    @property
+    def sigma_mm(self) -> NDArray[np.float64]:
+        """(3,) per-axis 1-σ (mm)."""
+        return np.sqrt(np.clip(np.diag(self.cov_mm), 0, None))
+
+    def to_json(self) -> dict[str, Any]:
+        """The file's content (schema ``stereodist.taught_point/1``)."""
+        return {
+            "schema": SCHEMA,
+            "units": "mm",
+            "frame": "L",
+            "name": self.name,
+            "point_mm": [float(v) for v in self.xyz_mm],
+            "cov_mm2": [[float(v) for v in row] for row in self.cov_mm],
+            "sigma_mm": [round(float(v), 6) for v in self.sigma_mm],
+            "taught": self.taught,
+            "rig": self.rig,
+        }
+
+
+def check_covariance(c: NDArray[np.float64], what: str) -> None:
+    """Raise InputError unless ``c`` is a finite, symmetric, positive semi-definite (3, 3)."""
+    if c.shape != (3, 3):
+        raise InputError(f"{what}: expected a 3x3 matrix, got shape {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise InputError(f"{what}: contains NaN or infinity")
+    scale = max(float(np.abs(c).max()), 1e-12)
+    if not np.allclose(c, c.T, atol=1e-9 * scale + 1e-12):
+        raise InputError(f"{what}: not symmetric")
+    if np.linalg.eigvalsh(0.5 * (c + c.T)).min() < -1e-9 * scale:
+        raise InputError(f"{what}: not positive semi-definite")
+
+
+def file_sha256(path: str | Path) -> str:
+    """Hex sha256 of a file's bytes (the calibration's identity in a taught-point file)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 16), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _numbers(v: Any, shape: tuple[int, ...], path: object, key: str) -> NDArray[np.float64]:
+    try:
+        a = np.array(v, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise TaughtPointFileError(path, f"{key!r} must be numbers, got {v!r:.60}") from exc
+    if a.shape != shape:
+        want = "x".join(str(s) for s in shape)
+        raise TaughtPointFileError(
+            path, f"{key!r} must have shape {want}, got {list(a.shape) or 'a scalar'}"
+        )
+    if not np.all(np.isfinite(a)):
+        raise TaughtPointFileError(path, f"{key!r} contains NaN or infinity")
+    return a
+
+
+def load_taught_point(path: str | Path) -> TaughtPoint:
+    """Read a taught-point file (docs/mouth.md). Raises TaughtPointFileError naming the
+    file and the defect (missing, not JSON, wrong schema, wrong units/frame, wrong shape,
+    bad covariance)."""
+    p = Path(path)
+    if not p.is_file():
+        raise TaughtPointFileError(p, "no such file (teach one with 'stereodist teach mouth')")
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise TaughtPointFileError(p, "not a text file") from exc
+    except json.JSONDecodeError as exc:
+        raise TaughtPointFileError(p, f"not JSON ({exc.msg}, line {exc.lineno})") from exc
+    if not isinstance(doc, dict):
+        raise TaughtPointFileError(p, f"expected a JSON object, got {type(doc).__name__}")
+    schema = doc.get("schema")
+    if not isinstance(schema, str) or not schema.startswith(SCHEMA_NAME + "/"):
+        raise TaughtPointFileError(p, f"schema is {schema!r}, expected {SCHEMA!r}")
+    if schema != SCHEMA:
+        raise TaughtPointFileError(
+            p, f"schema version {schema!r} not supported (this stereodist reads {SCHEMA!r})"
+        )
+    if doc.get("units") != "mm":
+        raise TaughtPointFileError(p, f"units is {doc.get('units')!r}, expected 'mm'")
+    if doc.get("frame") != "L":
+        raise TaughtPointFileError(p, f"frame is {doc.get('frame')!r}, expected 'L'")
+    for key in ("point_mm", "cov_mm2"):
+        if key not in doc:
+            raise TaughtPointFileError(p, f"missing {key!r}")
+    xyz = _numbers(doc["point_mm"], (3,), p, "point_mm")
+    cov = _numbers(doc["cov_mm2"], (3, 3), p, "cov_mm2")
+    try:
+        check_covariance(cov, "'cov_mm2'")
+    except InputError as exc:
+        raise TaughtPointFileError(p, str(exc)) from exc
+    name = doc.get("name", "mouth")
+    if not isinstance(name, str) or not name or "," in name:
+        raise TaughtPointFileError(p, f"'name' must be a non-empty string without commas: {name!r}")
+    taught = doc.get("taught") or {}
+    rig = doc.get("rig")
+    if not isinstance(taught, dict) or not (rig is None or isinstance(rig, dict)):
+        raise TaughtPointFileError(p, "'taught' and 'rig' must be JSON objects (or null)")
+    return TaughtPoint(xyz, cov, name=name, taught=taught, rig=rig)
+
+
+def write_taught_point(point: TaughtPoint, path: str | Path) -> Path:
+    """Write ``point`` as a taught-point file (atomically: a temporary file renamed)."""
+    p = Path(path)
+    tmp = p.with_name(p.name + ".tmp")
+    tmp.write_text(json.dumps(point.to_json(), indent=2) + "\n", encoding="utf-8")
+    tmp.replace(p)
+    return p
+
+
+def _parse_arg(arg: str) -> tuple[list[str], dict[str, str]]:
+    """``"a,b,c,k=v"`` -> (['a', 'b', 'c'], {'k': 'v'})."""
+    pos: list[str] = []
+    opts: dict[str, str] = {}
+    for part in (s.strip() for s in arg.split(",")):
+        if "=" in part:
+            k, v = part.split("=", 1)
+            opts[k.strip()] = v.strip()
+        elif part:
+            pos.append(part)
+    return pos, opts
+
+
+@register(
+    "fixed",
+    syntax="fixed:X,Y,Z | fixed:FILE.json[,check=face]",
+    help="a taught fixed point (mm, frame L), typed or from 'stereodist teach mouth'",
+)
+class FixedTarget:
+    """Image-free target: a fixed point of frame L with its covariance.
+
+    ARGUMENTS
+        point: the taught point. check: a face-mouth target (or None) whose reading
+            cross-checks the point every pair (see the module docstring).
+        check_k: the disagreement threshold in combined σ.
+        origin: ``"typed"`` or the file path (goes into ``extra``).
+    """
+
+    kind = "fixed"
+
+    def __init__(
+        self,
+        point: TaughtPoint,
+        *,
+        check: Any = None,
+        check_k: float = CHECK_K,
+        origin: str = "typed",
+    ) -> None:
+        self.point = point
+        self.names = (point.name,)
+        self.check = check
+        self.check_k = float(check_k)
+        self.origin = origin
+        self.last_check: Observation | None = None
+
+    @classmethod
+    def from_spec(cls, arg: str | None, **options: Any) -> FixedTarget:
+        """Build from the text after ``fixed:`` (see the module docstring). ``options``
+        may carry ``calib`` (the rig file in use: a file taught with another calibration
+        is refused) and face-mouth's own options (``models_dir``)."""
+        if not arg:
+            raise InputError("--targets fixed: needs X,Y,Z (mm, frame L) or a FILE.json")
+        pos, opts = _parse_arg(arg)
+        unknown = set(opts) - {"name", "sigma", "check"}
+        if unknown:
+            raise InputError(
+                f"--targets fixed:{arg}: unknown option(s) {', '.join(sorted(unknown))}"
+                " (known: name=, sigma=, check=face)"
+            )
+        if len(pos) == 3:
+            try:
+                xyz = [float(v) for v in pos]
+            except ValueError:
+                xyz = None
+        else:
+            xyz = None
+        if xyz is not None:
+            if not all(math.isfinite(v) for v in xyz):
+                raise InputError(f"--targets fixed:{arg}: coordinates must be finite")
+            try:
+                s = float(opts.get("sigma", 0.0))
+            except ValueError as exc:
+                raise InputError(f"--targets fixed:{arg}: sigma must be a number (mm)") from exc
+            if not (s >= 0 and math.isfinite(s)):
+                raise InputError(f"--targets fixed:{arg}: sigma must be >= 0 (mm)")
+            name = opts.get("name") or "fixed:" + ",".join(pos)
+            point = TaughtPoint(np.array(xyz), np.eye(3) * s * s, name=name)
+            origin = "typed"
+        elif len(pos) == 1:
+            if "sigma" in opts:
+                raise InputError(
+                    f"--targets fixed:{arg}: sigma= is for typed points; a file has its own σ"
+                )
+            point = load_taught_point(pos[0])
+            if opts.get("name"):
+                point = TaughtPoint(
+                    point.xyz_mm,
+                    point.cov_mm,
+                    name=opts["name"],
+                    taught=point.taught,
+                    rig=point.rig,
+                )
+            calib = options.get("calib")
+            taught_sha = (point.rig or {}).get("sha256")
+            if calib and taught_sha and Path(calib).is_file() and file_sha256(calib) != taught_sha:
+                raise InputError(
+                    f"--targets fixed:{pos[0]}: taught with another calibration "
+                    f"({(point.rig or {}).get('file')}); teach the mouth again with {calib}"
+                )
+            origin = pos[0]
+        else:
+            raise InputError(
+                f"--targets fixed:{arg}: expected X,Y,Z (three numbers, mm) or one FILE.json"
+            )
+        check = None
+        if "check" in opts:
+            if opts["check"] != "face":
+                raise InputError(f"--targets fixed:{arg}: check={opts['check']} (known: face)")
+            from stereodist.targets.face_mouth import FaceMouthTarget
+
+            check = FaceMouthTarget.from_spec(None, **options)
+        return cls(point, check=check, origin=origin)
+
+    def reset(self) -> None:
+        if self.check is not None:
+            self.check.reset()
+
+    def locate(self, left: Any, right: Any, stereo: Any) -> list[Observation]:
+        """One image-free observation (the point and its covariance); with a face
+        cross-check, also the check's verdict in ``extra`` and, on disagreement, a
+        ``mouth:`` flag."""
+        p = self.point
+        o = Observation(
+            p.name,
+            kind=self.kind,
+            xyz_mm=p.xyz_mm.copy(),
+            cov_mm=p.cov_mm.copy(),
+            image_free=True,
+            extra={"origin": self.origin},
+        )
+        if self.check is not None:
+            face = self.check.locate(left, right, stereo)[0]
+            self.last_check = face
+            verdict = cross_check(p.xyz_mm, p.cov_mm, face, k=self.check_k)
+            o.extra["check"] = verdict.summary
+            if verdict.flag is not None:
+                o.flag(DEGRADED, verdict.flag)
+        return [o]
+
+
+@dataclass(frozen=True)
+class CheckVerdict:
+    """The face cross-check of one pair: ``summary`` (JSON-ready), ``flag`` (a
+    ``mouth:`` reason, or None)."""
+
+    summary: dict[str, Any]
+    flag: str | None
+
+
+def cross_check(
+    taught_xyz: ArrayLike, taught_cov: ArrayLike, face: Observation, *, k: float = CHECK_K
+) -> CheckVerdict:
+    """Compare a taught point with a face-mouth observation.
+
+    The check speaks only when the face mouth is found (``xyz_mm`` set) and carries no
+    flag of its own (an occluded or untrusted landmark mouth proves nothing). The
+    disagreement is the distance |a - b| against the σ of that distance along the
+    difference, ``σ_d = sqrt(uᵀ (C_a + C_b) u)``; it is flagged beyond ``k σ_d``.
+
+    RETURNED VALUE
+        CheckVerdict with summary ``{"state": "agree"|"disagree"|"unavailable",
+        "distance_mm", "sigma_mm", "why"}``.
+    """
+    if face.xyz_mm is None or face.cov_mm is None:
+        return CheckVerdict({"state": "unavailable", "why": face.note or "no face"}, None)
+    if face.flags:
+        return CheckVerdict({"state": "unavailable", "why": face.flags[0][1]}, None)
+    a = np.asarray(taught_xyz, np.float64)
+    diff = np.asarray(face.xyz_mm, np.float64) - a
+    d = float(np.linalg.norm(diff))
+    C = np.asarray(taught_cov, np.float64) + np.asarray(face.cov_mm, np.float64)
+    u = diff / d if d > 0 else np.array([0.0, 0.0, 1.0])
+    s = float(np.sqrt(max(u @ C @ u, 1e-12)))
+    summary = {"distance_mm": round(d, 3), "sigma_mm": round(s, 3)}
+    if d > k * s:
+        return CheckVerdict(
+            {"state": "disagree", **summary},
+            f"mouth: the face landmarks put the mouth {d:.1f} mm from the taught point"
+            f" (more than {k:g} x its σ {s:.1f} mm): helmet slipped or head moved",
+        )
+    return CheckVerdict({"state": "agree", **summary}, None)

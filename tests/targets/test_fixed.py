@@ -1,0 +1,167 @@
+"""The taught fixed point: typed and file specs, the file format's errors, the cross-check."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from stereodist.errors import InputError
+from stereodist.targets.base import DEGRADED, Observation, build_targets, split_specs
+from stereodist.targets.fixed import (
+    SCHEMA,
+    FixedTarget,
+    TaughtPoint,
+    TaughtPointFileError,
+    cross_check,
+    file_sha256,
+    load_taught_point,
+    write_taught_point,
+)
+
+COV = np.array([[0.04, 0.01, 0.0], [0.01, 0.09, 0.0], [0.0, 0.0, 0.25]])
+
+
+def _point(**kw) -> TaughtPoint:
+    return TaughtPoint(np.array([3.0, 52.5, 141.0]), COV, taught={"method": "test"}, **kw)
+
+
+def test_typed_point_is_exact_unless_sigma_given():
+    o = FixedTarget.from_spec("12.5,-30,80").locate(None, None, None)[0]
+    assert o.image_free and o.in_both and o.kind == "fixed"
+    assert o.xyz_mm.tolist() == [12.5, -30.0, 80.0]
+    assert np.all(o.cov_mm == 0)
+    o = FixedTarget.from_spec("1,2,3,sigma=2,name=lips").locate(None, None, None)[0]
+    assert o.name == "lips"
+    assert np.allclose(o.cov_mm, np.eye(3) * 4.0)
+
+
+def test_spec_splitting_keeps_numbers_and_options_in_one_item():
+    specs = split_specs("fixed:12.5,30,80,sigma=1")
+    assert [(s.kind, s.arg) for s in specs] == [("fixed", "12.5,30,80,sigma=1")]
+    # two fixed points make a distance (image free): |(3,4,0)| = 5
+    a, b = build_targets("fixed:0,0,100,fixed:3,4,100")
+    pa = a.locate(None, None, None)[0].xyz_mm
+    pb = b.locate(None, None, None)[0].xyz_mm
+    assert np.linalg.norm(pa - pb) == pytest.approx(5.0, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    "arg, words",
+    [
+        ("", "needs X,Y,Z"),
+        ("1,2", "expected X,Y,Z"),
+        ("1,2,x", "expected X,Y,Z"),
+        ("1,2,3,4", "expected X,Y,Z"),
+        ("1,2,nan", "finite"),
+        ("1,2,3,sigma=-1", "sigma must be >= 0"),
+        ("1,2,3,colour=red", "unknown option"),
+        ("1,2,3,check=nose", "known: face"),
+    ],
+)
+def test_bad_typed_specs_name_the_problem(arg, words):
+    with pytest.raises(InputError, match=words):
+        FixedTarget.from_spec(arg)
+
+
+def test_file_round_trip_and_name(tmp_path):
+    p = write_taught_point(_point(rig={"file": "rig.yaml", "sha256": "ab"}), tmp_path / "m.json")
+    doc = json.loads(p.read_text())
+    assert doc["schema"] == SCHEMA and doc["units"] == "mm" and doc["frame"] == "L"
+    back = load_taught_point(p)
+    assert back.name == "mouth"
+    assert np.array_equal(back.xyz_mm, [3.0, 52.5, 141.0])
+    assert np.array_equal(back.cov_mm, COV)
+    assert doc["sigma_mm"] == pytest.approx([0.2, 0.3, 0.5])
+    t = FixedTarget.from_spec(str(p))
+    assert t.names == ("mouth",)
+    o = t.locate(None, None, None)[0]
+    assert np.array_equal(o.cov_mm, COV) and o.extra["origin"] == str(p)
+    assert FixedTarget.from_spec(f"{p},name=lips").names == ("lips",)
+
+
+def _write(tmp_path, doc, name="bad.json"):
+    p = tmp_path / name
+    p.write_text(doc if isinstance(doc, str) else json.dumps(doc))
+    return p
+
+
+GOOD = {
+    "schema": SCHEMA,
+    "units": "mm",
+    "frame": "L",
+    "point_mm": [1, 2, 3],
+    "cov_mm2": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+}
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ("{not json", "not JSON"),
+        ("[1, 2]", "expected a JSON object"),
+        ({"schema": "stereodist.rig/1"}, "expected 'stereodist.taught_point/1'"),
+        ({"schema": "stereodist.taught_point/9"}, "version .* not supported"),
+        ({"units": "m"}, "units is 'm'"),
+        ({"frame": "R"}, "frame is 'R'"),
+        ({"point_mm": None}, "'point_mm' must"),
+        ({"point_mm": [1, 2]}, "'point_mm' must have shape 3, got \\[2\\]"),
+        ({"point_mm": [1, 2, "x"]}, "'point_mm' must be numbers"),
+        ({"cov_mm2": [1, 2, 3]}, "'cov_mm2' must have shape 3x3"),
+        ({"cov_mm2": [[1, 2, 0], [0, 1, 0], [0, 0, 1]]}, "not symmetric"),
+        ({"cov_mm2": [[-1, 0, 0], [0, 1, 0], [0, 0, 1]]}, "not positive semi-definite"),
+        ({"name": "a,b"}, "'name'"),
+    ],
+)
+def test_each_file_defect_has_its_own_error(tmp_path, change, words):
+    doc = change if isinstance(change, str) else {**GOOD, **change}
+    p = _write(tmp_path, doc)
+    with pytest.raises(TaughtPointFileError, match=words) as e:
+        load_taught_point(p)
+    assert str(p) in str(e.value)
+
+
+def test_missing_file_and_missing_keys(tmp_path):
+    with pytest.raises(TaughtPointFileError, match=r"no such file.*teach mouth"):
+        FixedTarget.from_spec(str(tmp_path / "nope.json"))
+    doc = dict(GOOD)
+    del doc["cov_mm2"]
+    with pytest.raises(TaughtPointFileError, match="missing 'cov_mm2'"):
+        load_taught_point(_write(tmp_path, doc))
+
+
+def test_a_file_taught_with_another_calibration_is_refused(tmp_path):
+    rig_a = tmp_path / "a.yaml"
+    rig_b = tmp_path / "b.yaml"
+    rig_a.write_text("rig a\n")
+    rig_b.write_text("rig b\n")
+    p = write_taught_point(
+        _point(rig={"file": str(rig_a), "sha256": file_sha256(rig_a)}), tmp_path / "m.json"
+    )
+    assert FixedTarget.from_spec(str(p), calib=str(rig_a)).names == ("mouth",)
+    with pytest.raises(InputError, match="another calibration"):
+        FixedTarget.from_spec(str(p), calib=str(rig_b))
+
+
+def test_cross_check_flags_only_a_trusted_disagreeing_face():
+    taught = np.array([0.0, 50.0, 150.0])
+    cov_t = np.eye(3) * 0.1**2
+    face = Observation(
+        "face-mouth", xyz_mm=taught + np.array([0, 0, 10.0]), cov_mm=np.eye(3) * 2.0**2
+    )
+    # 10 mm against sqrt(0.01 + 4) = 2.0 mm: 5 σ > CHECK_K = 3
+    v = cross_check(taught, cov_t, face)
+    assert v.flag is not None and v.flag.startswith("mouth:")
+    assert v.summary["distance_mm"] == pytest.approx(10.0)
+    near = Observation(
+        "face-mouth", xyz_mm=taught + np.array([0, 0, 4.0]), cov_mm=np.eye(3) * 2.0**2
+    )
+    assert cross_check(taught, cov_t, near).flag is None  # 2 σ: agree
+    hidden = Observation(
+        "face-mouth", xyz_mm=taught + np.array([0, 0, 10.0]), cov_mm=np.eye(3) * 4.0
+    )
+    hidden.flag(DEGRADED, "mouth: lips occluded")
+    v = cross_check(taught, cov_t, hidden)
+    assert v.flag is None and v.summary["state"] == "unavailable"
+    assert cross_check(taught, cov_t, Observation("face-mouth")).summary["state"] == "unavailable"
