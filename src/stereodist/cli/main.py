@@ -26,6 +26,7 @@ COMMANDS: dict[str, str] = {
     "import": "import_",
     "live": "live",
     "bench": "bench",
+    "teach": "teach",
 }
 
 

@@ -1,0 +1,179 @@
+"""``stereodist teach mouth``: record a held target's 3D position and write the taught point."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Any
+
+HELP = "teach the mouth: record a target held at the closed lips, write mouth.json"
+DESCRIPTION = """\
+Teach the mouth as a fixed point of the rig frame (the cameras ride on the helmet).
+
+The wearer holds a target at the closed lips, still, for a few seconds: a red disc
+(--targets red-circles: the one disc in view), an ArUco marker (marker:ID, or
+marker:ID@DX,DY,DZ for a point offset from it) or a textured point (point:X,Y). Its
+3D position is measured on every pair; the median, outliers and motion are checked
+(spread and drift limits), and the mean with its σ is written as a taught-point file
+(docs/mouth.md) for --targets fixed:mouth.json. A moving target is refused with the
+reason; nothing is written then.
+"""
+EPILOG = """\
+examples:
+  stereodist teach mouth --calib rig.yaml --source usb:0,1 --targets red-circles --out mouth.json
+  stereodist teach mouth --calib rig.yaml --source video:L.avi,R.avi --targets marker:7 \\
+      --out mouth.json --seconds 2
+
+output (stderr): one line, e.g.
+  stereodist teach: mouth at (3.02, 52.47, 141.13) mm, σ (0.05, 0.04, 0.11) mm from 88 of 90
+  pairs (spread 0.21 mm, drift 0.05 mm) -> mouth.json
+"""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("what", choices=["mouth"], help="what to teach (the mouth)")
+    p.add_argument("--calib", required=True, help="rig file (OpenCV YAML/XML)")
+    p.add_argument("--source", required=True, help="capture source spec (as for 'live')")
+    p.add_argument(
+        "--targets",
+        required=True,
+        help="the held target: red-circles (one disc in view), marker:ID[@DX,DY,DZ], point:X,Y",
+    )
+    p.add_argument("--out", required=True, help="taught-point file to write (JSON)")
+    p.add_argument("--seconds", type=float, default=3.0, help="how long to record (default 3 s)")
+    p.add_argument("--name", default="mouth", help="the taught point's target name")
+    p.add_argument(
+        "--max-spread-mm",
+        type=float,
+        default=None,
+        help="refuse when 95 %% of the positions are not within this of the median (1.5)",
+    )
+    p.add_argument(
+        "--max-drift-mm",
+        type=float,
+        default=None,
+        help="refuse when the first and last third differ by more (1.0)",
+    )
+
+
+def build_one(spec: str, **options: Any) -> list[Any]:
+    """The target objects of a ``--targets`` spec meant to name one held target.
+
+    Through the target registry (``targets.base``); kinds the registry does not know
+    yet fall back to the older parser (``targets.registry``) while both exist.
+    """
+    from stereodist.errors import InputError
+    from stereodist.targets.base import kinds, split_specs
+
+    try:
+        items = split_specs(spec)
+    except InputError:
+        items = None
+    if items is not None:
+        reg = kinds()
+        return [reg[s.kind].from_spec(s.arg, **options) for s in items]
+    try:  # pragma: no cover - the older registry, until every kind is registered
+        from stereodist.targets import registry as old
+    except ImportError:
+        raise InputError(f"--targets {spec!r}: unknown target") from None
+    if spec.strip() in ("red-circles", "red-circle"):
+        return old.build_targets(old.parse_targets("red-circles"), **options)
+    both = old.parse_targets(f"{spec},point:0.5,0.5")  # the old parser wants two
+    return old.build_targets(both[:-1], **options)
+
+
+def run(args: argparse.Namespace) -> int:
+    from stereodist.errors import EndOfStreamError, InputError
+    from stereodist.live.stereo import SparseStereo
+    from stereodist.rig import StereoRig
+    from stereodist.sources import open_source
+    from stereodist.sources.base import SideLostError
+    from stereodist.targets.fixed import TaughtPoint, file_sha256, write_taught_point
+    from stereodist.targets.teach import (
+        MAX_DRIFT_MM,
+        MAX_SPREAD_MM,
+        TeachRefused,
+        calibration_point_covariance,
+        measure_pair,
+        teach_point,
+    )
+
+    if not args.seconds > 0:
+        raise InputError(f"--seconds must be positive, got {args.seconds}")
+    if "," in args.name or not args.name:
+        raise InputError(f"--name {args.name!r}: a non-empty name without commas")
+    rig = StereoRig.load(args.calib)
+    stereo = SparseStereo(rig)
+    targets = build_one(args.targets)
+    source = open_source(args.source)
+    xyz, covs, pl, pr = [], [], [], []
+    seen = 0
+    whys: dict[str, int] = {}
+    t0 = None
+    with source:
+        while True:
+            try:
+                pair = source.read()
+            except EndOfStreamError:
+                break
+            except SideLostError:
+                break
+            t = pair.t_s
+            if t0 is None:
+                t0 = t
+            if t - t0 >= args.seconds:
+                break
+            seen += 1
+            pos = measure_pair(targets, pair.left, pair.right, stereo)
+            if pos.xyz_mm is None:
+                whys[pos.why] = whys.get(pos.why, 0) + 1
+                continue
+            xyz.append(pos.xyz_mm)
+            covs.append(pos.cov_mm)
+            if pos.left_px is not None:
+                pl.append(pos.left_px)
+                pr.append(pos.right_px)
+    try:
+        if len(xyz) < 1:
+            raise TeachRefused("no pair measured the target")
+        import numpy as np
+
+        cal = None
+        if pl:
+            cal = calibration_point_covariance(rig, np.mean(pl, 0), np.mean(pr, 0))
+        res = teach_point(
+            np.array(xyz),
+            np.array(covs),
+            calibration_cov_mm=cal,
+            max_spread_mm=args.max_spread_mm or MAX_SPREAD_MM,
+            max_drift_mm=args.max_drift_mm or MAX_DRIFT_MM,
+        )
+    except TeachRefused as exc:
+        worst = max(whys, key=whys.get) if whys else ""
+        extra = f" ({whys[worst]} of {seen} pairs: {worst})" if worst else ""
+        raise TeachRefused(f"{exc}{extra}; nothing written") from None
+    point = TaughtPoint(
+        res.xyz_mm,
+        res.cov_mm,
+        name=args.name,
+        taught={
+            "method": "teach mouth",
+            "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "target": args.targets,
+            "source": args.source,
+            "seconds": args.seconds,
+            "pairs_seen": seen,
+            **res.summary(),
+        },
+        rig={"file": str(args.calib), "sha256": file_sha256(args.calib)},
+    )
+    write_taught_point(point, args.out)
+    x, s = point.xyz_mm, point.sigma_mm
+    print(
+        f"stereodist teach: {args.name} at ({x[0]:.2f}, {x[1]:.2f}, {x[2]:.2f}) mm, "
+        f"σ ({s[0]:.2f}, {s[1]:.2f}, {s[2]:.2f}) mm from {res.pairs_used} of {seen} pairs "
+        f"(spread {res.spread_mm:.2f} mm, drift {res.drift_mm:.2f} mm) -> {args.out}",
+        file=sys.stderr,
+    )
+    return 0

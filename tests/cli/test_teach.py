@@ -1,0 +1,114 @@
+"""``stereodist teach mouth`` on rendered MJPG videos of a red disc held at the lips."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from stereodist.cli.main import main
+from stereodist.rigio.opencv import write_rig
+from stereodist.sim import DiscSheet, Effects, pose_facing, render_pair, seed_rig
+from stereodist.targets.fixed import load_taught_point
+
+LIPS_MM = np.array([4.0, 45.0, 135.0])  # where the disc is held, frame L
+FPS = 30.0
+
+
+def _tremor(n: int, seed: int) -> np.ndarray:
+    """(n, 3) smooth hand tremor (mm): sums of a few 4-10 Hz sinusoids, ~0.15 mm rms."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / FPS
+    out = np.zeros((n, 3))
+    for _ in range(4):
+        f = rng.uniform(4, 10)
+        out += rng.normal(0, 0.1, 3) * np.sin(2 * np.pi * f * t[:, None] + rng.uniform(0, 6, 3))
+    return out
+
+
+def _write(path, rig, centres, seed):
+    """Render the disc at each (3,) centre (tilted a little, as a hand holds it) and
+    write left/right MJPG videos (quality 95)."""
+    sheet = DiscSheet(np.array([[15.0, 15.0]]), radius_mm=5.0, size_mm=(30.0, 30.0))
+    w, h = rig.left.image_size
+    writers = [
+        cv2.VideoWriter(str(path / f"{s}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), FPS, (w, h))
+        for s in ("left", "right")
+    ]
+    for vw in writers:
+        vw.set(cv2.VIDEOWRITER_PROP_QUALITY, 95.0)
+    truth = []
+    for i, c in enumerate(centres):
+        pose = pose_facing(c, tilt_x_deg=10.0, tilt_y_deg=-8.0, anchor_obj=(15.0, 15.0))
+        rp = render_pair(rig, [(sheet, pose)], effects=Effects(), seed=seed + i)
+        writers[0].write(rp.left)
+        writers[1].write(rp.right)
+        truth.append(rp.truth["discs"].points_L[0])
+    for vw in writers:
+        vw.release()
+    return np.array(truth)
+
+
+@pytest.fixture(scope="module")
+def videos(tmp_path_factory):
+    rig = seed_rig()
+    root = tmp_path_factory.mktemp("teach")
+    write_rig(rig, root / "rig.yaml")
+    still = root / "still"
+    still.mkdir()
+    n = 45
+    truth_still = _write(still, rig, LIPS_MM + _tremor(n, 1), seed=100)
+    moving = root / "moving"
+    moving.mkdir()
+    m = 30  # the hand brings the disc 6 mm closer to the lips during the recording
+    path = LIPS_MM + np.linspace(0, 1, m)[:, None] * np.array([0.0, 1.0, -6.0])
+    _write(moving, rig, path + _tremor(m, 2), seed=200)
+    return root, truth_still
+
+
+def _teach(root, sub, out, *extra):
+    return main(
+        [
+            "teach",
+            "mouth",
+            "--calib",
+            str(root / "rig.yaml"),
+            "--source",
+            f"video:{root / sub / 'left.avi'},{root / sub / 'right.avi'}",
+            "--targets",
+            "red-circles",
+            "--out",
+            str(out),
+            "--seconds",
+            "10",
+            *extra,
+        ]
+    )
+
+
+def test_teach_writes_the_held_point_with_its_sigma(videos, tmp_path, capsys):
+    root, truth = videos
+    out = tmp_path / "mouth.json"
+    assert _teach(root, "still", out) == 0
+    p = load_taught_point(out)
+    err = p.xyz_mm - truth.mean(axis=0)  # the tremor's own mean is the point held
+    # the issue's bound: within 0.2 mm of the truth
+    assert np.linalg.norm(err) < 0.2, err
+    # and its σ covers the error (3σ per axis), while staying meaningful (< 0.5 mm)
+    assert np.all(np.abs(err) <= 3 * p.sigma_mm + 0.01), (err, p.sigma_mm)
+    assert p.sigma_mm.max() < 0.5
+    doc = json.loads(out.read_text())
+    assert doc["taught"]["pairs_used"] >= 40 and doc["rig"]["sha256"]
+    assert "-> " in capsys.readouterr().err
+
+
+def test_a_moving_target_is_refused_and_nothing_written(videos, tmp_path, capsys):
+    root, _ = videos
+    out = tmp_path / "mouth.json"
+    assert _teach(root, "moving", out) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and ("moved" in err[0] or "drifted" in err[0]), err
+    assert "nothing written" in err[0]
+    assert not out.exists()
