@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "live": "live",
     "bench": "bench",
     "teach": "teach",
+    "models": "models",
 }
 
 

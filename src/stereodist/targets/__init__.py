@@ -2,4 +2,7 @@
 tracked points (live system). Each finder works on one raw BGR image and returns
 subpixel image positions; matching and triangulation use the rig."""
 
-from stereodist.targets import fixed  # noqa: F401  (registers ``fixed``)
+from stereodist.targets import (
+    face_mouth,  # noqa: F401  (registers ``face-mouth``)
+    fixed,  # noqa: F401  (registers ``fixed``)
+)
