@@ -28,7 +28,12 @@ MediaPipe's own models (Apache-2.0, installed by ``stereodist models install``, 
    falls back to the landmarks' own triangulation (with their larger σ) and is flagged
    ``(DEGRADED, "mouth: lips not visible ...")``. A *textured* occluder within about
    a centimetre of the lips (less at close range) is at nearly the lips' disparity and
-   is not caught; the reading is then on the occluder (docs/mouth.md).
+   is not caught; the reading is then on the occluder (docs/mouth.md). Once the lips
+   were seen, the offset between the matched and the landmarks' disparity (in crop
+   pixels) is tracked and the tolerance tightens to ``max(TRACK_TOL_PX,
+   TRACK_TOL_CROP_PX x scale)`` around it: an occluder arriving in front of seen lips
+   makes that offset jump (forgotten after ``TRACK_FORGET_PAIRS`` unseen pairs; used
+   only while the crop's size is within ``TRACK_MAX_SCALE`` of the last seen one).
 5. **An honest ±.** The covariance has two parts: where on the face the model puts the
    mouth (a per-view σ of ``SIGMA0_CROP_PX + SIGMA_YAW_CROP_PX sin²(yaw)`` pixels of
    its 192x192 crop, scaled to raw pixels, as a displacement along the face's surface:
@@ -72,11 +77,17 @@ DET_SIZE = 128
 CROP_SCALE = 1.5  # MediaPipe's face ROI: 1.5 x the face box, square
 # the landmark model's per-view error, in pixels of its 192x192 crop:
 # SIGMA0_CROP_PX + SIGMA_YAW_CROP_PX * sin(yaw)² (fitted on the accuracy grid, docs/mouth.md)
-SIGMA0_CROP_PX = 1.6
+SIGMA0_CROP_PX = 2.2
 SIGMA_YAW_CROP_PX = 14.0
 SIGMA_NCC_PX = 0.3  # disparity σ of a stereo-matched lip point (px)
 TOL_PX = 4.0  # least disparity tolerance of the visibility check (px)
 TOL_CROP_PX = 4.5  # the same in crop pixels (scaled to raw pixels by the crop's size)
+# once the lips were seen, the matched-minus-landmark disparity is tracked: a lip point
+# is seen when within this of the last (px, and crop px); forgotten after hidden pairs
+TRACK_TOL_PX = 2.5
+TRACK_TOL_CROP_PX = 1.2
+TRACK_FORGET_PAIRS = 15
+TRACK_MAX_SCALE = 0.05  # ... and used only while the face's size changed less than 5 %
 
 
 def _anchors() -> NDArray[np.float64]:
@@ -362,6 +373,9 @@ class FaceMouthTarget:
         self._crop: dict[str, FaceCrop | None] = {"left": None, "right": None}
         self.stats = {"detections": 0, "carried": 0}
         self._maps: RectMaps | None = None
+        self._offset_ref: float | None = None  # matched - landmark disparity, crop px
+        self._ref_scale = 1.0
+        self._unseen = 0
         self._maps_for: Any = None
 
     @classmethod
@@ -375,6 +389,8 @@ class FaceMouthTarget:
 
     def reset(self) -> None:
         self._crop = {"left": None, "right": None}
+        self._offset_ref = None
+        self._unseen = 0
 
     def _view(self, image: NDArray[np.uint8], side: str) -> tuple[NDArray | None, float]:
         """Landmarks of one view (tracked crop, else the detector) and the presence."""
@@ -410,6 +426,7 @@ class FaceMouthTarget:
         o.extra["presence"] = [round(pres_l, 3), round(pres_r, 3)]
         if pl is None or pr is None:
             o.note = f"no face in the {'left' if pl is None else 'right'} view"
+            self._offset_ref = None
             return [o]
         idx = list(MOUTH)
         rl = stereo.rectify_left(pl[idx])
@@ -450,14 +467,32 @@ class FaceMouthTarget:
         )
         dA = mA.x_src - mA.x  # disparity at the left patch centre
         dB = mB.x - mB.x_src  # disparity at the right patch centre
+        # tracked: the offset of the matched disparity from the landmarks' changes slowly
+        # (in crop pixels) while the lips stay visible; an occluder makes it jump
+        centre, tol_now = d_lm, tol
+        if self._offset_ref is not None and abs(scale / self._ref_scale - 1) < TRACK_MAX_SCALE:
+            centre = d_lm + self._offset_ref * scale
+            tol_now = max(TRACK_TOL_PX, TRACK_TOL_CROP_PX * scale)
         with np.errstate(invalid="ignore"):
-            okA = (mA.peak >= self.min_ncc) & (np.abs(dA - d_lm) <= tol)
-            okB = (mB.peak >= self.min_ncc) & (np.abs(dB - d_lm) <= tol)
+            okA = (mA.peak >= self.min_ncc) & (np.abs(dA - centre) <= tol_now)
+            okB = (mB.peak >= self.min_ncc) & (np.abs(dB - centre) <= tol_now)
         ok = okA | okB
         share = float(ok.mean())
         with np.errstate(invalid="ignore"):
             off = np.nanmedian(np.concatenate([dA - d_lm, dB - d_lm])) if ok.any() else np.nan
         o.extra["ncc_minus_landmark_disparity_px"] = round(float(off), 2)
+        o.extra["tracked_offset"] = self._offset_ref is not None
+        if share >= self.min_visible and np.isfinite(off):
+            new = float(off) / scale
+            old = self._offset_ref
+            near = old is not None and abs(scale / self._ref_scale - 1) < TRACK_MAX_SCALE
+            self._offset_ref = 0.5 * (old + new) if near else new
+            self._ref_scale = scale
+            self._unseen = 0
+        else:
+            self._unseen += 1
+            if self._unseen > TRACK_FORGET_PAIRS:  # hidden for long: judge afresh
+                self._offset_ref = None
         o.extra.update(
             {
                 "tilt_deg": round(math.degrees(tilt), 1),
