@@ -64,3 +64,46 @@ def test_reset_forgets_everything():
 def test_disabled_filter_passes_measurements_through():
     f = DistanceFilter(FilterConfig(enabled=False))
     assert [f.update(z, 0.1, t_s=k).distance_mm for k, z in enumerate((3.0, 9.0))] == [3.0, 9.0]
+
+
+def _ramp(speed_mm_s, n=60, noise=0.05, seed=3):
+    rng = np.random.default_rng(seed)
+    f = DistanceFilter(FilterConfig())
+    t = np.arange(n) / 30.0
+    truth = 120.0 - speed_mm_s * t
+    out = [
+        f.update(z, noise, t_s=tk) for z, tk in zip(truth + rng.normal(0, noise, n), t, strict=True)
+    ]
+    return out, truth, t
+
+
+def test_closing_speed_and_time_to_contact_on_an_approach():
+    from stereodist.live.filter import closing
+
+    out, truth, _t = _ramp(60.0)
+    assert closing(out[0]).closing_speed_mm_s is None  # first pair: only the prior
+    c = closing(out[-1])
+    # the CV filter has no lag on a ramp; its speed σ is set by the 1000 mm/s² model
+    assert abs(c.closing_speed_mm_s - 60.0) <= 3 * c.closing_speed_sigma_mm_s
+    t_true = truth[-1] / 60.0
+    assert abs(c.time_to_contact_s - t_true) <= 3 * c.time_to_contact_sigma_s
+    # a calibration scale error scales the speed: it adds to the speed's σ only
+    c2 = closing(out[-1], calibration_rel_sigma=0.01)
+    assert c2.closing_speed_sigma_mm_s == pytest.approx(
+        np.hypot(c.closing_speed_sigma_mm_s, 0.01 * c.closing_speed_mm_s)
+    )
+    assert c2.time_to_contact_sigma_s == c.time_to_contact_sigma_s
+
+
+def test_no_time_to_contact_when_moving_apart_or_still():
+    from stereodist.live.filter import closing
+
+    out, _, _ = _ramp(-40.0)  # moving apart
+    c = closing(out[-1])
+    assert c.closing_speed_mm_s < 0 and c.time_to_contact_s is None
+    out, _, _ = _ramp(0.0)  # still: the speed is within its noise of 0
+    c = closing(out[-1])
+    assert abs(c.closing_speed_mm_s) < 2 * c.closing_speed_sigma_mm_s
+    assert c.time_to_contact_s is None
+    off = DistanceFilter(FilterConfig(enabled=False)).update(100.0, 0.05, t_s=0.0)
+    assert closing(off).closing_speed_mm_s is None  # no filter: no speed

@@ -25,6 +25,7 @@ SYNOPSIS
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -41,6 +42,7 @@ from stereodist.rig import Camera, StereoRig
 __all__ = [
     "DistanceSigma",
     "calibration_covariance",
+    "calibration_sigma",
     "distance_sigma",
     "point_covariances",
 ]
@@ -245,3 +247,53 @@ def distance_sigma(
         pixel_mm=float(np.sqrt(var_pix)),
         calibration_mm=float(np.sqrt(max(var_cal, 0.0))),
     )
+
+
+def calibration_sigma(
+    rig: StereoRig,
+    px_left: ArrayLike,
+    px_right: ArrayLike,
+    fn: Callable[[NDArray[np.float64]], float],
+) -> float:
+    """1-σ (calibration part only) of a scalar function of triangulated points.
+
+    SYNOPSIS
+        s = calibration_sigma(rig, qL (N, 2), qR (N, 2), lambda X: norm(X[0] - p_fixed))
+
+    The generalisation of :func:`distance_sigma`'s calibration part: ``fn`` takes the
+    (N, 3) points (frame L, mm) triangulated (ray midpoint) from the raw pixels with
+    the rig's parameters moved by ±1σ each, and ``σ² = g Σ gᵀ`` over the parameters.
+    Quantities that the calibration does not move (a taught fixed point) are
+    constants inside ``fn``.
+
+    ARGUMENTS
+        rig: the rig; its ``sigma`` / ``meta["covariance"]`` give Σ.
+        px_left, px_right: (N, 2) raw pixels of N points in each image (N >= 1).
+        fn: (N, 3) -> float.
+
+    RETURNED VALUE
+        σ (mm, or fn's unit); 0.0 when the rig carries no calibration σ; NaN if a
+        point cannot be triangulated.
+    """
+    qL = np.asarray(px_left, np.float64).reshape(-1, 2)
+    qR = np.asarray(px_right, np.float64).reshape(-1, 2)
+    if qL.shape != qR.shape or qL.shape[0] < 1:
+        raise ValueError(f"expected (N, 2) pixels per image, got {qL.shape} and {qR.shape}")
+    cc = calibration_covariance(rig)
+    if cc is None:
+        return 0.0
+    names_used, C = cc
+    names, p0 = _param_vector(rig)
+    idx = [names.index(n) for n in names_used]
+    steps = np.sqrt(np.maximum(np.diag(C), 0.0))
+    g = np.zeros(len(idx))
+    for k, (i, h) in enumerate(zip(idx, steps, strict=True)):
+        if h == 0:
+            continue
+        vals = []
+        for sgn in (1.0, -1.0):
+            p = p0.copy()
+            p[i] += sgn * h
+            vals.append(float(fn(triangulate_midpoint(_rig_from(rig, names, p), qL, qR))))
+        g[k] = (vals[0] - vals[1]) / (2 * h)
+    return float(np.sqrt(max(float(g @ C @ g), 0.0)))

@@ -67,13 +67,29 @@ class FilterConfig:
 @dataclass(frozen=True)
 class Filtered:
     """Filter output: ``distance_mm``, its 1-σ ``sigma_mm`` (pixel-noise part only;
-    the caller adds the systematic part), ``speed_mm_s`` and ``reset`` (text) when the
-    filter restarted on this measurement because the innovation failed the gate."""
+    the caller adds the systematic part), ``speed_mm_s`` (d distance / dt: negative
+    when the targets approach each other) and ``reset`` (text) when the filter
+    restarted on this measurement because the innovation failed the gate.
+
+    speed_sigma_mm_s: 1-σ of ``speed_mm_s`` (pixel-noise part), None while the speed
+    is unknown. cov_d_speed: covariance of distance and speed (mm²/s), None with it.
+    updates: measurements since the filter (re)started (1 on the first one). The
+    speed is known from the second measurement after a (re)start on; before that it
+    is only the prior (0 ± ``init_speed_mm_s``) and reported as unknown. A disabled
+    filter never knows the speed.
+    """
 
     distance_mm: float
     sigma_mm: float
     speed_mm_s: float
     reset: str | None = None
+    speed_sigma_mm_s: float | None = None
+    cov_d_speed: float | None = None
+    updates: int = 0
+
+    @property
+    def speed_known(self) -> bool:
+        return self.speed_sigma_mm_s is not None
 
 
 class DistanceFilter:
@@ -88,6 +104,7 @@ class DistanceFilter:
         self._x: np.ndarray | None = None
         self._P = np.zeros((2, 2))
         self._t: float | None = None
+        self._n = 0
 
     @property
     def initialised(self) -> bool:
@@ -97,6 +114,7 @@ class DistanceFilter:
         self._x = np.array([z, 0.0])
         self._P = np.diag([r, self.config.init_speed_mm_s**2])
         self._t = t_s
+        self._n = 1
 
     def update(self, z_mm: float, sigma_mm: float, *, t_s: float) -> Filtered:
         """Add one measurement ``z_mm`` with 1-σ ``sigma_mm`` taken at time ``t_s`` (s)."""
@@ -106,7 +124,7 @@ class DistanceFilter:
             return Filtered(float(z_mm), math.sqrt(r), 0.0)
         if self._x is None or self._t is None:
             self._start(z_mm, r, t_s)
-            return Filtered(float(z_mm), math.sqrt(r), 0.0)
+            return Filtered(float(z_mm), math.sqrt(r), 0.0, updates=1)
         dt = max(float(t_s) - self._t, 1e-4)
         F = np.array([[1.0, dt], [0.0, 1.0]])
         G = np.array([0.5 * dt * dt, dt])
@@ -118,11 +136,76 @@ class DistanceFilter:
         if innov * innov > cfg.gate_sigma**2 * S:
             text = f"innovation {abs(innov) / math.sqrt(S):.1f} σ, filter restarted"
             self._start(z_mm, r, t_s)
-            return Filtered(float(z_mm), math.sqrt(r), 0.0, reset=text)
+            return Filtered(float(z_mm), math.sqrt(r), 0.0, reset=text, updates=1)
         K = P[:, 0] / S
         self._x = x + K * innov
         # Joseph form keeps P symmetric positive definite.
         IKH = _EYE2 - np.outer(K, _H)
         self._P = IKH @ P @ IKH.T + np.outer(K, K) * r
         self._t = float(t_s)
-        return Filtered(float(self._x[0]), math.sqrt(max(self._P[0, 0], 0.0)), float(self._x[1]))
+        self._n += 1
+        P = self._P
+        return Filtered(
+            float(self._x[0]),
+            math.sqrt(max(P[0, 0], 0.0)),
+            float(self._x[1]),
+            speed_sigma_mm_s=math.sqrt(max(P[1, 1], 0.0)),
+            cov_d_speed=float(P[0, 1]),
+            updates=self._n,
+        )
+
+
+# A time to contact is reported only when the closing speed is positive by at least this
+# many of its σ: below that the targets may as well be still, and d / v is unbounded noise.
+TTC_MIN_SPEED_SIGMAS = 2.0
+
+
+@dataclass(frozen=True)
+class Closing:
+    """How fast two targets approach, and when they would touch at that speed.
+
+    closing_speed_mm_s: ``-d(distance)/dt`` (positive: approaching), with its 1-σ
+    ``closing_speed_sigma_mm_s``; None while the filter does not know the speed.
+    time_to_contact_s: ``distance / closing_speed`` at constant speed, with its 1-σ;
+    None unless the closing speed is known and above ``TTC_MIN_SPEED_SIGMAS`` σ (not
+    moving apart, not standing still).
+    """
+
+    closing_speed_mm_s: float | None = None
+    closing_speed_sigma_mm_s: float | None = None
+    time_to_contact_s: float | None = None
+    time_to_contact_sigma_s: float | None = None
+
+
+def closing(f: Filtered, *, calibration_rel_sigma: float = 0.0) -> Closing:
+    """Closing speed and time to contact from the filter's state (pure).
+
+    SYNOPSIS
+        >>> c = closing(Filtered(100.0, 0.05, -50.0, speed_sigma_mm_s=2.0,
+        ...                      cov_d_speed=0.0, updates=10))
+        >>> c.closing_speed_mm_s, c.time_to_contact_s
+        (50.0, 2.0)
+
+    ARGUMENTS
+        f: the filter's output for this pair.
+        calibration_rel_sigma: the relative 1-σ of the distance from the calibration
+            (a scale error: it scales the speed by the same factor, so it is added to
+            the speed's σ; it cancels in the time to contact, d / v).
+
+    RETURNED VALUE
+        A :class:`Closing`. First-order propagation with the filter's covariance:
+        ``σ_T² = (σ_d² - 2 T cov(d, c) + T² σ_c²) / c²`` with ``T = d / c``, ``c = -v``
+        (``cov(d, c) = -cov(d, v)``).
+    """
+    if not f.speed_known or f.speed_sigma_mm_s is None:
+        return Closing()
+    c = -float(f.speed_mm_s)
+    s_pix = float(f.speed_sigma_mm_s)
+    s_c = math.hypot(s_pix, calibration_rel_sigma * c)
+    out = Closing(c, s_c)
+    if c <= 0 or c < TTC_MIN_SPEED_SIGMAS * s_c:
+        return out
+    T = float(f.distance_mm) / c
+    cov_dc = -float(f.cov_d_speed or 0.0)
+    var = (f.sigma_mm**2 - 2 * T * cov_dc + T * T * s_pix**2) / (c * c)
+    return Closing(c, s_c, T, math.sqrt(max(var, 0.0)))

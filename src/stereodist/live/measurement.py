@@ -14,6 +14,17 @@ Extra fields (the schema allows readers to ignore them): ``distance_raw_mm`` (th
 unfiltered distance of this pair, null if it could not be computed; present even
 when INVALID, for diagnostics only), ``dy_px`` per target (rectified vertical
 mismatch), ``drops`` (pairs dropped so far by the latest-frame queue).
+
+Added in the same version (optional, backwards compatible): per target ``kind`` (the
+registered target kind) and ``primitive`` (what the distance was measured on, null
+when not measured): ``{"type": "point", "xyz_mm", "sigma_mm"}`` or ``{"type":
+"circle", "centre_mm", "normal", "radius_mm", "centre_sigma_mm", "normal_sigma",
+"radius_sigma_mm"}`` (σ: square roots of the covariance's diagonal, per axis); top
+level ``closing_speed_mm_s`` / ``closing_speed_sigma_mm_s`` (``-d distance / dt`` from
+the Kalman filter, positive when approaching) and ``time_to_contact_s`` /
+``time_to_contact_sigma_s`` (null when unknown, moving apart or not significantly
+approaching; see :func:`stereodist.live.filter.closing`). All four are null when the
+state is INVALID.
 """
 
 from __future__ import annotations
@@ -25,6 +36,8 @@ from typing import Any
 import numpy as np
 
 from stereodist.errors import InputError
+from stereodist.geometry.primitives import Circle3D, Primitive
+from stereodist.live.filter import Closing
 from stereodist.live.safety import STATES
 from stereodist.outputs.schema import SCHEMA_NAME as SCHEMA
 
@@ -45,17 +58,56 @@ def _vec(v: Any, nd: int = 4) -> list[float] | None:
     return [round(float(x), nd) for x in a]
 
 
+def _diag_sigma(cov: Any, idx: slice, nd: int = 5) -> list[float] | None:
+    d = np.diag(np.asarray(cov, np.float64))[idx]
+    return _vec(np.sqrt(np.maximum(d, 0.0)), nd)
+
+
+def primitive_entry(prim: Primitive | None) -> dict[str, Any] | None:
+    """The ``primitive`` of a ``targets`` item (see the module docstring), or None.
+
+    >>> from stereodist.geometry.primitives import Point3D
+    >>> primitive_entry(Point3D(np.array([1.0, 2, 3]), np.eye(3) * 0.04))
+    {'type': 'point', 'xyz_mm': [1.0, 2.0, 3.0], 'sigma_mm': [0.2, 0.2, 0.2]}
+    """
+    if prim is None:
+        return None
+    if isinstance(prim, Circle3D):
+        centre, normal = _vec(prim.centre), _vec(prim.normal, 6)
+        if centre is None or normal is None or _num(prim.radius) is None:
+            return None
+        return {
+            "type": "circle",
+            "centre_mm": centre,
+            "normal": normal,
+            "radius_mm": _num(prim.radius),
+            "centre_sigma_mm": _diag_sigma(prim.cov, slice(0, 3)),
+            "normal_sigma": _diag_sigma(prim.cov, slice(3, 6), 6),
+            "radius_sigma_mm": _num(np.sqrt(max(float(prim.cov[6, 6]), 0.0)), 5),
+        }
+    xyz = _vec(prim.xyz)
+    if xyz is None:
+        return None
+    return {"type": "point", "xyz_mm": xyz, "sigma_mm": _diag_sigma(prim.cov, slice(0, 3))}
+
+
 def target_entry(
     name: str,
     *,
+    kind: str | None = None,
     xyz_mm: Any = None,
     left_px: Any = None,
     right_px: Any = None,
     disparity_px: Any = None,
     dy_px: Any = None,
+    primitive: Primitive | None = None,
 ) -> dict[str, Any]:
-    """One ``targets`` item (numbers rounded to 1e-4, non-finite -> null)."""
-    return {
+    """One ``targets`` item (numbers rounded to 1e-4, non-finite -> null).
+
+    ``kind`` and ``primitive`` are added when given (``primitive`` then as
+    :func:`primitive_entry`, null when not measured).
+    """
+    out: dict[str, Any] = {
         "name": name,
         "xyz_mm": _vec(xyz_mm),
         "left_px": _vec(left_px),
@@ -63,6 +115,10 @@ def target_entry(
         "disparity_px": _num(disparity_px),
         "dy_px": _num(dy_px),
     }
+    if kind is not None:
+        out["kind"] = kind
+        out["primitive"] = primitive_entry(primitive)
+    return out
 
 
 def measurement(
@@ -77,11 +133,16 @@ def measurement(
     targets: Sequence[dict[str, Any]],
     skew_ms: float | None,
     fps: float | None,
+    closing: Closing | None = None,
     **extra: Any,
 ) -> dict[str, Any]:
-    """Build a measurement dict (see the module docstring); INVALID forces a null distance."""
+    """Build a measurement dict (see the module docstring); INVALID forces a null
+    distance, σ, closing speed and time to contact. ``closing``: the filter's
+    :class:`~stereodist.live.filter.Closing` (None: all four fields null)."""
     if state not in STATES:
         raise InputError(f"measurement state must be one of {STATES}, got {state!r}")
+    if state == "INVALID" or closing is None:
+        closing = Closing()
     if state == "INVALID":
         distance_mm = sigma_mm = None
     msg: dict[str, Any] = {
@@ -96,6 +157,10 @@ def measurement(
         "targets": list(targets),
         "skew_ms": _num(skew_ms, 3),
         "fps": _num(fps, 2),
+        "closing_speed_mm_s": _num(closing.closing_speed_mm_s, 3),
+        "closing_speed_sigma_mm_s": _num(closing.closing_speed_sigma_mm_s, 3),
+        "time_to_contact_s": _num(closing.time_to_contact_s, 4),
+        "time_to_contact_sigma_s": _num(closing.time_to_contact_sigma_s, 4),
     }
     for k, v in extra.items():
         msg[k] = _num(v) if isinstance(v, float) else v

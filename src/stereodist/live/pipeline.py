@@ -32,7 +32,14 @@ from typing import Any
 import numpy as np
 
 from stereodist.errors import EndOfStreamError, InputError, StreamLostError
-from stereodist.live.filter import DistanceFilter, FilterConfig
+from stereodist.geometry.primitives import (
+    Circle3D,
+    Point3D,
+    Primitive,
+    point_circle_distance,
+    primitive_distance,
+)
+from stereodist.live.filter import DistanceFilter, FilterConfig, closing
 from stereodist.live.measurement import measurement, target_entry
 from stereodist.live.safety import (
     INVALID,
@@ -44,7 +51,7 @@ from stereodist.live.safety import (
 )
 from stereodist.live.stereo import SparseStereo
 from stereodist.rig import StereoRig
-from stereodist.targets.registry import LiveTarget, PointObservation, build_targets, parse_targets
+from stereodist.targets.base import Observation, Target, build_targets
 
 # The calibration part of sigma is recomputed at most this often (s of source time).
 CAL_SIGMA_PERIOD_S = 1.0
@@ -76,27 +83,50 @@ class MeasurementPipeline:
 
     ARGUMENTS
         rig: the calibrated rig (its attached rectification is used if present).
-        targets: two target specs as for ``--targets`` (a string) or live target
-            objects whose names give exactly two points.
-        safety, filter: configurations.
+        targets: a ``--targets`` string (built with
+            :func:`~stereodist.targets.base.build_targets`, options ``image_size`` =
+            the rig's and ``target_options``) or target objects whose names give
+            exactly two primitives.
+        safety, filter: configurations (``filter=FilterConfig(enabled=False)``: every
+            pair is measured on its own, as ``stereodist measure`` does).
+        target_options: extra options for the kinds' ``from_spec`` (string targets).
+
+    What the pipeline makes of each :class:`~stereodist.targets.base.Observation`
+    (one primitive per name, :meth:`primitive_of`):
+
+    - ``image_free``: ``Point3D(xyz_mm, cov_mm)`` (both required), no image rule;
+    - ``circle`` set: that :class:`~stereodist.geometry.primitives.Circle3D`; its
+      ``left_px``/``right_px`` (the projections of the circle's centre) go through
+      the image rules like any point;
+    - ``xyz_mm`` set: ``Point3D(xyz_mm, cov_mm)`` (``cov_mm`` None: propagated from
+      ``sigma_px`` at the point's projections, as if the point itself were seen);
+    - otherwise the rectified pixels are triangulated, the covariance propagated
+      from ``sigma_px``.
+
+    The distance and its pixel-noise σ are
+    :func:`~stereodist.geometry.primitives.primitive_distance`; the calibration part
+    is :meth:`_calibration_rel_sigma`.
     """
 
     def __init__(
         self,
         rig: StereoRig,
-        targets: str | Sequence[LiveTarget],
+        targets: str | Sequence[Target],
         *,
         safety: SafetyConfig | None = None,
         filter: FilterConfig | None = None,
+        target_options: dict[str, Any] | None = None,
     ) -> None:
         self.safety_config = safety or SafetyConfig()
         self.stereo = SparseStereo(rig, depth_range_mm=self.safety_config.depth_range_mm)
         if isinstance(targets, str):
-            targets = build_targets(parse_targets(targets))
-        self.targets: list[LiveTarget] = list(targets)
+            opts = {"image_size": rig.image_size, **(target_options or {})}
+            targets = build_targets(targets, **opts)
+        self.targets: list[Target] = list(targets)
         self.names = [n for t in self.targets for n in t.names]
         if len(self.names) != 2:
             raise InputError(f"the live pipeline needs exactly two target points, got {self.names}")
+        self.kinds = {n: str(getattr(t, "kind", "")) or None for t in self.targets for n in t.names}
         self.monitor = SafetyMonitor(
             self.safety_config, f_px=self.stereo.f_px, baseline_mm=self.stereo.baseline_mm
         )
@@ -113,25 +143,52 @@ class MeasurementPipeline:
         self.last_frame = -1
 
     def _calibration_rel_sigma(
-        self, obs: list[PointObservation], distance_mm: float, t_s: float
+        self,
+        prims: dict[str, Primitive],
+        image_free: dict[str, bool],
+        distance_mm: float,
+        t_s: float,
     ) -> float:
         """Relative 1-σ of the distance from the calibration's own uncertainty.
 
         Systematic (the same error on every pair), so it is added *after* filtering.
-        It changes slowly with the targets' positions: recomputed with
-        ``geometry.uncertainty.distance_sigma`` at most once per ``CAL_SIGMA_PERIOD_S``.
+        It changes slowly with the targets' positions: recomputed at most once per
+        ``CAL_SIGMA_PERIOD_S``.
+
+        Each primitive is represented by one 3D point that the calibration moves like
+        a triangulated point: a point itself, a circle its point nearest to the other
+        primitive (where the distance is measured). Those points' projections are
+        re-triangulated with the rig's parameters moved by their σ
+        (:func:`~stereodist.geometry.uncertainty.calibration_sigma`). An image-free
+        primitive (a taught point) is held fixed: it was measured once, its own
+        ``cov_mm`` states its σ, and the rig's calibration error does not move it
+        afterwards (a taught point measured with the same rig shares part of the
+        error, so this is the larger, conservative case).
         """
         if not self._has_cal_sigma:
             return 0.0
         if self._cal_t is not None and abs(t_s - self._cal_t) < CAL_SIGMA_PERIOD_S:
             return self._cal_rel
-        from stereodist.geometry.uncertainty import distance_sigma
+        from stereodist.geometry.uncertainty import calibration_sigma
 
-        pl = np.array([self.stereo.unrectify(o.rect_left, side="left") for o in obs])
-        pr = np.array([self.stereo.unrectify(o.rect_right, side="right") for o in obs])
-        s = distance_sigma(self.stereo.rig, pl, pr, 0.0, 0.0, include_calibration=True)
-        if np.isfinite(s.calibration_mm) and distance_mm > 0:
-            self._cal_rel = float(s.calibration_mm) / distance_mm
+        a, b = (prims[n] for n in self.names)
+        reps = [_representative(a, b), _representative(b, a)]
+        seen = [i for i, n in enumerate(self.names) if not image_free[n]]
+        if not seen or distance_mm <= 0:
+            return 0.0
+        rig = self.stereo.rig
+        X = np.array([reps[i] for i in seen])
+        pl = rig.left.project(X)
+        pr = rig.right.project(X @ rig.R.T + rig.T)
+        fixed = [reps[i] for i in range(2) if i not in seen]
+
+        def dist(Y: np.ndarray) -> float:
+            q = list(Y) + fixed
+            return float(np.linalg.norm(q[0] - q[1]))
+
+        s = calibration_sigma(rig, pl, pr, dist) if np.all(np.isfinite([pl, pr])) else np.nan
+        if np.isfinite(s):
+            self._cal_rel = float(s) / distance_mm
             self._cal_t = t_s
         return self._cal_rel
 
@@ -145,6 +202,9 @@ class MeasurementPipeline:
         self.monitor.invalidate(reason)
         for t in self.targets:
             t.reset()
+
+    def _empty_entries(self) -> list[dict[str, Any]]:
+        return [target_entry(n, kind=self.kinds.get(n)) for n in self.names]
 
     # -- messages without a pair ---------------------------------------------------------
     def stopped_message(
@@ -163,7 +223,7 @@ class MeasurementPipeline:
             sigma_mm=None,
             state=INVALID,
             reasons=[reason],
-            targets=[target_entry(n) for n in self.names],
+            targets=self._empty_entries(),
             skew_ms=None,
             fps=fps,
             distance_raw_mm=None,
@@ -180,7 +240,7 @@ class MeasurementPipeline:
             sigma_mm=None,
             state=INVALID,
             reasons=[f"stale: no new pair for {ms_since:.0f} ms"],
-            targets=[target_entry(n) for n in self.names],
+            targets=self._empty_entries(),
             skew_ms=None,
             fps=fps,
             distance_raw_mm=None,
@@ -197,9 +257,9 @@ class MeasurementPipeline:
             p[1] is not None and np.array_equal(h[1], p[1]),
         )
 
-    def _rectify(self, obs: list[PointObservation]) -> None:
-        """3. Rectified coordinates of the points found in both views (in place)."""
-        both = [o for o in obs if o.in_both]
+    def _rectify(self, obs: list[Observation]) -> None:
+        """3. Rectified coordinates of the image targets found in both views (in place)."""
+        both = [o for o in obs if o.in_both and not o.image_free]
         need_l = [o for o in both if o.rect_left is None]
         need_r = [o for o in both if o.rect_right is None]
         if need_l:
@@ -211,52 +271,78 @@ class MeasurementPipeline:
             for o, r in zip(need_r, rr, strict=True):
                 o.rect_right = r
 
-    def _triangulate(
-        self, obs: list[PointObservation]
-    ) -> tuple[dict[str, np.ndarray], float | None, float | None]:
-        """4. 3D points (frame L) by name, the raw distance and its pixel-noise σ."""
-        both = [o for o in obs if o.in_both]
-        if not both:
-            return {}, None, None
+    def primitive_of(self, obs: list[Observation]) -> tuple[dict[str, Primitive], list[str]]:
+        """4. The 3D primitive (frame L, with covariance) of each observation found, by
+        name (see the class docstring), and the ``primitive:`` reasons of those found
+        but not measurable."""
         st = self.stereo
-        RL = np.array([o.rect_left for o in both])
-        RR = np.array([o.rect_right for o in both])
-        X = st.triangulate(RL, RR)
-        # raw pixels of the triangulated points (a marker offset point is not one)
-        pl = [
-            o.left_px if o.xyz_mm is None else st.unrectify(o.rect_left, side="left") for o in both
+        out: dict[str, Primitive] = {}
+        problems: list[str] = []
+        tri = [
+            o
+            for o in obs
+            if o.in_both and not o.image_free and o.circle is None and o.xyz_mm is None
         ]
-        pr = [
-            o.right_px if o.xyz_mm is None else st.unrectify(o.rect_right, side="right")
-            for o in both
-        ]
-        C = st.covariance(np.array(pl), np.array(pr), RL, RR, np.array([o.sigma_px for o in both]))
-        xyz = {
-            o.name: (o.xyz_mm if o.xyz_mm is not None else x) for o, x in zip(both, X, strict=True)
-        }
-        cov = {o.name: c for o, c in zip(both, C, strict=True)}
-        a, b = self.names
-        if a not in xyz or b not in xyz or not np.all(np.isfinite([*xyz[a], *xyz[b]])):
-            return xyz, None, None
-        diff = xyz[a] - xyz[b]
-        d = float(np.linalg.norm(diff))
-        g = diff / max(d, 1e-9)
-        return xyz, d, float(np.sqrt(max(g @ (cov[a] + cov[b]) @ g, 0.0)))
+        if tri:
+            RL = np.array([o.rect_left for o in tri])
+            RR = np.array([o.rect_right for o in tri])
+            X = st.triangulate(RL, RR)
+            C = st.covariance(
+                np.array([o.left_px for o in tri]),
+                np.array([o.right_px for o in tri]),
+                RL,
+                RR,
+                np.array([o.sigma_px for o in tri]),
+            )
+            for o, x, c in zip(tri, X, C, strict=True):
+                out[o.name] = Point3D(x, c)
+        for o in obs:
+            if not o.in_both or o in tri:
+                continue
+            if o.circle is not None:
+                out[o.name] = o.circle
+            elif o.xyz_mm is not None and o.cov_mm is not None:
+                out[o.name] = Point3D(np.asarray(o.xyz_mm, float), np.asarray(o.cov_mm, float))
+            elif o.xyz_mm is not None and not o.image_free:
+                # a point the target computed without a covariance: as if it were seen
+                # at its own projections (left_px, right_px)
+                pl = np.asarray(o.left_px, float)[None]
+                pr = np.asarray(o.right_px, float)[None]
+                c = st.covariance(pl, pr, st.rectify_left(pl), st.rectify_right(pr), o.sigma_px)
+                out[o.name] = Point3D(np.asarray(o.xyz_mm, float), c[0])
+            else:
+                problems.append(f"primitive:{o.name}: no covariance for its point")
+        for n in list(out):
+            p = out[n]
+            vals = (
+                [*p.xyz, *p.cov.ravel()]
+                if isinstance(p, Point3D)
+                else [*p.params(), *p.cov.ravel()]
+            )
+            if not np.all(np.isfinite(vals)):
+                del out[n]
+                problems.append(f"primitive:{n}: not finite (degenerate geometry)")
+        return out, problems
 
-    def _target_facts(self, obs: list[PointObservation]) -> list[TargetFacts]:
+    def _target_facts(self, obs: list[Observation]) -> list[TargetFacts]:
         """5. What the safety rules need of each target (updates "found last pair")."""
         out = []
         for o in obs:
             found = o.in_both
+            img = (
+                found and not o.image_free and o.rect_left is not None and o.rect_right is not None
+            )
             out.append(
                 TargetFacts(
                     name=o.name,
-                    in_left=o.left_px is not None,
-                    in_right=o.right_px is not None,
+                    in_left=found if o.image_free else o.left_px is not None,
+                    in_right=found if o.image_free else o.right_px is not None,
                     ambiguous=o.ambiguous,
-                    disparity_px=float(o.rect_left[0] - o.rect_right[0]) if found else None,
-                    dy_px=float(o.rect_left[1] - o.rect_right[1]) if found else None,
+                    disparity_px=float(o.rect_left[0] - o.rect_right[0]) if img else None,
+                    dy_px=float(o.rect_left[1] - o.rect_right[1]) if img else None,
                     recovered=found and not self._found_last.get(o.name, True),
+                    image_free=o.image_free,
+                    flags=tuple(o.flags),
                 )
             )
             self._found_last[o.name] = found
@@ -290,13 +376,24 @@ class MeasurementPipeline:
         self.last_frame = int(pair.index)
         frozen_l, frozen_r = self._frozen(pair)
         t0 = clock()
-        obs: list[PointObservation] = []  # 2. detection in the raw images
+        obs: list[Observation] = []  # 2. detection in the raw images
         for t in self.targets:
             obs += t.locate(pair.left, pair.right, self.stereo)
         t1 = clock()
         self._rectify(obs)  # 3. the detected points only
         t2 = clock()
-        xyz, raw_d, raw_sigma = self._triangulate(obs)  # 4.
+        prims, problems = self.primitive_of(obs)  # 4. primitives, distance, σ
+        pair_flags = [(INVALID, p) for p in problems]
+        raw_d = raw_sigma = None
+        a, b = self.names
+        if a in prims and b in prims:
+            try:
+                raw_d, raw_sigma = primitive_distance(prims[a], prims[b])
+            except ValueError as exc:
+                pair_flags.append((INVALID, f"distance: {exc}"))
+            if raw_d is not None and not np.isfinite([raw_d, raw_sigma]).all():
+                pair_flags.append((INVALID, "distance: not finite"))
+                raw_d = raw_sigma = None
         t3 = clock()
         tfacts = self._target_facts(obs)  # 5. safety facts
         skew_ms = 1000.0 * float(pair.t_right_s - pair.t_left_s)
@@ -307,19 +404,23 @@ class MeasurementPipeline:
             frozen_right=frozen_r,
             targets=tfacts,
             drop_rate=drop_rate,
+            flags=tuple(pair_flags),
         )
         bad, _ = check_pair(
             facts, self.safety_config, disparity_px_range=self.monitor.disparity_px_range
         )
         # 6. temporal filter (reset on INVALID: nothing from before a fault survives it)
         dist = sigma = None
+        close = None
         if bad or raw_d is None or raw_sigma is None:
             self.filter.reset()
         else:
             f = self.filter.update(raw_d, raw_sigma, t_s=float(pair.t_left_s))
-            rel = self._calibration_rel_sigma(obs, raw_d, float(pair.t_left_s))
+            free = {o.name: o.image_free for o in obs}
+            rel = self._calibration_rel_sigma(prims, free, raw_d, float(pair.t_left_s))
             dist = f.distance_mm
             sigma = float(np.hypot(f.sigma_mm, rel * f.distance_mm))
+            close = closing(f, calibration_rel_sigma=rel)
             facts = dataclasses.replace(facts, sigma_mm=sigma, filter_reset=f.reset)
         assessment = self.monitor.assess(facts)
         if assessment.state == INVALID:
@@ -330,11 +431,13 @@ class MeasurementPipeline:
         entries = [
             target_entry(
                 o.name,
-                xyz_mm=xyz.get(o.name),
+                kind=o.kind,
+                xyz_mm=_xyz_of(prims.get(o.name)),
                 left_px=o.left_px,
                 right_px=o.right_px,
                 disparity_px=tf.disparity_px,
                 dy_px=tf.dy_px,
+                primitive=prims.get(o.name),
             )
             for o, tf in zip(obs, tfacts, strict=True)
         ]
@@ -354,9 +457,27 @@ class MeasurementPipeline:
             targets=entries,
             skew_ms=skew_ms,
             fps=fps,
+            closing=close,
             distance_raw_mm=raw_d,
             **(extra or {}),
         )
+
+
+def _xyz_of(p: Primitive | None) -> np.ndarray | None:
+    """The ``xyz_mm`` of a target entry: a point's position, a circle's centre."""
+    if p is None:
+        return None
+    return p.centre if isinstance(p, Circle3D) else p.xyz
+
+
+def _representative(p: Primitive, other: Primitive) -> np.ndarray:
+    """(3,) the point of ``p`` where its distance to ``other`` is measured: a point
+    itself; for a circle, its point nearest to ``other`` (to the other's centre when
+    that is a circle too)."""
+    if isinstance(p, Point3D):
+        return np.asarray(p.xyz, float)
+    q = other.xyz if isinstance(other, Point3D) else other.centre
+    return point_circle_distance(q, p.centre, p.normal, p.radius)[1]
 
 
 def _sample(img: np.ndarray) -> np.ndarray:
@@ -478,7 +599,7 @@ class _DropRate:
 def run_live(
     source: Any,
     rig: StereoRig | None,
-    targets: str | Sequence[LiveTarget],
+    targets: str | Sequence[Target],
     *,
     publishers: Iterable[Any] = (),
     duration_s: float | None = None,

@@ -18,6 +18,10 @@ after it appears; all of these are detected on the first affected pair)
     ``disparity:<target>``              disparity negative or outside the working range
     ``epipolar:<target>``               rectified vertical mismatch above the bound
     ``stale``                           (watchdog) no new pair within the timeout
+    ``primitive:<target>``              found in both views, but its 3D point/circle
+                                        could not be built (degenerate geometry, no σ)
+    ``distance``                        the two primitives have no defined distance
+                                        (two circles)
 DEGRADED
     ``recovering``                      a clean pair shortly after an INVALID one
                                         (hysteresis: ``recovery_pairs`` clean pairs)
@@ -25,6 +29,16 @@ DEGRADED
     ``sigma``                           distance σ above ``max_sigma_mm``
     ``drops``                           the pipeline drops too many pairs (overload)
     ``filter``                          the temporal filter rejected its prediction
+DEGRADED or INVALID, as the target says
+    ``<prefix>:<target>: ...``          a target's own flag (``TargetFacts.flags``);
+                                        each kind documents its prefixes in its module
+                                        docstring (e.g. ``rim:`` for the cup rim,
+                                        ``mouth:`` for the mouth). The generic prefixes
+                                        above are reserved for the rules here.
+
+Image-free targets (a taught fixed point, ``TargetFacts.image_free``) are not seen in
+the images: only ``lost:`` (not known) and their own flags apply to them; the view,
+disparity, epipolar and recovered rules are skipped.
 
 SYNOPSIS
     >>> mon = SafetyMonitor(SafetyConfig(), f_px=350.0, baseline_mm=60.0)
@@ -103,6 +117,9 @@ class TargetFacts:
     disparity_px: rectified disparity x_L' - x_R' (None unless found in both).
     dy_px: rectified vertical mismatch y_L' - y_R' (None unless found in both).
     recovered: found in both views this pair, after being lost on the previous one.
+    image_free: the target is not seen in the images (``in_left``/``in_right`` then
+        mean "known"); the image rules are skipped.
+    flags: the target's own ``(state, reason)`` flags (state DEGRADED or INVALID).
     """
 
     name: str
@@ -112,6 +129,8 @@ class TargetFacts:
     disparity_px: float | None = None
     dy_px: float | None = None
     recovered: bool = False
+    image_free: bool = False
+    flags: Sequence[tuple[str, str]] = ()
 
 
 @dataclass(frozen=True)
@@ -124,6 +143,8 @@ class PairFacts:
     targets: per-target facts. sigma_mm: the distance's 1-σ (None if no distance).
     drop_rate: fraction of pairs dropped recently (0..1).
     filter_reset: the temporal filter rejected its prediction this pair (text) or None.
+    flags: pair-level ``(state, reason)`` flags raised by the pipeline (``primitive:``,
+        ``distance``).
     """
 
     frame: int
@@ -135,6 +156,7 @@ class PairFacts:
     sigma_mm: float | None = None
     drop_rate: float = 0.0
     filter_reset: str | None = None
+    flags: Sequence[tuple[str, str]] = ()
 
 
 @dataclass(frozen=True)
@@ -183,7 +205,10 @@ def check_pair(
         bad.append(f"skew: |skew| {abs(facts.skew_ms):.1f} ms > {config.max_skew_ms:.1f} ms")
     dmin, dmax = disparity_px_range
     for t in facts.targets:
-        if t.ambiguous:
+        if t.image_free:
+            if not (t.in_left and t.in_right):
+                bad.append(f"lost:{t.name}: not known")
+        elif t.ambiguous:
             bad.append(f"ambiguous:{t.name}: more than one plausible left/right match")
         elif not t.in_left and not t.in_right:
             bad.append(f"lost:{t.name}")
@@ -205,6 +230,8 @@ def check_pair(
                 )
             if t.recovered:
                 soft.append(f"recovered:{t.name}: found again this pair")
+    for state, reason in [f for t in facts.targets for f in t.flags] + list(facts.flags):
+        (bad if state == INVALID else soft).append(reason)
     if facts.sigma_mm is not None and facts.sigma_mm > config.max_sigma_mm:
         soft.append(f"sigma: {facts.sigma_mm:.2f} mm > {config.max_sigma_mm:.2f} mm")
     if facts.drop_rate > config.max_drop_rate:

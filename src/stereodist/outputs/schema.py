@@ -89,6 +89,25 @@ MEASUREMENT_SCHEMA: dict[str, Any] = {
         "targets": {"type": "array", "items": {"$ref": "#/$defs/target"}},
         "skew_ms": {**_NUM_OR_NULL, "description": "t_right - t_left of the pair, ms"},
         "fps": {**_NONNEG_OR_NULL, "description": "measured processing rate, pairs/s"},
+        "closing_speed_mm_s": {
+            **_NUM_OR_NULL,
+            "description": "-d(distance)/dt from the temporal filter, mm/s (positive: the "
+            "targets approach each other); null when unknown (filter just restarted or off) "
+            "or INVALID",
+        },
+        "closing_speed_sigma_mm_s": {
+            **_NONNEG_OR_NULL,
+            "description": "1-sigma of closing_speed_mm_s; null with it",
+        },
+        "time_to_contact_s": {
+            **_NONNEG_OR_NULL,
+            "description": "distance_mm / closing_speed_mm_s at constant speed, s; null unless "
+            "the closing speed is positive by at least 2 sigma",
+        },
+        "time_to_contact_sigma_s": {
+            **_NONNEG_OR_NULL,
+            "description": "1-sigma of time_to_contact_s; null with it",
+        },
     },
     "additionalProperties": True,
     "allOf": [
@@ -115,9 +134,49 @@ MEASUREMENT_SCHEMA: dict[str, Any] = {
                 "left_px": {"$ref": "#/$defs/vec2_or_null"},
                 "right_px": {"$ref": "#/$defs/vec2_or_null"},
                 "disparity_px": _NUM_OR_NULL,
+                "kind": {
+                    "type": "string",
+                    "minLength": 1,
+                    "description": "the registered target kind (red-circles, marker, point, "
+                    "cup-rim, fixed, face-mouth, ...)",
+                },
+                "primitive": {
+                    "oneOf": [
+                        {"type": "null"},
+                        {"$ref": "#/$defs/point_primitive"},
+                        {"$ref": "#/$defs/circle_primitive"},
+                    ],
+                    "description": "what the distance was measured on (frame L); null "
+                    "when not measured",
+                },
             },
             "additionalProperties": True,
         },
+        "point_primitive": {
+            "type": "object",
+            "required": ["type", "xyz_mm", "sigma_mm"],
+            "properties": {
+                "type": {"const": "point"},
+                "xyz_mm": {"$ref": "#/$defs/vec3"},
+                "sigma_mm": {"$ref": "#/$defs/vec3_or_null"},
+            },
+            "additionalProperties": True,
+        },
+        "circle_primitive": {
+            "type": "object",
+            "required": ["type", "centre_mm", "normal", "radius_mm"],
+            "properties": {
+                "type": {"const": "circle"},
+                "centre_mm": {"$ref": "#/$defs/vec3"},
+                "normal": {"$ref": "#/$defs/vec3"},
+                "radius_mm": {"type": "number", "minimum": 0},
+                "centre_sigma_mm": {"$ref": "#/$defs/vec3_or_null"},
+                "normal_sigma": {"$ref": "#/$defs/vec3_or_null"},
+                "radius_sigma_mm": _NONNEG_OR_NULL,
+            },
+            "additionalProperties": True,
+        },
+        "vec3": {"type": "array", "items": _NUM, "minItems": 3, "maxItems": 3},
         "vec3_or_null": {
             "type": ["array", "null"],
             "items": _NUM,
@@ -227,6 +286,15 @@ def _check(value: Any, schema: dict[str, Any], root: dict[str, Any], path: str) 
                 errs.append(f"{where}: unexpected field(s) {extra}")
     for sub in schema.get("allOf", []):
         errs += _check(value, sub, root, path)
+    if "oneOf" in schema:
+        results = [_check(value, sub, root, path) for sub in schema["oneOf"]]
+        ok = sum(not r for r in results)
+        if ok != 1:
+            detail = min(results, key=len) if ok == 0 else []
+            errs.append(
+                f"{where}: matches {ok} of the {len(results)} alternatives"
+                + (f" ({'; '.join(detail[:2])})" if detail else "")
+            )
     if "if" in schema:
         branch = "then" if not _check(value, schema["if"], root, path) else "else"
         if branch in schema:
@@ -298,31 +366,47 @@ def example_measurement() -> dict[str, Any]:
         "schema": SCHEMA_NAME,
         "frame": 20,
         "t_capture_s": 0.666667,
-        "latency_ms": 23.964,
-        "distance_mm": 124.4758,
-        "sigma_mm": 0.0328,
+        "latency_ms": 5.048,
+        "distance_mm": 124.4756,
+        "sigma_mm": 0.0327,
         "state": "VALID",
         "reasons": [],
         "targets": [
             {
                 "name": "red-circle-1",
-                "xyz_mm": [-61.9332, -16.7562, 188.6832],
-                "left_px": [211.112, 208.4313],
-                "right_px": [115.872, 214.0265],
-                "disparity_px": 92.1021,
-                "dy_px": 0.0284,
+                "xyz_mm": [-61.9296, -16.7566, 188.685],
+                "left_px": [211.119, 208.4191],
+                "right_px": [115.8777, 214.0367],
+                "disparity_px": 92.1012,
+                "dy_px": 0.0082,
+                "kind": "red-circles",
+                "primitive": {
+                    "type": "point",
+                    "xyz_mm": [-61.9296, -16.7566, 188.685],
+                    "sigma_mm": [0.02937, 0.00981, 0.06239],
+                },
             },
             {
                 "name": "red-circle-2",
-                "xyz_mm": [62.4235, -12.6773, 185.0886],
-                "left_px": [434.5716, 215.2766],
-                "right_px": [320.2796, 218.1678],
-                "disparity_px": 94.6747,
-                "dy_px": -0.0065,
+                "xyz_mm": [62.4287, -12.6818, 185.1401],
+                "left_px": [434.5512, 215.276],
+                "right_px": [320.2882, 218.1638],
+                "disparity_px": 94.6483,
+                "dy_px": -0.0038,
+                "kind": "red-circles",
+                "primitive": {
+                    "type": "point",
+                    "xyz_mm": [62.4287, -12.6818, 185.1401],
+                    "sigma_mm": [0.01094, 0.00823, 0.04914],
+                },
             },
         ],
         "skew_ms": 0.0,
-        "fps": 103.14,
+        "fps": 111.06,
+        "closing_speed_mm_s": 35.002,
+        "closing_speed_sigma_mm_s": 8.079,
+        "time_to_contact_s": 3.5563,
+        "time_to_contact_sigma_s": 0.8211,
         "distance_raw_mm": 124.4755,
         "drops": 0,
     }

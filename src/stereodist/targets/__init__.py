@@ -1,3 +1,15 @@
-"""Measurement targets located in raw images: red circles (``circles``), markers and
-tracked points (live system). Each finder works on one raw BGR image and returns
-subpixel image positions; matching and triangulation use the rig."""
+"""Measurement targets: one module per kind, each joining the registry of
+:mod:`stereodist.targets.base` by itself when imported (``@register``).
+
+Kinds (``--targets``, comma separated, exactly two primitives):
+    ``red-circles``            the two red discs (:mod:`~stereodist.targets.red_circles`)
+    ``marker:ID[@DX,DY,DZ]``   an ArUco marker's centre or offset point
+                               (:mod:`~stereodist.targets.markers`)
+    ``point:X,Y``              a tracked scene point (:mod:`~stereodist.targets.point`)
+
+A new kind is one new module and one import line below. The pure image and conic
+functions the kinds share are :mod:`stereodist.targets.circles` (red disc detection)
+and :mod:`stereodist.geometry.conic`.
+"""
+
+from stereodist.targets import markers, point, red_circles  # noqa: F401  (register kinds)

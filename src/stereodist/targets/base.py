@@ -2,7 +2,7 @@
 
 A *target kind* is one module of ``stereodist.targets`` that defines a class with a
 ``kind`` name and a ``from_spec`` constructor and decorates it with :func:`register`.
-``--targets`` is parsed by :func:`parse_targets` against the registry, so a new kind
+``--targets`` is parsed by :func:`build_targets` against the registry, so a new kind
 is one new module and one import line in ``stereodist/targets/__init__.py``.
 
 Each pair, a target's ``locate(left, right, stereo)`` returns one

@@ -30,15 +30,16 @@ SYNOPSIS
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stereodist.errors import InputError
-from stereodist.targets.registry import PointObservation
+from stereodist.targets.base import Observation, register
 
 # Sub-pixel corner window relative to the marker's module (bit) size. OpenCV's default
 # (0.3) leaves ~0.5 px RMS corner errors (up to 1.7 px) on simulated 16 mm markers at
@@ -179,8 +180,17 @@ def roi_around(
     return x0, y0, max(x1 - x0 + 1, 1), max(y1 - y0 + 1, 1)
 
 
+_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_MARKER_ARG = re.compile(rf"^(\d+)(?:@({_NUM}),({_NUM}),({_NUM}))?$")
+
+
+@register(
+    "marker",
+    syntax="marker:ID[@DX,DY,DZ]",
+    help="ArUco marker ID's centre, or the point at offset (DX, DY, DZ) mm in its frame",
+)
 class MarkerTarget:
-    """Live target: ArUco marker ``marker_id`` (centre, or a point at ``offset_mm``).
+    """Target: ArUco marker ``marker_id`` (centre, or a point at ``offset_mm``).
 
     ARGUMENTS
         marker_id: the marker's id. offset_mm: optional (3,) offset in the marker frame
@@ -209,6 +219,22 @@ class MarkerTarget:
         self._last: dict[str, NDArray[np.float64] | None] = {"left": None, "right": None}
         self.stats = {"roi_hits": 0, "full_searches": 0}
 
+    kind: ClassVar[str] = "marker"
+
+    @classmethod
+    def from_spec(cls, arg: str | None, **options: Any) -> MarkerTarget:
+        """``marker:ID`` or ``marker:ID@DX,DY,DZ`` (the target's name is the spec text).
+        ``options``: ``dictionary`` is used, others are ignored. Raises InputError."""
+        m = _MARKER_ARG.match((arg or "").replace(" ", ""))
+        if m is None:
+            raise InputError(
+                f"--targets: cannot parse 'marker:{arg or ''}' (expected marker:ID or "
+                "marker:ID@DX,DY,DZ, mm)"
+            )
+        off = None if m.group(2) is None else tuple(float(m.group(k)) for k in (2, 3, 4))
+        kw = {k: options[k] for k in ("dictionary",) if k in options}
+        return cls(int(m.group(1)), offset_mm=off, name=f"marker:{arg}", **kw)
+
     def reset(self) -> None:
         self._last = {"left": None, "right": None}
 
@@ -229,11 +255,11 @@ class MarkerTarget:
 
     def locate(
         self, left: NDArray[np.uint8], right: NDArray[np.uint8], stereo: Any
-    ) -> list[PointObservation]:
+    ) -> list[Observation]:
         """One observation: the marker centre (or offset point), see the module docstring."""
         cl = self._find(left, "left")
         cr = self._find(right, "right")
-        obs = PointObservation(self.name, sigma_px=CENTRE_SIGMA_PX)
+        obs = Observation(self.name, kind=self.kind, sigma_px=CENTRE_SIGMA_PX)
         if cl is None or cr is None:
             obs.left_px = None if cl is None else cl.mean(axis=0)
             obs.right_px = None if cr is None else cr.mean(axis=0)

@@ -26,13 +26,15 @@ SYNOPSIS
 
 from __future__ import annotations
 
-from typing import Any
+import re
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from stereodist.targets.registry import PointObservation
+from stereodist.errors import InputError
+from stereodist.targets.base import Observation, register
 
 # Least-squares fit of f = a + b x + c y + d x² + e xy + g y² on the 3x3 grid x, y in -1..1.
 _GX, _GY = np.meshgrid([-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0])
@@ -117,8 +119,17 @@ def _ncc_peak(res: NDArray[np.float32]) -> tuple[int, int, float, float, float]:
     return int(r), int(c), peak, dy, dx
 
 
+_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_POINT_ARG = re.compile(rf"^({_NUM}),({_NUM})$")
+
+
+@register(
+    "point",
+    syntax="point:X,Y",
+    help="the scene point at raw left pixel (X, Y), matched into the right view and tracked",
+)
 class PointTarget:
-    """Live target: the scene point at raw left pixel ``(x, y)`` on the first pair.
+    """Target: the scene point at raw left pixel ``(x, y)`` on the first pair.
 
     ARGUMENTS
         x, y: raw left pixel (px). name: target name (default ``point:X,Y``).
@@ -158,6 +169,17 @@ class PointTarget:
         self._t_offset = np.zeros(2)  # user pixel minus the template's integer centre
         self._pos: NDArray[np.float64] | None = None
         self._disp: float | None = None
+
+    kind: ClassVar[str] = "point"
+
+    @classmethod
+    def from_spec(cls, arg: str | None, **options: Any) -> PointTarget:
+        """``point:X,Y`` (raw left pixel; the target's name is the spec text). No
+        options are used. Raises InputError."""
+        m = _POINT_ARG.match((arg or "").replace(" ", ""))
+        if m is None:
+            raise InputError(f"--targets: cannot parse 'point:{arg or ''}' (expected point:X,Y)")
+        return cls(float(m.group(1)), float(m.group(2)), name=f"point:{arg}")
 
     def reset(self) -> None:
         """Forget the tracked position (the template of the first pair is kept)."""
@@ -305,9 +327,9 @@ class PointTarget:
 
     def locate(
         self, left: NDArray[np.uint8], right: NDArray[np.uint8], stereo: Any
-    ) -> list[PointObservation]:
+    ) -> list[Observation]:
         """One observation (see the module docstring)."""
-        obs = PointObservation(self.name, sigma_px=self.sigma_px)
+        obs = Observation(self.name, kind=self.kind, sigma_px=self.sigma_px)
         pL = self._track_left(left)
         if pL is None:
             obs.note = "lost in the left view"

@@ -1,4 +1,4 @@
-"""The two red circles as a live target (``--targets red-circles``).
+"""The two red circles as a target kind (``--targets red-circles``, alias ``red-circle``).
 
 Detection and matching are ``stereodist.targets.circles`` (subpixel ellipse fit,
 perspective-correct centres, epipolar matching); this module adds what a video
@@ -9,15 +9,23 @@ that fails (the whole image only when a circle was not seen on the previous pair
 is not in its window), and stable names
 ``red-circle-1`` / ``red-circle-2`` (numbered left to right in the left image when
 first seen, then kept by proximity to the last position while tracked).
+
+Each circle is reported as a *point* (its true centre, triangulated by the pipeline
+from the two raw pixels of its projection); the disc's normal is not a primitive the
+distance needs. ``sigma_px`` of an observation is the larger of the two views' centre
+σ (the ellipse fit's residuals, floored at
+:data:`~stereodist.targets.circles.CENTRE_SIGMA_FLOOR_PX`).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from stereodist.errors import InputError
+from stereodist.targets.base import Observation, register
 from stereodist.targets.circles import (
     Circle,
     find_red_circles,
@@ -25,13 +33,19 @@ from stereodist.targets.circles import (
     track_red_circle,
     true_centre_pixels,
 )
-from stereodist.targets.registry import PointObservation
 
 NAMES = ("red-circle-1", "red-circle-2")
 
 
+@register(
+    "red-circles",
+    syntax="red-circles",
+    help="the two red discs (red-circle-1, red-circle-2, numbered left to right)",
+    aliases=("red-circle",),
+    points=2,
+)
 class RedCirclePair:
-    """Live target yielding the two red circles' true centres.
+    """Target yielding the two red circles' true centres.
 
     ARGUMENTS
         roi_scale: the search window around a circle's last position has half-size
@@ -47,6 +61,8 @@ class RedCirclePair:
             blob stage; ~30 % less detection time) before searching its window.
         find_options: passed to :func:`~stereodist.targets.circles.find_red_circles`.
     """
+
+    kind: ClassVar[str] = "red-circles"
 
     def __init__(
         self,
@@ -76,6 +92,15 @@ class RedCirclePair:
         self.stats = {"roi_searches": 0, "full_searches": 0, "tracked": 0}
         self._rig_for: Any = None
         self._rig: Any = None
+
+    @classmethod
+    def from_spec(cls, arg: str | None, **options: Any) -> RedCirclePair:
+        """``red-circles`` (no argument). ``options``: ``perspective_correction``
+        (bool) is used, others are ignored."""
+        if arg:
+            raise InputError(f"--targets: red-circles takes no argument, got {arg!r}")
+        kw = {k: options[k] for k in ("perspective_correction",) if k in options}
+        return cls(**kw)
 
     def _rig_with_rectification(self, stereo: Any) -> Any:
         """``stereo.rig`` carrying ``stereo``'s rectification, so that matching does not
@@ -138,13 +163,13 @@ class RedCirclePair:
 
     def locate(
         self, left: NDArray[np.uint8], right: NDArray[np.uint8], stereo: Any
-    ) -> list[PointObservation]:
+    ) -> list[Observation]:
         """Two observations, ``red-circle-1`` and ``red-circle-2``."""
         rig = self._rig_with_rectification(stereo)
         cl = self._find(left, "left")
         cr = self._find(right, "right")
         matches, _reasons = match_circles(rig, cl, cr, depth_range_mm=self.depth_range_mm)
-        obs = {n: PointObservation(n) for n in NAMES}
+        obs = {n: Observation(n, kind=self.kind) for n in NAMES}
         prev = self._last["left"]
         # name the matched circles: by proximity to the last left positions, else left to right
         matched = sorted(matches, key=lambda m: cl[m.left].x)
