@@ -113,3 +113,109 @@ def test_tracking_uses_the_roi_and_recovers_after_loss(renders):
     o = t.locate(blank, out[0][0].right, st)[0]
     assert o.left_px is None and o.right_px is not None  # one view only
     assert t.locate(out[0][0].left, out[0][0].right, st)[0].in_both  # found again
+
+
+OFFSETS = ([0.0, -30.0, 0.0], [25.0, 0.0, -10.0])  # a cup's rim 30 mm above; a side point
+REFS = ([0.0, -60.0, 100.0], [60.0, 0.0, 150.0])  # e.g. a mouth: the distance is to these
+
+
+def _random_pose(rng):
+    from stereodist.sim import pose_facing
+
+    pos = (rng.uniform(-40, 40), rng.uniform(-25, 25), rng.uniform(110, 220))
+    return pose_facing(
+        pos,
+        anchor_obj=(12.0, 12.0),
+        tilt_x_deg=rng.uniform(-25, 25),
+        tilt_y_deg=rng.uniform(-25, 25),
+        roll_deg=rng.uniform(-30, 30),
+    )
+
+
+def _coverage(ratios):
+    r = np.asarray(ratios)
+    return (r < 1).mean(), (r < 2).mean()
+
+
+def _dist_ratio(p, cov, truth, ref):
+    ref = np.asarray(ref)
+    g = (p - ref) / np.linalg.norm(p - ref)
+    return abs(np.linalg.norm(p - ref) - np.linalg.norm(truth - ref)) / np.sqrt(g @ cov @ g)
+
+
+def test_offset_sigma_propagation_monte_carlo_on_exact_corners():
+    """The propagation itself: exact corner pixels of the simulator (its projections of
+    the true corners), perturbed by noise drawn from the stated model (independent
+    0.05 px per view + a 0.08 px shift common to both views), N = 300 draws on 3 poses.
+    The offset point's distance to a reference point must fall within its stated 1σ /
+    2σ in the disc tests' bands: binomial standard error ~2.7 % at N = 300, so
+    [0.55, 0.85] and [0.88, 1.0] are wide; the remaining risk is linearisation."""
+    from stereodist.sim import seed_rig
+    from stereodist.targets.markers import (
+        CORNER_COMMON_SIGMA_PX,
+        CORNER_SIGMA_PX,
+        offset_point,
+    )
+
+    rig = seed_rig()
+    st = SparseStereo(rig)
+    rng = np.random.default_rng(11)
+    sq = np.array([[4.0, 4, 0], [20, 4, 0], [20, 20, 0], [4, 20, 0]])  # the 16 mm square
+    ratios = {tuple(o): [] for o in OFFSETS}
+    for _ in range(3):
+        R, t = _random_pose(rng)
+        X = sq @ R.T + t
+        ql, qr = rig.left.project(X), rig.right.project(X @ rig.R.T + rig.T)
+        for _ in range(100):
+            common = rng.normal(0, CORNER_COMMON_SIGMA_PX, (4, 2))
+            nl = ql + common + rng.normal(0, CORNER_SIGMA_PX, (4, 2))
+            nr = qr + common + rng.normal(0, CORNER_SIGMA_PX, (4, 2))
+            for off in OFFSETS:
+                p, cov, _ = offset_point(st, nl, nr, off)
+                truth = R @ (np.array([12.0, 12.0, 0.0]) + off) + t
+                ratios[tuple(off)].append(_dist_ratio(p, cov, truth, REFS[0]))
+    for off, r in ratios.items():
+        c1, c2 = _coverage(r)
+        assert 0.55 <= c1 <= 0.85 and 0.88 <= c2 <= 1.0, (off, c1, c2)
+
+
+@pytest.fixture(scope="module")
+def random_renders():
+    """40 rendered pairs of marker 3 (16 mm) at random poses, 11-22 cm, tilts to 25°."""
+    from stereodist.sim import aruco_marker_plane, render_pair, seed_rig
+
+    rig = seed_rig()
+    m3 = aruco_marker_plane(3, size_mm=16.0, name="m3")
+    rng = np.random.default_rng(1)
+    out = []
+    for _ in range(40):
+        pose = _random_pose(rng)
+        rp = render_pair(rig, [(m3, pose)], seed=int(rng.integers(1_000_000)))
+        out.append((rp.left, rp.right, pose))
+    return rig, out
+
+
+def test_offset_sigma_covers_real_detection_errors(random_renders):
+    """σ of offset points on real detections in 40 random renders (2 offsets x 2
+    reference points each, N = 160, correlated within a render): 1σ / 2σ shares in the
+    disc tests' bands ([0.55, 0.85], [0.88, 1.0]; measured 0.69-0.80 and 0.96-0.98 on
+    120 renders). Without the frame's angular error (σ of the centre only, the old
+    behaviour) the 30 mm lever arm's errors are ~2x the stated σ."""
+    rig, renders = random_renders
+    st = SparseStereo(rig)
+    ratios, old = [], []
+    for left, right, (R, t) in renders:
+        for off in OFFSETS:
+            o = MarkerTarget(3, offset_mm=off).locate(left, right, st)[0]
+            assert o.in_both and o.cov_mm is not None
+            truth = R @ (np.array([12.0, 12.0, 0.0]) + off) + t
+            pl, pr = o.left_px[None], o.right_px[None]
+            c_old = st.covariance(
+                pl, pr, st.rectify_left(pl), st.rectify_right(pr), CENTRE_SIGMA_PX
+            )[0]
+            for ref in REFS:
+                ratios.append(_dist_ratio(o.xyz_mm, o.cov_mm, truth, ref))
+                old.append(_dist_ratio(o.xyz_mm, c_old, truth, ref))
+    c1, c2 = _coverage(ratios)
+    assert 0.55 <= c1 <= 0.85 and 0.88 <= c2 <= 1.0, (c1, c2)
+    assert _coverage(old)[1] < 0.88  # the old σ was not honest

@@ -17,6 +17,15 @@ the measured size), and the target point is ``centre + R_L_marker @ offset``. Th
 marker frame follows ``stereodist.boards``: x along the top edge (corner 0 -> 1),
 y down the left edge (corner 0 -> 3), z = x × y, into the marker.
 
+σ of an offset point (:func:`offset_point`): the whole computation (rectification,
+diagonals' intersection, triangulation, Kabsch fit, ``centre + R @ offset``) is
+differentiated with respect to the 16 raw corner coordinates (central differences,
+one batched evaluation), so the covariance holds the centre's error *and* the marker
+frame's angular error times the lever arm, with their correlation, for independent
+corner noise of σ :data:`CORNER_SIGMA_PX`. The symmetric inward shift of the corners
+(the bulk of their error, a bias) neither moves the centre nor turns the frame; the
+σ is that of the random part.
+
 SYNOPSIS
     >>> import cv2, numpy as np
     >>> d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
@@ -49,6 +58,13 @@ CORNER_WINDOW_REL = 0.7
 # 1-σ of the marker centre (diagonal intersection) per axis (px), from the same
 # measurement; tests/targets/test_markers.py checks centre errors against it.
 CENTRE_SIGMA_PX = 0.05
+# 1-σ (px per axis) of the *random* part of a corner's position, the part that turns
+# the fitted marker frame (the symmetric inward shift only scales the square). From
+# the rotation errors of the fitted frames on simulated renders
+# (tests/targets/test_markers.py checks offset-point errors against the σ it gives).
+CORNER_SIGMA_PX = 0.05
+CORNER_COMMON_SIGMA_PX = 0.08
+_FD_STEP_PX = 0.01  # central-difference step for the corner Jacobian (px)
 
 
 def diagonal_intersection(corners: ArrayLike) -> NDArray[np.float64]:
@@ -77,15 +93,79 @@ def fit_marker_frame(
         are the marker's x (top edge), y (left edge, downwards) and z = x × y axes,
         fitted by Kabsch to the ideal square of side ``side_mm`` (the mean edge).
     """
-    X = np.asarray(corners_L, np.float64).reshape(4, 3)
-    side = float(np.mean(np.linalg.norm(X - np.roll(X, -1, axis=0), axis=1)))
-    model = 0.5 * side * np.array([[-1.0, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]])
-    c = X.mean(axis=0)
-    H = model.T @ (X - c)
+    X = np.asarray(corners_L, np.float64).reshape(1, 4, 3)
+    R, c, side = _fit_frames(X)
+    return R[0], c[0], float(side[0])
+
+
+_NEXT = [1, 2, 3, 0]
+_SQUARE = 0.5 * np.array([[-1.0, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]])
+
+
+def _fit_frames(
+    X: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`fit_marker_frame` on (N, 4, 3) corner sets at once -> (N, 3, 3), (N, 3), (N,)."""
+    e = X[:, _NEXT] - X
+    side = 0.25 * np.sqrt(np.einsum("nkj,nkj->nk", e, e)).sum(axis=1)
+    c = 0.25 * X.sum(axis=1)
+    # H = model.T @ (X - c) with model = side * _SQUARE
+    H = side[:, None, None] * np.einsum("ki,nkj->nij", _SQUARE, X - c[:, None, :])
     U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R = Vt.T @ D @ U.T
-    return R, c, side
+    V = np.swapaxes(Vt, 1, 2)
+    Ut = np.swapaxes(U, 1, 2)
+    d = np.sign(np.linalg.det(V @ Ut))
+    V[:, :, 2] *= d[:, None]
+    return V @ Ut, c, side
+
+
+def offset_point(
+    stereo: Any,
+    corners_left: ArrayLike,
+    corners_right: ArrayLike,
+    offset_mm: ArrayLike,
+    *,
+    corner_sigma_px: float = CORNER_SIGMA_PX,
+    common_sigma_px: float = CORNER_COMMON_SIGMA_PX,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """The point at ``offset_mm`` in a marker's frame, with its covariance.
+
+    SYNOPSIS
+        p, cov, side = offset_point(stereo, corners_l, corners_r, [0, -30, 0])
+
+    ARGUMENTS
+        stereo: a :class:`~stereodist.live.stereo.SparseStereo` (or anything with
+            ``rectify_left/right``, ``triangulate``, ``covariance``, ``unrectify``).
+        corners_left, corners_right: (4, 2) raw corner pixels (ArUco order).
+        offset_mm: (3,) offset in the marker frame (module docstring), mm.
+        corner_sigma_px: 1-σ per axis of the random part of each raw corner pixel
+            (independent between corners and views).
+
+    RETURNED VALUE
+        ``(p (3,), cov (3, 3), side_mm)``: the point in frame L (mm), its covariance
+        (mm², ``σ² J Jᵀ`` with J the (3, 16) Jacobian of ``p`` with respect to the
+        corners: the centre's error and the frame's angular error times the lever arm,
+        with their correlation), the fitted marker side (mm).
+    """
+    cl = np.asarray(corners_left, np.float64).reshape(4, 2)
+    cr = np.asarray(corners_right, np.float64).reshape(4, 2)
+    off = np.asarray(offset_mm, np.float64).reshape(3)
+    sets = np.tile(np.concatenate([cl.ravel(), cr.ravel()]), (33, 1))
+    k = np.arange(16)
+    sets[1 + 2 * k, k] += _FD_STEP_PX
+    sets[2 + 2 * k, k] -= _FD_STEP_PX
+    # row 0: the measured corners; rows 1..32: each of the 16 coordinates moved by ±h
+    rl = stereo.rectify_left(sets[:, :8].reshape(-1, 2)).reshape(33, 4, 2)
+    rr = stereo.rectify_right(sets[:, 8:].reshape(-1, 2)).reshape(33, 4, 2)
+    centres = stereo.triangulate(diagonal_intersection(rl), diagonal_intersection(rr))
+    X = stereo.triangulate(rl.reshape(-1, 2), rr.reshape(-1, 2)).reshape(33, 4, 3)
+    R, _, sides = _fit_frames(X)
+    v = centres + R @ off  # (33, 3)
+    p, side = v[0], float(sides[0])
+    J = ((v[1::2] - v[2::2]) / (2 * _FD_STEP_PX)).T  # (3, 16): left 8, right 8
+    Jc = J[:, :8] + J[:, 8:]  # the same shift of a corner in both views
+    cov = corner_sigma_px**2 * (J @ J.T) + common_sigma_px**2 * (Jc @ Jc.T)
+    return p, cov, side
 
 
 class MarkerDetector:
@@ -276,11 +356,8 @@ class MarkerTarget:
         obs.right_px = diagonal_intersection(cr)
         obs.extra = {"corners_left": cl, "corners_right": cr}
         if self.offset_mm is not None:
-            X = stereo.triangulate(rl, rr)
-            centre = stereo.triangulate(obs.rect_left[None], obs.rect_right[None])[0]
-            R, _, side = fit_marker_frame(X)
-            p = centre + R @ self.offset_mm
-            obs.xyz_mm = p
+            p, cov, side = offset_point(stereo, cl, cr, self.offset_mm)
+            obs.xyz_mm, obs.cov_mm = p, cov
             obs.extra["marker_side_mm"] = side
             obs.left_px = stereo.rig.left.project(p[None])[0]
             obs.right_px = stereo.rig.right.project((stereo.rig.R @ p + stereo.rig.T)[None])[0]

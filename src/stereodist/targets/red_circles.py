@@ -201,7 +201,7 @@ class RedCirclePair:
                 if tc is not None:
                     qL, qR = tc[0], tc[1]
             o.left_px, o.right_px = np.asarray(qL, float), np.asarray(qR, float)
-            o.sigma_px = float(max(a.sigma_px, b.sigma_px, 0.02))
+            o.sigma_px = float(max(a.sigma_px, b.sigma_px))
             new_last["left"][k] = a
             new_last["right"][k] = b
         # unmatched circles: one view only
