@@ -14,8 +14,9 @@ SYNOPSIS
 """
 
 from stereodist.sim.calibration import CalibrationSet, calibration_poses, render_calibration_set
+from stereodist.sim.cup import Cup, CupColours, RimTruth, cup_pose, rim_truth
 from stereodist.sim.effects import Effects
-from stereodist.sim.render import ObjectTruth, RenderedPair, render_pair
+from stereodist.sim.render import ObjectTruth, RenderedPair, point_states, render_image, render_pair
 from stereodist.sim.rigs import seed_rig
 from stereodist.sim.scene import (
     CharucoTarget,
@@ -32,17 +33,24 @@ __all__ = [
     "CalibrationSet",
     "CharucoTarget",
     "ChessboardTarget",
+    "Cup",
+    "CupColours",
     "DiscSheet",
     "Effects",
     "ObjectTruth",
     "Pose",
     "RenderedPair",
+    "RimTruth",
     "TexturedPlane",
     "aruco_marker_plane",
     "calibration_poses",
+    "cup_pose",
+    "point_states",
     "pose_facing",
     "render_calibration_set",
+    "render_image",
     "render_pair",
+    "rim_truth",
     "seed_rig",
     "target_for_board",
 ]

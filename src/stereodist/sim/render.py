@@ -43,13 +43,14 @@ from typing import Any
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from stereodist.errors import InputError
 from stereodist.geometry.projection import project, undistort
 from stereodist.rig import Camera, StereoRig
 from stereodist.sim.effects import Effects, apply_effects, vignetting_factor
 from stereodist.sim.scene import BACKSIDE_DN, Pose, check_pose
+from stereodist.sim.shapes import is_shape, lambert_light
 
 BACKGROUND_DN = 90.0  # a dim grey far wall where no plane is hit
 LIGHT_POS_L = np.array([20.0, -150.0, 30.0])  # mm: a lamp above the rig (−y is up)
@@ -208,8 +209,29 @@ class _Placed:
     extent: tuple[float, float, float, float]
 
 
+@dataclass(frozen=True)
+class _Solid:
+    """A placed shape: ``x_L = R @ x_obj + t``; ``index`` its object number in the scene
+    signature (after the planes)."""
+
+    obj: Any
+    R: NDArray[np.float64]
+    t: NDArray[np.float64]
+    index: int
+
+    def local_rays(self, origin: NDArray, R_L_cam: NDArray) -> tuple[NDArray, NDArray]:
+        """Object-frame origin (3,) and the (3, 3) map of camera (x, y, 1) to object dirs."""
+        return self.R.T @ (origin - self.t), self.R.T @ R_L_cam
+
+
 def _place(scene) -> list[_Placed]:
+    return _place_all(scene)[0]
+
+
+def _place_all(scene) -> tuple[list[_Placed], list[_Solid]]:
+    """Validate a scene; split it into planes and (non-planar) shapes."""
     placed = []
+    solids: list[tuple[Any, NDArray, NDArray]] = []
     names = set()
     try:
         items = list(scene)
@@ -220,14 +242,19 @@ def _place(scene) -> list[_Placed]:
             obj, pose = item
         except (TypeError, ValueError) as exc:
             raise InputError(f"scene[{k}]: expected (object, pose), got {item!r:.80}") from exc
-        if not all(hasattr(obj, a) for a in ("name", "albedo", "extent_mm", "keypoints")):
+        shape = is_shape(obj) and hasattr(obj, "name") and hasattr(obj, "keypoints")
+        plane = all(hasattr(obj, a) for a in ("name", "albedo", "extent_mm", "keypoints"))
+        if not (shape or plane):
             raise InputError(f"scene[{k}]: {type(obj).__name__} is not a scene object")
         if obj.name in names:
             raise InputError(f"scene[{k}]: duplicate object name {obj.name!r}")
         names.add(obj.name)
         R, t = check_pose(pose, f"scene[{k}] ({obj.name}) pose")
-        placed.append(_Placed(obj, R, t, tuple(float(v) for v in obj.extent_mm)))
-    return placed
+        if shape:
+            solids.append((obj, R, t))
+        else:
+            placed.append(_Placed(obj, R, t, tuple(float(v) for v in obj.extent_mm)))
+    return placed, [_Solid(o, R, t, len(placed) + j) for j, (o, R, t) in enumerate(solids)]
 
 
 def _plane_maps(origin: NDArray, R_L_cam: NDArray, placed: list[_Placed]) -> list[NDArray]:
@@ -280,9 +307,10 @@ def _cast_xy(
     return idx, uv, best, front
 
 
-def _channels(placed: list[_Placed]) -> int:
+def _channels(placed: list[_Placed], solids: list[_Solid] = ()) -> int:
     """1 if every object is grey (``channels == 1``: albedo (N,)), else 3."""
-    return 1 if all(getattr(p.obj, "channels", 3) == 1 for p in placed) else 3
+    objs = [p.obj for p in placed] + [q.obj for q in solids]
+    return 1 if all(getattr(o, "channels", 3) == 1 for o in objs) else 3
 
 
 def _light(p: _Placed, uv: NDArray, illumination: float) -> NDArray[np.float32]:
@@ -306,15 +334,18 @@ def _shade(
     channels: int,
     light_table: NDArray | None = None,
     pixel: NDArray | None = None,
+    solid_rays: list | None = None,
 ) -> tuple[NDArray, NDArray]:
     """Radiance (N,) or (N, 3) (albedo x illumination, float32) of the rays of normalised
     coordinates (N, 2), and a scalar signature (N,) of albedo and hit object.
 
-    ``light_table`` (M, K + 1) with ``pixel`` (N,): the light of each object (last
+    ``light_table`` (M, K + 1) with ``pixel`` (N,): the light of each plane (last
     column: 1, the background) at the centre of the pixel each ray belongs to, used
-    instead of evaluating the (smooth) light at every sample.
+    instead of evaluating the (smooth) light at every sample. ``solid_rays``: per
+    shape, ``(_Solid, origin (3,), G (3, 3))`` (``_Solid.local_rays``); shapes are lit
+    per ray. Without shapes the result is exactly the planar renderer's.
     """
-    idx, uv, _, front = _cast_xy(xy, maps, placed)
+    idx, uv, best, front = _cast_xy(xy, maps, placed)
     n = len(xy)
     shape = (n,) if channels == 1 else (n, 3)
     # every object's albedo (and light) is evaluated on all rays and selected with
@@ -340,9 +371,95 @@ def _shade(
         sig = albedo[:, 0] + 3.1 * albedo[:, 1] + 7.3 * albedo[:, 2] + 1e4 * idx
     if illumination > 0 and light_table is not None:
         light = light_table[pixel, idx]  # idx -1 selects the last column (background)
+    if solid_rays:
+        albedo, sig, light = _shade_solids(xy, best, solid_rays, albedo, sig, light, illumination)
     if light is not None:
         albedo = albedo * (light if channels == 1 else light[:, None])
     return albedo, sig
+
+
+def _dirs(xy: NDArray, G: NDArray) -> NDArray[np.float64]:
+    """(N, 3) ``G @ (x, y, 1)`` for normalised coordinates (N, 2), elementwise."""
+    x, y = xy[:, 0], xy[:, 1]
+    d = np.empty((len(xy), 3))
+    for i in range(3):
+        d[:, i] = x * G[i, 0] + y * G[i, 1] + G[i, 2]
+    return d
+
+
+def _sphere_mask(o: NDArray, d: NDArray, sphere: tuple[NDArray, float] | None) -> NDArray | None:
+    """Rays (N,) that may meet a bounding sphere ``(centre (3,), radius)`` (None: all)."""
+    if sphere is None:
+        return None
+    c, r = sphere
+    oc = o - c
+    dx, dy, dz = d[:, 0], d[:, 1], d[:, 2]
+    b = dx * oc[0] + dy * oc[1] + dz * oc[2]
+    a = dx * dx + dy * dy + dz * dz
+    disc = b * b - a * (oc @ oc - r * r)
+    # the far intersection must be ahead of the origin
+    return (disc >= 0) & ((-b + np.sqrt(np.maximum(disc, 0))) > 0)
+
+
+def _shade_solids(
+    xy: NDArray,
+    best: NDArray,
+    solid_rays: list,
+    albedo: NDArray,
+    sig: NDArray,
+    light: NDArray | None,
+    illumination: float,
+) -> tuple[NDArray, NDArray, NDArray | None]:
+    """Overwrite albedo, signature and light where a shape is nearer than every plane.
+
+    Rays are first culled against each shape's ``bounding_sphere`` (object frame, if it
+    has one) so that a shape's own ray tests run only on the rays that can meet it.
+    """
+    n = len(xy)
+    win = np.full(n, -1, np.intp)
+    win_part = np.zeros(n, np.int64)
+    best = best.copy()
+    for j, (solid, o, G) in enumerate(solid_rays):
+        d = _dirs(xy, G)
+        sel = _sphere_mask(o, d, getattr(solid.obj, "bounding_sphere", None))
+        if sel is None:
+            s, part = solid.obj.intersect(o, d)
+            closer = s < best
+            win[closer] = j
+            win_part[closer] = part[closer]
+            best[closer] = s[closer]
+        else:
+            ids = np.nonzero(sel)[0]
+            if not len(ids):
+                continue
+            s, part = solid.obj.intersect(o, d[ids])
+            closer = s < best[ids]
+            ids = ids[closer]
+            win[ids] = j
+            win_part[ids] = part[closer]
+            best[ids] = s[closer]
+    if not (win >= 0).any():
+        return albedo, sig, light
+    albedo = albedo.copy()
+    sig = sig.astype(np.float64)
+    if illumination > 0 and light is None:
+        light = np.ones(n, np.float32)
+    for j, (solid, o, G) in enumerate(solid_rays):
+        sel = np.nonzero(win == j)[0]
+        if not len(sel):
+            continue
+        part = win_part[sel]
+        pts = o + best[sel, None] * _dirs(xy[sel], G)
+        col, nrm = solid.obj.shade(pts, part)
+        col = np.asarray(col, np.float32)
+        if col.ndim == 1 and albedo.ndim == 2:
+            col = col[:, None]
+        albedo[sel] = col
+        sig[sel] = 1e4 * solid.index + part
+        if light is not None:
+            lamp = solid.R.T @ (LIGHT_POS_L - solid.t)
+            light[sel] = lambert_light(pts, np.asarray(nrm, np.float64), lamp, illumination)
+    return albedo, sig, light
 
 
 def _centre_light(
@@ -366,13 +483,19 @@ def _centre_light(
 
 
 def _render_camera(
-    table: RayTable, origin: NDArray, R_L_cam: NDArray, placed: list[_Placed], illumination: float
+    table: RayTable,
+    origin: NDArray,
+    R_L_cam: NDArray,
+    placed: list[_Placed],
+    illumination: float,
+    solids: list[_Solid] = (),
 ) -> NDArray[np.float32]:
     """(H, W, 3) float32 radiance of one camera (antialiased)."""
     h, w = table.n.shape[:2]
     maps = _plane_maps(origin, R_L_cam, placed)
-    ch = _channels(placed)
-    radiance, sig = _shade(table.n.reshape(-1, 2), maps, placed, illumination, ch)
+    ch = _channels(placed, solids)
+    sr = [(q, *q.local_rays(origin, R_L_cam)) for q in solids]
+    radiance, sig = _shade(table.n.reshape(-1, 2), maps, placed, illumination, ch, solid_rays=sr)
     # an edge pixel has a non-uniform 3x3 neighbourhood (albedo or object differs)
     sig = sig.astype(np.float32).reshape(h, w)
     kernel = np.ones((3, 3), np.uint8)
@@ -388,7 +511,7 @@ def _render_camera(
             # the light varies by < 1e-3 across a pixel: evaluate it at the centre
             lt = _centre_light(table.n[r, c], maps, placed, illumination) if illumination else None
             pix = np.repeat(np.arange(len(r)), len(offsets))
-            rad, _ = _shade(sub, maps, placed, illumination, ch, lt, pix)
+            rad, _ = _shade(sub, maps, placed, illumination, ch, lt, pix, solid_rays=sr)
             out[r, c] = rad.reshape(len(r), len(offsets), ch).mean(axis=1)
     if ch == 1:
         out = np.repeat(out, 3, axis=2)
@@ -396,9 +519,19 @@ def _render_camera(
 
 
 def _cast(
-    origin: NDArray, dirs: NDArray, placed: list[_Placed], *, skip: int = -1, s_max: float = np.inf
+    origin: NDArray,
+    dirs: NDArray,
+    placed: list[_Placed],
+    *,
+    skip: int = -1,
+    s_max: float = np.inf,
+    solids: list[_Solid] = (),
 ) -> NDArray:
-    """Index of the nearest plane hit by rays ``origin + s dirs``, 0 < s < s_max (-1: none)."""
+    """Index of the nearest object hit by rays ``origin + s dirs``, 0 < s < s_max (-1: none).
+
+    Planes are numbered first (``skip``: a plane to ignore), then shapes (their
+    ``_Solid.index``).
+    """
     n = len(dirs)
     best = np.full(n, s_max)
     idx = np.full(n, -1, np.intp)
@@ -415,18 +548,24 @@ def _cast(
         hit = (s > 0) & (s < best) & (u >= x0) & (u < x1) & (v >= y0) & (v < y1)
         best[hit] = s[hit]
         idx[hit] = k
+    for q in solids:
+        s, _ = q.obj.intersect(q.R.T @ (origin - q.t), dirs @ q.R)
+        hit = s < best
+        best[hit] = s[hit]
+        idx[hit] = q.index
     return idx
 
 
-def _visible(
-    camera: Camera,
-    origin: NDArray,
-    px: NDArray,
-    points_cam: NDArray,
-    points_L: NDArray,
-    placed: list[_Placed],
-    k: int,
-) -> NDArray[np.bool_]:
+VISIBLE, OCCLUDED, OUTSIDE = 0, 1, 2
+"""Point states of :func:`point_states`: seen, hidden by a nearer surface (or, for a
+plane's keypoint, its unprinted back faces the camera), outside the image / behind."""
+
+SELF_OCCLUSION_TOL = 1e-6
+"""A hit this fraction of the way short of a point (1e-6: 0.15 µm at 150 mm) is the
+point's own surface, not an occluder."""
+
+
+def _in_image(camera: Camera, px: NDArray, points_cam: NDArray) -> NDArray[np.bool_]:
     w, h = camera.image_size
     ok = np.isfinite(px).all(axis=1) & (points_cam[:, 2] > 0)
     ok &= (px[:, 0] >= -0.5) & (px[:, 0] < w - 0.5) & (px[:, 1] >= -0.5) & (px[:, 1] < h - 0.5)
@@ -437,27 +576,100 @@ def _visible(
             nrm = points_cam[:, :2] / points_cam[:, 2:3]
         back = undistort(np.where(ok[:, None], px, 0.0), camera.K, camera.dist)
         ok &= np.linalg.norm(back - nrm, axis=1) < 1e-6
+    return ok
+
+
+def _visible(
+    camera: Camera,
+    origin: NDArray,
+    px: NDArray,
+    points_cam: NDArray,
+    points_L: NDArray,
+    placed: list[_Placed],
+    k: int,
+    solids: list[_Solid] = (),
+) -> NDArray[np.bool_]:
+    ok = _in_image(camera, px, points_cam)
     if ok.any():
         d = points_L - origin
         p = placed[k]
         ok &= (d @ p.R)[:, 2] > 0  # the printed side faces this camera
-        idx = _cast(origin, d, placed, skip=k, s_max=1 - 1e-9)
+        idx = _cast(origin, d, placed, skip=k, s_max=1 - 1e-9, solids=solids)
         ok &= idx < 0
     return ok
 
 
-def _truth(rig: StereoRig, placed: list[_Placed], origin_R: NDArray) -> dict[str, ObjectTruth]:
+def _states(
+    camera: Camera,
+    origin: NDArray,
+    px: NDArray,
+    points_cam: NDArray,
+    points_L: NDArray,
+    placed: list[_Placed],
+    solids: list[_Solid],
+) -> NDArray[np.int8]:
+    """(N,) VISIBLE / OCCLUDED / OUTSIDE of 3D points (on any surface) in one camera."""
+    inside = _in_image(camera, px, points_cam)
+    state = np.where(inside, VISIBLE, OUTSIDE).astype(np.int8)
+    if inside.any():
+        d = points_L - origin
+        idx = _cast(origin, d, placed, s_max=1 - SELF_OCCLUSION_TOL, solids=solids)
+        state[inside & (idx >= 0)] = OCCLUDED
+    return state
+
+
+def point_states(rig: StereoRig, scene, points_L: ArrayLike) -> tuple[NDArray, NDArray]:
+    """Whether 3D points are seen by each camera of a rig, in a scene.
+
+    SYNOPSIS
+        >>> from stereodist.sim import seed_rig
+        >>> from stereodist.sim.render import point_states
+        >>> point_states(seed_rig(), [], [[0, 0, 150], [0, 0, -10]])[0].tolist()
+        [0, 2]
+
+    ARGUMENTS
+        rig: the true rig; scene: as for :func:`render_pair`; points_L: (N, 3) mm in L,
+            typically on a surface of the scene (a hit within ``SELF_OCCLUSION_TOL`` of
+            the point itself is its own surface).
+
+    RETURNED VALUE
+        (state_left (N,), state_right (N,)) int8: ``VISIBLE`` (0), ``OCCLUDED`` (1: a
+        surface of any object lies between the camera centre and the point), ``OUTSIDE``
+        (2: behind the camera or outside the image).
+    """
+    placed, solids = _place_all(scene)
+    X = np.asarray(points_L, np.float64).reshape(-1, 3)
+    XR = X @ rig.R.T + rig.T
+    origin_R = -rig.R.T @ rig.T
+    sl = _states(rig.left, np.zeros(3), project(X, rig.left.K, rig.left.dist), X, X, placed, solids)
+    sr = _states(
+        rig.right, origin_R, project(XR, rig.right.K, rig.right.dist), XR, X, placed, solids
+    )
+    return sl, sr
+
+
+def _truth(
+    rig: StereoRig, placed: list[_Placed], origin_R: NDArray, solids: list[_Solid] = ()
+) -> dict[str, ObjectTruth]:
     out = {}
-    for k, p in enumerate(placed):
+    items = [(p, k, None) for k, p in enumerate(placed)] + [(q, -1, q) for q in solids]
+    for p, k, solid in items:
         kp, ids = p.obj.keypoints()
-        kp = np.asarray(kp, np.float64).reshape(-1, 2)
-        P = np.concatenate([kp, np.zeros((len(kp), 1))], axis=1)
+        if solid is None:
+            kp = np.asarray(kp, np.float64).reshape(-1, 2)
+            P = np.concatenate([kp, np.zeros((len(kp), 1))], axis=1)
+        else:
+            P = np.asarray(kp, np.float64).reshape(-1, 3)
         XL = P @ p.R.T + p.t
         XR = XL @ rig.R.T + rig.T
         pl = project(XL, rig.left.K, rig.left.dist)
         pr = project(XR, rig.right.K, rig.right.dist)
-        vl = _visible(rig.left, np.zeros(3), pl, XL, XL, placed, k)
-        vr = _visible(rig.right, origin_R, pr, XR, XL, placed, k)
+        if solid is None:
+            vl = _visible(rig.left, np.zeros(3), pl, XL, XL, placed, k, solids)
+            vr = _visible(rig.right, origin_R, pr, XR, XL, placed, k, solids)
+        else:
+            vl = _states(rig.left, np.zeros(3), pl, XL, XL, placed, solids) == VISIBLE
+            vr = _states(rig.right, origin_R, pr, XR, XL, placed, solids) == VISIBLE
         for a in (XL, pl, pr, vl, vr):
             a.setflags(write=False)
         out[p.obj.name] = ObjectTruth(
@@ -472,48 +684,88 @@ def _truth(rig: StereoRig, placed: list[_Placed], origin_R: NDArray) -> dict[str
     return out
 
 
+def render_image(
+    rig: StereoRig,
+    scene,
+    side: str,
+    *,
+    effects: Effects | None = None,
+    seed: int = 0,
+) -> NDArray[np.uint8]:
+    """Render one camera's image of a scene (the same pixels as that side of
+    :func:`render_pair` with the same ``seed``), without truth.
+
+    ARGUMENTS
+        side: ``"left"`` or ``"right"``; others as for :func:`render_pair`.
+
+    RETURNED VALUE
+        (H, W, 3) uint8 BGR.
+    """
+    if side not in ("left", "right"):
+        raise InputError(f"side must be 'left' or 'right', got {side!r}")
+    if effects is None:
+        effects = Effects()
+    if int(seed) != seed or seed < 0:
+        raise InputError(f"seed must be a non-negative integer, got {seed!r}")
+    return _render_side(rig, _place_all(scene), side, effects, int(seed))
+
+
+def _render_side(
+    rig: StereoRig, placed_all: tuple[list, list], side: str, effects: Effects, seed: int
+) -> NDArray[np.uint8]:
+    placed, solids = placed_all
+    if side == "left":
+        cam_i, camera, origin, R_L_cam, gain = (
+            0,
+            rig.left,
+            np.zeros(3),
+            np.eye(3),
+            effects.gain_left,
+        )
+    else:
+        cam_i, camera, R_L_cam, gain = 1, rig.right, rig.R.T, effects.gain_right
+        origin = -rig.R.T @ rig.T  # right camera centre in L
+    table = ray_table(camera)
+    radiance = _render_camera(table, origin, R_L_cam, placed, effects.illumination, solids)
+    vig = vignetting_factor(table.cos4, effects.vignetting) if effects.vignetting else None
+    rng = np.random.default_rng([int(seed), cam_i])
+    return apply_effects(radiance, effects=effects, gain=gain, vignette=vig, rng=rng)
+
+
 def render_pair(
     rig: StereoRig, scene, *, effects: Effects | None = None, seed: int = 0
 ) -> RenderedPair:
-    """Render a stereo pair of a planar scene, with exact truth.
+    """Render a stereo pair of a scene of planes and shapes, with exact truth.
 
     ARGUMENTS
         rig: the true rig (``x_R = R @ x_L + T``, mm).
         scene: list of (object, Pose); objects are ChessboardTarget, CharucoTarget,
             DiscSheet, TexturedPlane, or anything with ``name``, ``extent_mm``
             (x0, y0, x1, y1), ``albedo(uv (N, 2)) -> (N, 3)`` BGR DN (or ``(N,)`` grey
-            if it has ``channels = 1``) and ``keypoints() -> ((N, 2) mm, (N,) ids)``.
-            Names must be unique.
+            if it has ``channels = 1``) and ``keypoints() -> ((N, 2) mm, (N,) ids)``;
+            or non-planar shapes (``stereodist.sim.shapes``: ``Cup``, ``FaceSurface``,
+            anything with ``intersect`` and ``shade``). Names must be unique.
         effects: image effects (default ``Effects()``); ``Effects.none()`` for
             perfect images.
         seed: non-negative integer seeding the sensor noise (deterministic output).
 
     RETURNED VALUE
         RenderedPair: ``.left``, ``.right`` (H, W, 3) uint8 BGR; ``.truth`` dict of
-        ObjectTruth by object name.
+        ObjectTruth by object name (a shape's keypoints are 3D points of its frame;
+        ``in_left``/``in_right``: in the image and no surface, its own included, in
+        front).
     """
     if effects is None:
         effects = Effects()
     if int(seed) != seed or seed < 0:
         raise InputError(f"seed must be a non-negative integer, got {seed!r}")
-    placed = _place(scene)
+    placed_all = _place_all(scene)
     origin_R = -rig.R.T @ rig.T  # right camera centre in L
-    images = []
-    for cam_i, (camera, origin, R_L_cam, gain) in enumerate(
-        (
-            (rig.left, np.zeros(3), np.eye(3), effects.gain_left),
-            (rig.right, origin_R, rig.R.T, effects.gain_right),
-        )
-    ):
-        table = ray_table(camera)
-        radiance = _render_camera(table, origin, R_L_cam, placed, effects.illumination)
-        vig = vignetting_factor(table.cos4, effects.vignetting) if effects.vignetting else None
-        rng = np.random.default_rng([int(seed), cam_i])
-        images.append(apply_effects(radiance, effects=effects, gain=gain, vignette=vig, rng=rng))
+    images = [_render_side(rig, placed_all, side, effects, int(seed)) for side in ("left", "right")]
     return RenderedPair(
         left=images[0],
         right=images[1],
-        truth=_truth(rig, placed, origin_R),
+        truth=_truth(rig, placed_all[0], origin_R, placed_all[1]),
         seed=int(seed),
         effects=effects,
     )
