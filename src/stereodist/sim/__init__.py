@@ -16,6 +16,7 @@ SYNOPSIS
 from stereodist.sim.calibration import CalibrationSet, calibration_poses, render_calibration_set
 from stereodist.sim.cup import Cup, CupColours, RimTruth, cup_pose, rim_truth
 from stereodist.sim.effects import Effects
+from stereodist.sim.face import FaceSurface, face_pose
 from stereodist.sim.render import ObjectTruth, RenderedPair, point_states, render_image, render_pair
 from stereodist.sim.rigs import seed_rig
 from stereodist.sim.scene import (
@@ -37,6 +38,7 @@ __all__ = [
     "CupColours",
     "DiscSheet",
     "Effects",
+    "FaceSurface",
     "ObjectTruth",
     "Pose",
     "RenderedPair",
@@ -45,6 +47,7 @@ __all__ = [
     "aruco_marker_plane",
     "calibration_poses",
     "cup_pose",
+    "face_pose",
     "point_states",
     "pose_facing",
     "render_calibration_set",

@@ -379,26 +379,42 @@ def _shade(
 
 
 def _dirs(xy: NDArray, G: NDArray) -> NDArray[np.float64]:
-    """(N, 3) ``G @ (x, y, 1)`` for normalised coordinates (N, 2), elementwise."""
+    """(N, 3) ``G @ (x, y, 1)`` for normalised coordinates (N, 2), elementwise (a view
+    of a (3, N) array: each coordinate column is contiguous)."""
     x, y = xy[:, 0], xy[:, 1]
-    d = np.empty((len(xy), 3))
+    d = np.empty((3, len(xy)))
     for i in range(3):
-        d[:, i] = x * G[i, 0] + y * G[i, 1] + G[i, 2]
-    return d
+        np.multiply(x, G[i, 0], out=d[i])
+        d[i] += y * G[i, 1]
+        d[i] += G[i, 2]
+    return d.T
 
 
-def _sphere_mask(o: NDArray, d: NDArray, sphere: tuple[NDArray, float] | None) -> NDArray | None:
-    """Rays (N,) that may meet a bounding sphere ``(centre (3,), radius)`` (None: all)."""
-    if sphere is None:
+def _tangent_range(c: float, cz: float, r: float) -> tuple[float, float] | None:
+    """Range of ``x / z`` over the disc of centre ``(c, cz)``, radius ``r`` (None: unbounded)."""
+    rho = float(np.hypot(c, cz))
+    if not rho > r or cz <= 0:
         return None
+    theta, half = np.arctan2(c, cz), np.arcsin(r / rho)
+    if abs(theta) + half >= np.pi / 2 - 1e-6:
+        return None
+    return float(np.tan(theta - half)), float(np.tan(theta + half))
+
+
+def _cull(xy: NDArray, o: NDArray, G: NDArray, sphere: tuple[NDArray, float] | None) -> NDArray:
+    """Indices of the rays (normalised coordinates (N, 2)) that may meet a shape's
+    bounding sphere ``(centre (3,), radius)`` (object frame; ``o``, ``G`` from
+    ``_Solid.local_rays``): the sphere's exact bounding box in ``(x/z, y/z)``."""
+    if sphere is None:
+        return np.arange(len(xy))
     c, r = sphere
-    oc = o - c
-    dx, dy, dz = d[:, 0], d[:, 1], d[:, 2]
-    b = dx * oc[0] + dy * oc[1] + dz * oc[2]
-    a = dx * dx + dy * dy + dz * dz
-    disc = b * b - a * (oc @ oc - r * r)
-    # the far intersection must be ahead of the origin
-    return (disc >= 0) & ((-b + np.sqrt(np.maximum(disc, 0))) > 0)
+    cc = G.T @ (np.asarray(c, np.float64) - o)  # centre in the camera frame
+    rx = _tangent_range(cc[0], cc[2], r)
+    ry = _tangent_range(cc[1], cc[2], r)
+    if rx is None or ry is None:
+        return np.arange(len(xy))
+    x, y = xy[:, 0], xy[:, 1]
+    return np.nonzero((x >= rx[0]) & (x <= rx[1]) & (y >= ry[0]) & (y <= ry[1]))[0]
 
 
 def _shade_solids(
@@ -412,32 +428,24 @@ def _shade_solids(
 ) -> tuple[NDArray, NDArray, NDArray | None]:
     """Overwrite albedo, signature and light where a shape is nearer than every plane.
 
-    Rays are first culled against each shape's ``bounding_sphere`` (object frame, if it
-    has one) so that a shape's own ray tests run only on the rays that can meet it.
+    Rays are first culled by the image-plane bounding box of each shape's
+    ``bounding_sphere`` (object frame, if it has one) so that a shape's own ray tests
+    run only on the rays that can meet it.
     """
     n = len(xy)
     win = np.full(n, -1, np.intp)
     win_part = np.zeros(n, np.int64)
     best = best.copy()
     for j, (solid, o, G) in enumerate(solid_rays):
-        d = _dirs(xy, G)
-        sel = _sphere_mask(o, d, getattr(solid.obj, "bounding_sphere", None))
-        if sel is None:
-            s, part = solid.obj.intersect(o, d)
-            closer = s < best
-            win[closer] = j
-            win_part[closer] = part[closer]
-            best[closer] = s[closer]
-        else:
-            ids = np.nonzero(sel)[0]
-            if not len(ids):
-                continue
-            s, part = solid.obj.intersect(o, d[ids])
-            closer = s < best[ids]
-            ids = ids[closer]
-            win[ids] = j
-            win_part[ids] = part[closer]
-            best[ids] = s[closer]
+        ids = _cull(xy, o, G, getattr(solid.obj, "bounding_sphere", None))
+        if not len(ids):
+            continue
+        s, part = solid.obj.intersect(o, _dirs(xy[ids], G))
+        closer = s < best[ids]
+        ids = ids[closer]
+        win[ids] = j
+        win_part[ids] = part[closer]
+        best[ids] = s[closer]
     if not (win >= 0).any():
         return albedo, sig, light
     albedo = albedo.copy()

@@ -106,15 +106,20 @@ def ray_box(
     RETURNED VALUE
         (s (N,) NaN on a miss or when the origin is inside, axis (N,) 0/1/2).
     """
+    n = len(dirs)
+    s_in = np.full(n, -np.inf)
+    s_out = np.full(n, np.inf)
+    axis = np.zeros(n, np.int64)
     with np.errstate(invalid="ignore", divide="ignore"):
-        inv = 1.0 / dirs
-        t0 = (lo - origin) * inv
-        t1 = (hi - origin) * inv
-    tmin = np.fmin(t0, t1)
-    tmax = np.fmax(t0, t1)
-    axis = np.argmax(tmin, axis=1)
-    s_in = np.take_along_axis(tmin, axis[:, None], 1)[:, 0]
-    s_out = np.min(tmax, axis=1)
+        for i in range(3):
+            inv = 1.0 / dirs[:, i]
+            t0 = (lo[i] - origin[i]) * inv
+            t1 = (hi[i] - origin[i]) * inv
+            near = np.fmin(t0, t1)
+            later = near > s_in
+            axis[later] = i
+            s_in = np.fmax(s_in, near)
+            s_out = np.fmin(s_out, np.fmax(t0, t1))
     ok = (s_in <= s_out) & (s_in > 0)
     return np.where(ok, s_in, np.nan), axis
 
