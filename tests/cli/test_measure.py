@@ -38,6 +38,8 @@ def _run(capsys, *argv):
 
 
 def test_json_distance(files, capsys) -> None:
+    from stereodist.outputs.schema import validate
+
     d, true = files
     code, out, _err = _run(
         capsys,
@@ -47,21 +49,65 @@ def test_json_distance(files, capsys) -> None:
         d / "L.png",
         "--right",
         d / "R.png",
-        "--target",
+        "--target",  # the old spelling of --targets
         "red-circles",
         "--json",
     )
     assert code == 0
     obj = json.loads(out)  # exactly one JSON object, nothing else on stdout
-    assert set(obj) == {"valid", "reason", "points", "distance_mm", "distance_sigma_mm"}
-    assert obj["valid"] is True and obj["reason"] is None
+    validate(obj)  # the live measurement message, stereodist.measurement/1
+    assert obj["state"] == "VALID" and obj["reasons"] == []
     # exact rig, 30° tilted sheet at 12 cm: pixel-level errors only (measured ~0.01 mm)
     assert abs(obj["distance_mm"] - true) < 0.08
-    assert 0 < obj["distance_sigma_mm"] < 0.1
-    assert len(obj["points"]) == 2
-    for p in obj["points"]:
-        assert set(p) == {"xyz_mm", "left_px", "right_px", "disparity_px"}
+    assert 0 < obj["sigma_mm"] < 0.1
+    assert abs(obj["distance_mm"] - true) < 4 * obj["sigma_mm"]
+    assert obj["closing_speed_mm_s"] is None  # one pair, no filter: no speed
+    assert [t["name"] for t in obj["targets"]] == ["red-circle-1", "red-circle-2"]
+    for p in obj["targets"]:
+        assert p["kind"] == "red-circles" and p["primitive"]["type"] == "point"
         assert 100 < p["xyz_mm"][2] < 140 and p["disparity_px"] > 0
+
+
+def test_same_sigma_and_message_as_one_live_pair(files, capsys) -> None:
+    """measure is one step of the live pipeline with the filter off: the same number."""
+    import cv2
+
+    from stereodist.live.filter import FilterConfig
+    from stereodist.live.pipeline import MeasurementPipeline
+    from stereodist.rig import StereoRig
+    from stereodist.sources.base import FramePair
+
+    d, _ = files
+    _code, out, _ = _run(
+        capsys, "--calib", d / "rig.yaml", "--left", d / "L.png", "--right", d / "R.png", "--json"
+    )
+    obj = json.loads(out)
+    pipe = MeasurementPipeline(
+        StereoRig.load(d / "rig.yaml"), "red-circles", filter=FilterConfig(enabled=False)
+    )
+    L, R = cv2.imread(str(d / "L.png")), cv2.imread(str(d / "R.png"))
+    msg = pipe.process(FramePair(index=0, left=L, right=R, t_left_s=0.0, t_right_s=0.0))
+    assert (obj["distance_mm"], obj["sigma_mm"]) == (msg["distance_mm"], msg["sigma_mm"])
+
+
+def test_any_targets_marker_and_point(files, capsys) -> None:
+    d, _ = files
+    code, out, _ = _run(
+        capsys,
+        "--calib",
+        d / "rig.yaml",
+        "--left",
+        d / "L.png",
+        "--right",
+        d / "R.png",
+        "--targets",
+        "marker:7,point:320,200",
+        "--json",
+    )
+    obj = json.loads(out)
+    # no marker in the scene: a normal outcome, INVALID with the reason, exit 0
+    assert code == 0 and obj["state"] == "INVALID" and obj["distance_mm"] is None
+    assert any(r.startswith("lost:marker:7") for r in obj["reasons"]), obj["reasons"]
 
 
 def test_human_output(files, capsys) -> None:
@@ -72,7 +118,7 @@ def test_human_output(files, capsys) -> None:
     assert code == 0 and "distance:" in out and "mm" in out
 
 
-def test_no_circles_is_valid_false_exit_0(files, capsys) -> None:
+def test_no_circles_in_one_view_is_invalid_exit_0(files, capsys) -> None:
     d, _ = files
     code, out, _ = _run(
         capsys,
@@ -86,7 +132,12 @@ def test_no_circles_is_valid_false_exit_0(files, capsys) -> None:
     )
     assert code == 0
     obj = json.loads(out)
-    assert obj["valid"] is False and obj["distance_mm"] is None and obj["reason"]
+    assert obj["state"] == "INVALID" and obj["distance_mm"] is None
+    # blank left image, the discs in the right one: seen in one view only
+    assert obj["reasons"] == [
+        "one-view:red-circle-1 (right only)",
+        "one-view:red-circle-2 (right only)",
+    ]
 
 
 def test_wrong_size_and_missing_file(files, capsys) -> None:

@@ -257,6 +257,9 @@ class MeasurementPipeline:
             p[1] is not None and np.array_equal(h[1], p[1]),
         )
 
+    def _check_size(self, pair: Any) -> None:
+        check_image_size(self.stereo.rig, pair.left, pair.right)
+
     def _rectify(self, obs: list[Observation]) -> None:
         """3. Rectified coordinates of the image targets found in both views (in place)."""
         both = [o for o in obs if o.in_both and not o.image_free]
@@ -366,6 +369,8 @@ class MeasurementPipeline:
                 time for live cameras, the arrival of the pair otherwise); default: now.
             drop_rate: recent fraction of dropped pairs (for the DEGRADED rule).
             fps: measured pair rate to report.
+
+        Raises InputError when the images do not have the rig's size (or are not BGR).
         """
         clock = time.perf_counter
         if t_ref_s is None:
@@ -373,6 +378,7 @@ class MeasurementPipeline:
         if self._stale.is_set():
             self._stale.clear()
             self._invalid_reset("stale")
+        self._check_size(pair)
         self.last_frame = int(pair.index)
         frozen_l, frozen_r = self._frozen(pair)
         t0 = clock()
@@ -461,6 +467,21 @@ class MeasurementPipeline:
             distance_raw_mm=raw_d,
             **(extra or {}),
         )
+
+
+def check_image_size(rig: StereoRig, left: np.ndarray, right: np.ndarray) -> None:
+    """Raise InputError unless both images are (H, W, 3) BGR of the rig's size: images of
+    another size would map every pixel to the wrong ray (a configuration error, not a
+    safety state)."""
+    w, h = rig.image_size
+    for side, img in (("left", left), ("right", right)):
+        if img.ndim != 3 or img.shape[2] != 3:
+            raise InputError(f"{side} image: expected (H, W, 3) BGR, got shape {img.shape}")
+        if (img.shape[1], img.shape[0]) != (w, h):
+            raise InputError(
+                f"{side} image is {img.shape[1]}x{img.shape[0]} but the rig was calibrated "
+                f"for {w}x{h}"
+            )
 
 
 def _xyz_of(p: Primitive | None) -> np.ndarray | None:

@@ -8,7 +8,8 @@ Pipeline (each step a function, usable alone):
    profiles (the 50 % crossing between the local inner and outer levels, so
    vignetting and exposure differences cancel) and an ellipse is fitted to those
    edge points with outlier rejection. The fit's residuals give the centre's σ.
-2. :func:`true_centre_pixels`: the fitted ellipse's centre is *not* the image of the
+2. :func:`~stereodist.geometry.conic.true_centre_pixels` (pure conic geometry, in
+   :mod:`stereodist.geometry.conic`; re-exported here): the fitted ellipse's centre is *not* the image of the
    disc's centre (perspective moves it towards the near side of a tilted disc, and
    lens distortion bends the ellipse). The edge points are undistorted to the
    normalised image plane, where the disc's image is an exact conic ``C``; the
@@ -37,17 +38,22 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from stereodist.errors import InputError
+from stereodist.geometry.conic import (
+    disc_conic,
+    disc_normals,
+    fit_ellipse,
+    true_centre_pixels,
+)
 from stereodist.geometry.triangulation import (
-    FAST_UNDISTORT_CRITERIA,
     rectification_of,
     rectify_points,
     triangulate,
 )
 from stereodist.geometry.uncertainty import distance_sigma
-from stereodist.rig import Camera, StereoRig
+from stereodist.rig import StereoRig
 
 __all__ = [
     "Circle",
@@ -157,63 +163,6 @@ def _guesses_blobs(mask: NDArray[np.uint8], min_r: float, max_r: float) -> list[
         out.append((float(cx), float(cy), float(ea), float(eb), ang, area))
     out.sort(key=lambda g: -g[5])
     return [g[:5] for g in out]
-
-
-# ----------------------------------------------------------------------------- ellipse fit
-def fit_ellipse(points: ArrayLike) -> NDArray[np.float64]:
-    """Direct least-squares ellipse fit (Fitzgibbon; Halir & Flusser's stable form).
-
-    points: (N, 2), N >= 5. Returns the conic (6,) ``(A, B, C, D, E, F)`` of
-    ``A x² + B x y + C y² + D x + E y + F = 0`` in the input coordinates, normalised
-    to unit norm, or NaNs when no ellipse fits.
-    """
-    p = np.asarray(points, np.float64)
-    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 5:
-        return np.full(6, np.nan)
-    n = p.shape[0]
-    m = p.sum(axis=0) / n
-    d = p - m
-    s = float(np.sqrt(np.vdot(d, d) / n)) or 1.0
-    d *= 1.0 / s
-    x, y = d[:, 0], d[:, 1]
-    # design matrix [x², xy, y², x, y, 1]: one product gives S1, S2, S3
-    Dm = np.empty((n, 6))
-    Dm[:, 0] = x * x
-    Dm[:, 1] = x * y
-    Dm[:, 2] = y * y
-    Dm[:, 3:5] = d
-    Dm[:, 5] = 1.0
-    S = Dm.T @ Dm
-    S1, S2 = S[:3, :3], S[:3, 3:]
-    # 3x3 linear algebra through OpenCV (LU inverse, Hessenberg-QR eigenvectors, both
-    # in double): the same results as numpy.linalg at a fifth of the call overhead
-    ok, S3i = cv2.invert(S[3:, 3:].copy())
-    if not ok:
-        return np.full(6, np.nan)
-    T = -(S3i @ S2.T)
-    M = S1 + S2 @ T
-    M = np.array([M[2] / 2, -M[1], M[0] / 2])
-    _w, vr = cv2.eigenNonSymmetric(M)  # eigenvectors as rows
-    cond = 4 * vr[:, 0] * vr[:, 2] - vr[:, 1] ** 2
-    idx = np.flatnonzero(cond > 0)
-    if idx.size == 0:
-        return np.full(6, np.nan)
-    a1 = vr[idx[0]]
-    A, B, C = a1.tolist()
-    D, E, F = (T @ a1).tolist()
-    # undo the normalisation x' = (x - m) / s
-    mx, my = m.tolist()
-    A2, B2, C2 = A / s**2, B / s**2, C / s**2
-    D2_ = D / s - 2 * A2 * mx - B2 * my
-    E2_ = E / s - 2 * C2 * my - B2 * mx
-    F2_ = A2 * mx**2 + B2 * mx * my + C2 * my**2 - D / s * mx - E / s * my + F
-    out = np.array([A2, B2, C2, D2_, E2_, F2_])
-    return out / np.sqrt(np.dot(out, out))
-
-
-def _conic_matrix(c: NDArray[np.float64]) -> NDArray[np.float64]:
-    A, B, C, D, E, F = c
-    return np.array([[A, B / 2, D / 2], [B / 2, C, E / 2], [D / 2, E / 2, F]])
 
 
 # ----------------------------------------------------------------------------- refinement
@@ -580,121 +529,6 @@ def track_red_circle(
         angle_deg=c.angle_deg,
         edge_px=c.edge_px + np.array([x0, y0], np.float64),
     )
-
-
-# ----------------------------------------------------------------------------- 3D: true centre
-def disc_conic(edge_px: ArrayLike, camera: Camera) -> NDArray[np.float64]:
-    """The conic of a disc's outline on the normalised image plane of ``camera``.
-
-    ARGUMENTS
-        edge_px: (N, 2) raw (distorted) pixels on the disc's outline, N >= 5.
-        camera: the camera that saw them.
-
-    RETURNED VALUE
-        (3, 3) symmetric ``C`` with ``[u, v, 1] C [u, v, 1]ᵀ = 0`` for normalised
-        coordinates (u, v) = (x/z, y/z) of the outline; the viewing cone of the disc
-        is ``Xᵀ C X = 0``. Lens distortion is removed exactly (iterative undistortion),
-        so ``C`` is the exact perspective image of a circle. NaNs when no ellipse fits.
-    """
-    q = np.asarray(edge_px, np.float64).reshape(-1, 1, 2)
-    if q.shape[0] < 5:
-        return np.full((3, 3), np.nan)
-    n = cv2.undistortPoints(q, camera.K, camera.dist, criteria=FAST_UNDISTORT_CRITERIA)
-    return _conic_matrix(fit_ellipse(n.reshape(-1, 2)))
-
-
-def disc_normals(C: ArrayLike) -> NDArray[np.float64]:
-    """The two unit normals of planes that cut the cone ``Xᵀ C X = 0`` in a circle.
-
-    ARGUMENTS
-        C: (3, 3) cone / normalised-image conic of a disc (:func:`disc_conic`).
-
-    RETURNED VALUE
-        (2, 3) unit normals in the camera frame, oriented towards the camera
-        (``n_z < 0``). The true plane is one of the two; a second view tells which
-        (:func:`true_centre_pixels`). For a disc facing the camera they coincide.
-    """
-    C = np.ascontiguousarray(C, np.float64)
-    ok, wd, Vr = cv2.eigen(C)  # symmetric (Jacobi): eigenvalues descending, vectors as rows
-    if not ok:
-        return np.full((2, 3), np.nan)
-    w = wd.ravel()
-    if np.count_nonzero(w > 0) == 1:  # make two eigenvalues positive, one negative
-        w, Vr = -w, Vr
-    else:
-        w, Vr = w[::-1], Vr[::-1]
-    # w ascending: w[0] < 0 < w[1] <= w[2]; name them l3 < 0 < l2 <= l1
-    l3, l2, l1 = w.tolist()
-    e3, e1 = Vr[0], Vr[2]
-    a = np.sqrt(max(l1 - l2, 0.0) / (l1 - l3))
-    b = np.sqrt(max(l2 - l3, 0.0) / (l1 - l3))
-    out = np.array([a * e1 + b * e3, -a * e1 + b * e3])
-    out /= np.sqrt((out * out).sum(axis=1))[:, None]
-    out[out[:, 2] > 0] *= -1
-    return out
-
-
-def _centre_image(C: NDArray[np.float64], n: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Normalised image (u, v) of the centre of the disc with cone C on a plane with
-    normal n: the pole of the plane's vanishing line, ``C⁻¹ n``."""
-    ok, c = cv2.solve(C, n.reshape(3, 1), flags=cv2.DECOMP_LU)
-    if not ok:
-        raise np.linalg.LinAlgError("singular disc conic")
-    c = c.ravel()
-    return c[:2] / c[2]
-
-
-_ZERO3 = np.zeros(3)
-
-
-def _project_normalised(camera: Camera, uv: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(2,) raw pixel of the normalised image point (u, v) (z = 1: in front, so
-    ``Camera.project``'s behind-the-camera test is not needed)."""
-    q, _ = cv2.projectPoints(
-        np.array([[[uv[0], uv[1], 1.0]]]), _ZERO3, _ZERO3, camera.K, camera.dist
-    )
-    return q.reshape(2)
-
-
-def true_centre_pixels(
-    rig: StereoRig, edge_left: ArrayLike, edge_right: ArrayLike
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
-    """Pixels of a disc's true centre in both raw images, from its two outlines.
-
-    SYNOPSIS
-        qL, qR, n_L = true_centre_pixels(rig, circle_l.edge_px, circle_r.edge_px)
-
-    ARGUMENTS
-        rig: the calibrated rig. edge_left, edge_right: (N, 2) raw outline pixels of
-        the same disc in the left and right image (:attr:`Circle.edge_px`).
-
-    RETURNED VALUE
-        (qL (2,), qR (2,), n_L (3,)): the projections of the disc's 3D centre into the
-        raw left and right image, and the disc's unit normal in frame L (towards the
-        cameras). The two-fold normal ambiguity of each view is resolved by choosing
-        the pair of candidates that agree best once the right one is rotated into L;
-        the chosen normal is the mean of that pair. None when a conic is degenerate.
-    """
-    CL = disc_conic(edge_left, rig.left)
-    CR = disc_conic(edge_right, rig.right)
-    if not (np.all(np.isfinite(CL)) and np.all(np.isfinite(CR))):
-        return None
-    nL = disc_normals(CL)
-    nR_in_L = disc_normals(CR) @ rig.R  # rows R.T @ n
-    dots = nL @ nR_in_L.T
-    i, j = np.unravel_index(np.argmax(dots), dots.shape)
-    n = nL[i] + nR_in_L[j]
-    n /= np.linalg.norm(n)
-    try:
-        uL = _centre_image(CL, n)
-        uR = _centre_image(CR, rig.R @ n)
-    except np.linalg.LinAlgError:
-        return None
-    qL = _project_normalised(rig.left, uL)
-    qR = _project_normalised(rig.right, uR)
-    if not (np.all(np.isfinite(qL)) and np.all(np.isfinite(qR))):
-        return None
-    return qL, qR, n
 
 
 # ----------------------------------------------------------------------------- matching
