@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-HELP = "render simulated stereo pairs (calibration board, ChArUco, red discs) with exact truth"
+HELP = (
+    "render simulated stereo pairs (calibration board, ChArUco, red discs, a drinking "
+    "sequence) with exact truth"
+)
 DESCRIPTION = """Render stereo pairs of the simulated rig (the seed's cameras: 640x480, f ~ 350 px,
 strong barrel distortion; see docs/simulator.md) and write them with their exact
 ground truth:
@@ -17,7 +20,10 @@ ground truth:
 Scenes: 'calibration' (a chessboard of --inner corners, whole board in both views),
 'charuco' (a ChArUco board of (inner+1) squares, allowed partly out of view),
 'discs' (two red 8 mm discs on a sheet, 8-20 cm, parallel or tilted 30 deg; truth.json
-gives each pair's true distance).
+gives each pair's true distance), 'drinking' (a cup brought to the lips of a textured
+face, --pairs frames at 30 fps, written as DIR/left.avi, DIR/right.avi (MJPG),
+DIR/truth.json (per frame: rim circle, mouth, rim-to-mouth distance; see
+docs/simulator.md) and DIR/rig_truth.yaml).
 """
 EPILOG = """examples:
   stereodist simulate --out sim_calib --pairs 40 --inner 9x6 --square-mm 10
@@ -25,12 +31,15 @@ EPILOG = """examples:
   wrote 40 pairs to sim_calib (truth.json, rig_truth.yaml)
 
   stereodist simulate --out sim_discs --scene discs --pairs 10 --variant 3 --jpeg 85
+  stereodist simulate --out sim_drink --scene drinking --pairs 255
 """
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    p.add_argument("--scene", choices=("calibration", "charuco", "discs"), default="calibration")
+    p.add_argument(
+        "--scene", choices=("calibration", "charuco", "discs", "drinking"), default="calibration"
+    )
     p.add_argument("--pairs", type=int, default=40, help="number of pairs (default 40)")
     p.add_argument("--inner", default="9x6", metavar="COLSxROWS", help="inner corners (9x6)")
     p.add_argument("--square-mm", type=float, default=10.0, help="square side, mm (10)")
@@ -73,6 +82,24 @@ def run(args: argparse.Namespace) -> int:
         effects = dataclasses.replace(effects, jpeg_quality=args.jpeg)
     rig = seed_rig(baseline_mm=args.baseline_mm, variant=args.variant)
     meta = {"scene": args.scene, "effects": effects.to_dict(), "seed": args.seed}
+    if args.scene == "drinking":
+        from stereodist.sim.drinking import write_drinking
+
+        write_drinking(
+            args.out,
+            args.pairs,
+            rig=rig,
+            effects=effects,
+            seed=args.seed,
+            workers=args.workers,
+            progress=True,
+        )
+        print(
+            f"wrote {args.pairs} frames to {args.out} (left.avi, right.avi, truth.json, "
+            "rig_truth.yaml)",
+            file=sys.stdout,
+        )
+        return 0
     if args.scene == "discs":
         scenes, info = disc_pair_scenes(rig, n=args.pairs, seed=args.seed)
         pairs = render_scenes(

@@ -377,6 +377,38 @@ class TexturedPlane:
         return np.array(self.keypoints_mm), np.arange(len(self.keypoints_mm))
 
 
+@dataclass(frozen=True, eq=False)
+class UniformPlane:
+    """A plain card of one colour spanning [0, w] x [0, h] mm (an occluder: a hand, a
+    finger). Its albedo is exactly constant, so only its outline is supersampled (a
+    textured plane's bilinear lookup wobbles by an ulp and makes every pixel an edge).
+    No keypoints."""
+
+    size_mm: tuple[float, float]
+    _: KW_ONLY
+    bgr: tuple[float, float, float] = (55.0, 55.0, 55.0)
+    name: str = "card"
+
+    channels = 3
+
+    def __post_init__(self) -> None:
+        w, h = (float(v) for v in self.size_mm)
+        if not (w > 0 and h > 0):
+            raise InputError(f"UniformPlane {self.name!r}: size_mm must be positive")
+
+    @property
+    def extent_mm(self) -> tuple[float, float, float, float]:
+        return 0.0, 0.0, float(self.size_mm[0]), float(self.size_mm[1])
+
+    def albedo(self, uv: NDArray) -> NDArray[np.float32]:
+        out = np.empty((len(uv), 3), np.float32)
+        out[:] = self.bgr
+        return out
+
+    def keypoints(self) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        return np.zeros((0, 2)), np.zeros(0, np.int64)
+
+
 def aruco_marker_plane(
     marker_id: int,
     *,
