@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 
 from stereodist.errors import InputError
+from stereodist.sources.base import Clock, FramePair, Source
 
 KINDS = ("markers", "circles")
 TARGET_SPECS = {"markers": "marker:3,marker:7", "circles": "red-circles"}
@@ -394,49 +395,46 @@ def rss_mb() -> float:
         return 0.0
 
 
-class CyclingSource:
-    """A paced source (``fps``) cycling through pre-rendered pairs (one motion period);
-    timestamps are ``time.monotonic()`` at the scheduled capture time."""
+class CyclingSource(Source):
+    """A paced source (``fps``) cycling through pre-rendered pairs (one motion
+    period); timestamps are ``time.monotonic()`` at the scheduled capture time, so
+    it behaves like a live camera (``clock="monotonic"``, ``is_live``)."""
 
     kind = "bench"
 
     def __init__(self, frames: Sequence[tuple[np.ndarray, np.ndarray]], *, fps: float) -> None:
-        from stereodist.sources.base import FramePair
-
-        self._FramePair = FramePair
+        super().__init__()
         self.frames = frames
         self.period = 1.0 / float(fps)
         self.fps = float(fps)
-        self._k = 0
         self._t0: float | None = None
 
-    def open(self) -> CyclingSource:
-        self._t0 = time.monotonic()
-        return self
-
-    def close(self) -> None:
-        pass
+    @property
+    def clock(self) -> Clock:
+        return "monotonic"
 
     @property
-    def properties(self) -> dict[str, Any]:
-        return {
-            "kind": self.kind,
-            "width": 640,
-            "height": 480,
-            "fps": self.fps,
-            "clock": "monotonic",
-        }
+    def is_live(self) -> bool:
+        return True
 
-    def read(self):
+    def _open(self) -> None:
+        self._t0 = time.monotonic()
+
+    def _close(self) -> None:
+        pass
+
+    def _properties(self) -> dict[str, Any]:
+        h, w = self.frames[0][0].shape[:2]
+        return {"width": w, "height": h, "fps": self.fps, "clock": "monotonic"}
+
+    def _read(self, index: int) -> FramePair:
         assert self._t0 is not None
-        t = self._t0 + self._k * self.period
+        t = self._t0 + index * self.period
         wait = t - time.monotonic()
         if wait > 0:
             time.sleep(wait)
-        left, right = self.frames[self._k % len(self.frames)]
-        pair = self._FramePair(index=self._k, left=left, right=right, t_left_s=t, t_right_s=t)
-        self._k += 1
-        return pair
+        left, right = self.frames[index % len(self.frames)]
+        return FramePair(index=index, left=left, right=right, t_left_s=t, t_right_s=t)
 
 
 @dataclass

@@ -17,7 +17,8 @@ SYNOPSIS (the demo's short live run on the simulated scene)::
 from __future__ import annotations
 
 from stereodist.live.filter import FilterConfig
-from stereodist.live.pipeline import LiveSummary, MeasurementPipeline, run_live
+from stereodist.live.pipeline import MeasurementPipeline
+from stereodist.live.runner import LiveSummary, run_live
 from stereodist.live.safety import DEGRADED, INVALID, VALID, SafetyConfig
 
 __all__ = [

@@ -1,22 +1,14 @@
-"""The real-time pipeline: latest frame in, one measurement out, per pair.
+"""The per-pair measurement: latest frame in, one measurement out.
 
-Two layers:
+:class:`MeasurementPipeline` processes one :class:`~stereodist.sources.base.FramePair`
+synchronously: frozen-frame check, target detection in the *raw* images (in a small
+window around the last position when the target was seen on the previous pair),
+sparse rectification of the detected points only, triangulation, distance and its
+σ, the safety rules, and the temporal filter. No image is ever remapped.
 
-- :class:`MeasurementPipeline` processes one :class:`~stereodist.sources.base.FramePair`
-  synchronously: frozen-frame check, target detection in the *raw* images (in a small
-  window around the last position when the target was seen on the previous pair),
-  sparse rectification of the detected points only, triangulation, distance and its
-  σ, the safety rules, and the temporal filter. No image is ever remapped.
-- :func:`run_live` runs a source through it in real time: a capture thread reads
-  pairs into a :class:`LatestSlot` (capacity one; a new pair replaces a pair not yet
-  taken, and the drop is counted, so latency cannot grow), the caller's thread
-  processes and publishes, and a :class:`~stereodist.live.watchdog.Watchdog` emits
-  INVALID ``stale`` messages when nothing new is published in time.
-
-Finite sources (video files, image sequences, recordings) and the simulator without
-real-time pacing are by default read without dropping (every pair is measured, at the
-speed of the pipeline); live cameras and the real-time simulator drop stale pairs.
-``drop_stale=`` overrides either.
+The real-time runner (capture thread, latest-frame slot, watchdog, publishers) is
+:func:`stereodist.live.runner.run_live`; ``run_live``, ``LatestSlot`` and
+``LiveSummary`` are still importable from this module.
 """
 
 from __future__ import annotations
@@ -24,14 +16,14 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
-from collections import defaultdict, deque
-from collections.abc import Callable, Iterable, Sequence
+from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from stereodist.errors import EndOfStreamError, InputError, StreamLostError
+from stereodist.errors import InputError
 from stereodist.live.filter import DistanceFilter, FilterConfig
 from stereodist.live.measurement import measurement, target_entry
 from stereodist.live.safety import (
@@ -48,12 +40,6 @@ from stereodist.targets.registry import LiveTarget, PointObservation, build_targ
 
 # The calibration part of sigma is recomputed at most this often (s of source time).
 CAL_SIGMA_PERIOD_S = 1.0
-
-
-# Sources whose timestamps are time.monotonic() of the capture (latency from capture).
-MONOTONIC_KINDS = ("usb", "sbs")
-# Sources that are live (drop stale pairs by default).
-LIVE_KINDS = ("usb", "sbs", "sim")
 
 
 @dataclass
@@ -367,290 +353,15 @@ def _sample(img: np.ndarray) -> np.ndarray:
     return img[::16].copy()
 
 
-# ---------------------------------------------------------------------------------------
-# The real-time runner
-# ---------------------------------------------------------------------------------------
-class LatestSlot:
-    """A one-place mailbox between the capture thread and the pipeline.
-
-    ``put`` replaces an item not yet taken (counted in :attr:`dropped`) when
-    ``drop_stale``; otherwise it waits until the slot is free (no pair is lost, the
-    source is paced by the pipeline).
-    """
-
-    def __init__(self, *, drop_stale: bool) -> None:
-        self.drop_stale = drop_stale
-        self._item: Any = None
-        self._full = False
-        self._cv = threading.Condition()
-        self.dropped = 0
-        self.put_count = 0
-        self._closed = False
-
-    def put(self, item: Any, *, force: bool = False) -> bool:
-        """Store ``item``; returns False if the slot was closed. ``force`` never drops
-        ``item`` but may wait (end-of-stream markers)."""
-        with self._cv:
-            if not self.drop_stale or force:
-                while self._full and not self._closed:
-                    self._cv.wait(0.05)
-            if self._closed:
-                return False
-            if self._full:
-                self.dropped += 1
-            self._item = item
-            self._full = True
-            self.put_count += 1
-            self._cv.notify_all()
-            return True
-
-    def get(self, timeout: float) -> Any:
-        """The latest item, or None after ``timeout`` seconds."""
-        with self._cv:
-            if not self._full:
-                self._cv.wait(timeout)
-            if not self._full:
-                return None
-            item = self._item
-            self._item = None
-            self._full = False
-            self._cv.notify_all()
-            return item
-
-    def close(self) -> None:
-        with self._cv:
-            self._closed = True
-            self._cv.notify_all()
+# The real-time runner lives in stereodist.live.runner; these names stay importable from
+# here (``from stereodist.live.pipeline import run_live``), resolved lazily (PEP 562)
+# because the runner imports this module.
+_RUNNER_NAMES = ("LatestSlot", "LiveSummary", "run_live")
 
 
-@dataclass
-class LiveSummary:
-    """What a :func:`run_live` run did."""
+def __getattr__(name: str) -> Any:
+    if name in _RUNNER_NAMES:
+        from stereodist.live import runner
 
-    pairs: int = 0
-    messages: int = 0
-    dropped: int = 0
-    stale_alarms: int = 0
-    states: dict[str, int] = field(default_factory=lambda: defaultdict(int))
-    end_reason: str = ""
-    wall_s: float = 0.0
-    stage_ms: dict[str, float] = field(default_factory=dict)
-    source: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def fps(self) -> float:
-        return self.pairs / self.wall_s if self.wall_s > 0 else 0.0
-
-
-class _Rate:
-    """Pairs per second over the last ``window_s`` seconds (None until ``min_ticks`` pairs:
-    a rate from two back-to-back pairs is noise, e.g. 38 000 fps on a pre-rendered source)."""
-
-    def __init__(self, window_s: float = 1.0, min_ticks: int = 5) -> None:
-        self.window_s = window_s
-        self.min_ticks = min_ticks
-        self._t: deque[float] = deque()
-
-    def tick(self, t: float) -> float | None:
-        self._t.append(t)
-        while self._t and self._t[0] < t - self.window_s:
-            self._t.popleft()
-        if len(self._t) < self.min_ticks:
-            return None
-        return (len(self._t) - 1) / max(self._t[-1] - self._t[0], 1e-9)
-
-
-class _DropRate:
-    """Fraction of the pairs read in the last ``window_s`` seconds that were dropped."""
-
-    def __init__(self, window_s: float = 1.0) -> None:
-        self.window_s = window_s
-        self._hist: deque[tuple[float, int, int]] = deque()
-
-    def rate(self, t: float, dropped: int, read: int) -> float:
-        self._hist.append((t, dropped, read))
-        while len(self._hist) > 1 and self._hist[0][0] < t - self.window_s:
-            self._hist.popleft()
-        _, d0, r0 = self._hist[0]
-        return (dropped - d0) / (read - r0) if read > r0 else 0.0
-
-
-def run_live(
-    source: Any,
-    rig: StereoRig | None,
-    targets: str | Sequence[LiveTarget],
-    *,
-    publishers: Iterable[Any] = (),
-    duration_s: float | None = None,
-    max_pairs: int | None = None,
-    safety: SafetyConfig | None = None,
-    filter: FilterConfig | None = None,
-    drop_stale: bool | None = None,
-    on_message: Callable[[dict[str, Any]], None] | None = None,
-) -> LiveSummary:
-    """Run a source through the live pipeline until it ends, ``duration_s`` passes, or
-    ``max_pairs`` pairs were measured.
-
-    ARGUMENTS
-        source: a :class:`~stereodist.sources.base.Source` (opened here if needed; the
-            caller closes it) or a source spec string for
-            ``stereodist.sources.open_source`` (opened and closed here).
-        rig: the calibrated rig, or None for a source that carries its true rig (the
-            simulator: ``source.rig``). targets: ``--targets`` string or live targets.
-        publishers: objects with ``publish(msg)`` (closed by the caller). Those that
-            also have ``record(pair)`` and ``record_lost(exc, t_s=)`` (the MCAP recorder;
-            they must be thread-safe: the capture thread calls them) get every pair read
-            from the source, including pairs the slot drops.
-        safety, filter: configurations. drop_stale: latest-frame semantics (None:
-            yes for live cameras and the real-time simulator, no for files and the
-            simulator rendering as fast as it can).
-        on_message: called with every message after publishing (status lines, tests).
-
-    RETURNED VALUE
-        A :class:`LiveSummary`. Exceptions from the source other than end of stream and
-        stream loss propagate (after the threads are stopped).
-    """
-    from stereodist.live.watchdog import Watchdog
-
-    owned = isinstance(source, str)
-    if owned:
-        from stereodist.sources import open_source
-
-        source = open_source(source)
-    if rig is None:
-        rig = getattr(source, "rig", None)  # the simulator's true rig
-        if rig is None:
-            raise InputError(f"{source.describe()}: a calibrated rig is required")
-    safety = safety or SafetyConfig()
-    pipe = MeasurementPipeline(rig, targets, safety=safety, filter=filter)
-    source.open()
-    props = dict(source.properties)
-    kind = str(props.get("kind", getattr(source, "kind", "")))
-    if drop_stale is None:  # a simulator not paced to real time behaves like a file
-        drop_stale = kind in LIVE_KINDS and (kind != "sim" or bool(props.get("realtime")))
-    monotonic_clock = kind in MONOTONIC_KINDS or props.get("clock") == "monotonic"
-    publishers = list(publishers)
-    recorders = [p for p in publishers if hasattr(p, "record") and hasattr(p, "record_lost")]
-    slot = LatestSlot(drop_stale=drop_stale)
-    stop = threading.Event()
-    summary = LiveSummary(source=props)
-    emit_lock = threading.Lock()
-    rate = _Rate()
-    drop_window = _DropRate()
-    fps_now: list[float | None] = [None]
-    capture_error: list[BaseException] = []
-
-    def emit(msg: dict[str, Any]) -> None:
-        with emit_lock:
-            t0 = time.perf_counter()
-            for p in publishers:
-                p.publish(msg)
-            pipe.timer.add("publish", time.perf_counter() - t0)
-            summary.messages += 1
-            summary.states[msg["state"]] += 1
-            if on_message is not None:
-                on_message(msg)
-            dog.kick()
-
-    def on_stale(ms: float) -> None:
-        summary.stale_alarms += 1
-        emit(pipe.stale_message(ms, fps=fps_now[0]))
-
-    def capture() -> None:
-        from stereodist.sources.base import SideLostError
-
-        while not stop.is_set():
-            try:
-                pair = source.read()
-            except SideLostError as exc:
-                for r in recorders:  # recorders are thread-safe
-                    r.record_lost(exc, t_s=time.monotonic())
-                if not slot.put(
-                    ("lost", exc.index, exc.side, str(exc), time.monotonic()), force=True
-                ):
-                    return
-                continue
-            except EndOfStreamError as exc:
-                slot.put(("end", str(exc)), force=True)
-                return
-            except StreamLostError as exc:
-                slot.put(("lost-all", str(exc)), force=True)
-                return
-            except BaseException as exc:  # surfaced by the caller's thread below
-                capture_error.append(exc)
-                slot.put(("error", repr(exc)), force=True)
-                return
-            t_arrival = time.monotonic()
-            for r in recorders:  # every pair is recorded, also those the slot drops
-                r.record(pair)
-            if not slot.put(("pair", pair, t_arrival)):
-                return
-
-    # The watchdog's deadline is wall-clock time. A simulated source that renders slower
-    # than real time (sim without realtime pacing) has none: no watchdog for it.
-    timeout_ms = safety.stale_after_ms
-    fps = props.get("fps")
-    if isinstance(fps, int | float) and fps > 0:
-        timeout_ms = max(timeout_ms, 3000.0 / fps)  # never less than 3 frame periods
-    watch = not (props.get("clock") == "sim" and not props.get("realtime", False))
-    dog = Watchdog(timeout_ms=timeout_ms, on_stale=on_stale)
-    reader = threading.Thread(target=capture, name="stereodist-capture", daemon=True)
-    t_start = time.monotonic()
-    if watch:
-        dog.start()
-    reader.start()
-    try:
-        while True:
-            if duration_s is not None and time.monotonic() - t_start >= duration_s:
-                summary.end_reason = "duration"
-                break
-            if max_pairs is not None and summary.pairs >= max_pairs:
-                summary.end_reason = "max_pairs"
-                break
-            item = slot.get(0.05)
-            if item is None:
-                continue
-            kind_ = item[0]
-            if kind_ == "pair":
-                _, pair, t_arr = item
-                fps_now[0] = rate.tick(t_arr)
-                drops = slot.dropped
-                drop_rate = drop_window.rate(t_arr, drops, slot.put_count)
-                t_ref = pair.t_s if monotonic_clock else t_arr
-                msg = pipe.process(
-                    pair, t_ref_s=t_ref, drop_rate=drop_rate, fps=fps_now[0], extra={"drops": drops}
-                )
-                summary.pairs += 1
-                emit(msg)
-            elif kind_ == "lost":
-                _, index, side, text, _t = item
-                emit(
-                    pipe.stopped_message(index, side, text, t_now=time.monotonic(), fps=fps_now[0])
-                )
-            elif kind_ == "lost-all":
-                emit(
-                    pipe.stopped_message(
-                        pipe.last_frame + 1, "stream", item[1], t_now=time.monotonic()
-                    )
-                )
-                summary.end_reason = f"stream lost: {item[1]}"
-                break
-            elif kind_ == "end":
-                summary.end_reason = "end of stream"
-                break
-            else:
-                summary.end_reason = f"capture failed: {item[1]}"
-                break
-    finally:
-        stop.set()
-        slot.close()
-        dog.stop()
-        reader.join(timeout=2.0)
-        summary.wall_s = time.monotonic() - t_start
-        summary.dropped = slot.dropped
-        summary.stage_ms = pipe.timer.per_pair_ms()
-        if owned:
-            source.close()
-    if capture_error:
-        raise capture_error[0]
-    return summary
+        return getattr(runner, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

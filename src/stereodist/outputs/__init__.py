@@ -5,8 +5,10 @@
 - :class:`~stereodist.outputs.websocket.WebSocketPublisher`: a broadcast WebSocket server;
 - :class:`~stereodist.outputs.mcap.McapRecorder`: frame pairs and messages to an MCAP file.
 
-Each has ``publish(msg: dict) -> None`` and ``close()`` and is a context manager (all
-derive from :class:`~stereodist.outputs.base.PublisherBase`). The
+Each has ``publish(msg: dict, *, pair=None) -> None`` and ``close()``, recorders also
+``record(pair)`` / ``record_lost(exc)`` (capability flag ``records_pairs``), and is a
+context manager: all derive from :class:`~stereodist.outputs.base.PublisherBase`
+(the one publisher interface, documented there). The
 message schema ``stereodist.measurement/1`` is in :mod:`stereodist.outputs.schema` and
 ``docs/stream-schema.md``; UDP and WebSocket bind to 127.0.0.1 unless given a token
 (:mod:`stereodist.outputs.net`).
@@ -14,17 +16,7 @@ message schema ``stereodist.measurement/1`` is in :mod:`stereodist.outputs.schem
 
 from __future__ import annotations
 
-from typing import Any, Protocol, runtime_checkable
-
+from stereodist.outputs.base import Publisher, PublisherBase
 from stereodist.outputs.schema import SCHEMA_NAME, SchemaError, to_json, validate
 
-__all__ = ["SCHEMA_NAME", "Publisher", "SchemaError", "to_json", "validate"]
-
-
-@runtime_checkable
-class Publisher(Protocol):
-    """What the live pipeline publishes to."""
-
-    def publish(self, msg: dict[str, Any]) -> None: ...
-
-    def close(self) -> None: ...
+__all__ = ["SCHEMA_NAME", "Publisher", "PublisherBase", "SchemaError", "to_json", "validate"]

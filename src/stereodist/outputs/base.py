@@ -1,36 +1,80 @@
-"""The base class of every publisher: ``publish`` and ``close``, and ``with`` closes it.
+"""The one interface of every publisher: ``publish``, optional ``record``, ``close``.
+
+Every output of the live runner (JSON lines, UDP, WebSocket, the MCAP recorders, the
+Foxglove server, the dashboard) is a :class:`PublisherBase`:
+
+- ``publish(msg, *, pair=None)`` gets every measurement message, on the runner's
+  measurement thread, in order. ``pair`` is the :class:`~stereodist.sources.base.FramePair`
+  the message measured (None for messages without a pair: watchdog alarms, a stopped
+  camera). It must return quickly: a publisher that sends to the network hands the
+  message to its own thread and bounded queues (a slow client never slows the loop).
+- Capability ``records_pairs``: when True, the runner also calls ``record(pair)`` with
+  *every* pair read from the source (also the pairs the latest-frame slot drops) and
+  ``record_lost(exc, t_s=)`` when a camera stops, both **from the capture thread**
+  (the publisher must be thread-safe). The base class's ``record``/``record_lost`` do
+  nothing, so only recorders override them.
+- ``close()`` releases the stream, socket, server or file (idempotent); ``with P(...) as
+  p`` closes it on the way out, also when the block raises.
 
 SYNOPSIS
     >>> class Collect(PublisherBase):
     ...     def __init__(self):
     ...         self.msgs, self.closed = [], False
-    ...     def publish(self, msg):
+    ...     def publish(self, msg, *, pair=None):
     ...         self.msgs.append(msg)
     ...     def close(self):
     ...         self.closed = True
     >>> with Collect() as out:
     ...     out.publish({"frame": 0})
-    >>> out.msgs, out.closed
-    ([{'frame': 0}], True)
+    >>> out.msgs, out.closed, out.records_pairs
+    ([{'frame': 0}], True, False)
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from types import TracebackType
-from typing import Any, Self
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, runtime_checkable
+
+if TYPE_CHECKING:
+    from stereodist.errors import StreamLostError
+    from stereodist.sources.base import FramePair
+
+
+@runtime_checkable
+class Publisher(Protocol):
+    """What the live runner publishes to (see the module docstring)."""
+
+    records_pairs: bool
+
+    def publish(self, msg: dict[str, Any], *, pair: FramePair | None = None) -> None: ...
+
+    def record(self, pair: FramePair) -> None: ...
+
+    def record_lost(self, exc: StreamLostError, *, t_s: float = 0.0) -> None: ...
+
+    def close(self) -> None: ...
 
 
 class PublisherBase(ABC):
-    """A :class:`~stereodist.outputs.Publisher` that is its own context manager.
+    """A :class:`Publisher` that is its own context manager.
 
     ``with P(...) as p`` gives ``p`` itself (already usable: publishers start in their
     constructor) and calls :meth:`close` on the way out, also when the block raises.
     """
 
+    #: True: the runner calls :meth:`record` / :meth:`record_lost` from the capture thread.
+    records_pairs: ClassVar[bool] = False
+
     @abstractmethod
-    def publish(self, msg: dict[str, Any]) -> None:
-        """Send or write one measurement message."""
+    def publish(self, msg: dict[str, Any], *, pair: FramePair | None = None) -> None:
+        """Send or write one measurement message (``pair``: the pair it measured)."""
+
+    def record(self, pair: FramePair) -> None:  # noqa: B027 (optional hook)
+        """Record one pair read from the source (only when ``records_pairs``)."""
+
+    def record_lost(self, exc: StreamLostError, *, t_s: float = 0.0) -> None:  # noqa: B027
+        """Record that a camera or the stream stopped (only when ``records_pairs``)."""
 
     @abstractmethod
     def close(self) -> None:

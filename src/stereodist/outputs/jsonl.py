@@ -13,11 +13,14 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from stereodist.errors import InputError
 from stereodist.outputs.base import PublisherBase
 from stereodist.outputs.schema import to_json
+
+if TYPE_CHECKING:
+    from stereodist.sources.base import FramePair
 
 
 class JsonLinesPublisher(PublisherBase):
@@ -50,7 +53,7 @@ class JsonLinesPublisher(PublisherBase):
             self.name = getattr(target, "name", "<stream>")
         self.count = 0
 
-    def publish(self, msg: dict[str, Any]) -> None:
+    def publish(self, msg: dict[str, Any], *, pair: FramePair | None = None) -> None:
         """Write one message line and flush."""
         self._stream.write(to_json(msg) + "\n")
         self._stream.flush()

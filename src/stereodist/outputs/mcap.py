@@ -38,7 +38,7 @@ import base64
 import json
 import threading
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import cv2
 from mcap.exceptions import McapError
@@ -55,6 +55,9 @@ from stereodist.outputs.schema import (
     SCHEMA_NAME,
     to_json,
 )
+
+if TYPE_CHECKING:
+    from stereodist.sources.base import FramePair
 
 TOPIC_LEFT = "/stereodist/left/image"
 TOPIC_RIGHT = "/stereodist/right/image"
@@ -133,6 +136,8 @@ class McapRecorder(PublisherBase):
     Thread-safe: ``record`` (capture side) and ``publish`` (measurement side) may be
     called from different threads.
     """
+
+    records_pairs = True
 
     def __init__(
         self,
@@ -251,7 +256,7 @@ class McapRecorder(PublisherBase):
             self._check_open()
             self._add(TOPIC_EVENT, to_json(event), _ns(t_s))
 
-    def publish(self, msg: dict[str, Any]) -> None:
+    def publish(self, msg: dict[str, Any], *, pair: FramePair | None = None) -> None:
         """Record one measurement message (``log_time`` = capture time + latency)."""
         t = float(msg.get("t_capture_s") or 0.0) + float(msg.get("latency_ms") or 0.0) / 1e3
         text = to_json(msg)

@@ -21,12 +21,15 @@ SYNOPSIS
 from __future__ import annotations
 
 import socket
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from stereodist.errors import InputError
 from stereodist.outputs.base import PublisherBase
 from stereodist.outputs.net import check_exposure, seal
 from stereodist.outputs.schema import to_json
+
+if TYPE_CHECKING:
+    from stereodist.sources.base import FramePair
 
 MAX_DATAGRAM = 65507
 
@@ -58,7 +61,7 @@ class UdpPublisher(PublisherBase):
         self.sent = 0
         self.dropped = 0
 
-    def publish(self, msg: dict[str, Any]) -> None:
+    def publish(self, msg: dict[str, Any], *, pair: FramePair | None = None) -> None:
         """Send one datagram (never blocks; a full buffer or no receiver drops it)."""
         text = to_json(msg)
         if self._token is not None:

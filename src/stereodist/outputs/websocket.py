@@ -32,7 +32,7 @@ import json
 import threading
 import time
 from collections import deque
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from urllib.parse import parse_qs, urlsplit
 
 from websockets.asyncio.server import ServerConnection, serve
@@ -43,6 +43,9 @@ from stereodist.errors import InputError, StreamLostError
 from stereodist.outputs.base import PublisherBase
 from stereodist.outputs.net import check_exposure
 from stereodist.outputs.schema import to_json
+
+if TYPE_CHECKING:
+    from stereodist.sources.base import FramePair
 
 
 class _Client:
@@ -124,7 +127,7 @@ class WebSocketPublisher(PublisherBase):
             raise InputError(f"--ws {host}:{port}: server did not start within 10 s")
 
     # -- public API (any thread) -----------------------------------------------------------
-    def publish(self, msg: dict[str, Any]) -> None:
+    def publish(self, msg: dict[str, Any], *, pair: FramePair | None = None) -> None:
         """Queue a message for every connected client; returns at once."""
         text = to_json(msg)
         loop = self._loop

@@ -45,8 +45,11 @@ from numpy.typing import NDArray
 from stereodist.errors import EndOfStreamError, InputError, StreamLostError
 
 Side = Literal["left", "right"]
+#: Where a source's timestamps come from (``Source.clock``).
+Clock = Literal["monotonic", "stream", "sim", "recorded"]
 
 __all__ = [
+    "Clock",
     "FramePair",
     "SideLostError",
     "Source",
@@ -184,6 +187,29 @@ class Source(ABC):
 
     #: short name of the backend ("usb", "sbs", "video", "images", "mcap", "sim")
     kind: str = "source"
+
+    # -- what the source is, for the live runner (each backend declares its own) ------
+    @property
+    def clock(self) -> Clock:
+        """Where the timestamps come from: ``"monotonic"`` (``time.monotonic()`` at
+        capture: latency is counted from capture), ``"stream"`` (a file's own clock or
+        ``index / fps``), ``"sim"`` (the simulated clock), ``"recorded"`` (the clock of
+        the run an MCAP file recorded). Default ``"stream"``."""
+        return "stream"
+
+    @property
+    def is_live(self) -> bool:
+        """True when frames keep coming whether or not they are taken (a camera, the
+        real-time simulator): the live runner then drops stale pairs by default (latest
+        frame). False (the default) for files and recordings: every pair is measured."""
+        return False
+
+    @property
+    def has_deadline(self) -> bool:
+        """True when a pair not arriving within the watchdog's wall-clock timeout is a
+        fault. False only for a source that may be slower than real time by design (the
+        simulator rendering as it goes, not paced to real time). Default True."""
+        return True
 
     def __init__(self) -> None:
         self._opened = False

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereodist.errors import EndOfStreamError, SourceOpenError, StreamLostError
-from stereodist.sources.base import FramePair, SideLostError, Source
+from stereodist.sources.base import Clock, FramePair, SideLostError, Source
 
 SIDES = ("left", "right")
 
@@ -149,6 +149,15 @@ class CapturePairSource(Source):
 
     def describe(self) -> str:
         return f"{self.kind} source ({self.names[0]}, {self.names[1]})"
+
+    @property
+    def clock(self) -> Clock:
+        return self._clock_kind
+
+    @property
+    def is_live(self) -> bool:
+        """Devices are live; files (``finite``) are not."""
+        return not self._finite
 
     # -- hooks -----------------------------------------------------------------------
     def _create_captures(self) -> tuple[cv2.VideoCapture, cv2.VideoCapture]:

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereodist.errors import EndOfStreamError, SourceOpenError
-from stereodist.sources.base import FramePair, SideLostError, Source
+from stereodist.sources.base import Clock, FramePair, SideLostError, Source
 from stereodist.sources.capture import SIDES, CapturePairSource, open_file_pair
 
 _PRINTF = re.compile(r"%0?\d*d")
@@ -74,6 +74,10 @@ class ImageListPairSource(Source):
         self.fps = float(fps)
         self._files: tuple[list[str], list[str]] = ([], [])
         self._shape: tuple[int, ...] | None = None
+
+    @property
+    def clock(self) -> Clock:
+        return "stream"  # index / fps: image files carry no capture clock
 
     def describe(self) -> str:
         def name(p: str | list[str | Path]) -> str:

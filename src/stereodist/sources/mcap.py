@@ -38,7 +38,7 @@ from stereodist.outputs.mcap import (
     iter_records,
     recording_metadata,
 )
-from stereodist.sources.base import FramePair, SideLostError, Source
+from stereodist.sources.base import Clock, FramePair, SideLostError, Source
 
 
 def _decode(image_msg: dict[str, Any], where: str) -> np.ndarray:
@@ -69,6 +69,10 @@ class McapSource(Source):
         self._it: Iterator[tuple[str, dict[str, Any]]] | None = None
         self._shape: tuple[int, int] | None = None
         self._t0: tuple[float, float] | None = None
+
+    @property
+    def clock(self) -> Clock:
+        return "recorded"
 
     def describe(self) -> str:
         return f"mcap source ({self.path})"

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereodist.errors import EndOfStreamError, SourceOpenError, StreamLostError
-from stereodist.sources.base import FramePair, Source
+from stereodist.sources.base import Clock, FramePair, Source
 from stereodist.sources.capture import capture_properties, open_file_capture
 from stereodist.sources.usb import configure_v4l2, device_path, open_v4l2
 
@@ -72,6 +72,15 @@ class SideBySideCaptureSource(Source):
         self._finite = finite
         self._clock = clock
         self.name = name
+
+    @property
+    def clock(self) -> Clock:
+        return "monotonic" if self._clock == "monotonic" else "stream"
+
+    @property
+    def is_live(self) -> bool:
+        """The device is live; a side-by-side video file is not."""
+        return not self._finite
 
     def describe(self) -> str:
         return f"sbs source ({self.name})"

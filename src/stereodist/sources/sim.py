@@ -51,7 +51,7 @@ from stereodist.sim.animated import (
     render_frame,
     render_frames,
 )
-from stereodist.sources.base import FramePair, SideLostError, Source
+from stereodist.sources.base import Clock, FramePair, SideLostError, Source
 
 
 def _effects(value: Effects | str | None) -> Effects:
@@ -136,6 +136,22 @@ class SimSource(Source):
         self._frames: list[tuple[np.ndarray, np.ndarray, dict[str, Any]]] = []
         self._last: list[np.ndarray | None] = [None, None]
         self._t0_wall: float | None = None
+
+    @property
+    def clock(self) -> Clock:
+        return "sim"
+
+    @property
+    def is_live(self) -> bool:
+        """Live only when paced to real time (``realtime=True``); rendering as fast as
+        it can, the simulator behaves like a file (every pair measured)."""
+        return self.realtime
+
+    @property
+    def has_deadline(self) -> bool:
+        """Rendering as it goes (1-2 s per pair) is slower than real time by design:
+        no watchdog deadline unless paced to real time."""
+        return self.realtime
 
     def describe(self) -> str:
         return f"sim source ({self.fps:g} fps, {self.scene.speed_mm_s:g} mm/s)"

@@ -1,0 +1,27 @@
+"""Each backend declares its clock, whether it is live, and whether a watchdog deadline
+applies (the live runner reads these instead of deciding by kind)."""
+
+from __future__ import annotations
+
+import pytest
+
+from stereodist.sources import open_source
+
+
+@pytest.mark.parametrize(
+    ("spec", "clock", "live", "deadline"),
+    [
+        ("usb:0,1", "monotonic", True, True),  # devices: timestamps at grab, frames keep coming
+        ("sbs:0", "monotonic", True, True),
+        ("sbs:pair.avi", "stream", False, True),  # a side-by-side *file* is not live
+        ("video:l.avi,r.avi", "stream", False, True),
+        ("images:'l/*.png','r/*.png'", "stream", False, True),
+        ("images:l/%04d.png,r/%04d.png", "stream", False, True),
+        ("mcap:run.mcap", "recorded", False, True),
+        ("sim:n_frames=2", "sim", False, False),  # renders slower than real time
+        ("sim:n_frames=2,realtime=true", "sim", True, True),
+    ],
+)
+def test_declared_clock_liveness_and_deadline(spec, clock, live, deadline):
+    src = open_source(spec)  # declarations need no open device or file
+    assert (src.clock, src.is_live, src.has_deadline) == (clock, live, deadline)
