@@ -64,6 +64,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="image encoding of --record: jpeg (small) or png (lossless: a replay "
         "measures exactly what the live run measured)",
     )
+    p.add_argument(
+        "--ros2",
+        action="store_true",
+        help="write --record as a ROS 2 recording (CDR: sensor_msgs/CompressedImage, "
+        "CameraInfo, geometry_msgs/PointStamped, tf, stereodist_msgs/Distance; metres) "
+        "that ros2 bag play and Foxglove read; default: stereodist's JSON recording",
+    )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--max-pairs", type=int, metavar="N", help="stop after N pairs")
     p.add_argument("--max-skew-ms", type=float, default=10.0, help="skew bound (default 10)")
@@ -189,7 +196,13 @@ def run(args: argparse.Namespace) -> int:
             print("stereodist live: no --calib: using the simulator's true rig", file=sys.stderr)
         else:
             raise InputError(f"--source {args.source}: --calib rig.yaml is required")
-        if args.record:
+        if args.ros2 and not args.record:
+            raise InputError("--ros2 needs --record FILE.mcap")
+        if args.record and args.ros2:
+            from stereodist.outputs.ros2 import Ros2McapRecorder
+
+            publishers.append(Ros2McapRecorder(args.record, rig, image_format=args.record_format))
+        elif args.record:
             from stereodist.outputs.mcap import McapRecorder
 
             publishers.append(
