@@ -58,3 +58,74 @@ def marker_clip(tmp_path_factory):
         source=f"images:{d}/left/%04d.png,{d}/right/%04d.png",
         targets=TARGET_SPECS["markers"],
     )
+
+
+@pytest.fixture(scope="session")
+def sim_loop_source(tmp_path_factory):
+    """A ``--source`` spec of the simulator looping 4 cached pre-rendered pairs in real
+    time (30 fps, endless): rendered once per session into a cache directory, so a
+    ``stereodist live`` subprocess starts streaming within a second."""
+    from stereodist.sources import open_source
+
+    d = tmp_path_factory.mktemp("sim_loop_cache")
+    src = open_source(f"sim:n_frames=4,prerender=true,cache_dir={d}")
+    src.open()
+    src.close()
+    return f"sim:n_frames=4,prerender=true,loop=true,realtime=true,cache_dir={d}"
+
+
+@pytest.fixture()
+def live_process(tmp_path):
+    """Start ``python -m stereodist live ARGS --json-lines FILE --quiet`` in a subprocess;
+    wait for the stderr line announcing ``what`` and return (process, url, jsonl path).
+    The process is stopped (SIGINT, then killed) at teardown."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    procs = []
+
+    def start(*args: str, what: str, timeout_s: float = 60.0):
+        out = tmp_path / f"live_{len(procs)}.jsonl"
+        env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[2] / "src"))
+        p = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "stereodist",
+                "live",
+                *args,
+                "--json-lines",
+                str(out),
+                "--quiet",
+            ],
+            stderr=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            text=True,
+            env=env,
+        )
+        procs.append(p)
+        end = time.monotonic() + timeout_s
+        lines = []
+        while time.monotonic() < end:
+            line = p.stderr.readline()
+            if not line:
+                break
+            lines.append(line)
+            if f"{what}: " in line:
+                return p, line.split(f"{what}: ", 1)[1].strip(), out
+        p.kill()
+        raise AssertionError(f"no '{what}' line from stereodist live: {''.join(lines)}")
+
+    yield start
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()

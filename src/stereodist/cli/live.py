@@ -40,6 +40,11 @@ def _hostport(text: str, what: str) -> tuple[str, int]:
     return host or "127.0.0.1", int(port)
 
 
+def _announce(what: str, url: str) -> None:
+    """One line on stderr with a server's URL (the only place a generated token is shown)."""
+    print(f"stereodist live: {what}: {url}", file=sys.stderr, flush=True)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--source", required=True, help="capture source spec (see above)")
     p.add_argument("--calib", help="rig file (OpenCV YAML/XML); optional only for --source sim")
@@ -55,6 +60,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--udp", metavar="HOST:PORT", help="send each message as a UDP datagram")
     p.add_argument("--ws", metavar="HOST:PORT", help="serve a WebSocket stream")
+    p.add_argument(
+        "--foxglove",
+        metavar="HOST:PORT",
+        help="serve a Foxglove live view (foxglove.sdk.v1 WebSocket; port 0: a free one; "
+        "layout: docs/foxglove/stereodist-layout.json)",
+    )
     p.add_argument("--token", help="shared secret, required for a non-loopback --udp/--ws")
     p.add_argument("--record", metavar="FILE.mcap", help="record pairs and messages to MCAP")
     p.add_argument(
@@ -196,6 +207,14 @@ def run(args: argparse.Namespace) -> int:
             print("stereodist live: no --calib: using the simulator's true rig", file=sys.stderr)
         else:
             raise InputError(f"--source {args.source}: --calib rig.yaml is required")
+        if args.foxglove:
+            from stereodist.outputs.foxglove import FoxglovePublisher
+            from stereodist.outputs.net import parse_host_port
+
+            host, port = parse_host_port(args.foxglove, what="--foxglove")
+            fox = FoxglovePublisher(host, port, rig, token=args.token)
+            publishers.append(fox)
+            _announce("Foxglove live view", fox.url)
         if args.ros2 and not args.record:
             raise InputError("--ros2 needs --record FILE.mcap")
         if args.record and args.ros2:

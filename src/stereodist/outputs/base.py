@@ -90,3 +90,46 @@ class PublisherBase(ABC):
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+class Latest:
+    """A one-place mailbox for a publisher's worker thread: ``put`` replaces what was not
+    taken yet (counted in :attr:`replaced`), ``get`` waits for the next item. The
+    measurement thread never waits on it.
+
+    >>> box = Latest()
+    >>> box.put(1); box.put(2)
+    >>> box.get(0.01), box.replaced, box.get(0.01)
+    (2, 1, None)
+    """
+
+    def __init__(self) -> None:
+        import threading
+
+        self._cv = threading.Condition()
+        self._item: Any = None
+        self._full = False
+        self.closed = False
+        self.replaced = 0
+
+    def put(self, item: Any) -> None:
+        with self._cv:
+            if self._full:
+                self.replaced += 1
+            self._item, self._full = item, True
+            self._cv.notify()
+
+    def get(self, timeout: float) -> Any:
+        """The latest item, or None after ``timeout`` s (or once closed)."""
+        with self._cv:
+            if not self._full and not self.closed:
+                self._cv.wait(timeout)
+            if not self._full:
+                return None
+            item, self._item, self._full = self._item, None, False
+            return item
+
+    def close(self) -> None:
+        with self._cv:
+            self.closed = True
+            self._cv.notify_all()
