@@ -131,3 +131,18 @@ def test_port_in_use_is_an_input_error(server):
 
     with pytest.raises(InputError, match=f"--ws 127.0.0.1:{server.port}: cannot serve"):
         WebSocketPublisher("127.0.0.1", server.port)
+
+
+def test_connection_attempts_are_rate_limited_per_client():
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    statuses = []
+    with WebSocketPublisher("127.0.0.1", 0) as pub:
+        for _ in range(24):  # burst 20, then 5 per second
+            try:
+                with connect(f"ws://127.0.0.1:{pub.port}/", open_timeout=5):
+                    statuses.append(101)
+            except InvalidStatus as err:
+                statuses.append(err.response.status_code)
+    assert statuses[:20] == [101] * 20 and 429 in statuses[20:]

@@ -66,7 +66,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="serve a Foxglove live view (foxglove.sdk.v1 WebSocket; port 0: a free one; "
         "layout: docs/foxglove/stereodist-layout.json)",
     )
-    p.add_argument("--token", help="shared secret, required for a non-loopback --udp/--ws")
+    p.add_argument(
+        "--dashboard",
+        metavar="HOST:PORT",
+        help="serve the bedside dashboard page (phone or laptop browser; port 0: a free "
+        "one). Off 127.0.0.1 a token is required: generated and printed in the URL",
+    )
+    p.add_argument(
+        "--token",
+        help="shared secret for --udp/--ws/--foxglove/--dashboard (required for a "
+        "non-loopback --udp/--ws; generated for --foxglove/--dashboard when not given)",
+    )
     p.add_argument("--record", metavar="FILE.mcap", help="record pairs and messages to MCAP")
     p.add_argument(
         "--record-format",
@@ -215,6 +225,14 @@ def run(args: argparse.Namespace) -> int:
             fox = FoxglovePublisher(host, port, rig, token=args.token)
             publishers.append(fox)
             _announce("Foxglove live view", fox.url)
+        if args.dashboard:
+            from stereodist.outputs.dashboard import DashboardPublisher
+            from stereodist.outputs.net import parse_host_port
+
+            host, port = parse_host_port(args.dashboard, what="--dashboard")
+            dash = DashboardPublisher(host, port, rig, token=args.token)
+            publishers.append(dash)
+            _announce("dashboard", dash.url)
         if args.ros2 and not args.record:
             raise InputError("--ros2 needs --record FILE.mcap")
         if args.record and args.ros2:

@@ -12,6 +12,8 @@ token, which every client must then present, either in the URL
 (``ws://host:port/?token=SECRET``) or as its first message (the bare token, or
 ``{"token": "SECRET"}``) within ``auth_timeout_s``; otherwise the server closes the
 connection with code 1008 (policy violation). A token can be required on loopback too.
+Connection attempts are rate-limited per client address (20 at once, then 5 per
+second; HTTP 429 beyond).
 
 SYNOPSIS
     >>> from websockets.sync.client import connect
@@ -41,6 +43,7 @@ from websockets.frames import CloseCode
 
 from stereodist.errors import InputError, StreamLostError
 from stereodist.outputs.base import PublisherBase
+from stereodist.outputs.guard import RateLimiter
 from stereodist.outputs.net import check_exposure
 from stereodist.outputs.schema import to_json
 
@@ -110,6 +113,7 @@ class WebSocketPublisher(PublisherBase):
         self._dropped_closed = 0
         self._dropped_pending = 0
         self.rejected = 0
+        self._limiter = RateLimiter(rate_per_s=5.0, burst=20)
         self.published = 0
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Future[None] | None = None
@@ -202,10 +206,19 @@ class WebSocketPublisher(PublisherBase):
             self.port,
             close_timeout=1.0,
             max_size=4096,  # clients only ever send a token
+            process_request=self._rate_limit,
         ) as server:
             self.port = int(next(iter(server.sockets)).getsockname()[1])
             self._ready.set()
             await self._stop
+
+    def _rate_limit(self, conn: ServerConnection, request: Any) -> Any:
+        """Connection attempts per client address (HTTP 429 beyond the limiter's rate)."""
+        peer = conn.remote_address[0] if conn.remote_address else "?"
+        if not self._limiter.allow(str(peer)):
+            self.rejected += 1
+            return conn.respond(429, "too many connection attempts\n")
+        return None
 
     def _fan_out(self) -> None:
         with self._lock:

@@ -1,0 +1,303 @@
+"""``--dashboard``: the page in real headless Chromium (phone viewport), and its server's
+security (token, path traversal, rate limit, slow clients)."""
+
+from __future__ import annotations
+
+import http.client
+import json
+import os
+import shutil
+import socket
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from stereodist.errors import EndOfStreamError
+from stereodist.live.runner import run_live
+from stereodist.outputs.dashboard import DashboardPublisher
+from stereodist.sources.base import FramePair, Source
+
+CHROMIUM = "/usr/bin/chromium"
+BROWSER_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+COLOURS = {  # style.css: --valid, --degraded, --invalid (computed as rgb())
+    "VALID": "rgb(41, 166, 69)",
+    "DEGRADED": "rgb(245, 158, 11)",
+    "INVALID": "rgb(219, 38, 38)",
+}
+
+
+class FreezableSource(Source):
+    """A 30 fps live source cycling one period of the marker clip (a seamless loop);
+    while ``freeze`` is set it repeats the left camera's last image, exactly what the
+    simulator's ``freeze:left`` fault does, but at a wall-clock instant the test picks."""
+
+    kind = "test-freezable"
+
+    def __init__(self, frames, fps=30.0):
+        super().__init__()
+        self.frames, self.period = frames, 1.0 / fps
+        self.freeze, self.stop = threading.Event(), threading.Event()
+        self._last_left = None
+
+    @property
+    def clock(self):
+        return "monotonic"
+
+    @property
+    def is_live(self):
+        return True
+
+    def _open(self):
+        self._t0 = time.monotonic()
+
+    def _close(self):
+        pass
+
+    def _properties(self):
+        return {"width": 640, "height": 480, "fps": 1.0 / self.period}
+
+    def _read(self, index):
+        if self.stop.is_set():
+            raise EndOfStreamError("test source stopped")
+        t = self._t0 + index * self.period
+        time.sleep(max(0.0, t - time.monotonic()))
+        left, right = self.frames[index % len(self.frames)]
+        if self.freeze.is_set() and self._last_left is not None:
+            left = self._last_left
+        self._last_left = left
+        return FramePair(index=index, left=left, right=right, t_left_s=t, t_right_s=t)
+
+
+@pytest.fixture()
+def live_dashboard(marker_clip):
+    """run_live on the freezable source with a dashboard; records (time.time(), msg)."""
+    src = FreezableSource(marker_clip.frames)
+    dash = DashboardPublisher("127.0.0.1", 0, marker_clip.rig)
+    records: list[tuple[float, dict]] = []
+    th = threading.Thread(
+        target=run_live,
+        args=(src, marker_clip.rig, marker_clip.targets),
+        kwargs={
+            "publishers": [dash],
+            "duration_s": 60.0,
+            "on_message": lambda m: records.append((time.time(), m)),
+        },
+        daemon=True,
+    )
+    th.start()
+    yield dash, records, src
+    src.stop.set()
+    th.join(10)
+    dash.close()
+
+
+def _browser():
+    if not Path(CHROMIUM).exists() or shutil.which("chromium") is None:
+        pytest.skip(f"no headless Chromium at {CHROMIUM} (apt-get install chromium)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright is not installed (pip install playwright)")
+    return sync_playwright
+
+
+WATCH = """() => {
+  // record (epoch ms) every change of the banner's state, as the page applies it
+  window.__states = [];
+  const b = document.getElementById("banner");
+  new MutationObserver(() => window.__states.push([Date.now(), b.dataset.state]))
+    .observe(b, { attributes: true, attributeFilter: ["data-state"] });
+}"""
+
+
+def test_dashboard_in_headless_chromium_on_a_phone(live_dashboard, tmp_path):
+    sync_playwright = _browser()
+    dash, records, src = live_dashboard
+    errors: list[str] = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=BROWSER_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 390, "height": 844}, device_scale_factor=2)
+            page.on("console", lambda m: m.type == "error" and errors.append(m.text))
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(dash.url)
+            # selector waits: the page's CSP forbids eval, which wait_for_function needs
+            page.wait_for_selector('#banner[data-state="VALID"]', timeout=15000)
+            page.wait_for_timeout(1000)  # past the page's first layout and image decode
+            # 1. the distance shown is the stream's, at most one frame behind the newest
+            #    message published before the look (10 looks, 50 ms apart)
+            by_frame = {}
+            for _ in range(10):
+                newest = records[-1][1]["frame"]
+                shown = page.evaluate(
+                    "() => { const e = document.getElementById('distance');"
+                    " return [Number(e.dataset.frame), e.textContent]; }"
+                )
+                by_frame.update({m["frame"]: m for _, m in records})
+                assert shown[0] >= newest - 1, (shown, newest)
+                assert shown[1] == f"{by_frame[shown[0]]['distance_mm']:.1f}"
+                time.sleep(0.05)
+            assert (
+                page.evaluate("getComputedStyle(document.getElementById('banner')).backgroundColor")
+                == COLOURS["VALID"]
+            )
+            page.wait_for_timeout(600)  # a few images and a plot with history
+            page.screenshot(path=str(tmp_path / "dashboard.png"))
+            if os.environ.get("STEREODIST_SCREENSHOT_DIR"):
+                page.screenshot(
+                    path=str(Path(os.environ["STEREODIST_SCREENSHOT_DIR"]) / "dashboard.png")
+                )
+            # 2. a camera freeze: INVALID (red) within 300 ms of the injection ...
+            page.evaluate(WATCH)
+            t_freeze = time.time()
+            src.freeze.set()
+            page.wait_for_selector('#banner[data-state="INVALID"]', timeout=3000)
+            t_invalid = next(t for t, s in page.evaluate("window.__states") if s == "INVALID")
+            assert (t_invalid / 1000.0) - t_freeze < 0.300
+            assert (
+                page.evaluate("getComputedStyle(document.getElementById('banner')).backgroundColor")
+                == COLOURS["INVALID"]
+            )
+            reasons = page.inner_text("#reasons")
+            assert "left camera image frozen" in reasons
+            page.wait_for_timeout(500)
+            # ... and VALID (green) again after it
+            src.freeze.clear()
+            page.wait_for_selector('#banner[data-state="VALID"]', timeout=5000)
+            assert (
+                page.evaluate("getComputedStyle(document.getElementById('banner')).backgroundColor")
+                == COLOURS["VALID"]
+            )
+            # the stream agrees: frozen pairs were INVALID with frozen:left
+            frozen = [
+                m for _, m in records if any(r.startswith("frozen:left") for r in m["reasons"])
+            ]
+            assert frozen and all(m["state"] == "INVALID" for m in frozen)
+            # the calibration verdict and the image are on the page
+            assert page.inner_text("#verdict").startswith("calibration: ")
+            assert page.evaluate("document.getElementById('image').naturalWidth") == 480
+            assert errors == []
+        finally:
+            browser.close()
+
+
+def _get(port: int, path: str, headers: dict | None = None) -> tuple[int, bytes, dict]:
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
+    conn.request("GET", path, headers=headers or {})  # the path is sent verbatim
+    r = conn.getresponse()
+    out = r.status, r.read(), dict(r.getheaders())
+    conn.close()
+    return out
+
+
+@pytest.fixture()
+def exposed_dashboard(marker_clip):
+    dash = DashboardPublisher("0.0.0.0", 0, marker_clip.rig)
+    yield dash
+    dash.close()
+
+
+def test_without_the_token_everything_is_refused(exposed_dashboard):
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    dash = exposed_dashboard
+    assert dash.token and f"?token={dash.token}" in dash.url
+    for path in ("/", "/index.html", "/app.js", "/?token=nope-nope-nope-nope"):
+        assert _get(dash.port, path)[0] == 401
+    with pytest.raises(InvalidStatus) as err:
+        with connect(f"ws://127.0.0.1:{dash.port}/ws", open_timeout=5):
+            pass
+    assert err.value.response.status_code == 401
+    status, body, headers = _get(dash.port, f"/?token={dash.token}")
+    assert status == 200 and b"stereodist" in body
+    assert "HttpOnly" in headers["Set-Cookie"] and "SameSite=Strict" in headers["Set-Cookie"]
+    # the page's script and socket authenticate with the cookie
+    cookie = {"Cookie": headers["Set-Cookie"].split(";")[0]}
+    assert _get(dash.port, "/app.js", cookie)[0] == 200
+    with connect(f"ws://127.0.0.1:{dash.port}/ws", additional_headers=cookie, open_timeout=5) as ws:
+        hello = json.loads(ws.recv(timeout=5))
+        assert hello["type"] == "hello" and "verdict" in hello
+
+
+@pytest.mark.parametrize(
+    "path",
+    [
+        "/../pyproject.toml",
+        "/../../../../etc/passwd",
+        "/%2e%2e/%2e%2e/etc/passwd",
+        "/..%2f..%2fetc%2fpasswd",
+        "/app.js/../../__init__.py",
+        "/__init__.py",
+        "//etc/passwd",
+        "/dashboard/app.js",
+    ],
+)
+def test_path_traversal_is_404(exposed_dashboard, path):
+    dash = exposed_dashboard
+    sep = "&" if "?" in path else "?"
+    status, body, _ = _get(dash.port, f"{path}{sep}token={dash.token}")
+    assert status == 404 and b"root:" not in body and b"import" not in body
+
+
+def test_requests_are_rate_limited_per_client(marker_clip):
+    with DashboardPublisher("127.0.0.1", 0, marker_clip.rig) as dash:
+        statuses = [_get(dash.port, "/style.css")[0] for _ in range(30)]  # burst 20, 5/s
+    assert statuses[:20] == [200] * 20 and statuses[-1] == 429
+
+
+def test_a_client_that_stops_reading_is_bounded_and_never_blocks_publish(marker_clip):
+    """A page that connects and then never reads: its queue stays bounded (the oldest
+    messages dropped for it), a reading page gets every message, publish() never waits."""
+    from websockets.sync.client import connect
+
+    n = 600
+    msg = {
+        "schema": "stereodist.measurement/1",
+        "frame": 0,
+        "state": "INVALID",
+        "reasons": ["stale"],
+        "distance_mm": None,
+        "sigma_mm": None,
+        "targets": [],
+        "pad": "x" * 20000,  # 12 MB in all: more than any socket buffer holds
+    }
+    with DashboardPublisher("127.0.0.1", 0, marker_clip.rig, queue_size=16) as dash:
+        stuck = socket.create_connection(("127.0.0.1", dash.port))
+        stuck.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        stuck.sendall(
+            b"GET /ws HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n"
+        )
+        with connect(f"ws://127.0.0.1:{dash.port}/ws", open_timeout=5, max_size=None) as ws:
+            assert dash.wait_for_clients(2)
+            got = []
+            reader = threading.Thread(
+                target=lambda: [got.append(ws.recv(timeout=10)) for _ in range(n + 1)]
+            )
+            reader.start()
+            worst = 0.0
+            for k in range(n):  # 500 messages/s: 15x a 30 fps camera
+                t0 = time.perf_counter()
+                dash.publish(dict(msg, frame=k))
+                worst = max(worst, time.perf_counter() - t0)
+                time.sleep(0.002)
+            reader.join(20)
+            stats = sorted(dash.client_stats(), key=lambda s: s["dropped"])
+        stuck.close()
+    frames = [json.loads(t)["frame"] for t in got[1:]]
+    assert frames == list(range(n))  # the reading page lost nothing
+    assert stats[-1]["dropped"] > n / 2 and stats[-1]["queued"] <= 16  # the stuck one: bounded
+    # publish() only formats the text and wakes the loop: far below a frame period
+    # (a blocked send would wait for the 10 s timeout); 50 ms allows for scheduler stalls
+    assert worst < 0.05
