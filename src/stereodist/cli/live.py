@@ -40,6 +40,11 @@ def _hostport(text: str, what: str) -> tuple[str, int]:
     return host or "127.0.0.1", int(port)
 
 
+def _announce(what: str, url: str) -> None:
+    """One line on stderr with a server's URL (the only place a generated token is shown)."""
+    print(f"stereodist live: {what}: {url}", file=sys.stderr, flush=True)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--source", required=True, help="capture source spec (see above)")
     p.add_argument("--calib", help="rig file (OpenCV YAML/XML); optional only for --source sim")
@@ -55,7 +60,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--udp", metavar="HOST:PORT", help="send each message as a UDP datagram")
     p.add_argument("--ws", metavar="HOST:PORT", help="serve a WebSocket stream")
-    p.add_argument("--token", help="shared secret, required for a non-loopback --udp/--ws")
+    p.add_argument(
+        "--foxglove",
+        metavar="HOST:PORT",
+        help="serve a Foxglove live view (foxglove.sdk.v1 WebSocket; port 0: a free one; "
+        "layout: docs/foxglove/stereodist-layout.json)",
+    )
+    p.add_argument(
+        "--dashboard",
+        metavar="HOST:PORT",
+        help="serve the bedside dashboard page (phone or laptop browser; port 0: a free "
+        "one). Off 127.0.0.1 a token is required: generated and printed in the URL",
+    )
+    p.add_argument(
+        "--token",
+        help="shared secret for --udp/--ws/--foxglove/--dashboard (required for a "
+        "non-loopback --udp/--ws; generated for --foxglove/--dashboard when not given)",
+    )
     p.add_argument("--record", metavar="FILE.mcap", help="record pairs and messages to MCAP")
     p.add_argument(
         "--record-format",
@@ -63,6 +84,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="jpeg",
         help="image encoding of --record: jpeg (small) or png (lossless: a replay "
         "measures exactly what the live run measured)",
+    )
+    p.add_argument(
+        "--ros2",
+        action="store_true",
+        help="write --record as a ROS 2 recording (CDR: sensor_msgs/CompressedImage, "
+        "CameraInfo, geometry_msgs/PointStamped, tf, stereodist_msgs/Distance; metres) "
+        "that ros2 bag play and Foxglove read; default: stereodist's JSON recording",
     )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--max-pairs", type=int, metavar="N", help="stop after N pairs")
@@ -189,7 +217,29 @@ def run(args: argparse.Namespace) -> int:
             print("stereodist live: no --calib: using the simulator's true rig", file=sys.stderr)
         else:
             raise InputError(f"--source {args.source}: --calib rig.yaml is required")
-        if args.record:
+        if args.foxglove:
+            from stereodist.outputs.foxglove import FoxglovePublisher
+            from stereodist.outputs.net import parse_host_port
+
+            host, port = parse_host_port(args.foxglove, what="--foxglove")
+            fox = FoxglovePublisher(host, port, rig, token=args.token)
+            publishers.append(fox)
+            _announce("Foxglove live view", fox.url)
+        if args.dashboard:
+            from stereodist.outputs.dashboard import DashboardPublisher
+            from stereodist.outputs.net import parse_host_port
+
+            host, port = parse_host_port(args.dashboard, what="--dashboard")
+            dash = DashboardPublisher(host, port, rig, token=args.token)
+            publishers.append(dash)
+            _announce("dashboard", dash.url)
+        if args.ros2 and not args.record:
+            raise InputError("--ros2 needs --record FILE.mcap")
+        if args.record and args.ros2:
+            from stereodist.outputs.ros2 import Ros2McapRecorder
+
+            publishers.append(Ros2McapRecorder(args.record, rig, image_format=args.record_format))
+        elif args.record:
             from stereodist.outputs.mcap import McapRecorder
 
             publishers.append(
