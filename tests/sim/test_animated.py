@@ -151,9 +151,9 @@ def test_skew_renders_the_right_view_later(rig):
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("skew:abc:1-2", "could not convert"),
-        ("freeze:middle:1-2", "side 'left' or 'right'"),
-        ("freeze:left:5-3", "bad frame range"),
+        ("skew:abc:1-2", "value_ms='abc' is not a number"),
+        ("freeze:middle:1-2", r"side='middle' is not one of left, right"),
+        ("freeze:left:5-3", r"stop='3' is out of range \(> 5\)"),
         ("wobble:left:1-2", "expected skew"),
         ("occlude:left:1-2", "expected skew"),
     ],

@@ -26,9 +26,9 @@ def test_each_kind_builds_its_source():
 @pytest.mark.parametrize(
     ("spec", "match"),
     [
-        ("video:a.avi", "video needs two items"),
+        ("video:a.avi", "video: needs two items"),
         ("video:a.avi,b.avi,c.avi", "got 3"),
-        ("usb:0,", "got 1"),
+        ("usb:0,", "empty item"),
         ("sbs:", "sbs needs"),
         ("images:'L/*.png", "unbalanced quote"),
         ("camera:0", "unknown source kind 'camera'"),

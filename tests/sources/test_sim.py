@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from stereodist.errors import EndOfStreamError, InputError
-from stereodist.sources import SideLostError, open_source
+from stereodist.sources import SIM_DEFAULT_N_FRAMES, SideLostError, open_source
 from stereodist.sources.sim import SimSource
 
 
@@ -92,7 +92,9 @@ def test_options_and_errors():
     src = open_source("sim:speed_mm_s=35,fps=15")
     props = src.properties
     assert props["kind"] == "sim" and props["fps"] == 15.0 and props["speed_mm_s"] == 35.0
-    assert props["clock"] == "sim" and props["width"] == 640 and props["n_frames"] is None
+    assert props["clock"] == "sim" and props["width"] == 640
+    # a spec without n_frames is finite (SIM_DEFAULT_N_FRAMES); the class default is endless
+    assert props["n_frames"] == SIM_DEFAULT_N_FRAMES and SimSource().n_frames is None
     with pytest.raises(InputError, match="no option 'colour'"):
         open_source("sim:colour=red")
     with pytest.raises(InputError, match="unknown target 'nose'"):

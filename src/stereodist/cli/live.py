@@ -28,7 +28,20 @@ output (one line per pair):
   {"schema": "stereodist.measurement/1", "frame": 12, "t_capture_s": 0.4, "latency_ms": 3.1,
    "distance_mm": 49.98, "sigma_mm": 0.03, "state": "VALID", "reasons": [], "targets": [...],
    "skew_ms": 0.0, "fps": 30.0, ...}
+
+exit: 0 when the source ends or --duration/--max-pairs is reached (also when the reader
+of stdout closes the pipe early, e.g. | head -1), 130 on Ctrl-C (SIGINT), 143 on SIGTERM;
+the summary line is printed on stderr in every case.
 """
+
+
+def _source_epilog() -> str:
+    from stereodist.sources import source_help
+
+    return "source kinds and their KEY=VALUE options:\n" + source_help() + "\n"
+
+
+EPILOG = EPILOG + "\n" + _source_epilog()
 
 
 def _hostport(text: str, what: str) -> tuple[str, int]:

@@ -201,25 +201,41 @@ class Fault:
     @classmethod
     def parse(cls, text: str) -> Fault:
         """Parse ``skew:MS:A-B``, ``freeze:SIDE:A-B``, ``stop:SIDE:A-``,
-        ``occlude:SIDE:TARGET:A-B`` (frame ranges, ``A-`` = to the end)."""
+        ``occlude:SIDE:TARGET:A-B`` (frame ranges, ``A-`` = to the end).
+
+        Every part is a typed field of ``stereodist.specs`` (one error format):
+
+        >>> Fault.parse("skew:x:1-2")
+        Traceback (most recent call last):
+        ...
+        stereodist.errors.InputError: fault 'skew:x:1-2': value_ms='x' is not a number \
+(expected value_ms=FLOAT)
+        """
+        from stereodist.specs import Choice, Float, Int
+
+        where = f"fault {text.strip()!r}"
         parts = text.strip().split(":")
-        kind = parts[0]
-        try:
-            rng = parts[-1]
-            a, _, b = rng.partition("-")
-            start, stop = int(a), (int(b) if b else None)
-            if kind == "skew" and len(parts) == 3:
-                return cls("skew", start, stop, value_ms=float(parts[1].removesuffix("ms")))
-            if kind in ("freeze", "stop") and len(parts) == 3:
-                return cls(kind, start, stop, side=parts[1])
-            if kind == "occlude" and len(parts) >= 4:
-                return cls(kind, start, stop, side=parts[1], target=":".join(parts[2:-1]))
-        except ValueError as exc:
-            raise InputError(f"fault {text!r}: {exc}") from exc
-        raise InputError(
-            f"fault {text!r}: expected skew:MS:A-B, freeze:SIDE:A-B, stop:SIDE:A-B or "
-            "occlude:SIDE:TARGET:A-B"
-        )
+        kind = parts[0].strip().lower()
+        n_parts = {"skew": (3, 3), "freeze": (3, 3), "stop": (3, 3), "occlude": (4, 99)}
+        lo, hi = n_parts.get(kind, (0, -1))
+        if not lo <= len(parts) <= hi:
+            raise InputError(
+                f"{where}: expected skew:MS:A-B, freeze:SIDE:A-B, stop:SIDE:A-B or "
+                "occlude:SIDE:TARGET:A-B"
+            )
+        a, _, b = parts[-1].partition("-")
+        start = Int("start", ge=0).parse(a, where=where)
+        stop = Int("stop", gt=start).parse(b, where=where) if b.strip() else None
+        if kind == "skew":
+            value = Float("value_ms").parse(parts[1].strip().removesuffix("ms"), where=where)
+            return cls("skew", start, stop, value_ms=value)
+        side = Choice("side", SIDES).parse(parts[1], where=where)
+        if kind == "occlude":
+            target = ":".join(parts[2:-1]).strip()
+            if not target:
+                raise InputError(f"{where}: occlude needs a target name")
+            return cls(kind, start, stop, side=side, target=target)
+        return cls(kind, start, stop, side=side)
 
 
 def parse_faults(text: str | Iterable[Fault | str] | None) -> tuple[Fault, ...]:

@@ -18,8 +18,8 @@ SYNOPSIS
     >>> open_source("video:only_one.avi")
     Traceback (most recent call last):
     ...
-    stereodist.errors.InputError: --source 'video:only_one.avi': video needs two items \
-(video:LEFT,RIGHT), got 1
+    stereodist.errors.InputError: --source video: needs two items \
+(video:LEFT,RIGHT[,fps=FLOAT>0]), got 1
 """
 
 from __future__ import annotations
@@ -28,16 +28,21 @@ import inspect
 from pathlib import Path
 from typing import Any
 
-from stereodist.errors import InputError
+from stereodist import specs
+from stereodist.errors import InputError, StereodistError
 from stereodist.sources.base import FramePair, SideLostError, Source, frame_digest
+from stereodist.specs import Bool, Choice, Float, Int, PathField, SpecKind, Text
 
 __all__ = [
+    "SIM_DEFAULT_N_FRAMES",
+    "SOURCE_KINDS",
     "SPEC_HELP",
     "FramePair",
     "SideLostError",
     "Source",
     "frame_digest",
     "open_source",
+    "source_help",
     "split_items",
 ]
 
@@ -45,6 +50,125 @@ SPEC_HELP = (
     "sim | sim:KEY=VALUE,... | usb:L,R | sbs:DEV | video:L.avi,R.avi | "
     "images:'L/*.png','R/*.png' | mcap:FILE"
 )
+
+#: Default number of pairs of a ``sim`` spec without ``n_frames``: one simulated second
+#: at 30 fps. The renderer takes ~1-2 s per pair, so an endless default would stream at
+#: ~1 pair/s forever; ``n_frames=N`` (and ``prerender=true``, ``loop=true``) change it.
+SIM_DEFAULT_N_FRAMES = 30
+
+
+def _load_rig(path: str) -> Any:
+    from stereodist.rig import StereoRig
+
+    try:
+        return StereoRig.load(path)
+    except StereodistError as exc:
+        raise InputError(f"not a rig file ({exc})") from None
+
+
+#: Scenes a ``sim:scene=NAME`` spec can name: NAME -> ``"module:callable"`` returning the
+#: scene configuration (imported only when named; a new scene joins by adding itself).
+SIM_SCENES: dict[str, str] = {"animated": "stereodist.sim.animated:AnimatedScene"}
+
+
+def _sim_scene(name: str) -> Any:
+    import importlib
+
+    module, _, attr = SIM_SCENES[name].partition(":")
+    return getattr(importlib.import_module(module), attr)()
+
+
+def _faults(text: str) -> Any:
+    from stereodist.sim.animated import parse_faults
+
+    return parse_faults(text)
+
+
+def _fourcc(text: str) -> str:
+    if len(text) != 4:
+        raise InputError("a fourcc has exactly 4 characters (e.g. MJPG)")
+    return text
+
+
+_CAMERA_FIELDS = (
+    Int("width", ge=1, help="requested frame width (px)"),
+    Int("height", ge=1, help="requested frame height (px)"),
+    Float("fps", gt=0, help="requested frame rate"),
+    Text("fourcc", help="requested pixel format (default MJPG)", convert=_fourcc),
+    Bool("lock_exposure", help="switch auto-exposure off (default true)"),
+    Float("exposure", help="manual exposure value (driver units)"),
+    Bool("lock_focus", help="switch autofocus off (default true)"),
+    Bool("lock_white_balance", help="switch auto white balance off (default true)"),
+    Int("buffer_size", ge=1, help="driver buffer count (default 1: latest frame)"),
+)
+
+#: Every ``--source`` kind with its typed options (``stereodist.specs``).
+SOURCE_KINDS: dict[str, SpecKind] = {
+    k.kind: k
+    for k in (
+        SpecKind(
+            "sim",
+            (
+                Int("n_frames", ge=1, default=SIM_DEFAULT_N_FRAMES, help="pairs to deliver"),
+                Float("fps", gt=0, default=30.0, help="simulated frame rate"),
+                Float("speed_mm_s", gt=0, help="target speed, mm/s (default 20)"),
+                Int("seed", ge=0, default=0, help="noise seed"),
+                Choice("effects", ("default", "none"), default="default", help="camera effects"),
+                Text("faults", help="e.g. freeze:right:30-33+skew:12:50-60", convert=_faults),
+                PathField("rig", must_exist=True, help="true rig file", convert=_load_rig),
+                Choice(
+                    "scene",
+                    tuple(SIM_SCENES),
+                    help="the scene (default animated)",
+                    convert=_sim_scene,
+                ),
+                Bool("prerender", default=False, help="render all pairs at open"),
+                Bool("loop", default=False, help="replay the pre-rendered pairs forever"),
+                Bool("realtime", default=False, help="deliver at fps"),
+                Int("workers", ge=1, default=2, help="render processes"),
+                PathField("cache_dir", help="reuse rendered pairs from this folder"),
+                Bool("progress", default=False, help="progress bar while pre-rendering"),
+            ),
+            help="the animated simulated scene",
+        ),
+        SpecKind(
+            "usb",
+            _CAMERA_FIELDS,
+            positional=("LEFT", "RIGHT"),
+            min_positional=0,
+            help="two USB cameras (index or /dev path), left first; default 0,1",
+        ),
+        SpecKind(
+            "sbs",
+            _CAMERA_FIELDS,
+            positional=("DEVICE",),
+            help="one side-by-side device (index or /dev path) or a side-by-side video",
+        ),
+        SpecKind(
+            "video",
+            (Float("fps", gt=0, help="frame rate when a file has no clock"),),
+            positional=("LEFT", "RIGHT"),
+            help="two video files",
+        ),
+        SpecKind(
+            "images",
+            (Float("fps", gt=0, help="frame rate of the index/fps timestamps (default 30)"),),
+            positional=("LEFT", "RIGHT"),
+            help="two quoted globs, folders, or printf patterns (f_%04d.png)",
+        ),
+        SpecKind(
+            "mcap",
+            (Bool("realtime", help="pace the replay on the recorded timestamps"),),
+            positional=("FILE",),
+            help="replay of a recording made with --record",
+        ),
+    )
+}
+
+
+def source_help() -> str:
+    """The ``--help`` listing of every source kind and its options."""
+    return specs.help_text(SOURCE_KINDS)
 
 
 def split_items(text: str) -> list[str]:
@@ -55,42 +179,11 @@ def split_items(text: str) -> list[str]:
     >>> split_items('"a,b.avi",c.avi')
     ['a,b.avi', 'c.avi']
     """
-    items: list[str] = []
-    cur: list[str] = []
-    quote: str | None = None
-    for ch in text:
-        if quote:
-            if ch == quote:
-                quote = None
-            else:
-                cur.append(ch)
-        elif ch in "'\"":
-            quote = ch
-        elif ch == ",":
-            items.append("".join(cur).strip())
-            cur = []
-        else:
-            cur.append(ch)
-    if quote:
-        raise InputError(f"unbalanced quote {quote} in {text!r}")
-    items.append("".join(cur).strip())
-    return items
+    return [item for item, _quoted in specs.split_items(text)]
 
 
 def _device(item: str) -> int | str:
     return int(item) if item.isdigit() else item
-
-
-def _parse_value(v: str) -> Any:
-    low = v.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    for conv in (int, float):
-        try:
-            return conv(v)
-        except ValueError:
-            pass
-    return v
 
 
 def _build(cls: type, spec: str, args: tuple, kw: dict[str, Any]) -> Source:
@@ -111,61 +204,56 @@ def open_source(spec: str, **kw: Any) -> Source:
     Parameters
     ----------
     spec : str
-        One of the forms in the module docstring (``SPEC_HELP``).
+        One of the forms in the module docstring (``SPEC_HELP``); options as
+        ``KIND:ITEMS,KEY=VALUE,...`` are typed and range-checked by the declarations in
+        :data:`SOURCE_KINDS` (``source_help()`` lists them).
     **kw
-        Keyword options for the source class (e.g. ``fps=30``); for ``sim`` also given
-        as ``sim:KEY=VALUE,...``.
+        Keyword options for the source class (e.g. ``fps=30``), taking precedence over
+        options in the spec.
 
     Raises
     ------
     InputError
-        A malformed spec (one line naming what is wrong).
+        A malformed spec or option value (one line naming what is wrong).
     """
     spec = spec.strip()
-    kind, sep, rest = spec.partition(":")
+    kind, _sep, rest = spec.partition(":")
     kind = kind.strip().lower()
-
-    def items(n: int, form: str) -> list[str]:
-        if not sep or not rest.strip():
-            if kind == "usb" and n == 2:
-                return ["0", "1"]
-            raise InputError(f"--source {spec!r}: {kind} needs {form}")
-        got = split_items(rest)
-        if len(got) != n or any(not g for g in got):
-            raise InputError(
-                f"--source {spec!r}: {kind} needs {'two items' if n == 2 else 'one item'} "
-                f"({form}), got {len([g for g in got if g])}"
-            )
-        return got
+    decl = SOURCE_KINDS.get(kind)
+    if decl is None:
+        raise InputError(f"--source {spec!r}: unknown source kind {kind!r} (use {SPEC_HELP})")
+    if decl.positional and not rest.strip() and kind != "usb":
+        raise InputError(f"--source {spec!r}: {kind} needs {decl.usage()}")
+    parsed = decl.parse_items(rest, where=f"--source {kind}")
+    pos, opts = parsed.positional, {**parsed.options, **kw}
 
     if kind == "sim":
-        opts: dict[str, Any] = {}
-        if sep and rest.strip():
-            for item in split_items(rest):
-                key, eq, value = item.partition("=")
-                if not eq or not key.strip():
-                    raise InputError(f"--source {spec!r}: sim options are KEY=VALUE, got {item!r}")
-                opts[key.strip()] = _parse_value(value.strip())
         from stereodist.sources.sim import SimSource
 
-        return _build(SimSource, spec, (), {**opts, **kw})
+        return _build(SimSource, spec, (), opts)
     if kind == "usb":
         from stereodist.sources.usb import UsbStereoSource
 
-        left, right = items(2, "usb:LEFT,RIGHT, e.g. usb:0,1")
-        return _build(UsbStereoSource, spec, (_device(left), _device(right)), kw)
+        if len(pos) == 1:
+            raise InputError(f"--source usb: needs two items ({decl.usage()}), got 1")
+        left, right = pos or ("0", "1")
+        return _build(UsbStereoSource, spec, (_device(left), _device(right)), opts)
     if kind == "sbs":
         from stereodist.sources.sbs import SideBySideUsbSource, SideBySideVideoSource
 
-        (dev,) = items(1, "sbs:DEVICE, e.g. sbs:0")
+        (dev,) = pos
         if not dev.isdigit() and not dev.startswith("/dev/"):
-            return _build(SideBySideVideoSource, spec, (dev,), kw)
-        return _build(SideBySideUsbSource, spec, (_device(dev),), kw)
+            if parsed.options:
+                raise InputError(
+                    f"--source sbs: {', '.join(parsed.options)}: camera options apply to a "
+                    f"device, not to the video file {dev!r}"
+                )
+            return _build(SideBySideVideoSource, spec, (dev,), opts)
+        return _build(SideBySideUsbSource, spec, (_device(dev),), opts)
     if kind == "video":
         from stereodist.sources.video import VideoPairSource
 
-        left, right = items(2, "video:LEFT,RIGHT")
-        return _build(VideoPairSource, spec, (left, right), kw)
+        return _build(VideoPairSource, spec, tuple(pos), opts)
     if kind == "images":
         from stereodist.sources.images import (
             ImageListPairSource,
@@ -173,17 +261,14 @@ def open_source(spec: str, **kw: Any) -> Source:
             is_printf_pattern,
         )
 
-        left, right = items(2, "images:'L/*.png','R/*.png'")
+        left, right = pos
         if is_printf_pattern(left) != is_printf_pattern(right):
             raise InputError(
                 f"--source {spec!r}: use two printf patterns (f_%04d.png) or two globs, "
                 "not one of each"
             )
         cls = ImageSequencePairSource if is_printf_pattern(left) else ImageListPairSource
-        return _build(cls, spec, (left, right), kw)
-    if kind == "mcap":
-        (path,) = items(1, "mcap:FILE.mcap")
-        from stereodist.sources.mcap import McapSource
+        return _build(cls, spec, (left, right), opts)
+    from stereodist.sources.mcap import McapSource
 
-        return _build(McapSource, spec, (Path(path),), kw)
-    raise InputError(f"--source {spec!r}: unknown source kind {kind!r} (use {SPEC_HELP})")
+    return _build(McapSource, spec, (Path(pos[0]),), opts)
