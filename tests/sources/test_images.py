@@ -69,11 +69,21 @@ def test_printf_patterns_use_opencv_image_sequence_backend(png_dirs):
         assert p.t_left_s == pytest.approx(i / 30.0)
 
 
-def test_shorter_sequence_is_a_side_lost_then_end(png_dirs):
+def test_unequal_glob_lists_are_refused_at_open(png_dirs):
+    # issue 11: 5 left and 3 right images gave "3 pairs ... INVALID 5"; pairs are matched
+    # by position, so a missing file mis-pairs everything after it: refuse, naming both
     d, _, _ = png_dirs
-    (d / "R" / "img_12.png").unlink()  # right now has 6 images
+    for k in (2, 6, 10):
+        (d / "R" / f"img_{k}.png").unlink()  # right now has 4 images, left 7
+    with pytest.raises(SourceOpenError, match="7 left images but 4 right images"):
+        ImageListPairSource(f"{d}/L/img_*.png", f"{d}/R/img_*.png").open()
+
+
+def test_shorter_printf_sequence_is_a_side_lost_then_end(png_dirs):
+    d, _, _ = png_dirs
+    (d / "R" / "frame_0006.png").unlink()  # right now has 6 images
     lost = []
-    with ImageListPairSource(f"{d}/L/img_*.png", f"{d}/R/img_*.png") as src:
+    with ImageSequencePairSource(f"{d}/L/frame_%04d.png", f"{d}/R/frame_%04d.png") as src:
         n = 0
         while True:
             try:

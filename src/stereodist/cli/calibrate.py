@@ -7,6 +7,8 @@ import glob
 import json
 import sys
 
+from stereodist.cli._types import positive_float, positive_int
+
 HELP = "calibrate a stereo rig from left/right chessboard or ChArUco pairs"
 DESCRIPTION = """\
 Calibrate both cameras and the pair from images of a chessboard (default) or a
@@ -34,8 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--board", choices=("chessboard", "charuco"), default="chessboard")
     p.add_argument("--inner", help="chessboard inner corners COLSxROWS, e.g. 9x6")
     p.add_argument("--squares", help="ChArUco squares COLSxROWS, e.g. 10x7")
-    p.add_argument("--square-mm", type=float, required=True, help="square size in mm")
-    p.add_argument("--marker-mm", type=float, help="ChArUco marker size in mm")
+    p.add_argument("--square-mm", type=positive_float, required=True, help="square size in mm")
+    p.add_argument("--marker-mm", type=positive_float, help="ChArUco marker size in mm")
     p.add_argument("--dict", default="4x4_50", help="ChArUco ArUco dictionary (default 4x4_50)")
     p.add_argument("--out", required=True, help="rig file to write (.yaml or .xml)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -47,7 +49,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="also calibrate two disjoint halves and compare with the predicted spread",
     )
     p.add_argument("--report", metavar="DIR", help="write an HTML report into DIR")
-    p.add_argument("--workers", type=int, default=2, help="detection processes (default 2)")
+    p.add_argument(
+        "--workers", type=positive_int, default=2, help="detection processes (default 2)"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -58,6 +62,39 @@ def _glob(pattern: str, side: str) -> list[str]:
     if not files:
         raise InputError(f"no {side} images match {pattern!r}")
     return files
+
+
+def _inner_hint(board, lefts: list[str], tries: int = 3) -> str:
+    """When a chessboard is found nowhere: say that ``--inner`` counts inner corners, and
+    try the usual mistake (the squares counted instead: one more in each direction) on
+    a few images to suggest the right value."""
+    from stereodist.boards import Chessboard
+
+    if not isinstance(board, Chessboard):
+        return ""
+    import cv2
+
+    from stereodist.calib.detect import detect_board
+    from stereodist.errors import BoardNotFoundError
+
+    c, r = board.inner
+    text = (
+        f"; --inner counts the INNER corners (where four squares meet), one less than "
+        f"the squares in each direction: a board of {c}x{r} squares is --inner {c - 1}x{r - 1}"
+    )
+    if c - 1 < 2 or r - 1 < 2:
+        return text
+    guess = Chessboard((c - 1, r - 1), board.square_mm)
+    for path in lefts[:tries]:
+        img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+        if img is None:
+            continue
+        try:
+            detect_board(img, guess)
+        except BoardNotFoundError:
+            continue
+        return f"{text}; a {c - 1}x{r - 1} board IS found in {path}: use --inner {c - 1}x{r - 1}"
+    return text
 
 
 def _coverage(result) -> object:
@@ -95,14 +132,19 @@ def run(args: argparse.Namespace) -> int:
             f"({args.right!r})"
         )
     options = SolveOptions(model=args.model, reject=not args.no_reject)
-    result = calibrate_files(
-        lefts,
-        rights,
-        board,
-        progress=not args.no_progress and sys.stderr.isatty(),
-        workers=args.workers,
-        options=options,
-    )
+    from stereodist.errors import BoardNotFoundError
+
+    try:
+        result = calibrate_files(
+            lefts,
+            rights,
+            board,
+            progress=not args.no_progress and sys.stderr.isatty(),
+            workers=args.workers,
+            options=options,
+        )
+    except BoardNotFoundError as exc:
+        raise BoardNotFoundError(f"{exc}{_inner_hint(board, lefts)}") from None
     result.coverage = _coverage(result)
     result.rig.save(args.out)
     out = result.to_json()

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 
+from stereodist.cli._types import nonnegative_int, positive_int
+
 HELP = "tour on a simulated rig: render, calibrate, rectify, run the seed's five experiments"
 DESCRIPTION = """Runs stereodist end to end on a simulated two-camera rig like the seed's
 (640x480, f≈350 px, strong barrel distortion, ~55 mm baseline); no camera needed:
+
 
   1. render a calibration set of the seed's board (10x7 squares of 10 mm),
   2. calibrate the rig from it (the code path of 'stereodist calibrate'),
@@ -36,8 +39,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--quick", action="store_true", help="16 calibration pairs, 3 scenes per experiment"
     )
     p.add_argument("--variant", type=int, default=3, help="simulated rig variant (default 3)")
-    p.add_argument("--seed", type=int, default=0, help="noise seed of the renders")
-    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="noise seed of the renders")
+    p.add_argument("--workers", type=positive_int, default=2, help="processes (default 2)")
     p.add_argument("--no-live", action="store_true", help="skip the final live run")
 
 

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import argparse
 
+from stereodist.cli._types import nonnegative_int, positive_int
+
 HELP = "run the seed's five distance experiments on the simulator (table + plots)"
 DESCRIPTION = """Render a 40-pair calibration set of the seed's board (10x7 squares of 10 mm)
 with a simulated rig like the seed's, calibrate it with the code path of
 'stereodist calibrate', render the two-disc scenes of the seed's five experiments
 (depth 13, 8 and 10.5 cm with the separation stepped by 1 cm; 5 cm separation with
 the depth stepped from 8 to 20 cm, parallel and tilted by 30°) and measure them.
+
 
 Writes DIR/results.csv, DIR/results.md (summary + every scene: true, measured,
 error, σ, and the textbook recipe's error), DIR/rig.yaml (the calibrated rig) and
@@ -36,10 +39,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=3,
         help="simulated rig variant (a different seed-like rig per value; default 3)",
     )
-    p.add_argument("--pairs", type=int, default=40, help="calibration pairs (default 40)")
-    p.add_argument("--seed", type=int, default=0, help="noise seed of the renders")
+    p.add_argument("--pairs", type=positive_int, default=40, help="calibration pairs (default 40)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="noise seed of the renders")
     p.add_argument("--quick", action="store_true", help="3 scenes per experiment, 20 pairs")
-    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--workers", type=positive_int, default=2, help="processes (default 2)")
     p.add_argument(
         "--noise", type=float, default=2.0, help="sensor noise σ of all renders, DN (default 2)"
     )

@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
+from collections import Counter
 from typing import Any
+
+from stereodist.cli._types import positive_float, positive_int
 
 HELP = "measure in real time from cameras, files or the simulator (JSON lines, UDP, WebSocket)"
 DESCRIPTION = """\
@@ -77,14 +81,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="image encoding of --record: jpeg (small) or png (lossless: a replay "
         "measures exactly what the live run measured)",
     )
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
-    p.add_argument("--max-pairs", type=int, metavar="N", help="stop after N pairs")
-    p.add_argument("--max-skew-ms", type=float, default=10.0, help="skew bound (default 10)")
+    p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds")
+    p.add_argument("--max-pairs", type=positive_int, metavar="N", help="stop after N pairs")
     p.add_argument(
-        "--max-epipolar-px", type=float, default=1.0, help="vertical mismatch bound (default 1)"
+        "--max-skew-ms", type=positive_float, default=10.0, help="skew bound (default 10)"
     )
     p.add_argument(
-        "--stale-ms", type=float, default=250.0, help="watchdog timeout (default 250 ms)"
+        "--max-epipolar-px",
+        type=positive_float,
+        default=1.0,
+        help="vertical mismatch bound (default 1)",
+    )
+    p.add_argument(
+        "--stale-ms", type=positive_float, default=250.0, help="watchdog timeout (default 250 ms)"
     )
     p.add_argument(
         "--depth-range-mm",
@@ -133,8 +142,9 @@ class StatusLine:
         lat = msg.get("latency_ms")
         d = msg.get("distance_mm")
         text = (
-            f"frame {msg['frame']:>6}  {fps if fps is not None else 0:5.1f} fps  "
-            f"latency {lat if lat is not None else float('nan'):6.1f} ms  {msg['state']:<8}  "
+            f"frame {msg['frame']:>6}  "
+            + (f"{fps:5.1f} fps  " if fps is not None else "   -- fps  ")
+            + f"latency {lat if lat is not None else float('nan'):6.1f} ms  {msg['state']:<8}  "
             + (f"{d:8.2f} mm" if d is not None else "      -- mm")
             + (f"  {msg['reasons'][0]}" if msg["reasons"] else "")
         )
@@ -176,6 +186,10 @@ def run(args: argparse.Namespace) -> int:
     source = open_source(args.source)
     publishers: list[Any] = []
     status = None if args.quiet else StatusLine()
+    tally = _Tally(status)
+    stop = _StopSignals()
+    summary = None
+    code = 0
     try:
         if args.json_lines is not None:
             from stereodist.outputs.jsonl import JsonLinesPublisher
@@ -212,29 +226,147 @@ def run(args: argparse.Namespace) -> int:
                     source_properties=dict(source.properties) if source.is_open else None,
                 )
             )
-        with source:
-            summary = run_live(
-                source,
-                rig,
-                args.targets,
-                publishers=publishers,
-                duration_s=args.duration,
-                max_pairs=args.max_pairs,
-                safety=safety,
-                filter=FilterConfig(enabled=not args.no_filter),
-                drop_stale=args.drop_stale,
-                on_message=status,
-            )
+        guarded = [_Guarded(p, stop) for p in publishers]
+        with stop.installed():
+            try:
+                with source:
+                    summary = run_live(
+                        source,
+                        rig,
+                        args.targets,
+                        publishers=guarded,
+                        duration_s=args.duration,
+                        max_pairs=args.max_pairs,
+                        safety=safety,
+                        filter=FilterConfig(enabled=not args.no_filter),
+                        drop_stale=args.drop_stale,
+                        on_message=tally,
+                    )
+            except KeyboardInterrupt:
+                signum = stop.received or signal.SIGINT
+                code = 128 + int(signum)
+                tally.end_reason = signal.Signals(signum).name
+            except BrokenPipeError as exc:
+                if args.json_lines != "-":
+                    raise
+                tally.end_reason = "stdout closed"
+                exc.stereodist_stdout = True  # type: ignore[attr-defined]
+                code = -1
     finally:
         if status is not None:
             status.finish()
-        for p in publishers:
+        _close_all(publishers)
+    if summary is not None:
+        states = ", ".join(f"{k} {v}" for k, v in sorted(summary.states.items()))
+        line = (
+            f"{summary.pairs} pairs in {summary.wall_s:.1f} s ({summary.fps:.1f} pairs/s), "
+            f"{summary.dropped} dropped, {states}; stopped: {summary.end_reason}"
+        )
+    else:
+        line = tally.summary()
+    print(f"stereodist live: {line}", file=sys.stderr)
+    if code == -1:  # the reader of stdout has gone: quiet, like any filter in a pipe
+        from stereodist.cli.main import silence_stdout
+
+        silence_stdout()
+        return 0
+    return code
+
+
+class _Tally:
+    """What ``run_live`` emitted, counted from its messages (``on_message``), so a run
+    ended by a signal or a closed pipe still gets its summary line."""
+
+    def __init__(self, status: StatusLine | None) -> None:
+        self.status = status
+        self.t0 = time.monotonic()
+        self.pairs = 0
+        self.drops = 0
+        self.states: Counter[str] = Counter()
+        self.end_reason = ""
+
+    def __call__(self, msg: dict[str, Any]) -> None:
+        if msg.get("t_capture_s") is not None:  # a measured pair (not stale/stopped)
+            self.pairs += 1
+        self.states[msg["state"]] += 1
+        self.drops = int(msg.get("drops") or self.drops)
+        if self.status is not None:
+            self.status(msg)
+
+    def summary(self) -> str:
+        wall = time.monotonic() - self.t0
+        states = ", ".join(f"{k} {v}" for k, v in sorted(self.states.items()))
+        rate = self.pairs / wall if wall > 0 else 0.0
+        return (
+            f"{self.pairs} pairs in {wall:.1f} s ({rate:.1f} pairs/s), {self.drops} dropped, "
+            f"{states}; stopped: {self.end_reason}"
+        )
+
+
+class _StopSignals:
+    """SIGINT/SIGTERM end the run at a clean point: the handler raises
+    KeyboardInterrupt at once, except while a publisher is writing (a half-written
+    JSON line or MCAP record), where it is deferred to the end of that write."""
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self.critical = 0
+
+    def _handler(self, signum: int, _frame: Any) -> None:
+        self.received = signum
+        if self.critical == 0:
+            raise KeyboardInterrupt
+
+    def check(self) -> None:
+        if self.received is not None and self.critical == 0:
+            raise KeyboardInterrupt
+
+    def installed(self) -> Any:
+        import contextlib
+        import threading
+
+        @contextlib.contextmanager
+        def ctx():
+            if threading.current_thread() is not threading.main_thread():
+                yield  # signals are delivered to the main thread only
+                return
+            old = {
+                s: signal.signal(s, self._handler)
+                for s in (signal.SIGINT, signal.SIGTERM)
+                if signal.getsignal(s) is not signal.SIG_IGN  # nohup & co: stay ignored
+            }
+            try:
+                yield
+            finally:
+                for s, h in old.items():
+                    signal.signal(s, h)
+
+        return ctx()
+
+
+class _Guarded:
+    """A publisher whose ``publish`` is not cut in half by a stop signal."""
+
+    def __init__(self, inner: Any, stop: _StopSignals) -> None:
+        self._inner = inner
+        self._stop = stop
+
+    def publish(self, msg: dict[str, Any]) -> None:
+        self._stop.critical += 1
+        try:
+            self._inner.publish(msg)
+        finally:
+            self._stop.critical -= 1
+        self._stop.check()
+
+    def __getattr__(self, name: str) -> Any:  # record, record_lost, close, ...
+        return getattr(self._inner, name)
+
+
+def _close_all(publishers: list[Any]) -> None:
+    """Close every publisher, even when one fails to (e.g. flushing a closed pipe)."""
+    for p in publishers:
+        try:
             p.close()
-    states = ", ".join(f"{k} {v}" for k, v in sorted(summary.states.items()))
-    print(
-        f"stereodist live: {summary.pairs} pairs in {summary.wall_s:.1f} s "
-        f"({summary.fps:.1f} pairs/s), {summary.dropped} dropped, {states}; "
-        f"stopped: {summary.end_reason}",
-        file=sys.stderr,
-    )
-    return 0
+        except BrokenPipeError:
+            pass

@@ -1,13 +1,25 @@
 """``stereodist`` entry point: dispatch to ``stereodist.cli.<command>``.
 
-Every :class:`stereodist.errors.StereodistError` becomes a one-line message on
-stderr and exit code 2; no traceback reaches the user for expected failures.
+Exit codes (every failure is one line on stderr, never a traceback):
+
+- 0: done; also when the reader of stdout closed the pipe early (``... | head -1``):
+  a pipe closing is normal on a command line, the rest of the output is discarded;
+- 2: the command line or its input was rejected: a usage error (unknown option, a
+  value of the wrong type or out of range; argparse's errors, here on one line with a
+  pointer to ``--help``) or a :class:`stereodist.errors.StereodistError` (missing or
+  unusable file, inconsistent images, no board found, ...);
+- 1: the environment failed: an ``OSError`` (cannot write the output, disk full,
+  permission denied), or no command given;
+- 130 / 143: interrupted by Ctrl-C (SIGINT) / SIGTERM (``live`` prints its summary
+  first).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -28,18 +40,49 @@ COMMANDS: dict[str, str] = {
     "bench": "bench",
 }
 
+EXIT_OK = 0
+EXIT_ENVIRONMENT = 1
+EXIT_USAGE = 2
+EXIT_SIGINT = 128 + signal.SIGINT  # 130
+EXIT_SIGTERM = 128 + signal.SIGTERM  # 143
+
 
 def _load(module: str):
     return importlib.import_module(f"stereodist.cli.{module}")
 
 
+def _glob_hint(message: str) -> str:
+    """A hint when argparse's extra arguments look like a shell-expanded glob."""
+    if not message.startswith("unrecognized arguments:"):
+        return ""
+    extra = message.removeprefix("unrecognized arguments:").split()
+    files = [e for e in extra if not e.startswith("-") and os.path.exists(e)]
+    if not files:
+        return ""
+    return (
+        f"; {len(files)} of them are existing files: did the shell expand an unquoted "
+        "pattern? Quote it, e.g. --left 'cap/left*.png'"
+    )
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``PROG: error: MESSAGE (see PROG --help)``)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(
+            EXIT_USAGE,
+            f"{self.prog}: error: {message}{_glob_hint(message)} (see '{self.prog} --help')\n",
+        )
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="stereodist",
         description="Close-range (5-30 cm) stereo distance measurement. "
         "Run 'stereodist demo' for a tour on the built-in simulated rig.",
     )
     from stereodist import __version__
+    from stereodist.cli._types import harden_floats
 
     parser.add_argument("--version", action="version", version=f"stereodist {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -58,26 +101,80 @@ def build_parser() -> argparse.ArgumentParser:
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
         mod.add_arguments(p)
+        harden_floats(p)
         p.set_defaults(_run=mod.run)
     return parser
+
+
+def _stdout_closed() -> bool:
+    """True when stdout's reader has gone: a pipe whose read end is closed reports
+    POLLERR to ``poll`` (Linux, macOS); else the flush of what is left fails."""
+    try:
+        fd = sys.stdout.fileno()
+    except (OSError, ValueError, AttributeError):
+        return False  # not a real file (captured in tests)
+    import select
+
+    if hasattr(select, "poll"):
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT)
+        if any(ev & (select.POLLERR | select.POLLHUP) for _fd, ev in poller.poll(0)):
+            return True
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        return True
+    except (OSError, ValueError):
+        return False
+    return False
+
+
+def silence_stdout() -> None:
+    """Point stdout at /dev/null (Python's recipe for SIGPIPE): the interpreter's final
+    flush of data still buffered for a closed pipe then cannot fail at exit."""
+    try:
+        fd = sys.stdout.fileno()
+    except (OSError, ValueError, AttributeError):
+        return  # not a real file (captured in tests)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    os.close(devnull)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     from stereodist.errors import StereodistError
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, usage errors: argparse's own code
+        return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_USAGE
     if not getattr(args, "_run", None):
         parser.print_help()
-        return 1
+        return EXIT_ENVIRONMENT
+    prog = f"stereodist {args.command}"
     try:
         return int(args._run(args) or 0)
     except StereodistError as exc:
-        print(f"stereodist {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except BrokenPipeError as exc:
+        if _stdout_closed() or getattr(exc, "stereodist_stdout", False):
+            silence_stdout()
+            return EXIT_OK
+        print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_ENVIRONMENT
+    except OSError as exc:
+        print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_ENVIRONMENT
     except KeyboardInterrupt:
-        print(f"stereodist {args.command}: interrupted", file=sys.stderr)
-        return 130
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return EXIT_SIGINT
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc) or type(exc).__name__
+    return " ".join(text.split())
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import argparse
 
+from stereodist.cli._types import positive_float
+
 HELP = "write a printable calibration board (PDF + SVG at true scale), or advise a square size"
 DESCRIPTION = """Write a chessboard or ChArUco board as PDF and SVG at true physical scale on A4
 or Letter, with a 50 mm check bar and the board's parameters in the margin. Print at
 100 % ("actual size"), measure the bar, glue the print flat on a rigid plate.
+
 
 With --advise, recommend a square size for a working distance and camera instead:
 the board must fit 60 % of one camera's view (and the strip both cameras share) so it
@@ -28,18 +31,28 @@ EPILOG = """examples:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--board", choices=("chessboard", "charuco"), default="chessboard")
     p.add_argument("--squares", default="10x7", metavar="COLSxROWS", help="squares (default 10x7)")
-    p.add_argument("--square-mm", type=float, default=10.0, help="square side (mm, default 10)")
-    p.add_argument("--marker-mm", type=float, default=None, help="ChArUco marker side (mm)")
+    p.add_argument(
+        "--square-mm", type=positive_float, default=10.0, help="square side (mm, default 10)"
+    )
+    p.add_argument(
+        "--marker-mm", type=positive_float, default=None, help="ChArUco marker side (mm)"
+    )
     p.add_argument("--dict", default="4x4_50", help="ChArUco ArUco dictionary (default 4x4_50)")
     p.add_argument("--paper", choices=("a4", "letter"), default="a4")
     p.add_argument("--out", default="board", metavar="PREFIX", help="writes PREFIX.pdf/.svg")
     g = p.add_argument_group("square-size advice")
     g.add_argument("--advise", action="store_true", help="recommend a board; write nothing")
-    g.add_argument("--distance-mm", type=float, help="working distance (mm)")
-    g.add_argument("--f-px", type=float, default=350.0, help="focal length (px, default 350)")
+    g.add_argument("--distance-mm", type=positive_float, help="working distance (mm)")
+    g.add_argument(
+        "--f-px", type=positive_float, default=350.0, help="focal length (px, default 350)"
+    )
     g.add_argument("--image", default="640x480", metavar="WxH", help="image size (default 640x480)")
-    g.add_argument("--baseline-mm", type=float, default=60.0, help="camera distance (default 60)")
-    g.add_argument("--min-square-px", type=float, default=15.0, help="smallest square (px)")
+    g.add_argument(
+        "--baseline-mm", type=positive_float, default=60.0, help="camera distance (default 60)"
+    )
+    g.add_argument(
+        "--min-square-px", type=positive_float, default=15.0, help="smallest square (px)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

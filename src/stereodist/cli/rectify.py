@@ -5,33 +5,56 @@ from __future__ import annotations
 import argparse
 import sys
 
-HELP = "rectify a calibrated rig (Bouguet), optionally crop/resize, write guide-line pairs"
+from stereodist.cli._types import positive_float, positive_int
+
+HELP = (
+    "rectify a calibrated rig (Bouguet; or Hartley's uncalibrated method), optionally "
+    "crop/resize, write guide-line pairs"
+)
 DESCRIPTION = """\
 Compute Bouguet's rectification (R1, R2, P1, P2, Q) of a rig file and write it into
 the rig file (or --out-calib). --crop keeps only the common valid rectangle of both
 images (the seed's "distortion removal"), --scale resizes; P1, P2 and Q follow. With
 --left/--right/--out the rectified images are written too (with --guides,
 side-by-side pairs with horizontal guide lines for a person to check).
+
+--method hartley uses Hartley's uncalibrated rectification instead: the fundamental
+matrix from the chessboard corners (--inner) found in the --left/--right pairs, after
+undistorting them with each camera's lens model (so only the lenses need to be
+calibrated, not the pair). It is projective (no metric Q: no distances), so the rig
+file is not changed unless --out-calib names a new one; use it to check a pair's
+epipolar alignment independently of the stereo calibration.
 """
 EPILOG = """\
 examples:
   stereodist rectify --calib rig.yaml --crop
   stereodist rectify --calib rig.yaml --crop --scale 0.5 \\
       --left 'cap/left*.png' --right 'cap/right*.png' --out rectified --guides
+  stereodist rectify --calib rig.yaml --method hartley --inner 9x6 \\
+      --left 'cap/left*.png' --right 'cap/right*.png' --out hartley --guides
 """
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--calib", required=True, help="rig file (.yaml/.xml) from calibrate")
+    p.add_argument(
+        "--method",
+        choices=("bouguet", "hartley"),
+        default="bouguet",
+        help="bouguet (calibrated, default) or hartley (uncalibrated, from board corners)",
+    )
+    p.add_argument(
+        "--inner", metavar="COLSxROWS", help="hartley: chessboard inner corners, e.g. 9x6"
+    )
     p.add_argument("--crop", action="store_true", help="crop to the common valid rectangle")
-    p.add_argument("--scale", type=float, default=1.0, help="resize factor after the crop")
+    p.add_argument("--scale", type=positive_float, default=1.0, help="resize factor after the crop")
     p.add_argument("--alpha", type=float, default=0.0, help="stereoRectify alpha in [0, 1]")
     p.add_argument("--out-calib", help="write the rectified rig here instead of --calib")
     p.add_argument("--left", help="glob of left images to rectify")
     p.add_argument("--right", help="glob of right images to rectify")
     p.add_argument("--out", help="directory for the rectified images")
     p.add_argument("--guides", action="store_true", help="also write side-by-side guide images")
-    p.add_argument("--every-px", type=int, default=24, help="guide line spacing (px)")
+    p.add_argument("--every-px", type=positive_int, default=24, help="guide line spacing (px)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
@@ -57,10 +80,15 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--left/--right need --out DIR for the rectified images")
     if not args.scale > 0:
         raise InputError(f"--scale must be positive, got {args.scale}")
+    hartley_ = args.method == "hartley"
+    if hartley_ and (args.left is None or not args.inner):
+        raise InputError("--method hartley needs --left/--right board images and --inner")
+    if hartley_ and (args.crop or args.scale != 1.0 or args.alpha != 0.0):
+        raise InputError("--crop, --scale and --alpha apply to --method bouguet only")
     rig = StereoRig.load(args.calib)
-    rect = bouguet(rig, alpha=args.alpha, crop=args.crop, scale=args.scale)
-    rig = rig.with_rectification(rect)
+    rect = None if hartley_ else bouguet(rig, alpha=args.alpha, crop=args.crop, scale=args.scale)
     pairs: list[tuple[str, str]] = []
+    images: list[list] = []
     if args.left is not None:
         lefts, rights = sorted(glob.glob(args.left)), sorted(glob.glob(args.right))
         if not lefts:
@@ -84,6 +112,11 @@ def run(args: argparse.Namespace) -> int:
                     )
                 pair.append(img)
             images.append(pair)
+    if hartley_:
+        rect = _hartley(rig, pairs, images, args.inner)
+    assert rect is not None
+    rig = rig.with_rectification(rect)
+    if pairs:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         maps = rectify_maps(rig, rect, m1type=cv2.CV_16SC2)
@@ -96,8 +129,9 @@ def run(args: argparse.Namespace) -> int:
                     str(out / f"guides_{Path(lp).stem}.png"),
                     draw_guides(lr, rr, every_px=args.every_px),
                 )
-    target = args.out_calib or args.calib
-    rig.save(target)
+    target = args.out_calib or (None if hartley_ else args.calib)
+    if target is not None:
+        rig.save(target)
     if args.json:
         sys.stdout.write(
             json.dumps(
@@ -106,6 +140,7 @@ def run(args: argparse.Namespace) -> int:
                     "image_size": list(rect.image_size),
                     "crop": list(rect.crop) if rect.crop else None,
                     "scale": rect.scale,
+                    "method": rect.method,
                     "f_px": rect.f_px,
                     "baseline_mm": rect.baseline_mm,
                     "P1": rect.P1.tolist(),
@@ -121,7 +156,43 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write(
             f"rectified: {rect.image_size[0]}x{rect.image_size[1]}{crop}, scale {rect.scale:g}, "
             f"f {rect.f_px:.2f} px, baseline {rect.baseline_mm:.3f} mm -> {target}\n"
+            if not hartley_
+            else f"rectified (Hartley, projective: no metric Q): {rect.image_size[0]}x"
+            f"{rect.image_size[1]} from {len(pairs)} pairs -> {target or 'rig file unchanged'}\n"
         )
         if pairs:
             sys.stdout.write(f"wrote {len(pairs)} rectified pairs to {args.out}\n")
     return 0
+
+
+def _hartley(rig, pairs, images, inner: str):
+    """Hartley's rectification from the chessboard corners found in ``images``."""
+    import numpy as np
+
+    from stereodist.boards import Chessboard, parse_grid
+    from stereodist.calib.detect import detect_board
+    from stereodist.errors import BoardNotFoundError, InputError
+    from stereodist.geometry.rectification import hartley
+
+    board = Chessboard(parse_grid(inner), 1.0)  # the square size does not matter here
+    pl, pr = [], []
+    for li, ri in images:
+        try:
+            dl, dr = detect_board(li, board), detect_board(ri, board)
+        except BoardNotFoundError:
+            continue
+        common, il, ir = np.intersect1d(dl.ids, dr.ids, return_indices=True)
+        if len(common):
+            pl.append(dl.corners[il])
+            pr.append(dr.corners[ir])
+    if not pl:
+        raise BoardNotFoundError(
+            f"--method hartley: no {board.inner[0]}x{board.inner[1]} board found in both "
+            f"images of any of the {len(pairs)} pairs (--inner counts inner corners)"
+        )
+    if len(pl) < 2:
+        raise InputError(
+            "--method hartley: the board was found in one pair only; give several board "
+            "poses (one plane gives a degenerate fundamental matrix)"
+        )
+    return hartley(rig.left, rig.right, np.concatenate(pl), np.concatenate(pr))

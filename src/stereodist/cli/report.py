@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from stereodist.cli._types import positive_float
+
 HELP = "write a self-contained HTML report (verdict good/usable/redo and why) for a rig file"
 DESCRIPTION = """Write DIR/report.html for a rig file: a verdict (good / usable / redo) with the
 rules that decided it, per-pair errors (when the file carries them), the parameter
@@ -27,7 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--left", metavar="IMAGE", help="a left image for the rectified-pair section")
     p.add_argument("--right", metavar="IMAGE", help="the matching right image")
-    p.add_argument("--target-mm", type=float, default=1.0, help="target 1-sigma (mm, default 1)")
+    p.add_argument(
+        "--target-mm", type=positive_float, default=1.0, help="target 1-sigma (mm, default 1)"
+    )
     p.add_argument(
         "--depth-mm", type=float, default=200.0, help="depth of the target (default 200)"
     )

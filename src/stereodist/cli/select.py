@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import argparse
 
+from stereodist.cli._types import positive_float, positive_int
+
 HELP = "pick a diverse, sharp subset of calibration pairs (from images or two videos)"
 DESCRIPTION = """Detect the board in every pair (both cores), describe each view by ROS
 camera_calibration's (X, Y, size, skew) in both cameras, skip blurred and incomplete
 pairs, and keep the N pairs that spread farthest over those parameters (the sharper
 of near-duplicates). Calibration then needs only those N: a joint solve's cost grows
 about quadratically with the number of views.
+
 
 Writes DIR/left/ and DIR/right/ (files named <pair index>_<name>, so sorted names
 still pair up), DIR/selection.json (picked, skipped with reasons, coverage before and
@@ -27,17 +30,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--right", metavar="GLOB", help="right images")
     src.add_argument("--left-video", metavar="FILE", help="left video file")
     src.add_argument("--right-video", metavar="FILE", help="right video file")
-    src.add_argument("--step", type=int, default=1, help="videos: use every STEP-th frame")
+    src.add_argument("--step", type=positive_int, default=1, help="videos: use every STEP-th frame")
     b = p.add_argument_group("board")
     b.add_argument("--board", choices=("chessboard", "charuco"), default="chessboard")
     b.add_argument("--inner", metavar="COLSxROWS", help="chessboard inner corners, e.g. 9x6")
     b.add_argument("--squares", metavar="COLSxROWS", help="squares (ChArUco)")
-    b.add_argument("--square-mm", type=float, default=10.0, help="square size (mm)")
-    b.add_argument("--marker-mm", type=float, help="ChArUco marker size (mm)")
+    b.add_argument("--square-mm", type=positive_float, default=10.0, help="square size (mm)")
+    b.add_argument("--marker-mm", type=positive_float, help="ChArUco marker size (mm)")
     b.add_argument("--dict", default="4x4_50", help="ChArUco dictionary")
-    p.add_argument("-n", type=int, default=40, help="pairs to keep (default 40)")
+    p.add_argument("-n", type=positive_int, default=40, help="pairs to keep (default 40)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    p.add_argument("--workers", type=int, default=2, help="detection processes (default 2)")
+    p.add_argument(
+        "--workers", type=positive_int, default=2, help="detection processes (default 2)"
+    )
     p.add_argument(
         "--keep-incomplete",
         action="store_true",

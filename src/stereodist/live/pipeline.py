@@ -443,17 +443,24 @@ class LiveSummary:
 
 
 class _Rate:
-    """Pairs per second over the last ``window_s`` seconds (None until ``min_ticks`` pairs:
-    a rate from two back-to-back pairs is noise, e.g. 38 000 fps on a pre-rendered source)."""
+    """Pairs per second over the last ``window_s`` seconds, or over the last
+    ``min_ticks`` pairs when fewer came in that window (a slow source, e.g. the
+    simulator rendering ~1 pair/s, still gets its true rate), at most ``max_span_s``
+    back. None until ``min_ticks`` pairs: a rate from two back-to-back pairs is noise
+    (e.g. 38 000 fps on a pre-rendered source)."""
 
-    def __init__(self, window_s: float = 1.0, min_ticks: int = 5) -> None:
+    def __init__(self, window_s: float = 1.0, min_ticks: int = 5, max_span_s: float = 30.0) -> None:
         self.window_s = window_s
         self.min_ticks = min_ticks
+        self.max_span_s = max_span_s
         self._t: deque[float] = deque()
 
     def tick(self, t: float) -> float | None:
         self._t.append(t)
-        while self._t and self._t[0] < t - self.window_s:
+        while self._t and (
+            self._t[0] < t - self.max_span_s
+            or (self._t[0] < t - self.window_s and len(self._t) > self.min_ticks)
+        ):
             self._t.popleft()
         if len(self._t) < self.min_ticks:
             return None

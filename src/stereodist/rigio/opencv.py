@@ -140,6 +140,23 @@ def _image_size(fs: cv2.FileStorage, path: Path, prefix: str = "image") -> tuple
     )
 
 
+def _parse_error_text(text: str) -> str:
+    """``line N: problem`` out of OpenCV's parser message (which names its own source
+    file and function: not for users).
+
+    >>> _parse_error_text("OpenCV(5.1.0) /io/x.cpp:365: error: (-212:Parsing error) "
+    ...                   "skipSpaces in function '/tmp/r.yaml(2): Incorrect indentation'")
+    'line 2: incorrect indentation'
+    """
+    import re
+
+    m = re.search(r"\((\d+)\): ([^']*)'?\s*$", text)
+    if m:
+        problem = m.group(2).strip().rstrip(".")
+        return f"line {m.group(1)}: {problem[:1].lower()}{problem[1:]}"
+    return "parse error"
+
+
 def read_rig(path: str | Path) -> StereoRig:
     """Read a rig file; raise :class:`RigFileError` naming the file and the problem."""
     path = Path(path)
@@ -155,9 +172,10 @@ def read_rig(path: str | Path) -> StereoRig:
     except (cv2.error, SystemError) as exc:
         # OpenCV raises cv2.error (sometimes wrapped in SystemError) on a parse failure.
         text = str(getattr(exc, "__cause__", None) or exc).strip()
-        msg = text.splitlines()[-1] if text else "parse error"
         raise RigFileError(
-            path, f"not a readable OpenCV FileStorage file (truncated?): {msg}"
+            path,
+            "not a rig file: not valid OpenCV YAML/XML (a text file, or truncated?): "
+            + _parse_error_text(text),
         ) from None
     if not fs.isOpened():
         raise RigFileError(path, "not a readable OpenCV FileStorage file")
@@ -170,6 +188,13 @@ def read_rig(path: str | Path) -> StereoRig:
 
 
 def _parse(fs: cv2.FileStorage, path: Path) -> StereoRig:
+    rig_nodes = ("M1", "D1", "M2", "D2", "R", "T")
+    if all(fs.getNode(n).empty() for n in rig_nodes):
+        raise RigFileError(
+            path,
+            f"not a rig file: valid YAML/XML but none of the rig's nodes ({', '.join(rig_nodes)}); "
+            "write one with 'stereodist calibrate' or 'stereodist import'",
+        )
     vnode = fs.getNode("stereodist_format_version")
     if not vnode.empty():
         version = int(vnode.real())

@@ -392,6 +392,12 @@ def read_ros(paths: Sequence[str | Path] | str | Path) -> StereoRig:
         return read_ros([p / "left.yaml", p / "right.yaml"])
     if not p.is_file():
         raise RigFileError(p, "no such file or directory")
+    both = (
+        "ROS camera_info is one file per camera: give both, left first "
+        "(left.yaml right.yaml), their directory, or calibrationdata.tar.gz"
+    )
+    if p.suffix.lower() in (".yaml", ".yml", ".ini", ".txt") or not tarfile.is_tarfile(p):
+        raise InputError(f"{p}: only one file given; {both}")
     try:
         with tarfile.open(p, "r:*") as tf:
             texts = {}

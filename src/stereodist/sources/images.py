@@ -9,9 +9,12 @@ Two kinds of pattern, one per camera:
   with ``cv2.imread``; a directory means every image file in it (by extension).
 
 Timestamps are ``index / fps`` (default 30 fps): image files carry no capture clock.
-One sequence shorter than the other raises
-:class:`~stereodist.sources.base.SideLostError` for each extra pair of the longer one,
-then :class:`~stereodist.errors.EndOfStreamError`.
+Files are paired by their position in the sorted lists, so two glob lists of different
+lengths (a missing or extra file shifts every pair after it onto the wrong partner) are
+refused at ``open()`` with :class:`~stereodist.errors.SourceOpenError` naming both
+counts. A printf sequence (whose length is not known in advance) shorter than the
+other raises :class:`~stereodist.sources.base.SideLostError` for each extra pair of the
+longer one, then :class:`~stereodist.errors.EndOfStreamError`.
 
 SYNOPSIS
     >>> natural_sort(["a_10.png", "a_9.png", "a_1.png"])
@@ -103,6 +106,12 @@ class ImageListPairSource(Source):
                         f"{'' if not found else ': no such file'}"
                     )
             files.append(found)
+        if len(files[0]) != len(files[1]):
+            raise SourceOpenError(
+                f"{self.describe()}: {len(files[0])} left images but {len(files[1])} right "
+                "images; pairs are matched by sorted position, so unequal counts mis-pair "
+                "every pair after a missing file (remove the extra ones)"
+            )
         self._files = (files[0], files[1])
         self._shape = None
         self._size: tuple[int, int] | None = None
