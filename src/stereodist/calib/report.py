@@ -668,7 +668,9 @@ def write_report(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "report.html"
-    path.write_text(render_html(data, targets=targets, title=title), encoding="utf-8")
+    from stereodist import fileio
+
+    fileio.write_text(path, render_html(data, targets=targets, title=title))
     return path
 
 

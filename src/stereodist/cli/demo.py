@@ -71,7 +71,9 @@ def _rectified_example(rig, rig_true, out) -> str:
     for y in range(20, both.shape[0], 40):
         cv2.line(both, (0, y), (both.shape[1] - 1, y), (0, 160, 0), 1)
     path = f"{out}/rectified_example.png"
-    cv2.imwrite(path, both)
+    from stereodist import fileio
+
+    fileio.imwrite(path, both)
     return path
 
 

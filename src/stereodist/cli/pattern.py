@@ -97,8 +97,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     pdf, svg = out.with_name(out.name + ".pdf"), out.with_name(out.name + ".svg")
-    pdf.write_bytes(to_pdf(page))
-    svg.write_text(to_svg(page), encoding="utf-8")
+    from stereodist import fileio
+
+    fileio.write_bytes(pdf, to_pdf(page))
+    fileio.write_text(svg, to_svg(page))
     print(
         f"wrote {pdf}, {svg}: {page.text[1][3].removeprefix('stereodist ')}, {args.paper.upper()}"
     )

@@ -65,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
 
     import cv2
 
+    from stereodist import fileio
     from stereodist.errors import InputError
     from stereodist.geometry.rectification import (
         bouguet,
@@ -122,11 +123,11 @@ def run(args: argparse.Namespace) -> int:
         maps = rectify_maps(rig, rect, m1type=cv2.CV_16SC2)
         for (lp, rp), (li, ri) in zip(pairs, images, strict=True):
             lr, rr = rectify_images(rig, li, ri, maps=maps)
-            cv2.imwrite(str(out / f"rect_{Path(lp).stem}.png"), lr)
-            cv2.imwrite(str(out / f"rect_{Path(rp).stem}.png"), rr)
+            fileio.imwrite(out / f"rect_{Path(lp).stem}.png", lr)
+            fileio.imwrite(out / f"rect_{Path(rp).stem}.png", rr)
             if args.guides:
-                cv2.imwrite(
-                    str(out / f"guides_{Path(lp).stem}.png"),
+                fileio.imwrite(
+                    out / f"guides_{Path(lp).stem}.png",
                     draw_guides(lr, rr, every_px=args.every_px),
                 )
     target = args.out_calib or (None if hartley_ else args.calib)

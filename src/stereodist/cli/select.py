@@ -91,6 +91,8 @@ def _read_video(path: str, step: int, side: str):
 def _write_video_frames(path: str, wanted: dict[int, str]) -> None:
     import cv2
 
+    from stereodist import fileio
+
     cap = cv2.VideoCapture(path)
     k = 0
     try:
@@ -99,7 +101,7 @@ def _write_video_frames(path: str, wanted: dict[int, str]) -> None:
             if not ok:
                 break
             if k in wanted:
-                cv2.imwrite(wanted.pop(k), frame)
+                fileio.imwrite(wanted.pop(k), frame)
             k += 1
     finally:
         cap.release()
@@ -203,7 +205,9 @@ def run(args: argparse.Namespace) -> int:
         "coverage_all": cov_all,
         "coverage_selected": cov_sel,
     }
-    (out / "selection.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
+    from stereodist import fileio
+
+    fileio.write_text(out / "selection.json", json.dumps(report, indent=1))
     n_blur = sum(r.startswith("blurred") for r in reasons.values())
     n_inc = sum("incomplete" in r for r in reasons.values())
     n_none = len(dets) - report["pairs_with_board"]

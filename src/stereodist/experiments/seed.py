@@ -546,7 +546,9 @@ def write_outputs(rows: Sequence[Row], out_dir: str | Path, *, header: str = "")
     out.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {}
     p = out / "results.csv"
-    with p.open("w", newline="") as f:
+    from stereodist import fileio
+
+    with fileio.atomic_write(p, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(COLUMNS)
         for r in rows:
@@ -571,7 +573,7 @@ def write_outputs(rows: Sequence[Row], out_dir: str | Path, *, header: str = "")
             f"{_fmt(r.sigma_mm)} | {_fmt(r.textbook_error_mm)} | {r.reason or ''} |\n"
         )
     p = out / "results.md"
-    p.write_text("".join(md))
+    fileio.write_text(p, "".join(md))
     paths["markdown"] = p
     paths.update(plot_rows(rows, out))
     return paths
@@ -603,7 +605,10 @@ def plot_rows(rows: Sequence[Row], out_dir: str | Path) -> dict[str, Path]:
     def save(fig, name: str) -> None:
         fig.tight_layout()
         p = out / f"{name}.png"
-        fig.savefig(p, dpi=110)
+        from stereodist import fileio
+
+        with fileio.atomic_path(p) as tmp:
+            fig.savefig(tmp, dpi=110)
         plt.close(fig)
         paths[name] = p
 

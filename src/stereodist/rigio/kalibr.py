@@ -92,7 +92,9 @@ def write_kalibr(rig: StereoRig, path: str | Path, *, lossy: bool = False) -> Pa
 
     _Dumper.add_representer(float, _float)
     text = yaml.dump(doc, Dumper=_Dumper, default_flow_style=None, sort_keys=False)
-    path.write_text(text, encoding="utf-8")
+    from stereodist import fileio
+
+    fileio.write_text(path, text)
     return path
 
 

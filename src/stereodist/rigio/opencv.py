@@ -41,11 +41,21 @@ def _check_ext(path: Path) -> None:
 
 
 def write_rig(rig: StereoRig, path: str | Path) -> None:
-    """Write ``rig`` to ``path`` (.yaml/.yml/.xml) with cv2.FileStorage."""
+    """Write ``rig`` to ``path`` (.yaml/.yml/.xml) with cv2.FileStorage, atomically
+    (:func:`stereodist.fileio.atomic_path`: a failure never leaves a truncated rig)."""
+    from stereodist.fileio import atomic_path
+
     path = Path(path)
     _check_ext(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    try:
+        with atomic_path(path) as tmp:
+            _write_rig_to(rig, tmp, path)
+    except OSError as exc:
+        raise RigFileError(path, f"cannot write ({exc.strerror or exc})") from None
+
+
+def _write_rig_to(rig: StereoRig, tmp: Path, path: Path) -> None:
+    fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
     if not fs.isOpened():
         raise RigFileError(path, "cannot open for writing")
     try:

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from stereodist import fileio
 from stereodist.errors import InputError, RigFileError
 from stereodist.rig import Camera, Rectification, StereoRig
 
@@ -250,11 +251,11 @@ def write_ros(
     written = []
     for fname, text in texts.items():
         p = out / fname
-        p.write_text(text, encoding="utf-8")
+        fileio.write_text(p, text)
         written.append(p)
     if tarball:
         tpath = out / TARBALL_NAME
-        with tarfile.open(tpath, "w:gz") as tf:
+        with fileio.atomic_path(tpath) as tmp, tarfile.open(tmp, "w:gz") as tf:
             members: list[tuple[str, bytes]] = []
             for i, (lpng, rpng) in enumerate(images):
                 members.append((f"left-{i:04d}.png", lpng))

@@ -43,6 +43,7 @@ SYNOPSIS
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import multiprocessing
@@ -478,6 +479,36 @@ def render_frames(
         bar.close()
 
 
+def _write_frames(
+    jobs: Sequence[FrameJob],
+    writers: Sequence[Any],
+    fl: Sequence[Fault],
+    frames: list[dict[str, Any]],
+    *,
+    workers: int,
+    progress: bool,
+) -> None:
+    """Render ``jobs`` into the two video writers, applying freeze/stop (write_videos)."""
+    last: list[NDArray[np.uint8] | None] = [None, None]
+    for i, (left, right, truth) in enumerate(
+        render_frames(jobs, workers=workers, progress=progress)
+    ):
+        for k, img in enumerate((left, right)):
+            side = SIDES[k]
+            if any(f.kind == "stop" and f.side == side and f.active(i) for f in fl):
+                truth[f"{side}_frame"] = None
+                continue
+            frozen = any(f.kind == "freeze" and f.side == side and f.active(i) for f in fl)
+            if frozen and last[k] is not None:
+                img = last[k]
+                truth[f"{side}_frame"] = "frozen"
+            else:
+                truth[f"{side}_frame"] = "rendered"
+            writers[k].write(img)
+            last[k] = img
+        frames.append(truth)
+
+
 def write_videos(
     out_dir: str | Path,
     n_frames: int,
@@ -531,41 +562,29 @@ def write_videos(
                 f"write_videos: stop:{f.side}:{f.start}-{f.stop} must run to the end "
                 "(a video cannot pause); use stop:SIDE:START-"
             )
+    from stereodist import fileio
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     w, h = rig.left.image_size
     paths = (out / "left.avi", out / "right.avi")
-    writers = []
-    for p in paths:
-        vw = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*"MJPG"), float(fps), (w, h))
-        if not vw.isOpened():
-            raise InputError(f"{p}: cannot write an MJPG video")
-        vw.set(cv2.VIDEOWRITER_PROP_QUALITY, float(quality))
-        writers.append(vw)
     jobs = [FrameJob(scene, rig, i, float(fps), effects, int(seed), fl) for i in range(n_frames)]
     frames: list[dict[str, Any]] = []
-    last: list[NDArray[np.uint8] | None] = [None, None]
-    try:
-        for i, (left, right, truth) in enumerate(
-            render_frames(jobs, workers=workers, progress=progress)
-        ):
-            for k, img in enumerate((left, right)):
-                side = SIDES[k]
-                if any(f.kind == "stop" and f.side == side and f.active(i) for f in fl):
-                    truth[f"{side}_frame"] = None
-                    continue
-                frozen = any(f.kind == "freeze" and f.side == side and f.active(i) for f in fl)
-                if frozen and last[k] is not None:
-                    img = last[k]
-                    truth[f"{side}_frame"] = "frozen"
-                else:
-                    truth[f"{side}_frame"] = "rendered"
-                writers[k].write(img)
-                last[k] = img
-            frames.append(truth)
-    finally:
-        for vw in writers:
-            vw.release()
+    # each video is written to a temporary file, renamed over its path when complete
+    with contextlib.ExitStack() as stack:
+        tmp_paths = [stack.enter_context(fileio.atomic_path(p)) for p in paths]
+        writers: list[cv2.VideoWriter] = []
+        try:
+            for p, tmp in zip(paths, tmp_paths, strict=True):
+                vw = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"MJPG"), float(fps), (w, h))
+                if not vw.isOpened():
+                    raise InputError(f"{p}: cannot write an MJPG video")
+                vw.set(cv2.VIDEOWRITER_PROP_QUALITY, float(quality))
+                writers.append(vw)
+            _write_frames(jobs, writers, fl, frames, workers=workers, progress=progress)
+        finally:
+            for vw in writers:
+                vw.release()
     write_rig(rig, out / "rig.yaml")
     doc = {
         "schema": TRUTH_SCHEMA,
@@ -580,5 +599,5 @@ def write_videos(
         "frames": frames,
     }
     truth_path = out / "truth.json"
-    truth_path.write_text(json.dumps(doc, indent=1))
+    fileio.write_text(truth_path, json.dumps(doc, indent=1))
     return paths[0], paths[1], truth_path

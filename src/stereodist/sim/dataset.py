@@ -17,8 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import cv2
-
+from stereodist import fileio
 from stereodist.errors import InputError
 from stereodist.rig import StereoRig
 from stereodist.sim.render import ObjectTruth, RenderedPair
@@ -61,7 +60,7 @@ def write_dataset(
     for i, ((ln, rn), pair) in enumerate(zip(pair_names(len(pairs)), pairs, strict=True)):
         for name, img, acc in ((ln, pair.left, lefts), (rn, pair.right, rights)):
             path = out / name
-            if not cv2.imwrite(str(path), img):
+            if not fileio.imwrite(path, img):
                 raise InputError(f"{path}: cannot write the image")
             acc.append(path)
         entry = {
@@ -83,7 +82,7 @@ def write_dataset(
         **(meta or {}),
         "pairs": entries,
     }
-    (out / "truth.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    fileio.write_text(out / "truth.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
     rig.save(out / "rig_truth.yaml")
     return lefts, rights
 

@@ -1,0 +1,128 @@
+"""Atomic file writes: a file at its final path is either the old one or the whole new one.
+
+Every writer of stereodist (rig files, board PDF/SVG, reports, simulated datasets,
+videos, selections) writes to a temporary file in the same folder and renames it over
+the target (``os.replace``, atomic on POSIX and Windows within one file system). A
+crash, a full disk or an exception half-way leaves the previous file (or none), never
+a truncated rig that loads as garbage; the temporary file is removed on error.
+
+The temporary name keeps the target's suffix (``.rig.yaml`` -> ``.rig.tmp-1a2b3c.yaml``)
+because OpenCV chooses the format from it (``FileStorage``, ``imwrite``,
+``VideoWriter``).
+
+SYNOPSIS
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> with atomic_write(d / "a.txt") as f:
+    ...     _ = f.write("complete")
+    >>> (d / "a.txt").read_text()
+    'complete'
+    >>> try:
+    ...     with atomic_write(d / "a.txt") as f:
+    ...         _ = f.write("half")
+    ...         raise RuntimeError("crash")
+    ... except RuntimeError:
+    ...     pass
+    >>> (d / "a.txt").read_text(), sorted(p.name for p in d.iterdir())
+    ('complete', ['a.txt'])
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+__all__ = ["atomic_path", "atomic_write", "imwrite", "write_bytes", "write_text"]
+
+
+def _temp_name(path: Path) -> Path:
+    token = f"{os.getpid():x}{secrets.token_hex(3)}"
+    return path.with_name(f".{path.stem}.tmp-{token}{path.suffix}")
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike[str], *, fsync: bool = True) -> Iterator[Path]:
+    """A temporary path next to ``path`` to write to; renamed over ``path`` on success.
+
+    For writers that take a file name (``cv2.FileStorage``, ``cv2.imwrite``,
+    ``cv2.VideoWriter``, ``savefig``, ``tarfile.open``). The parent folder is created.
+    The temporary file is removed if the block raises or leaves no file.
+
+    ARGUMENTS
+        path: the final file. fsync: flush the file to disk before the rename (a power
+        cut then leaves the old or the new file, not an empty one).
+
+    RETURNED VALUE (of the context manager)
+        The temporary ``Path`` (same folder, same suffix).
+    """
+    final = Path(path)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _temp_name(final)
+    try:
+        yield tmp
+        if not tmp.exists():
+            raise FileNotFoundError(f"{final}: the writer produced no file")
+        if fsync:
+            fd = os.open(tmp, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        os.replace(tmp, final)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+@contextlib.contextmanager
+def atomic_write(
+    path: str | os.PathLike[str], mode: str = "w", *, encoding: str | None = "utf-8", **kw: Any
+) -> Iterator[IO[Any]]:
+    """``open(path, mode)`` that only replaces ``path`` when the block completes.
+
+    ARGUMENTS
+        path: the final file. mode: ``"w"`` (text, default ``encoding="utf-8"``) or
+        ``"wb"``. kw: passed to ``open`` (e.g. ``newline=""``).
+    """
+    if mode not in ("w", "wb", "wt"):
+        raise ValueError(f"atomic_write: mode must be 'w' or 'wb', got {mode!r}")
+    with atomic_path(path) as tmp:
+        enc = None if "b" in mode else encoding
+        with open(tmp, mode, encoding=enc, **kw) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def write_text(path: str | os.PathLike[str], text: str, *, encoding: str = "utf-8") -> None:
+    """Atomic ``Path.write_text``."""
+    with atomic_write(path, "w", encoding=encoding) as f:
+        f.write(text)
+
+
+def write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
+    """Atomic ``Path.write_bytes``."""
+    with atomic_write(path, "wb") as f:
+        f.write(data)
+
+
+def imwrite(path: str | os.PathLike[str], image: Any, params: list[int] | None = None) -> bool:
+    """Atomic ``cv2.imwrite``: False (and no file) when OpenCV cannot write it."""
+    import cv2
+
+    try:
+        with atomic_path(path) as tmp:
+            if not cv2.imwrite(str(tmp), image, params or []):
+                raise _NotWritten
+    except (_NotWritten, cv2.error):  # cv2.error: e.g. an empty image
+        return False
+    return True
+
+
+class _NotWritten(Exception):
+    pass
