@@ -17,6 +17,14 @@ topic                         schema                      content
 ``/stereodist/measurement``   ``stereodist.measurement/1``  every published message
 ============================  ==========================  ===================================
 
+Crash safety: messages go into compressed chunks of at most ``chunk_size`` bytes, and
+the chunk in progress is written and flushed to the OS at least every ``flush_s``
+seconds (default 0.5 s). A run killed without warning (SIGKILL, power cut: the OS has
+the data unless the machine itself stops) loses at most the last ``flush_s`` seconds;
+the file then has no summary and no footer, and :func:`iter_records` reads it in
+recovery mode (record by record from the start, up to the last complete chunk).
+SIGTERM and Ctrl-C close the recorder normally (``stereodist live``).
+
 Per pair the writer emits left image, right image, then the pair record, all with
 ``log_time`` = the left capture time in ns; replay (``stereodist.sources.mcap``) reads in
 file order and rebuilds the same :class:`~stereodist.sources.base.FramePair` objects:
@@ -37,12 +45,13 @@ from __future__ import annotations
 import base64
 import json
 import threading
+import time
 from pathlib import Path
 from typing import IO, Any
 
 import cv2
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
+from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import CompressionType, Writer
 
 import stereodist
@@ -127,6 +136,11 @@ class McapRecorder(PublisherBase):
         1-100.
     source_properties : dict, optional
         Stored as MCAP metadata ``stereodist.source``.
+    chunk_size : int
+        Bytes of (uncompressed) messages per chunk before it is written.
+    flush_s : float
+        Longest time (s, wall clock) a message waits in memory before its chunk is
+        written and flushed: what a crash can lose.
 
     Notes
     -----
@@ -141,7 +155,14 @@ class McapRecorder(PublisherBase):
         image_format: str = "jpeg",
         jpeg_quality: int = 90,
         source_properties: dict[str, Any] | None = None,
+        chunk_size: int = 256 * 1024,
+        flush_s: float = 0.5,
     ) -> None:
+        if not flush_s > 0 or chunk_size < 1:
+            raise InputError(
+                f"--record: need flush_s > 0 and chunk_size >= 1, got {flush_s}, {chunk_size}"
+            )
+        self.flush_s = float(flush_s)
         if image_format not in ("jpeg", "png"):
             raise InputError(f"--record: image format must be jpeg or png, got {image_format!r}")
         if not 1 <= jpeg_quality <= 100:
@@ -154,7 +175,7 @@ class McapRecorder(PublisherBase):
         except OSError as exc:
             raise InputError(f"--record {self.path}: cannot create ({exc.strerror})") from exc
         self._lock = threading.Lock()
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD, chunk_size=chunk_size)
         self._writer.start(profile="", library=f"stereodist {stereodist.__version__}")
         img = self._writer.register_schema(
             "foxglove.CompressedImage", "jsonschema", json.dumps(COMPRESSED_IMAGE_SCHEMA).encode()
@@ -187,6 +208,8 @@ class McapRecorder(PublisherBase):
         self.pairs = 0
         self.messages = 0
         self._closed = False
+        self._writer.flush()  # header, schemas, channels, metadata: on disk at once
+        self._flushed_at = time.monotonic()
 
     def _add(self, topic: str, payload: str, t_ns: int) -> None:
         self._writer.add_message(
@@ -197,6 +220,10 @@ class McapRecorder(PublisherBase):
             sequence=self._seq,
         )
         self._seq += 1
+        now = time.monotonic()
+        if now - self._flushed_at >= self.flush_s:
+            self._writer.flush()  # the chunk in progress, to the OS (module docstring)
+            self._flushed_at = now
 
     def record(self, pair: Any) -> None:
         """Record one :class:`~stereodist.sources.base.FramePair` (images + pair record)."""
@@ -277,6 +304,9 @@ class McapRecorder(PublisherBase):
 def iter_records(path: str | Path, topics: list[str] | None = None):
     """Yield ``(topic, decoded JSON dict)`` of a recording in file (write) order.
 
+    A recording whose writer was killed (no summary, no footer) is read in recovery
+    mode: record by record from the start, up to the last complete chunk
+
     Raises
     ------
     SourceOpenError
@@ -285,6 +315,7 @@ def iter_records(path: str | Path, topics: list[str] | None = None):
     p = Path(path)
     if not p.is_file():
         raise SourceOpenError(f"mcap {p}: no such file")
+    yielded = 0
     try:
         with open(p, "rb") as f:
             reader = make_reader(f)
@@ -292,27 +323,75 @@ def iter_records(path: str | Path, topics: list[str] | None = None):
                 topics=topics, log_time_order=False
             ):
                 yield channel.topic, json.loads(message.data)
+                yielded += 1
+        return
+    except (McapError, ValueError, KeyError, OSError, EOFError, AssertionError) as exc:
+        if yielded:  # damage after a good start: stop like a truncated file does
+            return
+        first_error = exc
+    # recovery mode: no usable summary (a killed writer); stream records from the start
+    n = 0
+    try:
+        with open(p, "rb") as f:
+            reader = NonSeekingReader(f)
+            msgs = reader.iter_messages(topics=topics, log_time_order=False)
+            for _schema, channel, message in _until_truncated(msgs):
+                yield channel.topic, json.loads(message.data)
+                n += 1
     except (McapError, ValueError, KeyError, OSError, EOFError) as exc:
         raise SourceOpenError(f"mcap {p}: not a readable MCAP recording ({exc})") from exc
+    if n == 0 and not _has_magic(p):
+        raise SourceOpenError(f"mcap {p}: not a readable MCAP recording ({first_error})")
+
+
+def _has_magic(p: Path) -> bool:
+    from mcap.writer import MCAP0_MAGIC
+
+    with open(p, "rb") as f:
+        return f.read(len(MCAP0_MAGIC)) == MCAP0_MAGIC
 
 
 def recording_metadata(path: str | Path) -> dict[str, dict[str, Any]]:
     """The metadata records of a recording (``stereodist.recording``, ``stereodist.source``),
-    values JSON-decoded where they are JSON."""
+    values JSON-decoded where they are JSON (a killed recording: read from the start)."""
     out: dict[str, dict[str, Any]] = {}
+
+    def collect(records) -> None:
+        for rec in records:
+            vals: dict[str, Any] = {}
+            for k, v in rec.metadata.items():
+                try:
+                    vals[k] = json.loads(v)
+                except ValueError:
+                    vals[k] = v
+            out[rec.name] = vals
+
     try:
         with open(path, "rb") as f:
-            for rec in make_reader(f).iter_metadata():
-                vals: dict[str, Any] = {}
-                for k, v in rec.metadata.items():
-                    try:
-                        vals[k] = json.loads(v)
-                    except ValueError:
-                        vals[k] = v
-                out[rec.name] = vals
+            collect(make_reader(f).iter_metadata())
+        return out
+    except (McapError, ValueError, OSError, EOFError, AssertionError) as exc:
+        first_error = exc
+    out.clear()
+    try:
+        with open(path, "rb") as f:
+            collect(_until_truncated(NonSeekingReader(f).iter_metadata()))
     except (McapError, ValueError, OSError, EOFError) as exc:
         raise SourceOpenError(f"mcap {path}: not a readable MCAP recording ({exc})") from exc
+    if not out and not _has_magic(Path(path)):
+        raise SourceOpenError(f"mcap {path}: not a readable MCAP recording ({first_error})")
     return out
+
+
+def _until_truncated(it):
+    """The items of ``it`` up to the first error of a truncated file."""
+    while True:
+        try:
+            yield next(it)
+        except StopIteration:
+            return
+        except (McapError, ValueError, KeyError, OSError, EOFError, AssertionError):
+            return
 
 
 def read_measurements(path: str | Path) -> list[dict[str, Any]]:
