@@ -43,6 +43,7 @@ SYNOPSIS
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import multiprocessing
@@ -201,25 +202,41 @@ class Fault:
     @classmethod
     def parse(cls, text: str) -> Fault:
         """Parse ``skew:MS:A-B``, ``freeze:SIDE:A-B``, ``stop:SIDE:A-``,
-        ``occlude:SIDE:TARGET:A-B`` (frame ranges, ``A-`` = to the end)."""
+        ``occlude:SIDE:TARGET:A-B`` (frame ranges, ``A-`` = to the end).
+
+        Every part is a typed field of ``stereodist.specs`` (one error format):
+
+        >>> Fault.parse("skew:x:1-2")
+        Traceback (most recent call last):
+        ...
+        stereodist.errors.InputError: fault 'skew:x:1-2': value_ms='x' is not a number \
+(expected value_ms=FLOAT)
+        """
+        from stereodist.specs import Choice, Float, Int
+
+        where = f"fault {text.strip()!r}"
         parts = text.strip().split(":")
-        kind = parts[0]
-        try:
-            rng = parts[-1]
-            a, _, b = rng.partition("-")
-            start, stop = int(a), (int(b) if b else None)
-            if kind == "skew" and len(parts) == 3:
-                return cls("skew", start, stop, value_ms=float(parts[1].removesuffix("ms")))
-            if kind in ("freeze", "stop") and len(parts) == 3:
-                return cls(kind, start, stop, side=parts[1])
-            if kind == "occlude" and len(parts) >= 4:
-                return cls(kind, start, stop, side=parts[1], target=":".join(parts[2:-1]))
-        except ValueError as exc:
-            raise InputError(f"fault {text!r}: {exc}") from exc
-        raise InputError(
-            f"fault {text!r}: expected skew:MS:A-B, freeze:SIDE:A-B, stop:SIDE:A-B or "
-            "occlude:SIDE:TARGET:A-B"
-        )
+        kind = parts[0].strip().lower()
+        n_parts = {"skew": (3, 3), "freeze": (3, 3), "stop": (3, 3), "occlude": (4, 99)}
+        lo, hi = n_parts.get(kind, (0, -1))
+        if not lo <= len(parts) <= hi:
+            raise InputError(
+                f"{where}: expected skew:MS:A-B, freeze:SIDE:A-B, stop:SIDE:A-B or "
+                "occlude:SIDE:TARGET:A-B"
+            )
+        a, _, b = parts[-1].partition("-")
+        start = Int("start", ge=0).parse(a, where=where)
+        stop = Int("stop", gt=start).parse(b, where=where) if b.strip() else None
+        if kind == "skew":
+            value = Float("value_ms").parse(parts[1].strip().removesuffix("ms"), where=where)
+            return cls("skew", start, stop, value_ms=value)
+        side = Choice("side", SIDES).parse(parts[1], where=where)
+        if kind == "occlude":
+            target = ":".join(parts[2:-1]).strip()
+            if not target:
+                raise InputError(f"{where}: occlude needs a target name")
+            return cls(kind, start, stop, side=side, target=target)
+        return cls(kind, start, stop, side=side)
 
 
 def parse_faults(text: str | Iterable[Fault | str] | None) -> tuple[Fault, ...]:
@@ -462,6 +479,36 @@ def render_frames(
         bar.close()
 
 
+def _write_frames(
+    jobs: Sequence[FrameJob],
+    writers: Sequence[Any],
+    fl: Sequence[Fault],
+    frames: list[dict[str, Any]],
+    *,
+    workers: int,
+    progress: bool,
+) -> None:
+    """Render ``jobs`` into the two video writers, applying freeze/stop (write_videos)."""
+    last: list[NDArray[np.uint8] | None] = [None, None]
+    for i, (left, right, truth) in enumerate(
+        render_frames(jobs, workers=workers, progress=progress)
+    ):
+        for k, img in enumerate((left, right)):
+            side = SIDES[k]
+            if any(f.kind == "stop" and f.side == side and f.active(i) for f in fl):
+                truth[f"{side}_frame"] = None
+                continue
+            frozen = any(f.kind == "freeze" and f.side == side and f.active(i) for f in fl)
+            if frozen and last[k] is not None:
+                img = last[k]
+                truth[f"{side}_frame"] = "frozen"
+            else:
+                truth[f"{side}_frame"] = "rendered"
+            writers[k].write(img)
+            last[k] = img
+        frames.append(truth)
+
+
 def write_videos(
     out_dir: str | Path,
     n_frames: int,
@@ -515,41 +562,29 @@ def write_videos(
                 f"write_videos: stop:{f.side}:{f.start}-{f.stop} must run to the end "
                 "(a video cannot pause); use stop:SIDE:START-"
             )
+    from stereodist import fileio
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     w, h = rig.left.image_size
     paths = (out / "left.avi", out / "right.avi")
-    writers = []
-    for p in paths:
-        vw = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*"MJPG"), float(fps), (w, h))
-        if not vw.isOpened():
-            raise InputError(f"{p}: cannot write an MJPG video")
-        vw.set(cv2.VIDEOWRITER_PROP_QUALITY, float(quality))
-        writers.append(vw)
     jobs = [FrameJob(scene, rig, i, float(fps), effects, int(seed), fl) for i in range(n_frames)]
     frames: list[dict[str, Any]] = []
-    last: list[NDArray[np.uint8] | None] = [None, None]
-    try:
-        for i, (left, right, truth) in enumerate(
-            render_frames(jobs, workers=workers, progress=progress)
-        ):
-            for k, img in enumerate((left, right)):
-                side = SIDES[k]
-                if any(f.kind == "stop" and f.side == side and f.active(i) for f in fl):
-                    truth[f"{side}_frame"] = None
-                    continue
-                frozen = any(f.kind == "freeze" and f.side == side and f.active(i) for f in fl)
-                if frozen and last[k] is not None:
-                    img = last[k]
-                    truth[f"{side}_frame"] = "frozen"
-                else:
-                    truth[f"{side}_frame"] = "rendered"
-                writers[k].write(img)
-                last[k] = img
-            frames.append(truth)
-    finally:
-        for vw in writers:
-            vw.release()
+    # each video is written to a temporary file, renamed over its path when complete
+    with contextlib.ExitStack() as stack:
+        tmp_paths = [stack.enter_context(fileio.atomic_path(p)) for p in paths]
+        writers: list[cv2.VideoWriter] = []
+        try:
+            for p, tmp in zip(paths, tmp_paths, strict=True):
+                vw = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"MJPG"), float(fps), (w, h))
+                if not vw.isOpened():
+                    raise InputError(f"{p}: cannot write an MJPG video")
+                vw.set(cv2.VIDEOWRITER_PROP_QUALITY, float(quality))
+                writers.append(vw)
+            _write_frames(jobs, writers, fl, frames, workers=workers, progress=progress)
+        finally:
+            for vw in writers:
+                vw.release()
     write_rig(rig, out / "rig.yaml")
     doc = {
         "schema": TRUTH_SCHEMA,
@@ -564,5 +599,5 @@ def write_videos(
         "frames": frames,
     }
     truth_path = out / "truth.json"
-    truth_path.write_text(json.dumps(doc, indent=1))
+    fileio.write_text(truth_path, json.dumps(doc, indent=1))
     return paths[0], paths[1], truth_path
