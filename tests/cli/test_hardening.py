@@ -265,7 +265,7 @@ def test_live_prints_its_summary_on_sigterm_and_ctrl_c(tmp_path, sig, code):
 # -- fps of a slow source ------------------------------------------------------------------
 def test_fps_of_a_slow_source_is_reported():
     # issue 11: at ~1 pair/s the rate over a 1 s window never had 5 pairs: "0.0 fps"
-    from stereodist.live.pipeline import _Rate
+    from stereodist.live.runner import _Rate
 
     rate = _Rate()
     got = [rate.tick(0.8 * k) for k in range(8)]

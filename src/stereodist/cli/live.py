@@ -401,10 +401,10 @@ class _Guarded:
         self._inner = inner
         self._stop = stop
 
-    def publish(self, msg: dict[str, Any]) -> None:
+    def publish(self, msg: dict[str, Any], *, pair: Any = None) -> None:
         self._stop.critical += 1
         try:
-            self._inner.publish(msg)
+            self._inner.publish(msg, pair=pair)
         finally:
             self._stop.critical -= 1
         self._stop.check()
