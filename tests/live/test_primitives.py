@@ -48,6 +48,7 @@ class TruthCircle:
         o.right_px = rig.right.project((rig.R @ c + rig.T)[None])[0]
         o.circle = Circle3D(c, NORMAL / np.linalg.norm(NORMAL), RADIUS, CIRCLE_COV)
         o.flags = list(self.flags)
+        o.extra = {"visible_arc": 0.75, "edge_px": np.zeros((50, 2))}
         return [o]
 
 
@@ -110,6 +111,8 @@ def test_point_to_circle_distance_through_the_pipeline(clip, pairs):
     assert mouth["kind"] == "test-fixed" and mouth["primitive"]["type"] == "point"
     assert mouth["primitive"]["sigma_mm"] == pytest.approx([0.2, 0.2, 0.3])
     assert mouth["left_px"] is None and mouth["disparity_px"] is None
+    # kind-specific summaries reach the message, point arrays do not
+    assert rim["extra"] == {"visible_arc": 0.75} and "extra" not in mouth
 
 
 def test_sigma_is_the_propagated_primitive_sigma(clip, pairs):
@@ -150,6 +153,7 @@ def test_image_rules_apply_to_the_circle_not_to_the_fixed_point(clip, pairs):
     msgs = _run(clip.rig, [TruthCircle(), TaughtPoint(None)], pairs[:1])
     assert msgs[0]["state"] == "INVALID" and msgs[0]["reasons"][0].startswith("lost:mouth")
     assert msgs[0]["targets"][1]["primitive"] is None
+    assert msgs[0]["targets"][1]["note"] == "not taught"
 
 
 def test_two_circles_have_no_distance(clip, pairs):

@@ -101,11 +101,15 @@ def target_entry(
     disparity_px: Any = None,
     dy_px: Any = None,
     primitive: Primitive | None = None,
+    note: str = "",
+    extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """One ``targets`` item (numbers rounded to 1e-4, non-finite -> null).
 
     ``kind`` and ``primitive`` are added when given (``primitive`` then as
-    :func:`primitive_entry`, null when not measured).
+    :func:`primitive_entry`, null when not measured); ``note`` (why not found) when
+    not empty; ``extra`` (the observation's kind-specific details) as
+    :func:`extra_entry`, when anything of it is kept.
     """
     out: dict[str, Any] = {
         "name": name,
@@ -118,6 +122,41 @@ def target_entry(
     if kind is not None:
         out["kind"] = kind
         out["primitive"] = primitive_entry(primitive)
+    if note:
+        out["note"] = str(note)
+    ex = extra_entry(extra)
+    if ex:
+        out["extra"] = ex
+    return out
+
+
+# An extra value that is a list of more numbers than this is left out of the message
+# (corner arrays, edge points): the message carries summaries, not detections.
+EXTRA_MAX_ITEMS = 8
+
+
+def extra_entry(extra: dict[str, Any] | None) -> dict[str, Any]:
+    """The JSON-safe part of an observation's ``extra``: strings, booleans, finite
+    numbers (rounded to 1e-4) and flat lists of at most ``EXTRA_MAX_ITEMS`` numbers;
+    anything else (arrays of points, objects) is left out.
+
+    >>> extra_entry({"visible_arc": 0.8123456, "corners": np.zeros((4, 2)), "side": "left"})
+    {'visible_arc': 0.8123, 'side': 'left'}
+    """
+    out: dict[str, Any] = {}
+    for k, v in (extra or {}).items():
+        if isinstance(v, str | bool | np.bool_):
+            out[str(k)] = v if isinstance(v, str) else bool(v)
+        elif isinstance(v, int | float | np.integer | np.floating):
+            n = _num(v)
+            if n is not None:
+                out[str(k)] = int(v) if isinstance(v, int | np.integer) else n
+        elif isinstance(v, list | tuple | np.ndarray):
+            a = np.asarray(v)
+            if a.ndim == 1 and a.size <= EXTRA_MAX_ITEMS and a.dtype.kind in "iuf":
+                vec = _vec(a)
+                if vec is not None:
+                    out[str(k)] = vec
     return out
 
 

@@ -437,13 +437,15 @@ class MeasurementPipeline:
         entries = [
             target_entry(
                 o.name,
-                kind=o.kind,
+                kind=self.kinds.get(o.name) or o.kind,
                 xyz_mm=_xyz_of(prims.get(o.name)),
                 left_px=o.left_px,
                 right_px=o.right_px,
                 disparity_px=tf.disparity_px,
                 dy_px=tf.dy_px,
                 primitive=prims.get(o.name),
+                note=o.note,
+                extra=o.extra,
             )
             for o, tf in zip(obs, tfacts, strict=True)
         ]

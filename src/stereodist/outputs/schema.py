@@ -149,6 +149,12 @@ MEASUREMENT_SCHEMA: dict[str, Any] = {
                     "description": "what the distance was measured on (frame L); null "
                     "when not measured",
                 },
+                "note": {"type": "string", "description": "why the target was not found"},
+                "extra": {
+                    "type": "object",
+                    "description": "kind-specific details (numbers, strings, short lists): "
+                    "e.g. a marker's fitted side, a rim's visible arc",
+                },
             },
             "additionalProperties": True,
         },
