@@ -108,3 +108,23 @@ def test_config_is_validated():
         SafetyConfig(depth_range_mm=(300.0, 50.0))
     with pytest.raises(InputError, match="max_skew_ms"):
         SafetyConfig(max_skew_ms=0.0)
+
+
+def test_image_free_target_skips_the_image_rules(mon):
+    fixed = TargetFacts("mouth", True, True, image_free=True)  # no disparity, no dy
+    assert mon.assess(facts(targets=[good("a"), fixed])).state == VALID
+    unknown = TargetFacts("mouth", False, False, image_free=True)
+    a = mon.assess(facts(1, targets=[good("a"), unknown]))
+    assert a.state == INVALID and a.reasons[0].startswith("lost:mouth")
+
+
+def test_target_and_pair_flags_join_the_rules():
+    m = SafetyMonitor(SafetyConfig(recovery_pairs=0), f_px=F_PX, baseline_mm=B_MM)
+    soft = TargetFacts("rim", True, True, disparity_px=140.0, flags=[(DEGRADED, "rim:rim: 40 %")])
+    a = m.assess(facts(targets=[good("a"), soft]))
+    assert a.state == DEGRADED and a.reasons == ["rim:rim: 40 %"]
+    hard = TargetFacts("rim", True, True, disparity_px=140.0, flags=[(INVALID, "rim:rim: hidden")])
+    a = m.assess(facts(1, targets=[good("a"), hard]))
+    assert a.state == INVALID and a.reasons == ["rim:rim: hidden"]
+    a = m.assess(facts(2, flags=[(INVALID, "distance: two circles")]))
+    assert a.state == INVALID and a.reasons == ["distance: two circles"]

@@ -52,6 +52,7 @@ from stereodist.live.safety import (
 from stereodist.live.stereo import SparseStereo
 from stereodist.rig import StereoRig
 from stereodist.targets.base import Observation, Target, build_targets
+from stereodist.targets.registry import LiveTarget  # run_live's annotation (the old name)
 
 # The calibration part of sigma is recomputed at most this often (s of source time).
 CAL_SIGMA_PERIOD_S = 1.0
@@ -622,7 +623,7 @@ class _DropRate:
 def run_live(
     source: Any,
     rig: StereoRig | None,
-    targets: str | Sequence[Target],
+    targets: str | Sequence[LiveTarget],
     *,
     publishers: Iterable[Any] = (),
     duration_s: float | None = None,
