@@ -163,8 +163,9 @@ class MeasurementPipeline:
         (:func:`~stereodist.geometry.uncertainty.calibration_sigma`). An image-free
         primitive (a taught point) is held fixed: it was measured once, its own
         ``cov_mm`` states its σ, and the rig's calibration error does not move it
-        afterwards (a taught point measured with the same rig shares part of the
-        error, so this is the larger, conservative case).
+        afterwards. A point taught with the same rig shares part of the error, which
+        would partly cancel in the distance; holding it fixed ignores that, so the
+        stated σ is the larger one.
         """
         if not self._has_cal_sigma:
             return 0.0
@@ -300,8 +301,9 @@ class MeasurementPipeline:
             )
             for o, x, c in zip(tri, X, C, strict=True):
                 out[o.name] = Point3D(x, c)
+        done = {id(o) for o in tri}
         for o in obs:
-            if not o.in_both or o in tri:
+            if not o.in_both or id(o) in done:
                 continue
             if o.circle is not None:
                 out[o.name] = o.circle
