@@ -148,8 +148,9 @@ class MeasurementPipeline:
         (:func:`~stereodist.geometry.uncertainty.calibration_sigma`). An image-free
         primitive (a taught point) is held fixed: it was measured once, its own
         ``cov_mm`` states its σ, and the rig's calibration error does not move it
-        afterwards (a taught point measured with the same rig shares part of the
-        error, so this is the larger, conservative case).
+        afterwards. A point taught with the same rig shares part of the error, which
+        would partly cancel in the distance; holding it fixed ignores that, so the
+        stated σ is the larger one.
         """
         if not self._has_cal_sigma:
             return 0.0
@@ -285,8 +286,9 @@ class MeasurementPipeline:
             )
             for o, x, c in zip(tri, X, C, strict=True):
                 out[o.name] = Point3D(x, c)
+        done = {id(o) for o in tri}
         for o in obs:
-            if not o.in_both or o in tri:
+            if not o.in_both or id(o) in done:
                 continue
             if o.circle is not None:
                 out[o.name] = o.circle
@@ -423,13 +425,15 @@ class MeasurementPipeline:
         entries = [
             target_entry(
                 o.name,
-                kind=o.kind,
+                kind=self.kinds.get(o.name) or o.kind,
                 xyz_mm=_xyz_of(prims.get(o.name)),
                 left_px=o.left_px,
                 right_px=o.right_px,
                 disparity_px=tf.disparity_px,
                 dy_px=tf.dy_px,
                 primitive=prims.get(o.name),
+                note=o.note,
+                extra=o.extra,
             )
             for o, tf in zip(obs, tfacts, strict=True)
         ]
