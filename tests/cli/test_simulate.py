@@ -64,6 +64,27 @@ def test_disc_scene_records_the_true_distance(tmp_path):
         )
 
 
+def test_drinking_scene_writes_videos_and_truth(tmp_path, capsys):
+    out = tmp_path / "drink"
+    argv = ["simulate", "--out", str(out), "--scene", "drinking", "--pairs", "2"]
+    assert main([*argv, "--workers", "1"]) == 0
+    assert "wrote 2 frames" in capsys.readouterr().out
+    rig = StereoRig.load(out / "rig_truth.yaml")
+    doc = json.loads((out / "truth.json").read_text())
+    assert doc["schema"] == "stereodist.sim_drinking/1" and len(doc["frames"]) == 2
+    cap = cv2.VideoCapture(str(out / "left.avi"))
+    ok, img = cap.read()
+    cap.release()
+    assert ok and img.shape == (480, 640, 3)
+    for f in doc["frames"]:
+        # the truth is consistent with the written rig
+        X = np.array([f["mouth"]["xyz_mm"]])
+        np.testing.assert_allclose(
+            project(X, rig.left.K, rig.left.dist)[0], f["mouth"]["left_px"], atol=1e-6
+        )
+        assert 75 < f["distance_mm"] < 85  # the approach starts ~80 mm away
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [

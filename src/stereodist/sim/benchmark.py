@@ -1,7 +1,8 @@
 """Render-speed benchmark of the simulator: ``python -m stereodist.sim.benchmark``.
 
 Prints, in one run: the ray-table build, per-pair render times (wall and CPU)
-for each scene kind, and a 40-pair calibration set rendered in one process and in
+for each scene kind (planar boards and discs; the drinking scene's cup and textured
+face), and a 40-pair calibration set rendered in one process and in
 two, with the ratio. CPU time is the figure to compare on a busy machine (wall
 time there includes waiting for the cores).
 """
@@ -34,6 +35,7 @@ def run_benchmark(*, pairs: int = 40, repeat: int = 8) -> list[str]:
         seed_rig,
     )
     from stereodist.sim.discs import disc_pair_scenes
+    from stereodist.sim.drinking import DrinkingScene, build_state
     from stereodist.sim.render import _ray_table_cached, ray_table
 
     rig = seed_rig()
@@ -46,11 +48,18 @@ def run_benchmark(*, pairs: int = 40, repeat: int = 8) -> list[str]:
     poses = calibration_poses(rig, board, n=repeat)
     cposes = calibration_poses(rig, charuco, n=repeat, full_view=False)
     discs, _ = disc_pair_scenes(rig, n=repeat)
+    drink = DrinkingScene()
     cases = {
         "chessboard 9x6, Effects()": [[(ChessboardTarget(board), p)] for p in poses],
         "chessboard 9x6, Effects.none()": [[(ChessboardTarget(board), p)] for p in poses],
         "ChArUco 10x7, Effects()": [[(CharucoTarget(charuco), p)] for p in cposes],
         "two red discs, Effects()": discs,
+        "drinking pair (cup + face), Effects()": [
+            build_state(drink, t, rig=rig).scene for t in np.linspace(0, 4.5, repeat)
+        ],
+        "drinking pair (cup + face), Effects.none()": [
+            build_state(drink, t, rig=rig).scene for t in np.linspace(0, 4.5, repeat)
+        ],
     }
     for name, scenes in cases.items():
         fx = Effects.none() if "none" in name else Effects()

@@ -15,7 +15,8 @@ part   name            surface
                        the axis point at ``bottom_mm + fill * (height_mm - bottom_mm)``
 4      base            ``z = 0``, ``r <= radius_mm`` (the underside)
 5      inner bottom    ``z = bottom_mm``, inside (only when empty: ``fill=None``)
-6      handle          three boxes forming a loop on the +x side
+6-8    handle          three boxes forming a loop on the +x side (part 6 + the
+                       axis of the box face hit: its normal)
 =====  ==============  ==========================================================
 
 The **rim** that a drinker's lip touches, and that the truth reports, is the outer top
@@ -51,8 +52,18 @@ from stereodist.sim.render import OCCLUDED, OUTSIDE, VISIBLE, point_states
 from stereodist.sim.scene import Pose, check_pose
 from stereodist.sim.shapes import nearest, ray_box, ray_cylinder, ray_plane_z
 
-OUTER, INNER, RIM, LIQUID, BASE, INNER_BOTTOM, HANDLE = range(7)
-PART_NAMES = ("outer", "inner", "rim", "liquid", "base", "inner_bottom", "handle")
+OUTER, INNER, RIM, LIQUID, BASE, INNER_BOTTOM, HANDLE = range(7)  # handle: 6, 7, 8
+PART_NAMES = (
+    "outer",
+    "inner",
+    "rim",
+    "liquid",
+    "base",
+    "inner_bottom",
+    "handle_x",
+    "handle_y",
+    "handle_z",
+)
 RIM_SAMPLES = 360
 
 
@@ -180,23 +191,25 @@ class Cup:
         body = ~((z0 < 0) & (z1 < 0)) & ~((z0 > h) & (z1 > h)) & (s1 > 0)  # NaN: False
         ids = np.nonzero(body)[0]
         if len(ids):
-            best[ids], part[ids] = self._intersect_body(o, d[ids])
+            best[ids], part[ids] = self._intersect_body(o, d[ids], s0[ids])
         if self.handle:
             lo = np.min([b[0] for b in self._boxes], axis=0)  # type: ignore[attr-defined]
             hi = np.max([b[1] for b in self._boxes], axis=0)  # type: ignore[attr-defined]
             s_bb, _ = ray_box(o, d, lo, hi)
             ids = np.nonzero(np.isfinite(s_bb))[0]
             if len(ids):
-                cands = [(ray_box(o, d[ids], lo_, hi_)[0], HANDLE) for lo_, hi_ in self._boxes]  # type: ignore[attr-defined]
-                cands.append((np.where(np.isfinite(best[ids]), best[ids], np.nan), -2))
-                s_h, p_h = nearest(cands, len(ids))
-                take = p_h == HANDLE
-                best[ids[take]] = s_h[take]
-                part[ids[take]] = HANDLE
+                s_h, p_h = best[ids], part[ids]
+                for lo_, hi_ in self._boxes:  # type: ignore[attr-defined]
+                    s_b, axis = ray_box(o, d[ids], lo_, hi_)
+                    closer = s_b < s_h  # NaN: False
+                    s_h = np.where(closer, s_b, s_h)
+                    p_h = np.where(closer, HANDLE + axis, p_h)
+                best[ids], part[ids] = s_h, p_h
         return best, part
 
-    def _intersect_body(self, o: NDArray, d: NDArray) -> tuple[NDArray, NDArray]:
-        """Nearest hit among the cylinder's own surfaces (no handle)."""
+    def _intersect_body(self, o: NDArray, d: NDArray, s_outer: NDArray) -> tuple[NDArray, NDArray]:
+        """Nearest hit among the cylinder's own surfaces (no handle); ``s_outer``: the
+        rays' entry into the outer cylinder."""
         n = len(d)
         r, ri, h, zb = self.radius_mm, self.inner_radius_mm, self.height_mm, self.bottom_mm
         zero = np.zeros(3)
@@ -210,9 +223,8 @@ class Cup:
             return x * x + y * y
 
         cands: list[tuple[NDArray, int]] = []
-        s_out_in, _ = ray_cylinder(o, d, zero, r)
-        z = z_at(s_out_in)
-        cands.append((np.where((z >= 0) & (z <= h), s_out_in, np.nan), OUTER))
+        z = z_at(s_outer)
+        cands.append((np.where((z >= 0) & (z <= h), s_outer, np.nan), OUTER))
         _, s_in_out = ray_cylinder(o, d, zero, ri)
         z = z_at(s_in_out)
         ok = (z >= zb) & (z <= h)
@@ -244,7 +256,10 @@ class Cup:
         p = np.asarray(points, np.float64)
         part = np.asarray(part)
         c = self.colours
-        table = np.array([c.outer, c.inner, c.rim, c.liquid, c.base, c.inner, c.handle], np.float32)
+        table = np.array(
+            [c.outer, c.inner, c.rim, c.liquid, c.base, c.inner, c.handle, c.handle, c.handle],
+            np.float32,
+        )
         albedo = table[np.clip(part, 0, len(table) - 1)]
         rho = np.hypot(p[:, 0], p[:, 1])
         radial = np.zeros_like(p)
@@ -256,25 +271,10 @@ class Cup:
         wall = (part == OUTER) | (part == INNER)
         normal[wall] = radial[wall]
         normal[part == LIQUID] = self._up  # type: ignore[attr-defined]
-        hnd = part == HANDLE
+        hnd = part >= HANDLE
         if hnd.any():
-            normal[hnd] = self._handle_normals(p[hnd])
+            normal[hnd] = np.eye(3)[part[hnd] - HANDLE]  # the box face's axis
         return albedo, normal
-
-    def _handle_normals(self, p: NDArray) -> NDArray:
-        """Normals of handle-box hit points: the axis of the nearest box face."""
-        best = np.full(len(p), np.inf)
-        out = np.zeros_like(p)
-        for lo, hi in self._boxes:  # type: ignore[attr-defined]
-            dist = np.minimum(np.abs(p - lo), np.abs(p - hi))  # (M, 3)
-            inside = np.all((p >= lo - 1e-6) & (p <= hi + 1e-6), axis=1)
-            ax = np.argmin(dist, axis=1)
-            dmin = np.where(inside, dist[np.arange(len(p)), ax], np.inf)
-            better = dmin < best
-            best = np.where(better, dmin, best)
-            e = np.eye(3)[ax]
-            out = np.where(better[:, None], e, out)
-        return out
 
     def keypoints(self) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         """The rim centre (id 0) and the base centre (id 1), cup frame."""
