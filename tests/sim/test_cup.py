@@ -39,12 +39,10 @@ def white_cup_pair(rig, white_cup_scene):
 
 def _row_crossings(px: np.ndarray, y: float) -> list[float]:
     """x where the closed polyline px (N, 2) crosses the row y (linear interpolation)."""
-    a, b = px, np.roll(px, -1, axis=0)
-    out = []
-    for p, q in zip(a, b, strict=True):
-        if (p[1] - y) * (q[1] - y) < 0:
-            out.append(p[0] + (y - p[1]) / (q[1] - p[1]) * (q[0] - p[0]))
-    return sorted(out)
+    p, q = px, np.roll(px, -1, axis=0)
+    k = (p[:, 1] - y) * (q[:, 1] - y) < 0
+    p, q = p[k], q[k]
+    return sorted((p[:, 0] + (y - p[:, 1]) / (q[:, 1] - p[:, 1]) * (q[:, 0] - p[:, 0])).tolist())
 
 
 @pytest.mark.parametrize("side", ["left", "right"])
@@ -175,13 +173,14 @@ def test_cup_renders_are_deterministic_and_colours_configurable(rig, white_cup_s
     a = render_pair(rig, scene, effects=Effects(), seed=4)
     b = render_pair(rig, scene, effects=Effects(), seed=4)
     assert a.left.tobytes() == b.left.tobytes() and a.right.tobytes() == b.right.tobytes()
-    low = render_pair(
+    low = render_image(
         rig,
         [(dataclasses.replace(Cup(), colours=CupColours.low_contrast()), pose)],
+        "left",
         effects=Effects.none(),
     )
-    hi = render_pair(rig, scene, effects=Effects.none())
+    hi = render_image(rig, scene, "left", effects=Effects.none())
     # the rim centre's pixel sees the liquid: coffee (dark) vs milky tea
-    q = np.rint(hi.truth["cup"].px_left[0]).astype(int)
-    assert hi.left[q[1], q[0]].tolist() == [30, 48, 75]
-    assert low.left[q[1], q[0]].tolist() == [120, 140, 160]
+    q = np.rint(a.truth["cup"].px_left[0]).astype(int)
+    assert hi[q[1], q[0]].tolist() == [30, 48, 75]
+    assert low[q[1], q[0]].tolist() == [120, 140, 160]

@@ -68,6 +68,26 @@ def test_truth_distance_is_mouth_to_nearest_rim_point(rig, scene):
     assert abs(ang - scene.tilt_end_deg) < 2.0
 
 
+def test_cup_never_enters_the_face(scene):
+    # Over a whole cycle the rim and the outer wall stay in front of the face surface
+    # (the face frame: z into the head), closest at contact: contact_gap_mm (0.5 mm) in
+    # front of the lower lip. The cup follows the head, so head motion cannot push them
+    # together.
+    cup = scene.cup
+    a, z = np.meshgrid(np.linspace(0, 2 * np.pi, 180, endpoint=False), np.linspace(0, 90, 30))
+    wall = np.stack([40 * np.cos(a).ravel(), 40 * np.sin(a).ravel(), z.ravel()], axis=1)
+    local = np.concatenate([cup.rim_points(720)[0], wall])
+    gaps = []
+    for t in np.linspace(0, scene.period_s, 60):
+        R, t_ = scene.cup_pose_H(float(t))
+        P = local @ R.T + t_
+        sz = scene.face.surface_z(P[:, :2])
+        ok = np.isfinite(sz)
+        if ok.any():
+            gaps.append((sz - P[:, 2])[ok].min())
+    assert min(gaps) > 0.5 - 0.05  # 720 rim samples: the closest one is within 0.02 mm
+
+
 def test_clean_sequence_keeps_rim_and_mouth_in_both_views(rig, scene):
     # At the start, midway and at contact: the whole rim inside both images, seen
     # (the cup comes from below, the cameras look down on it) and the mouth seen.

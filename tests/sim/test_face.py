@@ -32,8 +32,16 @@ def _px(rig, side, X_L):
     return project(X_L @ R.T + T, cam.K, cam.dist)
 
 
+@pytest.fixture(scope="module")
+def white_face(rig):
+    face = FaceSurface(texture=np.full((64, 64, 3), 230, np.uint8))
+    # the uniform texture: the lip points are meaningless but the surface is the same
+    pose = face_pose((30.0, -10.0, 160.0), face=face)
+    return face, pose, render_pair(rig, [(face, pose)], effects=Effects.none())
+
+
 @pytest.mark.parametrize("side", ["left", "right"])
-def test_face_silhouette_is_the_ellipsoid_contour(rig, side):
+def test_face_silhouette_is_the_ellipsoid_contour(rig, white_face, side):
     # A uniformly white face (so its image is two-level) head-on at 160 mm. The exact
     # silhouette of an ellipsoid seen from a point: in coordinates scaled to the unit
     # sphere it is the circle of tangent points {x : |x| = 1, x . c = 1} (c: the
@@ -41,10 +49,7 @@ def test_face_silhouette_is_the_ellipsoid_contour(rig, side):
     # seed lens. Rows through the sides of the face: the area method as in
     # test_cup (normalised intensity summed across the edge = the edge's mean x over
     # the row's height). Tolerance as there: 0.05 px max, 0.02 px RMS.
-    face = FaceSurface(texture=np.full((64, 64, 3), 230, np.uint8))
-    # the uniform texture: the lip points are meaningless but the surface is the same
-    pose = face_pose((30.0, -10.0, 160.0), face=face)
-    pair = render_pair(rig, [(face, pose)], effects=Effects.none())
+    face, pose, pair = white_face
     R, t = pose
     axes = np.asarray(face.semi_axes_mm)
     centre = np.array([0.0, 0.0, axes[2]])
