@@ -74,8 +74,9 @@ def test_cup_never_enters_the_face(scene):
     # front of the lower lip. The cup follows the head, so head motion cannot push them
     # together.
     cup = scene.cup
-    a, z = np.meshgrid(np.linspace(0, 2 * np.pi, 180, endpoint=False), np.linspace(0, 90, 30))
-    wall = np.stack([40 * np.cos(a).ravel(), 40 * np.sin(a).ravel(), z.ravel()], axis=1)
+    r, h = cup.radius_mm, cup.height_mm
+    a, z = np.meshgrid(np.linspace(0, 2 * np.pi, 180, endpoint=False), np.linspace(0, h, 30))
+    wall = np.stack([r * np.cos(a).ravel(), r * np.sin(a).ravel(), z.ravel()], axis=1)
     local = np.concatenate([cup.rim_points(720)[0], wall])
     gaps = []
     for t in np.linspace(0, scene.period_s, 60):
