@@ -1,4 +1,11 @@
-"""Ray-casting renderer of planar scenes for a stereo rig, with exact ground truth.
+"""Ray-casting renderer of planar scenes and ray-cast shapes for a stereo rig, with
+exact ground truth.
+
+Public API: :func:`render_pair` (both views + truth), :func:`render_image` (one view),
+:func:`point_states` (VISIBLE / OCCLUDED / OUTSIDE of 3D points in each view),
+:func:`ray_table`. Non-planar shapes (``stereodist.sim.shapes``: the cup, the face)
+are intersected by their own ``intersect``; a scene of planes only renders exactly as
+before shapes existed.
 
 How it works
     * Per camera (once per camera model, cached) the viewing ray of every pixel
@@ -7,8 +14,9 @@ How it works
       inverse distortion map is stored as a second-order Taylor expansion (central
       differences of the exact map), which gives the rays of sub-pixel sample
       positions to ~1e-5 px.
-    * Per render every ray is intersected with every plane; the nearest hit
-      inside the plane's extent wins (occlusion). The albedo comes analytically
+    * Per render every ray is intersected with every plane, and the rays inside the
+      image-plane box of a shape's bounding sphere with that shape; the nearest hit
+      wins (occlusion). The albedo comes analytically
       (chessboard squares, ChArUco squares and marker bits, discs) or from a
       bilinear lookup in a high-resolution texture (TexturedPlane: markers, labels),
       times a smooth illumination. Scenes of grey objects only are shaded in one
