@@ -159,6 +159,13 @@ class Cup:
         object.__setattr__(self, "_boxes", [(np.array(a), np.array(c)) for a, c in boxes])
 
     @property
+    def bounding_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(lo (3,), hi (3,))`` enclosing the cup and its handle (cup frame)."""
+        r = self.radius_mm
+        reach = r + (0.3 * r + 10.0 if self.handle else 0.0)
+        return np.array([-r, -r, 0.0]) - 1e-6, np.array([reach, r, self.height_mm]) + 1e-6
+
+    @property
     def bounding_sphere(self) -> tuple[NDArray[np.float64], float]:
         """``(centre (3,), radius)`` enclosing the cup and its handle (cup frame)."""
         reach = self.radius_mm + (0.3 * self.radius_mm + 10.0 if self.handle else 0.0)

@@ -141,6 +141,12 @@ class FaceSurface:
         return {k: self.texel_to_face(v) for k, v in LIP_POINTS_TEXEL.items()}
 
     @property
+    def bounding_box(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(lo (3,), hi (3,))`` enclosing the rendered front half (face frame)."""
+        a = self._axes  # type: ignore[attr-defined]
+        return np.array([-a[0], -a[1], 0.0]) - 1e-6, a + 1e-6
+
+    @property
     def bounding_sphere(self) -> tuple[NDArray[np.float64], float]:
         a = self._axes  # type: ignore[attr-defined]
         return np.array([0.0, 0.0, a[2]]), float(a.max()) + 1e-6

@@ -409,18 +409,38 @@ def _tangent_range(c: float, cz: float, r: float) -> tuple[float, float] | None:
     return float(np.tan(theta - half)), float(np.tan(theta + half))
 
 
-def _cull(xy: NDArray, o: NDArray, G: NDArray, sphere: tuple[NDArray, float] | None) -> NDArray:
-    """Indices of the rays (normalised coordinates (N, 2)) that may meet a shape's
-    bounding sphere ``(centre (3,), radius)`` (object frame; ``o``, ``G`` from
-    ``_Solid.local_rays``): the sphere's exact bounding box in ``(x/z, y/z)``."""
-    if sphere is None:
-        return np.arange(len(xy))
-    c, r = sphere
-    cc = G.T @ (np.asarray(c, np.float64) - o)  # centre in the camera frame
-    rx = _tangent_range(cc[0], cc[2], r)
-    ry = _tangent_range(cc[1], cc[2], r)
-    if rx is None or ry is None:
-        return np.arange(len(xy))
+def _cull(xy: NDArray, o: NDArray, G: NDArray, obj: Any) -> NDArray:
+    """Indices of the rays (normalised coordinates (N, 2)) that may meet a shape.
+
+    Uses the shape's ``bounding_box`` ``(lo (3,), hi (3,))`` (object frame: the image of
+    a box is the convex hull of its 8 projected corners, so their bounding box in
+    ``(x/z, y/z)`` is exact when all are in front of the camera), else its
+    ``bounding_sphere`` ``(centre (3,), radius)`` (exact tangent bounds); all rays when
+    it has neither or the bound reaches behind the camera. ``o``, ``G``:
+    ``_Solid.local_rays``.
+    """
+    everything = np.arange(len(xy))
+    box = getattr(obj, "bounding_box", None)
+    if box is not None:
+        lo, hi = (np.asarray(v, np.float64) for v in box)
+        corners = np.array(
+            [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+        )
+        cc = (corners - o) @ G  # rows: G^T (corner - o), the corners in the camera frame
+        if not np.all(cc[:, 2] > 1e-6):
+            return everything
+        q = cc[:, :2] / cc[:, 2:3]
+        rx, ry = (q[:, 0].min(), q[:, 0].max()), (q[:, 1].min(), q[:, 1].max())
+    else:
+        sphere = getattr(obj, "bounding_sphere", None)
+        if sphere is None:
+            return everything
+        c, r = sphere
+        cc = G.T @ (np.asarray(c, np.float64) - o)  # centre in the camera frame
+        rx = _tangent_range(cc[0], cc[2], r)
+        ry = _tangent_range(cc[1], cc[2], r)
+        if rx is None or ry is None:
+            return everything
     x, y = xy[:, 0], xy[:, 1]
     return np.nonzero((x >= rx[0]) & (x <= rx[1]) & (y >= ry[0]) & (y <= ry[1]))[0]
 
@@ -436,16 +456,16 @@ def _shade_solids(
 ) -> tuple[NDArray, NDArray, NDArray | None]:
     """Overwrite albedo, signature and light where a shape is nearer than every plane.
 
-    Rays are first culled by the image-plane bounding box of each shape's
-    ``bounding_sphere`` (object frame, if it has one) so that a shape's own ray tests
-    run only on the rays that can meet it.
+    Rays are first culled by the image-plane bounds of each shape's ``bounding_box``
+    or ``bounding_sphere`` (object frame, if it has one: :func:`_cull`) so that a
+    shape's own ray tests run only on the rays that can meet it.
     """
     n = len(xy)
     win = np.full(n, -1, np.intp)
     win_part = np.zeros(n, np.int64)
     best = best.copy()
     for j, (solid, o, G) in enumerate(solid_rays):
-        ids = _cull(xy, o, G, getattr(solid.obj, "bounding_sphere", None))
+        ids = _cull(xy, o, G, solid.obj)
         if not len(ids):
             continue
         s, part = solid.obj.intersect(o, _dirs(xy[ids], G))

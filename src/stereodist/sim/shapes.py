@@ -15,6 +15,10 @@ objects of ``scene.py`` with *shapes*: any object with
 - ``keypoints() -> ((K, 3) mm in the object frame, (K,) ids)``: points whose truth
   (3D, exact pixels, visibility) the renderer reports like a plane's keypoints.
 
+Optional: ``bounding_box`` ``(lo (3,), hi (3,))`` or ``bounding_sphere`` ``(centre (3,),
+radius)`` in the object frame, enclosing the shape: the renderer then casts only the
+rays inside their image-plane bounds (a large speed-up for a small shape).
+
 The object's Pose maps its frame into L, as for planes. Surfaces inside one shape
 are found by the shape itself (occlusion between its own parts); between objects the
 nearest hit wins. Within one part the albedo may vary (a texture): such pixels are not
