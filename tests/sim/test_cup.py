@@ -184,3 +184,36 @@ def test_cup_renders_are_deterministic_and_colours_configurable(rig, white_cup_s
     q = np.rint(a.truth["cup"].px_left[0]).astype(int)
     assert hi[q[1], q[0]].tolist() == [30, 48, 75]
     assert low[q[1], q[0]].tolist() == [120, 140, 160]
+
+
+class _NoBounds:
+    """The same shape without its bounding box/sphere: the renderer casts every ray."""
+
+    def __init__(self, shape):
+        self._s = shape
+        self.name, self.channels = shape.name, shape.channels
+
+    def intersect(self, origin, dirs):
+        return self._s.intersect(origin, dirs)
+
+    def shade(self, points, part):
+        return self._s.shade(points, part)
+
+    def keypoints(self):
+        return self._s.keypoints()
+
+
+def test_ray_culling_changes_no_pixel(rig):
+    # the fast path (rays culled by the projected bounding box) against the slow one
+    # (every ray cast at every shape): identical images, a cup and a face together
+    from stereodist.sim.face import FaceSurface, face_pose
+
+    scene = [
+        (FaceSurface(), face_pose((30.0, 0.0, 170.0), tilt_x_deg=30.0)),
+        (Cup(), cup_pose((30.0, 110.0, 140.0), (0.0, -1.0, -0.5))),
+    ]
+    slow = [(_NoBounds(o), p) for o, p in scene]
+    for side in ("left", "right"):
+        a = render_image(rig, scene, side, effects=Effects.none())
+        b = render_image(rig, slow, side, effects=Effects.none())
+        assert np.array_equal(a, b), side
