@@ -441,8 +441,11 @@ def _px(a: NDArray) -> list[float] | None:
     return [float(v) for v in a] if np.all(np.isfinite(a)) else None
 
 
-def state_truth(rig: StereoRig, scene: DrinkingScene, state: DrinkingState) -> dict[str, Any]:
-    """JSON-ready truth of one instant (module docstring; no frame bookkeeping)."""
+def state_truth(
+    rig: StereoRig, scene: DrinkingScene, state: DrinkingState, *, rim_samples: bool = False
+) -> dict[str, Any]:
+    """JSON-ready truth of one instant (module docstring; no frame bookkeeping);
+    ``rim_samples``: add the rim's per-sample arrays (``RimTruth.to_dict(samples=True)``)."""
     rim = rim_truth(rig, state.scene)
     R_H, t_H = state.head
     lips_H = scene.face.lip_points()
@@ -470,7 +473,7 @@ def state_truth(rig: StereoRig, scene: DrinkingScene, state: DrinkingState) -> d
     ol, orr = _outline_states(rig, outline)
     return {
         "t_s": float(state.t_s),
-        "rim": rim.to_dict(),
+        "rim": rim.to_dict(samples=rim_samples),
         "mouth": lips["mouth"],
         "lips": lips,
         "distance_mm": float(dist),
@@ -517,6 +520,7 @@ class DrinkingJob:
     faults: tuple[DrinkingFault, ...] = field(default=())
     leave_amplitude_mm: tuple[tuple[str, float], ...] = ()
     n_scene_frames: int | None = None  # a side past this scene frame has no image
+    rim_samples: bool = False  # per-sample rim truth in the frame truth
 
     @property
     def t_left_s(self) -> float:
@@ -547,7 +551,7 @@ def frame_truth(job: DrinkingJob) -> dict[str, Any]:
         "right_index": int(job.right_index),
         "t_left_s": float(job.t_left_s),
         "t_right_s": float(job.t_right_s),
-        **state_truth(job.rig, job.scene, st),
+        **state_truth(job.rig, job.scene, st, rim_samples=job.rim_samples),
         "faults": [asdict(f) for f in job.faults if f.active(job.index)],
     }
     if job.t_right_s != job.t_left_s:
@@ -605,9 +609,10 @@ def drinking_jobs(
     faults: str | Sequence[DrinkingFault | str] | None = None,
     seed: int = 0,
     n_scene_frames: int | None = None,
+    rim_samples: bool = False,
 ) -> list[DrinkingJob]:
-    """The jobs of a sequence of ``n_pairs`` pairs (drops and leave amplitudes resolved;
-    ``n_scene_frames``: frames per camera, see ``DrinkingJob``)."""
+    """The jobs of a sequence of ``n_pairs`` pairs (drops resolved; ``n_scene_frames``:
+    frames per camera, see ``DrinkingJob``; ``rim_samples``: per-sample rim truth)."""
     scene = scene or DrinkingScene()
     rig = rig or seed_rig()
     effects = effects if effects is not None else Effects()
@@ -617,15 +622,8 @@ def drinking_jobs(
     if not (math.isfinite(fps) and fps > 0):
         raise InputError(f"fps must be > 0, got {fps}")
     li, ri = scene_indices(n_pairs, fl)
-    amp: dict[str, float] = {}
-    for f in fl:
-        if f.kind == "leave" and f.side and f.side not in amp:
-            # the largest shift needed over the fault's frames (the cup moves meanwhile)
-            stop = f.stop if f.stop is not None else n_pairs
-            amp[f.side] = max(
-                leave_offset_mm(scene, rig, f.side, i / fps)
-                for i in range(f.start, max(stop, f.start + 1), 3)
-            )
+    # a leave fault's shift is found per frame (leave_offset_mm at that frame's time):
+    # the cup is just out of that view on every frame at full weight
     return [
         DrinkingJob(
             scene,
@@ -637,8 +635,8 @@ def drinking_jobs(
             effects,
             int(seed),
             fl,
-            tuple(sorted(amp.items())),
-            n_scene_frames,
+            n_scene_frames=n_scene_frames,
+            rim_samples=rim_samples,
         )
         for j in range(n_pairs)
     ]
@@ -687,6 +685,7 @@ def write_drinking(
     quality: int = 95,
     workers: int = 2,
     progress: bool = False,
+    rim_samples: bool = False,
 ) -> tuple[Path, Path, Path]:
     """Render a drinking sequence as two MJPG videos plus per-pair truth.
 
@@ -751,6 +750,7 @@ def write_drinking(
         faults=fl,
         seed=seed,
         n_scene_frames=n_frames,
+        rim_samples=rim_samples,
     )
     frames: list[dict[str, Any]] = []
     last: list[NDArray[np.uint8] | None] = [None, None]
