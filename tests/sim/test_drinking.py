@@ -17,6 +17,7 @@ from stereodist.sim.drinking import (
     DrinkingScene,
     build_state,
     drinking_jobs,
+    frame_truth,
     render_drinking_frame,
     scene_indices,
     state_truth,
@@ -161,6 +162,19 @@ def test_fault_parsing_and_frame_bookkeeping():
             DrinkingFault.parse(bad)
     li, ri = scene_indices(6, (DrinkingFault.parse("drop:right:2"),))
     assert li == [0, 1, 2, 3, 4, 5] and ri == [0, 1, 3, 4, 5, 6]
+
+
+def test_skew_truth_gives_the_right_image_its_own_time(rig, scene):
+    # in memory (not in videos): the right image is rendered 40 ms later; the truth is
+    # the left image's, and right_truth the scene at the right image's time
+    jobs = drinking_jobs(20, scene=scene, rig=rig, faults="skew:40:10-20")
+    assert jobs[9].t_right_s == jobs[9].t_left_s
+    assert jobs[12].t_right_s == pytest.approx(jobs[12].t_left_s + 0.040, abs=1e-12)
+    tr = frame_truth(jobs[12])
+    rt = tr["right_truth"]
+    assert rt["t_s"] == jobs[12].t_right_s
+    later = state_truth(rig, scene, build_state(scene, jobs[12].t_right_s, rig=rig))
+    assert rt["distance_mm"] == later["distance_mm"] < tr["distance_mm"]  # still closing
 
 
 def test_render_is_deterministic(rig, scene):
