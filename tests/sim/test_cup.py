@@ -39,12 +39,10 @@ def white_cup_pair(rig, white_cup_scene):
 
 def _row_crossings(px: np.ndarray, y: float) -> list[float]:
     """x where the closed polyline px (N, 2) crosses the row y (linear interpolation)."""
-    a, b = px, np.roll(px, -1, axis=0)
-    out = []
-    for p, q in zip(a, b, strict=True):
-        if (p[1] - y) * (q[1] - y) < 0:
-            out.append(p[0] + (y - p[1]) / (q[1] - p[1]) * (q[0] - p[0]))
-    return sorted(out)
+    p, q = px, np.roll(px, -1, axis=0)
+    k = (p[:, 1] - y) * (q[:, 1] - y) < 0
+    p, q = p[k], q[k]
+    return sorted((p[:, 0] + (y - p[:, 1]) / (q[:, 1] - p[:, 1]) * (q[:, 0] - p[:, 0])).tolist())
 
 
 @pytest.mark.parametrize("side", ["left", "right"])
@@ -175,13 +173,47 @@ def test_cup_renders_are_deterministic_and_colours_configurable(rig, white_cup_s
     a = render_pair(rig, scene, effects=Effects(), seed=4)
     b = render_pair(rig, scene, effects=Effects(), seed=4)
     assert a.left.tobytes() == b.left.tobytes() and a.right.tobytes() == b.right.tobytes()
-    low = render_pair(
+    low = render_image(
         rig,
         [(dataclasses.replace(Cup(), colours=CupColours.low_contrast()), pose)],
+        "left",
         effects=Effects.none(),
     )
-    hi = render_pair(rig, scene, effects=Effects.none())
+    hi = render_image(rig, scene, "left", effects=Effects.none())
     # the rim centre's pixel sees the liquid: coffee (dark) vs milky tea
-    q = np.rint(hi.truth["cup"].px_left[0]).astype(int)
-    assert hi.left[q[1], q[0]].tolist() == [30, 48, 75]
-    assert low.left[q[1], q[0]].tolist() == [120, 140, 160]
+    q = np.rint(a.truth["cup"].px_left[0]).astype(int)
+    assert hi[q[1], q[0]].tolist() == [30, 48, 75]
+    assert low[q[1], q[0]].tolist() == [120, 140, 160]
+
+
+class _NoBounds:
+    """The same shape without its bounding box/sphere: the renderer casts every ray."""
+
+    def __init__(self, shape):
+        self._s = shape
+        self.name, self.channels = shape.name, shape.channels
+
+    def intersect(self, origin, dirs):
+        return self._s.intersect(origin, dirs)
+
+    def shade(self, points, part):
+        return self._s.shade(points, part)
+
+    def keypoints(self):
+        return self._s.keypoints()
+
+
+def test_ray_culling_changes_no_pixel(rig):
+    # the fast path (rays culled by the projected bounding box) against the slow one
+    # (every ray cast at every shape): identical images, a cup and a face together
+    from stereodist.sim.face import FaceSurface, face_pose
+
+    scene = [
+        (FaceSurface(), face_pose((30.0, 0.0, 170.0), tilt_x_deg=30.0)),
+        (Cup(), cup_pose((30.0, 110.0, 140.0), (0.0, -1.0, -0.5))),
+    ]
+    slow = [(_NoBounds(o), p) for o, p in scene]
+    for side in ("left", "right"):
+        a = render_image(rig, scene, side, effects=Effects.none())
+        b = render_image(rig, slow, side, effects=Effects.none())
+        assert np.array_equal(a, b), side
