@@ -1,9 +1,9 @@
-"""face-mouth on the astronaut photo rendered through the seed-like rig, against the
-exact truth of where the renderer put the photo's mouth point.
+"""face-mouth on the simulator's curved face (the astronaut photo on an ellipsoid,
+:mod:`stereodist.sim.face`) rendered through the seed-like rig, against the exact
+truth of its hand-marked mouth centre (±0.7 mm, see sim/face.py).
 
 Needs the face models (``stereodist models install``; CI runs it before the tests):
-skipped with that reason when they are absent. Renders are 640x480, ~0.5 s each;
-the module renders 17 pairs once (fixtures) and runs the target on them.
+skipped with that reason when they are absent. Renders are 640x480, ~0.5 s each.
 """
 
 from __future__ import annotations
@@ -19,14 +19,9 @@ pytestmark = pytest.mark.skipif(
 )
 pytest.importorskip("skimage", reason="scikit-image (the astronaut face photo) not installed")
 
-from stereodist.bench.face_mouth import (  # noqa: E402
-    FaceScene,
-    face_texture,
-    occluder_in_front,
-    render_face,
-)
+from stereodist.bench.face_mouth import curved_occluder, curved_scene  # noqa: E402
 from stereodist.live.stereo import SparseStereo  # noqa: E402
-from stereodist.sim import seed_rig  # noqa: E402
+from stereodist.sim import Effects, render_pair, seed_rig  # noqa: E402
 from stereodist.targets.base import DEGRADED  # noqa: E402
 from stereodist.targets.face_mouth import FaceMouthTarget  # noqa: E402
 from stereodist.targets.fixed import FixedTarget  # noqa: E402
@@ -37,7 +32,15 @@ LATERAL = (25.0, 20.0)  # not the grid's (30, 15): the coverage check is out of 
 @pytest.fixture(scope="module")
 def setup():
     rig = seed_rig()
-    return rig, SparseStereo(rig), face_texture()
+    return rig, SparseStereo(rig)
+
+
+def _render(rig, m, *, yaw=0.0, occluder=None, seed=0):
+    """(left, right, true mouth (3,)) of the curved face with its mouth at ``m``."""
+    pair = render_pair(
+        rig, curved_scene(m, yaw_deg=yaw, occluder=occluder), effects=Effects(), seed=seed
+    )
+    return pair.left, pair.right, pair.truth["face"].points_L[0]
 
 
 def _mouth(z: float, lateral=LATERAL) -> np.ndarray:
@@ -46,12 +49,11 @@ def _mouth(z: float, lateral=LATERAL) -> np.ndarray:
 
 def _approach(setup, yaw: float, distances, *, lateral=LATERAL):
     """Run one target over an approach (far to near, crop carried); (truth, obs) pairs."""
-    rig, st, tex = setup
+    rig, st = setup
     t = FaceMouthTarget()
     out = []
     for z in distances:
-        m = _mouth(z, lateral)
-        left, right = render_face(rig, FaceScene(tuple(m), yaw_deg=yaw), texture=tex, seed=int(z))
+        left, right, m = _render(rig, _mouth(z, lateral), yaw=yaw, seed=int(z))
         out.append((m, t.locate(left, right, st)[0]))
     return out
 
@@ -71,10 +73,8 @@ def test_head_on_within_4_mm_at_10_to_25_cm(head_on):
     for m, o in head_on:
         assert o.xyz_mm is not None, o.note
         assert not o.flags, o.flags  # clean lips: VALID
-        # the issue asks for 4 mm head-on at 10-25 cm; measured: <= 3 mm at 13-25 cm,
-        # 2.8-4.3 mm at 10 cm depending on the crop carried in (docs/mouth.md), so the
-        # bound here is 4.5 mm, stated as such in the docs
-        assert np.linalg.norm(o.xyz_mm - m) < 4.5, (m, o.xyz_mm)
+        # the issue's bound for head-on faces at 10-25 cm
+        assert np.linalg.norm(o.xyz_mm - m) < 4.0, (m, o.xyz_mm)
 
 
 @pytest.fixture(scope="module")
@@ -103,11 +103,10 @@ def test_the_crop_is_carried_down_to_8_cm(setup):
     """The detector runs once per view (first pair); from then on the landmark crop is
     carried, down to 8 cm where the face overflows the image; that reading is within
     its 3σ."""
-    rig, st, tex = setup
+    rig, st = setup
     t = FaceMouthTarget()
     for z in (200, 150, 110, 80):
-        m = _mouth(z)
-        left, right = render_face(rig, FaceScene(tuple(m)), texture=tex, seed=int(z))
+        left, right, m = _render(rig, _mouth(z), seed=int(z))
         o = t.locate(left, right, st)[0]
     assert t.stats["detections"] == 2 and t.stats["carried"] == 6
     assert o.xyz_mm is not None, o.note
@@ -124,12 +123,12 @@ def test_the_crop_is_carried_down_to_8_cm(setup):
 def test_occluded_lips_are_not_valid(setup, gap_mm, textured):
     """A 40 mm square over the mouth (a cup in front of the lips): the landmark model
     still returns lips (presence ~1), the stereo visibility check refuses them."""
-    rig, st, tex = setup
+    rig, st = setup
     t = FaceMouthTarget()
-    m = _mouth(150)
-    t.locate(*render_face(rig, FaceScene(tuple(m)), texture=tex), st)  # seen clean first
-    occ = occluder_in_front(m, gap_mm=gap_mm, size_mm=40.0, textured=textured)
-    left, right = render_face(rig, FaceScene(tuple(m), occluders=(occ,)), texture=tex, seed=5)
+    left, right, m = _render(rig, _mouth(150))
+    t.locate(left, right, st)  # seen clean first
+    occ = curved_occluder(m, gap_mm=gap_mm, size_mm=40.0, textured=textured)
+    left, right, _ = _render(rig, _mouth(150), occluder=occ, seed=5)
     o = t.locate(left, right, st)[0]
     assert min(o.extra["presence"]) > 0.9  # the model is fooled ...
     assert o.flags and o.flags[0][0] == DEGRADED  # ... the check is not
@@ -137,9 +136,8 @@ def test_occluded_lips_are_not_valid(setup, gap_mm, textured):
 
 
 def test_a_taught_point_10_mm_off_is_caught(setup, tmp_path):
-    rig, st, tex = setup
-    m = _mouth(150)
-    left, right = render_face(rig, FaceScene(tuple(m)), texture=tex)
+    rig, st = setup
+    left, right, m = _render(rig, _mouth(150))
     good = FixedTarget.from_spec(f"{m[0]},{m[1]},{m[2]},sigma=0.2,check=face")
     o = good.locate(left, right, st)[0]
     assert o.extra["check"]["state"] == "agree" and not o.flags

@@ -14,11 +14,13 @@ distortion inverted exactly) meets the plane at a texture point, sampled bilinea
 hit wins), then Gaussian noise. The truth is exact: the mouth's 3D point is where the
 texture's mouth pixel is placed.
 
-The texture's mouth pixel, :data:`MOUTH_TEXEL`, is the mean of the lip landmarks
-:data:`stereodist.targets.face_mouth.MOUTH` found by the landmark model on the flat
-photo itself (detector crop, then one landmark crop); 30 jittered crops (±4 px, ±10 %
-size, ±3° roll) move it by 0.33 / 0.23 px rms (0.5 mm on the face): the definition of
-"the mouth" is the model's own on a frontal view, to that tolerance.
+The texture's mouth pixel, :data:`MOUTH_TEXEL`, is the mean of the midline lip
+landmarks :data:`stereodist.targets.face_mouth.MOUTH_CENTRE` found by the landmark
+model on the flat photo itself (detector crop, then one landmark crop); 30 jittered
+crops (±4 px, ±10 % size, ±3° roll) move it by 0.40 / 0.29 px rms (0.6 mm on the
+face): the definition of "the mouth" is the model's own on a frontal view, to that
+tolerance. (The simulator's curved face, :mod:`stereodist.sim.face`, marks the mouth
+by hand at texel (223.0, 145.5): 1.5 texels = 2 mm higher.)
 
 SYNOPSIS
     from stereodist.bench.face_mouth import FaceScene, render_face, accuracy_grid
@@ -39,7 +41,7 @@ from numpy.typing import NDArray
 from stereodist.rig import StereoRig
 
 # the lip landmarks' mean on astronaut() (512 x 512), texel coordinates (x, y)
-MOUTH_TEXEL = (223.21, 143.86)
+MOUTH_TEXEL = (222.80, 146.95)
 EYE_CORNERS_TEXEL_PX = 62.25  # landmarks 33-263 on the same photo
 EYE_CORNERS_MM = 90.0  # an adult's outer eye corner distance
 MM_PER_TEXEL = EYE_CORNERS_MM / EYE_CORNERS_TEXEL_PX
@@ -180,6 +182,49 @@ class GridRow:
     yaw_est_deg: float = math.nan
 
 
+def curved_scene(
+    mouth_mm: Any, *, yaw_deg: float = 0.0, pitch_deg: float = 0.0, occluder: Any = None
+) -> list[tuple[Any, Any]]:
+    """The simulator's curved textured face (:mod:`stereodist.sim.face`) with its mouth
+    centre at ``mouth_mm``, turned by ``yaw_deg`` (about its vertical axis; positive:
+    the person's left side closer) and ``pitch_deg`` (positive: the camera looks down on
+    the face), plus an optional occluder ``(object, pose)``."""
+    from stereodist.sim.face import FaceSurface, face_pose
+
+    face = FaceSurface()
+    scene = [(face, face_pose(mouth_mm, tilt_x_deg=pitch_deg, tilt_y_deg=yaw_deg, face=face))]
+    if occluder is not None:
+        scene.append(occluder)
+    return scene
+
+
+def curved_occluder(
+    mouth_mm: Any, *, gap_mm: float, size_mm: float = 40.0, textured: bool = True, seed: int = 0
+) -> tuple[Any, Any]:
+    """A square facing the camera, centred on the line of sight to the mouth, ``gap_mm``
+    in front of it (a cup in front of the lips): seeded random blobs or plain grey,
+    for :func:`curved_scene`."""
+    from stereodist.sim.scene import DiscSheet, TexturedPlane, pose_facing
+
+    m = np.asarray(mouth_mm, np.float64)
+    c = m * (1 - gap_mm / np.linalg.norm(m))
+    if textured:
+        rng = np.random.default_rng(seed)
+        tex = cv2.GaussianBlur(rng.uniform(0, 255, (48, 48, 3)).astype(np.float32), (0, 0), 1.5)
+        tex = np.clip((tex - 128) * 3 + 128, 0, 255).astype(np.uint8)
+        obj: Any = TexturedPlane(tex, size_mm=(size_mm, size_mm), name="occluder")
+    else:
+        obj = DiscSheet(
+            np.array([[size_mm / 2, size_mm / 2]]),
+            radius_mm=size_mm / 2 - 0.01,
+            size_mm=(size_mm, size_mm),
+            disc_bgr=(200.0, 200.0, 200.0),
+            paper_bgr=(200.0, 200.0, 200.0),
+            name="occluder",
+        )
+    return obj, pose_facing(c, anchor_obj=(size_mm / 2, size_mm / 2))
+
+
 def accuracy_grid(
     rig: StereoRig,
     *,
@@ -188,11 +233,15 @@ def accuracy_grid(
     pitches_deg: tuple[float, ...] = (),
     lateral_mm: tuple[float, float] = (30.0, 15.0),
     models_dir: str | None = None,
+    surface: str = "curved",
 ) -> list[GridRow]:
     """Run face-mouth over the grid. Per yaw (and per pitch) one approach: distances in
     the given order (far to near), the face crop carried from pair to pair as in a real
-    approach (the detector misses close, tilted faces)."""
+    approach (the detector misses close, tilted faces). ``surface``: ``"curved"`` (the
+    simulator's curved face, exact truth of its hand-marked mouth) or ``"flat"`` (the
+    photo on a plane, the model's own mouth as truth)."""
     from stereodist.live.stereo import SparseStereo
+    from stereodist.sim import Effects, render_pair
     from stereodist.targets.face_mouth import FaceMouthTarget
 
     st = SparseStereo(rig)
@@ -204,9 +253,19 @@ def accuracy_grid(
         target.reset()
         for z in distances_mm:
             m = np.array([lateral_mm[0], lateral_mm[1], float(z)])
-            left, right = render_face(
-                rig, FaceScene(tuple(m), yaw_deg=yaw, pitch_deg=pitch), texture=tex, seed=int(z)
-            )
+            if surface == "flat":
+                left, right = render_face(
+                    rig, FaceScene(tuple(m), yaw_deg=yaw, pitch_deg=pitch), texture=tex, seed=int(z)
+                )
+            else:
+                pair = render_pair(
+                    rig,
+                    curved_scene(m, yaw_deg=yaw, pitch_deg=pitch),
+                    effects=Effects(),
+                    seed=int(z),
+                )
+                left, right = pair.left, pair.right
+                m = pair.truth["face"].points_L[0]
             o = target.locate(left, right, st)[0]
             if o.xyz_mm is None:
                 rows.append(GridRow(z, yaw, pitch, None, None, math.nan, False, o.note))
@@ -296,11 +355,15 @@ def grid_table(rows: list[GridRow]) -> str:
 
 def main() -> None:  # pragma: no cover - a benchmark script
     """``python -m stereodist.bench.face_mouth``: print the grid table and the speed."""
+    import sys
+
     from stereodist.sim import seed_rig
 
     rig = seed_rig()
-    rows = accuracy_grid(rig, pitches_deg=(30, 50))
-    print(grid_table(rows))
+    surface = sys.argv[1] if len(sys.argv) > 1 else "curved"
+    rows = accuracy_grid(rig, pitches_deg=(30, 50), surface=surface)
+    print(f"surface: {surface}\n")
+    print(grid_table(rows), flush=True)
     s = speed(rig)
     print(
         f"\nface-mouth: {s['pairs_per_s']:.1f} pairs/s ({s['ms_per_pair']:.1f} ms per pair, one"

@@ -8,7 +8,10 @@ MediaPipe's own models (Apache-2.0, installed by ``stereodist models install``, 
    runs only when there is no crop or the landmark model's face presence on the
    carried crop falls below ``min_presence``. The detector misses faces that are close
    (below ~10 cm), tilted or cut off by the image edge; the landmark model still works
-   on a carried crop, so an approach that starts with the face in view keeps it.
+   on a carried crop, so an approach that starts with the face in view keeps it. The
+   landmarks depend on the crop: when the carried crop differs from the one the new
+   landmarks give by more than ``RECROP`` (5 % of its size: the face moved or grew),
+   the model runs again on the new crop.
 2. **Landmarks** (468 points, 192x192 crop, MediaPipe's FaceMesh) in each raw view.
 3. **Per-landmark triangulation, depth from the images.** The lip landmarks
    :data:`MOUTH` (inner and outer lip midline and corners, a left/right symmetric set)
@@ -18,7 +21,9 @@ MediaPipe's own models (Apache-2.0, installed by ``stereodist models install``, 
    around the landmark in one view is matched along the same row of the other, in a
    window around the landmarks' own disparity, both ways (left -> right and right ->
    left). Each lip point is triangulated from its mean rectified position and its
-   matched disparity; the mouth centre is the mean of the lip points (frame L, mm).
+   matched disparity; the mouth centre is the mean of the four midline lip points
+   :data:`MOUTH_CENTRE` (frame L, mm; the corners sit higher than the midline and
+   would pull the centre up by ~2 mm).
 4. **Visibility, checked independently of the model.** The landmark model invents lips
    under occlusion (a cup in front still gives 0.99 face presence). A lip point counts
    as seen when its NCC peak is >= ``min_ncc`` on a textured patch and its matched
@@ -68,6 +73,9 @@ from stereodist.targets.base import DEGRADED, Observation, register
 # midline (13, 14), outer corners (61, 291), inner corners (78, 308). Symmetric, so
 # their mean is on the face's midline between the lips.
 MOUTH = (0, 13, 14, 17, 61, 78, 291, 308)
+# the mouth centre: the mean of the midline points (the first four of MOUTH): midway
+# between the lips' outer edges and between their inner edges, on the face's midline
+MOUTH_CENTRE = MOUTH[:4]
 # landmarks of the face surface (forehead, cheeks, nose, chin) for the face's plane
 FACE_PLANE = (10, 151, 9, 8, 168, 6, 197, 195, 5, 4, 1, 2, 152, 175, 199, 50, 280, 101, 330, 36)
 FACE_PLANE += (266, 205, 425, 187, 411, 123, 352, 234, 454, 93, 323, 58, 288, 172, 397, 136, 365)
@@ -75,6 +83,7 @@ EYE_RIGHT, EYE_LEFT = 33, 263  # outer eye corners (the person's right is image-
 LM_SIZE = 192
 DET_SIZE = 128
 CROP_SCALE = 1.5  # MediaPipe's face ROI: 1.5 x the face box, square
+RECROP = 0.05  # a carried crop off by more (size ratio, centre / size): run the model again
 # the landmark model's per-view error, in pixels of its 192x192 crop:
 # SIGMA0_CROP_PX + SIGMA_YAW_CROP_PX * sin(yaw)² (fitted on the accuracy grid, docs/mouth.md)
 SIGMA0_CROP_PX = 2.2
@@ -371,7 +380,7 @@ class FaceMouthTarget:
         self.tol_px = float(tol_px)
         self.sigma_ncc_px = float(sigma_ncc_px)
         self._crop: dict[str, FaceCrop | None] = {"left": None, "right": None}
-        self.stats = {"detections": 0, "carried": 0}
+        self.stats = {"detections": 0, "carried": 0, "recropped": 0}
         self._maps: RectMaps | None = None
         self._offset_ref: float | None = None  # matched - landmark disparity, crop px
         self._ref_scale = 1.0
@@ -399,7 +408,17 @@ class FaceMouthTarget:
             pts, pres = self.models.landmarks(image, crop)
             if pres >= self.min_presence:
                 self.stats["carried"] += 1
-                self._crop[side] = crop_from_points(pts, pts[EYE_LEFT], pts[EYE_RIGHT])
+                new = crop_from_points(pts, pts[EYE_LEFT], pts[EYE_RIGHT])
+                moved = math.hypot(new.cx - crop.cx, new.cy - crop.cy) / crop.size
+                if abs(new.size / crop.size - 1) > RECROP or moved > RECROP:
+                    # the face moved or grew since the last pair: the landmarks depend
+                    # on the crop, so run them again on the crop they give
+                    self.stats["recropped"] += 1
+                    pts2, pres2 = self.models.landmarks(image, new)
+                    if pres2 >= self.min_presence:
+                        pts, pres = pts2, pres2
+                        new = crop_from_points(pts, pts[EYE_LEFT], pts[EYE_RIGHT])
+                self._crop[side] = new
                 return pts, pres
         found = self.models.detect(image)
         self.stats["detections"] += 1
@@ -517,7 +536,7 @@ class FaceMouthTarget:
         xl = 0.5 * (rl[:, 0] + rr[:, 0] + d)
         y = 0.5 * (rl[:, 1] + rr[:, 1])
         X = stereo.triangulate(np.stack([xl, y], 1), np.stack([xl - d, y], 1))
-        mouth = X.mean(0)
+        mouth = X[: len(MOUTH_CENTRE)].mean(0)
         cl, cr = _project_rectified(stereo, mouth)
         o.rect_left, o.rect_right = cl, cr
         o.left_px = stereo.unrectify(cl, side="left")
