@@ -353,14 +353,61 @@ def grid_table(rows: list[GridRow]) -> str:
     return "\n".join(lines)
 
 
+def occlusion_table(
+    rig: StereoRig,
+    *,
+    distances_mm: tuple[float, ...] = (250, 200, 150, 100),
+    cases: tuple[tuple[str, float], ...] = (
+        ("textured", 5),
+        ("textured", 10),
+        ("textured", 15),
+        ("textured", 25),
+        ("plain", 3),
+        ("plain", 20),
+    ),
+    models_dir: str | None = None,
+) -> str:
+    """A markdown table: face-mouth's state and error with a 40 mm square ``gap`` mm
+    in front of the curved face's mouth (after one clean pair: the tracked case)."""
+    from stereodist.live.stereo import SparseStereo
+    from stereodist.sim import Effects, render_pair
+    from stereodist.targets.face_mouth import FaceMouthTarget
+
+    st = SparseStereo(rig)
+    head = "| Z mm | " + " | ".join(f"{k} {g:g} mm" for k, g in cases) + " |"
+    lines = [head, "|---|" + "---|" * len(cases)]
+    for z in distances_mm:
+        m = np.array([30.0, 15.0, float(z)])
+        cells = []
+        for kind, gap in cases:
+            t = FaceMouthTarget(models_dir=models_dir)
+            p = render_pair(rig, curved_scene(m), effects=Effects(), seed=1)
+            t.locate(p.left, p.right, st)
+            truth = p.truth["face"].points_L[0]
+            occ = curved_occluder(truth, gap_mm=gap, textured=(kind == "textured"))
+            p = render_pair(rig, curved_scene(m, occluder=occ), effects=Effects(), seed=2)
+            o = t.locate(p.left, p.right, st)[0]
+            if o.xyz_mm is None:
+                cells.append("no reading")
+                continue
+            e = float(np.linalg.norm(o.xyz_mm - truth))
+            cells.append(("DEGRADED" if o.flags else "**VALID**") + f" ({e:.1f} mm)")
+        lines.append(f"| {z:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main() -> None:  # pragma: no cover - a benchmark script
-    """``python -m stereodist.bench.face_mouth``: print the grid table and the speed."""
+    """``python -m stereodist.bench.face_mouth [curved|flat|occlusion]``: print the
+    grid table and the speed (or the occlusion table)."""
     import sys
 
     from stereodist.sim import seed_rig
 
     rig = seed_rig()
     surface = sys.argv[1] if len(sys.argv) > 1 else "curved"
+    if surface == "occlusion":
+        print(occlusion_table(rig))
+        return
     rows = accuracy_grid(rig, pitches_deg=(30, 50), surface=surface)
     print(f"surface: {surface}\n")
     print(grid_table(rows), flush=True)
