@@ -132,7 +132,7 @@ def test_occluded_lips_are_not_valid(setup, gap_mm, textured):
     o = t.locate(left, right, st)[0]
     assert min(o.extra["presence"]) > 0.9  # the model is fooled ...
     assert o.flags and o.flags[0][0] == DEGRADED  # ... the check is not
-    assert o.flags[0][1].startswith("mouth: lips not visible")
+    assert o.flags[0][1].startswith("mouth:face-mouth: lips not visible")
 
 
 def test_a_taught_point_10_mm_off_is_caught(setup, tmp_path):

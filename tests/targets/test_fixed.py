@@ -161,7 +161,7 @@ def test_cross_check_flags_only_a_trusted_disagreeing_face():
     hidden = Observation(
         "face-mouth", xyz_mm=taught + np.array([0, 0, 10.0]), cov_mm=np.eye(3) * 4.0
     )
-    hidden.flag(DEGRADED, "mouth: lips occluded")
+    hidden.flag(DEGRADED, "mouth:face-mouth: lips occluded")
     v = cross_check(taught, cov_t, hidden)
     assert v.flag is None and v.summary["state"] == "unavailable"
     assert cross_check(taught, cov_t, Observation("face-mouth")).summary["state"] == "unavailable"

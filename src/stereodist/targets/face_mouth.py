@@ -31,7 +31,7 @@ MediaPipe's own models (Apache-2.0, installed by ``stereodist models install``, 
    disparity: an occluder in front of the lips is at another disparity, and a plain
    one has no texture. Fewer than ``min_visible`` of the lip points seen: the reading
    falls back to the landmarks' own triangulation (with their larger σ) and is flagged
-   ``(DEGRADED, "mouth: lips not visible ...")``. A *textured* occluder within about
+   ``(DEGRADED, "mouth:face-mouth: lips not visible ...")``. A *textured* occluder within about
    a centimetre of the lips (less at close range) is at nearly the lips' disparity and
    is not caught; the reading is then on the occluder (docs/mouth.md). Once the lips
    were seen, the offset between the matched and the landmarks' disparity (in crop
@@ -47,7 +47,7 @@ MediaPipe's own models (Apache-2.0, installed by ``stereodist models install``, 
    face's turn against the line of sight, from a plane fitted to triangulated face
    landmarks. The coefficients come from the accuracy grid (docs/mouth.md).
 
-Flags (reason prefix ``mouth:``): ``mouth: lips not visible (...)``. A face not found
+Flags (reason prefix ``mouth:``): ``mouth:<name>: lips not visible (...)``. A face not found
 in a view gives no observation (``note`` says which view). ``extra`` carries the face
 presence per view, the tilt and yaw, the share of lip points seen, the crop size and
 the lip points (mm).
@@ -530,7 +530,8 @@ class FaceMouthTarget:
             sigma_d = math.sqrt(2) * sigma_lm
             o.flag(
                 DEGRADED,
-                f"mouth: lips not visible ({int(ok.sum())} of {len(ok)} lip points confirmed"
+                f"mouth:{self.name}: lips not visible ({int(ok.sum())} of {len(ok)} lip points"
+                " confirmed"
                 " by stereo matching): occluded?",
             )
         xl = 0.5 * (rl[:, 0] + rr[:, 0] + d)

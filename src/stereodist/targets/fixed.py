@@ -18,7 +18,7 @@ Spec syntax (items after the first comma that are ``key=value`` are options):
 With ``check=face`` the landmark mouth is located each pair; when it is found and
 trusted (its own flags empty) and differs from the taught point by more than
 ``CHECK_K`` times the combined σ along the difference, the observation gets the flag
-``(DEGRADED, "mouth: ...")`` (the helmet slipped, or the head is not where it was
+``(DEGRADED, "mouth:<name>: ...")`` (the helmet slipped, or the head is not where it was
 taught). When the landmark mouth is unavailable (a cup over the lips, no face) the
 taught point stands without a flag: the cross-check only speaks when it can see.
 
@@ -333,7 +333,7 @@ class FixedTarget:
         if self.check is not None:
             face = self.check.locate(left, right, stereo)[0]
             self.last_check = face
-            verdict = cross_check(p.xyz_mm, p.cov_mm, face, k=self.check_k)
+            verdict = cross_check(p.xyz_mm, p.cov_mm, face, k=self.check_k, name=p.name)
             o.extra["check"] = verdict.summary
             if verdict.flag is not None:
                 o.flag(DEGRADED, verdict.flag)
@@ -350,7 +350,12 @@ class CheckVerdict:
 
 
 def cross_check(
-    taught_xyz: ArrayLike, taught_cov: ArrayLike, face: Observation, *, k: float = CHECK_K
+    taught_xyz: ArrayLike,
+    taught_cov: ArrayLike,
+    face: Observation,
+    *,
+    k: float = CHECK_K,
+    name: str = "mouth",
 ) -> CheckVerdict:
     """Compare a taught point with a face-mouth observation.
 
@@ -358,6 +363,8 @@ def cross_check(
     flag of its own (an occluded or untrusted landmark mouth proves nothing). The
     disagreement is the distance |a - b| against the σ of that distance along the
     difference, ``σ_d = sqrt(uᵀ (C_a + C_b) u)``; it is flagged beyond ``k σ_d``.
+
+    name: the taught point's name (in the reason ``mouth:<name>: ...``).
 
     RETURNED VALUE
         CheckVerdict with summary ``{"state": "agree"|"disagree"|"unavailable",
@@ -377,7 +384,7 @@ def cross_check(
     if d > k * s:
         return CheckVerdict(
             {"state": "disagree", **summary},
-            f"mouth: the face landmarks put the mouth {d:.1f} mm from the taught point"
+            f"mouth:{name}: the face landmarks put the mouth {d:.1f} mm from the taught point"
             f" (more than {k:g} x its σ {s:.1f} mm): helmet slipped or head moved",
         )
     return CheckVerdict({"state": "agree", **summary}, None)
