@@ -112,3 +112,31 @@ def test_a_moving_target_is_refused_and_nothing_written(videos, tmp_path, capsys
     assert len(err) == 1 and ("moved" in err[0] or "drifted" in err[0]), err
     assert "nothing written" in err[0]
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_teach_on_the_simulators_teaching_sequence(tmp_path, capsys):
+    """sim-drinking's own sequence (stereodist.sim.teach: the curved face, a red disc on
+    a card held 1 mm in front of the mouth, 0.3 mm RMS tremor, the drinking rig's
+    effects): within 0.2 mm of the disc's mean centre; with a 4 mm/s drift: refused.
+    ~60 s of rendering (single process), hence slow."""
+    from stereodist.sim.teach import TeachScene, write_teach
+
+    left, right, truth_path = write_teach(tmp_path / "still", 40, workers=1)
+    truth = json.loads(truth_path.read_text())
+    rig = tmp_path / "still" / "rig_truth.yaml"
+    out = tmp_path / "mouth.json"
+    args = ["teach", "mouth", "--calib", str(rig), "--targets", "red-circles", "--seconds", "10"]
+    assert main([*args, "--source", f"video:{left},{right}", "--out", str(out)]) == 0
+    p = load_taught_point(out)
+    err = p.xyz_mm - np.array(truth["disc_mean_mm"])
+    assert np.linalg.norm(err) < 0.2, err
+    assert np.all(np.abs(err) <= 3 * p.sigma_mm + 0.01), (err, p.sigma_mm)
+    moving = TeachScene(drift_mm_s=(0.0, 0.0, -4.0))
+    left, right, _ = write_teach(tmp_path / "moving", 30, scene=moving, workers=1)
+    rig = tmp_path / "moving" / "rig_truth.yaml"
+    out2 = tmp_path / "moving.json"
+    args = ["teach", "mouth", "--calib", str(rig), "--targets", "red-circles", "--seconds", "10"]
+    assert main([*args, "--source", f"video:{left},{right}", "--out", str(out2)]) == 2
+    assert "nothing written" in capsys.readouterr().err
+    assert not out2.exists()
