@@ -24,6 +24,9 @@ examples:
   stereodist bench --targets markers --pairs 2000 --json
   stereodist bench --soak 600 --fps 30   # the 10-minute soak run
   stereodist bench --calibration         # calibration speed (240 simulated pairs)
+  stereodist bench --slow-client 6       # a client that stops reading vs none (A/B)
+  stereodist bench --views-soak 600      # 10 min at 30 fps, dashboard + Foxglove open,
+                                         # two clients connecting/disconnecting
 """
 
 
@@ -45,6 +48,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
     p.add_argument("--soak", type=float, metavar="S", help="soak run of S seconds instead")
     p.add_argument("--fps", type=float, default=30.0, help="soak source rate (default 30)")
+    p.add_argument(
+        "--slow-client",
+        type=int,
+        metavar="ROUNDS",
+        help="loop rate with a stalled client on the dashboard, Foxglove and WebSocket "
+        "servers vs readers only: ROUNDS A/B chunks of --pairs pairs (stereodist.bench.views)",
+    )
+    p.add_argument(
+        "--views-soak",
+        type=float,
+        metavar="S",
+        help="soak run of S seconds at --fps with the dashboard, Foxglove and WebSocket "
+        "servers, two open clients and two connecting/disconnecting every --churn-s",
+    )
+    p.add_argument(
+        "--churn-s", type=float, default=3.0, help="client churn period of --views-soak (3 s)"
+    )
     p.add_argument(
         "--calibration",
         action="store_true",
@@ -78,6 +98,9 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from stereodist.bench import live
+
+    if args.slow_client is not None or args.views_soak is not None:
+        return _views(args)
 
     if args.soak is not None:
         if not args.soak > 0 or not args.fps > 0:
@@ -113,4 +136,68 @@ def run(args: argparse.Namespace) -> int:
         for r in results:
             print(r.table())
             print()
+    return 0
+
+
+def _views(args: argparse.Namespace) -> int:
+    """--slow-client and --views-soak (stereodist.bench.views)."""
+    from tqdm import tqdm
+
+    from stereodist.bench import views
+    from stereodist.errors import InputError
+
+    if args.slow_client is not None:
+        if args.slow_client < 1:
+            raise InputError("--slow-client: need at least 1 round")
+        res = views.slow_client(
+            pairs=args.pairs,
+            rounds=args.slow_client,
+            n_frames=args.frames,
+            progress=lambda text: print(f"stereodist bench: {text}", file=sys.stderr),
+        )
+        print(
+            f"slow client: markers, 640x480, {args.pairs} pairs per chunk, as fast as the loop "
+            "goes; dashboard + Foxglove + WebSocket servers, one reading client each"
+        )
+        print(res.table())
+        return 0
+    if not args.views_soak > 0 or not args.fps > 0 or not args.churn_s > 0:
+        raise InputError("--views-soak, --fps and --churn-s must be positive")
+    bar = tqdm(total=round(args.views_soak), unit="s", desc="views soak", file=sys.stderr)
+
+    def tick(t: float) -> None:
+        bar.n = min(round(t), bar.total)
+        bar.refresh()
+
+    try:
+        res = views.soak(
+            seconds=args.views_soak,
+            fps=args.fps,
+            churn_s=args.churn_s,
+            n_frames=args.frames,
+            progress=tick,
+        )
+    finally:
+        bar.close()
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    **res.summary(),
+                    "connects": res.connects,
+                    "connect_failures": res.connect_failures,
+                },
+                indent=2,
+            )
+        )
+    else:
+        print(
+            f"views soak: {args.views_soak:.0f} s at {args.fps:g} fps, markers, 640x480, "
+            f"dashboard + Foxglove + WebSocket, 2 open clients, 2 churning every {args.churn_s:g} s"
+        )
+        print(res.table())
+        print(
+            f"client connections: {res.connects} ({res.connect_failures} failed); "
+            f"frames received by the open clients: {res.reader_frames}"
+        )
     return 0
