@@ -7,7 +7,10 @@ import sys
 import time
 from typing import Any
 
-HELP = "measure in real time from cameras, files or the simulator (JSON lines, UDP, WebSocket)"
+HELP = (
+    "measure in real time from cameras, files or the simulator (JSON lines, UDP, WebSocket, "
+    "Foxglove, a dashboard page, MCAP/ROS 2 recordings)"
+)
 DESCRIPTION = """\
 Measure the distance between two targets on every frame pair, in real time, with a
 1-sigma uncertainty and a safety state (VALID / DEGRADED / INVALID + reasons), and
@@ -23,6 +26,9 @@ examples:
       --udp 127.0.0.1:9870 --record run.mcap
   stereodist live --source video:L.avi,R.avi --calib rig.yaml --targets red-circles \\
       --json-lines out.jsonl
+  stereodist live --source usb:0,1 --calib rig.yaml --dashboard 0.0.0.0:8080 \\
+      --foxglove 127.0.0.1:8765 --record run.mcap --ros2
+      (prints the page's URL with its token, and the Foxglove URL, on stderr)
 
 output (one line per pair):
   {"schema": "stereodist.measurement/1", "frame": 12, "t_capture_s": 0.4, "latency_ms": 3.1,

@@ -31,7 +31,7 @@ const WORDS = [
 function inWords(reason) {
   for (const [re, f] of WORDS) {
     const m = re.exec(reason);
-    if (m) return f(m);
+    if (m) return f(m.map((g) => (g === undefined ? g : g.replace(/:$/, ""))));
   }
   return reason;
 }
@@ -62,6 +62,7 @@ function onMeasurement(msg) {
   const d = msg.distance_mm, s = msg.sigma_mm;
   const el = $("distance");
   el.textContent = fmt(d, 1);
+  el.classList.toggle("none", d === null || d === undefined);
   el.dataset.frame = String(msg.frame);
   el.dataset.state = msg.state;
   $("pm").textContent = "± " + (s === null || s === undefined ? "—" : fmt(2 * s, 1));
@@ -111,7 +112,8 @@ function draw() {
   for (let k = 0; k <= WINDOW_S; k += 2) {  // time grid, seconds ago
     const x = left + pw * (1 - k / WINDOW_S);
     g.beginPath(); g.moveTo(x, top); g.lineTo(x, top + ph); g.stroke();
-    g.fillText(k === 0 ? "now" : `-${k}s`, x - 12, h - 5);
+    g.textAlign = k === 0 ? "right" : "center";
+    g.fillText(k === 0 ? "now" : `-${k}s`, x, h - 5);
   }
   if (!pts.length) return;
   let lo = Infinity, hi = -Infinity;
@@ -120,6 +122,7 @@ function draw() {
   lo -= pad; hi += pad;
   const X = (t) => left + pw * (1 - (now - t) / WINDOW_S);
   const Y = (v) => top + ph * (1 - (v - lo) / (hi - lo));
+  g.textAlign = "left";
   for (const v of [lo + pad, hi - pad]) {
     g.fillText(v.toFixed(1), 2, Y(v) + 4);
     g.beginPath(); g.moveTo(left, Y(v)); g.lineTo(left + pw, Y(v)); g.stroke();
@@ -149,6 +152,7 @@ function tick() {
     const why = connected ? "no measurement for over 1 s" : "not connected to stereodist";
     if ($("banner").dataset.state !== "NODATA") setBanner("NODATA", [why]);
     $("distance").textContent = "—";
+    $("distance").classList.add("none");
     $("pm").textContent = "± —";
   }
   draw();
