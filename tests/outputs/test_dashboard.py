@@ -301,3 +301,69 @@ def test_a_client_that_stops_reading_is_bounded_and_never_blocks_publish(marker_
     # publish() only formats the text and wakes the loop: far below a frame period
     # (a blocked send would wait for the 10 s timeout); 50 ms allows for scheduler stalls
     assert worst < 0.05
+
+
+def test_page_shows_motion_fields_and_reasons_in_words(marker_clip):
+    """Fields the pipeline may add (closing speed, time to contact) are shown when
+    present and "—" when absent; reason prefixes read as words."""
+    sync_playwright = _browser()
+    base = {
+        "schema": "stereodist.measurement/1",
+        "t_capture_s": 0.0,
+        "latency_ms": 1.0,
+        "targets": [],
+        "skew_ms": 0.0,
+        "fps": 30.0,
+    }
+    with DashboardPublisher("127.0.0.1", 0, marker_clip.rig) as dash, sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=BROWSER_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 390, "height": 844})
+            page.goto(dash.url)
+            assert dash.wait_for_clients(1, timeout_s=10)
+            dash.publish(
+                dict(
+                    base,
+                    frame=1,
+                    state="VALID",
+                    reasons=[],
+                    distance_mm=48.25,
+                    sigma_mm=0.2,
+                    closing_speed_mm_s=12.4,
+                    time_to_contact_s=3.87,
+                )
+            )
+            page.wait_for_selector('#distance[data-frame="1"]', timeout=5000)
+            assert page.inner_text("#distance") == "48.3"  # 48.25 -> one decimal (JS)
+            assert page.inner_text("#pm") == "± 0.4"  # 2σ
+            assert page.inner_text("#speed") == "12 mm/s"
+            assert page.inner_text("#ttc") == "3.9 s"
+            dash.publish(
+                dict(
+                    base,
+                    frame=2,
+                    state="INVALID",
+                    distance_mm=None,
+                    sigma_mm=None,
+                    reasons=[
+                        "one-view:marker:7 (left only)",
+                        "skew: |skew| 25.0 ms > 10.0 ms",
+                        "stopped:right: video ended",
+                        "something new: as sent",
+                    ],
+                )
+            )
+            page.wait_for_selector('#distance[data-frame="2"]', timeout=5000)
+            assert page.inner_text("#speed") == "—" and page.inner_text("#ttc") == "—"
+            assert page.inner_text("#distance") == "—"
+            assert page.inner_text("#reasons").splitlines() == [
+                "marker:7 seen by one camera only",
+                "cameras out of sync",
+                "right camera stopped",
+                "something new: as sent",
+            ]
+            # no message for over 1 s: the page says so itself (grey), never stays VALID
+            page.wait_for_selector('#banner[data-state="NODATA"]', timeout=3000)
+            assert "no measurement for over 1 s" in page.inner_text("#reasons")
+        finally:
+            browser.close()

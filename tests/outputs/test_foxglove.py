@@ -208,3 +208,15 @@ def test_relay_rate_limits_connection_attempts(exposed_fox):
         except InvalidStatus as err:
             statuses.append(err.response.status_code)
     assert statuses[:10] == [401] * 10 and 429 in statuses[10:]
+
+
+@pytest.mark.parametrize("normal", [(0, 0, 1), (1, 0, 0), (0.3, -0.5, 0.8)])
+def test_rim_ring_lies_on_the_circle(normal):
+    """The scene's ring for a circle primitive: every point at radius r from the centre,
+    in the plane normal to ``normal``, evenly spread (a full turn)."""
+    c, r = np.array([12.0, -4.0, 160.0]), 37.5
+    pts = fx.ring_points(c, normal, r, n=48)
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    np.testing.assert_allclose(np.linalg.norm(pts - c, axis=1), r, rtol=1e-12)
+    np.testing.assert_allclose((pts - c) @ n, 0.0, atol=1e-9)
+    np.testing.assert_allclose(pts.mean(axis=0), c, atol=1e-9)  # symmetric: a full turn
