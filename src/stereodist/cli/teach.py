@@ -58,29 +58,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def build_one(spec: str, **options: Any) -> list[Any]:
-    """The target objects of a ``--targets`` spec meant to name one held target.
-
-    Through the target registry (``targets.base``); kinds the registry does not know
-    yet fall back to the older parser (``targets.registry``) while both exist.
-    """
-    from stereodist.errors import InputError
+    """The target objects of a ``--targets`` spec meant to name one held target
+    (through the target registry, :mod:`stereodist.targets.base`)."""
     from stereodist.targets.base import kinds, split_specs
 
-    try:
-        items = split_specs(spec)
-    except InputError:
-        items = None
-    if items is not None:
-        reg = kinds()
-        return [reg[s.kind].from_spec(s.arg, **options) for s in items]
-    try:  # pragma: no cover - the older registry, until every kind is registered
-        from stereodist.targets import registry as old
-    except ImportError:
-        raise InputError(f"--targets {spec!r}: unknown target") from None
-    if spec.strip() in ("red-circles", "red-circle"):
-        return old.build_targets(old.parse_targets("red-circles"), **options)
-    both = old.parse_targets(f"{spec},point:0.5,0.5")  # the old parser wants two
-    return old.build_targets(both[:-1], **options)
+    reg = kinds()
+    return [reg[s.kind].from_spec(s.arg, **options) for s in split_specs(spec)]
 
 
 def run(args: argparse.Namespace) -> int:
