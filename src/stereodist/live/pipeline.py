@@ -34,6 +34,7 @@ import numpy as np
 from stereodist.errors import EndOfStreamError, InputError, StreamLostError
 from stereodist.live.filter import DistanceFilter, FilterConfig
 from stereodist.live.measurement import measurement, target_entry
+from stereodist.live.pairing import PairingConfig, PairingMonitor, check_pairing
 from stereodist.live.safety import (
     INVALID,
     PairFacts,
@@ -101,6 +102,8 @@ class MeasurementPipeline:
             self.safety_config, f_px=self.stereo.f_px, baseline_mm=self.stereo.baseline_mm
         )
         self.filter = DistanceFilter(filter or FilterConfig())
+        cfg = PairingConfig(max_driver_skew_ms=self.safety_config.max_skew_ms)
+        self.pairing = PairingMonitor(cfg)  # stale pairing (a camera dropped a frame)
         self.timer = StageTimer()
         self._prev_hash: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
         self._found_last = dict.fromkeys(self.names, True)  # no "recovered" on the first pair
@@ -153,6 +156,7 @@ class MeasurementPipeline:
         """INVALID message for a pair that could not be read (one or both cameras stopped)."""
         reason = f"stopped:{side}: {detail}"
         self._invalid_reset(reason)
+        self.pairing.reset()
         self._prev_hash = (None, None)
         self.last_frame = max(self.last_frame, index)
         return measurement(
@@ -262,6 +266,19 @@ class MeasurementPipeline:
             self._found_last[o.name] = found
         return out
 
+    def _pairing(self, pair: Any, obs: list[Any], frozen: tuple[bool, bool]) -> list[str]:
+        """5b. ``pairing:`` reasons: has a camera dropped a frame (live/pairing.py)?"""
+        points = [(o.name, o.left_px, o.right_px) for o in obs]
+        skew_ms = 1000.0 * abs(float(pair.t_right_s - pair.t_left_s))
+        facts = self.pairing.update(
+            int(pair.index),
+            points,
+            meta=getattr(pair, "meta", None),
+            frozen=frozen,
+            skewed=skew_ms > self.safety_config.max_skew_ms,
+        )
+        return check_pairing(facts, self.pairing.config)
+
     # -- the per-pair path ---------------------------------------------------------------
     def process(
         self,
@@ -307,6 +324,7 @@ class MeasurementPipeline:
             frozen_right=frozen_r,
             targets=tfacts,
             drop_rate=drop_rate,
+            pairing=self._pairing(pair, obs, (frozen_l, frozen_r)),
         )
         bad, _ = check_pair(
             facts, self.safety_config, disparity_px_range=self.monitor.disparity_px_range

@@ -18,6 +18,10 @@ after it appears; all of these are detected on the first affected pair)
     ``disparity:<target>``              disparity negative or outside the working range
     ``epipolar:<target>``               rectified vertical mismatch above the bound
     ``stale``                           (watchdog) no new pair within the timeout
+    ``pairing``                         the two views are not from the same instant: a
+                                        camera dropped or repeated a frame and the pairs
+                                        after it are off by one (``live/pairing.py``),
+                                        or the driver timestamps differ
 DEGRADED
     ``recovering``                      a clean pair shortly after an INVALID one
                                         (hysteresis: ``recovery_pairs`` clean pairs)
@@ -124,6 +128,7 @@ class PairFacts:
     targets: per-target facts. sigma_mm: the distance's 1-σ (None if no distance).
     drop_rate: fraction of pairs dropped recently (0..1).
     filter_reset: the temporal filter rejected its prediction this pair (text) or None.
+    pairing: INVALID reasons of the pairing rule (``live.pairing.check_pairing``).
     """
 
     frame: int
@@ -135,6 +140,7 @@ class PairFacts:
     sigma_mm: float | None = None
     drop_rate: float = 0.0
     filter_reset: str | None = None
+    pairing: Sequence[str] = ()
 
 
 @dataclass(frozen=True)
@@ -181,6 +187,7 @@ def check_pair(
         bad.append("frozen:right: right image identical to the previous one")
     if facts.skew_ms is not None and abs(facts.skew_ms) > config.max_skew_ms:
         bad.append(f"skew: |skew| {abs(facts.skew_ms):.1f} ms > {config.max_skew_ms:.1f} ms")
+    bad.extend(facts.pairing)
     dmin, dmax = disparity_px_range
     for t in facts.targets:
         if t.ambiguous:

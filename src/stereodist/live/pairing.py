@@ -1,0 +1,279 @@
+"""Stale pairing: a camera that drops (or repeats) one frame puts every later pair off by one.
+
+Two video files, two image folders or two USB cameras are paired by position: when one
+camera loses a frame, pair ``i`` holds left frame ``i`` and right frame ``i + 1`` from then
+on. Each pair on its own still looks perfect (sharp, synchronous timestamps, targets on
+the same rows when the motion is horizontal), but with the target moving the disparity
+belongs to two different instants and the distance is wrong (at 100 mm/s and 30 fps a
+frame is 3.3 mm of motion). This module detects it; :func:`check_pairing` turns the
+facts into ``pairing:`` reasons (INVALID), in the style of ``live/safety.py``.
+
+The statistic (cheap: it uses the target positions the pipeline has already found, no
+image is processed again). For every target seen in both views on consecutive pairs,
+its image motion in each view ``v_S = p_S(t) - p_S(t-1)`` (px per pair, S = left or
+right) is measured in units of that view's last consistent motion ``v_ref_S``::
+
+    n_S = (v_S · v_ref_S) / |v_ref_S|²        ≈ frames that view advanced
+
+Whatever the 3D motion, both views see the same instants, so ``n_L ≈ n_R`` (a common
+speed change scales both alike). A dropped right frame makes the right view jump two
+frames on one pair (``n_R ≈ 2 n_L``); a repeated frame makes it stand still
+(``n_R ≈ 0``); a camera that catches up after a freeze jumps by the frames it missed.
+The difference ``n_R - n_L``, when it is close to a non-zero integer, is added to the
+**slip** (frames the right view is ahead of the left); a frozen-then-catch-up camera
+returns it to 0, a dropped frame leaves it at +1 for the rest of the stream. The slip is
+only updated on targets that move at least ``min_motion_px`` per pair in both views (a
+still target carries no timing information, and a mis-paired still scene is harmless).
+
+Driver timestamps, where the source has them (USB cameras: ``meta["pos_msec"]``, the
+V4L2 buffer timestamps of the two grabbed frames), give the pairing directly: frames
+captured more than ``max_driver_skew_ms`` apart are not a pair.
+
+Reasons (INVALID, stable prefix ``pairing:``)
+    ``pairing: right view 1 frame(s) ahead of the left since pair K ...``
+    ``pairing: driver timestamps X ms apart ...``
+
+Limits (stated, tested where they can be): a frame dropped while nothing moves is not
+seen (harmless while nothing moves, undetected once motion resumes); a one-view
+tracking glitch that looks like a jump of an integer number of frames would be taken
+for a slip (it then keeps the stream INVALID until a compensating event: a false alarm,
+never a false VALID).
+
+SYNOPSIS
+    >>> mon = PairingMonitor()
+    >>> for i in range(4):                  # right camera in step: slip 0
+    ...     f = mon.update(i, [("disc", (100.0 + 5 * i, 200.0), (40.0 + 5 * i, 200.0))])
+    >>> f.slip_frames, check_pairing(f, PairingConfig())
+    (0, [])
+    >>> f = mon.update(4, [("disc", (120.0, 200.0), (65.0, 200.0))])  # right skipped one
+    >>> f.slip_frames, check_pairing(f, PairingConfig())[0][:40]
+    (1, 'pairing: right view 1 frame(s) ahead of ')
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from stereodist.errors import InputError
+
+__all__ = ["PairingConfig", "PairingFacts", "PairingMonitor", "check_pairing", "view_steps"]
+
+
+@dataclass(frozen=True)
+class PairingConfig:
+    """Bounds of the pairing rule (keyword, validated).
+
+    min_motion_px: smallest per-pair image motion (px, in both views) a target needs to
+        tell the frames apart; below it the pair carries no timing information. The
+        positions of our targets are good to ~0.05 px, so 0.75 px motion measures
+        ``n_S`` to ~0.1.
+    tolerance: ``n_R - n_L`` within this of 0 is in step, within this of a non-zero
+        integer is a slip by that integer; anything else is ignored (no update).
+    max_driver_skew_ms: largest accepted difference of the two driver timestamps (ms).
+    """
+
+    min_motion_px: float = 0.75
+    tolerance: float = 0.35
+    max_driver_skew_ms: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not self.min_motion_px > 0:
+            raise InputError(f"min_motion_px: must be positive, got {self.min_motion_px}")
+        if not 0 < self.tolerance < 0.5:
+            raise InputError(f"tolerance: expected 0 < tolerance < 0.5, got {self.tolerance}")
+        if not self.max_driver_skew_ms > 0:
+            raise InputError(f"max_driver_skew_ms: must be positive, got {self.max_driver_skew_ms}")
+
+
+@dataclass(frozen=True)
+class PairingFacts:
+    """What is known of one pair's pairing.
+
+    frame: the pair's index. slip_frames: frames the right view is ahead of the left
+    (0: in step; negative: the left is ahead). since: the pair where the current slip
+    began (None when in step). driver_skew_ms: difference of the driver timestamps
+    (right - left, ms) or None when the source has none. evidence: per-target
+    ``n_R - n_L`` of this pair (for logs and tests).
+    """
+
+    frame: int
+    slip_frames: int = 0
+    since: int | None = None
+    driver_skew_ms: float | None = None
+    evidence: dict[str, float] = field(default_factory=dict)
+
+
+def check_pairing(facts: PairingFacts, config: PairingConfig) -> list[str]:
+    """The rule, statelessly: the ``pairing:`` INVALID reasons of one pair."""
+    out: list[str] = []
+    if facts.slip_frames:
+        ahead, behind = ("right", "left") if facts.slip_frames > 0 else ("left", "right")
+        out.append(
+            f"pairing: {ahead} view {abs(facts.slip_frames)} frame(s) ahead of the {behind} "
+            f"since pair {facts.since} (a camera dropped or repeated a frame; pairs are "
+            "mis-paired until it is made up)"
+        )
+    s = facts.driver_skew_ms
+    if s is not None and abs(s) > config.max_driver_skew_ms:
+        out.append(
+            f"pairing: driver timestamps {abs(s):.1f} ms apart > {config.max_driver_skew_ms:.1f} ms "
+            "(the two frames are not from the same instant)"
+        )
+    return out
+
+
+def view_steps(v: np.ndarray, v_ref: np.ndarray) -> float:
+    """Frames a view advanced: the projection of its motion ``v`` (2,) on its last
+    consistent per-frame motion ``v_ref`` (2,), ``v · v_ref / |v_ref|²``.
+
+    >>> round(view_steps(np.array([10.0, 0.0]), np.array([5.0, 0.1])), 3)
+    1.999
+    """
+    return float(v @ v_ref) / float(v_ref @ v_ref)
+
+
+@dataclass
+class _Track:
+    index: int
+    left: np.ndarray
+    right: np.ndarray
+    v_ref: tuple[np.ndarray, np.ndarray] | None = None  # confirmed per-frame motion
+    cand: tuple[np.ndarray, np.ndarray] | None = None  # to be confirmed by the next pair
+
+
+class PairingMonitor:
+    """The slip integrator over a stream (module docstring); one per pipeline.
+
+    ARGUMENTS
+        config: the bounds.
+    """
+
+    def __init__(self, config: PairingConfig | None = None) -> None:
+        self.config = config or PairingConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the tracks and the slip (a camera was lost and the stream restarts)."""
+        self._tracks: dict[str, _Track] = {}
+        self.slip_frames = 0
+        self.since: int | None = None
+
+    def update(
+        self,
+        index: int,
+        points: Iterable[tuple[str, Sequence[float] | None, Sequence[float] | None]],
+        *,
+        meta: dict[str, Any] | None = None,
+        frozen: tuple[bool, bool] = (False, False),
+        skewed: bool = False,
+    ) -> PairingFacts:
+        """Add one pair: ``points`` are ``(name, left_px, right_px)`` of its targets
+        (None where not found); ``meta`` the pair's source meta (driver timestamps);
+        ``frozen``: each view's image is bit-identical to its previous one (a repeated
+        frame: that view advanced 0 frames, whatever its target positions say);
+        ``skewed``: the pair's timestamps already say its views are from different
+        instants (the skew rule makes it INVALID): its motion is not used, and the
+        references restart after it.
+
+        RETURNED VALUE
+            :class:`PairingFacts` of this pair.
+        """
+        cfg = self.config
+        votes: list[int] = []
+        evidence: dict[str, float] = {}
+        seen = set()
+        if skewed:
+            self._tracks = {}
+            points = ()
+        for name, lp, rp in points:
+            if lp is None or rp is None:
+                self._tracks.pop(name, None)  # the motion must be seen on consecutive pairs
+                continue
+            seen.add(name)
+            left = np.asarray(lp, np.float64).reshape(2)
+            right = np.asarray(rp, np.float64).reshape(2)
+            tr = self._tracks.get(name)
+            self._tracks[name] = _Track(index, left, right)
+            if (
+                tr is None
+                or index <= tr.index
+                or not (np.all(np.isfinite(left)) and np.all(np.isfinite(right)))
+            ):
+                continue
+            gap = index - tr.index  # pairs the source delivered (the slot may drop some)
+            vl, vr = (left - tr.left) / gap, (right - tr.right) / gap
+            moving = min(np.hypot(*vl), np.hypot(*vr)) >= cfg.min_motion_px
+            new = self._tracks[name]
+            new.v_ref = tr.v_ref
+            if tr.v_ref is None:
+                # a reference must be steady: the next pair advances both views by one
+                # of its frames (a catch-up jump or a slipped pair is never adopted)
+                if tr.cand is not None:
+                    nl, nr = view_steps(vl, tr.cand[0]), view_steps(vr, tr.cand[1])
+                    if moving and abs(nl - 1) <= cfg.tolerance and abs(nr - 1) <= cfg.tolerance:
+                        new.v_ref = (vl, vr)
+                new.cand = (vl, vr) if moving else None
+                continue
+            ref_l, ref_r = tr.v_ref
+            nl = self._steps(vl, ref_l, frozen[0])
+            nr = self._steps(vr, ref_r, frozen[1])
+            if nl is None or nr is None:
+                continue  # too slow to tell the frames apart: keep the reference
+            if (nl < 0.5 and not frozen[0]) or (nr < 0.5 and not frozen[1]):
+                # a view slowed, stopped or reversed (a turnaround looks like a repeated
+                # frame): no timing information; find a new steady reference
+                new.v_ref = None
+                new.cand = (vl, vr) if moving else None
+                continue
+            d = nr - nl
+            evidence[name] = d
+            k = round(d)
+            if abs(d - k) > cfg.tolerance:
+                continue  # neither in step nor a whole frame: no information
+            votes.append(k)
+            if k == 0 and moving and not any(frozen):
+                new.v_ref = (vl, vr)  # a consistent pair: the reference follows the motion
+        for name in list(self._tracks):
+            if name not in seen:
+                del self._tracks[name]
+        if votes and all(v == votes[0] for v in votes) and votes[0] != 0:
+            if self.slip_frames == 0:
+                self.since = index
+            self.slip_frames += votes[0]
+            if self.slip_frames == 0:
+                self.since = None
+        return PairingFacts(
+            frame=index,
+            slip_frames=self.slip_frames,
+            since=self.since,
+            driver_skew_ms=_driver_skew_ms(meta),
+            evidence=evidence,
+        )
+
+    def _steps(self, v: np.ndarray, v_ref: np.ndarray, frozen: bool) -> float | None:
+        """Frames one view advanced (0 for a repeated image), or None when its motion
+        is below ``min_motion_px`` (no information)."""
+        if frozen:
+            return 0.0
+        if np.hypot(*v) < self.config.min_motion_px:
+            return None
+        return view_steps(v, v_ref)
+
+
+def _driver_skew_ms(meta: dict[str, Any] | None) -> float | None:
+    """Right minus left driver timestamp (ms) from ``meta["pos_msec"]``, when both are
+    real timestamps (> 0; backends without one report 0 or -1)."""
+    if not meta or "pos_msec" not in meta:
+        return None
+    try:
+        tl, tr = (float(v) for v in meta["pos_msec"])
+    except (TypeError, ValueError):
+        return None
+    if not (math.isfinite(tl) and math.isfinite(tr)) or tl <= 0 or tr <= 0:
+        return None
+    return tr - tl
