@@ -29,6 +29,26 @@ DEGRADED
     ``sigma``                           distance σ above ``max_sigma_mm``
     ``drops``                           the pipeline drops too many pairs (overload)
     ``filter``                          the temporal filter rejected its prediction
+                                        and restarted from this pair's measurement
+    ``settling``                        one of the ``settle_pairs`` pairs after a
+                                        filter restart (the restart rule below)
+
+The filter restart rule. The temporal filter restarts when a measurement is more than
+``gate_sigma`` σ from its prediction: a jump the motion model cannot explain (a
+detection glitch, a mis-match, a manoeuvre beyond 1000 mm/s², or simply a new scene).
+A restart means the filter has no history it can vouch for: its first estimate is the
+raw measurement and its speed is unknown, so the very next pair passes its (loose)
+gate whatever it shows. Accepting that as VALID would let a jump through after one
+pair, too quick for a moving stream. So the restart pair is DEGRADED (``filter``), and
+so are the next ``settle_pairs`` pairs (``settling``); the reading is VALID again only
+on the ``settle_pairs + 1``-th consecutive pair the filter accepted without another
+restart (default 2: VALID on the third, 100 ms at 30 fps). An INVALID pair ends the
+settling (the INVALID hysteresis, ``recovering``, takes over). The filter's first
+start on a stream (or after an INVALID pair) is not a restart: there is no jump, and
+those pairs are judged by the per-pair rules and the hysteresis. On independent still
+pairs (every pair a new scene) the filter restarts on almost every pair and no
+reading becomes VALID: such input is measured pair by pair with ``--no-filter`` (no
+filter, no restarts), or with ``stereodist measure``.
 
 SYNOPSIS
     >>> mon = SafetyMonitor(SafetyConfig(), f_px=350.0, baseline_mm=60.0)
@@ -70,6 +90,8 @@ class SafetyConfig:
         reported DEGRADED ("recovering") before VALID again.
     stale_after_ms: the watchdog's timeout (ms) with no new pair before it reports
         INVALID "stale".
+    settle_pairs: after a filter restart, this many further pairs the filter accepts
+        are reported DEGRADED ("settling") before VALID again (module docstring).
     flag_duplicate_pairs: a pair identical in both views to the previous one is INVALID
         (``frozen:pair``). Real cameras never deliver two bit-identical frames (sensor
         noise); disable only for noise-free synthetic static scenes.
@@ -83,6 +105,7 @@ class SafetyConfig:
     recovery_pairs: int = 2
     stale_after_ms: float = 250.0
     flag_duplicate_pairs: bool = True
+    settle_pairs: int = 2
 
     def __post_init__(self) -> None:
         lo, hi = (float(v) for v in self.depth_range_mm)
@@ -96,6 +119,8 @@ class SafetyConfig:
             raise InputError(f"max_drop_rate: expected 0..1, got {self.max_drop_rate}")
         if int(self.recovery_pairs) != self.recovery_pairs or self.recovery_pairs < 0:
             raise InputError(f"recovery_pairs: expected an integer >= 0, got {self.recovery_pairs}")
+        if int(self.settle_pairs) != self.settle_pairs or self.settle_pairs < 0:
+            raise InputError(f"settle_pairs: expected an integer >= 0, got {self.settle_pairs}")
 
 
 @dataclass(frozen=True)
@@ -234,6 +259,7 @@ class SafetyMonitor:
         self.disparity_px_range = disparity_range(f_px, baseline_mm, config.depth_range_mm)
         self._clean_since_invalid: int | None = None  # None: no INVALID to recover from
         self._last_invalid_reason = ""
+        self._since_restart: int | None = None  # None: no filter restart to settle from
 
     def assess(self, facts: PairFacts) -> Assessment:
         """State and reasons of one pair; updates the hysteresis."""
@@ -241,6 +267,15 @@ class SafetyMonitor:
         if bad:
             self.invalidate(bad[0])
             return Assessment(INVALID, bad + soft)
+        if facts.filter_reset:
+            self._since_restart = 0  # the restart pair itself is DEGRADED ("filter")
+        elif self._since_restart is not None and facts.sigma_mm is not None:
+            self._since_restart += 1  # a pair the filter accepted
+            n, need = self._since_restart, self.config.settle_pairs
+            if n <= need:
+                soft.insert(0, f"settling: accepted pair {n} of {need} after a filter restart")
+            if n >= need:
+                self._since_restart = None
         if self._clean_since_invalid is not None:
             self._clean_since_invalid += 1
             n, need = self._clean_since_invalid, self.config.recovery_pairs
@@ -258,6 +293,7 @@ class SafetyMonitor:
         """Record an INVALID pair (or a watchdog timeout): restart the hysteresis."""
         self._clean_since_invalid = 0
         self._last_invalid_reason = reason
+        self._since_restart = None
 
     @property
     def recovering(self) -> bool:
