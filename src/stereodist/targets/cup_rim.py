@@ -1,0 +1,574 @@
+"""The markerless cup rim: ``--targets cup-rim[:R]`` (R: the rim's radius in mm, if known).
+
+The rim is the cup's outer top edge, a 3D circle. Per pair:
+
+1. **Edges.** Along ~N profiles normal to a predicted rim curve in each *raw* image,
+   the edge is the strong intensity step nearest to the prediction, located to
+   sub-pixel as the 50 % crossing between the levels 2 px either side (so vignetting,
+   exposure differences and the edge's polarity do not matter). The prediction is the
+   last 3D circle (moved by the last velocity) projected through the lens (tracking),
+   or, when lost, an ellipse of EdgeDrawing's detector (``cv2.ximgproc``; FACTS.md:
+   1.6 ms, the most accurate of OpenCV's detectors) in each view. The lens is strong
+   (k1 ≈ -0.33): the rim is not an ellipse in the raw image, so only the edge
+   *points* are used; they are rectified (a 1-px lookup table of the exact
+   undistortion + rectification, bilinear: < 0.002 px), never the images.
+2. **Full search** pairs the left and right candidate ellipses by their extent in
+   rectified rows (the top and bottom of a circle's images agree in y after
+   rectification) and a plausible disparity, and tries the pairs largest first: the
+   rim is the *outermost* consistent ellipse (the inner edge of the rim, the liquid's
+   edge are smaller; a cup's side silhouettes are not ellipses).
+3. **3D circle** (:mod:`stereodist.geometry.rim`): the conic-based pose starts a joint
+   fit of centre, normal and radius to the reprojection errors of every edge point of
+   both views (raw px, along the profiles), with R as a prior when given. Outliers
+   (an occluder's edge, a specular blob) are dropped by a robust threshold and the fit
+   repeated; then the profiles are placed again around the fitted circle (a ±2 px band)
+   and the final fit made. The covariance (7x7 over centre, normal, radius) comes from
+   the fit's Jacobian and the edge noise measured by its residuals.
+
+Observation (``kind="cup-rim"``, one name ``cup-rim``): ``circle`` in frame L;
+``left_px``/``right_px`` the raw projections of the circle's 3D centre (not the
+ellipse centres), ``rect_left``/``rect_right`` their rectified positions; ``extra``:
+``visible_left``/``visible_right`` (fraction of the rim found in each view),
+``residual_px`` (rms of the fit), ``radius_mm``, ``edges`` (points used), ``search``
+(``track`` or ``full``).
+
+Flags (reason prefix ``rim:``), thresholds measured on the simulator
+(docs/cup-rim.md):
+
+- INVALID ``rim: not found`` (no consistent ellipse pair, or the fit failed);
+- INVALID when less than :data:`MIN_VISIBLE` of the rim is seen in a view, or the
+  fit's rms residual exceeds :data:`MAX_RESIDUAL_PX`;
+- DEGRADED when less than :data:`GOOD_VISIBLE` is seen in a view, or the largest
+  unseen arc is over :data:`MAX_GAP_DEG`: a partial rim's fit is honest only while
+  its σ stays small, so the reading is DEGRADED unless the centre's σ is below
+  :data:`PARTIAL_OK_SIGMA_MM`.
+
+SYNOPSIS
+    target = CupRimTarget.from_spec("40")          # rim radius 40 mm known
+    [obs] = target.locate(left_bgr, right_bgr, SparseStereo(rig))
+    obs.circle.centre, obs.extra["visible_left"], obs.flags
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from stereodist.errors import InputError
+from stereodist.geometry.primitives import Circle3D
+from stereodist.geometry.rim import (
+    RimFit,
+    circle_cov7,
+    circle_points,
+    conic_pose,
+    fit_circle_two_views,
+    project_rect,
+)
+from stereodist.targets.base import DEGRADED, INVALID, Observation, register
+
+__all__ = ["CupRimTarget", "RectifyTable", "edge_profiles"]
+
+NAME = "cup-rim"
+MIN_VISIBLE = 0.30  # below: INVALID
+GOOD_VISIBLE = 0.60  # below: DEGRADED unless the fit is tight
+MAX_GAP_DEG = 150.0  # largest unseen arc of a VALID reading (unless tight)
+PARTIAL_OK_SIGMA_MM = 0.15  # a partial rim whose centre σ is below this stays VALID
+MAX_RESIDUAL_PX = 0.6  # rms residual (raw px) of a VALID fit
+RADIUS_PRIOR_SIGMA_MM = 0.5  # how well a user knows a cup's rim radius
+MIN_CONTRAST_DN = 12.0  # smallest step between the levels either side of an edge
+TRACK_BAND_PX = 6.0  # half-width of the first profiles when tracking
+REFINE_BAND_PX = 2.5  # half-width of the profiles around a fitted circle
+ED_BAND_PX = 5.0  # half-width around an EdgeDrawing ellipse (not the distorted rim)
+PROFILE_STEP_PX = 0.5
+LEVEL_OFFSET_PX = 2.0  # the levels either side of an edge, this far from it
+# Neighbouring profiles ~2-3 px apart share pixels through bilinear sampling and blur:
+# the fit's variance is inflated by this factor (checked by the Monte Carlo coverage
+# test, tests/targets/test_cup_rim.py).
+EDGE_CORRELATION = 1.5
+
+
+class RectifyTable:
+    """Raw -> rectified pixels of one camera by a 1 px lookup table (bilinear).
+
+    Built once per rig and side (~0.2 s) from ``SparseStereo.rectify_left/right``;
+    the interpolation error is < 0.002 px over the sensor of a seed-like lens, and the
+    Jacobian (d rect / d raw, from the same cell) is good to < 1 %.
+    """
+
+    MARGIN = 3
+
+    def __init__(self, stereo: Any, side: str) -> None:
+        w, h = (stereo.rig.left if side == "left" else stereo.rig.right).image_size
+        m = self.MARGIN
+        self.x0, self.y0 = -float(m), -float(m)
+        xs = np.arange(-m, w + m, dtype=np.float64)
+        ys = np.arange(-m, h + m, dtype=np.float64)
+        gx, gy = np.meshgrid(xs, ys)
+        f = stereo.rectify_left if side == "left" else stereo.rectify_right
+        self.tab = f(np.stack([gx.ravel(), gy.ravel()], 1)).reshape(len(ys), len(xs), 2)
+        self.shape = self.tab.shape[:2]
+
+    def inside(self, p: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """(N,) whether raw pixels (N, 2) are inside the table."""
+        hh, ww = self.shape
+        fx = p[:, 0] - self.x0
+        fy = p[:, 1] - self.y0
+        return (fx >= 0) & (fx < ww - 1) & (fy >= 0) & (fy < hh - 1)
+
+    def __call__(
+        self, p: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(N, 2) raw pixels (inside) -> ((N, 2) rectified pixels, (N, 2, 2) Jacobians)."""
+        fx = p[:, 0] - self.x0
+        fy = p[:, 1] - self.y0
+        i = fx.astype(np.intp)
+        j = fy.astype(np.intp)
+        ax = (fx - i)[:, None]
+        ay = (fy - j)[:, None]
+        t = self.tab
+        t00, t01, t10, t11 = t[j, i], t[j, i + 1], t[j + 1, i], t[j + 1, i + 1]
+        top = t00 + (t01 - t00) * ax
+        bot = t10 + (t11 - t10) * ax
+        out = top + (bot - top) * ay
+        J = np.empty((len(p), 2, 2))
+        J[:, :, 0] = (t01 - t00) * (1 - ay) + (t11 - t10) * ay
+        J[:, :, 1] = bot - top
+        return out, J
+
+
+_TABLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _tables(stereo: Any) -> tuple[RectifyTable, RectifyTable]:
+    try:
+        return _TABLES[stereo]
+    except (KeyError, TypeError):
+        pass
+    t = (RectifyTable(stereo, "left"), RectifyTable(stereo, "right"))
+    try:
+        _TABLES[stereo] = t
+    except TypeError:
+        pass
+    return t
+
+
+# ----------------------------------------------------------------------------- edges
+def edge_profiles(
+    image: NDArray[np.uint8],
+    points: NDArray[np.float64],
+    normals: NDArray[np.float64],
+    *,
+    half_px: float,
+    min_contrast: float = MIN_CONTRAST_DN,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Sub-pixel edges along profiles across a predicted curve in a raw image.
+
+    ARGUMENTS
+        image: (H, W, 3) BGR or (H, W) grey uint8 raw image.
+        points: (N, 2) raw pixels on the predicted curve; normals: (N, 2) unit
+            profile directions there.
+        half_px: the profiles span ``±half_px`` around the curve.
+        min_contrast: smallest level difference across an edge (DN).
+
+    RETURNED VALUE
+        ((N, 2) edge pixels, (N,) found). On each profile the edge is the local maximum
+        of the intensity gradient (either polarity) nearest to the curve whose levels
+        :data:`LEVEL_OFFSET_PX` either side differ by at least ``min_contrast``, at the
+        50 % crossing of those levels (linear interpolation between samples).
+    """
+    n = len(points)
+    found = np.zeros(n, bool)
+    edges = np.full((n, 2), np.nan)
+    if n == 0:
+        return edges, found
+    h, w = image.shape[:2]
+    step = PROFILE_STEP_PX
+    k_lvl = int(round(LEVEL_OFFSET_PX / step))
+    ns = int(round(2 * half_px / step)) + 1
+    t = (np.arange(ns) - (ns - 1) / 2) * step
+    # profile samples, extended by the level offset on both sides
+    te = (np.arange(ns + 2 * k_lvl) - (ns - 1) / 2 - k_lvl) * step
+    mx = points[:, 0:1] + normals[:, 0:1] * te[None]
+    my = points[:, 1:2] + normals[:, 1:2] * te[None]
+    x0 = max(int(np.floor(np.nanmin(mx))) - 1, 0)
+    y0 = max(int(np.floor(np.nanmin(my))) - 1, 0)
+    x1 = min(int(np.ceil(np.nanmax(mx))) + 2, w)
+    y1 = min(int(np.ceil(np.nanmax(my))) + 2, h)
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        return edges, found
+    roi = image[y0:y1, x0:x1]
+    if roi.ndim == 3:
+        roi = cv2.cvtColor(roi, cv2.COLOR_BGR2GRAY)
+    roi = roi.astype(np.float32)
+    inside = ((mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)).all(axis=1)
+    prof = cv2.remap(
+        roi,
+        (mx - x0).astype(np.float32),
+        (my - y0).astype(np.float32),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    ).astype(np.float64)
+    core = prof[:, k_lvl : k_lvl + ns]
+    g = np.diff(core, axis=1)  # (N, ns - 1) at t + step / 2
+    ag = np.abs(g)
+    peak = np.zeros_like(ag, dtype=bool)
+    peak[:, 1:-1] = (ag[:, 1:-1] >= ag[:, :-2]) & (ag[:, 1:-1] > ag[:, 2:])
+    # contrast of the levels either side of each candidate (sample j, j + 1 straddle it)
+    jj = np.arange(ns - 1)
+    lo = prof[:, jj]  # sample j - k_lvl of the core = extended j
+    hi = prof[:, jj + 1 + 2 * k_lvl]
+    contrast = hi - lo
+    peak &= np.abs(contrast) >= min_contrast
+    peak &= np.sign(contrast) == np.sign(g)
+    dist = np.where(peak, np.abs(t[:-1] + step / 2), np.inf)
+    j = np.argmin(dist, axis=1)
+    rows = np.arange(n)
+    ok = np.isfinite(dist[rows, j]) & inside
+    mid = 0.5 * (lo[rows, j] + hi[rows, j])
+    s0 = core[rows, j] - mid[:]
+    s1 = core[rows, j + 1] - mid
+    cross = np.sign(s0) != np.sign(s1)
+    ok &= cross
+    den = np.where(s0 - s1 != 0, s0 - s1, 1.0)
+    tc = t[j] + (s0 / den) * step
+    edges = points + normals * tc[:, None]
+    edges[~ok] = np.nan
+    return edges, ok
+
+
+def _curve_normals(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(N, 2) outward unit normals of a closed curve sampled in order (N, 2)."""
+    tng = np.roll(q, -1, axis=0) - np.roll(q, 1, axis=0)
+    nrm = np.stack([tng[:, 1], -tng[:, 0]], axis=1)
+    ln = np.linalg.norm(nrm, axis=1)
+    nrm /= np.where(ln > 0, ln, 1.0)[:, None]
+    out = q - q.mean(axis=0)
+    flip = np.einsum("ij,ij->i", nrm, out) < 0
+    nrm[flip] *= -1
+    return nrm
+
+
+def _ellipse_curve(e: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    """(n, 2) points of an EdgeDrawing ellipse (cx, cy, r, a, b, angle_deg)."""
+    cx, cy, rc, a, b, ang = (float(v) for v in e)
+    if rc > 0:
+        a = b = rc
+        ang = 0.0
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    ph = np.radians(ang)
+    c, s = np.cos(ph), np.sin(ph)
+    x = a * np.cos(t)
+    y = b * np.sin(t)
+    return np.stack([cx + c * x - s * y, cy + s * x + c * y], axis=1)
+
+
+def _n_profiles(q_extent_px: float) -> int:
+    return int(np.clip(q_extent_px / 2.5, 48, 180))
+
+
+# ----------------------------------------------------------------------------- target
+@register(
+    NAME,
+    syntax="cup-rim[:R]",
+    help="a cup's rim without a marker (R: rim radius in mm, if known)",
+)
+class CupRimTarget:
+    """The markerless cup rim (see the module docstring).
+
+    ARGUMENTS
+        radius_mm: the rim's radius if known (a prior of ±``radius_sigma_mm``).
+        radius_sigma_mm: the prior's 1-σ (mm).
+        name: the primitive's name.
+    """
+
+    kind = NAME
+
+    def __init__(
+        self,
+        radius_mm: float | None = None,
+        *,
+        radius_sigma_mm: float = RADIUS_PRIOR_SIGMA_MM,
+        name: str = NAME,
+    ) -> None:
+        if radius_mm is not None and not (np.isfinite(radius_mm) and 2.0 <= radius_mm <= 200.0):
+            raise InputError(f"cup-rim: radius must be 2-200 mm, got {radius_mm}")
+        if not radius_sigma_mm > 0:
+            raise InputError(f"cup-rim: radius σ must be positive, got {radius_sigma_mm}")
+        self.radius_mm = radius_mm
+        self.radius_sigma_mm = float(radius_sigma_mm)
+        self.names = (name,)
+        self._name = name
+        self._last: tuple[NDArray, NDArray, float] | None = None  # (c', n', r) in L'
+        self._prev: NDArray | None = None
+
+    @classmethod
+    def from_spec(cls, arg: str | None, **options: Any) -> CupRimTarget:
+        """``cup-rim`` or ``cup-rim:R`` (R in mm). Raises InputError."""
+        if arg is None or not arg.strip():
+            return cls()
+        try:
+            r = float(arg)
+        except ValueError as exc:
+            raise InputError(f"cup-rim:{arg}: R must be the rim radius in mm") from exc
+        return cls(r)
+
+    def reset(self) -> None:
+        self._last = None
+        self._prev = None
+
+    # -------------------------------------------------------------------- locate
+    def locate(
+        self, left: NDArray[np.uint8], right: NDArray[np.uint8], stereo: Any
+    ) -> list[Observation]:
+        """One observation of the rim (see the module docstring)."""
+        tables = _tables(stereo)
+        result = None
+        search = "track"
+        if self._last is not None:
+            result = self._track(left, right, stereo, tables)
+        if result is None:
+            search = "full"
+            self._prev = None
+            result = self._full_search(left, right, stereo, tables)
+        if result is None:
+            self.reset()
+            obs = Observation(name=self._name, kind=NAME, note="rim: not found")
+            obs.extra.update(search=search, visible_left=0.0, visible_right=0.0)
+            obs.flag(INVALID, "rim: no consistent rim ellipse in both views")
+            return [obs]
+        fit, info = result
+        if self._last is not None:
+            self._prev = self._last[0]
+        self._last = (fit.centre, fit.normal, fit.radius)
+        return [self._observation(fit, info, stereo, search)]
+
+    # -------------------------------------------------------------------- internals
+    def _project_raw(self, stereo: Any, Xp: NDArray[np.float64]):
+        """L' points (N, 3) -> raw (N, 2) left, right pixels."""
+        XL = Xp @ stereo.rect.R1  # R1.T @ x'
+        XR = XL @ stereo.rig.R.T + stereo.rig.T
+        return stereo.rig.left.project(XL), stereo.rig.right.project(XR)
+
+    def _predicted_curves(self, stereo: Any, c, n, r):
+        ql, qr = self._project_raw(stereo, circle_points(c, n, r, np.zeros(1) + 0.0))
+        # the number of profiles from the projected size
+        Xs = circle_points(c, n, r, np.linspace(0, 2 * np.pi, 16, endpoint=False))
+        pl, _ = self._project_raw(stereo, Xs)
+        per = float(np.nansum(np.linalg.norm(np.diff(pl, axis=0, append=pl[:1]), axis=1)))
+        m = _n_profiles(per if np.isfinite(per) else 300.0)
+        th = np.linspace(0, 2 * np.pi, m, endpoint=False)
+        X = circle_points(c, n, r, th)
+        ql, qr = self._project_raw(stereo, X)
+        return th, ql, qr
+
+    def _edges_views(self, left, right, stereo, tables, curves, band):
+        """Edge points of both views along ``curves`` [(q (N, 2) raw, m (N, 2))]."""
+        views, raw = [], []
+        P = (stereo.rect.P1, stereo.rect.P2)
+        for img, (q, m), tab, Pv in zip((left, right), curves, tables, P, strict=True):
+            ok0 = np.isfinite(q).all(axis=1) & np.isfinite(m).all(axis=1)
+            qq = np.where(ok0[:, None], q, 0.0)
+            mm = np.where(ok0[:, None], m, 1.0)
+            e, ok = edge_profiles(img, qq, mm, half_px=band)
+            ok &= ok0
+            ok[ok] = tab.inside(e[ok])
+            u, J = tab(e[ok])
+            D = np.linalg.inv(J)  # d raw / d rect
+            g = np.einsum("nji,nj->ni", D, mm[ok])  # Dᵀ m
+            views.append((u, g, Pv))
+            raw.append((e, ok, len(q)))
+        return views, raw
+
+    def _fit(self, views, init):
+        prior = None if self.radius_mm is None else (self.radius_mm, self.radius_sigma_mm)
+        fit = fit_circle_two_views(views, init, radius_prior=prior, correlation=EDGE_CORRELATION)
+        if fit is None:
+            return None, views
+        # drop outliers (an occluder's edge, a specular blob) and fit again
+        res = np.concatenate(fit.residuals_px)
+        mad = 1.4826 * float(np.median(np.abs(res)))
+        thr = max(3.5 * mad, 0.3)
+        keep_views = []
+        changed = False
+        for (u, g, Pv), rv in zip(views, fit.residuals_px, strict=True):
+            k = np.abs(rv) < thr
+            changed |= not k.all()
+            keep_views.append((u[k], g[k], Pv))
+        if changed:
+            fit2 = fit_circle_two_views(
+                keep_views,
+                (fit.centre, fit.normal, fit.radius),
+                radius_prior=prior,
+                correlation=EDGE_CORRELATION,
+            )
+            if fit2 is not None:
+                return fit2, keep_views
+        return fit, views
+
+    def _refine(self, left, right, stereo, tables, fit: RimFit):
+        """Profiles around a fitted circle (±REFINE_BAND_PX), then the final fit."""
+        th, ql, qr = self._predicted_curves(stereo, fit.centre, fit.normal, fit.radius)
+        curves = [(ql, _curve_normals(ql)), (qr, _curve_normals(qr))]
+        views, raw = self._edges_views(left, right, stereo, tables, curves, REFINE_BAND_PX)
+        if min(len(v[0]) for v in views) < 6:
+            return None
+        fit2, used = self._fit(views, (fit.centre, fit.normal, fit.radius))
+        if fit2 is None:
+            return None
+        return fit2, self._info(fit2, used, raw)
+
+    def _info(self, fit: RimFit, used, raw) -> dict[str, Any]:
+        vis, gaps = [], []
+        for th, (_e, _ok, n_prof) in zip(fit.theta, raw, strict=True):
+            vis.append(min(1.0, len(th) / max(n_prof, 1)))
+            if len(th) < 2:
+                gaps.append(360.0)
+                continue
+            s = np.sort(np.mod(th, 2 * np.pi))
+            d = np.diff(np.concatenate([s, s[:1] + 2 * np.pi]))
+            gaps.append(float(np.degrees(d.max())))
+        return {
+            "visible": vis,
+            "gap_deg": gaps,
+            "edges": int(sum(len(u) for u, _, _ in used)),
+        }
+
+    def _track(self, left, right, stereo, tables):
+        c, n, r = self._last
+        if self._prev is not None:
+            c = c + (c - self._prev)  # constant velocity
+        th, ql, qr = self._predicted_curves(stereo, c, n, r)
+        curves = [(ql, _curve_normals(ql)), (qr, _curve_normals(qr))]
+        views, _raw = self._edges_views(left, right, stereo, tables, curves, TRACK_BAND_PX)
+        if min(len(v[0]) for v in views) < 12:
+            return None
+        fit, _used = self._fit(views, (c, n, r))
+        if fit is None or fit.rms_px > 2 * MAX_RESIDUAL_PX:
+            return None
+        out = self._refine(left, right, stereo, tables, fit)
+        if out is None:
+            return None
+        if min(out[1]["visible"]) < MIN_VISIBLE:
+            return None  # lost (or mostly hidden): let the full search decide
+        return out
+
+    def _full_search(self, left, right, stereo, tables):
+        cands = []
+        for img in (left, right):
+            g = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+            ed = cv2.ximgproc.createEdgeDrawing()
+            ed.detectEdges(g)
+            e = ed.detectEllipses()
+            e = np.zeros((0, 6)) if e is None else e.reshape(-1, 6)
+            keep = []
+            for row in e:
+                a, b = (row[2], row[2]) if row[2] > 0 else (row[3], row[4])
+                if min(a, b) >= 6.0 and max(a, b) <= 4 * min(a, b) + 1:
+                    keep.append(row)
+            cands.append(keep)
+        if not cands[0] or not cands[1]:
+            return None
+        # rectified extent of each candidate: (ymin, ymax, xmean, size)
+        ext = []
+        for side, cs in enumerate(cands):
+            rows = []
+            for row in cs:
+                q = _ellipse_curve(row, 24)
+                ok = tables[side].inside(q)
+                if ok.sum() < 12:
+                    rows.append(None)
+                    continue
+                u, _ = tables[side](q[ok])
+                rows.append((u[:, 1].min(), u[:, 1].max(), u[:, 0].mean(), np.ptp(u[:, 0])))
+            ext.append(rows)
+        dmin, dmax = getattr(stereo, "disparity_px_range", (1.0, 1e9))
+        pairs = []
+        for i, a in enumerate(ext[0]):
+            for j, b in enumerate(ext[1]):
+                if a is None or b is None:
+                    continue
+                hgt = max(a[1] - a[0], b[1] - b[0])
+                dy = abs(a[0] - b[0]) + abs(a[1] - b[1])
+                disp = a[2] - b[2]
+                if dy > max(4.0, 0.12 * hgt) or not (0.7 * dmin <= disp <= 1.3 * dmax):
+                    continue
+                if abs(a[3] - b[3]) > 0.25 * max(a[3], b[3]) + 3:
+                    continue
+                pairs.append((-(a[1] - a[0] + a[3] + b[1] - b[0] + b[3]), dy, i, j))
+        pairs.sort()
+        for _size, _dy, i, j in pairs[:6]:
+            out = self._try_pair(left, right, stereo, tables, cands[0][i], cands[1][j])
+            if out is not None:
+                return out
+        return None
+
+    def _try_pair(self, left, right, stereo, tables, el, er):
+        curves = []
+        for e in (el, er):
+            a, b = (e[2], e[2]) if e[2] > 0 else (e[3], e[4])
+            q = _ellipse_curve(e, _n_profiles(np.pi * (a + b)))
+            curves.append((q, _curve_normals(q)))
+        views, _raw = self._edges_views(left, right, stereo, tables, curves, ED_BAND_PX)
+        if min(len(v[0]) for v in views) < 12:
+            return None
+        init = conic_pose(views[0][0], views[1][0], stereo.rect.P1, stereo.rect.P2)
+        if init is None:
+            return None
+        fit, _used = self._fit(views, init)
+        if fit is None or fit.rms_px > 2 * MAX_RESIDUAL_PX:
+            return None
+        out = self._refine(left, right, stereo, tables, fit)
+        if out is None or out[0].rms_px > 2 * MAX_RESIDUAL_PX:
+            return None
+        return out
+
+    def _observation(self, fit: RimFit, info, stereo, search: str) -> Observation:
+        R1 = stereo.rect.R1
+        cL = R1.T @ fit.centre
+        nL = R1.T @ fit.normal
+        cov7 = circle_cov7(fit.cov6, fit.normal, R1.T)
+        circle = Circle3D(centre=cL, normal=nL, radius=float(fit.radius), cov=cov7)
+        ql, qr = self._project_raw(stereo, fit.centre[None])
+        rl = project_rect(stereo.rect.P1, fit.centre[None])[0]
+        rr = project_rect(stereo.rect.P2, fit.centre[None])[0]
+        z = float(fit.centre[2])
+        s_c = float(np.sqrt(max(np.trace(cov7[:2, :2]), 0.0) / 2))
+        obs = Observation(
+            name=self._name,
+            kind=NAME,
+            left_px=ql[0],
+            right_px=qr[0],
+            rect_left=rl,
+            rect_right=rr,
+            circle=circle,
+            sigma_px=float(stereo.f_px * s_c / max(z, 1e-9)),
+        )
+        vl, vr = info["visible"]
+        obs.extra.update(
+            visible_left=round(float(vl), 3),
+            visible_right=round(float(vr), 3),
+            gap_deg_left=round(float(info["gap_deg"][0]), 1),
+            gap_deg_right=round(float(info["gap_deg"][1]), 1),
+            residual_px=round(float(fit.rms_px), 4),
+            sigma_edge_px=round(float(fit.sigma_edge_px), 4),
+            radius_mm=round(float(fit.radius), 3),
+            edges=info["edges"],
+            search=search,
+        )
+        sig_c = float(np.sqrt(max(np.trace(cov7[:3, :3]), 0.0)))
+        vmin = min(vl, vr)
+        gmax = max(info["gap_deg"])
+        if vmin < MIN_VISIBLE:
+            obs.flag(INVALID, f"rim: only {vmin:.0%} of the rim visible in a view")
+        elif fit.rms_px > MAX_RESIDUAL_PX:
+            obs.flag(INVALID, f"rim: fit residual {fit.rms_px:.2f} px")
+        elif (vmin < GOOD_VISIBLE or gmax > MAX_GAP_DEG) and sig_c > PARTIAL_OK_SIGMA_MM:
+            obs.flag(
+                DEGRADED,
+                f"rim: {vmin:.0%} of the rim visible (gap {gmax:.0f}°), centre σ {sig_c:.2f} mm",
+            )
+        return obs
