@@ -73,11 +73,7 @@ EDGE_SIGMA_FLOOR_PX = 0.03
 def plane_basis(n: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Two unit vectors ``a``, ``b`` with ``a × b = n`` spanning the plane ⊥ ``n`` (3,)."""
     n = np.asarray(n, np.float64)
-    n = n / np.linalg.norm(n)
-    h = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    a = h - (h @ n) * n
-    a /= np.linalg.norm(a)
-    return a, np.cross(n, a)
+    return _basis(n / np.linalg.norm(n))
 
 
 def circle_points(
@@ -223,28 +219,47 @@ class RimFit:
     iterations: int
 
 
+def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Cross product of two (3,) vectors (np.cross costs ~20x more at this size)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _basis(n: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    h = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    a = h - (h @ n) * n
+    a /= np.sqrt(a @ a)
+    return a, _cross(n, a)
+
+
 def _rotate(n: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float64]:
     """``n`` rotated by the rotation vector ``w`` (Rodrigues)."""
-    t = float(np.linalg.norm(w))
+    t = float(np.sqrt(w @ w))
     if t < 1e-15:
         return n
     k = w / t
-    return n * np.cos(t) + np.cross(k, n) * np.sin(t) + k * (k @ n) * (1 - np.cos(t))
+    return n * np.cos(t) + _cross(k, n) * np.sin(t) + k * (k @ n) * (1 - np.cos(t))
 
 
 def _residuals_jac(views, c, n, r, want_jac: bool):
-    a, b = plane_basis(n)
-    res, jacs, thetas = [], [], []
-    for u, g, P in views:
-        th = ray_angles(P, u, c, n)
-        th = np.where(np.isfinite(th), th, 0.0)
-        ct, st = np.cos(th), np.sin(th)
-        w = ct[:, None] * a + st[:, None] * b
+    """Per view residuals (M,), Jacobians (M, 6) (or None) and in-plane unit directions
+    (M, 3) of the edge points' circle points; views: (u, g, P, C, d) with C the camera
+    centre and d (M, 3) the edge rays."""
+    a, b = _basis(n)
+    res, jacs, dirs = [], [], []
+    for u, g, P, C, d in views:
+        dn = d @ n
+        dn = np.where(np.abs(dn) > 1e-12, dn, 1e-12)
+        s = ((c - C) @ n) / dn
+        v = (C - c) + s[:, None] * d
+        ln = np.sqrt(np.einsum("ij,ij->i", v, v))
+        w = v / np.where(ln > 0, ln, 1.0)[:, None]
         X = c + r * w
         h = X @ P[:, :3].T + P[:, 3]
         p = h[:, :2] / h[:, 2:3]
         res.append(np.einsum("ij,ij->i", g, p - u))
-        thetas.append(th)
+        dirs.append(w)
         if want_jac:
             # dp/dX = (P[:2, :3] - p ⊗ P[2, :3]) / h_z ; row vector gᵀ dp/dX: (M, 3)
             gz = g[:, 0] * p[:, 0] + g[:, 1] * p[:, 1]
@@ -252,11 +267,11 @@ def _residuals_jac(views, c, n, r, want_jac: bool):
             J = np.empty((len(u), 6))
             J[:, :3] = gX
             gn = gX @ n
-            J[:, 3] = r * st * gn  # rotation about a: dX = r sinθ n
-            J[:, 4] = -r * ct * gn  # rotation about b: dX = -r cosθ n
+            J[:, 3] = r * (w @ b) * gn  # rotation about a: dX = r sinθ n
+            J[:, 4] = -r * (w @ a) * gn  # rotation about b: dX = -r cosθ n
             J[:, 5] = np.einsum("ij,ij->i", gX, w)
             jacs.append(J)
-    return res, jacs, thetas, (a, b)
+    return res, jacs, dirs, (a, b)
 
 
 def circle_cov7(
@@ -266,7 +281,7 @@ def circle_cov7(
     (centre, rotation about ``a``, rotation about ``b``, radius), ``a``, ``b`` from
     :func:`plane_basis` of ``normal``; ``rotation`` (3, 3) maps the result into
     another frame (``R1.T`` for frame L)."""
-    a, b = plane_basis(normal)
+    a, b = _basis(np.asarray(normal, np.float64) / np.linalg.norm(normal))
     G = np.zeros((7, 6))
     G[:3, :3] = np.eye(3)
     G[3:6, 3] = -b  # d n / d(rotation about a) = a × n
@@ -289,6 +304,7 @@ def fit_circle_two_views(
     iterations: int = 10,
     sigma_floor_px: float = EDGE_SIGMA_FLOOR_PX,
     correlation: float = 1.0,
+    step_tol: float = 1e-5,
 ) -> RimFit | None:
     """Joint fit of a 3D circle to edge points in two (or more) rectified views.
 
@@ -298,8 +314,8 @@ def fit_circle_two_views(
             P (3, 4) rectified projection)``.
         init: (centre (3,), normal (3,), radius) in ``L'`` (:func:`conic_pose`).
         radius_prior: (R, σ_R) mm, or None.
-        iterations: at most this many Gauss-Newton steps (stops when the step is
-            below 1e-6 mm / rad).
+        iterations: at most this many Gauss-Newton steps (stops when every
+            parameter's step is below ``step_tol``, mm / rad).
         sigma_floor_px: smallest edge noise assumed (raw px).
         correlation: variance inflation for correlated neighbouring edge points
             (1: independent).
@@ -312,7 +328,8 @@ def fit_circle_two_views(
     for u, g, P in views:
         u = np.asarray(u, np.float64).reshape(-1, 2)
         g = np.asarray(g, np.float64).reshape(-1, 2)
-        vs.append((u, g, np.asarray(P, np.float64)))
+        P = np.asarray(P, np.float64)
+        vs.append((u, g, P, _camera_centre(P), _rays(P, u)))
     m = sum(len(v[0]) for v in vs)
     if m < 6:
         return None
@@ -324,7 +341,7 @@ def fit_circle_two_views(
     r = float(init[2])
     lam = 1e-6
     it = 0
-    res, jacs, thetas, (a, b) = _residuals_jac(vs, c, n, r, True)
+    res, jacs, dirs, (a, b) = _residuals_jac(vs, c, n, r, True)
     rv = np.concatenate(res)
     J = np.concatenate(jacs)
     sig = max(float(np.sqrt(rv @ rv / max(m - 6, 1))), sigma_floor_px)
@@ -349,26 +366,27 @@ def fit_circle_two_views(
             if not ok:
                 return None
             d = d.ravel()
+            if np.max(np.abs(d)) < step_tol:  # converged: nothing left to gain
+                break
             c2 = c + d[:3]
             n2 = _rotate(n, d[3] * a + d[4] * b)
             r2 = r + d[5]
-            res2, _, _, _ = _residuals_jac(vs, c2, n2, r2, False)
+            res2, jacs2, dirs2, ab2 = _residuals_jac(vs, c2, n2, r2, True)
             rv2 = np.concatenate(res2)
             cost2 = cost_of(rv2, r2, sig)
-            if cost2 <= cost:
+            if cost2 <= cost * (1 + 1e-12):
                 step = d
                 c, n, r = c2, n2, r2
+                res, dirs, (a, b) = res2, dirs2, ab2
+                rv, J = rv2, np.concatenate(jacs2)
                 lam = max(lam / 10, 1e-9)
                 break
             lam *= 10
         if step is None:
             break
-        res, jacs, thetas, (a, b) = _residuals_jac(vs, c, n, r, True)
-        rv = np.concatenate(res)
-        J = np.concatenate(jacs)
         sig = max(float(np.sqrt(rv @ rv / max(m - 6, 1))), sigma_floor_px)
         cost = cost_of(rv, r, sig)
-        if np.max(np.abs(step)) < 1e-6:
+        if np.max(np.abs(step)) < step_tol:
             break
     if not (c[2] > 0 and r > 0):
         return None
@@ -390,7 +408,7 @@ def fit_circle_two_views(
         cov6=cov6,
         cov7=circle_cov7(cov6, n),
         residuals_px=tuple(res),
-        theta=tuple(thetas),
+        theta=tuple(np.arctan2(w @ b, w @ a) for w in dirs),
         sigma_edge_px=float(sig * np.sqrt(correlation)),
         rms_px=rms,
         iterations=it,

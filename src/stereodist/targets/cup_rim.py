@@ -83,6 +83,7 @@ MIN_CONTRAST_DN = 12.0  # smallest step between the levels either side of an edg
 TRACK_BAND_PX = 6.0  # half-width of the first profiles when tracking
 REFINE_BAND_PX = 2.5  # half-width of the profiles around a fitted circle
 ED_BAND_PX = 5.0  # half-width around an EdgeDrawing ellipse (not the distorted rim)
+REFINE_SHIFT_PX = 1.0  # a tracked fit this close to its prediction is not refined
 PROFILE_STEP_PX = 0.5
 LEVEL_OFFSET_PX = 2.0  # the levels either side of an edge, this far from it
 # Neighbouring profiles ~2-3 px apart share pixels through bilinear sampling and blur:
@@ -266,8 +267,10 @@ def _ellipse_curve(e: NDArray[np.float64], n: int) -> NDArray[np.float64]:
     return np.stack([cx + c * x - s * y, cy + s * x + c * y], axis=1)
 
 
-def _n_profiles(q_extent_px: float) -> int:
-    return int(np.clip(q_extent_px / 2.5, 48, 180))
+def _n_profiles(perimeter_px: float) -> int:
+    """Profiles per view: one per ~3 px of the rim's image (independent samples),
+    48 to 150 (the centre's σ falls as 1/√N; 150 keep a pair within ~2 ms)."""
+    return int(np.clip(perimeter_px / 3.0, 48, 150))
 
 
 # ----------------------------------------------------------------------------- target
@@ -353,13 +356,12 @@ class CupRimTarget:
         XR = XL @ stereo.rig.R.T + stereo.rig.T
         return stereo.rig.left.project(XL), stereo.rig.right.project(XR)
 
-    def _predicted_curves(self, stereo: Any, c, n, r):
-        ql, qr = self._project_raw(stereo, circle_points(c, n, r, np.zeros(1) + 0.0))
+    def _predicted_curves(self, stereo: Any, c, n, r, *, every: int = 1):
         # the number of profiles from the projected size
         Xs = circle_points(c, n, r, np.linspace(0, 2 * np.pi, 16, endpoint=False))
         pl, _ = self._project_raw(stereo, Xs)
         per = float(np.nansum(np.linalg.norm(np.diff(pl, axis=0, append=pl[:1]), axis=1)))
-        m = _n_profiles(per if np.isfinite(per) else 300.0)
+        m = _n_profiles(per if np.isfinite(per) else 300.0) // every
         th = np.linspace(0, 2 * np.pi, m, endpoint=False)
         X = circle_points(c, n, r, th)
         ql, qr = self._project_raw(stereo, X)
@@ -377,17 +379,30 @@ class CupRimTarget:
             ok &= ok0
             ok[ok] = tab.inside(e[ok])
             u, J = tab(e[ok])
-            D = np.linalg.inv(J)  # d raw / d rect
-            g = np.einsum("nji,nj->ni", D, mm[ok])  # Dᵀ m
+            # g = Dᵀ m with D = J⁻¹ = d raw / d rect (2x2 inverse written out)
+            det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
+            m_ok = mm[ok]
+            g = np.empty_like(m_ok)
+            g[:, 0] = (J[:, 1, 1] * m_ok[:, 0] - J[:, 1, 0] * m_ok[:, 1]) / det
+            g[:, 1] = (-J[:, 0, 1] * m_ok[:, 0] + J[:, 0, 0] * m_ok[:, 1]) / det
             views.append((u, g, Pv))
             raw.append((e, ok, len(q)))
         return views, raw
 
-    def _fit(self, views, init):
+    def _fit(self, views, init, *, quick: bool = False):
+        """Fit, drop outliers, fit again; ``quick``: one fit of a few steps (a first
+        pass whose only use is to place the final profiles)."""
         prior = None if self.radius_mm is None else (self.radius_mm, self.radius_sigma_mm)
-        fit = fit_circle_two_views(views, init, radius_prior=prior, correlation=EDGE_CORRELATION)
-        if fit is None:
-            return None, views
+        fit = fit_circle_two_views(
+            views,
+            init,
+            radius_prior=prior,
+            correlation=EDGE_CORRELATION,
+            iterations=4 if quick else 10,
+            step_tol=1e-3 if quick else 1e-5,
+        )
+        if fit is None or quick:
+            return fit, views
         # drop outliers (an occluder's edge, a specular blob) and fit again
         res = np.concatenate(fit.residuals_px)
         mad = 1.4826 * float(np.median(np.abs(res)))
@@ -443,13 +458,24 @@ class CupRimTarget:
             c = c + (c - self._prev)  # constant velocity
         th, ql, qr = self._predicted_curves(stereo, c, n, r)
         curves = [(ql, _curve_normals(ql)), (qr, _curve_normals(qr))]
-        views, _raw = self._edges_views(left, right, stereo, tables, curves, TRACK_BAND_PX)
+        views, raw = self._edges_views(left, right, stereo, tables, curves, TRACK_BAND_PX)
         if min(len(v[0]) for v in views) < 12:
             return None
-        fit, _used = self._fit(views, (c, n, r))
-        if fit is None or fit.rms_px > 2 * MAX_RESIDUAL_PX:
+        fit, used = self._fit(views, (c, n, r))
+        if fit is None or fit.rms_px > 4 * MAX_RESIDUAL_PX:
             return None
-        out = self._refine(left, right, stereo, tables, fit)
+        # profiles placed within REFINE_SHIFT_PX of the fitted rim find the same edges
+        # as profiles placed on it: refine only when the prediction was off
+        Xf = circle_points(fit.centre, fit.normal, fit.radius, th)
+        fl, fr = self._project_raw(stereo, Xf)
+        shift = max(
+            float(np.nanmax(np.linalg.norm(fl - ql, axis=1))),
+            float(np.nanmax(np.linalg.norm(fr - qr, axis=1))),
+        )
+        if shift < REFINE_SHIFT_PX:
+            out = fit, self._info(fit, used, raw)
+        else:
+            out = self._refine(left, right, stereo, tables, fit)
         if out is None:
             return None
         if min(out[1]["visible"]) < MIN_VISIBLE:
