@@ -24,7 +24,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["RimSheet", "bench_drinking", "rim_truth", "rim_sequence"]
+__all__ = [
+    "RimSheet",
+    "bench_drinking",
+    "noisy",
+    "occluder",
+    "rim_accuracy",
+    "rim_scene",
+    "rim_sequence",
+    "rim_truth",
+]
 
 RIM_DN = 215.0  # the rim's top (white ceramic)
 INNER_WALL_DN = 135.0
@@ -77,6 +86,149 @@ def rim_truth(pose: tuple[NDArray, NDArray], radius_mm: float):
     return t.copy(), n, float(radius_mm)
 
 
+def occluder(pose: tuple[NDArray, NDArray], radius_mm: float, visible: float):
+    """A grey plane (a hand) 10 mm in front of a RimSheet at ``pose`` hiding the arc
+    of the rim around its +x side so that about ``visible`` of it stays in view
+    (parallax makes each view's share differ a little); returns (object, pose)."""
+    from stereodist.sim.scene import TexturedPlane
+
+    R, t = (np.asarray(a, np.float64) for a in pose)
+    u0 = radius_mm * np.cos(np.pi * (1.0 - visible))
+    w, h = 3.0 * radius_mm, 3.0 * radius_mm
+    tex = np.full((4, 4), 160, np.uint8)
+    plane = TexturedPlane(tex, size_mm=(w, h), name="hand")
+    return plane, (R, t + R @ np.array([u0, -h / 2, -10.0]))
+
+
+def rim_scene(
+    centre_mm: tuple[float, float, float],
+    *,
+    tilt_deg: float = 0.0,
+    radius_mm: float = 40.0,
+    visible: float = 1.0,
+):
+    """(scene, truth): a RimSheet at ``centre_mm`` tilted about the camera x axis (a
+    cup seen from above-front) and, for ``visible`` < 1, an occluder; truth as
+    :func:`rim_truth`."""
+    from stereodist.sim import pose_facing
+
+    pose = pose_facing(centre_mm, tilt_x_deg=tilt_deg)
+    scene = [(RimSheet(radius_mm=radius_mm), pose)]
+    if visible < 1.0:
+        scene.append(occluder(pose, radius_mm, visible))
+    return scene, rim_truth(pose, radius_mm)
+
+
+def noisy(image: NDArray[np.uint8], sigma_dn: float, seed: int) -> NDArray[np.uint8]:
+    """``image`` plus Gaussian sensor noise of ``sigma_dn``, quantised (the simulator's
+    noise model, applied to one noise-free render for a Monte Carlo over seeds)."""
+    rng = np.random.default_rng(seed)
+    return np.clip(np.rint(image + rng.normal(0.0, sigma_dn, image.shape)), 0, 255).astype(np.uint8)
+
+
+def mouth_near(truth, *, gap_mm: float = 10.0) -> NDArray[np.float64]:
+    """A mouth point ``gap_mm`` above the rim's plane, over the rim's top (-y) side."""
+    c, n, r = truth
+    up = np.array([0.0, -1.0, 0.0])
+    u = up - (up @ n) * n
+    u /= np.linalg.norm(u)
+    return c + r * u + gap_mm * n
+
+
+def _median(a: list) -> float:
+    return float(np.median(a)) if len(a) else float("nan")
+
+
+def rim_accuracy(
+    cases: list[dict[str, Any]],
+    *,
+    seeds: int = 10,
+    radius_prior: bool = False,
+    tracked: bool = False,
+) -> list[dict[str, Any]]:
+    """Errors of the cup-rim target against exact truth, over noise seeds.
+
+    ARGUMENTS
+        cases: dicts of :func:`rim_scene` keywords (``centre_mm``, ``tilt_deg``,
+            ``radius_mm``, ``visible``).
+        seeds: noise draws (2 DN) on one render per case (blur, vignetting, uneven
+            light and gain as ``Effects()``).
+        radius_prior: give the target the true radius.
+        tracked: locate the rim first on the unoccluded render, then on the case's
+            (the occluder arrives while the rim is tracked); else a full search.
+
+    RETURNED VALUE
+        one dict per case: the case, ``found`` share, ``valid`` share, median
+        ``centre_err_mm``, ``normal_err_deg``, ``radius_err_mm``, ``dist_err_mm``
+        (mouth 10 mm over the rim), the median stated ``dist_sigma_mm``, ``within_2s``
+        (share of readings within 2σ of the true distance), ``bad_valid`` (VALID
+        readings off by more than max(3σ, 0.5 mm)), the median visible fractions, and
+        ``max_abs_dist_err_valid_mm``.
+    """
+    from stereodist.geometry.primitives import Point3D, point_circle_distance, primitive_distance
+    from stereodist.live.stereo import SparseStereo
+    from stereodist.sim import Effects, render_pair, seed_rig
+    from stereodist.targets.cup_rim import CupRimTarget
+
+    rig = seed_rig()
+    stereo = SparseStereo(rig)
+    eff = Effects(noise_sigma_dn=0.0)
+    rows = []
+    for case in cases:
+        scene, truth = rim_scene(**case)
+        pair = render_pair(rig, scene, effects=eff)
+        clean = render_pair(rig, scene[:1], effects=eff) if tracked else None
+        mouth = mouth_near(truth)
+        d_true, _ = point_circle_distance(mouth, *truth)
+        mp = Point3D(mouth, np.zeros((3, 3)))
+        out: dict[str, list] = {k: [] for k in ("c", "n", "r", "d", "s", "v", "vl", "vr")}
+        found = valid = bad = 0
+        max_valid_err = 0.0
+        for k in range(seeds):
+            tgt = CupRimTarget(case.get("radius_mm", 40.0) if radius_prior else None)
+            if clean is not None:
+                tgt.locate(noisy(clean.left, 2.0, 999), noisy(clean.right, 2.0, 998), stereo)
+            [obs] = tgt.locate(
+                noisy(pair.left, 2.0, 2 * k), noisy(pair.right, 2.0, 2 * k + 1), stereo
+            )
+            if obs.circle is None:
+                continue
+            found += 1
+            ci = obs.circle
+            d, s = primitive_distance(mp, ci)
+            is_valid = not obs.flags
+            out["c"].append(float(np.linalg.norm(ci.centre - truth[0])))
+            out["n"].append(float(np.degrees(np.arccos(min(1.0, abs(ci.normal @ truth[1]))))))
+            out["r"].append(abs(ci.radius - truth[2]))
+            out["d"].append(d - d_true)
+            out["s"].append(s)
+            out["v"].append(is_valid)
+            out["vl"].append(obs.extra["visible_left"])
+            out["vr"].append(obs.extra["visible_right"])
+            if is_valid:
+                valid += 1
+                max_valid_err = max(max_valid_err, abs(d - d_true))
+                bad += abs(d - d_true) > max(3 * s, 0.5)
+        row = dict(case)
+        dd, ss = np.abs(np.array(out["d"])), np.array(out["s"])
+        row.update(
+            found=found / seeds,
+            valid=valid / seeds,
+            centre_err_mm=_median(out["c"]),
+            normal_err_deg=_median(out["n"]),
+            radius_err_mm=_median(out["r"]),
+            dist_err_mm=_median(list(dd)),
+            dist_sigma_mm=_median(out["s"]),
+            within_2s=float(np.mean(dd <= 2 * ss)) if len(dd) else float("nan"),
+            bad_valid=bad,
+            max_abs_dist_err_valid_mm=max_valid_err,
+            visible_left=_median(out["vl"]),
+            visible_right=_median(out["vr"]),
+        )
+        rows.append(row)
+    return rows
+
+
 def rim_sequence(frames: int, *, radius_mm: float = 40.0) -> list[dict[str, Any]]:
     """Poses of a rim approaching from 250 to 100 mm while tilting 35° -> 15°."""
     from stereodist.sim import pose_facing
@@ -118,7 +270,9 @@ def bench_drinking(
     _tables(stereo)  # the one-time lookup tables, not timed
     seq = rim_sequence(frames)
     sheet = RimSheet()
-    pairs = [render_pair(rig, [(sheet, s["pose"])], effects=Effects(), seed=k) for k, s in enumerate(seq)]
+    pairs = [
+        render_pair(rig, [(sheet, s["pose"])], effects=Effects(), seed=k) for k, s in enumerate(seq)
+    ]
     mouth = Point3D(np.asarray(mouth_mm, np.float64), np.eye(3) * 0.01)
 
     def run(track: bool) -> tuple[float, float, float]:

@@ -185,7 +185,6 @@ def conic_pose(
     th = ray_angles(P1, uL, c, n)
     if not np.all(np.isfinite(th)):
         return None
-    a, b = plane_basis(n)
     C0 = _camera_centre(P1)
     d = _rays(P1, uL)
     s = ((c - C0) @ n) / (d @ n)

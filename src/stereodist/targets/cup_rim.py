@@ -83,13 +83,14 @@ MIN_CONTRAST_DN = 12.0  # smallest step between the levels either side of an edg
 TRACK_BAND_PX = 6.0  # half-width of the first profiles when tracking
 REFINE_BAND_PX = 2.5  # half-width of the profiles around a fitted circle
 ED_BAND_PX = 5.0  # half-width around an EdgeDrawing ellipse (not the distorted rim)
+RUN_TRIM = 2  # profiles dropped at each end of a visible arc
 REFINE_SHIFT_PX = 1.0  # a tracked fit this close to its prediction is not refined
 PROFILE_STEP_PX = 0.5
 LEVEL_OFFSET_PX = 2.0  # the levels either side of an edge, this far from it
 # Neighbouring profiles ~2-3 px apart share pixels through bilinear sampling and blur:
 # the fit's variance is inflated by this factor (checked by the Monte Carlo coverage
 # test, tests/targets/test_cup_rim.py).
-EDGE_CORRELATION = 1.5
+EDGE_CORRELATION = 2.0
 
 
 class RectifyTable:
@@ -120,9 +121,7 @@ class RectifyTable:
         fy = p[:, 1] - self.y0
         return (fx >= 0) & (fx < ww - 1) & (fy >= 0) & (fy < hh - 1)
 
-    def __call__(
-        self, p: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def __call__(self, p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(N, 2) raw pixels (inside) -> ((N, 2) rectified pixels, (N, 2, 2) Jacobians)."""
         fx = p[:, 0] - self.x0
         fy = p[:, 1] - self.y0
@@ -188,8 +187,8 @@ def edge_profiles(
         return edges, found
     h, w = image.shape[:2]
     step = PROFILE_STEP_PX
-    k_lvl = int(round(LEVEL_OFFSET_PX / step))
-    ns = int(round(2 * half_px / step)) + 1
+    k_lvl = round(LEVEL_OFFSET_PX / step)
+    ns = round(2 * half_px / step) + 1
     t = (np.arange(ns) - (ns - 1) / 2) * step
     # profile samples, extended by the level offset on both sides
     te = (np.arange(ns + 2 * k_lvl) - (ns - 1) / 2 - k_lvl) * step
@@ -230,12 +229,18 @@ def edge_profiles(
     rows = np.arange(n)
     ok = np.isfinite(dist[rows, j]) & inside
     mid = 0.5 * (lo[rows, j] + hi[rows, j])
-    s0 = core[rows, j] - mid[:]
-    s1 = core[rows, j + 1] - mid
-    cross = np.sign(s0) != np.sign(s1)
-    ok &= cross
-    den = np.where(s0 - s1 != 0, s0 - s1, 1.0)
-    tc = t[j] + (s0 / den) * step
+    # the 50 % crossing: in the steepest interval, or within 2 samples of it (noise)
+    tc = np.full(n, np.nan)
+    todo = ok.copy()
+    for o in (0, -1, 1, -2, 2):
+        jo = np.clip(j + o, 0, ns - 2)
+        s0 = core[rows, jo] - mid
+        s1 = core[rows, jo + 1] - mid
+        hit = todo & (np.sign(s0) != np.sign(s1)) & (j + o >= 0) & (j + o <= ns - 2)
+        den = np.where(s0 - s1 != 0, s0 - s1, 1.0)
+        tc = np.where(hit, t[jo] + (s0 / den) * step, tc)
+        todo &= ~hit
+    ok &= ~todo
     edges = points + normals * tc[:, None]
     edges[~ok] = np.nan
     return edges, ok
@@ -378,6 +383,13 @@ class CupRimTarget:
             e, ok = edge_profiles(img, qq, mm, half_px=band)
             ok &= ok0
             ok[ok] = tab.inside(e[ok])
+            if not ok.all():
+                # the ends of a visible run sit next to an occluder's edge or the image
+                # border, whose blur biases them: keep points with found neighbours
+                trim = ok.copy()
+                for k in range(1, RUN_TRIM + 1):
+                    trim &= np.roll(ok, k) & np.roll(ok, -k)
+                ok = trim
             u, J = tab(e[ok])
             # g = Dᵀ m with D = J⁻¹ = d raw / d rect (2x2 inverse written out)
             det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
@@ -426,7 +438,7 @@ class CupRimTarget:
 
     def _refine(self, left, right, stereo, tables, fit: RimFit):
         """Profiles around a fitted circle (±REFINE_BAND_PX), then the final fit."""
-        th, ql, qr = self._predicted_curves(stereo, fit.centre, fit.normal, fit.radius)
+        _th, ql, qr = self._predicted_curves(stereo, fit.centre, fit.normal, fit.radius)
         curves = [(ql, _curve_normals(ql)), (qr, _curve_normals(qr))]
         views, raw = self._edges_views(left, right, stereo, tables, curves, REFINE_BAND_PX)
         if min(len(v[0]) for v in views) < 6:
