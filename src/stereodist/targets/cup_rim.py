@@ -80,13 +80,14 @@ PARTIAL_OK_SIGMA_MM = 0.15  # a partial rim whose centre σ is below this stays 
 MAX_RESIDUAL_PX = 0.6  # rms residual (raw px) of a VALID fit
 RADIUS_PRIOR_SIGMA_MM = 0.5  # how well a user knows a cup's rim radius
 MIN_CONTRAST_DN = 12.0  # smallest step between the levels either side of an edge
-TRACK_BAND_PX = 6.0  # half-width of the first profiles when tracking
+TRACK_BAND_PX = 8.0  # half-width of the first profiles when tracking
 REFINE_BAND_PX = 2.5  # half-width of the profiles around a fitted circle
 ED_BAND_PX = 5.0  # half-width around an EdgeDrawing ellipse (not the distorted rim)
+POLARITY_BINS = 36  # arcs of 10° with their own edge polarity (front / back of a cup)
 RUN_TRIM = 2  # profiles dropped at each end of a visible arc
 REFINE_SHIFT_PX = 1.0  # a tracked fit this close to its prediction is not refined
 PROFILE_STEP_PX = 0.5
-LEVEL_OFFSET_PX = 2.0  # the levels either side of an edge, this far from it
+LEVEL_OFFSET_PX = 2.5  # the levels either side of an edge, this far from it (a σ 0.7 px blur + the pixel box spread a step over ±2 px)
 # Neighbouring profiles ~2-3 px apart share pixels through bilinear sampling and blur:
 # the fit's variance is inflated by this factor (checked by the Monte Carlo coverage
 # test, tests/targets/test_cup_rim.py).
@@ -164,7 +165,8 @@ def edge_profiles(
     *,
     half_px: float,
     min_contrast: float = MIN_CONTRAST_DN,
-) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    polarity: NDArray[np.int8] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.int8]]:
     """Sub-pixel edges along profiles across a predicted curve in a raw image.
 
     ARGUMENTS
@@ -173,9 +175,12 @@ def edge_profiles(
             profile directions there.
         half_px: the profiles span ``±half_px`` around the curve.
         min_contrast: smallest level difference across an edge (DN).
+        polarity: (N,) per profile +1 (only edges getting brighter along the
+            normal), -1 (darker), 0 (either); None: either everywhere.
 
     RETURNED VALUE
-        ((N, 2) edge pixels, (N,) found). On each profile the edge is the local maximum
+        ((N, 2) edge pixels (NaN where not found), (N,) found, (N,) polarity of the
+        found edges (0 where none)). On each profile the edge is the local maximum
         of the intensity gradient (either polarity) nearest to the curve whose levels
         :data:`LEVEL_OFFSET_PX` either side differ by at least ``min_contrast``, at the
         50 % crossing of those levels (linear interpolation between samples).
@@ -183,8 +188,9 @@ def edge_profiles(
     n = len(points)
     found = np.zeros(n, bool)
     edges = np.full((n, 2), np.nan)
+    none = np.zeros(n, np.int8)
     if n == 0:
-        return edges, found
+        return edges, found, none
     h, w = image.shape[:2]
     step = PROFILE_STEP_PX
     k_lvl = round(LEVEL_OFFSET_PX / step)
@@ -199,7 +205,7 @@ def edge_profiles(
     x1 = min(int(np.ceil(np.nanmax(mx))) + 2, w)
     y1 = min(int(np.ceil(np.nanmax(my))) + 2, h)
     if x1 - x0 < 2 or y1 - y0 < 2:
-        return edges, found
+        return edges, found, none
     roi = image[y0:y1, x0:x1]
     if roi.ndim == 3:
         roi = cv2.cvtColor(roi, cv2.COLOR_BGR2GRAY)
@@ -223,27 +229,36 @@ def edge_profiles(
     hi = prof[:, jj + 1 + 2 * k_lvl]
     contrast = hi - lo
     peak &= np.abs(contrast) >= min_contrast
+    # the step itself, not a ripple beside it whose level window reaches the step:
+    # a blurred step of contrast C has a steepest sample difference of about
+    # C · step / (√(2π) σ), ≥ 0.1 C for a blur σ up to 2 px
+    peak &= ag >= 0.1 * np.abs(contrast)
     peak &= np.sign(contrast) == np.sign(g)
+    if polarity is not None:
+        pol = np.asarray(polarity)[:, None]
+        peak &= (pol == 0) | (np.sign(g) == pol)
     dist = np.where(peak, np.abs(t[:-1] + step / 2), np.inf)
     j = np.argmin(dist, axis=1)
     rows = np.arange(n)
     ok = np.isfinite(dist[rows, j]) & inside
-    mid = 0.5 * (lo[rows, j] + hi[rows, j])
-    # the 50 % crossing: in the steepest interval, or within 2 samples of it (noise)
-    tc = np.full(n, np.nan)
-    todo = ok.copy()
-    for o in (0, -1, 1, -2, 2):
-        jo = np.clip(j + o, 0, ns - 2)
-        s0 = core[rows, jo] - mid
-        s1 = core[rows, jo + 1] - mid
-        hit = todo & (np.sign(s0) != np.sign(s1)) & (j + o >= 0) & (j + o <= ns - 2)
-        den = np.where(s0 - s1 != 0, s0 - s1, 1.0)
-        tc = np.where(hit, t[jo] + (s0 / den) * step, tc)
-        todo &= ~hit
-    ok &= ~todo
+    # the edge by its area: between the levels lo (at t_a) and hi (at t_b) a step at
+    # t_e has ∫ (p - lo) / (hi - lo) dt = t_b - t_e. Pixel integration and a symmetric
+    # blur preserve that area, so unlike a 50 % crossing of interpolated samples this
+    # has no bias that depends on the edge's sub-pixel phase (measured: 0.12 px max,
+    # 0.02 px mean for the crossing on a blurred step; < 0.01 px for the area)
+    win = j[:, None] + np.arange(2 * k_lvl + 2)[None, :]  # extended indices t_a..t_b
+    pw = prof[rows[:, None], win]
+    c_ = contrast[rows, j]
+    den = np.where(c_ != 0, c_, 1.0)
+    frac = (pw - lo[rows, j][:, None]) / den[:, None]
+    area = step * (frac[:, 1:-1].sum(axis=1) + 0.5 * (frac[:, 0] + frac[:, -1]))
+    t_b = te[j + 2 * k_lvl + 1]
+    tc = t_b - area
+    ok &= np.abs(tc - (t[j] + 0.5 * step)) < 1.0  # a clean step: the area agrees
     edges = points + normals * tc[:, None]
     edges[~ok] = np.nan
-    return edges, ok
+    sign = np.where(ok, np.sign(g[rows, j]), 0).astype(np.int8)
+    return edges, ok, sign
 
 
 def _curve_normals(q: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -312,6 +327,7 @@ class CupRimTarget:
         self._name = name
         self._last: tuple[NDArray, NDArray, float] | None = None  # (c', n', r) in L'
         self._prev: NDArray | None = None
+        self._polarity: tuple[NDArray[np.int8], NDArray[np.int8]] | None = None
 
     @classmethod
     def from_spec(cls, arg: str | None, **options: Any) -> CupRimTarget:
@@ -327,6 +343,7 @@ class CupRimTarget:
     def reset(self) -> None:
         self._last = None
         self._prev = None
+        self._polarity = None
 
     # -------------------------------------------------------------------- locate
     def locate(
@@ -352,6 +369,7 @@ class CupRimTarget:
         if self._last is not None:
             self._prev = self._last[0]
         self._last = (fit.centre, fit.normal, fit.radius)
+        self._polarity = self._learn_polarity(left, right, stereo, fit)
         return [self._observation(fit, info, stereo, search)]
 
     # -------------------------------------------------------------------- internals
@@ -372,15 +390,23 @@ class CupRimTarget:
         ql, qr = self._project_raw(stereo, X)
         return th, ql, qr
 
-    def _edges_views(self, left, right, stereo, tables, curves, band):
-        """Edge points of both views along ``curves`` [(q (N, 2) raw, m (N, 2))]."""
+    def _edges_views(self, left, right, stereo, tables, curves, band, theta=None):
+        """Edge points of both views along ``curves`` [(q (N, 2) raw, m (N, 2))];
+        ``theta`` (N,): the profiles' angles on the last circle, to ask for the
+        polarity its edges had there."""
         views, raw = [], []
         P = (stereo.rect.P1, stereo.rect.P2)
-        for img, (q, m), tab, Pv in zip((left, right), curves, tables, P, strict=True):
+        for side, (img, (q, m), tab, Pv) in enumerate(
+            zip((left, right), curves, tables, P, strict=True)
+        ):
+            pol = None
+            if theta is not None and self._polarity is not None:
+                b = np.floor(np.mod(theta, 2 * np.pi) / (2 * np.pi) * POLARITY_BINS)
+                pol = self._polarity[side][b.astype(np.intp) % POLARITY_BINS]
             ok0 = np.isfinite(q).all(axis=1) & np.isfinite(m).all(axis=1)
             qq = np.where(ok0[:, None], q, 0.0)
             mm = np.where(ok0[:, None], m, 1.0)
-            e, ok = edge_profiles(img, qq, mm, half_px=band)
+            e, ok, _sign = edge_profiles(img, qq, mm, half_px=band, polarity=pol)
             ok &= ok0
             ok[ok] = tab.inside(e[ok])
             if not ok.all():
@@ -436,11 +462,13 @@ class CupRimTarget:
                 return fit2, keep_views
         return fit, views
 
-    def _refine(self, left, right, stereo, tables, fit: RimFit):
+    def _refine(self, left, right, stereo, tables, fit: RimFit, *, polarity: bool = True):
         """Profiles around a fitted circle (±REFINE_BAND_PX), then the final fit."""
-        _th, ql, qr = self._predicted_curves(stereo, fit.centre, fit.normal, fit.radius)
+        th, ql, qr = self._predicted_curves(stereo, fit.centre, fit.normal, fit.radius)
         curves = [(ql, _curve_normals(ql)), (qr, _curve_normals(qr))]
-        views, raw = self._edges_views(left, right, stereo, tables, curves, REFINE_BAND_PX)
+        views, raw = self._edges_views(
+            left, right, stereo, tables, curves, REFINE_BAND_PX, th if polarity else None
+        )
         if min(len(v[0]) for v in views) < 6:
             return None
         fit2, used = self._fit(views, (fit.centre, fit.normal, fit.radius))
@@ -464,13 +492,37 @@ class CupRimTarget:
             "edges": int(sum(len(u) for u, _, _ in used)),
         }
 
+    def _learn_polarity(self, left, right, stereo, fit: RimFit):
+        """Per view, the polarity (+1 / -1 / 0 unknown) of the rim's edge in
+        POLARITY_BINS arcs, measured on profiles across the fitted circle: the next
+        pair's profiles accept only edges of that polarity, so the inner edge of the
+        rim (the opposite step) cannot be taken for it."""
+        th = (np.arange(POLARITY_BINS) + 0.5) * (2 * np.pi / POLARITY_BINS)
+        X = circle_points(fit.centre, fit.normal, fit.radius, th)
+        out = []
+        for img, q in zip((left, right), self._project_raw(stereo, X), strict=True):
+            # normals of the projected circle: from points a little further along it
+            X2 = circle_points(fit.centre, fit.normal, fit.radius, th + 1e-3)
+            q2 = self._project_raw(stereo, X2)[len(out)]
+            tg = q2 - q
+            nrm = np.stack([tg[:, 1], -tg[:, 0]], 1)
+            nrm /= np.maximum(np.linalg.norm(nrm, axis=1), 1e-12)[:, None]
+            cen = self._project_raw(stereo, fit.centre[None])[len(out)][0]
+            nrm[np.einsum("ij,ij->i", nrm, q - cen) < 0] *= -1
+            ok0 = np.isfinite(q).all(axis=1) & np.isfinite(nrm).all(axis=1)
+            _, _, sign = edge_profiles(
+                img, np.where(ok0[:, None], q, 0.0), np.where(ok0[:, None], nrm, 1.0), half_px=1.5
+            )
+            out.append(np.where(ok0, sign, 0).astype(np.int8))
+        return out[0], out[1]
+
     def _track(self, left, right, stereo, tables):
         c, n, r = self._last
         if self._prev is not None:
             c = c + (c - self._prev)  # constant velocity
         th, ql, qr = self._predicted_curves(stereo, c, n, r)
         curves = [(ql, _curve_normals(ql)), (qr, _curve_normals(qr))]
-        views, raw = self._edges_views(left, right, stereo, tables, curves, TRACK_BAND_PX)
+        views, raw = self._edges_views(left, right, stereo, tables, curves, TRACK_BAND_PX, th)
         if min(len(v[0]) for v in views) < 12:
             return None
         fit, used = self._fit(views, (c, n, r))
@@ -559,7 +611,7 @@ class CupRimTarget:
         fit, _used = self._fit(views, init)
         if fit is None or fit.rms_px > 2 * MAX_RESIDUAL_PX:
             return None
-        out = self._refine(left, right, stereo, tables, fit)
+        out = self._refine(left, right, stereo, tables, fit, polarity=False)
         if out is None or out[0].rms_px > 2 * MAX_RESIDUAL_PX:
             return None
         return out
