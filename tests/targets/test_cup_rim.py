@@ -32,7 +32,7 @@ def _stereo() -> SparseStereo:
     return SparseStereo(seed_rig())
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _render(centre, tilt, visible=1.0, radius=R_MM):
     scene, truth = rim_scene(centre, tilt_deg=tilt, radius_mm=radius, visible=visible)
     pair = render_pair(seed_rig(), scene, effects=Effects(noise_sigma_dn=0.0))
