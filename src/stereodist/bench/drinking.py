@@ -10,8 +10,8 @@ that searches the whole image every pair (EdgeDrawing in both views, no tracking
 
 SYNOPSIS
     >>> from stereodist.bench.drinking import bench_drinking
-    >>> r = bench_drinking(frames=4, repeats=1)        # doctest: +SKIP
-    >>> r["tracked_pairs_per_s"] > r["full_pairs_per_s"]   # doctest: +SKIP
+    >>> r = bench_drinking(frames=6, pairs=40)          # doctest: +SKIP
+    >>> r["tracked_pairs_per_s"] > r["naive_pairs_per_s"]   # doctest: +SKIP
     True
 """
 
@@ -27,6 +27,8 @@ from numpy.typing import NDArray
 __all__ = [
     "RimSheet",
     "bench_drinking",
+    "format_report",
+    "mouth_near",
     "noisy",
     "occluder",
     "rim_accuracy",
@@ -230,77 +232,134 @@ def rim_accuracy(
 
 
 def rim_sequence(frames: int, *, radius_mm: float = 40.0) -> list[dict[str, Any]]:
-    """Poses of a rim approaching from 250 to 100 mm while tilting 35° -> 15°."""
+    """Poses of a rim approaching at 3.5 mm per pair (105 mm/s at 30 fps) from 200 mm
+    while tilting 1° per pair from 35° and drifting sideways; ``{"pose", "truth"}``."""
     from stereodist.sim import pose_facing
 
     out = []
     for k in range(frames):
-        s = k / max(frames - 1, 1)
-        z = 250.0 - 150.0 * s
-        pose = pose_facing((15.0 - 10 * s, 25.0 - 5 * s, z), tilt_x_deg=35.0 - 20.0 * s)
+        z = 200.0 - 3.5 * k
+        pose = pose_facing((15.0 - 0.3 * k, 25.0 - 0.2 * k, z), tilt_x_deg=35.0 - 1.0 * k)
         out.append({"pose": pose, "truth": rim_truth(pose, radius_mm)})
     return out
 
 
 def bench_drinking(
-    *, frames: int = 24, repeats: int = 3, mouth_mm: tuple[float, float, float] = (0, 40, 60)
+    *,
+    frames: int = 16,
+    pairs: int = 400,
+    chunk: int = 20,
+    mouth_mm: tuple[float, float, float] = (0.0, -40.0, 60.0),
 ) -> dict[str, float]:
-    """Pairs per second of cup-rim + fixed mouth, tracked vs full search every pair.
+    """Pairs per second of ``cup-rim`` + a fixed mouth point, tracked vs a naive
+    full search every pair, on one core, from decoded frames.
 
-    ARGUMENTS
-        frames: rendered pairs in the sequence (rendering is not timed).
-        repeats: passes over the sequence per method (the best is kept).
-        mouth_mm: the fixed mouth point (frame L, mm).
+    ``frames`` pairs of :func:`rim_sequence` are rendered once (not timed) and played
+    forwards and backwards (so the motion is continuous); per pair the target
+    locates the rim and the distance to the fixed mouth point and its σ are computed
+    (``primitive_distance``, what the pipeline does with the two primitives). The two
+    methods run in alternating chunks of ``chunk`` pairs, so both see the same machine
+    load. Naive: ``reset()`` before every pair, i.e. EdgeDrawing ellipses in both whole
+    images, pairing, fit.
 
     RETURNED VALUE
-        dict: ``tracked_pairs_per_s``, ``full_pairs_per_s``, ``speedup``,
-        ``tracked_ms``, ``full_ms`` (per pair), ``max_centre_err_mm`` (tracked, vs
-        truth), ``valid_share``.
+        dict: ``tracked_ms``, ``naive_ms`` (wall time per pair), ``tracked_cpu_ms``,
+        ``naive_cpu_ms`` (this process's CPU time per pair: what one free core would
+        take on a loaded machine), ``tracked_pairs_per_s``,
+        ``naive_pairs_per_s``, ``speedup``, ``tracked_share`` (pairs that were
+        tracked, not searched), ``max_centre_err_mm`` (tracked, vs truth),
+        ``max_dist_err_mm``, ``valid_share``.
     """
     import cv2
 
-    from stereodist.geometry.primitives import Point3D, primitive_distance
+    from stereodist.geometry.primitives import Point3D, point_circle_distance, primitive_distance
     from stereodist.live.stereo import SparseStereo
     from stereodist.sim import Effects, render_pair, seed_rig
     from stereodist.targets.cup_rim import CupRimTarget, _tables
 
+    threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
-    rig = seed_rig()
-    stereo = SparseStereo(rig)
-    _tables(stereo)  # the one-time lookup tables, not timed
-    seq = rim_sequence(frames)
-    sheet = RimSheet()
-    pairs = [
-        render_pair(rig, [(sheet, s["pose"])], effects=Effects(), seed=k) for k, s in enumerate(seq)
-    ]
-    mouth = Point3D(np.asarray(mouth_mm, np.float64), np.eye(3) * 0.01)
-
-    def run(track: bool) -> tuple[float, float, float]:
-        best = np.inf
-        err, valid = 0.0, 0
-        for _ in range(repeats):
-            tgt = CupRimTarget()
-            err, valid = 0.0, 0
-            t0 = time.perf_counter()
-            for p, s in zip(pairs, seq, strict=True):
-                if not track:
-                    tgt.reset()
-                [obs] = tgt.locate(p.left, p.right, stereo)
-                if obs.circle is not None:
-                    primitive_distance(mouth, obs.circle)
-                    err = max(err, float(np.linalg.norm(obs.circle.centre - s["truth"][0])))
-                    valid += not obs.flags
-            best = min(best, time.perf_counter() - t0)
-        return best / len(pairs), err, valid / len(pairs)
-
-    t_track, err, vshare = run(True)
-    t_full, _, _ = run(False)
+    try:
+        rig = seed_rig()
+        stereo = SparseStereo(rig)
+        _tables(stereo)  # the one-time lookup tables, not timed
+        seq = rim_sequence(frames)
+        sheet = RimSheet()
+        rendered = [
+            render_pair(rig, [(sheet, s["pose"])], effects=Effects(jpeg_quality=80), seed=k)
+            for k, s in enumerate(seq)
+        ]
+        order = list(range(frames)) + list(range(frames - 2, 0, -1))
+        mouth = Point3D(np.asarray(mouth_mm, np.float64), np.eye(3) * 0.01)
+        targets = {"tracked": CupRimTarget(), "naive": CupRimTarget()}
+        spent = {"tracked": 0.0, "naive": 0.0}
+        cpu = {"tracked": 0.0, "naive": 0.0}
+        stats = {"n": 0, "tracked": 0, "valid": 0, "cerr": 0.0, "derr": 0.0}
+        done = 0
+        while done < pairs:
+            for method in ("tracked", "naive"):
+                tgt = targets[method]
+                idx = [order[(done + i) % len(order)] for i in range(chunk)]
+                t0 = time.perf_counter()
+                c0 = time.process_time()
+                results = []
+                for i in idx:
+                    p = rendered[i]
+                    if method == "naive":
+                        tgt.reset()
+                    [obs] = tgt.locate(p.left, p.right, stereo)
+                    dist = primitive_distance(mouth, obs.circle) if obs.circle else None
+                    results.append((i, obs, dist))
+                spent[method] += time.perf_counter() - t0
+                cpu[method] += time.process_time() - c0
+                if method == "tracked":
+                    for i, obs, dist in results:
+                        stats["n"] += 1
+                        stats["tracked"] += obs.extra.get("search") == "track"
+                        if obs.circle is None:
+                            continue
+                        truth = seq[i]["truth"]
+                        d_true, _ = point_circle_distance(mouth.xyz, *truth)
+                        stats["valid"] += not obs.flags
+                        e = float(np.linalg.norm(obs.circle.centre - truth[0]))
+                        stats["cerr"] = max(stats["cerr"], e)
+                        stats["derr"] = max(stats["derr"], abs(dist[0] - d_true))
+            done += chunk
+    finally:
+        cv2.setNumThreads(threads)
+    t_tr = spent["tracked"] / done
+    t_nv = spent["naive"] / done
     return {
-        "tracked_ms": 1e3 * t_track,
-        "full_ms": 1e3 * t_full,
-        "tracked_pairs_per_s": 1.0 / t_track,
-        "full_pairs_per_s": 1.0 / t_full,
-        "speedup": t_full / t_track,
-        "max_centre_err_mm": err,
-        "valid_share": vshare,
+        "tracked_ms": 1e3 * t_tr,
+        "naive_ms": 1e3 * t_nv,
+        "tracked_cpu_ms": 1e3 * cpu["tracked"] / done,
+        "naive_cpu_ms": 1e3 * cpu["naive"] / done,
+        "tracked_pairs_per_s": 1.0 / t_tr,
+        "naive_pairs_per_s": 1.0 / t_nv,
+        "speedup": t_nv / t_tr,
+        "tracked_share": stats["tracked"] / stats["n"],
+        "valid_share": stats["valid"] / stats["n"],
+        "max_centre_err_mm": stats["cerr"],
+        "max_dist_err_mm": stats["derr"],
     }
+
+
+def format_report(r: dict[str, float]) -> str:
+    """Human-readable lines of :func:`bench_drinking`'s result."""
+    return "\n".join(
+        [
+            "cup-rim + fixed mouth, one core, decoded 640x480 frames (JPEG q80 renders):",
+            f"  tracked : {r['tracked_ms']:.2f} ms/pair = {r['tracked_pairs_per_s']:.0f} pairs/s"
+            f" (CPU {r['tracked_cpu_ms']:.2f} ms = {1e3 / r['tracked_cpu_ms']:.0f} pairs/s;"
+            f" {100 * r['tracked_share']:.0f} % of pairs tracked)",
+            f"  naive   : {r['naive_ms']:.2f} ms/pair = {r['naive_pairs_per_s']:.0f} pairs/s"
+            f" (CPU {r['naive_cpu_ms']:.2f} ms; full search every pair)",
+            f"  speed-up: {r['speedup']:.1f}x; VALID {100 * r['valid_share']:.0f} %,"
+            f" max centre error {r['max_centre_err_mm']:.3f} mm,"
+            f" max distance error {r['max_dist_err_mm']:.3f} mm",
+        ]
+    )
+
+
+if __name__ == "__main__":  # python -m stereodist.bench.drinking
+    print(format_report(bench_drinking()))

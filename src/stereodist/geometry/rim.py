@@ -365,7 +365,9 @@ def fit_circle_two_views(
             if not ok:
                 return None
             d = d.ravel()
-            if np.max(np.abs(d)) < step_tol:  # converged: nothing left to gain
+            # converged: the step is tiny, or it would lower χ² by < 1e-3 (it moves the
+            # parameters by a few hundredths of their σ)
+            if np.max(np.abs(d)) < step_tol or 0.5 * float(d @ H @ d) < 1e-3:
                 break
             c2 = c + d[:3]
             n2 = _rotate(n, d[3] * a + d[4] * b)

@@ -77,10 +77,11 @@ MIN_VISIBLE = 0.30  # below: INVALID
 GOOD_VISIBLE = 0.60  # below: DEGRADED unless the fit is tight
 MAX_GAP_DEG = 150.0  # largest unseen arc of a VALID reading (unless tight)
 PARTIAL_OK_SIGMA_MM = 0.15  # a partial rim whose centre σ is below this stays VALID
-MAX_RESIDUAL_PX = 0.6  # rms residual (raw px) of a VALID fit
+MAX_RESIDUAL_PX = 0.3  # rms residual (raw px) of a usable fit (clean renders: 0.03-0.06; JPEG q80: see docs/cup-rim.md)
 RADIUS_PRIOR_SIGMA_MM = 0.5  # how well a user knows a cup's rim radius
 MIN_CONTRAST_DN = 12.0  # smallest step between the levels either side of an edge
-TRACK_BAND_PX = 8.0  # half-width of the first profiles when tracking
+TRACK_BAND_PX = 8.0  # largest half-width of the first profiles when tracking
+TRACK_BAND_MIN_PX = 4.0  # smallest (3 px + twice the last prediction error, in between)
 REFINE_BAND_PX = 2.5  # half-width of the profiles around a fitted circle
 ED_BAND_PX = 5.0  # half-width around an EdgeDrawing ellipse (not the distorted rim)
 POLARITY_BINS = 36  # arcs of 10° with their own edge polarity (front / back of a cup)
@@ -289,8 +290,8 @@ def _ellipse_curve(e: NDArray[np.float64], n: int) -> NDArray[np.float64]:
 
 def _n_profiles(perimeter_px: float) -> int:
     """Profiles per view: one per ~3 px of the rim's image (independent samples),
-    48 to 150 (the centre's σ falls as 1/√N; 150 keep a pair within ~2 ms)."""
-    return int(np.clip(perimeter_px / 3.0, 48, 150))
+    48 to 120 (the centre's σ falls as 1/√N; 120 keep a tracked pair near 2 ms)."""
+    return int(np.clip(perimeter_px / 3.0, 48, 120))
 
 
 # ----------------------------------------------------------------------------- target
@@ -328,6 +329,8 @@ class CupRimTarget:
         self._last: tuple[NDArray, NDArray, float] | None = None  # (c', n', r) in L'
         self._prev: NDArray | None = None
         self._polarity: tuple[NDArray[np.int8], NDArray[np.int8]] | None = None
+        self._n_prof: int | None = None  # profiles per view of the last pair
+        self._shift = TRACK_BAND_PX  # last prediction error (px)
 
     @classmethod
     def from_spec(cls, arg: str | None, **options: Any) -> CupRimTarget:
@@ -344,6 +347,8 @@ class CupRimTarget:
         self._last = None
         self._prev = None
         self._polarity = None
+        self._n_prof = None
+        self._shift = TRACK_BAND_PX
 
     # -------------------------------------------------------------------- locate
     def locate(
@@ -369,7 +374,8 @@ class CupRimTarget:
         if self._last is not None:
             self._prev = self._last[0]
         self._last = (fit.centre, fit.normal, fit.radius)
-        self._polarity = self._learn_polarity(left, right, stereo, fit)
+        self._polarity = info["polarity"]
+        self._n_prof = info["n_profiles"]
         return [self._observation(fit, info, stereo, search)]
 
     # -------------------------------------------------------------------- internals
@@ -379,12 +385,12 @@ class CupRimTarget:
         XR = XL @ stereo.rig.R.T + stereo.rig.T
         return stereo.rig.left.project(XL), stereo.rig.right.project(XR)
 
-    def _predicted_curves(self, stereo: Any, c, n, r, *, every: int = 1):
-        # the number of profiles from the projected size
-        Xs = circle_points(c, n, r, np.linspace(0, 2 * np.pi, 16, endpoint=False))
-        pl, _ = self._project_raw(stereo, Xs)
-        per = float(np.nansum(np.linalg.norm(np.diff(pl, axis=0, append=pl[:1]), axis=1)))
-        m = _n_profiles(per if np.isfinite(per) else 300.0) // every
+    def _predicted_curves(self, stereo: Any, c, n, r, *, every: int = 1, m: int | None = None):
+        if m is None:  # the number of profiles from the projected size
+            Xs = circle_points(c, n, r, np.linspace(0, 2 * np.pi, 16, endpoint=False))
+            pl, _ = self._project_raw(stereo, Xs)
+            per = float(np.nansum(np.linalg.norm(np.diff(pl, axis=0, append=pl[:1]), axis=1)))
+            m = _n_profiles(per if np.isfinite(per) else 300.0) // every
         th = np.linspace(0, 2 * np.pi, m, endpoint=False)
         X = circle_points(c, n, r, th)
         ql, qr = self._project_raw(stereo, X)
@@ -393,7 +399,8 @@ class CupRimTarget:
     def _edges_views(self, left, right, stereo, tables, curves, band, theta=None):
         """Edge points of both views along ``curves`` [(q (N, 2) raw, m (N, 2))];
         ``theta`` (N,): the profiles' angles on the last circle, to ask for the
-        polarity its edges had there."""
+        polarity its edges had there. Returns (views for the fit, per view (edges
+        (N, 2), used (N,), N, polarity of the found edges (N,)))."""
         views, raw = [], []
         P = (stereo.rect.P1, stereo.rect.P2)
         for side, (img, (q, m), tab, Pv) in enumerate(
@@ -404,10 +411,19 @@ class CupRimTarget:
                 b = np.floor(np.mod(theta, 2 * np.pi) / (2 * np.pi) * POLARITY_BINS)
                 pol = self._polarity[side][b.astype(np.intp) % POLARITY_BINS]
             ok0 = np.isfinite(q).all(axis=1) & np.isfinite(m).all(axis=1)
-            qq = np.where(ok0[:, None], q, 0.0)
+            # profiles on the image only (points far outside would widen the ROI)
+            w, h = img.shape[1], img.shape[0]
+            ok0 &= (q[:, 0] > -band) & (q[:, 0] < w + band) & (q[:, 1] > -band)
+            ok0 &= q[:, 1] < h + band
+            sel = np.flatnonzero(ok0)
+            e = np.full(q.shape, np.nan)
+            ok = np.zeros(len(q), bool)
+            sign = np.zeros(len(q), np.int8)
             mm = np.where(ok0[:, None], m, 1.0)
-            e, ok, _sign = edge_profiles(img, qq, mm, half_px=band, polarity=pol)
-            ok &= ok0
+            if sel.size:
+                e[sel], ok[sel], sign[sel] = edge_profiles(
+                    img, q[sel], m[sel], half_px=band, polarity=None if pol is None else pol[sel]
+                )
             ok[ok] = tab.inside(e[ok])
             if not ok.all():
                 # the ends of a visible run sit next to an occluder's edge or the image
@@ -424,7 +440,7 @@ class CupRimTarget:
             g[:, 0] = (J[:, 1, 1] * m_ok[:, 0] - J[:, 1, 0] * m_ok[:, 1]) / det
             g[:, 1] = (-J[:, 0, 1] * m_ok[:, 0] + J[:, 0, 0] * m_ok[:, 1]) / det
             views.append((u, g, Pv))
-            raw.append((e, ok, len(q)))
+            raw.append((e, ok, len(q), sign))
         return views, raw
 
     def _fit(self, views, init, *, quick: bool = False):
@@ -474,11 +490,22 @@ class CupRimTarget:
         fit2, used = self._fit(views, (fit.centre, fit.normal, fit.radius))
         if fit2 is None:
             return None
-        return fit2, self._info(fit2, used, raw)
+        return fit2, self._info(fit2, used, raw, th)
 
-    def _info(self, fit: RimFit, used, raw) -> dict[str, Any]:
-        vis, gaps = [], []
-        for th, (_e, _ok, n_prof) in zip(fit.theta, raw, strict=True):
+    def _info(self, fit: RimFit, used, raw, theta=None) -> dict[str, Any]:
+        """Visible share and largest gap per view; with ``theta`` (the profiles'
+        angles), the edge polarity per arc for the next pair (see
+        :meth:`_polarity_of`)."""
+        vis, gaps, per = [], [], []
+        for th, (e, _ok, n_prof, _s) in zip(fit.theta, raw, strict=True):
+            found = np.isfinite(e).all(axis=1)
+            if found.sum() > 0.5 * n_prof:  # the rim image's perimeter (px)
+                q = e[found]
+                per.append(
+                    float(np.linalg.norm(np.diff(q, axis=0, append=q[:1]), axis=1).sum())
+                    * n_prof
+                    / found.sum()
+                )
             vis.append(min(1.0, len(th) / max(n_prof, 1)))
             if len(th) < 2:
                 gaps.append(360.0)
@@ -486,43 +513,40 @@ class CupRimTarget:
             s = np.sort(np.mod(th, 2 * np.pi))
             d = np.diff(np.concatenate([s, s[:1] + 2 * np.pi]))
             gaps.append(float(np.degrees(d.max())))
+        pol = None if theta is None else tuple(self._polarity_of(theta, r[3]) for r in raw)
         return {
             "visible": vis,
             "gap_deg": gaps,
             "edges": int(sum(len(u) for u, _, _ in used)),
+            "polarity": pol,
+            "n_profiles": _n_profiles(float(np.mean(per))) if per else None,
         }
 
-    def _learn_polarity(self, left, right, stereo, fit: RimFit):
-        """Per view, the polarity (+1 / -1 / 0 unknown) of the rim's edge in
-        POLARITY_BINS arcs, measured on profiles across the fitted circle: the next
+    @staticmethod
+    def _polarity_of(theta: NDArray[np.float64], sign: NDArray[np.int8]) -> NDArray[np.int8]:
+        """(POLARITY_BINS,) the rim edge's polarity per arc (+1 / -1, 0 unknown or
+        mixed) from the profiles' angles (N,) and their edges' polarity (N,): the next
         pair's profiles accept only edges of that polarity, so the inner edge of the
-        rim (the opposite step) cannot be taken for it."""
-        th = (np.arange(POLARITY_BINS) + 0.5) * (2 * np.pi / POLARITY_BINS)
-        X = circle_points(fit.centre, fit.normal, fit.radius, th)
-        out = []
-        for img, q in zip((left, right), self._project_raw(stereo, X), strict=True):
-            # normals of the projected circle: from points a little further along it
-            X2 = circle_points(fit.centre, fit.normal, fit.radius, th + 1e-3)
-            q2 = self._project_raw(stereo, X2)[len(out)]
-            tg = q2 - q
-            nrm = np.stack([tg[:, 1], -tg[:, 0]], 1)
-            nrm /= np.maximum(np.linalg.norm(nrm, axis=1), 1e-12)[:, None]
-            cen = self._project_raw(stereo, fit.centre[None])[len(out)][0]
-            nrm[np.einsum("ij,ij->i", nrm, q - cen) < 0] *= -1
-            ok0 = np.isfinite(q).all(axis=1) & np.isfinite(nrm).all(axis=1)
-            _, _, sign = edge_profiles(
-                img, np.where(ok0[:, None], q, 0.0), np.where(ok0[:, None], nrm, 1.0), half_px=1.5
-            )
-            out.append(np.where(ok0, sign, 0).astype(np.int8))
-        return out[0], out[1]
+        rim (the opposite step) is not taken for it."""
+        b = (np.floor(np.mod(theta, 2 * np.pi) / (2 * np.pi) * POLARITY_BINS)).astype(np.intp)
+        b %= POLARITY_BINS
+        tot = np.bincount(b, weights=sign.astype(np.float64), minlength=POLARITY_BINS)
+        cnt = np.bincount(b, weights=(sign != 0).astype(np.float64), minlength=POLARITY_BINS)
+        out = np.zeros(POLARITY_BINS, np.int8)
+        clear = np.abs(tot) >= 0.6 * np.maximum(cnt, 1)
+        out[clear & (cnt > 0)] = np.sign(tot[clear & (cnt > 0)]).astype(np.int8)
+        return out
 
     def _track(self, left, right, stereo, tables):
         c, n, r = self._last
         if self._prev is not None:
             c = c + (c - self._prev)  # constant velocity
-        th, ql, qr = self._predicted_curves(stereo, c, n, r)
+        # profiles: as many as the last pair's rim image needed (its perimeter changes
+        # by a few % per pair); the band: wide enough for the last prediction error
+        th, ql, qr = self._predicted_curves(stereo, c, n, r, m=self._n_prof)
         curves = [(ql, _curve_normals(ql)), (qr, _curve_normals(qr))]
-        views, raw = self._edges_views(left, right, stereo, tables, curves, TRACK_BAND_PX, th)
+        band = float(np.clip(3.0 + 2.0 * self._shift, TRACK_BAND_MIN_PX, TRACK_BAND_PX))
+        views, raw = self._edges_views(left, right, stereo, tables, curves, band, th)
         if min(len(v[0]) for v in views) < 12:
             return None
         fit, used = self._fit(views, (c, n, r))
@@ -536,8 +560,9 @@ class CupRimTarget:
             float(np.nanmax(np.linalg.norm(fl - ql, axis=1))),
             float(np.nanmax(np.linalg.norm(fr - qr, axis=1))),
         )
+        self._shift = shift
         if shift < REFINE_SHIFT_PX:
-            out = fit, self._info(fit, used, raw)
+            out = fit, self._info(fit, used, raw, th)
         else:
             out = self._refine(left, right, stereo, tables, fit)
         if out is None:
