@@ -78,12 +78,16 @@ GOOD_VISIBLE = 0.60  # below: DEGRADED unless the fit is tight
 MAX_GAP_DEG = 150.0  # largest unseen arc of a VALID reading (unless tight)
 PARTIAL_OK_SIGMA_MM = 0.15  # a partial rim whose centre σ is below this stays VALID
 MAX_RESIDUAL_PX = 0.3  # rms residual (raw px) of a usable fit (clean renders: 0.03-0.06; JPEG q80: see docs/cup-rim.md)
+EDGE_BIAS_PX = 0.05  # systematic edge error the covariance allows (see _model_floor)
 RADIUS_PRIOR_SIGMA_MM = 0.5  # how well a user knows a cup's rim radius
 MIN_CONTRAST_DN = 12.0  # smallest step between the levels either side of an edge
 TRACK_BAND_PX = 8.0  # largest half-width of the first profiles when tracking
 TRACK_BAND_MIN_PX = 4.0  # smallest (3 px + twice the last prediction error, in between)
 REFINE_BAND_PX = 2.5  # half-width of the profiles around a fitted circle
 ED_BAND_PX = 5.0  # half-width around an EdgeDrawing ellipse (not the distorted rim)
+MAX_AXIS_RATIO = 8.0  # flattest rim ellipse searched for (a rim seen 83° off its axis)
+MAX_PAIRS_TRIED = 4  # candidate ellipse pairs fitted by a full search
+OUTER_SEARCH = 0.2  # look this far (share of the radius) outside a found circle for the rim
 POLARITY_BINS = 36  # arcs of 10° with their own edge polarity (front / back of a cup)
 RUN_TRIM = 2  # profiles dropped at each end of a visible arc
 REFINE_SHIFT_PX = 1.0  # a tracked fit this close to its prediction is not refined
@@ -292,6 +296,21 @@ def _n_profiles(perimeter_px: float) -> int:
     """Profiles per view: one per ~3 px of the rim's image (independent samples),
     48 to 120 (the centre's σ falls as 1/√N; 120 keep a tracked pair near 2 ms)."""
     return int(np.clip(perimeter_px / 3.0, 48, 120))
+
+
+def _pick_rim(outs: list) -> Any:
+    """The rim among fitted circles ``[(RimFit, info)]``: the largest (the rim's inner
+    edge and the liquid's are smaller; seen well, ≥ half in both views, if any is);
+    of circles as large as the largest (within 5 %: a cup's base is a circle of the
+    rim's radius too) the one seen most completely, or, within 0.15, the nearest."""
+    if not outs:
+        return None
+    good = [o for o in outs if min(o[1]["visible"]) >= 0.5] or outs
+    rmax = max(o[0].radius for o in good)
+    big = [o for o in good if o[0].radius >= 0.95 * rmax]
+    vmax = max(min(o[1]["visible"]) for o in big)
+    seen = [o for o in big if min(o[1]["visible"]) >= vmax - 0.15]
+    return min(seen, key=lambda o: float(o[0].centre[2]))
 
 
 # ----------------------------------------------------------------------------- target
@@ -582,7 +601,7 @@ class CupRimTarget:
             keep = []
             for row in e:
                 a, b = (row[2], row[2]) if row[2] > 0 else (row[3], row[4])
-                if min(a, b) >= 6.0 and max(a, b) <= 4 * min(a, b) + 1:
+                if min(a, b) >= 5.0 and max(a, b) <= MAX_AXIS_RATIO * min(a, b) + 1:
                     keep.append(row)
             cands.append(keep)
         if not cands[0] or not cands[1]:
@@ -615,11 +634,13 @@ class CupRimTarget:
                     continue
                 pairs.append((-(a[1] - a[0] + a[3] + b[1] - b[0] + b[3]), dy, i, j))
         pairs.sort()
-        for _size, _dy, i, j in pairs[:6]:
+        # every plausible pair is fitted (up to MAX_PAIRS_TRIED, largest first)
+        outs = []
+        for _size, _dy, i, j in pairs[:MAX_PAIRS_TRIED]:
             out = self._try_pair(left, right, stereo, tables, cands[0][i], cands[1][j])
             if out is not None:
-                return out
-        return None
+                outs.append(out)
+        return _pick_rim(outs)
 
     def _try_pair(self, left, right, stereo, tables, el, er):
         curves = []
@@ -634,18 +655,87 @@ class CupRimTarget:
         if init is None:
             return None
         fit, _used = self._fit(views, init)
-        if fit is None or fit.rms_px > 2 * MAX_RESIDUAL_PX:
+        # a loose first test: the band around EdgeDrawing's ellipse may hold two edges
+        # (the rim's inner and outer one); the refinements settle on one
+        if fit is None or fit.rms_px > 3.0:
             return None
-        out = self._refine(left, right, stereo, tables, fit, polarity=False)
-        if out is None or out[0].rms_px > 2 * MAX_RESIDUAL_PX:
+        out = None
+        for _ in range(3):
+            out = self._refine(left, right, stereo, tables, fit, polarity=False)
+            if out is None or out[0].rms_px <= MAX_RESIDUAL_PX:
+                break
+            fit = out[0]
+        if out is None or out[0].rms_px > 1.0:
+            return None
+        # the inner edge of the rim (or the liquid's) was found? (a rough fit too: the
+        # rim's inner edge is not one circle in the image, its front is hidden)
+        for _ in range(2):
+            outer = self._outer(left, right, stereo, tables, out[0])
+            if outer is None:
+                break
+            out = outer
+        return out if out[0].rms_px <= MAX_RESIDUAL_PX else None
+
+    def _outer(self, left, right, stereo, tables, fit: RimFit):
+        """A concentric circle just outside ``fit`` (within OUTER_SEARCH of its
+        radius, in the same plane), seen in both views with a good fit, or None:
+        the rim is the outermost edge of the cup's top, and EdgeDrawing may have
+        closed an ellipse on the inner edge only (the rim's outer edge in front borders
+        the cup's own wall, a weak step)."""
+        c, n, r = fit.centre, fit.normal, fit.radius
+        z = max(float(c[2]), 1.0)
+        half_px = 0.5 * OUTER_SEARCH * r * stereo.f_px / z - 1.0  # from r + 2 px outward
+        if half_px < 2.0:
+            return None
+        r_mid = r * (1.0 + 0.5 * OUTER_SEARCH) + z / stereo.f_px
+        th, ql, qr = self._predicted_curves(stereo, c, n, r_mid)
+        curves = [(ql, _curve_normals(ql)), (qr, _curve_normals(qr))]
+        views, _raw = self._edges_views(left, right, stereo, tables, curves, half_px)
+        m = len(th)
+        if min(len(v[0]) for v in views) < 0.25 * m:
+            return None
+        f2, _ = self._fit(views, (c, n, r_mid))
+        if f2 is None or f2.rms_px > 2 * MAX_RESIDUAL_PX or not (r * 1.02 < f2.radius < r * 1.3):
+            return None
+        if abs(float(f2.normal @ n)) < np.cos(np.radians(10.0)):
+            return None
+        if np.linalg.norm(f2.centre - c) > 0.15 * r:
+            return None
+        out = None
+        for _ in range(2):
+            out = self._refine(left, right, stereo, tables, f2, polarity=False)
+            if out is None:
+                return None
+            f2 = out[0]
+        if out[0].rms_px > MAX_RESIDUAL_PX or min(out[1]["visible"]) < 0.4:
             return None
         return out
+
+    @staticmethod
+    def _model_floor(fit: RimFit, stereo: Any) -> NDArray[np.float64]:
+        """(7, 7) covariance of the edge locator's systematic error (frame L): an edge
+        bias of EDGE_BIAS_PX that does not average out over the rim (a thin rim whose
+        inner edge is within the level window, a weak step against the cup's own
+        wall) moves the centre by ``b Z / f`` sideways and ``b Z² / (f B)`` in depth
+        and the radius by ``b Z / f``. Measured on the simulator's ray-cast cup
+        (docs/cup-rim.md): without it the centre's σ was 1.5-2x too small at 200-250
+        mm."""
+        z = max(float(fit.centre[2]), 1.0)
+        f, b = stereo.f_px, stereo.baseline_mm
+        lat = EDGE_BIAS_PX * z / f
+        dep = EDGE_BIAS_PX * z * z / (f * b)
+        C = np.zeros((7, 7))
+        R1T = stereo.rect.R1.T
+        C[:3, :3] = R1T @ np.diag([lat * lat, lat * lat, dep * dep]) @ R1T.T
+        C[6, 6] = lat * lat
+        return C
 
     def _observation(self, fit: RimFit, info, stereo, search: str) -> Observation:
         R1 = stereo.rect.R1
         cL = R1.T @ fit.centre
         nL = R1.T @ fit.normal
         cov7 = circle_cov7(fit.cov6, fit.normal, R1.T)
+        cov7 += self._model_floor(fit, stereo)
         circle = Circle3D(centre=cL, normal=nL, radius=float(fit.radius), cov=cov7)
         ql, qr = self._project_raw(stereo, fit.centre[None])
         rl = project_rect(stereo.rect.P1, fit.centre[None])[0]
