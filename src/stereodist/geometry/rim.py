@@ -56,6 +56,7 @@ from stereodist.targets.circles import disc_normals, fit_ellipse
 
 __all__ = [
     "RimFit",
+    "arc_inflation",
     "circle_cov7",
     "circle_points",
     "conic_pose",
@@ -273,6 +274,36 @@ def _residuals_jac(views, c, n, r, want_jac: bool):
     return res, jacs, dirs, (a, b)
 
 
+def arc_inflation(
+    residuals: tuple[NDArray[np.float64], ...],
+    thetas: tuple[NDArray[np.float64], ...],
+    sigma: float,
+    *,
+    bins: int = 12,
+) -> float:
+    """Variance inflation factor of errors correlated along the rim.
+
+    The residuals of each view are grouped in ``bins`` arcs by their angle; with
+    independent errors of σ the mean of an arc of ``k`` points has variance ``σ² / k``,
+    so ``mean_k(k · mean²) / σ²`` is ~1; an arc whose edges are all shifted (a textured
+    background, a shadow) makes it larger, by about the number of points the shift is
+    shared by. Returns that ratio (≥ 1) over the arcs with ≥ 3 points.
+    """
+    num, cnt = 0.0, 0
+    for rv, th in zip(residuals, thetas, strict=True):
+        if len(rv) == 0:
+            continue
+        b = (np.floor(np.mod(th, 2 * np.pi) / (2 * np.pi) * bins)).astype(np.intp) % bins
+        k = np.bincount(b, minlength=bins).astype(np.float64)
+        ssum = np.bincount(b, weights=rv, minlength=bins)
+        use = k >= 3
+        num += float(np.sum(ssum[use] ** 2 / k[use]))
+        cnt += int(use.sum())
+    if cnt == 0 or sigma <= 0:
+        return 1.0
+    return max(1.0, num / cnt / sigma**2)
+
+
 def circle_cov7(
     cov6: ArrayLike, normal: ArrayLike, rotation: ArrayLike | None = None
 ) -> NDArray[np.float64]:
@@ -304,6 +335,7 @@ def fit_circle_two_views(
     sigma_floor_px: float = EDGE_SIGMA_FLOOR_PX,
     correlation: float = 1.0,
     step_tol: float = 1e-5,
+    arc_bins: int | None = None,
 ) -> RimFit | None:
     """Joint fit of a 3D circle to edge points in two (or more) rectified views.
 
@@ -318,6 +350,9 @@ def fit_circle_two_views(
         sigma_floor_px: smallest edge noise assumed (raw px).
         correlation: variance inflation for correlated neighbouring edge points
             (1: independent).
+        arc_bins: if given, the inflation is at least :func:`arc_inflation` over that
+            many arcs per view (errors shared along an arc: the rim against a
+            textured face, a shadow), so σ stays honest when they do not average out.
 
     RETURNED VALUE
         :class:`RimFit`, or None (fewer than 6 points, a singular system, a circle
@@ -393,7 +428,11 @@ def fit_circle_two_views(
         return None
     rms = float(np.sqrt(rv @ rv / m))
     sig = max(float(np.sqrt(rv @ rv / max(m - 6, 1))), sigma_floor_px)
-    H = J.T @ J / (sig**2 * correlation)
+    thetas = tuple(np.arctan2(w @ b, w @ a) for w in dirs)
+    vif = correlation
+    if arc_bins:
+        vif = max(vif, arc_inflation(res, thetas, sig, bins=arc_bins))
+    H = J.T @ J / (sig**2 * vif)
     if radius_prior is not None:
         H[5, 5] += 1.0 / radius_prior[1] ** 2
     try:
@@ -409,8 +448,8 @@ def fit_circle_two_views(
         cov6=cov6,
         cov7=circle_cov7(cov6, n),
         residuals_px=tuple(res),
-        theta=tuple(np.arctan2(w @ b, w @ a) for w in dirs),
-        sigma_edge_px=float(sig * np.sqrt(correlation)),
+        theta=thetas,
+        sigma_edge_px=float(sig * np.sqrt(vif)),
         rms_px=rms,
         iterations=it,
     )

@@ -78,7 +78,7 @@ GOOD_VISIBLE = 0.60  # below: DEGRADED unless the fit is tight
 MAX_GAP_DEG = 150.0  # largest unseen arc of a VALID reading (unless tight)
 PARTIAL_OK_SIGMA_MM = 0.15  # a partial rim whose centre σ is below this stays VALID
 MAX_RESIDUAL_PX = 0.3  # rms residual (raw px) of a usable fit (clean renders: 0.03-0.06; JPEG q80: see docs/cup-rim.md)
-EDGE_BIAS_PX = 0.05  # systematic edge error the covariance allows (see _model_floor)
+EDGE_BIAS_PX = 0.08  # systematic edge error the covariance allows (see _model_floor)
 RADIUS_PRIOR_SIGMA_MM = 0.5  # how well a user knows a cup's rim radius
 MIN_CONTRAST_DN = 12.0  # smallest step between the levels either side of an edge
 TRACK_BAND_PX = 8.0  # largest half-width of the first profiles when tracking
@@ -92,11 +92,18 @@ POLARITY_BINS = 36  # arcs of 10° with their own edge polarity (front / back of
 RUN_TRIM = 2  # profiles dropped at each end of a visible arc
 REFINE_SHIFT_PX = 1.0  # a tracked fit this close to its prediction is not refined
 PROFILE_STEP_PX = 0.5
-LEVEL_OFFSET_PX = 2.5  # the levels either side of an edge, this far from it (a σ 0.7 px blur + the pixel box spread a step over ±2 px)
+_N_SUB = 12  # midpoint samples of the re-centred area window
+FLAT_CHECK_PX = 1.5  # outside an edge, the level is checked flat this much further out
+FLAT_TOL = 0.12  # ... to this share of the edge's contrast
+LEVEL_OFFSET_PX = 2.0  # the levels either side of an edge, this far from it (a σ 0.7 px blur + the pixel box spread a step over ±2 px)
 # Neighbouring profiles ~2-3 px apart share pixels through bilinear sampling and blur:
 # the fit's variance is inflated by this factor (checked by the Monte Carlo coverage
 # test, tests/targets/test_cup_rim.py).
 EDGE_CORRELATION = 2.0
+# The covariance is inflated further when the residuals are shared along arcs of the
+# rim (geometry.rim.arc_inflation over this many arcs per view)
+ARC_BINS = 12
+ARC_BIAS_PX = 0.12  # an arc whose residuals' mean exceeds this (and 3.5 σ/√k) is dropped
 
 
 class RectifyTable:
@@ -201,8 +208,10 @@ def edge_profiles(
     k_lvl = round(LEVEL_OFFSET_PX / step)
     ns = round(2 * half_px / step) + 1
     t = (np.arange(ns) - (ns - 1) / 2) * step
-    # profile samples, extended by the level offset on both sides
-    te = (np.arange(ns + 2 * k_lvl) - (ns - 1) / 2 - k_lvl) * step
+    k_flat = round(FLAT_CHECK_PX / step)
+    # profile samples, extended by the level offset on both sides (and outside by the
+    # flatness check)
+    te = (np.arange(ns + 2 * k_lvl + k_flat) - (ns - 1) / 2 - k_lvl) * step
     mx = points[:, 0:1] + normals[:, 0:1] * te[None]
     my = points[:, 1:2] + normals[:, 1:2] * te[None]
     x0 = max(int(np.floor(np.nanmin(mx))) - 1, 0)
@@ -239,6 +248,10 @@ def edge_profiles(
     # C · step / (√(2π) σ), ≥ 0.1 C for a blur σ up to 2 px
     peak &= ag >= 0.1 * np.abs(contrast)
     peak &= np.sign(contrast) == np.sign(g)
+    # outside (away from the cup) the level must be flat a little further out: a step
+    # against the face's texture, a lip or a hand's edge is biased, not the rim's
+    far = prof[:, jj + 1 + 2 * k_lvl + k_flat]
+    peak &= np.abs(far - hi) <= FLAT_TOL * np.abs(contrast)
     if polarity is not None:
         pol = np.asarray(polarity)[:, None]
         peak &= (pol == 0) | (np.sign(g) == pol)
@@ -251,14 +264,31 @@ def edge_profiles(
     # blur preserve that area, so unlike a 50 % crossing of interpolated samples this
     # has no bias that depends on the edge's sub-pixel phase (measured: 0.12 px max,
     # 0.02 px mean for the crossing on a blurred step; < 0.01 px for the area)
+    # the area in the window at the steepest interval, then twice more in a window
+    # centred exactly on the estimate (the profile interpolated linearly, ends
+    # included): a window off-centre by a fraction of a sample would cut the blurred
+    # step's tails unevenly
     win = j[:, None] + np.arange(2 * k_lvl + 2)[None, :]  # extended indices t_a..t_b
     pw = prof[rows[:, None], win]
     c_ = contrast[rows, j]
     den = np.where(c_ != 0, c_, 1.0)
     frac = (pw - lo[rows, j][:, None]) / den[:, None]
     area = step * (frac[:, 1:-1].sum(axis=1) + 0.5 * (frac[:, 0] + frac[:, -1]))
-    t_b = te[j + 2 * k_lvl + 1]
-    tc = t_b - area
+    tc = te[j + 2 * k_lvl + 1] - area
+    half_w = (k_lvl + 0.5) * step
+    sub = (np.arange(_N_SUB) + 0.5) / _N_SUB * 2 - 1  # midpoints in (-1, 1)
+    last = len(te) - 1
+    for _ in range(2):
+        tc = np.clip(tc, te[0] + half_w, te[last] - half_w)
+        xs = tc[:, None] + half_w * np.concatenate([[-1.0], sub, [1.0]])[None, :]
+        fi = (xs - te[0]) / step
+        i0 = np.clip(np.floor(fi).astype(np.intp), 0, last - 1)
+        fr = fi - i0
+        pv = prof[rows[:, None], i0] * (1 - fr) + prof[rows[:, None], i0 + 1] * fr
+        lo_, hi_ = pv[:, 0], pv[:, -1]
+        d_ = np.where(hi_ - lo_ != 0, hi_ - lo_, 1.0)
+        area = (2 * half_w / _N_SUB) * ((pv[:, 1:-1] - lo_[:, None]) / d_[:, None]).sum(axis=1)
+        tc = tc + half_w - area
     ok &= np.abs(tc - (t[j] + 0.5 * step)) < 1.0  # a clean step: the area agrees
     edges = points + normals * tc[:, None]
     edges[~ok] = np.nan
@@ -471,6 +501,7 @@ class CupRimTarget:
             init,
             radius_prior=prior,
             correlation=EDGE_CORRELATION,
+            arc_bins=ARC_BINS,
             iterations=4 if quick else 10,
             step_tol=1e-3 if quick else 1e-5,
         )
@@ -482,8 +513,20 @@ class CupRimTarget:
         thr = max(3.5 * mad, 0.3)
         keep_views = []
         changed = False
-        for (u, g, Pv), rv in zip(views, fit.residuals_px, strict=True):
+        for (u, g, Pv), rv, th in zip(views, fit.residuals_px, fit.theta, strict=True):
             k = np.abs(rv) < thr
+            # and whole arcs whose edges are all shifted (the rim against a textured
+            # face or a lip: errors that do not average out)
+            b = (np.floor(np.mod(th, 2 * np.pi) / (2 * np.pi) * ARC_BINS)).astype(np.intp)
+            b %= ARC_BINS
+            cnt = np.bincount(b, weights=k.astype(np.float64), minlength=ARC_BINS)
+            mean = np.bincount(b, weights=np.where(k, rv, 0.0), minlength=ARC_BINS) / np.maximum(
+                cnt, 1
+            )
+            bad_arc = (cnt >= 3) & (
+                np.abs(mean) > np.maximum(ARC_BIAS_PX, 3.5 * mad / np.sqrt(np.maximum(cnt, 1)))
+            )
+            k &= ~bad_arc[b]
             changed |= not k.all()
             keep_views.append((u[k], g[k], Pv))
         if changed:
@@ -492,6 +535,7 @@ class CupRimTarget:
                 (fit.centre, fit.normal, fit.radius),
                 radius_prior=prior,
                 correlation=EDGE_CORRELATION,
+                arc_bins=ARC_BINS,
             )
             if fit2 is not None:
                 return fit2, keep_views
