@@ -86,6 +86,7 @@ TRACK_BAND_MIN_PX = 4.0  # smallest (3 px + twice the last prediction error, in 
 REFINE_BAND_PX = 2.5  # half-width of the profiles around a fitted circle
 ED_BAND_PX = 5.0  # half-width around an EdgeDrawing ellipse (not the distorted rim)
 MAX_AXIS_RATIO = 8.0  # flattest rim ellipse searched for (a rim seen 83° off its axis)
+FULL_MIN_VISIBLE = 0.5  # a full search's circle must be seen this much in both views
 MAX_PAIRS_TRIED = 4  # candidate ellipse pairs fitted by a full search
 OUTER_SEARCH = 0.2  # look this far (share of the radius) outside a found circle for the rim
 POLARITY_BINS = 36  # arcs of 10° with their own edge polarity (front / back of a cup)
@@ -329,13 +330,16 @@ def _n_profiles(perimeter_px: float) -> int:
 
 
 def _pick_rim(outs: list) -> Any:
-    """The rim among fitted circles ``[(RimFit, info)]``: the largest (the rim's inner
-    edge and the liquid's are smaller; seen well, ≥ half in both views, if any is);
+    """The rim among fitted circles ``[(RimFit, info)]``: of those seen at least
+    FULL_MIN_VISIBLE in both views (a full search takes no half circle: with the rim
+    hidden by a hand or out of a view it would find the cup's base, the front half of
+    a circle of the rim's radius), the largest (the rim's inner edge and the liquid's
+    are smaller);
     of circles as large as the largest (within 5 %: a cup's base is a circle of the
     rim's radius too) the one seen most completely, or, within 0.15, the nearest."""
-    if not outs:
+    good = [o for o in outs if min(o[1]["visible"]) >= FULL_MIN_VISIBLE]
+    if not good:
         return None
-    good = [o for o in outs if min(o[1]["visible"]) >= 0.5] or outs
     rmax = max(o[0].radius for o in good)
     big = [o for o in good if o[0].radius >= 0.95 * rmax]
     vmax = max(min(o[1]["visible"]) for o in big)
