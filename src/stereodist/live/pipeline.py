@@ -1,22 +1,14 @@
-"""The real-time pipeline: latest frame in, one measurement out, per pair.
+"""The per-pair measurement: latest frame in, one measurement out.
 
-Two layers:
+:class:`MeasurementPipeline` processes one :class:`~stereodist.sources.base.FramePair`
+synchronously: frozen-frame check, target detection in the *raw* images (in a small
+window around the last position when the target was seen on the previous pair),
+sparse rectification of the detected points only, triangulation, distance and its
+σ, the safety rules, and the temporal filter. No image is ever remapped.
 
-- :class:`MeasurementPipeline` processes one :class:`~stereodist.sources.base.FramePair`
-  synchronously: frozen-frame check, target detection in the *raw* images (in a small
-  window around the last position when the target was seen on the previous pair),
-  sparse rectification of the detected points only, triangulation, distance and its
-  σ, the safety rules, and the temporal filter. No image is ever remapped.
-- :func:`run_live` runs a source through it in real time: a capture thread reads
-  pairs into a :class:`LatestSlot` (capacity one; a new pair replaces a pair not yet
-  taken, and the drop is counted, so latency cannot grow), the caller's thread
-  processes and publishes, and a :class:`~stereodist.live.watchdog.Watchdog` emits
-  INVALID ``stale`` messages when nothing new is published in time.
-
-Finite sources (video files, image sequences, recordings) and the simulator without
-real-time pacing are by default read without dropping (every pair is measured, at the
-speed of the pipeline); live cameras and the real-time simulator drop stale pairs.
-``drop_stale=`` overrides either.
+The real-time runner (capture thread, latest-frame slot, watchdog, publishers) is
+:func:`stereodist.live.runner.run_live`; ``run_live``, ``LatestSlot`` and
+``LiveSummary`` are still importable from this module.
 """
 
 from __future__ import annotations
@@ -24,15 +16,22 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
-from collections import defaultdict, deque
-from collections.abc import Callable, Iterable, Sequence
+from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from stereodist.errors import EndOfStreamError, InputError, StreamLostError
-from stereodist.live.filter import DistanceFilter, FilterConfig
+from stereodist.errors import InputError
+from stereodist.geometry.primitives import (
+    Circle3D,
+    Point3D,
+    Primitive,
+    point_circle_distance,
+    primitive_distance,
+)
+from stereodist.live.filter import DistanceFilter, FilterConfig, closing
 from stereodist.live.measurement import measurement, target_entry
 from stereodist.live.safety import (
     INVALID,
@@ -44,16 +43,10 @@ from stereodist.live.safety import (
 )
 from stereodist.live.stereo import SparseStereo
 from stereodist.rig import StereoRig
-from stereodist.targets.registry import LiveTarget, PointObservation, build_targets, parse_targets
+from stereodist.targets.base import Observation, Target, build_targets
 
 # The calibration part of sigma is recomputed at most this often (s of source time).
 CAL_SIGMA_PERIOD_S = 1.0
-
-
-# Sources whose timestamps are time.monotonic() of the capture (latency from capture).
-MONOTONIC_KINDS = ("usb", "sbs")
-# Sources that are live (drop stale pairs by default).
-LIVE_KINDS = ("usb", "sbs", "sim")
 
 
 @dataclass
@@ -76,27 +69,50 @@ class MeasurementPipeline:
 
     ARGUMENTS
         rig: the calibrated rig (its attached rectification is used if present).
-        targets: two target specs as for ``--targets`` (a string) or live target
-            objects whose names give exactly two points.
-        safety, filter: configurations.
+        targets: a ``--targets`` string (built with
+            :func:`~stereodist.targets.base.build_targets`, options ``image_size`` =
+            the rig's and ``target_options``) or target objects whose names give
+            exactly two primitives.
+        safety, filter: configurations (``filter=FilterConfig(enabled=False)``: every
+            pair is measured on its own, as ``stereodist measure`` does).
+        target_options: extra options for the kinds' ``from_spec`` (string targets).
+
+    What the pipeline makes of each :class:`~stereodist.targets.base.Observation`
+    (one primitive per name, :meth:`primitive_of`):
+
+    - ``image_free``: ``Point3D(xyz_mm, cov_mm)`` (both required), no image rule;
+    - ``circle`` set: that :class:`~stereodist.geometry.primitives.Circle3D`; its
+      ``left_px``/``right_px`` (the projections of the circle's centre) go through
+      the image rules like any point;
+    - ``xyz_mm`` set: ``Point3D(xyz_mm, cov_mm)`` (``cov_mm`` None: propagated from
+      ``sigma_px`` at the point's projections, as if the point itself were seen);
+    - otherwise the rectified pixels are triangulated, the covariance propagated
+      from ``sigma_px``.
+
+    The distance and its pixel-noise σ are
+    :func:`~stereodist.geometry.primitives.primitive_distance`; the calibration part
+    is :meth:`_calibration_rel_sigma`.
     """
 
     def __init__(
         self,
         rig: StereoRig,
-        targets: str | Sequence[LiveTarget],
+        targets: str | Sequence[Target],
         *,
         safety: SafetyConfig | None = None,
         filter: FilterConfig | None = None,
+        target_options: dict[str, Any] | None = None,
     ) -> None:
         self.safety_config = safety or SafetyConfig()
         self.stereo = SparseStereo(rig, depth_range_mm=self.safety_config.depth_range_mm)
         if isinstance(targets, str):
-            targets = build_targets(parse_targets(targets))
-        self.targets: list[LiveTarget] = list(targets)
+            opts = {"image_size": rig.image_size, **(target_options or {})}
+            targets = build_targets(targets, **opts)
+        self.targets: list[Target] = list(targets)
         self.names = [n for t in self.targets for n in t.names]
         if len(self.names) != 2:
             raise InputError(f"the live pipeline needs exactly two target points, got {self.names}")
+        self.kinds = {n: str(getattr(t, "kind", "")) or None for t in self.targets for n in t.names}
         self.monitor = SafetyMonitor(
             self.safety_config, f_px=self.stereo.f_px, baseline_mm=self.stereo.baseline_mm
         )
@@ -113,25 +129,52 @@ class MeasurementPipeline:
         self.last_frame = -1
 
     def _calibration_rel_sigma(
-        self, obs: list[PointObservation], distance_mm: float, t_s: float
+        self,
+        prims: dict[str, Primitive],
+        image_free: dict[str, bool],
+        distance_mm: float,
+        t_s: float,
     ) -> float:
         """Relative 1-σ of the distance from the calibration's own uncertainty.
 
         Systematic (the same error on every pair), so it is added *after* filtering.
-        It changes slowly with the targets' positions: recomputed with
-        ``geometry.uncertainty.distance_sigma`` at most once per ``CAL_SIGMA_PERIOD_S``.
+        It changes slowly with the targets' positions: recomputed at most once per
+        ``CAL_SIGMA_PERIOD_S``.
+
+        Each primitive is represented by one 3D point that the calibration moves like
+        a triangulated point: a point itself, a circle its point nearest to the other
+        primitive (where the distance is measured). Those points' projections are
+        re-triangulated with the rig's parameters moved by their σ
+        (:func:`~stereodist.geometry.uncertainty.calibration_sigma`). An image-free
+        primitive (a taught point) is held fixed: it was measured once, its own
+        ``cov_mm`` states its σ, and the rig's calibration error does not move it
+        afterwards (a taught point measured with the same rig shares part of the
+        error, so this is the larger, conservative case).
         """
         if not self._has_cal_sigma:
             return 0.0
         if self._cal_t is not None and abs(t_s - self._cal_t) < CAL_SIGMA_PERIOD_S:
             return self._cal_rel
-        from stereodist.geometry.uncertainty import distance_sigma
+        from stereodist.geometry.uncertainty import calibration_sigma
 
-        pl = np.array([self.stereo.unrectify(o.rect_left, side="left") for o in obs])
-        pr = np.array([self.stereo.unrectify(o.rect_right, side="right") for o in obs])
-        s = distance_sigma(self.stereo.rig, pl, pr, 0.0, 0.0, include_calibration=True)
-        if np.isfinite(s.calibration_mm) and distance_mm > 0:
-            self._cal_rel = float(s.calibration_mm) / distance_mm
+        a, b = (prims[n] for n in self.names)
+        reps = [_representative(a, b), _representative(b, a)]
+        seen = [i for i, n in enumerate(self.names) if not image_free[n]]
+        if not seen or distance_mm <= 0:
+            return 0.0
+        rig = self.stereo.rig
+        X = np.array([reps[i] for i in seen])
+        pl = rig.left.project(X)
+        pr = rig.right.project(X @ rig.R.T + rig.T)
+        fixed = [reps[i] for i in range(2) if i not in seen]
+
+        def dist(Y: np.ndarray) -> float:
+            q = list(Y) + fixed
+            return float(np.linalg.norm(q[0] - q[1]))
+
+        s = calibration_sigma(rig, pl, pr, dist) if np.all(np.isfinite([pl, pr])) else np.nan
+        if np.isfinite(s):
+            self._cal_rel = float(s) / distance_mm
             self._cal_t = t_s
         return self._cal_rel
 
@@ -145,6 +188,9 @@ class MeasurementPipeline:
         self.monitor.invalidate(reason)
         for t in self.targets:
             t.reset()
+
+    def _empty_entries(self) -> list[dict[str, Any]]:
+        return [target_entry(n, kind=self.kinds.get(n)) for n in self.names]
 
     # -- messages without a pair ---------------------------------------------------------
     def stopped_message(
@@ -163,7 +209,7 @@ class MeasurementPipeline:
             sigma_mm=None,
             state=INVALID,
             reasons=[reason],
-            targets=[target_entry(n) for n in self.names],
+            targets=self._empty_entries(),
             skew_ms=None,
             fps=fps,
             distance_raw_mm=None,
@@ -180,7 +226,7 @@ class MeasurementPipeline:
             sigma_mm=None,
             state=INVALID,
             reasons=[f"stale: no new pair for {ms_since:.0f} ms"],
-            targets=[target_entry(n) for n in self.names],
+            targets=self._empty_entries(),
             skew_ms=None,
             fps=fps,
             distance_raw_mm=None,
@@ -197,9 +243,12 @@ class MeasurementPipeline:
             p[1] is not None and np.array_equal(h[1], p[1]),
         )
 
-    def _rectify(self, obs: list[PointObservation]) -> None:
-        """3. Rectified coordinates of the points found in both views (in place)."""
-        both = [o for o in obs if o.in_both]
+    def _check_size(self, pair: Any) -> None:
+        check_image_size(self.stereo.rig, pair.left, pair.right)
+
+    def _rectify(self, obs: list[Observation]) -> None:
+        """3. Rectified coordinates of the image targets found in both views (in place)."""
+        both = [o for o in obs if o.in_both and not o.image_free]
         need_l = [o for o in both if o.rect_left is None]
         need_r = [o for o in both if o.rect_right is None]
         if need_l:
@@ -211,52 +260,78 @@ class MeasurementPipeline:
             for o, r in zip(need_r, rr, strict=True):
                 o.rect_right = r
 
-    def _triangulate(
-        self, obs: list[PointObservation]
-    ) -> tuple[dict[str, np.ndarray], float | None, float | None]:
-        """4. 3D points (frame L) by name, the raw distance and its pixel-noise σ."""
-        both = [o for o in obs if o.in_both]
-        if not both:
-            return {}, None, None
+    def primitive_of(self, obs: list[Observation]) -> tuple[dict[str, Primitive], list[str]]:
+        """4. The 3D primitive (frame L, with covariance) of each observation found, by
+        name (see the class docstring), and the ``primitive:`` reasons of those found
+        but not measurable."""
         st = self.stereo
-        RL = np.array([o.rect_left for o in both])
-        RR = np.array([o.rect_right for o in both])
-        X = st.triangulate(RL, RR)
-        # raw pixels of the triangulated points (a marker offset point is not one)
-        pl = [
-            o.left_px if o.xyz_mm is None else st.unrectify(o.rect_left, side="left") for o in both
+        out: dict[str, Primitive] = {}
+        problems: list[str] = []
+        tri = [
+            o
+            for o in obs
+            if o.in_both and not o.image_free and o.circle is None and o.xyz_mm is None
         ]
-        pr = [
-            o.right_px if o.xyz_mm is None else st.unrectify(o.rect_right, side="right")
-            for o in both
-        ]
-        C = st.covariance(np.array(pl), np.array(pr), RL, RR, np.array([o.sigma_px for o in both]))
-        xyz = {
-            o.name: (o.xyz_mm if o.xyz_mm is not None else x) for o, x in zip(both, X, strict=True)
-        }
-        cov = {o.name: c for o, c in zip(both, C, strict=True)}
-        a, b = self.names
-        if a not in xyz or b not in xyz or not np.all(np.isfinite([*xyz[a], *xyz[b]])):
-            return xyz, None, None
-        diff = xyz[a] - xyz[b]
-        d = float(np.linalg.norm(diff))
-        g = diff / max(d, 1e-9)
-        return xyz, d, float(np.sqrt(max(g @ (cov[a] + cov[b]) @ g, 0.0)))
+        if tri:
+            RL = np.array([o.rect_left for o in tri])
+            RR = np.array([o.rect_right for o in tri])
+            X = st.triangulate(RL, RR)
+            C = st.covariance(
+                np.array([o.left_px for o in tri]),
+                np.array([o.right_px for o in tri]),
+                RL,
+                RR,
+                np.array([o.sigma_px for o in tri]),
+            )
+            for o, x, c in zip(tri, X, C, strict=True):
+                out[o.name] = Point3D(x, c)
+        for o in obs:
+            if not o.in_both or o in tri:
+                continue
+            if o.circle is not None:
+                out[o.name] = o.circle
+            elif o.xyz_mm is not None and o.cov_mm is not None:
+                out[o.name] = Point3D(np.asarray(o.xyz_mm, float), np.asarray(o.cov_mm, float))
+            elif o.xyz_mm is not None and not o.image_free:
+                # a point the target computed without a covariance: as if it were seen
+                # at its own projections (left_px, right_px)
+                pl = np.asarray(o.left_px, float)[None]
+                pr = np.asarray(o.right_px, float)[None]
+                c = st.covariance(pl, pr, st.rectify_left(pl), st.rectify_right(pr), o.sigma_px)
+                out[o.name] = Point3D(np.asarray(o.xyz_mm, float), c[0])
+            else:
+                problems.append(f"primitive:{o.name}: no covariance for its point")
+        for n in list(out):
+            p = out[n]
+            vals = (
+                [*p.xyz, *p.cov.ravel()]
+                if isinstance(p, Point3D)
+                else [*p.params(), *p.cov.ravel()]
+            )
+            if not np.all(np.isfinite(vals)):
+                del out[n]
+                problems.append(f"primitive:{n}: not finite (degenerate geometry)")
+        return out, problems
 
-    def _target_facts(self, obs: list[PointObservation]) -> list[TargetFacts]:
+    def _target_facts(self, obs: list[Observation]) -> list[TargetFacts]:
         """5. What the safety rules need of each target (updates "found last pair")."""
         out = []
         for o in obs:
             found = o.in_both
+            img = (
+                found and not o.image_free and o.rect_left is not None and o.rect_right is not None
+            )
             out.append(
                 TargetFacts(
                     name=o.name,
-                    in_left=o.left_px is not None,
-                    in_right=o.right_px is not None,
+                    in_left=found if o.image_free else o.left_px is not None,
+                    in_right=found if o.image_free else o.right_px is not None,
                     ambiguous=o.ambiguous,
-                    disparity_px=float(o.rect_left[0] - o.rect_right[0]) if found else None,
-                    dy_px=float(o.rect_left[1] - o.rect_right[1]) if found else None,
+                    disparity_px=float(o.rect_left[0] - o.rect_right[0]) if img else None,
+                    dy_px=float(o.rect_left[1] - o.rect_right[1]) if img else None,
                     recovered=found and not self._found_last.get(o.name, True),
+                    image_free=o.image_free,
+                    flags=tuple(o.flags),
                 )
             )
             self._found_last[o.name] = found
@@ -280,6 +355,8 @@ class MeasurementPipeline:
                 time for live cameras, the arrival of the pair otherwise); default: now.
             drop_rate: recent fraction of dropped pairs (for the DEGRADED rule).
             fps: measured pair rate to report.
+
+        Raises InputError when the images do not have the rig's size (or are not BGR).
         """
         clock = time.perf_counter
         if t_ref_s is None:
@@ -287,16 +364,28 @@ class MeasurementPipeline:
         if self._stale.is_set():
             self._stale.clear()
             self._invalid_reset("stale")
+        self._check_size(pair)
         self.last_frame = int(pair.index)
         frozen_l, frozen_r = self._frozen(pair)
         t0 = clock()
-        obs: list[PointObservation] = []  # 2. detection in the raw images
+        obs: list[Observation] = []  # 2. detection in the raw images
         for t in self.targets:
             obs += t.locate(pair.left, pair.right, self.stereo)
         t1 = clock()
         self._rectify(obs)  # 3. the detected points only
         t2 = clock()
-        xyz, raw_d, raw_sigma = self._triangulate(obs)  # 4.
+        prims, problems = self.primitive_of(obs)  # 4. primitives, distance, σ
+        pair_flags = [(INVALID, p) for p in problems]
+        raw_d = raw_sigma = None
+        a, b = self.names
+        if a in prims and b in prims:
+            try:
+                raw_d, raw_sigma = primitive_distance(prims[a], prims[b])
+            except ValueError as exc:
+                pair_flags.append((INVALID, f"distance: {exc}"))
+            if raw_d is not None and not np.isfinite([raw_d, raw_sigma]).all():
+                pair_flags.append((INVALID, "distance: not finite"))
+                raw_d = raw_sigma = None
         t3 = clock()
         tfacts = self._target_facts(obs)  # 5. safety facts
         skew_ms = 1000.0 * float(pair.t_right_s - pair.t_left_s)
@@ -307,19 +396,23 @@ class MeasurementPipeline:
             frozen_right=frozen_r,
             targets=tfacts,
             drop_rate=drop_rate,
+            flags=tuple(pair_flags),
         )
         bad, _ = check_pair(
             facts, self.safety_config, disparity_px_range=self.monitor.disparity_px_range
         )
         # 6. temporal filter (reset on INVALID: nothing from before a fault survives it)
         dist = sigma = None
+        close = None
         if bad or raw_d is None or raw_sigma is None:
             self.filter.reset()
         else:
             f = self.filter.update(raw_d, raw_sigma, t_s=float(pair.t_left_s))
-            rel = self._calibration_rel_sigma(obs, raw_d, float(pair.t_left_s))
+            free = {o.name: o.image_free for o in obs}
+            rel = self._calibration_rel_sigma(prims, free, raw_d, float(pair.t_left_s))
             dist = f.distance_mm
             sigma = float(np.hypot(f.sigma_mm, rel * f.distance_mm))
+            close = closing(f, calibration_rel_sigma=rel)
             facts = dataclasses.replace(facts, sigma_mm=sigma, filter_reset=f.reset)
         assessment = self.monitor.assess(facts)
         if assessment.state == INVALID:
@@ -330,11 +423,13 @@ class MeasurementPipeline:
         entries = [
             target_entry(
                 o.name,
-                xyz_mm=xyz.get(o.name),
+                kind=o.kind,
+                xyz_mm=_xyz_of(prims.get(o.name)),
                 left_px=o.left_px,
                 right_px=o.right_px,
                 disparity_px=tf.disparity_px,
                 dy_px=tf.dy_px,
+                primitive=prims.get(o.name),
             )
             for o, tf in zip(obs, tfacts, strict=True)
         ]
@@ -354,9 +449,42 @@ class MeasurementPipeline:
             targets=entries,
             skew_ms=skew_ms,
             fps=fps,
+            closing=close,
             distance_raw_mm=raw_d,
             **(extra or {}),
         )
+
+
+def check_image_size(rig: StereoRig, left: np.ndarray, right: np.ndarray) -> None:
+    """Raise InputError unless both images are (H, W, 3) BGR of the rig's size: images of
+    another size would map every pixel to the wrong ray (a configuration error, not a
+    safety state)."""
+    w, h = rig.image_size
+    for side, img in (("left", left), ("right", right)):
+        if img.ndim != 3 or img.shape[2] != 3:
+            raise InputError(f"{side} image: expected (H, W, 3) BGR, got shape {img.shape}")
+        if (img.shape[1], img.shape[0]) != (w, h):
+            raise InputError(
+                f"{side} image is {img.shape[1]}x{img.shape[0]} but the rig was calibrated "
+                f"for {w}x{h}"
+            )
+
+
+def _xyz_of(p: Primitive | None) -> np.ndarray | None:
+    """The ``xyz_mm`` of a target entry: a point's position, a circle's centre."""
+    if p is None:
+        return None
+    return p.centre if isinstance(p, Circle3D) else p.xyz
+
+
+def _representative(p: Primitive, other: Primitive) -> np.ndarray:
+    """(3,) the point of ``p`` where its distance to ``other`` is measured: a point
+    itself; for a circle, its point nearest to ``other`` (to the other's centre when
+    that is a circle too)."""
+    if isinstance(p, Point3D):
+        return np.asarray(p.xyz, float)
+    q = other.xyz if isinstance(other, Point3D) else other.centre
+    return point_circle_distance(q, p.centre, p.normal, p.radius)[1]
 
 
 def _sample(img: np.ndarray) -> np.ndarray:
@@ -367,290 +495,15 @@ def _sample(img: np.ndarray) -> np.ndarray:
     return img[::16].copy()
 
 
-# ---------------------------------------------------------------------------------------
-# The real-time runner
-# ---------------------------------------------------------------------------------------
-class LatestSlot:
-    """A one-place mailbox between the capture thread and the pipeline.
-
-    ``put`` replaces an item not yet taken (counted in :attr:`dropped`) when
-    ``drop_stale``; otherwise it waits until the slot is free (no pair is lost, the
-    source is paced by the pipeline).
-    """
-
-    def __init__(self, *, drop_stale: bool) -> None:
-        self.drop_stale = drop_stale
-        self._item: Any = None
-        self._full = False
-        self._cv = threading.Condition()
-        self.dropped = 0
-        self.put_count = 0
-        self._closed = False
-
-    def put(self, item: Any, *, force: bool = False) -> bool:
-        """Store ``item``; returns False if the slot was closed. ``force`` never drops
-        ``item`` but may wait (end-of-stream markers)."""
-        with self._cv:
-            if not self.drop_stale or force:
-                while self._full and not self._closed:
-                    self._cv.wait(0.05)
-            if self._closed:
-                return False
-            if self._full:
-                self.dropped += 1
-            self._item = item
-            self._full = True
-            self.put_count += 1
-            self._cv.notify_all()
-            return True
-
-    def get(self, timeout: float) -> Any:
-        """The latest item, or None after ``timeout`` seconds."""
-        with self._cv:
-            if not self._full:
-                self._cv.wait(timeout)
-            if not self._full:
-                return None
-            item = self._item
-            self._item = None
-            self._full = False
-            self._cv.notify_all()
-            return item
-
-    def close(self) -> None:
-        with self._cv:
-            self._closed = True
-            self._cv.notify_all()
+# The real-time runner lives in stereodist.live.runner; these names stay importable from
+# here (``from stereodist.live.pipeline import run_live``), resolved lazily (PEP 562)
+# because the runner imports this module.
+_RUNNER_NAMES = ("LatestSlot", "LiveSummary", "run_live")
 
 
-@dataclass
-class LiveSummary:
-    """What a :func:`run_live` run did."""
+def __getattr__(name: str) -> Any:
+    if name in _RUNNER_NAMES:
+        from stereodist.live import runner
 
-    pairs: int = 0
-    messages: int = 0
-    dropped: int = 0
-    stale_alarms: int = 0
-    states: dict[str, int] = field(default_factory=lambda: defaultdict(int))
-    end_reason: str = ""
-    wall_s: float = 0.0
-    stage_ms: dict[str, float] = field(default_factory=dict)
-    source: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def fps(self) -> float:
-        return self.pairs / self.wall_s if self.wall_s > 0 else 0.0
-
-
-class _Rate:
-    """Pairs per second over the last ``window_s`` seconds (None until ``min_ticks`` pairs:
-    a rate from two back-to-back pairs is noise, e.g. 38 000 fps on a pre-rendered source)."""
-
-    def __init__(self, window_s: float = 1.0, min_ticks: int = 5) -> None:
-        self.window_s = window_s
-        self.min_ticks = min_ticks
-        self._t: deque[float] = deque()
-
-    def tick(self, t: float) -> float | None:
-        self._t.append(t)
-        while self._t and self._t[0] < t - self.window_s:
-            self._t.popleft()
-        if len(self._t) < self.min_ticks:
-            return None
-        return (len(self._t) - 1) / max(self._t[-1] - self._t[0], 1e-9)
-
-
-class _DropRate:
-    """Fraction of the pairs read in the last ``window_s`` seconds that were dropped."""
-
-    def __init__(self, window_s: float = 1.0) -> None:
-        self.window_s = window_s
-        self._hist: deque[tuple[float, int, int]] = deque()
-
-    def rate(self, t: float, dropped: int, read: int) -> float:
-        self._hist.append((t, dropped, read))
-        while len(self._hist) > 1 and self._hist[0][0] < t - self.window_s:
-            self._hist.popleft()
-        _, d0, r0 = self._hist[0]
-        return (dropped - d0) / (read - r0) if read > r0 else 0.0
-
-
-def run_live(
-    source: Any,
-    rig: StereoRig | None,
-    targets: str | Sequence[LiveTarget],
-    *,
-    publishers: Iterable[Any] = (),
-    duration_s: float | None = None,
-    max_pairs: int | None = None,
-    safety: SafetyConfig | None = None,
-    filter: FilterConfig | None = None,
-    drop_stale: bool | None = None,
-    on_message: Callable[[dict[str, Any]], None] | None = None,
-) -> LiveSummary:
-    """Run a source through the live pipeline until it ends, ``duration_s`` passes, or
-    ``max_pairs`` pairs were measured.
-
-    ARGUMENTS
-        source: a :class:`~stereodist.sources.base.Source` (opened here if needed; the
-            caller closes it) or a source spec string for
-            ``stereodist.sources.open_source`` (opened and closed here).
-        rig: the calibrated rig, or None for a source that carries its true rig (the
-            simulator: ``source.rig``). targets: ``--targets`` string or live targets.
-        publishers: objects with ``publish(msg)`` (closed by the caller). Those that
-            also have ``record(pair)`` and ``record_lost(exc, t_s=)`` (the MCAP recorder;
-            they must be thread-safe: the capture thread calls them) get every pair read
-            from the source, including pairs the slot drops.
-        safety, filter: configurations. drop_stale: latest-frame semantics (None:
-            yes for live cameras and the real-time simulator, no for files and the
-            simulator rendering as fast as it can).
-        on_message: called with every message after publishing (status lines, tests).
-
-    RETURNED VALUE
-        A :class:`LiveSummary`. Exceptions from the source other than end of stream and
-        stream loss propagate (after the threads are stopped).
-    """
-    from stereodist.live.watchdog import Watchdog
-
-    owned = isinstance(source, str)
-    if owned:
-        from stereodist.sources import open_source
-
-        source = open_source(source)
-    if rig is None:
-        rig = getattr(source, "rig", None)  # the simulator's true rig
-        if rig is None:
-            raise InputError(f"{source.describe()}: a calibrated rig is required")
-    safety = safety or SafetyConfig()
-    pipe = MeasurementPipeline(rig, targets, safety=safety, filter=filter)
-    source.open()
-    props = dict(source.properties)
-    kind = str(props.get("kind", getattr(source, "kind", "")))
-    if drop_stale is None:  # a simulator not paced to real time behaves like a file
-        drop_stale = kind in LIVE_KINDS and (kind != "sim" or bool(props.get("realtime")))
-    monotonic_clock = kind in MONOTONIC_KINDS or props.get("clock") == "monotonic"
-    publishers = list(publishers)
-    recorders = [p for p in publishers if hasattr(p, "record") and hasattr(p, "record_lost")]
-    slot = LatestSlot(drop_stale=drop_stale)
-    stop = threading.Event()
-    summary = LiveSummary(source=props)
-    emit_lock = threading.Lock()
-    rate = _Rate()
-    drop_window = _DropRate()
-    fps_now: list[float | None] = [None]
-    capture_error: list[BaseException] = []
-
-    def emit(msg: dict[str, Any]) -> None:
-        with emit_lock:
-            t0 = time.perf_counter()
-            for p in publishers:
-                p.publish(msg)
-            pipe.timer.add("publish", time.perf_counter() - t0)
-            summary.messages += 1
-            summary.states[msg["state"]] += 1
-            if on_message is not None:
-                on_message(msg)
-            dog.kick()
-
-    def on_stale(ms: float) -> None:
-        summary.stale_alarms += 1
-        emit(pipe.stale_message(ms, fps=fps_now[0]))
-
-    def capture() -> None:
-        from stereodist.sources.base import SideLostError
-
-        while not stop.is_set():
-            try:
-                pair = source.read()
-            except SideLostError as exc:
-                for r in recorders:  # recorders are thread-safe
-                    r.record_lost(exc, t_s=time.monotonic())
-                if not slot.put(
-                    ("lost", exc.index, exc.side, str(exc), time.monotonic()), force=True
-                ):
-                    return
-                continue
-            except EndOfStreamError as exc:
-                slot.put(("end", str(exc)), force=True)
-                return
-            except StreamLostError as exc:
-                slot.put(("lost-all", str(exc)), force=True)
-                return
-            except BaseException as exc:  # surfaced by the caller's thread below
-                capture_error.append(exc)
-                slot.put(("error", repr(exc)), force=True)
-                return
-            t_arrival = time.monotonic()
-            for r in recorders:  # every pair is recorded, also those the slot drops
-                r.record(pair)
-            if not slot.put(("pair", pair, t_arrival)):
-                return
-
-    # The watchdog's deadline is wall-clock time. A simulated source that renders slower
-    # than real time (sim without realtime pacing) has none: no watchdog for it.
-    timeout_ms = safety.stale_after_ms
-    fps = props.get("fps")
-    if isinstance(fps, int | float) and fps > 0:
-        timeout_ms = max(timeout_ms, 3000.0 / fps)  # never less than 3 frame periods
-    watch = not (props.get("clock") == "sim" and not props.get("realtime", False))
-    dog = Watchdog(timeout_ms=timeout_ms, on_stale=on_stale)
-    reader = threading.Thread(target=capture, name="stereodist-capture", daemon=True)
-    t_start = time.monotonic()
-    if watch:
-        dog.start()
-    reader.start()
-    try:
-        while True:
-            if duration_s is not None and time.monotonic() - t_start >= duration_s:
-                summary.end_reason = "duration"
-                break
-            if max_pairs is not None and summary.pairs >= max_pairs:
-                summary.end_reason = "max_pairs"
-                break
-            item = slot.get(0.05)
-            if item is None:
-                continue
-            kind_ = item[0]
-            if kind_ == "pair":
-                _, pair, t_arr = item
-                fps_now[0] = rate.tick(t_arr)
-                drops = slot.dropped
-                drop_rate = drop_window.rate(t_arr, drops, slot.put_count)
-                t_ref = pair.t_s if monotonic_clock else t_arr
-                msg = pipe.process(
-                    pair, t_ref_s=t_ref, drop_rate=drop_rate, fps=fps_now[0], extra={"drops": drops}
-                )
-                summary.pairs += 1
-                emit(msg)
-            elif kind_ == "lost":
-                _, index, side, text, _t = item
-                emit(
-                    pipe.stopped_message(index, side, text, t_now=time.monotonic(), fps=fps_now[0])
-                )
-            elif kind_ == "lost-all":
-                emit(
-                    pipe.stopped_message(
-                        pipe.last_frame + 1, "stream", item[1], t_now=time.monotonic()
-                    )
-                )
-                summary.end_reason = f"stream lost: {item[1]}"
-                break
-            elif kind_ == "end":
-                summary.end_reason = "end of stream"
-                break
-            else:
-                summary.end_reason = f"capture failed: {item[1]}"
-                break
-    finally:
-        stop.set()
-        slot.close()
-        dog.stop()
-        reader.join(timeout=2.0)
-        summary.wall_s = time.monotonic() - t_start
-        summary.dropped = slot.dropped
-        summary.stage_ms = pipe.timer.per_pair_ms()
-        if owned:
-            source.close()
-    if capture_error:
-        raise capture_error[0]
-    return summary
+        return getattr(runner, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

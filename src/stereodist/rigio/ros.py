@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from stereodist import fileio
 from stereodist.errors import InputError, RigFileError
 from stereodist.rig import Camera, Rectification, StereoRig
 
@@ -250,11 +251,11 @@ def write_ros(
     written = []
     for fname, text in texts.items():
         p = out / fname
-        p.write_text(text, encoding="utf-8")
+        fileio.write_text(p, text)
         written.append(p)
     if tarball:
         tpath = out / TARBALL_NAME
-        with tarfile.open(tpath, "w:gz") as tf:
+        with fileio.atomic_path(tpath) as tmp, tarfile.open(tmp, "w:gz") as tf:
             members: list[tuple[str, bytes]] = []
             for i, (lpng, rpng) in enumerate(images):
                 members.append((f"left-{i:04d}.png", lpng))
@@ -392,6 +393,12 @@ def read_ros(paths: Sequence[str | Path] | str | Path) -> StereoRig:
         return read_ros([p / "left.yaml", p / "right.yaml"])
     if not p.is_file():
         raise RigFileError(p, "no such file or directory")
+    both = (
+        "ROS camera_info is one file per camera: give both, left first "
+        "(left.yaml right.yaml), their directory, or calibrationdata.tar.gz"
+    )
+    if p.suffix.lower() in (".yaml", ".yml", ".ini", ".txt") or not tarfile.is_tarfile(p):
+        raise InputError(f"{p}: only one file given; {both}")
     try:
         with tarfile.open(p, "r:*") as tf:
             texts = {}
