@@ -245,3 +245,112 @@ def test_edge_profiles_subpixel_on_a_synthetic_step():
     flat = np.full((40, 48), 100, np.uint8)
     _, ok, _ = edge_profiles(flat, pts, nrm, half_px=5.0)
     assert not ok.any()
+
+
+# ----------------------------------------------------------------------------- real cup
+# The simulator's ray-cast cup (sim/cup.py: outer and inner wall, a 3.5 mm rim annulus,
+# coffee, a handle) and the drinking sequence (sim/drinking.py: helmet cameras, the
+# textured face behind the cup near contact, faults). Renders take 1-4 s each.
+
+
+def _cup_pair(base_centre, axis, jpeg=80):
+    from stereodist.sim.cup import Cup, cup_pose, rim_truth
+
+    scene = [(Cup(), cup_pose(base_centre, axis))]
+    pair = render_pair(seed_rig(), scene, effects=Effects(jpeg_quality=jpeg))
+    rim = rim_truth(seed_rig(), scene)
+    return pair, (rim.centre_L, rim.normal_L, rim.radius_mm)
+
+
+@functools.cache
+def _drinking(n, fps, faults, indices):
+    from stereodist.sim.drinking import drinking_jobs, render_drinking_frame
+
+    jobs = drinking_jobs(n, fps=fps, effects=Effects(jpeg_quality=90), faults=faults)
+    return [render_drinking_frame(jobs[i]) for i in indices]
+
+
+def _truth_circle(tr):
+    rim = tr["rim"]
+    return np.array(rim["centre_mm"]), np.array(rim["normal"]), float(rim["radius_mm"])
+
+
+class _Fixed:
+    """An image-free point (a taught mouth), for the pipeline test: not under test."""
+
+    kind = "fixed"
+
+    def __init__(self, xyz):
+        self.names = ("mouth",)
+        self.xyz = np.asarray(xyz, np.float64)
+
+    def locate(self, left, right, stereo):
+        from stereodist.targets.base import Observation
+
+        return [
+            Observation(
+                "mouth", kind="fixed", xyz_mm=self.xyz, cov_mm=np.eye(3) * 1e-6, image_free=True
+            )
+        ]
+
+    def reset(self):
+        pass
+
+
+class TestRealCup:
+    @pytest.mark.parametrize(
+        ("base", "axis"),
+        [
+            ((0.0, 80.0, 150.0), (0.0, -1.0, -0.6)),  # seen from above-front
+            ((30.0, 60.0, 200.0), (0.0, -1.0, -0.4)),  # nearly from the side: a flat ellipse
+            ((0.0, 60.0, 250.0), (0.0, -1.0, -0.8)),  # EdgeDrawing finds the inner edge + base
+        ],
+    )
+    def test_ray_cast_cup(self, base, axis):
+        """The outer top edge of a rendered cup (not its inner edge, the liquid's or
+        the base's circle): centre within 3σ (+0.05 mm) and 0.5 mm, radius within
+        0.2 mm (measured 0.02-0.23 mm, docs/cup-rim.md)."""
+        pair, truth = _cup_pair(base, axis)
+        [obs] = CupRimTarget().locate(pair.left, pair.right, _stereo())
+        assert not obs.flags, obs.flags
+        ce, ne, re_ = _errors(obs, truth)
+        s = np.sqrt(np.trace(obs.circle.cov[:3, :3]))
+        assert ce < min(3 * s + 0.05, 0.5) and re_ < 0.2 and ne < 1.0, (ce, s, ne, re_)
+
+    def test_drinking_pipeline_end_to_end(self):
+        """MeasurementPipeline with cup-rim and a fixed mouth on three pairs of the
+        drinking sequence (80 mm, 40 mm and ~3 mm from the lips; the face right behind
+        the rim at the end): VALID, the rim-to-mouth distance within 0.5 mm and 3σ of
+        the truth (measured on 56 pairs: ≤ 0.15 mm, ≤ 2.5σ)."""
+        from stereodist.live.filter import FilterConfig
+        from stereodist.live.pipeline import MeasurementPipeline
+        from stereodist.sources.base import FramePair
+
+        frames = _drinking(40, 10.0, None, (0, 20, 38))
+        for k, (left, right, tr) in enumerate(frames):
+            mouth = np.array(tr["mouth"]["xyz_mm"])
+            pipe = MeasurementPipeline(
+                seed_rig(), [CupRimTarget(), _Fixed(mouth)], filter=FilterConfig(enabled=False)
+            )
+            m = pipe.process(
+                FramePair(index=k, left=left, right=right, t_left_s=0.1 * k, t_right_s=0.1 * k)
+            )
+            assert m["state"] == "VALID", m["reasons"]
+            err = abs(m["distance_mm"] - tr["distance_mm"])
+            assert err < min(0.5, 3 * m["sigma_mm"]), (err, m["sigma_mm"], tr["distance_mm"])
+
+    def test_hand_over_the_rim_is_not_valid_and_wrong(self):
+        """A hand hides ~75 % of the rim in the left view (pairs 8-): tracked into it,
+        no reading is VALID and off by more than 0.5 mm; once the hand is fully there
+        the rim is INVALID (rim: reason), never the cup's base found behind it."""
+        frames = _drinking(14, 10.0, ("hand:left:8-14",), tuple(range(6, 12)))
+        t = CupRimTarget()
+        states = []
+        for left, right, tr in frames:
+            [obs] = t.locate(left, right, _stereo())
+            if not obs.flags:
+                assert _errors(obs, _truth_circle(tr))[0] < 0.5
+            else:
+                assert all(r.startswith("rim:") for _, r in obs.flags)
+            states.append(obs.flags[0][0] if obs.flags else "VALID")
+        assert states[-1] == INVALID and states[-2] == INVALID, states

@@ -52,7 +52,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from stereodist.targets.circles import disc_normals, fit_ellipse
+from stereodist.geometry.conic import disc_normals, fit_ellipse
 
 __all__ = [
     "RimFit",

@@ -6,10 +6,12 @@ Kinds (``--targets``, comma separated, exactly two primitives):
     ``marker:ID[@DX,DY,DZ]``   an ArUco marker's centre or offset point
                                (:mod:`~stereodist.targets.markers`)
     ``point:X,Y``              a tracked scene point (:mod:`~stereodist.targets.point`)
+    ``cup-rim[:R]``            a cup's rim without a marker, R its radius in mm if
+                               known (:mod:`~stereodist.targets.cup_rim`)
 
 A new kind is one new module and one import line below. The pure image and conic
 functions the kinds share are :mod:`stereodist.targets.circles` (red disc detection)
 and :mod:`stereodist.geometry.conic`.
 """
 
-from stereodist.targets import markers, point, red_circles  # noqa: F401  (register kinds)
+from stereodist.targets import cup_rim, markers, point, red_circles  # noqa: F401  (register kinds)
