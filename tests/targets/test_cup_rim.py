@@ -354,3 +354,18 @@ class TestRealCup:
                 assert all(r.startswith("rim:") for _, r in obs.flags)
             states.append(obs.flags[0][0] if obs.flags else "VALID")
         assert states[-1] == INVALID and states[-2] == INVALID, states
+
+    def test_cup_leaving_a_view_is_invalid_within_two_pairs(self):
+        """The cup slides out of the right view (entirely out from pair 25): tracked
+        through it, every VALID reading is within 0.5 mm of the truth and the reading
+        is INVALID with a rim: reason by pair 26 (within 2 pairs)."""
+        idx = tuple(range(22, 27))
+        frames = _drinking(40, 10.0, ("leave:right:20-40",), idx)
+        t = CupRimTarget()
+        states = {}
+        for i, (left, right, tr) in zip(idx, frames, strict=True):
+            [obs] = t.locate(left, right, _stereo())
+            if not obs.flags:
+                assert _errors(obs, _truth_circle(tr))[0] < 0.5
+            states[i] = obs.flags[0] if obs.flags else ("VALID", "")
+        assert states[26][0] == INVALID and states[26][1].startswith("rim:"), states

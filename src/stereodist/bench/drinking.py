@@ -249,13 +249,18 @@ def bench_drinking(
     frames: int = 16,
     pairs: int = 400,
     chunk: int = 20,
-    mouth_mm: tuple[float, float, float] = (0.0, -40.0, 60.0),
+    scene: str = "drinking",
+    start: int = 40,
 ) -> dict[str, float]:
     """Pairs per second of ``cup-rim`` + a fixed mouth point, tracked vs a naive
     full search every pair, on one core, from decoded frames.
 
-    ``frames`` pairs of :func:`rim_sequence` are rendered once (not timed) and played
-    forwards and backwards (so the motion is continuous); per pair the target
+    ``frames`` consecutive pairs are rendered once (not timed): with ``scene=
+    "drinking"`` the simulator's drinking sequence (``sim.drinking``: ray-cast cup,
+    textured face, 30 fps, JPEG q80) from pair ``start`` (mid-approach), the fixed
+    mouth being the first pair's true mouth; with ``"sheet"`` :func:`rim_sequence` (a
+    planar RimSheet, mouth at (0, -40, 60) mm). They are played forwards and backwards
+    (so the motion is continuous); per pair the target
     locates the rim and the distance to the fixed mouth point and its σ are computed
     (``primitive_distance``, what the pipeline does with the two primitives). The two
     methods run in alternating chunks of ``chunk`` pairs, so both see the same machine
@@ -272,6 +277,7 @@ def bench_drinking(
     """
     import cv2
 
+    from stereodist.errors import InputError
     from stereodist.geometry.primitives import Point3D, point_circle_distance, primitive_distance
     from stereodist.live.stereo import SparseStereo
     from stereodist.sim import Effects, render_pair, seed_rig
@@ -283,14 +289,29 @@ def bench_drinking(
         rig = seed_rig()
         stereo = SparseStereo(rig)
         _tables(stereo)  # the one-time lookup tables, not timed
-        seq = rim_sequence(frames)
-        sheet = RimSheet()
-        rendered = [
-            render_pair(rig, [(sheet, s["pose"])], effects=Effects(jpeg_quality=80), seed=k)
-            for k, s in enumerate(seq)
-        ]
+        if scene == "drinking":
+            from stereodist.sim.drinking import drinking_jobs, render_drinking
+
+            jobs = drinking_jobs(start + frames, fps=30.0, effects=Effects(jpeg_quality=80))
+            rendered, seq = [], []
+            for left, right, tr in render_drinking(jobs[start:], workers=2):
+                rendered.append(_Pair(left, right))
+                rim = tr["rim"]
+                c = (np.array(rim["centre_mm"]), np.array(rim["normal"]), rim["radius_mm"])
+                seq.append({"truth": c, "mouth": np.array(tr["mouth"]["xyz_mm"])})
+            mouth_xyz = seq[0]["mouth"]
+        elif scene == "sheet":
+            seq = rim_sequence(frames)
+            sheet = RimSheet()
+            rendered = [
+                render_pair(rig, [(sheet, s["pose"])], effects=Effects(jpeg_quality=80), seed=k)
+                for k, s in enumerate(seq)
+            ]
+            mouth_xyz = np.array([0.0, -40.0, 60.0])
+        else:
+            raise InputError(f"bench_drinking: scene must be 'drinking' or 'sheet', got {scene!r}")
         order = list(range(frames)) + list(range(frames - 2, 0, -1))
-        mouth = Point3D(np.asarray(mouth_mm, np.float64), np.eye(3) * 0.01)
+        mouth = Point3D(mouth_xyz, np.eye(3) * 0.01)
         targets = {"tracked": CupRimTarget(), "naive": CupRimTarget()}
         spent = {"tracked": 0.0, "naive": 0.0}
         cpu = {"tracked": 0.0, "naive": 0.0}
@@ -330,6 +351,7 @@ def bench_drinking(
     t_tr = spent["tracked"] / done
     t_nv = spent["naive"] / done
     return {
+        "scene": scene,
         "tracked_ms": 1e3 * t_tr,
         "naive_ms": 1e3 * t_nv,
         "tracked_cpu_ms": 1e3 * cpu["tracked"] / done,
@@ -344,11 +366,18 @@ def bench_drinking(
     }
 
 
+@dataclass(frozen=True)
+class _Pair:
+    left: NDArray[np.uint8]
+    right: NDArray[np.uint8]
+
+
 def format_report(r: dict[str, float]) -> str:
     """Human-readable lines of :func:`bench_drinking`'s result."""
     return "\n".join(
         [
-            "cup-rim + fixed mouth, one core, decoded 640x480 frames (JPEG q80 renders):",
+            "cup-rim + fixed mouth, one core, decoded 640x480 frames (JPEG q80 renders"
+            f" of the {r.get('scene', 'drinking')} scene):",
             f"  tracked : {r['tracked_ms']:.2f} ms/pair = {r['tracked_pairs_per_s']:.0f} pairs/s"
             f" (CPU {r['tracked_cpu_ms']:.2f} ms = {1e3 / r['tracked_cpu_ms']:.0f} pairs/s;"
             f" {100 * r['tracked_share']:.0f} % of pairs tracked)",

@@ -325,8 +325,8 @@ def _ellipse_curve(e: NDArray[np.float64], n: int) -> NDArray[np.float64]:
 
 def _n_profiles(perimeter_px: float) -> int:
     """Profiles per view: one per ~3 px of the rim's image (independent samples),
-    48 to 120 (the centre's σ falls as 1/√N; 120 keep a tracked pair near 2 ms)."""
-    return int(np.clip(perimeter_px / 3.0, 48, 120))
+    48 to 100 (the centre's σ falls as 1/√N; the cost is mostly per call, not per profile)."""
+    return int(np.clip(perimeter_px / 3.0, 48, 100))
 
 
 def _pick_rim(outs: list) -> Any:
@@ -507,7 +507,7 @@ class CupRimTarget:
             correlation=EDGE_CORRELATION,
             arc_bins=ARC_BINS,
             iterations=4 if quick else 10,
-            step_tol=1e-3 if quick else 1e-5,
+            step_tol=1e-3 if quick else 1e-4,
         )
         if fit is None or quick:
             return fit, views
@@ -531,7 +531,9 @@ class CupRimTarget:
                 np.abs(mean) > np.maximum(ARC_BIAS_PX, 3.5 * mad / np.sqrt(np.maximum(cnt, 1)))
             )
             k &= ~bad_arc[b]
-            changed |= not k.all()
+            # refit when an arc went or more than a few points (a lone outlier among
+            # ~200 moves the fit by < 0.1 σ: not worth a second fit per pair)
+            changed |= bool(bad_arc.any()) or (len(k) - int(k.sum())) > max(2, 0.02 * len(k))
             keep_views.append((u[k], g[k], Pv))
         if changed:
             fit2 = fit_circle_two_views(
@@ -621,12 +623,15 @@ class CupRimTarget:
             return None
         # profiles placed within REFINE_SHIFT_PX of the fitted rim find the same edges
         # as profiles placed on it: refine only when the prediction was off
+        # (measured along the profiles that found the rim: a shift along the rim, or
+        # where the rim is out of the image, moves no edge)
         Xf = circle_points(fit.centre, fit.normal, fit.radius, th)
         fl, fr = self._project_raw(stereo, Xf)
-        shift = max(
-            float(np.nanmax(np.linalg.norm(fl - ql, axis=1))),
-            float(np.nanmax(np.linalg.norm(fr - qr, axis=1))),
-        )
+        shift = 0.0
+        for f_, (q_, m_), (_e, ok_, _n, _s) in zip((fl, fr), curves, raw, strict=True):
+            if ok_.any():
+                d_ = np.abs(np.einsum("ij,ij->i", f_[ok_] - q_[ok_], m_[ok_]))
+                shift = max(shift, float(np.nanmax(d_)))
         self._shift = shift
         if shift < REFINE_SHIFT_PX:
             out = fit, self._info(fit, used, raw, th)
