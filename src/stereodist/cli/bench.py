@@ -24,6 +24,7 @@ examples:
   stereodist bench --targets markers --pairs 2000 --json
   stereodist bench --soak 600 --fps 30   # the 10-minute soak run
   stereodist bench --calibration         # calibration speed (240 simulated pairs)
+  stereodist bench --drinking --pairs 200 # cup-rim + fixed mouth, tracked vs full search
 """
 
 
@@ -51,6 +52,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="run the calibration benchmark (stereodist.bench.calibration) instead",
     )
     p.add_argument(
+        "--drinking",
+        action="store_true",
+        help="time cup-rim + a fixed mouth point on the simulated drinking sequence, tracked"
+        " vs a full search every pair, one core (stereodist.bench.drinking) instead",
+    )
+    p.add_argument(
         "--calib-pairs",
         type=int,
         default=240,
@@ -66,6 +73,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--pairs {args.pairs}: need at least 10")
     if args.frames < 2:
         raise InputError(f"--frames {args.frames}: need at least 2")
+    if args.drinking:
+        from stereodist.bench import drinking
+
+        r = drinking.bench_drinking(frames=args.frames, pairs=args.pairs)
+        print(json.dumps(r) if args.json else drinking.format_report(r))
+        return 0
     if args.calibration:
         try:
             from stereodist.bench import calibration
