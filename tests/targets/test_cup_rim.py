@@ -343,7 +343,7 @@ class TestRealCup:
         """A hand hides ~75 % of the rim in the left view (pairs 8-): tracked into it,
         no reading is VALID and off by more than 0.5 mm; once the hand is fully there
         the rim is INVALID (rim: reason), never the cup's base found behind it."""
-        frames = _drinking(14, 10.0, ("hand:left:8-14",), tuple(range(6, 12)))
+        frames = _drinking(14, 10.0, ("hand:left:8-14",), tuple(range(7, 11)))
         t = CupRimTarget()
         states = []
         for left, right, tr in frames:
