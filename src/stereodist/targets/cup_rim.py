@@ -77,7 +77,7 @@ MIN_VISIBLE = 0.30  # below: INVALID
 GOOD_VISIBLE = 0.60  # below: DEGRADED unless the fit is tight
 MAX_GAP_DEG = 150.0  # largest unseen arc of a VALID reading (unless tight)
 PARTIAL_OK_SIGMA_MM = 0.15  # a partial rim whose centre σ is below this stays VALID
-MAX_RESIDUAL_PX = 0.3  # rms residual (raw px) of a usable fit (clean renders: 0.03-0.06; JPEG q80: see docs/cup-rim.md)
+MAX_RESIDUAL_PX = 0.5  # rms residual (px) of a usable fit (clean 0.03-0.06, MJPG 0.06-0.4)
 EDGE_BIAS_PX = 0.08  # systematic edge error the covariance allows (see _model_floor)
 RADIUS_PRIOR_SIGMA_MM = 0.5  # how well a user knows a cup's rim radius
 MIN_CONTRAST_DN = 12.0  # smallest step between the levels either side of an edge
@@ -104,7 +104,6 @@ EDGE_CORRELATION = 2.0
 # The covariance is inflated further when the residuals are shared along arcs of the
 # rim (geometry.rim.arc_inflation over this many arcs per view)
 ARC_BINS = 12
-ARC_RETEST = 4  # arcs dropped on one pair are skipped on the next ones, re-tested this often
 ARC_BIAS_PX = 0.12  # an arc whose residuals' mean exceeds this (and 3.5 σ/√k) is dropped
 
 
@@ -383,10 +382,6 @@ class CupRimTarget:
         self._last: tuple[NDArray, NDArray, float] | None = None  # (c', n', r) in L'
         self._prev: NDArray | None = None
         self._polarity: tuple[NDArray[np.int8], NDArray[np.int8]] | None = None
-        self._bad_arcs: list[NDArray[np.bool_]] | None = None  # per view, ARC_BINS
-        self._found_bad: list[NDArray[np.bool_]] = []  # of the last fit
-        self._pairs = 0
-        self._retest = True
         self._n_prof: int | None = None  # profiles per view of the last pair
         self._shift = TRACK_BAND_PX  # last prediction error (px)
 
@@ -405,7 +400,6 @@ class CupRimTarget:
         self._last = None
         self._prev = None
         self._polarity = None
-        self._bad_arcs = None
         self._n_prof = None
         self._shift = TRACK_BAND_PX
 
@@ -415,9 +409,6 @@ class CupRimTarget:
     ) -> list[Observation]:
         """One observation of the rim (see the module docstring)."""
         tables = _tables(stereo)
-        self._pairs += 1
-        self._retest = self._bad_arcs is None or self._pairs % ARC_RETEST == 0
-        self._found_bad = []
         result = None
         search = "track"
         if self._last is not None:
@@ -437,11 +428,6 @@ class CupRimTarget:
             self._prev = self._last[0]
         self._last = (fit.centre, fit.normal, fit.radius)
         self._polarity = info["polarity"]
-        # (after a full search the last fit may be a losing candidate's: re-test all)
-        found = self._found_bad if len(self._found_bad) == 2 and search == "track" else None
-        if found is not None and search == "track" and not self._retest and self._bad_arcs:
-            found = [f | b for f, b in zip(found, self._bad_arcs, strict=True)]
-        self._bad_arcs = found
         self._n_prof = info["n_profiles"]
         return [self._observation(fit, info, stereo, search)]
 
@@ -478,11 +464,6 @@ class CupRimTarget:
                 b = np.floor(np.mod(theta, 2 * np.pi) / (2 * np.pi) * POLARITY_BINS)
                 pol = self._polarity[side][b.astype(np.intp) % POLARITY_BINS]
             ok0 = np.isfinite(q).all(axis=1) & np.isfinite(m).all(axis=1)
-            if theta is not None and self._bad_arcs is not None and not self._retest:
-                # arcs whose edges were all shifted on the last pair (the rim against
-                # the face): not sampled (re-tested every ARC_RETEST pairs)
-                ba = (np.floor(np.mod(theta, 2 * np.pi) / (2 * np.pi) * ARC_BINS)).astype(np.intp)
-                ok0 &= ~self._bad_arcs[side][ba % ARC_BINS]
             # profiles on the image only (points far outside would widen the ROI)
             w, h = img.shape[1], img.shape[0]
             ok0 &= (q[:, 0] > -band) & (q[:, 0] < w + band) & (q[:, 1] > -band)
@@ -530,7 +511,6 @@ class CupRimTarget:
         )
         if fit is None or quick:
             return fit, views
-        self._found_bad = []
         # drop outliers (an occluder's edge, a specular blob) and fit again
         res = np.concatenate(fit.residuals_px)
         mad = 1.4826 * float(np.median(np.abs(res)))
@@ -551,7 +531,6 @@ class CupRimTarget:
                 np.abs(mean) > np.maximum(ARC_BIAS_PX, 3.5 * mad / np.sqrt(np.maximum(cnt, 1)))
             )
             k &= ~bad_arc[b]
-            self._found_bad.append(bad_arc)
             # refit when an arc went or more than a few points (a lone outlier among
             # ~200 moves the fit by < 0.1 σ: not worth a second fit per pair)
             changed |= bool(bad_arc.any()) or (len(k) - int(k.sum())) > max(2, 0.02 * len(k))
