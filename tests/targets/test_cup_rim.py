@@ -217,10 +217,10 @@ class TestPartialRim:
 
 def test_edge_profiles_subpixel_on_a_synthetic_step():
     """Vertical step edges at 20 sub-pixel phases (area-sampled, blurred σ 0.7 px,
-    8-bit): the area-based edge has a mean error < 0.01 px and a max < 0.05 px over
-    the phases (measured 0.002 / 0.044; a 50 % crossing of the interpolated samples
-    has 0.02 / 0.12), whichever polarity; a flat profile or the wrong polarity gives
-    no edge."""
+    8-bit): the area-based edge (in a window re-centred on it) has a mean error
+    < 0.005 px and a max < 0.045 px over the phases (measured 0.0001 / 0.032, the rest
+    8-bit rounding; a 50 % crossing of the interpolated samples has 0.02 / 0.12),
+    whichever polarity; a flat profile or the wrong polarity gives no edge."""
     import cv2
 
     ss = 16
@@ -241,7 +241,7 @@ def test_edge_profiles_subpixel_on_a_synthetic_step():
             errs.append(e[0, 0] - x0)
             _, ok, _ = edge_profiles(u8, pts, nrm, half_px=5.0, polarity=np.array([-polarity]))
             assert not ok.any()
-        assert abs(np.mean(errs)) < 0.01 and np.max(np.abs(errs)) < 0.05, errs
+        assert abs(np.mean(errs)) < 0.005 and np.max(np.abs(errs)) < 0.045, errs
     flat = np.full((40, 48), 100, np.uint8)
     _, ok, _ = edge_profiles(flat, pts, nrm, half_px=5.0)
     assert not ok.any()

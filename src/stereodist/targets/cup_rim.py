@@ -1,29 +1,33 @@
 """The markerless cup rim: ``--targets cup-rim[:R]`` (R: the rim's radius in mm, if known).
 
-The rim is the cup's outer top edge, a 3D circle. Per pair:
+The rim is the cup's outer top edge, a 3D circle. Per pair (docs/cup-rim.md):
 
 1. **Edges.** Along ~N profiles normal to a predicted rim curve in each *raw* image,
-   the edge is the strong intensity step nearest to the prediction, located to
-   sub-pixel as the 50 % crossing between the levels 2 px either side (so vignetting,
-   exposure differences and the edge's polarity do not matter). The prediction is the
-   last 3D circle (moved by the last velocity) projected through the lens (tracking),
-   or, when lost, an ellipse of EdgeDrawing's detector (``cv2.ximgproc``; FACTS.md:
-   1.6 ms, the most accurate of OpenCV's detectors) in each view. The lens is strong
-   (k1 ≈ -0.33): the rim is not an ellipse in the raw image, so only the edge
-   *points* are used; they are rectified (a 1-px lookup table of the exact
+   the edge is the strong intensity step nearest to the prediction, of the polarity
+   the rim had there on the last pair (per 10° arc: the rim's inner edge is the
+   opposite step), with a flat level just outside it (a step against a textured face
+   is not the rim), located to sub-pixel by its **area** in a window re-centred on it
+   (no bias from the sub-pixel phase; vignetting, exposure and polarity cancel). The
+   prediction is the last 3D circle (moved by the last velocity) projected through the
+   lens (tracking), or, when lost, an ellipse of EdgeDrawing's detector
+   (``cv2.ximgproc``; FACTS.md: the most accurate of OpenCV's) in each view. The lens
+   is strong (k1 ≈ -0.33): the rim is not an ellipse in the raw image, so only the
+   edge *points* are used; they are rectified (a 1-px lookup table of the exact
    undistortion + rectification, bilinear: < 0.002 px), never the images.
 2. **Full search** pairs the left and right candidate ellipses by their extent in
    rectified rows (the top and bottom of a circle's images agree in y after
-   rectification) and a plausible disparity, and tries the pairs largest first: the
-   rim is the *outermost* consistent ellipse (the inner edge of the rim, the liquid's
-   edge are smaller; a cup's side silhouettes are not ellipses).
+   rectification) and a plausible disparity, fits up to :data:`MAX_PAIRS_TRIED`
+   pairs, looks outward from each found circle (EdgeDrawing often closes the rim's
+   *inner* edge only), and takes the largest circle seen ≥ :data:`FULL_MIN_VISIBLE`
+   in both views (not the liquid's edge, not the cup's half-hidden base).
 3. **3D circle** (:mod:`stereodist.geometry.rim`): the conic-based pose starts a joint
    fit of centre, normal and radius to the reprojection errors of every edge point of
    both views (raw px, along the profiles), with R as a prior when given. Outliers
-   (an occluder's edge, a specular blob) are dropped by a robust threshold and the fit
-   repeated; then the profiles are placed again around the fitted circle (a ±2 px band)
-   and the final fit made. The covariance (7x7 over centre, normal, radius) comes from
-   the fit's Jacobian and the edge noise measured by its residuals.
+   and whole arcs whose edges are all shifted are dropped and the fit repeated; when
+   the fit moved the rim by > :data:`REFINE_SHIFT_PX` the profiles are laid again
+   around it (±2.5 px) for the final fit. The covariance (7x7 over centre, normal,
+   radius) comes from the fit's Jacobian, the edge noise measured by its residuals
+   (inflated for errors shared along arcs) and a floor for systematic edge error.
 
 Observation (``kind="cup-rim"``, one name ``cup-rim``): ``circle`` in frame L;
 ``left_px``/``right_px`` the raw projections of the circle's 3D centre (not the
@@ -35,7 +39,8 @@ ellipse centres), ``rect_left``/``rect_right`` their rectified positions; ``extr
 Flags (reason prefix ``rim:``), thresholds measured on the simulator
 (docs/cup-rim.md):
 
-- INVALID ``rim: not found`` (no consistent ellipse pair, or the fit failed);
+- INVALID ``rim: no consistent rim ellipse in both views`` (lost: no circle found, or
+  tracking kept less than :data:`MIN_VISIBLE` of it and the full search found none);
 - INVALID when less than :data:`MIN_VISIBLE` of the rim is seen in a view, or the
   fit's rms residual exceeds :data:`MAX_RESIDUAL_PX`;
 - DEGRADED when less than :data:`GOOD_VISIBLE` is seen in a view, or the largest
@@ -96,7 +101,7 @@ PROFILE_STEP_PX = 0.5
 _N_SUB = 12  # midpoint samples of the re-centred area window
 FLAT_CHECK_PX = 1.5  # outside an edge, the level is checked flat this much further out
 FLAT_TOL = 0.12  # ... to this share of the edge's contrast
-LEVEL_OFFSET_PX = 2.0  # the levels either side of an edge, this far from it (a σ 0.7 px blur + the pixel box spread a step over ±2 px)
+LEVEL_OFFSET_PX = 2.0  # the levels either side of an edge (the area window is ±2.25 px)
 # Neighbouring profiles ~2-3 px apart share pixels through bilinear sampling and blur:
 # the fit's variance is inflated by this factor (checked by the Monte Carlo coverage
 # test, tests/targets/test_cup_rim.py).
