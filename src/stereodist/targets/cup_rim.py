@@ -99,6 +99,7 @@ RUN_TRIM = 2  # profiles dropped at each end of a visible arc
 REFINE_SHIFT_PX = 1.0  # a tracked fit this close to its prediction is not refined
 PROFILE_STEP_PX = 0.5
 _N_SUB = 12  # midpoint samples of the re-centred area window
+RECENTRE_PASSES = 1  # re-centrings of the area window (a 2nd changes < 0.005 px)
 FLAT_CHECK_PX = 1.5  # outside an edge, the level is checked flat this much further out
 FLAT_TOL = 0.12  # ... to this share of the edge's contrast
 LEVEL_OFFSET_PX = 2.0  # the levels either side of an edge (the area window is ±2.25 px)
@@ -189,7 +190,7 @@ def edge_profiles(
 
     ARGUMENTS
         image: (H, W, 3) BGR or (H, W) grey uint8 raw image.
-        points: (N, 2) raw pixels on the predicted curve; normals: (N, 2) unit
+        points: (N, 2) finite raw pixels on the predicted curve; normals: (N, 2) unit
             profile directions there.
         half_px: the profiles span ``±half_px`` around the curve.
         min_contrast: smallest level difference across an edge (DN).
@@ -220,10 +221,10 @@ def edge_profiles(
     te = (np.arange(ns + 2 * k_lvl + k_flat) - (ns - 1) / 2 - k_lvl) * step
     mx = points[:, 0:1] + normals[:, 0:1] * te[None]
     my = points[:, 1:2] + normals[:, 1:2] * te[None]
-    x0 = max(int(np.floor(np.nanmin(mx))) - 1, 0)
-    y0 = max(int(np.floor(np.nanmin(my))) - 1, 0)
-    x1 = min(int(np.ceil(np.nanmax(mx))) + 2, w)
-    y1 = min(int(np.ceil(np.nanmax(my))) + 2, h)
+    x0 = max(int(np.floor(mx.min())) - 1, 0)
+    y0 = max(int(np.floor(my.min())) - 1, 0)
+    x1 = min(int(np.ceil(mx.max())) + 2, w)
+    y1 = min(int(np.ceil(my.max())) + 2, h)
     if x1 - x0 < 2 or y1 - y0 < 2:
         return edges, found, none
     roi = image[y0:y1, x0:x1]
@@ -284,7 +285,7 @@ def edge_profiles(
     half_w = (k_lvl + 0.5) * step
     sub = (np.arange(_N_SUB) + 0.5) / _N_SUB * 2 - 1  # midpoints in (-1, 1)
     last = len(te) - 1
-    for _ in range(2):
+    for _ in range(RECENTRE_PASSES):
         tc = np.clip(tc, te[0] + half_w, te[last] - half_w)
         xs = tc[:, None] + half_w * np.concatenate([[-1.0], sub, [1.0]])[None, :]
         fi = (xs - te[0]) / step
