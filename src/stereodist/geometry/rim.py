@@ -242,36 +242,35 @@ def _rotate(n: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float6
     return n * np.cos(t) + _cross(k, n) * np.sin(t) + k * (k @ n) * (1 - np.cos(t))
 
 
-def _residuals_jac(views, c, n, r, want_jac: bool):
-    """Per view residuals (M,), Jacobians (M, 6) (or None) and in-plane unit directions
-    (M, 3) of the edge points' circle points; views: (u, g, P, C, d) with C the camera
-    centre and d (M, 3) the edge rays."""
+def _residuals_jac(sv, c, n, r, want_jac: bool):
+    """Residuals (M,), Jacobian (M, 6) (or None) and in-plane unit directions (M, 3) of
+    the edge points' circle points, all views stacked: ``sv = (u, g, P3, P4, C, d)``
+    with per point its rectified pixel, residual gradient, the (3, 3) and (3,) parts of
+    its view's projection, its camera centre and its ray."""
+    u, g, P3, P4, C, d = sv
     a, b = _basis(n)
-    res, jacs, dirs = [], [], []
-    for u, g, P, C, d in views:
-        dn = d @ n
-        dn = np.where(np.abs(dn) > 1e-12, dn, 1e-12)
-        s = ((c - C) @ n) / dn
-        v = (C - c) + s[:, None] * d
-        ln = np.sqrt(np.einsum("ij,ij->i", v, v))
-        w = v / np.where(ln > 0, ln, 1.0)[:, None]
-        X = c + r * w
-        h = X @ P[:, :3].T + P[:, 3]
-        p = h[:, :2] / h[:, 2:3]
-        res.append(np.einsum("ij,ij->i", g, p - u))
-        dirs.append(w)
-        if want_jac:
-            # dp/dX = (P[:2, :3] - p ⊗ P[2, :3]) / h_z ; row vector gᵀ dp/dX: (M, 3)
-            gz = g[:, 0] * p[:, 0] + g[:, 1] * p[:, 1]
-            gX = (g @ P[:2, :3] - gz[:, None] * P[2, :3]) / h[:, 2:3]
-            J = np.empty((len(u), 6))
-            J[:, :3] = gX
-            gn = gX @ n
-            J[:, 3] = r * (w @ b) * gn  # rotation about a: dX = r sinθ n
-            J[:, 4] = -r * (w @ a) * gn  # rotation about b: dX = -r cosθ n
-            J[:, 5] = np.einsum("ij,ij->i", gX, w)
-            jacs.append(J)
-    return res, jacs, dirs, (a, b)
+    dn = d @ n
+    dn = np.where(np.abs(dn) > 1e-12, dn, 1e-12)
+    s = ((c - C) @ n) / dn
+    v = (C - c) + s[:, None] * d
+    ln = np.sqrt(np.einsum("ij,ij->i", v, v))
+    w = v / np.where(ln > 0, ln, 1.0)[:, None]
+    X = c + r * w
+    h = np.einsum("mkj,mj->mk", P3, X) + P4
+    p = h[:, :2] / h[:, 2:3]
+    rv = np.einsum("ij,ij->i", g, p - u)
+    if not want_jac:
+        return rv, None, w, (a, b)
+    # dp/dX = (P[:2, :3] - p ⊗ P[2, :3]) / h_z ; row vector gᵀ dp/dX: (M, 3)
+    gz = g[:, 0] * p[:, 0] + g[:, 1] * p[:, 1]
+    gX = (np.einsum("mk,mkj->mj", g, P3[:, :2, :]) - gz[:, None] * P3[:, 2, :]) / h[:, 2:3]
+    J = np.empty((len(u), 6))
+    J[:, :3] = gX
+    gn = gX @ n
+    J[:, 3] = r * (w @ b) * gn  # rotation about a: dX = r sinθ n
+    J[:, 4] = -r * (w @ a) * gn  # rotation about b: dX = -r cosθ n
+    J[:, 5] = np.einsum("ij,ij->i", gX, w)
+    return rv, J, w, (a, b)
 
 
 def arc_inflation(
@@ -358,15 +357,24 @@ def fit_circle_two_views(
         :class:`RimFit`, or None (fewer than 6 points, a singular system, a circle
         behind the cameras).
     """
-    vs = []
+    us, gs, P3s, P4s, Cs, ds, sizes = [], [], [], [], [], [], []
     for u, g, P in views:
         u = np.asarray(u, np.float64).reshape(-1, 2)
         g = np.asarray(g, np.float64).reshape(-1, 2)
         P = np.asarray(P, np.float64)
-        vs.append((u, g, P, _camera_centre(P), _rays(P, u)))
-    m = sum(len(v[0]) for v in vs)
+        k = len(u)
+        us.append(u)
+        gs.append(g)
+        P3s.append(np.broadcast_to(P[:, :3], (k, 3, 3)))
+        P4s.append(np.broadcast_to(P[:, 3], (k, 3)))
+        Cs.append(np.broadcast_to(_camera_centre(P), (k, 3)))
+        ds.append(_rays(P, u))
+        sizes.append(k)
+    m = sum(sizes)
     if m < 6:
         return None
+    sv = tuple(np.concatenate(x) for x in (us, gs, P3s, P4s, Cs, ds))
+    splits = np.cumsum(sizes)[:-1]
     c = np.asarray(init[0], np.float64).copy()
     n = np.asarray(init[1], np.float64).copy()
     n /= np.linalg.norm(n)
@@ -375,9 +383,7 @@ def fit_circle_two_views(
     r = float(init[2])
     lam = 1e-6
     it = 0
-    res, jacs, dirs, (a, b) = _residuals_jac(vs, c, n, r, True)
-    rv = np.concatenate(res)
-    J = np.concatenate(jacs)
+    rv, J, w_all, (a, b) = _residuals_jac(sv, c, n, r, True)
     sig = max(float(np.sqrt(rv @ rv / max(m - 6, 1))), sigma_floor_px)
 
     def cost_of(rvec: NDArray, rad: float, s: float) -> float:
@@ -407,14 +413,12 @@ def fit_circle_two_views(
             c2 = c + d[:3]
             n2 = _rotate(n, d[3] * a + d[4] * b)
             r2 = r + d[5]
-            res2, jacs2, dirs2, ab2 = _residuals_jac(vs, c2, n2, r2, True)
-            rv2 = np.concatenate(res2)
+            rv2, J2, w2, ab2 = _residuals_jac(sv, c2, n2, r2, True)
             cost2 = cost_of(rv2, r2, sig)
             if cost2 <= cost * (1 + 1e-12):
                 step = d
                 c, n, r = c2, n2, r2
-                res, dirs, (a, b) = res2, dirs2, ab2
-                rv, J = rv2, np.concatenate(jacs2)
+                rv, J, w_all, (a, b) = rv2, J2, w2, ab2
                 lam = max(lam / 10, 1e-9)
                 break
             lam *= 10
@@ -428,7 +432,8 @@ def fit_circle_two_views(
         return None
     rms = float(np.sqrt(rv @ rv / m))
     sig = max(float(np.sqrt(rv @ rv / max(m - 6, 1))), sigma_floor_px)
-    thetas = tuple(np.arctan2(w @ b, w @ a) for w in dirs)
+    res = tuple(np.split(rv, splits))
+    thetas = tuple(np.split(np.arctan2(w_all @ b, w_all @ a), splits))
     vif = correlation
     if arc_bins:
         vif = max(vif, arc_inflation(res, thetas, sig, bins=arc_bins))
