@@ -27,6 +27,7 @@ examples:
   stereodist bench --slow-client 6       # a client that stops reading vs none (A/B)
   stereodist bench --views-soak 600      # 10 min at 30 fps, dashboard + Foxglove open,
                                          # two clients connecting/disconnecting
+  stereodist bench --drinking --pairs 200 # cup-rim + fixed mouth, tracked vs full search
 """
 
 
@@ -71,6 +72,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="run the calibration benchmark (stereodist.bench.calibration) instead",
     )
     p.add_argument(
+        "--drinking",
+        action="store_true",
+        help="time cup-rim + a fixed mouth point on the simulated drinking sequence, tracked"
+        " vs a full search every pair, one core (stereodist.bench.drinking) instead",
+    )
+    p.add_argument(
         "--calib-pairs",
         type=int,
         default=240,
@@ -86,6 +93,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--pairs {args.pairs}: need at least 10")
     if args.frames < 2:
         raise InputError(f"--frames {args.frames}: need at least 2")
+    if args.drinking:
+        from stereodist.bench import drinking
+
+        r = drinking.bench_drinking(frames=args.frames, pairs=args.pairs)
+        print(json.dumps(r) if args.json else drinking.format_report(r))
+        return 0
     if args.calibration:
         try:
             from stereodist.bench import calibration
