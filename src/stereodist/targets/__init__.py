@@ -6,6 +6,8 @@ Kinds (``--targets``, comma separated, exactly two primitives):
     ``marker:ID[@DX,DY,DZ]``   an ArUco marker's centre or offset point
                                (:mod:`~stereodist.targets.markers`)
     ``point:X,Y``              a tracked scene point (:mod:`~stereodist.targets.point`)
+    ``cup-rim[:R]``            a cup's rim without a marker, R its radius in mm if
+                               known (:mod:`~stereodist.targets.cup_rim`)
     ``fixed:X,Y,Z`` / ``fixed:FILE.json[,check=face]``
                                a taught fixed point, image free
                                (:mod:`~stereodist.targets.fixed`, docs/mouth.md)
@@ -18,6 +20,7 @@ and :mod:`stereodist.geometry.conic`.
 """
 
 from stereodist.targets import (  # noqa: F401  (register kinds)
+    cup_rim,
     face_mouth,
     fixed,
     markers,
