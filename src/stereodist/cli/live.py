@@ -297,6 +297,7 @@ def run(args: argparse.Namespace) -> int:
                         filter=FilterConfig(enabled=not args.no_filter),
                         drop_stale=args.drop_stale,
                         on_message=tally,
+                        target_options={"calib": args.calib} if args.calib else None,
                     )
             except KeyboardInterrupt:
                 signum = stop.received or signal.SIGINT

@@ -102,7 +102,10 @@ def run(args: argparse.Namespace) -> int:
         args.targets,
         safety=SafetyConfig(depth_range_mm=(lo, hi)),
         filter=FilterConfig(enabled=False),
-        target_options={"perspective_correction": not args.no_perspective_correction},
+        target_options={
+            "perspective_correction": not args.no_perspective_correction,
+            "calib": args.calib,
+        },
     )
     left = _read(args.left, "left")
     right = _read(args.right, "right")
