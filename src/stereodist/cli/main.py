@@ -17,6 +17,7 @@ Exit codes (every failure is one line on stderr, never a traceback):
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import os
 import signal
@@ -141,10 +142,17 @@ def silence_stdout() -> None:
     os.close(devnull)
 
 
+@functools.lru_cache(maxsize=1)
+def _parser() -> argparse.ArgumentParser:
+    """The parser, built once per process (``main`` may be called many times in-process:
+    tests, embedding)."""
+    return build_parser()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from stereodist.errors import StereodistError
 
-    parser = build_parser()
+    parser = _parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, usage errors: argparse's own code
@@ -153,6 +161,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return EXIT_ENVIRONMENT
     prog = f"stereodist {args.command}"
+    bad = _bare_double_dash(parser, args)
+    if bad:
+        print(f"{prog}: error: argument {bad}: expected one value (see '{prog} --help')",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_USAGE
     try:
         return int(args._run(args) or 0)
     except StereodistError as exc:
@@ -170,6 +183,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return EXIT_SIGINT
+
+
+def _bare_double_dash(parser: argparse.ArgumentParser, args: argparse.Namespace) -> str | None:
+    """argparse quirk: ``--opt=--`` stores ``[]`` without calling the option's type.
+    The option's name when that happened, else None."""
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    for a in sub.choices[args.command]._actions:
+        if a.nargs is None and a.option_strings and isinstance(getattr(args, a.dest, None), list):
+            return "/".join(a.option_strings)
+    return None
 
 
 def _one_line(exc: BaseException) -> str:
