@@ -96,7 +96,9 @@ def run(args: argparse.Namespace) -> int:
     page = layout(board, paper=args.paper)
     out = Path(args.out)
     if not out.name or out.name in (".", ".."):
-        raise InputError(f"--out {args.out!r}: expected a file name prefix (writes PREFIX.pdf/.svg)")
+        raise InputError(
+            f"--out {args.out!r}: expected a file name prefix (writes PREFIX.pdf/.svg)"
+        )
     out.parent.mkdir(parents=True, exist_ok=True)
     pdf, svg = out.with_name(out.name + ".pdf"), out.with_name(out.name + ".svg")
     from stereodist import fileio

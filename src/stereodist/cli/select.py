@@ -146,7 +146,9 @@ def run(args: argparse.Namespace) -> int:
         fl, fr = fl[:m], fr[:m]
         names = [(f"frame_{k:06d}", f"frame_{k:06d}") for k, _ in fl]
         det_l, det_r = [f for _, f in fl], [f for _, f in fr]
-    dets = detect_pairs(det_l, det_r, board, names=names, progress=sys.stderr.isatty(), workers=args.workers)
+    dets = detect_pairs(
+        det_l, det_r, board, names=names, progress=sys.stderr.isatty(), workers=args.workers
+    )
     qualities = [
         pair_quality(d.left, d.right, board, name=d.names[0]) if d.ok else None for d in dets
     ]
