@@ -89,6 +89,10 @@ class MeasurementPipeline:
     - otherwise the rectified pixels are triangulated, the covariance propagated
       from ``sigma_px``.
 
+    ``rig_health``: a :class:`~stereodist.live.righealth.RigHealth` (knock checks, step
+    4b of :meth:`process`; its flags join the pair's, its ``rig_health`` and
+    ``rig_correction`` go into the message).
+
     The distance and its pixel-noise σ are
     :func:`~stereodist.geometry.primitives.primitive_distance`; the calibration part
     is :meth:`_calibration_rel_sigma`.
@@ -102,7 +106,9 @@ class MeasurementPipeline:
         safety: SafetyConfig | None = None,
         filter: FilterConfig | None = None,
         target_options: dict[str, Any] | None = None,
+        rig_health: Any = None,
     ) -> None:
+        self.rig_health = rig_health  # a live.righealth.RigHealth, or None
         self.safety_config = safety or SafetyConfig()
         self.stereo = SparseStereo(rig, depth_range_mm=self.safety_config.depth_range_mm)
         if isinstance(targets, str):
@@ -388,6 +394,15 @@ class MeasurementPipeline:
             if raw_d is not None and not np.isfinite([raw_d, raw_sigma]).all():
                 pair_flags.append((INVALID, "distance: not finite"))
                 raw_d = raw_sigma = None
+        rig_status = None  # 4b. rig health (live/righealth.py)
+        if self.rig_health is not None:
+            from stereodist.live.righealth import pipeline_step
+
+            rig_status = pipeline_step(self.rig_health, self, pair, obs)
+            pair_flags += rig_status.flags
+            extra = {**(extra or {}), "rig_health": rig_status.message}
+            if rig_status.correction is not None:
+                extra["rig_correction"] = rig_status.correction
         t3 = clock()
         tfacts = self._target_facts(obs)  # 5. safety facts
         skew_ms = 1000.0 * float(pair.t_right_s - pair.t_left_s)
@@ -416,6 +431,8 @@ class MeasurementPipeline:
             sigma = float(np.hypot(f.sigma_mm, rel * f.distance_mm))
             close = closing(f, calibration_rel_sigma=rel)
             facts = dataclasses.replace(facts, sigma_mm=sigma, filter_reset=f.reset)
+            if self.rig_health is not None:
+                self.rig_health.last_sigma = sigma
         assessment = self.monitor.assess(facts)
         if assessment.state == INVALID:
             for t in self.targets:  # a target not seen in both views: search everywhere

@@ -44,6 +44,7 @@ SYNOPSIS
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import multiprocessing
@@ -243,8 +244,13 @@ def parse_faults(text: str | Iterable[Fault | str] | None) -> tuple[Fault, ...]:
     """Faults from ``"freeze:right:30-33+skew:12:50-60"`` (``+`` separated) or a list."""
     if text is None or text == "":
         return ()
+    from stereodist.sim.knock import is_knock_item, parse_knock  # rig knocks (sim/knock.py)
+
     items = text.split("+") if isinstance(text, str) else list(text)
-    return tuple(f if isinstance(f, Fault) else Fault.parse(f) for f in items)
+    return tuple(
+        f if not isinstance(f, str) else (parse_knock(f) if is_knock_item(f) else Fault.parse(f))
+        for f in items
+    )
 
 
 def _mouth_texture(seed: int, size_px: tuple[int, int] = (240, 160)) -> NDArray[np.uint8]:
@@ -405,6 +411,24 @@ class FrameJob:
         return self.index / self.fps
 
     @property
+    def render_rig(self) -> StereoRig:
+        """The rig the frame is rendered with: ``rig`` after any knock (sim/knock.py)."""
+        from stereodist.sim.knock import knocked_rig
+
+        return knocked_rig(self.rig, self.faults, index=self.index, fps=self.fps)
+
+    @property
+    def render_scene(self) -> AnimatedScene:
+        """The scene of this frame: ``scene`` with its goal moved by any jaw fault."""
+        from stereodist.sim.knock import jaw_offset_mm
+
+        dy = jaw_offset_mm(self.faults, index=self.index)
+        if not dy:
+            return self.scene
+        g = self.scene.goal_mm
+        return dataclasses.replace(self.scene, goal_mm=(g[0], g[1] + dy, g[2]))
+
+    @property
     def t_right_s(self) -> float:
         skew = sum(
             f.value_ms or 0.0 for f in self.faults if f.kind == "skew" and f.active(self.index)
@@ -421,23 +445,24 @@ def render_frame(job: FrameJob) -> tuple[NDArray[np.uint8], NDArray[np.uint8], d
         if f.kind == "occlude" and f.active(job.index) and f.side and f.target
     ]
     seed = frame_seed(job.seed, job.index)
+    rig, scene = job.render_rig, job.render_scene  # knocks and jaw: sim/knock.py
     rp = render_pair(
-        job.rig,
-        build_scene(job.scene, job.t_left_s, rig=job.rig, occlude=occ),
+        rig,
+        build_scene(scene, job.t_left_s, rig=rig, occlude=occ),
         effects=job.effects,
         seed=seed,
     )
     left, right = rp.left, rp.right
     if job.t_right_s != job.t_left_s:
         rr = render_pair(
-            job.rig,
-            build_scene(job.scene, job.t_right_s, rig=job.rig, occlude=occ),
+            rig,
+            build_scene(scene, job.t_right_s, rig=rig, occlude=occ),
             effects=job.effects,
             seed=seed,
         )
         right = rr.right
     truth = frame_truth(
-        job.scene,
+        scene,
         rp,
         index=job.index,
         t_left_s=job.t_left_s,

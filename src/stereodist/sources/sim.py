@@ -163,9 +163,11 @@ class SimSource(Source):
 
     def _key(self, job: FrameJob) -> str:
         render_faults = [
-            asdict(f) for f in job.faults if f.kind in ("occlude", "skew") and f.active(job.index)
+            asdict(f)
+            for f in job.faults
+            if f.kind in ("occlude", "skew", "jaw") and f.active(job.index)
         ]
-        rig = job.rig
+        rig = job.render_rig  # knocked (sim/knock.py)
         h = hashlib.sha1()
         for a in (rig.left.K, rig.left.dist, rig.right.K, rig.right.dist, rig.R, rig.T):
             h.update(np.ascontiguousarray(a, np.float64).tobytes())
