@@ -33,7 +33,7 @@ SYNOPSIS
     >>> import numpy as np
     >>> bool(np.allclose(-bent.R.T @ bent.T, -rig.R.T @ rig.T))   # same camera centre
     True
-    >>> [round(v, 6) for v in knock_angles_deg([k], index=25, fps=30.0)]
+    >>> [round(float(v), 6) for v in knock_angles_deg([k], index=25, fps=30.0)]
     [0.0, 0.3, 0.0]
 """
 
