@@ -37,6 +37,7 @@ COMMANDS: dict[str, str] = {
     "export": "export",
     "import": "import_",
     "live": "live",
+    "check-rig": "check_rig",
     "bench": "bench",
 }
 

@@ -85,9 +85,9 @@ DEGRADED = "DEGRADED"
 INVALID = "INVALID"
 AXES = ("pitch", "yaw", "roll")
 # Per-match σ floor (px) and covariance inflation of the feature estimate: on the
-# rendered drinking scene, repeated checks scatter ~2x more than the fit's σ says.
+# rendered animated scene, repeated checks scatter ~1.4x more than the fit's σ says.
 FEATURE_MIN_SIGMA_PX = 0.2
-FEATURE_COV_INFLATION = 4.0
+FEATURE_COV_INFLATION = 2.0
 
 
 @dataclass(frozen=True)
@@ -309,10 +309,43 @@ def estimate_from_features(
     est = solve_rotation(A[keep] / s, b[keep] / s, prior_rad=prior, source="features")
     # matches are not independent (several per textured patch, ORB's own localisation
     # bias): the covariance is inflated by FEATURE_COV_INFLATION
-    est.cov = est.cov * FEATURE_COV_INFLATION
-    est.explained /= FEATURE_COV_INFLATION
-    est.determined = np.sqrt(np.diag(est.cov)) < 0.5 * prior
-    return est
+    return pitch_roll_only(est, inflate=FEATURE_COV_INFLATION, prior_rad=prior)
+
+
+def pitch_roll_only(est: Estimate, *, inflate: float = 1.0, prior_rad: float) -> Estimate:
+    """The (pitch, roll) marginal of a feature estimate, its covariance inflated by
+    ``inflate``; yaw set to 0 with the prior's σ and not determined (the features' yaw,
+    from the ``x y`` term only, is biased by their uneven spread)."""
+    i = np.array([0, 2])
+    C = est.cov[np.ix_(i, i)] * inflate
+    w = np.zeros(3)
+    w[i] = est.w[i]
+    cov = np.diag([0.0, prior_rad**2, 0.0])
+    cov[np.ix_(i, i)] = C
+    det = np.zeros(3, bool)
+    det[i] = np.sqrt(np.diag(C)) < 0.5 * prior_rad
+    chi2 = float(w[i] @ np.linalg.solve(C, w[i]))
+    return Estimate(w, cov, det, est.n, est.source, chi2)
+
+
+def combine(ref: Estimate, fe: Estimate, ref_prior_rad: ArrayLike) -> Estimate:
+    """The reference's and the features' estimates together (information sum; the
+    reference's prior on the components the features determine is removed)."""
+    p = np.asarray(ref_prior_rad, np.float64)
+    drop = np.where(fe.determined, 1.0 / p**2, 0.0)
+    Hr = np.linalg.inv(ref.cov) - np.diag(drop)
+    Hf = np.linalg.inv(fe.cov) - np.diag(np.where(fe.determined, 0.0, 1.0 / fe.cov.diagonal()))
+    cov = np.linalg.inv(Hr + Hf)
+    ir = np.linalg.solve(ref.cov, ref.w)
+    w = cov @ (ir + Hf @ fe.w)
+    return Estimate(
+        w,
+        cov,
+        ref.determined | fe.determined,
+        ref.n + fe.n,
+        "reference+features",
+        ref.explained + fe.explained,
+    )
 
 
 def implied_bias_mm(
@@ -502,20 +535,10 @@ class RigHealth:
         if fe is not None:
             st.message["features"] = {**fe.to_dict(), "matches": fe.n}
         # combine: the reference fixes yaw/pitch, features fix pitch/roll
-        if est is not None and fe is not None and fe.determined[2]:
-            # the features' roll replaces the reference's roll prior
+        if est is not None and fe is not None and fe.determined.any():
+            # the features' pitch and roll replace the reference's priors there
             p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
-            H = np.linalg.inv(est.cov) - np.diag(1.0 / p**2) + np.linalg.inv(fe.cov)
-            cov = np.linalg.inv(H)
-            w = cov @ (np.linalg.solve(est.cov, est.w) + np.linalg.solve(fe.cov, fe.w))
-            est = Estimate(
-                w,
-                cov,
-                est.determined | fe.determined,
-                est.n + fe.n,
-                "reference+features",
-                est.explained + fe.explained,
-            )
+            est = combine(est, fe, p)
         elif est is None:
             est = fe
         if est is None:
@@ -645,3 +668,173 @@ def pipeline_step(health: RigHealth, pipe: Any, pair: Any, obs: Sequence[Any]) -
 
         pipe.stereo = SparseStereo(st.new_rig, depth_range_mm=pipe.safety_config.depth_range_mm)
     return st
+
+
+# -- taught reference files and the offline check (``stereodist check-rig``) ---------------
+TAUGHT_SCHEMA = "stereodist.rig_reference/1"
+
+
+def taught_to_dict(health: RigHealth) -> dict[str, Any]:
+    """The taught reference as JSON (``stereodist.rig_reference/1``): its name, mean raw
+    pixels in both views and their per-axis scatter (px), and the pairs averaged."""
+    if health.taught is None:
+        raise InputError("the rig reference was not seen in enough pairs to teach it")
+    l0, r0, sl, sr = health.taught
+    return {
+        "schema": TAUGHT_SCHEMA,
+        "name": health.ref_name,
+        "left_px": l0.tolist(),
+        "right_px": r0.tolist(),
+        "sigma_left_px": np.asarray(sl, float).tolist(),
+        "sigma_right_px": np.asarray(sr, float).tolist(),
+        "pairs": len(health._teach_l),
+    }
+
+
+def load_taught(health: RigHealth, doc: dict[str, Any], *, where: str = "taught file") -> None:
+    """Set ``health``'s taught reference from :func:`taught_to_dict`'s JSON."""
+    if doc.get("schema") != TAUGHT_SCHEMA:
+        raise InputError(f"{where}: not a {TAUGHT_SCHEMA} file")
+    try:
+        vals = [
+            np.asarray(doc[k], np.float64).reshape(2)
+            for k in ("left_px", "right_px", "sigma_left_px", "sigma_right_px")
+        ]
+    except (KeyError, ValueError, TypeError) as exc:
+        raise InputError(f"{where}: bad or missing field ({exc})") from None
+    if not all(np.all(np.isfinite(v)) for v in vals):
+        raise InputError(f"{where}: values must be finite")
+    health.taught = (vals[0], vals[1], vals[2], vals[3])
+    health._teach_l = [vals[0]] * int(doc.get("pairs", health.config.teach_pairs))
+
+
+@dataclass
+class RigCheck:
+    """Result of :func:`check_rig`: the estimate (or None), the bias of a 100 mm
+    distance at 150 mm depth (mm) and its σ, the verdict (``fine``, ``re-calibrate``,
+    ``correctable``), and the evidence used."""
+
+    estimate: Estimate | None
+    bias_mm: float | None
+    bias_sigma_mm: float | None
+    verdict: str
+    why: str
+    evidence: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"verdict": self.verdict, "why": self.why, **self.evidence}
+        if self.estimate is not None:
+            out["estimate"] = self.estimate.to_dict()
+            out["chi2"] = round(self.estimate.chi2(), 2)
+        out["bias_at_100mm_mm"] = None if self.bias_mm is None else round(self.bias_mm, 4)
+        out["bias_sigma_mm"] = None if self.bias_sigma_mm is None else round(self.bias_sigma_mm, 4)
+        return out
+
+
+def check_rig(
+    rig: StereoRig,
+    pairs: Sequence[Any],
+    *,
+    health: RigHealth | None = None,
+    feature_pairs: int = 5,
+    tolerance_mm: float = 0.1,
+    chi2: float = 16.0,
+    max_sigma_deg: float = 0.05,
+) -> RigCheck:
+    """A rig health check from a short capture without a board.
+
+    ARGUMENTS
+        pairs: FramePairs (a few dozen). health: a :class:`RigHealth` with a reference
+            and its taught position (None: features only). feature_pairs: how many of
+            the pairs (evenly spread) are matched for features. tolerance_mm: a bias of
+            a 100 mm distance below this is ``fine``. max_sigma_deg: a correction is
+            offered only when each angle that matters is known to this σ.
+
+    RETURNED VALUE
+        :class:`RigCheck`. Verdicts: ``fine`` (no significant change, or its bias
+        below ``tolerance_mm``); ``correctable`` (significant, and the reference fixes
+        yaw and pitch and the features the roll to ``max_sigma_deg``); else
+        ``re-calibrate``.
+    """
+    if not pairs:
+        raise InputError("check-rig: no pairs")
+    ev: dict[str, Any] = {"pairs": len(pairs)}
+    ref_est = None
+    if health is not None and health.reference is not None:
+        if health.taught is None:
+            raise InputError("check-rig: the reference needs a taught file (--taught)")
+        from stereodist.live.stereo import SparseStereo
+
+        st = SparseStereo(rig)
+        rp = []
+        for p in pairs:
+            o = next(
+                (
+                    o
+                    for o in health.reference.locate(p.left, p.right, st)
+                    if o.name == health.ref_name
+                ),
+                None,
+            )
+            if o is not None and o.left_px is not None and o.right_px is not None:
+                rp.append((np.asarray(o.left_px, float), np.asarray(o.right_px, float)))
+        ev["reference_pairs"] = len(rp)
+        if len(rp) >= 3:
+            l0, r0, sl, sr = health.taught
+            L = np.array([a for a, _ in rp])
+            R = np.array([b for _, b in rp])
+            ev["reference_left_shift_px"] = (L.mean(axis=0) - l0).round(3).tolist()
+            s_now = max(float(R.std(axis=0, ddof=1).max()), health.config.min_sigma_px)
+            s = float(np.hypot(s_now / np.sqrt(len(R)), float(np.max(sr)) / 3.0))
+            A, b = reference_rows(rig, r0, R.mean(axis=0), s)
+            p3 = np.radians([1.0, 1.0, health.config.roll_prior_deg])
+            ref_est = solve_rotation(A, b, prior_rad=p3, source="reference")
+            dl = L.mean(axis=0) - l0
+            if np.sum((dl / np.maximum(sl, health.config.min_sigma_px)) ** 2) > chi2:
+                ev["reference_moved"] = True
+                ref_est = None
+    idx = np.unique(np.linspace(0, len(pairs) - 1, max(1, feature_pairs)).round().astype(int))
+    pl_all, pr_all = [], []
+    for i in idx:
+        pl, pr = match_features(pairs[i].left, pairs[i].right)
+        pl_all.append(pl)
+        pr_all.append(pr)
+    fe = estimate_from_features(rig, np.concatenate(pl_all), np.concatenate(pr_all))
+    ev["feature_matches"] = int(sum(len(p) for p in pl_all))
+    est = ref_est
+    if ref_est is not None and fe is not None and fe.determined.any():
+        p3 = np.radians([1.0, 1.0, health.config.roll_prior_deg if health else 1.0])
+        est = combine(ref_est, fe, p3)
+    elif est is None:
+        est = fe
+    if est is None:
+        return RigCheck(
+            None, None, None, "re-calibrate", "no evidence (no reference, no features)", ev
+        )
+    bias = bias_at_100mm(rig, est.w)
+    # σ of the bias: numerical gradient over the angles, through the covariance
+    g = np.array([(bias_at_100mm(rig, est.w + 1e-5 * e) - bias) / 1e-5 for e in np.eye(3)])
+    cov_b = est.cov.copy()
+    cov_b[~est.determined, :] = 0.0  # not determined (features' yaw): no σ claimed
+    cov_b[:, ~est.determined] = 0.0
+    bias_s = float(np.sqrt(g @ cov_b @ g))
+    if est.chi2() <= chi2 or abs(bias) + 2 * bias_s < tolerance_mm:
+        why = (
+            f"no significant change (χ² {est.chi2():.1f} <= {chi2:g})"
+            if est.chi2() <= chi2
+            else f"bias {bias:+.3f} mm below {tolerance_mm:g} mm"
+        )
+        if not est.source.startswith("reference"):
+            why += "; yaw unchecked (features only: give a taught --rig-reference)"
+        return RigCheck(est, bias, bias_s, "fine", why, ev)
+    sd = np.degrees(est.sigma)
+    has_ref = est.source.startswith("reference")
+    roll_ok = fe is not None and bool(fe.determined[2]) and sd[2] < 3 * max_sigma_deg
+    if has_ref and np.all(sd[:2] < max_sigma_deg) and roll_ok:
+        return RigCheck(est, bias, bias_s, "correctable", "the evidence fixes the rotation", ev)
+    why = (
+        "pitch/roll changed; a correction needs a taught reference (for yaw)"
+        if not has_ref
+        else f"the rotation is not fixed to {max_sigma_deg:g}° (σ {np.round(sd, 3).tolist()}°)"
+    )
+    return RigCheck(est, bias, bias_s, "re-calibrate", why, ev)
