@@ -148,6 +148,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="measure every pair (default for files)",
     )
     p.add_argument("--quiet", action="store_true", help="no status line on stderr")
+    rig = p.add_argument_group("rig health (docs/rig-health.md)")
+    rig.add_argument(
+        "--rig-reference",
+        metavar="TARGET",
+        help="a target fixed to the rig (e.g. marker:9 on the helmet brim): a knock of the "
+        "right camera makes readings INVALID 'rig:' (taught over the first pairs)",
+    )
+    rig.add_argument(
+        "--rig-reference-file",
+        metavar="FILE.json",
+        help="the reference's taught pixels (check-rig --teach) instead of the first pairs",
+    )
+    rig.add_argument(
+        "--rig-correct",
+        action="store_true",
+        help="apply the estimated rotation correction (reported as rig_correction)",
+    )
+    rig.add_argument(
+        "--rig-check",
+        action="store_true",
+        help="check pitch/roll from matched features (implied by --rig-reference)",
+    )
 
 
 class StatusLine:
@@ -189,6 +211,38 @@ class StatusLine:
             self.stream.flush()
 
 
+def _rig_health(args: argparse.Namespace) -> Any:
+    """A ``rig -> RigHealth`` factory from the rig-health flags, or None."""
+    from stereodist.errors import InputError
+
+    ref = getattr(args, "rig_reference", None)
+    if not (ref or args.rig_check):
+        if args.rig_correct or args.rig_reference_file:
+            raise InputError("--rig-correct/--rig-reference-file need --rig-reference")
+        return None
+    if args.rig_correct and not ref:
+        raise InputError("--rig-correct needs --rig-reference (yaw is fixed by it)")
+    doc = None
+    if args.rig_reference_file:
+        import json
+        from pathlib import Path
+
+        try:
+            doc = json.loads(Path(args.rig_reference_file).read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"--rig-reference-file {args.rig_reference_file}: {exc}") from None
+
+    def make(rig: Any) -> Any:
+        from stereodist.live.righealth import RigHealthConfig, build_rig_health, load_taught
+
+        h = build_rig_health(rig, ref, config=RigHealthConfig(apply_correction=args.rig_correct))
+        if doc is not None:
+            load_taught(h, doc, where=f"--rig-reference-file {args.rig_reference_file}")
+        return h
+
+    return make
+
+
 def run(args: argparse.Namespace) -> int:
     from stereodist.errors import InputError
     from stereodist.live.filter import FilterConfig
@@ -211,6 +265,7 @@ def run(args: argparse.Namespace) -> int:
         stale_after_ms=args.stale_ms,
         depth_range_mm=(lo, hi),
     )
+    rig_health = _rig_health(args)
     source = open_source(args.source)
     publishers: list[Any] = []
     status = None if args.quiet else StatusLine()
@@ -291,6 +346,7 @@ def run(args: argparse.Namespace) -> int:
                         filter=FilterConfig(enabled=not args.no_filter),
                         drop_stale=args.drop_stale,
                         on_message=tally,
+                        rig_health=rig_health,
                     )
             except KeyboardInterrupt:
                 signum = stop.received or signal.SIGINT

@@ -43,13 +43,17 @@ Response, per pair: the estimate ``w`` (with its covariance) that is significant
 reading: its two targets re-triangulated with the rig corrected by ``w``, minus the
 reading. Flags (reason prefix ``rig:``):
 
-- ``rig: right camera turned yaw Y° pitch P° roll R° (±σ); implied distance bias B mm``
-  INVALID while ``|B|`` exceeds the reading's σ (a systematic error larger than the
+- ``rig: right camera turned yaw Y° pitch P° roll R° (±σ); implied distance bias B±S mm``
+  INVALID while ``|B| + 2 S`` exceeds the reading's σ (S: the bias's own σ from the
+  estimate's covariance) (a systematic error larger than the
   stated σ is a wrong number; INVALID rather than DEGRADED because the robot must not
   act on it). A significant change with ``|B|`` below σ leaves the reading VALID and is
   reported in the message's ``rig_health``.
 - with ``apply_correction=True`` (``live --rig-correct``) and a reference: once
-  ``window`` consecutive per-pair estimates agree, the correction is applied (the
+  ``window`` consecutive per-pair estimates agree and a feature check since the change
+  found no significant roll (else no correction: INVALID stays; a roll is fixed by
+  the features to ~0.1° only, and through a reference off the image centre a roll
+  error leaks into the yaw), the correction is applied (the
   pipeline's rig becomes ``dR R, dR T``), reported in every message as
   ``rig_correction`` (never silently) and the pairs after it are DEGRADED ``rig:
   corrected ...: checking k of n`` until ``consistent_pairs`` pairs show no remaining
@@ -88,6 +92,9 @@ AXES = ("pitch", "yaw", "roll")
 # rendered animated scene, repeated checks scatter ~1.4x more than the fit's σ says.
 FEATURE_MIN_SIGMA_PX = 0.2
 FEATURE_COV_INFLATION = 2.0
+# Systematic floor (deg) of the features' (pitch, roll), added in quadrature: pooling
+# matches of many pairs of a static scene does not average ORB's localisation bias.
+FEATURE_FLOOR_DEG = (0.02, 0.05)
 
 
 @dataclass(frozen=True)
@@ -114,7 +121,7 @@ class RigHealthConfig:
     chi2: float = 16.0
     min_sigma_px: float = 0.03
     prior_deg: float = 1.0
-    roll_prior_deg: float = 0.05
+    roll_prior_deg: float = 0.01
     feature_every: int = 90
     dy_trigger_px: float = 0.25
     max_features: int = 400
@@ -317,7 +324,7 @@ def pitch_roll_only(est: Estimate, *, inflate: float = 1.0, prior_rad: float) ->
     ``inflate``; yaw set to 0 with the prior's σ and not determined (the features' yaw,
     from the ``x y`` term only, is biased by their uneven spread)."""
     i = np.array([0, 2])
-    C = est.cov[np.ix_(i, i)] * inflate
+    C = est.cov[np.ix_(i, i)] * inflate + np.diag(np.radians(FEATURE_FLOOR_DEG) ** 2)
     w = np.zeros(3)
     w[i] = est.w[i]
     cov = np.diag([0.0, prior_rad**2, 0.0])
@@ -332,9 +339,18 @@ def combine(ref: Estimate, fe: Estimate, ref_prior_rad: ArrayLike) -> Estimate:
     """The reference's and the features' estimates together (information sum; the
     reference's prior on the components the features determine is removed)."""
     p = np.asarray(ref_prior_rad, np.float64)
-    drop = np.where(fe.determined, 1.0 / p**2, 0.0)
+    use = fe.determined.copy()
+    # a roll that is not significant stays at the reference's prior (0 ± roll_prior):
+    # through a reference off the image centre a roll error leaks into the yaw (dx =
+    # yaw - y roll), and the features' roll scatters by ~0.1°
+    use[2] &= bool(abs(fe.w[2]) > 3 * fe.sigma[2])
+    if not use.any():
+        return ref
+    fe = Estimate(fe.w * use, fe.cov, use, fe.n, fe.source, fe.explained)
+    drop = np.where(use, 1.0 / p**2, 0.0)
     Hr = np.linalg.inv(ref.cov) - np.diag(drop)
-    Hf = np.linalg.inv(fe.cov) - np.diag(np.where(fe.determined, 0.0, 1.0 / fe.cov.diagonal()))
+    Hf = np.linalg.inv(fe.cov)
+    Hf = np.where(np.outer(use, use), Hf, 0.0)
     cov = np.linalg.inv(Hr + Hf)
     ir = np.linalg.solve(ref.cov, ref.w)
     w = cov @ (ir + Hf @ fe.w)
@@ -361,6 +377,19 @@ def implied_bias_mm(
     a = triangulate_midpoint(rig, pl, pr)
     b = triangulate_midpoint(rotate_right(rig, w_rad), pl, pr)
     return float(np.linalg.norm(a[0] - a[1]) - np.linalg.norm(b[0] - b[1]))
+
+
+def bias_sigma_mm(
+    rig: StereoRig, est: Estimate, left_px: ArrayLike, right_px: ArrayLike, *, base: float
+) -> float:
+    """1-σ (mm) of :func:`implied_bias_mm` from the estimate's covariance (numerical
+    gradient over the three angles; the roll always counts, with its prior σ when the
+    evidence leaves it open)."""
+    h = 1e-5
+    g = np.array(
+        [(implied_bias_mm(rig, est.w + h * e, left_px, right_px) - base) / h for e in np.eye(3)]
+    )
+    return float(np.sqrt(max(g @ est.cov @ g, 0.0)))
 
 
 def bias_at_100mm(rig: StereoRig, w_rad: ArrayLike, *, depth_mm: float = 150.0) -> float:
@@ -426,6 +455,9 @@ class RigHealth:
         self._dy_mean: dict[str, float] = {}
         self._pairs = 0
         self.last_sigma: float | None = None  # the last reported reading's σ (pipeline)
+        self._features_pair = -(10**9)
+        self._changing = False  # a change is being resolved (features on every pair)
+        self._pool: list[tuple[NDArray, NDArray]] = []  # matches pooled meanwhile
 
     @property
     def rig(self) -> StereoRig:
@@ -524,13 +556,23 @@ class RigHealth:
         frame = int(getattr(pair, "index", self._pairs))
         st = RigStatus()
         est = self._reference(reference_obs, frame, st) if self.ref_name else None
-        if est is not None:  # corrections come from the reference alone
-            self._recent.append(est.w.copy())
-        if self._feature_check(pair, obs, frame) and cfg.feature_every >= 0:
+        # a reference change with no recent feature check: check the features now
+        # (they fix the roll that one reference point cannot tell from a yaw)
+        # and, while a change is being resolved, on every pair, pooling the matches
+        # (one check fixes the roll to ~0.1°, too little to correct a yaw through a
+        # reference off the image centre)
+        first = est is not None and est.chi2() > cfg.chi2 and not self._changing
+        images = getattr(pair, "left", None) is not None
+        if (self._feature_check(pair, obs, frame) or first or self._changing) and images:
             pl, pr = match_features(pair.left, pair.right, max_features=cfg.max_features)
+            if first or self._changing:
+                self._pool.append((pl, pr))
+                pl = np.concatenate([a for a, _ in self._pool])
+                pr = np.concatenate([b for _, b in self._pool])
             fe = estimate_from_features(self.rig, pl, pr, prior_deg=cfg.prior_deg)
             self._features = fe
-            st.message["features_checked"] = True
+            self._features_pair = self._pairs
+            st.message["features_checked"] = len(self._pool) or 1
         fe = self._features
         if fe is not None:
             st.message["features"] = {**fe.to_dict(), "matches": fe.n}
@@ -539,12 +581,17 @@ class RigHealth:
             # the features' pitch and roll replace the reference's priors there
             p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
             est = combine(est, fe, p)
+            self._recent.append(est.w.copy())  # corrections: reference + features' roll
         elif est is None:
             est = fe
         if est is None:
             return self._finish(st, None)
         st.message["estimate"] = est.to_dict()
         significant = est.chi2() > cfg.chi2
+        checking = self.applied_since is not None and self._consistent < cfg.consistent_pairs
+        self._changing = significant or checking
+        if not self._changing:
+            self._pool.clear()
         if not significant:
             if self.applied_since is not None and self._consistent < cfg.consistent_pairs:
                 self._consistent += 1
@@ -559,15 +606,18 @@ class RigHealth:
             return self._finish(st, est)
         self._consistent = 0
         bias = None
+        bias_s = 0.0
         if targets_px is not None:
             bias = implied_bias_mm(self.rig, est.w, *targets_px)
+            bias_s = bias_sigma_mm(self.rig, est, *targets_px, base=bias)
             st.message["implied_bias_mm"] = round(bias, 4)
+            st.message["implied_bias_sigma_mm"] = round(bias_s, 4)
         # correction from the reference's recent agreeing estimates
         if cfg.apply_correction and est.source.startswith("reference"):
             self._maybe_correct(st, frame)
         limit = sigma_mm if sigma_mm is not None else 0.0
-        if bias is None or abs(bias) > limit:
-            btxt = f"{bias:+.2f} mm" if bias is not None else "unknown (no reading)"
+        if bias is None or abs(bias) + 2 * bias_s > limit:
+            btxt = f"{bias:+.2f}±{bias_s:.2f} mm" if bias is not None else "unknown (no reading)"
             st.flags.append(
                 (
                     INVALID,
@@ -581,6 +631,12 @@ class RigHealth:
         cfg = self.config
         if len(self._recent) < cfg.window:
             return
+        fe = self._features
+        recent = self._pairs - self._features_pair <= 2 * cfg.window
+        if fe is None or not fe.determined[2] or not recent:
+            return  # the roll is not checked: no correction (the reading stays INVALID)
+        if abs(fe.w[2]) > 3 * fe.sigma[2]:
+            return  # a roll: the features do not fix it well enough to correct (~0.1°)
         W = np.array(self._recent)
         spread = W.std(axis=0)
         mean = W.mean(axis=0)
@@ -591,6 +647,8 @@ class RigHealth:
         self.applied_since = frame
         self._consistent = 0
         self._recent.clear()
+        self._features = None  # relative to the old rig: check again
+        self._pool.clear()
         st.new_rig = self.rig
 
     def _applied_text(self) -> str:

@@ -220,6 +220,7 @@ def run_live(
     filter: FilterConfig | None = None,
     drop_stale: bool | None = None,
     on_message: Callable[[dict[str, Any]], None] | None = None,
+    rig_health: Any = None,
 ) -> LiveSummary:
     """Run a source through the live pipeline until it ends, ``duration_s`` passes, or
     ``max_pairs`` pairs were measured.
@@ -237,6 +238,8 @@ def run_live(
         safety, filter: configurations. drop_stale: latest-frame semantics (None: the
             source's ``is_live``).
         on_message: called with every message after publishing (status lines, tests).
+        rig_health: a ``live.righealth.RigHealth`` for the pipeline (knock checks), or a
+            callable ``rig -> RigHealth`` (for a rig taken from the source).
 
     RETURNED VALUE
         A :class:`LiveSummary`. Exceptions from the source other than end of stream and
@@ -254,7 +257,9 @@ def run_live(
         if rig is None:
             raise InputError(f"{source.describe()}: a calibrated rig is required")
     safety = safety or SafetyConfig()
-    pipe = MeasurementPipeline(rig, targets, safety=safety, filter=filter)
+    if callable(rig_health):
+        rig_health = rig_health(rig)
+    pipe = MeasurementPipeline(rig, targets, safety=safety, filter=filter, rig_health=rig_health)
     source.open()
     props = dict(source.properties)
     if drop_stale is None:
