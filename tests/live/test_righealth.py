@@ -1,0 +1,253 @@
+"""Rig health (live/righealth.py, check-rig): knocks of the right camera against the
+simulator's truth.
+
+Two levels:
+
+- *exact*: the simulator's true pixels (the animated scene's positions projected through
+  the knocked rig, sim/knock.py) plus seeded 0.03 px noise, fed to ``RigHealth`` (no
+  images, so no feature check): many knocks, fast;
+- *rendered*: the animated scene rendered with the knocked rig (tests/live/
+  rig_knock_data.py, cached per session) through the real pipeline and targets.
+"""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from stereodist.geometry.triangulation import triangulate_midpoint
+from stereodist.live.righealth import RigHealth, RigHealthConfig, build_rig_health
+from stereodist.sim import seed_rig
+from stereodist.sim.animated import AnimatedScene
+from stereodist.sim.knock import Knock, jaw_offset_mm, knocked_rig
+
+from . import rig_knock_data as kd
+
+FPS = 30.0
+KNOCK_AT = 15
+
+
+# -- exact level -----------------------------------------------------------------------------
+def _exact_run(knocks, *, n=60, jaw=(), seed=0, sigma_mm=0.03):
+    """(errors (n,), flags per pair) of the disc-disc distance measured with the
+    monitor's rig, from the simulator's exact pixels (+0.03 px noise)."""
+    rig = seed_rig()
+    scene = AnimatedScene(speed_mm_s=30.0)
+    rng = np.random.default_rng(seed)
+    h = RigHealth(rig, SimpleNamespace(names=("mouth",)), config=RigHealthConfig())
+    h.last_sigma = sigma_mm
+    errs, flags = [], []
+    for i in range(n):
+        true = knocked_rig(rig, knocks, index=i, fps=FPS)
+        pos = scene.positions(i / FPS)
+        ref = pos["mouth"] + [0.0, jaw_offset_mm(jaw, index=i), 0.0]
+        X = np.array([ref, pos["red-circle-1"], pos["red-circle-2"]])
+        pl = true.left.project(X) + rng.normal(0, 0.03, (3, 2))
+        pr = true.right.project(X @ true.R.T + true.T) + rng.normal(0, 0.03, (3, 2))
+        obs = SimpleNamespace(left_px=pl[0], right_px=pr[0], ambiguous=False)
+        st = h.update(SimpleNamespace(index=i), [], (pl[1:], pr[1:]), sigma_mm, reference_obs=obs)
+        Y = triangulate_midpoint(h.rig, pl[1:], pr[1:])
+        errs.append(np.linalg.norm(Y[0] - Y[1]) - np.linalg.norm(X[1] - X[2]))
+        flags.append(st.flags)
+    return np.array(errs), flags
+
+
+@pytest.mark.parametrize("axis", ["yaw", "pitch", "roll"])
+@pytest.mark.parametrize("deg", [0.1, 0.3, 1.0])
+def test_exact_knock_never_leaves_a_wrong_reading_unflagged(axis, deg):
+    errs, flags = _exact_run([Knock("knock", start=KNOCK_AT, **{axis: deg})])
+    unflagged = np.array([not f for f in flags])
+    # before the knock: no rig flag at all (no false alarm on a healthy rig)
+    assert unflagged[:KNOCK_AT].all()
+    # from the knock on, a reading off by more than 0.15 mm (the issue's bar) carries a
+    # rig: flag; readings below it may be unflagged (the bias is below their σ)
+    bad = np.abs(errs) > 0.15
+    assert not np.any(bad[KNOCK_AT:] & unflagged[KNOCK_AT:]), errs[KNOCK_AT:].round(3)
+    rig_flags = [r for f in flags[KNOCK_AT:] for _, r in f if r.startswith("rig:")]
+    if np.abs(errs[KNOCK_AT:]).max() > 0.15:
+        assert rig_flags  # the knock is named
+
+
+def test_exact_creep_is_flagged_before_it_matters():
+    # 0.3°/s of yaw after the reference was taught: the bias grows by ~0.1 mm per pair
+    # (a creep during the teaching pairs would be averaged into the reference)
+    errs, flags = _exact_run([Knock("creep", start=KNOCK_AT, yaw=0.3)])
+    unflagged = np.array([not f for f in flags])
+    assert not np.any((np.abs(errs) > 0.15) & unflagged)
+    assert not unflagged[-30:].any()
+
+
+def test_exact_jaw_opening_is_not_a_knock():
+    # the taught reference (the mouth) moves 4 mm down from pair 20: both its pixels move
+    errs, flags = _exact_run([], jaw=[Knock("jaw", start=20, jaw_mm=4.0, side=None)])
+    reasons = [r for f in flags for _, r in f]
+    assert not any(r.startswith("rig:") for r in reasons)
+    moved = [r for f in flags[22:] for _, r in f]
+    assert moved and all(r.startswith("rig-ref:mouth: moved") for r in moved)
+    # and the rig is unchanged and never "corrected": the readings stay within the
+    # issue's 0.15 mm bar (their noise σ from 0.03 px is ~0.035 mm here)
+    assert np.abs(errs).max() < 0.15
+
+
+# -- rendered level ---------------------------------------------------------------------------
+REF = None  # set from the fixture: the mouth's left pixel as a point target
+
+
+@pytest.fixture(scope="session")
+def knock_frames(tmp_path_factory):
+    from .conftest import _render_once, _session_root
+
+    root = _session_root(tmp_path_factory) / "rig_knock"
+    _render_once(root, lambda: kd.load(root))
+    return kd.load(root)
+
+
+def _ref_spec(frames) -> str:
+    x, y = frames.mouth_left_px
+    return f"point:{round(x)},{round(y)}"
+
+
+def _run(frames, knock, *, reference=None, correct=False, check=False, n=45, at=12):
+    from stereodist.live.pipeline import MeasurementPipeline
+
+    rig = seed_rig()
+    h = None
+    if reference or check:
+        h = build_rig_health(rig, reference, config=RigHealthConfig(apply_correction=correct))
+    pipe = MeasurementPipeline(rig, "red-circles", rig_health=h)
+    out = []
+    for pair, truth in frames.sequence(n, knock=knock, at=at):
+        m = pipe.process(pair)
+        err = None if m["distance_mm"] is None else m["distance_mm"] - truth
+        out.append((m, err))
+    return out
+
+
+def test_issue_example_unprotected_pipeline_is_fooled(knock_frames):
+    """The issue's observation: 0.3° of yaw, every per-pair rule passes, the readings
+    are millimetres off while their σ says hundredths."""
+    out = _run(knock_frames, "yaw", at=0, n=12)
+    states = {m["state"] for m, _ in out}
+    assert "INVALID" not in states
+    assert all(abs(e) > 1.0 and abs(e) > 30 * m["sigma_mm"] for m, e in out)
+
+
+def test_yaw_knock_with_reference_is_corrected(knock_frames):
+    at = 12
+    out = _run(knock_frames, "yaw", reference=_ref_spec(knock_frames), correct=True, at=at)
+    after = out[at + 3 :]
+    # Done when: no VALID reading off by more than 0.15 mm from 3 pairs after the knock
+    for m, e in out[at:]:
+        if m["state"] == "VALID":
+            assert abs(e) <= 0.15, (m["frame"], e)
+    # ... also within 3 of its own σ once corrected
+    for m, e in after:
+        if m["state"] == "VALID":
+            assert abs(e) <= 3 * m["sigma_mm"] + 0.01, (m["frame"], e, m["sigma_mm"])
+    # the knock is named INVALID rig: at once, with the estimated angle
+    first = out[at][0]
+    assert first["state"] == "INVALID"
+    assert any(r.startswith("rig: right camera turned") for r in first["reasons"])
+    # corrected readings VALID again within 30 pairs, with the correction reported
+    valid = [m for m, _ in out[at : at + 30] if m["state"] == "VALID"]
+    assert valid, "not VALID again within 30 pairs"
+    corr = valid[0]["rig_correction"]
+    assert corr["applied"] is True
+    # the estimated yaw: the sim's 0.3° within 0.02° (the reference's pixel σ ~0.03 px
+    # at f = 350 px is 0.005°; the rest is the point tracker's own bias)
+    assert corr["yaw_deg"] == pytest.approx(kd.KNOCK_DEG, abs=0.02)
+
+
+def test_yaw_knock_with_reference_without_correction_stays_invalid(knock_frames):
+    at = 12
+    out = _run(knock_frames, "yaw", reference=_ref_spec(knock_frames), n=24, at=at)
+    for m, _ in out[at:]:
+        assert m["state"] == "INVALID"
+        assert any(r.startswith("rig:") for r in m["reasons"])
+        assert m["rig_correction"]["applied"] is False  # offered, never applied silently
+
+
+@pytest.mark.parametrize("knock", ["pitch", "roll"])
+def test_pitch_roll_without_reference(knock_frames, knock):
+    at = 6
+    out = _run(knock_frames, knock, check=True, n=20, at=at)
+    # Done when: no VALID reading off by more than 0.3 mm
+    for m, e in out[at:]:
+        if m["state"] == "VALID":
+            assert abs(e) <= 0.3, (m["frame"], e)
+    assert all(m["state"] != "VALID" for m, _ in out[at:])
+
+
+def test_healthy_rig_no_false_alarm(knock_frames):
+    out = _run(knock_frames, "none", reference=_ref_spec(knock_frames), correct=True, n=40)
+    reasons = [r for m, _ in out for r in m["reasons"]]
+    assert not any(r.startswith(("rig:", "rig-ref:")) for r in reasons)
+    assert all("rig_correction" not in m for m, _ in out)
+
+
+def test_sim_fault_renders_the_knock(knock_frames):
+    """The fault string through the animated scene's render path gives the same pixels
+    as the fixture's directly knocked render (same noise seed), and its truth projects
+    through the knocked rig."""
+    from dataclasses import replace
+
+    from stereodist.sim.animated import parse_faults, render_frame
+
+    job = replace(kd._job(0), faults=parse_faults("knock:right:yaw=0.3:frame=0"))
+    left, right, truth = render_frame(job)
+    assert np.array_equal(left, knock_frames.left[0])
+    assert np.array_equal(right, knock_frames.right["yaw"][0])
+    bent = job.render_rig
+    X = np.array(truth["targets"]["mouth"]["xyz_mm"])
+    np.testing.assert_allclose(
+        truth["targets"]["mouth"]["right_px"], bent.right.project(bent.R @ X + bent.T), atol=1e-9
+    )
+    assert truth["faults"][0]["kind"] == "knock"
+
+
+def _write_images(frames, d, knock, n):
+    (d / "L").mkdir(parents=True)
+    (d / "R").mkdir()
+    for pair, _ in frames.sequence(n, knock=knock, at=0):
+        cv2.imwrite(str(d / "L" / f"f{pair.index:03d}.png"), pair.left)
+        cv2.imwrite(str(d / "R" / f"f{pair.index:03d}.png"), pair.right)
+    return f"images:{d / 'L'},{d / 'R'}"
+
+
+def test_check_rig_cli(knock_frames, tmp_path, capsys):
+    from stereodist.cli.main import main
+
+    rig_path = tmp_path / "rig.yaml"
+    seed_rig().save(rig_path)
+    ref = _ref_spec(knock_frames)
+    good = _write_images(knock_frames, tmp_path / "good", "none", 10)
+    bad = _write_images(knock_frames, tmp_path / "bad", "yaw", 10)
+    taught = tmp_path / "ref.json"
+    base = ["check-rig", "--calib", str(rig_path), "--rig-reference", ref, "--pairs", "10"]
+    assert main([*base, "--source", good, "--teach", str(taught)]) == 0
+    capsys.readouterr()
+    assert main([*base, "--source", good, "--taught", str(taught), "--json"]) == 0
+    ok = json.loads(capsys.readouterr().out)
+    assert ok["verdict"] == "fine"
+    out = tmp_path / "fixed.yaml"
+    args = [*base, "--source", bad, "--taught", str(taught), "--json", "--out", str(out)]
+    assert main(args) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["verdict"] == "corrected"
+    # Done when: a 0.3° yaw reported within 0.05°
+    assert res["estimate"]["yaw_deg"] == pytest.approx(kd.KNOCK_DEG, abs=0.05)
+    # the written rig is the knocked one to within 0.05°
+    from stereodist.rig import StereoRig
+    from stereodist.sim.knock import rotate_right_camera
+
+    fixed = StereoRig.load(out)
+    true = rotate_right_camera(seed_rig(), np.radians(kd.KNOCKS["yaw"]))
+    dR = fixed.R @ true.R.T
+    assert np.degrees(np.arccos(min(1.0, (np.trace(dR) - 1) / 2))) < 0.05
+    # without --out the knocked rig asks for a re-calibration (exit 3)
+    assert main([*base, "--source", bad, "--taught", str(taught)]) == 3
+    assert "verdict: re-calibrate" in capsys.readouterr().out
