@@ -94,7 +94,6 @@ def test_exact_jaw_opening_is_not_a_knock():
 
 
 # -- rendered level ---------------------------------------------------------------------------
-REF = None  # set from the fixture: the mouth's left pixel as a point target
 
 
 @pytest.fixture(scope="session")
