@@ -250,3 +250,10 @@ def test_check_rig_cli(knock_frames, tmp_path, capsys):
     # without --out the knocked rig asks for a re-calibration (exit 3)
     assert main([*base, "--source", bad, "--taught", str(taught)]) == 3
     assert "verdict: re-calibrate" in capsys.readouterr().out
+    # a 0.3° pitch barely biases a distance but adds ~3.6 px of vertical mismatch at
+    # the image edge (f = 350 px): not fine either; its pitch within 0.05°
+    tilted = _write_images(knock_frames, tmp_path / "pitch", "pitch", 10)
+    assert main([*base, "--source", tilted, "--taught", str(taught), "--json"]) == 3
+    res = json.loads(capsys.readouterr().out)
+    assert res["verdict"] == "re-calibrate" and res["max_dy_px"] > 1.0
+    assert res["estimate"]["pitch_deg"] == pytest.approx(kd.KNOCK_DEG, abs=0.05)

@@ -14,8 +14,9 @@ calibration, from a short capture of any scene, without a board (docs/rig-health
   whose pixels were taught while the rig was good (--teach FILE, then --taught FILE)
   gives yaw and pitch.
 
-It reports the implied bias of a 100 mm distance at 150 mm depth and a verdict:
-fine (exit 0), corrected (the rotation is fixed by the evidence and --out was given:
+It reports the implied bias of a 100 mm distance at 150 mm depth, the largest vertical
+mismatch the change adds anywhere in the image, and a verdict: fine (bias below
+--tolerance-mm and that mismatch below 0.5 px; exit 0), corrected (the rotation is fixed by the evidence and --out was given:
 the corrected rig is written; exit 0) or re-calibrate (exit 3).
 """
 EPILOG = """examples:

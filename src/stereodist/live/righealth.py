@@ -392,6 +392,18 @@ def bias_sigma_mm(
     return float(np.sqrt(max(g @ est.cov @ g, 0.0)))
 
 
+def max_dy_px(rig: StereoRig, w_rad: ArrayLike) -> float:
+    """Largest vertical image motion (px) of the right camera's turn ``w_rad`` over a
+    grid of its image (to first order): what the change adds to the rectified vertical
+    mismatch of a target there."""
+    cam = rig.right
+    W, H = cam.image_size
+    gx, gy = np.meshgrid(np.linspace(0, W - 1, 9), np.linspace(0, H - 1, 7))
+    xy = _normalised(cam, np.stack([gx.ravel(), gy.ravel()], axis=1))
+    dy = motion_jacobian(xy)[:, 1] @ np.asarray(w_rad, np.float64)
+    return float(np.max(np.abs(dy)) * cam.fy)
+
+
 def bias_at_100mm(rig: StereoRig, w_rad: ArrayLike, *, depth_mm: float = 150.0) -> float:
     """The bias (mm) of a 100 mm distance, between points at (±50, 0, ``depth_mm``) in L,
     measured with ``rig`` when the true rig is ``rig`` turned by ``w_rad``."""
@@ -798,6 +810,7 @@ def check_rig(
     tolerance_mm: float = 0.1,
     chi2: float = 16.0,
     max_sigma_deg: float = 0.05,
+    max_dy: float = 0.5,
 ) -> RigCheck:
     """A rig health check from a short capture without a board.
 
@@ -805,8 +818,11 @@ def check_rig(
         pairs: FramePairs (a few dozen). health: a :class:`RigHealth` with a reference
             and its taught position (None: features only). feature_pairs: how many of
             the pairs (evenly spread) are matched for features. tolerance_mm: a bias of
-            a 100 mm distance below this is ``fine``. max_sigma_deg: a correction is
-            offered only when each angle that matters is known to this σ.
+            a 100 mm distance below this is ``fine`` (if also the vertical mismatch the
+            change causes anywhere in the image, :func:`max_dy_px`, is below ``max_dy``
+            px: a pitch barely biases a distance but fails the epipolar rule).
+            max_sigma_deg: a correction is offered only when each angle that matters is
+            known to this σ.
 
     RETURNED VALUE
         :class:`RigCheck`. Verdicts: ``fine`` (no significant change, or its bias
@@ -876,7 +892,10 @@ def check_rig(
     cov_b[~est.determined, :] = 0.0  # not determined (features' yaw): no σ claimed
     cov_b[:, ~est.determined] = 0.0
     bias_s = float(np.sqrt(g @ cov_b @ g))
-    if est.chi2() <= chi2 or abs(bias) + 2 * bias_s < tolerance_mm:
+    dy = max_dy_px(rig, est.w)
+    ev["max_dy_px"] = round(dy, 3)
+    small_dy = dy < max_dy
+    if est.chi2() <= chi2 or (abs(bias) + 2 * bias_s < tolerance_mm and small_dy):
         why = (
             f"no significant change (χ² {est.chi2():.1f} <= {chi2:g})"
             if est.chi2() <= chi2
