@@ -257,3 +257,40 @@ def test_check_rig_cli(knock_frames, tmp_path, capsys):
     res = json.loads(capsys.readouterr().out)
     assert res["verdict"] == "re-calibrate" and res["max_dy_px"] > 1.0
     assert res["estimate"]["pitch_deg"] == pytest.approx(kd.KNOCK_DEG, abs=0.05)
+
+
+def test_live_cli_rig_reference(knock_frames, tmp_path):
+    """``stereodist live --rig-reference ... --rig-correct`` on image files of a knocked
+    sequence: the knock is named INVALID at once, the correction is applied and
+    reported, and the corrected VALID readings are right (truth: the scene's)."""
+    from stereodist.cli.main import main
+
+    rig_path = tmp_path / "rig.yaml"
+    seed_rig().save(rig_path)
+    at, n = 12, 36
+    (tmp_path / "L").mkdir()
+    (tmp_path / "R").mkdir()
+    truth = []
+    for pair, d in knock_frames.sequence(n, knock="yaw", at=at):
+        cv2.imwrite(str(tmp_path / "L" / f"f{pair.index:03d}.png"), pair.left)
+        cv2.imwrite(str(tmp_path / "R" / f"f{pair.index:03d}.png"), pair.right)
+        truth.append(d)
+    out = tmp_path / "out.jsonl"
+    src = f"images:{tmp_path / 'L'},{tmp_path / 'R'}"
+    args = ["live", "--source", src, "--calib", str(rig_path), "--every-pair", "--quiet"]
+    ref = ["--rig-reference", _ref_spec(knock_frames), "--rig-correct"]
+    assert main([*args, *ref, "--json-lines", str(out)]) == 0
+    msgs = [json.loads(line) for line in out.read_text().splitlines()]
+    assert len(msgs) == n
+    assert msgs[at]["state"] == "INVALID" and msgs[at]["reasons"][0].startswith("rig:")
+    valid = [m for m in msgs[at:] if m["state"] == "VALID"]
+    assert valid and all(m["rig_correction"]["applied"] for m in valid)
+    for m in valid:  # the issue's bar
+        assert abs(m["distance_mm"] - truth[m["frame"]]) <= 0.15
+
+
+def test_live_cli_rig_flags_need_a_reference(capsys):
+    from stereodist.cli.main import main
+
+    assert main(["live", "--source", "sim:n_frames=1", "--rig-correct"]) == 2
+    assert "--rig-correct" in capsys.readouterr().err
