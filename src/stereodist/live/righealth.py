@@ -19,50 +19,49 @@ Evidence:
 1. **A reference fixed to the rig** (``--rig-reference T``: any target spec seen in both
    views, e.g. a small fiducial on the helmet brim ``marker:9``, or the mouth of a face
    riding with the helmet). Over the first ``teach_pairs`` pairs its raw pixels in both
-   views are averaged (the taught position and its measured scatter). A rig-fixed
-   point does not move in either image. Afterwards, each pair:
+   views are averaged (the taught position and its measured scatter), or they come
+   from a taught file (:func:`load_taught`). A rig-fixed point does not move in either
+   image. Afterwards, each pair:
 
    - its **left** pixel moved beyond its scatter (χ², 2 dof): the *reference* moved
      (a jaw opening, a slipped sticker) or the left camera did; it is not a knock of
      the right camera. Reason ``rig-ref:<name>: moved ...`` (DEGRADED: the witness is
-     lost while it is away; no correction is estimated from it);
+     lost while it is away; no estimate is made from it);
    - else its **right** pixel moved beyond its scatter: the right camera turned. Two
-     equations give yaw and pitch (roll is held by a prior of ``prior_deg``, or taken
-     from the features below).
+     equations give yaw and pitch; the roll is held at 0 ± ``roll_prior_deg`` (one
+     point cannot tell a roll from a yaw) unless the features find a significant one.
 
-2. **Matched features, without a reference** (every ``feature_every`` pairs, and at once
-   when a measured target's vertical mismatch jumps by ``dy_trigger_px``): ORB features
-   matched left-right; each match's epipolar residual under the calibrated rig is
-   linear in ``w``: ``n_R^T (I + [w]x) E n_L = 0``. Pitch and roll are well determined;
-   yaw only through the ``x y`` term (far corners of a wide-angle lens), so its σ is
-   large unless the features cover the image (the docs say: yaw is undetectable without
-   a reference on a central scene).
+2. **Matched features** (every ``feature_every`` pairs, at once when a measured
+   target's vertical mismatch jumps by ``dy_trigger_px`` or the reference first shows a
+   change, and on every pair while a change is being resolved, pooling the matches):
+   ORB features matched left-right; each match's epipolar residual under the rig is
+   linear in ``w``: ``n_R^T (I + [w]x) E n_L = 0``. Pitch and roll are determined
+   (σ inflated by ``FEATURE_COV_INFLATION`` with a floor ``FEATURE_FLOOR_DEG``); their
+   yaw (only through the ``x y`` term of a wide-angle lens) is biased by the features'
+   uneven spread and is not used: **without a reference a yaw is not detected**.
 
-Response, per pair: the estimate ``w`` (with its covariance) that is significant
-(χ² over its determined components > ``chi2``) gives the *implied bias* of this
-reading: its two targets re-triangulated with the rig corrected by ``w``, minus the
-reading. Flags (reason prefix ``rig:``):
+Response, per pair: an estimate ``w`` whose explained χ² exceeds ``chi2`` is a
+*significant change*; it gives the *implied bias* ``B`` of this reading (its two targets
+re-triangulated with the rig corrected by ``w``, minus the reading) and its σ ``S``
+(through the estimate's covariance). Reasons and states:
 
-- ``rig: right camera turned yaw Y° pitch P° roll R° (±σ); implied distance bias B±S mm``
-  INVALID while ``|B| + 2 S`` exceeds the reading's σ (S: the bias's own σ from the
-  estimate's covariance) (a systematic error larger than the
-  stated σ is a wrong number; INVALID rather than DEGRADED because the robot must not
-  act on it). A significant change with ``|B|`` below σ leaves the reading VALID and is
-  reported in the message's ``rig_health``.
+- ``rig: right camera turned yaw Y±s° ...; implied distance bias B±S mm``: INVALID while
+  ``|B| + 2 S`` exceeds the reading's σ (the last reported σ). INVALID rather than
+  DEGRADED: a systematic error larger than the stated σ is a wrong number, which the
+  robot must not act on. A significant change below that leaves the reading VALID; the
+  estimate is in the message's ``rig_health``.
 - with ``apply_correction=True`` (``live --rig-correct``) and a reference: once
-  ``window`` consecutive per-pair estimates agree and a feature check since the change
-  found no significant roll (else no correction: INVALID stays; a roll is fixed by
-  the features to ~0.1° only, and through a reference off the image centre a roll
-  error leaks into the yaw), the correction is applied (the
-  pipeline's rig becomes ``dR R, dR T``), reported in every message as
-  ``rig_correction`` (never silently) and the pairs after it are DEGRADED ``rig:
-  corrected ...: checking k of n`` until ``consistent_pairs`` pairs show no remaining
-  significant change; then VALID again (``rig_correction`` stays in the message).
+  ``window`` consecutive combined estimates agree and the features checked since the
+  change found no significant roll, the correction is applied (the pipeline's rig
+  becomes ``dR R, dR T``) and reported in every message as ``rig_correction`` (never
+  silently). A roll is not corrected (the features fix it to ~0.1° only, and through a
+  reference off the image centre a roll error leaks into the yaw): INVALID stays.
+- ``rig: corrected ...: checking k of n`` (DEGRADED) on the pairs after a correction
+  until ``consistent_pairs`` pairs show no remaining significant change; then VALID.
+- ``rig-ref:<name>: moved ...`` (DEGRADED, above) and ``rig-ref:<name>: not seen in
+  both views; rig unchecked`` (DEGRADED: the witness is missing on this pair).
 
-``rig-ref:`` prefixes (DEGRADED): ``rig-ref:<name>: moved`` (above), ``rig-ref:<name>:
-not seen`` (the reference is not found in both views this pair: the rig is unchecked
-on this pair, the reading keeps its state otherwise... it is DEGRADED, the witness is
-missing).
+Without a reference (``--rig-check``) only the feature evidence is used.
 
 SYNOPSIS
     >>> import numpy as np
