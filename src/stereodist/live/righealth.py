@@ -106,7 +106,7 @@ class RigHealthConfig:
     prior_deg: prior 1-σ of each angle (deg) for components the evidence leaves open.
     roll_prior_deg: prior 1-σ of the roll when only the reference is seen (one point
         cannot tell a roll from a yaw; the features fix the roll when they run).
-    feature_every: run the feature check every N pairs (0: never).
+    feature_every: run the feature check every N pairs (0: only when triggered).
     dy_trigger_px: a measured target's vertical mismatch jumping by this much from its
         running mean triggers a feature check on that pair.
     max_features: ORB features per image.
