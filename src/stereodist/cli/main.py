@@ -39,6 +39,8 @@ COMMANDS: dict[str, str] = {
     "live": "live",
     "check-rig": "check_rig",
     "bench": "bench",
+    "teach": "teach",
+    "models": "models",
 }
 
 EXIT_OK = 0

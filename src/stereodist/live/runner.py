@@ -221,6 +221,7 @@ def run_live(
     drop_stale: bool | None = None,
     on_message: Callable[[dict[str, Any]], None] | None = None,
     rig_health: Any = None,
+    target_options: dict[str, Any] | None = None,
 ) -> LiveSummary:
     """Run a source through the live pipeline until it ends, ``duration_s`` passes, or
     ``max_pairs`` pairs were measured.
@@ -240,6 +241,8 @@ def run_live(
         on_message: called with every message after publishing (status lines, tests).
         rig_health: a ``live.righealth.RigHealth`` for the pipeline (knock checks), or a
             callable ``rig -> RigHealth`` (for a rig taken from the source).
+        target_options: options for the target kinds' ``from_spec`` (``calib``: the rig
+            file, so that ``fixed:FILE`` refuses a point taught with another rig).
 
     RETURNED VALUE
         A :class:`LiveSummary`. Exceptions from the source other than end of stream and
@@ -259,7 +262,14 @@ def run_live(
     safety = safety or SafetyConfig()
     if callable(rig_health):
         rig_health = rig_health(rig)
-    pipe = MeasurementPipeline(rig, targets, safety=safety, filter=filter, rig_health=rig_health)
+    pipe = MeasurementPipeline(
+        rig,
+        targets,
+        safety=safety,
+        filter=filter,
+        target_options=target_options,
+        rig_health=rig_health,
+    )
     source.open()
     props = dict(source.properties)
     if drop_stale is None:
