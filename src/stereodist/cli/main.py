@@ -38,6 +38,7 @@ COMMANDS: dict[str, str] = {
     "export": "export",
     "import": "import_",
     "live": "live",
+    "check-rig": "check_rig",
     "bench": "bench",
     "teach": "teach",
     "models": "models",

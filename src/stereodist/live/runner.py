@@ -220,6 +220,7 @@ def run_live(
     filter: FilterConfig | None = None,
     drop_stale: bool | None = None,
     on_message: Callable[[dict[str, Any]], None] | None = None,
+    rig_health: Any = None,
     target_options: dict[str, Any] | None = None,
 ) -> LiveSummary:
     """Run a source through the live pipeline until it ends, ``duration_s`` passes, or
@@ -238,6 +239,8 @@ def run_live(
         safety, filter: configurations. drop_stale: latest-frame semantics (None: the
             source's ``is_live``).
         on_message: called with every message after publishing (status lines, tests).
+        rig_health: a ``live.righealth.RigHealth`` for the pipeline (knock checks), or a
+            callable ``rig -> RigHealth`` (for a rig taken from the source).
         target_options: options for the target kinds' ``from_spec`` (``calib``: the rig
             file, so that ``fixed:FILE`` refuses a point taught with another rig).
 
@@ -257,8 +260,15 @@ def run_live(
         if rig is None:
             raise InputError(f"{source.describe()}: a calibrated rig is required")
     safety = safety or SafetyConfig()
+    if callable(rig_health):
+        rig_health = rig_health(rig)
     pipe = MeasurementPipeline(
-        rig, targets, safety=safety, filter=filter, target_options=target_options
+        rig,
+        targets,
+        safety=safety,
+        filter=filter,
+        target_options=target_options,
+        rig_health=rig_health,
     )
     source.open()
     props = dict(source.properties)

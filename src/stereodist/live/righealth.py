@@ -1,0 +1,916 @@
+"""Rig health: a knocked or creeping camera must not turn into confident wrong millimetres.
+
+A light knock turns one camera by a few tenths of a degree. A *yaw* (about the camera's
+vertical axis) changes every disparity by about ``f·δ`` and leaves no vertical mismatch,
+so every per-pair rule passes while each reading is biased by many σ. This module
+watches the rig's geometry from two kinds of evidence and turns a change into safety
+flags (pure logic, like :mod:`stereodist.live.safety`; the pipeline hook is
+:meth:`stereodist.live.pipeline.MeasurementPipeline.process`, step "rig health").
+
+Model: the right camera turned about its centre by a small rotation vector
+``w = (pitch, yaw, roll)`` (rad, right camera frame): true ``R' = dR R``, ``T' = dR T``
+(``stereodist.sim.knock``). Its image moves by the rotation's motion field (normalised
+coordinates ``(x, y)``)::
+
+    dx = -x y w_p + (1 + x²) w_y - y w_r        dy = -(1 + y²) w_p + x y w_y + x w_r
+
+Evidence:
+
+1. **A reference fixed to the rig** (``--rig-reference T``: any target spec seen in both
+   views, e.g. a small fiducial on the helmet brim ``marker:9``, or the mouth of a face
+   riding with the helmet). Over the first ``teach_pairs`` pairs its raw pixels in both
+   views are averaged (the taught position and its measured scatter), or they come
+   from a taught file (:func:`load_taught`). A rig-fixed point does not move in either
+   image. Afterwards, each pair:
+
+   - its **left** pixel moved beyond its scatter (χ², 2 dof): the *reference* moved
+     (a jaw opening, a slipped sticker) or the left camera did; it is not a knock of
+     the right camera. Reason ``rig-ref:<name>: moved ...`` (DEGRADED: the witness is
+     lost while it is away; no estimate is made from it);
+   - else its **right** pixel moved beyond its scatter: the right camera turned. Two
+     equations give yaw and pitch; the roll is held at 0 ± ``roll_prior_deg`` (one
+     point cannot tell a roll from a yaw) unless the features find a significant one.
+
+2. **Matched features** (every ``feature_every`` pairs, at once when a measured
+   target's vertical mismatch jumps by ``dy_trigger_px`` or the reference first shows a
+   change, and on every pair while a change is being resolved, pooling the matches):
+   ORB features matched left-right; each match's epipolar residual under the rig is
+   linear in ``w``: ``n_R^T (I + [w]x) E n_L = 0``. Pitch and roll are determined
+   (σ inflated by ``FEATURE_COV_INFLATION`` with a floor ``FEATURE_FLOOR_DEG``); their
+   yaw (only through the ``x y`` term of a wide-angle lens) is biased by the features'
+   uneven spread and is not used: **without a reference a yaw is not detected**.
+
+Response, per pair: an estimate ``w`` whose explained χ² exceeds ``chi2`` is a
+*significant change*; it gives the *implied bias* ``B`` of this reading (its two targets
+re-triangulated with the rig corrected by ``w``, minus the reading) and its σ ``S``
+(through the estimate's covariance). Reasons and states:
+
+- ``rig: right camera turned yaw Y±s° ...; implied distance bias B±S mm``: INVALID while
+  ``|B| + 2 S`` exceeds the reading's σ (the last reported σ). INVALID rather than
+  DEGRADED: a systematic error larger than the stated σ is a wrong number, which the
+  robot must not act on. A significant change below that leaves the reading VALID; the
+  estimate is in the message's ``rig_health``.
+- with ``apply_correction=True`` (``live --rig-correct``) and a reference: once
+  ``window`` consecutive combined estimates agree and the features checked since the
+  change found no significant roll, the correction is applied (the pipeline's rig
+  becomes ``dR R, dR T``) and reported in every message as ``rig_correction`` (never
+  silently). A roll is not corrected (the features fix it to ~0.1° only, and through a
+  reference off the image centre a roll error leaks into the yaw): INVALID stays.
+- ``rig: corrected ...: checking k of n`` (DEGRADED) on the pairs after a correction
+  until ``consistent_pairs`` pairs show no remaining significant change; then VALID.
+- ``rig-ref:<name>: moved ...`` (DEGRADED, above) and ``rig-ref:<name>: not seen in
+  both views; rig unchecked`` (DEGRADED: the witness is missing on this pair).
+
+Without a reference (``--rig-check``) only the feature evidence is used.
+
+SYNOPSIS
+    >>> import numpy as np
+    >>> J = motion_jacobian(np.array([[0.0, 0.0]]))   # at the image centre
+    >>> J[0].round(3).tolist()
+    [[-0.0, 1.0, -0.0], [-1.0, 0.0, 0.0]]
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from stereodist.errors import InputError
+from stereodist.rig import StereoRig
+
+DEGRADED = "DEGRADED"
+INVALID = "INVALID"
+AXES = ("pitch", "yaw", "roll")
+# Per-match σ floor (px) and covariance inflation of the feature estimate: on the
+# rendered animated scene, repeated checks scatter ~1.4x more than the fit's σ says.
+FEATURE_MIN_SIGMA_PX = 0.2
+FEATURE_COV_INFLATION = 2.0
+# Systematic floor (deg) of the features' (pitch, roll), added in quadrature: pooling
+# matches of many pairs of a static scene does not average ORB's localisation bias.
+FEATURE_FLOOR_DEG = (0.02, 0.05)
+
+
+@dataclass(frozen=True)
+class RigHealthConfig:
+    """Bounds of the rig-health rules (keyword, validated).
+
+    teach_pairs: pairs averaged into the reference's taught position.
+    chi2: significance of a change (χ²; 16 ≈ 4σ in one dimension, p ≈ 3e-4 in two).
+    min_sigma_px: floor of the reference's per-axis pixel scatter (px).
+    prior_deg: prior 1-σ of each angle (deg) for components the evidence leaves open.
+    roll_prior_deg: prior 1-σ of the roll when only the reference is seen (one point
+        cannot tell a roll from a yaw; the features fix the roll when they run).
+    feature_every: run the feature check every N pairs (0: only when triggered).
+    dy_trigger_px: a measured target's vertical mismatch jumping by this much from its
+        running mean triggers a feature check on that pair.
+    max_features: ORB features per image.
+    window: per-pair reference estimates averaged into a correction.
+    apply_correction: apply the estimated correction (explicit opt-in, reported).
+    consistent_pairs: after a correction, pairs without a significant residual change
+        before VALID again.
+    """
+
+    teach_pairs: int = 10
+    chi2: float = 16.0
+    min_sigma_px: float = 0.03
+    prior_deg: float = 1.0
+    roll_prior_deg: float = 0.01
+    feature_every: int = 90
+    dy_trigger_px: float = 0.25
+    max_features: int = 400
+    window: int = 8
+    apply_correction: bool = False
+    consistent_pairs: int = 5
+
+    def __post_init__(self) -> None:
+        for name in ("teach_pairs", "window", "consistent_pairs", "max_features"):
+            if int(getattr(self, name)) < 1:
+                raise InputError(f"rig health {name}: must be >= 1, got {getattr(self, name)}")
+        if self.feature_every < 0:
+            raise InputError(f"rig health feature_every: must be >= 0, got {self.feature_every}")
+        for name in ("chi2", "min_sigma_px", "prior_deg", "dy_trigger_px"):
+            if not float(getattr(self, name)) > 0:
+                raise InputError(f"rig health {name}: must be > 0, got {getattr(self, name)}")
+
+
+# -- pure geometry ------------------------------------------------------------------------
+def motion_jacobian(xy: ArrayLike) -> NDArray[np.float64]:
+    """(N, 2, 3) d(x, y)/d(pitch, yaw, roll) of normalised image points ``xy`` (N, 2)
+    under a small rotation of their camera (module docstring)."""
+    p = np.asarray(xy, np.float64).reshape(-1, 2)
+    x, y = p[:, 0], p[:, 1]
+    J = np.empty((len(p), 2, 3))
+    J[:, 0] = np.stack([-x * y, 1 + x * x, -y], axis=1)
+    J[:, 1] = np.stack([-(1 + y * y), x * y, x], axis=1)
+    return J
+
+
+def rotate_right(rig: StereoRig, w_rad: ArrayLike) -> StereoRig:
+    """``rig`` with its right camera turned by ``w_rad`` (3,) about its centre:
+    ``R' = dR R``, ``T' = dR T`` (rectification and σ dropped)."""
+    dR = cv2.Rodrigues(np.asarray(w_rad, np.float64).reshape(3, 1))[0]
+    return rig.replace(R=dR @ rig.R, T=dR @ rig.T, rectification=None, sigma={})
+
+
+def _normalised(cam: Any, px: ArrayLike) -> NDArray[np.float64]:
+    return np.asarray(cam.undistort(np.asarray(px, np.float64).reshape(-1, 2)), np.float64)
+
+
+@dataclass
+class Estimate:
+    """A small-rotation estimate of the right camera: ``w`` (3,) rad, ``cov`` (3, 3)
+    rad², ``determined`` (3,) bool (components the evidence fixes, not the prior),
+    ``n`` evidence rows used, ``source`` ("reference", "features")."""
+
+    w: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    determined: NDArray[np.bool_]
+    n: int
+    source: str
+    explained: float = 0.0
+
+    @property
+    def sigma(self) -> NDArray[np.float64]:
+        return np.sqrt(np.diag(self.cov))
+
+    def chi2(self) -> float:
+        """Significance of the change: the χ² the rotation explains (the evidence's χ²
+        at w = 0 minus at ``w``), independent of how the angles are parametrised."""
+        return float(self.explained)
+
+    def to_dict(self) -> dict[str, Any]:
+        deg = np.degrees(self.w)
+        sd = np.degrees(self.sigma)
+        out: dict[str, Any] = {
+            f"{a}_deg": round(float(v), 4) for a, v in zip(AXES, deg, strict=True)
+        }
+        out["sigma_deg"] = [round(float(v), 4) for v in sd]
+        out["source"] = self.source
+        return out
+
+    def text(self) -> str:
+        deg, sd = np.degrees(self.w), np.degrees(self.sigma)
+        parts = [
+            f"{a} {v:+.2f}±{s:.2f}°"
+            for a, v, s, d in zip(AXES, deg, sd, self.determined, strict=True)
+            if d or abs(v) > 3 * s
+        ]
+        return " ".join(parts) or "no determined angle"
+
+
+def solve_rotation(
+    A: NDArray[np.float64], b: NDArray[np.float64], *, prior_rad: ArrayLike, source: str
+) -> Estimate:
+    """Weighted least squares ``A w = b`` (rows already divided by their σ) with a zero
+    prior of σ ``prior_rad`` (scalar or (3,)) on the components. ``determined``: the
+    posterior σ is below half the prior's; ``explained``: ``|b|² - |A w - b|²``."""
+    A = np.asarray(A, np.float64).reshape(-1, 3)
+    b = np.asarray(b, np.float64).ravel()
+    pr = np.broadcast_to(np.asarray(prior_rad, np.float64), (3,))
+    H = A.T @ A + np.diag(1.0 / pr**2)
+    cov = np.linalg.inv(H)
+    w = cov @ (A.T @ b)
+    det = np.sqrt(np.diag(cov)) < 0.5 * pr
+    r = A @ w - b
+    return Estimate(w, cov, det, len(b), source, float(b @ b - r @ r))
+
+
+def reference_rows(
+    rig: StereoRig,
+    taught_right_px: ArrayLike,
+    right_px: ArrayLike,
+    sigma_px: float,
+    *,
+    applied: NDArray[np.float64] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Rows ``(A (2, 3), b (2,))`` for the residual rotation from one rig-fixed
+    reference: its taught right pixel (under the rig corrected by ``applied``, rad)
+    against its pixel now, in units of ``sigma_px``."""
+    cam = rig.right
+    n0 = _normalised(cam, taught_right_px)[0]
+    if applied is not None and np.any(applied):
+        dR = cv2.Rodrigues(np.asarray(applied, np.float64).reshape(3, 1))[0]
+        m = dR @ np.array([n0[0], n0[1], 1.0])
+        n0 = m[:2] / m[2]
+    n1 = _normalised(cam, right_px)[0]
+    f = 0.5 * (cam.fx + cam.fy)
+    J = motion_jacobian(n0[None])[0]
+    s = sigma_px / f  # normalised units
+    return J / s, (n1 - n0) / s
+
+
+def feature_rows(
+    rig: StereoRig, left_px: ArrayLike, right_px: ArrayLike, sigma_px: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Rows ``(A (N, 3), b (N,), r0 (N,))`` of matched features' epipolar residuals
+    (Sampson-normalised, px, divided by ``sigma_px``); ``r0``: the residual at w = 0."""
+    nl = _normalised(rig.left, left_px)
+    nr = _normalised(rig.right, right_px)
+    hl = np.concatenate([nl, np.ones((len(nl), 1))], axis=1)
+    hr = np.concatenate([nr, np.ones((len(nr), 1))], axis=1)
+    E = rig.E
+    v = hl @ E.T  # E n_L
+    u = hr @ E  # E^T n_R
+    e0 = np.sum(hr * v, axis=1)
+    g = np.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2 + u[:, 0] ** 2 + u[:, 1] ** 2)
+    a = np.cross(v, hr)  # d e / d w
+    f = 0.5 * (rig.right.fx + rig.right.fy)
+    scale = f / (g * sigma_px)
+    return a * scale[:, None], -e0 * scale, e0 * f / g
+
+
+def match_features(
+    left: NDArray[np.uint8], right: NDArray[np.uint8], *, max_features: int = 400
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(N, 2), (N, 2) raw pixels of ORB features matched left-right (cross-checked
+    Hamming matches; plausibility is left to :func:`estimate_from_features`)."""
+    orb = cv2.ORB_create(nfeatures=int(max_features), fastThreshold=12)
+    gl = cv2.cvtColor(left, cv2.COLOR_BGR2GRAY) if left.ndim == 3 else left
+    gr = cv2.cvtColor(right, cv2.COLOR_BGR2GRAY) if right.ndim == 3 else right
+    kl, dl = orb.detectAndCompute(gl, None)
+    kr, dr = orb.detectAndCompute(gr, None)
+    if dl is None or dr is None or len(kl) < 2 or len(kr) < 2:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    m = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(dl, dr)
+    pl = np.array([kl[x.queryIdx].pt for x in m], np.float64).reshape(-1, 2)
+    pr = np.array([kr[x.trainIdx].pt for x in m], np.float64).reshape(-1, 2)
+    return pl, pr
+
+
+def estimate_from_features(
+    rig: StereoRig,
+    left_px: ArrayLike,
+    right_px: ArrayLike,
+    *,
+    prior_deg: float = 1.0,
+    max_residual_px: float = 6.0,
+) -> Estimate | None:
+    """Robust rotation estimate from matched features: matches with an epipolar
+    residual above ``max_residual_px`` are dropped, then twice those beyond 3 robust σ
+    of the fit's residuals; the per-match σ is the robust scatter of the final fit.
+    None with fewer than 12 matches."""
+    pl = np.asarray(left_px, np.float64).reshape(-1, 2)
+    pr = np.asarray(right_px, np.float64).reshape(-1, 2)
+    if len(pl) < 12:
+        return None
+    A, b, r0 = feature_rows(rig, pl, pr, 1.0)
+    keep = np.abs(r0) < max_residual_px
+    prior = np.radians(prior_deg)
+    s = 1.0
+    for _ in range(3):
+        if keep.sum() < 12:
+            return None
+        est = solve_rotation(A[keep], b[keep], prior_rad=prior, source="features")
+        res = A @ est.w - b
+        s = max(1.4826 * float(np.median(np.abs(res[keep]))), FEATURE_MIN_SIGMA_PX)
+        keep = keep & (np.abs(res) < 3 * s)
+    if keep.sum() < 12:
+        return None
+    est = solve_rotation(A[keep] / s, b[keep] / s, prior_rad=prior, source="features")
+    # matches are not independent (several per textured patch, ORB's own localisation
+    # bias): the covariance is inflated by FEATURE_COV_INFLATION
+    return pitch_roll_only(est, inflate=FEATURE_COV_INFLATION, prior_rad=prior)
+
+
+def pitch_roll_only(est: Estimate, *, inflate: float = 1.0, prior_rad: float) -> Estimate:
+    """The (pitch, roll) marginal of a feature estimate, its covariance inflated by
+    ``inflate``; yaw set to 0 with the prior's σ and not determined (the features' yaw,
+    from the ``x y`` term only, is biased by their uneven spread)."""
+    i = np.array([0, 2])
+    C = est.cov[np.ix_(i, i)] * inflate + np.diag(np.radians(FEATURE_FLOOR_DEG) ** 2)
+    w = np.zeros(3)
+    w[i] = est.w[i]
+    cov = np.diag([0.0, prior_rad**2, 0.0])
+    cov[np.ix_(i, i)] = C
+    det = np.zeros(3, bool)
+    det[i] = np.sqrt(np.diag(C)) < 0.5 * prior_rad
+    chi2 = float(w[i] @ np.linalg.solve(C, w[i]))
+    return Estimate(w, cov, det, est.n, est.source, chi2)
+
+
+def combine(ref: Estimate, fe: Estimate, ref_prior_rad: ArrayLike) -> Estimate:
+    """The reference's and the features' estimates together (information sum; the
+    reference's prior on the components the features determine is removed)."""
+    p = np.asarray(ref_prior_rad, np.float64)
+    use = fe.determined.copy()
+    # a roll that is not significant stays at the reference's prior (0 ± roll_prior):
+    # through a reference off the image centre a roll error leaks into the yaw (dx =
+    # yaw - y roll), and the features' roll scatters by ~0.1°
+    use[2] &= bool(abs(fe.w[2]) > 3 * fe.sigma[2])
+    if not use.any():
+        return ref
+    fe = Estimate(fe.w * use, fe.cov, use, fe.n, fe.source, fe.explained)
+    drop = np.where(use, 1.0 / p**2, 0.0)
+    Hr = np.linalg.inv(ref.cov) - np.diag(drop)
+    Hf = np.linalg.inv(fe.cov)
+    Hf = np.where(np.outer(use, use), Hf, 0.0)
+    cov = np.linalg.inv(Hr + Hf)
+    ir = np.linalg.solve(ref.cov, ref.w)
+    w = cov @ (ir + Hf @ fe.w)
+    return Estimate(
+        w,
+        cov,
+        ref.determined | fe.determined,
+        ref.n + fe.n,
+        "reference+features",
+        ref.explained + fe.explained,
+    )
+
+
+def implied_bias_mm(
+    rig: StereoRig, w_rad: ArrayLike, left_px: ArrayLike, right_px: ArrayLike
+) -> float:
+    """The distance bias (mm) of two points seen at raw pixels ``left_px``/``right_px``
+    (2, 2) when the true rig is ``rig`` turned by ``w_rad``: distance measured with
+    ``rig`` minus distance with the turned rig (linear triangulation, both exact)."""
+    from stereodist.geometry.triangulation import triangulate_midpoint
+
+    pl = np.asarray(left_px, np.float64).reshape(2, 2)
+    pr = np.asarray(right_px, np.float64).reshape(2, 2)
+    a = triangulate_midpoint(rig, pl, pr)
+    b = triangulate_midpoint(rotate_right(rig, w_rad), pl, pr)
+    return float(np.linalg.norm(a[0] - a[1]) - np.linalg.norm(b[0] - b[1]))
+
+
+def bias_sigma_mm(
+    rig: StereoRig, est: Estimate, left_px: ArrayLike, right_px: ArrayLike, *, base: float
+) -> float:
+    """1-σ (mm) of :func:`implied_bias_mm` from the estimate's covariance (numerical
+    gradient over the three angles; the roll always counts, with its prior σ when the
+    evidence leaves it open)."""
+    h = 1e-5
+    g = np.array(
+        [(implied_bias_mm(rig, est.w + h * e, left_px, right_px) - base) / h for e in np.eye(3)]
+    )
+    return float(np.sqrt(max(g @ est.cov @ g, 0.0)))
+
+
+def max_dy_px(rig: StereoRig, w_rad: ArrayLike) -> float:
+    """Largest vertical image motion (px) of the right camera's turn ``w_rad`` over a
+    grid of its image (to first order): what the change adds to the rectified vertical
+    mismatch of a target there."""
+    cam = rig.right
+    W, H = cam.image_size
+    gx, gy = np.meshgrid(np.linspace(0, W - 1, 9), np.linspace(0, H - 1, 7))
+    xy = _normalised(cam, np.stack([gx.ravel(), gy.ravel()], axis=1))
+    dy = motion_jacobian(xy)[:, 1] @ np.asarray(w_rad, np.float64)
+    return float(np.max(np.abs(dy)) * cam.fy)
+
+
+def bias_at_100mm(rig: StereoRig, w_rad: ArrayLike, *, depth_mm: float = 150.0) -> float:
+    """The bias (mm) of a 100 mm distance, between points at (±50, 0, ``depth_mm``) in L,
+    measured with ``rig`` when the true rig is ``rig`` turned by ``w_rad``."""
+    true = rotate_right(rig, w_rad)
+    X = np.array([[-50.0, 0.0, depth_mm], [50.0, 0.0, depth_mm]])
+    pl = true.left.project(X)
+    pr = true.right.project(X @ true.R.T + true.T)
+    from stereodist.geometry.triangulation import triangulate_midpoint
+
+    Y = triangulate_midpoint(rig, pl, pr)
+    return float(np.linalg.norm(Y[0] - Y[1]) - 100.0)
+
+
+# -- the stateful monitor ------------------------------------------------------------------
+@dataclass
+class RigStatus:
+    """Result of :meth:`RigHealth.update`: ``flags`` [(state, reason)], ``message`` (the
+    JSON-ready ``rig_health`` dict), ``correction`` (the applied correction's dict or
+    None), ``new_rig`` (a rig to measure with from the next pair on, or None)."""
+
+    flags: list[tuple[str, str]] = field(default_factory=list)
+    message: dict[str, Any] = field(default_factory=dict)
+    correction: dict[str, Any] | None = None
+    new_rig: StereoRig | None = None
+
+
+class RigHealth:
+    """The rig-health monitor (module docstring).
+
+    ARGUMENTS
+        rig: the calibrated rig (what the pipeline measures with).
+        reference: the reference target (a :class:`~stereodist.targets.base.Target`)
+            or None (features only). reference_name: which of its names (default: the
+            first).
+        config: the bounds.
+    """
+
+    def __init__(
+        self,
+        rig: StereoRig,
+        reference: Any = None,
+        *,
+        reference_name: str | None = None,
+        config: RigHealthConfig | None = None,
+    ) -> None:
+        self.config = config or RigHealthConfig()
+        self.rig0 = rig
+        self.reference = reference
+        names = list(getattr(reference, "names", ())) if reference is not None else []
+        if reference_name is not None and reference_name not in names:
+            raise InputError(f"--rig-reference: no target named {reference_name!r} in {names}")
+        self.ref_name = reference_name or (names[0] if names else None)
+        self._teach_l: list[NDArray] = []
+        self._teach_r: list[NDArray] = []
+        self.taught: tuple[NDArray, NDArray, NDArray, NDArray] | None = None
+        self.applied = np.zeros(3)  # rad, the correction applied so far
+        self.applied_since: int | None = None
+        self._recent: deque[NDArray] = deque(maxlen=self.config.window)
+        self._consistent = 0
+        self._features: Estimate | None = None
+        self._dy_mean: dict[str, float] = {}
+        self._pairs = 0
+        self.last_sigma: float | None = None  # the last reported reading's σ (pipeline)
+        self._features_pair = -(10**9)
+        self._changing = False  # a change is being resolved (features on every pair)
+        self._pool: list[tuple[NDArray, NDArray]] = []  # matches pooled meanwhile
+
+    @property
+    def rig(self) -> StereoRig:
+        """The rig measured with now (the calibration, after any applied correction)."""
+        return rotate_right(self.rig0, self.applied) if np.any(self.applied) else self.rig0
+
+    def teach(self, left_px: Sequence[ArrayLike], right_px: Sequence[ArrayLike]) -> None:
+        """Set the taught reference from raw pixels of several pairs (each (2,))."""
+        L = np.asarray(left_px, np.float64).reshape(-1, 2)
+        R = np.asarray(right_px, np.float64).reshape(-1, 2)
+        floor = self.config.min_sigma_px
+        sl = np.maximum(L.std(axis=0, ddof=1) if len(L) > 2 else floor, floor)
+        sr = np.maximum(R.std(axis=0, ddof=1) if len(R) > 2 else floor, floor)
+        self.taught = (L.mean(axis=0), R.mean(axis=0), sl, sr)
+
+    # -- evidence ---------------------------------------------------------------------
+    def _reference(self, obs: Any, frame: int, st: RigStatus) -> Estimate | None:
+        cfg = self.config
+        name = self.ref_name
+        seen = obs is not None and obs.left_px is not None and obs.right_px is not None
+        if seen and getattr(obs, "ambiguous", False):
+            seen = False
+        if self.taught is None:
+            if seen:
+                self._teach_l.append(np.asarray(obs.left_px, float))
+                self._teach_r.append(np.asarray(obs.right_px, float))
+            if len(self._teach_l) >= cfg.teach_pairs:
+                self.teach(self._teach_l, self._teach_r)
+            st.message["reference"] = {"name": name, "phase": "teaching"}
+            return None
+        if not seen:
+            st.flags.append((DEGRADED, f"rig-ref:{name}: not seen in both views; rig unchecked"))
+            st.message["reference"] = {"name": name, "phase": "not-seen"}
+            return None
+        l0, r0, sl, sr = self.taught
+        n = len(self._teach_l) or cfg.teach_pairs
+        k = np.sqrt(1.0 + 1.0 / n)
+        dl = np.asarray(obs.left_px, float) - l0
+        chi_l = float(np.sum((dl / (k * sl)) ** 2))
+        ref_msg: dict[str, Any] = {"name": name, "left_shift_px": [round(float(v), 3) for v in dl]}
+        st.message["reference"] = ref_msg
+        if chi_l > cfg.chi2:
+            st.flags.append(
+                (
+                    DEGRADED,
+                    f"rig-ref:{name}: moved {np.hypot(*dl):.2f} px in the left view "
+                    "(the reference moved, not the right camera); rig unchecked",
+                )
+            )
+            ref_msg["phase"] = "moved"
+            return None
+        s = float(np.max(sr)) * k
+        A, b = reference_rows(self.rig0, r0, obs.right_px, s, applied=self.applied)
+        prior = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
+        est = solve_rotation(A, b, prior_rad=prior, source="reference")
+        ref_msg["phase"] = "checked"
+        ref_msg["right_shift_px"] = [round(float(v), 3) for v in b * s]
+        return est
+
+    def _feature_check(self, pair: Any, obs: Sequence[Any], frame: int) -> bool:
+        cfg = self.config
+        trig = False
+        for o in obs:
+            if o.rect_left is None or o.rect_right is None or o.image_free:
+                continue
+            dy = float(o.rect_left[1] - o.rect_right[1])
+            m = self._dy_mean.get(o.name)
+            if m is not None and abs(dy - m) > cfg.dy_trigger_px:
+                trig = True
+            self._dy_mean[o.name] = dy if m is None else 0.8 * m + 0.2 * dy
+        every = cfg.feature_every
+        return bool(trig or (every and self._pairs % every == 1) or (every and self._pairs == 1))
+
+    def update(
+        self,
+        pair: Any,
+        obs: Sequence[Any],
+        targets_px: tuple[ArrayLike, ArrayLike] | None,
+        sigma_mm: float | None,
+        *,
+        reference_obs: Any = None,
+    ) -> RigStatus:
+        """One pair's rig-health flags.
+
+        ARGUMENTS
+            pair: the FramePair (images for the feature check; ``index``).
+            obs: the pair's target observations (their vertical mismatch triggers a
+                feature check).
+            targets_px: raw ((2, 2) left, (2, 2) right) pixels of the two measured
+                points (None when not both seen), for the implied bias.
+            sigma_mm: the reading's σ to compare the implied bias with.
+            reference_obs: the reference's Observation this pair (None: not found).
+        """
+        cfg = self.config
+        self._pairs += 1
+        frame = int(getattr(pair, "index", self._pairs))
+        st = RigStatus()
+        est = self._reference(reference_obs, frame, st) if self.ref_name else None
+        # a reference change with no recent feature check: check the features now
+        # (they fix the roll that one reference point cannot tell from a yaw)
+        # and, while a change is being resolved, on every pair, pooling the matches
+        # (one check fixes the roll to ~0.1°, too little to correct a yaw through a
+        # reference off the image centre)
+        first = est is not None and est.chi2() > cfg.chi2 and not self._changing
+        images = getattr(pair, "left", None) is not None
+        if (self._feature_check(pair, obs, frame) or first or self._changing) and images:
+            pl, pr = match_features(pair.left, pair.right, max_features=cfg.max_features)
+            if first or self._changing:
+                self._pool.append((pl, pr))
+                pl = np.concatenate([a for a, _ in self._pool])
+                pr = np.concatenate([b for _, b in self._pool])
+            fe = estimate_from_features(self.rig, pl, pr, prior_deg=cfg.prior_deg)
+            self._features = fe
+            self._features_pair = self._pairs
+            st.message["features_checked"] = len(self._pool) or 1
+        fe = self._features
+        if fe is not None:
+            st.message["features"] = {**fe.to_dict(), "matches": fe.n}
+        # combine: the reference fixes yaw/pitch, features fix pitch/roll
+        if est is not None and fe is not None and fe.determined.any():
+            # the features' pitch and roll replace the reference's priors there
+            p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
+            est = combine(est, fe, p)
+            self._recent.append(est.w.copy())  # corrections: reference + features' roll
+        elif est is None:
+            est = fe
+        if est is None:
+            return self._finish(st, None)
+        st.message["estimate"] = est.to_dict()
+        significant = est.chi2() > cfg.chi2
+        checking = self.applied_since is not None and self._consistent < cfg.consistent_pairs
+        self._changing = significant or checking
+        if not self._changing:
+            self._pool.clear()
+        if not significant:
+            if self.applied_since is not None and self._consistent < cfg.consistent_pairs:
+                self._consistent += 1
+                if self._consistent < cfg.consistent_pairs:
+                    st.flags.append(
+                        (
+                            DEGRADED,
+                            f"rig: corrected {self._applied_text()}: checking "
+                            f"{self._consistent} of {cfg.consistent_pairs}",
+                        )
+                    )
+            return self._finish(st, est)
+        self._consistent = 0
+        bias = None
+        bias_s = 0.0
+        if targets_px is not None:
+            bias = implied_bias_mm(self.rig, est.w, *targets_px)
+            bias_s = bias_sigma_mm(self.rig, est, *targets_px, base=bias)
+            st.message["implied_bias_mm"] = round(bias, 4)
+            st.message["implied_bias_sigma_mm"] = round(bias_s, 4)
+        # correction from the reference's recent agreeing estimates
+        if cfg.apply_correction and est.source.startswith("reference"):
+            self._maybe_correct(st, frame)
+        limit = sigma_mm if sigma_mm is not None else 0.0
+        if bias is None or abs(bias) + 2 * bias_s > limit:
+            btxt = f"{bias:+.2f}±{bias_s:.2f} mm" if bias is not None else "unknown (no reading)"
+            st.flags.append(
+                (
+                    INVALID,
+                    f"rig: right camera turned {est.text()} ({est.source}); "
+                    f"implied distance bias {btxt}",
+                )
+            )
+        return self._finish(st, est)
+
+    def _maybe_correct(self, st: RigStatus, frame: int) -> None:
+        cfg = self.config
+        if len(self._recent) < cfg.window:
+            return
+        fe = self._features
+        recent = self._pairs - self._features_pair <= 2 * cfg.window
+        if fe is None or not fe.determined[2] or not recent:
+            return  # the roll is not checked: no correction (the reading stays INVALID)
+        if abs(fe.w[2]) > 3 * fe.sigma[2]:
+            return  # a roll: the features do not fix it well enough to correct (~0.1°)
+        W = np.array(self._recent)
+        spread = W.std(axis=0)
+        mean = W.mean(axis=0)
+        # the window agrees: every component's spread below 1/4 of the mean change
+        if np.linalg.norm(spread[:2]) > 0.25 * np.linalg.norm(mean[:2]):
+            return
+        self.applied = self.applied + mean
+        self.applied_since = frame
+        self._consistent = 0
+        self._recent.clear()
+        self._features = None  # relative to the old rig: check again
+        self._pool.clear()
+        st.new_rig = self.rig
+
+    def _applied_text(self) -> str:
+        d = np.degrees(self.applied)
+        return " ".join(f"{a} {v:+.3f}°" for a, v in zip(AXES, d, strict=True))
+
+    def _finish(self, st: RigStatus, est: Estimate | None) -> RigStatus:
+        if self.applied_since is not None:
+            d = np.degrees(self.applied)
+            st.correction = {
+                **{f"{a}_deg": round(float(v), 4) for a, v in zip(AXES, d, strict=True)},
+                "applied": True,
+                "since_frame": int(self.applied_since),
+            }
+        elif est is not None and est.chi2() > self.config.chi2:
+            d = np.degrees(est.w)
+            st.correction = {
+                **{f"{a}_deg": round(float(v), 4) for a, v in zip(AXES, d, strict=True)},
+                "applied": False,
+            }
+        return st
+
+
+def build_rig_health(
+    rig: StereoRig,
+    reference: str | None,
+    *,
+    config: RigHealthConfig | None = None,
+    target_options: dict[str, Any] | None = None,
+) -> RigHealth:
+    """A :class:`RigHealth` with the reference given as a ``--targets``-style spec
+    (``marker:9``, ``red-circle-1``, ``point:321,147``) or None (features only). A spec
+    naming one of a kind's names (``red-circle-1``) uses that name."""
+    if reference is None:
+        return RigHealth(rig, None, config=config)
+    from stereodist.targets.base import _REGISTRY, split_specs
+
+    spec = reference.strip()
+    name = None
+    if spec.startswith("red-circle-"):  # one disc of the pair
+        name, spec = spec, "red-circles"
+    opts = {"image_size": rig.image_size, **(target_options or {})}
+    targets = [_REGISTRY[s.kind].from_spec(s.arg, **opts) for s in split_specs(spec)]
+    if len(targets) != 1:
+        raise InputError(f"--rig-reference {reference!r}: expected one target, got {len(targets)}")
+    return RigHealth(rig, targets[0], reference_name=name, config=config)
+
+
+def pipeline_step(health: RigHealth, pipe: Any, pair: Any, obs: Sequence[Any]) -> RigStatus:
+    """The pipeline's rig-health step (called by ``MeasurementPipeline.process`` after
+    the primitives): locate the reference (or reuse the measured target of that name),
+    update the monitor, and switch the pipeline to a corrected rig when one was applied.
+    """
+    ref = None
+    if health.reference is not None:
+        same = [o for o in obs if o.name == health.ref_name]
+        if same:
+            ref = same[0]
+        else:
+            found = health.reference.locate(pair.left, pair.right, pipe.stereo)
+            ref = next((o for o in found if o.name == health.ref_name), None)
+    a, b = (next((o for o in obs if o.name == n), None) for n in pipe.names)
+    px = None
+    if (
+        a is not None
+        and b is not None
+        and not a.image_free
+        and not b.image_free
+        and all(v is not None for v in (a.left_px, a.right_px, b.left_px, b.right_px))
+    ):
+        px = (np.array([a.left_px, b.left_px], float), np.array([a.right_px, b.right_px], float))
+    st = health.update(pair, obs, px, health.last_sigma, reference_obs=ref)
+    if st.new_rig is not None:
+        from stereodist.live.stereo import SparseStereo
+
+        pipe.stereo = SparseStereo(st.new_rig, depth_range_mm=pipe.safety_config.depth_range_mm)
+    return st
+
+
+# -- taught reference files and the offline check (``stereodist check-rig``) ---------------
+TAUGHT_SCHEMA = "stereodist.rig_reference/1"
+
+
+def taught_to_dict(health: RigHealth) -> dict[str, Any]:
+    """The taught reference as JSON (``stereodist.rig_reference/1``): its name, mean raw
+    pixels in both views and their per-axis scatter (px), and the pairs averaged."""
+    if health.taught is None:
+        raise InputError("the rig reference was not seen in enough pairs to teach it")
+    l0, r0, sl, sr = health.taught
+    return {
+        "schema": TAUGHT_SCHEMA,
+        "name": health.ref_name,
+        "left_px": l0.tolist(),
+        "right_px": r0.tolist(),
+        "sigma_left_px": np.asarray(sl, float).tolist(),
+        "sigma_right_px": np.asarray(sr, float).tolist(),
+        "pairs": len(health._teach_l),
+    }
+
+
+def load_taught(health: RigHealth, doc: dict[str, Any], *, where: str = "taught file") -> None:
+    """Set ``health``'s taught reference from :func:`taught_to_dict`'s JSON."""
+    if doc.get("schema") != TAUGHT_SCHEMA:
+        raise InputError(f"{where}: not a {TAUGHT_SCHEMA} file")
+    try:
+        vals = [
+            np.asarray(doc[k], np.float64).reshape(2)
+            for k in ("left_px", "right_px", "sigma_left_px", "sigma_right_px")
+        ]
+    except (KeyError, ValueError, TypeError) as exc:
+        raise InputError(f"{where}: bad or missing field ({exc})") from None
+    if not all(np.all(np.isfinite(v)) for v in vals):
+        raise InputError(f"{where}: values must be finite")
+    health.taught = (vals[0], vals[1], vals[2], vals[3])
+    health._teach_l = [vals[0]] * int(doc.get("pairs", health.config.teach_pairs))
+
+
+@dataclass
+class RigCheck:
+    """Result of :func:`check_rig`: the estimate (or None), the bias of a 100 mm
+    distance at 150 mm depth (mm) and its σ, the verdict (``fine``, ``re-calibrate``,
+    ``correctable``), and the evidence used."""
+
+    estimate: Estimate | None
+    bias_mm: float | None
+    bias_sigma_mm: float | None
+    verdict: str
+    why: str
+    evidence: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"verdict": self.verdict, "why": self.why, **self.evidence}
+        if self.estimate is not None:
+            out["estimate"] = self.estimate.to_dict()
+            out["chi2"] = round(self.estimate.chi2(), 2)
+        out["bias_at_100mm_mm"] = None if self.bias_mm is None else round(self.bias_mm, 4)
+        out["bias_sigma_mm"] = None if self.bias_sigma_mm is None else round(self.bias_sigma_mm, 4)
+        return out
+
+
+def check_rig(
+    rig: StereoRig,
+    pairs: Sequence[Any],
+    *,
+    health: RigHealth | None = None,
+    feature_pairs: int = 5,
+    tolerance_mm: float = 0.1,
+    chi2: float = 16.0,
+    max_sigma_deg: float = 0.05,
+    max_dy: float = 0.5,
+) -> RigCheck:
+    """A rig health check from a short capture without a board.
+
+    ARGUMENTS
+        pairs: FramePairs (a few dozen). health: a :class:`RigHealth` with a reference
+            and its taught position (None: features only). feature_pairs: how many of
+            the pairs (evenly spread) are matched for features. tolerance_mm: a bias of
+            a 100 mm distance below this is ``fine`` (if also the vertical mismatch the
+            change causes anywhere in the image, :func:`max_dy_px`, is below ``max_dy``
+            px: a pitch barely biases a distance but fails the epipolar rule).
+            max_sigma_deg: a correction is offered only when each angle that matters is
+            known to this σ.
+
+    RETURNED VALUE
+        :class:`RigCheck`. Verdicts: ``fine`` (no significant change, or its bias
+        below ``tolerance_mm``); ``correctable`` (significant, and the reference fixes
+        yaw and pitch and the features the roll to ``max_sigma_deg``); else
+        ``re-calibrate``.
+    """
+    if not pairs:
+        raise InputError("check-rig: no pairs")
+    ev: dict[str, Any] = {"pairs": len(pairs)}
+    ref_est = None
+    if health is not None and health.reference is not None:
+        if health.taught is None:
+            raise InputError("check-rig: the reference needs a taught file (--taught)")
+        from stereodist.live.stereo import SparseStereo
+
+        st = SparseStereo(rig)
+        rp = []
+        for p in pairs:
+            o = next(
+                (
+                    o
+                    for o in health.reference.locate(p.left, p.right, st)
+                    if o.name == health.ref_name
+                ),
+                None,
+            )
+            if o is not None and o.left_px is not None and o.right_px is not None:
+                rp.append((np.asarray(o.left_px, float), np.asarray(o.right_px, float)))
+        ev["reference_pairs"] = len(rp)
+        if len(rp) >= 3:
+            l0, r0, sl, sr = health.taught
+            L = np.array([a for a, _ in rp])
+            R = np.array([b for _, b in rp])
+            ev["reference_left_shift_px"] = (L.mean(axis=0) - l0).round(3).tolist()
+            s_now = max(float(R.std(axis=0, ddof=1).max()), health.config.min_sigma_px)
+            s = float(np.hypot(s_now / np.sqrt(len(R)), float(np.max(sr)) / 3.0))
+            A, b = reference_rows(rig, r0, R.mean(axis=0), s)
+            p3 = np.radians([1.0, 1.0, health.config.roll_prior_deg])
+            ref_est = solve_rotation(A, b, prior_rad=p3, source="reference")
+            dl = L.mean(axis=0) - l0
+            if np.sum((dl / np.maximum(sl, health.config.min_sigma_px)) ** 2) > chi2:
+                ev["reference_moved"] = True
+                ref_est = None
+    idx = np.unique(np.linspace(0, len(pairs) - 1, max(1, feature_pairs)).round().astype(int))
+    pl_all, pr_all = [], []
+    for i in idx:
+        pl, pr = match_features(pairs[i].left, pairs[i].right)
+        pl_all.append(pl)
+        pr_all.append(pr)
+    fe = estimate_from_features(rig, np.concatenate(pl_all), np.concatenate(pr_all))
+    ev["feature_matches"] = int(sum(len(p) for p in pl_all))
+    est = ref_est
+    if ref_est is not None and fe is not None and fe.determined.any():
+        p3 = np.radians([1.0, 1.0, health.config.roll_prior_deg if health else 1.0])
+        est = combine(ref_est, fe, p3)
+    elif est is None:
+        est = fe
+    if est is None:
+        return RigCheck(
+            None, None, None, "re-calibrate", "no evidence (no reference, no features)", ev
+        )
+    bias = bias_at_100mm(rig, est.w)
+    # σ of the bias: numerical gradient over the angles, through the covariance
+    g = np.array([(bias_at_100mm(rig, est.w + 1e-5 * e) - bias) / 1e-5 for e in np.eye(3)])
+    cov_b = est.cov.copy()
+    cov_b[~est.determined, :] = 0.0  # not determined (features' yaw): no σ claimed
+    cov_b[:, ~est.determined] = 0.0
+    bias_s = float(np.sqrt(g @ cov_b @ g))
+    dy = max_dy_px(rig, est.w)
+    ev["max_dy_px"] = round(dy, 3)
+    small_dy = dy < max_dy
+    if est.chi2() <= chi2 or (abs(bias) + 2 * bias_s < tolerance_mm and small_dy):
+        why = (
+            f"no significant change (χ² {est.chi2():.1f} <= {chi2:g})"
+            if est.chi2() <= chi2
+            else f"bias {bias:+.3f} mm below {tolerance_mm:g} mm"
+        )
+        if not est.source.startswith("reference"):
+            why += "; yaw unchecked (features only: give a taught --rig-reference)"
+        return RigCheck(est, bias, bias_s, "fine", why, ev)
+    sd = np.degrees(est.sigma)
+    has_ref = est.source.startswith("reference")
+    roll_ok = fe is not None and bool(fe.determined[2]) and sd[2] < 3 * max_sigma_deg
+    if has_ref and np.all(sd[:2] < max_sigma_deg) and roll_ok:
+        return RigCheck(est, bias, bias_s, "correctable", "the evidence fixes the rotation", ev)
+    why = (
+        "pitch/roll changed; a correction needs a taught reference (for yaw)"
+        if not has_ref
+        else f"the rotation is not fixed to {max_sigma_deg:g}° (σ {np.round(sd, 3).tolist()}°)"
+    )
+    return RigCheck(est, bias, bias_s, "re-calibrate", why, ev)
