@@ -247,3 +247,19 @@ def test_charuco_needs_marker_size(tmp_path, capsys):
     ]
     line = _one_line_error(*_run(args, capsys)[::2])
     assert "--marker-mm" in line
+
+
+def test_three_pairs_refused_without_force(bouguet, tmp_path, capsys):
+    """Three real pairs fit (RMS ~0.2 px) but are far too few: the verdict is 'redo'
+    ("only 3 pairs used (at least 8)"), so no rig is written unless --force."""
+    args = _args(tmp_path, "x", "y")
+    args[2], args[4] = str(bouguet / "left0[123].jpg"), str(bouguet / "right0[123].jpg")
+    args[8] = "30"
+    line = _one_line_error(*_run(args, capsys)[::2])
+    assert "redo" in line and "only 3 pairs used" in line and "--force" in line
+    assert not (tmp_path / "rig.yaml").exists()
+    code, out, err = _run([*args, "--force", "--json"], capsys)
+    assert code == 0, err
+    assert "redo" in err and "only 3 pairs used" in err
+    assert json.loads(out)["verdict"]["level"] == "redo"
+    assert StereoRig.load(tmp_path / "rig.yaml").baseline_mm > 0

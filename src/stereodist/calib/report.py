@@ -94,8 +94,17 @@ def _project_right(rig: StereoRig, X: NDArray) -> NDArray:
     return rig.right.project(X @ rig.R.T + rig.T)
 
 
-def collect(result_or_rig: Any, *, images: tuple[NDArray, NDArray] | None = None) -> ReportData:
-    """Gather the report's data from a ``CalibrationResult`` or a ``StereoRig``."""
+def collect(
+    result_or_rig: Any,
+    *,
+    images: tuple[NDArray, NDArray] | None = None,
+    read_images: bool = True,
+) -> ReportData:
+    """Gather the report's data from a ``CalibrationResult`` or a ``StereoRig``.
+
+    read_images: with a result and no ``images``, read a used pair from its files for
+    the rectified-pair section (False: no images, e.g. for :func:`verdict` alone).
+    """
     import cv2
 
     if isinstance(result_or_rig, StereoRig):
@@ -153,7 +162,7 @@ def collect(result_or_rig: Any, *, images: tuple[NDArray, NDArray] | None = None
         }
     if images is not None:
         data.images, data.images_source = images, "the pair given to the report"
-    else:
+    elif read_images:
         for i in res.used:
             a, b = res.names[i]
             if Path(a).is_file() and Path(b).is_file():

@@ -42,6 +42,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", choices=("plumb_bob", "rational"), default="plumb_bob")
     p.add_argument("--no-reject", action="store_true", help="keep pairs that do not fit")
     p.add_argument(
+        "--force",
+        action="store_true",
+        help="write the rig even when the verdict is 'redo' (too few pairs, poor fit, ...)",
+    )
+    p.add_argument(
         "--cross-validate",
         action="store_true",
         help="also calibrate two disjoint halves and compare with the predicted spread",
@@ -72,10 +77,17 @@ def _coverage(result) -> object:
     return fn([d for d in result.detections if d.index in used], board=result.board)
 
 
+def _verdict(result) -> tuple[str, list[tuple[str, str]]]:
+    """The report's verdict (good / usable / redo) and its rules, without images."""
+    from stereodist.calib.report import collect, verdict
+
+    return verdict(collect(result, read_images=False))
+
+
 def run(args: argparse.Namespace) -> int:
     from stereodist.calib.solve import SolveOptions, calibrate_files
     from stereodist.cli._board import board_from_options
-    from stereodist.errors import InputError
+    from stereodist.errors import CalibrationError, InputError
 
     board = board_from_options(args)
     if args.report:
@@ -104,8 +116,20 @@ def run(args: argparse.Namespace) -> int:
         options=options,
     )
     result.coverage = _coverage(result)
+    level, rules = _verdict(result)
+    redo = [text for lv, text in rules if lv == "redo"]
+    if redo and not args.force:
+        raise CalibrationError(
+            f"not writing {args.out}: verdict 'redo' ({'; '.join(redo)}); "
+            "capture more or better pairs, or pass --force"
+        )
+    if redo:
+        sys.stderr.write(
+            f"warning: verdict 'redo' ({'; '.join(redo)}); written because of --force\n"
+        )
     result.rig.save(args.out)
     out = result.to_json()
+    out["verdict"] = {"level": level, "rules": [{"level": lv, "text": t} for lv, t in rules]}
     if args.cross_validate:
         from stereodist.calib.crossval import cross_validate
 
@@ -148,4 +172,10 @@ def _print_human(result, out: dict, path: str) -> None:
             f"difference {cv['difference']['baseline_mm']:+.3f} mm = {zb:+.2f}σ; worst "
             f"{cv['worst']['parameter']} {cv['worst']['z']:+.2f}σ\n"
         )
+    v = out.get("verdict")
+    if v:
+        w(f"verdict: {v['level']}\n")
+        for r in v["rules"]:
+            if r["level"] != "good":
+                w(f"  [{r['level']}] {r['text']}\n")
     w(f"wrote {path}\n")
