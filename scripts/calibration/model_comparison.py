@@ -21,11 +21,11 @@ from _seedset import parse_set_args, render_seed_set
 from stereodist.calib.solve import SolveOptions, detect_pairs, solve_pairs
 
 OPTIONS: dict[str, SolveOptions] = {
-    "5 coeff., joint (default)": SolveOptions(),
-    "5 coeff., mono then stereo": SolveOptions(strategy="mono_then_stereo"),
-    "5 coeff., k3 fixed at 0": SolveOptions(fix_k3=True),
+    "5 coeff., joint (default)": SolveOptions(model="plumb_bob"),
+    "5 coeff., mono then stereo": SolveOptions(model="plumb_bob", strategy="mono_then_stereo"),
+    "5 coeff., k3 fixed at 0": SolveOptions(model="plumb_bob", fix_k3=True),
     "rational (8 coeff.), joint": SolveOptions(model="rational"),
-    "5 coeff., joint, no rejection": SolveOptions(reject=False),
+    "5 coeff., joint, no rejection": SolveOptions(model="plumb_bob", reject=False),
 }
 
 
@@ -45,12 +45,12 @@ def main() -> None:
         t0 = time.perf_counter()
         st, rejected, _ = solve_pairs(dets, board, options=opt)
         dt = time.perf_counter() - t0
-        fxl = (st["K1"][0, 0] / rig.left.fx - 1) * 100
-        fxr = (st["K2"][0, 0] / rig.right.fx - 1) * 100
-        eb = (float(np.linalg.norm(st["T"])) / rig.baseline_mm - 1) * 100
+        fxl = (st.K1[0, 0] / rig.left.fx - 1) * 100
+        fxr = (st.K2[0, 0] / rig.right.fx - 1) * 100
+        eb = (float(np.linalg.norm(st.T)) / rig.baseline_mm - 1) * 100
         print(
-            f"{label:31s} {fxl:+7.3f}% {fxr:+7.3f}% {eb:+7.3f}%  {st['rms']:.3f}  {dt:.2f} s"
-            f"  used {len(st['used'])}, rejected {len(rejected)}"
+            f"{label:31s} {fxl:+7.3f}% {fxr:+7.3f}% {eb:+7.3f}%  {st.rms:.3f}  {dt:.2f} s"
+            f"  used {len(st.used)}, rejected {len(rejected)}"
         )
         for index, reason in rejected:
             print(f"    pair {index}: {reason}")

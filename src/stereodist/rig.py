@@ -19,6 +19,7 @@ camera frame is the rig frame; image sizes are (width, height).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -195,6 +196,105 @@ class Rectification:
         return float(-self.P2[0, 3] / self.P2[0, 0])
 
 
+COVARIANCE_BASES = ("pixel_noise", "cross_validated")
+
+
+@dataclass(frozen=True)
+class ParameterCovariance:
+    """Covariance of a rig's calibrated parameters (board poses marginalised out).
+
+    names: parameter names (``fx_left fy_left cx_left cy_left k1_left ... k3_left``,
+        the same for right, then ``rx ry rz tx_mm ty_mm tz_mm``), as
+        :mod:`stereodist.calib` writes them. matrix: (P, P) covariance in the
+        parameters' units (px, dimensionless, rad, mm) — the one measurements use.
+    basis: "pixel_noise" (``s² (JᵀJ)⁻¹`` from the residuals alone) or
+        "cross_validated" (that, inflated by ``factors`` from a cross-validation).
+    factors: (P,) σ inflation per parameter (1 = none): ``matrix = F C_pix F`` with
+        ``F = diag(factors)``, so :meth:`pixel_noise` recovers the uninflated one.
+    """
+
+    names: tuple[str, ...]
+    matrix: NDArray[np.float64]
+    basis: str = "pixel_noise"
+    factors: NDArray[np.float64] | None = None
+
+    def __post_init__(self) -> None:
+        names = tuple(str(n) for n in self.names)
+        P = len(names)
+        if P == 0 or len(set(names)) != P:
+            raise InputError(f"covariance: names must be unique and non-empty, got {names}")
+        M = _matrix(self.matrix, (P, P), "covariance matrix")
+        if not np.allclose(M, M.T, rtol=1e-6, atol=1e-12 * max(1.0, float(np.abs(M).max()))):
+            raise InputError("covariance matrix is not symmetric")
+        if self.basis not in COVARIANCE_BASES:
+            raise InputError(
+                f"covariance basis must be one of {COVARIANCE_BASES}, got {self.basis!r}"
+            )
+        f = np.ones(P) if self.factors is None else self.factors
+        f = _matrix(np.asarray(f, np.float64).ravel(), (P,), "covariance factors")
+        if np.any(f <= 0):
+            raise InputError("covariance factors must be positive")
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "matrix", M)
+        object.__setattr__(self, "factors", f)
+
+    def sigma(self) -> dict[str, float]:
+        """1-σ of each parameter (the measurement's)."""
+        return {
+            n: float(np.sqrt(max(v, 0.0)))
+            for n, v in zip(self.names, np.diag(self.matrix), strict=True)
+        }
+
+    def pixel_noise(self) -> ParameterCovariance:
+        """The uninflated (pixel-noise) covariance."""
+        f = np.asarray(self.factors)
+        return ParameterCovariance(self.names, self.matrix / np.outer(f, f))
+
+    def inflated(self, factors: ArrayLike) -> ParameterCovariance:
+        """This covariance's pixel-noise part inflated by per-parameter ``factors`` (P,)."""
+        base = self.pixel_noise()
+        f = np.asarray(factors, np.float64).ravel()
+        return ParameterCovariance(
+            self.names, base.matrix * np.outer(f, f), basis="cross_validated", factors=f
+        )
+
+    def subset(self, names: Sequence[str]) -> tuple[list[str], NDArray[np.float64]]:
+        """(the given names this covariance has, their (k, k) block)."""
+        keep = [i for i, n in enumerate(self.names) if n in set(names)]
+        return [self.names[i] for i in keep], self.matrix[np.ix_(keep, keep)]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "names": list(self.names),
+            "matrix": self.matrix.tolist(),
+            "basis": self.basis,
+            "factors": [float(v) for v in np.asarray(self.factors)],
+        }
+
+    @classmethod
+    def from_legacy_meta(cls, meta: dict[str, Any]) -> ParameterCovariance | None:
+        """Read the covariance older files kept as JSON in ``meta``:
+        ``meta["covariance"] = {"names": [...], "matrix": [[...]]}``, or the matrix with
+        its names in ``meta["covariance_names"]`` (stereodist.calib before the typed
+        field). None when absent or malformed."""
+        c = meta.get("covariance") if isinstance(meta, dict) else None
+        if c is None:
+            return None
+        if isinstance(c, dict) and "names" in c and "matrix" in c:
+            names, M = c["names"], c["matrix"]
+        elif "covariance_names" in meta:
+            names, M = meta["covariance_names"], c
+        else:
+            return None
+        try:
+            return cls(tuple(names), np.asarray(M, np.float64))
+        except (InputError, TypeError, ValueError):
+            return None
+
+
+_LEGACY_COV_KEYS = ("covariance", "covariance_names")
+
+
 @dataclass(frozen=True)
 class StereoRig:
     """A calibrated stereo rig: ``x_R = R @ x_L + T`` (mm).
@@ -202,6 +302,8 @@ class StereoRig:
     left, right: the cameras. R: (3, 3) rotation, T: (3,) translation in mm.
     rms_px: the stereo calibration's RMS reprojection error, if known.
     rectification: attached rectification, if computed.
+    covariance: :class:`ParameterCovariance` of the parameters, if known (older rigs
+        kept it as JSON in ``meta``: it is moved here when the rig is built).
     sigma: 1-σ uncertainties of the parameters, keyed like ``fx_left`` or
         ``baseline_mm`` (in the parameter's unit), if known.
     meta: free-form provenance (board, pair count, per-pair RMS, tool version...).
@@ -215,8 +317,20 @@ class StereoRig:
     rectification: Rectification | None = None
     sigma: dict[str, float] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
+    covariance: ParameterCovariance | None = None
 
     def __post_init__(self) -> None:
+        if isinstance(self.meta, dict) and any(k in self.meta for k in _LEGACY_COV_KEYS):
+            legacy = ParameterCovariance.from_legacy_meta(self.meta)
+            if self.covariance is None and legacy is not None:
+                object.__setattr__(self, "covariance", legacy)
+            if legacy is not None:
+                meta = {k: v for k, v in self.meta.items() if k not in _LEGACY_COV_KEYS}
+                object.__setattr__(self, "meta", meta)
+        if self.covariance is not None and not isinstance(self.covariance, ParameterCovariance):
+            raise InputError(
+                f"covariance: expected a ParameterCovariance, got {type(self.covariance).__name__}"
+            )
         R = _matrix(self.R, (3, 3), "R")
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise InputError("R: not a rotation matrix (R @ R.T != I or det(R) < 0)")

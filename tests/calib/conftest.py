@@ -101,18 +101,18 @@ def _leave_one_out(result):
             v.obj,
             v.left,
             v.right,
-            full["K1"].copy(),
-            full["D1"].copy().reshape(1, -1),
-            full["K2"].copy(),
-            full["D2"].copy().reshape(1, -1),
-            full["size"],
-            full["R"].copy(),
-            full["T"].reshape(3, 1).copy(),
+            full.K1.copy(),
+            full.D1.copy().reshape(1, -1),
+            full.K2.copy(),
+            full.D2.copy().reshape(1, -1),
+            full.size,
+            full.R.copy(),
+            full.T.reshape(3, 1).copy(),
             flags=cv2.CALIB_USE_INTRINSIC_GUESS | cv2.CALIB_USE_EXTRINSIC_GUESS,
             criteria=CRITERIA,
         )
         _, K1, D1, K2, D2, R, T = out[:7]
-        size = full["size"]
+        size = full.size
         rig = StereoRig(
             left=Camera(K=K1, dist=D1.ravel()[:5], image_size=size),
             right=Camera(K=K2, dist=D2.ravel()[:5], image_size=size),

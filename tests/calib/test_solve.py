@@ -113,7 +113,7 @@ class TestSeedLikeRig:
         from stereodist.calib.solve import solve_pairs
 
         st, _, _ = solve_pairs(dets, seed_result.board, options=SolveOptions(model="rational"))
-        assert abs(np.linalg.norm(st["T"]) / true_rig.baseline_mm - 1) < 0.002
+        assert abs(np.linalg.norm(st.T) / true_rig.baseline_mm - 1) < 0.002
 
 
 class TestCharucoCalibration:

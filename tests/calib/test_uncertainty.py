@@ -101,8 +101,8 @@ def test_baseline_within_2_sigma_in_90_percent_of_rendered_sets(
         perm = rng.permutation(len(pool))
         for s in range(10):
             st, _, _ = solve_pairs([pool[i] for i in perm[8 * s : 8 * s + 8]], seed_board)
-            B = float(np.linalg.norm(st["T"]))
-            z.append((B - true_rig.baseline_mm) / st["cov"].sigma["baseline_mm"])
+            B = float(np.linalg.norm(st.T))
+            z.append((B - true_rig.baseline_mm) / st.cov.sigma["baseline_mm"])
     z = np.array(z)
     inside = float(np.mean(np.abs(z) < 2))
     print(f"2-sigma coverage of the baseline: {inside:.0%} of {len(z)} sets; z = {np.round(z, 2)}")

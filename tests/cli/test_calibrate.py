@@ -128,7 +128,11 @@ def test_rejected_pair_has_its_reason(bouguet, tmp_path, capsys):
     d = json.loads(out)
     assert d["pairs_found"] == 9
     assert d["rejected"] == [
-        {"pair": [str(L / "10.jpg"), str(R / "10.jpg")], "reason": "no board in left image"}
+        {
+            "pair": [str(L / "10.jpg"), str(R / "10.jpg")],
+            "reason": "no board in left image",
+            "kind": "no_board",
+        }
     ]
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import cv2
@@ -149,3 +150,43 @@ def test_inconsistent_E_is_reported(tmp_path: Path) -> None:
     fs.release()
     with pytest.raises(RigFileError, match="'E' is inconsistent"):
         StereoRig.load(path)
+
+
+def _cov(n: int = 4, seed: int = 3) -> tuple[list[str], np.ndarray]:
+    A = np.random.default_rng(seed).normal(size=(n, n))
+    return ["fx_left", "cx_left", "tx_mm", "rz"][:n], A @ A.T + n * np.eye(n)
+
+
+@pytest.mark.parametrize("ext", [".yaml", ".xml"])
+def test_covariance_field_round_trip(tmp_path: Path, ext: str) -> None:
+    from stereodist.rig import ParameterCovariance
+
+    names, C = _cov()
+    cov = ParameterCovariance(tuple(names), C).inflated([1.0, 2.5, 3.0, 1.5])
+    rig = make_rig().replace(covariance=cov)
+    rig.save(tmp_path / f"rig{ext}")
+    back = StereoRig.load(tmp_path / f"rig{ext}").covariance
+    assert back is not None and back.names == tuple(names) and back.basis == "cross_validated"
+    np.testing.assert_allclose(back.matrix, cov.matrix, rtol=1e-12)
+    # the pixel-noise part is recovered exactly: matrix = F C F with F = diag(factors)
+    np.testing.assert_allclose(back.pixel_noise().matrix, C, rtol=1e-12)
+    assert back.sigma()["tx_mm"] == pytest.approx(3.0 * np.sqrt(C[2, 2]))
+
+
+@pytest.mark.parametrize("layout", ["calib", "dict"])
+def test_old_files_with_covariance_in_meta_json_still_read(tmp_path: Path, layout: str) -> None:
+    """Files written before the typed field kept the covariance as JSON in meta_json."""
+    names, C = _cov()
+    meta = (
+        {"covariance": C.tolist(), "covariance_names": names, "pairs_used": 9}
+        if layout == "calib"
+        else {"covariance": {"names": names, "matrix": C.tolist()}, "pairs_used": 9}
+    )
+    make_rig().save(tmp_path / "old.yaml")
+    fs = cv2.FileStorage(str(tmp_path / "old.yaml"), cv2.FILE_STORAGE_APPEND)
+    fs.write("meta_json", json.dumps(meta))  # the old layout, written as the old writer did
+    fs.release()
+    back = StereoRig.load(tmp_path / "old.yaml")
+    assert back.covariance is not None and back.covariance.names == tuple(names)
+    np.testing.assert_allclose(back.covariance.matrix, C)
+    assert back.meta == {"pairs_used": 9}  # moved out of the free-form field

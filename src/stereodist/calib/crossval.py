@@ -17,23 +17,29 @@ from typing import Any
 
 import numpy as np
 
-from stereodist.calib.solve import DEFAULT_OPTIONS, CalibrationResult, SolveOptions, solve_pairs
+from stereodist.calib.solve import (
+    DEFAULT_OPTIONS,
+    CalibrationResult,
+    SolveOptions,
+    StereoSolution,
+    solve_pairs,
+)
 from stereodist.errors import CalibrationError
 
 KEYS = ("fx_left", "fy_left", "cx_left", "cy_left", "fx_right", "fy_right", "cx_right", "cy_right")
 
 
-def _values(st: dict) -> dict[str, float]:
+def _values(st: StereoSolution) -> dict[str, float]:
     import cv2
 
     v = {}
-    for side, K in (("left", st["K1"]), ("right", st["K2"])):
+    for side, K in (("left", st.K1), ("right", st.K2)):
         v[f"fx_{side}"], v[f"fy_{side}"] = float(K[0, 0]), float(K[1, 1])
         v[f"cx_{side}"], v[f"cy_{side}"] = float(K[0, 2]), float(K[1, 2])
-    om = cv2.Rodrigues(np.asarray(st["R"]))[0].ravel()
+    om = cv2.Rodrigues(np.asarray(st.R))[0].ravel()
     v["rx"], v["ry"], v["rz"] = (float(x) for x in om)
-    v["tx_mm"], v["ty_mm"], v["tz_mm"] = (float(x) for x in st["T"])
-    v["baseline_mm"] = float(np.linalg.norm(st["T"]))
+    v["tx_mm"], v["ty_mm"], v["tz_mm"] = (float(x) for x in st.T)
+    v["baseline_mm"] = float(np.linalg.norm(st.T))
     return v
 
 
@@ -59,7 +65,7 @@ def cross_validate(
     for half in (half_a, half_b):
         st, _, _ = solve_pairs(half, result.board, options=options)
         vals.append(_values(st))
-        sig.append(st["cov"].sigma)
+        sig.append(st.cov.sigma)
     keys = [k for k in vals[0] if k in sig[0] and k in sig[1]]
     out["a"], out["b"] = vals
     out["difference"] = {k: vals[0][k] - vals[1][k] for k in keys}

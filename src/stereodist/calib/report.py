@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from stereodist.calib.rejection import kind_of
 from stereodist.rig import StereoRig
 
 LEVELS = ("good", "usable", "redo")
@@ -125,19 +126,19 @@ def collect(
     data = ReportData(rig=rig, source="calibration result")
     data.n_input_pairs = len(res.names)
     data.rejected = [(f"{Path(a).name} | {Path(b).name}", r) for (a, b), r in res.rejected]
-    sol = getattr(res, "solution", {}) or {}
-    per_view = sol.get("per_view")
+    sol = getattr(res, "solution", None)
+    per_view = sol.per_view if sol is not None else None
     for k, i in enumerate(res.used):
         a, b = res.names[i]
         entry = {"name": f"{Path(a).name} | {Path(b).name}", "rms": float(res.per_pair_rms[i])}
         if per_view is not None and k < len(per_view):
             entry["left"], entry["right"] = (float(v) for v in per_view[k])
         data.per_pair.append(entry)
-    views = sol.get("views")
-    if views is not None and "rvecs" in sol:
+    if sol is not None:
+        views = sol.views
         pl, vl, pr, vr = [], [], [], []
         for obj, ql, qr, rv, tv in zip(
-            views.obj, views.left, views.right, sol["rvecs"], sol["tvecs"], strict=True
+            views.obj, views.left, views.right, sol.rvecs, sol.tvecs, strict=True
         ):
             Rb = cv2.Rodrigues(np.asarray(rv, np.float64))[0]
             X = obj.reshape(-1, 3).astype(np.float64) @ Rb.T + np.asarray(tv, np.float64).ravel()
@@ -271,7 +272,7 @@ def verdict(data: ReportData, targets: Targets = Targets()) -> tuple[str, list[t
         else:
             rules.append(("good", f"{n_used} pairs used"))
     if data.n_input_pairs:
-        outl = [r for _, r in data.rejected if not r.startswith("no board")]
+        outl = [r for _, r in data.rejected if kind_of(r).is_outlier]
         frac = len(outl) / data.n_input_pairs
         if frac > t.rejected_redo:
             rules.append(

@@ -45,9 +45,10 @@ from stereodist.calib.outliers import (
     robust_outliers,
     robust_threshold,
 )
-from stereodist.calib.uncertainty import stereo_covariance
+from stereodist.calib.rejection import Rejection, RejectKind, kind_of
+from stereodist.calib.uncertainty import StereoCovariance, stereo_covariance
 from stereodist.errors import BoardNotFoundError, CalibrationError, InputError
-from stereodist.rig import Camera, StereoRig
+from stereodist.rig import Camera, ParameterCovariance, StereoRig
 
 MIN_PAIRS = 3
 # Fewest corners seen in both images for a pair to count.
@@ -55,11 +56,33 @@ MIN_COMMON_CORNERS = 8
 CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
 
 
+# Lens models: name -> (OpenCV flags, coefficients per camera), simplest first. OpenCV
+# 5.1 also has the tilted-sensor model (14, Scheimpflug optics, not a wide-angle lens)
+# and cv2.fisheye (equidistant, a different projection the rig model does not hold).
+MODELS: dict[str, tuple[int, int]] = {
+    "plumb_bob": (0, 5),
+    "rational": (cv2.CALIB_RATIONAL_MODEL, 8),
+    "thin_prism": (cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL, 12),
+}
+# Fewest usable pairs for the held-out model choice: with fewer, a fold trains on too
+# few views for the rich models' 16-24 lens coefficients, and "auto" is plumb-bob.
+MIN_PAIRS_MODEL_CHOICE = 10
+
+
 @dataclass(frozen=True)
 class SolveOptions:
     """How to solve (chosen by measurement, docs/calibration.md).
 
-    model: "plumb_bob" (5 coefficients k1 k2 p1 p2 k3) or "rational" (8).
+    model: "auto" (the candidates are fitted and the one of lowest held-out error
+        wins, :mod:`stereodist.calib.modelsel`), or one of :data:`MODELS` —
+        "plumb_bob" (5 coefficients k1 k2 p1 p2 k3), "rational" (8), "thin_prism"
+        (rational + s1..s4, 12). A model other than plumb_bob is seeded from the
+        plumb-bob solution with several starts and refused when its held-out error
+        is worse than the simpler models'.
+    candidates: the models "auto" compares, simplest first.
+    starts: seeded starts per rich model (plus OpenCV's own start).
+    folds: k of the k-fold held-out comparison. select_max_pairs: the comparison runs
+        on at most this many pairs (evenly spread over the set; cost).
     fix_k3: hold k3 at zero.
     strategy: "joint" (stereo refines the intrinsics too) or "mono_then_stereo"
         (intrinsics from each camera alone, ``CALIB_FIX_INTRINSIC``).
@@ -72,7 +95,11 @@ class SolveOptions:
     max_rounds: most solve-reject rounds.
     """
 
-    model: str = "plumb_bob"
+    model: str = "auto"
+    candidates: tuple[str, ...] = ("plumb_bob", "rational", "thin_prism")
+    starts: int = 3
+    folds: int = 4
+    select_max_pairs: int = 30
     fix_k3: bool = False
     strategy: str = "joint"
     reject: bool = True
@@ -82,8 +109,18 @@ class SolveOptions:
     max_rounds: int = 4
 
     def __post_init__(self) -> None:
-        if self.model not in ("plumb_bob", "rational"):
-            raise InputError(f"model must be 'plumb_bob' or 'rational', got {self.model!r}")
+        if self.model != "auto" and self.model not in MODELS:
+            raise InputError(
+                f"model must be 'auto' or one of {', '.join(MODELS)}, got {self.model!r}"
+            )
+        if (
+            not self.candidates
+            or self.candidates[0] != "plumb_bob"
+            or any(c not in MODELS for c in self.candidates)
+        ):
+            raise InputError(
+                f"candidates must start with 'plumb_bob' and name models of {list(MODELS)}"
+            )
         if self.strategy not in ("joint", "mono_then_stereo"):
             raise InputError(
                 f"strategy must be 'joint' or 'mono_then_stereo', got {self.strategy!r}"
@@ -91,14 +128,14 @@ class SolveOptions:
 
     @property
     def mono_flags(self) -> int:
-        f = cv2.CALIB_RATIONAL_MODEL if self.model == "rational" else 0
+        f = MODELS.get(self.model, MODELS["plumb_bob"])[0]
         if self.fix_k3:
             f |= cv2.CALIB_FIX_K3
         return f
 
     @property
     def n_dist(self) -> int:
-        return 8 if self.model == "rational" else 5
+        return MODELS.get(self.model, MODELS["plumb_bob"])[1]
 
     @property
     def fixed_dist(self) -> tuple[int, ...]:
@@ -117,7 +154,7 @@ class PairDetection:
     left: Detection | None
     right: Detection | None
     image_size: tuple[int, int] | None
-    reason: str | None = None
+    reason: Rejection | None = None
 
     @property
     def ok(self) -> bool:
@@ -137,12 +174,13 @@ class CalibrationResult:
     used: indices of the pairs of the final solve.
     covariance: the joint :class:`~stereodist.calib.uncertainty.StereoCovariance`.
     timing_s: seconds per stage. coverage: filled by ``stereodist.calib.quality``
-    when present. solution: the raw final solve (views, per-view poses, mono results).
+    when present. solution: the final :class:`StereoSolution` (views, per-view poses,
+    mono results, model choice).
     """
 
     rig: StereoRig
     per_pair_rms: dict[int, float]
-    rejected: list[tuple[tuple[str, str], str]]
+    rejected: list[tuple[tuple[str, str], Rejection]]
     pairs_found: int
     pairs_used: int
     names: list[tuple[str, str]]
@@ -153,25 +191,15 @@ class CalibrationResult:
     timing_s: dict[str, float] = field(default_factory=dict)
     coverage: Any = None
     extra: dict[str, Any] = field(default_factory=dict)
-    solution: dict[str, Any] = field(default_factory=dict, repr=False)
+    solution: StereoSolution | None = field(default=None, repr=False)
 
     def corner_residuals(self) -> dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]]:
         """Per used pair: (left, right) (N, 2) residuals ``projected - detected`` (px) of
         the corners seen in both images, from the final joint solve."""
         st = self.solution
-        if not st or "views" not in st:
+        if st is None:
             return {}
-        v = st["views"]
-        out = {}
-        for k, i in enumerate(self.used):
-            obj = v.obj[k].reshape(-1, 3).astype(np.float64)
-            rv, tv = st["rvecs"][k], st["tvecs"][k]
-            ql = cv2.projectPoints(obj, rv, tv, st["K1"], st["D1"])[0].reshape(-1, 2)
-            R_L = cv2.Rodrigues(rv)[0]
-            xr = (obj @ R_L.T + tv) @ np.asarray(st["R"]).T + st["T"]
-            qr = cv2.projectPoints(xr, np.zeros(3), np.zeros(3), st["K2"], st["D2"])[0]
-            out[i] = (ql - v.left[k].reshape(-1, 2), qr.reshape(-1, 2) - v.right[k].reshape(-1, 2))
-        return out
+        return dict(zip(self.used, st.residuals(), strict=True))
 
     def to_json(self) -> dict[str, Any]:
         """The ``calibrate --json`` object."""
@@ -179,7 +207,10 @@ class CalibrationResult:
             "rms_px": self.rig.rms_px,
             "pairs_found": self.pairs_found,
             "pairs_used": self.pairs_used,
-            "rejected": [{"pair": list(p), "reason": r} for p, r in self.rejected],
+            "rejected": [
+                {"pair": list(p), "reason": str(r), "kind": kind_of(r).value}
+                for p, r in self.rejected
+            ],
         }
         d.update(self.rig.to_dict())
         d["sigma"] = dict(self.rig.sigma)
@@ -219,7 +250,12 @@ def _detect_one(
     sl, sr = (left.shape[1], left.shape[0]), (right.shape[1], right.shape[0])
     if sl != sr:
         return PairDetection(
-            index, names, None, None, None, f"image size differs: left {sl}, right {sr}"
+            index,
+            names,
+            None,
+            None,
+            None,
+            Rejection(RejectKind.SIZE_MISMATCH, f"image size differs: left {sl}, right {sr}"),
         )
     dets: list[Detection | None] = []
     for side, img in (("left", left), ("right", right)):
@@ -228,16 +264,23 @@ def _detect_one(
         except BoardNotFoundError as exc:
             msg = str(exc)
             if msg.startswith("no board"):
-                msg = f"no board in {side} image"
+                why = Rejection(RejectKind.NO_BOARD, f"no board in {side} image")
             else:
-                msg = f"{msg} in {side} image"
-            return PairDetection(index, names, None, None, sl, msg)
+                why = Rejection(RejectKind.TOO_FEW_CORNERS, f"{msg} in {side} image")
+            return PairDetection(index, names, None, None, sl, why)
     dl, dr = dets
     assert dl is not None and dr is not None
     common = np.intersect1d(dl.ids, dr.ids)
     if common.size < MIN_COMMON_CORNERS:
         return PairDetection(
-            index, names, dl, dr, sl, f"only {common.size} corners seen in both images"
+            index,
+            names,
+            dl,
+            dr,
+            sl,
+            Rejection(
+                RejectKind.TOO_FEW_CORNERS, f"only {common.size} corners seen in both images"
+            ),
         )
     return PairDetection(index, names, dl, dr, sl)
 
@@ -321,15 +364,30 @@ def detect_pairs(
 
 # -- solve ----------------------------------------------------------------------------
 @dataclass
-class _Views:
+class Views:
+    """Corners of the pairs in a solve, per view: ``obj`` (N_i, 1, 3) board points (mm),
+    ``left``, ``right`` (N_i, 1, 2) detected corners (px), the corners seen in both."""
+
     obj: list[NDArray[np.float32]]
     left: list[NDArray[np.float32]]
     right: list[NDArray[np.float32]]
 
+    def __len__(self) -> int:
+        return len(self.obj)
 
-def _views(dets: Sequence[PairDetection], board: Board) -> _Views:
+    def subset(self, idx: Sequence[int]) -> Views:
+        """The views at positions ``idx``."""
+        return Views(
+            [self.obj[i] for i in idx], [self.left[i] for i in idx], [self.right[i] for i in idx]
+        )
+
+
+_Views = Views  # older name, used by scripts and tests
+
+
+def _views(dets: Sequence[PairDetection], board: Board) -> Views:
     objp = board.object_points()
-    v = _Views([], [], [])
+    v = Views([], [], [])
     for d in dets:
         assert d.left is not None and d.right is not None
         common = np.intersect1d(d.left.ids, d.right.ids)
@@ -341,63 +399,264 @@ def _views(dets: Sequence[PairDetection], board: Board) -> _Views:
     return v
 
 
-def _mono(views: _Views, side: str, size: tuple[int, int], opt: SolveOptions):
+@dataclass
+class MonoSolution:
+    """One camera calibrated alone: RMS (px), K (3, 3), D (n,), per-view board poses
+    rvecs, tvecs (V, 3) and per-view RMS (V,)."""
+
+    rms: float
+    K: NDArray[np.float64]
+    D: NDArray[np.float64]
+    rvecs: NDArray[np.float64]
+    tvecs: NDArray[np.float64]
+    per_view: NDArray[np.float64]
+
+
+@dataclass
+class StereoSolution:
+    """A joint stereo solve.
+
+    model: lens model name (:data:`MODELS`). rms: stereo RMS (px). K1, D1, K2, D2: the
+    cameras. R (3, 3), T (3,) mm: ``x_R = R x_L + T``. rvecs, tvecs (V, 3): board pose of
+    each view in the left camera. per_view (V, 2): per-view RMS left, right. size:
+    image (w, h). views: the corners solved. used: input pair index of each view.
+    mono_left/right: the mono solves that started it (None when seeded). cov: the
+    joint covariance (None until computed). start: which start won (multi-start).
+    choice: the held-out model comparison that led to this model, if one ran.
+    """
+
+    model: str
+    rms: float
+    K1: NDArray[np.float64]
+    D1: NDArray[np.float64]
+    K2: NDArray[np.float64]
+    D2: NDArray[np.float64]
+    R: NDArray[np.float64]
+    T: NDArray[np.float64]
+    rvecs: NDArray[np.float64]
+    tvecs: NDArray[np.float64]
+    per_view: NDArray[np.float64]
+    size: tuple[int, int]
+    views: Views
+    used: list[int] = field(default_factory=list)
+    mono_left: MonoSolution | None = None
+    mono_right: MonoSolution | None = None
+    cov: StereoCovariance | None = None
+    start: str = "mono"
+    choice: Any = None  # stereodist.calib.modelsel.ModelChoice, when a choice was made
+
+    @property
+    def pair_rms(self) -> NDArray[np.float64]:
+        """(V,) stereo RMS of each view (both cameras, px)."""
+        e = self.per_view
+        return np.sqrt((e[:, 0] ** 2 + e[:, 1] ** 2) / 2.0)
+
+    def rig(self) -> StereoRig:
+        """The rig of this solution (no σ)."""
+        return StereoRig(
+            left=Camera(K=self.K1, dist=self.D1, image_size=self.size),
+            right=Camera(K=self.K2, dist=self.D2, image_size=self.size),
+            R=self.R,
+            T=self.T,
+            rms_px=self.rms,
+        )
+
+    def residuals(self) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        """Per view (left, right) (N, 2) ``projected - detected`` (px)."""
+        out = []
+        for k in range(len(self.views)):
+            obj = self.views.obj[k].reshape(-1, 3).astype(np.float64)
+            rv, tv = self.rvecs[k], self.tvecs[k]
+            ql = cv2.projectPoints(obj, rv, tv, self.K1, self.D1)[0].reshape(-1, 2)
+            R_L = cv2.Rodrigues(rv)[0]
+            xr = (obj @ R_L.T + tv) @ np.asarray(self.R).T + self.T
+            qr = cv2.projectPoints(xr, np.zeros(3), np.zeros(3), self.K2, self.D2)[0]
+            out.append(
+                (
+                    ql - self.views.left[k].reshape(-1, 2),
+                    qr.reshape(-1, 2) - self.views.right[k].reshape(-1, 2),
+                )
+            )
+        return out
+
+
+def _mono(views: Views, side: str, size: tuple[int, int], opt: SolveOptions) -> MonoSolution:
     pts = views.left if side == "left" else views.right
     rms, K, D, rv, tv, _, _, err = cv2.calibrateCameraExtended(
         views.obj, pts, size, None, None, flags=opt.mono_flags, criteria=CRITERIA
     )
-    return {
-        "rms": float(rms),
-        "K": K,
-        "D": D.ravel()[: opt.n_dist],
-        "rvecs": np.array(rv).reshape(-1, 3),
-        "tvecs": np.array(tv).reshape(-1, 3),
-        "per_view": np.asarray(err).ravel(),
-    }
+    return MonoSolution(
+        rms=float(rms),
+        K=K,
+        D=D.ravel()[: opt.n_dist].copy(),
+        rvecs=np.array(rv).reshape(-1, 3),
+        tvecs=np.array(tv).reshape(-1, 3),
+        per_view=np.asarray(err).ravel(),
+    )
 
 
-def _stereo(views: _Views, size: tuple[int, int], ml: dict, mr: dict, opt: SolveOptions):
-    flags = opt.mono_flags
-    if opt.strategy == "joint":
-        flags |= cv2.CALIB_USE_INTRINSIC_GUESS
-    else:
-        flags |= cv2.CALIB_FIX_INTRINSIC
-    # initial extrinsics: median of the per-pair relative poses
-    rv, T = relative_poses(ml["rvecs"], ml["tvecs"], mr["rvecs"], mr["tvecs"])
-    R0 = cv2.Rodrigues(np.median(rv, axis=0))[0]
-    T0 = np.median(T, axis=0).reshape(3, 1)
+def _stereo_call(
+    views: Views,
+    size: tuple[int, int],
+    K1: NDArray,
+    D1: NDArray,
+    K2: NDArray,
+    D2: NDArray,
+    R0: NDArray,
+    T0: NDArray,
+    opt: SolveOptions,
+    *,
+    start: str,
+) -> StereoSolution:
+    flags = opt.mono_flags | cv2.CALIB_USE_EXTRINSIC_GUESS
+    flags |= cv2.CALIB_USE_INTRINSIC_GUESS if opt.strategy == "joint" else cv2.CALIB_FIX_INTRINSIC
+    n = opt.n_dist
+
+    def pad(D: NDArray) -> NDArray:
+        d = np.zeros(max(n, 5))
+        d0 = np.asarray(D, np.float64).ravel()[:n]
+        d[: d0.size] = d0
+        return d.reshape(1, -1)
+
     out = cv2.stereoCalibrateExtended(
         views.obj,
         views.left,
         views.right,
-        ml["K"].copy(),
-        ml["D"].copy().reshape(1, -1),
-        mr["K"].copy(),
-        mr["D"].copy().reshape(1, -1),
+        np.array(K1, np.float64),
+        pad(D1),
+        np.array(K2, np.float64),
+        pad(D2),
         size,
-        R0.copy(),
-        T0.copy(),
-        flags=flags | cv2.CALIB_USE_EXTRINSIC_GUESS,
+        np.array(R0, np.float64),
+        np.asarray(T0, np.float64).reshape(3, 1).copy(),
+        flags=flags,
         criteria=CRITERIA,
     )
     rms, K1, D1, K2, D2, R, T, _E, _F, rvecs, tvecs, err = out
-    return {
-        "rms": float(rms),
-        "K1": K1,
-        "D1": D1.ravel()[: opt.n_dist],
-        "K2": K2,
-        "D2": D2.ravel()[: opt.n_dist],
-        "R": R,
-        "T": T.ravel(),
-        "rvecs": np.array(rvecs).reshape(-1, 3),
-        "tvecs": np.array(tvecs).reshape(-1, 3),
-        "per_view": np.asarray(err).reshape(-1, 2),
-    }
+    return StereoSolution(
+        model=opt.model,
+        rms=float(rms),
+        K1=K1,
+        D1=D1.ravel()[:n].copy(),
+        K2=K2,
+        D2=D2.ravel()[:n].copy(),
+        R=R,
+        T=T.ravel().copy(),
+        rvecs=np.array(rvecs).reshape(-1, 3),
+        tvecs=np.array(tvecs).reshape(-1, 3),
+        per_view=np.asarray(err).reshape(-1, 2),
+        size=size,
+        views=views,
+        start=start,
+    )
 
 
-def _pair_rms(st: dict) -> NDArray[np.float64]:
-    e = st["per_view"]
-    return np.sqrt((e[:, 0] ** 2 + e[:, 1] ** 2) / 2.0)
+def _stereo(
+    views: Views, size: tuple[int, int], ml: MonoSolution, mr: MonoSolution, opt: SolveOptions
+) -> StereoSolution:
+    # initial extrinsics: median of the per-pair relative poses
+    rv, T = relative_poses(ml.rvecs, ml.tvecs, mr.rvecs, mr.tvecs)
+    R0 = cv2.Rodrigues(np.median(rv, axis=0))[0]
+    T0 = np.median(T, axis=0)
+    st = _stereo_call(views, size, ml.K, ml.D, mr.K, mr.D, R0, T0, opt, start="mono")
+    st.mono_left, st.mono_right = ml, mr
+    return st
+
+
+def _seed_starts(seed: StereoSolution, n_dist: int) -> list[tuple[str, NDArray, NDArray]]:
+    """Distortion starts for a richer model from a simpler solution: the seed's
+    coefficients padded with zeros, and (rational models) the same with numerator and
+    denominator both shifted by ±c (``(1+(k1+c)r²...)/(1+c r²)``: the same near the
+    centre, a different path through the 3 degenerate directions)."""
+    starts = [("seed", seed.D1, seed.D2)]
+    if n_dist >= 8:
+        for c in (0.5, -0.3):
+            d1 = np.zeros(n_dist)
+            d2 = np.zeros(n_dist)
+            d1[: seed.D1.size], d2[: seed.D2.size] = seed.D1[:n_dist], seed.D2[:n_dist]
+            d1[0] += c
+            d2[0] += c
+            d1[5] = d2[5] = c
+            starts.append((f"seed, shift {c:+g}", d1, d2))
+    return starts
+
+
+def solve_seeded(
+    views: Views,
+    seed: StereoSolution,
+    options: SolveOptions,
+    *,
+    starts: int | None = None,
+    scratch: bool = True,
+) -> StereoSolution:
+    """Joint solve of ``options.model`` started from a (simpler) solution, several starts.
+
+    SYNOPSIS
+        rich = solve_seeded(plain.views, plain, SolveOptions(model="rational"))
+
+    ARGUMENTS
+        views: the corners (usually ``seed.views``). seed: a solution on the same views
+            (any model): K, R, T and its distortion (zero-padded) start the solve.
+        options: the model to fit. starts: at most this many seeded starts
+            (default ``options.starts``). scratch: also try OpenCV's own start (mono
+            calibrations of this model from nothing), as ``--model`` did before.
+
+    RETURNED VALUE
+        The :class:`StereoSolution` of lowest RMS among the starts (the same model on
+        the same data, so in-sample RMS is the right judge here); ``start`` names it.
+    """
+    n = options.n_dist
+    cands = []
+    for name, d1, d2 in _seed_starts(seed, n)[: starts or options.starts]:
+        try:
+            cands.append(
+                _stereo_call(
+                    views, seed.size, seed.K1, d1, seed.K2, d2, seed.R, seed.T, options, start=name
+                )
+            )
+        except cv2.error:
+            continue
+    if scratch:
+        try:
+            ml = _mono(views, "left", seed.size, options)
+            mr = _mono(views, "right", seed.size, options)
+            cands.append(_stereo(views, seed.size, ml, mr, options))
+        except cv2.error:
+            pass
+    good = [c for c in cands if np.isfinite(c.rms)]
+    if not good:
+        raise CalibrationError(f"the {options.model} model did not converge from any start")
+    best = min(good, key=lambda c: c.rms)
+    best.used = list(seed.used)
+    return best
+
+
+def _pair_rms(st: StereoSolution) -> NDArray[np.float64]:
+    return st.pair_rms
+
+
+def _add_covariance(st: StereoSolution, options: SolveOptions) -> None:
+    views = st.views
+    st.cov = stereo_covariance(
+        [o.reshape(-1, 3) for o in views.obj],
+        [p.reshape(-1, 2) for p in views.left],
+        [p.reshape(-1, 2) for p in views.right],
+        st.K1,
+        st.D1,
+        st.K2,
+        st.D2,
+        st.R,
+        st.T,
+        st.rvecs,
+        st.tvecs,
+        fixed_dist=options.fixed_dist,
+    )
+
+
+def _replace_model(options: SolveOptions, model: str) -> SolveOptions:
+    import dataclasses
+
+    return dataclasses.replace(options, model=model)
 
 
 def solve_pairs(
@@ -406,20 +665,28 @@ def solve_pairs(
     *,
     options: SolveOptions = DEFAULT_OPTIONS,
     covariance: bool = True,
-) -> tuple[dict, list[tuple[int, str]], dict[str, float]]:
+) -> tuple[StereoSolution, list[tuple[int, Rejection]], dict[str, float]]:
     """Calibrate from detected pairs, rejecting outliers. Returns (solution, rejected, timing).
 
-    ``rejected`` holds (pair index, reason) of pairs dropped by the outlier rules;
-    ``solution`` the final stereo solve with ``used`` (pair indices), ``mono_left``,
-    ``mono_right``, ``pair_rms`` and (unless ``covariance=False``) ``cov``.
+    ``rejected`` holds (pair index, :class:`Rejection`) of pairs dropped by the outlier
+    rules; ``solution`` the final :class:`StereoSolution` (``used`` = pair indices,
+    ``cov`` unless ``covariance=False``, ``choice`` = the :class:`ModelChoice` when
+    the model was chosen or checked by held-out error).
+
+    RAISES
+        CalibrationError: too few usable pairs, or a forced model (``options.model``
+        other than plumb_bob / auto) whose held-out error is worse than plumb-bob's.
     """
+    from stereodist.calib.modelsel import choose_model
+
     timing: dict[str, float] = {}
     usable = [d for d in dets if d.ok]
-    rejected: list[tuple[int, str]] = []
+    rejected: list[tuple[int, Rejection]] = []
     if len(usable) < MIN_PAIRS:
         raise CalibrationError(f"too few usable pairs: {len(usable)} (need at least {MIN_PAIRS})")
     size = usable[0].image_size
     assert size is not None
+    plain_opt = _replace_model(options, "plumb_bob")
     # 1. blur
     if options.reject and len(usable) >= 8:
         ew = np.array([max(d.left.edge_width_px, d.right.edge_width_px) for d in usable])
@@ -428,22 +695,30 @@ def solve_pairs(
         med = float(np.nanmedian(ew))
         for d, e, b in zip(usable, ew, bad, strict=True):
             if b:
-                rejected.append((d.index, f"blurred: edge width {e:.1f} px vs median {med:.1f} px"))
+                rejected.append(
+                    (
+                        d.index,
+                        Rejection(
+                            RejectKind.BLURRED,
+                            f"blurred: edge width {e:.1f} px vs median {med:.1f} px",
+                        ),
+                    )
+                )
         usable = [d for d, b in zip(usable, bad, strict=True) if not b]
     t0 = time.perf_counter()
     views = _views(usable, board)
-    ml = _mono(views, "left", size, options)
-    mr = _mono(views, "right", size, options)
+    ml = _mono(views, "left", size, plain_opt)
+    mr = _mono(views, "right", size, plain_opt)
     timing["mono_s"] = time.perf_counter() - t0
     # 2. per-pair relative pose vs the robust median pose
     if options.reject and len(usable) >= 8:
-        rv, T = relative_poses(ml["rvecs"], ml["tvecs"], mr["rvecs"], mr["tvecs"])
+        rv, T = relative_poses(ml.rvecs, ml.tvecs, mr.rvecs, mr.tvecs)
         Rm = cv2.Rodrigues(np.median(rv, axis=0))[0]
         Tm = np.median(T, axis=0)
         ang, dist = pose_deviation(rv, T, Rm, Tm)
         # the translation of a per-pair PnP is uncertain mostly along the view
         # direction, in proportion to the board's distance: normalise by depth.
-        depth = np.linalg.norm(ml["tvecs"], axis=1)
+        depth = np.linalg.norm(ml.tvecs, axis=1)
         rel = dist / depth
         # gross only: a per-pair pose is noisy; the joint residual rule below is finer
         bad_a = robust_outliers(ang, k=2 * options.k_mad, ratio=3 * options.ratio)
@@ -454,8 +729,11 @@ def solve_pairs(
                 rejected.append(
                     (
                         d.index,
-                        f"stereo-inconsistent: pair's relative pose differs by {a:.2f} deg, "
-                        f"{t:.1f} mm from the median (board moved or files mis-paired)",
+                        Rejection(
+                            RejectKind.STEREO_INCONSISTENT,
+                            f"stereo-inconsistent: pair's relative pose differs by {a:.2f} deg, "
+                            f"{t:.1f} mm from the median (board moved or files mis-paired)",
+                        ),
                     )
                 )
             else:
@@ -463,15 +741,50 @@ def solve_pairs(
         if len(keep) != len(usable):
             usable = keep
             views = _views(usable, board)
-            ml = _mono(views, "left", size, options)
-            mr = _mono(views, "right", size, options)
+            ml = _mono(views, "left", size, plain_opt)
+            mr = _mono(views, "right", size, plain_opt)
     if len(usable) < MIN_PAIRS:
         raise CalibrationError(f"too few usable pairs after rejection: {len(usable)}")
-    # 3. joint solve, reject by per-pair stereo RMS, repeat
+    # 3. joint solve (plumb-bob first), model choice by held-out error
     t0 = time.perf_counter()
-    st = _stereo(views, size, ml, mr, options)
+    st = _stereo(views, size, ml, mr, plain_opt)
+    st.used = [d.index for d in usable]
+    choice = None
+    model = options.model
+    if model != "plumb_bob" and len(usable) >= MIN_PAIRS_MODEL_CHOICE:
+        cands = options.candidates
+        if model != "auto":
+            cands = (
+                tuple(c for c in cands[: cands.index(model) + 1])
+                if model in cands
+                else (
+                    "plumb_bob",
+                    model,
+                )
+            )
+        choice, fits = choose_model(views, st, options, candidates=cands)
+        timing["model_choice_s"] = time.perf_counter() - t0
+        if model == "auto":
+            model = choice.winner
+        else:
+            f = choice.figures(model) if any(c.model == model for c in choice.candidates) else None
+            if f is None or f.refused:
+                why = f.refused if f is not None else "it could not be fitted"
+                raise CalibrationError(
+                    f"--model {model} refused: {why} (the plumb_bob model fits these pairs "
+                    "better on held-out pairs; use the default model choice)"
+                )
+        if model != "plumb_bob":
+            seed = fits[model]
+            st = solve_seeded(views, seed, _replace_model(options, model), starts=1, scratch=False)
+            st.used = [d.index for d in usable]
+    elif model not in ("plumb_bob", "auto"):
+        # too few pairs for a held-out check: seeded, several starts
+        st = solve_seeded(views, st, _replace_model(options, model))
+        st.used = [d.index for d in usable]
+    final_opt = _replace_model(options, model)
     for _ in range(options.max_rounds if options.reject else 0):
-        prms = _pair_rms(st)
+        prms = st.pair_rms
         if len(usable) < 8:
             break
         lim = {"k": options.k_mad, "ratio": options.ratio, "excess": options.excess_px}
@@ -481,42 +794,36 @@ def solve_pairs(
         thr = robust_threshold(prms, **lim)
         for k, (d, e, b) in enumerate(zip(usable, prms, bad, strict=True)):
             if b:
-                el, er = st["per_view"][k]
+                el, er = st.per_view[k]
                 rejected.append(
                     (
                         d.index,
-                        f"does not fit: stereo RMS {e:.2f} px (left {el:.2f}, right {er:.2f}) "
-                        f"above the robust limit {thr:.2f} px",
+                        Rejection(
+                            RejectKind.DOES_NOT_FIT,
+                            f"does not fit: stereo RMS {e:.2f} px (left {el:.2f}, right {er:.2f}) "
+                            f"above the robust limit {thr:.2f} px",
+                        ),
                     )
                 )
-        usable = [d for d, b in zip(usable, bad, strict=True) if not b]
+        keep_k = [k for k, b in enumerate(bad) if not b]
+        usable = [usable[k] for k in keep_k]
         views = _views(usable, board)
-        ml = _mono(views, "left", size, options)
-        mr = _mono(views, "right", size, options)
-        st = _stereo(views, size, ml, mr, options)
+        if model == "plumb_bob":
+            ml = _mono(views, "left", size, plain_opt)
+            mr = _mono(views, "right", size, plain_opt)
+            st = _stereo(views, size, ml, mr, plain_opt)
+        else:
+            st = solve_seeded(views, st, final_opt, starts=1, scratch=False)
+        st.used = [d.index for d in usable]
     timing["stereo_s"] = time.perf_counter() - t0
-    st["used"] = [d.index for d in usable]
-    st["mono_left"], st["mono_right"] = ml, mr
-    st["pair_rms"] = _pair_rms(st)
-    st["views"] = views
-    st["size"] = size
+    st.used = [d.index for d in usable]
+    if st.mono_left is None:
+        st.mono_left, st.mono_right = ml, mr
+    st.choice = choice
     if not covariance:
         return st, rejected, timing
     t0 = time.perf_counter()
-    st["cov"] = stereo_covariance(
-        [o.reshape(-1, 3) for o in views.obj],
-        [p.reshape(-1, 2) for p in views.left],
-        [p.reshape(-1, 2) for p in views.right],
-        st["K1"],
-        st["D1"],
-        st["K2"],
-        st["D2"],
-        st["R"],
-        st["T"],
-        st["rvecs"],
-        st["tvecs"],
-        fixed_dist=options.fixed_dist,
-    )
+    _add_covariance(st, final_opt)
     timing["covariance_s"] = time.perf_counter() - t0
     return st, rejected, timing
 
@@ -533,7 +840,7 @@ def _result(
     for d in dets:
         if d.image_size is not None:
             sizes.setdefault(d.image_size, []).append(d.names[0])
-        elif strict_sizes and d.reason and d.reason.startswith("image size differs"):
+        elif strict_sizes and d.reason is not None and d.reason.kind is RejectKind.SIZE_MISMATCH:
             raise InputError(f"{d.names[0]} and {d.names[1]}: {d.reason}")
     if len(sizes) > 1:
         common = max(sizes, key=lambda k: len(sizes[k]))
@@ -544,57 +851,68 @@ def _result(
     names = [d.names for d in dets]
     found = [d for d in dets if d.ok]
     if not found:
-        if all(d.reason and "no board" in d.reason for d in dets):
+        if all(d.reason is not None and d.reason.kind is RejectKind.NO_BOARD for d in dets):
             raise BoardNotFoundError(f"no board found in any of the {len(dets)} pairs")
         raise CalibrationError(
             f"no usable pair among {len(dets)}: "
-            + "; ".join(sorted({d.reason or "" for d in dets}))
+            + "; ".join(sorted({str(d.reason or "") for d in dets}))
         )
     st, rej, timing = solve_pairs(dets, board, options=options)
     timing["detect_s"] = t_detect
-    rejected = [(d.names, d.reason or "") for d in dets if not d.ok]
+    rejected: list[tuple[tuple[str, str], Rejection]] = [
+        (d.names, d.reason) for d in dets if d.reason is not None
+    ]
     rejected += [(names[i], r) for i, r in rej]
     order = {n: k for k, n in enumerate(names)}
     rejected.sort(key=lambda x: order[x[0]])
-    size = st["size"]
-    cov = st["cov"]
+    cov = st.cov
+    assert cov is not None
     meta = {
         "board": board.describe(),
-        "pairs_used": len(st["used"]),
+        "pairs_used": len(st.used),
         "per_pair_rms": {
             f"{names[i][0]}|{names[i][1]}": float(e)
-            for i, e in zip(st["used"], st["pair_rms"], strict=True)
+            for i, e in zip(st.used, st.pair_rms, strict=True)
         },
-        "rms_left_mono": st["mono_left"]["rms"],
-        "rms_right_mono": st["mono_right"]["rms"],
-        "solve": {"model": options.model, "fix_k3": options.fix_k3, "strategy": options.strategy},
-        "covariance_names": list(cov.names),
-        "covariance": cov.cov.tolist(),
+        "rms_left_mono": st.mono_left.rms if st.mono_left else None,
+        "rms_right_mono": st.mono_right.rms if st.mono_right else None,
+        "solve": {
+            "model": st.model,
+            "requested_model": options.model,
+            "fix_k3": options.fix_k3,
+            "strategy": options.strategy,
+            "start": st.start,
+        },
         "residual_sigma_px": cov.residual_sigma_px,
     }
+    if st.choice is not None:
+        meta["model_choice"] = st.choice.to_dict()
     rig = StereoRig(
-        left=Camera(K=st["K1"], dist=st["D1"], image_size=size),
-        right=Camera(K=st["K2"], dist=st["D2"], image_size=size),
-        R=st["R"],
-        T=st["T"],
-        rms_px=st["rms"],
+        left=Camera(K=st.K1, dist=st.D1, image_size=st.size),
+        right=Camera(K=st.K2, dist=st.D2, image_size=st.size),
+        R=st.R,
+        T=st.T,
+        rms_px=st.rms,
         sigma=dict(cov.sigma),
         meta=meta,
+        covariance=ParameterCovariance(names=cov.names, matrix=cov.cov),
     )
     res = CalibrationResult(
         rig=rig,
-        per_pair_rms=dict(zip(st["used"], (float(v) for v in st["pair_rms"]), strict=True)),
+        per_pair_rms=dict(zip(st.used, (float(v) for v in st.pair_rms), strict=True)),
         rejected=rejected,
         pairs_found=len(found),
-        pairs_used=len(st["used"]),
+        pairs_used=len(st.used),
         names=names,
         detections=dets,
-        used=list(st["used"]),
+        used=list(st.used),
         board=board,
         covariance=cov,
         timing_s=timing,
         solution=st,
     )
+    if st.choice is not None:
+        res.extra["model_choice"] = st.choice.to_dict()
     return res
 
 

@@ -30,7 +30,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-DIST_NAMES = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
+DIST_NAMES = (
+    "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4", "tx", "ty"
+)  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -8,9 +8,9 @@ Two sources, combined in quadrature (they are independent):
   central-difference Jacobian;
 - **calibration**: when the rig carries the 1-σ of its parameters (``rig.sigma``,
   keyed ``fx_left``, ``k1_right``, ``rx``, ``tx_mm``, ... as written by
-  ``stereodist.calib``) and optionally their covariance (``rig.meta["covariance"]``
-  as ``{"names": [...], "matrix": [[...]]}``, or the matrix with its names in
-  ``rig.meta["covariance_names"]`` as ``stereodist.calib`` writes it), the distance is differentiated with
+  ``stereodist.calib``) and optionally their covariance (``rig.covariance``, a
+  :class:`~stereodist.rig.ParameterCovariance`; older rigs' JSON in ``rig.meta`` is
+  moved there when the rig is built), the distance is differentiated with
   respect to each parameter (ray-midpoint triangulation, which needs no
   rectification) and ``σ² = J Σ Jᵀ``; without a covariance the parameters are taken
   as independent.
@@ -155,24 +155,15 @@ def _rig_from(rig: StereoRig, names: list[str], p: NDArray[np.float64]) -> Stere
 def calibration_covariance(rig: StereoRig) -> tuple[list[str], NDArray[np.float64]] | None:
     """(names, (P, P) covariance) of the rig's parameters, or None if it has no σ.
 
-    From ``rig.meta["covariance"]`` (see the module docstring) when present, else a
+    From ``rig.covariance`` (:class:`~stereodist.rig.ParameterCovariance`) when present, else a
     diagonal matrix of ``rig.sigma`` (names the rig model does not have are ignored;
     ``baseline_mm`` is a derived quantity and is not used when ``tx_mm``... are given).
     """
     names, _ = _param_vector(rig)
-    meta = rig.meta if isinstance(rig.meta, dict) else {}
-    cov_meta = meta.get("covariance")
-    cn: list[str] = []
-    C = np.zeros((0, 0))
-    if isinstance(cov_meta, dict) and "names" in cov_meta and "matrix" in cov_meta:
-        cn, C = [str(n) for n in cov_meta["names"]], np.asarray(cov_meta["matrix"], np.float64)
-    elif cov_meta is not None and "covariance_names" in meta:  # stereodist.calib's layout
-        cn, C = [str(n) for n in meta["covariance_names"]], np.asarray(cov_meta, np.float64)
-    if cn:
-        if C.shape == (len(cn), len(cn)):
-            keep = [i for i, n in enumerate(cn) if n in names]
-            if keep:
-                return [cn[i] for i in keep], C[np.ix_(keep, keep)]
+    if rig.covariance is not None:
+        cn, C = rig.covariance.subset(names)
+        if cn:
+            return cn, C
     sig = {k: float(v) for k, v in (rig.sigma or {}).items() if k in names and v > 0}
     if not sig and "baseline_mm" in (rig.sigma or {}):
         # only a baseline σ: model it as σ of |T| along T
@@ -201,7 +192,7 @@ def distance_sigma(
         s = distance_sigma(rig, qL, qR, [0.02, 0.02], [0.02, 0.03])
 
     ARGUMENTS
-        rig: the rig; its ``sigma`` / ``meta["covariance"]`` give the calibration part.
+        rig: the rig; its ``sigma`` / ``covariance`` give the calibration part.
         px_left, px_right: (2, 2) raw pixels of the two points in each image.
         sigma_left, sigma_right: (2,) or scalar pixel 1-σ per axis of each detection.
         include_calibration: add the calibration part (when the rig has σ).

@@ -13,6 +13,11 @@ Nodes (all lengths in mm, stated in the file by ``units: mm``):
                            ``rect_width``, ``rect_height``, ``rect_crop`` (x y w h),
                            ``rect_scale``
 ``sigma``                  map of 1-σ parameter uncertainties, optional
+``cov_names``              parameter names of ``cov_matrix``, space-separated, optional
+``cov_matrix``             (P, P) parameter covariance (rig.covariance), with
+                           ``cov_basis`` ("pixel_noise" / "cross_validated") and
+                           ``cov_factors`` (1xP σ inflation); older files kept it
+                           as JSON in ``meta_json`` (still read)
 ``meta_json``              provenance as a JSON string, optional
 =========================  =====================================================
 """
@@ -27,7 +32,7 @@ import cv2
 import numpy as np
 
 from stereodist.errors import InputError, RigFileError
-from stereodist.rig import Camera, Rectification, StereoRig
+from stereodist.rig import Camera, ParameterCovariance, Rectification, StereoRig
 
 FORMAT_VERSION = 1
 SUPPORTED_VERSIONS = (1,)
@@ -79,6 +84,12 @@ def write_rig(rig: StereoRig, path: str | Path) -> None:
             for k, v in rig.sigma.items():
                 fs.write(k, float(v))
             fs.endWriteStruct()
+        cov = rig.covariance
+        if cov is not None:
+            fs.write("cov_names", " ".join(cov.names))
+            fs.write("cov_matrix", cov.matrix)
+            fs.write("cov_basis", cov.basis)
+            fs.write("cov_factors", np.asarray(cov.factors).reshape(1, -1))
         if rig.meta:
             text = json.dumps(rig.meta, sort_keys=True)
             if len(text) <= _FS_CHUNK:
@@ -238,8 +249,28 @@ def _parse(fs: cv2.FileStorage, path: Path) -> StereoRig:
                 meta = json.loads(text)
             except json.JSONDecodeError as exc:
                 raise RigFileError(path, f"meta_json is not valid JSON: {exc}") from None
+        covariance = None
+        cnode = fs.getNode("cov_matrix")
+        if not cnode.empty():
+            cov_names = fs.getNode("cov_names").string().split()
+            bnode = fs.getNode("cov_basis")
+            factors = _read_mat(fs, "cov_factors", path, required=False)
+            covariance = ParameterCovariance(
+                names=tuple(cov_names),
+                matrix=_read_mat(fs, "cov_matrix", path),
+                basis="pixel_noise" if bnode.empty() else bnode.string(),
+                factors=None if factors is None else factors.ravel(),
+            )
         rig = StereoRig(
-            left=left, right=right, R=R, T=T, rms_px=rms, rectification=rect, sigma=sigma, meta=meta
+            left=left,
+            right=right,
+            R=R,
+            T=T,
+            rms_px=rms,
+            rectification=rect,
+            sigma=sigma,
+            meta=meta,
+            covariance=covariance,
         )
     except InputError as exc:
         raise RigFileError(path, str(exc)) from None
