@@ -26,6 +26,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from stereodist.calib.quality import BLUR_SHARPNESS, PairQuality
+from stereodist.calib.rejection import Rejection, RejectKind
 from stereodist.errors import InputError
 
 # Weight of the skew feature: ROS's skew spans [0, 1] like the others, but a tilt is
@@ -41,7 +42,7 @@ def select_diverse(
     min_sharpness: float = BLUR_SHARPNESS,
     relative_sharpness: float = 0.6,
     duplicate_radius: float = 0.03,
-) -> tuple[list[int], list[tuple[int, str]]]:
+) -> tuple[list[int], list[tuple[int, Rejection]]]:
     """Indices of up to ``n`` diverse, sharp pairs, and the (index, reason) of skipped ones.
 
     ARGUMENTS
@@ -55,18 +56,21 @@ def select_diverse(
             pose; of such near-duplicates the sharpest is kept.
 
     RETURNED VALUE
-        (chosen indices in selection order, [(index, reason)] of pairs not eligible).
+        (chosen indices in selection order, [(index, :class:`Rejection`)] of pairs not
+        eligible; each reason's ``kind`` is NO_BOARD, INCOMPLETE or BLURRED).
     """
     if n < 1:
         raise InputError(f"number of pairs to select must be positive, got {n}")
-    skipped: list[tuple[int, str]] = []
+    skipped: list[tuple[int, Rejection]] = []
     cand: list[int] = []
     for i, p in enumerate(pairs):
         if p is None:
-            skipped.append((i, "board not found in both images"))
+            skipped.append((i, Rejection(RejectKind.NO_BOARD, "board not found in both images")))
         elif require_complete and not p.complete:
             side = "left" if not p.left.complete else "right"
-            skipped.append((i, f"board incomplete in the {side} image"))
+            skipped.append(
+                (i, Rejection(RejectKind.INCOMPLETE, f"board incomplete in the {side} image"))
+            )
         else:
             cand.append(i)
     if not cand:
@@ -81,7 +85,11 @@ def select_diverse(
             skipped.append(
                 (
                     i,
-                    f"blurred: sharpness {s:.2f} (median {med:.2f}, limit {max(min_sharpness, relative_sharpness * med):.2f})",
+                    Rejection(
+                        RejectKind.BLURRED,
+                        f"blurred: sharpness {s:.2f} (median {med:.2f}, limit "
+                        f"{max(min_sharpness, relative_sharpness * med):.2f})",
+                    ),
                 )
             )
         else:

@@ -107,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from stereodist.calib.quality import coverage_summary, pair_quality
+    from stereodist.calib.rejection import Rejection, RejectKind, kind_of
     from stereodist.calib.select import select_diverse
     from stereodist.calib.solve import detect_pairs
     from stereodist.cli._board import board_from_options
@@ -149,11 +150,11 @@ def run(args: argparse.Namespace) -> int:
     reasons = {i: r for i, r in skipped}
     for d in dets:
         if not d.ok:
-            reasons[d.index] = d.reason or "board not found"
+            reasons[d.index] = d.reason or Rejection(RejectKind.NO_BOARD, "board not found")
     if not chosen:
         from stereodist.errors import BoardNotFoundError
 
-        kinds = sorted({r.split(":")[0] for r in reasons.values()})
+        kinds = sorted({kind_of(r).value for r in reasons.values()})
         raise BoardNotFoundError(f"no usable pair among {len(dets)} ({'; '.join(kinds)})")
     out = Path(args.out)
     (out / "left").mkdir(parents=True, exist_ok=True)
@@ -194,13 +195,16 @@ def run(args: argparse.Namespace) -> int:
             }
             for i, w in zip(sorted(chosen), written, strict=True)
         ],
-        "skipped": [{"pair": list(names[i]), "reason": r} for i, r in sorted(reasons.items())],
+        "skipped": [
+            {"pair": list(names[i]), "reason": str(r), "kind": kind_of(r).value}
+            for i, r in sorted(reasons.items())
+        ],
         "coverage_all": cov_all,
         "coverage_selected": cov_sel,
     }
     (out / "selection.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
-    n_blur = sum(r.startswith("blurred") for r in reasons.values())
-    n_inc = sum("incomplete" in r for r in reasons.values())
+    n_blur = sum(kind_of(r) is RejectKind.BLURRED for r in reasons.values())
+    n_inc = sum(kind_of(r) is RejectKind.INCOMPLETE for r in reasons.values())
     n_none = len(dets) - report["pairs_with_board"]
     print(
         f"{len(dets)} pairs read{note}; board in both images in {report['pairs_with_board']}; "
