@@ -139,3 +139,46 @@ def _leave_one_out(result):
 def leave_one_out():
     """leave_one_out(result) -> (adjacent-corner errors (mm), mean depth per pair (mm))."""
     return _leave_one_out
+
+
+def wide_rig() -> StereoRig:
+    """A wide-angle stereo module like the seed's 2.1 mm lenses: 108° horizontal field
+    of view (138° diagonal), OpenCV rational-model truth with large numerator and
+    denominator terms (what real wide-lens fits look like), non-square pixels
+    (fx / fy = 1.12, a resampled frame), slightly different left/right lenses."""
+    import cv2
+    import numpy as np
+
+    from stereodist.rig import Camera
+
+    size = (640, 480)
+    fx = 340.0
+    KL = np.array([[fx, 0, 322.0], [0, fx / 1.12, 236.0], [0, 0, 1]])
+    KR = np.array([[fx * 1.004, 0, 317.0], [0, fx * 1.004 / 1.12, 243.0], [0, 0, 1]])
+    DL = np.array([3.0, 1.0, 2e-4, -3e-4, 0.02, 3.35, 1.9, 0.15])
+    DR = np.array([2.9, 0.95, -1e-4, 2e-4, 0.02, 3.22, 1.85, 0.14])
+    R = cv2.Rodrigues(np.array([0.004, -0.006, 0.002]))[0]
+    return StereoRig(
+        left=Camera(K=KL, dist=DL, image_size=size),
+        right=Camera(K=KR, dist=DR, image_size=size),
+        R=R,
+        T=np.array([-60.0, 0.3, -0.5]),
+    )
+
+
+@pytest.fixture(scope="session")
+def wide_set(seed_board, render_cache):
+    """24 rendered pairs of :func:`wide_rig` (default effects)."""
+    return render_cache(
+        "wide_set",
+        lambda: render_calibration_set(wide_rig(), seed_board, n=24, seed=5, workers=2),
+    )
+
+
+@pytest.fixture(scope="session")
+def wide_dets(wide_set, seed_board):
+    from stereodist.calib.solve import detect_pairs
+
+    return detect_pairs(
+        [p.left for p in wide_set.pairs], [p.right for p in wide_set.pairs], seed_board
+    )

@@ -164,7 +164,7 @@ def held_out(
 ) -> HeldOutFigures:
     """k-fold held-out figures of ``options.model``, each fold warm-started from ``full``
     (the model's fit on all ``views``)."""
-    from stereodist.calib.solve import _stereo_call
+    from stereodist.calib.solve import EXPLORE_CRITERIA, _stereo_call
     from stereodist.geometry.triangulation import rectification_of
 
     n = len(views)
@@ -185,6 +185,7 @@ def held_out(
                 full.T,
                 options,
                 start="fold",
+                criteria=EXPLORE_CRITERIA,
             )
             finite = all(np.all(np.isfinite(a)) for a in (st.K1, st.D1, st.K2, st.D2, st.T))
             rect = rectification_of(st.rig()) if finite and np.isfinite(st.rms) else None
@@ -270,8 +271,18 @@ def choose_model(
         if m == plain.model and len(idx) == len(views):
             fit = plain
         else:
+            # the first rich model is also tried from OpenCV's own start; richer ones
+            # start from the previous model's basin
+            first_rich = m != plain.model and prev is plain
             try:
-                fit = solve_seeded(sub, prev, opt, scratch=m != plain.model)
+                fit = solve_seeded(
+                    sub,
+                    prev,
+                    opt,
+                    starts=None if first_rich else 1,
+                    scratch=first_rich,
+                    polish=False,
+                )
             except CalibrationError:
                 continue
         fits[m] = fit

@@ -54,6 +54,10 @@ MIN_PAIRS = 3
 # Fewest corners seen in both images for a pair to count.
 MIN_COMMON_CORNERS = 8
 CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+# Looser stopping for exploring starts and for k-fold refits from a warm start: they
+# rank models and starts (differences of 1e-3 px and more), the winner is polished
+# with CRITERIA.
+EXPLORE_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-8)
 
 
 # Lens models: name -> (OpenCV flags, coefficients per camera), simplest first. OpenCV
@@ -99,7 +103,7 @@ class SolveOptions:
     candidates: tuple[str, ...] = ("plumb_bob", "rational", "thin_prism")
     starts: int = 3
     folds: int = 4
-    select_max_pairs: int = 30
+    select_max_pairs: int = 24
     fix_k3: bool = False
     strategy: str = "joint"
     reject: bool = True
@@ -507,6 +511,7 @@ def _stereo_call(
     opt: SolveOptions,
     *,
     start: str,
+    criteria: tuple = CRITERIA,
 ) -> StereoSolution:
     flags = opt.mono_flags | cv2.CALIB_USE_EXTRINSIC_GUESS
     flags |= cv2.CALIB_USE_INTRINSIC_GUESS if opt.strategy == "joint" else cv2.CALIB_FIX_INTRINSIC
@@ -530,7 +535,7 @@ def _stereo_call(
         np.array(R0, np.float64),
         np.asarray(T0, np.float64).reshape(3, 1).copy(),
         flags=flags,
-        criteria=CRITERIA,
+        criteria=criteria,
     )
     rms, K1, D1, K2, D2, R, T, _E, _F, rvecs, tvecs, err = out
     return StereoSolution(
@@ -565,19 +570,19 @@ def _stereo(
 
 def _seed_starts(seed: StereoSolution, n_dist: int) -> list[tuple[str, NDArray, NDArray]]:
     """Distortion starts for a richer model from a simpler solution: the seed's
-    coefficients padded with zeros, and (rational models) the same with numerator and
-    denominator both shifted by ±c (``(1+(k1+c)r²...)/(1+c r²)``: the same near the
-    centre, a different path through the 3 degenerate directions)."""
+    coefficients padded with zeros, and (rational models, seeded from a non-rational
+    one) the same with numerator and denominator both raised by c
+    (``(1+(k1+c)r²...)/(1+c r²)``: the same near the centre, another path through the
+    nearly degenerate numerator/denominator directions, where wide-lens fits live)."""
     starts = [("seed", seed.D1, seed.D2)]
-    if n_dist >= 8:
-        for c in (0.5, -0.3):
-            d1 = np.zeros(n_dist)
-            d2 = np.zeros(n_dist)
-            d1[: seed.D1.size], d2[: seed.D2.size] = seed.D1[:n_dist], seed.D2[:n_dist]
+    if n_dist >= 8 and seed.D1.size < 8:
+        for c in (1.0, 3.0):
+            d1, d2 = np.zeros(n_dist), np.zeros(n_dist)
+            d1[: seed.D1.size], d2[: seed.D2.size] = seed.D1, seed.D2
             d1[0] += c
             d2[0] += c
             d1[5] = d2[5] = c
-            starts.append((f"seed, shift {c:+g}", d1, d2))
+            starts.append((f"seed, k1 and k4 +{c:g}", d1, d2))
     return starts
 
 
@@ -588,6 +593,7 @@ def solve_seeded(
     *,
     starts: int | None = None,
     scratch: bool = True,
+    polish: bool = True,
 ) -> StereoSolution:
     """Joint solve of ``options.model`` started from a (simpler) solution, several starts.
 
@@ -595,38 +601,63 @@ def solve_seeded(
         rich = solve_seeded(plain.views, plain, SolveOptions(model="rational"))
 
     ARGUMENTS
-        views: the corners (usually ``seed.views``). seed: a solution on the same views
-            (any model): K, R, T and its distortion (zero-padded) start the solve.
-        options: the model to fit. starts: at most this many seeded starts
-            (default ``options.starts``). scratch: also try OpenCV's own start (mono
-            calibrations of this model from nothing), as ``--model`` did before.
+        views: the corners (usually ``seed.views``). seed: a solution (any model; its
+            views need not be these): K, R, T and its distortion (zero-padded) start
+            the solve. options: the model to fit. starts: at most this many seeded
+            starts (default ``options.starts``). scratch: also try OpenCV's own start
+            (mono calibrations of this model from nothing, what ``--model`` did
+            before). polish: refine the winner with the full stopping criteria.
 
     RETURNED VALUE
         The :class:`StereoSolution` of lowest RMS among the starts (the same model on
         the same data, so in-sample RMS is the right judge here); ``start`` names it.
+
+    RAISES
+        CalibrationError: no start converged to a finite RMS.
     """
     n = options.n_dist
-    cands = []
+    size = seed.size
+    cands: list[StereoSolution] = []
     for name, d1, d2 in _seed_starts(seed, n)[: starts or options.starts]:
         try:
             cands.append(
                 _stereo_call(
-                    views, seed.size, seed.K1, d1, seed.K2, d2, seed.R, seed.T, options, start=name
+                    views,
+                    size,
+                    seed.K1,
+                    d1,
+                    seed.K2,
+                    d2,
+                    seed.R,
+                    seed.T,
+                    options,
+                    start=name,
+                    criteria=EXPLORE_CRITERIA,
                 )
             )
         except cv2.error:
             continue
     if scratch:
         try:
-            ml = _mono(views, "left", seed.size, options)
-            mr = _mono(views, "right", seed.size, options)
-            cands.append(_stereo(views, seed.size, ml, mr, options))
+            ml = _mono(views, "left", size, options)
+            mr = _mono(views, "right", size, options)
+            cands.append(_stereo(views, size, ml, mr, options))
         except cv2.error:
             pass
-    good = [c for c in cands if np.isfinite(c.rms)]
+    good = [c for c in cands if np.isfinite(c.rms) and np.all(np.isfinite(c.T))]
     if not good:
         raise CalibrationError(f"the {options.model} model did not converge from any start")
     best = min(good, key=lambda c: c.rms)
+    if polish and best.start != "mono":
+        b = best
+        try:
+            best = _stereo_call(
+                views, size, b.K1, b.D1, b.K2, b.D2, b.R, b.T, options, start=b.start
+            )
+        except cv2.error:
+            best = b
+        if not (np.isfinite(best.rms) and best.rms <= b.rms + 1e-9):
+            best = b
     best.used = list(seed.used)
     return best
 

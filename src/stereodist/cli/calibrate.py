@@ -39,7 +39,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dict", default="4x4_50", help="ChArUco ArUco dictionary (default 4x4_50)")
     p.add_argument("--out", required=True, help="rig file to write (.yaml or .xml)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--model", choices=("plumb_bob", "rational"), default="plumb_bob")
+    p.add_argument(
+        "--model",
+        choices=("auto", "plumb_bob", "rational", "thin_prism"),
+        default="auto",
+        help="lens model (default auto: the candidates' k-fold held-out error decides; "
+        "a forced model is refused when held-out pairs show it worse than a simpler one)",
+    )
     p.add_argument("--no-reject", action="store_true", help="keep pairs that do not fit")
     p.add_argument(
         "--force",
@@ -164,6 +170,19 @@ def _print_human(result, out: dict, path: str) -> None:
     w("T_mm  " + " ".join(f"{v:9.3f}" for v in rig.T) + "\n")
     for (l, r), reason in result.rejected:
         w(f"rejected {l} | {r}: {reason}\n")
+    mc = out.get("model_choice")
+    if mc:
+        w(f"lens model {mc['winner']}: {mc['reason']}\n")
+        w(
+            f"  {'model':11s}{'in-sample':>10s}{'held-out':>10s}{'±':>7s}{'scale':>9s}{'adjacent':>10s}\n"
+        )
+        for c in mc["candidates"]:
+            w(
+                f"  {c['model']:11s}{c['in_sample_rms_px']:9.3f}px{c['reproj_rms_px']:8.3f}px"
+                f"{c['reproj_se_px']:7.3f}{c['scale_rms'] * 100:8.3f}%{c['adjacent_rms_mm']:8.3f}mm"
+                + (f"  refused: {c['refused']}" if c["refused"] else "")
+                + "\n"
+            )
     if "cross_validation" in out:
         cv = out["cross_validation"]
         zb = cv["z"].get("baseline_mm", float("nan"))
