@@ -91,51 +91,59 @@ def stereo_covariance(
     free = _free_dist(nd, fixed_dist)
     n_intr = 4 + len(free)
     n_views = len(object_points)
-    n_par = 2 * n_intr + 6 + 6 * n_views
+    P = 2 * n_intr + 6  # rig parameters; each view adds its own 6 pose parameters
     om = cv2.Rodrigues(np.asarray(R, np.float64))[0].ravel()
     T = np.asarray(T, np.float64).ravel()
-    rows_J, rows_r = [], []
-    icol = 2 * n_intr + 6
+    # The normal matrix is block-arrow shaped (a view's pose meets only the rig
+    # parameters): accumulate A = Σ J_rigᵀJ_rig, and per view B = J_rigᵀJ_pose,
+    # C = J_poseᵀJ_pose; the rig block of (JᵀJ)⁻¹ is the inverse of the Schur
+    # complement A - Σ B C⁻¹ Bᵀ (exact, and O(V) instead of O(V³)).
+    A = np.zeros((P, P))
+    S_sub = np.zeros((P, P))
+    rr, m = 0.0, 0
+    K1 = np.asarray(K1, np.float64)
+    K2 = np.asarray(K2, np.float64)
     for v in range(n_views):
         obj = np.asarray(object_points[v], np.float64).reshape(-1, 1, 3)
         n = obj.shape[0]
         rv = np.asarray(rvecs[v], np.float64).ravel()
         tv = np.asarray(tvecs[v], np.float64).ravel()
+        Jv = np.zeros((4 * n, P + 6))
         # left camera
-        q, j = cv2.projectPoints(obj, rv, tv, np.asarray(K1, np.float64), D1)
-        Jl = np.zeros((2 * n, n_par))
-        Jl[:, 0:4] = j[:, 6:10]
-        Jl[:, 4:n_intr] = j[:, 10:][:, free]
-        Jl[:, icol + 6 * v : icol + 6 * v + 3] = j[:, 0:3]
-        Jl[:, icol + 6 * v + 3 : icol + 6 * v + 6] = j[:, 3:6]
-        rows_J.append(Jl)
-        rows_r.append((q.reshape(-1, 2) - np.asarray(image_points_left[v]).reshape(-1, 2)).ravel())
+        q, j = cv2.projectPoints(obj, rv, tv, K1, D1)
+        Jv[: 2 * n, 0:4] = j[:, 6:10]
+        Jv[: 2 * n, 4:n_intr] = j[:, 10:][:, free]
+        Jv[: 2 * n, P : P + 6] = j[:, 0:6]
+        r_l = (q.reshape(-1, 2) - np.asarray(image_points_left[v]).reshape(-1, 2)).ravel()
         # right camera: pose composed with the rig's (om, T)
         r3, t3, dr3dr1, dr3dt1, dr3dr2, dr3dt2, dt3dr1, dt3dt1, dt3dr2, dt3dt2 = cv2.composeRT(
             rv, tv, om, T
         )
-        q, j = cv2.projectPoints(obj, r3, t3, np.asarray(K2, np.float64), D2)
-        Jr = np.zeros((2 * n, n_par))
+        q, j = cv2.projectPoints(obj, r3, t3, K2, D2)
+        Jr = Jv[2 * n :]
         Jr[:, n_intr : n_intr + 4] = j[:, 6:10]
         Jr[:, n_intr + 4 : 2 * n_intr] = j[:, 10:][:, free]
         dpdr, dpdt = j[:, 0:3], j[:, 3:6]
         Jr[:, 2 * n_intr : 2 * n_intr + 3] = dpdr @ dr3dr2 + dpdt @ dt3dr2
         Jr[:, 2 * n_intr + 3 : 2 * n_intr + 6] = dpdr @ dr3dt2 + dpdt @ dt3dt2
-        Jr[:, icol + 6 * v : icol + 6 * v + 3] = dpdr @ dr3dr1 + dpdt @ dt3dr1
-        Jr[:, icol + 6 * v + 3 : icol + 6 * v + 6] = dpdr @ dr3dt1 + dpdt @ dt3dt1
-        rows_J.append(Jr)
-        rows_r.append((q.reshape(-1, 2) - np.asarray(image_points_right[v]).reshape(-1, 2)).ravel())
-    J = np.concatenate(rows_J)
-    r = np.concatenate(rows_r)
-    dof = int(J.shape[0] - n_par)
-    s2 = float(r @ r) / max(dof, 1)
-    # scale columns for a well-conditioned inverse
-    scale = np.linalg.norm(J, axis=0)
+        Jr[:, P : P + 3] = dpdr @ dr3dr1 + dpdt @ dt3dr1
+        Jr[:, P + 3 : P + 6] = dpdr @ dr3dt1 + dpdt @ dt3dt1
+        r_r = (q.reshape(-1, 2) - np.asarray(image_points_right[v]).reshape(-1, 2)).ravel()
+        rr += float(r_l @ r_l + r_r @ r_r)
+        m += 4 * n
+        Jg, Jp = Jv[:, :P], Jv[:, P:]
+        A += Jg.T @ Jg
+        B = Jg.T @ Jp
+        C = Jp.T @ Jp
+        S_sub += B @ np.linalg.pinv(C) @ B.T
+    dof = int(m - (P + 6 * n_views))
+    s2 = rr / max(dof, 1)
+    Sch = A - S_sub
+    # scale for a well-conditioned inverse
+    scale = np.sqrt(np.clip(np.diag(A), 0.0, None))
     scale[scale == 0] = 1.0
-    Js = J / scale
-    cov_full = np.linalg.pinv(Js.T @ Js) / np.outer(scale, scale) * s2
-    P = 2 * n_intr + 6
-    cov = cov_full[:P, :P]
+    cov = np.linalg.pinv(Sch / np.outer(scale, scale)) / np.outer(scale, scale) * s2
+    cov = 0.5 * (cov + cov.T)
     names: list[str] = []
     for side in ("left", "right"):
         names += [f"{p}_{side}" for p in ("fx", "fy", "cx", "cy")]
