@@ -484,18 +484,44 @@ class StereoSolution:
         return out
 
 
+# Mono calibrations only start the joint solve and feed the pose rule: above this many
+# views the intrinsics come from an evenly spread subset and each view's board pose
+# from solvePnP (calibrateCamera's cost grows faster than linearly with views).
+MONO_MAX_VIEWS = 40
+
+
 def _mono(views: Views, side: str, size: tuple[int, int], opt: SolveOptions) -> MonoSolution:
     pts = views.left if side == "left" else views.right
+    n = len(views)
+    sub = list(range(n))
+    if n > MONO_MAX_VIEWS:
+        sub = sorted({round(float(v)) for v in np.linspace(0, n - 1, MONO_MAX_VIEWS)})
     rms, K, D, rv, tv, _, _, err = cv2.calibrateCameraExtended(
-        views.obj, pts, size, None, None, flags=opt.mono_flags, criteria=CRITERIA
+        [views.obj[i] for i in sub],
+        [pts[i] for i in sub],
+        size,
+        None,
+        None,
+        flags=opt.mono_flags,
+        criteria=CRITERIA,
     )
+    rvecs = np.array(rv).reshape(-1, 3)
+    tvecs = np.array(tv).reshape(-1, 3)
+    per_view = np.asarray(err).ravel()
+    if len(sub) < n:
+        rvecs, tvecs, per_view = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
+        for i in range(n):
+            _, r, t = cv2.solvePnP(views.obj[i], pts[i], K, D)
+            rvecs[i], tvecs[i] = r.ravel(), t.ravel()
+            q = cv2.projectPoints(views.obj[i], r, t, K, D)[0].reshape(-1, 2)
+            per_view[i] = float(np.sqrt(np.mean(np.sum((q - pts[i].reshape(-1, 2)) ** 2, 1))))
     return MonoSolution(
         rms=float(rms),
         K=K,
         D=D.ravel()[: opt.n_dist].copy(),
-        rvecs=np.array(rv).reshape(-1, 3),
-        tvecs=np.array(tv).reshape(-1, 3),
-        per_view=np.asarray(err).ravel(),
+        rvecs=rvecs,
+        tvecs=tvecs,
+        per_view=per_view,
     )
 
 
@@ -839,12 +865,9 @@ def solve_pairs(
         keep_k = [k for k, b in enumerate(bad) if not b]
         usable = [usable[k] for k in keep_k]
         views = _views(usable, board)
-        if model == "plumb_bob":
-            ml = _mono(views, "left", size, plain_opt)
-            mr = _mono(views, "right", size, plain_opt)
-            st = _stereo(views, size, ml, mr, plain_opt)
-        else:
-            st = solve_seeded(views, st, final_opt, starts=1, scratch=False)
+        # warm start from the solve with the outliers (the same optimum, without
+        # the mono stage again)
+        st = solve_seeded(views, st, final_opt, starts=1, scratch=False)
         st.used = [d.index for d in usable]
     timing["stereo_s"] = time.perf_counter() - t0
     st.used = [d.index for d in usable]
