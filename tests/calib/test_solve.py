@@ -181,8 +181,10 @@ class TestBouguet:
         for side, cam in (("left", rig.left), ("right", rig.right)):
             assert abs(cam.fx / BOUGUET_FC[side][0] - 1) < 0.005
             assert abs(cam.fy / BOUGUET_FC[side][1] - 1) < 0.005
-        # our σ agree with his (±/3) within a factor 1.5 (same data, same model)
-        ours = np.array([rig.sigma[k] for k in ("tx_mm", "ty_mm", "tz_mm")])
+        # our pixel-noise σ agree with his (±/3) within a factor 1.5 (same data, same
+        # model; his are pixel-noise σ too — rig.sigma is inflated by cross-validation)
+        pix = rig.meta["sigma_pixel_noise"]
+        ours = np.array([pix[k] for k in ("tx_mm", "ty_mm", "tz_mm")])
         assert np.all((ours > BOUGUET_T_PM / 3 / 1.5) & (ours < BOUGUET_T_PM / 3 * 1.5)), ours
 
     def test_held_out_pairs_reproduce_the_square(self, bouguet_result, leave_one_out):
@@ -253,3 +255,32 @@ def test_detect_pairs_progress_and_skip_reasons(seed_pairs, seed_board):
         "image size differs: left (640, 480), right (640, 240)",
         None,
     ]
+
+
+class TestSigmaInflation:
+    """σ that cover real errors: inflated where split halves disagree, not on the simulator."""
+
+    def test_simulator_sigma_not_inflated(self, seed_result):
+        # rendered pairs: the pixel-noise σ describe the scatter (docs/calibration.md,
+        # |z| < 2 between halves), so the evidence stays under the threshold
+        inf = seed_result.rig.meta["sigma_inflation"]
+        assert inf["factor"] == 1.0, inf
+        assert seed_result.rig.covariance.basis == "pixel_noise"
+        assert seed_result.rig.sigma == seed_result.rig.meta["sigma_pixel_noise"]
+
+    @pytest.mark.parametrize("name", ["bouguet_result", "webcam_result"])
+    def test_real_split_halves_within_2_inflated_sigma(self, name, request):
+        from stereodist.calib.crossval import cross_validate
+
+        res = request.getfixturevalue(name)
+        f = res.rig.meta["sigma_inflation"]["factor"]
+        assert f > 1.5  # real lenses/JPEG/hand-held views: pixel-noise σ 2-4x too small
+        assert res.rig.covariance.basis == "cross_validated"
+        assert res.rig.sigma["baseline_mm"] == pytest.approx(
+            f * res.rig.meta["sigma_pixel_noise"]["baseline_mm"]
+        )
+        # the interleaved split is not one of the random splits the factor came from
+        cv = cross_validate(res)
+        z = np.array(list(cv["z"].values()))
+        assert np.mean(np.abs(z) <= 2) < 0.9  # the pixel-noise σ fail the criterion
+        assert cv["within_2_inflated"] >= 0.9, cv["z_inflated"]

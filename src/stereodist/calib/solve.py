@@ -97,6 +97,9 @@ class SolveOptions:
         (steep views on clean images) — a board that moved by 0.3 mm at 15 cm already
         adds ~0.7 px.
     max_rounds: most solve-reject rounds.
+    inflate_sigma: with 8 or more used pairs, inflate the pixel-noise σ by what random
+        split halves show (:func:`stereodist.calib.crossval.sigma_inflation`; factor
+        1 when the halves agree with the σ, as on the simulator).
     """
 
     model: str = "auto"
@@ -111,6 +114,7 @@ class SolveOptions:
     ratio: float = 1.6
     excess_px: float = 0.15
     max_rounds: int = 4
+    inflate_sigma: bool = True
 
     def __post_init__(self) -> None:
         if self.model != "auto" and self.model not in MODELS:
@@ -967,6 +971,14 @@ def _result(
     )
     if st.choice is not None:
         res.extra["model_choice"] = st.choice.to_dict()
+    if options.inflate_sigma and res.pairs_used >= 8:
+        from stereodist.calib.crossval import apply_inflation, sigma_inflation
+
+        t0 = time.perf_counter()
+        apply_inflation(res, sigma_inflation(res, options=options))
+        timing["sigma_inflation_s"] = time.perf_counter() - t0
+    else:
+        res.rig = rig.replace(meta={**rig.meta, "sigma_basis": "pixel_noise"})
     return res
 
 

@@ -156,10 +156,19 @@ def _print_human(result, out: dict, path: str) -> None:
         f"pairs: {result.pairs_found} found, {result.pairs_used} used, "
         f"{len(result.rejected)} rejected\n"
     )
+    inf = rig.meta.get("sigma_inflation")
+    basis = rig.meta.get("sigma_basis", "pixel_noise")
     w(
         f"RMS {rig.rms_px:.3f} px   baseline {rig.baseline_mm:.3f} ± "
-        f"{s.get('baseline_mm', float('nan')):.3f} mm (1σ)\n"
+        f"{s.get('baseline_mm', float('nan')):.3f} mm (1σ, {basis.replace('_', ' ')})\n"
     )
+    if inf:
+        pix = rig.meta.get("sigma_pixel_noise", {})
+        w(
+            f"σ used for measurement: {basis.replace('_', '-')} (pixel-noise σ of the baseline "
+            f"{pix.get('baseline_mm', float('nan')):.3f} mm x {inf['factor']:.2f}); "
+            f"{inf['reason']}\n"
+        )
     w(f"{'':6s}{'fx':>16s}{'fy':>16s}{'cx':>16s}{'cy':>16s}\n")
     for side, cam in (("left", rig.left), ("right", rig.right)):
         cells = [
@@ -189,7 +198,13 @@ def _print_human(result, out: dict, path: str) -> None:
         w(
             f"cross-validation ({cv['halves'][0]}+{cv['halves'][1]} pairs): baseline "
             f"difference {cv['difference']['baseline_mm']:+.3f} mm = {zb:+.2f}σ; worst "
-            f"{cv['worst']['parameter']} {cv['worst']['z']:+.2f}σ\n"
+            f"{cv['worst']['parameter']} {cv['worst']['z']:+.2f}σ (pixel-noise σ)"
+            + (
+                f"; {cv['within_2_inflated']:.0%} of parameters within 2 of the inflated σ"
+                if "within_2_inflated" in cv
+                else ""
+            )
+            + "\n"
         )
     v = out.get("verdict")
     if v:
