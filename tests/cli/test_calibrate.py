@@ -267,3 +267,23 @@ def test_three_pairs_refused_without_force(bouguet, tmp_path, capsys):
     assert "redo" in err and "only 3 pairs used" in err
     assert json.loads(out)["verdict"]["level"] == "redo"
     assert StereoRig.load(tmp_path / "rig.yaml").baseline_mm > 0
+
+
+def test_report_shows_both_sigma_and_every_model_candidate(bouguet, tmp_path, capsys):
+    args = _args(tmp_path, "x", "y")
+    args[2], args[4] = str(bouguet / "left*.jpg"), str(bouguet / "right*.jpg")
+    args[8] = "30"
+    code, out, err = _run([*args, "--report", str(tmp_path / "rep")], capsys)
+    assert code == 0, err
+    # human output: every candidate's held-out figures, the winner's reason, both σ
+    assert "lens model " in out and all(m in out for m in ("plumb_bob", "rational", "thin_prism"))
+    assert "σ used for measurement: cross-validated" in out
+    page = (tmp_path / "rep" / "report.html").read_text()
+    assert "id='model-choice'" in page and "id='sigma-basis'" in page
+    assert page.count("<tr><td>thin_prism</td>") == 1
+    rig = StereoRig.load(tmp_path / "rig.yaml")
+    assert rig.covariance is not None and rig.covariance.basis == "cross_validated"
+    pix = rig.meta["sigma_pixel_noise"]["baseline_mm"]
+    assert rig.sigma["baseline_mm"] == pytest.approx(
+        pix * rig.meta["sigma_inflation"]["factor"], rel=1e-9
+    )

@@ -31,7 +31,7 @@ import base64
 import html
 import io
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -629,6 +629,7 @@ def render_html(data: ReportData, *, targets: Targets = Targets(), title: str = 
 
     parts.append("<h2>Parameters (1-σ)</h2>")
     parts.append(_param_tables(rig))
+    parts += _sigma_and_model_html(rig, e)
     if not rig.sigma:
         parts.append(
             "<p class='na'>The rig has no uncertainties (σ): calibrate with stereodist to get them.</p>"
@@ -647,6 +648,40 @@ def render_html(data: ReportData, *, targets: Targets = Targets(), title: str = 
     )
     parts.append("</body></html>")
     return "\n".join(parts)
+
+
+def _sigma_and_model_html(rig: StereoRig, e: Callable[[str], str]) -> list[str]:
+    """Which σ the measurement uses (pixel-noise or cross-validated) and the lens-model
+    comparison (every candidate's held-out figures and why the winner won)."""
+    out: list[str] = []
+    meta = rig.meta if isinstance(rig.meta, dict) else {}
+    inf = meta.get("sigma_inflation")
+    pix = meta.get("sigma_pixel_noise") or {}
+    if inf:
+        out.append(
+            f"<p id='sigma-basis'>The σ above are the ones measurements use "
+            f"(<b>{e(str(meta.get('sigma_basis', 'pixel_noise')).replace('_', '-'))}</b>): "
+            f"{e(str(inf.get('reason', '')))}. Pixel-noise σ of the baseline: "
+            f"{float(pix.get('baseline_mm', float('nan'))):.4f} mm.</p>"
+        )
+    mc = meta.get("model_choice")
+    if isinstance(mc, dict) and mc.get("candidates"):
+        out.append("<h2>Lens model</h2>")
+        out.append(f"<p id='model-choice'>{e(str(mc.get('reason', '')))}</p>")
+        out.append(
+            "<table><tr><th>model</th><th>in-sample RMS px</th><th>held-out reprojection px</th>"
+            "<th>±</th><th>held-out scale error</th><th>adjacent-corner RMS mm</th>"
+            "<th style='text-align:left'>refused</th></tr>"
+        )
+        for c in mc["candidates"]:
+            out.append(
+                f"<tr><td>{e(str(c['model']))}</td><td>{c['in_sample_rms_px']:.3f}</td>"
+                f"<td>{c['reproj_rms_px']:.3f}</td><td>{c['reproj_se_px']:.3f}</td>"
+                f"<td>{c['scale_rms'] * 100:.3f} %</td><td>{c['adjacent_rms_mm']:.3f}</td>"
+                f"<td style='text-align:left'>{e(str(c.get('refused') or ''))}</td></tr>"
+            )
+        out.append("</table>")
+    return out
 
 
 def _verdict_sentence(level: str) -> str:
