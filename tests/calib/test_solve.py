@@ -260,6 +260,11 @@ def test_detect_pairs_progress_and_skip_reasons(seed_pairs, seed_board):
 class TestSigmaInflation:
     """σ that cover real errors: inflated where split halves disagree, not on the simulator."""
 
+    def test_simulator_board_taken_as_flat(self, seed_result):
+        # the renderer's board is flat: the two bow terms explain nothing (Δχ² ~ 2)
+        bow = seed_result.rig.meta["board_bow"]
+        assert bow["supported"] is False, bow
+
     def test_simulator_sigma_not_inflated(self, seed_result):
         # rendered pairs: the pixel-noise σ describe the scatter (docs/calibration.md,
         # |z| < 2 between halves), so the evidence stays under the threshold

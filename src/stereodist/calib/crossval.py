@@ -77,6 +77,10 @@ def split_z(
             # started from the full set's solution: a half of a strongly distorted set
             # can otherwise stop in another local minimum (seen on the simulator: 10σ)
             v = _views([dets[i] for i in half], result.board)
+            if full.board_shape is not None:
+                from stereodist.calib.flatness import bent_views
+
+                v = bent_views(v, full.board_shape)
             st = _stereo_call(
                 v, full.size, full.K1, full.D1, full.K2, full.D2, full.R, full.T, opt, start="half"
             )

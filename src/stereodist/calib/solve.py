@@ -68,6 +68,8 @@ MODELS: dict[str, tuple[int, int]] = {
     "rational": (cv2.CALIB_RATIONAL_MODEL, 8),
     "thin_prism": (cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL, 12),
 }
+# Fewest usable pairs for estimating the board's bow.
+MIN_PAIRS_BOW = 8
 # Fewest usable pairs for the held-out model choice: with fewer, a fold trains on too
 # few views for the rich models' 16-24 lens coefficients, and "auto" is plumb-bob.
 MIN_PAIRS_MODEL_CHOICE = 10
@@ -100,6 +102,8 @@ class SolveOptions:
     inflate_sigma: with 8 or more used pairs, inflate the pixel-noise σ by what random
         split halves show (:func:`stereodist.calib.crossval.sigma_inflation`; factor
         1 when the halves agree with the σ, as on the simulator).
+    board_bow: with 8 or more used pairs, estimate two bow terms of the board
+        (:mod:`stereodist.calib.flatness`) and keep them when the data support them.
     """
 
     model: str = "auto"
@@ -115,6 +119,7 @@ class SolveOptions:
     excess_px: float = 0.15
     max_rounds: int = 4
     inflate_sigma: bool = True
+    board_bow: bool = True
 
     def __post_init__(self) -> None:
         if self.model != "auto" and self.model not in MODELS:
@@ -431,6 +436,8 @@ class StereoSolution:
     mono_left/right: the mono solves that started it (None when seeded). cov: the
     joint covariance (None until computed). start: which start won (multi-start).
     choice: the held-out model comparison that led to this model, if one ran.
+    board_shape: the bowed board the views' points lie on (None: flat). bow: the
+    bow estimate (kept or not).
     """
 
     model: str
@@ -452,6 +459,8 @@ class StereoSolution:
     cov: StereoCovariance | None = None
     start: str = "mono"
     choice: Any = None  # stereodist.calib.modelsel.ModelChoice, when a choice was made
+    board_shape: Any = None  # stereodist.calib.flatness.BoardShape when a bow was kept
+    bow: Any = None  # stereodist.calib.flatness.BowFit, when the bow was estimated
 
     @property
     def pair_rms(self) -> NDArray[np.float64]:
@@ -875,9 +884,26 @@ def solve_pairs(
         st.used = [d.index for d in usable]
     timing["stereo_s"] = time.perf_counter() - t0
     st.used = [d.index for d in usable]
+    # 4. board flatness: two bow terms, kept when the data support them
+    if options.board_bow and len(usable) >= MIN_PAIRS_BOW:
+        from stereodist.calib.flatness import bent_views, estimate_bow
+        from stereodist.calib.modelsel import _subset_index
+
+        t0 = time.perf_counter()
+        idx = _subset_index(len(views), options.select_max_pairs)
+        fit = estimate_bow(views.subset(idx), st, final_opt, board_points=board.object_points())
+        if fit.supported:
+            used_now = list(st.used)
+            choice_now = st.choice
+            st = solve_seeded(bent_views(views, fit.shape), st, final_opt, starts=1, scratch=False)
+            st.used, st.choice = used_now, choice_now
+            st.board_shape = fit.shape
+        st.bow = fit
+        timing["board_bow_s"] = time.perf_counter() - t0
     if st.mono_left is None:
         st.mono_left, st.mono_right = ml, mr
-    st.choice = choice
+    if st.choice is None:
+        st.choice = choice
     if not covariance:
         return st, rejected, timing
     t0 = time.perf_counter()
@@ -945,6 +971,8 @@ def _result(
     }
     if st.choice is not None:
         meta["model_choice"] = st.choice.to_dict()
+    if st.bow is not None:
+        meta["board_bow"] = st.bow.to_dict()
     rig = StereoRig(
         left=Camera(K=st.K1, dist=st.D1, image_size=st.size),
         right=Camera(K=st.K2, dist=st.D2, image_size=st.size),
@@ -971,6 +999,8 @@ def _result(
     )
     if st.choice is not None:
         res.extra["model_choice"] = st.choice.to_dict()
+    if st.bow is not None:
+        res.extra["board_bow"] = st.bow.to_dict()
     if options.inflate_sigma and res.pairs_used >= 8:
         from stereodist.calib.crossval import apply_inflation, sigma_inflation
 

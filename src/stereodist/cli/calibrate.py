@@ -179,6 +179,19 @@ def _print_human(result, out: dict, path: str) -> None:
     w("T_mm  " + " ".join(f"{v:9.3f}" for v in rig.T) + "\n")
     for (l, r), reason in result.rejected:
         w(f"rejected {l} | {r}: {reason}\n")
+    bow = out.get("board_bow")
+    if bow:
+        w(
+            f"board bow: x {bow['bx_mm']:+.3f} mm, y {bow['by_mm']:+.3f} mm "
+            + (
+                f"(kept: Δχ² {bow['delta_chi2']:.0f} > {bow['threshold']:g}; RMS "
+                f"{bow['rms_flat_px']:.3f} -> {bow['rms_bowed_px']:.3f} px, baseline "
+                f"{bow['baseline_change_mm']:+.3f} mm, fx left {bow['fx_left_change_pct']:+.3f} %)"
+                if bow["supported"]
+                else f"(not supported by the data: Δχ² {bow['delta_chi2']:.1f}; board taken as flat)"
+            )
+            + "\n"
+        )
     mc = out.get("model_choice")
     if mc:
         w(f"lens model {mc['winner']}: {mc['reason']}\n")
