@@ -105,7 +105,9 @@ def cross_validate(
         ``z`` (difference / predicted σ) per parameter, ``worst`` (the parameter with
         the largest ``|z|`` and its value), and, when the result's σ were inflated
         (:func:`sigma_inflation`), ``factor`` and ``z_inflated`` (z / factor: against
-        the σ the measurement uses) with ``within_2_inflated`` (fraction |z| ≤ 2).
+        the σ the measurement uses) with ``within_2_inflated`` (fraction of the 14 rig
+        parameters with |z| ≤ 2; the derived baseline is in ``z_inflated`` but not
+        counted).
     """
     used = list(result.used)
     if len(used) < 2 * 4:
@@ -121,7 +123,9 @@ def cross_validate(
         f = float(np.max(cov.factors))
         out["factor"] = f
         out["z_inflated"] = {k: v / f for k, v in z.items()}
-        out["within_2_inflated"] = float(np.mean([abs(v) <= 2 for v in out["z_inflated"].values()]))
+        # the parameters (baseline_mm is derived from tx, ty, tz: reported, not counted)
+        zp = [v for k, v in out["z_inflated"].items() if k != "baseline_mm"]
+        out["within_2_inflated"] = float(np.mean([abs(v) <= 2 for v in zp]))
     return out
 
 
