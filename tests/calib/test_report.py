@@ -162,3 +162,17 @@ def test_report_renders_in_headless_chromium(calibrated, tmp_path) -> None:
     assert all(ok and w > 0 and h > 0 for ok, w, h in sizes), sizes
     assert re.match(r"(GOOD|USABLE|REDO)\b", verdict_text.strip()), verdict_text
     assert height > 1500 and not errors
+
+
+def test_html_is_escaped_by_the_template(tmp_path):
+    """Text from the input (a title, a board description, a rejection reason) is
+    escaped by the template engine; only our own figures are inserted as markup."""
+    from stereodist.calib.report import ReportData, render_html
+    from tests.test_rig import make_rig
+
+    rig = make_rig().replace(meta={"board": "<script>alert(1)</script>"})
+    data = ReportData(rig=rig, source="rig file", rejected=[("a<b>.png | c.png", "x & y")])
+    page = render_html(data, title="<i>t</i>")
+    assert "<script>" not in page and "&lt;script&gt;alert(1)&lt;/script&gt;" in page
+    assert "&lt;i&gt;t&lt;/i&gt;" in page and "a&lt;b&gt;.png" in page and "x &amp; y" in page
+    assert page.count("<img ") >= 1 and "data:image/png;base64," in page

@@ -28,10 +28,9 @@ SYNOPSIS
 from __future__ import annotations
 
 import base64
-import html
 import io
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -345,10 +344,6 @@ def _png(fig) -> str:
     return base64.b64encode(buf.getvalue()).decode("ascii")
 
 
-def _img(b64: str, alt: str) -> str:
-    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{b64}">'
-
-
 def _fig_per_pair(per_pair: list[dict[str, Any]]) -> str:
     import matplotlib.pyplot as plt
 
@@ -472,52 +467,6 @@ def _png_image(img: NDArray) -> str:
 # page
 
 
-def _param_tables(rig: StereoRig) -> str:
-    """Intrinsics of both cameras side by side, then the extrinsics; values ± 1-σ."""
-    import cv2
-
-    s = rig.sigma or {}
-    e = html.escape
-
-    def cell(v: float, key: str, fmt: str, scale: float = 1.0) -> str:
-        sd = f" ± {format(s[key] * scale, fmt)}" if key in s else ""
-        return f"<td>{format(v, fmt)}{e(sd)}</td>"
-
-    names = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4", "tx", "ty")
-    rows = ["<table><tr><th>intrinsics</th><th>left</th><th>right</th><th>unit</th></tr>"]
-    for k in ("fx", "fy", "cx", "cy"):
-        rows.append(
-            f"<tr><td>{k}</td>{cell(getattr(rig.left, k), f'{k}_left', '.3f')}"
-            f"{cell(getattr(rig.right, k), f'{k}_right', '.3f')}<td>px</td></tr>"
-        )
-    for i in range(max(rig.left.dist.size, rig.right.dist.size)):
-        cl = (
-            cell(rig.left.dist[i], f"{names[i]}_left", ".5f")
-            if i < rig.left.dist.size
-            else "<td>-</td>"
-        )
-        cr = (
-            cell(rig.right.dist[i], f"{names[i]}_right", ".5f")
-            if i < rig.right.dist.size
-            else "<td>-</td>"
-        )
-        rows.append(f"<tr><td>{names[i]}</td>{cl}{cr}<td></td></tr>")
-    rows.append("</table>")
-    rows.append("<table><tr><th>extrinsics (x_R = R x_L + T)</th><th>value</th><th>unit</th></tr>")
-    om = np.degrees(cv2.Rodrigues(rig.R)[0].ravel())
-    for k, v in zip(("rx", "ry", "rz"), om, strict=True):
-        rows.append(
-            f"<tr><td>rotation {k}</td>{cell(v, k, '.4f', math.degrees(1.0))}<td>deg</td></tr>"
-        )
-    for k, v in zip(("tx_mm", "ty_mm", "tz_mm"), rig.T, strict=True):
-        rows.append(f"<tr><td>translation {k[:2]}</td>{cell(v, k, '.3f')}<td>mm</td></tr>")
-    rows.append(
-        f"<tr><td><b>baseline</b></td>{cell(rig.baseline_mm, 'baseline_mm', '.3f')}<td>mm</td></tr>"
-    )
-    rows.append("</table>")
-    return "<div class='tables'>" + "".join(rows) + "</div>"
-
-
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1060px;
 margin:24px auto;padding:0 16px;color:#1b1b1b;line-height:1.4}
@@ -532,156 +481,135 @@ img{max-width:100%;display:block;margin:8px 0} .na{color:#666;font-style:italic}
 """
 
 
+def _template():
+    """The page template (templates/report.html), Jinja2 with autoescaping: every
+    value is escaped unless it is one of the images the template itself builds."""
+    import jinja2
+    import markupsafe
+
+    env = jinja2.Environment(
+        loader=jinja2.PackageLoader("stereodist.calib", "templates"),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=False,
+    )
+
+    def img(b64: str, alt: str):
+        # base64 PNG data (our own figure) and an escaped alt text
+        return markupsafe.Markup('<img alt="{}" src="data:image/png;base64,{}">').format(alt, b64)
+
+    env.globals["img"] = img
+    return env.get_template("report.html")
+
+
+def _param_rows(rig: StereoRig) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """(intrinsics rows, extrinsics rows) of the parameter tables, values ± 1-σ as text."""
+    import cv2
+
+    s = rig.sigma or {}
+
+    def cell(v: float, key: str, fmt: str, scale: float = 1.0) -> str:
+        sd = f" ± {format(s[key] * scale, fmt)}" if key in s else ""
+        return f"{format(v, fmt)}{sd}"
+
+    names = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4", "tx", "ty")
+    intr = [
+        {
+            "name": k,
+            "cells": [
+                cell(getattr(rig.left, k), f"{k}_left", ".3f"),
+                cell(getattr(rig.right, k), f"{k}_right", ".3f"),
+            ],
+            "unit": "px",
+        }
+        for k in ("fx", "fy", "cx", "cy")
+    ]
+    for i in range(max(rig.left.dist.size, rig.right.dist.size)):
+        cells = [
+            cell(cam.dist[i], f"{names[i]}_{side}", ".5f") if i < cam.dist.size else "-"
+            for side, cam in (("left", rig.left), ("right", rig.right))
+        ]
+        intr.append({"name": names[i], "cells": cells, "unit": ""})
+    om = np.degrees(cv2.Rodrigues(rig.R)[0].ravel())
+    ext = [
+        {"name": f"rotation {k}", "cells": [cell(v, k, ".4f", math.degrees(1.0))], "unit": "deg"}
+        for k, v in zip(("rx", "ry", "rz"), om, strict=True)
+    ]
+    ext += [
+        {"name": f"translation {k[:2]}", "cells": [cell(v, k, ".3f")], "unit": "mm"}
+        for k, v in zip(("tx_mm", "ty_mm", "tz_mm"), rig.T, strict=True)
+    ]
+    ext.append(
+        {
+            "name": "baseline",
+            "cells": [cell(rig.baseline_mm, "baseline_mm", ".3f")],
+            "unit": "mm",
+            "bold": True,
+        }
+    )
+    return intr, ext
+
+
 def render_html(data: ReportData, *, targets: Targets = Targets(), title: str = "") -> str:
-    """The page as a string (see the module docstring for its sections)."""
+    """The page as a string (see the module docstring for its sections), rendered from
+    ``templates/report.html`` with Jinja2 (autoescaping on)."""
     import matplotlib
 
     matplotlib.use("Agg")
     rig = data.rig
     level, rules = verdict(data, targets)
-    e = html.escape
     w, h = rig.image_size
-    parts = [
-        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
-        f"<title>stereodist calibration report{': ' + e(title) if title else ''}</title>",
-        f"<style>{_CSS}</style></head><body>",
-        f"<h1>Calibration report{': ' + e(title) if title else ''}</h1>",
-        f"<small>{w}x{h} px, baseline {rig.baseline_mm:.2f} mm, from a {e(data.source)}"
-        + (f", {e(str(rig.meta.get('board')))}" if rig.meta.get("board") else "")
-        + "</small>",
-        f"<div class='verdict' id='verdict' style='background:{COLOURS[level]}'>"
-        f"<b>{level}</b> &mdash; {e(_verdict_sentence(level))}</div>",
-        "<ul class='rules'>",
-    ]
-    parts += [
-        f"<li><span class='lvl' style='color:{COLOURS[lv]}'>{lv}</span>{e(text)}</li>"
-        for lv, text in rules
-    ]
-    parts.append("</ul>")
-    if data.source == "rig file":
-        parts.append(
-            "<p class='na'>This report was made from a rig file only: residual vectors and "
-            "the coverage map need the calibration's detections. Run <code>stereodist calibrate "
-            "... --report DIR</code> for the full report.</p>"
-        )
-
-    parts.append("<h2>Per-pair error</h2>")
-    if data.per_pair:
-        parts.append(_img(_fig_per_pair(data.per_pair), "per-pair RMS"))
-    else:
-        parts.append("<p class='na'>No per-pair errors in this input.</p>")
-    if data.rejected:
-        parts.append(
-            "<table><tr><th>rejected pair</th><th style='text-align:left'>reason</th></tr>"
-        )
-        parts += [
-            f"<tr><td>{e(n)}</td><td style='text-align:left'>{e(r)}</td></tr>"
-            for n, r in data.rejected
-        ]
-        parts.append("</table>")
-    elif data.n_input_pairs:
-        parts.append("<p>No pair was rejected.</p>")
-
-    parts.append("<h2>Residual vectors over the image</h2>")
-    if data.residuals:
-        parts.append(
-            "<p>Detected minus reprojected corner, per camera, magnified. A good fit "
-            "shows small arrows pointing every which way; a pattern (arrows growing "
-            "towards the corners, a swirl) means the lens model is too simple.</p>"
-        )
-        parts.append(_img(_fig_residuals(data), "residual vectors"))
-    else:
-        parts.append("<p class='na'>Not available: the input has no corner detections.</p>")
-
-    parts.append("<h2>Coverage</h2>")
-    if data.density:
-        parts.append(_img(_fig_density(data), "coverage heat map"))
-    if data.coverage is not None:
-        cov = data.coverage
-        parts.append(f"<p><b>{e(cov.get('summary', ''))}</b></p>")
-        for note in cov.get("notes", []):
-            parts.append(f"<p><small>Note: {e(note)}</small></p>")
-        rng = cov.get("ranges", {})
-        if rng:
-            parts.append("<table><tr><th>view parameter (ROS)</th><th>min</th><th>max</th></tr>")
-            parts += [
-                f"<tr><td>{k}</td><td>{v[0]:.2f}</td><td>{v[1]:.2f}</td></tr>"
-                for k, v in rng.items()
-            ]
-            parts.append("</table>")
-    else:
-        parts.append("<p class='na'>Not available: the input has no corner detections.</p>")
-
-    parts.append("<h2>Rectified pair</h2>")
-    if data.images is not None:
-        both = rectified_pair(rig, *data.images)
-        epi = epipolar_error_px(data)
-        txt = f"From {e(data.images_source)}. The same scene point must lie on the same green line in both images."
-        if epi is not None:
-            txt += f" Over all calibration corners the rectified rows differ by {epi:.3f} px RMS."
-        parts.append(f"<p>{txt}</p>")
-        parts.append(_img(_png_image(both), "rectified pair with guide lines"))
-    else:
-        parts.append(
-            "<p class='na'>No images: the rig file stores none. Pass a pair with "
-            "<code>stereodist report rig.yaml --left L.png --right R.png</code>.</p>"
-        )
-
-    parts.append("<h2>Parameters (1-σ)</h2>")
-    parts.append(_param_tables(rig))
-    parts += _sigma_and_model_html(rig, e)
-    if not rig.sigma:
-        parts.append(
-            "<p class='na'>The rig has no uncertainties (σ): calibrate with stereodist to get them.</p>"
-        )
-
-    parts.append("<h2>Expected distance error vs depth</h2>")
-    parts.append(
-        f"<p>1-σ error of the distance between two points {targets.distance_mm:g} mm apart, "
-        f"midway between the cameras, for detections with {targets.pixel_sigma_px:g} px noise "
-        "(dashed) plus this calibration's parameter uncertainty (dotted). Depth errors grow as "
-        "Z²/(f·B)·σ<sub>d</sub>: a distance along the depth suffers most.</p>"
-    )
-    parts.append(_img(_fig_curve(rig, targets), "distance error vs depth"))
-    parts.append(
-        "<p><small>Written by stereodist. How to read this page: docs/trust.md.</small></p>"
-    )
-    parts.append("</body></html>")
-    return "\n".join(parts)
-
-
-def _sigma_and_model_html(rig: StereoRig, e: Callable[[str], str]) -> list[str]:
-    """Which σ the measurement uses (pixel-noise or cross-validated) and the lens-model
-    comparison (every candidate's held-out figures and why the winner won)."""
-    out: list[str] = []
     meta = rig.meta if isinstance(rig.meta, dict) else {}
-    inf = meta.get("sigma_inflation")
-    pix = meta.get("sigma_pixel_noise") or {}
-    if inf:
-        out.append(
-            f"<p id='sigma-basis'>The σ above are the ones measurements use "
-            f"(<b>{e(str(meta.get('sigma_basis', 'pixel_noise')).replace('_', '-'))}</b>): "
-            f"{e(str(inf.get('reason', '')))}. Pixel-noise σ of the baseline: "
-            f"{float(pix.get('baseline_mm', float('nan'))):.4f} mm.</p>"
-        )
+    intr, ext = _param_rows(rig)
+    rect_png, epi = None, None
+    if data.images is not None:
+        rect_png = _png_image(rectified_pair(rig, *data.images))
+        epi = epipolar_error_px(data)
     mc = meta.get("model_choice")
-    if isinstance(mc, dict) and mc.get("candidates"):
-        out.append("<h2>Lens model</h2>")
-        out.append(f"<p id='model-choice'>{e(str(mc.get('reason', '')))}</p>")
-        out.append(
-            "<table><tr><th>model</th><th>in-sample RMS px</th><th>held-out reprojection px</th>"
-            "<th>±</th><th>held-out scale error</th><th>adjacent-corner RMS mm</th>"
-            "<th style='text-align:left'>refused</th></tr>"
-        )
-        for c in mc["candidates"]:
-            out.append(
-                f"<tr><td>{e(str(c['model']))}</td><td>{c['in_sample_rms_px']:.3f}</td>"
-                f"<td>{c['reproj_rms_px']:.3f}</td><td>{c['reproj_se_px']:.3f}</td>"
-                f"<td>{c['scale_rms'] * 100:.3f} %</td><td>{c['adjacent_rms_mm']:.3f}</td>"
-                f"<td style='text-align:left'>{e(str(c.get('refused') or ''))}</td></tr>"
-            )
-        out.append("</table>")
-    return out
+    ctx = {
+        "title": title,
+        "css": markupsafe_css(),
+        "width": w,
+        "height": h,
+        "baseline_mm": rig.baseline_mm,
+        "source": data.source,
+        "board": str(meta["board"]) if meta.get("board") else "",
+        "colours": COLOURS,
+        "level": level,
+        "verdict_sentence": _verdict_sentence(level),
+        "rules": rules,
+        "rig_file_only": data.source == "rig file",
+        "per_pair_png": _fig_per_pair(data.per_pair) if data.per_pair else None,
+        "rejected": [(n, str(r)) for n, r in data.rejected],
+        "n_input_pairs": data.n_input_pairs,
+        "residuals_png": _fig_residuals(data) if data.residuals else None,
+        "density_png": _fig_density(data) if data.density else None,
+        "coverage": data.coverage,
+        "rectified_png": rect_png,
+        "images_source": data.images_source,
+        "epipolar_px": epi,
+        "intrinsics": intr,
+        "extrinsics": ext,
+        "sigma_inflation": meta.get("sigma_inflation"),
+        "sigma_basis": str(meta.get("sigma_basis", "pixel_noise")).replace("_", "-"),
+        "pixel_sigma_baseline": float(
+            (meta.get("sigma_pixel_noise") or {}).get("baseline_mm", float("nan"))
+        ),
+        "model_choice": mc if isinstance(mc, dict) and mc.get("candidates") else None,
+        "board_bow": meta.get("board_bow"),
+        "has_sigma": bool(rig.sigma),
+        "distance_mm": targets.distance_mm,
+        "pixel_sigma_px": targets.pixel_sigma_px,
+        "curve_png": _fig_curve(rig, targets),
+    }
+    return _template().render(**ctx)
+
+
+def markupsafe_css():
+    """The page's CSS (ours, constant): marked safe so the template does not escape it."""
+    import markupsafe
+
+    return markupsafe.Markup(_CSS)
 
 
 def _verdict_sentence(level: str) -> str:
