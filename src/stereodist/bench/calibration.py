@@ -212,6 +212,20 @@ def run(
     out["baseline_error_pct"] = 100.0 * (res.rig.baseline_mm / truth.baseline_mm - 1.0)
     out["calibrate_pairs_per_s"] = pairs / out["calibrate_s_2w"]
     out["calibrate_detect_pairs_per_s_2w"] = pairs / res.timing_s["detect_s"]
+    out["fx_left_error_pct"] = 100.0 * (res.rig.left.fx / truth.left.fx - 1.0)
+    out["model"] = res.solution.model if res.solution is not None else "?"
+    # the same run's baseline: the previous default solve (plumb-bob, flat board, no
+    # model choice, no σ inflation) on the same detections
+    from stereodist.calib.solve import SolveOptions, solve_pairs
+
+    t0 = time.perf_counter()
+    solve_pairs(
+        res.detections,
+        board,
+        options=SolveOptions(model="plumb_bob", board_bow=False, inflate_sigma=False),
+    )
+    out["solve_previous_s"] = time.perf_counter() - t0
+    out["solve_s"] = out["calibrate_s_2w"] - res.timing_s["detect_s"]
     out["load_average_1min_end"] = os.getloadavg()[0]
     return out
 
@@ -248,7 +262,10 @@ def format_report(r: dict[str, Any]) -> str:
         "(2 workers, one process start for the whole set)",
         "  stages: " + ", ".join(f"{k.removesuffix('_s')} {v:.1f} s" for k, v in t.items()),
         f"  {r['calibrate_pairs_used']} pairs used, RMS {r['calibrate_rms_px']:.3f} px, baseline "
-        f"{r['baseline_mm']:.3f} mm vs true {r['baseline_true_mm']:.3f} mm ({r['baseline_error_pct']:+.3f} %)",
+        f"{r['baseline_mm']:.3f} mm vs true {r['baseline_true_mm']:.3f} mm ({r['baseline_error_pct']:+.4f} %), "
+        f"fx left {r['fx_left_error_pct']:+.4f} %, model {r['model']}",
+        f"  solve (all but detection) {r['solve_s']:.1f} s vs the previous default's solve on the "
+        f"same detections {r['solve_previous_s']:.1f} s ({r['solve_s'] / r['solve_previous_s']:.2f}x)",
     ]
     return "\n".join(lines)
 

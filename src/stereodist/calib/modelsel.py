@@ -15,7 +15,9 @@ fold by three figures, the same held-out corners for every model:
 - **adjacent-corner RMS**: triangulated distance of grid neighbours minus the square
   size, mm.
 
-The winner is the simplest model whose held-out reprojection RMS is within one
+Candidates are tried simplest first (``forward=True`` stops at the first model that
+does not beat the best simpler one by a standard error; by default all are fitted
+and reported). The winner is the simplest model whose held-out reprojection RMS is within one
 standard error (over held-out pairs) of the best ("one-standard-error rule": a more
 complex model must earn its parameters). A candidate whose held-out error is worse
 than a simpler model's by more than two standard errors is *refused* (with the
@@ -243,6 +245,7 @@ def choose_model(
     options: SolveOptions,
     *,
     candidates: Sequence[str] | None = None,
+    forward: bool = False,
 ) -> tuple[ModelChoice, dict[str, StereoSolution]]:
     """Fit every candidate (each seeded from the previous, several starts) and choose.
 
@@ -251,6 +254,9 @@ def choose_model(
         options: solve options (model ignored; ``starts``, ``folds``,
             ``select_max_pairs`` used). candidates: models, simplest first (default
             ``options.candidates``; the first must be "plumb_bob").
+        forward: stop adding richer models once one fails to beat the best simpler
+            one by a standard error (forward selection, cheaper; the rest are not
+            fitted nor listed). Default False: every candidate is fitted and reported.
 
     RETURNED VALUE
         (:class:`ModelChoice`, {model: its fit on the selection subset}).
@@ -286,7 +292,19 @@ def choose_model(
             except CalibrationError:
                 continue
         fits[m] = fit
-        figs.append(held_out(sub, fit, opt, folds=options.folds))
+        fig = held_out(sub, fit, opt, folds=options.folds)
+        figs.append(fig)
+        if forward and len(figs) > 1:
+            best_before = min(
+                (f for f in figs[:-1] if f.refused is None),
+                key=lambda f: f.reproj_rms_px,
+                default=None,
+            )
+            if best_before is not None and not (
+                fig.refused is None
+                and fig.reproj_rms_px < best_before.reproj_rms_px - best_before.reproj_se_px
+            ):
+                break  # no gain from this one: richer ones are not tried
         prev = fit
     if not figs:
         raise CalibrationError("no lens model could be fitted")

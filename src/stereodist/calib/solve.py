@@ -819,9 +819,11 @@ def solve_pairs(
     t0 = time.perf_counter()
     st = _stereo(views, size, ml, mr, plain_opt)
     st.used = [d.index for d in usable]
+    timing["stereo_plain_s"] = time.perf_counter() - t0
     choice = None
     model = options.model
     if model != "plumb_bob" and len(usable) >= MIN_PAIRS_MODEL_CHOICE:
+        t_choice = time.perf_counter()
         cands = options.candidates
         if model != "auto":
             cands = (
@@ -833,7 +835,7 @@ def solve_pairs(
                 )
             )
         choice, fits = choose_model(views, st, options, candidates=cands)
-        timing["model_choice_s"] = time.perf_counter() - t0
+        timing["model_choice_s"] = time.perf_counter() - t_choice
         if model == "auto":
             model = choice.winner
         else:
