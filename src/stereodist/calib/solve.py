@@ -9,14 +9,22 @@ Pipeline (:func:`calibrate_images` / :func:`calibrate_files`):
 3. calibrate each camera alone (``calibrateCamera``), and reject pairs whose per-pair
    relative pose (right board pose ∘ inverse left board pose) disagrees with the
    robust median: a board that moved between the exposures, or mis-paired files;
-4. joint ``stereoCalibrateExtended`` from the mono intrinsics
-   (``CALIB_USE_INTRINSIC_GUESS``: intrinsics refined with the extrinsics), per-pair
-   RMS, reject pairs whose stereo RMS is a robust outlier, repeat without them;
-5. covariance of all parameters from the joint problem's Jacobian
-   (:mod:`stereodist.calib.uncertainty`).
+4. joint ``stereoCalibrateExtended`` (plumb-bob) from the mono intrinsics
+   (``CALIB_USE_INTRINSIC_GUESS``: intrinsics refined with the extrinsics);
+5. lens model by k-fold held-out error (:mod:`stereodist.calib.modelsel`): richer
+   models seeded from the plain solution with several starts; the winner solved on all
+   pairs (``--model`` forces one, refused when held-out pairs show it worse);
+6. per-pair RMS, reject pairs whose stereo RMS is a robust outlier, re-solve
+   (warm-started), repeat;
+7. board flatness: two bow terms, kept when the data support them
+   (:mod:`stereodist.calib.flatness`);
+8. covariance of all parameters from the joint problem's Jacobian
+   (:mod:`stereodist.calib.uncertainty`), then (``calibrate_*``, 8 or more pairs) its
+   inflation by what random split halves show (:mod:`stereodist.calib.crossval`).
 
-The lens model and flags were chosen by measurement on the simulator
-(docs/calibration.md): OpenCV's 5-coefficient model, joint refinement.
+Every stage's outcome is typed: :class:`StereoSolution` (not a dict),
+:class:`~stereodist.calib.rejection.Rejection` reasons with a kind, and the rig's
+:class:`~stereodist.rig.ParameterCovariance`.
 
 SYNOPSIS
     result = calibrate_files(sorted(glob("L/*.png")), sorted(glob("R/*.png")),
