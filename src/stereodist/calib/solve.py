@@ -615,6 +615,36 @@ def _stereo(
     return st
 
 
+def _stereo_plain(
+    views: Views, size: tuple[int, int], ml: MonoSolution, mr: MonoSolution, opt: SolveOptions
+) -> StereoSolution:
+    """The joint solve, for many views started from a joint solve of an evenly spread
+    subset of :data:`MONO_MAX_VIEWS` (OpenCV's dense LM over all view poses costs
+    ~O(views³) per iteration; from a start that close it needs only a few)."""
+    n = len(views)
+    if n <= MONO_MAX_VIEWS:
+        return _stereo(views, size, ml, mr, opt)
+    idx = sorted({round(float(v)) for v in np.linspace(0, n - 1, MONO_MAX_VIEWS)})
+    sub = _stereo(views.subset(idx), size, ml, mr, opt)
+    # from this start the parameters move by less than their σ; stopping at a
+    # relative step of 1e-8 (EXPLORE_CRITERIA) is 1e-4 σ from CRITERIA's optimum
+    st = _stereo_call(
+        views,
+        size,
+        sub.K1,
+        sub.D1,
+        sub.K2,
+        sub.D2,
+        sub.R,
+        sub.T,
+        opt,
+        start="subset",
+        criteria=EXPLORE_CRITERIA,
+    )
+    st.mono_left, st.mono_right = ml, mr
+    return st
+
+
 def _seed_starts(seed: StereoSolution, n_dist: int) -> list[tuple[str, NDArray, NDArray]]:
     """Distortion starts for a richer model from a simpler solution: the seed's
     coefficients padded with zeros, and (rational models, seeded from a non-rational
@@ -825,7 +855,7 @@ def solve_pairs(
         raise CalibrationError(f"too few usable pairs after rejection: {len(usable)}")
     # 3. joint solve (plumb-bob first), model choice by held-out error
     t0 = time.perf_counter()
-    st = _stereo(views, size, ml, mr, plain_opt)
+    st = _stereo_plain(views, size, ml, mr, plain_opt)
     st.used = [d.index for d in usable]
     timing["stereo_plain_s"] = time.perf_counter() - t0
     choice = None
