@@ -224,7 +224,7 @@ def test_calibrate_into_a_closed_pipe_exits_quietly_and_writes_the_rig(shared_da
     # `stereodist calibrate ... | head -2`
     src = shared_data / "opencv_stereo_chessboard"
     for side in ("left", "right"):
-        for k in range(1, 7):
+        for k in range(1, 10):  # 9 pairs: fewer than 8 is a 'redo' rig, not written
             shutil.copy(src / f"{side}0{k}.jpg", tmp_path / f"{side}0{k}.jpg")
     argv = ["calibrate", "--left", f"{tmp_path}/left*.jpg", "--right", f"{tmp_path}/right*.jpg"]
     argv += ["--inner", "9x6", "--square-mm", "30", "--out", tmp_path / "rig.yaml"]
@@ -235,7 +235,7 @@ def test_calibrate_into_a_closed_pipe_exits_quietly_and_writes_the_rig(shared_da
     assert err == ""
     from stereodist.rig import StereoRig
 
-    # Bouguet's published baseline is 99.81 mm; 6 of his pairs give it within 0.5 mm
+    # Bouguet's published baseline is 99.81 mm; 9 of his pairs give it within 0.5 mm
     assert abs(StereoRig.load(tmp_path / "rig.yaml").baseline_mm - 99.81) < 0.5
 
 

@@ -40,4 +40,11 @@ def run(args: argparse.Namespace) -> int:
         why = check_file(d / m.name, m)
         print(f"{d / m.name}: {'ok' if why is None else why}")
         bad += why is not None
-    return 1 if bad else 0
+    if bad:
+        from stereodist.errors import InputError
+
+        raise InputError(
+            f"{bad} of {len(MODELS)} model file(s) missing or wrong in {d}: "
+            "run 'stereodist models install'"
+        )
+    return 0
