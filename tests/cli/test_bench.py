@@ -39,6 +39,6 @@ def test_bench_json_has_every_stage_for_both_paths(capsys):
 
 
 def test_bench_rejects_bad_arguments(capsys):
-    assert main(["bench", "--pairs", "3"]) == 2
+    assert main(["bench", "--pairs", "3"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--pairs 3" in err[0]

@@ -27,4 +27,4 @@ def test_experiments_quick(tmp_path, capsys) -> None:
 def test_experiments_bad_args(tmp_path, capsys) -> None:
     code = main(["experiments", "--out", str(tmp_path), "--pairs", "2"])
     err = capsys.readouterr().err
-    assert code == 2 and "--pairs" in err and len(err.strip().splitlines()) == 1
+    assert code == 1 and "--pairs" in err and len(err.strip().splitlines()) == 1

@@ -64,9 +64,9 @@ def test_import_middlebury(shared_data, tmp_path, capsys) -> None:
         ["export", "--format", "ros", "--calib", "{tmp}/nope.yaml", "--out", "{tmp}/o"],
     ],
 )
-def test_bad_input_gives_one_line_and_exit_2(tmp_path, capsys, argv_tail) -> None:
+def test_bad_input_gives_one_line_and_exit_1(tmp_path, capsys, argv_tail) -> None:
     argv = [a.replace("{tmp}", str(tmp_path)) for a in argv_tail]
-    assert main(argv) == 2
+    assert main(argv) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "error" in err and "Traceback" not in err
 
@@ -77,6 +77,6 @@ def test_kalibr_export_refuses_k3(tmp_path, capsys) -> None:
     p = tmp_path / "rig.yaml"
     StereoRig(left=cam, right=cam, R=np.eye(3), T=np.array([-60.0, 0, 0])).save(p)
     argv = ["export", "--format", "kalibr", "--calib", str(p), "--out", str(tmp_path / "k")]
-    assert main(argv) == 2
+    assert main(argv) == 1
     assert "k3" in capsys.readouterr().err
     assert main([*argv, "--lossy"]) == 0

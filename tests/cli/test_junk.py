@@ -8,7 +8,8 @@ huge, nan, empty, odd characters, malformed specs) and from files that are missi
 empty, binary junk, text, a directory, truncated videos, tiny images, and one valid
 rig. It runs in-process (``stereodist.cli.main.main``) and must:
 
-- return 0, or 2 (usage / rejected input) or 1 (environment), never raise;
+- return 0, or 2 (usage: argparse rejected the command line) or 1 (the command rejected
+  its input, or the environment failed), never raise;
 - on failure write exactly one line on stderr, with no traceback;
 - leave no temporary file behind, and every rig / JSON file at an output path whole
   (it loads / parses), i.e. nothing half-written.

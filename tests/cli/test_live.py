@@ -17,8 +17,8 @@ from stereodist.cli.main import main
         (["--source", "sim", "--udp", "10.1.2.3:9000"], "token"),
     ],
 )
-def test_bad_input_is_one_line_and_exit_2(args, needle, capsys):
-    assert main(["live", *args, "--quiet"]) == 2
+def test_bad_input_is_one_line_and_exit_1(args, needle, capsys):
+    assert main(["live", *args, "--quiet"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0], err
 

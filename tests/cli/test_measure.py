@@ -152,9 +152,9 @@ def test_wrong_size_and_missing_file(files, capsys) -> None:
         d / "R.png",
         "--json",
     )
-    assert code == 2 and out == ""
+    assert code == 1 and out == ""
     assert len(err.strip().splitlines()) == 1 and "640x480" in err and "Traceback" not in err
     code, out, err = _run(
         capsys, "--calib", d / "rig.yaml", "--left", d / "nope.png", "--right", d / "R.png"
     )
-    assert code == 2 and "not found" in err and len(err.strip().splitlines()) == 1
+    assert code == 1 and "not found" in err and len(err.strip().splitlines()) == 1

@@ -41,7 +41,7 @@ def test_advise_prints_rule_and_seed_board(capsys) -> None:
     ],
 )
 def test_errors_are_one_line(argv, tmp_path, capsys) -> None:
-    assert main([*argv, "--out", str(tmp_path / "b")]) == 2
+    assert main([*argv, "--out", str(tmp_path / "b")]) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("stereodist pattern: error:")
     assert not (tmp_path / "b.pdf").exists()

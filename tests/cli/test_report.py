@@ -44,11 +44,11 @@ def test_report_from_rig_file(rig_file, tmp_path, capsys) -> None:
 )
 def test_errors_are_one_line(rig_file, tmp_path, capsys, extra) -> None:
     argv = ["report", str(rig_file), "--out", str(tmp_path / "o"), *extra]
-    assert main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2
+    assert main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("stereodist report: error:")
 
 
 def test_missing_rig_file(tmp_path, capsys) -> None:
-    assert main(["report", str(tmp_path / "nope.yaml")]) == 2
+    assert main(["report", str(tmp_path / "nope.yaml")]) == 1
     assert "nope.yaml" in capsys.readouterr().err

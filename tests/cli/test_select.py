@@ -164,6 +164,6 @@ def test_select_from_videos(capture, tmp_path, capsys) -> None:
 )
 def test_errors_are_one_line(argv, tmp_path, capsys) -> None:
     argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
-    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("stereodist select: error:")

@@ -97,7 +97,7 @@ def test_drinking_scene_writes_videos_and_truth(tmp_path, capsys):
     ],
 )
 def test_bad_arguments_give_one_line_errors(tmp_path, capsys, extra, message):
-    assert main(["simulate", "--out", str(tmp_path / "x"), *extra]) == 2
+    assert main(["simulate", "--out", str(tmp_path / "x"), *extra]) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err and "Traceback" not in err
 
@@ -111,7 +111,7 @@ def test_out_is_a_file_fails_cleanly_in_a_real_process(tmp_path):
         text=True,
         timeout=120,
     )
-    assert r.returncode == 2
+    assert r.returncode == 1
     assert r.stderr.strip().splitlines() == [
         f"stereodist simulate: error: --out {f}: exists and is not a directory"
     ]

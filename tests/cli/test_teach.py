@@ -107,7 +107,7 @@ def test_teach_writes_the_held_point_with_its_sigma(videos, tmp_path, capsys):
 def test_a_moving_target_is_refused_and_nothing_written(videos, tmp_path, capsys):
     root, _ = videos
     out = tmp_path / "mouth.json"
-    assert _teach(root, "moving", out) == 2
+    assert _teach(root, "moving", out) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and ("moved" in err[0] or "drifted" in err[0]), err
     assert "nothing written" in err[0]
@@ -137,6 +137,6 @@ def test_teach_on_the_simulators_teaching_sequence(tmp_path, capsys):
     rig = tmp_path / "moving" / "rig_truth.yaml"
     out2 = tmp_path / "moving.json"
     args = ["teach", "mouth", "--calib", str(rig), "--targets", "red-circles", "--seconds", "10"]
-    assert main([*args, "--source", f"video:{left},{right}", "--out", str(out2)]) == 2
+    assert main([*args, "--source", f"video:{left},{right}", "--out", str(out2)]) == 1
     assert "nothing written" in capsys.readouterr().err
     assert not out2.exists()

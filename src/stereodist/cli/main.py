@@ -4,12 +4,13 @@ Exit codes (every failure is one line on stderr, never a traceback):
 
 - 0: done; also when the reader of stdout closed the pipe early (``... | head -1``):
   a pipe closing is normal on a command line, the rest of the output is discarded;
-- 2: the command line or its input was rejected: a usage error (unknown option, a
-  value of the wrong type or out of range; argparse's errors, here on one line with a
-  pointer to ``--help``) or a :class:`stereodist.errors.StereodistError` (missing or
-  unusable file, inconsistent images, no board found, ...);
-- 1: the environment failed: an ``OSError`` (cannot write the output, disk full,
-  permission denied), or no command given;
+- 2: a usage error: the command line was rejected (unknown option, a value of the
+  wrong type or out of range: argparse's errors, here on one line with a pointer to
+  ``--help``), or no command given;
+- 1: the input or the environment failed: a
+  :class:`stereodist.errors.StereodistError` (missing or unusable file, inconsistent
+  images, no board found, a refused calibration, ...) or an ``OSError`` (cannot write
+  the output, disk full, permission denied);
 - 130 / 143: interrupted by Ctrl-C (SIGINT) / SIGTERM (``live`` prints its summary
   first).
 """
@@ -45,7 +46,7 @@ COMMANDS: dict[str, str] = {
 }
 
 EXIT_OK = 0
-EXIT_ENVIRONMENT = 1
+EXIT_INPUT = 1  # bad input or a failed environment
 EXIT_USAGE = 2
 EXIT_SIGINT = 128 + signal.SIGINT  # 130
 EXIT_SIGTERM = 128 + signal.SIGTERM  # 143
@@ -162,7 +163,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_USAGE
     if not getattr(args, "_run", None):
         parser.print_help()
-        return EXIT_ENVIRONMENT
+        return EXIT_USAGE
     prog = f"stereodist {args.command}"
     bad = _bare_double_dash(parser, args)
     if bad:
@@ -173,16 +174,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args._run(args) or 0)
     except StereodistError as exc:
         print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
-        return EXIT_USAGE
+        return EXIT_INPUT
     except BrokenPipeError as exc:
         if _stdout_closed() or getattr(exc, "stereodist_stdout", False):
             silence_stdout()
             return EXIT_OK
         print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
-        return EXIT_ENVIRONMENT
+        return EXIT_INPUT
     except OSError as exc:
         print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
-        return EXIT_ENVIRONMENT
+        return EXIT_INPUT
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return EXIT_SIGINT
