@@ -300,8 +300,11 @@ def _check_outputs(out: Path) -> None:
         if not p.is_file():
             continue
         if p.suffix in (".yaml", ".xml") and p.stat().st_size and p.parent == out:
-            if p.name.startswith("o."):
-                StereoRig.load(p)  # a rig at the output path loads: not half-written
+            head = p.read_bytes()[:16]
+            # a rig at the output path loads: not half-written (other writers may be
+            # pointed at o.yaml too, e.g. live --record o.yaml writes an MCAP file)
+            if p.name.startswith("o.") and head.startswith((b"%YAML", b"<?xml")):
+                StereoRig.load(p)
         elif p.suffix == ".json":
             json.loads(p.read_text())
         elif p.suffix == ".jsonl":
