@@ -17,6 +17,7 @@ from stereodist.sim.drinking import (
     DrinkingScene,
     build_state,
     drinking_jobs,
+    frame_truth,
     render_drinking_frame,
     scene_indices,
     state_truth,
@@ -66,6 +67,27 @@ def test_truth_distance_is_mouth_to_nearest_rim_point(rig, scene):
     ang = np.degrees(np.arccos(n_end @ up))
     # the head rotates by up to ~1.9° (head_motion_deg) and the cup follows it
     assert abs(ang - scene.tilt_end_deg) < 2.0
+
+
+def test_cup_never_enters_the_face(scene):
+    # Over a whole cycle the rim and the outer wall stay in front of the face surface
+    # (the face frame: z into the head), closest at contact: contact_gap_mm (0.5 mm) in
+    # front of the lower lip. The cup follows the head, so head motion cannot push them
+    # together.
+    cup = scene.cup
+    r, h = cup.radius_mm, cup.height_mm
+    a, z = np.meshgrid(np.linspace(0, 2 * np.pi, 180, endpoint=False), np.linspace(0, h, 30))
+    wall = np.stack([r * np.cos(a).ravel(), r * np.sin(a).ravel(), z.ravel()], axis=1)
+    local = np.concatenate([cup.rim_points(720)[0], wall])
+    gaps = []
+    for t in np.linspace(0, scene.period_s, 60):
+        R, t_ = scene.cup_pose_H(float(t))
+        P = local @ R.T + t_
+        sz = scene.face.surface_z(P[:, :2])
+        ok = np.isfinite(sz)
+        if ok.any():
+            gaps.append((sz - P[:, 2])[ok].min())
+    assert min(gaps) > 0.5 - 0.05  # 720 rim samples: the closest one is within 0.02 mm
 
 
 def test_clean_sequence_keeps_rim_and_mouth_in_both_views(rig, scene):
@@ -140,6 +162,19 @@ def test_fault_parsing_and_frame_bookkeeping():
             DrinkingFault.parse(bad)
     li, ri = scene_indices(6, (DrinkingFault.parse("drop:right:2"),))
     assert li == [0, 1, 2, 3, 4, 5] and ri == [0, 1, 3, 4, 5, 6]
+
+
+def test_skew_truth_gives_the_right_image_its_own_time(rig, scene):
+    # in memory (not in videos): the right image is rendered 40 ms later; the truth is
+    # the left image's, and right_truth the scene at the right image's time
+    jobs = drinking_jobs(20, scene=scene, rig=rig, faults="skew:40:10-20")
+    assert jobs[9].t_right_s == jobs[9].t_left_s
+    assert jobs[12].t_right_s == pytest.approx(jobs[12].t_left_s + 0.040, abs=1e-12)
+    tr = frame_truth(jobs[12])
+    rt = tr["right_truth"]
+    assert rt["t_s"] == jobs[12].t_right_s
+    later = state_truth(rig, scene, build_state(scene, jobs[12].t_right_s, rig=rig))
+    assert rt["distance_mm"] == later["distance_mm"] < tr["distance_mm"]  # still closing
 
 
 def test_render_is_deterministic(rig, scene):

@@ -38,6 +38,8 @@ COMMANDS: dict[str, str] = {
     "import": "import_",
     "live": "live",
     "bench": "bench",
+    "teach": "teach",
+    "models": "models",
 }
 
 EXIT_OK = 0

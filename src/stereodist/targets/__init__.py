@@ -8,10 +8,22 @@ Kinds (``--targets``, comma separated, exactly two primitives):
     ``point:X,Y``              a tracked scene point (:mod:`~stereodist.targets.point`)
     ``cup-rim[:R]``            a cup's rim without a marker, R its radius in mm if
                                known (:mod:`~stereodist.targets.cup_rim`)
+    ``fixed:X,Y,Z`` / ``fixed:FILE.json[,check=face]``
+                               a taught fixed point, image free
+                               (:mod:`~stereodist.targets.fixed`, docs/mouth.md)
+    ``face-mouth``             the mouth centre from face landmarks
+                               (:mod:`~stereodist.targets.face_mouth`, docs/mouth.md)
 
 A new kind is one new module and one import line below. The pure image and conic
 functions the kinds share are :mod:`stereodist.targets.circles` (red disc detection)
 and :mod:`stereodist.geometry.conic`.
 """
 
-from stereodist.targets import cup_rim, markers, point, red_circles  # noqa: F401  (register kinds)
+from stereodist.targets import (  # noqa: F401  (register kinds)
+    cup_rim,
+    face_mouth,
+    fixed,
+    markers,
+    point,
+    red_circles,
+)
