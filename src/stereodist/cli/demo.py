@@ -6,7 +6,10 @@ import argparse
 
 from stereodist.cli._types import nonnegative_int, positive_int
 
-HELP = "tour on a simulated rig: render, calibrate, rectify, run the seed's five experiments"
+HELP = (
+    "tour on a simulated rig: render, calibrate, rectify, the seed's five experiments, "
+    "a live run, the drinking scene"
+)
 DESCRIPTION = """Runs stereodist end to end on a simulated two-camera rig like the seed's
 (640x480, f≈350 px, strong barrel distortion, ~55 mm baseline); no camera needed:
 
@@ -17,10 +20,15 @@ DESCRIPTION = """Runs stereodist end to end on a simulated two-camera rig like t
   4. render and measure the seed's five experiments (two red 8 mm discs on a sheet)
      and compare every distance with the simulator's exact truth,
   5. a short live run on a moving simulated scene (with an injected camera freeze):
-     the real-time pipeline, its safety state, and JSON lines as the robot reads them.
+     the real-time pipeline, its safety state, and JSON lines as the robot reads them,
+  6. the drinking scene: teach the mouth (a red disc held at the lips, 'stereodist
+     teach mouth'), then a cup approaching the lips from 80 mm to contact, with a hand
+     over the rim in one view for a moment, measured by 'live --targets
+     cup-rim,fixed:mouth.json' from MJPG videos and compared with the exact truth
+     (table, and a plot of distance vs time with the ±2σ band and the state).
 
-Prints the summary table and where the table and plots are. Takes about two minutes
-on two cores (--quick: well under a minute).
+Prints the summary tables and where the tables and plots are. Takes a few minutes on
+two cores (--quick: about a minute and a half; the drinking step alone ~40 s).
 """
 EPILOG = """examples:
   stereodist demo
@@ -41,7 +49,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--variant", type=int, default=3, help="simulated rig variant (default 3)")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="noise seed of the renders")
     p.add_argument("--workers", type=positive_int, default=2, help="processes (default 2)")
-    p.add_argument("--no-live", action="store_true", help="skip the final live run")
+    p.add_argument("--no-live", action="store_true", help="skip the live run (step 5)")
+    p.add_argument("--no-drinking", action="store_true", help="skip the drinking scene (step 6)")
 
 
 def _say(msg: str) -> None:
@@ -77,7 +86,7 @@ def _rectified_example(rig, rig_true, out) -> str:
     return path
 
 
-def _live_step(args: argparse.Namespace, rig, rig_true, out) -> None:
+def _live_step(args: argparse.Namespace, rig, rig_true, out, steps: int) -> None:
     """Step 5: a short live run on the simulated moving scene, through the live pipeline.
 
     Two red discs move toward a mouth point; a frozen right camera is injected for three
@@ -101,7 +110,7 @@ def _live_step(args: argparse.Namespace, rig, rig_true, out) -> None:
             return pair
 
     _say(
-        f"Step 5/5: a short live run: {n} pairs of two red discs moving toward a mouth point, "
+        f"Step 5/{steps}: a short live run: {n} pairs of two red discs moving toward a mouth point, "
         f"right camera frozen on pairs {freeze[0]}-{freeze[1] - 1}"
     )
     src = _TruthKeeping(
@@ -140,6 +149,130 @@ def _live_step(args: argparse.Namespace, rig, rig_true, out) -> None:
     print(f"  JSON lines: {path}  (the same stream: stereodist live --source sim --json-lines)")
 
 
+def _teach_mouth(args: argparse.Namespace, rig_true, out) -> tuple[str, list[float] | None]:
+    """Teach the mouth on the simulated teaching sequence (a red disc held at the lips
+    with hand tremor) with 'stereodist teach mouth'; (the fixed: spec, the taught
+    point's true position) or, when teaching is refused, the head's rest mouth."""
+    import json
+
+    from stereodist.cli.main import main as cli_main
+    from stereodist.sim.teach import write_teach
+
+    fps = 15.0
+    n = 15 if args.quick else 30
+    d = out / "teach"
+    _, _, truth_path = write_teach(
+        d, n, rig=rig_true, fps=fps, seed=args.seed + 11, workers=args.workers
+    )
+    truth = json.loads(truth_path.read_text())
+    mouth = out / "mouth.json"
+    code = cli_main(
+        [
+            "teach",
+            "mouth",
+            "--calib",
+            str(out / "rig.yaml"),
+            "--source",
+            f"video:{d / 'left.avi'},{d / 'right.avi'}",
+            "--targets",
+            "red-circles",
+            "--out",
+            str(mouth),
+            "--seconds",
+            f"{n / fps:.3f}",
+        ]
+    )
+    if code == 0:
+        return f"fixed:{mouth}", truth["disc_mean_mm"]
+    _say("  teaching refused (see above): the mouth is taken at the head's rest point instead")
+    return "fixed:{:.4f},{:.4f},{:.4f}".format(*truth["mouth_rest_mm"]), None
+
+
+def _drinking_step(args: argparse.Namespace, rig_true, out, steps: int) -> None:
+    """Step 6: teach the mouth, then measure a cup rim approaching it, against truth.
+
+    The head is still (a fixed mouth is then exactly right; the head moving on the
+    helmet is what face-mouth's cross-check is for); a hand hides most of the rim in
+    the left view on a few pairs mid-approach. The calibrated rig measures, through
+    the real video: source and the live runner.
+    """
+    if args.no_drinking:
+        return
+    import json
+    import time
+
+    from stereodist.experiments.drinking import (
+        compare_with_truth,
+        measure_video,
+        plot_drinking,
+        summarize,
+    )
+    from stereodist.rig import StereoRig
+    from stereodist.sim.drinking import DrinkingScene, write_drinking
+
+    t0 = time.perf_counter()
+    fps = 10.0 if args.quick else 15.0
+    n = round(4.0 * fps) + 1  # the approach: 80 mm from the lips to contact
+    hand = (n // 2 - 2, n // 2 + 2) if args.quick else (n // 2 - 3, n // 2 + 3)
+    _say(
+        f"Step {steps}/{steps}: the drinking scene: teach the mouth (a red disc held at the "
+        f"lips), then {n} pairs at {fps:g} fps of a cup approaching it, a hand over the rim "
+        f"in the left view on pairs {hand[0]}-{hand[1] - 1}"
+    )
+    spec, taught_truth = _teach_mouth(args, rig_true, out)
+    still = DrinkingScene(head_motion_mm=(0, 0, 0), head_motion_deg=(0, 0, 0))
+    d = out / "drinking"
+    _, _, truth_path = write_drinking(
+        d,
+        n,
+        scene=still,
+        rig=rig_true,
+        fps=fps,
+        faults=f"hand:left:{hand[0]}-{hand[1]}",
+        seed=args.seed + 13,
+        workers=args.workers,
+        progress=True,
+    )
+    truth = json.loads(truth_path.read_text())
+    if taught_truth is None:
+        taught_truth = truth["mouth_rest_mm"]
+    rig = StereoRig.load(out / "rig.yaml")
+    targets = f"cup-rim,{spec}"
+    msgs = measure_video(d, rig, targets, jsonl=out / "drinking.jsonl")
+    rows = compare_with_truth(truth, msgs, taught_truth)
+    s = summarize(rows)
+    plot = plot_drinking(
+        rows,
+        out / "demo_drinking.png",
+        title=f"stereodist live --targets {targets.replace(str(out) + '/', '')}: "
+        f"{s['pairs']} pairs, hand over the rim (left view) on pairs {hand[0]}-{hand[1] - 1}",
+    )
+    import numpy as np
+
+    off = float(np.linalg.norm(np.subtract(taught_truth, truth["mouth_rest_mm"])))
+    hi, lo = s["truth_range_mm"]
+    print()
+    print(
+        f"drinking scene: {s['pairs']} pairs at {fps:g} fps, the rim from {hi:.1f} to "
+        f"{lo:.1f} mm of the taught mouth (taught point {off:.2f} mm in front of the lips: "
+        "the disc's card)"
+    )
+    print("| pairs | VALID | VALID, no fault | max abs error, VALID | mean | σ range |")
+    print("|---|---|---|---|---|---|")
+    mx = "-" if s["max_abs_error_mm"] is None else f"{s['max_abs_error_mm']:.3f} mm"
+    mean = "-" if s["mean_abs_error_mm"] is None else f"{s['mean_abs_error_mm']:.3f} mm"
+    sr = "-" if s["sigma_min_mm"] is None else f"{s['sigma_min_mm']:.3f}-{s['sigma_max_mm']:.3f} mm"
+    print(
+        f"| {s['pairs']} | {100 * s['valid_share']:.0f} % | "
+        f"{100 * s['clean_valid_share']:.0f} % | {mx} | {mean} | {sr} |"
+    )
+    print(f"  states per pair (V valid, D degraded, I invalid): {s['states']}")
+    reasons = ", ".join(f"{k} ({v})" for k, v in sorted(s["invalid_reasons"].items()))
+    print(f"  INVALID reasons: {reasons or 'none'}")
+    print(f"  plot: {plot}  JSON lines: {out / 'drinking.jsonl'}  videos: {d}/")
+    _say(f"  drinking step: {time.perf_counter() - t0:.0f} s")
+
+
 def run(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
@@ -160,7 +293,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     n_pairs = 16 if args.quick else 40
-    steps = 4 if args.no_live else 5
+    steps = 4 + (not args.no_live) + (not args.no_drinking)
     board = Chessboard(inner=(9, 6), square_mm=10.0)
     rig_true = seed_rig(variant=args.variant)
     _say(
@@ -220,6 +353,7 @@ def run(args: argparse.Namespace) -> int:
         )
     )
     print(f"rig file: {out / 'rig.yaml'}  (try: stereodist measure --calib {out / 'rig.yaml'} ...)")
-    _live_step(args, rig, rig_true, out)
+    _live_step(args, rig, rig_true, out, steps)
+    _drinking_step(args, rig_true, out, steps)
     _say(f"done in {time.perf_counter() - t0:.0f} s")
     return 0
