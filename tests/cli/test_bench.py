@@ -42,3 +42,31 @@ def test_bench_rejects_bad_arguments(capsys):
     assert main(["bench", "--pairs", "3"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--pairs 3" in err[0]
+
+
+def test_bench_drinking_targets_against_truth(capsys):
+    """The drinking kind (cup-rim + a fixed mouth) on 4 pairs of the rendered drinking
+    sequence: both paths in one run, and the target-alone figures of bench.drinking,
+    whose tracked rim is compared with the simulator's truth (0.5 mm: the issue's
+    bound on the distance; docs/cup-rim.md measures ~0.02 mm here)."""
+    rc = main(
+        [
+            "bench",
+            "--targets",
+            "drinking",
+            "--pairs",
+            "20",
+            "--frames",
+            "4",
+            "--one-core-only",
+            "--json",
+        ]
+    )
+    assert rc == 0
+    (res,) = json.loads(capsys.readouterr().out)
+    assert res["kind"] == "drinking" and res["targets"].startswith("cup-rim,fixed:")
+    assert res["naive"]["pairs_per_s"] > 0 and res["ratio"] > 0
+    assert res["sparse_cpu_pairs_per_s"] > 0
+    assert res["sparse"]["stage_ms"]["measured_fraction"] > 0.9
+    t = res["target_only"]
+    assert t["max_dist_err_mm"] < 0.5 and t["valid_share"] > 0.9

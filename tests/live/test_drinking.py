@@ -191,3 +191,25 @@ def test_cup_out_of_one_view_is_invalid_within_two_pairs(fault_run):
     for k in range(first, out[-1] + 1):
         assert by[k]["state"] == "INVALID" and by[k]["reasons"], (k, by[k]["reasons"])
         assert by[k]["distance_mm"] is None
+
+
+@pytest.mark.xfail(
+    reason="live/pairing.py (hardening) takes the cup's sudden sideways move of the "
+    "leave fault for a 20-frame camera slip at its first pair and keeps the stream "
+    "INVALID 'pairing:' until the end (a false alarm, never a false VALID)",
+    strict=False,
+)
+def test_valid_again_when_the_cup_is_back(fault_run):
+    """What a user expects: once the cup is back in both views (and before the dropped
+    frame), the reading comes back (2 recovering pairs, then VALID)."""
+    truth, by = fault_run
+    back = [
+        k
+        for k in range(LEAVE[0], DROP)
+        if min(truth["frames"][k]["cup_in_view"].values()) == 1.0
+        and truth["frames"][k - 1]["cup_in_view"]["right"] < 1.0
+    ]
+    assert back, "the cup never came back into the right view before the drop"
+    assert any(by[k]["state"] == "VALID" for k in range(back[0], DROP)), [
+        (k, by[k]["state"], by[k]["reasons"][:1]) for k in range(back[0], DROP)
+    ]

@@ -12,6 +12,18 @@
 The two paths run in alternating chunks of the same pairs, so both see the same
 machine load (the ratio is what a shared machine can measure reliably).
 
+The drinking kinds (``drinking``: ``cup-rim`` + the taught ``fixed:`` mouth;
+``face-mouth``: ``cup-rim`` + ``face-mouth``) run on 16 consecutive pairs of the
+simulator's drinking sequence (``sim.drinking``: ray-cast cup, textured face, 30 fps,
+JPEG q80, from pair 40: mid-approach, the same frames as ``bench.drinking``), played
+forwards and backwards so the motion stays continuous. Their naive path is the same
+pipeline searching the whole image every pair (every target ``reset()`` before each
+pair: EdgeDrawing ellipses in both full images for the rim, the face detector on the
+full image for the landmarks), i.e. no tracking; there are no rectified images to
+remap (the rim is fitted in the raw images). ``drinking`` also reports
+``bench.drinking.bench_drinking`` (the target alone, tracked vs full search, wall and
+CPU time).
+
 Per-stage times (ms per pair) and pairs/s for both, and their ratio. One core:
 ``cv2.setNumThreads(1)``, one process; both cores: two processes, each a full
 pipeline on its own share of the pairs (pairs/s summed).
@@ -39,8 +51,36 @@ import numpy as np
 from stereodist.errors import InputError
 from stereodist.sources.base import Clock, FramePair, Source
 
-KINDS = ("markers", "circles")
+KINDS = ("markers", "circles", "drinking", "face-mouth")
+DRINKING_KINDS = ("drinking", "face-mouth")
 TARGET_SPECS = {"markers": "marker:3,marker:7", "circles": "red-circles"}
+DRINKING_START = 40  # first pair of the drinking sequence used (mid-approach, 30 fps)
+
+
+def target_spec(kind: str) -> str:
+    """The ``--targets`` spec timed for ``kind`` (the drinking kinds: the mouth taught
+    at the head's rest position of ``sim.drinking.DrinkingScene()``)."""
+    if kind in TARGET_SPECS:
+        return TARGET_SPECS[kind]
+    if kind == "drinking":
+        from stereodist.sim.drinking import DrinkingScene
+
+        sc = DrinkingScene()
+        R0, t0 = sc.rest_head_pose()
+        x, y, z = R0 @ sc.face.lip_points()["mouth"] + t0
+        return f"cup-rim,fixed:{x:.3f},{y:.3f},{z:.3f}"
+    if kind == "face-mouth":
+        return "cup-rim,face-mouth"
+    raise InputError(f"bench target kind must be one of {KINDS}, got {kind!r}")
+
+
+def frame_order(kind: str, n: int, count: int) -> list[int]:
+    """Indices into the ``n`` rendered pairs: cyclic for the periodic lab scenes, forwards
+    then backwards for the drinking sequence (not periodic)."""
+    if kind not in DRINKING_KINDS:
+        return cyclic(n, count)
+    base = list(range(n)) + list(range(n - 2, 0, -1))
+    return [base[i % len(base)] for i in range(count)]
 
 
 # --------------------------------------------------------------------------- test scenes
@@ -72,6 +112,15 @@ def render_frames(
     if kind not in KINDS:
         raise InputError(f"bench target kind must be one of {KINDS}, got {kind!r}")
     rig = seed_rig()
+    if kind in DRINKING_KINDS:
+        from stereodist.sim import Effects
+        from stereodist.sim.drinking import drinking_jobs, render_drinking
+
+        jobs = drinking_jobs(
+            DRINKING_START + n, rig=rig, fps=30.0, effects=Effects(jpeg_quality=80), seed=seed
+        )
+        frames = [(lft, rgt) for lft, rgt, _ in render_drinking(jobs[DRINKING_START:], workers=2)]
+        return rig, frames
     frames = []
     for k in range(n):
         rp = render_pair(rig, _scene(kind, k, n), seed=seed + k)
@@ -93,10 +142,15 @@ class PathResult:
     stage_ms: dict[str, float]
     pairs: int
     wall_s: float
+    cpu_s: float | None = None  # this process's CPU time (what one free core would take)
 
     @property
     def pairs_per_s(self) -> float:
         return self.pairs / self.wall_s if self.wall_s > 0 else 0.0
+
+    @property
+    def cpu_pairs_per_s(self) -> float | None:
+        return self.pairs / self.cpu_s if self.cpu_s else None
 
     @property
     def ms_per_pair(self) -> float:
@@ -141,12 +195,13 @@ class SparsePath:
         self.pipe.process(_Pair(0, *frames[0], 0.0))  # warm-up: full-image search
         self.pipe.timer = type(self.pipe.timer)()
         self.k = 0
-        self.wall = self.t_pub = 0.0
+        self.wall = self.t_pub = self.cpu = 0.0
         self.states: dict[str, int] = {}
 
     def run(self, order: Sequence[int]) -> None:
         clock = time.perf_counter
         t0 = clock()
+        c0 = time.process_time()
         for i in order:
             self.k += 1
             msg = self.pipe.process(_Pair(self.k, *self.frames[i], self.k / 30.0))
@@ -155,6 +210,7 @@ class SparsePath:
             self.t_pub += clock() - t1
             self.states[msg["state"]] = self.states.get(msg["state"], 0) + 1
         self.wall += clock() - t0
+        self.cpu += time.process_time() - c0
 
     def result(self) -> PathResult:
         n = max(self.k, 1)
@@ -163,7 +219,38 @@ class SparsePath:
         stage["other"] = 1000 * self.wall / n - sum(stage.values())
         stage["valid_fraction"] = self.states.get("VALID", 0) / n
         stage["measured_fraction"] = 1.0 - self.states.get("INVALID", 0) / n
-        return PathResult("sparse", stage, self.k, self.wall)
+        return PathResult("sparse", stage, self.k, self.wall, self.cpu)
+
+
+class NaiveSearchPath(SparsePath):
+    """The live pipeline with every target reset before each pair: a whole-image
+    search every pair, no tracking (the drinking kinds' naive path)."""
+
+    def __init__(
+        self, rig: Any, frames: Sequence[tuple[np.ndarray, np.ndarray]], targets: str
+    ) -> None:
+        super().__init__(rig, frames, targets)
+        self.name = "naive"
+
+    def run(self, order: Sequence[int]) -> None:
+        targets = self.pipe.targets
+        inner = self.pipe.process
+
+        def process(pair: Any) -> dict[str, Any]:
+            for t in targets:
+                t.reset()
+            return inner(pair)
+
+        self.pipe.process = process  # type: ignore[method-assign]
+        try:
+            super().run(order)
+        finally:
+            del self.pipe.process
+
+    def result(self) -> PathResult:
+        r = super().result()
+        r.name = "naive"
+        return r
 
 
 class NaivePath:
@@ -188,7 +275,7 @@ class NaivePath:
         self.det = MarkerDetector()
         self.st = {"remap": 0.0, "detect": 0.0, "triangulate": 0.0}
         self.n = 0
-        self.wall = 0.0
+        self.wall = self.cpu = 0.0
 
     def _centres(self, rl: np.ndarray, rr: np.ndarray):
         from stereodist.targets.markers import diagonal_intersection
@@ -217,6 +304,7 @@ class NaivePath:
 
         clock = time.perf_counter
         t0 = clock()
+        c0 = time.process_time()
         for i in order:
             left, right = self.frames[i]
             a = clock()
@@ -235,10 +323,13 @@ class NaivePath:
             self.st["triangulate"] += d - c_
             self.n += 1
         self.wall += clock() - t0
+        self.cpu += time.process_time() - c0
 
     def result(self) -> PathResult:
         n = max(self.n, 1)
-        return PathResult("naive", {k: 1000 * v / n for k, v in self.st.items()}, self.n, self.wall)
+        return PathResult(
+            "naive", {k: 1000 * v / n for k, v in self.st.items()}, self.n, self.wall, self.cpu
+        )
 
 
 def time_paths(
@@ -250,8 +341,12 @@ def time_paths(
     chunks: int = 10,
 ) -> tuple[PathResult, PathResult]:
     """Sparse and naive paths on the same pairs, in alternating chunks (same load)."""
-    sp = SparsePath(rig, frames, TARGET_SPECS[kind])
-    nv = NaivePath(rig, frames, kind)
+    sp = SparsePath(rig, frames, target_spec(kind))
+    nv: SparsePath | NaivePath
+    if kind in DRINKING_KINDS:
+        nv = NaiveSearchPath(rig, frames, target_spec(kind))
+    else:
+        nv = NaivePath(rig, frames, kind)
     step = max(len(order) // chunks, 1)
     for c in range(0, len(order), step):
         sp.run(order[c : c + step])
@@ -268,12 +363,12 @@ def time_sparse(
     return sp.result()
 
 
-def _worker(args: tuple[str, int, int, int]) -> tuple[int, float]:
-    kind, n_frames, pairs, seed = args
+def _worker(args: tuple[str, int, int, int, Any]) -> tuple[int, float]:
+    kind, n_frames, pairs, seed, given = args
     cv2.setNumThreads(1)
-    rig, frames = _frames_cached(kind, n_frames, seed)
-    order = cyclic(len(frames), pairs)
-    r = time_sparse(rig, frames, order, TARGET_SPECS[kind])
+    rig, frames = given if given is not None else _frames_cached(kind, n_frames, seed)
+    order = frame_order(kind, len(frames), pairs)
+    r = time_sparse(rig, frames, order, target_spec(kind))
     return r.pairs, r.wall_s
 
 
@@ -296,6 +391,7 @@ class BenchResult:
     sparse: PathResult
     naive: PathResult
     two_core_pairs_per_s: float | None = None
+    target_only: dict[str, Any] | None = None  # bench.drinking.bench_drinking (drinking)
 
     @property
     def ratio(self) -> float:
@@ -309,15 +405,19 @@ class BenchResult:
             "sparse": {"pairs_per_s": self.sparse.pairs_per_s, "stage_ms": self.sparse.stage_ms},
             "naive": {"pairs_per_s": self.naive.pairs_per_s, "stage_ms": self.naive.stage_ms},
             "ratio": self.ratio,
+            "sparse_cpu_pairs_per_s": self.sparse.cpu_pairs_per_s,
+            "naive_cpu_pairs_per_s": self.naive.cpu_pairs_per_s,
             "sparse_with_decode_pairs_per_s": 1000.0
             / (self.sparse.ms_per_pair + self.decode.stage_ms["decode"]),
             "two_core_sparse_pairs_per_s": self.two_core_pairs_per_s,
+            "targets": target_spec(self.kind),
+            "target_only": self.target_only,
         }
 
     def table(self) -> str:
         """A plain-text table of the stages."""
         lines = [
-            f"targets: {self.kind} ({TARGET_SPECS[self.kind]}), 640x480, {self.sparse.pairs} pairs",
+            f"targets: {self.kind} ({target_spec(self.kind)}), 640x480, {self.sparse.pairs} pairs",
             f"{'stage':<14}{'sparse ms':>11}{'naive ms':>11}",
             f"{'decode (JPEG)':<14}{self.decode.stage_ms['decode']:>11.3f}{self.decode.stage_ms['decode']:>11.3f}",
         ]
@@ -336,9 +436,25 @@ class BenchResult:
             f"one core: sparse {self.sparse.pairs_per_s:.0f} pairs/s, naive "
             f"{self.naive.pairs_per_s:.0f} pairs/s, ratio {self.ratio:.1f}x"
         )
+        cs, cn = self.sparse.cpu_pairs_per_s, self.naive.cpu_pairs_per_s
+        if cs and cn:
+            lines.append(
+                f"  by CPU time (one free core): sparse {cs:.0f} pairs/s, naive {cn:.0f} "
+                f"pairs/s, ratio {cs / cn:.1f}x"
+            )
         if self.two_core_pairs_per_s is not None:
             lines.append(f"two cores (2 processes): sparse {self.two_core_pairs_per_s:.0f} pairs/s")
         lines.append(f"VALID fraction (sparse): {s.get('valid_fraction', 0):.2f}")
+        if self.kind in DRINKING_KINDS:
+            lines.append(
+                "naive here: the same pipeline, every target reset before each pair "
+                "(whole-image search, no tracking)"
+            )
+        if self.target_only is not None:
+            from stereodist.bench.drinking import format_report
+
+            lines.append("the target alone (bench.drinking):")
+            lines.append(format_report(self.target_only))
         return "\n".join(lines)
 
 
@@ -358,7 +474,7 @@ def run(
         if progress:
             progress(f"rendering {n_frames} pairs of {kind}")
         rig, frames = _frames_cached(kind, n_frames, seed)
-        order = cyclic(len(frames), pairs)
+        order = frame_order(kind, len(frames), pairs)
         jpegs = [
             (
                 cv2.imencode(".jpg", l, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes(),
@@ -371,14 +487,22 @@ def run(
         dec = time_decode(jpegs, order)
         sp, nv = time_paths(rig, frames, order, kind)
         res = BenchResult(kind, dec, sp, nv)
+        if kind == "drinking":
+            from stereodist.bench.drinking import bench_drinking
+
+            if progress:
+                progress("timing the cup-rim target alone (bench.drinking)")
+            res.target_only = bench_drinking(frames=n_frames, pairs=min(pairs, 400))
         if two_cores:
             if progress:
                 progress(f"timing {kind}: sparse on 2 processes")
+            # the drinking frames (slow ray-cast renders) go to the workers pickled
+            given = (rig, frames) if kind in DRINKING_KINDS else None
             with ProcessPoolExecutor(2) as ex:
                 # warm both workers (render + ray tables), then time a parallel run
-                list(ex.map(_worker, [(kind, n_frames, 4, seed)] * 2))
+                list(ex.map(_worker, [(kind, n_frames, 4, seed, given)] * 2))
                 t0 = time.perf_counter()
-                parts = list(ex.map(_worker, [(kind, n_frames, pairs // 2, seed)] * 2))
+                parts = list(ex.map(_worker, [(kind, n_frames, pairs // 2, seed, given)] * 2))
                 wall = time.perf_counter() - t0
             res.two_core_pairs_per_s = sum(p for p, _ in parts) / wall
         out.append(res)
@@ -547,7 +671,7 @@ def soak(
     run_live(
         CyclingSource(frames, fps=max(fps, 60.0)),
         rig,
-        TARGET_SPECS[kind],
+        target_spec(kind),
         max_pairs=20,
         drop_stale=True,
     )
@@ -557,7 +681,7 @@ def soak(
         summary = run_live(
             CyclingSource(frames, fps=fps),
             rig,
-            TARGET_SPECS[kind],
+            target_spec(kind),
             duration_s=seconds,
             drop_stale=True,
             on_message=on_message,

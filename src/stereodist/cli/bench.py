@@ -14,13 +14,20 @@ publish) for the sparse pipeline and for the naive one (remap both full images, 
 on them), in the same run, with the ratio; on one core (cv2.setNumThreads(1), one
 process) and on both (two processes).
 
+The drinking targets (drinking: cup-rim + a taught fixed: mouth; face-mouth: cup-rim +
+face-mouth) run on pairs of the simulated drinking sequence (ray-cast cup and face);
+their naive path is the same pipeline searching the whole image every pair (no
+tracking). face-mouth needs its models ('stereodist models install'); with --targets
+all it is skipped, with a note, when they are missing.
+
 --soak S runs the real-time runner for S seconds at --fps on a paced source cycling
 through pre-rendered pairs and prints memory (RSS, tracemalloc) and latency at the
 start, middle and end, with the fitted growth per minute.
 """
 EPILOG = """\
 examples:
-  stereodist bench                       # markers and circles, 1000 pairs each
+  stereodist bench                       # all target kinds, 1000 pairs each
+  stereodist bench --targets drinking    # cup-rim + fixed mouth on the drinking scene
   stereodist bench --targets markers --pairs 2000 --json
   stereodist bench --soak 600 --fps 30   # the 10-minute soak run
   stereodist bench --calibration         # calibration speed (240 simulated pairs)
@@ -34,9 +41,10 @@ examples:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--targets",
-        choices=("markers", "circles", "both"),
-        default="both",
-        help="target kind(s) to time (default both)",
+        choices=("markers", "circles", "both", "drinking", "face-mouth", "all"),
+        default="all",
+        help="target kind(s) to time: both = markers and circles; all (default) = those, "
+        "drinking (cup-rim + fixed mouth) and face-mouth (cup-rim + face-mouth)",
     )
     p.add_argument("--pairs", type=int, default=1000, help="pairs per path (default 1000)")
     p.add_argument(
@@ -135,7 +143,20 @@ def run(args: argparse.Namespace) -> int:
             print(res.table())
         return 0
 
-    kinds = ("markers", "circles") if args.targets == "both" else (args.targets,)
+    if args.targets == "all":
+        kinds: tuple[str, ...] = live.KINDS
+        from stereodist.models import ModelMissingError, model_path
+
+        try:
+            for name in ("face_detection_short_range.tflite", "face_landmark.tflite"):
+                model_path(name)
+        except ModelMissingError as exc:
+            print(f"stereodist bench: face-mouth skipped: {exc}", file=sys.stderr)
+            kinds = tuple(k for k in kinds if k != "face-mouth")
+    elif args.targets == "both":
+        kinds = ("markers", "circles")
+    else:
+        kinds = (args.targets,)
     results = live.run(
         kinds=kinds,
         pairs=args.pairs,
