@@ -31,10 +31,10 @@ examples:
   stereodist bench --targets markers --pairs 2000 --json
   stereodist bench --soak 600 --fps 30   # the 10-minute soak run
   stereodist bench --calibration         # calibration speed (240 simulated pairs)
-  stereodist bench --drinking --pairs 200 # cup-rim + fixed mouth, tracked vs full search
   stereodist bench --slow-client 6       # a client that stops reading vs none (A/B)
   stereodist bench --views-soak 600      # 10 min at 30 fps, dashboard + Foxglove open,
                                          # two clients connecting/disconnecting
+  stereodist bench --drinking --pairs 200 # cup-rim + fixed mouth, tracked vs full search
 """
 
 
