@@ -194,9 +194,10 @@ def test_cup_out_of_one_view_is_invalid_within_two_pairs(fault_run):
 
 
 @pytest.mark.xfail(
-    reason="live/pairing.py (hardening) takes the cup's sudden sideways move of the "
-    "leave fault for a 20-frame camera slip at its first pair and keeps the stream "
-    "INVALID 'pairing:' until the end (a false alarm, never a false VALID)",
+    reason="the pairing false alarm (the cup's sideways jump taken for a 20-frame slip, "
+    "INVALID to the end) is fixed (pairing.max_slip_frames); what remains: the 5 pairs "
+    "between the cup's return (26) and the dropped frame (31) are 2 'recovering' + a "
+    "filter restart + 2 'settling': the clip is too short to reach VALID before the drop",
     strict=False,
 )
 def test_valid_again_when_the_cup_is_back(fault_run):

@@ -75,11 +75,20 @@ class PairingConfig:
     tolerance: ``n_R - n_L`` within this of 0 is in step, within this of a non-zero
         integer is a slip by that integer; anything else is ignored (no update).
     max_driver_skew_ms: largest accepted difference of the two driver timestamps (ms).
+    max_slip_frames: a whole-frame difference larger than this on one pair is not taken
+        for a slip but for a discontinuity of the motion (a target jumping sideways as it
+        leaves a view, a re-detection elsewhere): no vote, and that target's reference
+        restarts. Without this bound one such jump kept a stream INVALID to its end
+        ("right view 20 frames ahead") after the cup had left and re-entered a view. A
+        real camera drop is 1-2 frames; a freeze that catches up by more than this in
+        one pair is then not compensated (INVALID ``pairing:`` until the stream restarts:
+        the safe direction).
     """
 
     min_motion_px: float = 0.75
     tolerance: float = 0.35
     max_driver_skew_ms: float = 10.0
+    max_slip_frames: int = 4
 
     def __post_init__(self) -> None:
         if not self.min_motion_px > 0:
@@ -235,6 +244,11 @@ class PairingMonitor:
             k = round(d)
             if abs(d - k) > cfg.tolerance:
                 continue  # neither in step nor a whole frame: no information
+            if abs(k) > cfg.max_slip_frames:
+                # a jump of the motion, not a slip: no vote; find a new steady reference
+                new.v_ref = None
+                new.cand = None
+                continue
             votes.append(k)
             if k == 0 and moving and not any(frozen):
                 new.v_ref = (vl, vr)  # a consistent pair: the reference follows the motion

@@ -193,11 +193,12 @@ class MeasurementPipeline:
         """The watchdog fired: the next pair restarts the filter and the hysteresis."""
         self._stale.set()
 
-    def _invalid_reset(self, reason: str) -> None:
+    def _invalid_reset(self, reason: str, *, targets: bool = True) -> None:
         self.filter.reset()
         self.monitor.invalidate(reason)
-        for t in self.targets:
-            t.reset()
+        if targets:
+            for t in self.targets:
+                t.reset()
 
     def _empty_entries(self) -> list[dict[str, Any]]:
         return [target_entry(n, kind=self.kinds.get(n)) for n in self.names]
@@ -388,7 +389,12 @@ class MeasurementPipeline:
             t_ref_s = time.monotonic()
         if self._stale.is_set():
             self._stale.clear()
-            self._invalid_reset("stale")
+            # the filter and the hysteresis restart; the targets keep their last
+            # positions (each falls back to its whole-image search by itself when its
+            # window misses). Resetting them too made a slow first search (cup-rim's
+            # tables, ~0.5 s) late, hence stale, hence another whole-image search, in a
+            # loop on a loaded machine.
+            self._invalid_reset("stale", targets=False)
         self._check_size(pair)
         self.last_frame = int(pair.index)
         frozen_l, frozen_r = self._frozen(pair)
