@@ -74,7 +74,7 @@ def astronaut_bgr() -> NDArray[np.uint8]:
         from skimage import data
     except ImportError as exc:  # pragma: no cover - scikit-image is a test/sim dependency
         raise InputError(
-            "the simulated face needs scikit-image (pip install 'stereodist[sim]')"
+            "the simulated face needs scikit-image (pip install scikit-image)"
         ) from exc
     img = np.ascontiguousarray(data.astronaut()[:, :, ::-1])
     img.setflags(write=False)
