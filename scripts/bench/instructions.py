@@ -1,0 +1,546 @@
+#!/usr/bin/env python
+"""Instruction budget of the live path per stage, under valgrind's callgrind.
+
+Wall-clock times on shared machines drift by ±30 %; x86 instruction counts do not.
+This benchmark (not a CI test) prints instructions per pair for each stage of the
+live path, reading a fixed MJPG video pair written by the simulator, for each target
+kind, and the same figures for the naive path (remap both full images, detect on them).
+
+SYNOPSIS
+    python scripts/bench/instructions.py                    # circles and markers
+    python scripts/bench/instructions.py --kinds markers --pairs 40 --base 10 --json
+
+Method (docs/live.md, "Instruction budget"):
+
+- Videos: ``circles`` is the animated scene of ``stereodist.sim.animated.write_videos``
+  (two red discs, cup marker 7, mouth; no faults) with ``--targets red-circles``;
+  ``markers`` is the benchmark scene of ``stereodist bench`` (markers 3 and 7 moving,
+  ``stereodist.bench.live.render_frames``) written as the same kind of MJPG video pair
+  (quality 95), with ``--targets marker:3,marker:7``. 640x480, the seed-like rig.
+- Each figure is a separate process under ``valgrind --tool=callgrind`` with
+  ``cv2.setNumThreads(1)``. The sparse path is ``stereodist.live.runner.run_live`` on a
+  ``VideoPairSource`` (capture thread decoding, measurement thread, a JSON-lines
+  publisher on ``/dev/null``), every pair measured; the naive path reads the same
+  source and runs ``stereodist.bench.live.NaivePath``'s recipe. Per pair = the
+  difference of an N-pair and an M-pair run divided by N - M (start-up, imports, the
+  first full-image search cancel).
+- Stages: Python functions are invisible to callgrind, so in the instrumented runs
+  each stage function is called through a C trampoline (``sd__OUTER__STAGE(cb)``,
+  compiled here with gcc, called with ctypes): callgrind's inclusive cost of the
+  trampolines, minus the trampolines nested inside them, is each stage's exclusive
+  cost. The trampolines cost instructions themselves (measured: ``overhead`` per call,
+  subtracted); the total per pair is taken from the plain (uninstrumented) runs,
+  ``other`` is the total minus the stages (runner, slot, Python glue).
+- Markers: OpenCV's ``detectMarkers`` does the sub-pixel corner refinement inside one
+  call (the wheel has no symbols), so ``refine`` for markers is measured apart in the
+  same process: the ROI detector with ``CORNER_REFINE_SUBPIX`` minus with
+  ``CORNER_REFINE_NONE`` on the ROIs of the run's last pair, moved from ``search``.
+
+Needs valgrind (Debian: ``apt-get install valgrind``) and gcc. Each run takes
+20-120 s under valgrind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+from pathlib import Path
+from typing import Any
+
+STAGES = (
+    "decode",
+    "search",
+    "refine",
+    "remap",
+    "rectify",
+    "triangulate",
+    "filter",
+    "safety",
+    "publish",
+)
+KINDS = ("circles", "markers")
+TARGETS = {"circles": "red-circles", "markers": "marker:3,marker:7"}
+CALIB_STAGES = ("cal_empty", "cal_refine_on", "cal_refine_off")
+_ALL = ("top", *STAGES, *CALIB_STAGES)
+
+
+# ---------------------------------------------------------------------------- trampolines
+def trampoline_source() -> str:
+    lines = ["typedef void (*cb_t)(void);"]
+    for outer in _ALL:
+        for inner in _ALL:
+            lines.append(f"void sd__{outer}__{inner}(cb_t cb) {{ cb(); }}")
+    return "\n".join(lines) + "\n"
+
+
+def build_trampolines(work: Path) -> Path:
+    src = work / "sd_trampolines.c"
+    lib = work / "libsd_trampolines.so"
+    src.write_text(trampoline_source())
+    subprocess.run(
+        [
+            "gcc",
+            "-O0",
+            "-fno-optimize-sibling-calls",
+            "-shared",
+            "-fPIC",
+            "-g",
+            "-o",
+            str(lib),
+            str(src),
+        ],
+        check=True,
+    )
+    return lib
+
+
+_CB = ctypes.CFUNCTYPE(None)
+
+
+class Stages:
+    """Calls stage functions through the trampolines (thread-local stage stack)."""
+
+    def __init__(self, lib_path: str) -> None:
+        self.lib = ctypes.CDLL(lib_path)
+        self.local = threading.local()
+        self.fns = {(o, i): getattr(self.lib, f"sd__{o}__{i}") for o in _ALL for i in _ALL}
+
+    def _stack(self) -> list[str]:
+        s = getattr(self.local, "stack", None)
+        if s is None:
+            s = self.local.stack = ["top"]
+        return s
+
+    def call(self, stage: str, fn: Any, *a: Any, **k: Any) -> Any:
+        stack = self._stack()
+        outer = stack[-1]
+        if outer == stage:
+            return fn(*a, **k)
+        box: dict[str, Any] = {}
+
+        def cb() -> None:
+            stack.append(stage)
+            try:
+                box["r"] = fn(*a, **k)
+            except BaseException as exc:  # re-raised below (ctypes would swallow it)
+                box["e"] = exc
+            finally:
+                stack.pop()
+
+        self.fns[(outer, stage)](_CB(cb))
+        if "e" in box:
+            raise box["e"]
+        return box.get("r")
+
+    def wrap(self, owner: Any, name: str, stage: str) -> None:
+        fn = getattr(owner, name)
+        st = self
+
+        def wrapper(*a: Any, **k: Any) -> Any:
+            return st.call(stage, fn, *a, **k)
+
+        wrapper.__name__ = getattr(fn, "__name__", name)
+        setattr(owner, name, wrapper)
+
+
+def instrument(st: Stages) -> None:
+    """Route the live path's stage functions through the trampolines."""
+    from stereodist.live import pipeline
+    from stereodist.live.filter import DistanceFilter
+    from stereodist.live.safety import SafetyMonitor
+    from stereodist.live.stereo import SparseStereo
+    from stereodist.outputs.jsonl import JsonLinesPublisher
+    from stereodist.sources.capture import CapturePairSource
+    from stereodist.targets import circles, markers, red_circles
+
+    st.wrap(CapturePairSource, "_read", "decode")
+    st.wrap(red_circles.RedCirclePair, "locate", "search")
+    st.wrap(markers.MarkerTarget, "locate", "search")
+    st.wrap(red_circles, "find_red_circles", "search")
+    st.wrap(red_circles, "match_circles", "search")
+    st.wrap(red_circles, "track_red_circle", "refine")
+    st.wrap(red_circles, "true_centre_pixels", "refine")
+    st.wrap(circles, "refine_circle", "refine")
+    for n in ("rectify_left", "rectify_right"):
+        st.wrap(SparseStereo, n, "rectify")
+    st.wrap(pipeline.MeasurementPipeline, "_rectify", "rectify")
+    for n in ("triangulate", "covariance"):
+        st.wrap(SparseStereo, n, "triangulate")
+    for n in ("primitive_of", "_calibration_rel_sigma"):
+        st.wrap(pipeline.MeasurementPipeline, n, "triangulate")
+    st.wrap(pipeline, "primitive_distance", "triangulate")
+    st.wrap(DistanceFilter, "update", "filter")
+    st.wrap(DistanceFilter, "reset", "filter")
+    st.wrap(pipeline, "closing", "filter")
+    st.wrap(pipeline, "check_pair", "safety")
+    st.wrap(SafetyMonitor, "assess", "safety")
+    for n in ("_target_facts", "_frozen", "_check_size"):
+        st.wrap(pipeline.MeasurementPipeline, n, "safety")
+    st.wrap(JsonLinesPublisher, "publish", "publish")
+    st.wrap(pipeline, "measurement", "publish")
+    st.wrap(pipeline, "target_entry", "publish")
+
+
+# ---------------------------------------------------------------------------------- child
+def child(args: argparse.Namespace) -> None:
+    import cv2
+
+    cv2.setNumThreads(1)
+    from stereodist.outputs.jsonl import JsonLinesPublisher
+    from stereodist.rigio.opencv import read_rig
+    from stereodist.sources.video import VideoPairSource
+
+    st = Stages(args.lib) if args.instrumented else None
+    if st is not None:
+        instrument(st)
+        for _ in range(args.calib_calls):
+            st.call("cal_empty", lambda: None)
+    root = Path(args.videos)
+    rig = read_rig(root / "rig.yaml")
+    src = VideoPairSource(root / "left.avi", root / "right.avi")
+    if args.path == "sparse":
+        from stereodist.live.runner import run_live
+
+        with open(os.devnull, "w") as sink:
+            pub = JsonLinesPublisher(sink)
+            s = run_live(
+                src,
+                rig,
+                TARGETS[args.kind],
+                publishers=[pub],
+                max_pairs=args.n,
+                drop_stale=False,
+            )
+        src.close()
+        print(json.dumps({"pairs": s.pairs, "states": dict(s.states)}), file=sys.stderr)
+        if st is not None and args.kind == "markers":
+            _calibrate_marker_refine(st, rig, root, args.calib_calls)
+    else:
+        _naive(src, rig, args.kind, args.n, st)
+
+
+def _naive(src: Any, rig: Any, kind: str, n: int, st: Stages | None) -> None:
+    import cv2
+
+    from stereodist.bench.live import NaivePath
+    from stereodist.geometry.triangulation import points_from_disparity
+
+    nv = NaivePath(rig, [], kind)
+
+    def call(stage: str, fn: Any, *a: Any) -> Any:
+        return fn(*a) if st is None else st.call(stage, fn, *a)
+
+    found = 0
+    with src:
+        for _ in range(n):
+            pair = src.read()
+
+            def remap(p: Any = pair) -> tuple[Any, Any]:
+                return (
+                    cv2.remap(p.left, *nv.maps[0], cv2.INTER_LINEAR),
+                    cv2.remap(p.right, *nv.maps[1], cv2.INTER_LINEAR),
+                )
+
+            rl, rr = call("remap", remap)
+            got = call("search", nv._centres, rl, rr)
+            if got is not None:
+                pl, pr = got
+                call("triangulate", points_from_disparity, nv.rect.Q, pl, pl[:, 0] - pr[:, 0])
+                found += 1
+    print(json.dumps({"pairs": n, "found": found}), file=sys.stderr)
+
+
+def _calibrate_marker_refine(st: Stages, rig: Any, root: Path, calls: int) -> None:
+    """``cal_refine_on`` / ``cal_refine_off``: the ROI detector with and without the
+    sub-pixel corner refinement, on both views' marker ROIs of the video's first pair."""
+    import cv2
+    import numpy as np
+
+    from stereodist.sources.video import VideoPairSource
+    from stereodist.targets.markers import MarkerDetector, roi_around
+
+    with VideoPairSource(root / "left.avi", root / "right.avi") as src:
+        pair = src.read()
+    det = MarkerDetector()
+    crops = []
+    for img in (pair.left, pair.right):
+        for mid in (3, 7):
+            c = det.detect(img, mid)
+            if c is None:
+                continue
+            x, y, w, h = roi_around(c, rig.image_size, margin=0.75, min_pad=8)
+            crops.append(cv2.cvtColor(img[y : y + h, x : x + w], cv2.COLOR_BGR2GRAY))
+    on = det._roi_detector
+    d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    p = on.getDetectorParameters()
+    p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+    off = cv2.aruco.ArucoDetector(d, p)
+    for _ in range(calls):
+        for g in crops:
+            st.call("cal_refine_on", on.detectMarkers, g)
+            st.call("cal_refine_off", off.detectMarkers, g)
+    print(
+        json.dumps({"refine_crops": len(crops), "shape": [list(np.shape(g)) for g in crops]}),
+        file=sys.stderr,
+    )
+
+
+# --------------------------------------------------------------------------------- parent
+def write_videos(kind: str, n: int, out: Path) -> Path:
+    """The kind's MJPG video pair (module docstring), rendered once into ``out/kind``."""
+    root = out / kind
+    if (root / "left.avi").is_file() and (root / "rig.yaml").is_file():
+        return root
+    if kind == "circles":
+        from stereodist.sim.animated import write_videos as wv
+
+        wv(root, n, workers=1)
+        return root
+    import cv2
+
+    from stereodist.bench.live import render_frames
+    from stereodist.rigio.opencv import write_rig
+
+    root.mkdir(parents=True, exist_ok=True)
+    rig, frames = render_frames("markers", n=n)
+    w, h = rig.image_size
+    for k, name in enumerate(("left.avi", "right.avi")):
+        vw = cv2.VideoWriter(str(root / name), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (w, h))
+        vw.set(cv2.VIDEOWRITER_PROP_QUALITY, 95.0)
+        for f in frames:
+            vw.write(f[k])
+        vw.release()
+    write_rig(rig, root / "rig.yaml")
+    return root
+
+
+def trampoline_lines() -> dict[int, tuple[str, str]]:
+    """Source line of each trampoline in :func:`trampoline_source` -> (outer, inner)."""
+    return {2 + k: (o, i) for k, (o, i) in enumerate((o, i) for o in _ALL for i in _ALL)}
+
+
+def parse_trampolines(out_file: Path) -> dict[tuple[str, str], int]:
+    """Inclusive cost of each trampoline, read from a callgrind output file.
+
+    valgrind 3.19 does not name the functions of the ctypes-loaded library here (it
+    reports addresses), but it keeps their debug line info: each trampoline is one
+    line of ``sd_trampolines.c``. A function's inclusive cost is its self cost plus
+    the inclusive costs of its calls (the cost lines after ``calls=``).
+    """
+    names: dict[str, str] = {}  # compressed file id -> name
+    lines = trampoline_lines()
+    cost_at: dict[int, int] = {}
+    fl_file = cur_file = ""
+    last = 0
+    for raw in out_file.read_text().splitlines():
+        if not raw:
+            continue
+        c = raw[0]
+        if c.isdigit() or c in "+-*":
+            parts = raw.split()
+            tok = parts[0]
+            pos = last if tok == "*" else last + int(tok) if tok[0] in "+-" else int(tok)
+            last = pos
+            if cur_file.endswith("sd_trampolines.c") and len(parts) > 1:
+                # self cost on the line, or the inclusive cost of a call made there
+                cost_at[pos] = cost_at.get(pos, 0) + int(parts[1])
+            continue
+        key, _, val = raw.partition("=")
+        if key in ("fl", "fi", "fe"):
+            m = re.match(r"\((\d+)\)\s*(.*)", val)
+            if m:
+                if m.group(2):
+                    names[m.group(1)] = m.group(2)
+                name = names.get(m.group(1), "")
+            else:
+                name = val
+            cur_file = name
+            if key == "fl":
+                fl_file = name
+        elif key == "fn":
+            cur_file = fl_file
+    out: dict[tuple[str, str], int] = {}
+    for line, cost in cost_at.items():
+        if line in lines:
+            out[lines[line]] = out.get(lines[line], 0) + cost
+    return out
+
+
+def run_one(
+    kind: str,
+    path: str,
+    n: int,
+    instrumented: bool,
+    *,
+    videos: Path,
+    lib: Path,
+    work: Path,
+    calib_calls: int,
+) -> dict[str, Any]:
+    """One callgrind run; its total instructions and inclusive trampoline costs."""
+    tag = f"{kind}-{path}-{n}-{'i' if instrumented else 'p'}"
+    out = work / f"callgrind.{tag}.out"
+    cmd = [
+        "valgrind",
+        "--tool=callgrind",
+        f"--callgrind-out-file={out}",
+        sys.executable,
+        os.path.abspath(__file__),
+        "--child",
+        "--kind",
+        kind,
+        "--path",
+        path,
+        "--n",
+        str(n),
+        "--videos",
+        str(videos),
+        "--lib",
+        str(lib),
+        "--calib-calls",
+        str(calib_calls),
+    ]
+    if instrumented:
+        cmd.append("--instrumented")
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if r.returncode != 0:
+        raise RuntimeError(f"{tag}: exit {r.returncode}\n{r.stderr[-3000:]}")
+    info = [json.loads(x) for x in r.stderr.splitlines() if x.startswith("{")]
+    total = None
+    for line in out.read_text().splitlines():
+        if line.startswith("totals:") or line.startswith("summary:"):
+            total = int(line.split()[1])
+    incl: dict[tuple[str, str], int] = {}
+    if instrumented:
+        incl = parse_trampolines(out)
+    return {"total": total, "incl": incl, "info": info}
+
+
+def exclusive(incl: dict[tuple[str, str], int]) -> dict[str, float]:
+    """Exclusive cost of each stage: its trampolines' inclusive cost, minus its direct
+    children's (see the module docstring)."""
+    out: dict[str, float] = {}
+    for s in (*STAGES, *CALIB_STAGES):
+        into = sum(v for (o, i), v in incl.items() if i == s)
+        children = sum(v for (o, i), v in incl.items() if o == s)
+        out[s] = float(into - children)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--kinds", default="circles,markers")
+    ap.add_argument("--pairs", type=int, default=40, help="N (default 40)")
+    ap.add_argument("--base", type=int, default=10, help="M (default 10)")
+    ap.add_argument("--work", help="work folder (videos, callgrind files); default a temp dir")
+    ap.add_argument("--no-naive", action="store_true")
+    ap.add_argument("--no-plain", action="store_true", help="totals from the instrumented runs")
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--calib-calls", type=int, default=50)
+    # child
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--kind", help=argparse.SUPPRESS)
+    ap.add_argument("--path", help=argparse.SUPPRESS)
+    ap.add_argument("--n", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--videos", help=argparse.SUPPRESS)
+    ap.add_argument("--lib", help=argparse.SUPPRESS)
+    ap.add_argument("--instrumented", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        child(args)
+        return 0
+    if shutil.which("valgrind") is None or shutil.which("gcc") is None:
+        print(
+            "instructions.py: needs valgrind and gcc (apt-get install valgrind gcc)",
+            file=sys.stderr,
+        )
+        return 2
+    if not args.pairs > args.base >= 1:
+        print("instructions.py: need --pairs > --base >= 1", file=sys.stderr)
+        return 2
+    work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="sd-instr-"))
+    work.mkdir(parents=True, exist_ok=True)
+    lib = build_trampolines(work)
+    kinds = [k for k in args.kinds.split(",") if k]
+    N, M = args.pairs, args.base
+    report: list[dict[str, Any]] = []
+    for kind in kinds:
+        # the videos hold N + 4 pairs (the capture thread reads ahead)
+        videos = write_videos(kind, N + 4, work)
+        for path in ("sparse",) if args.no_naive else ("sparse", "naive"):
+            kw = dict(videos=videos, lib=lib, work=work, calib_calls=args.calib_calls)
+            print(f"instructions.py: {kind} {path}: callgrind runs", file=sys.stderr)
+            iN = run_one(kind, path, N, True, **kw)
+            iM = run_one(kind, path, M, True, **kw)
+            if args.no_plain or path == "naive":
+                # naive: its stages are a few large calls, the trampolines' cost is noise
+                pN, pM = iN, iM
+            else:
+                pN = run_one(kind, path, N, False, **kw)
+                pM = run_one(kind, path, M, False, **kw)
+            eN, eM = exclusive(iN["incl"]), exclusive(iM["incl"])
+            # the trampolines' own cost: instrumented minus plain total (reported)
+            total = (pN["total"] - pM["total"]) / (N - M)
+            total_instr = (iN["total"] - iM["total"]) / (N - M)
+            per = {s: (eN[s] - eM[s]) / (N - M) for s in STAGES}
+            row: dict[str, Any] = {
+                "kind": kind,
+                "path": path,
+                "targets": TARGETS[kind],
+                "pairs": [N, M],
+                "total": total,
+                "total_instrumented": total_instr,
+                "empty_trampoline": eN["cal_empty"] / args.calib_calls,
+                "stages": per,
+                "info": iN["info"],
+            }
+            if kind == "markers" and path == "sparse":
+                # both runs did the same calibration: one run's figure
+                on, off = eN["cal_refine_on"], eN["cal_refine_off"]
+                crops = iN["info"][-1].get("refine_crops", 0) if iN["info"] else 0
+                per_crop = (on - off) / max(args.calib_calls * max(crops, 1), 1)
+                # each pair searches 2 markers x 2 views = 4 ROIs
+                refine = per_crop * 4
+                row["refine_per_roi"] = per_crop
+                moved = min(refine, per["search"])
+                per["refine"] += moved
+                per["search"] -= moved
+            per["other"] = total - sum(per[s] for s in STAGES)
+            report.append(row)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(format_report(report))
+    return 0
+
+
+def format_report(report: list[dict[str, Any]]) -> str:
+    lines = []
+    for row in report:
+        lines.append(
+            f"{row['kind']} {row['path']} ({row['targets']}), "
+            f"difference of {row['pairs'][0]} and {row['pairs'][1]} pairs, M instructions per pair"
+        )
+        for s in (*STAGES, "other"):
+            v = row["stages"].get(s, 0.0)
+            if abs(v) < 1 and s in ("remap",) and row["path"] == "sparse":
+                continue
+            lines.append(f"  {s:<12}{v / 1e6:>9.2f}")
+        lines.append(
+            f"  {'total':<12}{row['total'] / 1e6:>9.2f}   (plain run; instrumented {row['total_instrumented'] / 1e6:.2f})"
+        )
+        lines.append("")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
