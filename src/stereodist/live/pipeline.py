@@ -113,6 +113,13 @@ class MeasurementPipeline:
         if len(self.names) != 2:
             raise InputError(f"the live pipeline needs exactly two target points, got {self.names}")
         self.kinds = {n: str(getattr(t, "kind", "")) or None for t in self.targets for n in t.names}
+        # "grey" when every target declares it needs grey images only (``image_needs``;
+        # a target that does not say needs colour): the runner may then decode luma only
+        self.image_needs = (
+            "grey"
+            if all(getattr(t, "image_needs", "colour") == "grey" for t in self.targets)
+            else "colour"
+        )
         self.monitor = SafetyMonitor(
             self.safety_config, f_px=self.stereo.f_px, baseline_mm=self.stereo.baseline_mm
         )
@@ -245,7 +252,7 @@ class MeasurementPipeline:
         )
 
     def _check_size(self, pair: Any) -> None:
-        check_image_size(self.stereo.rig, pair.left, pair.right)
+        check_image_size(self.stereo.rig, pair.left, pair.right, grey_ok=self.image_needs == "grey")
 
     def _rectify(self, obs: list[Observation]) -> None:
         """3. Rectified coordinates of the image targets found in both views (in place)."""
@@ -459,13 +466,17 @@ class MeasurementPipeline:
         )
 
 
-def check_image_size(rig: StereoRig, left: np.ndarray, right: np.ndarray) -> None:
-    """Raise InputError unless both images are (H, W, 3) BGR of the rig's size: images of
-    another size would map every pixel to the wrong ray (a configuration error, not a
-    safety state)."""
+def check_image_size(
+    rig: StereoRig, left: np.ndarray, right: np.ndarray, *, grey_ok: bool = False
+) -> None:
+    """Raise InputError unless both images are (H, W, 3) BGR (or (H, W) grey when
+    ``grey_ok``: every target needs grey only) of the rig's size: images of another size
+    would map every pixel to the wrong ray (a configuration error, not a safety state)."""
     w, h = rig.image_size
     for side, img in (("left", left), ("right", right)):
-        if img.ndim != 3 or img.shape[2] != 3:
+        if grey_ok and img.ndim == 2:
+            pass
+        elif img.ndim != 3 or img.shape[2] != 3:
             raise InputError(f"{side} image: expected (H, W, 3) BGR, got shape {img.shape}")
         if (img.shape[1], img.shape[0]) != (w, h):
             raise InputError(

@@ -8,7 +8,7 @@ nothing new is published in time.
 
 What the runner needs to know of a source, the source declares itself
 (:class:`~stereodist.sources.base.Source`): ``clock`` (``"monotonic"``: latency is
-counted from the capture timestamps; otherwise from the pair's arrival), ``is_live``
+counted from the capture timestamps; otherwise from the start of the read), ``is_live``
 (drop stale pairs by default: cameras, the real-time simulator; files, recordings and
 the simulator rendering as fast as it can are read without dropping, every pair is
 measured) and ``has_deadline`` (the watchdog runs; not for a simulator that renders
@@ -181,6 +181,7 @@ class _Capture(threading.Thread):
 
         slot = self.slot
         while not self.stop.is_set():
+            t_read = time.monotonic()  # the capture starts: grab, then decode
             try:
                 pair = self.source.read()
             except SideLostError as exc:
@@ -204,7 +205,7 @@ class _Capture(threading.Thread):
             t_arrival = time.monotonic()
             for r in self.recorders:  # every pair is recorded, also those the slot drops
                 r.record(pair)
-            if not slot.put(("pair", pair, t_arrival)):
+            if not slot.put(("pair", pair, t_arrival, t_read)):
                 return
 
 
@@ -220,6 +221,7 @@ def run_live(
     filter: FilterConfig | None = None,
     drop_stale: bool | None = None,
     on_message: Callable[[dict[str, Any]], None] | None = None,
+    decode: str = "auto",
 ) -> LiveSummary:
     """Run a source through the live pipeline until it ends, ``duration_s`` passes, or
     ``max_pairs`` pairs were measured.
@@ -237,6 +239,11 @@ def run_live(
         safety, filter: configurations. drop_stale: latest-frame semantics (None: the
             source's ``is_live``).
         on_message: called with every message after publishing (status lines, tests).
+        decode: ``"auto"``: a source that can decode grey only (``set_decode``: the
+            video and USB sources on MJPG) is asked to, when every target needs grey
+            only (``MeasurementPipeline.image_needs``) and no publisher looks at the
+            images (``uses_images`` False: JSON lines, UDP, WebSocket) and the source
+            is not open yet; ``"bgr"``: never; ``"grey"``: always (when it can).
 
     RETURNED VALUE
         A :class:`LiveSummary`. Exceptions from the source other than end of stream and
@@ -255,12 +262,21 @@ def run_live(
             raise InputError(f"{source.describe()}: a calibrated rig is required")
     safety = safety or SafetyConfig()
     pipe = MeasurementPipeline(rig, targets, safety=safety, filter=filter)
+    publishers = list(publishers)
+    if decode == "auto":
+        grey = pipe.image_needs == "grey" and not any(
+            getattr(p, "uses_images", True) for p in publishers
+        )
+        decode = "grey" if grey else "bgr"
+    if decode not in ("bgr", "grey"):
+        raise InputError(f"decode must be 'auto', 'bgr' or 'grey', got {decode!r}")
+    if hasattr(source, "set_decode") and not getattr(source, "_opened", False):
+        source.set_decode(decode)
     source.open()
     props = dict(source.properties)
     if drop_stale is None:
         drop_stale = bool(source.is_live)
     latency_from_capture = source.clock == "monotonic"
-    publishers = list(publishers)
     slot = LatestSlot(drop_stale=drop_stale)
     reader = _Capture(source, slot, [p for p in publishers if p.records_pairs])
     summary = LiveSummary(source=props)
@@ -303,11 +319,13 @@ def run_live(
                 continue
             what = item[0]
             if what == "pair":
-                _, pair, t_arr = item
+                _, pair, t_arr, t_read = item
                 fps_now[0] = rate.tick(t_arr)
                 drops = slot.dropped
                 drop_rate = drop_window.rate(t_arr, drops, slot.put_count)
-                t_ref = pair.t_s if latency_from_capture else t_arr
+                # capture -> message: from the camera's own timestamp (live cameras), else
+                # from the start of the read (grab + decode + waiting in the slot count)
+                t_ref = pair.t_s if latency_from_capture else t_read
                 msg = pipe.process(
                     pair, t_ref_s=t_ref, drop_rate=drop_rate, fps=fps_now[0], extra={"drops": drops}
                 )

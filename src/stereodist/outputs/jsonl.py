@@ -33,6 +33,9 @@ class JsonLinesPublisher(PublisherBase):
         append); a stream is written to and not closed.
     """
 
+    #: only the messages: the runner may decode grey images for grey-only targets
+    uses_images = False
+
     def __init__(self, target: str | Path | IO[str], *, append: bool = False) -> None:
         self._owned = False
         if isinstance(target, str | Path):

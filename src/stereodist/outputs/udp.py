@@ -46,6 +46,9 @@ class UdpPublisher(PublisherBase):
         Shared secret: datagrams become signed envelopes.
     """
 
+    #: only the messages: the runner may decode grey images for grey-only targets
+    uses_images = False
+
     def __init__(self, host: str = "127.0.0.1", port: int = 9870, *, token: str | None = None):
         check_exposure(host, token, what="--udp")
         if not 0 < port <= 65535:

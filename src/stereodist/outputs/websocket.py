@@ -90,6 +90,9 @@ class WebSocketPublisher(PublisherBase):
         Non-loopback address without a token, or the address cannot be bound.
     """
 
+    #: only the messages: the runner may decode grey images for grey-only targets
+    uses_images = False
+
     def __init__(
         self,
         host: str = "127.0.0.1",

@@ -17,6 +17,18 @@ Timestamps:
   skew (not verified here without cameras).
 - ``clock="stream"`` (files): the stream's own clock, ``CAP_PROP_POS_MSEC`` of the frame
   just grabbed, or ``index / fps`` when the backend has none (image sequences).
+
+Decoding (``decode=``, or :meth:`CapturePairSource.set_decode` before ``open()``):
+
+- ``"bgr"`` (default): ``retrieve()`` decodes each frame to (H, W, 3) BGR.
+- ``"grey"``: (H, W) uint8 luma, for targets that need grey only (markers). On an MJPG
+  stream the capture is switched to raw packets (FFMPEG files: ``CAP_PROP_FORMAT = -1``;
+  V4L2: ``CAP_PROP_CONVERT_RGB = 0``) and each JPEG is decoded to its Y plane only
+  (``cv2.imdecode(..., IMREAD_GRAYSCALE)``): no chroma upsampling, no colour conversion,
+  ~0.35x the instructions of a BGR decode (docs/live.md, "Instruction budget"). Any
+  other stream (or a backend refusing raw packets) is decoded to BGR and converted.
+  The Y plane differs from ``cvtColor(BGR2GRAY)`` of the BGR decode by at most 2 grey
+  levels (rounding of the two colour conversions).
 """
 
 from __future__ import annotations
@@ -34,6 +46,25 @@ from stereodist.errors import EndOfStreamError, SourceOpenError, StreamLostError
 from stereodist.sources.base import Clock, FramePair, SideLostError, Source
 
 SIDES = ("left", "right")
+DECODES = ("bgr", "grey")
+
+
+def decode_grey(buf: NDArray[np.uint8]) -> NDArray[np.uint8] | None:
+    """(H, W) uint8 luma of one JPEG (raw MJPG packet bytes), or None if not a JPEG."""
+    b = np.asarray(buf, np.uint8).reshape(-1)
+    if b.size < 4 or b[0] != 0xFF or b[1] != 0xD8:
+        return None
+    img = cv2.imdecode(b, cv2.IMREAD_GRAYSCALE)
+    return img if img is not None and img.size else None
+
+
+def _to_mode(img: NDArray[np.uint8], decode: str, raw: bool) -> NDArray[np.uint8] | None:
+    """A retrieved frame in the source's decode mode (``raw``: the capture gives packets)."""
+    if raw:
+        return decode_grey(img)
+    if decode == "grey":
+        return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+    return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img
 
 
 def fourcc_text(code: float) -> str:
@@ -63,6 +94,8 @@ def grab_retrieve(
     caps: tuple[cv2.VideoCapture, cv2.VideoCapture],
     *,
     clock: Callable[[], float] = time.monotonic,
+    decode: str = "bgr",
+    raw: tuple[bool, bool] = (False, False),
 ) -> tuple[list[NDArray[np.uint8] | None], list[float], list[float]]:
     """Grab both captures back to back, then retrieve (decode) both.
 
@@ -70,10 +103,13 @@ def grab_retrieve(
     ----------
     caps : (left, right) open ``cv2.VideoCapture``
     clock : callable returning seconds
+    decode : "bgr" or "grey" (module docstring)
+    raw : per capture, whether it delivers raw MJPG packets (decoded here to grey)
 
     Returns
     -------
-    images : [left, right], each (H, W, 3) uint8 or None when that side failed
+    images : [left, right], each (H, W, 3) uint8 ((H, W) for ``decode="grey"``) or
+        None when that side failed
     t_mid_s : [left, right] midpoint of each ``grab()`` call on ``clock`` (seconds)
     grab_ms : [left, right] duration of each ``grab()`` call (milliseconds)
     """
@@ -83,14 +119,14 @@ def grab_retrieve(
     ok_r = caps[1].grab()
     t2 = clock()
     images: list[NDArray[np.uint8] | None] = []
-    for cap, ok in zip(caps, (ok_l, ok_r), strict=True):
+    for cap, ok, r in zip(caps, (ok_l, ok_r), raw, strict=True):
         img = None
         if ok:
             ok2, img = cap.retrieve()
             if not ok2 or img is None or img.size == 0:
                 img = None
-            elif img.ndim == 2:
-                img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+            else:
+                img = _to_mode(img, decode, r)
         images.append(img)
     return images, [0.5 * (t0 + t1), 0.5 * (t1 + t2)], [(t1 - t0) * 1e3, (t2 - t1) * 1e3]
 
@@ -114,6 +150,9 @@ class CapturePairSource(Source):
         (default: the capture's own ``CAP_PROP_FPS``, else 30).
     kind : str
         Backend name reported in ``properties``.
+    decode : {"bgr", "grey"}
+        What ``read()`` delivers (module docstring); :meth:`set_decode` changes it
+        before ``open()``.
 
     Notes
     -----
@@ -132,10 +171,13 @@ class CapturePairSource(Source):
         names: tuple[str, str] = ("left capture", "right capture"),
         fps: float | None = None,
         kind: str = "capture",
+        decode: str = "bgr",
     ) -> None:
         super().__init__()
         if clock not in ("monotonic", "stream"):
             raise ValueError(f"clock must be 'monotonic' or 'stream', got {clock!r}")
+        self.set_decode(decode)
+        self._raw = (False, False)
         self._caps: tuple[cv2.VideoCapture, cv2.VideoCapture] | None = (
             (left, right) if left is not None and right is not None else None
         )
@@ -149,6 +191,26 @@ class CapturePairSource(Source):
 
     def describe(self) -> str:
         return f"{self.kind} source ({self.names[0]}, {self.names[1]})"
+
+    def set_decode(self, decode: str) -> None:
+        """``"bgr"`` or ``"grey"`` (module docstring); takes effect at ``open()``."""
+        if decode not in DECODES:
+            raise ValueError(f"decode must be one of {DECODES}, got {decode!r}")
+        self.decode = decode
+
+    def _switch_to_raw(self, cap: cv2.VideoCapture) -> bool:
+        """Ask an MJPG capture for raw packets (grey decoding); False if not possible."""
+        if fourcc_text(cap.get(cv2.CAP_PROP_FOURCC)) != "MJPG":
+            return False
+        try:
+            backend = cap.getBackendName()
+        except cv2.error:
+            return False
+        if backend == "FFMPEG":
+            return bool(cap.set(cv2.CAP_PROP_FORMAT, -1))
+        if backend == "V4L2":
+            return bool(cap.set(cv2.CAP_PROP_CONVERT_RGB, 0))
+        return False
 
     @property
     def clock(self) -> Clock:
@@ -177,6 +239,9 @@ class CapturePairSource(Source):
         self._caps = caps
         self._ended = [False, False]
         self._grabbed = [0, 0]
+        self._raw = (False, False)
+        if self.decode == "grey":
+            self._raw = (self._switch_to_raw(caps[0]), self._switch_to_raw(caps[1]))
 
     def _close(self) -> None:
         if self._caps is not None:
@@ -205,7 +270,7 @@ class CapturePairSource(Source):
         if not any(live):
             raise self._both_failed(index)
         if all(live):
-            images, t_mid, grab_ms = grab_retrieve(caps)
+            images, t_mid, grab_ms = grab_retrieve(caps, decode=self.decode, raw=self._raw)
         else:
             k = live.index(True)
             t0 = time.monotonic()
@@ -215,6 +280,8 @@ class CapturePairSource(Source):
             if ok:
                 ok2, img = caps[k].retrieve()
                 img = img if ok2 and img is not None and img.size else None
+                if img is not None:
+                    img = _to_mode(img, self.decode, self._raw[k])
             images = [None, None]
             images[k] = img
             t_mid, grab_ms = [0.5 * (t0 + t1)] * 2, [(t1 - t0) * 1e3] * 2
@@ -274,6 +341,8 @@ class CapturePairSource(Source):
             "backend": left["backend"],
             "clock": self._clock_kind,
             "names": list(self.names),
+            "decode": self.decode,
+            "raw_packets": list(self._raw),
             "left": left,
             "right": right,
         }

@@ -145,6 +145,9 @@ class UsbStereoSource(CapturePairSource):
     width, height, fps, fourcc : requested format (default 640x480 MJPG at 30 fps)
     lock_exposure, exposure, lock_focus, lock_white_balance, buffer_size
         See :func:`configure_v4l2`.
+    decode : {"bgr", "grey"}
+        What ``read()`` delivers (:mod:`stereodist.sources.capture`): ``"grey"`` takes the
+        MJPG buffers undecoded (``CAP_PROP_CONVERT_RGB = 0``) and decodes their luma only.
     """
 
     kind = "usb"
@@ -163,6 +166,7 @@ class UsbStereoSource(CapturePairSource):
         lock_focus: bool = True,
         lock_white_balance: bool = True,
         buffer_size: int | None = 1,
+        decode: str = "bgr",
     ) -> None:
         super().__init__(
             None,
@@ -171,6 +175,7 @@ class UsbStereoSource(CapturePairSource):
             finite=False,
             names=(device_path(left), device_path(right)),
             kind="usb",
+            decode=decode,
         )
         if left == right:
             raise SourceOpenError(f"usb: left and right are the same device {left!r}")

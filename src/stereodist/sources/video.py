@@ -32,11 +32,16 @@ class VideoPairSource(CapturePairSource):
         The two files.
     fps : float, optional
         Overrides the files' frame rate for timestamps when a file has no clock.
+    decode : {"bgr", "grey"}
+        What ``read()`` delivers (:mod:`stereodist.sources.capture`): ``"grey"`` decodes
+        only the luma of MJPG files.
     """
 
     kind = "video"
 
-    def __init__(self, left: str | Path, right: str | Path, *, fps: float | None = None) -> None:
+    def __init__(
+        self, left: str | Path, right: str | Path, *, fps: float | None = None, decode: str = "bgr"
+    ) -> None:
         super().__init__(
             None,
             None,
@@ -45,6 +50,7 @@ class VideoPairSource(CapturePairSource):
             names=(str(left), str(right)),
             fps=fps,
             kind="video",
+            decode=decode,
         )
         self.paths = (Path(left), Path(right))
 

@@ -300,6 +300,8 @@ class MarkerTarget:
         self.stats = {"roi_hits": 0, "full_searches": 0}
 
     kind: ClassVar[str] = "marker"
+    #: ArUco detection runs on grey: the live runner may decode only the luma
+    image_needs: ClassVar[str] = "grey"
 
     @classmethod
     def from_spec(cls, arg: str | None, **options: Any) -> MarkerTarget:

@@ -63,6 +63,7 @@ class RedCirclePair:
     """
 
     kind: ClassVar[str] = "red-circles"
+    image_needs: ClassVar[str] = "colour"  # redness needs the chroma
 
     def __init__(
         self,
