@@ -30,7 +30,11 @@ Method (docs/live.md, "Instruction budget"):
   trampolines, minus the trampolines nested inside them, is each stage's exclusive
   cost. The trampolines cost instructions themselves (measured: ``overhead`` per call,
   subtracted); the total per pair is taken from the plain (uninstrumented) runs,
-  ``other`` is the total minus the stages (runner, slot, Python glue).
+  ``other`` is the total minus the stages (runner, slot, Python glue). The
+  instrumented runs read and measure on one thread (``source.read()`` then
+  ``MeasurementPipeline.process``, what ``run_live`` does on two): callgrind's inclusive
+  cost of a call would otherwise include the capture thread's decoding that ran
+  while the measurement thread waited in OpenCV.
 - Markers: OpenCV's ``detectMarkers`` does the sub-pixel corner refinement inside one
   call (the wheel has no symbols), so ``refine`` for markers is measured apart in the
   same process: the ROI detector with ``CORNER_REFINE_SUBPIX`` minus with
@@ -206,7 +210,23 @@ def child(args: argparse.Namespace) -> None:
     root = Path(args.videos)
     rig = read_rig(root / "rig.yaml")
     src = VideoPairSource(root / "left.avi", root / "right.avi")
-    if args.path == "sparse":
+    if args.path == "sparse" and st is not None:
+        # stages: one thread (source.read then process, as run_live does on its two
+        # threads), so that no other thread's instructions run inside a trampoline
+        from stereodist.live.pipeline import MeasurementPipeline
+
+        pipe = MeasurementPipeline(rig, TARGETS[args.kind])
+        if getattr(pipe, "image_needs", "colour") == "grey" and hasattr(src, "set_decode"):
+            src.set_decode("grey")  # what run_live(decode="auto") does with JSON lines
+        states: dict[str, int] = {}
+        with open(os.devnull, "w") as sink, src:
+            pub = JsonLinesPublisher(sink)
+            for _ in range(args.n):
+                msg = pipe.process(src.read())
+                pub.publish(msg)
+                states[msg["state"]] = states.get(msg["state"], 0) + 1
+        print(json.dumps({"pairs": args.n, "states": states}), file=sys.stderr)
+    elif args.path == "sparse":
         from stereodist.live.runner import run_live
 
         with open(os.devnull, "w") as sink:

@@ -111,13 +111,16 @@ class _Pair:
         self.t_left_s = self.t_right_s = t
 
 
-def time_decode(jpegs: Sequence[tuple[bytes, bytes]], order: Sequence[int]) -> PathResult:
-    """JPEG decode of both images of each pair."""
+def time_decode(
+    jpegs: Sequence[tuple[bytes, bytes]], order: Sequence[int], *, flags: int = cv2.IMREAD_COLOR
+) -> PathResult:
+    """JPEG decode of both images of each pair (``flags``: ``cv2.IMREAD_GRAYSCALE`` is
+    what the video/USB sources do for grey-only targets, see ``sources.capture``)."""
     t0 = time.perf_counter()
     for i in order:
         jl, jr = jpegs[i]
-        cv2.imdecode(np.frombuffer(jl, np.uint8), cv2.IMREAD_COLOR)
-        cv2.imdecode(np.frombuffer(jr, np.uint8), cv2.IMREAD_COLOR)
+        cv2.imdecode(np.frombuffer(jl, np.uint8), flags)
+        cv2.imdecode(np.frombuffer(jr, np.uint8), flags)
     wall = time.perf_counter() - t0
     return PathResult("decode", {"decode": 1000 * wall / len(order)}, len(order), wall)
 
@@ -296,6 +299,7 @@ class BenchResult:
     sparse: PathResult
     naive: PathResult
     two_core_pairs_per_s: float | None = None
+    decode_grey: PathResult | None = None  # luma only: what the live path decodes for markers
 
     @property
     def ratio(self) -> float:
@@ -306,6 +310,9 @@ class BenchResult:
             "kind": self.kind,
             "pairs": self.sparse.pairs,
             "decode_ms": self.decode.stage_ms["decode"],
+            "decode_grey_ms": None
+            if self.decode_grey is None
+            else self.decode_grey.stage_ms["decode"],
             "sparse": {"pairs_per_s": self.sparse.pairs_per_s, "stage_ms": self.sparse.stage_ms},
             "naive": {"pairs_per_s": self.naive.pairs_per_s, "stage_ms": self.naive.stage_ms},
             "ratio": self.ratio,
@@ -321,6 +328,8 @@ class BenchResult:
             f"{'stage':<14}{'sparse ms':>11}{'naive ms':>11}",
             f"{'decode (JPEG)':<14}{self.decode.stage_ms['decode']:>11.3f}{self.decode.stage_ms['decode']:>11.3f}",
         ]
+        if self.decode_grey is not None:
+            lines.append(f"{'decode (grey)':<14}{self.decode_grey.stage_ms['decode']:>11.3f}")
         s, n = self.sparse.stage_ms, self.naive.stage_ms
         for k in ("remap", "detect", "rectify", "triangulate", "filter", "publish", "other"):
             a = s.get(k)
@@ -370,7 +379,8 @@ def run(
             progress(f"timing {kind}: decode, sparse, naive ({pairs} pairs each)")
         dec = time_decode(jpegs, order)
         sp, nv = time_paths(rig, frames, order, kind)
-        res = BenchResult(kind, dec, sp, nv)
+        grey = time_decode(jpegs, order, flags=cv2.IMREAD_GRAYSCALE) if kind == "markers" else None
+        res = BenchResult(kind, dec, sp, nv, decode_grey=grey)
         if two_cores:
             if progress:
                 progress(f"timing {kind}: sparse on 2 processes")
