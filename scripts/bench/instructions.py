@@ -198,6 +198,8 @@ def child(args: argparse.Namespace) -> None:
     import cv2
 
     cv2.setNumThreads(1)
+    if args.switch_interval:
+        sys.setswitchinterval(args.switch_interval)
     from stereodist.outputs.jsonl import JsonLinesPublisher
     from stereodist.rigio.opencv import read_rig
     from stereodist.sources.video import VideoPairSource
@@ -226,6 +228,8 @@ def child(args: argparse.Namespace) -> None:
                 pub.publish(msg)
                 states[msg["state"]] = states.get(msg["state"], 0) + 1
         print(json.dumps({"pairs": args.n, "states": states}), file=sys.stderr)
+        if args.kind == "markers":
+            _calibrate_marker_refine(st, rig, root, args.calib_calls)
     elif args.path == "sparse":
         from stereodist.live.runner import run_live
 
@@ -241,8 +245,6 @@ def child(args: argparse.Namespace) -> None:
             )
         src.close()
         print(json.dumps({"pairs": s.pairs, "states": dict(s.states)}), file=sys.stderr)
-        if st is not None and args.kind == "markers":
-            _calibrate_marker_refine(st, rig, root, args.calib_calls)
     else:
         _naive(src, rig, args.kind, args.n, st)
 
@@ -404,6 +406,7 @@ def run_one(
     lib: Path,
     work: Path,
     calib_calls: int,
+    switch_interval: float | None = None,
 ) -> dict[str, Any]:
     """One callgrind run; its total instructions and inclusive trampoline costs."""
     tag = f"{kind}-{path}-{n}-{'i' if instrumented else 'p'}"
@@ -428,6 +431,8 @@ def run_one(
         "--calib-calls",
         str(calib_calls),
     ]
+    if switch_interval:
+        cmd += ["--switch-interval", str(switch_interval)]
     if instrumented:
         cmd.append("--instrumented")
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
@@ -463,6 +468,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--base", type=int, default=10, help="M (default 10)")
     ap.add_argument("--work", help="work folder (videos, callgrind files); default a temp dir")
     ap.add_argument("--no-naive", action="store_true")
+    ap.add_argument("--no-sparse", action="store_true", help="the naive path only")
     ap.add_argument("--no-plain", action="store_true", help="totals from the instrumented runs")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--calib-calls", type=int, default=50)
@@ -474,6 +480,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--videos", help=argparse.SUPPRESS)
     ap.add_argument("--lib", help=argparse.SUPPRESS)
     ap.add_argument("--instrumented", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--switch-interval",
+        type=float,
+        help="sys.setswitchinterval in the runs (s): valgrind runs ~50x slower than the "
+        "CPU, so Python's 5 ms GIL switch interval switches ~50x more often per pair",
+    )
     args = ap.parse_args(argv)
     if args.child:
         child(args)
@@ -496,8 +508,15 @@ def main(argv: list[str] | None = None) -> int:
     for kind in kinds:
         # the videos hold N + 4 pairs (the capture thread reads ahead)
         videos = write_videos(kind, N + 4, work)
-        for path in ("sparse",) if args.no_naive else ("sparse", "naive"):
-            kw = dict(videos=videos, lib=lib, work=work, calib_calls=args.calib_calls)
+        paths = [p for p, off in (("sparse", args.no_sparse), ("naive", args.no_naive)) if not off]
+        for path in paths:
+            kw = dict(
+                videos=videos,
+                lib=lib,
+                work=work,
+                calib_calls=args.calib_calls,
+                switch_interval=args.switch_interval,
+            )
             print(f"instructions.py: {kind} {path}: callgrind runs", file=sys.stderr)
             iN = run_one(kind, path, N, True, **kw)
             iM = run_one(kind, path, M, True, **kw)
