@@ -30,7 +30,9 @@ Method (docs/live.md, "Instruction budget"):
   trampolines, minus the trampolines nested inside them, is each stage's exclusive
   cost. The trampolines cost instructions themselves (measured: ``overhead`` per call,
   subtracted); the total per pair is taken from the plain (uninstrumented) runs,
-  ``other`` is the total minus the stages (runner, slot, Python glue). The
+  ``other`` is the total minus the stages (runner, slot, Python glue). The plain runs
+  set the watchdog's timeout out of reach (valgrind runs ~50x slower than the CPU:
+  every pair would be ``stale`` and restart the full-image searches). The
   instrumented runs read and measure on one thread (``source.read()`` then
   ``MeasurementPipeline.process``, what ``run_live`` does on two): callgrind's inclusive
   cost of a call would otherwise include the capture thread's decoding that ran
@@ -232,6 +234,11 @@ def child(args: argparse.Namespace) -> None:
             _calibrate_marker_refine(st, rig, root, args.calib_calls)
     elif args.path == "sparse":
         from stereodist.live.runner import run_live
+        from stereodist.live.safety import SafetyConfig
+
+        # the watchdog is a wall-clock rule: under valgrind (~50x slower than the CPU)
+        # every pair would be "stale" and restart the targets' full-image search
+        safety = SafetyConfig(stale_after_ms=1e9)
 
         with open(os.devnull, "w") as sink:
             pub = JsonLinesPublisher(sink)
@@ -242,6 +249,7 @@ def child(args: argparse.Namespace) -> None:
                 publishers=[pub],
                 max_pairs=args.n,
                 drop_stale=False,
+                safety=safety,
             )
         src.close()
         print(json.dumps({"pairs": s.pairs, "states": dict(s.states)}), file=sys.stderr)
