@@ -128,7 +128,11 @@ def test_rejected_pair_has_its_reason(bouguet, tmp_path, capsys):
     d = json.loads(out)
     assert d["pairs_found"] == 9
     assert d["rejected"] == [
-        {"pair": [str(L / "10.jpg"), str(R / "10.jpg")], "reason": "no board in left image"}
+        {
+            "pair": [str(L / "10.jpg"), str(R / "10.jpg")],
+            "reason": "no board in left image",
+            "kind": "no_board",
+        }
     ]
 
 
@@ -247,3 +251,39 @@ def test_charuco_needs_marker_size(tmp_path, capsys):
     ]
     line = _one_line_error(*_run(args, capsys)[::2])
     assert "--marker-mm" in line
+
+
+def test_three_pairs_refused_without_force(bouguet, tmp_path, capsys):
+    """Three real pairs fit (RMS ~0.2 px) but are far too few: the verdict is 'redo'
+    ("only 3 pairs used (at least 8)"), so no rig is written unless --force."""
+    args = _args(tmp_path, "x", "y")
+    args[2], args[4] = str(bouguet / "left0[123].jpg"), str(bouguet / "right0[123].jpg")
+    args[8] = "30"
+    line = _one_line_error(*_run(args, capsys)[::2])
+    assert "redo" in line and "only 3 pairs used" in line and "--force" in line
+    assert not (tmp_path / "rig.yaml").exists()
+    code, out, err = _run([*args, "--force", "--json"], capsys)
+    assert code == 0, err
+    assert "redo" in err and "only 3 pairs used" in err
+    assert json.loads(out)["verdict"]["level"] == "redo"
+    assert StereoRig.load(tmp_path / "rig.yaml").baseline_mm > 0
+
+
+def test_report_shows_both_sigma_and_every_model_candidate(bouguet, tmp_path, capsys):
+    args = _args(tmp_path, "x", "y")
+    args[2], args[4] = str(bouguet / "left*.jpg"), str(bouguet / "right*.jpg")
+    args[8] = "30"
+    code, out, err = _run([*args, "--report", str(tmp_path / "rep")], capsys)
+    assert code == 0, err
+    # human output: every candidate's held-out figures, the winner's reason, both σ
+    assert "lens model " in out and all(m in out for m in ("plumb_bob", "rational", "thin_prism"))
+    assert "σ used for measurement: cross-validated" in out
+    page = (tmp_path / "rep" / "report.html").read_text()
+    assert "id='model-choice'" in page and "id='sigma-basis'" in page
+    assert page.count("<tr><td>thin_prism</td>") == 1
+    rig = StereoRig.load(tmp_path / "rig.yaml")
+    assert rig.covariance is not None and rig.covariance.basis == "cross_validated"
+    pix = rig.meta["sigma_pixel_noise"]["baseline_mm"]
+    assert rig.sigma["baseline_mm"] == pytest.approx(
+        pix * rig.meta["sigma_inflation"]["factor"], rel=1e-9
+    )

@@ -41,8 +41,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dict", default="4x4_50", help="ChArUco ArUco dictionary (default 4x4_50)")
     p.add_argument("--out", required=True, help="rig file to write (.yaml or .xml)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--model", choices=("plumb_bob", "rational"), default="plumb_bob")
+    p.add_argument(
+        "--model",
+        choices=("auto", "plumb_bob", "rational", "thin_prism"),
+        default="auto",
+        help="lens model (default auto: the candidates' k-fold held-out error decides; "
+        "a forced model is refused when held-out pairs show it worse than a simpler one)",
+    )
     p.add_argument("--no-reject", action="store_true", help="keep pairs that do not fit")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write the rig even when the verdict is 'redo' (too few pairs, poor fit, ...)",
+    )
     p.add_argument(
         "--cross-validate",
         action="store_true",
@@ -109,10 +120,17 @@ def _coverage(result) -> object:
     return fn([d for d in result.detections if d.index in used], board=result.board)
 
 
+def _verdict(result) -> tuple[str, list[tuple[str, str]]]:
+    """The report's verdict (good / usable / redo) and its rules, without images."""
+    from stereodist.calib.report import collect, verdict
+
+    return verdict(collect(result, read_images=False))
+
+
 def run(args: argparse.Namespace) -> int:
     from stereodist.calib.solve import SolveOptions, calibrate_files
     from stereodist.cli._board import board_from_options
-    from stereodist.errors import InputError
+    from stereodist.errors import CalibrationError, InputError
 
     board = board_from_options(args)
     if args.report:
@@ -146,8 +164,20 @@ def run(args: argparse.Namespace) -> int:
     except BoardNotFoundError as exc:
         raise BoardNotFoundError(f"{exc}{_inner_hint(board, lefts)}") from None
     result.coverage = _coverage(result)
+    level, rules = _verdict(result)
+    redo = [text for lv, text in rules if lv == "redo"]
+    if redo and not args.force:
+        raise CalibrationError(
+            f"not writing {args.out}: verdict 'redo' ({'; '.join(redo)}); "
+            "capture more or better pairs, or pass --force"
+        )
+    if redo:
+        sys.stderr.write(
+            f"warning: verdict 'redo' ({'; '.join(redo)}); written because of --force\n"
+        )
     result.rig.save(args.out)
     out = result.to_json()
+    out["verdict"] = {"level": level, "rules": [{"level": lv, "text": t} for lv, t in rules]}
     if args.cross_validate:
         from stereodist.calib.crossval import cross_validate
 
@@ -168,10 +198,19 @@ def _print_human(result, out: dict, path: str) -> None:
         f"pairs: {result.pairs_found} found, {result.pairs_used} used, "
         f"{len(result.rejected)} rejected\n"
     )
+    inf = rig.meta.get("sigma_inflation")
+    basis = rig.meta.get("sigma_basis", "pixel_noise")
     w(
         f"RMS {rig.rms_px:.3f} px   baseline {rig.baseline_mm:.3f} ± "
-        f"{s.get('baseline_mm', float('nan')):.3f} mm (1σ)\n"
+        f"{s.get('baseline_mm', float('nan')):.3f} mm (1σ, {basis.replace('_', ' ')})\n"
     )
+    if inf:
+        pix = rig.meta.get("sigma_pixel_noise", {})
+        w(
+            f"σ used for measurement: {basis.replace('_', '-')} (pixel-noise σ of the baseline "
+            f"{pix.get('baseline_mm', float('nan')):.3f} mm x {inf['factor']:.2f}); "
+            f"{inf['reason']}\n"
+        )
     w(f"{'':6s}{'fx':>16s}{'fy':>16s}{'cx':>16s}{'cy':>16s}\n")
     for side, cam in (("left", rig.left), ("right", rig.right)):
         cells = [
@@ -182,12 +221,50 @@ def _print_human(result, out: dict, path: str) -> None:
     w("T_mm  " + " ".join(f"{v:9.3f}" for v in rig.T) + "\n")
     for (l, r), reason in result.rejected:
         w(f"rejected {l} | {r}: {reason}\n")
+    bow = out.get("board_bow")
+    if bow:
+        w(
+            f"board bow: x {bow['bx_mm']:+.3f} mm, y {bow['by_mm']:+.3f} mm "
+            + (
+                f"(kept: Δχ² {bow['delta_chi2']:.0f} > {bow['threshold']:g}; RMS "
+                f"{bow['rms_flat_px']:.3f} -> {bow['rms_bowed_px']:.3f} px, baseline "
+                f"{bow['baseline_change_mm']:+.3f} mm, fx left {bow['fx_left_change_pct']:+.3f} %)"
+                if bow["supported"]
+                else f"(not supported by the data: Δχ² {bow['delta_chi2']:.1f}; board taken as flat)"
+            )
+            + "\n"
+        )
+    mc = out.get("model_choice")
+    if mc:
+        w(f"lens model {mc['winner']}: {mc['reason']}\n")
+        w(
+            f"  {'model':11s}{'in-sample':>10s}{'held-out':>10s}{'±':>7s}{'scale':>9s}{'adjacent':>10s}\n"
+        )
+        for c in mc["candidates"]:
+            w(
+                f"  {c['model']:11s}{c['in_sample_rms_px']:9.3f}px{c['reproj_rms_px']:8.3f}px"
+                f"{c['reproj_se_px']:7.3f}{c['scale_rms'] * 100:8.3f}%{c['adjacent_rms_mm']:8.3f}mm"
+                + (f"  refused: {c['refused']}" if c["refused"] else "")
+                + "\n"
+            )
     if "cross_validation" in out:
         cv = out["cross_validation"]
         zb = cv["z"].get("baseline_mm", float("nan"))
         w(
             f"cross-validation ({cv['halves'][0]}+{cv['halves'][1]} pairs): baseline "
             f"difference {cv['difference']['baseline_mm']:+.3f} mm = {zb:+.2f}σ; worst "
-            f"{cv['worst']['parameter']} {cv['worst']['z']:+.2f}σ\n"
+            f"{cv['worst']['parameter']} {cv['worst']['z']:+.2f}σ (pixel-noise σ)"
+            + (
+                f"; {cv['within_2_inflated']:.0%} of parameters within 2 of the inflated σ"
+                if "within_2_inflated" in cv
+                else ""
+            )
+            + "\n"
         )
+    v = out.get("verdict")
+    if v:
+        w(f"verdict: {v['level']}\n")
+        for r in v["rules"]:
+            if r["level"] != "good":
+                w(f"  [{r['level']}] {r['text']}\n")
     w(f"wrote {path}\n")

@@ -11,7 +11,10 @@ from typing import Any
 
 from stereodist.cli._types import positive_float, positive_int
 
-HELP = "measure in real time from cameras, files or the simulator (JSON lines, UDP, WebSocket)"
+HELP = (
+    "measure in real time from cameras, files or the simulator (JSON lines, UDP, WebSocket, "
+    "Foxglove, a dashboard page, MCAP/ROS 2 recordings)"
+)
 DESCRIPTION = """\
 Measure the distance between two targets on every frame pair, in real time, with a
 1-sigma uncertainty and a safety state (VALID / DEGRADED / INVALID + reasons), and
@@ -27,6 +30,9 @@ examples:
       --udp 127.0.0.1:9870 --record run.mcap
   stereodist live --source video:L.avi,R.avi --calib rig.yaml --targets red-circles \\
       --json-lines out.jsonl
+  stereodist live --source usb:0,1 --calib rig.yaml --dashboard 0.0.0.0:8080 \\
+      --foxglove 127.0.0.1:8765 --record run.mcap --ros2
+      (prints the page's URL with its token, and the Foxglove URL, on stderr)
 
 output (one line per pair):
   {"schema": "stereodist.measurement/1", "frame": 12, "t_capture_s": 0.4, "latency_ms": 3.1,
@@ -148,6 +154,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="measure every pair (default for files)",
     )
     p.add_argument("--quiet", action="store_true", help="no status line on stderr")
+    rig = p.add_argument_group("rig health (docs/rig-health.md)")
+    rig.add_argument(
+        "--rig-reference",
+        metavar="TARGET",
+        help="a target fixed to the rig (e.g. marker:9 on the helmet brim): a knock of the "
+        "right camera makes readings INVALID 'rig:' (taught over the first pairs)",
+    )
+    rig.add_argument(
+        "--rig-reference-file",
+        metavar="FILE.json",
+        help="the reference's taught pixels (check-rig --teach) instead of the first pairs",
+    )
+    rig.add_argument(
+        "--rig-correct",
+        action="store_true",
+        help="apply the estimated rotation correction (reported as rig_correction)",
+    )
+    rig.add_argument(
+        "--rig-check",
+        action="store_true",
+        help="check pitch/roll from matched features (implied by --rig-reference)",
+    )
 
 
 class StatusLine:
@@ -189,6 +217,38 @@ class StatusLine:
             self.stream.flush()
 
 
+def _rig_health(args: argparse.Namespace) -> Any:
+    """A ``rig -> RigHealth`` factory from the rig-health flags, or None."""
+    from stereodist.errors import InputError
+
+    ref = getattr(args, "rig_reference", None)
+    if not (ref or args.rig_check):
+        if args.rig_correct or args.rig_reference_file:
+            raise InputError("--rig-correct/--rig-reference-file need --rig-reference")
+        return None
+    if args.rig_correct and not ref:
+        raise InputError("--rig-correct needs --rig-reference (yaw is fixed by it)")
+    doc = None
+    if args.rig_reference_file:
+        import json
+        from pathlib import Path
+
+        try:
+            doc = json.loads(Path(args.rig_reference_file).read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"--rig-reference-file {args.rig_reference_file}: {exc}") from None
+
+    def make(rig: Any) -> Any:
+        from stereodist.live.righealth import RigHealthConfig, build_rig_health, load_taught
+
+        h = build_rig_health(rig, ref, config=RigHealthConfig(apply_correction=args.rig_correct))
+        if doc is not None:
+            load_taught(h, doc, where=f"--rig-reference-file {args.rig_reference_file}")
+        return h
+
+    return make
+
+
 def run(args: argparse.Namespace) -> int:
     from stereodist.errors import InputError
     from stereodist.live.filter import FilterConfig
@@ -211,6 +271,7 @@ def run(args: argparse.Namespace) -> int:
         stale_after_ms=args.stale_ms,
         depth_range_mm=(lo, hi),
     )
+    rig_health = _rig_health(args)
     source = open_source(args.source)
     publishers: list[Any] = []
     status = None if args.quiet else StatusLine()
@@ -291,6 +352,8 @@ def run(args: argparse.Namespace) -> int:
                         filter=FilterConfig(enabled=not args.no_filter),
                         drop_stale=args.drop_stale,
                         on_message=tally,
+                        rig_health=rig_health,
+                        target_options={"calib": args.calib} if args.calib else None,
                     )
             except KeyboardInterrupt:
                 signum = stop.received or signal.SIGINT

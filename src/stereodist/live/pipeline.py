@@ -33,6 +33,7 @@ from stereodist.geometry.primitives import (
 )
 from stereodist.live.filter import DistanceFilter, FilterConfig, closing
 from stereodist.live.measurement import measurement, target_entry
+from stereodist.live.pairing import PairingConfig, PairingMonitor, check_pairing
 from stereodist.live.safety import (
     INVALID,
     PairFacts,
@@ -89,6 +90,10 @@ class MeasurementPipeline:
     - otherwise the rectified pixels are triangulated, the covariance propagated
       from ``sigma_px``.
 
+    ``rig_health``: a :class:`~stereodist.live.righealth.RigHealth` (knock checks, step
+    4b of :meth:`process`; its flags join the pair's, its ``rig_health`` and
+    ``rig_correction`` go into the message).
+
     The distance and its pixel-noise σ are
     :func:`~stereodist.geometry.primitives.primitive_distance`; the calibration part
     is :meth:`_calibration_rel_sigma`.
@@ -102,7 +107,9 @@ class MeasurementPipeline:
         safety: SafetyConfig | None = None,
         filter: FilterConfig | None = None,
         target_options: dict[str, Any] | None = None,
+        rig_health: Any = None,
     ) -> None:
+        self.rig_health = rig_health  # a live.righealth.RigHealth, or None
         self.safety_config = safety or SafetyConfig()
         self.stereo = SparseStereo(rig, depth_range_mm=self.safety_config.depth_range_mm)
         if isinstance(targets, str):
@@ -124,6 +131,8 @@ class MeasurementPipeline:
             self.safety_config, f_px=self.stereo.f_px, baseline_mm=self.stereo.baseline_mm
         )
         self.filter = DistanceFilter(filter or FilterConfig())
+        cfg = PairingConfig(max_driver_skew_ms=self.safety_config.max_skew_ms)
+        self.pairing = PairingMonitor(cfg)  # stale pairing (a camera dropped a frame)
         self.timer = StageTimer()
         self._prev_hash: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
         self._found_last = dict.fromkeys(self.names, True)  # no "recovered" on the first pair
@@ -207,6 +216,7 @@ class MeasurementPipeline:
         """INVALID message for a pair that could not be read (one or both cameras stopped)."""
         reason = f"stopped:{side}: {detail}"
         self._invalid_reset(reason)
+        self.pairing.reset()
         self._prev_hash = (None, None)
         self.last_frame = max(self.last_frame, index)
         return measurement(
@@ -346,6 +356,19 @@ class MeasurementPipeline:
             self._found_last[o.name] = found
         return out
 
+    def _pairing(self, pair: Any, obs: list[Any], frozen: tuple[bool, bool]) -> list[str]:
+        """5b. ``pairing:`` reasons: has a camera dropped a frame (live/pairing.py)?"""
+        points = [(o.name, o.left_px, o.right_px) for o in obs]
+        skew_ms = 1000.0 * abs(float(pair.t_right_s - pair.t_left_s))
+        facts = self.pairing.update(
+            int(pair.index),
+            points,
+            meta=getattr(pair, "meta", None),
+            frozen=frozen,
+            skewed=skew_ms > self.safety_config.max_skew_ms,
+        )
+        return check_pairing(facts, self.pairing.config)
+
     # -- the per-pair path ---------------------------------------------------------------
     def process(
         self,
@@ -395,6 +418,15 @@ class MeasurementPipeline:
             if raw_d is not None and not np.isfinite([raw_d, raw_sigma]).all():
                 pair_flags.append((INVALID, "distance: not finite"))
                 raw_d = raw_sigma = None
+        rig_status = None  # 4b. rig health (live/righealth.py)
+        if self.rig_health is not None:
+            from stereodist.live.righealth import pipeline_step
+
+            rig_status = pipeline_step(self.rig_health, self, pair, obs)
+            pair_flags += rig_status.flags
+            extra = {**(extra or {}), "rig_health": rig_status.message}
+            if rig_status.correction is not None:
+                extra["rig_correction"] = rig_status.correction
         t3 = clock()
         tfacts = self._target_facts(obs)  # 5. safety facts
         skew_ms = 1000.0 * float(pair.t_right_s - pair.t_left_s)
@@ -406,6 +438,7 @@ class MeasurementPipeline:
             targets=tfacts,
             drop_rate=drop_rate,
             flags=tuple(pair_flags),
+            pairing=self._pairing(pair, obs, (frozen_l, frozen_r)),
         )
         bad, _ = check_pair(
             facts, self.safety_config, disparity_px_range=self.monitor.disparity_px_range
@@ -423,6 +456,8 @@ class MeasurementPipeline:
             sigma = float(np.hypot(f.sigma_mm, rel * f.distance_mm))
             close = closing(f, calibration_rel_sigma=rel)
             facts = dataclasses.replace(facts, sigma_mm=sigma, filter_reset=f.reset)
+            if self.rig_health is not None:
+                self.rig_health.last_sigma = sigma
         assessment = self.monitor.assess(facts)
         if assessment.state == INVALID:
             for t in self.targets:  # a target not seen in both views: search everywhere

@@ -221,6 +221,8 @@ def run_live(
     filter: FilterConfig | None = None,
     drop_stale: bool | None = None,
     on_message: Callable[[dict[str, Any]], None] | None = None,
+    rig_health: Any = None,
+    target_options: dict[str, Any] | None = None,
     decode: str = "auto",
 ) -> LiveSummary:
     """Run a source through the live pipeline until it ends, ``duration_s`` passes, or
@@ -239,11 +241,16 @@ def run_live(
         safety, filter: configurations. drop_stale: latest-frame semantics (None: the
             source's ``is_live``).
         on_message: called with every message after publishing (status lines, tests).
+        rig_health: a ``live.righealth.RigHealth`` for the pipeline (knock checks), or a
+            callable ``rig -> RigHealth`` (for a rig taken from the source).
+        target_options: options for the target kinds' ``from_spec`` (``calib``: the rig
+            file, so that ``fixed:FILE`` refuses a point taught with another rig).
         decode: ``"auto"``: a source that can decode grey only (``set_decode``: the
             video and USB sources on MJPG) is asked to, when every target needs grey
             only (``MeasurementPipeline.image_needs``) and no publisher looks at the
-            images (``uses_images`` False: JSON lines, UDP, WebSocket) and the source
-            is not open yet; ``"bgr"``: never; ``"grey"``: always (when it can).
+            images (``uses_images`` False: JSON lines, UDP, WebSocket), no
+            ``rig_health`` is given and the source is not open yet; ``"bgr"``: never;
+            ``"grey"``: always (when it can).
 
     RETURNED VALUE
         A :class:`LiveSummary`. Exceptions from the source other than end of stream and
@@ -261,11 +268,22 @@ def run_live(
         if rig is None:
             raise InputError(f"{source.describe()}: a calibrated rig is required")
     safety = safety or SafetyConfig()
-    pipe = MeasurementPipeline(rig, targets, safety=safety, filter=filter)
+    if callable(rig_health):
+        rig_health = rig_health(rig)
+    pipe = MeasurementPipeline(
+        rig,
+        targets,
+        safety=safety,
+        filter=filter,
+        target_options=target_options,
+        rig_health=rig_health,
+    )
     publishers = list(publishers)
     if decode == "auto":
-        grey = pipe.image_needs == "grey" and not any(
-            getattr(p, "uses_images", True) for p in publishers
+        grey = (
+            pipe.image_needs == "grey"
+            and rig_health is None  # its checks may look at the images
+            and not any(getattr(p, "uses_images", True) for p in publishers)
         )
         decode = "grey" if grey else "bgr"
     if decode not in ("bgr", "grey"):
