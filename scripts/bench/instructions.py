@@ -72,8 +72,22 @@ STAGES = (
     "safety",
     "publish",
 )
-KINDS = ("circles", "markers")
+KINDS = ("circles", "markers", "drinking")
 TARGETS = {"circles": "red-circles", "markers": "marker:3,marker:7"}
+
+
+def targets_of(kind: str, videos: Path) -> str:
+    """The ``--targets`` of a kind (drinking: the cup rim and the mouth's rest point)."""
+    if kind == "drinking":
+        x, y, z = json.loads((videos / "truth.json").read_text())["mouth_rest_mm"]
+        return f"cup-rim,fixed:{x:.3f},{y:.3f},{z:.3f}"
+    return TARGETS[kind]
+
+
+def rig_file(videos: Path) -> Path:
+    return videos / ("rig.yaml" if (videos / "rig.yaml").is_file() else "rig_truth.yaml")
+
+
 CALIB_STAGES = ("cal_empty", "cal_refine_on", "cal_refine_off")
 _ALL = ("top", *STAGES, *CALIB_STAGES)
 
@@ -165,11 +179,17 @@ def instrument(st: Stages) -> None:
     from stereodist.live.stereo import SparseStereo
     from stereodist.outputs.jsonl import JsonLinesPublisher
     from stereodist.sources.capture import CapturePairSource
-    from stereodist.targets import circles, markers, red_circles
+    from stereodist.targets import circles, red_circles
 
     st.wrap(CapturePairSource, "_read", "decode")
-    st.wrap(red_circles.RedCirclePair, "locate", "search")
-    st.wrap(markers.MarkerTarget, "locate", "search")
+    from stereodist.targets.base import kinds
+
+    seen = set()
+    for info in kinds().values():  # every kind's locate() (cup-rim, fixed, ... too)
+        cls = getattr(info.from_spec, "__self__", None)
+        if cls is not None and hasattr(cls, "locate") and cls not in seen:
+            seen.add(cls)
+            st.wrap(cls, "locate", "search")
     st.wrap(red_circles, "find_red_circles", "search")
     st.wrap(red_circles, "match_circles", "search")
     st.wrap(red_circles, "track_red_circle", "refine")
@@ -212,14 +232,15 @@ def child(args: argparse.Namespace) -> None:
         for _ in range(args.calib_calls):
             st.call("cal_empty", lambda: None)
     root = Path(args.videos)
-    rig = read_rig(root / "rig.yaml")
+    rig = read_rig(rig_file(root))
+    targets = targets_of(args.kind, root)
     src = VideoPairSource(root / "left.avi", root / "right.avi")
     if args.path == "sparse" and st is not None:
         # stages: one thread (source.read then process, as run_live does on its two
         # threads), so that no other thread's instructions run inside a trampoline
         from stereodist.live.pipeline import MeasurementPipeline
 
-        pipe = MeasurementPipeline(rig, TARGETS[args.kind])
+        pipe = MeasurementPipeline(rig, targets)
         if getattr(pipe, "image_needs", "colour") == "grey" and hasattr(src, "set_decode"):
             src.set_decode("grey")  # what run_live(decode="auto") does with JSON lines
         states: dict[str, int] = {}
@@ -245,7 +266,7 @@ def child(args: argparse.Namespace) -> None:
             s = run_live(
                 src,
                 rig,
-                TARGETS[args.kind],
+                targets,
                 publishers=[pub],
                 max_pairs=args.n,
                 drop_stale=False,
@@ -327,7 +348,14 @@ def _calibrate_marker_refine(st: Stages, rig: Any, root: Path, calls: int) -> No
 def write_videos(kind: str, n: int, out: Path) -> Path:
     """The kind's MJPG video pair (module docstring), rendered once into ``out/kind``."""
     root = out / kind
-    if (root / "left.avi").is_file() and (root / "rig.yaml").is_file():
+    if (root / "left.avi").is_file() and (
+        root / "truth.json" if kind == "drinking" else root / "rig.yaml"
+    ).is_file():
+        return root
+    if kind == "drinking":
+        from stereodist.sim.drinking import write_drinking
+
+        write_drinking(root, n, workers=2)
         return root
     if kind == "circles":
         from stereodist.sim.animated import write_videos as wv
@@ -517,6 +545,8 @@ def main(argv: list[str] | None = None) -> int:
         # the videos hold N + 4 pairs (the capture thread reads ahead)
         videos = write_videos(kind, N + 4, work)
         paths = [p for p, off in (("sparse", args.no_sparse), ("naive", args.no_naive)) if not off]
+        if kind == "drinking":
+            paths = [p for p in paths if p != "naive"]  # no naive recipe for the cup rim
         for path in paths:
             kw = dict(
                 videos=videos,
@@ -542,7 +572,7 @@ def main(argv: list[str] | None = None) -> int:
             row: dict[str, Any] = {
                 "kind": kind,
                 "path": path,
-                "targets": TARGETS[kind],
+                "targets": targets_of(kind, videos),
                 "pairs": [N, M],
                 "total": total,
                 "total_instrumented": total_instr,
