@@ -16,7 +16,9 @@ Method (docs/live.md, "Instruction budget"):
   (two red discs, cup marker 7, mouth; no faults) with ``--targets red-circles``;
   ``markers`` is the benchmark scene of ``stereodist bench`` (markers 3 and 7 moving,
   ``stereodist.bench.live.render_frames``) written as the same kind of MJPG video pair
-  (quality 95), with ``--targets marker:3,marker:7``. 640x480, the seed-like rig.
+  (quality 95), with ``--targets marker:3,marker:7``; ``drinking`` is
+  ``stereodist.sim.drinking.write_drinking`` with ``--targets cup-rim,fixed:X,Y,Z`` (the
+  mouth's rest point from its truth; no naive recipe). 640x480, the seed-like rig.
 - Each figure is a separate process under ``valgrind --tool=callgrind`` with
   ``cv2.setNumThreads(1)``. The sparse path is ``stereodist.live.runner.run_live`` on a
   ``VideoPairSource`` (capture thread decoding, measurement thread, a JSON-lines
@@ -28,9 +30,10 @@ Method (docs/live.md, "Instruction budget"):
   each stage function is called through a C trampoline (``sd__OUTER__STAGE(cb)``,
   compiled here with gcc, called with ctypes): callgrind's inclusive cost of the
   trampolines, minus the trampolines nested inside them, is each stage's exclusive
-  cost. The trampolines cost instructions themselves (measured: ``overhead`` per call,
-  subtracted); the total per pair is taken from the plain (uninstrumented) runs,
-  ``other`` is the total minus the stages (runner, slot, Python glue). The plain runs
+  cost. The trampolines cost instructions themselves (~2.7 k per call, included in
+  the stages). ``total`` is that of the stage runs; ``runner`` that of plain
+  (uninstrumented) ``run_live`` runs, printed apart;
+  ``other`` is the total minus the stages (loop, Python glue). The plain runs
   set the watchdog's timeout out of reach (valgrind runs ~50x slower than the CPU:
   every pair would be ``stale`` and restart the full-image searches). The
   instrumented runs read and measure on one thread (``source.read()`` then
@@ -40,7 +43,7 @@ Method (docs/live.md, "Instruction budget"):
 - Markers: OpenCV's ``detectMarkers`` does the sub-pixel corner refinement inside one
   call (the wheel has no symbols), so ``refine`` for markers is measured apart in the
   same process: the ROI detector with ``CORNER_REFINE_SUBPIX`` minus with
-  ``CORNER_REFINE_NONE`` on the ROIs of the run's last pair, moved from ``search``.
+  ``CORNER_REFINE_NONE`` on the ROIs of the video's first pair, moved from ``search``.
 
 Needs valgrind (Debian: ``apt-get install valgrind``) and gcc. Each run takes
 20-120 s under valgrind.
@@ -591,7 +594,7 @@ def main(argv: list[str] | None = None) -> int:
                 moved = min(refine, per["search"])
                 per["refine"] += moved
                 per["search"] -= moved
-            per["other"] = total - sum(per[s] for s in STAGES)
+            per["other"] = total_instr - sum(per[s] for s in STAGES)
             report.append(row)
     if args.json:
         print(json.dumps(report, indent=2))
@@ -613,8 +616,12 @@ def format_report(report: list[dict[str, Any]]) -> str:
                 continue
             lines.append(f"  {s:<12}{v / 1e6:>9.2f}")
         lines.append(
-            f"  {'total':<12}{row['total'] / 1e6:>9.2f}   (plain run; instrumented {row['total_instrumented'] / 1e6:.2f})"
+            f"  {'total':<12}{row['total_instrumented'] / 1e6:>9.2f}   (the stage runs, one thread)"
         )
+        if row["total"] != row["total_instrumented"]:
+            lines.append(
+                f"  {'runner':<12}{row['total'] / 1e6:>9.2f}   (run_live, two threads, plain)"
+            )
         lines.append("")
     return "\n".join(lines)
 
