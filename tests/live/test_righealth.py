@@ -292,5 +292,5 @@ def test_live_cli_rig_reference(knock_frames, tmp_path):
 def test_live_cli_rig_flags_need_a_reference(capsys):
     from stereodist.cli.main import main
 
-    assert main(["live", "--source", "sim:n_frames=1", "--rig-correct"]) == 2
+    assert main(["live", "--source", "sim:n_frames=1", "--rig-correct"]) == 1
     assert "--rig-correct" in capsys.readouterr().err

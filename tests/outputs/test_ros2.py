@@ -185,7 +185,7 @@ def test_quaternion_round_trip(seed):
 def test_ros2_needs_record(capsys):
     from stereodist.cli.main import main
 
-    assert main(["live", "--source", "sim:n_frames=1", "--ros2", "--quiet"]) == 2
+    assert main(["live", "--source", "sim:n_frames=1", "--ros2", "--quiet"]) == 1
     assert "--ros2 needs --record" in capsys.readouterr().err
 
 
