@@ -215,24 +215,7 @@ def distance_sigma(
     _, J = _pixel_jacobian(rig, qL, qR, dist)
     s_pix = np.concatenate([np.repeat(sL, 2), np.repeat(sR, 2)])
     var_pix = float(np.sum((J[0] * s_pix) ** 2))
-    var_cal = 0.0
-    cc = calibration_covariance(rig) if include_calibration else None
-    if cc is not None:
-        names_used, C = cc
-        names, p0 = _param_vector(rig)
-        idx = [names.index(n) for n in names_used]
-        steps = np.sqrt(np.maximum(np.diag(C), 0.0))
-        g = np.zeros(len(idx))
-        for k, (i, h) in enumerate(zip(idx, steps, strict=True)):
-            if h == 0:
-                continue
-            vals = []
-            for sgn in (1.0, -1.0):
-                p = p0.copy()
-                p[i] += sgn * h
-                vals.append(dist(triangulate_midpoint(_rig_from(rig, names, p), qL, qR)))
-            g[k] = (vals[0] - vals[1]) / (2 * h)
-        var_cal = float(g @ C @ g)
+    var_cal = calibration_sigma(rig, qL, qR, dist) ** 2 if include_calibration else 0.0
     return DistanceSigma(
         total_mm=float(np.sqrt(var_pix + var_cal)),
         pixel_mm=float(np.sqrt(var_pix)),
