@@ -92,13 +92,40 @@ def point_circle_distance(
     return float(np.linalg.norm(p - q)), q
 
 
-def _grad(f, x: NDArray[np.float64], step: NDArray[np.float64]) -> NDArray[np.float64]:
-    g = np.empty_like(x)
-    for i in range(x.size):
-        e = np.zeros_like(x)
-        e[i] = step[i]
-        g[i] = (f(x + e) - f(x - e)) / (2 * step[i])
-    return g
+def _point_circle_distances(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Distances for (K, 10) rows ``(p, centre, normal, radius)``, vectorised (the
+    same formula as :func:`point_circle_distance`, off the axis)."""
+    p, c, n, r = x[:, 0:3], x[:, 3:6], x[:, 6:9], x[:, 9:10]
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    v = p - c
+    w = v - np.sum(v * n, axis=1, keepdims=True) * n
+    rho = np.linalg.norm(w, axis=1, keepdims=True)
+    q = c + r * w / np.maximum(rho, 1e-300)
+    return np.linalg.norm(p - q, axis=1)
+
+
+# central-difference steps over (p, centre, normal, radius): mm, mm, unit, mm
+_STEPS = np.array([1e-4] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-4])
+_PERTURB = np.concatenate([np.diag(_STEPS), -np.diag(_STEPS)])  # (20, 10)
+
+
+def _point_circle_gradient(
+    p: NDArray[np.float64], circle: Circle3D
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Gradient of the point-circle distance w.r.t. ``p`` (3,) and the circle's
+    ``(centre, normal, radius)`` (7,): central differences, all 20 evaluations in one
+    array pass (on the axis, where the nearest point is not unique, the per-call
+    formula's choice of direction is used)."""
+    x0 = np.concatenate([p, circle.params()])
+    X = x0 + _PERTURB
+    n = circle.normal / np.linalg.norm(circle.normal)
+    v = p - circle.centre
+    if np.linalg.norm(v - (v @ n) * n) < 1e-3:  # within a µm of the axis: per-call formula
+        f = np.array([point_circle_distance(x[0:3], x[3:6], x[6:9], x[9])[0] for x in X])
+    else:
+        f = _point_circle_distances(X)
+    g = (f[:10] - f[10:]) / (2 * _STEPS)
+    return g[:3], g[3:]
 
 
 def primitive_distance(a: Primitive, b: Primitive) -> tuple[float, float]:
@@ -116,16 +143,7 @@ def primitive_distance(a: Primitive, b: Primitive) -> tuple[float, float]:
         return d, float(np.sqrt(max(var, 0.0)))
     if isinstance(a, Point3D) and isinstance(b, Circle3D):
         d, _ = point_circle_distance(a.xyz, b.centre, b.normal, b.radius)
-        gp = _grad(
-            lambda x: point_circle_distance(x, b.centre, b.normal, b.radius)[0],
-            a.xyz,
-            np.full(3, 1e-4),
-        )
-        gc = _grad(
-            lambda q: point_circle_distance(a.xyz, q[:3], q[3:6], q[6])[0],
-            b.params(),
-            np.array([1e-4] * 3 + [1e-6] * 3 + [1e-4]),
-        )
+        gp, gc = _point_circle_gradient(np.asarray(a.xyz, np.float64), b)
         var = gp @ a.cov @ gp + gc @ b.cov @ gc
         return d, float(np.sqrt(max(var, 0.0)))
     raise ValueError("the distance between two circles is not defined")
