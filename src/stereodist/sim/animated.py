@@ -477,31 +477,53 @@ def _executor(workers: int) -> Executor:
     return ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
 
 
-def render_frames(
-    jobs: Sequence[FrameJob], *, workers: int = 2, progress: bool = False
-) -> Iterable[tuple[NDArray[np.uint8], NDArray[np.uint8], dict[str, Any]]]:
-    """Render jobs in order, on ``workers`` processes (1: in this process)."""
+def render_in_order(
+    jobs: Sequence[Any], render: Any, *, workers: int = 2, progress: bool = False
+) -> Iterable[Any]:
+    """``render(job)`` for every job, yielded in order, on ``workers`` processes (1: in
+    this process), with a progress bar on stderr when ``progress``. ``render`` must be
+    a module-level function (it is sent to the worker processes); warm any cache the
+    workers should inherit (ray tables, textures) before the first item is taken."""
     from tqdm import tqdm
 
     if int(workers) != workers or workers < 1:
         raise InputError(f"workers must be a positive integer, got {workers!r}")
-    if jobs:
-        from stereodist.sim.render import ray_table
-
-        ray_table(jobs[0].rig.left), ray_table(jobs[0].rig.right)  # once, before any fork
     bar = tqdm(total=len(jobs), desc="render", unit="pair", disable=not progress, file=sys.stderr)
     try:
         if workers == 1 or len(jobs) <= 1:
             for job in jobs:
-                yield render_frame(job)
+                yield render(job)
                 bar.update()
         else:
             with _executor(min(int(workers), len(jobs), os.cpu_count() or 1)) as ex:
-                for out in ex.map(render_frame, jobs, chunksize=1):
+                for out in ex.map(render, jobs, chunksize=1):
                     yield out
                     bar.update()
     finally:
         bar.close()
+
+
+def render_frames(
+    jobs: Sequence[FrameJob], *, workers: int = 2, progress: bool = False
+) -> Iterable[tuple[NDArray[np.uint8], NDArray[np.uint8], dict[str, Any]]]:
+    """Render jobs in order, on ``workers`` processes (1: in this process)."""
+    if jobs:
+        from stereodist.sim.render import ray_table
+
+        ray_table(jobs[0].rig.left), ray_table(jobs[0].rig.right)  # once, before any fork
+    yield from render_in_order(jobs, render_frame, workers=workers, progress=progress)
+
+
+def open_mjpg_writer(
+    path: str | Path, fps: float, size: tuple[int, int], quality: float, *, name: Any = None
+) -> cv2.VideoWriter:
+    """An opened MJPG ``cv2.VideoWriter`` at ``path`` (size (width, height), JPEG quality
+    1-100); InputError naming ``name`` (default ``path``) when it cannot be opened."""
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), float(fps), tuple(size))
+    if not vw.isOpened():
+        raise InputError(f"{name if name is not None else path}: cannot write an MJPG video")
+    vw.set(cv2.VIDEOWRITER_PROP_QUALITY, float(quality))
+    return vw
 
 
 def _write_frames(
@@ -601,11 +623,7 @@ def write_videos(
         writers: list[cv2.VideoWriter] = []
         try:
             for p, tmp in zip(paths, tmp_paths, strict=True):
-                vw = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"MJPG"), float(fps), (w, h))
-                if not vw.isOpened():
-                    raise InputError(f"{p}: cannot write an MJPG video")
-                vw.set(cv2.VIDEOWRITER_PROP_QUALITY, float(quality))
-                writers.append(vw)
+                writers.append(open_mjpg_writer(tmp, fps, (w, h), quality, name=p))
             _write_frames(jobs, writers, fl, frames, workers=workers, progress=progress)
         finally:
             for vw in writers:

@@ -58,7 +58,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -72,7 +71,13 @@ from stereodist.errors import InputError
 from stereodist.geometry.primitives import point_circle_distance
 from stereodist.geometry.projection import project
 from stereodist.rig import StereoRig
-from stereodist.sim.animated import SIDES, Fault, _executor, frame_seed
+from stereodist.sim.animated import (
+    SIDES,
+    Fault,
+    frame_seed,
+    open_mjpg_writer,
+    render_in_order,
+)
 from stereodist.sim.cup import Cup, CupColours, cup_pose, rim_truth
 from stereodist.sim.effects import Effects
 from stereodist.sim.face import KEYPOINT_NAMES, FaceSurface
@@ -646,30 +651,12 @@ def render_drinking(
     jobs: Sequence[DrinkingJob], *, workers: int = 2, progress: bool = False
 ) -> Iterable[tuple[NDArray[np.uint8], NDArray[np.uint8], dict[str, Any]]]:
     """Render jobs in order, on ``workers`` processes (1: in this process)."""
-    import sys
-
-    from tqdm import tqdm
-
     from stereodist.sim.render import ray_table
 
-    if int(workers) != workers or workers < 1:
-        raise InputError(f"workers must be a positive integer, got {workers!r}")
     if jobs:
         ray_table(jobs[0].rig.left), ray_table(jobs[0].rig.right)  # once, before any fork
         _face()
-    bar = tqdm(total=len(jobs), desc="render", unit="pair", disable=not progress, file=sys.stderr)
-    try:
-        if workers == 1 or len(jobs) <= 1:
-            for job in jobs:
-                yield render_drinking_frame(job)
-                bar.update()
-        else:
-            with _executor(min(int(workers), len(jobs), os.cpu_count() or 1)) as ex:
-                for out in ex.map(render_drinking_frame, jobs, chunksize=1):
-                    yield out
-                    bar.update()
-    finally:
-        bar.close()
+    yield from render_in_order(jobs, render_drinking_frame, workers=workers, progress=progress)
 
 
 def write_drinking(
@@ -734,13 +721,7 @@ def write_drinking(
     out.mkdir(parents=True, exist_ok=True)
     w, h = rig.left.image_size
     paths = (out / "left.avi", out / "right.avi")
-    writers = []
-    for p in paths:
-        vw = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*"MJPG"), float(fps), (w, h))
-        if not vw.isOpened():
-            raise InputError(f"{p}: cannot write an MJPG video")
-        vw.set(cv2.VIDEOWRITER_PROP_QUALITY, float(quality))
-        writers.append(vw)
+    writers = [open_mjpg_writer(p, fps, (w, h), quality) for p in paths]
     jobs = drinking_jobs(
         n_frames - min(n_drops.values()),
         scene=scene,

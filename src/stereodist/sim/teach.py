@@ -26,20 +26,18 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from stereodist.errors import InputError
 from stereodist.geometry.projection import project
 from stereodist.rig import StereoRig
-from stereodist.sim.animated import _executor, frame_seed
+from stereodist.sim.animated import frame_seed, open_mjpg_writer, render_in_order
 from stereodist.sim.drinking import DrinkingScene
 from stereodist.sim.effects import Effects
 from stereodist.sim.render import VISIBLE, point_states, render_image
@@ -160,11 +158,7 @@ def _render(jobs: Sequence[TeachJob], workers: int) -> Iterable[tuple]:
     if jobs:
         ray_table(jobs[0].rig.left), ray_table(jobs[0].rig.right)
         jobs[0].scene.drinking.face  # noqa: B018  (load the photo before any fork)
-    if workers == 1 or len(jobs) <= 1:
-        yield from (render_teach_frame(j) for j in jobs)
-        return
-    with _executor(min(int(workers), len(jobs), os.cpu_count() or 1)) as ex:
-        yield from ex.map(render_teach_frame, jobs, chunksize=1)
+    yield from render_in_order(jobs, render_teach_frame, workers=workers)
 
 
 def write_teach(
@@ -200,13 +194,7 @@ def write_teach(
     out.mkdir(parents=True, exist_ok=True)
     w, h = rig.left.image_size
     paths = (out / "left.avi", out / "right.avi")
-    writers = []
-    for p in paths:
-        vw = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*"MJPG"), float(fps), (w, h))
-        if not vw.isOpened():
-            raise InputError(f"{p}: cannot write an MJPG video")
-        vw.set(cv2.VIDEOWRITER_PROP_QUALITY, float(quality))
-        writers.append(vw)
+    writers = [open_mjpg_writer(p, fps, (w, h), quality) for p in paths]
     jobs = [TeachJob(scene, rig, i, float(fps), effects, int(seed)) for i in range(n_frames)]
     frames = []
     try:
