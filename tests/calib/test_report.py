@@ -100,8 +100,10 @@ def test_full_report_from_a_calibration(calibrated, tmp_path) -> None:
                     "Parameters (1-σ)", "Expected distance error vs depth"):  # fmt: skip
         assert f"<h2>{section}</h2>" in text
     imgs = re.findall(r'<img alt="([^"]+)" src="data:image/png;base64,', text)
-    assert imgs == ["per-pair RMS", "residual vectors", "coverage heat map",
+    assert imgs == ["per-pair RMS", "residual vectors", "residuals by region", "coverage heat map",
                     "rectified pair with guide lines", "distance error vs depth"]  # fmt: skip
+    # an exact simulated rig with the right lens model leaves no pattern by region
+    assert "a systematic pattern" not in text
     assert 'src="http' not in text and "<script" not in text  # self-contained, static
     # the page reports the calibration's own numbers
     assert f"{res.rig.baseline_mm:.3f}" in text
@@ -158,7 +160,7 @@ def test_report_renders_in_headless_chromium(calibrated, tmp_path) -> None:
             height = page.evaluate("document.body.scrollHeight")
         finally:
             browser.close()
-    assert len(sizes) == 5
+    assert len(sizes) == 6  # per-pair, residuals, residuals by region, coverage, rectified, error
     assert all(ok and w > 0 and h > 0 for ok, w, h in sizes), sizes
     assert re.match(r"(GOOD|USABLE|REDO)\b", verdict_text.strip()), verdict_text
     assert height > 1500 and not errors
@@ -176,3 +178,33 @@ def test_html_is_escaped_by_the_template(tmp_path):
     assert "<script>" not in page and "&lt;script&gt;alert(1)&lt;/script&gt;" in page
     assert "&lt;i&gt;t&lt;/i&gt;" in page and "a&lt;b&gt;.png" in page and "x &amp; y" in page
     assert page.count("<img ") >= 1 and "data:image/png;base64," in page
+
+
+def test_residual_cells_noise_vs_a_systematic_pattern() -> None:
+    """Residuals by region (issue 9: a systematic pattern means the model is wrong).
+
+    Pure noise: each cell's |mean| / standard error is Rayleigh(1) distributed, so over
+    48 cells the largest exceeds 4.5 with probability 48·exp(-4.5²/2) ≈ 0.2 %: the bound
+    holds for these fixed seeds with margin. A radial pattern as a too-simple lens model
+    leaves (0.2 px at the image corners, cubic in the radius, under 0.1 px noise; the
+    issue's plumb-bob misfit of a wide lens left 0.86 px RMS) must stand out: the
+    corner cells' mean is ~0.1 px over a standard error of ~0.01 px, > 8 of them.
+    """
+    from stereodist.calib.report import residual_cells
+
+    size = (640, 480)
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        q = rng.uniform(0, 1, (5000, 2)) * [639, 479]
+        noise = rng.normal(0, 0.1, (5000, 2))
+        rc = residual_cells(q, noise, size)
+        assert rc.z_max < 4.5, (seed, rc.z_max)
+        assert rc.count.sum() == 5000 and rc.count.shape == (6, 8)
+        d = q - [319.5, 239.5]
+        r = np.linalg.norm(d, axis=1, keepdims=True) / 400.0
+        pattern = 0.2 * r**3 * d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+        rc2 = residual_cells(q, noise + pattern, size)
+        assert rc2.z_max > 8, (seed, rc2.z_max)
+        # the pattern points outwards in the corner cells, as injected
+        assert rc2.mean_px[0, 0, 0] < 0 and rc2.mean_px[0, 0, 1] < 0
+        assert rc2.mean_px[-1, -1, 0] > 0 and rc2.mean_px[-1, -1, 1] > 0

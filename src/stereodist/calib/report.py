@@ -365,6 +365,92 @@ def _fig_per_pair(per_pair: list[dict[str, Any]]) -> str:
     return _png(fig)
 
 
+@dataclass(frozen=True)
+class ResidualCells:
+    """Residuals binned over the image: does the fit leave a pattern?
+
+    mean_px: (rows, cols, 2) mean residual vector (x, y) per cell (NaN where empty);
+    count: (rows, cols) corners per cell; z: (rows, cols) |mean| over its standard
+    error ``rms / sqrt(count)`` (NaN for cells with fewer than ``min_count``);
+    z_max: the largest z (0 when no cell qualifies). With a right model the cell means
+    are noise, so z_max stays near the extreme of ~N(0,1) magnitudes over the cells
+    (below ~4 for 48 cells); a systematic pattern (a lens model too simple, a
+    bowed board) gives cells far above that.
+    """
+
+    mean_px: NDArray[np.float64]
+    count: NDArray[np.int64]
+    z: NDArray[np.float64]
+    z_max: float
+
+
+def residual_cells(
+    q: NDArray[np.float64],
+    v: NDArray[np.float64],
+    image_size: tuple[int, int],
+    *,
+    grid: tuple[int, int] = (8, 6),
+    min_count: int = 10,
+) -> ResidualCells:
+    """Bin residual vectors ``v`` (N, 2) at pixels ``q`` (N, 2) into ``grid`` = (cols,
+    rows) cells over an image of ``image_size`` = (width, height); see
+    :class:`ResidualCells`.
+
+    SYNOPSIS
+        >>> rng = np.random.default_rng(0)
+        >>> q = rng.uniform(0, 640, (5000, 2)) * [1, 0.75]
+        >>> residual_cells(q, rng.normal(0, 0.1, (5000, 2)), (640, 480)).z_max < 4.5
+        True
+    """
+    q = np.asarray(q, np.float64).reshape(-1, 2)
+    v = np.asarray(v, np.float64).reshape(-1, 2)
+    gx, gy = grid
+    w, h = image_size
+    cx = np.clip((q[:, 0] + 0.5) * gx / w, 0, gx - 1e-9).astype(int)
+    cy = np.clip((q[:, 1] + 0.5) * gy / h, 0, gy - 1e-9).astype(int)
+    cell = cy * gx + cx
+    count = np.bincount(cell, minlength=gx * gy)
+    sums = np.stack([np.bincount(cell, v[:, k], minlength=gx * gy) for k in range(2)], 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = sums / count[:, None]
+    rms = float(np.sqrt(np.mean(np.sum(v**2, axis=1)) / 2)) if len(v) else 0.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z = np.linalg.norm(mean, axis=1) / (rms / np.sqrt(count))
+    z[count < min_count] = np.nan
+    z_max = float(np.nanmax(z)) if np.any(np.isfinite(z)) else 0.0
+    return ResidualCells(mean.reshape(gy, gx, 2), count.reshape(gy, gx), z.reshape(gy, gx), z_max)
+
+
+def _fig_residual_cells(data: ReportData) -> tuple[str, dict[str, float]]:
+    """Per-region mean residuals (arrows) over z (colour), per camera; and z_max per camera."""
+    import matplotlib.pyplot as plt
+
+    w, h = data.rig.image_size
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.9))
+    zmax: dict[str, float] = {}
+    for ax, cam in zip(axes, ("left", "right"), strict=True):
+        q, v = data.residuals[cam]
+        rc = residual_cells(q, v, (w, h))
+        zmax[cam] = rc.z_max
+        gy, gx = rc.count.shape
+        im = ax.imshow(rc.z, extent=(-0.5, w - 0.5, h - 0.5, -0.5), cmap="magma", vmin=0,
+                       vmax=max(6.0, rc.z_max), interpolation="nearest")  # fmt: skip
+        xs = (np.arange(gx) + 0.5) * w / gx - 0.5
+        ys = (np.arange(gy) + 0.5) * h / gy - 0.5
+        X, Y = np.meshgrid(xs, ys)
+        m = np.nan_to_num(rc.mean_px)
+        mag = float(np.nanmax(np.linalg.norm(m, axis=2))) or 1e-6
+        scale = 0.45 * w / gx / mag
+        ax.quiver(X, Y, m[..., 0] * scale, m[..., 1] * scale, color="c", angles="xy",
+                  scale_units="xy", scale=1, width=0.004)  # fmt: skip
+        ax.set_xlim(-0.5, w - 0.5)
+        ax.set_ylim(h - 0.5, -0.5)
+        ax.set_title(f"{cam}: largest cell mean {rc.z_max:.1f} standard errors", fontsize=9)
+        ax.tick_params(labelsize=7)
+    fig.colorbar(im, ax=axes, shrink=0.8, label="|cell mean| / standard error")
+    return _png(fig), zmax
+
+
 def _fig_residuals(data: ReportData) -> str:
     import matplotlib.pyplot as plt
 
@@ -384,6 +470,13 @@ def _fig_residuals(data: ReportData) -> str:
         )
         ax.tick_params(labelsize=7)
     return _png(fig)
+
+
+def _cells_context(data: ReportData) -> dict[str, Any]:
+    if not data.residuals:
+        return {"residual_cells_png": None, "residual_cells_z": None}
+    png, z = _fig_residual_cells(data)
+    return {"residual_cells_png": png, "residual_cells_z": z}
 
 
 def _fig_density(data: ReportData) -> str:
@@ -583,6 +676,7 @@ def render_html(data: ReportData, *, targets: Targets = Targets(), title: str = 
         "rejected": [(n, str(r)) for n, r in data.rejected],
         "n_input_pairs": data.n_input_pairs,
         "residuals_png": _fig_residuals(data) if data.residuals else None,
+        **_cells_context(data),
         "density_png": _fig_density(data) if data.density else None,
         "coverage": data.coverage,
         "rectified_png": rect_png,
