@@ -337,7 +337,12 @@ def run(args: argparse.Namespace) -> int:
                     source_properties=dict(source.properties) if source.is_open else None,
                 )
             )
-        guarded = [_Guarded(p, stop) for p in publishers]
+        # one critical section from the first publisher to the last: a stop signal is
+        # honoured only when every output has the message (JSON lines and --record agree)
+        n = len(publishers)
+        guarded = [
+            _Guarded(p, stop, first=i == 0, last=i == n - 1) for i, p in enumerate(publishers)
+        ]
         with stop.installed():
             try:
                 with source:
@@ -458,19 +463,29 @@ class _StopSignals:
 
 
 class _Guarded:
-    """A publisher whose ``publish`` is not cut in half by a stop signal."""
+    """A publisher whose ``publish`` is not cut in half by a stop signal; the guards of
+    one run share one critical section per message, from the ``first`` publisher to
+    the ``last`` (the runner publishes to them in order)."""
 
-    def __init__(self, inner: Any, stop: _StopSignals) -> None:
+    def __init__(
+        self, inner: Any, stop: _StopSignals, *, first: bool = True, last: bool = True
+    ) -> None:
         self._inner = inner
         self._stop = stop
+        self._first = first  # opens the critical section of one message's fan-out
+        self._last = last  # closes it, then honours a deferred signal
 
     def publish(self, msg: dict[str, Any], *, pair: Any = None) -> None:
-        self._stop.critical += 1
+        if self._first:
+            self._stop.critical += 1
         try:
             self._inner.publish(msg, pair=pair)
-        finally:
+        except BaseException:
+            self._stop.critical = 0  # the fan-out ends here: signals are no longer deferred
+            raise
+        if self._last:
             self._stop.critical -= 1
-        self._stop.check()
+            self._stop.check()
 
     def __getattr__(self, name: str) -> Any:  # record, record_lost, close, ...
         return getattr(self._inner, name)
