@@ -536,13 +536,25 @@ def _write_frames(
     progress: bool,
 ) -> None:
     """Render ``jobs`` into the two video writers, applying freeze/stop (write_videos)."""
+    write_frame_pairs(render_frames(jobs, workers=workers, progress=progress), writers, fl, frames)
+
+
+def write_frame_pairs(
+    rendered: Iterable[tuple[Any, Any, dict[str, Any]]],
+    writers: Sequence[Any],
+    fl: Sequence[Any],
+    frames: list[dict[str, Any]],
+) -> None:
+    """Write rendered ``(left, right, truth)`` items into the two video writers, applying
+    the ``stop`` and ``freeze`` faults of ``fl`` (a view with no image, None, is not
+    written either); each truth dict gains ``left_frame``/``right_frame`` (``rendered``,
+    ``frozen`` or None) and is appended to ``frames``."""
     last: list[NDArray[np.uint8] | None] = [None, None]
-    for i, (left, right, truth) in enumerate(
-        render_frames(jobs, workers=workers, progress=progress)
-    ):
+    for i, (left, right, truth) in enumerate(rendered):
         for k, img in enumerate((left, right)):
             side = SIDES[k]
-            if any(f.kind == "stop" and f.side == side and f.active(i) for f in fl):
+            stopped = any(f.kind == "stop" and f.side == side and f.active(i) for f in fl)
+            if stopped or img is None:
                 truth[f"{side}_frame"] = None
                 continue
             frozen = any(f.kind == "freeze" and f.side == side and f.active(i) for f in fl)

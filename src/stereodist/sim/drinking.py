@@ -77,6 +77,7 @@ from stereodist.sim.animated import (
     frame_seed,
     open_mjpg_writer,
     render_in_order,
+    write_frame_pairs,
 )
 from stereodist.sim.cup import Cup, CupColours, cup_pose, rim_truth
 from stereodist.sim.effects import Effects
@@ -734,26 +735,10 @@ def write_drinking(
         rim_samples=rim_samples,
     )
     frames: list[dict[str, Any]] = []
-    last: list[NDArray[np.uint8] | None] = [None, None]
     try:
-        for i, (left, right, truth) in enumerate(
-            render_drinking(jobs, workers=workers, progress=progress)
-        ):
-            for k, img in enumerate((left, right)):
-                side = SIDES[k]
-                stopped = any(f.kind == "stop" and f.side == side and f.active(i) for f in fl)
-                if stopped or img is None:
-                    truth[f"{side}_frame"] = None
-                    continue
-                frozen = any(f.kind == "freeze" and f.side == side and f.active(i) for f in fl)
-                if frozen and last[k] is not None:
-                    img = last[k]
-                    truth[f"{side}_frame"] = "frozen"
-                else:
-                    truth[f"{side}_frame"] = "rendered"
-                writers[k].write(img)
-                last[k] = img
-            frames.append(truth)
+        write_frame_pairs(
+            render_drinking(jobs, workers=workers, progress=progress), writers, fl, frames
+        )
     finally:
         for vw in writers:
             vw.release()
