@@ -143,8 +143,15 @@ def test_dashboard_in_headless_chromium_on_a_phone(live_dashboard, tmp_path):
                     "() => { const e = document.getElementById('distance');"
                     " return [Number(e.dataset.frame), e.textContent]; }"
                 )
-                by_frame.update({m["frame"]: m for _, m in records})
+                # on_message runs after the publishers, so the page can be a hair ahead
+                # of ``records``: give the record of the shown frame up to 1 s to arrive
+                deadline = time.monotonic() + 1.0
+                while shown[0] not in by_frame and time.monotonic() < deadline:
+                    by_frame.update({m["frame"]: m for _, m in list(records)})
+                    if shown[0] not in by_frame:
+                        time.sleep(0.005)
                 assert shown[0] >= newest - 1, (shown, newest)
+                assert shown[0] in by_frame, (shown, max(by_frame))
                 assert shown[1] == f"{by_frame[shown[0]]['distance_mm']:.1f}"
                 time.sleep(0.05)
             assert (
