@@ -169,6 +169,23 @@ class AnimatedScene:
         }
 
 
+def check_fault_fields(fault: Any, kinds: Sequence[str]) -> None:
+    """Validate the fields every simulated fault shares (``kind``, ``start``, ``stop``,
+    ``side``, ``value_ms``); raise ``InputError`` naming the first problem.
+
+    ``skew`` needs a finite ``value_ms``; every other kind needs ``side`` left/right.
+    """
+    if fault.kind not in kinds:
+        raise InputError(f"fault kind must be one of {tuple(kinds)}, got {fault.kind!r}")
+    if fault.start < 0 or (fault.stop is not None and fault.stop <= fault.start):
+        raise InputError(f"fault {fault.kind}: bad frame range {fault.start}-{fault.stop}")
+    if fault.kind == "skew":
+        if fault.value_ms is None or not math.isfinite(fault.value_ms):
+            raise InputError("skew fault needs value_ms (right camera lag, ms)")
+    elif fault.side not in SIDES:
+        raise InputError(f"{fault.kind} fault needs side 'left' or 'right', got {fault.side!r}")
+
+
 @dataclass(frozen=True)
 class Fault:
     """One injected fault, active on frames ``[start, stop)`` (``stop=None``: to the end).
@@ -185,15 +202,7 @@ class Fault:
     value_ms: float | None = None
 
     def __post_init__(self) -> None:
-        if self.kind not in FAULT_KINDS:
-            raise InputError(f"fault kind must be one of {FAULT_KINDS}, got {self.kind!r}")
-        if self.start < 0 or (self.stop is not None and self.stop <= self.start):
-            raise InputError(f"fault {self.kind}: bad frame range {self.start}-{self.stop}")
-        if self.kind == "skew":
-            if self.value_ms is None or not math.isfinite(self.value_ms):
-                raise InputError("skew fault needs value_ms (right camera lag, ms)")
-        elif self.side not in SIDES:
-            raise InputError(f"{self.kind} fault needs side 'left' or 'right', got {self.side!r}")
+        check_fault_fields(self, FAULT_KINDS)
         if self.kind == "occlude" and not self.target:
             raise InputError("occlude fault needs a target name")
 

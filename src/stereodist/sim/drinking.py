@@ -74,6 +74,7 @@ from stereodist.rig import StereoRig
 from stereodist.sim.animated import (
     SIDES,
     Fault,
+    check_fault_fields,
     frame_seed,
     open_mjpg_writer,
     render_in_order,
@@ -251,15 +252,7 @@ class DrinkingFault:
     value_ms: float | None = None
 
     def __post_init__(self) -> None:
-        if self.kind not in FAULT_KINDS:
-            raise InputError(f"fault kind must be one of {FAULT_KINDS}, got {self.kind!r}")
-        if self.start < 0 or (self.stop is not None and self.stop <= self.start):
-            raise InputError(f"fault {self.kind}: bad frame range {self.start}-{self.stop}")
-        if self.kind == "skew":
-            if self.value_ms is None or not math.isfinite(self.value_ms):
-                raise InputError("skew fault needs value_ms (right camera lag, ms)")
-        elif self.side not in SIDES:
-            raise InputError(f"{self.kind} fault needs side 'left' or 'right', got {self.side!r}")
+        check_fault_fields(self, FAULT_KINDS)
         if self.kind == "drop" and self.stop != self.start + 1:
             raise InputError(f"drop fault: one frame (drop:SIDE:N), got {self.start}-{self.stop}")
 
