@@ -17,7 +17,7 @@ Data (rendered once per session, shared by xdist workers, ~50 s CPU):
 - ``faults``: the same approach with the head moving (the default scene) and the
   issue's three faults: a hand hiding ~75 % of the rim in the left view (pairs 3-8),
   the cup leaving the right view (12-27; wholly outside it on some of those pairs), a
-  dropped right frame (31: from there on every pair pairs a left image with the next
+  dropped right frame (39: from there on every pair pairs a left image with the next
   right one). Its readings are compared with ``distance_rest_mm`` (the rim to the
   *taught* point, which is what ``fixed:`` measures), because the head moves here.
 
@@ -43,10 +43,10 @@ from tests.live.conftest import _render_once, _session_root
 
 FPS = 15.0
 CLEAN_FRAMES = 61  # t = 0 .. 4.0 s: the whole approach, 80 mm from the lips to contact
-FAULT_FRAMES = 36
+FAULT_FRAMES = 44
 HAND = (3, 9)  # hand:left:3-9
 LEAVE = (12, 28)  # leave:right:12-28
-DROP = 31  # drop:right:31
+DROP = 39  # drop:right:39 (11 pairs after the cup is back: recovering, a filter restart, settling, then VALID)
 FAULTS = f"hand:left:{HAND[0]}-{HAND[1]}+leave:right:{LEAVE[0]}-{LEAVE[1]}+drop:right:{DROP}"
 CALIB_PAIRS = 20
 
@@ -193,13 +193,6 @@ def test_cup_out_of_one_view_is_invalid_within_two_pairs(fault_run):
         assert by[k]["distance_mm"] is None
 
 
-@pytest.mark.xfail(
-    reason="the pairing false alarm (the cup's sideways jump taken for a 20-frame slip, "
-    "INVALID to the end) is fixed (pairing.max_slip_frames); what remains: the 5 pairs "
-    "between the cup's return (26) and the dropped frame (31) are 2 'recovering' + a "
-    "filter restart + 2 'settling': the clip is too short to reach VALID before the drop",
-    strict=False,
-)
 def test_valid_again_when_the_cup_is_back(fault_run):
     """What a user expects: once the cup is back in both views (and before the dropped
     frame), the reading comes back (2 recovering pairs, then VALID)."""
