@@ -89,7 +89,13 @@ def test_slot_without_dropping_waits_for_the_consumer():
 
 def test_watchdog_reports_stale_and_the_stale_value_is_never_valid(clip, list_source):
     frames = list(zip(clip.left[:10], clip.right[:10], strict=True))
-    src = list_source(frames, stall_at=6, stall_s=1.0)
+
+    class Src(list_source):  # a source with a deadline (as a camera has)
+        @property
+        def has_deadline(self):
+            return True
+
+    src = Src(frames, stall_at=6, stall_s=1.0)
     msgs: list[dict] = []
     run_live(
         src,

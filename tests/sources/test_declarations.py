@@ -1,5 +1,7 @@
 """Each backend declares its clock, whether it is live, and whether a watchdog deadline
-applies (the live runner reads these instead of deciding by kind)."""
+applies (the live runner reads these instead of deciding by kind). Files and recordings
+have no wall-clock deadline: they are read as fast as the machine goes, and a replay's
+states must not depend on the machine's load."""
 
 from __future__ import annotations
 
@@ -13,11 +15,11 @@ from stereodist.sources import open_source
     [
         ("usb:0,1", "monotonic", True, True),  # devices: timestamps at grab, frames keep coming
         ("sbs:0", "monotonic", True, True),
-        ("sbs:pair.avi", "stream", False, True),  # a side-by-side *file* is not live
-        ("video:l.avi,r.avi", "stream", False, True),
-        ("images:'l/*.png','r/*.png'", "stream", False, True),
-        ("images:l/%04d.png,r/%04d.png", "stream", False, True),
-        ("mcap:run.mcap", "recorded", False, True),
+        ("sbs:pair.avi", "stream", False, False),  # a side-by-side *file*: not live, no deadline
+        ("video:l.avi,r.avi", "stream", False, False),
+        ("images:'l/*.png','r/*.png'", "stream", False, False),
+        ("images:l/%04d.png,r/%04d.png", "stream", False, False),
+        ("mcap:run.mcap", "recorded", False, False),
         ("sim:n_frames=2", "sim", False, False),  # renders slower than real time
         ("sim:n_frames=2,realtime=true", "sim", True, True),
     ],

@@ -11,8 +11,8 @@ What the runner needs to know of a source, the source declares itself
 counted from the capture timestamps; otherwise from the start of the read), ``is_live``
 (drop stale pairs by default: cameras, the real-time simulator; files, recordings and
 the simulator rendering as fast as it can are read without dropping, every pair is
-measured) and ``has_deadline`` (the watchdog runs; not for a simulator that renders
-slower than real time). ``drop_stale=`` overrides ``is_live``.
+measured) and ``has_deadline`` (the watchdog runs; by default only for live sources:
+a replay's states must not depend on the machine's load). ``drop_stale=`` overrides ``is_live``.
 
 What it needs to know of a publisher, the publisher declares itself
 (:class:`~stereodist.outputs.base.PublisherBase`): every one gets

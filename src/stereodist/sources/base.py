@@ -207,9 +207,11 @@ class Source(ABC):
     @property
     def has_deadline(self) -> bool:
         """True when a pair not arriving within the watchdog's wall-clock timeout is a
-        fault. False only for a source that may be slower than real time by design (the
-        simulator rendering as it goes, not paced to real time). Default True."""
-        return True
+        fault: by default, exactly when the source is live (``is_live``: a camera, the
+        simulator paced to real time). Files and recordings are read as fast as the
+        machine goes, so a wall-clock deadline there measures the machine's load, not
+        the rig: a replay gives the same states on a busy and on a quiet machine."""
+        return bool(self.is_live)
 
     def __init__(self) -> None:
         self._opened = False

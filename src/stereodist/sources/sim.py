@@ -147,12 +147,6 @@ class SimSource(Source):
         it can, the simulator behaves like a file (every pair measured)."""
         return self.realtime
 
-    @property
-    def has_deadline(self) -> bool:
-        """Rendering as it goes (1-2 s per pair) is slower than real time by design:
-        no watchdog deadline unless paced to real time."""
-        return self.realtime
-
     def describe(self) -> str:
         return f"sim source ({self.fps:g} fps, {self.scene.speed_mm_s:g} mm/s)"
 
