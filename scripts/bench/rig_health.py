@@ -3,10 +3,15 @@
 Runs the live pipeline over the rendered knock frames (tests/live/rig_knock_data.py,
 rendered into --cache on first use, ~45 s) on a healthy rig, three ways in the same
 run: without rig health (the baseline), with ``--rig-check`` (features only), and with
-a rig reference (the mouth as ``point:X,Y``). It prints the per-pair wall time of each,
-the difference to the baseline, and that difference without the reference target's
-own detection (a target's cost, the same as measuring it), plus the cost of one
-feature check. One core (OMP/OpenCV threads set to 1).
+a rig reference (the mouth as ``point:X,Y``). The three runs alternate ``--repeat``
+times and each figure is the best of its repeats (the machine is shared and noisy).
+
+Printed per pair: the pipeline's wall time of each and its ratio to the baseline; the
+rig-health step's own cost (``pipeline_step`` minus the reference target's detection,
+which is a target's cost, the same as measuring it), split into the pairs without a
+feature check and the feature checks amortised; and that cost as a fraction of the
+baseline (a figure less sensitive to the machine's load than milliseconds). One core
+(OMP/OpenCV threads set to 1).
 
     python scripts/bench/rig_health.py --cache /tmp/rig_knock --pairs 300
 """
@@ -26,6 +31,13 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cache", default="/tmp/rig_knock", help="render cache dir")
     ap.add_argument("--pairs", type=int, default=300)
+    ap.add_argument("--repeat", type=int, default=3, help="alternating runs; best is kept")
+    ap.add_argument(
+        "--cpu",
+        action="store_true",
+        help="time with this thread's CPU time (time.thread_time) instead of the wall "
+        "clock: less sensitive to other processes on a loaded machine",
+    )
     args = ap.parse_args()
     import cv2
 
@@ -33,13 +45,8 @@ def main() -> int:
     sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
     from tests.live import rig_knock_data as kd
 
+    import stereodist.live.righealth as rh
     from stereodist.live.pipeline import MeasurementPipeline
-    from stereodist.live.righealth import (
-        RigHealthConfig,
-        build_rig_health,
-        estimate_from_features,
-        match_features,
-    )
     from stereodist.sim import seed_rig
 
     root = Path(args.cache)
@@ -50,50 +57,83 @@ def main() -> int:
     ref = f"point:{round(x)},{round(y)}"
     pairs = [p for p, _ in frames.sequence(args.pairs)]
 
-    def run(health) -> tuple[float, float]:
-        """(pipeline ms/pair, ms/pair inside RigHealth.update incl. feature checks)."""
-        spent = [0.0]
-        if health is not None:
-            inner = health.update
+    clock = time.thread_time if args.cpu else time.perf_counter
+    acc = {"step": 0.0, "locate": 0.0, "features": 0.0, "checks": 0}
+    step0, match0 = rh.pipeline_step, rh.match_features
 
-            def timed(*a, **k):
-                t = time.perf_counter()
+    def step(health, pipe, pair, obs):
+        t = clock()
+        try:
+            return step0(health, pipe, pair, obs)
+        finally:
+            acc["step"] += clock() - t
+
+    def match(*a, **k):
+        t = clock()
+        try:
+            return match0(*a, **k)
+        finally:
+            acc["checks"] += 1
+            acc["features"] += clock() - t
+
+    rh.pipeline_step, rh.match_features = step, match
+
+    def run(reference: str | None, health_on: bool) -> dict[str, float]:
+        health = rh.build_rig_health(rig, reference) if health_on else None
+        if health is not None and health.reference is not None:
+            loc0 = health.reference.locate
+
+            def loc(*a, **k):
+                t = clock()
                 try:
-                    return inner(*a, **k)
+                    return loc0(*a, **k)
                 finally:
-                    spent[0] += time.perf_counter() - t
+                    acc["locate"] += clock() - t
 
-            health.update = timed
+            health.reference.locate = loc
         pipe = MeasurementPipeline(rig, "red-circles", rig_health=health)
         for p in pairs[:5]:
             pipe.process(p)  # warm-up (caches)
-        spent[0] = 0.0
-        t0 = time.perf_counter()
+        acc.update(step=0.0, locate=0.0, features=0.0, checks=0)
+        t0 = clock()
         for p in pairs:
             pipe.process(p)
         n = len(pairs)
-        return 1000 * (time.perf_counter() - t0) / n, 1000 * spent[0] / n
+        total = 1000 * (clock() - t0) / n
+        # the features' cost includes their fit: time it apart from match_features
+        own = 1000 * (acc["step"] - acc["locate"]) / n
+        feats = 1000 * acc["features"] / n
+        return {"total": total, "own": own, "features": feats, "checks": acc["checks"]}
 
-    base, _ = run(None)
-    feat, feat_logic = run(build_rig_health(rig, None, config=RigHealthConfig()))
-    withref, ref_logic = run(build_rig_health(rig, ref, config=RigHealthConfig()))
-    t0 = time.perf_counter()
-    for p in pairs[:20]:
-        pl, pr = match_features(p.left, p.right)
-        estimate_from_features(rig, pl, pr)
-    one_check = 1000 * (time.perf_counter() - t0) / 20
-    every = RigHealthConfig().feature_every
-    print(f"pairs: {len(pairs)} (healthy rig, 640x480, one core)")
-    print(f"pipeline without rig health:     {base:7.3f} ms/pair (baseline)")
-    print(f"  --rig-check (features only):   {feat:7.3f} ms/pair (x{feat / base:.2f})")
-    print(f"    in RigHealth.update:         {feat_logic:7.3f} ms/pair")
-    print(f"  --rig-reference {ref}: {withref:7.3f} ms/pair (x{withref / base:.2f})")
-    print(f"    in RigHealth.update:         {ref_logic:7.3f} ms/pair")
-    print(f"    the reference target's detection: the rest ({withref - base - ref_logic:.3f})")
+    configs = {"base": (None, False), "check": (None, True), "ref": (ref, True)}
+    best: dict[str, dict[str, float]] = {}
+    for _ in range(max(1, args.repeat)):
+        for name, (r, on) in configs.items():
+            res = run(r, on)
+            if name not in best or res["total"] < best[name]["total"]:
+                best[name] = res
+    base = best["base"]["total"]
+    load = os.getloadavg()
     print(
-        f"one feature check (ORB match + fit): {one_check:.2f} ms, every {every} pairs "
-        f"= {one_check / every:.3f} ms/pair amortised"
+        f"pairs: {len(pairs)} (healthy rig, 640x480, one core), best of {args.repeat}, "
+        f"{'CPU' if args.cpu else 'wall'} time; "
+        f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}"
     )
+    print(f"pipeline without rig health:         {base:7.3f} ms/pair (baseline)")
+    for name, label in (
+        ("check", "--rig-check (features only)"),
+        ("ref", f"--rig-reference {ref}"),
+    ):
+        b = best[name]
+        print(f"  {label:34s} {b['total']:7.3f} ms/pair (x{b['total'] / base:.2f})")
+        print(
+            f"    rig-health step (own):           {b['own']:7.3f} ms/pair "
+            f"= {100 * b['own'] / base:.1f}% of the baseline"
+        )
+        print(
+            f"      ORB matching, {int(b['checks'])} checks amortised: {b['features']:7.3f} ms/pair; "
+            f"the rest: {b['own'] - b['features']:.3f} ms/pair"
+        )
     return 0
 
 

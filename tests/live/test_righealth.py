@@ -294,3 +294,45 @@ def test_live_cli_rig_flags_need_a_reference(capsys):
 
     assert main(["live", "--source", "sim:n_frames=1", "--rig-correct"]) == 1
     assert "--rig-correct" in capsys.readouterr().err
+
+
+def test_reference_solver_equals_the_slow_path():
+    """The per-pair fast path (ReferenceSolver, _CombineCache) against the slow one it
+    replaces (reference_rows + solve_rotation, combine) on random reference pixels,
+    corrections and feature estimates: same estimate to 1e-9 relative (rounding)."""
+    from stereodist.live.righealth import (
+        Estimate,
+        ReferenceSolver,
+        _CombineCache,
+        combine,
+        reference_rows,
+        solve_rotation,
+    )
+
+    rig = seed_rig()
+    rng = np.random.default_rng(3)
+    prior = np.radians([1.0, 1.0, 0.01])
+    for _ in range(20):
+        r0 = rng.uniform([40, 40], [600, 440])
+        applied = np.radians(rng.normal(0, 0.3, 3)) * (rng.random() < 0.5)
+        s = rng.uniform(0.03, 0.2)
+        fast = ReferenceSolver(rig, r0, s, prior, applied=applied)
+        fw = np.radians([rng.normal(0, 0.2), 0.0, rng.normal(0, 0.3)])
+        fcov = np.diag(np.radians([0.03, 1.0, 0.06]) ** 2)
+        fe = Estimate(fw, fcov, np.array([True, False, True]), 50, "features", 30.0)
+        cc = _CombineCache(fast, fe, prior)
+        for _ in range(5):
+            r1 = r0 + rng.normal(0, 2.0, 2)
+            A, b = reference_rows(rig, r0, r1, s, applied=applied)
+            slow = solve_rotation(A, b, prior_rad=prior, source="reference")
+            est, fb = fast.estimate(r1)
+            np.testing.assert_allclose(fb, b, rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(est.w, slow.w, rtol=1e-9, atol=1e-15)
+            np.testing.assert_allclose(est.cov, slow.cov, rtol=1e-12)
+            assert est.explained == pytest.approx(slow.explained, rel=1e-9, abs=1e-9)
+            assert est.to_dict() == slow.to_dict()
+            c_slow, c_fast = combine(slow, fe, prior), cc.apply(est)
+            np.testing.assert_allclose(c_fast.w, c_slow.w, rtol=1e-8, atol=1e-14)
+            np.testing.assert_allclose(c_fast.cov, c_slow.cov, rtol=1e-12)
+            assert c_fast.explained == pytest.approx(c_slow.explained, rel=1e-9)
+            assert c_fast.source == c_slow.source

@@ -72,6 +72,7 @@ SYNOPSIS
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -82,6 +83,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stereodist.errors import InputError
+from stereodist.geometry.projection import UNDISTORT_CRITERIA
 from stereodist.rig import StereoRig
 
 DEGRADED = "DEGRADED"
@@ -174,6 +176,9 @@ class Estimate:
     n: int
     source: str
     explained: float = 0.0
+    # the rounded σ (deg) of ``to_dict``, when the caller already has it (the reference
+    # path's covariance is constant between corrections: see ``_ReferenceModel``)
+    sigma_deg_rounded: list[float] | None = field(default=None, repr=False, compare=False)
 
     @property
     def sigma(self) -> NDArray[np.float64]:
@@ -185,12 +190,14 @@ class Estimate:
         return float(self.explained)
 
     def to_dict(self) -> dict[str, Any]:
-        deg = np.degrees(self.w)
-        sd = np.degrees(self.sigma)
+        w = self.w.tolist()
         out: dict[str, Any] = {
-            f"{a}_deg": round(float(v), 4) for a, v in zip(AXES, deg, strict=True)
+            f"{a}_deg": round(math.degrees(v), 4) for a, v in zip(AXES, w, strict=True)
         }
-        out["sigma_deg"] = [round(float(v), 4) for v in sd]
+        sd = self.sigma_deg_rounded
+        if sd is None:
+            sd = [round(math.degrees(v), 4) for v in self.sigma.tolist()]
+        out["sigma_deg"] = sd
         out["source"] = self.source
         return out
 
@@ -243,6 +250,115 @@ def reference_rows(
     J = motion_jacobian(n0[None])[0]
     s = sigma_px / f  # normalised units
     return J / s, (n1 - n0) / s
+
+
+class ReferenceSolver:
+    """:func:`reference_rows` + :func:`solve_rotation` for one taught reference, with
+    everything that does not change from pair to pair precomputed (the per-pair cost
+    of the reference path).
+
+    For a taught right pixel, its σ, the prior and an applied correction, the rows'
+    matrix ``A`` (2, 3), the posterior covariance and the gain ``G = cov Aᵀ`` (3, 2)
+    are constants; only ``b`` (the right pixel's normalised shift, 2 numbers) changes.
+    So a pair costs one point's undistortion and a dozen scalar multiply-adds. The
+    result equals the slow path's to rounding (tests/live/test_righealth.py checks it
+    against :func:`reference_rows` + :func:`solve_rotation`).
+
+    SYNOPSIS
+        >>> from stereodist.sim import seed_rig
+        >>> rig = seed_rig()
+        >>> fast = ReferenceSolver(rig, [300.0, 150.0], 0.05, np.radians([1, 1, 0.01]))
+        >>> est, b = fast.estimate(np.array([300.5, 150.0]))
+        >>> round(float(np.degrees(est.w[1])), 3)   # 0.5 px right near the centre: yaw
+        0.083
+    """
+
+    def __init__(
+        self,
+        rig: StereoRig,
+        taught_right_px: ArrayLike,
+        sigma_px: float,
+        prior_rad: ArrayLike,
+        *,
+        applied: NDArray[np.float64] | None = None,
+    ) -> None:
+        r0 = np.asarray(taught_right_px, np.float64).reshape(2)
+        A, b = reference_rows(rig, r0, r0, sigma_px, applied=applied)
+        zero = solve_rotation(A, np.zeros(2), prior_rad=prior_rad, source="reference")
+        cam = rig.right
+        self._K = np.asarray(cam.K, np.float64)
+        self._dist = np.asarray(cam.dist, np.float64).ravel()
+        self.s = float(sigma_px) / (0.5 * (cam.fx + cam.fy))  # normalised units
+        # n0 = n(r0) - b s: the taught pixel's normalised position under ``applied``
+        n_r0 = _normalised(cam, r0)[0]
+        self._n0 = (n_r0 - b * self.s).tolist()
+        self._A = A.tolist()
+        self._G = (zero.cov @ A.T).tolist()
+        self.cov = zero.cov
+        self.cov.setflags(write=False)
+        self.determined = zero.determined
+        self.determined.setflags(write=False)
+        self.sigma_deg_rounded = [round(math.degrees(v), 4) for v in zero.sigma.tolist()]
+
+    def estimate(self, right_px: ArrayLike) -> tuple[Estimate, tuple[float, float]]:
+        """The estimate from the reference's raw right pixel now (2,), and ``b`` (its
+        normalised shift in units of σ, as :func:`reference_rows`)."""
+        x, y = (float(v) for v in np.asarray(right_px, np.float64).reshape(2))
+        n1 = cv2.undistortPoints(
+            np.array([[[x, y]]]), self._K, self._dist, criteria=UNDISTORT_CRITERIA
+        )[0, 0]
+        s = self.s
+        b0 = (float(n1[0]) - self._n0[0]) / s
+        b1 = (float(n1[1]) - self._n0[1]) / s
+        (g00, g01), (g10, g11), (g20, g21) = self._G
+        w0, w1, w2 = g00 * b0 + g01 * b1, g10 * b0 + g11 * b1, g20 * b0 + g21 * b1
+        (a00, a01, a02), (a10, a11, a12) = self._A
+        r0 = a00 * w0 + a01 * w1 + a02 * w2 - b0
+        r1 = a10 * w0 + a11 * w1 + a12 * w2 - b1
+        explained = b0 * b0 + b1 * b1 - r0 * r0 - r1 * r1
+        est = Estimate(
+            np.array([w0, w1, w2]),
+            self.cov,
+            self.determined,
+            2,
+            "reference",
+            explained,
+            self.sigma_deg_rounded,
+        )
+        return est, (b0, b1)
+
+
+class _CombineCache:
+    """:func:`combine` of a reference estimate of constant covariance (one
+    :class:`ReferenceSolver`) with one feature estimate: the result is linear in the
+    reference's ``w``, ``w_c = M w + c``, with ``M``, ``c`` and the covariance fixed
+    (computed once by :func:`combine` itself)."""
+
+    def __init__(self, solver: ReferenceSolver, fe: Estimate, prior_rad: ArrayLike) -> None:
+        self.solver, self.fe = solver, fe
+        z = Estimate(np.zeros(3), solver.cov, solver.determined, 2, "reference", 0.0)
+        out = combine(z, fe, prior_rad)
+        self.passthrough = out is z
+        if self.passthrough:
+            return
+        self._M = out.cov @ np.linalg.inv(solver.cov)
+        self._c = out.w
+        self.cov, self.determined, self.n = out.cov, out.determined, out.n
+        self.source, self.fe_explained = out.source, fe.explained
+        self.sigma_deg_rounded = [round(math.degrees(v), 4) for v in out.sigma.tolist()]
+
+    def apply(self, ref: Estimate) -> Estimate:
+        if self.passthrough:
+            return ref
+        return Estimate(
+            self._M @ ref.w + self._c,
+            self.cov,
+            self.determined,
+            self.n,
+            self.source,
+            ref.explained + self.fe_explained,
+            self.sigma_deg_rounded,
+        )
 
 
 def feature_rows(
@@ -469,11 +585,21 @@ class RigHealth:
         self._features_pair = -(10**9)
         self._changing = False  # a change is being resolved (features on every pair)
         self._pool: list[tuple[NDArray, NDArray]] = []  # matches pooled meanwhile
+        # per-pair constants (see _solver, _CombineCache): rebuilt when their inputs change
+        self._solver_cache: tuple[Any, Any] | None = None
+        self._combine_cache: _CombineCache | None = None
+        self._features_msg: tuple[Estimate, dict[str, Any]] | None = None
+        self._rig_cache: tuple[tuple[float, ...], StereoRig] | None = None
 
     @property
     def rig(self) -> StereoRig:
         """The rig measured with now (the calibration, after any applied correction)."""
-        return rotate_right(self.rig0, self.applied) if np.any(self.applied) else self.rig0
+        if not np.any(self.applied):
+            return self.rig0
+        key = tuple(self.applied.tolist())
+        if self._rig_cache is None or self._rig_cache[0] != key:
+            self._rig_cache = (key, rotate_right(self.rig0, self.applied))
+        return self._rig_cache[1]
 
     def teach(self, left_px: Sequence[ArrayLike], right_px: Sequence[ArrayLike]) -> None:
         """Set the taught reference from raw pixels of several pairs (each (2,))."""
@@ -503,30 +629,47 @@ class RigHealth:
             st.flags.append((DEGRADED, f"rig-ref:{name}: not seen in both views; rig unchecked"))
             st.message["reference"] = {"name": name, "phase": "not-seen"}
             return None
-        l0, r0, sl, sr = self.taught
-        n = len(self._teach_l) or cfg.teach_pairs
-        k = np.sqrt(1.0 + 1.0 / n)
-        dl = np.asarray(obs.left_px, float) - l0
-        chi_l = float(np.sum((dl / (k * sl)) ** 2))
-        ref_msg: dict[str, Any] = {"name": name, "left_shift_px": [round(float(v), 3) for v in dl]}
+        solver, (l0x, l0y, ilx, ily), s = self._solver()
+        lx, ly = (float(v) for v in np.asarray(obs.left_px, np.float64).reshape(2))
+        dlx, dly = lx - l0x, ly - l0y
+        chi_l = (dlx * ilx) ** 2 + (dly * ily) ** 2
+        ref_msg: dict[str, Any] = {"name": name, "left_shift_px": [round(dlx, 3), round(dly, 3)]}
         st.message["reference"] = ref_msg
         if chi_l > cfg.chi2:
             st.flags.append(
                 (
                     DEGRADED,
-                    f"rig-ref:{name}: moved {np.hypot(*dl):.2f} px in the left view "
+                    f"rig-ref:{name}: moved {math.hypot(dlx, dly):.2f} px in the left view "
                     "(the reference moved, not the right camera); rig unchecked",
                 )
             )
             ref_msg["phase"] = "moved"
             return None
-        s = float(np.max(sr)) * k
-        A, b = reference_rows(self.rig0, r0, obs.right_px, s, applied=self.applied)
-        prior = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
-        est = solve_rotation(A, b, prior_rad=prior, source="reference")
+        est, (b0, b1) = solver.estimate(obs.right_px)
         ref_msg["phase"] = "checked"
-        ref_msg["right_shift_px"] = [round(float(v), 3) for v in b * s]
+        ref_msg["right_shift_px"] = [round(b0 * s, 3), round(b1 * s, 3)]
         return est
+
+    def _solver(self) -> tuple[ReferenceSolver, tuple[float, float, float, float], float]:
+        """The reference path's constants for the taught reference and the applied
+        correction (rebuilt when either changes): the solver, the left view's taught
+        pixel and inverse scatter (χ² of a move), and the right pixel σ (px)."""
+        key = (self.taught, tuple(self.applied.tolist()), len(self._teach_l))
+        c = self._solver_cache
+        if c is not None and c[0][0] is key[0] and c[0][1:] == key[1:]:
+            return c[1]
+        cfg = self.config
+        l0, r0, sl, sr = self.taught  # type: ignore[misc]
+        n = len(self._teach_l) or cfg.teach_pairs
+        k = math.sqrt(1.0 + 1.0 / n)
+        s = float(np.max(sr)) * k
+        prior = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
+        solver = ReferenceSolver(self.rig0, r0, s, prior, applied=self.applied)
+        inv = 1.0 / (k * np.broadcast_to(np.asarray(sl, np.float64), (2,)))
+        left = (float(l0[0]), float(l0[1]), float(inv[0]), float(inv[1]))
+        self._solver_cache = (key, (solver, left, s))
+        self._combine_cache = None
+        return solver, left, s
 
     def _feature_check(self, pair: Any, obs: Sequence[Any], frame: int) -> bool:
         cfg = self.config
@@ -586,12 +729,19 @@ class RigHealth:
             st.message["features_checked"] = len(self._pool) or 1
         fe = self._features
         if fe is not None:
-            st.message["features"] = {**fe.to_dict(), "matches": fe.n}
+            if self._features_msg is None or self._features_msg[0] is not fe:
+                self._features_msg = (fe, {**fe.to_dict(), "matches": fe.n})
+            st.message["features"] = dict(self._features_msg[1])
         # combine: the reference fixes yaw/pitch, features fix pitch/roll
         if est is not None and fe is not None and fe.determined.any():
             # the features' pitch and roll replace the reference's priors there
-            p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
-            est = combine(est, fe, p)
+            # (combine(), its constants cached per solver and feature estimate)
+            solver = self._solver()[0]
+            cc = self._combine_cache
+            if cc is None or cc.solver is not solver or cc.fe is not fe:
+                p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
+                cc = self._combine_cache = _CombineCache(solver, fe, p)
+            est = cc.apply(est)
             self._recent.append(est.w.copy())  # corrections: reference + features' roll
         elif est is None:
             est = fe
