@@ -93,6 +93,90 @@ def test_exact_jaw_opening_is_not_a_knock():
     assert np.abs(errs).max() < 0.15
 
 
+def _marker_corners(scene, t_s):
+    """(4, 3) exact corners (mm, L) of the animated scene's marker at time ``t_s``."""
+    from stereodist.sim.animated import build_scene
+
+    obj, (R, t) = next((o, p) for o, p in build_scene(scene, t_s) if o.name == "marker:7")
+    kp = obj.keypoints_mm[:4]
+    return np.c_[kp, np.zeros(4)] @ R.T + t
+
+
+def _exact_size_run(knocks, *, n=60, seed=0, sigma_mm=0.03, noise_px=0.05):
+    """As :func:`_exact_run`, without a reference: the marker's exact corners (+ seeded
+    ``noise_px`` noise, the detector's random corner error CORNER_SIGMA_PX) are the
+    only witness (known size). Returns (errors, flags, monitor)."""
+    from stereodist.targets.base import Observation
+
+    rig = seed_rig()
+    scene = AnimatedScene(speed_mm_s=30.0)
+    rng = np.random.default_rng(seed)
+    h = RigHealth(rig, None, config=RigHealthConfig())
+    h.last_sigma = sigma_mm
+    errs, flags = [], []
+    for i in range(n):
+        true = knocked_rig(rig, knocks, index=i, fps=FPS)
+        pos = scene.positions(i / FPS)
+        X = np.array([pos["red-circle-1"], pos["red-circle-2"]])
+        P = np.vstack([X, _marker_corners(scene, i / FPS)])
+        pl = true.left.project(P) + rng.normal(0, noise_px, (6, 2))
+        pr = true.right.project(P @ true.R.T + true.T) + rng.normal(0, noise_px, (6, 2))
+        o = Observation("marker:7", kind="marker", left_px=pl[2:].mean(0), right_px=pr[2:].mean(0))
+        o.extra = {"corners_left": pl[2:], "corners_right": pr[2:]}
+        st = h.update(SimpleNamespace(index=i), [o], (pl[:2], pr[:2]), sigma_mm)
+        Y = triangulate_midpoint(h.rig, pl[:2], pr[:2])
+        errs.append(np.linalg.norm(Y[0] - Y[1]) - np.linalg.norm(X[0] - X[1]))
+        flags.append(st.flags)
+    return np.array(errs), flags, h
+
+
+@pytest.mark.parametrize("deg", [0.3, 0.5, 1.0])
+def test_exact_yaw_knock_detected_from_a_known_size(deg):
+    """No reference: the marker's side (taught over its first 10 sightings) is the
+    witness. Done when: no VALID (unflagged) reading off by more than 0.3 mm from 3
+    pairs after the knock, and a rig: reason naming the yaw."""
+    errs, flags, _ = _exact_size_run([Knock("knock", start=KNOCK_AT, yaw=deg)])
+    unflagged = np.array([not f for f in flags])
+    assert unflagged[:KNOCK_AT].all()  # no false alarm before the knock
+    bad = np.abs(errs) > 0.3
+    assert not np.any(bad[KNOCK_AT + 3 :] & unflagged[KNOCK_AT + 3 :]), errs.round(3)
+    for f in flags[KNOCK_AT + 3 :]:
+        assert f and f[0][0] == "INVALID", f
+        r = f[0][1]
+        assert r.startswith("rig: right camera turned") and "yaw" in r and "marker:7 side" in r
+        # the estimated yaw: within 0.1° of the sim's (its σ is ~0.03°: 0.05 px corner
+        # noise on a ~28 px marker, the taught σ's 95 % upper bound; 0.1° ≈ 3σ)
+        yaw = float(r.split("yaw ")[1].split("±")[0])
+        assert yaw == pytest.approx(deg, abs=0.1), r
+
+
+def test_exact_known_size_no_false_alarm():
+    """A healthy rig over 1000 pairs of 10 seeds (the marker moves ~30 mm in depth):
+    no rig: flag at all (a 4σ rule on a σ taught from 10 sightings would fire ~0.4 % of
+    pairs without the σ's upper bound; measured 0 of 20000 with it, docs/rig-health.md)."""
+    for seed in range(10):
+        _, flags, h = _exact_size_run([], n=100, seed=seed)
+        assert not any(flags), (seed, [f for f in flags if f][:2])
+        assert "marker:7" in h.size_taught
+
+
+def test_turned_points_equal_the_slow_triangulation():
+    from stereodist.live.righealth import rotate_right, turned_points_mm
+
+    rig = seed_rig()
+    rng = np.random.default_rng(5)
+    X = rng.uniform([-60, -40, 120], [60, 40, 300], (7, 3))
+    pl = rig.left.project(X) + rng.normal(0, 0.3, (7, 2))
+    pr = rig.right.project(X @ rig.R.T + rig.T) + rng.normal(0, 0.3, (7, 2))
+    W = np.radians(rng.normal(0, 0.5, (4, 3)))
+    got = turned_points_mm(rig, pl, pr, W)
+    for w, g in zip(W, got, strict=True):
+        np.testing.assert_allclose(g, triangulate_midpoint(rotate_right(rig, w), pl, pr), atol=1e-9)
+    np.testing.assert_allclose(
+        turned_points_mm(rig, pl, pr, None)[0], triangulate_midpoint(rig, pl, pr), atol=1e-9
+    )
+
+
 # -- rendered level ---------------------------------------------------------------------------
 
 
@@ -186,6 +270,47 @@ def test_healthy_rig_no_false_alarm(knock_frames):
     reasons = [r for m, _ in out for r in m["reasons"]]
     assert not any(r.startswith(("rig:", "rig-ref:")) for r in reasons)
     assert all("rig_correction" not in m for m, _ in out)
+
+
+def _run_sizes(frames, knock, *, n, at):
+    from stereodist.live.pipeline import MeasurementPipeline
+
+    rig = seed_rig()
+    h = build_rig_health(rig, None, config=RigHealthConfig(), sizes=["marker:7"])
+    pipe = MeasurementPipeline(rig, "red-circles", rig_health=h)
+    out = []
+    for pair, truth in frames.sequence(n, knock=knock, at=at):
+        m = pipe.process(pair)
+        out.append((m, None if m["distance_mm"] is None else m["distance_mm"] - truth))
+    return out
+
+
+def test_rendered_yaw_knock_detected_from_the_marker_side(knock_frames):
+    """The issue's 0.3° yaw, no reference, the cup's 16 mm marker in view (``live
+    --rig-check --rig-size marker:7``): INVALID rig: naming the yaw from the knocked
+    pair on (Done when: no VALID reading off by more than 0.3 mm from 3 pairs after)."""
+    at = 12
+    out = _run_sizes(knock_frames, "yaw", n=24, at=at)
+    for m, e in out[at:]:
+        if m["state"] == "VALID":
+            assert abs(e) <= 0.3, (m["frame"], e)
+    for m, _ in out[at + 3 :]:
+        assert m["state"] == "INVALID"
+        r = next(r for r in m["reasons"] if r.startswith("rig:"))
+        assert "yaw" in r and "marker:7 side" in r
+        # within 0.1° (≈ 3σ: the rendered side scatters 0.036 mm, σ yaw ~0.035°)
+        yaw = m["rig_health"]["estimate"]["yaw_deg"]
+        assert yaw == pytest.approx(kd.KNOCK_DEG, abs=0.1)
+        # the implied bias: the reading's real error (~3 mm) within its 3σ
+        assert m["rig_health"]["implied_bias_mm"] > 2.0
+    # no rig: flag before the knock (while teaching and after)
+    assert not any(r.startswith("rig") for m, _ in out[:at] for r in m["reasons"])
+
+
+def test_rendered_known_size_healthy_no_false_alarm(knock_frames):
+    out = _run_sizes(knock_frames, "none", n=40, at=0)
+    assert not any(r.startswith("rig") for m, _ in out for r in m["reasons"])
+    assert out[-1][0]["rig_health"]["sizes"]["marker:7"]["phase"] == "checked"
 
 
 def test_sim_fault_renders_the_knock(knock_frames):

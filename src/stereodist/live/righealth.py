@@ -76,7 +76,7 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
@@ -116,6 +116,11 @@ class RigHealthConfig:
     apply_correction: apply the estimated correction (explicit opt-in, reported).
     consistent_pairs: after a correction, pairs without a significant residual change
         before VALID again.
+    sizes: ``"auto"``: without a reference, the sides of the marker targets measured
+        (their reconstructed side is fixed; a yaw scales it) are the yaw's witness,
+        each taught over its first ``teach_pairs`` sightings; ``"off"``: not used.
+    min_size_sigma_px: floor of a marker side's per-pair scatter, as a length in
+        pixels of its image (σ_side / side = min_size_sigma_px / side_px).
     """
 
     teach_pairs: int = 10
@@ -129,8 +134,16 @@ class RigHealthConfig:
     window: int = 8
     apply_correction: bool = False
     consistent_pairs: int = 5
+    sizes: str = "auto"
+    min_size_sigma_px: float = 0.02
 
     def __post_init__(self) -> None:
+        if self.sizes not in ("auto", "off"):
+            raise InputError(f"rig health sizes: expected 'auto' or 'off', got {self.sizes!r}")
+        if not float(self.min_size_sigma_px) > 0:
+            raise InputError(
+                f"rig health min_size_sigma_px: must be > 0, got {self.min_size_sigma_px}"
+            )
         for name in ("teach_pairs", "window", "consistent_pairs", "max_features"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"rig health {name}: must be >= 1, got {getattr(self, name)}")
@@ -474,9 +487,120 @@ def combine(ref: Estimate, fe: Estimate, ref_prior_rad: ArrayLike) -> Estimate:
         cov,
         ref.determined | fe.determined,
         ref.n + fe.n,
-        "reference+features",
+        f"{ref.source}+features",
         ref.explained + fe.explained,
     )
+
+
+class _RigArrays:
+    """A rig's arrays for :func:`turned_points_mm`, converted once per rig (the last
+    few rigs are kept: the pipeline measures with one rig for thousands of pairs)."""
+
+    _cache: ClassVar[dict[int, _RigArrays]] = {}
+
+    def __init__(self, rig: StereoRig) -> None:
+        self.rig = rig
+        self.Kl = np.asarray(rig.left.K, np.float64)
+        self.dl = np.asarray(rig.left.dist, np.float64).ravel()
+        self.Kr = np.asarray(rig.right.K, np.float64)
+        self.dr = np.asarray(rig.right.dist, np.float64).ravel()
+        self.Rt = np.ascontiguousarray(rig.R.T)
+        self.C = -self.Rt @ rig.T
+
+    @classmethod
+    def of(cls, rig: StereoRig) -> _RigArrays:
+        a = cls._cache.get(id(rig))
+        if a is None or a.rig is not rig:
+            if len(cls._cache) > 8:
+                cls._cache.clear()
+            a = cls._cache[id(rig)] = cls(rig)
+        return a
+
+    def rays(self, left_px: ArrayLike, right_px: ArrayLike) -> tuple[NDArray, NDArray]:
+        """(n, 3), (n, 3) homogeneous normalised rays of raw pixels (n, 2), each in
+        its own camera's frame (the left camera's is L)."""
+        ql = np.asarray(left_px, np.float64).reshape(-1, 1, 2)
+        qr = np.asarray(right_px, np.float64).reshape(-1, 1, 2)
+        nl = cv2.undistortPoints(ql, self.Kl, self.dl, criteria=UNDISTORT_CRITERIA)
+        nr = cv2.undistortPoints(qr, self.Kr, self.dr, criteria=UNDISTORT_CRITERIA)
+        n = len(ql)
+        ll = np.ones((n, 3))
+        ll[:, :2] = nl.reshape(n, 2)
+        hr = np.ones((n, 3))
+        hr[:, :2] = nr.reshape(n, 2)
+        return ll, hr
+
+
+def turned_points_mm(
+    rig: StereoRig, left_px: ArrayLike, right_px: ArrayLike, w_rad: ArrayLike | None
+) -> NDArray[np.float64]:
+    """(k, n, 3) points (mm, frame L) of raw pixels ``left_px``/``right_px`` (n, 2)
+    triangulated (mid-point) with ``rig`` whose right camera is turned by each rotation
+    of ``w_rad`` (k, 3) rad (None: one, the rig itself): the same as
+    ``triangulate_midpoint(rotate_right(rig, w), ...)`` for each ``w`` (tested), with
+    the pixels undistorted once. The right ray in L is ``Rᵀ dR(w)ᵀ n_R`` from the right
+    camera's centre ``-Rᵀ T`` (a turn about that centre does not move it)."""
+    ra = _RigArrays.of(rig)
+    ll, hr = ra.rays(left_px, right_px)
+    Rt, C = ra.Rt, ra.C
+    if w_rad is None:
+        m = (hr @ Rt.T)[None]  # (1, n, 3) right rays in L
+    else:
+        W = np.asarray(w_rad, np.float64).reshape(-1, 3)
+        M = np.stack([Rt @ cv2.Rodrigues(w.reshape(3, 1))[0].T for w in W])  # (k, 3, 3)
+        m = hr @ M.transpose(0, 2, 1)  # (k, n, 3) right rays in L
+    a = (ll * ll).sum(axis=1)
+    b = (m * ll).sum(axis=2)
+    c = (m * m).sum(axis=2)
+    d = ll @ C
+    e = m @ C
+    den = a * c - b * b
+    s_ = (c * d - b * e) / den
+    t_ = (b * d - a * e) / den
+    return 0.5 * (s_[..., None] * ll + C + t_[..., None] * m)
+
+
+def marker_sides_mm(
+    rig: StereoRig,
+    corners_left: ArrayLike,
+    corners_right: ArrayLike,
+    w_rad: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    """(k,) mean edge length (mm) of a marker's quad, its raw corner pixels
+    ``corners_left``/``corners_right`` (4, 2) (ArUco order) triangulated with ``rig``
+    whose right camera is turned by each rotation of ``w_rad`` (k, 3) rad (None:
+    ``rig`` itself) (:func:`turned_points_mm`)."""
+    X = turned_points_mm(rig, corners_left, corners_right, w_rad)
+    edges = X[:, [1, 2, 3, 0]] - X
+    return np.sqrt((edges * edges).sum(axis=2)).mean(axis=1)
+
+
+def size_rows(
+    rig: StereoRig,
+    corners_left: ArrayLike,
+    corners_right: ArrayLike,
+    taught_side_mm: float,
+    sigma_mm: float,
+    *,
+    step_rad: float = 1e-4,
+    at_rad: ArrayLike | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """One row ``(A (1, 3), b (1,), side_mm)`` for the right camera's rotation from a
+    marker of fixed side: the side measured with the turned rig must equal the taught
+    side, to first order ``g · w = S_taught - S(0)`` with ``g = dS/dw`` (forward
+    differences of ``step_rad``), in units of ``sigma_mm``; ``side_mm``: ``S(0)``.
+    ``at_rad`` (3,): linearise at that rotation instead (a Gauss-Newton step:
+    ``g · w = S_taught - S(w_at) + g · w_at``; ``side_mm`` is then ``S(w_at)``).
+
+    A yaw ``δ`` of the right camera offsets every disparity by about ``f δ``, so depth
+    and every reconstructed length scale by ``d / (d + f δ)``: a marker's side gives
+    the yaw (and, through the ``x y`` and ``y`` terms, a little of pitch and roll)."""
+    w0 = np.zeros(3) if at_rad is None else np.asarray(at_rad, np.float64).reshape(3)
+    W = np.vstack([w0, w0 + step_rad * np.eye(3)])
+    S = marker_sides_mm(rig, corners_left, corners_right, W)
+    g = (S[1:] - S[0]) / step_rad
+    b = (taught_side_mm - S[0] + g @ w0) / sigma_mm
+    return g[None] / sigma_mm, np.array([b]), float(S[0])
 
 
 def implied_bias_mm(
@@ -484,14 +608,10 @@ def implied_bias_mm(
 ) -> float:
     """The distance bias (mm) of two points seen at raw pixels ``left_px``/``right_px``
     (2, 2) when the true rig is ``rig`` turned by ``w_rad``: distance measured with
-    ``rig`` minus distance with the turned rig (linear triangulation, both exact)."""
-    from stereodist.geometry.triangulation import triangulate_midpoint
-
-    pl = np.asarray(left_px, np.float64).reshape(2, 2)
-    pr = np.asarray(right_px, np.float64).reshape(2, 2)
-    a = triangulate_midpoint(rig, pl, pr)
-    b = triangulate_midpoint(rotate_right(rig, w_rad), pl, pr)
-    return float(np.linalg.norm(a[0] - a[1]) - np.linalg.norm(b[0] - b[1]))
+    ``rig`` minus distance with the turned rig (mid-point triangulation, both exact)."""
+    X = turned_points_mm(rig, left_px, right_px, np.vstack([np.zeros(3), w_rad]))
+    d = np.linalg.norm(X[:, 0] - X[:, 1], axis=1)
+    return float(d[0] - d[1])
 
 
 def bias_sigma_mm(
@@ -499,11 +619,12 @@ def bias_sigma_mm(
 ) -> float:
     """1-σ (mm) of :func:`implied_bias_mm` from the estimate's covariance (numerical
     gradient over the three angles; the roll always counts, with its prior σ when the
-    evidence leaves it open)."""
+    evidence leaves it open). ``base``: :func:`implied_bias_mm` at ``est.w``."""
     h = 1e-5
-    g = np.array(
-        [(implied_bias_mm(rig, est.w + h * e, left_px, right_px) - base) / h for e in np.eye(3)]
-    )
+    W = np.vstack([np.zeros(3), est.w + h * np.eye(3)])
+    X = turned_points_mm(rig, left_px, right_px, W)
+    d = np.linalg.norm(X[:, 0] - X[:, 1], axis=1)
+    g = ((d[0] - d[1:]) - base) / h
     return float(np.sqrt(max(g @ est.cov @ g, 0.0)))
 
 
@@ -530,6 +651,60 @@ def bias_at_100mm(rig: StereoRig, w_rad: ArrayLike, *, depth_mm: float = 150.0) 
 
     Y = triangulate_midpoint(rig, pl, pr)
     return float(np.linalg.norm(Y[0] - Y[1]) - 100.0)
+
+
+# -- known sizes (markers' sides) ----------------------------------------------------------
+# The slope dS/dw of a marker's side is recomputed (3 more triangulations) every this
+# many sightings; it changes slowly with the marker's position, and only scales the
+# estimate (the significance is |S_taught - S| / σ): a significant change is re-solved
+# with the exact slope.
+SIZE_SLOPE_EVERY = 10
+
+
+def _side_px(corners_left: ArrayLike, corners_right: ArrayLike) -> float:
+    """Mean edge length (px) of a marker's two raw quads (4, 2) each."""
+    q = np.concatenate(
+        [np.asarray(corners_left, np.float64), np.asarray(corners_right, np.float64)]
+    ).reshape(2, 4, 2)
+    e = q[:, [1, 2, 3, 0]] - q
+    return float(np.sqrt((e * e).sum(axis=2)).mean())
+
+
+def _upper_sigma_factor(n: int, *, z: float = 1.645) -> float:
+    """Factor from a sample standard deviation of ``n`` values to its one-sided 95 %
+    upper bound, ``sqrt((n-1) / χ²_0.05(n-1))`` (Wilson-Hilferty): with 10 taught
+    values a 4σ rule on the sample σ alone fires ~50x too often (Student's t)."""
+    k = max(n - 1, 1)
+    q = k * (1 - 2 / (9 * k) - z * math.sqrt(2 / (9 * k))) ** 3
+    return math.sqrt(k / max(q, 1e-9))
+
+
+@dataclass
+class _SizeTaught:
+    """A marker's taught side: ``side_mm`` (mean of the taught sightings, with the
+    rig healthy) and ``sigma_px``: the per-pair scatter of the side in units of the
+    marker's size in pixels (a side measured from corners of fixed pixel noise scatters
+    in proportion to ``side_mm / side_px``: twice as far, twice the scatter), its
+    upper 95 % bound, times ``sqrt(1 + 1/n)`` for the taught mean's own error."""
+
+    side_mm: float
+    sigma_px: float
+    n: int
+    slope: NDArray[np.float64] | None = None  # dS/dw (mm/rad), see SIZE_SLOPE_EVERY
+    slope_age: int = 0
+
+    @classmethod
+    def from_sightings(cls, got: Sequence[tuple[float, float]], *, floor_px: float) -> _SizeTaught:
+        v = np.asarray(got, np.float64)
+        side = float(v[:, 0].mean())
+        dev_px = (v[:, 0] / side - 1.0) * v[:, 1]  # relative deviation x size in px
+        n = len(v)
+        sd = float(dev_px.std(ddof=1)) * _upper_sigma_factor(n) if n > 2 else floor_px
+        return cls(side, max(sd, floor_px) * math.sqrt(1 + 1 / n), n)
+
+    def sigma_mm(self, side_px: float) -> float:
+        """The side's 1-σ (mm) this pair, the marker being ``side_px`` px large."""
+        return self.side_mm * self.sigma_px / side_px
 
 
 # -- the stateful monitor ------------------------------------------------------------------
@@ -590,6 +765,11 @@ class RigHealth:
         self._combine_cache: _CombineCache | None = None
         self._features_msg: tuple[Estimate, dict[str, Any]] | None = None
         self._rig_cache: tuple[tuple[float, ...], StereoRig] | None = None
+        # known sizes (markers' sides): sides seen while teaching, and the taught
+        # (side mm, per-pair σ mm) of each marker
+        self._size_teach: dict[str, list[tuple[float, float]]] = {}
+        self.size_targets: list[Any] = []  # markers located for the size check only
+        self.size_taught: dict[str, _SizeTaught] = {}
 
     @property
     def rig(self) -> StereoRig:
@@ -671,6 +851,79 @@ class RigHealth:
         self._combine_cache = None
         return solver, left, s
 
+    def _sizes(self, obs: Sequence[Any], st: RigStatus) -> Estimate | None:
+        """The yaw from the markers' sides (config ``sizes``; module docstring): each
+        marker seen in both views gives one row against its taught side (its slope
+        ``dS/dw`` from :func:`size_rows`, refreshed every ``SIZE_SLOPE_EVERY``
+        sightings); a significant change is re-solved with the exact slope and once
+        more linearised at the estimate (a 1° yaw is a 6 px disparity offset: the side
+        is not linear in it to the 0.01° wanted). None when no taught marker is seen."""
+        cfg = self.config
+        rig = self.rig
+        msg: dict[str, Any] = {}
+        seen = []
+        for o in obs:
+            if getattr(o, "kind", None) != "marker" or getattr(o, "ambiguous", False):
+                continue
+            ex = getattr(o, "extra", None) or {}
+            cl, cr = ex.get("corners_left"), ex.get("corners_right")
+            if cl is None or cr is None:
+                continue
+            side = float(marker_sides_mm(rig, cl, cr)[0])
+            spx = _side_px(cl, cr)
+            taught = self.size_taught.get(o.name)
+            if taught is None:
+                got = self._size_teach.setdefault(o.name, [])
+                got.append((side, spx))
+                if len(got) >= cfg.teach_pairs:
+                    self.size_taught[o.name] = _SizeTaught.from_sightings(
+                        got, floor_px=cfg.min_size_sigma_px
+                    )
+                msg[o.name] = {"phase": "teaching", "side_mm": round(side, 4)}
+                continue
+            seen.append((o.name, cl, cr, side, spx, taught))
+        if not seen:
+            if msg:
+                st.message["sizes"] = msg
+            return None
+        prior = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
+        source = "+".join(n for n, *_ in seen) + " side"
+        A = np.empty((len(seen), 3))
+        b = np.empty(len(seen))
+        for k, (name, cl, cr, side, spx, t) in enumerate(seen):
+            sd = t.sigma_mm(spx)
+            if t.slope is None or t.slope_age >= SIZE_SLOPE_EVERY:
+                t.slope = size_rows(rig, cl, cr, t.side_mm, 1.0)[0][0]
+                t.slope_age = 0
+            t.slope_age += 1
+            A[k] = t.slope / sd
+            b[k] = (t.side_mm - side) / sd
+            msg[name] = {
+                "phase": "checked",
+                "side_mm": round(side, 4),
+                "taught_mm": round(t.side_mm, 4),
+                "sigma_mm": round(sd, 4),
+            }
+        st.message["sizes"] = msg
+        est = solve_rotation(A, b, prior_rad=prior, source=source)
+        if est.chi2() <= cfg.chi2:
+            return est
+        # significant: exact slopes at w = 0, then once more at the estimate
+        at = None
+        for _ in range(2):
+            rows = [
+                size_rows(rig, cl, cr, t.side_mm, t.sigma_mm(spx), at_rad=at)
+                for _, cl, cr, _, spx, t in seen
+            ]
+            A = np.vstack([r[0] for r in rows])
+            b = np.concatenate([r[1] for r in rows])
+            new = solve_rotation(A, b, prior_rad=prior, source=source)
+            if at is None:
+                explained = new.explained  # the significance: at w = 0, exact
+            at = new.w
+        new.explained = explained
+        return new
+
     def _feature_check(self, pair: Any, obs: Sequence[Any], frame: int) -> bool:
         cfg = self.config
         trig = False
@@ -710,6 +963,8 @@ class RigHealth:
         frame = int(getattr(pair, "index", self._pairs))
         st = RigStatus()
         est = self._reference(reference_obs, frame, st) if self.ref_name else None
+        if self.ref_name is None and cfg.sizes == "auto":
+            est = self._sizes(obs, st)
         # a reference change with no recent feature check: check the features now
         # (they fix the roll that one reference point cannot tell from a yaw)
         # and, while a change is being resolved, on every pair, pooling the matches
@@ -736,12 +991,16 @@ class RigHealth:
         if est is not None and fe is not None and fe.determined.any():
             # the features' pitch and roll replace the reference's priors there
             # (combine(), its constants cached per solver and feature estimate)
-            solver = self._solver()[0]
-            cc = self._combine_cache
-            if cc is None or cc.solver is not solver or cc.fe is not fe:
+            if est.source == "reference":
+                solver = self._solver()[0]
+                cc = self._combine_cache
+                if cc is None or cc.solver is not solver or cc.fe is not fe:
+                    p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
+                    cc = self._combine_cache = _CombineCache(solver, fe, p)
+                est = cc.apply(est)
+            else:  # a marker's side: its covariance changes from pair to pair
                 p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
-                cc = self._combine_cache = _CombineCache(solver, fe, p)
-            est = cc.apply(est)
+                est = combine(est, fe, p)
             self._recent.append(est.w.copy())  # corrections: reference + features' roll
         elif est is None:
             est = fe
@@ -839,23 +1098,37 @@ def build_rig_health(
     *,
     config: RigHealthConfig | None = None,
     target_options: dict[str, Any] | None = None,
+    sizes: Sequence[str] = (),
 ) -> RigHealth:
     """A :class:`RigHealth` with the reference given as a ``--targets``-style spec
     (``marker:9``, ``red-circle-1``, ``point:321,147``) or None (features only). A spec
-    naming one of a kind's names (``red-circle-1``) uses that name."""
-    if reference is None:
-        return RigHealth(rig, None, config=config)
+    naming one of a kind's names (``red-circle-1``) uses that name. ``sizes``: marker
+    specs (``marker:7``) located for the known-size check even when they are not
+    measured (``live --rig-size``; measured markers are used anyway)."""
     from stereodist.targets.base import _REGISTRY, split_specs
 
-    spec = reference.strip()
-    name = None
-    if spec.startswith("red-circle-"):  # one disc of the pair
-        name, spec = spec, "red-circles"
     opts = {"image_size": rig.image_size, **(target_options or {})}
-    targets = [_REGISTRY[s.kind].from_spec(s.arg, **opts) for s in split_specs(spec)]
-    if len(targets) != 1:
-        raise InputError(f"--rig-reference {reference!r}: expected one target, got {len(targets)}")
-    return RigHealth(rig, targets[0], reference_name=name, config=config)
+    size_targets = []
+    for spec in sizes:
+        got = [_REGISTRY[s.kind].from_spec(s.arg, **opts) for s in split_specs(spec.strip())]
+        if len(got) != 1 or getattr(got[0], "kind", None) != "marker":
+            raise InputError(f"--rig-size {spec!r}: expected one marker target (marker:ID)")
+        size_targets.append(got[0])
+    if reference is None:
+        h = RigHealth(rig, None, config=config)
+    else:
+        spec = reference.strip()
+        name = None
+        if spec.startswith("red-circle-"):  # one disc of the pair
+            name, spec = spec, "red-circles"
+        targets = [_REGISTRY[s.kind].from_spec(s.arg, **opts) for s in split_specs(spec)]
+        if len(targets) != 1:
+            raise InputError(
+                f"--rig-reference {reference!r}: expected one target, got {len(targets)}"
+            )
+        h = RigHealth(rig, targets[0], reference_name=name, config=config)
+    h.size_targets = size_targets
+    return h
 
 
 def pipeline_step(health: RigHealth, pipe: Any, pair: Any, obs: Sequence[Any]) -> RigStatus:
@@ -872,6 +1145,15 @@ def pipeline_step(health: RigHealth, pipe: Any, pair: Any, obs: Sequence[Any]) -
             found = health.reference.locate(pair.left, pair.right, pipe.stereo)
             ref = next((o for o in found if o.name == health.ref_name), None)
     a, b = (next((o for o in obs if o.name == n), None) for n in pipe.names)
+    if health.size_targets and health.ref_name is None and health.config.sizes == "auto":
+        have = {o.name for o in obs}
+        extra = [
+            o
+            for t in health.size_targets
+            if t.name not in have
+            for o in t.locate(pair.left, pair.right, pipe.stereo)
+        ]
+        obs = [*obs, *extra]
     px = None
     if (
         a is not None
