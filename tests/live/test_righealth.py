@@ -153,7 +153,7 @@ def test_exact_yaw_knock_detected_from_a_known_size(deg):
 def test_exact_known_size_no_false_alarm():
     """A healthy rig over 1000 pairs of 10 seeds (the marker moves ~30 mm in depth):
     no rig: flag at all (a 4σ rule on a σ taught from 10 sightings would fire ~0.4 % of
-    pairs without the σ's upper bound; measured 0 of 20000 with it, docs/rig-health.md)."""
+    pairs without the σ's upper bound; with it measured 2 of 20000, docs/rig-health.md)."""
     for seed in range(10):
         _, flags, h = _exact_size_run([], n=100, seed=seed)
         assert not any(flags), (seed, [f for f in flags if f][:2])
@@ -461,3 +461,35 @@ def test_reference_solver_equals_the_slow_path():
             np.testing.assert_allclose(c_fast.cov, c_slow.cov, rtol=1e-12)
             assert c_fast.explained == pytest.approx(c_slow.explained, rel=1e-9)
             assert c_fast.source == c_slow.source
+
+
+def test_live_cli_rig_size(knock_frames, tmp_path):
+    """``stereodist live --rig-size marker:7`` (no reference) on image files of a 0.3°
+    yaw knock: INVALID rig: naming the yaw from the knocked pair on, the implied bias
+    and the size witness in the message; nothing VALID off by more than 0.3 mm."""
+    from stereodist.cli.main import main
+
+    rig_path = tmp_path / "rig.yaml"
+    seed_rig().save(rig_path)
+    at, n = 12, 16
+    (tmp_path / "L").mkdir()
+    (tmp_path / "R").mkdir()
+    truth = []
+    for pair, d in knock_frames.sequence(n, knock="yaw", at=at):
+        cv2.imwrite(str(tmp_path / "L" / f"f{pair.index:03d}.png"), pair.left)
+        cv2.imwrite(str(tmp_path / "R" / f"f{pair.index:03d}.png"), pair.right)
+        truth.append(d)
+    out = tmp_path / "out.jsonl"
+    src = f"images:{tmp_path / 'L'},{tmp_path / 'R'}"
+    args = ["live", "--source", src, "--calib", str(rig_path), "--every-pair", "--quiet"]
+    assert main([*args, "--rig-size", "marker:7", "--json-lines", str(out)]) == 0
+    msgs = [json.loads(line) for line in out.read_text().splitlines()]
+    assert len(msgs) == n
+    for m in msgs:
+        if m["state"] == "VALID":
+            assert abs(m["distance_mm"] - truth[m["frame"]]) <= 0.3
+    for m in msgs[at:]:
+        assert m["state"] == "INVALID" and m["reasons"][0].startswith("rig:")
+        assert "yaw" in m["reasons"][0] and "marker:7 side" in m["reasons"][0]
+        assert m["rig_health"]["sizes"]["marker:7"]["phase"] == "checked"
+    assert main([*args, "--rig-size", "marker:7", "--rig-no-size"]) == 1

@@ -174,7 +174,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     rig.add_argument(
         "--rig-check",
         action="store_true",
-        help="check pitch/roll from matched features (implied by --rig-reference)",
+        help="check pitch/roll from matched features, and the yaw from a measured "
+        "marker's side when there is no --rig-reference (implied by --rig-reference "
+        "and --rig-size)",
+    )
+    rig.add_argument(
+        "--rig-size",
+        metavar="MARKER[,MARKER]",
+        help="markers (marker:ID) whose side is the yaw's witness even when they are not "
+        "measured (located every pair; without --rig-reference)",
+    )
+    rig.add_argument(
+        "--rig-no-size",
+        action="store_true",
+        help="do not use markers' sides as a yaw witness",
     )
 
 
@@ -222,7 +235,12 @@ def _rig_health(args: argparse.Namespace) -> Any:
     from stereodist.errors import InputError
 
     ref = getattr(args, "rig_reference", None)
-    if not (ref or args.rig_check):
+    sizes = [v for v in (getattr(args, "rig_size", None) or "").split(",") if v.strip()]
+    if sizes and ref:
+        raise InputError("--rig-size is the witness without a reference: not with --rig-reference")
+    if sizes and getattr(args, "rig_no_size", False):
+        raise InputError("--rig-size and --rig-no-size contradict each other")
+    if not (ref or args.rig_check or sizes):
         if args.rig_correct or args.rig_reference_file:
             raise InputError("--rig-correct/--rig-reference-file need --rig-reference")
         return None
@@ -241,7 +259,11 @@ def _rig_health(args: argparse.Namespace) -> Any:
     def make(rig: Any) -> Any:
         from stereodist.live.righealth import RigHealthConfig, build_rig_health, load_taught
 
-        h = build_rig_health(rig, ref, config=RigHealthConfig(apply_correction=args.rig_correct))
+        cfg = RigHealthConfig(
+            apply_correction=args.rig_correct,
+            sizes="off" if getattr(args, "rig_no_size", False) else "auto",
+        )
+        h = build_rig_health(rig, ref, config=cfg, sizes=sizes)
         if doc is not None:
             load_taught(h, doc, where=f"--rig-reference-file {args.rig_reference_file}")
         return h
