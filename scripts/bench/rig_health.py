@@ -1,14 +1,15 @@
 """Benchmark: the per-pair cost of the rig-health checks (live/righealth.py).
 
 Runs the live pipeline over the rendered knock frames (tests/live/rig_knock_data.py,
-rendered into --cache on first use, ~45 s) on a healthy rig, three ways in the same
+rendered into --cache on first use, ~45 s) on a healthy rig, four ways in the same
 run: without rig health (the baseline), with ``--rig-check`` (features only), and with
-a rig reference (the mouth as ``point:X,Y``). The three runs alternate ``--repeat``
+a rig reference (the mouth as ``point:X,Y``), and with the cup's marker as the known
+size (``--rig-size marker:7``, no reference). The four runs alternate ``--repeat``
 times and each figure is the best of its repeats (the machine is shared and noisy).
 
 Printed per pair: the pipeline's wall time of each and its ratio to the baseline; the
-rig-health step's own cost (``pipeline_step`` minus the reference target's detection,
-which is a target's cost, the same as measuring it), split into the pairs without a
+rig-health step's own cost (``pipeline_step`` minus the detection of the reference or
+of the ``--rig-size`` marker, which is a target's cost, the same as measuring it), split into the pairs without a
 feature check and the feature checks amortised; and that cost as a fraction of the
 baseline (a figure less sensitive to the machine's load than milliseconds). One core
 (OMP/OpenCV threads set to 1).
@@ -78,19 +79,24 @@ def main() -> int:
 
     rh.pipeline_step, rh.match_features = step, match
 
-    def run(reference: str | None, health_on: bool) -> dict[str, float]:
-        health = rh.build_rig_health(rig, reference) if health_on else None
-        if health is not None and health.reference is not None:
-            loc0 = health.reference.locate
+    def timed_locate(target) -> None:
+        loc0 = target.locate
 
-            def loc(*a, **k):
-                t = clock()
-                try:
-                    return loc0(*a, **k)
-                finally:
-                    acc["locate"] += clock() - t
+        def loc(*a, **k):
+            t = clock()
+            try:
+                return loc0(*a, **k)
+            finally:
+                acc["locate"] += clock() - t
 
-            health.reference.locate = loc
+        target.locate = loc
+
+    def run(reference: str | None, health_on: bool, sizes=()) -> dict[str, float]:
+        health = rh.build_rig_health(rig, reference, sizes=sizes) if health_on else None
+        if health is not None:
+            for t in [health.reference, *health.size_targets]:
+                if t is not None:
+                    timed_locate(t)
         pipe = MeasurementPipeline(rig, "red-circles", rig_health=health)
         for p in pairs[:5]:
             pipe.process(p)  # warm-up (caches)
@@ -105,11 +111,16 @@ def main() -> int:
         feats = 1000 * acc["features"] / n
         return {"total": total, "own": own, "features": feats, "checks": acc["checks"]}
 
-    configs = {"base": (None, False), "check": (None, True), "ref": (ref, True)}
+    configs = {
+        "base": (None, False, ()),
+        "check": (None, True, ()),
+        "ref": (ref, True, ()),
+        "size": (None, True, ("marker:7",)),
+    }
     best: dict[str, dict[str, float]] = {}
     for _ in range(max(1, args.repeat)):
-        for name, (r, on) in configs.items():
-            res = run(r, on)
+        for name, (r, on, sz) in configs.items():
+            res = run(r, on, sz)
             if name not in best or res["total"] < best[name]["total"]:
                 best[name] = res
     base = best["base"]["total"]
@@ -123,6 +134,7 @@ def main() -> int:
     for name, label in (
         ("check", "--rig-check (features only)"),
         ("ref", f"--rig-reference {ref}"),
+        ("size", "--rig-size marker:7 (+ features)"),
     ):
         b = best[name]
         print(f"  {label:34s} {b['total']:7.3f} ms/pair (x{b['total'] / base:.2f})")

@@ -175,6 +175,18 @@ def test_turned_points_equal_the_slow_triangulation():
     np.testing.assert_allclose(
         turned_points_mm(rig, pl, pr, None)[0], triangulate_midpoint(rig, pl, pr), atol=1e-9
     )
+    # the per-pair side of a marker (plain floats) against the array path
+    from stereodist.live.righealth import _RigArrays, marker_sides_mm
+
+    for _ in range(5):
+        C = _marker_corners(AnimatedScene(speed_mm_s=30.0), rng.uniform(0, 2))
+        cl = rig.left.project(C) + rng.normal(0, 0.3, (4, 2))
+        cr = rig.right.project(C @ rig.R.T + rig.T) + rng.normal(0, 0.3, (4, 2))
+        side, spx = _RigArrays.of(rig).side(cl, cr)
+        assert side == pytest.approx(marker_sides_mm(rig, cl, cr)[0], rel=1e-12)
+        quads = np.stack([cl, cr])
+        edges = np.linalg.norm(np.roll(quads, -1, axis=1) - quads, axis=2)
+        assert spx == pytest.approx(edges.mean(), rel=1e-12)
 
 
 # -- rendered level ---------------------------------------------------------------------------
@@ -493,3 +505,49 @@ def test_live_cli_rig_size(knock_frames, tmp_path):
         assert "yaw" in m["reasons"][0] and "marker:7 side" in m["reasons"][0]
         assert m["rig_health"]["sizes"]["marker:7"]["phase"] == "checked"
     assert main([*args, "--rig-size", "marker:7", "--rig-no-size"]) == 1
+
+
+def test_size_solvers_equal_the_general_ones():
+    """solve_one_row and combine_rows (the known-size path's per-pair solvers) against
+    solve_rotation and combine on random rows and feature estimates."""
+    from stereodist.live.righealth import (
+        Estimate,
+        combine,
+        combine_rows,
+        solve_one_row,
+        solve_rotation,
+    )
+
+    rng = np.random.default_rng(11)
+    prior = np.radians([1.0, 1.0, 0.01])
+    for _ in range(30):
+        A = rng.normal(0, 1, (1, 3)) * [50, 3000, 400]
+        b = rng.normal(0, 5, 1)
+        slow = solve_rotation(A, b, prior_rad=prior, source="marker:7 side")
+        fast = solve_one_row(A[0], float(b[0]), prior_rad=prior, source="marker:7 side")
+        np.testing.assert_allclose(fast.w, slow.w, rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(fast.cov, slow.cov, rtol=1e-7, atol=1e-16)
+        assert fast.explained == pytest.approx(slow.explained, rel=1e-9)
+        assert (fast.determined == slow.determined).all()
+        fw = np.radians([rng.normal(0, 0.2), 0.0, rng.normal(0, 0.3)])
+        fcov = np.diag(np.radians([0.03, 1.0, 0.06]) ** 2)
+        fe = Estimate(fw, fcov, np.array([True, False, True]), 50, "features", 30.0)
+        c_slow, c_fast = combine(slow, fe, prior), combine_rows(A, b, slow, fe, prior)
+        np.testing.assert_allclose(c_fast.w, c_slow.w, rtol=1e-7, atol=1e-14)
+        np.testing.assert_allclose(c_fast.cov, c_slow.cov, rtol=1e-7, atol=1e-16)
+        assert c_fast.source == c_slow.source and c_fast.explained == c_slow.explained
+
+
+def test_fast_undistort_is_exact_on_the_seed_rig():
+    """The per-pair paths' fixed 60 iterations (FAST_UNDISTORT) against the library's
+    undistortion over a grid of the whole image of both cameras: within 1e-9 px."""
+    from stereodist.live.righealth import FAST_UNDISTORT
+
+    rig = seed_rig()
+    g = np.stack(np.meshgrid(np.linspace(0, 639, 33), np.linspace(0, 479, 25)), -1)
+    g = g.reshape(-1, 2)
+    for cam in (rig.left, rig.right):
+        fast = cv2.undistortPoints(g[:, None], cam.K, cam.dist, criteria=FAST_UNDISTORT)
+        np.testing.assert_allclose(
+            fast.reshape(-1, 2) * cam.fx, cam.undistort(g) * cam.fx, atol=1e-9, rtol=0
+        )

@@ -83,7 +83,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stereodist.errors import InputError
-from stereodist.geometry.projection import UNDISTORT_CRITERIA
 from stereodist.rig import StereoRig
 
 DEGRADED = "DEGRADED"
@@ -265,6 +264,13 @@ def reference_rows(
     return J / s, (n1 - n0) / s
 
 
+# The per-pair paths' undistortion: 60 fixed-point iterations. geometry.projection's
+# UNDISTORT_CRITERIA (COUNT|EPS, 200, 1e-14) never meets its 1e-14 px and always runs
+# 200; from 40 on the result is the same to 3e-13 px over the whole image of the seed
+# rig (k1 = -0.34; tests/live/test_righealth.py checks 1e-9 px), at a third of the cost.
+FAST_UNDISTORT = (cv2.TERM_CRITERIA_COUNT, 60, 0.0)
+
+
 class ReferenceSolver:
     """:func:`reference_rows` + :func:`solve_rotation` for one taught reference, with
     everything that does not change from pair to pair precomputed (the per-pair cost
@@ -318,7 +324,7 @@ class ReferenceSolver:
         normalised shift in units of σ, as :func:`reference_rows`)."""
         x, y = (float(v) for v in np.asarray(right_px, np.float64).reshape(2))
         n1 = cv2.undistortPoints(
-            np.array([[[x, y]]]), self._K, self._dist, criteria=UNDISTORT_CRITERIA
+            np.array([[[x, y]]]), self._K, self._dist, criteria=FAST_UNDISTORT
         )[0, 0]
         s = self.s
         b0 = (float(n1[0]) - self._n0[0]) / s
@@ -506,6 +512,8 @@ class _RigArrays:
         self.dr = np.asarray(rig.right.dist, np.float64).ravel()
         self.Rt = np.ascontiguousarray(rig.R.T)
         self.C = -self.Rt @ rig.T
+        self._Rt_list = self.Rt.tolist()
+        self._C_list = self.C.tolist()
 
     @classmethod
     def of(cls, rig: StereoRig) -> _RigArrays:
@@ -516,13 +524,50 @@ class _RigArrays:
             a = cls._cache[id(rig)] = cls(rig)
         return a
 
+    def side(self, corners_left: ArrayLike, corners_right: ArrayLike) -> tuple[float, float]:
+        """``(side_mm, side_px)`` of a marker: :func:`marker_sides_mm` with the rig
+        itself (the per-pair path: the same numbers in plain float arithmetic, ~5x
+        cheaper than numpy on 4 points) and the mean edge length (px) of its two raw
+        quads."""
+        ql = np.asarray(corners_left, np.float64).reshape(4, 1, 2)
+        qr = np.asarray(corners_right, np.float64).reshape(4, 1, 2)
+        nl = cv2.undistortPoints(ql, self.Kl, self.dl, criteria=FAST_UNDISTORT)
+        nr = cv2.undistortPoints(qr, self.Kr, self.dr, criteria=FAST_UNDISTORT)
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._Rt_list
+        cx, cy, cz = self._C_list
+        pts = []
+        left, right = nl.reshape(4, 2).tolist(), nr.reshape(4, 2).tolist()
+        for (x, y), (u, v) in zip(left, right, strict=True):
+            mx = r00 * u + r01 * v + r02  # the right ray in L: Rᵀ (u, v, 1)
+            my = r10 * u + r11 * v + r12
+            mz = r20 * u + r21 * v + r22
+            a = x * x + y * y + 1.0
+            b = mx * x + my * y + mz
+            c = mx * mx + my * my + mz * mz
+            d = x * cx + y * cy + cz
+            e = mx * cx + my * cy + mz * cz
+            den = a * c - b * b
+            s_ = (c * d - b * e) / den
+            t_ = (b * d - a * e) / den
+            pts.append((s_ * x + cx + t_ * mx, s_ * y + cy + t_ * my, s_ + cz + t_ * mz))
+        side = 0.0
+        for k in range(4):
+            (x0, y0, z0), (x1, y1, z1) = pts[k], pts[(k + 1) % 4]
+            side += math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2 + (z1 - z0) ** 2)
+        spx = 0.0
+        for q in (ql.reshape(4, 2).tolist(), qr.reshape(4, 2).tolist()):
+            for k in range(4):
+                (x0, y0), (x1, y1) = q[k], q[(k + 1) % 4]
+                spx += math.hypot(x1 - x0, y1 - y0)
+        return 0.125 * side, 0.125 * spx  # 0.125: the mid-point's 1/2 and the 4 edges
+
     def rays(self, left_px: ArrayLike, right_px: ArrayLike) -> tuple[NDArray, NDArray]:
         """(n, 3), (n, 3) homogeneous normalised rays of raw pixels (n, 2), each in
         its own camera's frame (the left camera's is L)."""
         ql = np.asarray(left_px, np.float64).reshape(-1, 1, 2)
         qr = np.asarray(right_px, np.float64).reshape(-1, 1, 2)
-        nl = cv2.undistortPoints(ql, self.Kl, self.dl, criteria=UNDISTORT_CRITERIA)
-        nr = cv2.undistortPoints(qr, self.Kr, self.dr, criteria=UNDISTORT_CRITERIA)
+        nl = cv2.undistortPoints(ql, self.Kl, self.dl, criteria=FAST_UNDISTORT)
+        nr = cv2.undistortPoints(qr, self.Kr, self.dr, criteria=FAST_UNDISTORT)
         n = len(ql)
         ll = np.ones((n, 3))
         ll[:, :2] = nl.reshape(n, 2)
@@ -571,7 +616,7 @@ def marker_sides_mm(
     whose right camera is turned by each rotation of ``w_rad`` (k, 3) rad (None:
     ``rig`` itself) (:func:`turned_points_mm`)."""
     X = turned_points_mm(rig, corners_left, corners_right, w_rad)
-    edges = X[:, [1, 2, 3, 0]] - X
+    edges = np.roll(X, -1, axis=1) - X
     return np.sqrt((edges * edges).sum(axis=2)).mean(axis=1)
 
 
@@ -601,6 +646,79 @@ def size_rows(
     g = (S[1:] - S[0]) / step_rad
     b = (taught_side_mm - S[0] + g @ w0) / sigma_mm
     return g[None] / sigma_mm, np.array([b]), float(S[0])
+
+
+@dataclass
+class FeatureInformation:
+    """The part of a feature estimate :func:`combine` uses, for combining it with a
+    row-based estimate of prior σ ``prior_rad`` (3,) (:func:`combine_rows`): ``use``
+    (3,) the components it contributes (determined; the roll only when significant),
+    ``Hf`` (3, 3) its information restricted to them, ``hfw = Hf w_f``, and ``G0`` the
+    inverse of ``H0 = Hf + diag(1/p²)`` on the other components (the combined
+    information without the rows)."""
+
+    use: NDArray[np.bool_]
+    Hf: NDArray[np.float64]
+    hfw: NDArray[np.float64]
+    G0: NDArray[np.float64] | None
+
+    @classmethod
+    def of(cls, fe: Estimate, prior_rad: ArrayLike) -> FeatureInformation:
+        p = np.asarray(prior_rad, np.float64)
+        use = fe.determined.copy()
+        use[2] &= bool(abs(fe.w[2]) > 3 * fe.sigma[2])
+        Hf = np.where(np.outer(use, use), np.linalg.inv(fe.cov), 0.0)
+        G0 = np.linalg.inv(np.diag(np.where(use, 0.0, 1.0 / p**2)) + Hf) if use.any() else None
+        return cls(use, Hf, Hf @ (fe.w * use), G0)
+
+
+def combine_rows(
+    A: NDArray[np.float64],
+    b: NDArray[np.float64],
+    ref: Estimate,
+    fe: Estimate,
+    prior_rad: ArrayLike,
+    *,
+    info: FeatureInformation | None = None,
+) -> Estimate:
+    """:func:`combine` ``(ref, fe, prior_rad)`` for ``ref = solve_rotation(A, b,
+    prior_rad=prior_rad)`` (A (k, 3), b (k,)), from the rows themselves: the combined
+    information is ``H0 + AᵀA`` (:class:`FeatureInformation`), so one row costs a
+    rank-one update of ``H0⁻¹`` (Sherman-Morrison) instead of three 3x3 inverses.
+    ``info``: ``FeatureInformation.of(fe, prior_rad)`` when the caller keeps it."""
+    fi = FeatureInformation.of(fe, prior_rad) if info is None else info
+    if fi.G0 is None:
+        return ref
+    if len(b) == 1:
+        a = A[0]
+        Ga = fi.G0 @ a
+        cov = fi.G0 - np.outer(Ga, Ga) / (1.0 + float(a @ Ga))
+    else:
+        cov = np.linalg.inv(np.linalg.inv(fi.G0) + A.T @ A)
+    w = cov @ (A.T @ b + fi.hfw)
+    return Estimate(
+        w,
+        cov,
+        ref.determined | fe.determined,
+        ref.n + fe.n,
+        f"{ref.source}+features",
+        ref.explained + fe.explained,
+    )
+
+
+def solve_one_row(
+    a: NDArray[np.float64], b: float, *, prior_rad: NDArray[np.float64], source: str
+) -> Estimate:
+    """:func:`solve_rotation` for one row ``a · w = b`` (a (3,)), in closed form
+    (Sherman-Morrison: ``cov = P - P a aᵀ P / (1 + q)``, ``q = aᵀ P a``, ``P`` the
+    prior's diagonal covariance; ``w = P a b / (1 + q)``; explained ``b² (1 - 1/(1+q)²)``)."""
+    P = prior_rad * prior_rad
+    Pa = P * a
+    q = float(a @ Pa)
+    cov = np.diag(P) - np.outer(Pa, Pa) / (1.0 + q)
+    w = Pa * (b / (1.0 + q))
+    det = np.sqrt(np.diag(cov)) < 0.5 * prior_rad
+    return Estimate(w, cov, det, 1, source, b * b * (1.0 - 1.0 / (1.0 + q) ** 2))
 
 
 def implied_bias_mm(
@@ -658,16 +776,7 @@ def bias_at_100mm(rig: StereoRig, w_rad: ArrayLike, *, depth_mm: float = 150.0) 
 # many sightings; it changes slowly with the marker's position, and only scales the
 # estimate (the significance is |S_taught - S| / σ): a significant change is re-solved
 # with the exact slope.
-SIZE_SLOPE_EVERY = 10
-
-
-def _side_px(corners_left: ArrayLike, corners_right: ArrayLike) -> float:
-    """Mean edge length (px) of a marker's two raw quads (4, 2) each."""
-    q = np.concatenate(
-        [np.asarray(corners_left, np.float64), np.asarray(corners_right, np.float64)]
-    ).reshape(2, 4, 2)
-    e = q[:, [1, 2, 3, 0]] - q
-    return float(np.sqrt((e * e).sum(axis=2)).mean())
+SIZE_SLOPE_EVERY = 30
 
 
 def _upper_sigma_factor(n: int, *, z: float = 1.645) -> float:
@@ -769,6 +878,8 @@ class RigHealth:
         # (side mm, per-pair σ mm) of each marker
         self._size_teach: dict[str, list[tuple[float, float]]] = {}
         self.size_targets: list[Any] = []  # markers located for the size check only
+        self._size_rows: tuple[NDArray, NDArray] | None = None  # this pair's rows
+        self._fe_info: tuple[Estimate, Any] | None = None
         self.size_taught: dict[str, _SizeTaught] = {}
 
     @property
@@ -869,8 +980,7 @@ class RigHealth:
             cl, cr = ex.get("corners_left"), ex.get("corners_right")
             if cl is None or cr is None:
                 continue
-            side = float(marker_sides_mm(rig, cl, cr)[0])
-            spx = _side_px(cl, cr)
+            side, spx = _RigArrays.of(rig).side(cl, cr)
             taught = self.size_taught.get(o.name)
             if taught is None:
                 got = self._size_teach.setdefault(o.name, [])
@@ -905,7 +1015,11 @@ class RigHealth:
                 "sigma_mm": round(sd, 4),
             }
         st.message["sizes"] = msg
-        est = solve_rotation(A, b, prior_rad=prior, source=source)
+        if len(b) == 1:
+            est = solve_one_row(A[0], float(b[0]), prior_rad=prior, source=source)
+        else:
+            est = solve_rotation(A, b, prior_rad=prior, source=source)
+        self._size_rows = (A, b)
         if est.chi2() <= cfg.chi2:
             return est
         # significant: exact slopes at w = 0, then once more at the estimate
@@ -922,6 +1036,7 @@ class RigHealth:
                 explained = new.explained  # the significance: at w = 0, exact
             at = new.w
         new.explained = explained
+        self._size_rows = (A, b)
         return new
 
     def _feature_check(self, pair: Any, obs: Sequence[Any], frame: int) -> bool:
@@ -998,9 +1113,11 @@ class RigHealth:
                     p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
                     cc = self._combine_cache = _CombineCache(solver, fe, p)
                 est = cc.apply(est)
-            else:  # a marker's side: its covariance changes from pair to pair
+            else:  # a marker's side: combined from its rows (they change every pair)
                 p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
-                est = combine(est, fe, p)
+                if self._fe_info is None or self._fe_info[0] is not fe:
+                    self._fe_info = (fe, FeatureInformation.of(fe, p))
+                est = combine_rows(*self._size_rows, est, fe, p, info=self._fe_info[1])
             self._recent.append(est.w.copy())  # corrections: reference + features' roll
         elif est is None:
             est = fe
