@@ -38,7 +38,20 @@ Evidence:
    linear in ``w``: ``n_R^T (I + [w]x) E n_L = 0``. Pitch and roll are determined
    (σ inflated by ``FEATURE_COV_INFLATION`` with a floor ``FEATURE_FLOOR_DEG``); their
    yaw (only through the ``x y`` term of a wide-angle lens) is biased by the features'
-   uneven spread and is not used: **without a reference a yaw is not detected**.
+   uneven spread and is not used.
+
+3. **Known sizes** (no reference, ``sizes="auto"``: every marker among the measured
+   targets, and those named by ``live --rig-size``). A yaw ``δ`` offsets every
+   disparity by about ``f δ``, so depth and every reconstructed length scale by
+   ``d / (d + f δ)``: a marker's side, triangulated each pair from its raw corners
+   (:func:`marker_sides_mm`), is the yaw's witness. Its side is taught over its first
+   ``teach_pairs`` sightings (the rig healthy then), not taken from the printed size:
+   the detector measures a marker ~1 % small (its corners' inward shift; 16 mm reads
+   15.83 mm on the renders), which would be a 0.16° yaw. Per pair one row
+   ``g · w = S_taught - S`` (``g = dS/dw``, :func:`size_rows`) with the side's σ scaled
+   by the marker's pixel size (``_SizeTaught``), solved with the priors (the roll held
+   as with a reference); a significant change is re-solved at the estimate. **Without
+   a reference and without a marker in view a yaw is not detected.**
 
 Response, per pair: an estimate ``w`` whose explained χ² exceeds ``chi2`` is a
 *significant change*; it gives the *implied bias* ``B`` of this reading (its two targets
@@ -61,7 +74,9 @@ re-triangulated with the rig corrected by ``w``, minus the reading) and its σ `
 - ``rig-ref:<name>: moved ...`` (DEGRADED, above) and ``rig-ref:<name>: not seen in
   both views; rig unchecked`` (DEGRADED: the witness is missing on this pair).
 
-Without a reference (``--rig-check``) only the feature evidence is used.
+Without a reference (``--rig-check``) the features and the known sizes are used; a
+size-based estimate is never applied as a correction (INVALID stays until the rig is
+re-calibrated or a reference fixes it).
 
 SYNOPSIS
     >>> import numpy as np
@@ -72,6 +87,7 @@ SYNOPSIS
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 from collections.abc import Sequence
@@ -777,6 +793,16 @@ def bias_at_100mm(rig: StereoRig, w_rad: ArrayLike, *, depth_mm: float = 150.0) 
 # estimate (the significance is |S_taught - S| / σ): a significant change is re-solved
 # with the exact slope.
 SIZE_SLOPE_EVERY = 30
+# The taught side is valid within this relative margin of the taught pixel sizes: the
+# detector's relative size bias r grows as px^-1.7 (renders, docs/rig-health.md), so 5 %
+# in size moves it by 8.5 % of r, ~0.1 % of the side (half the per-pair σ on renders).
+SIZE_RANGE_MARGIN = 0.05
+# At least this many taught sightings within the margin make a pixel size covered.
+SIZE_MIN_NEAR = 3
+# A checked sighting within this many σ of the taught side joins the taught ones (where
+# they are sparse), up to SIZE_MAX_TAUGHT of them.
+SIZE_EXTEND_SIGMA = 2.0
+SIZE_MAX_TAUGHT = 400
 
 
 def _upper_sigma_factor(n: int, *, z: float = 1.645) -> float:
@@ -790,26 +816,67 @@ def _upper_sigma_factor(n: int, *, z: float = 1.645) -> float:
 
 @dataclass
 class _SizeTaught:
-    """A marker's taught side: ``side_mm`` (mean of the taught sightings, with the
-    rig healthy) and ``sigma_px``: the per-pair scatter of the side in units of the
-    marker's size in pixels (a side measured from corners of fixed pixel noise scatters
-    in proportion to ``side_mm / side_px``: twice as far, twice the scatter), its
-    upper 95 % bound, times ``sqrt(1 + 1/n)`` for the taught mean's own error."""
+    """A marker's taught side, as a function of its size in pixels.
 
-    side_mm: float
+    The detector's corners sit inside the true ones by a shift that grows as the marker
+    shrinks (16 mm at 140 / 200 / 280 mm reads -0.74 / -1.3 / -2.2 %: docs/rig-health.md),
+    so a side taught at one distance is valid near that pixel size only. The taught
+    sightings ``(side mm, side px)`` are kept; the taught side at a pixel size is the
+    mean of those within ``SIZE_RANGE_MARGIN`` of it (at least ``SIZE_MIN_NEAR``, else
+    the marker is outside its taught size and the yaw unchecked by it). First the
+    marker's first ``teach_pairs`` sightings (the rig healthy then); afterwards a
+    checked sighting consistent with the taught side (within ``SIZE_EXTEND_SIGMA``) and
+    near the edge of the taught sizes joins them, so a marker moving gradually (a cup
+    carried to the mouth) stays covered while a knock (a step) is caught in the range.
+
+    ``sigma_px``: the first sightings' scatter of the side in units of the marker's size
+    in pixels (a side from corners of fixed pixel noise scatters in proportion to
+    ``side_mm / side_px``: twice as far, twice the scatter), its one-sided 95 % upper
+    bound, times ``sqrt(1 + 1/n)`` for the taught mean's own error."""
+
+    px: list[float]  # taught pixel sizes, sorted
+    S: list[float]  # their sides (mm)
     sigma_px: float
-    n: int
+    side_mm: float  # the first sightings' mean side (mm)
     slope: NDArray[np.float64] | None = None  # dS/dw (mm/rad), see SIZE_SLOPE_EVERY
     slope_age: int = 0
 
     @classmethod
     def from_sightings(cls, got: Sequence[tuple[float, float]], *, floor_px: float) -> _SizeTaught:
         v = np.asarray(got, np.float64)
-        side = float(v[:, 0].mean())
-        dev_px = (v[:, 0] / side - 1.0) * v[:, 1]  # relative deviation x size in px
+        S, px = v[:, 0], v[:, 1]
         n = len(v)
-        sd = float(dev_px.std(ddof=1)) * _upper_sigma_factor(n) if n > 2 else floor_px
-        return cls(side, max(sd, floor_px) * math.sqrt(1 + 1 / n), n)
+        dev_px = (S / S.mean() - 1.0) * px  # relative deviation x size in px
+        sd = float(dev_px.std(ddof=1)) * _upper_sigma_factor(n) if n > 2 else 0.0
+        order = np.argsort(px, kind="stable")
+        return cls(
+            px[order].tolist(),
+            S[order].tolist(),
+            max(sd, floor_px) * math.sqrt(1 + 1 / n),
+            float(S.mean()),
+        )
+
+    def _span(self, side_px: float, margin: float) -> tuple[int, int]:
+        d = margin * side_px
+        return bisect.bisect_left(self.px, side_px - d), bisect.bisect_right(self.px, side_px + d)
+
+    def side_at(self, side_px: float) -> float | None:
+        """The taught side (mm) at the pixel size ``side_px``, or None (not covered)."""
+        lo, hi = self._span(side_px, SIZE_RANGE_MARGIN)
+        if hi - lo < SIZE_MIN_NEAR:
+            return None
+        return math.fsum(self.S[lo:hi]) / (hi - lo)
+
+    def extend(self, side_mm: float, side_px: float) -> None:
+        """Add a checked, consistent sighting where the taught sizes are sparse."""
+        if len(self.S) >= SIZE_MAX_TAUGHT:
+            return
+        lo, hi = self._span(side_px, 0.5 * SIZE_RANGE_MARGIN)
+        if hi - lo >= 10:
+            return
+        k = bisect.bisect_left(self.px, side_px)
+        self.px.insert(k, side_px)
+        self.S.insert(k, side_mm)
 
     def sigma_mm(self, side_px: float) -> float:
         """The side's 1-σ (mm) this pair, the marker being ``side_px`` px large."""
@@ -880,6 +947,7 @@ class RigHealth:
         self.size_targets: list[Any] = []  # markers located for the size check only
         self._size_rows: tuple[NDArray, NDArray] | None = None  # this pair's rows
         self._fe_info: tuple[Estimate, Any] | None = None
+        self._size_alarm: Estimate | None = None  # the last significant size change
         self.size_taught: dict[str, _SizeTaught] = {}
 
     @property
@@ -991,27 +1059,48 @@ class RigHealth:
                     )
                 msg[o.name] = {"phase": "teaching", "side_mm": round(side, 4)}
                 continue
-            seen.append((o.name, cl, cr, side, spx, taught))
+            taught_mm = taught.side_at(spx)
+            if taught_mm is None:
+                msg[o.name] = {
+                    "phase": "outside the taught size",
+                    "side_px": round(spx, 2),
+                    "taught_px": [round(taught.px[0], 2), round(taught.px[-1], 2)],
+                }
+                continue
+            seen.append((o.name, cl, cr, side, spx, taught, taught_mm))
         if not seen:
             if msg:
                 st.message["sizes"] = msg
-            return None
+            held = self._size_alarm
+            if held is None:
+                return None
+            # a change found by a marker's side stays until a check shows none: the
+            # marker leaving its taught size (or the view) does not clear it
+            st.message["sizes_held"] = True
+            return Estimate(
+                held.w.copy(),
+                held.cov,
+                held.determined,
+                held.n,
+                held.source.split(" (")[0] + " (held: not checked now)",
+                held.explained,
+            )
         prior = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
         source = "+".join(n for n, *_ in seen) + " side"
         A = np.empty((len(seen), 3))
         b = np.empty(len(seen))
-        for k, (name, cl, cr, side, spx, t) in enumerate(seen):
+        for k, (name, cl, cr, side, spx, t, taught_mm) in enumerate(seen):
             sd = t.sigma_mm(spx)
             if t.slope is None or t.slope_age >= SIZE_SLOPE_EVERY:
                 t.slope = size_rows(rig, cl, cr, t.side_mm, 1.0)[0][0]
                 t.slope_age = 0
             t.slope_age += 1
             A[k] = t.slope / sd
-            b[k] = (t.side_mm - side) / sd
+            b[k] = (taught_mm - side) / sd
             msg[name] = {
                 "phase": "checked",
                 "side_mm": round(side, 4),
-                "taught_mm": round(t.side_mm, 4),
+                "taught_mm": round(taught_mm, 4),
                 "sigma_mm": round(sd, 4),
             }
         st.message["sizes"] = msg
@@ -1021,13 +1110,17 @@ class RigHealth:
             est = solve_rotation(A, b, prior_rad=prior, source=source)
         self._size_rows = (A, b)
         if est.chi2() <= cfg.chi2:
+            self._size_alarm = None
+            for (_, _, _, side, spx, t, _), bk in zip(seen, b, strict=True):
+                if abs(bk) < SIZE_EXTEND_SIGMA:
+                    t.extend(side, spx)
             return est
         # significant: exact slopes at w = 0, then once more at the estimate
         at = None
         for _ in range(2):
             rows = [
-                size_rows(rig, cl, cr, t.side_mm, t.sigma_mm(spx), at_rad=at)
-                for _, cl, cr, _, spx, t in seen
+                size_rows(rig, cl, cr, tm, t.sigma_mm(spx), at_rad=at)
+                for _, cl, cr, _, spx, t, tm in seen
             ]
             A = np.vstack([r[0] for r in rows])
             b = np.concatenate([r[1] for r in rows])
@@ -1037,6 +1130,7 @@ class RigHealth:
             at = new.w
         new.explained = explained
         self._size_rows = (A, b)
+        self._size_alarm = new
         return new
 
     def _feature_check(self, pair: Any, obs: Sequence[Any], frame: int) -> bool:
@@ -1113,6 +1207,9 @@ class RigHealth:
                     p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
                     cc = self._combine_cache = _CombineCache(solver, fe, p)
                 est = cc.apply(est)
+            elif "(held" in est.source:
+                p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
+                est = combine(est, fe, p)
             else:  # a marker's side: combined from its rows (they change every pair)
                 p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
                 if self._fe_info is None or self._fe_info[0] is not fe:
