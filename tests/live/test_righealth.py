@@ -539,7 +539,7 @@ def test_size_solvers_equal_the_general_ones():
 
 
 def test_fast_undistort_is_exact_on_the_seed_rig():
-    """The per-pair paths' fixed 60 iterations (FAST_UNDISTORT) against the library's
+    """The per-pair paths' fixed 50 iterations (FAST_UNDISTORT) against the library's
     undistortion over a grid of the whole image of both cameras: within 1e-9 px."""
     from stereodist.live.righealth import FAST_UNDISTORT
 

@@ -46,12 +46,16 @@ Evidence:
    ``d / (d + f δ)``: a marker's side, triangulated each pair from its raw corners
    (:func:`marker_sides_mm`), is the yaw's witness. Its side is taught over its first
    ``teach_pairs`` sightings (the rig healthy then), not taken from the printed size:
-   the detector measures a marker ~1 % small (its corners' inward shift; 16 mm reads
-   15.83 mm on the renders), which would be a 0.16° yaw. Per pair one row
-   ``g · w = S_taught - S`` (``g = dS/dw``, :func:`size_rows`) with the side's σ scaled
-   by the marker's pixel size (``_SizeTaught``), solved with the priors (the roll held
-   as with a reference); a significant change is re-solved at the estimate. **Without
-   a reference and without a marker in view a yaw is not detected.**
+   the detector measures a marker 0.7-2.2 % small depending on its size in pixels
+   (its corners' inward shift; 16 mm reads 15.83 mm at 205 mm on the renders), which
+   would be a 0.1-0.3° yaw. So the taught side is kept as a function of the pixel size
+   (``_SizeTaught``: checked sightings consistent with it extend it as the marker
+   moves); outside the taught sizes the marker checks nothing, but a change it found
+   is held until a check clears it. Per pair one row ``g · w = S_taught - S``
+   (``g = dS/dw``, :func:`size_rows`) with the side's σ scaled by the marker's pixel
+   size, solved with the priors (the roll held as with a reference); a significant
+   change is re-solved at the estimate. **Without a reference and without a marker in
+   view a yaw is not detected.**
 
 Response, per pair: an estimate ``w`` whose explained χ² exceeds ``chi2`` is a
 *significant change*; it gives the *implied bias* ``B`` of this reading (its two targets
@@ -280,11 +284,11 @@ def reference_rows(
     return J / s, (n1 - n0) / s
 
 
-# The per-pair paths' undistortion: 60 fixed-point iterations. geometry.projection's
+# The per-pair paths' undistortion: 50 fixed-point iterations. geometry.projection's
 # UNDISTORT_CRITERIA (COUNT|EPS, 200, 1e-14) never meets its 1e-14 px and always runs
 # 200; from 40 on the result is the same to 3e-13 px over the whole image of the seed
 # rig (k1 = -0.34; tests/live/test_righealth.py checks 1e-9 px), at a third of the cost.
-FAST_UNDISTORT = (cv2.TERM_CRITERIA_COUNT, 60, 0.0)
+FAST_UNDISTORT = (cv2.TERM_CRITERIA_COUNT, 50, 0.0)
 
 
 class ReferenceSolver:
@@ -727,14 +731,17 @@ def solve_one_row(
 ) -> Estimate:
     """:func:`solve_rotation` for one row ``a · w = b`` (a (3,)), in closed form
     (Sherman-Morrison: ``cov = P - P a aᵀ P / (1 + q)``, ``q = aᵀ P a``, ``P`` the
-    prior's diagonal covariance; ``w = P a b / (1 + q)``; explained ``b² (1 - 1/(1+q)²)``)."""
-    P = prior_rad * prior_rad
-    Pa = P * a
-    q = float(a @ Pa)
-    cov = np.diag(P) - np.outer(Pa, Pa) / (1.0 + q)
-    w = Pa * (b / (1.0 + q))
-    det = np.sqrt(np.diag(cov)) < 0.5 * prior_rad
-    return Estimate(w, cov, det, 1, source, b * b * (1.0 - 1.0 / (1.0 + q) ** 2))
+    prior's diagonal covariance; ``w = P a b / (1 + q)``; explained ``b² (1 - 1/(1+q)²)``),
+    in plain floats (3-vectors: numpy's per-call overhead would dominate)."""
+    P = [v * v for v in prior_rad.tolist()]
+    Pa = [p * v for p, v in zip(P, a.tolist(), strict=True)]
+    q = sum(x * v for x, v in zip(Pa, a.tolist(), strict=True))
+    k = 1.0 / (1.0 + q)
+    cov = [[(P[r] if r == c else 0.0) - Pa[r] * Pa[c] * k for c in range(3)] for r in range(3)]
+    w = np.array([x * b * k for x in Pa])
+    pr = prior_rad.tolist()
+    det = np.array([math.sqrt(max(cov[r][r], 0.0)) < 0.5 * pr[r] for r in range(3)])
+    return Estimate(w, np.array(cov), det, 1, source, b * b * (1.0 - k * k))
 
 
 def implied_bias_mm(
