@@ -325,6 +325,24 @@ def test_rendered_known_size_healthy_no_false_alarm(knock_frames):
     assert out[-1][0]["rig_health"]["sizes"]["marker:7"]["phase"] == "checked"
 
 
+def test_rendered_measured_marker_is_the_size_witness_automatically(knock_frames):
+    """``--rig-check`` alone with the marker among the measured targets (the drinking
+    case: cup marker to mouth): its side is used without --rig-size; the 0.3° yaw is
+    named INVALID from the knocked pair on; healthy pairs carry no rig: reason."""
+    from stereodist.live.pipeline import MeasurementPipeline
+
+    rig = seed_rig()
+    pipe = MeasurementPipeline(
+        rig, f"marker:7,{_ref_spec(knock_frames)}", rig_health=build_rig_health(rig, None)
+    )
+    at = 12
+    out = [pipe.process(p) for p, _ in knock_frames.sequence(16, knock="yaw", at=at)]
+    assert not any(r.startswith("rig") for m in out[:at] for r in m["reasons"])
+    for m in out[at:]:
+        assert m["state"] == "INVALID"
+        assert any(r.startswith("rig:") and "marker:7 side" in r for r in m["reasons"])
+
+
 def test_sim_fault_renders_the_knock(knock_frames):
     """The fault string through the animated scene's render path gives the same pixels
     as the fixture's directly knocked render (same noise seed), and its truth projects
