@@ -153,7 +153,7 @@ def test_exact_yaw_knock_detected_from_a_known_size(deg):
 def test_exact_known_size_no_false_alarm():
     """A healthy rig over 1000 pairs of 10 seeds (the marker moves ~30 mm in depth):
     no rig: flag at all (a 4σ rule on a σ taught from 10 sightings would fire ~0.4 % of
-    pairs without the σ's upper bound; with it measured 2 of 20000, docs/rig-health.md)."""
+    pairs without the σ's upper bound; with it 3 flagged pairs of 20000, docs/rig-health.md)."""
     for seed in range(10):
         _, flags, h = _exact_size_run([], n=100, seed=seed)
         assert not any(flags), (seed, [f for f in flags if f][:2])
