@@ -38,7 +38,24 @@ Evidence:
    linear in ``w``: ``n_R^T (I + [w]x) E n_L = 0``. Pitch and roll are determined
    (σ inflated by ``FEATURE_COV_INFLATION`` with a floor ``FEATURE_FLOOR_DEG``); their
    yaw (only through the ``x y`` term of a wide-angle lens) is biased by the features'
-   uneven spread and is not used: **without a reference a yaw is not detected**.
+   uneven spread and is not used.
+
+3. **Known sizes** (no reference, ``sizes="auto"``: every marker among the measured
+   targets, and those named by ``live --rig-size``). A yaw ``δ`` offsets every
+   disparity by about ``f δ``, so depth and every reconstructed length scale by
+   ``d / (d + f δ)``: a marker's side, triangulated each pair from its raw corners
+   (:func:`marker_sides_mm`), is the yaw's witness. Its side is taught over its first
+   ``teach_pairs`` sightings (the rig healthy then), not taken from the printed size:
+   the detector measures a marker 0.7-2.2 % small depending on its size in pixels
+   (its corners' inward shift; 16 mm reads 15.83 mm at 205 mm on the renders), which
+   would be a 0.1-0.3° yaw. So the taught side is kept as a function of the pixel size
+   (``_SizeTaught``: checked sightings consistent with it extend it as the marker
+   moves); outside the taught sizes the marker checks nothing, but a change it found
+   is held until a check clears it. Per pair one row ``g · w = S_taught - S``
+   (``g = dS/dw``, :func:`size_rows`) with the side's σ scaled by the marker's pixel
+   size, solved with the priors (the roll held as with a reference); a significant
+   change is re-solved at the estimate. **Without a reference and without a marker in
+   view a yaw is not detected.**
 
 Response, per pair: an estimate ``w`` whose explained χ² exceeds ``chi2`` is a
 *significant change*; it gives the *implied bias* ``B`` of this reading (its two targets
@@ -61,7 +78,9 @@ re-triangulated with the rig corrected by ``w``, minus the reading) and its σ `
 - ``rig-ref:<name>: moved ...`` (DEGRADED, above) and ``rig-ref:<name>: not seen in
   both views; rig unchecked`` (DEGRADED: the witness is missing on this pair).
 
-Without a reference (``--rig-check``) only the feature evidence is used.
+Without a reference (``--rig-check``) the features and the known sizes are used; a
+size-based estimate is never applied as a correction (INVALID stays until the rig is
+re-calibrated or a reference fixes it).
 
 SYNOPSIS
     >>> import numpy as np
@@ -72,10 +91,12 @@ SYNOPSIS
 
 from __future__ import annotations
 
+import bisect
+import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
@@ -114,6 +135,11 @@ class RigHealthConfig:
     apply_correction: apply the estimated correction (explicit opt-in, reported).
     consistent_pairs: after a correction, pairs without a significant residual change
         before VALID again.
+    sizes: ``"auto"``: without a reference, the sides of the marker targets measured
+        (their reconstructed side is fixed; a yaw scales it) are the yaw's witness,
+        each taught over its first ``teach_pairs`` sightings; ``"off"``: not used.
+    min_size_sigma_px: floor of a marker side's per-pair scatter, as a length in
+        pixels of its image (σ_side / side = min_size_sigma_px / side_px).
     """
 
     teach_pairs: int = 10
@@ -127,8 +153,16 @@ class RigHealthConfig:
     window: int = 8
     apply_correction: bool = False
     consistent_pairs: int = 5
+    sizes: str = "auto"
+    min_size_sigma_px: float = 0.02
 
     def __post_init__(self) -> None:
+        if self.sizes not in ("auto", "off"):
+            raise InputError(f"rig health sizes: expected 'auto' or 'off', got {self.sizes!r}")
+        if not float(self.min_size_sigma_px) > 0:
+            raise InputError(
+                f"rig health min_size_sigma_px: must be > 0, got {self.min_size_sigma_px}"
+            )
         for name in ("teach_pairs", "window", "consistent_pairs", "max_features"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"rig health {name}: must be >= 1, got {getattr(self, name)}")
@@ -174,6 +208,9 @@ class Estimate:
     n: int
     source: str
     explained: float = 0.0
+    # the rounded σ (deg) of ``to_dict``, when the caller already has it (the reference
+    # path's covariance is constant between corrections: see ``_ReferenceModel``)
+    sigma_deg_rounded: list[float] | None = field(default=None, repr=False, compare=False)
 
     @property
     def sigma(self) -> NDArray[np.float64]:
@@ -185,12 +222,14 @@ class Estimate:
         return float(self.explained)
 
     def to_dict(self) -> dict[str, Any]:
-        deg = np.degrees(self.w)
-        sd = np.degrees(self.sigma)
+        w = self.w.tolist()
         out: dict[str, Any] = {
-            f"{a}_deg": round(float(v), 4) for a, v in zip(AXES, deg, strict=True)
+            f"{a}_deg": round(math.degrees(v), 4) for a, v in zip(AXES, w, strict=True)
         }
-        out["sigma_deg"] = [round(float(v), 4) for v in sd]
+        sd = self.sigma_deg_rounded
+        if sd is None:
+            sd = [round(math.degrees(v), 4) for v in self.sigma.tolist()]
+        out["sigma_deg"] = sd
         out["source"] = self.source
         return out
 
@@ -243,6 +282,122 @@ def reference_rows(
     J = motion_jacobian(n0[None])[0]
     s = sigma_px / f  # normalised units
     return J / s, (n1 - n0) / s
+
+
+# The per-pair paths' undistortion: 50 fixed-point iterations. geometry.projection's
+# UNDISTORT_CRITERIA (COUNT|EPS, 200, 1e-14) never meets its 1e-14 px and always runs
+# 200; from 40 on the result is the same to 3e-13 px over the whole image of the seed
+# rig (k1 = -0.34; tests/live/test_righealth.py checks 1e-9 px), at a third of the cost.
+FAST_UNDISTORT = (cv2.TERM_CRITERIA_COUNT, 50, 0.0)
+
+
+class ReferenceSolver:
+    """:func:`reference_rows` + :func:`solve_rotation` for one taught reference, with
+    everything that does not change from pair to pair precomputed (the per-pair cost
+    of the reference path).
+
+    For a taught right pixel, its σ, the prior and an applied correction, the rows'
+    matrix ``A`` (2, 3), the posterior covariance and the gain ``G = cov Aᵀ`` (3, 2)
+    are constants; only ``b`` (the right pixel's normalised shift, 2 numbers) changes.
+    So a pair costs one point's undistortion and a dozen scalar multiply-adds. The
+    result equals the slow path's to rounding (tests/live/test_righealth.py checks it
+    against :func:`reference_rows` + :func:`solve_rotation`).
+
+    SYNOPSIS
+        >>> from stereodist.sim import seed_rig
+        >>> rig = seed_rig()
+        >>> fast = ReferenceSolver(rig, [300.0, 150.0], 0.05, np.radians([1, 1, 0.01]))
+        >>> est, b = fast.estimate(np.array([300.5, 150.0]))
+        >>> round(float(np.degrees(est.w[1])), 3)   # 0.5 px right near the centre: yaw
+        0.083
+    """
+
+    def __init__(
+        self,
+        rig: StereoRig,
+        taught_right_px: ArrayLike,
+        sigma_px: float,
+        prior_rad: ArrayLike,
+        *,
+        applied: NDArray[np.float64] | None = None,
+    ) -> None:
+        r0 = np.asarray(taught_right_px, np.float64).reshape(2)
+        A, b = reference_rows(rig, r0, r0, sigma_px, applied=applied)
+        zero = solve_rotation(A, np.zeros(2), prior_rad=prior_rad, source="reference")
+        cam = rig.right
+        self._K = np.asarray(cam.K, np.float64)
+        self._dist = np.asarray(cam.dist, np.float64).ravel()
+        self.s = float(sigma_px) / (0.5 * (cam.fx + cam.fy))  # normalised units
+        # n0 = n(r0) - b s: the taught pixel's normalised position under ``applied``
+        n_r0 = _normalised(cam, r0)[0]
+        self._n0 = (n_r0 - b * self.s).tolist()
+        self._A = A.tolist()
+        self._G = (zero.cov @ A.T).tolist()
+        self.cov = zero.cov
+        self.cov.setflags(write=False)
+        self.determined = zero.determined
+        self.determined.setflags(write=False)
+        self.sigma_deg_rounded = [round(math.degrees(v), 4) for v in zero.sigma.tolist()]
+
+    def estimate(self, right_px: ArrayLike) -> tuple[Estimate, tuple[float, float]]:
+        """The estimate from the reference's raw right pixel now (2,), and ``b`` (its
+        normalised shift in units of σ, as :func:`reference_rows`)."""
+        x, y = (float(v) for v in np.asarray(right_px, np.float64).reshape(2))
+        n1 = cv2.undistortPoints(
+            np.array([[[x, y]]]), self._K, self._dist, criteria=FAST_UNDISTORT
+        )[0, 0]
+        s = self.s
+        b0 = (float(n1[0]) - self._n0[0]) / s
+        b1 = (float(n1[1]) - self._n0[1]) / s
+        (g00, g01), (g10, g11), (g20, g21) = self._G
+        w0, w1, w2 = g00 * b0 + g01 * b1, g10 * b0 + g11 * b1, g20 * b0 + g21 * b1
+        (a00, a01, a02), (a10, a11, a12) = self._A
+        r0 = a00 * w0 + a01 * w1 + a02 * w2 - b0
+        r1 = a10 * w0 + a11 * w1 + a12 * w2 - b1
+        explained = b0 * b0 + b1 * b1 - r0 * r0 - r1 * r1
+        est = Estimate(
+            np.array([w0, w1, w2]),
+            self.cov,
+            self.determined,
+            2,
+            "reference",
+            explained,
+            self.sigma_deg_rounded,
+        )
+        return est, (b0, b1)
+
+
+class _CombineCache:
+    """:func:`combine` of a reference estimate of constant covariance (one
+    :class:`ReferenceSolver`) with one feature estimate: the result is linear in the
+    reference's ``w``, ``w_c = M w + c``, with ``M``, ``c`` and the covariance fixed
+    (computed once by :func:`combine` itself)."""
+
+    def __init__(self, solver: ReferenceSolver, fe: Estimate, prior_rad: ArrayLike) -> None:
+        self.solver, self.fe = solver, fe
+        z = Estimate(np.zeros(3), solver.cov, solver.determined, 2, "reference", 0.0)
+        out = combine(z, fe, prior_rad)
+        self.passthrough = out is z
+        if self.passthrough:
+            return
+        self._M = out.cov @ np.linalg.inv(solver.cov)
+        self._c = out.w
+        self.cov, self.determined, self.n = out.cov, out.determined, out.n
+        self.source, self.fe_explained = out.source, fe.explained
+        self.sigma_deg_rounded = [round(math.degrees(v), 4) for v in out.sigma.tolist()]
+
+    def apply(self, ref: Estimate) -> Estimate:
+        if self.passthrough:
+            return ref
+        return Estimate(
+            self._M @ ref.w + self._c,
+            self.cov,
+            self.determined,
+            self.n,
+            self.source,
+            ref.explained + self.fe_explained,
+            self.sigma_deg_rounded,
+        )
 
 
 def feature_rows(
@@ -358,9 +513,235 @@ def combine(ref: Estimate, fe: Estimate, ref_prior_rad: ArrayLike) -> Estimate:
         cov,
         ref.determined | fe.determined,
         ref.n + fe.n,
-        "reference+features",
+        f"{ref.source}+features",
         ref.explained + fe.explained,
     )
+
+
+class _RigArrays:
+    """A rig's arrays for :func:`turned_points_mm`, converted once per rig (the last
+    few rigs are kept: the pipeline measures with one rig for thousands of pairs)."""
+
+    _cache: ClassVar[dict[int, _RigArrays]] = {}
+
+    def __init__(self, rig: StereoRig) -> None:
+        self.rig = rig
+        self.Kl = np.asarray(rig.left.K, np.float64)
+        self.dl = np.asarray(rig.left.dist, np.float64).ravel()
+        self.Kr = np.asarray(rig.right.K, np.float64)
+        self.dr = np.asarray(rig.right.dist, np.float64).ravel()
+        self.Rt = np.ascontiguousarray(rig.R.T)
+        self.C = -self.Rt @ rig.T
+        self._Rt_list = self.Rt.tolist()
+        self._C_list = self.C.tolist()
+
+    @classmethod
+    def of(cls, rig: StereoRig) -> _RigArrays:
+        a = cls._cache.get(id(rig))
+        if a is None or a.rig is not rig:
+            if len(cls._cache) > 8:
+                cls._cache.clear()
+            a = cls._cache[id(rig)] = cls(rig)
+        return a
+
+    def side(self, corners_left: ArrayLike, corners_right: ArrayLike) -> tuple[float, float]:
+        """``(side_mm, side_px)`` of a marker: :func:`marker_sides_mm` with the rig
+        itself (the per-pair path: the same numbers in plain float arithmetic, ~5x
+        cheaper than numpy on 4 points) and the mean edge length (px) of its two raw
+        quads."""
+        ql = np.asarray(corners_left, np.float64).reshape(4, 1, 2)
+        qr = np.asarray(corners_right, np.float64).reshape(4, 1, 2)
+        nl = cv2.undistortPoints(ql, self.Kl, self.dl, criteria=FAST_UNDISTORT)
+        nr = cv2.undistortPoints(qr, self.Kr, self.dr, criteria=FAST_UNDISTORT)
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._Rt_list
+        cx, cy, cz = self._C_list
+        pts = []
+        left, right = nl.reshape(4, 2).tolist(), nr.reshape(4, 2).tolist()
+        for (x, y), (u, v) in zip(left, right, strict=True):
+            mx = r00 * u + r01 * v + r02  # the right ray in L: Rᵀ (u, v, 1)
+            my = r10 * u + r11 * v + r12
+            mz = r20 * u + r21 * v + r22
+            a = x * x + y * y + 1.0
+            b = mx * x + my * y + mz
+            c = mx * mx + my * my + mz * mz
+            d = x * cx + y * cy + cz
+            e = mx * cx + my * cy + mz * cz
+            den = a * c - b * b
+            s_ = (c * d - b * e) / den
+            t_ = (b * d - a * e) / den
+            pts.append((s_ * x + cx + t_ * mx, s_ * y + cy + t_ * my, s_ + cz + t_ * mz))
+        side = 0.0
+        for k in range(4):
+            (x0, y0, z0), (x1, y1, z1) = pts[k], pts[(k + 1) % 4]
+            side += math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2 + (z1 - z0) ** 2)
+        spx = 0.0
+        for q in (ql.reshape(4, 2).tolist(), qr.reshape(4, 2).tolist()):
+            for k in range(4):
+                (x0, y0), (x1, y1) = q[k], q[(k + 1) % 4]
+                spx += math.hypot(x1 - x0, y1 - y0)
+        return 0.125 * side, 0.125 * spx  # 0.125: the mid-point's 1/2 and the 4 edges
+
+    def rays(self, left_px: ArrayLike, right_px: ArrayLike) -> tuple[NDArray, NDArray]:
+        """(n, 3), (n, 3) homogeneous normalised rays of raw pixels (n, 2), each in
+        its own camera's frame (the left camera's is L)."""
+        ql = np.asarray(left_px, np.float64).reshape(-1, 1, 2)
+        qr = np.asarray(right_px, np.float64).reshape(-1, 1, 2)
+        nl = cv2.undistortPoints(ql, self.Kl, self.dl, criteria=FAST_UNDISTORT)
+        nr = cv2.undistortPoints(qr, self.Kr, self.dr, criteria=FAST_UNDISTORT)
+        n = len(ql)
+        ll = np.ones((n, 3))
+        ll[:, :2] = nl.reshape(n, 2)
+        hr = np.ones((n, 3))
+        hr[:, :2] = nr.reshape(n, 2)
+        return ll, hr
+
+
+def turned_points_mm(
+    rig: StereoRig, left_px: ArrayLike, right_px: ArrayLike, w_rad: ArrayLike | None
+) -> NDArray[np.float64]:
+    """(k, n, 3) points (mm, frame L) of raw pixels ``left_px``/``right_px`` (n, 2)
+    triangulated (mid-point) with ``rig`` whose right camera is turned by each rotation
+    of ``w_rad`` (k, 3) rad (None: one, the rig itself): the same as
+    ``triangulate_midpoint(rotate_right(rig, w), ...)`` for each ``w`` (tested), with
+    the pixels undistorted once. The right ray in L is ``Rᵀ dR(w)ᵀ n_R`` from the right
+    camera's centre ``-Rᵀ T`` (a turn about that centre does not move it)."""
+    ra = _RigArrays.of(rig)
+    ll, hr = ra.rays(left_px, right_px)
+    Rt, C = ra.Rt, ra.C
+    if w_rad is None:
+        m = (hr @ Rt.T)[None]  # (1, n, 3) right rays in L
+    else:
+        W = np.asarray(w_rad, np.float64).reshape(-1, 3)
+        M = np.stack([Rt @ cv2.Rodrigues(w.reshape(3, 1))[0].T for w in W])  # (k, 3, 3)
+        m = hr @ M.transpose(0, 2, 1)  # (k, n, 3) right rays in L
+    a = (ll * ll).sum(axis=1)
+    b = (m * ll).sum(axis=2)
+    c = (m * m).sum(axis=2)
+    d = ll @ C
+    e = m @ C
+    den = a * c - b * b
+    s_ = (c * d - b * e) / den
+    t_ = (b * d - a * e) / den
+    return 0.5 * (s_[..., None] * ll + C + t_[..., None] * m)
+
+
+def marker_sides_mm(
+    rig: StereoRig,
+    corners_left: ArrayLike,
+    corners_right: ArrayLike,
+    w_rad: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    """(k,) mean edge length (mm) of a marker's quad, its raw corner pixels
+    ``corners_left``/``corners_right`` (4, 2) (ArUco order) triangulated with ``rig``
+    whose right camera is turned by each rotation of ``w_rad`` (k, 3) rad (None:
+    ``rig`` itself) (:func:`turned_points_mm`)."""
+    X = turned_points_mm(rig, corners_left, corners_right, w_rad)
+    edges = np.roll(X, -1, axis=1) - X
+    return np.sqrt((edges * edges).sum(axis=2)).mean(axis=1)
+
+
+def size_rows(
+    rig: StereoRig,
+    corners_left: ArrayLike,
+    corners_right: ArrayLike,
+    taught_side_mm: float,
+    sigma_mm: float,
+    *,
+    step_rad: float = 1e-4,
+    at_rad: ArrayLike | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """One row ``(A (1, 3), b (1,), side_mm)`` for the right camera's rotation from a
+    marker of fixed side: the side measured with the turned rig must equal the taught
+    side, to first order ``g · w = S_taught - S(0)`` with ``g = dS/dw`` (forward
+    differences of ``step_rad``), in units of ``sigma_mm``; ``side_mm``: ``S(0)``.
+    ``at_rad`` (3,): linearise at that rotation instead (a Gauss-Newton step:
+    ``g · w = S_taught - S(w_at) + g · w_at``; ``side_mm`` is then ``S(w_at)``).
+
+    A yaw ``δ`` of the right camera offsets every disparity by about ``f δ``, so depth
+    and every reconstructed length scale by ``d / (d + f δ)``: a marker's side gives
+    the yaw (and, through the ``x y`` and ``y`` terms, a little of pitch and roll)."""
+    w0 = np.zeros(3) if at_rad is None else np.asarray(at_rad, np.float64).reshape(3)
+    W = np.vstack([w0, w0 + step_rad * np.eye(3)])
+    S = marker_sides_mm(rig, corners_left, corners_right, W)
+    g = (S[1:] - S[0]) / step_rad
+    b = (taught_side_mm - S[0] + g @ w0) / sigma_mm
+    return g[None] / sigma_mm, np.array([b]), float(S[0])
+
+
+@dataclass
+class FeatureInformation:
+    """The part of a feature estimate :func:`combine` uses, for combining it with a
+    row-based estimate of prior σ ``prior_rad`` (3,) (:func:`combine_rows`): ``use``
+    (3,) the components it contributes (determined; the roll only when significant),
+    ``Hf`` (3, 3) its information restricted to them, ``hfw = Hf w_f``, and ``G0`` the
+    inverse of ``H0 = Hf + diag(1/p²)`` on the other components (the combined
+    information without the rows)."""
+
+    use: NDArray[np.bool_]
+    Hf: NDArray[np.float64]
+    hfw: NDArray[np.float64]
+    G0: NDArray[np.float64] | None
+
+    @classmethod
+    def of(cls, fe: Estimate, prior_rad: ArrayLike) -> FeatureInformation:
+        p = np.asarray(prior_rad, np.float64)
+        use = fe.determined.copy()
+        use[2] &= bool(abs(fe.w[2]) > 3 * fe.sigma[2])
+        Hf = np.where(np.outer(use, use), np.linalg.inv(fe.cov), 0.0)
+        G0 = np.linalg.inv(np.diag(np.where(use, 0.0, 1.0 / p**2)) + Hf) if use.any() else None
+        return cls(use, Hf, Hf @ (fe.w * use), G0)
+
+
+def combine_rows(
+    A: NDArray[np.float64],
+    b: NDArray[np.float64],
+    ref: Estimate,
+    fe: Estimate,
+    prior_rad: ArrayLike,
+    *,
+    info: FeatureInformation | None = None,
+) -> Estimate:
+    """:func:`combine` ``(ref, fe, prior_rad)`` for ``ref = solve_rotation(A, b,
+    prior_rad=prior_rad)`` (A (k, 3), b (k,)), from the rows themselves: the combined
+    information is ``H0 + AᵀA`` (:class:`FeatureInformation`), so one row costs a
+    rank-one update of ``H0⁻¹`` (Sherman-Morrison) instead of three 3x3 inverses.
+    ``info``: ``FeatureInformation.of(fe, prior_rad)`` when the caller keeps it."""
+    fi = FeatureInformation.of(fe, prior_rad) if info is None else info
+    if fi.G0 is None:
+        return ref
+    if len(b) == 1:
+        a = A[0]
+        Ga = fi.G0 @ a
+        cov = fi.G0 - np.outer(Ga, Ga) / (1.0 + float(a @ Ga))
+    else:
+        cov = np.linalg.inv(np.linalg.inv(fi.G0) + A.T @ A)
+    w = cov @ (A.T @ b + fi.hfw)
+    return Estimate(
+        w,
+        cov,
+        ref.determined | fe.determined,
+        ref.n + fe.n,
+        f"{ref.source}+features",
+        ref.explained + fe.explained,
+    )
+
+
+def solve_one_row(
+    a: NDArray[np.float64], b: float, *, prior_rad: NDArray[np.float64], source: str
+) -> Estimate:
+    """:func:`solve_rotation` for one row ``a · w = b`` (a (3,)), in closed form
+    (Sherman-Morrison: ``cov = P - P a aᵀ P / (1 + q)``, ``q = aᵀ P a``, ``P`` the
+    prior's diagonal covariance; ``w = P a b / (1 + q)``; explained ``b² (1 - 1/(1+q)²)``),
+    in plain floats (3-vectors: numpy's per-call overhead would dominate)."""
+    P = [v * v for v in prior_rad.tolist()]
+    Pa = [p * v for p, v in zip(P, a.tolist(), strict=True)]
+    q = sum(x * v for x, v in zip(Pa, a.tolist(), strict=True))
+    k = 1.0 / (1.0 + q)
+    cov = [[(P[r] if r == c else 0.0) - Pa[r] * Pa[c] * k for c in range(3)] for r in range(3)]
+    w = np.array([x * b * k for x in Pa])
+    pr = prior_rad.tolist()
+    det = np.array([math.sqrt(max(cov[r][r], 0.0)) < 0.5 * pr[r] for r in range(3)])
+    return Estimate(w, np.array(cov), det, 1, source, b * b * (1.0 - k * k))
 
 
 def implied_bias_mm(
@@ -368,14 +749,10 @@ def implied_bias_mm(
 ) -> float:
     """The distance bias (mm) of two points seen at raw pixels ``left_px``/``right_px``
     (2, 2) when the true rig is ``rig`` turned by ``w_rad``: distance measured with
-    ``rig`` minus distance with the turned rig (linear triangulation, both exact)."""
-    from stereodist.geometry.triangulation import triangulate_midpoint
-
-    pl = np.asarray(left_px, np.float64).reshape(2, 2)
-    pr = np.asarray(right_px, np.float64).reshape(2, 2)
-    a = triangulate_midpoint(rig, pl, pr)
-    b = triangulate_midpoint(rotate_right(rig, w_rad), pl, pr)
-    return float(np.linalg.norm(a[0] - a[1]) - np.linalg.norm(b[0] - b[1]))
+    ``rig`` minus distance with the turned rig (mid-point triangulation, both exact)."""
+    X = turned_points_mm(rig, left_px, right_px, np.vstack([np.zeros(3), w_rad]))
+    d = np.linalg.norm(X[:, 0] - X[:, 1], axis=1)
+    return float(d[0] - d[1])
 
 
 def bias_sigma_mm(
@@ -383,11 +760,12 @@ def bias_sigma_mm(
 ) -> float:
     """1-σ (mm) of :func:`implied_bias_mm` from the estimate's covariance (numerical
     gradient over the three angles; the roll always counts, with its prior σ when the
-    evidence leaves it open)."""
+    evidence leaves it open). ``base``: :func:`implied_bias_mm` at ``est.w``."""
     h = 1e-5
-    g = np.array(
-        [(implied_bias_mm(rig, est.w + h * e, left_px, right_px) - base) / h for e in np.eye(3)]
-    )
+    W = np.vstack([np.zeros(3), est.w + h * np.eye(3)])
+    X = turned_points_mm(rig, left_px, right_px, W)
+    d = np.linalg.norm(X[:, 0] - X[:, 1], axis=1)
+    g = ((d[0] - d[1:]) - base) / h
     return float(np.sqrt(max(g @ est.cov @ g, 0.0)))
 
 
@@ -414,6 +792,102 @@ def bias_at_100mm(rig: StereoRig, w_rad: ArrayLike, *, depth_mm: float = 150.0) 
 
     Y = triangulate_midpoint(rig, pl, pr)
     return float(np.linalg.norm(Y[0] - Y[1]) - 100.0)
+
+
+# -- known sizes (markers' sides) ----------------------------------------------------------
+# The slope dS/dw of a marker's side is recomputed (3 more triangulations) every this
+# many sightings; it changes slowly with the marker's position, and only scales the
+# estimate (the significance is |S_taught - S| / σ): a significant change is re-solved
+# with the exact slope.
+SIZE_SLOPE_EVERY = 30
+# The taught side is valid within this relative margin of the taught pixel sizes: the
+# detector's relative size bias r grows as px^-1.7 (renders, docs/rig-health.md), so 5 %
+# in size moves it by 8.5 % of r, ~0.1 % of the side (half the per-pair σ on renders).
+SIZE_RANGE_MARGIN = 0.05
+# At least this many taught sightings within the margin make a pixel size covered.
+SIZE_MIN_NEAR = 3
+# A checked sighting within this many σ of the taught side joins the taught ones (where
+# they are sparse), up to SIZE_MAX_TAUGHT of them.
+SIZE_EXTEND_SIGMA = 2.0
+SIZE_MAX_TAUGHT = 400
+
+
+def _upper_sigma_factor(n: int, *, z: float = 1.645) -> float:
+    """Factor from a sample standard deviation of ``n`` values to its one-sided 95 %
+    upper bound, ``sqrt((n-1) / χ²_0.05(n-1))`` (Wilson-Hilferty): with 10 taught
+    values a 4σ rule on the sample σ alone fires ~50x too often (Student's t)."""
+    k = max(n - 1, 1)
+    q = k * (1 - 2 / (9 * k) - z * math.sqrt(2 / (9 * k))) ** 3
+    return math.sqrt(k / max(q, 1e-9))
+
+
+@dataclass
+class _SizeTaught:
+    """A marker's taught side, as a function of its size in pixels.
+
+    The detector's corners sit inside the true ones by a shift that grows as the marker
+    shrinks (16 mm at 140 / 200 / 280 mm reads -0.74 / -1.3 / -2.2 %: docs/rig-health.md),
+    so a side taught at one distance is valid near that pixel size only. The taught
+    sightings ``(side mm, side px)`` are kept; the taught side at a pixel size is the
+    mean of those within ``SIZE_RANGE_MARGIN`` of it (at least ``SIZE_MIN_NEAR``, else
+    the marker is outside its taught size and the yaw unchecked by it). First the
+    marker's first ``teach_pairs`` sightings (the rig healthy then); afterwards a
+    checked sighting consistent with the taught side (within ``SIZE_EXTEND_SIGMA``) and
+    near the edge of the taught sizes joins them, so a marker moving gradually (a cup
+    carried to the mouth) stays covered while a knock (a step) is caught in the range.
+
+    ``sigma_px``: the first sightings' scatter of the side in units of the marker's size
+    in pixels (a side from corners of fixed pixel noise scatters in proportion to
+    ``side_mm / side_px``: twice as far, twice the scatter), its one-sided 95 % upper
+    bound, times ``sqrt(1 + 1/n)`` for the taught mean's own error."""
+
+    px: list[float]  # taught pixel sizes, sorted
+    S: list[float]  # their sides (mm)
+    sigma_px: float
+    side_mm: float  # the first sightings' mean side (mm)
+    slope: NDArray[np.float64] | None = None  # dS/dw (mm/rad), see SIZE_SLOPE_EVERY
+    slope_age: int = 0
+
+    @classmethod
+    def from_sightings(cls, got: Sequence[tuple[float, float]], *, floor_px: float) -> _SizeTaught:
+        v = np.asarray(got, np.float64)
+        S, px = v[:, 0], v[:, 1]
+        n = len(v)
+        dev_px = (S / S.mean() - 1.0) * px  # relative deviation x size in px
+        sd = float(dev_px.std(ddof=1)) * _upper_sigma_factor(n) if n > 2 else 0.0
+        order = np.argsort(px, kind="stable")
+        return cls(
+            px[order].tolist(),
+            S[order].tolist(),
+            max(sd, floor_px) * math.sqrt(1 + 1 / n),
+            float(S.mean()),
+        )
+
+    def _span(self, side_px: float, margin: float) -> tuple[int, int]:
+        d = margin * side_px
+        return bisect.bisect_left(self.px, side_px - d), bisect.bisect_right(self.px, side_px + d)
+
+    def side_at(self, side_px: float) -> float | None:
+        """The taught side (mm) at the pixel size ``side_px``, or None (not covered)."""
+        lo, hi = self._span(side_px, SIZE_RANGE_MARGIN)
+        if hi - lo < SIZE_MIN_NEAR:
+            return None
+        return math.fsum(self.S[lo:hi]) / (hi - lo)
+
+    def extend(self, side_mm: float, side_px: float) -> None:
+        """Add a checked, consistent sighting where the taught sizes are sparse."""
+        if len(self.S) >= SIZE_MAX_TAUGHT:
+            return
+        lo, hi = self._span(side_px, 0.5 * SIZE_RANGE_MARGIN)
+        if hi - lo >= 10:
+            return
+        k = bisect.bisect_left(self.px, side_px)
+        self.px.insert(k, side_px)
+        self.S.insert(k, side_mm)
+
+    def sigma_mm(self, side_px: float) -> float:
+        """The side's 1-σ (mm) this pair, the marker being ``side_px`` px large."""
+        return self.side_mm * self.sigma_px / side_px
 
 
 # -- the stateful monitor ------------------------------------------------------------------
@@ -469,11 +943,29 @@ class RigHealth:
         self._features_pair = -(10**9)
         self._changing = False  # a change is being resolved (features on every pair)
         self._pool: list[tuple[NDArray, NDArray]] = []  # matches pooled meanwhile
+        # per-pair constants (see _solver, _CombineCache): rebuilt when their inputs change
+        self._solver_cache: tuple[Any, Any] | None = None
+        self._combine_cache: _CombineCache | None = None
+        self._features_msg: tuple[Estimate, dict[str, Any]] | None = None
+        self._rig_cache: tuple[tuple[float, ...], StereoRig] | None = None
+        # known sizes (markers' sides): sides seen while teaching, and the taught
+        # (side mm, per-pair σ mm) of each marker
+        self._size_teach: dict[str, list[tuple[float, float]]] = {}
+        self.size_targets: list[Any] = []  # markers located for the size check only
+        self._size_rows: tuple[NDArray, NDArray] | None = None  # this pair's rows
+        self._fe_info: tuple[Estimate, Any] | None = None
+        self._size_alarm: Estimate | None = None  # the last significant size change
+        self.size_taught: dict[str, _SizeTaught] = {}
 
     @property
     def rig(self) -> StereoRig:
         """The rig measured with now (the calibration, after any applied correction)."""
-        return rotate_right(self.rig0, self.applied) if np.any(self.applied) else self.rig0
+        if not np.any(self.applied):
+            return self.rig0
+        key = tuple(self.applied.tolist())
+        if self._rig_cache is None or self._rig_cache[0] != key:
+            self._rig_cache = (key, rotate_right(self.rig0, self.applied))
+        return self._rig_cache[1]
 
     def teach(self, left_px: Sequence[ArrayLike], right_px: Sequence[ArrayLike]) -> None:
         """Set the taught reference from raw pixels of several pairs (each (2,))."""
@@ -503,30 +995,150 @@ class RigHealth:
             st.flags.append((DEGRADED, f"rig-ref:{name}: not seen in both views; rig unchecked"))
             st.message["reference"] = {"name": name, "phase": "not-seen"}
             return None
-        l0, r0, sl, sr = self.taught
-        n = len(self._teach_l) or cfg.teach_pairs
-        k = np.sqrt(1.0 + 1.0 / n)
-        dl = np.asarray(obs.left_px, float) - l0
-        chi_l = float(np.sum((dl / (k * sl)) ** 2))
-        ref_msg: dict[str, Any] = {"name": name, "left_shift_px": [round(float(v), 3) for v in dl]}
+        solver, (l0x, l0y, ilx, ily), s = self._solver()
+        lx, ly = (float(v) for v in np.asarray(obs.left_px, np.float64).reshape(2))
+        dlx, dly = lx - l0x, ly - l0y
+        chi_l = (dlx * ilx) ** 2 + (dly * ily) ** 2
+        ref_msg: dict[str, Any] = {"name": name, "left_shift_px": [round(dlx, 3), round(dly, 3)]}
         st.message["reference"] = ref_msg
         if chi_l > cfg.chi2:
             st.flags.append(
                 (
                     DEGRADED,
-                    f"rig-ref:{name}: moved {np.hypot(*dl):.2f} px in the left view "
+                    f"rig-ref:{name}: moved {math.hypot(dlx, dly):.2f} px in the left view "
                     "(the reference moved, not the right camera); rig unchecked",
                 )
             )
             ref_msg["phase"] = "moved"
             return None
-        s = float(np.max(sr)) * k
-        A, b = reference_rows(self.rig0, r0, obs.right_px, s, applied=self.applied)
-        prior = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
-        est = solve_rotation(A, b, prior_rad=prior, source="reference")
+        est, (b0, b1) = solver.estimate(obs.right_px)
         ref_msg["phase"] = "checked"
-        ref_msg["right_shift_px"] = [round(float(v), 3) for v in b * s]
+        ref_msg["right_shift_px"] = [round(b0 * s, 3), round(b1 * s, 3)]
         return est
+
+    def _solver(self) -> tuple[ReferenceSolver, tuple[float, float, float, float], float]:
+        """The reference path's constants for the taught reference and the applied
+        correction (rebuilt when either changes): the solver, the left view's taught
+        pixel and inverse scatter (χ² of a move), and the right pixel σ (px)."""
+        key = (self.taught, tuple(self.applied.tolist()), len(self._teach_l))
+        c = self._solver_cache
+        if c is not None and c[0][0] is key[0] and c[0][1:] == key[1:]:
+            return c[1]
+        cfg = self.config
+        l0, r0, sl, sr = self.taught  # type: ignore[misc]
+        n = len(self._teach_l) or cfg.teach_pairs
+        k = math.sqrt(1.0 + 1.0 / n)
+        s = float(np.max(sr)) * k
+        prior = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
+        solver = ReferenceSolver(self.rig0, r0, s, prior, applied=self.applied)
+        inv = 1.0 / (k * np.broadcast_to(np.asarray(sl, np.float64), (2,)))
+        left = (float(l0[0]), float(l0[1]), float(inv[0]), float(inv[1]))
+        self._solver_cache = (key, (solver, left, s))
+        self._combine_cache = None
+        return solver, left, s
+
+    def _sizes(self, obs: Sequence[Any], st: RigStatus) -> Estimate | None:
+        """The yaw from the markers' sides (config ``sizes``; module docstring): each
+        marker seen in both views gives one row against its taught side (its slope
+        ``dS/dw`` from :func:`size_rows`, refreshed every ``SIZE_SLOPE_EVERY``
+        sightings); a significant change is re-solved with the exact slope and once
+        more linearised at the estimate (a 1° yaw is a 6 px disparity offset: the side
+        is not linear in it to the 0.01° wanted). None when no taught marker is seen."""
+        cfg = self.config
+        rig = self.rig
+        msg: dict[str, Any] = {}
+        seen = []
+        for o in obs:
+            if getattr(o, "kind", None) != "marker" or getattr(o, "ambiguous", False):
+                continue
+            ex = getattr(o, "extra", None) or {}
+            cl, cr = ex.get("corners_left"), ex.get("corners_right")
+            if cl is None or cr is None:
+                continue
+            side, spx = _RigArrays.of(rig).side(cl, cr)
+            taught = self.size_taught.get(o.name)
+            if taught is None:
+                got = self._size_teach.setdefault(o.name, [])
+                got.append((side, spx))
+                if len(got) >= cfg.teach_pairs:
+                    self.size_taught[o.name] = _SizeTaught.from_sightings(
+                        got, floor_px=cfg.min_size_sigma_px
+                    )
+                msg[o.name] = {"phase": "teaching", "side_mm": round(side, 4)}
+                continue
+            taught_mm = taught.side_at(spx)
+            if taught_mm is None:
+                msg[o.name] = {
+                    "phase": "outside the taught size",
+                    "side_px": round(spx, 2),
+                    "taught_px": [round(taught.px[0], 2), round(taught.px[-1], 2)],
+                }
+                continue
+            seen.append((o.name, cl, cr, side, spx, taught, taught_mm))
+        if not seen:
+            if msg:
+                st.message["sizes"] = msg
+            held = self._size_alarm
+            if held is None:
+                return None
+            # a change found by a marker's side stays until a check shows none: the
+            # marker leaving its taught size (or the view) does not clear it
+            st.message["sizes_held"] = True
+            return Estimate(
+                held.w.copy(),
+                held.cov,
+                held.determined,
+                held.n,
+                held.source.split(" (")[0] + " (held: not checked now)",
+                held.explained,
+            )
+        prior = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
+        source = "+".join(n for n, *_ in seen) + " side"
+        A = np.empty((len(seen), 3))
+        b = np.empty(len(seen))
+        for k, (name, cl, cr, side, spx, t, taught_mm) in enumerate(seen):
+            sd = t.sigma_mm(spx)
+            if t.slope is None or t.slope_age >= SIZE_SLOPE_EVERY:
+                t.slope = size_rows(rig, cl, cr, t.side_mm, 1.0)[0][0]
+                t.slope_age = 0
+            t.slope_age += 1
+            A[k] = t.slope / sd
+            b[k] = (taught_mm - side) / sd
+            msg[name] = {
+                "phase": "checked",
+                "side_mm": round(side, 4),
+                "taught_mm": round(taught_mm, 4),
+                "sigma_mm": round(sd, 4),
+            }
+        st.message["sizes"] = msg
+        if len(b) == 1:
+            est = solve_one_row(A[0], float(b[0]), prior_rad=prior, source=source)
+        else:
+            est = solve_rotation(A, b, prior_rad=prior, source=source)
+        self._size_rows = (A, b)
+        if est.chi2() <= cfg.chi2:
+            self._size_alarm = None
+            for (_, _, _, side, spx, t, _), bk in zip(seen, b, strict=True):
+                if abs(bk) < SIZE_EXTEND_SIGMA:
+                    t.extend(side, spx)
+            return est
+        # significant: exact slopes at w = 0, then once more at the estimate
+        at = None
+        for _ in range(2):
+            rows = [
+                size_rows(rig, cl, cr, tm, t.sigma_mm(spx), at_rad=at)
+                for _, cl, cr, _, spx, t, tm in seen
+            ]
+            A = np.vstack([r[0] for r in rows])
+            b = np.concatenate([r[1] for r in rows])
+            new = solve_rotation(A, b, prior_rad=prior, source=source)
+            if at is None:
+                explained = new.explained  # the significance: at w = 0, exact
+            at = new.w
+        new.explained = explained
+        self._size_rows = (A, b)
+        self._size_alarm = new
+        return new
 
     def _feature_check(self, pair: Any, obs: Sequence[Any], frame: int) -> bool:
         cfg = self.config
@@ -567,6 +1179,8 @@ class RigHealth:
         frame = int(getattr(pair, "index", self._pairs))
         st = RigStatus()
         est = self._reference(reference_obs, frame, st) if self.ref_name else None
+        if self.ref_name is None and cfg.sizes == "auto":
+            est = self._sizes(obs, st)
         # a reference change with no recent feature check: check the features now
         # (they fix the roll that one reference point cannot tell from a yaw)
         # and, while a change is being resolved, on every pair, pooling the matches
@@ -586,12 +1200,28 @@ class RigHealth:
             st.message["features_checked"] = len(self._pool) or 1
         fe = self._features
         if fe is not None:
-            st.message["features"] = {**fe.to_dict(), "matches": fe.n}
+            if self._features_msg is None or self._features_msg[0] is not fe:
+                self._features_msg = (fe, {**fe.to_dict(), "matches": fe.n})
+            st.message["features"] = dict(self._features_msg[1])
         # combine: the reference fixes yaw/pitch, features fix pitch/roll
         if est is not None and fe is not None and fe.determined.any():
             # the features' pitch and roll replace the reference's priors there
-            p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
-            est = combine(est, fe, p)
+            # (combine(), its constants cached per solver and feature estimate)
+            if est.source == "reference":
+                solver = self._solver()[0]
+                cc = self._combine_cache
+                if cc is None or cc.solver is not solver or cc.fe is not fe:
+                    p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
+                    cc = self._combine_cache = _CombineCache(solver, fe, p)
+                est = cc.apply(est)
+            elif "(held" in est.source:
+                p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
+                est = combine(est, fe, p)
+            else:  # a marker's side: combined from its rows (they change every pair)
+                p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
+                if self._fe_info is None or self._fe_info[0] is not fe:
+                    self._fe_info = (fe, FeatureInformation.of(fe, p))
+                est = combine_rows(*self._size_rows, est, fe, p, info=self._fe_info[1])
             self._recent.append(est.w.copy())  # corrections: reference + features' roll
         elif est is None:
             est = fe
@@ -689,23 +1319,37 @@ def build_rig_health(
     *,
     config: RigHealthConfig | None = None,
     target_options: dict[str, Any] | None = None,
+    sizes: Sequence[str] = (),
 ) -> RigHealth:
     """A :class:`RigHealth` with the reference given as a ``--targets``-style spec
     (``marker:9``, ``red-circle-1``, ``point:321,147``) or None (features only). A spec
-    naming one of a kind's names (``red-circle-1``) uses that name."""
-    if reference is None:
-        return RigHealth(rig, None, config=config)
+    naming one of a kind's names (``red-circle-1``) uses that name. ``sizes``: marker
+    specs (``marker:7``) located for the known-size check even when they are not
+    measured (``live --rig-size``; measured markers are used anyway)."""
     from stereodist.targets.base import _REGISTRY, split_specs
 
-    spec = reference.strip()
-    name = None
-    if spec.startswith("red-circle-"):  # one disc of the pair
-        name, spec = spec, "red-circles"
     opts = {"image_size": rig.image_size, **(target_options or {})}
-    targets = [_REGISTRY[s.kind].from_spec(s.arg, **opts) for s in split_specs(spec)]
-    if len(targets) != 1:
-        raise InputError(f"--rig-reference {reference!r}: expected one target, got {len(targets)}")
-    return RigHealth(rig, targets[0], reference_name=name, config=config)
+    size_targets = []
+    for spec in sizes:
+        got = [_REGISTRY[s.kind].from_spec(s.arg, **opts) for s in split_specs(spec.strip())]
+        if len(got) != 1 or getattr(got[0], "kind", None) != "marker":
+            raise InputError(f"--rig-size {spec!r}: expected one marker target (marker:ID)")
+        size_targets.append(got[0])
+    if reference is None:
+        h = RigHealth(rig, None, config=config)
+    else:
+        spec = reference.strip()
+        name = None
+        if spec.startswith("red-circle-"):  # one disc of the pair
+            name, spec = spec, "red-circles"
+        targets = [_REGISTRY[s.kind].from_spec(s.arg, **opts) for s in split_specs(spec)]
+        if len(targets) != 1:
+            raise InputError(
+                f"--rig-reference {reference!r}: expected one target, got {len(targets)}"
+            )
+        h = RigHealth(rig, targets[0], reference_name=name, config=config)
+    h.size_targets = size_targets
+    return h
 
 
 def pipeline_step(health: RigHealth, pipe: Any, pair: Any, obs: Sequence[Any]) -> RigStatus:
@@ -722,6 +1366,15 @@ def pipeline_step(health: RigHealth, pipe: Any, pair: Any, obs: Sequence[Any]) -
             found = health.reference.locate(pair.left, pair.right, pipe.stereo)
             ref = next((o for o in found if o.name == health.ref_name), None)
     a, b = (next((o for o in obs if o.name == n), None) for n in pipe.names)
+    if health.size_targets and health.ref_name is None and health.config.sizes == "auto":
+        have = {o.name for o in obs}
+        extra = [
+            o
+            for t in health.size_targets
+            if t.name not in have
+            for o in t.locate(pair.left, pair.right, pipe.stereo)
+        ]
+        obs = [*obs, *extra]
     px = None
     if (
         a is not None
