@@ -211,12 +211,17 @@ class RimFit:
     normal: NDArray[np.float64]
     radius: float
     cov6: NDArray[np.float64]
-    cov7: NDArray[np.float64]
     residuals_px: tuple[NDArray[np.float64], ...]
     theta: tuple[NDArray[np.float64], ...]
     sigma_edge_px: float
     rms_px: float
     iterations: int
+
+    @property
+    def cov7(self) -> NDArray[np.float64]:
+        """(7, 7) covariance over (centre, normal, radius) in ``L'`` (computed on use:
+        most fits of a pair are intermediate)."""
+        return circle_cov7(self.cov6, self.normal)
 
 
 def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -244,33 +249,66 @@ def _rotate(n: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float6
 
 def _residuals_jac(sv, c, n, r, want_jac: bool):
     """Residuals (M,), Jacobian (M, 6) (or None) and in-plane unit directions (M, 3) of
-    the edge points' circle points, all views stacked: ``sv = (u, g, P3, P4, C, d)``
-    with per point its rectified pixel, residual gradient, the (3, 3) and (3,) parts of
-    its view's projection, its camera centre and its ray."""
-    u, g, P3, P4, C, d = sv
+    the edge points' circle points, all views stacked: ``sv`` from :func:`_stack_views`
+    (per point its rectified pixel ``u``, residual gradient ``g``, view index, camera
+    centre ``C`` and ray ``d``; per view the projection's (3, 3) part, stacked
+    ``A (3, 3 V)``; per point the projection's 4th column ``P4`` and the constant parts
+    of the Jacobian ``gᵀ P[:2, :3]`` and ``P[2, :3]``)."""
+    u, g, rows, C, d, A, P4, gP, P2r, nv = sv
     a, b = _basis(n)
     dn = d @ n
-    dn = np.where(np.abs(dn) > 1e-12, dn, 1e-12)
-    s = ((c - C) @ n) / dn
-    v = (C - c) + s[:, None] * d
+    dn[np.abs(dn) <= 1e-12] = 1e-12
+    s = (c @ n - C @ n) / dn
+    v = C - c
+    v += s[:, None] * d
     ln = np.sqrt(np.einsum("ij,ij->i", v, v))
-    w = v / np.where(ln > 0, ln, 1.0)[:, None]
+    ln[ln <= 0] = 1.0
+    w = v / ln[:, None]
     X = c + r * w
-    h = np.einsum("mkj,mj->mk", P3, X) + P4
-    p = h[:, :2] / h[:, 2:3]
-    rv = np.einsum("ij,ij->i", g, p - u)
+    # h = P_view[:, :3] X + P_view[:, 3] of each point's own view
+    h = (X @ A).reshape(len(u), nv, 3)[rows] + P4 if nv > 1 else X @ A + P4
+    hz = h[:, 2]
+    px = h[:, 0] / hz
+    py = h[:, 1] / hz
+    rv = g[:, 0] * (px - u[:, 0]) + g[:, 1] * (py - u[:, 1])
     if not want_jac:
         return rv, None, w, (a, b)
     # dp/dX = (P[:2, :3] - p ⊗ P[2, :3]) / h_z ; row vector gᵀ dp/dX: (M, 3)
-    gz = g[:, 0] * p[:, 0] + g[:, 1] * p[:, 1]
-    gX = (np.einsum("mk,mkj->mj", g, P3[:, :2, :]) - gz[:, None] * P3[:, 2, :]) / h[:, 2:3]
+    gz = g[:, 0] * px + g[:, 1] * py
+    gX = gP - gz[:, None] * P2r
+    gX /= hz[:, None]
     J = np.empty((len(u), 6))
     J[:, :3] = gX
     gn = gX @ n
-    J[:, 3] = r * (w @ b) * gn  # rotation about a: dX = r sinθ n
-    J[:, 4] = -r * (w @ a) * gn  # rotation about b: dX = -r cosθ n
+    J[:, 3] = (r * gn) * (w @ b)  # rotation about a: dX = r sinθ n
+    J[:, 4] = (-r * gn) * (w @ a)  # rotation about b: dX = -r cosθ n
     J[:, 5] = np.einsum("ij,ij->i", gX, w)
     return rv, J, w, (a, b)
+
+
+def _stack_views(views) -> tuple[tuple, list[int]]:
+    """The per-point arrays :func:`_residuals_jac` needs, and the views' sizes."""
+    us, gs, Cs, ds, P4s, gPs, P2s, idx, As, sizes = [], [], [], [], [], [], [], [], [], []
+    for k, (u, g, P) in enumerate(views):
+        u = np.asarray(u, np.float64).reshape(-1, 2)
+        g = np.asarray(g, np.float64).reshape(-1, 2)
+        P = np.asarray(P, np.float64)
+        m = len(u)
+        us.append(u)
+        gs.append(g)
+        Cs.append(np.broadcast_to(_camera_centre(P), (m, 3)))
+        ds.append(_rays(P, u))
+        P4s.append(np.broadcast_to(P[:, 3], (m, 3)))
+        gPs.append(g @ P[:2, :3])
+        P2s.append(np.broadcast_to(P[2, :3], (m, 3)))
+        idx.append(np.full(m, k, np.intp))
+        As.append(P[:, :3].T)
+        sizes.append(m)
+    nv = len(views)
+    rows = np.arange(sum(sizes)), np.concatenate(idx)
+    cat = [np.concatenate(x) for x in (us, gs, Cs, ds, P4s, gPs, P2s)]
+    u, g, C, d, P4, gP, P2r = cat
+    return (u, g, rows, C, d, np.hstack(As), P4, gP, P2r, nv), sizes
 
 
 def arc_inflation(
@@ -311,17 +349,13 @@ def circle_cov7(
     :func:`plane_basis` of ``normal``; ``rotation`` (3, 3) maps the result into
     another frame (``R1.T`` for frame L)."""
     a, b = _basis(np.asarray(normal, np.float64) / np.linalg.norm(normal))
+    R = np.eye(3) if rotation is None else np.asarray(rotation, np.float64)
     G = np.zeros((7, 6))
-    G[:3, :3] = np.eye(3)
-    G[3:6, 3] = -b  # d n / d(rotation about a) = a × n
-    G[3:6, 4] = a  # d n / d(rotation about b) = b × n
+    G[:3, :3] = R
+    G[3:6, 3] = -(R @ b)  # d n / d(rotation about a) = a × n
+    G[3:6, 4] = R @ a  # d n / d(rotation about b) = b × n
     G[6, 5] = 1.0
     C = G @ np.asarray(cov6, np.float64) @ G.T
-    if rotation is not None:
-        Rm = np.eye(7)
-        Rm[:3, :3] = rotation
-        Rm[3:6, 3:6] = rotation
-        C = Rm @ C @ Rm.T
     return 0.5 * (C + C.T)
 
 
@@ -357,23 +391,10 @@ def fit_circle_two_views(
         :class:`RimFit`, or None (fewer than 6 points, a singular system, a circle
         behind the cameras).
     """
-    us, gs, P3s, P4s, Cs, ds, sizes = [], [], [], [], [], [], []
-    for u, g, P in views:
-        u = np.asarray(u, np.float64).reshape(-1, 2)
-        g = np.asarray(g, np.float64).reshape(-1, 2)
-        P = np.asarray(P, np.float64)
-        k = len(u)
-        us.append(u)
-        gs.append(g)
-        P3s.append(np.broadcast_to(P[:, :3], (k, 3, 3)))
-        P4s.append(np.broadcast_to(P[:, 3], (k, 3)))
-        Cs.append(np.broadcast_to(_camera_centre(P), (k, 3)))
-        ds.append(_rays(P, u))
-        sizes.append(k)
+    sv, sizes = _stack_views(views)
     m = sum(sizes)
     if m < 6:
         return None
-    sv = tuple(np.concatenate(x) for x in (us, gs, P3s, P4s, Cs, ds))
     splits = np.cumsum(sizes)[:-1]
     c = np.asarray(init[0], np.float64).copy()
     n = np.asarray(init[1], np.float64).copy()
@@ -451,7 +472,6 @@ def fit_circle_two_views(
         normal=n,
         radius=r,
         cov6=cov6,
-        cov7=circle_cov7(cov6, n),
         residuals_px=tuple(res),
         theta=thetas,
         sigma_edge_px=float(sig * np.sqrt(vif)),

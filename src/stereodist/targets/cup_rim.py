@@ -57,7 +57,7 @@ SYNOPSIS
 from __future__ import annotations
 
 import weakref
-from typing import Any
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
@@ -176,6 +176,20 @@ def _tables(stereo: Any) -> tuple[RectifyTable, RectifyTable]:
     return t
 
 
+_ZERO3 = np.zeros(3)
+
+
+def _project_cam(X: NDArray[np.float64], cam: Any) -> NDArray[np.float64]:
+    """(N, 3) points of a camera's frame -> (N, 2) distorted pixels, NaN at or behind
+    it (``geometry.projection.project`` without its argument checks: the hot path)."""
+    if len(X) == 0:
+        return np.zeros((0, 2))
+    q = cv2.projectPoints(X.reshape(-1, 1, 3), _ZERO3, _ZERO3, cam.K, cam.dist)[0]
+    q = q.reshape(-1, 2)
+    q[X[:, 2] <= 0] = np.nan
+    return q
+
+
 # ----------------------------------------------------------------------------- edges
 def edge_profiles(
     image: NDArray[np.uint8],
@@ -205,12 +219,17 @@ def edge_profiles(
         50 % crossing of those levels (linear interpolation between samples).
     """
     n = len(points)
-    found = np.zeros(n, bool)
-    edges = np.full((n, 2), np.nan)
-    none = np.zeros(n, np.int8)
     if n == 0:
-        return edges, found, none
-    h, w = image.shape[:2]
+        return np.full((0, 2), np.nan), np.zeros(0, bool), np.zeros(0, np.int8)
+    geo = _profile_geometry(half_px)
+    prof, inside = _sample_profiles(image, points, normals, geo[3])
+    return _edges_of_profiles(prof, inside, points, normals, geo, min_contrast, polarity)
+
+
+def _profile_geometry(half_px: float):
+    """(ns, k_lvl, k_flat, te, t): samples of the core profile, the level and flatness
+    offsets (samples), the extended and the core sample positions (px) of profiles
+    spanning ``±half_px``."""
     step = PROFILE_STEP_PX
     k_lvl = round(LEVEL_OFFSET_PX / step)
     ns = round(2 * half_px / step) + 1
@@ -219,6 +238,14 @@ def edge_profiles(
     # profile samples, extended by the level offset on both sides (and outside by the
     # flatness check)
     te = (np.arange(ns + 2 * k_lvl + k_flat) - (ns - 1) / 2 - k_lvl) * step
+    return ns, k_lvl, k_flat, te, t
+
+
+def _sample_profiles(image, points, normals, te):
+    """((N, L) float64 intensity samples at ``points + normals * te`` (bilinear, grey;
+    a BGR image is converted in the ROI only), (N,) whether every sample is inside
+    the image). Samples outside repeat the border; all NaN when the ROI is empty."""
+    h, w = image.shape[:2]
     mx = points[:, 0:1] + normals[:, 0:1] * te[None]
     my = points[:, 1:2] + normals[:, 1:2] * te[None]
     x0 = max(int(np.floor(mx.min())) - 1, 0)
@@ -226,38 +253,47 @@ def edge_profiles(
     x1 = min(int(np.ceil(mx.max())) + 2, w)
     y1 = min(int(np.ceil(my.max())) + 2, h)
     if x1 - x0 < 2 or y1 - y0 < 2:
-        return edges, found, none
+        return np.full(mx.shape, np.nan), np.zeros(len(points), bool)
     roi = image[y0:y1, x0:x1]
     if roi.ndim == 3:
         roi = cv2.cvtColor(roi, cv2.COLOR_BGR2GRAY)
     roi = roi.astype(np.float32)
     inside = ((mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)).all(axis=1)
+    mx -= x0
+    my -= y0
     prof = cv2.remap(
         roi,
-        (mx - x0).astype(np.float32),
-        (my - y0).astype(np.float32),
+        mx.astype(np.float32),
+        my.astype(np.float32),
         cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_REPLICATE,
     ).astype(np.float64)
+    return prof, inside
+
+
+def _edges_of_profiles(prof, inside, points, normals, geo, min_contrast, polarity):
+    """:func:`edge_profiles` on sampled profiles (N, L) (see :func:`_sample_profiles`)."""
+    ns, k_lvl, k_flat, te, t = geo
+    n = len(points)
+    step = PROFILE_STEP_PX
     core = prof[:, k_lvl : k_lvl + ns]
     g = np.diff(core, axis=1)  # (N, ns - 1) at t + step / 2
     ag = np.abs(g)
     peak = np.zeros_like(ag, dtype=bool)
     peak[:, 1:-1] = (ag[:, 1:-1] >= ag[:, :-2]) & (ag[:, 1:-1] > ag[:, 2:])
     # contrast of the levels either side of each candidate (sample j, j + 1 straddle it)
-    jj = np.arange(ns - 1)
-    lo = prof[:, jj]  # sample j - k_lvl of the core = extended j
-    hi = prof[:, jj + 1 + 2 * k_lvl]
+    lo = prof[:, : ns - 1]  # sample j - k_lvl of the core = extended j
+    hi = prof[:, 1 + 2 * k_lvl : ns + 2 * k_lvl]
     contrast = hi - lo
     peak &= np.abs(contrast) >= min_contrast
     # the step itself, not a ripple beside it whose level window reaches the step:
     # a blurred step of contrast C has a steepest sample difference of about
     # C · step / (√(2π) σ), ≥ 0.1 C for a blur σ up to 2 px
     peak &= ag >= 0.1 * np.abs(contrast)
-    peak &= np.sign(contrast) == np.sign(g)
+    peak &= contrast * g > 0  # the same sign (contrast is not 0 here)
     # outside (away from the cup) the level must be flat a little further out: a step
     # against the face's texture, a lip or a hand's edge is biased, not the rim's
-    far = prof[:, jj + 1 + 2 * k_lvl + k_flat]
+    far = prof[:, 1 + 2 * k_lvl + k_flat : ns + 2 * k_lvl + k_flat]
     peak &= np.abs(far - hi) <= FLAT_TOL * np.abs(contrast)
     if polarity is not None:
         pol = np.asarray(polarity)[:, None]
@@ -305,14 +341,34 @@ def edge_profiles(
 
 def _curve_normals(q: NDArray[np.float64]) -> NDArray[np.float64]:
     """(N, 2) outward unit normals of a closed curve sampled in order (N, 2)."""
-    tng = np.roll(q, -1, axis=0) - np.roll(q, 1, axis=0)
-    nrm = np.stack([tng[:, 1], -tng[:, 0]], axis=1)
-    ln = np.linalg.norm(nrm, axis=1)
-    nrm /= np.where(ln > 0, ln, 1.0)[:, None]
+    if len(q) < 3:
+        tng = np.roll(q, -1, axis=0) - np.roll(q, 1, axis=0)
+    else:
+        tng = np.empty_like(q)
+        np.subtract(q[2:], q[:-2], out=tng[1:-1])
+        tng[0] = q[1] - q[-1]
+        tng[-1] = q[0] - q[-2]
+    nrm = np.empty_like(q)
+    nrm[:, 0] = tng[:, 1]
+    nrm[:, 1] = -tng[:, 0]
+    ln = np.sqrt(nrm[:, 0] * nrm[:, 0] + nrm[:, 1] * nrm[:, 1])
+    ln[ln <= 0] = 1.0
+    nrm /= ln[:, None]
     out = q - q.mean(axis=0)
-    flip = np.einsum("ij,ij->i", nrm, out) < 0
+    flip = nrm[:, 0] * out[:, 0] + nrm[:, 1] * out[:, 1] < 0
     nrm[flip] *= -1
     return nrm
+
+
+def _trim_runs(ok: NDArray[np.bool_], k: int) -> NDArray[np.bool_]:
+    """(N,) ``ok`` of a closed sequence, False within ``k`` of a False one."""
+    n = len(ok)
+    if n == 0 or ok.all():
+        return ok
+    bad = np.flatnonzero(~ok)
+    out = ok.copy()
+    out[(bad[:, None] + np.arange(-k, k + 1)[None, :]).ravel() % n] = False
+    return out
 
 
 def _ellipse_curve(e: NDArray[np.float64], n: int) -> NDArray[np.float64]:
@@ -369,6 +425,9 @@ class CupRimTarget:
     """
 
     kind = NAME
+    #: the edges are found on grey (BGR input is converted per ROI): the live runner
+    #: may decode only the JPEG's luma (docs/cup-rim.md, "Speed")
+    image_needs: ClassVar[str] = "grey"
 
     def __init__(
         self,
@@ -439,10 +498,11 @@ class CupRimTarget:
 
     # -------------------------------------------------------------------- internals
     def _project_raw(self, stereo: Any, Xp: NDArray[np.float64]):
-        """L' points (N, 3) -> raw (N, 2) left, right pixels."""
+        """L' points (N, 3) -> raw (N, 2) left, right pixels (NaN behind a camera)."""
+        rig = stereo.rig
         XL = Xp @ stereo.rect.R1  # R1.T @ x'
-        XR = XL @ stereo.rig.R.T + stereo.rig.T
-        return stereo.rig.left.project(XL), stereo.rig.right.project(XR)
+        XR = XL @ rig.R.T + rig.T
+        return _project_cam(XL, rig.left), _project_cam(XR, rig.right)
 
     def _predicted_curves(self, stereo: Any, c, n, r, *, every: int = 1, m: int | None = None):
         if m is None:  # the number of profiles from the projected size
@@ -460,41 +520,61 @@ class CupRimTarget:
         ``theta`` (N,): the profiles' angles on the last circle, to ask for the
         polarity its edges had there. Returns (views for the fit, per view (edges
         (N, 2), used (N,), N, polarity of the found edges (N,)))."""
-        views, raw = [], []
         P = (stereo.rect.P1, stereo.rect.P2)
-        for side, (img, (q, m), tab, Pv) in enumerate(
-            zip((left, right), curves, tables, P, strict=True)
-        ):
-            pol = None
-            if theta is not None and self._polarity is not None:
-                b = np.floor(np.mod(theta, 2 * np.pi) / (2 * np.pi) * POLARITY_BINS)
-                pol = self._polarity[side][b.astype(np.intp) % POLARITY_BINS]
+        geo = _profile_geometry(band)
+        # both views' profiles are sampled apart (one ROI each) and searched together
+        sel_v, profs, ins, pols = [], [], [], []
+        for side, (img, (q, m)) in enumerate(zip((left, right), curves, strict=True)):
             ok0 = np.isfinite(q).all(axis=1) & np.isfinite(m).all(axis=1)
             # profiles on the image only (points far outside would widen the ROI)
             w, h = img.shape[1], img.shape[0]
             ok0 &= (q[:, 0] > -band) & (q[:, 0] < w + band) & (q[:, 1] > -band)
             ok0 &= q[:, 1] < h + band
             sel = np.flatnonzero(ok0)
+            sel_v.append(sel)
+            if sel.size:
+                pr, inside = _sample_profiles(img, q[sel], m[sel], geo[3])
+                profs.append(pr)
+                ins.append(inside)
+            pol = np.zeros(len(sel), np.int8)
+            if theta is not None and self._polarity is not None:
+                bins = np.floor(np.mod(theta[sel], 2 * np.pi) / (2 * np.pi) * POLARITY_BINS)
+                pol = self._polarity[side][bins.astype(np.intp) % POLARITY_BINS]
+            pols.append(pol)
+        if profs:
+            pts = np.concatenate([c[0][sv] for c, sv in zip(curves, sel_v, strict=True)])
+            nrm = np.concatenate([c[1][sv] for c, sv in zip(curves, sel_v, strict=True)])
+            e_all, ok_all, s_all = _edges_of_profiles(
+                np.concatenate(profs),
+                np.concatenate(ins),
+                pts,
+                nrm,
+                geo,
+                MIN_CONTRAST_DN,
+                np.concatenate(pols),
+            )
+        views, raw = [], []
+        start = 0
+        for (q, m), tab, Pv, sel in zip(curves, tables, P, sel_v, strict=True):
             e = np.full(q.shape, np.nan)
             ok = np.zeros(len(q), bool)
             sign = np.zeros(len(q), np.int8)
-            mm = np.where(ok0[:, None], m, 1.0)
             if sel.size:
-                e[sel], ok[sel], sign[sel] = edge_profiles(
-                    img, q[sel], m[sel], half_px=band, polarity=None if pol is None else pol[sel]
+                stop = start + sel.size
+                e[sel], ok[sel], sign[sel] = (
+                    e_all[start:stop],
+                    ok_all[start:stop],
+                    s_all[start:stop],
                 )
+                start = stop
             ok[ok] = tab.inside(e[ok])
-            if not ok.all():
-                # the ends of a visible run sit next to an occluder's edge or the image
-                # border, whose blur biases them: keep points with found neighbours
-                trim = ok.copy()
-                for k in range(1, RUN_TRIM + 1):
-                    trim &= np.roll(ok, k) & np.roll(ok, -k)
-                ok = trim
+            # the ends of a visible run sit next to an occluder's edge or the image
+            # border, whose blur biases them: keep points with found neighbours
+            ok = _trim_runs(ok, RUN_TRIM)
             u, J = tab(e[ok])
             # g = Dᵀ m with D = J⁻¹ = d raw / d rect (2x2 inverse written out)
             det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
-            m_ok = mm[ok]
+            m_ok = m[ok]
             g = np.empty_like(m_ok)
             g[:, 0] = (J[:, 1, 1] * m_ok[:, 0] - J[:, 1, 0] * m_ok[:, 1]) / det
             g[:, 1] = (-J[:, 0, 1] * m_ok[:, 0] + J[:, 0, 0] * m_ok[:, 1]) / det

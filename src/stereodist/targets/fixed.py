@@ -245,6 +245,14 @@ class FixedTarget:
         self.origin = origin
         self.last_check: Observation | None = None
 
+    @property
+    def image_needs(self) -> str:
+        """``"grey"``: the point itself looks at no image; with a ``check`` target,
+        what that one needs (a target that does not say needs colour)."""
+        if self.check is None:
+            return "grey"
+        return str(getattr(self.check, "image_needs", "colour"))
+
     @classmethod
     def from_spec(cls, arg: str | None, **options: Any) -> FixedTarget:
         """Build from the text after ``fixed:`` (see the module docstring). ``options``
