@@ -47,6 +47,7 @@ SYNOPSIS
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import pairwise
 
 import cv2
 import numpy as np
@@ -395,7 +396,9 @@ def fit_circle_two_views(
     m = sum(sizes)
     if m < 6:
         return None
-    splits = np.cumsum(sizes)[:-1]
+    bounds = [0]
+    for k in sizes:
+        bounds.append(bounds[-1] + k)
     c = np.asarray(init[0], np.float64).copy()
     n = np.asarray(init[1], np.float64).copy()
     n /= np.linalg.norm(n)
@@ -405,74 +408,76 @@ def fit_circle_two_views(
     lam = 1e-6
     it = 0
     rv, J, w_all, (a, b) = _residuals_jac(sv, c, n, r, True)
-    sig = max(float(np.sqrt(rv @ rv / max(m - 6, 1))), sigma_floor_px)
-
-    def cost_of(rvec: NDArray, rad: float, s: float) -> float:
-        c0 = float(rvec @ rvec) / s**2
-        if radius_prior is not None:
-            c0 += ((rad - radius_prior[0]) / radius_prior[1]) ** 2
-        return c0
-
-    cost = cost_of(rv, r, sig)
+    ss = float(rv @ rv)
+    sig = max(np.sqrt(ss / max(m - 6, 1)), sigma_floor_px)
+    if radius_prior is not None:
+        r0, sr = radius_prior
+        w_prior = 1.0 / sr**2
+    cost = ss / sig**2 + (0.0 if radius_prior is None else ((r - r0) / sr) ** 2)
     for it in range(1, iterations + 1):  # noqa: B007
-        H = J.T @ J / sig**2
-        grad = J.T @ rv / sig**2
+        s2 = sig**2
+        H = J.T @ J
+        H /= s2
+        grad = J.T @ rv
+        grad /= s2
         if radius_prior is not None:
-            H[5, 5] += 1.0 / radius_prior[1] ** 2
-            grad[5] += (r - radius_prior[0]) / radius_prior[1] ** 2
+            H[5, 5] += w_prior
+            grad[5] += (r - r0) * w_prior
+        hd = H.diagonal() + 1e-12
         step = None
         for _ in range(8):
-            A = H + lam * np.diag(np.diag(H) + 1e-12)
+            A = H.copy()
+            A.flat[::7] += lam * hd
             ok, d = cv2.solve(A, -grad.reshape(6, 1), flags=cv2.DECOMP_CHOLESKY)
             if not ok:
                 return None
             d = d.ravel()
             # converged: the step is tiny, or it would lower χ² by < 1e-3 (it moves the
             # parameters by a few hundredths of their σ)
-            if np.max(np.abs(d)) < step_tol or 0.5 * float(d @ H @ d) < 1e-3:
+            if np.abs(d).max() < step_tol or 0.5 * float(d @ H @ d) < 1e-3:
                 break
             c2 = c + d[:3]
             n2 = _rotate(n, d[3] * a + d[4] * b)
-            r2 = r + d[5]
+            r2 = r + float(d[5])
             rv2, J2, w2, ab2 = _residuals_jac(sv, c2, n2, r2, True)
-            cost2 = cost_of(rv2, r2, sig)
+            ss2 = float(rv2 @ rv2)
+            cost2 = ss2 / s2 + (0.0 if radius_prior is None else ((r2 - r0) / sr) ** 2)
             if cost2 <= cost * (1 + 1e-12):
                 step = d
                 c, n, r = c2, n2, r2
-                rv, J, w_all, (a, b) = rv2, J2, w2, ab2
+                rv, J, w_all, (a, b), ss = rv2, J2, w2, ab2, ss2
                 lam = max(lam / 10, 1e-9)
                 break
             lam *= 10
         if step is None:
             break
-        sig = max(float(np.sqrt(rv @ rv / max(m - 6, 1))), sigma_floor_px)
-        cost = cost_of(rv, r, sig)
-        if np.max(np.abs(step)) < step_tol:
+        sig = max(np.sqrt(ss / max(m - 6, 1)), sigma_floor_px)
+        cost = ss / sig**2 + (0.0 if radius_prior is None else ((r - r0) / sr) ** 2)
+        if np.abs(step).max() < step_tol:
             break
     if not (c[2] > 0 and r > 0):
         return None
-    rms = float(np.sqrt(rv @ rv / m))
-    sig = max(float(np.sqrt(rv @ rv / max(m - 6, 1))), sigma_floor_px)
-    res = tuple(np.split(rv, splits))
-    thetas = tuple(np.split(np.arctan2(w_all @ b, w_all @ a), splits))
+    rms = float(np.sqrt(ss / m))
+    sig = max(float(np.sqrt(ss / max(m - 6, 1))), sigma_floor_px)
+    th_all = np.arctan2(w_all @ b, w_all @ a)
+    res = tuple(rv[i:j] for i, j in pairwise(bounds))
+    thetas = tuple(th_all[i:j] for i, j in pairwise(bounds))
     vif = correlation
     if arc_bins:
         vif = max(vif, arc_inflation(res, thetas, sig, bins=arc_bins))
-    H = J.T @ J / (sig**2 * vif)
+    H = J.T @ J
+    H /= sig**2 * vif
     if radius_prior is not None:
-        H[5, 5] += 1.0 / radius_prior[1] ** 2
-    try:
-        cov6 = np.linalg.inv(H)
-    except np.linalg.LinAlgError:
-        return None
-    if not np.all(np.isfinite(cov6)):
+        H[5, 5] += w_prior
+    ok, cov6 = cv2.invert(H, flags=cv2.DECOMP_CHOLESKY)
+    if not ok or not np.isfinite(cov6).all():
         return None
     return RimFit(
         centre=c,
         normal=n,
         radius=r,
         cov6=cov6,
-        residuals_px=tuple(res),
+        residuals_px=res,
         theta=thetas,
         sigma_edge_px=float(sig * np.sqrt(vif)),
         rms_px=rms,

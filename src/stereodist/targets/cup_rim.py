@@ -133,6 +133,9 @@ class RectifyTable:
         f = stereo.rectify_left if side == "left" else stereo.rectify_right
         self.tab = f(np.stack([gx.ravel(), gy.ravel()], 1)).reshape(len(ys), len(xs), 2)
         self.shape = self.tab.shape[:2]
+        # the four cells around a point in one take from the flat table
+        self._flat = self.tab.reshape(-1, 2)
+        self._corners = np.array([0, 1, len(xs), len(xs) + 1], np.intp)
 
     def inside(self, p: NDArray[np.float64]) -> NDArray[np.bool_]:
         """(N,) whether raw pixels (N, 2) are inside the table."""
@@ -149,13 +152,15 @@ class RectifyTable:
         j = fy.astype(np.intp)
         ax = (fx - i)[:, None]
         ay = (fy - j)[:, None]
-        t = self.tab
-        t00, t01, t10, t11 = t[j, i], t[j, i + 1], t[j + 1, i], t[j + 1, i + 1]
-        top = t00 + (t01 - t00) * ax
-        bot = t10 + (t11 - t10) * ax
+        q = self._flat[(j * self.shape[1] + i)[:, None] + self._corners]  # (N, 4, 2)
+        t00, t01, t10, t11 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+        d0 = t01 - t00
+        d1 = t11 - t10
+        top = t00 + d0 * ax
+        bot = t10 + d1 * ax
         out = top + (bot - top) * ay
         J = np.empty((len(p), 2, 2))
-        J[:, :, 0] = (t01 - t00) * (1 - ay) + (t11 - t10) * ay
+        J[:, :, 0] = d0 + (d1 - d0) * ay
         J[:, :, 1] = bot - top
         return out, J
 
@@ -300,8 +305,11 @@ def _edges_of_profiles(prof, inside, points, normals, geo, min_contrast, polarit
         peak &= (pol == 0) | (np.sign(g) == pol)
     dist = np.where(peak, np.abs(t[:-1] + step / 2), np.inf)
     j = np.argmin(dist, axis=1)
-    rows = np.arange(n)
-    ok = np.isfinite(dist[rows, j]) & inside
+    L = prof.shape[1]
+    base = np.arange(n) * L  # flat indices of the rows of prof
+    jf = np.arange(n) * (ns - 1) + j  # ... of (N, ns - 1) arrays at j
+    ok = np.isfinite(dist.ravel()[jf]) & inside
+    pf = prof.ravel()
     # the edge by its area: between the levels lo (at t_a) and hi (at t_b) a step at
     # t_e has ∫ (p - lo) / (hi - lo) dt = t_b - t_e. Pixel integration and a symmetric
     # blur preserve that area, so unlike a 50 % crossing of interpolated samples this
@@ -311,11 +319,11 @@ def _edges_of_profiles(prof, inside, points, normals, geo, min_contrast, polarit
     # centred exactly on the estimate (the profile interpolated linearly, ends
     # included): a window off-centre by a fraction of a sample would cut the blurred
     # step's tails unevenly
-    win = j[:, None] + np.arange(2 * k_lvl + 2)[None, :]  # extended indices t_a..t_b
-    pw = prof[rows[:, None], win]
-    c_ = contrast[rows, j]
+    win = (base + j)[:, None] + np.arange(2 * k_lvl + 2)[None, :]  # t_a..t_b
+    pw = pf[win]
+    c_ = contrast.ravel()[jf]
     den = np.where(c_ != 0, c_, 1.0)
-    frac = (pw - lo[rows, j][:, None]) / den[:, None]
+    frac = (pw - pw[:, :1]) / den[:, None]  # pw[:, 0] is lo at j
     area = step * (frac[:, 1:-1].sum(axis=1) + 0.5 * (frac[:, 0] + frac[:, -1]))
     tc = te[j + 2 * k_lvl + 1] - area
     half_w = (k_lvl + 0.5) * step
@@ -327,7 +335,9 @@ def _edges_of_profiles(prof, inside, points, normals, geo, min_contrast, polarit
         fi = (xs - te[0]) / step
         i0 = np.clip(np.floor(fi).astype(np.intp), 0, last - 1)
         fr = fi - i0
-        pv = prof[rows[:, None], i0] * (1 - fr) + prof[rows[:, None], i0 + 1] * fr
+        i0 += base[:, None]
+        p0 = pf[i0]
+        pv = p0 + (pf[i0 + 1] - p0) * fr
         lo_, hi_ = pv[:, 0], pv[:, -1]
         d_ = np.where(hi_ - lo_ != 0, hi_ - lo_, 1.0)
         area = (2 * half_w / _N_SUB) * ((pv[:, 1:-1] - lo_[:, None]) / d_[:, None]).sum(axis=1)
@@ -335,7 +345,7 @@ def _edges_of_profiles(prof, inside, points, normals, geo, min_contrast, polarit
     ok &= np.abs(tc - (t[j] + 0.5 * step)) < 1.0  # a clean step: the area agrees
     edges = points + normals * tc[:, None]
     edges[~ok] = np.nan
-    sign = np.where(ok, np.sign(g[rows, j]), 0).astype(np.int8)
+    sign = np.where(ok, np.sign(g.ravel()[jf]), 0).astype(np.int8)
     return edges, ok, sign
 
 
