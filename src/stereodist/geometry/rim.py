@@ -57,6 +57,7 @@ from stereodist.geometry.conic import disc_normals, fit_ellipse
 
 __all__ = [
     "RimFit",
+    "StackedViews",
     "arc_inflation",
     "circle_cov7",
     "circle_points",
@@ -287,29 +288,59 @@ def _residuals_jac(sv, c, n, r, want_jac: bool):
     return rv, J, w, (a, b)
 
 
+class StackedViews:
+    """The edge points of several views stacked as :func:`fit_circle_two_views` needs
+    them (built once; :meth:`subset` for a refit without some points).
+
+    ARGUMENTS
+        views: per view ``(u (M, 2), g (M, 2), P (3, 4))`` as for
+            :func:`fit_circle_two_views`.
+    """
+
+    def __init__(self, views) -> None:
+        us, gs, Cs, ds, P4s, gPs, P2s, idx, As, sizes = [], [], [], [], [], [], [], [], [], []
+        for k, (u, g, P) in enumerate(views):
+            u = np.asarray(u, np.float64).reshape(-1, 2)
+            g = np.asarray(g, np.float64).reshape(-1, 2)
+            P = np.asarray(P, np.float64)
+            m = len(u)
+            us.append(u)
+            gs.append(g)
+            Cs.append(np.broadcast_to(_camera_centre(P), (m, 3)))
+            ds.append(_rays(P, u))
+            P4s.append(np.broadcast_to(P[:, 3], (m, 3)))
+            gPs.append(g @ P[:2, :3])
+            P2s.append(np.broadcast_to(P[2, :3], (m, 3)))
+            idx.append(np.full(m, k, np.intp))
+            As.append(P[:, :3].T)
+            sizes.append(m)
+        self.nv = len(views)
+        self.A = np.hstack(As)  # (3, 3 V): X @ A = every view's P[:, :3] X
+        self.sizes = sizes
+        self.view = np.concatenate(idx)
+        cat = [np.concatenate(x) for x in (us, gs, Cs, ds, P4s, gPs, P2s)]
+        self.u, self.g, self.C, self.d, self.P4, self.gP, self.P2r = cat
+
+    def subset(self, keep: NDArray[np.bool_]) -> StackedViews:
+        """The points where ``keep`` (M,) is True, in the same views."""
+        out = object.__new__(StackedViews)
+        out.nv, out.A = self.nv, self.A
+        out.view = self.view[keep]
+        out.sizes = [int(k) for k in np.bincount(out.view, minlength=self.nv)]
+        for name in ("u", "g", "C", "d", "P4", "gP", "P2r"):
+            setattr(out, name, getattr(self, name)[keep])
+        return out
+
+    def arrays(self) -> tuple:
+        """The tuple :func:`_residuals_jac` takes."""
+        rows = np.arange(len(self.u)), self.view
+        return (self.u, self.g, rows, self.C, self.d, self.A, self.P4, self.gP, self.P2r, self.nv)
+
+
 def _stack_views(views) -> tuple[tuple, list[int]]:
     """The per-point arrays :func:`_residuals_jac` needs, and the views' sizes."""
-    us, gs, Cs, ds, P4s, gPs, P2s, idx, As, sizes = [], [], [], [], [], [], [], [], [], []
-    for k, (u, g, P) in enumerate(views):
-        u = np.asarray(u, np.float64).reshape(-1, 2)
-        g = np.asarray(g, np.float64).reshape(-1, 2)
-        P = np.asarray(P, np.float64)
-        m = len(u)
-        us.append(u)
-        gs.append(g)
-        Cs.append(np.broadcast_to(_camera_centre(P), (m, 3)))
-        ds.append(_rays(P, u))
-        P4s.append(np.broadcast_to(P[:, 3], (m, 3)))
-        gPs.append(g @ P[:2, :3])
-        P2s.append(np.broadcast_to(P[2, :3], (m, 3)))
-        idx.append(np.full(m, k, np.intp))
-        As.append(P[:, :3].T)
-        sizes.append(m)
-    nv = len(views)
-    rows = np.arange(sum(sizes)), np.concatenate(idx)
-    cat = [np.concatenate(x) for x in (us, gs, Cs, ds, P4s, gPs, P2s)]
-    u, g, C, d, P4, gP, P2r = cat
-    return (u, g, rows, C, d, np.hstack(As), P4, gP, P2r, nv), sizes
+    sv = views if isinstance(views, StackedViews) else StackedViews(views)
+    return sv.arrays(), sv.sizes
 
 
 def arc_inflation(
@@ -361,7 +392,7 @@ def circle_cov7(
 
 
 def fit_circle_two_views(
-    views: list[tuple[ArrayLike, ArrayLike, ArrayLike]],
+    views: list[tuple[ArrayLike, ArrayLike, ArrayLike]] | StackedViews,
     init: tuple[ArrayLike, ArrayLike, float],
     *,
     radius_prior: tuple[float, float] | None = None,
@@ -376,7 +407,7 @@ def fit_circle_two_views(
     ARGUMENTS
         views: per view ``(u (M, 2) rectified edge pixels, g (M, 2) residual gradients
             (raw px per rectified px along each profile, see the module docstring),
-            P (3, 4) rectified projection)``.
+            P (3, 4) rectified projection)``, or those stacked (:class:`StackedViews`).
         init: (centre (3,), normal (3,), radius) in ``L'`` (:func:`conic_pose`).
         radius_prior: (R, σ_R) mm, or None.
         iterations: at most this many Gauss-Newton steps (stops when every

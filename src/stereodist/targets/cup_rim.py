@@ -67,6 +67,7 @@ from stereodist.errors import InputError
 from stereodist.geometry.primitives import Circle3D
 from stereodist.geometry.rim import (
     RimFit,
+    StackedViews,
     circle_cov7,
     circle_points,
     conic_pose,
@@ -146,23 +147,49 @@ class RectifyTable:
 
     def __call__(self, p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(N, 2) raw pixels (inside) -> ((N, 2) rectified pixels, (N, 2, 2) Jacobians)."""
-        fx = p[:, 0] - self.x0
-        fy = p[:, 1] - self.y0
-        i = fx.astype(np.intp)
-        j = fy.astype(np.intp)
-        ax = (fx - i)[:, None]
-        ay = (fy - j)[:, None]
-        q = self._flat[(j * self.shape[1] + i)[:, None] + self._corners]  # (N, 4, 2)
-        t00, t01, t10, t11 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-        d0 = t01 - t00
-        d1 = t11 - t10
-        top = t00 + d0 * ax
-        bot = t10 + d1 * ax
-        out = top + (bot - top) * ay
-        J = np.empty((len(p), 2, 2))
-        J[:, :, 0] = d0 + (d1 - d0) * ay
-        J[:, :, 1] = bot - top
-        return out, J
+        return _bilinear(self._flat, self.shape[1], self._corners, self.x0, self.y0, p)
+
+
+def _bilinear(flat, width, corners, x0, y0, p, offset=None):
+    """((N, 2) bilinear values, (N, 2, 2) their Jacobians) of the flat (H W, 2) table
+    at raw pixels ``p`` (N, 2) (inside it); ``offset`` (N,): added to the cell indices
+    (two tables stacked in one)."""
+    fx = p[:, 0] - x0
+    fy = p[:, 1] - y0
+    i = fx.astype(np.intp)
+    j = fy.astype(np.intp)
+    ax = (fx - i)[:, None]
+    ay = (fy - j)[:, None]
+    cell = j * width + i
+    if offset is not None:
+        cell += offset
+    q = flat[cell[:, None] + corners]  # (N, 4, 2): the four cells around each point
+    t00, t01, t10, t11 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    d0 = t01 - t00
+    d1 = t11 - t10
+    top = t00 + d0 * ax
+    bot = t10 + d1 * ax
+    out = top + (bot - top) * ay
+    J = np.empty((len(p), 2, 2))
+    J[:, :, 0] = d0 + (d1 - d0) * ay
+    J[:, :, 1] = bot - top
+    return out, J
+
+
+def _lookup_both(tables, p, n_left: int):
+    """:class:`RectifyTable` lookups of raw pixels ``p`` (N, 2), the first ``n_left``
+    left, the rest right, in one pass (both tables stacked, when of one size)."""
+    tl, tr = tables
+    if tl.shape != tr.shape or (tl.x0, tl.y0) != (tr.x0, tr.y0):
+        ul, Jl = tl(p[:n_left])
+        ur, Jr = tr(p[n_left:])
+        return np.concatenate([ul, ur]), np.concatenate([Jl, Jr])
+    flat = getattr(tl, "_both", None)
+    if flat is None:
+        flat = tl._both = np.concatenate([tl._flat, tr._flat])
+    off = np.zeros(len(p), np.intp)
+    off[n_left:] = len(tl._flat)
+    return _bilinear(flat, tl.shape[1], tl._corners, tl.x0, tl.y0, p, off)
 
 
 _TABLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -282,7 +309,7 @@ def _edges_of_profiles(prof, inside, points, normals, geo, min_contrast, polarit
     n = len(points)
     step = PROFILE_STEP_PX
     core = prof[:, k_lvl : k_lvl + ns]
-    g = np.diff(core, axis=1)  # (N, ns - 1) at t + step / 2
+    g = core[:, 1:] - core[:, :-1]  # (N, ns - 1) at t + step / 2
     ag = np.abs(g)
     peak = np.zeros_like(ag, dtype=bool)
     peak[:, 1:-1] = (ag[:, 1:-1] >= ag[:, :-2]) & (ag[:, 1:-1] > ag[:, 2:])
@@ -520,7 +547,7 @@ class CupRimTarget:
             pl, _ = self._project_raw(stereo, Xs)
             per = float(np.nansum(np.linalg.norm(np.diff(pl, axis=0, append=pl[:1]), axis=1)))
             m = _n_profiles(per if np.isfinite(per) else 300.0) // every
-        th = np.linspace(0, 2 * np.pi, m, endpoint=False)
+        th = np.arange(m) * (2 * np.pi / m)  # (np.linspace without its overhead)
         X = circle_points(c, n, r, th)
         ql, qr = self._project_raw(stereo, X)
         return th, ql, qr
@@ -533,27 +560,35 @@ class CupRimTarget:
         P = (stereo.rect.P1, stereo.rect.P2)
         geo = _profile_geometry(band)
         # both views' profiles are sampled apart (one ROI each) and searched together
-        sel_v, profs, ins, pols = [], [], [], []
+        sel_v, profs, ins, pols, pts, nrms = [], [], [], [], [], []
+        pol_bins = None
+        if theta is not None and self._polarity is not None:
+            pol_bins = np.floor(np.mod(theta, 2 * np.pi) / (2 * np.pi) * POLARITY_BINS)
+            pol_bins = pol_bins.astype(np.intp) % POLARITY_BINS
         for side, (img, (q, m)) in enumerate(zip((left, right), curves, strict=True)):
-            ok0 = np.isfinite(q).all(axis=1) & np.isfinite(m).all(axis=1)
             # profiles on the image only (points far outside would widen the ROI)
             w, h = img.shape[1], img.shape[0]
-            ok0 &= (q[:, 0] > -band) & (q[:, 0] < w + band) & (q[:, 1] > -band)
-            ok0 &= q[:, 1] < h + band
-            sel = np.flatnonzero(ok0)
+            ok0 = (q[:, 0] > -band) & (q[:, 0] < w + band) & (q[:, 1] > -band)
+            ok0 &= (q[:, 1] < h + band) & (np.abs(m[:, 0]) <= 1.0) & (np.abs(m[:, 1]) <= 1.0)
+            if ok0.all():  # (NaN fails every comparison)
+                sel, qs, ms = np.arange(len(q)), q, m
+            else:
+                sel = np.flatnonzero(ok0)
+                qs, ms = q[sel], m[sel]
             sel_v.append(sel)
             if sel.size:
-                pr, inside = _sample_profiles(img, q[sel], m[sel], geo[3])
+                pr, inside = _sample_profiles(img, qs, ms, geo[3])
                 profs.append(pr)
                 ins.append(inside)
-            pol = np.zeros(len(sel), np.int8)
-            if theta is not None and self._polarity is not None:
-                bins = np.floor(np.mod(theta[sel], 2 * np.pi) / (2 * np.pi) * POLARITY_BINS)
-                pol = self._polarity[side][bins.astype(np.intp) % POLARITY_BINS]
-            pols.append(pol)
+                pts.append(qs)
+                nrms.append(ms)
+                if pol_bins is None:
+                    pols.append(np.zeros(len(sel), np.int8))
+                else:
+                    pols.append(self._polarity[side][pol_bins[sel]])
         if profs:
-            pts = np.concatenate([c[0][sv] for c, sv in zip(curves, sel_v, strict=True)])
-            nrm = np.concatenate([c[1][sv] for c, sv in zip(curves, sel_v, strict=True)])
+            pts = np.concatenate(pts)
+            nrm = np.concatenate(nrms)
             e_all, ok_all, s_all = _edges_of_profiles(
                 np.concatenate(profs),
                 np.concatenate(ins),
@@ -563,41 +598,48 @@ class CupRimTarget:
                 MIN_CONTRAST_DN,
                 np.concatenate(pols),
             )
-        views, raw = [], []
-        start = 0
-        for (q, m), tab, Pv, sel in zip(curves, tables, P, sel_v, strict=True):
-            e = np.full(q.shape, np.nan)
-            ok = np.zeros(len(q), bool)
-            sign = np.zeros(len(q), np.int8)
-            if sel.size:
-                stop = start + sel.size
-                e[sel], ok[sel], sign[sel] = (
-                    e_all[start:stop],
-                    ok_all[start:stop],
-                    s_all[start:stop],
-                )
-                start = stop
-            ok[ok] = tab.inside(e[ok])
-            # the ends of a visible run sit next to an occluder's edge or the image
-            # border, whose blur biases them: keep points with found neighbours
-            ok = _trim_runs(ok, RUN_TRIM)
-            u, J = tab(e[ok])
-            # g = Dᵀ m with D = J⁻¹ = d raw / d rect (2x2 inverse written out)
-            det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
-            m_ok = m[ok]
-            g = np.empty_like(m_ok)
-            g[:, 0] = (J[:, 1, 1] * m_ok[:, 0] - J[:, 1, 0] * m_ok[:, 1]) / det
-            g[:, 1] = (-J[:, 0, 1] * m_ok[:, 0] + J[:, 0, 0] * m_ok[:, 1]) / det
-            views.append((u, g, Pv))
-            raw.append((e, ok, len(q), sign))
+        # both views' edges: inside the tables, runs trimmed, rectified, in one pass
+        nq = [len(c[0]) for c in curves]
+        e = np.full((nq[0] + nq[1], 2), np.nan)
+        ok = np.zeros(len(e), bool)
+        sign = np.zeros(len(e), np.int8)
+        if profs:
+            sel_all = np.concatenate([sel_v[0], sel_v[1] + nq[0]])
+            e[sel_all], ok[sel_all], sign[sel_all] = e_all, ok_all, s_all
+        if tables[0].shape == tables[1].shape:  # (and their margin)
+            ok[ok] = tables[0].inside(e[ok])
+        else:
+            for tab, sl in zip(tables, (slice(0, nq[0]), slice(nq[0], None)), strict=True):
+                o = ok[sl]
+                o[o] = tab.inside(e[sl][o])
+        # the ends of a visible run sit next to an occluder's edge or the image
+        # border, whose blur biases them: keep points with found neighbours
+        okl = _trim_runs(ok[: nq[0]], RUN_TRIM)
+        okr = _trim_runs(ok[nq[0] :], RUN_TRIM)
+        ok = np.concatenate([okl, okr])
+        n_left = int(okl.sum())
+        u, J = _lookup_both(tables, e[ok], n_left)
+        # g = Dᵀ m with D = J⁻¹ = d raw / d rect (2x2 inverse written out)
+        det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
+        m_ok = np.concatenate([curves[0][1], curves[1][1]])[ok]
+        g = np.empty_like(m_ok)
+        g[:, 0] = (J[:, 1, 1] * m_ok[:, 0] - J[:, 1, 0] * m_ok[:, 1]) / det
+        g[:, 1] = (-J[:, 0, 1] * m_ok[:, 0] + J[:, 0, 0] * m_ok[:, 1]) / det
+        views = [(u[:n_left], g[:n_left], P[0]), (u[n_left:], g[n_left:], P[1])]
+        raw = [
+            (e[: nq[0]], okl, nq[0], sign[: nq[0]]),
+            (e[nq[0] :], okr, nq[1], sign[nq[0] :]),
+        ]
         return views, raw
 
     def _fit(self, views, init, *, quick: bool = False):
         """Fit, drop outliers, fit again; ``quick``: one fit of a few steps (a first
-        pass whose only use is to place the final profiles)."""
+        pass whose only use is to place the final profiles). Returns (fit or None,
+        the edge points it used, :class:`StackedViews`)."""
         prior = None if self.radius_mm is None else (self.radius_mm, self.radius_sigma_mm)
+        sv = StackedViews(views)
         fit = fit_circle_two_views(
-            views,
+            sv,
             init,
             radius_prior=prior,
             correlation=EDGE_CORRELATION,
@@ -606,42 +648,43 @@ class CupRimTarget:
             step_tol=1e-3 if quick else 1e-4,
         )
         if fit is None or quick:
-            return fit, views
-        # drop outliers (an occluder's edge, a specular blob) and fit again
+            return fit, sv
+        # drop outliers (an occluder's edge, a specular blob) and fit again (both
+        # views at once: arcs are binned per view)
         res = np.concatenate(fit.residuals_px)
+        th = np.concatenate(fit.theta)
         mad = 1.4826 * float(np.median(np.abs(res)))
         thr = max(3.5 * mad, 0.3)
-        keep_views = []
-        changed = False
-        for (u, g, Pv), rv, th in zip(views, fit.residuals_px, fit.theta, strict=True):
-            k = np.abs(rv) < thr
-            # and whole arcs whose edges are all shifted (the rim against a textured
-            # face or a lip: errors that do not average out)
-            b = (np.floor(np.mod(th, 2 * np.pi) / (2 * np.pi) * ARC_BINS)).astype(np.intp)
-            b %= ARC_BINS
-            cnt = np.bincount(b, weights=k.astype(np.float64), minlength=ARC_BINS)
-            mean = np.bincount(b, weights=np.where(k, rv, 0.0), minlength=ARC_BINS) / np.maximum(
-                cnt, 1
-            )
-            bad_arc = (cnt >= 3) & (
-                np.abs(mean) > np.maximum(ARC_BIAS_PX, 3.5 * mad / np.sqrt(np.maximum(cnt, 1)))
-            )
-            k &= ~bad_arc[b]
-            # refit when an arc went or more than a few points (a lone outlier among
-            # ~200 moves the fit by < 0.1 σ: not worth a second fit per pair)
-            changed |= bool(bad_arc.any()) or (len(k) - int(k.sum())) > max(2, 0.02 * len(k))
-            keep_views.append((u[k], g[k], Pv))
+        k = np.abs(res) < thr
+        # and whole arcs whose edges are all shifted (the rim against a textured
+        # face or a lip: errors that do not average out)
+        nb = ARC_BINS * sv.nv
+        b = (np.floor(np.mod(th, 2 * np.pi) / (2 * np.pi) * ARC_BINS)).astype(np.intp)
+        b %= ARC_BINS
+        b += sv.view * ARC_BINS
+        cnt = np.bincount(b, weights=k.astype(np.float64), minlength=nb)
+        mean = np.bincount(b, weights=np.where(k, res, 0.0), minlength=nb) / np.maximum(cnt, 1)
+        bad_arc = (cnt >= 3) & (
+            np.abs(mean) > np.maximum(ARC_BIAS_PX, 3.5 * mad / np.sqrt(np.maximum(cnt, 1)))
+        )
+        k &= ~bad_arc[b]
+        # refit when an arc went or more than a few points of a view (a lone outlier
+        # among ~200 moves the fit by < 0.1 σ: not worth a second fit per pair)
+        dropped = np.bincount(sv.view[~k], minlength=sv.nv)
+        sizes = np.asarray(sv.sizes)
+        changed = bool(bad_arc.any()) or bool((dropped > np.maximum(2, 0.02 * sizes)).any())
         if changed:
+            kept = sv.subset(k)
             fit2 = fit_circle_two_views(
-                keep_views,
+                kept,
                 (fit.centre, fit.normal, fit.radius),
                 radius_prior=prior,
                 correlation=EDGE_CORRELATION,
                 arc_bins=ARC_BINS,
             )
             if fit2 is not None:
-                return fit2, keep_views
-        return fit, views
+                return fit2, kept
+        return fit, sv
 
     def _refine(self, left, right, stereo, tables, fit: RimFit, *, polarity: bool = True):
         """Profiles around a fitted circle (±REFINE_BAND_PX), then the final fit."""
@@ -663,26 +706,27 @@ class CupRimTarget:
         :meth:`_polarity_of`)."""
         vis, gaps, per = [], [], []
         for th, (e, _ok, n_prof, _s) in zip(fit.theta, raw, strict=True):
-            found = np.isfinite(e).all(axis=1)
-            if found.sum() > 0.5 * n_prof:  # the rim image's perimeter (px)
+            found = ~np.isnan(e[:, 0])  # (an edge is NaN in both coordinates or none)
+            nf = int(found.sum())
+            if nf > 0.5 * n_prof:  # the rim image's perimeter (px)
                 q = e[found]
-                per.append(
-                    float(np.linalg.norm(np.diff(q, axis=0, append=q[:1]), axis=1).sum())
-                    * n_prof
-                    / found.sum()
-                )
+                dq = np.empty_like(q)
+                np.subtract(q[1:], q[:-1], out=dq[:-1])
+                dq[-1] = q[0] - q[-1]
+                dq *= dq
+                per.append(float(np.sqrt(dq[:, 0] + dq[:, 1]).sum()) * n_prof / nf)
             vis.append(min(1.0, len(th) / max(n_prof, 1)))
             if len(th) < 2:
                 gaps.append(360.0)
                 continue
             s = np.sort(np.mod(th, 2 * np.pi))
-            d = np.diff(np.concatenate([s, s[:1] + 2 * np.pi]))
-            gaps.append(float(np.degrees(d.max())))
-        pol = None if theta is None else tuple(self._polarity_of(theta, r[3]) for r in raw)
+            d = max(float((s[1:] - s[:-1]).max()), float(s[0] + 2 * np.pi - s[-1]))
+            gaps.append(float(np.degrees(d)))
+        pol = None if theta is None else self._polarity_both(theta, raw[0][3], raw[1][3])
         return {
             "visible": vis,
             "gap_deg": gaps,
-            "edges": int(sum(len(u) for u, _, _ in used)),
+            "edges": int(sum(len(r) for r in fit.residuals_px)),
             "polarity": pol,
             "n_profiles": _n_profiles(float(np.mean(per))) if per else None,
         }
@@ -701,6 +745,26 @@ class CupRimTarget:
         clear = np.abs(tot) >= 0.6 * np.maximum(cnt, 1)
         out[clear & (cnt > 0)] = np.sign(tot[clear & (cnt > 0)]).astype(np.int8)
         return out
+
+    @staticmethod
+    def _polarity_both(theta, sign_l, sign_r) -> tuple[NDArray[np.int8], NDArray[np.int8]]:
+        """:meth:`_polarity_of` of both views (profiles at the same angles ``theta``)
+        in one pass."""
+        if len(sign_l) != len(theta) or len(sign_r) != len(theta):
+            return (
+                CupRimTarget._polarity_of(theta, sign_l),
+                CupRimTarget._polarity_of(theta, sign_r),
+            )
+        b = (np.floor(np.mod(theta, 2 * np.pi) / (2 * np.pi) * POLARITY_BINS)).astype(np.intp)
+        b %= POLARITY_BINS
+        bb = np.concatenate([b, b + POLARITY_BINS])
+        sg = np.concatenate([sign_l, sign_r]).astype(np.float64)
+        tot = np.bincount(bb, weights=sg, minlength=2 * POLARITY_BINS)
+        cnt = np.bincount(bb, weights=np.abs(sg), minlength=2 * POLARITY_BINS)
+        out = np.zeros(2 * POLARITY_BINS, np.int8)
+        use = (np.abs(tot) >= 0.6 * np.maximum(cnt, 1)) & (cnt > 0)
+        out[use] = np.sign(tot[use])
+        return out[:POLARITY_BINS], out[POLARITY_BINS:]
 
     def _track(self, left, right, stereo, tables):
         c, n, r = self._last
@@ -721,16 +785,19 @@ class CupRimTarget:
         # as profiles placed on it: refine only when the prediction was off
         # (measured along the profiles that found the rim: a shift along the rim, or
         # where the rim is out of the image, moves no edge)
-        Xf = circle_points(fit.centre, fit.normal, fit.radius, th)
-        fl, fr = self._project_raw(stereo, Xf)
+        Xf = np.vstack([circle_points(fit.centre, fit.normal, fit.radius, th), fit.centre])
+        fl, fr = self._project_raw(stereo, Xf)  # the last row: the centre (observation)
+        centre_raw = fl[-1:], fr[-1:]
+        fl, fr = fl[:-1], fr[:-1]
         shift = 0.0
         for f_, (q_, m_), (_e, ok_, _n, _s) in zip((fl, fr), curves, raw, strict=True):
             if ok_.any():
                 d_ = np.abs(np.einsum("ij,ij->i", f_[ok_] - q_[ok_], m_[ok_]))
-                shift = max(shift, float(np.nanmax(d_)))
+                shift = max(shift, float(np.fmax.reduce(d_)))  # (NaN: behind a camera)
         self._shift = shift
         if shift < REFINE_SHIFT_PX:
             out = fit, self._info(fit, used, raw, th)
+            out[1]["centre_raw"] = centre_raw
         else:
             out = self._refine(left, right, stereo, tables, fit)
         if out is None:
@@ -886,7 +953,7 @@ class CupRimTarget:
         cov7 = circle_cov7(fit.cov6, fit.normal, R1.T)
         cov7 += self._model_floor(fit, stereo)
         circle = Circle3D(centre=cL, normal=nL, radius=float(fit.radius), cov=cov7)
-        ql, qr = self._project_raw(stereo, fit.centre[None])
+        ql, qr = info.get("centre_raw") or self._project_raw(stereo, fit.centre[None])
         rl = project_rect(stereo.rect.P1, fit.centre[None])[0]
         rr = project_rect(stereo.rect.P2, fit.centre[None])[0]
         z = float(fit.centre[2])
