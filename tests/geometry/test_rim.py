@@ -176,3 +176,23 @@ def test_cov7_rotation_into_another_frame():
     np.testing.assert_allclose(c7r[:3, :3], Rz @ c7[:3, :3] @ Rz.T, atol=1e-12)
     np.testing.assert_allclose(c7r[3:6, 3:6], Rz @ c7[3:6, 3:6] @ Rz.T, atol=1e-12)
     assert c7r[6, 6] == pytest.approx(0.5)
+
+
+def test_stacked_subset_is_the_fit_of_the_kept_points():
+    """A refit on ``StackedViews.subset`` (how the cup-rim target drops outliers
+    without stacking the views again) is the fit of the kept points given as
+    views: the same numbers to 1e-12 (only the summation order may differ)."""
+    from stereodist.geometry.rim import StackedViews
+
+    views = _views(C0, N0, R0, noise_px=0.2, seed=3)
+    rng = np.random.default_rng(0)
+    keep = rng.random(sum(len(v[0]) for v in views)) > 0.2
+    n_left = len(views[0][0])
+    kept = [
+        (u[k], g[k], P) for (u, g, P), k in zip(views, (keep[:n_left], keep[n_left:]), strict=True)
+    ]
+    a = fit_circle_two_views(StackedViews(views).subset(keep), (C0, N0, R0))
+    b = fit_circle_two_views(kept, (C0, N0, R0))
+    np.testing.assert_allclose(a.centre, b.centre, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.cov7, b.cov7, rtol=1e-12, atol=0)
+    assert [len(r) for r in a.residuals_px] == [len(r) for r in b.residuals_px]

@@ -369,3 +369,45 @@ class TestRealCup:
                 assert _errors(obs, _truth_circle(tr))[0] < 0.5
             states[i] = obs.flags[0] if obs.flags else ("VALID", "")
         assert states[26][0] == INVALID and states[26][1].startswith("rim:"), states
+
+
+class TestGrey:
+    """The rim finder works on grey: ``image_needs = "grey"`` lets ``live`` decode
+    only the JPEG's luma (docs/cup-rim.md, "Speed")."""
+
+    def test_grey_input_gives_the_bgr_result_exactly(self):
+        """A BGR pair and the same pair converted to grey (cv2.cvtColor, what
+        edge_profiles does per ROI and the full search per image) give the same rim,
+        bit for bit, on a full search and on the tracked pair after it: the target
+        looks at no colour."""
+        import cv2
+
+        pair, _truth = _cup_pair((0.0, 80.0, 150.0), (0.0, -1.0, -0.6))
+        grey = [cv2.cvtColor(im, cv2.COLOR_BGR2GRAY) for im in (pair.left, pair.right)]
+        a, b = CupRimTarget(), CupRimTarget()
+        for search in ("full", "track"):
+            [oa] = a.locate(pair.left, pair.right, _stereo())
+            [ob] = b.locate(grey[0], grey[1], _stereo())
+            assert oa.extra["search"] == ob.extra["search"] == search
+            np.testing.assert_array_equal(oa.circle.centre, ob.circle.centre)
+            np.testing.assert_array_equal(oa.circle.normal, ob.circle.normal)
+            np.testing.assert_array_equal(oa.circle.cov, ob.circle.cov)
+            assert oa.flags == ob.flags
+
+    def test_pipeline_with_a_fixed_point_needs_grey_only(self):
+        """cup-rim + fixed:X,Y,Z declare grey (the runner then decodes the luma);
+        a fixed point cross-checked by a target that needs colour does not."""
+        from stereodist.live.pipeline import MeasurementPipeline
+        from stereodist.targets.fixed import FixedTarget, TaughtPoint
+
+        assert CupRimTarget.image_needs == "grey"
+        pipe = MeasurementPipeline(seed_rig(), "cup-rim,fixed:30,-50,160")
+        assert pipe.image_needs == "grey"
+        point = FixedTarget.from_spec("30,-50,160").point
+        assert isinstance(point, TaughtPoint)
+
+        class _Colour:
+            image_needs = "colour"
+
+        assert FixedTarget(point, check=_Colour()).image_needs == "colour"
+        assert FixedTarget(point, check=object()).image_needs == "colour"
