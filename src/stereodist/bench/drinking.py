@@ -251,6 +251,7 @@ def bench_drinking(
     chunk: int = 20,
     scene: str = "drinking",
     start: int = 40,
+    decode: str | None = None,
 ) -> dict[str, float]:
     """Pairs per second of ``cup-rim`` + a fixed mouth point, tracked vs a naive
     full search every pair, on one core, from decoded frames.
@@ -265,7 +266,10 @@ def bench_drinking(
     (``primitive_distance``, what the pipeline does with the two primitives). The two
     methods run in alternating chunks of ``chunk`` pairs, so both see the same machine
     load. Naive: ``reset()`` before every pair, i.e. EdgeDrawing ellipses in both whole
-    images, pairing, fit.
+    images, pairing, fit. ``decode``: None times decoded frames; ``"grey"`` or
+    ``"bgr"`` keeps each pair as two JPEGs (quality 95, encoded once, not timed) and
+    decodes them in the timed loop (``cv2.imdecode``: the luma only, what ``live``
+    does for grey-only targets, or full colour), so the figures include decoding.
 
     RETURNED VALUE
         dict: ``tracked_ms``, ``naive_ms`` (wall time per pair), ``tracked_cpu_ms``,
@@ -310,6 +314,17 @@ def bench_drinking(
             mouth_xyz = np.array([0.0, -40.0, 60.0])
         else:
             raise InputError(f"bench_drinking: scene must be 'drinking' or 'sheet', got {scene!r}")
+        if decode not in (None, "grey", "bgr"):
+            raise InputError(
+                f"bench_drinking: decode must be None, 'grey' or 'bgr', got {decode!r}"
+            )
+        if decode is not None:
+            q95 = [cv2.IMWRITE_JPEG_QUALITY, 95]
+            rendered = [
+                _Pair(*(cv2.imencode(".jpg", im, q95)[1] for im in (p.left, p.right)))
+                for p in rendered
+            ]
+        flag = cv2.IMREAD_GRAYSCALE if decode == "grey" else cv2.IMREAD_COLOR
         order = list(range(frames)) + list(range(frames - 2, 0, -1))
         mouth = Point3D(mouth_xyz, np.eye(3) * 0.01)
         targets = {"tracked": CupRimTarget(), "naive": CupRimTarget()}
@@ -326,6 +341,8 @@ def bench_drinking(
                 results = []
                 for i in idx:
                     p = rendered[i]
+                    if decode is not None:
+                        p = _Pair(cv2.imdecode(p.left, flag), cv2.imdecode(p.right, flag))
                     if method == "naive":
                         tgt.reset()
                     [obs] = tgt.locate(p.left, p.right, stereo)
@@ -352,6 +369,7 @@ def bench_drinking(
     t_nv = spent["naive"] / done
     return {
         "scene": scene,
+        "decode": decode or "none (decoded frames)",
         "tracked_ms": 1e3 * t_tr,
         "naive_ms": 1e3 * t_nv,
         "tracked_cpu_ms": 1e3 * cpu["tracked"] / done,
@@ -376,8 +394,9 @@ def format_report(r: dict[str, float]) -> str:
     """Human-readable lines of :func:`bench_drinking`'s result."""
     return "\n".join(
         [
-            "cup-rim + fixed mouth, one core, decoded 640x480 frames (JPEG q80 renders"
-            f" of the {r.get('scene', 'drinking')} scene):",
+            "cup-rim + fixed mouth, one core, 640x480 JPEG q80 renders of the"
+            f" {r.get('scene', 'drinking')} scene; decoding timed:"
+            f" {r.get('decode', 'none (decoded frames)')}:",
             f"  tracked : {r['tracked_ms']:.2f} ms/pair = {r['tracked_pairs_per_s']:.0f} pairs/s"
             f" (CPU {r['tracked_cpu_ms']:.2f} ms = {1e3 / r['tracked_cpu_ms']:.0f} pairs/s;"
             f" {100 * r['tracked_share']:.0f} % of pairs tracked)",
@@ -390,5 +409,27 @@ def format_report(r: dict[str, float]) -> str:
     )
 
 
+def main(argv: list[str] | None = None) -> int:
+    """``python -m stereodist.bench.drinking [--pairs N] [--frames F] [--scene S]
+    [--decode grey|bgr]``: print :func:`format_report` (or JSON with ``--json``)."""
+    import argparse
+    import json
+
+    ap = argparse.ArgumentParser(prog="python -m stereodist.bench.drinking")
+    ap.add_argument("--pairs", type=int, default=400)
+    ap.add_argument("--frames", type=int, default=16)
+    ap.add_argument("--scene", choices=("drinking", "sheet"), default="drinking")
+    ap.add_argument(
+        "--decode",
+        choices=("grey", "bgr"),
+        help="keep the pairs as JPEGs and time their decoding too",
+    )
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    r = bench_drinking(frames=a.frames, pairs=a.pairs, scene=a.scene, decode=a.decode)
+    print(json.dumps(r) if a.json else format_report(r))
+    return 0
+
+
 if __name__ == "__main__":  # python -m stereodist.bench.drinking
-    print(format_report(bench_drinking()))
+    raise SystemExit(main())
