@@ -269,21 +269,18 @@ def _residuals_jac(sv, c, n, r, want_jac: bool):
     X = c + r * w
     # h = P_view[:, :3] X + P_view[:, 3] of each point's own view
     h = (X @ A).reshape(len(u), nv, 3)[rows] + P4 if nv > 1 else X @ A + P4
-    hz = h[:, 2]
-    px = h[:, 0] / hz
-    py = h[:, 1] / hz
-    rv = g[:, 0] * (px - u[:, 0]) + g[:, 1] * (py - u[:, 1])
+    p = h[:, :2] / h[:, 2:3]
+    rv = np.einsum("ij,ij->i", g, p - u)
     if not want_jac:
         return rv, None, w, (a, b)
     # dp/dX = (P[:2, :3] - p ⊗ P[2, :3]) / h_z ; row vector gᵀ dp/dX: (M, 3)
-    gz = g[:, 0] * px + g[:, 1] * py
+    gz = np.einsum("ij,ij->i", g, p)
     gX = gP - gz[:, None] * P2r
-    gX /= hz[:, None]
+    gX /= h[:, 2:3]
     J = np.empty((len(u), 6))
     J[:, :3] = gX
-    gn = gX @ n
-    J[:, 3] = (r * gn) * (w @ b)  # rotation about a: dX = r sinθ n
-    J[:, 4] = (-r * gn) * (w @ a)  # rotation about b: dX = -r cosθ n
+    # rotations about a and b: dX = r sinθ n and -r cosθ n
+    J[:, 3:5] = (r * (gX @ n))[:, None] * (w @ np.array([b, -a]).T)
     J[:, 5] = np.einsum("ij,ij->i", gX, w)
     return rv, J, w, (a, b)
 
