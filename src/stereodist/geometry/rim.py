@@ -47,6 +47,7 @@ SYNOPSIS
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import pairwise
 
 import cv2
 import numpy as np
@@ -56,6 +57,7 @@ from stereodist.geometry.conic import disc_normals, fit_ellipse
 
 __all__ = [
     "RimFit",
+    "StackedViews",
     "arc_inflation",
     "circle_cov7",
     "circle_points",
@@ -211,12 +213,17 @@ class RimFit:
     normal: NDArray[np.float64]
     radius: float
     cov6: NDArray[np.float64]
-    cov7: NDArray[np.float64]
     residuals_px: tuple[NDArray[np.float64], ...]
     theta: tuple[NDArray[np.float64], ...]
     sigma_edge_px: float
     rms_px: float
     iterations: int
+
+    @property
+    def cov7(self) -> NDArray[np.float64]:
+        """(7, 7) covariance over (centre, normal, radius) in ``L'`` (computed on use:
+        most fits of a pair are intermediate)."""
+        return circle_cov7(self.cov6, self.normal)
 
 
 def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -244,33 +251,93 @@ def _rotate(n: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float6
 
 def _residuals_jac(sv, c, n, r, want_jac: bool):
     """Residuals (M,), Jacobian (M, 6) (or None) and in-plane unit directions (M, 3) of
-    the edge points' circle points, all views stacked: ``sv = (u, g, P3, P4, C, d)``
-    with per point its rectified pixel, residual gradient, the (3, 3) and (3,) parts of
-    its view's projection, its camera centre and its ray."""
-    u, g, P3, P4, C, d = sv
+    the edge points' circle points, all views stacked: ``sv`` from :func:`_stack_views`
+    (per point its rectified pixel ``u``, residual gradient ``g``, view index, camera
+    centre ``C`` and ray ``d``; per view the projection's (3, 3) part, stacked
+    ``A (3, 3 V)``; per point the projection's 4th column ``P4`` and the constant parts
+    of the Jacobian ``gᵀ P[:2, :3]`` and ``P[2, :3]``)."""
+    u, g, rows, C, d, A, P4, gP, P2r, nv = sv
     a, b = _basis(n)
     dn = d @ n
-    dn = np.where(np.abs(dn) > 1e-12, dn, 1e-12)
-    s = ((c - C) @ n) / dn
-    v = (C - c) + s[:, None] * d
+    dn[np.abs(dn) <= 1e-12] = 1e-12
+    s = (c @ n - C @ n) / dn
+    v = C - c
+    v += s[:, None] * d
     ln = np.sqrt(np.einsum("ij,ij->i", v, v))
-    w = v / np.where(ln > 0, ln, 1.0)[:, None]
+    ln[ln <= 0] = 1.0
+    w = v / ln[:, None]
     X = c + r * w
-    h = np.einsum("mkj,mj->mk", P3, X) + P4
+    # h = P_view[:, :3] X + P_view[:, 3] of each point's own view
+    h = (X @ A).reshape(len(u), nv, 3)[rows] + P4 if nv > 1 else X @ A + P4
     p = h[:, :2] / h[:, 2:3]
     rv = np.einsum("ij,ij->i", g, p - u)
     if not want_jac:
         return rv, None, w, (a, b)
     # dp/dX = (P[:2, :3] - p ⊗ P[2, :3]) / h_z ; row vector gᵀ dp/dX: (M, 3)
-    gz = g[:, 0] * p[:, 0] + g[:, 1] * p[:, 1]
-    gX = (np.einsum("mk,mkj->mj", g, P3[:, :2, :]) - gz[:, None] * P3[:, 2, :]) / h[:, 2:3]
+    gz = np.einsum("ij,ij->i", g, p)
+    gX = gP - gz[:, None] * P2r
+    gX /= h[:, 2:3]
     J = np.empty((len(u), 6))
     J[:, :3] = gX
-    gn = gX @ n
-    J[:, 3] = r * (w @ b) * gn  # rotation about a: dX = r sinθ n
-    J[:, 4] = -r * (w @ a) * gn  # rotation about b: dX = -r cosθ n
+    # rotations about a and b: dX = r sinθ n and -r cosθ n
+    J[:, 3:5] = (r * (gX @ n))[:, None] * (w @ np.array([b, -a]).T)
     J[:, 5] = np.einsum("ij,ij->i", gX, w)
     return rv, J, w, (a, b)
+
+
+class StackedViews:
+    """The edge points of several views stacked as :func:`fit_circle_two_views` needs
+    them (built once; :meth:`subset` for a refit without some points).
+
+    ARGUMENTS
+        views: per view ``(u (M, 2), g (M, 2), P (3, 4))`` as for
+            :func:`fit_circle_two_views`.
+    """
+
+    def __init__(self, views) -> None:
+        us, gs, Cs, ds, P4s, gPs, P2s, idx, As, sizes = [], [], [], [], [], [], [], [], [], []
+        for k, (u, g, P) in enumerate(views):
+            u = np.asarray(u, np.float64).reshape(-1, 2)
+            g = np.asarray(g, np.float64).reshape(-1, 2)
+            P = np.asarray(P, np.float64)
+            m = len(u)
+            us.append(u)
+            gs.append(g)
+            Cs.append(np.broadcast_to(_camera_centre(P), (m, 3)))
+            ds.append(_rays(P, u))
+            P4s.append(np.broadcast_to(P[:, 3], (m, 3)))
+            gPs.append(g @ P[:2, :3])
+            P2s.append(np.broadcast_to(P[2, :3], (m, 3)))
+            idx.append(np.full(m, k, np.intp))
+            As.append(P[:, :3].T)
+            sizes.append(m)
+        self.nv = len(views)
+        self.A = np.hstack(As)  # (3, 3 V): X @ A = every view's P[:, :3] X
+        self.sizes = sizes
+        self.view = np.concatenate(idx)
+        cat = [np.concatenate(x) for x in (us, gs, Cs, ds, P4s, gPs, P2s)]
+        self.u, self.g, self.C, self.d, self.P4, self.gP, self.P2r = cat
+
+    def subset(self, keep: NDArray[np.bool_]) -> StackedViews:
+        """The points where ``keep`` (M,) is True, in the same views."""
+        out = object.__new__(StackedViews)
+        out.nv, out.A = self.nv, self.A
+        out.view = self.view[keep]
+        out.sizes = [int(k) for k in np.bincount(out.view, minlength=self.nv)]
+        for name in ("u", "g", "C", "d", "P4", "gP", "P2r"):
+            setattr(out, name, getattr(self, name)[keep])
+        return out
+
+    def arrays(self) -> tuple:
+        """The tuple :func:`_residuals_jac` takes."""
+        rows = np.arange(len(self.u)), self.view
+        return (self.u, self.g, rows, self.C, self.d, self.A, self.P4, self.gP, self.P2r, self.nv)
+
+
+def _stack_views(views) -> tuple[tuple, list[int]]:
+    """The per-point arrays :func:`_residuals_jac` needs, and the views' sizes."""
+    sv = views if isinstance(views, StackedViews) else StackedViews(views)
+    return sv.arrays(), sv.sizes
 
 
 def arc_inflation(
@@ -311,22 +378,18 @@ def circle_cov7(
     :func:`plane_basis` of ``normal``; ``rotation`` (3, 3) maps the result into
     another frame (``R1.T`` for frame L)."""
     a, b = _basis(np.asarray(normal, np.float64) / np.linalg.norm(normal))
+    R = np.eye(3) if rotation is None else np.asarray(rotation, np.float64)
     G = np.zeros((7, 6))
-    G[:3, :3] = np.eye(3)
-    G[3:6, 3] = -b  # d n / d(rotation about a) = a × n
-    G[3:6, 4] = a  # d n / d(rotation about b) = b × n
+    G[:3, :3] = R
+    G[3:6, 3] = -(R @ b)  # d n / d(rotation about a) = a × n
+    G[3:6, 4] = R @ a  # d n / d(rotation about b) = b × n
     G[6, 5] = 1.0
     C = G @ np.asarray(cov6, np.float64) @ G.T
-    if rotation is not None:
-        Rm = np.eye(7)
-        Rm[:3, :3] = rotation
-        Rm[3:6, 3:6] = rotation
-        C = Rm @ C @ Rm.T
     return 0.5 * (C + C.T)
 
 
 def fit_circle_two_views(
-    views: list[tuple[ArrayLike, ArrayLike, ArrayLike]],
+    views: list[tuple[ArrayLike, ArrayLike, ArrayLike]] | StackedViews,
     init: tuple[ArrayLike, ArrayLike, float],
     *,
     radius_prior: tuple[float, float] | None = None,
@@ -341,7 +404,7 @@ def fit_circle_two_views(
     ARGUMENTS
         views: per view ``(u (M, 2) rectified edge pixels, g (M, 2) residual gradients
             (raw px per rectified px along each profile, see the module docstring),
-            P (3, 4) rectified projection)``.
+            P (3, 4) rectified projection)``, or those stacked (:class:`StackedViews`).
         init: (centre (3,), normal (3,), radius) in ``L'`` (:func:`conic_pose`).
         radius_prior: (R, σ_R) mm, or None.
         iterations: at most this many Gauss-Newton steps (stops when every
@@ -357,24 +420,13 @@ def fit_circle_two_views(
         :class:`RimFit`, or None (fewer than 6 points, a singular system, a circle
         behind the cameras).
     """
-    us, gs, P3s, P4s, Cs, ds, sizes = [], [], [], [], [], [], []
-    for u, g, P in views:
-        u = np.asarray(u, np.float64).reshape(-1, 2)
-        g = np.asarray(g, np.float64).reshape(-1, 2)
-        P = np.asarray(P, np.float64)
-        k = len(u)
-        us.append(u)
-        gs.append(g)
-        P3s.append(np.broadcast_to(P[:, :3], (k, 3, 3)))
-        P4s.append(np.broadcast_to(P[:, 3], (k, 3)))
-        Cs.append(np.broadcast_to(_camera_centre(P), (k, 3)))
-        ds.append(_rays(P, u))
-        sizes.append(k)
+    sv, sizes = _stack_views(views)
     m = sum(sizes)
     if m < 6:
         return None
-    sv = tuple(np.concatenate(x) for x in (us, gs, P3s, P4s, Cs, ds))
-    splits = np.cumsum(sizes)[:-1]
+    bounds = [0]
+    for k in sizes:
+        bounds.append(bounds[-1] + k)
     c = np.asarray(init[0], np.float64).copy()
     n = np.asarray(init[1], np.float64).copy()
     n /= np.linalg.norm(n)
@@ -384,75 +436,76 @@ def fit_circle_two_views(
     lam = 1e-6
     it = 0
     rv, J, w_all, (a, b) = _residuals_jac(sv, c, n, r, True)
-    sig = max(float(np.sqrt(rv @ rv / max(m - 6, 1))), sigma_floor_px)
-
-    def cost_of(rvec: NDArray, rad: float, s: float) -> float:
-        c0 = float(rvec @ rvec) / s**2
-        if radius_prior is not None:
-            c0 += ((rad - radius_prior[0]) / radius_prior[1]) ** 2
-        return c0
-
-    cost = cost_of(rv, r, sig)
+    ss = float(rv @ rv)
+    sig = max(np.sqrt(ss / max(m - 6, 1)), sigma_floor_px)
+    if radius_prior is not None:
+        r0, sr = radius_prior
+        w_prior = 1.0 / sr**2
+    cost = ss / sig**2 + (0.0 if radius_prior is None else ((r - r0) / sr) ** 2)
     for it in range(1, iterations + 1):  # noqa: B007
-        H = J.T @ J / sig**2
-        grad = J.T @ rv / sig**2
+        s2 = sig**2
+        H = J.T @ J
+        H /= s2
+        grad = J.T @ rv
+        grad /= s2
         if radius_prior is not None:
-            H[5, 5] += 1.0 / radius_prior[1] ** 2
-            grad[5] += (r - radius_prior[0]) / radius_prior[1] ** 2
+            H[5, 5] += w_prior
+            grad[5] += (r - r0) * w_prior
+        hd = H.diagonal() + 1e-12
         step = None
         for _ in range(8):
-            A = H + lam * np.diag(np.diag(H) + 1e-12)
+            A = H.copy()
+            A.flat[::7] += lam * hd
             ok, d = cv2.solve(A, -grad.reshape(6, 1), flags=cv2.DECOMP_CHOLESKY)
             if not ok:
                 return None
             d = d.ravel()
             # converged: the step is tiny, or it would lower χ² by < 1e-3 (it moves the
             # parameters by a few hundredths of their σ)
-            if np.max(np.abs(d)) < step_tol or 0.5 * float(d @ H @ d) < 1e-3:
+            if np.abs(d).max() < step_tol or 0.5 * float(d @ H @ d) < 1e-3:
                 break
             c2 = c + d[:3]
             n2 = _rotate(n, d[3] * a + d[4] * b)
-            r2 = r + d[5]
+            r2 = r + float(d[5])
             rv2, J2, w2, ab2 = _residuals_jac(sv, c2, n2, r2, True)
-            cost2 = cost_of(rv2, r2, sig)
+            ss2 = float(rv2 @ rv2)
+            cost2 = ss2 / s2 + (0.0 if radius_prior is None else ((r2 - r0) / sr) ** 2)
             if cost2 <= cost * (1 + 1e-12):
                 step = d
                 c, n, r = c2, n2, r2
-                rv, J, w_all, (a, b) = rv2, J2, w2, ab2
+                rv, J, w_all, (a, b), ss = rv2, J2, w2, ab2, ss2
                 lam = max(lam / 10, 1e-9)
                 break
             lam *= 10
         if step is None:
             break
-        sig = max(float(np.sqrt(rv @ rv / max(m - 6, 1))), sigma_floor_px)
-        cost = cost_of(rv, r, sig)
-        if np.max(np.abs(step)) < step_tol:
+        sig = max(np.sqrt(ss / max(m - 6, 1)), sigma_floor_px)
+        cost = ss / sig**2 + (0.0 if radius_prior is None else ((r - r0) / sr) ** 2)
+        if np.abs(step).max() < step_tol:
             break
     if not (c[2] > 0 and r > 0):
         return None
-    rms = float(np.sqrt(rv @ rv / m))
-    sig = max(float(np.sqrt(rv @ rv / max(m - 6, 1))), sigma_floor_px)
-    res = tuple(np.split(rv, splits))
-    thetas = tuple(np.split(np.arctan2(w_all @ b, w_all @ a), splits))
+    rms = float(np.sqrt(ss / m))
+    sig = max(float(np.sqrt(ss / max(m - 6, 1))), sigma_floor_px)
+    th_all = np.arctan2(w_all @ b, w_all @ a)
+    res = tuple(rv[i:j] for i, j in pairwise(bounds))
+    thetas = tuple(th_all[i:j] for i, j in pairwise(bounds))
     vif = correlation
     if arc_bins:
         vif = max(vif, arc_inflation(res, thetas, sig, bins=arc_bins))
-    H = J.T @ J / (sig**2 * vif)
+    H = J.T @ J
+    H /= sig**2 * vif
     if radius_prior is not None:
-        H[5, 5] += 1.0 / radius_prior[1] ** 2
-    try:
-        cov6 = np.linalg.inv(H)
-    except np.linalg.LinAlgError:
-        return None
-    if not np.all(np.isfinite(cov6)):
+        H[5, 5] += w_prior
+    ok, cov6 = cv2.invert(H, flags=cv2.DECOMP_CHOLESKY)
+    if not ok or not np.isfinite(cov6).all():
         return None
     return RimFit(
         centre=c,
         normal=n,
         radius=r,
         cov6=cov6,
-        cov7=circle_cov7(cov6, n),
-        residuals_px=tuple(res),
+        residuals_px=res,
         theta=thetas,
         sigma_edge_px=float(sig * np.sqrt(vif)),
         rms_px=rms,
