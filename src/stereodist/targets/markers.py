@@ -168,6 +168,23 @@ def offset_point(
     return p, cov, side
 
 
+# ArUco's CORNER_REFINE_SUBPIX criteria (MarkerDetector's parameters), for track()
+_SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_MAX_ITER | cv2.TERM_CRITERIA_EPS, 50, 0.01)
+_CELL_SQUARES: dict[int, NDArray[np.float32]] = {}
+
+
+def _cell_square(n: int) -> NDArray[np.float32]:
+    """(4, 2) corners of an (n, n)-cell grid in the pixels of a (2n, 2n) warp: output
+    pixel i (centres at integers) samples cell coordinate (i + 0.5) / 2, i.e. 1/4 and
+    3/4 of each cell (its middle half)."""
+    sq = _CELL_SQUARES.get(n)
+    if sq is None:
+        m = 2 * n
+        sq = np.array([[-0.5, -0.5], [m - 0.5, -0.5], [m - 0.5, m - 0.5], [-0.5, m - 0.5]])
+        sq = _CELL_SQUARES[n] = sq.astype(np.float32)
+    return sq
+
+
 class MarkerDetector:
     """ArUco detection with sub-pixel corners, optionally inside a region of interest.
 
@@ -179,6 +196,8 @@ class MarkerDetector:
         if not hasattr(cv2.aruco, dictionary):
             raise InputError(f"unknown ArUco dictionary {dictionary!r}")
         d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
+        self._dict = d
+        self._cells: dict[int, tuple[NDArray[np.uint8], NDArray[np.uint8]]] = {}
         p = cv2.aruco.DetectorParameters()
         p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
         p.cornerRefinementWinSize = 4
@@ -238,6 +257,106 @@ class MarkerDetector:
             return None
         return hits[0] + np.array([x0, y0], np.float64)
 
+    def _cell_masks(self, marker_id: int) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
+        """Two (S + 2, S + 2) uint8 masks (S the dictionary's marker size, the border
+        included): marker ``marker_id``'s white cells and its black cells, in ArUco's
+        corner order (row 0 from corner 0 to corner 1)."""
+        got = self._cells.get(marker_id)
+        if got is None:
+            n = int(self._dict.markerSize) + 2
+            img = cv2.aruco.generateImageMarker(self._dict, marker_id, n)
+            got = self._cells[marker_id] = (
+                (img > 127).astype(np.uint8),
+                (img <= 127).astype(np.uint8),
+            )
+        return got
+
+    def track(
+        self,
+        image: NDArray[np.uint8],
+        marker_id: int,
+        predicted: NDArray[np.float64],
+        last: NDArray[np.float64],
+    ) -> NDArray[np.float64] | None:
+        """Corners (4, 2) of marker ``marker_id`` refined from ``predicted`` corners, or
+        None on any doubt (then the caller detects it in a window or the whole image).
+
+        The refinement is the detector's own (``cv2.cornerSubPix`` with the window
+        ArUco's ``CORNER_REFINE_SUBPIX`` uses: ``min(4, round(0.7 module))``, the same
+        criteria), started from ``predicted`` instead of the detector's polygon
+        corners; both starts are within ~1.5 px of the corner and converge to the same
+        point (within the 0.01 px stopping step). Accepted only when every check holds:
+
+        - the refined corners are finite, each within the window of its prediction;
+        - the quad is convex, each side within 15 % of ``last``'s (the previous pair's
+          corners) and at least 3 px per module;
+        - identity: the (S + 2)² cells (border and bits) sampled through the quad's
+          homography (2 x 2 samples in the middle half of each cell) match the
+          marker's pattern in its known rotation, black and white apart by at least
+          20 grey levels and every cell at least 30 % of that contrast from the
+          threshold halfway between the two classes' means (ArUco's own
+          identification also accepts up to ``maxCorrectionBits`` wrong bits).
+
+        image: (H, W) or (H, W, 3) uint8. predicted, last: (4, 2) raw pixels.
+        """
+        white, black = self._cell_masks(marker_id)
+        n = white.shape[0]
+        H, W = image.shape[:2]
+        pr = predicted.tolist()
+        lt = last.tolist()
+        side_last = [math.dist(lt[k], lt[_NEXT[k]]) for k in range(4)]
+        module = sum(side_last) / (4 * n)
+        if not module >= 3.0:
+            return None
+        win = min(4, max(1, round(CORNER_WINDOW_REL * module)))
+        xs = [q[0] for q in pr]
+        ys = [q[1] for q in pr]
+        pad = win + 3
+        x0, y0 = math.floor(min(xs)) - pad, math.floor(min(ys)) - pad
+        x1, y1 = math.ceil(max(xs)) + pad + 1, math.ceil(max(ys)) + pad + 1
+        if x0 < 0 or y0 < 0 or x1 > W or y1 > H:
+            return None
+        patch = image[y0:y1, x0:x1]
+        if patch.ndim == 3:
+            patch = cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY)
+        start = np.array([[q[0] - x0, q[1] - y0] for q in pr], np.float32)
+        ref = cv2.cornerSubPix(patch, start.copy(), (win, win), (-1, -1), _SUBPIX_CRITERIA)
+        ref = ref.reshape(4, 2)
+        c = ref.tolist()
+        for (cx, cy), (sx, sy) in zip(c, start.tolist(), strict=True):
+            # (NaN fails both comparisons)
+            if not (abs(cx - sx) <= win and abs(cy - sy) <= win):
+                return None
+        for k in range(4):
+            a, b, e = c[k], c[_NEXT[k]], c[_NEXT[_NEXT[k]]]
+            cross = (b[0] - a[0]) * (e[1] - b[1]) - (b[1] - a[1]) * (e[0] - b[0])
+            if not cross > 0:  # ArUco's corners go clockwise in the image (y down)
+                return None
+            if abs(math.dist(a, b) - side_last[k]) > 0.15 * side_last[k]:
+                return None
+        # identity: the cells through the homography from the (n, n) cell grid; the
+        # (2n, 2n) warp samples each cell at 1/4 and 3/4 of its width and height (its
+        # middle half), the area resize averages the 4 samples of each cell
+        Hm = cv2.getPerspectiveTransform(_cell_square(n), ref)
+        s = cv2.warpPerspective(
+            patch, Hm, (2 * n, 2 * n), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        )
+        cells = cv2.resize(s.astype(np.float32), (n, n), interpolation=cv2.INTER_AREA)
+        w_mean = cv2.mean(cells, white)[0]
+        b_mean = cv2.mean(cells, black)[0]
+        w_min = cv2.minMaxLoc(cells, white)[0]
+        b_max = cv2.minMaxLoc(cells, black)[1]
+        contrast = w_mean - b_mean
+        if not contrast >= 20.0:
+            return None
+        thr = 0.5 * (w_mean + b_mean)
+        if w_min - thr < 0.3 * contrast or thr - b_max < 0.3 * contrast:
+            return None
+        out = ref.astype(np.float64)
+        out[:, 0] += x0
+        out[:, 1] += y0
+        return out
+
 
 def roi_around(
     points: NDArray[np.float64], image_size: tuple[int, int], *, margin: float, min_pad: int
@@ -279,6 +398,16 @@ class MarkerTarget:
         the marker's size on each side (+ 8 px); the marker may move that far between
         two pairs and still be found in the window (else the whole image is searched
         on the same pair).
+        track: when the marker was found on the previous pair, first refine its corners
+            from their constant-velocity prediction and check its identity
+            (:meth:`MarkerDetector.track`, ~10x cheaper than the window's detection);
+            on any doubt the window, then the whole image, is searched on the same pair.
+        redetect_every: in each view, at most this many pairs in a row are tracked;
+            the next is detected in its window (ArUco's full detection), whatever the
+            tracking's checks say.
+
+    ``stats``: ``full_searches`` (whole image), ``roi_hits`` (found near the last
+    position: tracked or detected in the window), ``tracked`` (of those, tracked).
     """
 
     def __init__(
@@ -289,6 +418,8 @@ class MarkerTarget:
         name: str | None = None,
         dictionary: str = "DICT_4X4_50",
         roi_margin: float = 0.75,
+        track: bool = True,
+        redetect_every: int = 30,
     ) -> None:
         self.marker_id = int(marker_id)
         self.offset_mm = None if offset_mm is None else np.asarray(offset_mm, np.float64).reshape(3)
@@ -296,8 +427,13 @@ class MarkerTarget:
         self.names = (self.name,)
         self.roi_margin = float(roi_margin)
         self._det = MarkerDetector(dictionary)
+        self.track = bool(track)
+        self.redetect_every = int(redetect_every)
         self._last: dict[str, NDArray[np.float64] | None] = {"left": None, "right": None}
-        self.stats = {"roi_hits": 0, "full_searches": 0}
+        # the corners of the pair before the last (velocity), and tracked pairs in a row
+        self._prev: dict[str, NDArray[np.float64] | None] = {"left": None, "right": None}
+        self._run = {"left": 0, "right": 0}
+        self.stats = {"roi_hits": 0, "full_searches": 0, "tracked": 0}
 
     kind: ClassVar[str] = "marker"
     #: ArUco detection runs on grey: the live runner may decode only the luma
@@ -319,10 +455,24 @@ class MarkerTarget:
 
     def reset(self) -> None:
         self._last = {"left": None, "right": None}
+        self._prev = {"left": None, "right": None}
+        self._run = {"left": 0, "right": 0}
 
     def _find(self, image: NDArray[np.uint8], side: str) -> NDArray[np.float64] | None:
         last = self._last[side]
+        prev = self._prev[side]
+        self._prev[side] = last
         size = (image.shape[1], image.shape[0])
+        if last is not None and self.track and self._run[side] < self.redetect_every:
+            pred = last if prev is None else 2.0 * last - prev
+            c = self._det.track(image, self.marker_id, pred, last)
+            if c is not None:
+                self.stats["roi_hits"] += 1
+                self.stats["tracked"] += 1
+                self._run[side] += 1
+                self._last[side] = c
+                return c
+        self._run[side] = 0
         if last is not None:
             roi = roi_around(last, size, margin=self.roi_margin, min_pad=8)
             c = self._det.detect(image, self.marker_id, roi=roi)
@@ -333,6 +483,8 @@ class MarkerTarget:
         self.stats["full_searches"] += 1
         c = self._det.detect(image, self.marker_id)
         self._last[side] = c
+        if c is None:
+            self._prev[side] = None
         return c
 
     def locate(
