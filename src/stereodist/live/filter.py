@@ -32,12 +32,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from stereodist.errors import InputError
-
-_EYE2 = np.eye(2)
-_H = np.array([1.0, 0.0])  # the measurement picks the distance out of [d, v]
 
 
 @dataclass(frozen=True)
@@ -101,8 +96,10 @@ class DistanceFilter:
 
     def reset(self) -> None:
         """Forget everything (called on every INVALID pair)."""
-        self._x: np.ndarray | None = None
-        self._P = np.zeros((2, 2))
+        # the state [d, v] and its covariance [[p00, p01], [p01, p11]] as plain floats:
+        # 2x2 numpy arithmetic costs more in call overhead than in arithmetic
+        self._x: tuple[float, float] | None = None
+        self._P = (0.0, 0.0, 0.0)  # (p00, p01, p11)
         self._t: float | None = None
         self._n = 0
 
@@ -111,13 +108,19 @@ class DistanceFilter:
         return self._x is not None
 
     def _start(self, z: float, r: float, t_s: float) -> None:
-        self._x = np.array([z, 0.0])
-        self._P = np.diag([r, self.config.init_speed_mm_s**2])
+        self._x = (float(z), 0.0)
+        self._P = (r, 0.0, self.config.init_speed_mm_s**2)
         self._t = t_s
         self._n = 1
 
     def update(self, z_mm: float, sigma_mm: float, *, t_s: float) -> Filtered:
-        """Add one measurement ``z_mm`` with 1-σ ``sigma_mm`` taken at time ``t_s`` (s)."""
+        """Add one measurement ``z_mm`` with 1-σ ``sigma_mm`` taken at time ``t_s`` (s).
+
+        The constant-velocity prediction ``x = F x``, ``P = F P Fᵀ + Q`` (``F = [[1,
+        dt], [0, 1]]``, ``Q = a² G Gᵀ``, ``G = [dt²/2, dt]``) and the update with the
+        Joseph form ``P = (I - K H) P (I - K H)ᵀ + K r Kᵀ`` (``H = [1, 0]``, keeps P
+        symmetric positive definite), written out for the 2x2 case.
+        """
         r = max(float(sigma_mm), 1e-6) ** 2
         cfg = self.config
         if not cfg.enabled:
@@ -126,31 +129,38 @@ class DistanceFilter:
             self._start(z_mm, r, t_s)
             return Filtered(float(z_mm), math.sqrt(r), 0.0, updates=1)
         dt = max(float(t_s) - self._t, 1e-4)
-        F = np.array([[1.0, dt], [0.0, 1.0]])
-        G = np.array([0.5 * dt * dt, dt])
-        Q = np.outer(G, G) * cfg.accel_mm_s2**2
-        x = F @ self._x
-        P = F @ self._P @ F.T + Q
-        S = P[0, 0] + r
-        innov = float(z_mm) - x[0]
+        a2 = cfg.accel_mm_s2**2
+        g0, g1 = 0.5 * dt * dt, dt
+        d0, v0 = self._x
+        p00, p01, p11 = self._P
+        # predict
+        x0, x1 = d0 + dt * v0, v0
+        f01 = p01 + dt * p11  # (F P)[0, 1]
+        q00 = (p00 + dt * p01) + dt * f01 + g0 * g0 * a2
+        q01 = f01 + g0 * g1 * a2
+        q11 = p11 + g1 * g1 * a2
+        S = q00 + r
+        innov = float(z_mm) - x0
         if innov * innov > cfg.gate_sigma**2 * S:
             text = f"innovation {abs(innov) / math.sqrt(S):.1f} σ, filter restarted"
             self._start(z_mm, r, t_s)
             return Filtered(float(z_mm), math.sqrt(r), 0.0, reset=text, updates=1)
-        K = P[:, 0] / S
-        self._x = x + K * innov
-        # Joseph form keeps P symmetric positive definite.
-        IKH = _EYE2 - np.outer(K, _H)
-        self._P = IKH @ P @ IKH.T + np.outer(K, K) * r
+        k0, k1 = q00 / S, q01 / S
+        self._x = (x0 + k0 * innov, x1 + k1 * innov)
+        # Joseph form with I - K H = [[1 - k0, 0], [-k1, 1]]
+        a = 1.0 - k0
+        n00 = a * a * q00 + k0 * k0 * r
+        n01 = a * (q01 - k1 * q00) + k0 * k1 * r
+        n11 = q11 - 2.0 * k1 * q01 + k1 * k1 * q00 + k1 * k1 * r
+        self._P = (n00, n01, n11)
         self._t = float(t_s)
         self._n += 1
-        P = self._P
         return Filtered(
-            float(self._x[0]),
-            math.sqrt(max(P[0, 0], 0.0)),
-            float(self._x[1]),
-            speed_sigma_mm_s=math.sqrt(max(P[1, 1], 0.0)),
-            cov_d_speed=float(P[0, 1]),
+            self._x[0],
+            math.sqrt(max(n00, 0.0)),
+            self._x[1],
+            speed_sigma_mm_s=math.sqrt(max(n11, 0.0)),
+            cov_d_speed=n01,
             updates=self._n,
         )
 

@@ -49,18 +49,31 @@ def _num(v: Any, nd: int = 4) -> float | None:
     return round(f, nd) if math.isfinite(f) else None
 
 
+def _floats(v: Any) -> list[float]:
+    """The values of ``v`` (array-like) as a flat list of Python floats."""
+    if isinstance(v, np.ndarray) and v.dtype == np.float64:
+        return v.ravel().tolist()
+    return np.asarray(v, np.float64).ravel().tolist()
+
+
 def _vec(v: Any, nd: int = 4) -> list[float] | None:
     if v is None:
         return None
-    a = np.asarray(v, np.float64).ravel()
-    if not np.all(np.isfinite(a)):
-        return None
-    return [round(float(x), nd) for x in a]
+    a = _floats(v)
+    for x in a:
+        if not math.isfinite(x):
+            return None
+    return [round(x, nd) for x in a]
 
 
 def _diag_sigma(cov: Any, idx: slice, nd: int = 5) -> list[float] | None:
-    d = np.diag(np.asarray(cov, np.float64))[idx]
-    return _vec(np.sqrt(np.maximum(d, 0.0)), nd)
+    d = np.asarray(cov, np.float64).diagonal()[idx].tolist()
+    out = []
+    for x in d:
+        if not math.isfinite(x):  # NaN or infinite variance: the whole vector is null
+            return None
+        out.append(round(math.sqrt(x), nd) if x > 0.0 else 0.0)
+    return out
 
 
 def primitive_entry(prim: Primitive | None) -> dict[str, Any] | None:

@@ -14,6 +14,7 @@ The real-time runner (capture thread, latest-frame slot, watchdog, publishers) i
 from __future__ import annotations
 
 import dataclasses
+import math
 import threading
 import time
 from collections import defaultdict
@@ -323,12 +324,8 @@ class MeasurementPipeline:
                 problems.append(f"primitive:{o.name}: no covariance for its point")
         for n in list(out):
             p = out[n]
-            vals = (
-                [*p.xyz, *p.cov.ravel()]
-                if isinstance(p, Point3D)
-                else [*p.params(), *p.cov.ravel()]
-            )
-            if not np.all(np.isfinite(vals)):
+            vals = p.xyz if isinstance(p, Point3D) else p.params()
+            if not (_all_finite(vals) and _all_finite(p.cov)):
                 del out[n]
                 problems.append(f"primitive:{n}: not finite (degenerate geometry)")
         return out, problems
@@ -421,7 +418,7 @@ class MeasurementPipeline:
                 raw_d, raw_sigma = primitive_distance(prims[a], prims[b])
             except ValueError as exc:
                 pair_flags.append((INVALID, f"distance: {exc}"))
-            if raw_d is not None and not np.isfinite([raw_d, raw_sigma]).all():
+            if raw_d is not None and not (math.isfinite(raw_d) and math.isfinite(raw_sigma)):
                 pair_flags.append((INVALID, "distance: not finite"))
                 raw_d = raw_sigma = None
         rig_status = None  # 4b. rig health (live/righealth.py)
@@ -459,7 +456,7 @@ class MeasurementPipeline:
             free = {o.name: o.image_free for o in obs}
             rel = self._calibration_rel_sigma(prims, free, raw_d, float(pair.t_left_s))
             dist = f.distance_mm
-            sigma = float(np.hypot(f.sigma_mm, rel * f.distance_mm))
+            sigma = math.hypot(f.sigma_mm, rel * f.distance_mm)
             close = closing(f, calibration_rel_sigma=rel)
             facts = dataclasses.replace(facts, sigma_mm=sigma, filter_reset=f.reset)
             if self.rig_health is not None:
@@ -524,6 +521,13 @@ def check_image_size(
                 f"{side} image is {img.shape[1]}x{img.shape[0]} but the rig was calibrated "
                 f"for {w}x{h}"
             )
+
+
+def _all_finite(a: Any) -> bool:
+    """Are all values of ``a`` (array-like) finite? (plain floats: ~5x cheaper than
+    ``np.all(np.isfinite(a))`` on the dozen numbers of a primitive)"""
+    vals = a.ravel().tolist() if isinstance(a, np.ndarray) else np.ravel(a).tolist()
+    return all(map(math.isfinite, vals))
 
 
 def _xyz_of(p: Primitive | None) -> np.ndarray | None:

@@ -58,6 +58,18 @@ class SparseStereo:
         self._jcache: dict[tuple[str, int, int], NDArray[np.float64]] = {}
         self.disparity_px_range = disparity_range(self.f_px, self.baseline_mm, depth_range_mm)
         self._Pinv = [np.linalg.inv(r.P1[:, :3]), np.linalg.inv(r.P2[:, :3])]
+        # Triangulation as one (4, 5) matrix on [x_L', y_L', x_R', y_R', 1]: the
+        # homogeneous point Q [x_L', (y_L' + y_R') / 2, x_L' - x_R', 1], its first
+        # three rows rotated into frame L (R1ᵀ); and, for the covariance, the constant
+        # part R1ᵀ Q[:3, :3] of dX_L / d(x, y, d) and Q's last row.
+        C = np.array(
+            [[1, 0, 0, 0, 0], [0, 0.5, 0, 0.5, 0], [1, 0, -1, 0, 0], [0, 0, 0, 0, 1]], np.float64
+        )
+        Qh = r.Q.copy()
+        Qh[:3] = self._R1T @ Qh[:3]
+        self._K5T = np.ascontiguousarray((Qh @ C).T)  # (5, 4)
+        self._RQ = self._R1T @ r.Q[:3, :3]
+        self._q3 = r.Q[3, :3].copy()
 
     # -- raw <-> rectified ------------------------------------------------------------
     def rectify_left(self, px: ArrayLike) -> NDArray[np.float64]:
@@ -117,12 +129,12 @@ class SparseStereo:
         return np.array([self._jcache[k] for k in keys])
 
     # -- rectified -> 3D ----------------------------------------------------------------
-    def _homog(self, rl: NDArray[np.float64], rr: NDArray[np.float64]):
-        y = 0.5 * (rl[:, 1] + rr[:, 1])
-        d = rl[:, 0] - rr[:, 0]
-        u = np.stack([rl[:, 0], y, d, np.ones_like(d)], axis=1)
-        hq = u @ self.rect.Q.T
-        return hq
+    def _homog(self, rl: NDArray[np.float64], rr: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(N, 4) homogeneous points: first three coordinates in frame L (see __init__)."""
+        v = np.ones((len(rl), 5))
+        v[:, 0:2] = rl
+        v[:, 2:4] = rr
+        return v @ self._K5T
 
     def triangulate(self, rect_left: ArrayLike, rect_right: ArrayLike) -> NDArray[np.float64]:
         """(N, 2) rectified left and right pixels -> (N, 3) points in frame L (mm).
@@ -134,8 +146,7 @@ class SparseStereo:
         rr = np.asarray(rect_right, np.float64).reshape(-1, 2)
         hq = self._homog(rl, rr)
         with np.errstate(divide="ignore", invalid="ignore"):
-            Xr = hq[:, :3] / hq[:, 3:4]
-        return Xr @ self._R1T.T
+            return hq[:, :3] / hq[:, 3:4]
 
     def covariance(
         self,
@@ -149,7 +160,11 @@ class SparseStereo:
 
         First-order propagation of isotropic raw-pixel noise ``sigma_px`` ((N,) or a
         scalar, px, independent in each view and coordinate) through rectification
-        and triangulation.
+        and triangulation: ``σ² (G_L G_Lᵀ + G_R G_Rᵀ)`` with ``G_V = M_V J_V``, J_V the
+        (2, 2) rectification Jacobian of view V at the raw pixel and M_V the (3, 2)
+        derivative of the frame-L point with respect to that view's rectified pixel,
+        ``M = dX_L/d(x, y, d) · d(x, y, d)/d(x_L', y_L', x_R', y_R')`` with
+        ``dX_L/d(x, y, d) = (R1ᵀ Q[:3, :3] - X_L Q[3, :3]) / w``.
         """
         rl = np.asarray(rect_left, np.float64).reshape(-1, 2)
         rr = np.asarray(rect_right, np.float64).reshape(-1, 2)
@@ -158,17 +173,20 @@ class SparseStereo:
         JL = self._jacobians_cached(raw_left, "left")
         JR = self._jacobians_cached(raw_right, "right")
         hq = self._homog(rl, rr)
-        Q = self.rect.Q
         w = hq[:, 3]
         X = hq[:, :3] / w[:, None]
-        # dX'/d(x, y, d): (N, 3, 3)
-        dX = (Q[None, :3, :3] - X[:, :, None] * Q[None, 3:4, :3]) / w[:, None, None]
-        # (x, y, d) from (xl, yl, xr, yr): A (3, 4)
-        A = np.array([[1, 0, 0, 0], [0, 0.5, 0, 0.5], [1, 0, -1, 0]], np.float64)
-        cov_rect = np.zeros((n, 4, 4))
-        cov_rect[:, :2, :2] = JL @ JL.transpose(0, 2, 1) * s2[:, None, None]
-        cov_rect[:, 2:, 2:] = JR @ JR.transpose(0, 2, 1) * s2[:, None, None]
-        M = dX @ A  # (N, 3, 4)
-        cov_Lp = M @ cov_rect @ M.transpose(0, 2, 1)
-        R1T = self._R1T
-        return R1T[None] @ cov_Lp @ R1T.T[None]
+        B = (self._RQ[None] - X[:, :, None] * self._q3[None, None, :]) / w[:, None, None]
+        # d(x, y, d) / d(x_L', y_L') = [[1, 0], [0, 1/2], [1, 0]]; / d(x_R', y_R') =
+        # [[0, 0], [0, 1/2], [-1, 0]]
+        ML = np.empty((n, 3, 2))
+        ML[:, :, 0] = B[:, :, 0] + B[:, :, 2]
+        ML[:, :, 1] = 0.5 * B[:, :, 1]
+        MR = np.empty((n, 3, 2))
+        MR[:, :, 0] = -B[:, :, 2]
+        MR[:, :, 1] = ML[:, :, 1]
+        GL = ML @ JL
+        GR = MR @ JR
+        cov = GL @ GL.transpose(0, 2, 1)
+        cov += GR @ GR.transpose(0, 2, 1)
+        cov *= s2[:, None, None]
+        return cov

@@ -73,6 +73,15 @@ def diagonal_intersection(corners: ArrayLike) -> NDArray[np.float64]:
     >>> diagonal_intersection(np.array([[0.0, 0], [4, 0], [4, 2], [0, 2]])).tolist()
     [2.0, 1.0]
     """
+    if isinstance(corners, np.ndarray) and corners.shape == (4, 2):
+        # one quad (the live path, 4 calls per marker and pair): the same arithmetic
+        # on Python floats, bit-identical and ~10x cheaper than numpy on 8 numbers
+        (x0, y0), (x1, y1), (x2, y2), (x3, y3) = corners.tolist()
+        d1x, d1y, d2x, d2y = x2 - x0, y2 - y0, x3 - x1, y3 - y1
+        ex, ey = x1 - x0, y1 - y0
+        den = d1x * d2y - d1y * d2x
+        t = (ex * d2y - ey * d2x) / den if den != 0.0 else math.nan
+        return np.array([x0 + t * d1x, y0 + t * d1y])
     c = np.asarray(corners, np.float64)
     c0, c1, c2, c3 = c[..., 0, :], c[..., 1, :], c[..., 2, :], c[..., 3, :]
     d1 = c2 - c0
@@ -170,19 +179,21 @@ def offset_point(
 
 # ArUco's CORNER_REFINE_SUBPIX criteria (MarkerDetector's parameters), for track()
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_MAX_ITER | cv2.TERM_CRITERIA_EPS, 50, 0.01)
-_CELL_SQUARES: dict[int, NDArray[np.float32]] = {}
+_CELL_GRIDS: dict[int, tuple[NDArray[np.float32], NDArray[np.float32]]] = {}
 
 
-def _cell_square(n: int) -> NDArray[np.float32]:
-    """(4, 2) corners of an (n, n)-cell grid in the pixels of a (2n, 2n) warp: output
-    pixel i (centres at integers) samples cell coordinate (i + 0.5) / 2, i.e. 1/4 and
-    3/4 of each cell (its middle half)."""
-    sq = _CELL_SQUARES.get(n)
-    if sq is None:
+def _cell_grid(n: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """An (n, n)-cell grid sampled at 1/4 and 3/4 of each cell (its middle half): the
+    (4, 2) grid corners and the (1, 4n², 2) sample points (row-major, 2n per row), in
+    a coordinate system where sample i of a row sits at (i + 0.5) / 2 cells."""
+    got = _CELL_GRIDS.get(n)
+    if got is None:
         m = 2 * n
         sq = np.array([[-0.5, -0.5], [m - 0.5, -0.5], [m - 0.5, m - 0.5], [-0.5, m - 0.5]])
-        sq = _CELL_SQUARES[n] = sq.astype(np.float32)
-    return sq
+        yy, xx = np.mgrid[0:m, 0:m]
+        grid = np.stack([xx, yy], axis=-1).reshape(1, -1, 2)
+        got = _CELL_GRIDS[n] = (sq.astype(np.float32), grid.astype(np.float32))
+    return got
 
 
 class MarkerDetector:
@@ -337,10 +348,11 @@ class MarkerDetector:
         # identity: the cells through the homography from the (n, n) cell grid; the
         # (2n, 2n) warp samples each cell at 1/4 and 3/4 of its width and height (its
         # middle half), the area resize averages the 4 samples of each cell
-        Hm = cv2.getPerspectiveTransform(_cell_square(n), ref)
-        s = cv2.warpPerspective(
-            patch, Hm, (2 * n, 2 * n), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-        )
+        # (a remap of those 4n² points: the live path never warps whole images)
+        sq, grid = _cell_grid(n)
+        Hm = cv2.getPerspectiveTransform(sq, ref)
+        xy = cv2.perspectiveTransform(grid, Hm).reshape(2 * n, 2 * n, 2)
+        s = cv2.remap(patch, xy, None, cv2.INTER_LINEAR)
         cells = cv2.resize(s.astype(np.float32), (n, n), interpolation=cv2.INTER_AREA)
         w_mean = cv2.mean(cells, white)[0]
         b_mean = cv2.mean(cells, black)[0]
