@@ -40,10 +40,12 @@ Method (docs/live.md, "Instruction budget"):
   ``MeasurementPipeline.process``, what ``run_live`` does on two): callgrind's inclusive
   cost of a call would otherwise include the capture thread's decoding that ran
   while the measurement thread waited in OpenCV.
-- Markers: OpenCV's ``detectMarkers`` does the sub-pixel corner refinement inside one
-  call (the wheel has no symbols), so ``refine`` for markers is measured apart in the
-  same process: the ROI detector with ``CORNER_REFINE_SUBPIX`` minus with
-  ``CORNER_REFINE_NONE`` on the ROIs of the video's first pair, moved from ``search``.
+- Markers: a tracked view's corners are refined by ``cv2.cornerSubPix`` (wrapped as
+  ``refine``). OpenCV's ``detectMarkers`` does the sub-pixel corner refinement inside
+  one call (the wheel has no symbols), so for the window and whole-image detections
+  ``refine`` is measured apart in the same process: the ROI detector with
+  ``CORNER_REFINE_SUBPIX`` minus with ``CORNER_REFINE_NONE`` on the ROIs of the
+  video's first pair, times the detections per pair, moved from ``search``.
 
 Needs valgrind (Debian: ``apt-get install valgrind``) and gcc. Each run takes
 20-120 s under valgrind.
@@ -198,6 +200,11 @@ def instrument(st: Stages) -> None:
     st.wrap(red_circles, "track_red_circle", "refine")
     st.wrap(red_circles, "true_centre_pixels", "refine")
     st.wrap(circles, "refine_circle", "refine")
+    import cv2
+
+    # the markers' tracking refines the corners itself (MarkerDetector.track); the
+    # window/full detections refine inside detectMarkers (calibrated apart)
+    st.wrap(cv2, "cornerSubPix", "refine")
     for n in ("rectify_left", "rectify_right"):
         st.wrap(SparseStereo, n, "rectify")
     st.wrap(pipeline.MeasurementPipeline, "_rectify", "rectify")
@@ -253,7 +260,17 @@ def child(args: argparse.Namespace) -> None:
                 msg = pipe.process(src.read())
                 pub.publish(msg)
                 states[msg["state"]] = states.get(msg["state"], 0) + 1
-        print(json.dumps({"pairs": args.n, "states": states}), file=sys.stderr)
+        # detectMarkers calls (window or whole image) of the marker targets: the
+        # calibrated sub-pixel refinement inside them moves from search to refine
+        detections = sum(
+            t.stats["roi_hits"] - t.stats.get("tracked", 0) + t.stats["full_searches"]
+            for t in pipe.targets
+            if getattr(t, "kind", "") == "marker"
+        )
+        print(
+            json.dumps({"pairs": args.n, "states": states, "marker_detections": detections}),
+            file=sys.stderr,
+        )
         if args.kind == "markers":
             _calibrate_marker_refine(st, rig, root, args.calib_calls)
     elif args.path == "sparse":
@@ -588,8 +605,12 @@ def main(argv: list[str] | None = None) -> int:
                 on, off = eN["cal_refine_on"], eN["cal_refine_off"]
                 crops = iN["info"][-1].get("refine_crops", 0) if iN["info"] else 0
                 per_crop = (on - off) / max(args.calib_calls * max(crops, 1), 1)
-                # each pair searches 2 markers x 2 views = 4 ROIs
-                refine = per_crop * 4
+                # detectMarkers calls per pair (tracked views call cornerSubPix, counted
+                # in refine directly)
+                dN = iN["info"][0].get("marker_detections", 4 * N)
+                dM = iM["info"][0].get("marker_detections", 4 * M)
+                row["marker_detections_per_pair"] = (dN - dM) / (N - M)
+                refine = per_crop * row["marker_detections_per_pair"]
                 row["refine_per_roi"] = per_crop
                 moved = min(refine, per["search"])
                 per["refine"] += moved

@@ -219,3 +219,65 @@ def test_offset_sigma_covers_real_detection_errors(random_renders):
     c1, c2 = _coverage(ratios)
     assert 0.55 <= c1 <= 0.85 and 0.88 <= c2 <= 1.0, (c1, c2)
     assert _coverage(old)[1] < 0.88  # the old σ was not honest
+
+
+@pytest.fixture(scope="module")
+def moving_renders():
+    """6 consecutive pairs of the benchmark's moving markers 3 and 7 (16 mm, 15-17 cm;
+    ``bench.live``'s scene, 16 pairs per period: up to ~1.5 px per pair)."""
+    from stereodist.bench.live import _scene
+    from stereodist.sim import render_pair, seed_rig
+
+    rig = seed_rig()
+    return rig, [render_pair(rig, _scene("markers", k, 16), seed=k) for k in range(6)]
+
+
+def test_tracked_corners_are_the_detectors_corners(moving_renders):
+    """Tracking (MarkerDetector.track, cornerSubPix from the predicted corners) lands
+    on the detector's own sub-pixel corners: both run the same cornerSubPix to the
+    same fixed point from starts ~1 px away, stopping at steps below 0.01 px, so
+    0.03 px (3 stopping steps) bounds the difference. The centres then meet the
+    truth bound of test_marker_centres_match_truth."""
+    rig, out = moving_renders
+    st = SparseStereo(rig)
+    det = MarkerTarget(3)._det
+    errs = []
+    for mid, name in ((3, "a"), (7, "b")):
+        t = MarkerTarget(mid)
+        for k, rp in enumerate(out):
+            o = t.locate(rp.left, rp.right, st)[0]
+            assert o.in_both
+            for side, img in (("left", rp.left), ("right", rp.right)):
+                ref = det.detect(img, mid)
+                got = o.extra[f"corners_{side}"]
+                assert np.abs(got - ref).max() < 0.03, (mid, k, side)
+            tr = rp.truth[name]
+            errs += [
+                *np.abs(o.rect_left - st.rectify_left(tr.px_left[4:5])[0]),
+                *np.abs(o.rect_right - st.rectify_right(tr.px_right[4:5])[0]),
+            ]
+        # every pair after the first two (no velocity yet on the second) is tracked
+        assert t.stats["full_searches"] == 2 and t.stats["tracked"] >= 2 * (len(out) - 2)
+    assert np.sqrt(np.mean(np.square(errs))) < 1.5 * CENTRE_SIGMA_PX
+
+
+def test_tracking_refuses_another_marker_and_a_blank(moving_renders):
+    """Identity: marker 3's predicted corners on an image where marker 7 sits at
+    exactly that pose (same corners, other bits) must not be accepted; nor on a
+    uniform image (no corners, no contrast)."""
+    from stereodist.bench.live import _scene
+    from stereodist.sim import aruco_marker_plane, render_pair
+
+    rig, out = moving_renders
+    det = MarkerTarget(3)._det
+    rp = out[0]
+    c3 = det.detect(rp.left, 3)
+    assert det.track(rp.left, 3, c3, c3) is not None  # the right marker is accepted
+    pose = _scene("markers", 0, 16)[0][1]  # marker 3's pose on pair 0
+    swapped = render_pair(rig, [(aruco_marker_plane(7, size_mm=16.0, name="a"), pose)], seed=0)
+    c7 = det.detect(swapped.left, 7)
+    assert np.abs(c7 - c3).max() < 0.5  # the same place
+    assert det.track(swapped.left, 3, c3, c3) is None
+    assert det.track(swapped.left, 7, c3, c3) is not None
+    blank = np.full_like(rp.left, 128)
+    assert det.track(blank, 3, c3, c3) is None

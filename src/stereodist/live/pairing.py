@@ -146,13 +146,21 @@ def view_steps(v: np.ndarray, v_ref: np.ndarray) -> float:
     return float(v @ v_ref) / float(v_ref @ v_ref)
 
 
+def _steps2(v: tuple[float, float], v_ref: tuple[float, float]) -> float:
+    """:func:`view_steps` on plain (x, y) floats (the per-pair path: no array calls)."""
+    return (v[0] * v_ref[0] + v[1] * v_ref[1]) / (v_ref[0] * v_ref[0] + v_ref[1] * v_ref[1])
+
+
+_Vec = tuple[float, float]
+
+
 @dataclass
 class _Track:
     index: int
-    left: np.ndarray
-    right: np.ndarray
-    v_ref: tuple[np.ndarray, np.ndarray] | None = None  # confirmed per-frame motion
-    cand: tuple[np.ndarray, np.ndarray] | None = None  # to be confirmed by the next pair
+    left: _Vec
+    right: _Vec
+    v_ref: tuple[_Vec, _Vec] | None = None  # confirmed per-frame motion
+    cand: tuple[_Vec, _Vec] | None = None  # to be confirmed by the next pair
 
 
 class PairingMonitor:
@@ -204,26 +212,23 @@ class PairingMonitor:
                 self._tracks.pop(name, None)  # the motion must be seen on consecutive pairs
                 continue
             seen.add(name)
-            left = np.asarray(lp, np.float64).reshape(2)
-            right = np.asarray(rp, np.float64).reshape(2)
+            lx, ly = np.asarray(lp, np.float64).reshape(2).tolist()
+            rx, ry = np.asarray(rp, np.float64).reshape(2).tolist()
             tr = self._tracks.get(name)
-            self._tracks[name] = _Track(index, left, right)
-            if (
-                tr is None
-                or index <= tr.index
-                or not (np.all(np.isfinite(left)) and np.all(np.isfinite(right)))
-            ):
+            self._tracks[name] = _Track(index, (lx, ly), (rx, ry))
+            if tr is None or index <= tr.index or not all(map(math.isfinite, (lx, ly, rx, ry))):
                 continue
             gap = index - tr.index  # pairs the source delivered (the slot may drop some)
-            vl, vr = (left - tr.left) / gap, (right - tr.right) / gap
-            moving = min(np.hypot(*vl), np.hypot(*vr)) >= cfg.min_motion_px
+            vl = ((lx - tr.left[0]) / gap, (ly - tr.left[1]) / gap)
+            vr = ((rx - tr.right[0]) / gap, (ry - tr.right[1]) / gap)
+            moving = min(math.hypot(*vl), math.hypot(*vr)) >= cfg.min_motion_px
             new = self._tracks[name]
             new.v_ref = tr.v_ref
             if tr.v_ref is None:
                 # a reference must be steady: the next pair advances both views by one
                 # of its frames (a catch-up jump or a slipped pair is never adopted)
                 if tr.cand is not None:
-                    nl, nr = view_steps(vl, tr.cand[0]), view_steps(vr, tr.cand[1])
+                    nl, nr = _steps2(vl, tr.cand[0]), _steps2(vr, tr.cand[1])
                     if moving and abs(nl - 1) <= cfg.tolerance and abs(nr - 1) <= cfg.tolerance:
                         new.v_ref = (vl, vr)
                 new.cand = (vl, vr) if moving else None
@@ -269,14 +274,14 @@ class PairingMonitor:
             evidence=evidence,
         )
 
-    def _steps(self, v: np.ndarray, v_ref: np.ndarray, frozen: bool) -> float | None:
+    def _steps(self, v: _Vec, v_ref: _Vec, frozen: bool) -> float | None:
         """Frames one view advanced (0 for a repeated image), or None when its motion
         is below ``min_motion_px`` (no information)."""
         if frozen:
             return 0.0
-        if np.hypot(*v) < self.config.min_motion_px:
+        if math.hypot(*v) < self.config.min_motion_px:
             return None
-        return view_steps(v, v_ref)
+        return _steps2(v, v_ref)
 
 
 def _driver_skew_ms(meta: dict[str, Any] | None) -> float | None:

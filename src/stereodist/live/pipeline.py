@@ -135,7 +135,7 @@ class MeasurementPipeline:
         cfg = PairingConfig(max_driver_skew_ms=self.safety_config.max_skew_ms)
         self.pairing = PairingMonitor(cfg)  # stale pairing (a camera dropped a frame)
         self.timer = StageTimer()
-        self._prev_hash: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
+        self._prev_hash: tuple[Any, Any] = (None, None)
         self._found_last = dict.fromkeys(self.names, True)  # no "recovered" on the first pair
         self._stale = threading.Event()
         from stereodist.geometry.uncertainty import calibration_covariance
@@ -258,10 +258,8 @@ class MeasurementPipeline:
         h = (_sample(pair.left), _sample(pair.right))
         p = self._prev_hash
         self._prev_hash = h
-        return (
-            p[0] is not None and np.array_equal(h[0], p[0]),
-            p[1] is not None and np.array_equal(h[1], p[1]),
-        )
+        # bytes of the same length compare with memcmp (the shape is part of the key)
+        return (p[0] is not None and h[0] == p[0], p[1] is not None and h[1] == p[1])
 
     def _check_size(self, pair: Any) -> None:
         check_image_size(self.stereo.rig, pair.left, pair.right, grey_ok=self.image_needs == "grey")
@@ -547,12 +545,12 @@ def _representative(p: Primitive, other: Primitive) -> np.ndarray:
     return point_circle_distance(q, p.centre, p.normal, p.radius)[1]
 
 
-def _sample(img: np.ndarray) -> np.ndarray:
-    """The frozen-frame rule's view of an image: every 16th row (30 rows of a 640x480
-    frame, contiguous, ~10 µs to copy). A new frame of a real camera differs from the
-    previous one in these rows by sensor noise alone; a repeated frame is
-    bit-identical in all of them."""
-    return img[::16].copy()
+def _sample(img: np.ndarray) -> tuple[tuple[int, ...], bytes]:
+    """The frozen-frame rule's view of an image: its shape and the bytes of every 16th
+    row (30 rows of a 640x480 frame, ~10 µs to copy). A new frame of a real camera
+    differs from the previous one in these rows by sensor noise alone; a repeated frame
+    is bit-identical in all of them."""
+    return img.shape, img[::16].tobytes()
 
 
 # The real-time runner lives in stereodist.live.runner; these names stay importable from

@@ -340,6 +340,10 @@ def _default(obj: Any) -> Any:
     raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
 
 
+# one encoder for every message (``json.dumps`` with options builds a new one per call)
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=_default)
+
+
 def to_json(msg: dict[str, Any]) -> str:
     """Compact JSON text of a message (numpy scalars/arrays converted).
 
@@ -350,7 +354,7 @@ def to_json(msg: dict[str, Any]) -> str:
         wrong), or not serialisable.
     """
     try:
-        return json.dumps(msg, separators=(",", ":"), allow_nan=False, default=_default)
+        return _ENCODER.encode(msg)
     except ValueError as exc:
         raise InputError(
             f"message frame {msg.get('frame')!r}: cannot encode as JSON ({exc}); "

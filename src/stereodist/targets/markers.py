@@ -208,7 +208,7 @@ class MarkerDetector:
             raise InputError(f"unknown ArUco dictionary {dictionary!r}")
         d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
         self._dict = d
-        self._cells: dict[int, tuple[NDArray[np.uint8], NDArray[np.uint8]]] = {}
+        self._cells: dict[int, tuple[int, list[int], list[int]]] = {}
         p = cv2.aruco.DetectorParameters()
         p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
         p.cornerRefinementWinSize = 4
@@ -268,18 +268,18 @@ class MarkerDetector:
             return None
         return hits[0] + np.array([x0, y0], np.float64)
 
-    def _cell_masks(self, marker_id: int) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
-        """Two (S + 2, S + 2) uint8 masks (S the dictionary's marker size, the border
-        included): marker ``marker_id``'s white cells and its black cells, in ArUco's
-        corner order (row 0 from corner 0 to corner 1)."""
+    def _cell_classes(self, marker_id: int) -> tuple[int, list[int], list[int]]:
+        """``(n, white, black)``: n = S + 2 cells per side (S the dictionary's marker
+        size, the border included) and the row-major indices of marker
+        ``marker_id``'s white and black cells, in ArUco's corner order (row 0 from
+        corner 0 to corner 1)."""
         got = self._cells.get(marker_id)
         if got is None:
             n = int(self._dict.markerSize) + 2
-            img = cv2.aruco.generateImageMarker(self._dict, marker_id, n)
-            got = self._cells[marker_id] = (
-                (img > 127).astype(np.uint8),
-                (img <= 127).astype(np.uint8),
-            )
+            img = cv2.aruco.generateImageMarker(self._dict, marker_id, n).ravel().tolist()
+            white = [i for i, v in enumerate(img) if v > 127]
+            black = [i for i, v in enumerate(img) if v <= 127]
+            got = self._cells[marker_id] = (n, white, black)
         return got
 
     def track(
@@ -310,8 +310,7 @@ class MarkerDetector:
 
         image: (H, W) or (H, W, 3) uint8. predicted, last: (4, 2) raw pixels.
         """
-        white, black = self._cell_masks(marker_id)
-        n = white.shape[0]
+        n, white, black = self._cell_classes(marker_id)
         H, W = image.shape[:2]
         pr = predicted.tolist()
         lt = last.tolist()
@@ -345,19 +344,21 @@ class MarkerDetector:
                 return None
             if abs(math.dist(a, b) - side_last[k]) > 0.15 * side_last[k]:
                 return None
-        # identity: the cells through the homography from the (n, n) cell grid; the
-        # (2n, 2n) warp samples each cell at 1/4 and 3/4 of its width and height (its
-        # middle half), the area resize averages the 4 samples of each cell
-        # (a remap of those 4n² points: the live path never warps whole images)
+        # identity: the cells through the homography from the (n, n) cell grid, each
+        # sampled at 1/4 and 3/4 of its width and height (its middle half; a remap of
+        # those 4n² points: the live path never warps whole images); v = 4 x the cell
+        # means (plain numbers: 36 of them cost less than any array call)
         sq, grid = _cell_grid(n)
         Hm = cv2.getPerspectiveTransform(sq, ref)
         xy = cv2.perspectiveTransform(grid, Hm).reshape(2 * n, 2 * n, 2)
-        s = cv2.remap(patch, xy, None, cv2.INTER_LINEAR)
-        cells = cv2.resize(s.astype(np.float32), (n, n), interpolation=cv2.INTER_AREA)
-        w_mean = cv2.mean(cells, white)[0]
-        b_mean = cv2.mean(cells, black)[0]
-        w_min = cv2.minMaxLoc(cells, white)[0]
-        b_max = cv2.minMaxLoc(cells, black)[1]
+        smp = cv2.remap(patch, xy, None, cv2.INTER_LINEAR)
+        v = smp.reshape(n, 2, n, 2).sum(axis=(1, 3)).ravel().tolist()
+        wv = [v[i] for i in white]
+        bv = [v[i] for i in black]
+        w_mean = sum(wv) / (4.0 * len(wv))
+        b_mean = sum(bv) / (4.0 * len(bv))
+        w_min = min(wv) / 4.0
+        b_max = max(bv) / 4.0
         contrast = w_mean - b_mean
         if not contrast >= 20.0:
             return None
