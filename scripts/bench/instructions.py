@@ -365,13 +365,25 @@ def _calibrate_marker_refine(st: Stages, rig: Any, root: Path, calls: int) -> No
 
 
 # --------------------------------------------------------------------------------- parent
+def _frame_count(video: Path) -> int:
+    import cv2
+
+    cap = cv2.VideoCapture(str(video))
+    try:
+        return int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    finally:
+        cap.release()
+
+
 def write_videos(kind: str, n: int, out: Path) -> Path:
     """The kind's MJPG video pair (module docstring), rendered once into ``out/kind``."""
     root = out / kind
-    if (root / "left.avi").is_file() and (
-        root / "truth.json" if kind == "drinking" else root / "rig.yaml"
-    ).is_file():
-        return root
+    if (
+        (root / "left.avi").is_file()
+        and (root / "truth.json" if kind == "drinking" else root / "rig.yaml").is_file()
+        and _frame_count(root / "left.avi") >= n
+    ):
+        return root  # rendered before, long enough
     if kind == "drinking":
         from stereodist.sim.drinking import write_drinking
 

@@ -65,6 +65,13 @@ CENTRE_SIGMA_PX = 0.05
 CORNER_SIGMA_PX = 0.05
 CORNER_COMMON_SIGMA_PX = 0.08
 _FD_STEP_PX = 0.01  # central-difference step for the corner Jacobian (px)
+# Tracking (MarkerDetector.track): largest difference between one corner's move from
+# its constant-velocity prediction and the four corners' mean move (px). The
+# benchmark's moving markers leave at most 0.29 px (95 % below 0.21 px: the
+# prediction is off by the acceleration, turns and scale changes move corners
+# relative to each other; a turn of 1° per pair moves a corner 25 px from the centre
+# by 0.44 px); more is a doubt: the marker is detected instead.
+MAX_CORNER_DEVIATION_PX = 0.5
 
 
 def diagonal_intersection(corners: ArrayLike) -> NDArray[np.float64]:
@@ -298,7 +305,9 @@ class MarkerDetector:
         corners; both starts are within ~1.5 px of the corner and converge to the same
         point (within the 0.01 px stopping step). Accepted only when every check holds:
 
-        - the refined corners are finite, each within the window of its prediction;
+        - the refined corners are finite, each within the window of its prediction,
+          and they moved as one (each corner's move within
+          :data:`MAX_CORNER_DEVIATION_PX` of their mean move);
         - the quad is convex, each side within 15 % of ``last``'s (the previous pair's
           corners) and at least 3 px per module;
         - identity: the (S + 2)² cells (border and bits) sampled through the quad's
@@ -333,9 +342,21 @@ class MarkerDetector:
         ref = cv2.cornerSubPix(patch, start.copy(), (win, win), (-1, -1), _SUBPIX_CRITERIA)
         ref = ref.reshape(4, 2)
         c = ref.tolist()
-        for (cx, cy), (sx, sy) in zip(c, start.tolist(), strict=True):
+        st = start.tolist()
+        for (cx, cy), (sx, sy) in zip(c, st, strict=True):
             # (NaN fails both comparisons)
             if not (abs(cx - sx) <= win and abs(cy - sy) <= win):
+                return None
+        # the marker moves as one: each corner's move from its prediction within
+        # MAX_CORNER_DEVIATION_PX of the four corners' mean move (a corner that
+        # converged to another fixed point than its neighbours' motion implies is not)
+        mx = sum(c[k][0] - st[k][0] for k in range(4)) / 4.0
+        my = sum(c[k][1] - st[k][1] for k in range(4)) / 4.0
+        for k in range(4):
+            if (
+                math.hypot(c[k][0] - st[k][0] - mx, c[k][1] - st[k][1] - my)
+                > MAX_CORNER_DEVIATION_PX
+            ):
                 return None
         for k in range(4):
             a, b, e = c[k], c[_NEXT[k]], c[_NEXT[_NEXT[k]]]
