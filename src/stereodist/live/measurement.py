@@ -41,17 +41,49 @@ from stereodist.live.filter import Closing
 from stereodist.live.safety import STATES
 from stereodist.outputs.schema import SCHEMA_NAME as SCHEMA
 
+_SCALE = [10.0**k for k in range(16)]
+
+
+def fast_round(x: float, nd: int) -> float:
+    """``round(x, nd)`` for a finite float and ``0 <= nd <= 15``, bit for bit, ~5x cheaper.
+
+    Python's ``round(x, nd)`` is exact (half-even on x's exact decimal value, via a
+    decimal string) and costs ~3 k instructions; a message rounds ~40 numbers. Here:
+    ``y = x * 10^nd`` (one rounding error, at most half an ulp of y), ``r`` = y
+    rounded half-even to an integer, result ``r / 10^nd`` (exact integer over an exact
+    power of ten, correctly rounded: the double nearest the decimal, as ``round``
+    gives). ``r`` is the correctly rounded integer unless y lies within that rounding
+    error of a half-integer; there (and for |y| >= 2^52, or a zero result from a
+    negative x, where the sign of zero matters) it falls back to ``round``.
+    tests/live/test_measurement.py checks it against ``round`` on random values and
+    on ties.
+
+    >>> fast_round(150.04912, 4), fast_round(-0.00004, 4), fast_round(0.00125, 4)
+    (150.0491, -0.0, 0.0013)
+    """
+    p = _SCALE[nd]
+    y = x * p
+    if not -4.0e15 < y < 4.0e15:
+        return round(x, nd)
+    r = round(y)
+    if abs(abs(y - r) - 0.5) <= 1e-9 * (abs(y) + 1.0) or r == 0:
+        return round(x, nd)
+    return r / p
+
 
 def _num(v: Any, nd: int = 4) -> float | None:
     if v is None:
         return None
     f = float(v)
-    return round(f, nd) if math.isfinite(f) else None
+    return fast_round(f, nd) if math.isfinite(f) else None
+
+
+_F64 = np.dtype(np.float64)
 
 
 def _floats(v: Any) -> list[float]:
     """The values of ``v`` (array-like) as a flat list of Python floats."""
-    if isinstance(v, np.ndarray) and v.dtype == np.float64:
+    if isinstance(v, np.ndarray) and v.dtype is _F64:
         return v.ravel().tolist()
     return np.asarray(v, np.float64).ravel().tolist()
 
@@ -63,7 +95,7 @@ def _vec(v: Any, nd: int = 4) -> list[float] | None:
     for x in a:
         if not math.isfinite(x):
             return None
-    return [round(x, nd) for x in a]
+    return [fast_round(x, nd) for x in a]
 
 
 def _diag_sigma(cov: Any, idx: slice, nd: int = 5) -> list[float] | None:
@@ -72,7 +104,7 @@ def _diag_sigma(cov: Any, idx: slice, nd: int = 5) -> list[float] | None:
     for x in d:
         if not math.isfinite(x):  # NaN or infinite variance: the whole vector is null
             return None
-        out.append(round(math.sqrt(x), nd) if x > 0.0 else 0.0)
+        out.append(fast_round(math.sqrt(x), nd) if x > 0.0 else 0.0)
     return out
 
 
@@ -158,6 +190,8 @@ def extra_entry(extra: dict[str, Any] | None) -> dict[str, Any]:
     """
     out: dict[str, Any] = {}
     for k, v in (extra or {}).items():
+        if type(v) is np.ndarray and v.ndim != 1:
+            continue  # corner arrays, edge points (the common case: checked first)
         if isinstance(v, str | bool | np.bool_):
             out[str(k)] = v if isinstance(v, str) else bool(v)
         elif isinstance(v, int | float | np.integer | np.floating):

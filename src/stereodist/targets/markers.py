@@ -342,21 +342,19 @@ class MarkerDetector:
         ref = cv2.cornerSubPix(patch, start.copy(), (win, win), (-1, -1), _SUBPIX_CRITERIA)
         ref = ref.reshape(4, 2)
         c = ref.tolist()
-        st = start.tolist()
-        for (cx, cy), (sx, sy) in zip(c, st, strict=True):
+        moves = [(cx - sx, cy - sy) for (cx, cy), (sx, sy) in zip(c, start.tolist(), strict=True)]
+        for dx, dy in moves:
             # (NaN fails both comparisons)
-            if not (abs(cx - sx) <= win and abs(cy - sy) <= win):
+            if not (abs(dx) <= win and abs(dy) <= win):
                 return None
         # the marker moves as one: each corner's move from its prediction within
         # MAX_CORNER_DEVIATION_PX of the four corners' mean move (a corner that
         # converged to another fixed point than its neighbours' motion implies is not)
-        mx = sum(c[k][0] - st[k][0] for k in range(4)) / 4.0
-        my = sum(c[k][1] - st[k][1] for k in range(4)) / 4.0
-        for k in range(4):
-            if (
-                math.hypot(c[k][0] - st[k][0] - mx, c[k][1] - st[k][1] - my)
-                > MAX_CORNER_DEVIATION_PX
-            ):
+        mx = 0.25 * (moves[0][0] + moves[1][0] + moves[2][0] + moves[3][0])
+        my = 0.25 * (moves[0][1] + moves[1][1] + moves[2][1] + moves[3][1])
+        lim2 = MAX_CORNER_DEVIATION_PX * MAX_CORNER_DEVIATION_PX
+        for dx, dy in moves:
+            if (dx - mx) * (dx - mx) + (dy - my) * (dy - my) > lim2:
                 return None
         for k in range(4):
             a, b, e = c[k], c[_NEXT[k]], c[_NEXT[_NEXT[k]]]
