@@ -13,7 +13,6 @@ The real-time runner (capture thread, latest-frame slot, watchdog, publishers) i
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import threading
 import time
@@ -431,7 +430,7 @@ class MeasurementPipeline:
         t3 = clock()
         tfacts = self._target_facts(obs)  # 5. safety facts
         skew_ms = 1000.0 * float(pair.t_right_s - pair.t_left_s)
-        facts = PairFacts(
+        fact_args = dict(
             frame=int(pair.index),
             skew_ms=skew_ms,
             frozen_left=frozen_l,
@@ -441,6 +440,7 @@ class MeasurementPipeline:
             flags=tuple(pair_flags),
             pairing=self._pairing(pair, obs, (frozen_l, frozen_r)),
         )
+        facts = PairFacts(**fact_args)
         bad, _ = check_pair(
             facts, self.safety_config, disparity_px_range=self.monitor.disparity_px_range
         )
@@ -456,7 +456,8 @@ class MeasurementPipeline:
             dist = f.distance_mm
             sigma = math.hypot(f.sigma_mm, rel * f.distance_mm)
             close = closing(f, calibration_rel_sigma=rel)
-            facts = dataclasses.replace(facts, sigma_mm=sigma, filter_reset=f.reset)
+            # (built anew: cheaper than dataclasses.replace, which walks the fields)
+            facts = PairFacts(**fact_args, sigma_mm=sigma, filter_reset=f.reset)
             if self.rig_health is not None:
                 self.rig_health.last_sigma = sigma
         assessment = self.monitor.assess(facts)

@@ -169,7 +169,7 @@ class SparseStereo:
         rl = np.asarray(rect_left, np.float64).reshape(-1, 2)
         rr = np.asarray(rect_right, np.float64).reshape(-1, 2)
         n = len(rl)
-        s2 = np.broadcast_to(np.asarray(sigma_px, np.float64) ** 2, (n,))
+        s2 = np.asarray(sigma_px, np.float64) ** 2  # () or (n,)
         JL = self._jacobians_cached(raw_left, "left")
         JR = self._jacobians_cached(raw_right, "right")
         hq = self._homog(rl, rr)
@@ -188,5 +188,5 @@ class SparseStereo:
         GR = MR @ JR
         cov = GL @ GL.transpose(0, 2, 1)
         cov += GR @ GR.transpose(0, 2, 1)
-        cov *= s2[:, None, None]
+        cov *= s2 if s2.ndim == 0 else s2.reshape(n, 1, 1)
         return cov

@@ -322,23 +322,27 @@ class MarkerDetector:
         n, white, black = self._cell_classes(marker_id)
         H, W = image.shape[:2]
         pr = predicted.tolist()
-        lt = last.tolist()
-        side_last = [math.dist(lt[k], lt[_NEXT[k]]) for k in range(4)]
+        l0, l1, l2, l3 = last.tolist()
+        dist = math.dist
+        side_last = (dist(l0, l1), dist(l1, l2), dist(l2, l3), dist(l3, l0))
         module = sum(side_last) / (4 * n)
         if not module >= 3.0:
             return None
         win = min(4, max(1, round(CORNER_WINDOW_REL * module)))
-        xs = [q[0] for q in pr]
-        ys = [q[1] for q in pr]
+        (ax, ay), (bx, by), (cx_, cy_), (dx_, dy_) = pr
         pad = win + 3
-        x0, y0 = math.floor(min(xs)) - pad, math.floor(min(ys)) - pad
-        x1, y1 = math.ceil(max(xs)) + pad + 1, math.ceil(max(ys)) + pad + 1
+        x0, y0 = math.floor(min(ax, bx, cx_, dx_)) - pad, math.floor(min(ay, by, cy_, dy_)) - pad
+        x1 = math.ceil(max(ax, bx, cx_, dx_)) + pad + 1
+        y1 = math.ceil(max(ay, by, cy_, dy_)) + pad + 1
         if x0 < 0 or y0 < 0 or x1 > W or y1 > H:
             return None
         patch = image[y0:y1, x0:x1]
         if patch.ndim == 3:
             patch = cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY)
-        start = np.array([[q[0] - x0, q[1] - y0] for q in pr], np.float32)
+        start = np.array(
+            [[ax - x0, ay - y0], [bx - x0, by - y0], [cx_ - x0, cy_ - y0], [dx_ - x0, dy_ - y0]],
+            np.float32,
+        )
         ref = cv2.cornerSubPix(patch, start.copy(), (win, win), (-1, -1), _SUBPIX_CRITERIA)
         ref = ref.reshape(4, 2)
         c = ref.tolist()
