@@ -184,8 +184,6 @@ def offset_point(
     return p, cov, side
 
 
-# ArUco's CORNER_REFINE_SUBPIX criteria (MarkerDetector's parameters), for track()
-_SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_MAX_ITER | cv2.TERM_CRITERIA_EPS, 50, 0.01)
 _CELL_GRIDS: dict[int, tuple[NDArray[np.float32], NDArray[np.float32]]] = {}
 
 
@@ -223,6 +221,13 @@ class MarkerDetector:
         p.cornerRefinementMaxIterations = 50
         p.relativeCornerRefinmentWinSize = CORNER_WINDOW_REL
         self._detector = cv2.aruco.ArucoDetector(d, p)
+        # track() refines like detectMarkers does with these parameters
+        self._win_max = int(p.cornerRefinementWinSize)
+        self._criteria = (
+            cv2.TERM_CRITERIA_MAX_ITER | cv2.TERM_CRITERIA_EPS,
+            int(p.cornerRefinementMaxIterations),
+            float(p.cornerRefinementMinAccuracy),
+        )
         # In a window around the last position the marker fills a good part of the
         # image: two adaptive-threshold windows (3, 13 px) instead of three (3, 13,
         # 23) find it as reliably at half the cost.
@@ -328,7 +333,7 @@ class MarkerDetector:
         module = sum(side_last) / (4 * n)
         if not module >= 3.0:
             return None
-        win = min(4, max(1, round(CORNER_WINDOW_REL * module)))
+        win = min(self._win_max, max(1, round(CORNER_WINDOW_REL * module)))
         (ax, ay), (bx, by), (cx_, cy_), (dx_, dy_) = pr
         pad = win + 3
         x0, y0 = math.floor(min(ax, bx, cx_, dx_)) - pad, math.floor(min(ay, by, cy_, dy_)) - pad
@@ -343,7 +348,7 @@ class MarkerDetector:
             [[ax - x0, ay - y0], [bx - x0, by - y0], [cx_ - x0, cy_ - y0], [dx_ - x0, dy_ - y0]],
             np.float32,
         )
-        ref = cv2.cornerSubPix(patch, start.copy(), (win, win), (-1, -1), _SUBPIX_CRITERIA)
+        ref = cv2.cornerSubPix(patch, start.copy(), (win, win), (-1, -1), self._criteria)
         ref = ref.reshape(4, 2)
         c = ref.tolist()
         moves = [(cx - sx, cy - sy) for (cx, cy), (sx, sy) in zip(c, start.tolist(), strict=True)]
