@@ -13,7 +13,7 @@ The real-time runner (capture thread, latest-frame slot, watchdog, publishers) i
 
 from __future__ import annotations
 
-import dataclasses
+import math
 import threading
 import time
 from collections import defaultdict
@@ -134,7 +134,7 @@ class MeasurementPipeline:
         cfg = PairingConfig(max_driver_skew_ms=self.safety_config.max_skew_ms)
         self.pairing = PairingMonitor(cfg)  # stale pairing (a camera dropped a frame)
         self.timer = StageTimer()
-        self._prev_hash: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
+        self._prev_hash: tuple[Any, Any] = (None, None)
         self._found_last = dict.fromkeys(self.names, True)  # no "recovered" on the first pair
         self._stale = threading.Event()
         from stereodist.geometry.uncertainty import calibration_covariance
@@ -257,10 +257,8 @@ class MeasurementPipeline:
         h = (_sample(pair.left), _sample(pair.right))
         p = self._prev_hash
         self._prev_hash = h
-        return (
-            p[0] is not None and np.array_equal(h[0], p[0]),
-            p[1] is not None and np.array_equal(h[1], p[1]),
-        )
+        # bytes of the same length compare with memcmp (the shape is part of the key)
+        return (p[0] is not None and h[0] == p[0], p[1] is not None and h[1] == p[1])
 
     def _check_size(self, pair: Any) -> None:
         check_image_size(self.stereo.rig, pair.left, pair.right, grey_ok=self.image_needs == "grey")
@@ -323,12 +321,8 @@ class MeasurementPipeline:
                 problems.append(f"primitive:{o.name}: no covariance for its point")
         for n in list(out):
             p = out[n]
-            vals = (
-                [*p.xyz, *p.cov.ravel()]
-                if isinstance(p, Point3D)
-                else [*p.params(), *p.cov.ravel()]
-            )
-            if not np.all(np.isfinite(vals)):
+            vals = p.xyz if isinstance(p, Point3D) else p.params()
+            if not (_all_finite(vals) and _all_finite(p.cov)):
                 del out[n]
                 problems.append(f"primitive:{n}: not finite (degenerate geometry)")
         return out, problems
@@ -421,7 +415,7 @@ class MeasurementPipeline:
                 raw_d, raw_sigma = primitive_distance(prims[a], prims[b])
             except ValueError as exc:
                 pair_flags.append((INVALID, f"distance: {exc}"))
-            if raw_d is not None and not np.isfinite([raw_d, raw_sigma]).all():
+            if raw_d is not None and not (math.isfinite(raw_d) and math.isfinite(raw_sigma)):
                 pair_flags.append((INVALID, "distance: not finite"))
                 raw_d = raw_sigma = None
         rig_status = None  # 4b. rig health (live/righealth.py)
@@ -436,7 +430,7 @@ class MeasurementPipeline:
         t3 = clock()
         tfacts = self._target_facts(obs)  # 5. safety facts
         skew_ms = 1000.0 * float(pair.t_right_s - pair.t_left_s)
-        facts = PairFacts(
+        fact_args = dict(
             frame=int(pair.index),
             skew_ms=skew_ms,
             frozen_left=frozen_l,
@@ -446,6 +440,7 @@ class MeasurementPipeline:
             flags=tuple(pair_flags),
             pairing=self._pairing(pair, obs, (frozen_l, frozen_r)),
         )
+        facts = PairFacts(**fact_args)
         bad, _ = check_pair(
             facts, self.safety_config, disparity_px_range=self.monitor.disparity_px_range
         )
@@ -459,9 +454,10 @@ class MeasurementPipeline:
             free = {o.name: o.image_free for o in obs}
             rel = self._calibration_rel_sigma(prims, free, raw_d, float(pair.t_left_s))
             dist = f.distance_mm
-            sigma = float(np.hypot(f.sigma_mm, rel * f.distance_mm))
+            sigma = math.hypot(f.sigma_mm, rel * f.distance_mm)
             close = closing(f, calibration_rel_sigma=rel)
-            facts = dataclasses.replace(facts, sigma_mm=sigma, filter_reset=f.reset)
+            # (built anew: cheaper than dataclasses.replace, which walks the fields)
+            facts = PairFacts(**fact_args, sigma_mm=sigma, filter_reset=f.reset)
             if self.rig_health is not None:
                 self.rig_health.last_sigma = sigma
         assessment = self.monitor.assess(facts)
@@ -526,6 +522,13 @@ def check_image_size(
             )
 
 
+def _all_finite(a: Any) -> bool:
+    """Are all values of ``a`` (array-like) finite? (plain floats: ~5x cheaper than
+    ``np.all(np.isfinite(a))`` on the dozen numbers of a primitive)"""
+    vals = a.ravel().tolist() if isinstance(a, np.ndarray) else np.ravel(a).tolist()
+    return all(map(math.isfinite, vals))
+
+
 def _xyz_of(p: Primitive | None) -> np.ndarray | None:
     """The ``xyz_mm`` of a target entry: a point's position, a circle's centre."""
     if p is None:
@@ -543,12 +546,12 @@ def _representative(p: Primitive, other: Primitive) -> np.ndarray:
     return point_circle_distance(q, p.centre, p.normal, p.radius)[1]
 
 
-def _sample(img: np.ndarray) -> np.ndarray:
-    """The frozen-frame rule's view of an image: every 16th row (30 rows of a 640x480
-    frame, contiguous, ~10 µs to copy). A new frame of a real camera differs from the
-    previous one in these rows by sensor noise alone; a repeated frame is
-    bit-identical in all of them."""
-    return img[::16].copy()
+def _sample(img: np.ndarray) -> tuple[tuple[int, ...], bytes]:
+    """The frozen-frame rule's view of an image: its shape and the bytes of every 16th
+    row (30 rows of a 640x480 frame, ~10 µs to copy). A new frame of a real camera
+    differs from the previous one in these rows by sensor noise alone; a repeated frame
+    is bit-identical in all of them."""
+    return img.shape, img[::16].tobytes()
 
 
 # The real-time runner lives in stereodist.live.runner; these names stay importable from

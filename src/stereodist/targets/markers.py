@@ -65,6 +65,13 @@ CENTRE_SIGMA_PX = 0.05
 CORNER_SIGMA_PX = 0.05
 CORNER_COMMON_SIGMA_PX = 0.08
 _FD_STEP_PX = 0.01  # central-difference step for the corner Jacobian (px)
+# Tracking (MarkerDetector.track): largest difference between one corner's move from
+# its constant-velocity prediction and the four corners' mean move (px). The
+# benchmark's moving markers leave at most 0.29 px (95 % below 0.21 px: the
+# prediction is off by the acceleration, turns and scale changes move corners
+# relative to each other; a turn of 1° per pair moves a corner 25 px from the centre
+# by 0.44 px); more is a doubt: the marker is detected instead.
+MAX_CORNER_DEVIATION_PX = 0.5
 
 
 def diagonal_intersection(corners: ArrayLike) -> NDArray[np.float64]:
@@ -73,6 +80,15 @@ def diagonal_intersection(corners: ArrayLike) -> NDArray[np.float64]:
     >>> diagonal_intersection(np.array([[0.0, 0], [4, 0], [4, 2], [0, 2]])).tolist()
     [2.0, 1.0]
     """
+    if isinstance(corners, np.ndarray) and corners.shape == (4, 2):
+        # one quad (the live path, 4 calls per marker and pair): the same arithmetic
+        # on Python floats, bit-identical and ~10x cheaper than numpy on 8 numbers
+        (x0, y0), (x1, y1), (x2, y2), (x3, y3) = corners.tolist()
+        d1x, d1y, d2x, d2y = x2 - x0, y2 - y0, x3 - x1, y3 - y1
+        ex, ey = x1 - x0, y1 - y0
+        den = d1x * d2y - d1y * d2x
+        t = (ex * d2y - ey * d2x) / den if den != 0.0 else math.nan
+        return np.array([x0 + t * d1x, y0 + t * d1y])
     c = np.asarray(corners, np.float64)
     c0, c1, c2, c3 = c[..., 0, :], c[..., 1, :], c[..., 2, :], c[..., 3, :]
     d1 = c2 - c0
@@ -168,6 +184,23 @@ def offset_point(
     return p, cov, side
 
 
+_CELL_GRIDS: dict[int, tuple[NDArray[np.float32], NDArray[np.float32]]] = {}
+
+
+def _cell_grid(n: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """An (n, n)-cell grid sampled at 1/4 and 3/4 of each cell (its middle half): the
+    (4, 2) grid corners and the (1, 4n², 2) sample points (row-major, 2n per row), in
+    a coordinate system where sample i of a row sits at (i + 0.5) / 2 cells."""
+    got = _CELL_GRIDS.get(n)
+    if got is None:
+        m = 2 * n
+        sq = np.array([[-0.5, -0.5], [m - 0.5, -0.5], [m - 0.5, m - 0.5], [-0.5, m - 0.5]])
+        yy, xx = np.mgrid[0:m, 0:m]
+        grid = np.stack([xx, yy], axis=-1).reshape(1, -1, 2)
+        got = _CELL_GRIDS[n] = (sq.astype(np.float32), grid.astype(np.float32))
+    return got
+
+
 class MarkerDetector:
     """ArUco detection with sub-pixel corners, optionally inside a region of interest.
 
@@ -179,6 +212,8 @@ class MarkerDetector:
         if not hasattr(cv2.aruco, dictionary):
             raise InputError(f"unknown ArUco dictionary {dictionary!r}")
         d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
+        self._dict = d
+        self._cells: dict[int, tuple[int, list[int], list[int]]] = {}
         p = cv2.aruco.DetectorParameters()
         p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
         p.cornerRefinementWinSize = 4
@@ -186,6 +221,13 @@ class MarkerDetector:
         p.cornerRefinementMaxIterations = 50
         p.relativeCornerRefinmentWinSize = CORNER_WINDOW_REL
         self._detector = cv2.aruco.ArucoDetector(d, p)
+        # track() refines like detectMarkers does with these parameters
+        self._win_max = int(p.cornerRefinementWinSize)
+        self._criteria = (
+            cv2.TERM_CRITERIA_MAX_ITER | cv2.TERM_CRITERIA_EPS,
+            int(p.cornerRefinementMaxIterations),
+            float(p.cornerRefinementMinAccuracy),
+        )
         # In a window around the last position the marker fills a good part of the
         # image: two adaptive-threshold windows (3, 13 px) instead of three (3, 13,
         # 23) find it as reliably at half the cost.
@@ -238,6 +280,124 @@ class MarkerDetector:
             return None
         return hits[0] + np.array([x0, y0], np.float64)
 
+    def _cell_classes(self, marker_id: int) -> tuple[int, list[int], list[int]]:
+        """``(n, white, black)``: n = S + 2 cells per side (S the dictionary's marker
+        size, the border included) and the row-major indices of marker
+        ``marker_id``'s white and black cells, in ArUco's corner order (row 0 from
+        corner 0 to corner 1)."""
+        got = self._cells.get(marker_id)
+        if got is None:
+            n = int(self._dict.markerSize) + 2
+            img = cv2.aruco.generateImageMarker(self._dict, marker_id, n).ravel().tolist()
+            white = [i for i, v in enumerate(img) if v > 127]
+            black = [i for i, v in enumerate(img) if v <= 127]
+            got = self._cells[marker_id] = (n, white, black)
+        return got
+
+    def track(
+        self,
+        image: NDArray[np.uint8],
+        marker_id: int,
+        predicted: NDArray[np.float64],
+        last: NDArray[np.float64],
+    ) -> NDArray[np.float64] | None:
+        """Corners (4, 2) of marker ``marker_id`` refined from ``predicted`` corners, or
+        None on any doubt (then the caller detects it in a window or the whole image).
+
+        The refinement is the detector's own (``cv2.cornerSubPix`` with the window
+        ArUco's ``CORNER_REFINE_SUBPIX`` uses: ``min(4, round(0.7 module))``, the same
+        criteria), started from ``predicted`` instead of the detector's polygon
+        corners; both starts are within ~1.5 px of the corner and converge to the same
+        point (within the 0.01 px stopping step). Accepted only when every check holds:
+
+        - the refined corners are finite, each within the window of its prediction,
+          and they moved as one (each corner's move within
+          :data:`MAX_CORNER_DEVIATION_PX` of their mean move);
+        - the quad is convex, each side within 15 % of ``last``'s (the previous pair's
+          corners) and at least 3 px per module;
+        - identity: the (S + 2)² cells (border and bits) sampled through the quad's
+          homography (2 x 2 samples in the middle half of each cell) match the
+          marker's pattern in its known rotation, black and white apart by at least
+          20 grey levels and every cell at least 30 % of that contrast from the
+          threshold halfway between the two classes' means (ArUco's own
+          identification also accepts up to ``maxCorrectionBits`` wrong bits).
+
+        image: (H, W) or (H, W, 3) uint8. predicted, last: (4, 2) raw pixels.
+        """
+        n, white, black = self._cell_classes(marker_id)
+        H, W = image.shape[:2]
+        pr = predicted.tolist()
+        l0, l1, l2, l3 = last.tolist()
+        dist = math.dist
+        side_last = (dist(l0, l1), dist(l1, l2), dist(l2, l3), dist(l3, l0))
+        module = sum(side_last) / (4 * n)
+        if not module >= 3.0:
+            return None
+        win = min(self._win_max, max(1, round(CORNER_WINDOW_REL * module)))
+        (ax, ay), (bx, by), (cx_, cy_), (dx_, dy_) = pr
+        pad = win + 3
+        x0, y0 = math.floor(min(ax, bx, cx_, dx_)) - pad, math.floor(min(ay, by, cy_, dy_)) - pad
+        x1 = math.ceil(max(ax, bx, cx_, dx_)) + pad + 1
+        y1 = math.ceil(max(ay, by, cy_, dy_)) + pad + 1
+        if x0 < 0 or y0 < 0 or x1 > W or y1 > H:
+            return None
+        patch = image[y0:y1, x0:x1]
+        if patch.ndim == 3:
+            patch = cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY)
+        start = np.array(
+            [[ax - x0, ay - y0], [bx - x0, by - y0], [cx_ - x0, cy_ - y0], [dx_ - x0, dy_ - y0]],
+            np.float32,
+        )
+        ref = cv2.cornerSubPix(patch, start.copy(), (win, win), (-1, -1), self._criteria)
+        ref = ref.reshape(4, 2)
+        c = ref.tolist()
+        moves = [(cx - sx, cy - sy) for (cx, cy), (sx, sy) in zip(c, start.tolist(), strict=True)]
+        for dx, dy in moves:
+            # (NaN fails both comparisons)
+            if not (abs(dx) <= win and abs(dy) <= win):
+                return None
+        # the marker moves as one: each corner's move from its prediction within
+        # MAX_CORNER_DEVIATION_PX of the four corners' mean move (a corner that
+        # converged to another fixed point than its neighbours' motion implies is not)
+        mx = 0.25 * (moves[0][0] + moves[1][0] + moves[2][0] + moves[3][0])
+        my = 0.25 * (moves[0][1] + moves[1][1] + moves[2][1] + moves[3][1])
+        lim2 = MAX_CORNER_DEVIATION_PX * MAX_CORNER_DEVIATION_PX
+        for dx, dy in moves:
+            if (dx - mx) * (dx - mx) + (dy - my) * (dy - my) > lim2:
+                return None
+        for k in range(4):
+            a, b, e = c[k], c[_NEXT[k]], c[_NEXT[_NEXT[k]]]
+            cross = (b[0] - a[0]) * (e[1] - b[1]) - (b[1] - a[1]) * (e[0] - b[0])
+            if not cross > 0:  # ArUco's corners go clockwise in the image (y down)
+                return None
+            if abs(math.dist(a, b) - side_last[k]) > 0.15 * side_last[k]:
+                return None
+        # identity: the cells through the homography from the (n, n) cell grid, each
+        # sampled at 1/4 and 3/4 of its width and height (its middle half; a remap of
+        # those 4n² points: the live path never warps whole images); v = 4 x the cell
+        # means (plain numbers: 36 of them cost less than any array call)
+        sq, grid = _cell_grid(n)
+        Hm = cv2.getPerspectiveTransform(sq, ref)
+        xy = cv2.perspectiveTransform(grid, Hm).reshape(2 * n, 2 * n, 2)
+        smp = cv2.remap(patch, xy, None, cv2.INTER_LINEAR)
+        v = smp.reshape(n, 2, n, 2).sum(axis=(1, 3)).ravel().tolist()
+        wv = [v[i] for i in white]
+        bv = [v[i] for i in black]
+        w_mean = sum(wv) / (4.0 * len(wv))
+        b_mean = sum(bv) / (4.0 * len(bv))
+        w_min = min(wv) / 4.0
+        b_max = max(bv) / 4.0
+        contrast = w_mean - b_mean
+        if not contrast >= 20.0:
+            return None
+        thr = 0.5 * (w_mean + b_mean)
+        if w_min - thr < 0.3 * contrast or thr - b_max < 0.3 * contrast:
+            return None
+        out = ref.astype(np.float64)
+        out[:, 0] += x0
+        out[:, 1] += y0
+        return out
+
 
 def roi_around(
     points: NDArray[np.float64], image_size: tuple[int, int], *, margin: float, min_pad: int
@@ -279,6 +439,16 @@ class MarkerTarget:
         the marker's size on each side (+ 8 px); the marker may move that far between
         two pairs and still be found in the window (else the whole image is searched
         on the same pair).
+        track: when the marker was found on the previous pair, first refine its corners
+            from their constant-velocity prediction and check its identity
+            (:meth:`MarkerDetector.track`, ~10x cheaper than the window's detection);
+            on any doubt the window, then the whole image, is searched on the same pair.
+        redetect_every: in each view, at most this many pairs in a row are tracked;
+            the next is detected in its window (ArUco's full detection), whatever the
+            tracking's checks say.
+
+    ``stats``: ``full_searches`` (whole image), ``roi_hits`` (found near the last
+    position: tracked or detected in the window), ``tracked`` (of those, tracked).
     """
 
     def __init__(
@@ -289,6 +459,8 @@ class MarkerTarget:
         name: str | None = None,
         dictionary: str = "DICT_4X4_50",
         roi_margin: float = 0.75,
+        track: bool = True,
+        redetect_every: int = 30,
     ) -> None:
         self.marker_id = int(marker_id)
         self.offset_mm = None if offset_mm is None else np.asarray(offset_mm, np.float64).reshape(3)
@@ -296,8 +468,13 @@ class MarkerTarget:
         self.names = (self.name,)
         self.roi_margin = float(roi_margin)
         self._det = MarkerDetector(dictionary)
+        self.track = bool(track)
+        self.redetect_every = int(redetect_every)
         self._last: dict[str, NDArray[np.float64] | None] = {"left": None, "right": None}
-        self.stats = {"roi_hits": 0, "full_searches": 0}
+        # the corners of the pair before the last (velocity), and tracked pairs in a row
+        self._prev: dict[str, NDArray[np.float64] | None] = {"left": None, "right": None}
+        self._run = {"left": 0, "right": 0}
+        self.stats = {"roi_hits": 0, "full_searches": 0, "tracked": 0}
 
     kind: ClassVar[str] = "marker"
     #: ArUco detection runs on grey: the live runner may decode only the luma
@@ -319,10 +496,24 @@ class MarkerTarget:
 
     def reset(self) -> None:
         self._last = {"left": None, "right": None}
+        self._prev = {"left": None, "right": None}
+        self._run = {"left": 0, "right": 0}
 
     def _find(self, image: NDArray[np.uint8], side: str) -> NDArray[np.float64] | None:
         last = self._last[side]
+        prev = self._prev[side]
+        self._prev[side] = last
         size = (image.shape[1], image.shape[0])
+        if last is not None and self.track and self._run[side] < self.redetect_every:
+            pred = last if prev is None else 2.0 * last - prev
+            c = self._det.track(image, self.marker_id, pred, last)
+            if c is not None:
+                self.stats["roi_hits"] += 1
+                self.stats["tracked"] += 1
+                self._run[side] += 1
+                self._last[side] = c
+                return c
+        self._run[side] = 0
         if last is not None:
             roi = roi_around(last, size, margin=self.roi_margin, min_pad=8)
             c = self._det.detect(image, self.marker_id, roi=roi)
@@ -333,6 +524,8 @@ class MarkerTarget:
         self.stats["full_searches"] += 1
         c = self._det.detect(image, self.marker_id)
         self._last[side] = c
+        if c is None:
+            self._prev[side] = None
         return c
 
     def locate(
