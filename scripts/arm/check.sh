@@ -6,6 +6,12 @@
 #
 #   sudo bash scripts/arm/check.sh [ROOT]        # ROOT default /var/tmp/stereodist-arm64
 #
+# Then the live path on both: the host renders MJPG videos of the bench scenes and
+# measures them (x86), the emulated arm64 Python measures the same files, and
+# scripts/arm/pipeline_check.py compares the readings (same states, distances within
+# 1e-3 mm). The host needs the package importable by HOST_PYTHON (default: the repo's
+# .venv if present, else python3).
+#
 # Steps follow FACTS.md ("Machine-independent speed"): binfmt registered by hand (no
 # update-binfmts), the pip config and CA bundle copied into the chroot.
 set -euo pipefail
@@ -14,9 +20,17 @@ ROOT="${1:-/var/tmp/stereodist-arm64}"
 TESTS=(
   tests/geometry/test_triangulation.py
   tests/live/test_stereo.py
+  tests/live/test_filter.py
+  tests/live/test_measurement.py
   tests/sources/test_decode_grey.py
   tests/targets/test_markers.py
 )
+# the tests that render scenes with the ray-caster are left to the host: rendering is
+# not what runs on the Pi, and under emulation one such test ran > 40 min; what they
+# check on the live path is covered by pipeline_check.py below on host-rendered videos
+NOT_RENDERING="not simulator_truth_round_trip and not grey_only_targets and not \
+covers_real_detection and not tracked_corners and not marker_centres_match_truth and \
+not tracking_uses_the_roi"
 
 log() { echo "arm-check: $*" >&2; }
 
@@ -78,15 +92,18 @@ chroot "$ROOT" /bin/bash -c "
   /venv/bin/python -c 'import platform, cv2, numpy; print(\"arm-check:\", platform.machine(), \"OpenCV\", cv2.__version__, \"numpy\", numpy.__version__)'
 "
 
-log "tests (emulated): ${TESTS[*]}"
-chroot "$ROOT" /bin/bash -c "cd /src/stereodist && /venv/bin/python -m pytest -x -q -p no:cacheprovider ${TESTS[*]}"
+log "tests (emulated): ${TESTS[*]} (without the rendering ones)"
+chroot "$ROOT" /bin/bash -c "cd /src/stereodist && /venv/bin/python -m pytest -x -q \
+  -p no:cacheprovider -k '$NOT_RENDERING' ${TESTS[*]}"
 
-log "benchmark correctness check (emulated): the sparse path on rendered pairs"
-chroot "$ROOT" /bin/bash -c "cd /src/stereodist && /venv/bin/python -c '
-from stereodist.bench import live
-r = live.run(kinds=(\"markers\", \"circles\"), pairs=20, n_frames=4, two_cores=False)
-for b in r:
-    print(\"arm-check:\", b.kind, \"VALID fraction\", round(b.sparse.stage_ms[\"valid_fraction\"], 2))
-    assert b.sparse.stage_ms[\"measured_fraction\"] == 1.0, b.kind
-'"
+HOST_PYTHON="${HOST_PYTHON:-}"
+if [ -z "$HOST_PYTHON" ]; then
+  if [ -x "$REPO/.venv/bin/python" ]; then HOST_PYTHON="$REPO/.venv/bin/python"; else HOST_PYTHON=python3; fi
+fi
+log "live path: rendering and measuring on the host ($HOST_PYTHON)"
+rm -rf "$ROOT/tmp/pipeline-check"
+PYTHONPATH="$REPO/src" "$HOST_PYTHON" "$REPO/scripts/arm/pipeline_check.py" render "$ROOT/tmp/pipeline-check"
+cp "$REPO/scripts/arm/pipeline_check.py" "$ROOT/tmp/pipeline_check.py"
+log "live path (emulated): the same videos measured on arm64, compared with x86"
+chroot "$ROOT" /bin/bash -c "cd /src/stereodist && /venv/bin/python /tmp/pipeline_check.py check /tmp/pipeline-check"
 log "passed"
