@@ -1,0 +1,163 @@
+#!/usr/bin/env bash
+# aarch64 instructions per pair of the live path (issue 13), counted by QEMU's TCG plugin
+# interface: Debian's dynamic qemu-aarch64 (package qemu-user, 7.2; qemu-aarch64-static has
+# no plugin support) runs the arm64 chroot's Python (built by scripts/arm/check.sh) with the
+# plugin scripts/arm/insn_count.c (compiled here with the host gcc), which counts every guest
+# instruction executed, all threads.
+#
+#   bash scripts/arm/count_instructions.sh [--kinds markers,circles] [--pairs 12] [--base 4]
+#                                          [--cpu cortex-a72] [--root ROOT] [--work DIR] [--x86]
+#
+# Method: the same as scripts/bench/instructions.py's plain runs (docs/live.md,
+# "Instruction budget"), whose pieces are reused: its write_videos() renders the MJPG video
+# pairs (on the host, with the host Python: activate the project venv first), its --child
+# mode is the guest program (run_live on a VideoPairSource, JSON lines to /dev/null, every
+# pair measured, the watchdog out of reach, cv2.setNumThreads(1), OMP/OPENBLAS threads 1).
+# Per pair = (count of an N-pair run - count of an M-pair run) / (N - M).
+#
+# The guest runs from the host with `qemu-aarch64 -L ROOT`: guest paths resolve inside ROOT
+# first, then on the host, so ROOT's /usr/lib/python3.11 and /venv are used while this
+# worktree's src/ and scripts/ and the work folder (none of which exist inside ROOT) come from
+# the host. PYTHONPATH puts this worktree's src/ before /venv's editable install. No root
+# needed; ROOT is only read.
+#
+# --cpu: the emulated core (qemu-aarch64 -cpu help). Default cortex-a72, the Raspberry Pi 4's
+# core (ARMv8.0-A, NEON only): numpy and OpenCV pick their SIMD paths from the CPU's
+# features, and QEMU's default "max" has SVE, dot products, etc. that a Pi 4 lacks (Pi 5:
+# cortex-a76).
+#
+# --x86: also runs the same child under valgrind's callgrind on the host (the same videos
+# and pair counts), for an aarch64/x86 ratio measured in the same run.
+set -euo pipefail
+REPO="$(cd "$(dirname "$0")/../.." && pwd)"
+ROOT=/var/tmp/stereodist-arm64
+KINDS=markers,circles
+N=12
+M=4
+WORK=""
+X86=0
+CPU=cortex-a72
+QEMU="${QEMU:-qemu-aarch64}"
+HOST_PYTHON="${HOST_PYTHON:-python3}"
+
+log() { echo "count_instructions: $*" >&2; }
+die() {
+  log "$*"
+  exit 2
+}
+
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --kinds) KINDS="$2"; shift 2 ;;
+    --pairs) N="$2"; shift 2 ;;
+    --base) M="$2"; shift 2 ;;
+    --root) ROOT="$2"; shift 2 ;;
+    --work) WORK="$2"; shift 2 ;;
+    --cpu) CPU="$2"; shift 2 ;;
+    --x86) X86=1; shift ;;
+    -h | --help) sed -n '2,31p' "$0"; exit 0 ;;
+    *) die "unknown argument $1 (see --help)" ;;
+  esac
+done
+
+[ "$N" -gt "$M" ] && [ "$M" -ge 1 ] || die "need --pairs > --base >= 1"
+command -v gcc >/dev/null || die "needs gcc"
+command -v "$QEMU" >/dev/null || die "needs $QEMU (Debian: apt-get install qemu-user)"
+"$QEMU" -h | grep -q -- '^-plugin' ||
+  die "$QEMU has no -plugin option (qemu-aarch64-static has none: use Debian's qemu-user)"
+[ -f "$ROOT/venv/pyvenv.cfg" ] || die "no $ROOT/venv: run scripts/arm/check.sh first"
+GUEST_PY="$(sed -n 's/^executable = //p' "$ROOT/venv/pyvenv.cfg")"
+[ -n "$GUEST_PY" ] && [ -x "$ROOT$GUEST_PY" ] || die "no guest Python $ROOT$GUEST_PY"
+if [ "$X86" = 1 ]; then command -v valgrind >/dev/null || die "--x86 needs valgrind"; fi
+
+WORK="${WORK:-$(mktemp -d /tmp/sd-arm-count.XXXXXX)}"
+mkdir -p "$WORK"
+WORK="$(cd "$WORK" && pwd)"
+# -L ROOT looks every absolute guest path up inside ROOT first: these must not exist there
+for p in "$WORK" "$REPO"; do
+  [ ! -e "$ROOT$p" ] || die "$ROOT$p exists: the guest would read it instead of $p"
+done
+
+log "plugin: gcc scripts/arm/insn_count.c -> $WORK/libinsn_count.so"
+gcc -O2 -Wall -shared -fPIC -o "$WORK/libinsn_count.so" "$REPO/scripts/arm/insn_count.c"
+
+log "videos: instructions.write_videos (host Python $HOST_PYTHON), $((N + 4)) pairs per kind"
+PYTHONPATH="$REPO/src:$REPO/scripts/bench" "$HOST_PYTHON" -c "
+import sys
+from pathlib import Path
+from instructions import write_videos
+for kind in sys.argv[1].split(','):
+    write_videos(kind, int(sys.argv[2]), Path(sys.argv[3]))
+" "$KINDS" "$((N + 4))" "$WORK"
+
+# the child's environment: nothing of the host's but this (one thread; no .pyc written,
+# so that every run imports the same way)
+child_env=(
+  env -i PATH=/usr/bin:/bin HOME=/root LANG=C.UTF-8 PYTHONPATH="$REPO/src"
+  PYTHONDONTWRITEBYTECODE=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
+)
+
+# count KIND N: one guest run, prints its instruction count
+count() {
+  local kind="$1" n="$2" out="$WORK/count.$1.$2"
+  local t0=$SECONDS
+  rm -f "$out"
+  "${child_env[@]}" "$QEMU" -cpu "$CPU" -L "$ROOT" -0 /venv/bin/python \
+    -plugin "$WORK/libinsn_count.so,out=$out" \
+    "$ROOT$GUEST_PY" "$REPO/scripts/bench/instructions.py" --child --kind "$kind" \
+    --path sparse --n "$n" --videos "$WORK/$kind" 2>"$WORK/stderr.$kind.$n" ||
+    { tail -20 "$WORK/stderr.$kind.$n" >&2; die "$kind $n pairs: the guest run failed"; }
+  [ -s "$out" ] || die "$kind $n pairs: the plugin wrote no count ($out)"
+  log "$kind $n pairs: $(cat "$out") aarch64 instructions, $((SECONDS - t0)) s," \
+    "$(grep '^{' "$WORK/stderr.$kind.$n" | tail -1)"
+  cat "$out"
+}
+
+# count_x86 KIND N: the same child under callgrind on the host
+count_x86() {
+  local kind="$1" n="$2" out="$WORK/callgrind.$1.$2.out"
+  local t0=$SECONDS
+  env PYTHONPATH="$REPO/src" PYTHONDONTWRITEBYTECODE=1 OMP_NUM_THREADS=1 \
+    OPENBLAS_NUM_THREADS=1 valgrind --tool=callgrind --callgrind-out-file="$out" \
+    "$HOST_PYTHON" "$REPO/scripts/bench/instructions.py" --child --kind "$kind" \
+    --path sparse --n "$n" --videos "$WORK/$kind" 2>"$WORK/stderr.x86.$kind.$n" ||
+    { tail -20 "$WORK/stderr.x86.$kind.$n" >&2; die "$kind $n pairs: the callgrind run failed"; }
+  local total
+  total="$(sed -n 's/^\(totals\|summary\): *\([0-9]*\).*/\2/p' "$out" | tail -1)"
+  log "$kind $n pairs: $total x86 instructions (callgrind), $((SECONDS - t0)) s," \
+    "$(grep '^{' "$WORK/stderr.x86.$kind.$n" | tail -1)"
+  echo "$total"
+}
+
+report=()
+IFS=, read -r -a kind_list <<<"$KINDS"
+for kind in "${kind_list[@]}"; do
+  log "$kind: $N and $M pairs under $QEMU -cpu $CPU -plugin (emulated: minutes per run)"
+  cN="$(count "$kind" "$N")"
+  cM="$(count "$kind" "$M")"
+  line="$kind $cN $cM"
+  if [ "$X86" = 1 ]; then
+    xN="$(count_x86 "$kind" "$N")"
+    xM="$(count_x86 "$kind" "$M")"
+    line="$line $xN $xM"
+  fi
+  report+=("$line")
+done
+
+echo "live path (run_live, MJPG video pair, one OpenCV thread), difference of $N and $M pairs,"
+echo "aarch64 emulated as $CPU"
+echo "M instructions per pair ($(date -u '+%Y-%m-%d %H:%M UTC'), work folder $WORK)"
+printf '%s\n' "${report[@]}" | "$HOST_PYTHON" -c "
+import sys
+n, m = int(sys.argv[1]), int(sys.argv[2])
+rows = [line.split() for line in sys.stdin if line.strip()]
+x86 = any(len(r) > 3 for r in rows)
+print(f\"  {'kind':<10}{'aarch64':>10}\" + (f\"{'x86':>10}{'ratio':>8}\" if x86 else ''))
+for r in rows:
+    a = (int(r[1]) - int(r[2])) / (n - m)
+    s = f'  {r[0]:<10}{a / 1e6:>10.2f}'
+    if len(r) > 3:
+        x = (int(r[3]) - int(r[4])) / (n - m)
+        s += f'{x / 1e6:>10.2f}{a / x:>8.2f}'
+    print(s)
+" "$N" "$M"
