@@ -5,8 +5,9 @@
 # plugin scripts/arm/insn_count.c (compiled here with the host gcc), which counts every guest
 # instruction executed, all threads.
 #
-#   bash scripts/arm/count_instructions.sh [--kinds markers,circles] [--pairs 12] [--base 4]
+#   bash scripts/arm/count_instructions.sh [--kinds markers,circles] [--pairs 30] [--base 10]
 #                                          [--cpu cortex-a72] [--root ROOT] [--work DIR] [--x86]
+#                                          [--site DIR]
 #
 # Method: the same as scripts/bench/instructions.py's plain runs (docs/live.md,
 # "Instruction budget"), whose pieces are reused: its write_videos() renders the MJPG video
@@ -26,16 +27,22 @@
 # features, and QEMU's default "max" has SVE, dot products, etc. that a Pi 4 lacks (Pi 5:
 # cortex-a76).
 #
+# --site DIR: the guest's packages from DIR (aarch64 wheels installed by the host's pip:
+# pip install --target DIR --platform manylinux2014_aarch64 --python-version 3.11
+# --implementation cp --only-binary=:all: opencv-contrib-python-headless numpy scipy pyyaml)
+# instead of ROOT's /venv; ROOT then only provides Python and its libraries.
+#
 # --x86: also runs the same child under valgrind's callgrind on the host (the same videos
 # and pair counts), for an aarch64/x86 ratio measured in the same run.
 set -euo pipefail
 REPO="$(cd "$(dirname "$0")/../.." && pwd)"
 ROOT=/var/tmp/stereodist-arm64
 KINDS=markers,circles
-N=12
-M=4
+N=30
+M=10
 WORK=""
 X86=0
+SITE=""
 CPU=cortex-a72
 QEMU="${QEMU:-qemu-aarch64}"
 HOST_PYTHON="${HOST_PYTHON:-python3}"
@@ -54,8 +61,9 @@ while [ $# -gt 0 ]; do
     --root) ROOT="$2"; shift 2 ;;
     --work) WORK="$2"; shift 2 ;;
     --cpu) CPU="$2"; shift 2 ;;
+    --site) SITE="$(cd "$2" && pwd)"; shift 2 ;;
     --x86) X86=1; shift ;;
-    -h | --help) sed -n '2,31p' "$0"; exit 0 ;;
+    -h | --help) sed -n '2,37p' "$0"; exit 0 ;;
     *) die "unknown argument $1 (see --help)" ;;
   esac
 done
@@ -65,16 +73,26 @@ command -v gcc >/dev/null || die "needs gcc"
 command -v "$QEMU" >/dev/null || die "needs $QEMU (Debian: apt-get install qemu-user)"
 "$QEMU" -h | grep -q -- '^-plugin' ||
   die "$QEMU has no -plugin option (qemu-aarch64-static has none: use Debian's qemu-user)"
-[ -f "$ROOT/venv/pyvenv.cfg" ] || die "no $ROOT/venv: run scripts/arm/check.sh first"
-GUEST_PY="$(sed -n 's/^executable = //p' "$ROOT/venv/pyvenv.cfg")"
-[ -n "$GUEST_PY" ] && [ -x "$ROOT$GUEST_PY" ] || die "no guest Python $ROOT$GUEST_PY"
+if [ -n "$SITE" ]; then
+  GUEST_PY=/usr/bin/python3
+  GUEST_PATH="$REPO/src:$SITE"
+  ARGV0=()
+else
+  [ -f "$ROOT/venv/pyvenv.cfg" ] || die "no $ROOT/venv: run scripts/arm/check.sh first"
+  GUEST_PY="$(sed -n 's/^executable = //p' "$ROOT/venv/pyvenv.cfg")"
+  GUEST_PATH="$REPO/src"
+  ARGV0=(-0 /venv/bin/python) # argv[0] inside the venv: Python finds /venv/pyvenv.cfg
+fi
+GUEST_PY="$(readlink -f "$ROOT$GUEST_PY")" # the host must not resolve ROOT's symlinks itself
+GUEST_PY="${GUEST_PY#"$ROOT"}"
+[ -x "$ROOT$GUEST_PY" ] || die "no guest Python $ROOT$GUEST_PY"
 if [ "$X86" = 1 ]; then command -v valgrind >/dev/null || die "--x86 needs valgrind"; fi
 
 WORK="${WORK:-$(mktemp -d /tmp/sd-arm-count.XXXXXX)}"
 mkdir -p "$WORK"
 WORK="$(cd "$WORK" && pwd)"
 # -L ROOT looks every absolute guest path up inside ROOT first: these must not exist there
-for p in "$WORK" "$REPO"; do
+for p in "$WORK" "$REPO" $SITE; do
   [ ! -e "$ROOT$p" ] || die "$ROOT$p exists: the guest would read it instead of $p"
 done
 
@@ -93,7 +111,7 @@ for kind in sys.argv[1].split(','):
 # the child's environment: nothing of the host's but this (one thread; no .pyc written,
 # so that every run imports the same way)
 child_env=(
-  env -i PATH=/usr/bin:/bin HOME=/root LANG=C.UTF-8 PYTHONPATH="$REPO/src"
+  env -i PATH=/usr/bin:/bin HOME=/root LANG=C.UTF-8 PYTHONPATH="$GUEST_PATH"
   PYTHONDONTWRITEBYTECODE=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 )
 
@@ -102,12 +120,15 @@ count() {
   local kind="$1" n="$2" out="$WORK/count.$1.$2"
   local t0=$SECONDS
   rm -f "$out"
-  "${child_env[@]}" "$QEMU" -cpu "$CPU" -L "$ROOT" -0 /venv/bin/python \
+  "${child_env[@]}" "$QEMU" -cpu "$CPU" -L "$ROOT" "${ARGV0[@]}" \
     -plugin "$WORK/libinsn_count.so,out=$out" \
     "$ROOT$GUEST_PY" "$REPO/scripts/bench/instructions.py" --child --kind "$kind" \
     --path sparse --n "$n" --videos "$WORK/$kind" 2>"$WORK/stderr.$kind.$n" ||
     { tail -20 "$WORK/stderr.$kind.$n" >&2; die "$kind $n pairs: the guest run failed"; }
   [ -s "$out" ] || die "$kind $n pairs: the plugin wrote no count ($out)"
+  # a reused --work folder may hold shorter videos (write_videos keeps what it finds)
+  grep -q "^{\"pairs\": $n," "$WORK/stderr.$kind.$n" ||
+    die "$kind: the run measured fewer than $n pairs (videos too short? a fresh --work)"
   log "$kind $n pairs: $(cat "$out") aarch64 instructions, $((SECONDS - t0)) s," \
     "$(grep '^{' "$WORK/stderr.$kind.$n" | tail -1)"
   cat "$out"
@@ -122,6 +143,8 @@ count_x86() {
     "$HOST_PYTHON" "$REPO/scripts/bench/instructions.py" --child --kind "$kind" \
     --path sparse --n "$n" --videos "$WORK/$kind" 2>"$WORK/stderr.x86.$kind.$n" ||
     { tail -20 "$WORK/stderr.x86.$kind.$n" >&2; die "$kind $n pairs: the callgrind run failed"; }
+  grep -q "^{\"pairs\": $n," "$WORK/stderr.x86.$kind.$n" ||
+    die "$kind: the x86 run measured fewer than $n pairs"
   local total
   total="$(sed -n 's/^\(totals\|summary\): *\([0-9]*\).*/\2/p' "$out" | tail -1)"
   log "$kind $n pairs: $total x86 instructions (callgrind), $((SECONDS - t0)) s," \
@@ -132,7 +155,7 @@ count_x86() {
 report=()
 IFS=, read -r -a kind_list <<<"$KINDS"
 for kind in "${kind_list[@]}"; do
-  log "$kind: $N and $M pairs under $QEMU -cpu $CPU -plugin (emulated: minutes per run)"
+  log "$kind: $N and $M pairs under $QEMU -cpu $CPU -plugin (emulated: ~10-30 s per run)"
   cN="$(count "$kind" "$N")"
   cM="$(count "$kind" "$M")"
   line="$kind $cN $cM"
