@@ -28,8 +28,9 @@
 # cortex-a76).
 #
 # --site DIR: the guest's packages from DIR (aarch64 wheels installed by the host's pip:
-# pip install --target DIR --platform manylinux2014_aarch64 --python-version 3.11
-# --implementation cp --only-binary=:all: opencv-contrib-python-headless numpy scipy pyyaml)
+# pip install --target DIR --platform manylinux_2_28_aarch64 --platform manylinux2014_aarch64
+# --python-version 3.11 --implementation cp --only-binary=:all: opencv-contrib-python-headless
+# numpy scipy pyyaml; without the 2_28 tag pip falls back to older numpy wheels)
 # instead of ROOT's /venv; ROOT then only provides Python and its libraries.
 #
 # --x86: also runs the same child under valgrind's callgrind on the host (the same videos
