@@ -100,6 +100,31 @@ done
 log "plugin: gcc scripts/arm/insn_count.c -> $WORK/libinsn_count.so"
 gcc -O2 -Wall -shared -fPIC -o "$WORK/libinsn_count.so" "$REPO/scripts/arm/insn_count.c"
 
+# ground truth for the counter: a hand-assembled static aarch64 ELF (movz x0,#n; loop:
+# subs x0,x0,#1; b.ne loop; movz x8,#93; svc #0 = exit(0)) executes exactly 2n + 3
+# instructions
+selftest() {
+  local n="$1" elf="$WORK/selftest.$1.elf"
+  python3 -c "
+import struct, sys
+n = int(sys.argv[1])
+code = struct.pack('<5I', 0xD2800000 | (n << 5), 0xF1000400, 0x54FFFFE1, 0xD2800BA8, 0xD4000001)
+base, off = 0x400000, 64 + 56  # ELF header + one program header, then the code
+eh = b'\x7fELF\x02\x01\x01' + bytes(9) + struct.pack(
+    '<HHIQQQIHHHHHH', 2, 183, 1, base + off, 64, 0, 0, 64, 56, 1, 64, 0, 0)
+ph = struct.pack('<IIQQQQQQ', 1, 5, 0, base, base, off + len(code), off + len(code), 0x1000)
+open(sys.argv[2], 'wb').write(eh + ph + code)
+" "$n" "$elf"
+  chmod +x "$elf"
+  "$QEMU" -cpu "$CPU" -plugin "$WORK/libinsn_count.so,out=$elf.count" "$elf" ||
+    die "self-test: the loop program failed under $QEMU"
+  [ "$(cat "$elf.count")" = "$((2 * n + 3))" ] ||
+    die "self-test: counted $(cat "$elf.count") instructions, expected $((2 * n + 3))"
+}
+selftest 1000
+selftest 60000
+log "self-test passed: a 2n + 3 instruction loop program counted exactly (n = 1000, 60000)"
+
 log "videos: instructions.write_videos (host Python $HOST_PYTHON), $((N + 4)) pairs per kind"
 PYTHONPATH="$REPO/src:$REPO/scripts/bench" "$HOST_PYTHON" -c "
 import sys
