@@ -154,7 +154,55 @@ def disc_conic(edge_px: ArrayLike, camera: Camera) -> NDArray[np.float64]:
     if q.shape[0] < 5:
         return np.full((3, 3), np.nan)
     n = cv2.undistortPoints(q, camera.K, camera.dist, criteria=FAST_UNDISTORT_CRITERIA)
-    return conic_matrix(fit_ellipse(n.reshape(-1, 2)))
+    C = _fast_ellipse_conic(n.reshape(-1, 2))
+    return C if C is not None else conic_matrix(fit_ellipse(n.reshape(-1, 2)))
+
+
+def _fast_ellipse_conic(p: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """(3, 3) conic matrix (unit Frobenius norm, negative inside) of the direct
+    least-squares ellipse through (N, 2) points, or None when OpenCV finds none.
+
+    The same fit as :func:`fit_ellipse` (Fitzgibbon's direct fit) through
+    ``cv2.fitEllipseDirect`` at a fraction of the numpy call overhead: the points are
+    centred and scaled to unit rms first, so OpenCV's float32 interface (points in,
+    centre, axes and angle out) keeps ~1e-7 of the ellipse's size (measured against
+    :func:`fit_ellipse` on disc outlines: conic matrices agree to ~1e-7 of their norm,
+    centre pixels to < 1e-5 px, tests/geometry/test_conic.py).
+    """
+    n = p.shape[0]
+    m = p.sum(axis=0) / n
+    d = p - m
+    s = float(np.sqrt(np.vdot(d, d) / n))
+    if not s > 0:
+        return None
+    try:
+        (ex, ey), (w, h), ang = cv2.fitEllipseDirect((d * (1.0 / s)).astype(np.float32))
+    except cv2.error:
+        return None
+    if not (w > 0 and h > 0 and np.isfinite(w) and np.isfinite(h) and np.isfinite(ex + ey)):
+        return None
+    return ellipse_conic_fast(ex * s + m[0], ey * s + m[1], 0.5 * w * s, 0.5 * h * s, ang)
+
+
+def ellipse_conic_fast(cx: float, cy: float, a: float, b: float, angle_deg: float) -> NDArray:
+    """:func:`ellipse_conic` of (cx, cy, a, b) with the a axis at ``angle_deg`` degrees,
+    computed on Python floats (one small array at the end): (3, 3), unit Frobenius
+    norm, negative inside."""
+    t = np.radians(float(angle_deg))
+    c, s = float(np.cos(t)), float(np.sin(t))
+    ia, ib = 1.0 / (float(a) * float(a)), 1.0 / (float(b) * float(b))
+    qxx = c * c * ia + s * s * ib
+    qxy = c * s * (ia - ib)
+    qyy = s * s * ia + c * c * ib
+    cx, cy = float(cx), float(cy)
+    dx = -(qxx * cx + qxy * cy)
+    dy = -(qxy * cx + qyy * cy)
+    f = qxx * cx * cx + 2.0 * qxy * cx * cy + qyy * cy * cy - 1.0
+    nrm = (qxx * qxx + 2.0 * qxy * qxy + qyy * qyy + 2.0 * dx * dx + 2.0 * dy * dy + f * f) ** 0.5
+    k = 1.0 / nrm
+    return np.array(
+        [[qxx * k, qxy * k, dx * k], [qxy * k, qyy * k, dy * k], [dx * k, dy * k, f * k]]
+    )
 
 
 def disc_normals(C: ArrayLike) -> NDArray[np.float64]:
