@@ -31,6 +31,8 @@ SYNOPSIS
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -216,23 +218,36 @@ def disc_normals(C: ArrayLike) -> NDArray[np.float64]:
         (``n_z < 0``). The true plane is one of the two; a second view tells which
         (:func:`true_centre_pixels`). For a disc facing the camera they coincide.
     """
-    C = np.ascontiguousarray(C, np.float64)
-    ok, wd, Vr = cv2.eigen(C)  # symmetric (Jacobi): eigenvalues descending, vectors as rows
-    if not ok:
-        return np.full((2, 3), np.nan)
-    w = wd.ravel()
-    if np.count_nonzero(w > 0) == 1:  # make two eigenvalues positive, one negative
-        w, Vr = -w, Vr
+    n = _normals(C)
+    return np.full((2, 3), np.nan) if n is None else np.array(n)
+
+
+def _normals(C: ArrayLike) -> list[list[float]] | None:
+    """:func:`disc_normals` as two Python lists (None where it gives NaNs): one
+    ``cv2.eigen`` and float arithmetic (the per-call overhead of a dozen small numpy
+    operations was most of its cost)."""
+    ok, wd, Vr = cv2.eigen(np.ascontiguousarray(C, np.float64))
+    if not ok:  # symmetric (Jacobi): eigenvalues descending, vectors as rows
+        return None
+    w = wd.ravel().tolist()
+    V = Vr.tolist()
+    if (w[0] > 0) + (w[1] > 0) + (w[2] > 0) == 1:  # make two eigenvalues positive
+        w = [-w[0], -w[1], -w[2]]
     else:
-        w, Vr = w[::-1], Vr[::-1]
+        w, V = w[::-1], V[::-1]
     # w ascending: w[0] < 0 < w[1] <= w[2]; name them l3 < 0 < l2 <= l1
-    l3, l2, l1 = w.tolist()
-    e3, e1 = Vr[0], Vr[2]
-    a = np.sqrt(max(l1 - l2, 0.0) / (l1 - l3))
-    b = np.sqrt(max(l2 - l3, 0.0) / (l1 - l3))
-    out = np.array([a * e1 + b * e3, -a * e1 + b * e3])
-    out /= np.sqrt((out * out).sum(axis=1))[:, None]
-    out[out[:, 2] > 0] *= -1
+    l3, l2, l1 = w
+    e3, e1 = V[0], V[2]
+    a = math.sqrt(max(l1 - l2, 0.0) / (l1 - l3))
+    b = math.sqrt(max(l2 - l3, 0.0) / (l1 - l3))
+    out = []
+    for sa in (a, -a):
+        v = [sa * e1[k] + b * e3[k] for k in range(3)]
+        nv = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        if not nv > 0:
+            return None
+        sg = -1.0 / nv if v[2] > 0 else 1.0 / nv
+        out.append([v[0] * sg, v[1] * sg, v[2] * sg])
     return out
 
 
@@ -286,24 +301,55 @@ def true_centre_pixels(
     """
     CL = disc_conic(edge_left, rig.left)
     CR = disc_conic(edge_right, rig.right)
-    if not (np.all(np.isfinite(CL)) and np.all(np.isfinite(CR))):
+    if not (np.isfinite(CL).all() and np.isfinite(CR).all()):
         return None
-    nL = disc_normals(CL)
-    nR_in_L = disc_normals(CR) @ rig.R  # rows R.T @ n
-    dots = nL @ nR_in_L.T
-    i, j = np.unravel_index(np.argmax(dots), dots.shape)
-    n = nL[i] + nR_in_L[j]
-    n /= np.linalg.norm(n)
-    try:
-        uL = centre_image(CL, n)
-        uR = centre_image(CR, rig.R @ n)
-    except np.linalg.LinAlgError:
+    nL = _normals(CL)
+    nR = _normals(CR)
+    if nL is None or nR is None:
+        return None
+    # float arithmetic on lists from here: a handful of 3-vectors (the per-call
+    # overhead of numpy on them was most of the cost)
+    R = rig.R.tolist()
+    nRL = [[sum(v[i] * R[i][k] for i in range(3)) for k in range(3)] for v in nR]  # Rᵀ n
+    best, i, j = -math.inf, 0, 0
+    for a in range(2):
+        for b in range(2):
+            d = sum(nL[a][k] * nRL[b][k] for k in range(3))
+            if d > best:
+                best, i, j = d, a, b
+    n = [nL[i][k] + nRL[j][k] for k in range(3)]
+    nn = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    if not nn > 0:
+        return None
+    n = [v / nn for v in n]
+    nRv = [sum(R[k][i] * n[i] for i in range(3)) for k in range(3)]  # R n
+    uL = _pole(CL.tolist(), n)
+    uR = _pole(CR.tolist(), nRv)
+    if uL is None or uR is None:
         return None
     qL = project_normalised(rig.left, uL)
     qR = project_normalised(rig.right, uR)
-    if not (np.all(np.isfinite(qL)) and np.all(np.isfinite(qR))):
+    if not (np.isfinite(qL).all() and np.isfinite(qR).all()):
         return None
-    return qL, qR, n
+    return qL, qR, np.array(n)
+
+
+def _pole(C: list[list[float]], n: list[float]) -> tuple[float, float] | None:
+    """:func:`centre_image` on lists: ``C⁻¹ n`` through the adjugate of the symmetric
+    (3, 3) ``C`` (the scale of ``C⁻¹`` cancels in the division by the third
+    coordinate); None for a singular conic."""
+    (a, b, d), (_, c, e), (_, _, f) = C
+    A00, A01, A02 = c * f - e * e, d * e - b * f, b * e - c * d
+    A11, A12, A22 = a * f - d * d, b * d - a * e, a * c - b * b
+    det = a * A00 + b * A01 + d * A02
+    if not (det != 0 and math.isfinite(det)):
+        return None
+    x = A00 * n[0] + A01 * n[1] + A02 * n[2]
+    y = A01 * n[0] + A11 * n[1] + A12 * n[2]
+    z = A02 * n[0] + A12 * n[1] + A22 * n[2]
+    if z == 0:
+        return None
+    return x / z, y / z
 
 
 def circle_centre_on_cone(C: ArrayLike, n: ArrayLike, radius: float) -> NDArray[np.float64]:

@@ -249,8 +249,11 @@ def run_live(
             video and USB sources on MJPG) is asked to, when every target needs grey
             only (``MeasurementPipeline.image_needs``) and no publisher looks at the
             images (``uses_images`` False: JSON lines, UDP, WebSocket), no
-            ``rig_health`` is given and the source is not open yet; ``"bgr"``: never;
-            ``"grey"``: always (when it can).
+            ``rig_health`` is given and the source is not open yet; under the same
+            conditions, ``"ycbcr"`` (the JPEG's planes, :mod:`stereodist.sources.ycbcr`)
+            when every target declares ``image_needs = "ycbcr"`` (luma, and colour only
+            near what it tracks: red circles); ``"bgr"``: never; ``"grey"`` /
+            ``"ycbcr"``: always (when the source can).
 
     RETURNED VALUE
         A :class:`LiveSummary`. Exceptions from the source other than end of stream and
@@ -280,14 +283,19 @@ def run_live(
     )
     publishers = list(publishers)
     if decode == "auto":
-        grey = (
-            pipe.image_needs == "grey"
-            and rig_health is None  # its checks may look at the images
+        plain = (
+            rig_health is None  # its checks may look at the images
             and not any(getattr(p, "uses_images", True) for p in publishers)
         )
-        decode = "grey" if grey else "bgr"
-    if decode not in ("bgr", "grey"):
-        raise InputError(f"decode must be 'auto', 'bgr' or 'grey', got {decode!r}")
+        needs = {getattr(t, "image_needs", "colour") for t in pipe.targets}
+        if plain and pipe.image_needs == "grey":
+            decode = "grey"
+        elif plain and needs == {"ycbcr"}:
+            decode = "ycbcr"
+        else:
+            decode = "bgr"
+    if decode not in ("bgr", "grey", "ycbcr"):
+        raise InputError(f"decode must be 'auto', 'bgr', 'grey' or 'ycbcr', got {decode!r}")
     if hasattr(source, "set_decode") and not getattr(source, "_opened", False):
         source.set_decode(decode)
     source.open()

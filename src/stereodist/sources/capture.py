@@ -29,6 +29,14 @@ Decoding (``decode=``, or :meth:`CapturePairSource.set_decode` before ``open()``
   other stream (or a backend refusing raw packets) is decoded to BGR and converted.
   The Y plane differs from ``cvtColor(BGR2GRAY)`` of the BGR decode by at most 2 grey
   levels (rounding of the two colour conversions).
+- ``"ycbcr"``: a :class:`~stereodist.sources.ycbcr.YCbCrImage` per frame, for targets
+  that measure on luma and need colour only near what they track (red circles): the
+  same raw packets, decoded to the JPEG's Y, Cb, Cr planes without upsampling or
+  colour conversion (libjpeg-turbo through PyTurboJPEG, Debian's ``libturbojpeg0``;
+  ~0.67x the instructions of a BGR decode). The image is (H, W, 3) and reads as the
+  grey luma to code that does not know it. Without PyTurboJPEG/libturbojpeg, or on a
+  stream that gives no raw packets, ``read()`` delivers BGR (``properties["decode"]``
+  says which).
 """
 
 from __future__ import annotations
@@ -44,9 +52,11 @@ from numpy.typing import NDArray
 
 from stereodist.errors import EndOfStreamError, SourceOpenError, StreamLostError
 from stereodist.sources.base import Clock, FramePair, SideLostError, Source
+from stereodist.sources.ycbcr import available as ycbcr_available
+from stereodist.sources.ycbcr import decode_ycbcr
 
 SIDES = ("left", "right")
-DECODES = ("bgr", "grey")
+DECODES = ("bgr", "grey", "ycbcr")
 
 
 def decode_grey(buf: NDArray[np.uint8]) -> NDArray[np.uint8] | None:
@@ -58,10 +68,19 @@ def decode_grey(buf: NDArray[np.uint8]) -> NDArray[np.uint8] | None:
     return img if img is not None and img.size else None
 
 
+def _imdecode_bgr(buf: NDArray[np.uint8]) -> NDArray[np.uint8] | None:
+    img = cv2.imdecode(np.asarray(buf, np.uint8).reshape(-1), cv2.IMREAD_COLOR)
+    return img if img is not None and img.size else None
+
+
 def _to_mode(img: NDArray[np.uint8], decode: str, raw: bool) -> NDArray[np.uint8] | None:
     """A retrieved frame in the source's decode mode (``raw``: the capture gives packets)."""
     if raw:
-        return decode_grey(img)
+        if decode != "ycbcr":
+            return decode_grey(img)
+        # a grey JPEG has no chroma planes: decoded to BGR like a non-raw stream
+        y = decode_ycbcr(img)
+        return y if y is not None else _imdecode_bgr(img)
     if decode == "grey":
         return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
     return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img
@@ -150,7 +169,7 @@ class CapturePairSource(Source):
         (default: the capture's own ``CAP_PROP_FPS``, else 30).
     kind : str
         Backend name reported in ``properties``.
-    decode : {"bgr", "grey"}
+    decode : {"bgr", "grey", "ycbcr"}
         What ``read()`` delivers (module docstring); :meth:`set_decode` changes it
         before ``open()``.
 
@@ -193,7 +212,8 @@ class CapturePairSource(Source):
         return f"{self.kind} source ({self.names[0]}, {self.names[1]})"
 
     def set_decode(self, decode: str) -> None:
-        """``"bgr"`` or ``"grey"`` (module docstring); takes effect at ``open()``."""
+        """``"bgr"``, ``"grey"`` or ``"ycbcr"`` (module docstring); takes effect at
+        ``open()``."""
         if decode not in DECODES:
             raise ValueError(f"decode must be one of {DECODES}, got {decode!r}")
         self.decode = decode
@@ -240,7 +260,7 @@ class CapturePairSource(Source):
         self._ended = [False, False]
         self._grabbed = [0, 0]
         self._raw = (False, False)
-        if self.decode == "grey":
+        if self.decode == "grey" or (self.decode == "ycbcr" and ycbcr_available()):
             self._raw = (self._switch_to_raw(caps[0]), self._switch_to_raw(caps[1]))
 
     def _close(self) -> None:
@@ -341,7 +361,9 @@ class CapturePairSource(Source):
             "backend": left["backend"],
             "clock": self._clock_kind,
             "names": list(self.names),
-            "decode": self.decode,
+            "decode": self.decode
+            if self.decode != "ycbcr" or all(self._raw)
+            else "bgr",  # no planes without raw packets and libturbojpeg
             "raw_packets": list(self._raw),
             "left": left,
             "right": right,

@@ -145,7 +145,7 @@ class UsbStereoSource(CapturePairSource):
     width, height, fps, fourcc : requested format (default 640x480 MJPG at 30 fps)
     lock_exposure, exposure, lock_focus, lock_white_balance, buffer_size
         See :func:`configure_v4l2`.
-    decode : {"bgr", "grey"}
+    decode : {"bgr", "grey", "ycbcr"}
         What ``read()`` delivers (:mod:`stereodist.sources.capture`): ``"grey"`` takes the
         MJPG buffers undecoded (``CAP_PROP_CONVERT_RGB = 0``) and decodes their luma only.
     """

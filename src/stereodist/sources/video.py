@@ -32,7 +32,7 @@ class VideoPairSource(CapturePairSource):
         The two files.
     fps : float, optional
         Overrides the files' frame rate for timestamps when a file has no clock.
-    decode : {"bgr", "grey"}
+    decode : {"bgr", "grey", "ycbcr"}
         What ``read()`` delivers (:mod:`stereodist.sources.capture`): ``"grey"`` decodes
         only the luma of MJPG files.
     """

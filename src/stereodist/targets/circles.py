@@ -33,6 +33,7 @@ Conventions (docs/conventions.md): pixels (x, y), pixel centres at integers, mm.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -54,6 +55,7 @@ from stereodist.geometry.triangulation import (
 )
 from stereodist.geometry.uncertainty import distance_sigma
 from stereodist.rig import StereoRig
+from stereodist.sources.ycbcr import YCbCrImage, bgr_pixel, bgr_window
 
 __all__ = [
     "Circle",
@@ -176,15 +178,28 @@ _SAMPLE_IDX = np.arange(_N_SAMPLES, dtype=np.float64)
 _CROSS_DIST = np.abs(np.arange(_N_SAMPLES - 1) + 0.5 - (_N_SAMPLES - 1) / 2)
 _LEVEL_WEIGHTS = np.zeros((_N_SAMPLES, 2), np.float32)
 _LEVEL_WEIGHTS[:_K_LEVEL, 0] = _LEVEL_WEIGHTS[-_K_LEVEL:, 1] = 1.0 / _K_LEVEL
-_RAY_CACHE: dict[int, tuple[NDArray, NDArray, NDArray, NDArray]] = {}
+_RAY_CACHE: dict[int, tuple[NDArray, ...]] = {}
+# the window of a ray is ±0.45 of the guess's radius r in its direction, at least
+# ±2.5 px, at most ±0.85 r: proportional (t = r * _UNIT_T) whenever 0.45 r >= 2.5
+_UNIT_T = 0.55 + (0.9 / (_N_SAMPLES - 1)) * _SAMPLE_IDX
 
 
-def _rays(n_rays: int) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-    """(angles, cos, sin, indices) of ``n_rays`` equally spaced directions (cached)."""
+def _rays(n_rays: int) -> tuple[NDArray, ...]:
+    """(angles, cos, sin, indices, cos 2θ, sin 2θ, (n, 1, 2) unit directions) of
+    ``n_rays`` equally spaced directions (cached)."""
     r = _RAY_CACHE.get(n_rays)
     if r is None:
         th = np.arange(n_rays) * (2 * np.pi / n_rays)
-        r = _RAY_CACHE[n_rays] = (th, np.cos(th), np.sin(th), np.arange(n_rays))
+        ct, st = np.cos(th), np.sin(th)
+        r = _RAY_CACHE[n_rays] = (
+            th,
+            ct,
+            st,
+            np.arange(n_rays),
+            np.cos(2 * th),
+            np.sin(2 * th),
+            np.stack([ct, st], axis=1)[:, None, :],
+        )
     return r
 
 
@@ -206,19 +221,28 @@ def _edge_points(
     (x, y, a, b, angle_rad); returns ((M, 2) edge points, number of profiles)."""
     cx, cy, ea, eb, phi = guess
     h, w = gray.shape
-    n_rays = min(max(int(np.pi * (ea + eb)), 24), 256)
+    n_rays = min(max(int(math.pi * (ea + eb)), 24), 256)
     n_s = _N_SAMPLES
-    th, ct, st, rows = _rays(n_rays)
-    # the guess ellipse's radius in each direction, and a window around it
-    c = np.cos(th - phi)
-    c2 = c * c
-    r_th = 1.0 / np.sqrt(c2 / ea**2 + (1.0 - c2) / eb**2)
-    half = np.minimum(np.maximum(2.5, 0.45 * r_th), 0.85 * r_th)
-    step = 2 * half / (n_s - 1)
-    t = (r_th - half)[:, None] + step[:, None] * _SAMPLE_IDX[None, :]
-    mx = (cx + ct[:, None] * t).astype(np.float32)
-    my = (cy + st[:, None] * t).astype(np.float32)
-    prof = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    _th, _ct, _st, rows, c2t, s2t, dirs = _rays(n_rays)
+    # the guess ellipse's radius in each direction: 1 / r² = cos²(θ-φ) / a² +
+    # sin²(θ-φ) / b², written with cos 2θ and sin 2θ (cached) and scalars
+    ia, ib = 1.0 / (ea * ea), 1.0 / (eb * eb)
+    k = 0.5 * (ia - ib)
+    inv_r2 = (k * math.cos(2 * phi)) * c2t + (k * math.sin(2 * phi)) * s2t
+    inv_r2 += 0.5 * (ia + ib)
+    r_th = inv_r2**-0.5
+    if 0.45 * float(r_th.min()) >= 2.5:  # the usual case: windows proportional to r
+        t = np.multiply.outer(r_th, _UNIT_T)
+        step = r_th * (0.9 / (n_s - 1))
+    else:
+        half = np.minimum(np.maximum(2.5, 0.45 * r_th), 0.85 * r_th)
+        step = 2 * half / (n_s - 1)
+        t = (r_th - half)[:, None] + step[:, None] * _SAMPLE_IDX[None, :]
+    centre = np.array([cx, cy])
+    maps = t[:, :, None] * dirs
+    maps += centre
+    maps32 = maps.astype(np.float32)
+    prof = cv2.remap(gray, maps32, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     # rays with a sample outside the image are unusable (BORDER_REPLICATE made them
     # up); usually the whole fan, within R of the centre, is inside: one reduction
     # instead of a per-ray test (the margin covers the float32 rounding of the maps)
@@ -226,6 +250,7 @@ def _edge_points(
     if cx - R >= 0 and cx + R <= w - 1 and cy - R >= 0 and cy + R <= h - 1:
         ok_ray = np.ones(n_rays, bool)
     else:
+        mx, my = maps32[:, :, 0], maps32[:, :, 1]
         ok_ray = ((mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)).all(axis=1)
     # inner / outer level: the mean of the first / last _K_LEVEL samples (one matmul)
     io = prof @ _LEVEL_WEIGHTS
@@ -247,10 +272,8 @@ def _edge_points(
     frac = np.divide(s0, den, out=np.zeros_like(den), where=den != 0)
     tc = t[rows, j] + frac * step
     ok_ray &= np.isfinite(tc)
-    tc = tc[ok_ray]
-    pts = np.empty((tc.shape[0], 2))
-    pts[:, 0] = cx + ct[ok_ray] * tc
-    pts[:, 1] = cy + st[ok_ray] * tc
+    pts = dirs[ok_ray, 0, :] * tc[ok_ray, None]
+    pts += centre
     return pts, n_rays
 
 
@@ -265,16 +288,17 @@ def _fit_ellipse_px(p: NDArray[np.float64]) -> tuple[float, float, float, float,
     n = p.shape[0]
     if n < 5:
         return None
-    m = p.sum(axis=0) / n
+    mx, my = (p.sum(axis=0) * (1.0 / n)).tolist()
+    q = p - (mx, my)
     try:
-        (ex, ey), (w, h), ang = cv2.fitEllipseDirect((p - m).astype(np.float32))
+        (ex, ey), (w, h), ang = cv2.fitEllipseDirect(q.astype(np.float32))
     except cv2.error:
         return None
-    if not (w > 0 and h > 0 and np.isfinite(w) and np.isfinite(h) and np.isfinite(ex + ey)):
+    if not (w > 0 and h > 0 and math.isfinite(w) and math.isfinite(h) and math.isfinite(ex + ey)):
         return None
     if w >= h:
-        return float(ex + m[0]), float(ey + m[1]), 0.5 * w, 0.5 * h, float(np.radians(ang))
-    return float(ex + m[0]), float(ey + m[1]), 0.5 * h, 0.5 * w, float(np.radians(ang + 90.0))
+        return ex + mx, ey + my, 0.5 * w, 0.5 * h, math.radians(ang)
+    return ex + mx, ey + my, 0.5 * h, 0.5 * w, math.radians(ang + 90.0)
 
 
 def _sampson_ellipse(
@@ -283,15 +307,15 @@ def _sampson_ellipse(
     """Sampson distance (px) of (N, 2) points to the ellipse (cx, cy, a, b, angle_rad):
     the same value as :func:`_sampson` on its conic (the distance is scale-free)."""
     cx, cy, a, b, phi = e
-    c, s = np.cos(phi), np.sin(phi)
-    dx = p[:, 0] - cx
-    dy = p[:, 1] - cy
+    c, s = math.cos(phi), math.sin(phi)
     ia, ib = 1.0 / (a * a), 1.0 / (b * b)
-    u = (c * dx + s * dy) * ia
-    v = (c * dy - s * dx) * ib
+    # (u, v) = ((c dx + s dy) / a², (c dy - s dx) / b²): one 2x2 product
+    uv = (p - (cx, cy)) @ np.array([[c * ia, -s * ib], [s * ia, c * ib]])
+    uv2 = uv * uv
     # f = u'² / a² + v'² / b² - 1 with u' = u a², v' = v b²; |∇f| = 2 |(u, v)|
-    f = u * u * (a * a) + v * v * (b * b) - 1.0
-    return f / np.maximum(2.0 * np.hypot(u, v), 1e-300)
+    fg = uv2 @ np.array([[a * a, 1.0], [b * b, 1.0]])
+    f = fg[:, 0] - 1.0
+    return f / np.maximum(2.0 * np.sqrt(fg[:, 1]), 1e-300)
 
 
 def refine_circle(
@@ -341,25 +365,25 @@ def refine_circle(
                 break
             keep = new
         ex, ey, a, b, phi = ell
-        if not (b > 0.2 * a and np.hypot(ex - cx, ey - cy) < max(ea, 2.0)):
+        if not (b > 0.2 * a and math.hypot(ex - cx, ey - cy) < max(ea, 2.0)):
             return best
         n_in = int(np.count_nonzero(keep))
         edge = pts[keep]
         res_in = ares[keep]  # the residuals of the final ellipse, computed above
-        sig_edge = float(np.sqrt(np.dot(res_in, res_in) / max(n_in - 5, 1)))
+        sig_edge = math.sqrt(float(np.dot(res_in, res_in)) / max(n_in - 5, 1))
         # centre of a fitted circle: σ per axis = σ_edge sqrt(2 / N); neighbouring
         # profiles (1 px apart at the edge) share pixels through bilinear sampling,
         # so about half of them are independent: sqrt(4 / N). Checked against the
         # scatter of 40 noisy renders per case (docs/measurement.md).
-        sig_c = float(np.hypot(sig_edge * np.sqrt(4.0 / n_in), CENTRE_SIGMA_FLOOR_PX))
+        sig_c = math.hypot(sig_edge * math.sqrt(4.0 / n_in), CENTRE_SIGMA_FLOOR_PX)
         best = Circle(
             x=ex,
             y=ey,
-            radius=float(np.sqrt(a * b)),
+            radius=math.sqrt(a * b),
             score=n_in / n_rays,
             sigma_px=sig_c,
             axes=(a, b),
-            angle_deg=float(np.degrees(phi) % 180.0),
+            angle_deg=math.degrees(phi) % 180.0,
             edge_px=edge,
         )
         g = (ex, ey, a, b, phi)
@@ -384,7 +408,9 @@ def find_red_circles(
         circles = find_red_circles(img, roi=(x, y, w, h))      # near a known position
 
     ARGUMENTS
-        image: (H, W, 3) BGR uint8.
+        image: (H, W, 3) BGR uint8, or a :class:`~stereodist.sources.ycbcr.YCbCrImage`
+            (JPEG planes: the window is converted to BGR for the red mask, the edge fit
+            runs on the stored luma).
         roi: optional (x, y, w, h) search window in pixels (clipped to the image);
             results are in full-image coordinates.
         min_radius_px, max_radius_px: accepted radius range of the discs.
@@ -411,12 +437,20 @@ def find_red_circles(
         raise InputError(f"initial must be 'hough' or 'blobs', got {initial!r}")
     H, W = image.shape[:2]
     x0 = y0 = 0
+    x1, y1 = W, H
     if roi is not None:
         rx, ry, rw, rh = (round(v) for v in roi)
         x0, y0 = max(rx, 0), max(ry, 0)
         x1, y1 = min(rx + rw, W), min(ry + rh, H)
         if x1 - x0 < 4 or y1 - y0 < 4:
             return []
+    lum = None
+    if isinstance(image, YCbCrImage) and image.planes is not None:
+        # planes of the JPEG (sources.ycbcr): colour of the window only; the edge fit
+        # runs on the stored luma
+        lum = image.planes[0][y0:y1, x0:x1]
+        image = bgr_window(image, x0, y0, x1, y1)
+    elif roi is not None:
         image = image[y0:y1, x0:x1]
     mask = red_mask(image, min_redness=min_redness)
     if not mask.any():
@@ -426,7 +460,7 @@ def find_red_circles(
     )
     if not guesses:
         return []
-    gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    gray = (lum if lum is not None else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)).astype(np.float32)
     found: list[Circle] = []
     for g in guesses:
         # Hough returns several circles per disc: refine each disc once
@@ -490,7 +524,8 @@ def track_red_circle(
         c = track_red_circle(img, (x, y, a, b, angle_rad), roi=(x0, y0, w, h))
 
     ARGUMENTS
-        image: (H, W, 3) BGR uint8. guess: ellipse (x, y, a, b, angle_rad) in
+        image: (H, W, 3) BGR uint8, or a :class:`~stereodist.sources.ycbcr.YCbCrImage`
+        (the fit runs on its luma plane). guess: ellipse (x, y, a, b, angle_rad) in
         full-image pixels, within about a third of the radius of the disc (the
         profiles' window is ±0.45 radius). roi: (x, y, w, h) window containing the
         disc (clipped to the image); only its pixels are read.
@@ -511,22 +546,30 @@ def track_red_circle(
     x1, y1 = min(rx + rw, W), min(ry + rh, H)
     if x1 - x0 < 4 or y1 - y0 < 4:
         return None
-    crop = image[y0:y1, x0:x1]
-    gray = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    ycc = image if isinstance(image, YCbCrImage) and image.planes is not None else None
+    if ycc is not None:  # JPEG planes (sources.ycbcr): the stored luma
+        crop = None
+        gray = ycc.planes[0][y0:y1, x0:x1].astype(np.float32)
+    else:
+        crop = image[y0:y1, x0:x1]
+        gray = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY).astype(np.float32)
     gx, gy, ga, gb, gphi = guess
     c = refine_circle(gray, (gx - x0, gy - y0, ga, gb, gphi), iterations=refine_iterations)
-    if c is not None and np.hypot(c.x + x0 - gx, c.y + y0 - gy) > TRACK_RECENTRE_PX:
+    if c is not None and math.hypot(c.x + x0 - gx, c.y + y0 - gy) > TRACK_RECENTRE_PX:
         # a poor guess (the disc moved unpredictably): the profiles' window is ±0.45
         # radius, so two more passes re-centred on the fit remove what is left of the
         # offset (measured at r = 5 px, 1.5 px off: 0.012 -> 0.008 px rms, the floor;
         # tests/targets/test_circles.py: within 0.01 px of the search's centre)
-        c = refine_circle(gray, (c.x, c.y, *c.axes, np.radians(c.angle_deg)), iterations=2) or c
+        c = refine_circle(gray, (c.x, c.y, *c.axes, math.radians(c.angle_deg)), iterations=2) or c
     if c is None or c.score < min_score or not (min_radius_px <= c.radius <= max_radius_px):
         return None
     ix, iy = round(c.x), round(c.y)
     if not (0 <= iy < gray.shape[0] and 0 <= ix < gray.shape[1]):
         return None
-    b_, g_, r_ = (int(v) for v in crop[iy, ix])
+    if crop is None:
+        b_, g_, r_ = bgr_pixel(ycc, ix + x0, iy + y0)  # type: ignore[arg-type]
+    else:
+        b_, g_, r_ = (int(v) for v in crop[iy, ix])
     gb = max(g_, b_)
     if not (r_ - gb >= min_redness and r_ >= 1.5 * gb):  # red_mask's test, one pixel
         return None  # not red inside (e.g. a dark ring next to a disc)

@@ -63,7 +63,9 @@ class RedCirclePair:
     """
 
     kind: ClassVar[str] = "red-circles"
-    image_needs: ClassVar[str] = "colour"  # redness needs the chroma
+    # luma for the edge fit, colour only near the discs (redness): the JPEG's planes
+    # are enough (sources.ycbcr; any BGR image works too)
+    image_needs: ClassVar[str] = "ycbcr"
 
     def __init__(
         self,

@@ -1,0 +1,157 @@
+"""JPEG frames decoded to their Y, Cb, Cr planes: luma everywhere, colour where asked.
+
+An MJPG frame is stored as a full-resolution luma plane and two subsampled chroma
+planes (4:2:0 or 4:2:2). A BGR decode upsamples the chroma and converts every pixel
+to BGR; a target that measures on luma and looks at colour only near a few discs
+(``red-circles``) does not need that. ``decode="ycbcr"`` of the capture sources
+(:mod:`stereodist.sources.capture`) decodes each packet with libjpeg-turbo's
+``tjDecompressToYUVPlanes`` (through PyTurboJPEG and Debian's ``libturbojpeg0``): the
+planes as stored, no upsampling, no colour conversion (3.1 M instead of 4.6 M x86
+instructions for a 640x480 frame; docs/live.md, "Red circles: what was cut").
+
+The frame is a :class:`YCbCrImage`: an (H, W, 3) uint8 read-only view whose three
+channels all show the luma plane, so code that expects a BGR image sees a valid grey
+one (size checks, the frozen-frame rule), carrying the planes as ``.planes``. Code
+that knows it (``targets.circles``) reads the luma directly and converts to BGR only
+the windows it needs (:func:`bgr_window`, the JFIF conversion libjpeg uses).
+
+SYNOPSIS
+    >>> import cv2, numpy as np
+    >>> img = np.zeros((16, 16, 3), np.uint8); img[:, :, 2] = 200   # red
+    >>> ok, buf = cv2.imencode(".jpg", img)
+    >>> y = decode_ycbcr(buf)                                     # doctest: +SKIP
+    >>> y.shape, y.planes[1].shape                                # doctest: +SKIP
+    ((16, 16, 3), (8, 8))
+    >>> bgr_window(y, 0, 0, 16, 16)[8, 8]                         # doctest: +SKIP
+    array([  0,   0, 200], dtype=uint8)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["YCbCrImage", "available", "bgr_window", "decode_ycbcr", "luma", "ycbcr_image"]
+
+_TJ: Any = None
+_TJ_ERROR: str | None = None
+
+
+def _turbojpeg() -> Any:
+    """The PyTurboJPEG decoder (created once), or None when the package or the
+    ``libturbojpeg`` shared library is missing."""
+    global _TJ, _TJ_ERROR
+    if _TJ is None and _TJ_ERROR is None:
+        try:
+            import turbojpeg
+
+            _TJ = turbojpeg.TurboJPEG()
+        except (ImportError, OSError, RuntimeError) as exc:  # no package / no library
+            _TJ_ERROR = f"{type(exc).__name__}: {exc}"
+    return _TJ
+
+
+def available() -> bool:
+    """True when planes can be decoded (PyTurboJPEG and libturbojpeg are installed)."""
+    return _turbojpeg() is not None
+
+
+class YCbCrImage(np.ndarray):
+    """(H, W, 3) uint8, read-only: the luma plane seen as a grey BGR image (all three
+    channels are the same memory), with ``planes = (Y (H, W), Cb, Cr)`` (chroma
+    (H/sy, W/sx), sy, sx the subsampling factors) and ``subsampling = (sy, sx)``."""
+
+    planes: tuple[NDArray[np.uint8], NDArray[np.uint8], NDArray[np.uint8]] | None
+    subsampling: tuple[int, int]
+
+    def __array_finalize__(self, obj: Any) -> None:
+        # a slice or any other array made from this one is a plain grey-as-BGR view:
+        # the planes belong to the whole frame only
+        self.planes = None
+        self.subsampling = (1, 1)
+
+    def copy(self, order: Any = "C") -> NDArray[np.uint8]:  # type: ignore[override]
+        """A contiguous (.., .., 3) uint8 ndarray (not a YCbCrImage) of the grey-as-BGR
+        view: the luma rows copied once and spread to three channels by OpenCV
+        (numpy's general strided copy of the zero-stride channel axis costs ~20x
+        more; the frozen-frame rule copies every 16th row of each frame)."""
+        a = np.asarray(self)
+        if a.ndim == 3 and a.shape[2] == 3 and a.strides[2] == 0 and a.size:
+            return cv2.cvtColor(np.ascontiguousarray(a[:, :, 0]), cv2.COLOR_GRAY2BGR)
+        return np.array(a, order=order, copy=True)
+
+
+def ycbcr_image(y: NDArray[np.uint8], cb: NDArray[np.uint8], cr: NDArray[np.uint8]) -> YCbCrImage:
+    """Wrap the three planes of one frame as a :class:`YCbCrImage`.
+
+    y: (H, W) uint8; cb, cr: (ceil(H / sy), ceil(W / sx)) uint8 with sy, sx in (1, 2).
+    """
+    y = np.ascontiguousarray(y)
+    H, W = y.shape
+    sy = -(-H // cb.shape[0])
+    sx = -(-W // cb.shape[1])
+    view = np.lib.stride_tricks.as_strided(
+        y, shape=(H, W, 3), strides=(y.strides[0], y.strides[1], 0), writeable=False
+    ).view(YCbCrImage)
+    view.planes = (y, cb, cr)
+    view.subsampling = (int(sy), int(sx))
+    return view
+
+
+def decode_ycbcr(buf: NDArray[np.uint8] | bytes) -> YCbCrImage | None:
+    """The planes of one JPEG (raw MJPG packet bytes) as a :class:`YCbCrImage`, or None
+    if it is not a JPEG or cannot be decoded (or planes are not available)."""
+    tj = _turbojpeg()
+    b = np.asarray(buf, np.uint8).reshape(-1) if not isinstance(buf, bytes) else buf
+    if tj is None or len(b) < 4 or b[0] != 0xFF or b[1] != 0xD8:
+        return None
+    try:
+        planes = tj.decode_to_yuv_planes(b if isinstance(b, bytes) else b.tobytes())
+    except OSError:  # a corrupt packet (PyTurboJPEG raises OSError on decoder errors)
+        return None
+    if len(planes) != 3:  # a grey JPEG: no chroma
+        return None
+    y, cb, cr = planes
+    if y.size == 0 or cb.size == 0:
+        return None
+    return ycbcr_image(y, cb, cr)
+
+
+def luma(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """(H, W) uint8 grey of a :class:`YCbCrImage` (its Y plane, no copy) or of a BGR
+    image (``cv2.cvtColor``)."""
+    if isinstance(image, YCbCrImage) and image.planes is not None:
+        return image.planes[0]
+    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+
+
+def bgr_window(image: YCbCrImage, x0: int, y0: int, x1: int, y1: int) -> NDArray[np.uint8]:
+    """(y1 - y0, x1 - x0, 3) uint8 BGR of the window [y0:y1, x0:x1] (clipped by the
+    caller to the image) of a :class:`YCbCrImage`: the chroma upsampled by pixel
+    replication and converted with the JFIF (full-range BT.601) equations, as libjpeg
+    does. libjpeg's own BGR decode interpolates the chroma ("fancy upsampling"), so
+    colours differ from it at colour edges by some levels (within 0.5 px of an edge;
+    tests/sources/test_decode_ycbcr.py)."""
+    y, cb, cr = image.planes
+    sy, sx = image.subsampling
+    cy0, cx0 = y0 // sy, x0 // sx
+    cy1, cx1 = -(-y1 // sy), -(-x1 // sx)
+    c = np.stack([cr[cy0:cy1, cx0:cx1], cb[cy0:cy1, cx0:cx1]], axis=2)
+    if sy > 1 or sx > 1:
+        c = np.repeat(np.repeat(c, sy, axis=0), sx, axis=1)
+    oy, ox = y0 - cy0 * sy, x0 - cx0 * sx
+    c = c[oy : oy + (y1 - y0), ox : ox + (x1 - x0)]
+    ycc = np.concatenate([y[y0:y1, x0:x1, None], c], axis=2)
+    return cv2.cvtColor(ycc, cv2.COLOR_YCrCb2BGR)
+
+
+def bgr_pixel(image: YCbCrImage, x: int, y: int) -> tuple[int, int, int]:
+    """(b, g, r) of one pixel of a :class:`YCbCrImage` (as :func:`bgr_window`)."""
+    Y, cb, cr = image.planes
+    sy, sx = image.subsampling
+    ycc = np.array([[[Y[y, x], cr[y // sy, x // sx], cb[y // sy, x // sx]]]], np.uint8)
+    b, g, r = cv2.cvtColor(ycc, cv2.COLOR_YCrCb2BGR)[0, 0].tolist()
+    return b, g, r
