@@ -176,6 +176,7 @@ _N_SAMPLES = 25
 _K_LEVEL = 4
 _SAMPLE_IDX = np.arange(_N_SAMPLES, dtype=np.float64)
 _CROSS_DIST = np.abs(np.arange(_N_SAMPLES - 1) + 0.5 - (_N_SAMPLES - 1) / 2)
+_CROSS_SCORE = (2 * _N_SAMPLES - 2 * _CROSS_DIST).astype(np.int8)  # > 0, falls with distance
 _LEVEL_WEIGHTS = np.zeros((_N_SAMPLES, 2), np.float32)
 _LEVEL_WEIGHTS[:_K_LEVEL, 0] = _LEVEL_WEIGHTS[-_K_LEVEL:, 1] = 1.0 / _K_LEVEL
 _RAY_CACHE: dict[int, tuple[NDArray, ...]] = {}
@@ -261,13 +262,20 @@ def _edge_points(
         return np.zeros((0, 2)), n_rays
     ok_ray &= contrast * sign >= min_contrast
     level = 0.5 * (inner + outer)
-    sgn = (prof - level[:, None]) * sign  # negative inside, positive outside
+    # negative inside, positive outside; float32 like the profiles (the sign flip is
+    # exact), so no float64 cast of the whole (n_rays, n_s) array
+    sgn = prof - level[:, None]
+    if sign < 0:
+        np.negative(sgn, out=sgn)
     cross = (sgn[:, :-1] < 0) & (sgn[:, 1:] >= 0)
-    # the crossing nearest to the guessed edge (the window's middle)
-    dist = np.where(cross, _CROSS_DIST, np.inf)
-    j = np.argmin(dist, axis=1)
-    ok_ray &= dist[rows, j] < np.inf  # a crossing exists
-    s0, s1 = sgn[rows, j], sgn[rows, j + 1]
+    # the crossing nearest to the guessed edge (the window's middle): the largest
+    # int8 score (_CROSS_SCORE falls with the distance from the middle; ties go to
+    # the first, as argmin of the distance did)
+    score = cross.view(np.int8) * _CROSS_SCORE
+    j = np.argmax(score, axis=1)
+    ok_ray &= score[rows, j] > 0  # a crossing exists
+    s0 = sgn[rows, j].astype(np.float64)
+    s1 = sgn[rows, j + 1].astype(np.float64)
     den = s0 - s1  # < 0 on every ray with a crossing; rays without one are dropped
     frac = np.divide(s0, den, out=np.zeros_like(den), where=den != 0)
     tc = t[rows, j] + frac * step
