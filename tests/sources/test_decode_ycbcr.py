@@ -145,3 +145,30 @@ def test_red_circles_runner_decodes_planes_and_measures_the_same(anim_videos_sma
     assert modes == {"bgr": "bgr", "auto": "ycbcr"}
     assert states["auto"] == states["bgr"] and set(states["bgr"]) == {"VALID"}
     np.testing.assert_allclose(dist["auto"], dist["bgr"], atol=0.01)
+
+
+def test_a_publisher_that_looks_at_the_images_keeps_bgr(video_pair):
+    """Planes are for the red circles' own eyes only: a publisher that receives the
+    images (MCAP, ROS 2, Foxglove; ``uses_images`` by default) gets BGR frames."""
+    from stereodist.live.runner import run_live
+    from stereodist.outputs.base import PublisherBase
+    from stereodist.sim import seed_rig
+
+    class Images(PublisherBase):
+        def __init__(self) -> None:
+            self.types: list = []
+
+        def publish(self, msg, *, pair=None) -> None:
+            if pair is not None:
+                self.types.append((type(pair.left), pair.left.shape))
+
+        def close(self) -> None:
+            pass
+
+    left, right, *_ = video_pair
+    pub = Images()
+    src = VideoPairSource(left, right)
+    run_live(src, seed_rig(), "red-circles", publishers=[pub], max_pairs=2)
+    src.close()
+    assert src.decode == "bgr" and pub.types
+    assert all(t is np.ndarray and s == (480, 640, 3) for t, s in pub.types)

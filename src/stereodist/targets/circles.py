@@ -545,8 +545,9 @@ def track_red_circle(
         centre stays inside the window; otherwise None (then search with
         :func:`find_red_circles`). Same fit as :func:`find_red_circles` started from
         its blob guess: refine_iterations passes (default one) re-centre the
-        profiles, two more when the fit is farther than :data:`TRACK_RECENTRE_PX`
-        from the guess (a disc that moved unpredictably).
+        profiles; one more when the fit is farther than :data:`TRACK_RECENTRE_PX`
+        from the guess, two more when farther than 0.1 radius (a disc that moved
+        unpredictably).
     """
     H, W = image.shape[:2]
     rx, ry, rw, rh = (round(v) for v in roi)
@@ -563,12 +564,18 @@ def track_red_circle(
         gray = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY).astype(np.float32)
     gx, gy, ga, gb, gphi = guess
     c = refine_circle(gray, (gx - x0, gy - y0, ga, gb, gphi), iterations=refine_iterations)
-    if c is not None and math.hypot(c.x + x0 - gx, c.y + y0 - gy) > TRACK_RECENTRE_PX:
+    moved = math.hypot(c.x + x0 - gx, c.y + y0 - gy) if c is not None else 0.0
+    if c is not None and moved > TRACK_RECENTRE_PX:
         # a poor guess (the disc moved unpredictably): the profiles' window is ±0.45
-        # radius, so two more passes re-centred on the fit remove what is left of the
-        # offset (measured at r = 5 px, 1.5 px off: 0.012 -> 0.008 px rms, the floor;
-        # tests/targets/test_circles.py: within 0.01 px of the search's centre)
-        c = refine_circle(gray, (c.x, c.y, *c.axes, math.radians(c.angle_deg)), iterations=2) or c
+        # radius, so more passes re-centred on the fit remove what is left of the
+        # offset: one more (as the search's second pass), two when the guess was off
+        # by more than 0.1 radius (measured at r = 5 px, 1.5 px off: 0.012 -> 0.008 px
+        # rms, the floor; tests/targets/test_circles.py: within 0.01 px of the search)
+        more = 2 if moved > 0.1 * c.radius else 1
+        c = (
+            refine_circle(gray, (c.x, c.y, *c.axes, math.radians(c.angle_deg)), iterations=more)
+            or c
+        )
     if c is None or c.score < min_score or not (min_radius_px <= c.radius <= max_radius_px):
         return None
     ix, iy = round(c.x), round(c.y)
