@@ -186,7 +186,7 @@ _UNIT_T = 0.55 + (0.9 / (_N_SAMPLES - 1)) * _SAMPLE_IDX
 
 
 def _rays(n_rays: int) -> tuple[NDArray, ...]:
-    """(angles, cos, sin, indices, cos 2θ, sin 2θ, (n, 1, 2) unit directions) of
+    """(angles, cos, sin, indices, cos 2θ, sin 2θ, cos and sin as (n, 1) columns) of
     ``n_rays`` equally spaced directions (cached)."""
     r = _RAY_CACHE.get(n_rays)
     if r is None:
@@ -199,7 +199,8 @@ def _rays(n_rays: int) -> tuple[NDArray, ...]:
             np.arange(n_rays),
             np.cos(2 * th),
             np.sin(2 * th),
-            np.stack([ct, st], axis=1)[:, None, :],
+            ct[:, None],
+            st[:, None],
         )
     return r
 
@@ -224,7 +225,7 @@ def _edge_points(
     h, w = gray.shape
     n_rays = min(max(int(math.pi * (ea + eb)), 24), 256)
     n_s = _N_SAMPLES
-    _th, _ct, _st, rows, c2t, s2t, dirs = _rays(n_rays)
+    _th, ct, st, rows, c2t, s2t, ctc, stc = _rays(n_rays)
     # the guess ellipse's radius in each direction: 1 / r² = cos²(θ-φ) / a² +
     # sin²(θ-φ) / b², written with cos 2θ and sin 2θ (cached) and scalars
     ia, ib = 1.0 / (ea * ea), 1.0 / (eb * eb)
@@ -239,11 +240,13 @@ def _edge_points(
         half = np.minimum(np.maximum(2.5, 0.45 * r_th), 0.85 * r_th)
         step = 2 * half / (n_s - 1)
         t = (r_th - half)[:, None] + step[:, None] * _SAMPLE_IDX[None, :]
-    centre = np.array([cx, cy])
-    maps = t[:, :, None] * dirs
-    maps += centre
-    maps32 = maps.astype(np.float32)
-    prof = cv2.remap(gray, maps32, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # two 2-D maps (a (n, n_s, 2) map broadcasts over an inner axis of 2: ~3x slower)
+    mx = t * ctc
+    mx += cx
+    my = t * stc
+    my += cy
+    mx32, my32 = mx.astype(np.float32), my.astype(np.float32)
+    prof = cv2.remap(gray, mx32, my32, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     # rays with a sample outside the image are unusable (BORDER_REPLICATE made them
     # up); usually the whole fan, within R of the centre, is inside: one reduction
     # instead of a per-ray test (the margin covers the float32 rounding of the maps)
@@ -251,8 +254,7 @@ def _edge_points(
     if cx - R >= 0 and cx + R <= w - 1 and cy - R >= 0 and cy + R <= h - 1:
         ok_ray = np.ones(n_rays, bool)
     else:
-        mx, my = maps32[:, :, 0], maps32[:, :, 1]
-        ok_ray = ((mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)).all(axis=1)
+        ok_ray = ((mx32 >= 0) & (mx32 <= w - 1) & (my32 >= 0) & (my32 <= h - 1)).all(axis=1)
     # inner / outer level: the mean of the first / last _K_LEVEL samples (one matmul)
     io = prof @ _LEVEL_WEIGHTS
     inner, outer = io[:, 0], io[:, 1]
@@ -280,8 +282,16 @@ def _edge_points(
     frac = np.divide(s0, den, out=np.zeros_like(den), where=den != 0)
     tc = t[rows, j] + frac * step
     ok_ray &= np.isfinite(tc)
-    pts = dirs[ok_ray, 0, :] * tc[ok_ray, None]
-    pts += centre
+    if ok_ray.all():
+        ck, sk, tk = ct, st, tc
+    else:
+        ck, sk, tk = ct[ok_ray], st[ok_ray], tc[ok_ray]
+    pts = np.empty((tk.shape[0], 2))
+    x, y = pts[:, 0], pts[:, 1]
+    np.multiply(ck, tk, out=x)
+    x += cx
+    np.multiply(sk, tk, out=y)
+    y += cy
     return pts, n_rays
 
 
