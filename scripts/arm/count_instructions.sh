@@ -11,7 +11,7 @@
 #
 # Method: the same as scripts/bench/instructions.py's plain runs (docs/live.md,
 # "Instruction budget"), whose pieces are reused: its write_videos() renders the MJPG video
-# pairs (on the host, with the host Python: activate the project venv first), its --child
+# pairs (on the host, with HOST_PYTHON: the repo's .venv when present, else python3), its --child
 # mode is the guest program (run_live on a VideoPairSource, JSON lines to /dev/null, every
 # pair measured, the watchdog out of reach, cv2.setNumThreads(1), OMP/OPENBLAS threads 1).
 # Per pair = (count of an N-pair run - count of an M-pair run) / (N - M).
@@ -46,7 +46,10 @@ X86=0
 SITE=""
 CPU=cortex-a72
 QEMU="${QEMU:-qemu-aarch64}"
-HOST_PYTHON="${HOST_PYTHON:-python3}"
+HOST_PYTHON="${HOST_PYTHON:-}"
+if [ -z "$HOST_PYTHON" ]; then # the repo's venv when there is one (as check.sh does)
+  if [ -x "$REPO/.venv/bin/python" ]; then HOST_PYTHON="$REPO/.venv/bin/python"; else HOST_PYTHON=python3; fi
+fi
 
 log() { echo "count_instructions: $*" >&2; }
 die() {

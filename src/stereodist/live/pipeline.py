@@ -550,8 +550,13 @@ def _sample(img: np.ndarray) -> tuple[tuple[int, ...], bytes]:
     """The frozen-frame rule's view of an image: its shape and the bytes of every 16th
     row (30 rows of a 640x480 frame, ~10 µs to copy). A new frame of a real camera
     differs from the previous one in these rows by sensor noise alone; a repeated frame
-    is bit-identical in all of them."""
-    return img.shape, img[::16].tobytes()
+    is bit-identical in all of them. A grey image seen as BGR (``sources.ycbcr``: the
+    three channels are one plane, stride 0) is sampled in its one plane: the same
+    verdicts, without numpy's slow strided copy of the repeated channel."""
+    rows = img[::16]
+    if rows.ndim == 3 and rows.strides[2] == 0:
+        rows = rows[:, :, 0]
+    return img.shape, rows.tobytes()
 
 
 # The real-time runner lives in stereodist.live.runner; these names stay importable from
