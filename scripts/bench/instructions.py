@@ -249,10 +249,11 @@ def child(args: argparse.Namespace) -> None:
         # stages: one thread (source.read then process, as run_live does on its two
         # threads), so that no other thread's instructions run inside a trampoline
         from stereodist.live.pipeline import MeasurementPipeline
+        from stereodist.live.runner import auto_decode
 
         pipe = MeasurementPipeline(rig, targets)
-        if getattr(pipe, "image_needs", "colour") == "grey" and hasattr(src, "set_decode"):
-            src.set_decode("grey")  # what run_live(decode="auto") does with JSON lines
+        if hasattr(src, "set_decode"):  # what run_live(decode="auto") does with JSON lines
+            src.set_decode(auto_decode(pipe))
         states: dict[str, int] = {}
         with open(os.devnull, "w") as sink, src:
             pub = JsonLinesPublisher(sink)

@@ -158,6 +158,20 @@ class _DropRate:
         return (dropped - d0) / (read - r0) if read > r0 else 0.0
 
 
+def auto_decode(pipe: Any, publishers: Sequence[Any] = (), *, rig_health: Any = None) -> str:
+    """What ``run_live(decode="auto")`` decodes for this pipeline and these publishers:
+    ``"grey"`` when every target needs grey only, ``"ycbcr"`` (the JPEG's planes) when
+    every target declares it, else ``"bgr"``; always ``"bgr"`` when a publisher looks at
+    the images or rig-health checks run (they may look at them too)."""
+    plain = rig_health is None and not any(getattr(p, "uses_images", True) for p in publishers)
+    needs = {getattr(t, "image_needs", "colour") for t in pipe.targets}
+    if plain and pipe.image_needs == "grey":
+        return "grey"
+    if plain and needs == {"ycbcr"}:
+        return "ycbcr"
+    return "bgr"
+
+
 def watchdog_timeout_ms(safety: SafetyConfig, fps: Any) -> float:
     """The watchdog's timeout: ``safety.stale_after_ms``, never less than 3 frame periods
     of the source's nominal ``fps`` (when it has one)."""
@@ -283,17 +297,7 @@ def run_live(
     )
     publishers = list(publishers)
     if decode == "auto":
-        plain = (
-            rig_health is None  # its checks may look at the images
-            and not any(getattr(p, "uses_images", True) for p in publishers)
-        )
-        needs = {getattr(t, "image_needs", "colour") for t in pipe.targets}
-        if plain and pipe.image_needs == "grey":
-            decode = "grey"
-        elif plain and needs == {"ycbcr"}:
-            decode = "ycbcr"
-        else:
-            decode = "bgr"
+        decode = auto_decode(pipe, publishers, rig_health=rig_health)
     if decode not in ("bgr", "grey", "ycbcr"):
         raise InputError(f"decode must be 'auto', 'bgr', 'grey' or 'ycbcr', got {decode!r}")
     if hasattr(source, "set_decode") and not getattr(source, "_opened", False):
