@@ -53,7 +53,7 @@ fi
 if [ ! -x "$ROOT/usr/bin/python3" ]; then
   log "debootstrap arm64 bookworm into $ROOT (~4 min)"
   debootstrap --arch=arm64 --variant=minbase \
-    --include=python3,python3-venv,python3-pip,ca-certificates bookworm "$ROOT" >/dev/null
+    --include=python3,python3-venv,python3-pip,ca-certificates,libturbojpeg0 bookworm "$ROOT" >/dev/null
 fi
 
 # network configuration for pip inside the chroot: the host's pip config and CA bundle
@@ -92,6 +92,13 @@ chroot "$ROOT" /bin/bash -c "
   /venv/bin/python -c 'import platform, cv2, numpy; print(\"arm-check:\", platform.machine(), \"OpenCV\", cv2.__version__, \"numpy\", numpy.__version__)'
 "
 
+# libjpeg-turbo's TurboJPEG library: red circles decode the JPEG's planes through it
+# (sources.ycbcr), on the Pi as on the host; a root made before it was added gets it here
+if ! chroot "$ROOT" dpkg -s libturbojpeg0 >/dev/null 2>&1; then
+  log "installing libturbojpeg0 in the chroot (emulated apt)"
+  chroot "$ROOT" /bin/bash -c "apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libturbojpeg0 >/dev/null"
+fi
+
 log "tests (emulated): ${TESTS[*]} (without the rendering ones)"
 chroot "$ROOT" /bin/bash -c "cd /src/stereodist && /venv/bin/python -m pytest -x -q \
   -p no:cacheprovider -k '$NOT_RENDERING' ${TESTS[*]}"
@@ -102,7 +109,8 @@ if [ -z "$HOST_PYTHON" ]; then
 fi
 log "live path: rendering and measuring on the host ($HOST_PYTHON)"
 rm -rf "$ROOT/tmp/pipeline-check"
-PYTHONPATH="$REPO/src" "$HOST_PYTHON" "$REPO/scripts/arm/pipeline_check.py" render "$ROOT/tmp/pipeline-check"
+# the host measures with the very code copied into the chroot above
+PYTHONPATH="$ROOT/src/stereodist/src" "$HOST_PYTHON" "$REPO/scripts/arm/pipeline_check.py" render "$ROOT/tmp/pipeline-check"
 cp "$REPO/scripts/arm/pipeline_check.py" "$ROOT/tmp/pipeline_check.py"
 log "live path (emulated): the same videos measured on arm64, compared with x86"
 chroot "$ROOT" /bin/bash -c "cd /src/stereodist && /venv/bin/python /tmp/pipeline_check.py check /tmp/pipeline-check"

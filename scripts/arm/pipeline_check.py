@@ -32,7 +32,7 @@ N_PAIRS = 8
 TOL_MM = 1e-3
 
 
-def _readings(d: Path, kind: str) -> list[dict]:
+def _readings(d: Path, kind: str) -> tuple[str, list[dict]]:
     import cv2
 
     from stereodist.bench.live import TARGET_SPECS
@@ -53,7 +53,7 @@ def _readings(d: Path, kind: str) -> list[dict]:
         on_message=msgs.append,
     )
     keep = ("frame", "state", "reasons", "distance_mm", "sigma_mm")
-    return [{k: m.get(k) for k in keep} for m in msgs]
+    return str(src.decode), [{k: m.get(k) for k in keep} for m in msgs]
 
 
 def render(d: Path) -> None:
@@ -73,17 +73,29 @@ def render(d: Path) -> None:
             for f in frames:
                 vw.write(f[k])
             vw.release()
-        ref = {"machine": platform.machine(), "readings": _readings(d, kind)}
+        decode, readings = _readings(d, kind)
+        ref = {"machine": platform.machine(), "decode": decode, "readings": readings}
         (d / f"{kind}_x86.json").write_text(json.dumps(ref, indent=1))
-        print(f"pipeline-check: {kind}: {len(ref['readings'])} readings on {ref['machine']}")
+        print(
+            f"pipeline-check: {kind}: {len(readings)} readings on {ref['machine']} "
+            f"(decode {decode})"
+        )
 
 
 def check(d: Path) -> int:
     bad = 0
     for kind in KINDS:
-        ref = json.loads((d / f"{kind}_x86.json").read_text())["readings"]
-        got = _readings(d, kind)
+        host = json.loads((d / f"{kind}_x86.json").read_text())
+        ref = host["readings"]
+        decode, got = _readings(d, kind)
         worst = 0.0
+        if decode != host["decode"]:  # e.g. libturbojpeg0 missing on one side
+            print(
+                f"pipeline-check: {kind}: decoded {decode!r} here but {host['decode']!r} on "
+                "x86 (the same decoder is needed on both: see sources.ycbcr)"
+            )
+            bad += 1
+            continue
         if len(got) != len(ref):
             print(f"pipeline-check: {kind}: {len(got)} readings, x86 had {len(ref)}")
             bad += 1
@@ -101,8 +113,8 @@ def check(d: Path) -> int:
                 bad += 1
         states = sorted({r["state"] for r in got})
         print(
-            f"pipeline-check: {kind}: {len(got)} readings on {platform.machine()}, states "
-            f"{states}, largest |distance - x86| {worst:.2e} mm (limit {TOL_MM:g})"
+            f"pipeline-check: {kind}: {len(got)} readings on {platform.machine()} (decode "
+            f"{decode}), states {states}, largest |distance - x86| {worst:.2e} mm (limit {TOL_MM:g})"
         )
     return 1 if bad else 0
 
