@@ -39,6 +39,20 @@ def write_avi(path: Path, frames: list[np.ndarray], fps: float = 30.0) -> Path:
     return path
 
 
+def mjpg_packets(path: Path) -> list[np.ndarray]:
+    """The raw MJPG packets of a video (one uint8 array per frame, as the file holds it)."""
+    cap = cv2.VideoCapture(str(path))
+    assert cap.set(cv2.CAP_PROP_FORMAT, -1)
+    out = []
+    while True:
+        ok, b = cap.read()
+        if not ok:
+            break
+        out.append(b.ravel().copy())
+    cap.release()
+    return out
+
+
 def decode_all(path: Path) -> list[np.ndarray]:
     """Every frame of a video decoded by a fresh, independent VideoCapture."""
     cap = cv2.VideoCapture(str(path))

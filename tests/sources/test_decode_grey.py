@@ -7,25 +7,13 @@ import numpy as np
 
 from stereodist.sources.capture import decode_grey
 from stereodist.sources.video import VideoPairSource
-
-
-def _packets(path):
-    cap = cv2.VideoCapture(str(path))
-    assert cap.set(cv2.CAP_PROP_FORMAT, -1)
-    out = []
-    while True:
-        ok, b = cap.read()
-        if not ok:
-            break
-        out.append(b.ravel().copy())
-    cap.release()
-    return out
+from tests.sources.conftest import mjpg_packets
 
 
 def test_grey_is_the_luma_of_each_packet_and_close_to_the_bgr_decode(video_pair, decode):
     left, right, fl, _ = video_pair
     ref_l = decode(left)
-    packets = _packets(left)
+    packets = mjpg_packets(left)
     with VideoPairSource(left, right, decode="grey") as src:
         pairs = list(src)
         props = src.properties

@@ -9,6 +9,7 @@ import pytest
 
 from stereodist.sources import ycbcr
 from stereodist.sources.video import VideoPairSource
+from tests.sources.conftest import mjpg_packets
 
 pytestmark = pytest.mark.skipif(
     not ycbcr.available(), reason="PyTurboJPEG / libturbojpeg0 not installed"
@@ -25,22 +26,9 @@ def anim_videos_small(tmp_path_factory):
     return root
 
 
-def _packets(path):
-    cap = cv2.VideoCapture(str(path))
-    assert cap.set(cv2.CAP_PROP_FORMAT, -1)
-    out = []
-    while True:
-        ok, b = cap.read()
-        if not ok:
-            break
-        out.append(b.ravel().copy())
-    cap.release()
-    return out
-
-
 def test_planes_are_the_jpeg_and_convert_like_the_bgr_decode(video_pair):
     left, right, _fl, _fr = video_pair
-    packets = _packets(left)
+    packets = mjpg_packets(left)
     with VideoPairSource(left, right, decode="ycbcr") as src:
         pairs = list(src)
         props = src.properties
