@@ -89,6 +89,9 @@ chroot "$ROOT" /bin/bash -c "
   cd /src/stereodist
   [ -x /venv/bin/python ] || python3 -m venv /venv
   /venv/bin/pip install -q --only-binary=:all: -e . pytest
+  # the optional plane decoder (red circles), where this index has PyTurboJPEG 1.x
+  /venv/bin/pip install -q --only-binary=:all: -e '.[jpeg]' 2>/dev/null \
+    || echo 'arm-check: no PyTurboJPEG 1.x on this index: JPEG planes not decoded on arm64'
   /venv/bin/python -c 'import platform, cv2, numpy; print(\"arm-check:\", platform.machine(), \"OpenCV\", cv2.__version__, \"numpy\", numpy.__version__)'
 "
 
@@ -109,8 +112,14 @@ if [ -z "$HOST_PYTHON" ]; then
 fi
 log "live path: rendering and measuring on the host ($HOST_PYTHON)"
 rm -rf "$ROOT/tmp/pipeline-check"
+# the same decoder on both sides: the JPEG planes only when arm64 can decode them too
+DECODE=auto
+if ! chroot "$ROOT" /venv/bin/python -c "from stereodist.sources import ycbcr; assert ycbcr.available()" 2>/dev/null; then
+  DECODE=no-planes
+  log "arm64 cannot decode JPEG planes here: both sides decode BGR for the circles"
+fi
 # the host measures with the very code copied into the chroot above
-PYTHONPATH="$ROOT/src/stereodist/src" "$HOST_PYTHON" "$REPO/scripts/arm/pipeline_check.py" render "$ROOT/tmp/pipeline-check"
+PYTHONPATH="$ROOT/src/stereodist/src" "$HOST_PYTHON" "$REPO/scripts/arm/pipeline_check.py" render "$ROOT/tmp/pipeline-check" "$DECODE"
 cp "$REPO/scripts/arm/pipeline_check.py" "$ROOT/tmp/pipeline_check.py"
 log "live path (emulated): the same videos measured on arm64, compared with x86"
 chroot "$ROOT" /bin/bash -c "cd /src/stereodist && /venv/bin/python /tmp/pipeline_check.py check /tmp/pipeline-check"

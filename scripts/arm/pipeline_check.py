@@ -4,8 +4,13 @@ Rendering is not what is checked on ARM (the ray-caster takes ~1 h per frame pai
 under emulation), the measurement is: so the host renders, the emulated arm64 Python
 measures, and the two are compared.
 
-    python scripts/arm/pipeline_check.py render DIR   # host: videos, rig, x86 readings
-    python scripts/arm/pipeline_check.py check DIR    # arm64: measure again, compare
+    python scripts/arm/pipeline_check.py render DIR [DECODE]  # host: videos, rig, x86 readings
+    python scripts/arm/pipeline_check.py check DIR            # arm64: measure again, compare
+
+DECODE: ``auto`` (default, run_live's own choice) or ``no-planes`` (the same, but BGR
+where it would pick the JPEG planes); ``check`` uses the host's choice. check.sh passes
+``no-planes`` when the arm64 side cannot decode planes (no PyTurboJPEG 1.x or
+libturbojpeg there), so that both sides run the same decoder.
 
 ``render`` writes, for red circles and markers (the two `stereodist bench` kinds), the
 rendered moving targets as a 640x480 MJPG video pair (quality 95), the rig as OpenCV
@@ -32,7 +37,7 @@ N_PAIRS = 8
 TOL_MM = 1e-3
 
 
-def _readings(d: Path, kind: str) -> tuple[str, list[dict]]:
+def _readings(d: Path, kind: str, decode: str = "auto") -> tuple[str, list[dict]]:
     import cv2
 
     from stereodist.bench.live import TARGET_SPECS
@@ -41,8 +46,14 @@ def _readings(d: Path, kind: str) -> tuple[str, list[dict]]:
     from stereodist.rig import StereoRig
     from stereodist.sources.video import VideoPairSource
 
+    from stereodist.live.pipeline import MeasurementPipeline
+    from stereodist.live.runner import auto_decode
+
     cv2.setNumThreads(1)
     rig = StereoRig.load(d / f"{kind}.yaml")
+    if decode == "no-planes":
+        decode = auto_decode(MeasurementPipeline(rig, TARGET_SPECS[kind]))
+        decode = "bgr" if decode == "ycbcr" else decode
     src = VideoPairSource(d / f"{kind}_left.avi", d / f"{kind}_right.avi")
     msgs: list[dict] = []
     run_live(
@@ -51,12 +62,13 @@ def _readings(d: Path, kind: str) -> tuple[str, list[dict]]:
         TARGET_SPECS[kind],
         publishers=[JsonLinesPublisher(io.StringIO())],
         on_message=msgs.append,
+        decode=decode,
     )
     keep = ("frame", "state", "reasons", "distance_mm", "sigma_mm")
     return str(src.decode), [{k: m.get(k) for k in keep} for m in msgs]
 
 
-def render(d: Path) -> None:
+def render(d: Path, decode: str = "auto") -> None:
     import cv2
 
     from stereodist.bench.live import render_frames
@@ -73,12 +85,12 @@ def render(d: Path) -> None:
             for f in frames:
                 vw.write(f[k])
             vw.release()
-        decode, readings = _readings(d, kind)
-        ref = {"machine": platform.machine(), "decode": decode, "readings": readings}
+        used, readings = _readings(d, kind, decode)
+        ref = {"machine": platform.machine(), "decode": used, "readings": readings}
         (d / f"{kind}_x86.json").write_text(json.dumps(ref, indent=1))
         print(
             f"pipeline-check: {kind}: {len(readings)} readings on {ref['machine']} "
-            f"(decode {decode})"
+            f"(decode {used})"
         )
 
 
@@ -87,7 +99,7 @@ def check(d: Path) -> int:
     for kind in KINDS:
         host = json.loads((d / f"{kind}_x86.json").read_text())
         ref = host["readings"]
-        decode, got = _readings(d, kind)
+        decode, got = _readings(d, kind, host["decode"])
         worst = 0.0
         if decode != host["decode"]:  # e.g. libturbojpeg0 missing on one side
             print(
@@ -120,12 +132,12 @@ def check(d: Path) -> int:
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) != 2 or argv[0] not in ("render", "check"):
+    if not (2 <= len(argv) <= 3) or argv[0] not in ("render", "check"):
         print(__doc__.split("\n\n")[1], file=sys.stderr)
         return 2
     d = Path(argv[1])
     if argv[0] == "render":
-        render(d)
+        render(d, argv[2] if len(argv) == 3 else "auto")
         return 0
     return check(d)
 
