@@ -41,13 +41,11 @@ def _readings(d: Path, kind: str, decode: str = "auto") -> tuple[str, list[dict]
     import cv2
 
     from stereodist.bench.live import TARGET_SPECS
-    from stereodist.live.runner import run_live
+    from stereodist.live.pipeline import MeasurementPipeline
+    from stereodist.live.runner import auto_decode, run_live
     from stereodist.outputs.jsonl import JsonLinesPublisher
     from stereodist.rig import StereoRig
     from stereodist.sources.video import VideoPairSource
-
-    from stereodist.live.pipeline import MeasurementPipeline
-    from stereodist.live.runner import auto_decode
 
     cv2.setNumThreads(1)
     rig = StereoRig.load(d / f"{kind}.yaml")
@@ -89,8 +87,7 @@ def render(d: Path, decode: str = "auto") -> None:
         ref = {"machine": platform.machine(), "decode": used, "readings": readings}
         (d / f"{kind}_x86.json").write_text(json.dumps(ref, indent=1))
         print(
-            f"pipeline-check: {kind}: {len(readings)} readings on {ref['machine']} "
-            f"(decode {used})"
+            f"pipeline-check: {kind}: {len(readings)} readings on {ref['machine']} (decode {used})"
         )
 
 
