@@ -1331,7 +1331,11 @@ def build_rig_health(
     opts = {"image_size": rig.image_size, **(target_options or {})}
     size_targets = []
     for spec in sizes:
-        got = [_REGISTRY[s.kind].from_spec(s.arg, **opts) for s in split_specs(spec.strip())]
+        try:
+            got = [_REGISTRY[s.kind].from_spec(s.arg, **opts) for s in split_specs(spec.strip())]
+        except InputError as exc:  # the target's own words, under this option's name
+            msg = str(exc).removeprefix("--targets: ")
+            raise InputError(f"--rig-size {spec.strip()!r}: {msg}") from None
         if len(got) != 1 or getattr(got[0], "kind", None) != "marker":
             raise InputError(f"--rig-size {spec!r}: expected one marker target (marker:ID)")
         size_targets.append(got[0])
