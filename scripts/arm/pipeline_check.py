@@ -63,7 +63,8 @@ def _readings(d: Path, kind: str, decode: str = "auto") -> tuple[str, list[dict]
         decode=decode,
     )
     keep = ("frame", "state", "reasons", "distance_mm", "sigma_mm")
-    return str(src.decode), [{k: m.get(k) for k in keep} for m in msgs]
+    used = src.properties.get("decode", src.decode)  # what was decoded (the fallbacks)
+    return str(used), [{k: m.get(k) for k in keep} for m in msgs]
 
 
 def render(d: Path, decode: str = "auto") -> None:
