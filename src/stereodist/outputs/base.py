@@ -33,6 +33,7 @@ SYNOPSIS
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from types import TracebackType
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, runtime_checkable
 
@@ -133,3 +134,41 @@ class Latest:
         with self._cv:
             self.closed = True
             self._cv.notify_all()
+
+
+def image_limits(what: str, fps: float, max_width: int, quality: int) -> tuple[float, int, int]:
+    """A viewer's image stream limits, checked: ``(fps, max_width, jpeg quality)``.
+
+    Raises ``InputError`` naming the option (``what``, e.g. ``--dashboard``) unless
+    fps > 0, max_width >= 16 px and 1 <= quality <= 100.
+
+    >>> image_limits("--foxglove", 5, 480, 70)
+    (5.0, 480, 70)
+    """
+    from stereodist.errors import InputError
+
+    if not fps > 0 or max_width < 16 or not 1 <= quality <= 100:
+        raise InputError(
+            f"{what}: image_fps must be > 0, image_max_width >= 16, jpeg quality 1-100"
+        )
+    return float(fps), int(max_width), int(quality)
+
+
+def rate_limited_loop(box: Latest, fps: float, handle: Callable[[Any], None]) -> None:
+    """A viewer's image worker: until ``box`` is closed, take its newest item at most
+    ``fps`` times per second and call ``handle(item)`` (the items put meanwhile are
+    replaced by newer ones, so a slow viewer never queues images)."""
+    import time
+
+    period = 1.0 / fps
+    next_t = 0.0
+    while not box.closed:
+        item = box.get(0.2)
+        if item is None:
+            continue
+        wait = next_t - time.monotonic()
+        if wait > 0:  # rate limit: sleep, then take the newest item
+            time.sleep(wait)
+            item = box.get(0.0) or item
+        next_t = time.monotonic() + period
+        handle(item)

@@ -72,7 +72,7 @@ import cv2
 import numpy as np
 
 from stereodist.errors import InputError
-from stereodist.outputs.base import Latest, PublisherBase
+from stereodist.outputs.base import Latest, PublisherBase, image_limits, rate_limited_loop
 from stereodist.outputs.guard import GuardedServer, RateLimiter, server_token
 from stereodist.outputs.net import is_loopback
 from stereodist.outputs.ros2 import (
@@ -343,17 +343,13 @@ class FoxglovePublisher(PublisherBase):
         jpeg_quality: int = 70,
         backlog: int = 64,
     ) -> None:
-        if not image_fps > 0 or image_max_width < 16 or not 1 <= jpeg_quality <= 100:
-            raise InputError(
-                "--foxglove: image_fps must be > 0, image_max_width >= 16, jpeg quality 1-100"
-            )
+        limits = image_limits("--foxglove", image_fps, image_max_width, jpeg_quality)
         fg = _fg()
         import foxglove.channels as fch
 
         self.token = server_token(host, token, what="--foxglove")
         self.rig = rig
-        self.image_fps, self.image_max_width = float(image_fps), int(image_max_width)
-        self.jpeg_quality = int(jpeg_quality)
+        self.image_fps, self.image_max_width, self.jpeg_quality = limits
         self._ctx = fg.Context()
         ctx = self._ctx
         self._meas = fg.Channel(
@@ -544,24 +540,15 @@ class FoxglovePublisher(PublisherBase):
 
     # -- image worker ---------------------------------------------------------------------
     def _image_loop(self) -> None:
-        period = 1.0 / self.image_fps
-        next_t = 0.0
-        while not self._box.closed:
-            item = self._box.get(0.2)
-            if item is None:
-                continue
-            wait = next_t - time.monotonic()
-            if wait > 0:  # rate limit: sleep, then take the newest pair
-                time.sleep(wait)
-                item = self._box.get(0.0) or item
-            next_t = time.monotonic() + period
-            pair, msg = item
-            try:
-                self._send_images(pair, msg)
-            except (cv2.error, ValueError, TypeError, RuntimeError, AttributeError) as exc:
-                # the view only: counted and kept, the measurement stream does not depend on it
-                self.image_errors += 1
-                self.last_image_error = repr(exc)
+        rate_limited_loop(self._box, self.image_fps, self._send_images_counted)
+
+    def _send_images_counted(self, item: tuple[FramePair, dict[str, Any]]) -> None:
+        try:
+            self._send_images(*item)
+        except (cv2.error, ValueError, TypeError, RuntimeError, AttributeError) as exc:
+            # the view only: counted and kept, the measurement stream does not depend on it
+            self.image_errors += 1
+            self.last_image_error = repr(exc)
 
     def _send_images(self, pair: FramePair, msg: dict[str, Any]) -> None:
         m = _fg().messages

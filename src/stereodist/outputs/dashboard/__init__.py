@@ -54,7 +54,7 @@ import numpy as np
 from websockets.exceptions import ConnectionClosed
 
 from stereodist.errors import InputError, StereodistError
-from stereodist.outputs.base import Latest, PublisherBase
+from stereodist.outputs.base import Latest, PublisherBase, image_limits, rate_limited_loop
 from stereodist.outputs.guard import Asset, GuardedServer, RateLimiter, server_token
 from stereodist.outputs.schema import to_json
 from stereodist.rig import StereoRig
@@ -237,15 +237,11 @@ class DashboardPublisher(PublisherBase):
         queue_size: int = 16,
         max_clients: int = 8,
     ) -> None:
-        if not image_fps > 0 or image_max_width < 16 or not 1 <= jpeg_quality <= 100:
-            raise InputError(
-                "--dashboard: image_fps must be > 0, image_max_width >= 16, jpeg quality 1-100"
-            )
+        limits = image_limits("--dashboard", image_fps, image_max_width, jpeg_quality)
+        self.image_fps, self.image_max_width, self.jpeg_quality = limits
         if queue_size < 1 or max_clients < 1:
             raise InputError("--dashboard: queue_size and max_clients must be >= 1")
         self.token = server_token(host, token, what="--dashboard")
-        self.image_fps, self.image_max_width = float(image_fps), int(image_max_width)
-        self.jpeg_quality = int(jpeg_quality)
         self.verdict = calibration_verdict(rig)
         hello = {
             "type": "hello",
@@ -326,23 +322,15 @@ class DashboardPublisher(PublisherBase):
 
     # -- image worker ---------------------------------------------------------------------
     def _image_loop(self) -> None:
-        period = 1.0 / self.image_fps
-        next_t = 0.0
-        while not self._box.closed:
-            item = self._box.get(0.2)
-            if item is None:
-                continue
-            wait = next_t - time.monotonic()
-            if wait > 0:
-                time.sleep(wait)
-                item = self._box.get(0.0) or item
-            next_t = time.monotonic() + period
-            if not self._server.clients:
-                continue
-            data = self.render_image(*item)
-            if data is not None:
-                self._server.call_soon(self._server.fan_out_image, data)
-                self.images_sent += 1
+        rate_limited_loop(self._box, self.image_fps, self._send_image)
+
+    def _send_image(self, item: tuple[FramePair, dict[str, Any]]) -> None:
+        if not self._server.clients:
+            return
+        data = self.render_image(*item)
+        if data is not None:
+            self._server.call_soon(self._server.fan_out_image, data)
+            self.images_sent += 1
 
     def render_image(self, pair: FramePair, msg: dict[str, Any]) -> bytes | None:
         """The left image, at most ``image_max_width`` wide, with each target drawn (a
