@@ -129,7 +129,39 @@ def _cookie_token(request: Request) -> str | None:
     return None
 
 
-class GuardedServer:
+class ServerThread:
+    """The event-loop thread of a server object, shared by :class:`GuardedServer` and
+    the WebSocket publisher: ``_run`` (the thread's target) runs ``self._main()`` in a
+    new event loop and keeps an exception raised there in ``_error`` for the
+    constructor (``_ready`` set); ``close`` resolves the ``_stop`` future in that loop
+    from any thread and joins. ``_main`` sets ``_loop`` and ``_stop``."""
+
+    _loop: Any
+    _stop: Any
+    _thread: threading.Thread
+    _ready: threading.Event
+    _error: BaseException | None
+
+    async def _main(self) -> None:  # pragma: no cover - every server defines it
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Stop the server, close every connection, join the thread (idempotent)."""
+        loop, stop = self._loop, self._stop
+        if loop is not None and stop is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(lambda: stop.done() or stop.set_result(None))
+        self._thread.join(5.0)
+
+    def _run(self) -> None:
+        try:
+            asyncio.run(self._main())
+        except Exception as exc:  # reported by the constructor
+            self._error = exc
+            self._ready.set()
+
+
+class GuardedServer(ServerThread):
     """A ``websockets`` server on ``host:port`` in a background thread, with the
     exposure policy of this module applied to every request before anything else:
 
@@ -213,21 +245,7 @@ class GuardedServer:
             with contextlib.suppress(RuntimeError):  # closing: nothing to deliver to
                 loop.call_soon_threadsafe(fn, *args)
 
-    def close(self) -> None:
-        """Stop the server, close every connection, join the thread (idempotent)."""
-        loop, stop = self._loop, self._stop
-        if loop is not None and stop is not None and not loop.is_closed():
-            with contextlib.suppress(RuntimeError):
-                loop.call_soon_threadsafe(lambda: stop.done() or stop.set_result(None))
-        self._thread.join(5.0)
-
     # -- loop side -----------------------------------------------------------------------
-    def _run(self) -> None:
-        try:
-            asyncio.run(self._main())
-        except Exception as exc:  # reported by the constructor
-            self._error = exc
-            self._ready.set()
 
     async def _main(self) -> None:
         self._loop = asyncio.get_running_loop()

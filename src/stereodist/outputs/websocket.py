@@ -43,7 +43,7 @@ from websockets.frames import CloseCode
 
 from stereodist.errors import InputError, StreamLostError
 from stereodist.outputs.base import PublisherBase
-from stereodist.outputs.guard import RateLimiter
+from stereodist.outputs.guard import RateLimiter, ServerThread
 from stereodist.outputs.net import check_exposure
 from stereodist.outputs.schema import to_json
 
@@ -68,7 +68,7 @@ class _Client:
         self.wake.set()
 
 
-class WebSocketPublisher(PublisherBase):
+class WebSocketPublisher(ServerThread, PublisherBase):
     """A WebSocket server that broadcasts every published message.
 
     Parameters
@@ -184,21 +184,7 @@ class WebSocketPublisher(PublisherBase):
             time.sleep(0.005)
         return self.clients >= n
 
-    def close(self) -> None:
-        """Stop the server, close every connection, join the thread (idempotent)."""
-        loop, stop = self._loop, self._stop
-        if loop is not None and stop is not None and not loop.is_closed():
-            with contextlib.suppress(RuntimeError):
-                loop.call_soon_threadsafe(lambda: stop.done() or stop.set_result(None))
-        self._thread.join(5.0)
-
     # -- event loop side -------------------------------------------------------------------
-    def _run(self) -> None:
-        try:
-            asyncio.run(self._main())
-        except Exception as exc:  # raised by the constructor (InputError) or by publish()
-            self._error = exc
-            self._ready.set()
 
     async def _main(self) -> None:
         self._loop = asyncio.get_running_loop()
