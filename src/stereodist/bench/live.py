@@ -634,6 +634,46 @@ class SoakResult:
         return "\n".join(lines)
 
 
+class SoakSampler:
+    """A soak run's ``on_message``: counts the reasons by prefix into ``res.reasons`` and,
+    every ``sample_s`` from :meth:`start`, appends to ``res`` the time, the RSS, the
+    Python heap traced by ``tracemalloc`` (which the caller starts) and the median
+    latency of the messages since the last sample; ``progress(t)`` after each."""
+
+    def __init__(
+        self, res: SoakResult, sample_s: float, progress: Callable[[float], None] | None
+    ) -> None:
+        self.res, self.sample_s, self.progress = res, sample_s, progress
+        self._lat: list[float] = []
+        self._t0 = time.monotonic()
+        self._next = sample_s
+
+    def start(self) -> None:
+        """Sample times count from now."""
+        self._t0, self._next = time.monotonic(), self.sample_s
+
+    def __call__(self, msg: dict[str, Any]) -> None:
+        import tracemalloc
+
+        res = self.res
+        for r in msg["reasons"]:
+            key = r.split(":")[0]
+            res.reasons[key] = res.reasons.get(key, 0) + 1
+        if msg.get("latency_ms") is not None:
+            self._lat.append(msg["latency_ms"])
+        t = time.monotonic() - self._t0
+        if t >= self._next:
+            self._next += self.sample_s
+            cur, _ = tracemalloc.get_traced_memory()
+            res.t_s.append(t)
+            res.rss_mb.append(rss_mb())
+            res.traced_mb.append(cur / 2**20)
+            res.latency_ms.append(float(np.median(self._lat)) if self._lat else float("nan"))
+            self._lat.clear()
+            if self.progress:
+                self.progress(t)
+
+
 def soak(
     *,
     seconds: float,
@@ -655,27 +695,7 @@ def soak(
 
     rig, frames = _frames_cached(kind, n_frames, 0)
     res = SoakResult()
-    lat: list[float] = []
-    t_start = [0.0]
-    next_sample = [sample_s]
-
-    def on_message(msg: dict[str, Any]) -> None:
-        for r in msg["reasons"]:
-            key = r.split(":")[0]
-            res.reasons[key] = res.reasons.get(key, 0) + 1
-        if msg.get("latency_ms") is not None:
-            lat.append(msg["latency_ms"])
-        t = time.monotonic() - t_start[0]
-        if t >= next_sample[0]:
-            next_sample[0] += sample_s
-            cur, _ = tracemalloc.get_traced_memory()
-            res.t_s.append(t)
-            res.rss_mb.append(rss_mb())
-            res.traced_mb.append(cur / 2**20)
-            res.latency_ms.append(float(np.median(lat)) if lat else float("nan"))
-            lat.clear()
-            if progress:
-                progress(t)
+    on_message = SoakSampler(res, sample_s, progress)
 
     # warm-up (ray tables, first full-image searches) outside the measurement
     run_live(
@@ -687,7 +707,7 @@ def soak(
     )
     tracemalloc.start()
     try:
-        t_start[0] = time.monotonic()
+        on_message.start()
         summary = run_live(
             CyclingSource(frames, fps=fps),
             rig,

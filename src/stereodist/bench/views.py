@@ -35,14 +35,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from stereodist.bench.live import (
     TARGET_SPECS,
     CyclingSource,
     SoakResult,
+    SoakSampler,
     _frames_cached,
-    rss_mb,
 )
 
 
@@ -350,28 +348,8 @@ def soak(
     servers = _start_servers(rig)
     urls = servers.urls()
     res = ViewsSoakResult()
-    lat: list[float] = []
-    t_start = [0.0]
-    next_sample = [sample_s]
+    on_message = SoakSampler(res, sample_s, progress)
     stop = threading.Event()
-
-    def on_message(msg: dict[str, Any]) -> None:
-        for r in msg["reasons"]:
-            key = r.split(":")[0]
-            res.reasons[key] = res.reasons.get(key, 0) + 1
-        if msg.get("latency_ms") is not None:
-            lat.append(msg["latency_ms"])
-        t = time.monotonic() - t_start[0]
-        if t >= next_sample[0]:
-            next_sample[0] += sample_s
-            cur, _ = tracemalloc.get_traced_memory()
-            res.t_s.append(t)
-            res.rss_mb.append(rss_mb())
-            res.traced_mb.append(cur / 2**20)
-            res.latency_ms.append(float(np.median(lat)) if lat else float("nan"))
-            lat.clear()
-            if progress:
-                progress(t)
 
     def churn(which: int) -> None:
         from websockets.sync.client import connect
@@ -423,7 +401,7 @@ def soak(
             c.start()
         tracemalloc.start()
         try:
-            t_start[0] = time.monotonic()
+            on_message.start()
             summary = run_live(
                 CyclingSource(frames, fps=fps),
                 rig,
