@@ -414,15 +414,11 @@ def test_check_rig_cli(knock_frames, tmp_path, capsys):
     assert res["estimate"]["pitch_deg"] == pytest.approx(kd.KNOCK_DEG, abs=0.05)
 
 
-def test_live_cli_rig_reference(knock_frames, tmp_path):
-    """``stereodist live --rig-reference ... --rig-correct`` on image files of a knocked
-    sequence: the knock is named INVALID at once, the correction is applied and
-    reported, and the corrected VALID readings are right (truth: the scene's)."""
-    from stereodist.cli.main import main
-
+def _knocked_images_cli(knock_frames, tmp_path, *, n, at):
+    """A 0.3° yaw knock at pair ``at`` of ``n`` as PNG files, the true rig saved:
+    (``live`` arguments up to the outputs, the JSON-lines path, the per-pair truth)."""
     rig_path = tmp_path / "rig.yaml"
     seed_rig().save(rig_path)
-    at, n = 12, 36
     (tmp_path / "L").mkdir()
     (tmp_path / "R").mkdir()
     truth = []
@@ -430,9 +426,19 @@ def test_live_cli_rig_reference(knock_frames, tmp_path):
         cv2.imwrite(str(tmp_path / "L" / f"f{pair.index:03d}.png"), pair.left)
         cv2.imwrite(str(tmp_path / "R" / f"f{pair.index:03d}.png"), pair.right)
         truth.append(d)
-    out = tmp_path / "out.jsonl"
     src = f"images:{tmp_path / 'L'},{tmp_path / 'R'}"
     args = ["live", "--source", src, "--calib", str(rig_path), "--every-pair", "--quiet"]
+    return args, tmp_path / "out.jsonl", truth
+
+
+def test_live_cli_rig_reference(knock_frames, tmp_path):
+    """``stereodist live --rig-reference ... --rig-correct`` on image files of a knocked
+    sequence: the knock is named INVALID at once, the correction is applied and
+    reported, and the corrected VALID readings are right (truth: the scene's)."""
+    from stereodist.cli.main import main
+
+    at, n = 12, 36
+    args, out, truth = _knocked_images_cli(knock_frames, tmp_path, n=n, at=at)
     ref = ["--rig-reference", _ref_spec(knock_frames), "--rig-correct"]
     assert main([*args, *ref, "--json-lines", str(out)]) == 0
     msgs = [json.loads(line) for line in out.read_text().splitlines()]
@@ -499,19 +505,8 @@ def test_live_cli_rig_size(knock_frames, tmp_path):
     and the size witness in the message; nothing VALID off by more than 0.3 mm."""
     from stereodist.cli.main import main
 
-    rig_path = tmp_path / "rig.yaml"
-    seed_rig().save(rig_path)
     at, n = 12, 16
-    (tmp_path / "L").mkdir()
-    (tmp_path / "R").mkdir()
-    truth = []
-    for pair, d in knock_frames.sequence(n, knock="yaw", at=at):
-        cv2.imwrite(str(tmp_path / "L" / f"f{pair.index:03d}.png"), pair.left)
-        cv2.imwrite(str(tmp_path / "R" / f"f{pair.index:03d}.png"), pair.right)
-        truth.append(d)
-    out = tmp_path / "out.jsonl"
-    src = f"images:{tmp_path / 'L'},{tmp_path / 'R'}"
-    args = ["live", "--source", src, "--calib", str(rig_path), "--every-pair", "--quiet"]
+    args, out, truth = _knocked_images_cli(knock_frames, tmp_path, n=n, at=at)
     assert main([*args, "--rig-size", "marker:7", "--json-lines", str(out)]) == 0
     msgs = [json.loads(line) for line in out.read_text().splitlines()]
     assert len(msgs) == n
