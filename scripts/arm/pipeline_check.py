@@ -16,12 +16,22 @@ libturbojpeg there), so that both sides run the same decoder.
 rendered moving targets as a 640x480 MJPG video pair (quality 95), the rig as OpenCV
 YAML and the readings of ``run_live`` on those videos (the real ``video:`` source:
 OpenCV's VideoCapture and its JPEG decoder, the pipeline, the JSON-lines messages).
-``check`` runs the same on the other machine and compares pair by pair: the same
-states, the same reasons, the distances within 1e-3 mm. Tolerance: the code is the
-same float64 arithmetic on both; only OpenCV's and libjpeg-turbo's SIMD paths (AVX2 vs
-NEON) may round differently. 1e-3 mm is ~50x below a reading's σ (0.02-0.06 mm here),
-so rounding passes while a porting error (a pixel convention, a dtype, a threshold that
-flips) fails. Exit 0 when everything agrees, 1 with the differences otherwise.
+``check`` runs the same on the other machine and compares pair by pair, twice:
+
+- **png**: the rendered pairs as lossless PNG files (``images:`` source): identical
+  pixels on both machines, so the same states and reasons and distances within 1e-3 mm.
+  The code is the same float64 arithmetic on both; only OpenCV's SIMD paths (AVX2 vs
+  NEON) may round differently. 1e-3 mm is ~1/50 of a reading's σ (0.02-0.06 mm here):
+  rounding passes, a porting error (a pixel convention, a dtype, a threshold that
+  flips) fails.
+- **video**: the MJPG videos through the real ``video:`` source. Grey and plane
+  decoding (libjpeg-turbo's integer ISLOW IDCT on the packets) give identical pixels,
+  so the same 1e-3 mm. BGR frames come from FFMPEG's MJPEG decoder inside VideoCapture,
+  whose SIMD IDCT differs between x86 and arm64 (measured: different pixel values; red
+  circle readings up to 4.9e-3 mm, 0.45σ, apart): there the states must agree and every
+  distance within its reading's σ.
+
+Exit 0 when everything agrees, 1 with the differences otherwise.
 """
 
 from __future__ import annotations
@@ -37,7 +47,9 @@ N_PAIRS = 8
 TOL_MM = 1e-3
 
 
-def _readings(d: Path, kind: str, decode: str = "auto") -> tuple[str, list[dict]]:
+def _readings(
+    d: Path, kind: str, decode: str = "auto", media: str = "video"
+) -> tuple[str, list[dict]]:
     import cv2
 
     from stereodist.bench.live import TARGET_SPECS
@@ -45,6 +57,7 @@ def _readings(d: Path, kind: str, decode: str = "auto") -> tuple[str, list[dict]
     from stereodist.live.runner import auto_decode, run_live
     from stereodist.outputs.jsonl import JsonLinesPublisher
     from stereodist.rig import StereoRig
+    from stereodist.sources import open_source
     from stereodist.sources.video import VideoPairSource
 
     cv2.setNumThreads(1)
@@ -52,7 +65,11 @@ def _readings(d: Path, kind: str, decode: str = "auto") -> tuple[str, list[dict]
     if decode == "no-planes":
         decode = auto_decode(MeasurementPipeline(rig, TARGET_SPECS[kind]))
         decode = "bgr" if decode == "ycbcr" else decode
-    src = VideoPairSource(d / f"{kind}_left.avi", d / f"{kind}_right.avi")
+    if media == "png":
+        src = open_source(f"images:{d}/{kind}_png/L%03d.png,{d}/{kind}_png/R%03d.png")
+        decode = "bgr"
+    else:
+        src = VideoPairSource(d / f"{kind}_left.avi", d / f"{kind}_right.avi")
     msgs: list[dict] = []
     run_live(
         src,
@@ -63,7 +80,7 @@ def _readings(d: Path, kind: str, decode: str = "auto") -> tuple[str, list[dict]
         decode=decode,
     )
     keep = ("frame", "state", "reasons", "distance_mm", "sigma_mm")
-    used = src.properties.get("decode", src.decode)  # what was decoded (the fallbacks)
+    used = src.properties.get("decode", getattr(src, "decode", decode))  # incl. fallbacks
     return str(used), [{k: m.get(k) for k in keep} for m in msgs]
 
 
@@ -84,48 +101,67 @@ def render(d: Path, decode: str = "auto") -> None:
             for f in frames:
                 vw.write(f[k])
             vw.release()
-        used, readings = _readings(d, kind, decode)
-        ref = {"machine": platform.machine(), "decode": used, "readings": readings}
+        (d / f"{kind}_png").mkdir(exist_ok=True)
+        for i, (left, right) in enumerate(frames):
+            cv2.imwrite(str(d / f"{kind}_png" / f"L{i:03d}.png"), left)
+            cv2.imwrite(str(d / f"{kind}_png" / f"R{i:03d}.png"), right)
+        ref = {"machine": platform.machine()}
+        for media in ("video", "png"):
+            used, readings = _readings(d, kind, decode, media)
+            ref[media] = {"decode": used, "readings": readings}
+            print(
+                f"pipeline-check: {kind} {media}: {len(readings)} readings on "
+                f"{ref['machine']} (decode {used})"
+            )
         (d / f"{kind}_x86.json").write_text(json.dumps(ref, indent=1))
-        print(
-            f"pipeline-check: {kind}: {len(readings)} readings on {ref['machine']} (decode {used})"
-        )
 
 
 def check(d: Path) -> int:
     bad = 0
     for kind in KINDS:
-        host = json.loads((d / f"{kind}_x86.json").read_text())
-        ref = host["readings"]
-        decode, got = _readings(d, kind, host["decode"])
-        worst = 0.0
-        if decode != host["decode"]:  # e.g. libturbojpeg0 missing on one side
-            print(
-                f"pipeline-check: {kind}: decoded {decode!r} here but {host['decode']!r} on "
-                "x86 (the same decoder is needed on both: see sources.ycbcr)"
-            )
-            bad += 1
-            continue
-        if len(got) != len(ref):
-            print(f"pipeline-check: {kind}: {len(got)} readings, x86 had {len(ref)}")
-            bad += 1
-            continue
-        for a, b in zip(got, ref, strict=True):
-            same = (a["frame"], a["state"], a["reasons"]) == (b["frame"], b["state"], b["reasons"])
-            if a["distance_mm"] is None or b["distance_mm"] is None:
-                same = same and a["distance_mm"] is b["distance_mm"]
-            else:
-                diff = abs(a["distance_mm"] - b["distance_mm"])
-                worst = max(worst, diff)
-                same = same and diff <= TOL_MM
-            if not same:
-                print(f"pipeline-check: {kind} differs: {platform.machine()} {a} vs x86 {b}")
+        host_all = json.loads((d / f"{kind}_x86.json").read_text())
+        for media in ("video", "png"):
+            host = host_all[media]
+            ref = host["readings"]
+            decode, got = _readings(d, kind, host["decode"], media)
+            where = f"{kind} {media}"
+            if decode != host["decode"]:  # e.g. libturbojpeg0 missing on one side
+                print(
+                    f"pipeline-check: {where}: decoded {decode!r} here but {host['decode']!r} "
+                    "on x86 (the same decoder is needed on both: see sources.ycbcr)"
+                )
                 bad += 1
-        states = sorted({r["state"] for r in got})
-        print(
-            f"pipeline-check: {kind}: {len(got)} readings on {platform.machine()} (decode "
-            f"{decode}), states {states}, largest |distance - x86| {worst:.2e} mm (limit {TOL_MM:g})"
-        )
+                continue
+            if len(got) != len(ref):
+                print(f"pipeline-check: {where}: {len(got)} readings, x86 had {len(ref)}")
+                bad += 1
+                continue
+            # BGR video frames come from FFMPEG's decoder, which differs between the two
+            # machines (module docstring): there, within the reading's σ
+            by_sigma = media == "video" and decode == "bgr"
+            worst = worst_sigma = 0.0
+            for a, b in zip(got, ref, strict=True):
+                keys = ("frame", "state", "reasons")
+                same = all(a[k] == b[k] for k in keys)
+                if a["distance_mm"] is None or b["distance_mm"] is None:
+                    same = same and a["distance_mm"] is b["distance_mm"]
+                else:
+                    diff = abs(a["distance_mm"] - b["distance_mm"])
+                    worst = max(worst, diff)
+                    sigma = max(a["sigma_mm"] or 0.0, b["sigma_mm"] or 0.0)
+                    if sigma > 0:
+                        worst_sigma = max(worst_sigma, diff / sigma)
+                    same = same and (diff <= sigma if by_sigma else diff <= TOL_MM)
+                if not same:
+                    print(f"pipeline-check: {where} differs: {platform.machine()} {a} vs x86 {b}")
+                    bad += 1
+            states = sorted({r["state"] for r in got})
+            limit = "the reading's σ" if by_sigma else f"{TOL_MM:g} mm"
+            print(
+                f"pipeline-check: {where}: {len(got)} readings on {platform.machine()} (decode "
+                f"{decode}), states {states}, largest |distance - x86| {worst:.2e} mm "
+                f"({worst_sigma:.2f} σ; limit {limit})"
+            )
     return 1 if bad else 0
 
 
