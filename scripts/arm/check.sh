@@ -8,8 +8,8 @@
 #
 # Then the live path on both: the host renders MJPG videos of the bench scenes and
 # measures them (x86), the emulated arm64 Python measures the same files, and
-# scripts/arm/pipeline_check.py compares the readings (same states, distances within
-# 1e-3 mm). The host needs the package importable by HOST_PYTHON (default: the repo's
+# scripts/arm/pipeline_check.py compares the readings (same states; distances within
+# 1e-3 mm on identical pixels, within σ where FFMPEG's BGR decoding differs). The host needs the package importable by HOST_PYTHON (default: the repo's
 # .venv if present, else python3).
 #
 # Steps follow FACTS.md ("Machine-independent speed"): binfmt registered by hand (no
