@@ -134,9 +134,13 @@ def test_dashboard_in_headless_chromium_on_a_phone(live_dashboard, tmp_path):
             # selector waits: the page's CSP forbids eval, which wait_for_function needs
             page.wait_for_selector('#banner[data-state="VALID"]', timeout=15000)
             page.wait_for_timeout(1000)  # past the page's first layout and image decode
-            # 1. the distance shown is the stream's, at most one frame behind the newest
-            #    message published before the look (10 looks, 50 ms apart)
+            # 1. the distance shown is the stream's, and fresh: over 10 looks 50 ms apart,
+            #    the median look at most one frame behind the newest message published
+            #    before it, none more than 3 (100 ms at 30 fps: on a loaded 2-core CI
+            #    machine one look was seen 2 frames behind while the browser was
+            #    descheduled; a page that stopped updating falls behind by 10+)
             by_frame = {}
+            behind = []
             for _ in range(10):
                 newest = records[-1][1]["frame"]
                 shown = page.evaluate(
@@ -150,10 +154,12 @@ def test_dashboard_in_headless_chromium_on_a_phone(live_dashboard, tmp_path):
                     by_frame.update({m["frame"]: m for _, m in list(records)})
                     if shown[0] not in by_frame:
                         time.sleep(0.005)
-                assert shown[0] >= newest - 1, (shown, newest)
+                behind.append(newest - shown[0])
+                assert shown[0] >= newest - 3, (shown, newest)
                 assert shown[0] in by_frame, (shown, max(by_frame))
                 assert shown[1] == f"{by_frame[shown[0]]['distance_mm']:.1f}"
                 time.sleep(0.05)
+            assert sorted(behind)[len(behind) // 2] <= 1, behind
             assert (
                 page.evaluate("getComputedStyle(document.getElementById('banner')).backgroundColor")
                 == COLOURS["VALID"]
