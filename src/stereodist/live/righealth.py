@@ -1329,13 +1329,17 @@ def build_rig_health(
     from stereodist.targets.base import _REGISTRY, split_specs
 
     opts = {"image_size": rig.image_size, **(target_options or {})}
-    size_targets = []
-    for spec in sizes:
+
+    def targets_of(spec: str, option: str) -> list[Any]:
         try:
-            got = [_REGISTRY[s.kind].from_spec(s.arg, **opts) for s in split_specs(spec.strip())]
+            return [_REGISTRY[s.kind].from_spec(s.arg, **opts) for s in split_specs(spec)]
         except InputError as exc:  # the target's own words, under this option's name
             msg = str(exc).removeprefix("--targets: ")
-            raise InputError(f"--rig-size {spec.strip()!r}: {msg}") from None
+            raise InputError(f"{option} {spec!r}: {msg}") from None
+
+    size_targets = []
+    for spec in sizes:
+        got = targets_of(spec.strip(), "--rig-size")
         if len(got) != 1 or getattr(got[0], "kind", None) != "marker":
             raise InputError(f"--rig-size {spec!r}: expected one marker target (marker:ID)")
         size_targets.append(got[0])
@@ -1346,7 +1350,7 @@ def build_rig_health(
         name = None
         if spec.startswith("red-circle-"):  # one disc of the pair
             name, spec = spec, "red-circles"
-        targets = [_REGISTRY[s.kind].from_spec(s.arg, **opts) for s in split_specs(spec)]
+        targets = targets_of(spec, "--rig-reference")
         if len(targets) != 1:
             raise InputError(
                 f"--rig-reference {reference!r}: expected one target, got {len(targets)}"
