@@ -24,11 +24,8 @@ Data (rendered once per session, shared by xdist workers, ~50 s CPU):
 The taught point is ``truth.json``'s ``mouth_rest_mm`` (what ``teach mouth`` gives to
 within 0.2 mm: tests/cli/test_teach.py).
 
-``--stale-ms 5000``: the watchdog's wall-clock deadline is a camera property; on this
-shared 2-core test machine (load ~10) a cup-rim full search takes up to ~270 ms wall
-(60-100 ms CPU), so the default 250 ms fires on a file replay, and its reset starts
-another full search (see the report for this feedback loop). Every other option is
-the default (Kalman filter on, every pair of the files measured).
+Every option is the default (Kalman filter on, every pair of the files measured; a
+file replay has no wall-clock watchdog deadline, ``Source.has_deadline``).
 """
 
 from __future__ import annotations
@@ -90,8 +87,6 @@ def _live(root: Path, name: str, out: Path) -> tuple[dict, dict[int, dict]]:
             str(root / "rig.yaml"),
             "--targets",
             f"cup-rim,fixed:{x:.4f},{y:.4f},{z:.4f}",
-            "--stale-ms",
-            "5000",
             "--json-lines",
             str(out),
             "--quiet",
