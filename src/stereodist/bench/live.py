@@ -40,6 +40,7 @@ import io
 import json
 import os
 import time
+import tracemalloc
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -653,8 +654,6 @@ class SoakSampler:
         self._t0, self._next = time.monotonic(), self.sample_s
 
     def __call__(self, msg: dict[str, Any]) -> None:
-        import tracemalloc
-
         res = self.res
         for r in msg["reasons"]:
             key = r.split(":")[0]
@@ -689,8 +688,6 @@ def soak(
     ``tracemalloc`` (started here, after the frames are rendered and the pipeline
     warmed up). Latency per sample is the median of the messages in that period.
     """
-    import tracemalloc
-
     from stereodist.live.pipeline import run_live
 
     rig, frames = _frames_cached(kind, n_frames, 0)

@@ -77,7 +77,7 @@ class YCbCrImage(np.ndarray):
         """A contiguous (.., .., 3) uint8 ndarray (not a YCbCrImage) of the grey-as-BGR
         view: the luma rows copied once and spread to three channels by OpenCV
         (numpy's general strided copy of the zero-stride channel axis costs ~20x
-        more; the frozen-frame rule copies every 16th row of each frame)."""
+        more)."""
         a = np.asarray(self)
         if a.ndim == 3 and a.shape[2] == 3 and a.strides[2] == 0 and a.size:
             return cv2.cvtColor(np.ascontiguousarray(a[:, :, 0]), cv2.COLOR_GRAY2BGR)
