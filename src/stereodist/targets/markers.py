@@ -48,6 +48,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stereodist.errors import InputError
+from stereodist.jit import kernel, warm
 from stereodist.targets.base import Observation, register
 
 # Sub-pixel corner window relative to the marker's module (bit) size. OpenCV's default
@@ -184,21 +185,228 @@ def offset_point(
     return p, cov, side
 
 
-_CELL_GRIDS: dict[int, tuple[NDArray[np.float32], NDArray[np.float32]]] = {}
+@kernel
+def _cell_sums(
+    image: NDArray[np.uint8],
+    x0: int,
+    y0: int,
+    x1: int,
+    y1: int,
+    corners: NDArray[np.float32],
+    n: int,
+) -> NDArray[np.int64]:
+    """(n, n) sums of the 2 x 2 samples of each cell of an (n, n)-cell quad.
+
+    ARGUMENTS
+        image, x0, y0, x1, y1: the grey patch ``image[y0:y1, x0:x1]`` (a C-contiguous
+            (H, W) uint8 image and the patch's bounds).
+        corners: (4, 2) float32 corners of the quad in patch pixels (ArUco order).
+        n: cells per side.
+
+    RETURNED VALUE
+        (n, n) int64: for cell (i, j), the sum of its samples at 1/4 and 3/4 of its
+        width and height (4 x its mean grey); all -1 when the homography is
+        degenerate. The same numbers as ``cv2.remap(patch, xy, None,
+        cv2.INTER_LINEAR)`` of the points ``xy = cv2.perspectiveTransform(grid, H)``,
+        ``H = cv2.getPerspectiveTransform(square, corners)``, summed per cell: the
+        (2n, 2n) grid of cell quarters (square corners at -0.5 and 2n - 0.5), the
+        homography solved by the same 8 x 8 LU elimination (partial pivoting), the
+        points mapped in double precision and rounded to float32, then OpenCV 5's
+        bilinear interpolation of 8-bit images: float32 weights ``x - floor(x)``,
+        fused multiply-adds, rounded half to even, pixels outside the patch 0
+        (tests/targets/test_markers_kernel.py checks them against OpenCV's).
+    """
+    # the homography of the (2n, 2n) sample grid's square onto the corners:
+    # getPerspectiveTransform's 8 x 8 system, LU with partial pivoting
+    m = 2 * n
+    lo, hi = -0.5, m - 0.5
+    sx = (lo, hi, hi, lo)
+    sy = (lo, lo, hi, hi)
+    A = np.zeros((8, 8))
+    B = np.zeros(8)
+    for i in range(4):
+        u, w_ = float(corners[i, 0]), float(corners[i, 1])
+        A[i, 0] = sx[i]
+        A[i, 1] = sy[i]
+        A[i, 2] = 1.0
+        A[i, 6] = -sx[i] * u
+        A[i, 7] = -sy[i] * u
+        B[i] = u
+        A[i + 4, 3] = sx[i]
+        A[i + 4, 4] = sy[i]
+        A[i + 4, 5] = 1.0
+        A[i + 4, 6] = -sx[i] * w_
+        A[i + 4, 7] = -sy[i] * w_
+        B[i + 4] = w_
+    for i in range(8):
+        p = i
+        for j in range(i + 1, 8):
+            if abs(A[j, i]) > abs(A[p, i]):
+                p = j
+        if abs(A[p, i]) < 100.0 * 2.220446049250313e-16:  # OpenCV's LU64f
+            return np.full((n, n), -1, np.int64)
+        if p != i:
+            for j in range(i, 8):
+                t = A[i, j]
+                A[i, j] = A[p, j]
+                A[p, j] = t
+            t = B[i]
+            B[i] = B[p]
+            B[p] = t
+        dd = -1.0 / A[i, i]
+        for j in range(i + 1, 8):
+            alpha = A[j, i] * dd
+            for k in range(i + 1, 8):
+                A[j, k] += alpha * A[i, k]
+            B[j] += alpha * B[i]
+    for i in range(7, -1, -1):
+        s = B[i]
+        for k in range(i + 1, 8):
+            s -= A[i, k] * B[k]
+        B[i] = s / A[i, i]
+    # the 4 samples of each cell, summed (4 x the cell's mean)
+    h = y1 - y0
+    w = x1 - x0
+    v = np.zeros((n, n), np.int64)
+    for r in range(m):
+        for c in range(m):
+            x = float(c)
+            y = float(r)
+            ww = x * B[6] + y * B[7] + 1.0
+            if abs(ww) > 1.1920928955078125e-07:
+                ww = 1.0 / ww
+                px = np.float32((x * B[0] + y * B[1] + B[2]) * ww)
+                py = np.float32((x * B[3] + y * B[4] + B[5]) * ww)
+            else:
+                px = np.float32(0.0)
+                py = np.float32(0.0)
+            ix = math.floor(px)
+            iy = math.floor(py)
+            fa = np.float32(px - np.float32(ix))
+            fb = np.float32(py - np.float32(iy))
+            p00 = np.float32(0.0)
+            p01 = np.float32(0.0)
+            p10 = np.float32(0.0)
+            p11 = np.float32(0.0)
+            if 0 <= iy < h:
+                if 0 <= ix < w:
+                    p00 = np.float32(image[y0 + iy, x0 + ix])
+                if 0 <= ix + 1 < w:
+                    p01 = np.float32(image[y0 + iy, x0 + ix + 1])
+            if 0 <= iy + 1 < h:
+                if 0 <= ix < w:
+                    p10 = np.float32(image[y0 + iy + 1, x0 + ix])
+                if 0 <= ix + 1 < w:
+                    p11 = np.float32(image[y0 + iy + 1, x0 + ix + 1])
+            # fused multiply-adds: a * b + c exact in double here (24-bit a times an
+            # 8-bit integer difference, plus an integer), then one rounding to float32
+            q0 = np.float32(float(fa) * float(p01 - p00) + float(p00))
+            q1 = np.float32(float(fa) * float(p11 - p10) + float(p10))
+            val = np.float32(float(fb) * float(np.float32(q1 - q0)) + float(q0))
+            iv = int(np.rint(val))
+            if iv < 0:
+                iv = 0
+            elif iv > 255:
+                iv = 255
+            v[r // 2, c // 2] += iv
+    return v
 
 
-def _cell_grid(n: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """An (n, n)-cell grid sampled at 1/4 and 3/4 of each cell (its middle half): the
-    (4, 2) grid corners and the (1, 4n², 2) sample points (row-major, 2n per row), in
-    a coordinate system where sample i of a row sits at (i + 0.5) / 2 cells."""
-    got = _CELL_GRIDS.get(n)
-    if got is None:
-        m = 2 * n
-        sq = np.array([[-0.5, -0.5], [m - 0.5, -0.5], [m - 0.5, m - 0.5], [-0.5, m - 0.5]])
-        yy, xx = np.mgrid[0:m, 0:m]
-        grid = np.stack([xx, yy], axis=-1).reshape(1, -1, 2)
-        got = _CELL_GRIDS[n] = (sq.astype(np.float32), grid.astype(np.float32))
-    return got
+@kernel
+def _marker_checks(
+    image: NDArray[np.uint8],
+    x0: int,
+    y0: int,
+    x1: int,
+    y1: int,
+    start: NDArray[np.float32],
+    ref: NDArray[np.float32],
+    win: int,
+    side_last: NDArray[np.float64],
+    cells: NDArray[np.uint8],
+    max_dev: float,
+) -> int:
+    """The checks of :meth:`MarkerDetector.track` on refined corners, in one call.
+
+    ARGUMENTS
+        image, x0, y0, x1, y1: the grey patch ``image[y0:y1, x0:x1]`` the corners were
+            refined in (a C-contiguous (H, W) uint8 image and the patch's bounds: one
+            compiled signature whether the patch is a view or a converted copy).
+        start: (4, 2) float32 predicted corners, ref: (4, 2) float32 refined corners
+            (patch pixels, ArUco order).
+        win: the cornerSubPix half-window (px). side_last: (4,) the previous pair's
+            side lengths (side k from corner k to corner k + 1).
+        cells: (n, n) the marker's cells (border included), 1 white, 0 black.
+        max_dev: :data:`MAX_CORNER_DEVIATION_PX`.
+
+    RETURNED VALUE
+        0 when every check holds, else the number of the first failed check: 1 a
+        corner moved beyond the window (or is not finite), 2 the corners did not
+        move as one, 3 not convex (clockwise in the image), 4 a side changed by more
+        than 15 %, 5 degenerate homography, 6 contrast below 20 grey levels, 7 a cell
+        within 30 % of the contrast from the threshold (the pattern does not match).
+
+    The cells are sampled by :func:`_cell_sums`.
+    """
+    # moves from the prediction: within the window, and as one
+    mv = np.empty((4, 2))
+    for k in range(4):
+        for j in range(2):
+            d = float(ref[k, j]) - float(start[k, j])
+            if not (abs(d) <= win):  # (NaN fails)
+                return 1
+            mv[k, j] = d
+    mx = 0.25 * (((mv[0, 0] + mv[1, 0]) + mv[2, 0]) + mv[3, 0])
+    my = 0.25 * (((mv[0, 1] + mv[1, 1]) + mv[2, 1]) + mv[3, 1])
+    lim2 = max_dev * max_dev
+    for k in range(4):
+        ex = mv[k, 0] - mx
+        ey = mv[k, 1] - my
+        if ex * ex + ey * ey > lim2:
+            return 2
+    # convex, clockwise in the image (y down), sides within 15 % of the last pair's
+    for k in range(4):
+        a = (k + 1) % 4
+        b = (k + 2) % 4
+        ax, ay = float(ref[k, 0]), float(ref[k, 1])
+        bx, by = float(ref[a, 0]), float(ref[a, 1])
+        cx, cy = float(ref[b, 0]), float(ref[b, 1])
+        cross = (bx - ax) * (cy - by) - (by - ay) * (cx - bx)
+        if not cross > 0:
+            return 3
+        if abs(math.hypot(bx - ax, by - ay) - side_last[k]) > 0.15 * side_last[k]:
+            return 4
+    n = cells.shape[0]
+    v = _cell_sums(image, x0, y0, x1, y1, ref, n)
+    if v[0, 0] < 0:
+        return 5
+    # contrast: the classes' means apart by >= 20, every cell >= 30 % of that from
+    # the threshold halfway between them
+    ws = 0
+    bs = 0
+    nw = 0
+    nb = 0
+    wmin = 1 << 30
+    bmax = -1
+    for i in range(n):
+        for j in range(n):
+            if cells[i, j]:
+                ws += v[i, j]
+                nw += 1
+                wmin = min(wmin, v[i, j])
+            else:
+                bs += v[i, j]
+                nb += 1
+                bmax = max(bmax, v[i, j])
+    w_mean = ws / (4.0 * nw)
+    b_mean = bs / (4.0 * nb)
+    contrast = w_mean - b_mean
+    if not contrast >= 20.0:
+        return 6
+    thr = 0.5 * (w_mean + b_mean)
+    if wmin / 4.0 - thr < 0.3 * contrast or thr - bmax / 4.0 < 0.3 * contrast:
+        return 7
+    return 0
 
 
 class MarkerDetector:
@@ -213,7 +421,8 @@ class MarkerDetector:
             raise InputError(f"unknown ArUco dictionary {dictionary!r}")
         d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
         self._dict = d
-        self._cells: dict[int, tuple[int, list[int], list[int]]] = {}
+        self._cells: dict[int, NDArray[np.uint8]] = {}
+        self._n = int(d.markerSize) + 2  # cells per side, the border included
         p = cv2.aruco.DetectorParameters()
         p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
         p.cornerRefinementWinSize = 4
@@ -239,6 +448,11 @@ class MarkerDetector:
         q.relativeCornerRefinmentWinSize = CORNER_WINDOW_REL
         q.adaptiveThreshWinSizeMax = 13
         self._roi_detector = cv2.aruco.ArucoDetector(d, q)
+        # compile track()'s kernel now, not on the first tracked pair
+        f32 = np.zeros((4, 2), np.float32)
+        cells = np.zeros((self._n, self._n), np.uint8)
+        example = (np.zeros((8, 8), np.uint8), 0, 0, 8, 8, f32, f32, 1, np.ones(4), cells, 0.5)
+        warm(_marker_checks, *example)
 
     def detect_all(self, image: NDArray[np.uint8]) -> dict[int, NDArray[np.float64]]:
         """All markers of the whole image: {id: corners (4, 2)} (ids seen once only)."""
@@ -280,18 +494,15 @@ class MarkerDetector:
             return None
         return hits[0] + np.array([x0, y0], np.float64)
 
-    def _cell_classes(self, marker_id: int) -> tuple[int, list[int], list[int]]:
-        """``(n, white, black)``: n = S + 2 cells per side (S the dictionary's marker
-        size, the border included) and the row-major indices of marker
-        ``marker_id``'s white and black cells, in ArUco's corner order (row 0 from
-        corner 0 to corner 1)."""
+    def _cell_classes(self, marker_id: int) -> NDArray[np.uint8]:
+        """(n, n) marker ``marker_id``'s cells, 1 white, 0 black, in ArUco's
+        corner order (row 0 from corner 0 to corner 1); n = S + 2 cells per side (S the
+        dictionary's marker size, the border included)."""
         got = self._cells.get(marker_id)
         if got is None:
             n = int(self._dict.markerSize) + 2
-            img = cv2.aruco.generateImageMarker(self._dict, marker_id, n).ravel().tolist()
-            white = [i for i, v in enumerate(img) if v > 127]
-            black = [i for i, v in enumerate(img) if v <= 127]
-            got = self._cells[marker_id] = (n, white, black)
+            img = cv2.aruco.generateImageMarker(self._dict, marker_id, n)
+            got = self._cells[marker_id] = (img > 127).astype(np.uint8)
         return got
 
     def track(
@@ -324,7 +535,8 @@ class MarkerDetector:
 
         image: (H, W) or (H, W, 3) uint8. predicted, last: (4, 2) raw pixels.
         """
-        n, white, black = self._cell_classes(marker_id)
+        cells = self._cell_classes(marker_id)
+        n = self._n
         H, W = image.shape[:2]
         pr = predicted.tolist()
         l0, l1, l2, l3 = last.tolist()
@@ -344,54 +556,22 @@ class MarkerDetector:
         patch = image[y0:y1, x0:x1]
         if patch.ndim == 3:
             patch = cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY)
+            grey, gx0, gy0 = patch, 0, 0
+        elif image.flags.c_contiguous:
+            grey, gx0, gy0 = image, x0, y0
+        else:
+            grey = patch = np.ascontiguousarray(patch)
+            gx0 = gy0 = 0
         start = np.array(
             [[ax - x0, ay - y0], [bx - x0, by - y0], [cx_ - x0, cy_ - y0], [dx_ - x0, dy_ - y0]],
             np.float32,
         )
         ref = cv2.cornerSubPix(patch, start.copy(), (win, win), (-1, -1), self._criteria)
         ref = ref.reshape(4, 2)
-        c = ref.tolist()
-        moves = [(cx - sx, cy - sy) for (cx, cy), (sx, sy) in zip(c, start.tolist(), strict=True)]
-        for dx, dy in moves:
-            # (NaN fails both comparisons)
-            if not (abs(dx) <= win and abs(dy) <= win):
-                return None
-        # the marker moves as one: each corner's move from its prediction within
-        # MAX_CORNER_DEVIATION_PX of the four corners' mean move (a corner that
-        # converged to another fixed point than its neighbours' motion implies is not)
-        mx = 0.25 * (moves[0][0] + moves[1][0] + moves[2][0] + moves[3][0])
-        my = 0.25 * (moves[0][1] + moves[1][1] + moves[2][1] + moves[3][1])
-        lim2 = MAX_CORNER_DEVIATION_PX * MAX_CORNER_DEVIATION_PX
-        for dx, dy in moves:
-            if (dx - mx) * (dx - mx) + (dy - my) * (dy - my) > lim2:
-                return None
-        for k in range(4):
-            a, b, e = c[k], c[_NEXT[k]], c[_NEXT[_NEXT[k]]]
-            cross = (b[0] - a[0]) * (e[1] - b[1]) - (b[1] - a[1]) * (e[0] - b[0])
-            if not cross > 0:  # ArUco's corners go clockwise in the image (y down)
-                return None
-            if abs(math.dist(a, b) - side_last[k]) > 0.15 * side_last[k]:
-                return None
-        # identity: the cells through the homography from the (n, n) cell grid, each
-        # sampled at 1/4 and 3/4 of its width and height (its middle half; a remap of
-        # those 4n² points: the live path never warps whole images); v = 4 x the cell
-        # means (plain numbers: 36 of them cost less than any array call)
-        sq, grid = _cell_grid(n)
-        Hm = cv2.getPerspectiveTransform(sq, ref)
-        xy = cv2.perspectiveTransform(grid, Hm).reshape(2 * n, 2 * n, 2)
-        smp = cv2.remap(patch, xy, None, cv2.INTER_LINEAR)
-        v = smp.reshape(n, 2, n, 2).sum(axis=(1, 3)).ravel().tolist()
-        wv = [v[i] for i in white]
-        bv = [v[i] for i in black]
-        w_mean = sum(wv) / (4.0 * len(wv))
-        b_mean = sum(bv) / (4.0 * len(bv))
-        w_min = min(wv) / 4.0
-        b_max = max(bv) / 4.0
-        contrast = w_mean - b_mean
-        if not contrast >= 20.0:
-            return None
-        thr = 0.5 * (w_mean + b_mean)
-        if w_min - thr < 0.3 * contrast or thr - b_max < 0.3 * contrast:
+        # the checks and the identity (the docstring), one compiled call
+        sides = np.array(side_last)
+        g = (grey, gx0, gy0, gx0 + x1 - x0, gy0 + y1 - y0)
+        if _marker_checks(*g, start, ref, win, sides, cells, MAX_CORNER_DEVIATION_PX):
             return None
         out = ref.astype(np.float64)
         out[:, 0] += x0
