@@ -55,3 +55,58 @@ def test_cached_jacobians_are_within_one_percent(setup):
     ref = exact.covariance(pl, pr, rl, rr, 0.1)
     r = np.sqrt(np.diagonal(cached, axis1=1, axis2=2) / np.diagonal(ref, axis1=1, axis2=2))
     assert np.abs(r - 1).max() < 0.01
+
+
+def _reference_triangulate_cov(st, raw_l, raw_r, rl, rr, sigma):
+    """The numpy implementation the compiled kernels replaced (a reference copy)."""
+    n = len(rl)
+    v = np.ones((n, 5))
+    v[:, 0:2] = rl
+    v[:, 2:4] = rr
+    hq = v @ st._K5T
+    w = hq[:, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        X = hq[:, :3] / w[:, None]
+        JL = st._jacobians_cached(raw_l, "left")
+        JR = st._jacobians_cached(raw_r, "right")
+        B = (st._RQ[None] - X[:, :, None] * st._q3[None, None, :]) / w[:, None, None]
+    ML = np.empty((n, 3, 2))
+    ML[:, :, 0] = B[:, :, 0] + B[:, :, 2]
+    ML[:, :, 1] = 0.5 * B[:, :, 1]
+    MR = np.empty((n, 3, 2))
+    MR[:, :, 0] = -B[:, :, 2]
+    MR[:, :, 1] = ML[:, :, 1]
+    GL = ML @ JL
+    GR = MR @ JR
+    cov = GL @ GL.transpose(0, 2, 1) + GR @ GR.transpose(0, 2, 1)
+    s2 = np.asarray(sigma, np.float64) ** 2
+    return X, cov * (s2 if s2.ndim == 0 else s2.reshape(n, 1, 1))
+
+
+def test_compiled_triangulation_matches_the_numpy_reference(setup):
+    """The kernels (triangulate, triangulate_with_covariance) against the numpy
+    implementation they replaced, on 500 random points over the working volume with
+    per-point σ: the same formulas in another summation order, so agreement to
+    1e-12 relative (measured ~1e-14); against the truth, exact projections
+    triangulate to < 1e-6 mm (the undistortion's 1e-9 px)."""
+    rig, st, _X, _pl, _pr = setup
+    rng = np.random.default_rng(5)
+    X = rng.uniform([-60, -40, 60], [60, 40, 300], (500, 3))
+    pl = rig.left.project(X)
+    pr = rig.right.project(X @ rig.R.T + rig.T)
+    rl, rr = st.rectify_left(pl), st.rectify_right(pr)
+    sig = rng.uniform(0.02, 0.5, 500)
+    got_X, got_C = st.triangulate_with_covariance(pl, pr, rl, rr, sig)
+    ref_X, ref_C = _reference_triangulate_cov(st, pl, pr, rl, rr, sig)
+    assert np.abs(got_X - ref_X).max() <= 1e-12 * np.abs(ref_X).max()
+    assert np.abs(st.triangulate(rl, rr) - ref_X).max() <= 1e-12 * np.abs(ref_X).max()
+    scale = np.abs(ref_C).max(axis=(1, 2), keepdims=True)
+    assert (np.abs(got_C - ref_C) <= 1e-12 * scale).all()
+    assert np.abs(got_X - X).max() < 1e-6
+    # a scalar σ, and the covariance method alone
+    c1 = st.covariance(pl[:3], pr[:3], rl[:3], rr[:3], 0.1)
+    r1 = _reference_triangulate_cov(st, pl[:3], pr[:3], rl[:3], rr[:3], 0.1)[1]
+    assert (np.abs(c1 - r1) <= 1e-12 * np.abs(r1).max(axis=(1, 2), keepdims=True)).all()
+    # zero disparity: no exception, non-finite points (as numpy's division gave)
+    zero = st.triangulate(rl[:1], rl[:1] * [1.0, 1.0])
+    assert not np.isfinite(zero).all()

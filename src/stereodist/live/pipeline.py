@@ -290,14 +290,11 @@ class MeasurementPipeline:
             if o.in_both and not o.image_free and o.circle is None and o.xyz_mm is None
         ]
         if tri:
-            RL = np.array([o.rect_left for o in tri])
-            RR = np.array([o.rect_right for o in tri])
-            X = st.triangulate(RL, RR)
-            C = st.covariance(
+            X, C = st.triangulate_with_covariance(
                 np.array([o.left_px for o in tri]),
                 np.array([o.right_px for o in tri]),
-                RL,
-                RR,
+                np.array([o.rect_left for o in tri]),
+                np.array([o.rect_right for o in tri]),
                 np.array([o.sigma_px for o in tri]),
             )
             for o, x, c in zip(tri, X, C, strict=True):

@@ -25,11 +25,85 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stereodist.geometry.triangulation import rectification_of, rectify_points
+from stereodist.jit import kernel, warm
 from stereodist.live.safety import disparity_range
 from stereodist.rig import StereoRig
 
 # Grid (px) on which rectification Jacobians are cached for the error propagation.
 JACOBIAN_GRID_PX = 4.0
+
+
+@kernel
+def _triangulate_kernel(
+    rl: NDArray[np.float64], rr: NDArray[np.float64], K5T: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(N, 2) rectified left and right pixels -> (N, 3) points: the homogeneous point
+    ``[x_L', y_L', x_R', y_R', 1] @ K5T`` (:class:`SparseStereo`'s (5, 4) matrix),
+    divided by its last coordinate (zero disparity: infinities or NaN)."""
+    n = rl.shape[0]
+    X = np.empty((n, 3))
+    for i in range(n):
+        a, b, c, d = rl[i, 0], rl[i, 1], rr[i, 0], rr[i, 1]
+        w = a * K5T[0, 3] + b * K5T[1, 3] + c * K5T[2, 3] + d * K5T[3, 3] + K5T[4, 3]
+        for j in range(3):
+            X[i, j] = (
+                a * K5T[0, j] + b * K5T[1, j] + c * K5T[2, j] + d * K5T[3, j] + K5T[4, j]
+            ) / w
+    return X
+
+
+@kernel
+def _triangulate_cov_kernel(
+    rl: NDArray[np.float64],
+    rr: NDArray[np.float64],
+    JL: NDArray[np.float64],
+    JR: NDArray[np.float64],
+    s2: NDArray[np.float64],
+    K5T: NDArray[np.float64],
+    RQ: NDArray[np.float64],
+    q3: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Points and their covariances (:meth:`SparseStereo.triangulate_with_covariance`).
+
+    ARGUMENTS
+        rl, rr: (N, 2) rectified pixels. JL, JR: (N, 2, 2) rectification Jacobians
+        at the raw pixels. s2: (N,) pixel variances (px²). K5T: (5, 4), RQ: (3, 3), q3:
+        (3,) :class:`SparseStereo`'s constants.
+
+    RETURNED VALUE
+        ``(X (N, 3), C (N, 3, 3))``: :func:`_triangulate_kernel`'s points, and
+        ``s2 (G_L G_Lᵀ + G_R G_Rᵀ)`` with ``G_V = M_V J_V`` (the covariance method's
+        docstring).
+    """
+    n = rl.shape[0]
+    X = _triangulate_kernel(rl, rr, K5T)
+    C = np.empty((n, 3, 3))
+    ML = np.empty((3, 2))
+    MR = np.empty((3, 2))
+    GL = np.empty((3, 2))
+    GR = np.empty((3, 2))
+    for i in range(n):
+        a, b, c, d = rl[i, 0], rl[i, 1], rr[i, 0], rr[i, 1]
+        w = a * K5T[0, 3] + b * K5T[1, 3] + c * K5T[2, 3] + d * K5T[3, 3] + K5T[4, 3]
+        for r in range(3):
+            # B = dX_L / d(x, y, d) = (R1ᵀ Q[:3, :3] - X_L Q[3, :3]) / w
+            b0 = (RQ[r, 0] - X[i, r] * q3[0]) / w
+            b1 = (RQ[r, 1] - X[i, r] * q3[1]) / w
+            b2 = (RQ[r, 2] - X[i, r] * q3[2]) / w
+            ML[r, 0] = b0 + b2
+            ML[r, 1] = 0.5 * b1
+            MR[r, 0] = -b2
+            MR[r, 1] = ML[r, 1]
+        for r in range(3):
+            for k in range(2):
+                GL[r, k] = ML[r, 0] * JL[i, 0, k] + ML[r, 1] * JL[i, 1, k]
+                GR[r, k] = MR[r, 0] * JR[i, 0, k] + MR[r, 1] * JR[i, 1, k]
+        for r in range(3):
+            for k in range(3):
+                v = GL[r, 0] * GL[k, 0] + GL[r, 1] * GL[k, 1]
+                v += GR[r, 0] * GR[k, 0] + GR[r, 1] * GR[k, 1]
+                C[i, r, k] = v * s2[i]
+    return X, C
 
 
 class SparseStereo:
@@ -68,8 +142,13 @@ class SparseStereo:
         Qh = r.Q.copy()
         Qh[:3] = self._R1T @ Qh[:3]
         self._K5T = np.ascontiguousarray((Qh @ C).T)  # (5, 4)
-        self._RQ = self._R1T @ r.Q[:3, :3]
+        self._RQ = np.ascontiguousarray(self._R1T @ r.Q[:3, :3])
         self._q3 = r.Q[3, :3].copy()
+        # compile the kernels now, not on the first pair
+        one = np.ones((1, 2))
+        warm(_triangulate_kernel, one, one, self._K5T)
+        J = np.ones((1, 2, 2))
+        warm(_triangulate_cov_kernel, one, one, J, J, np.ones(1), self._K5T, self._RQ, self._q3)
 
     # -- raw <-> rectified ------------------------------------------------------------
     def rectify_left(self, px: ArrayLike) -> NDArray[np.float64]:
@@ -129,24 +208,34 @@ class SparseStereo:
         return np.array([self._jcache[k] for k in keys])
 
     # -- rectified -> 3D ----------------------------------------------------------------
-    def _homog(self, rl: NDArray[np.float64], rr: NDArray[np.float64]) -> NDArray[np.float64]:
-        """(N, 4) homogeneous points: first three coordinates in frame L (see __init__)."""
-        v = np.ones((len(rl), 5))
-        v[:, 0:2] = rl
-        v[:, 2:4] = rr
-        return v @ self._K5T
-
     def triangulate(self, rect_left: ArrayLike, rect_right: ArrayLike) -> NDArray[np.float64]:
         """(N, 2) rectified left and right pixels -> (N, 3) points in frame L (mm).
 
         The rectified y of the two views is averaged; the disparity is
         ``x_L' - x_R'``. Points with zero disparity give infinities.
         """
-        rl = np.asarray(rect_left, np.float64).reshape(-1, 2)
-        rr = np.asarray(rect_right, np.float64).reshape(-1, 2)
-        hq = self._homog(rl, rr)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return hq[:, :3] / hq[:, 3:4]
+        rl = np.ascontiguousarray(rect_left, np.float64).reshape(-1, 2)
+        rr = np.ascontiguousarray(rect_right, np.float64).reshape(-1, 2)
+        return _triangulate_kernel(rl, rr, self._K5T)
+
+    def triangulate_with_covariance(
+        self,
+        raw_left: ArrayLike,
+        raw_right: ArrayLike,
+        rect_left: ArrayLike,
+        rect_right: ArrayLike,
+        sigma_px: ArrayLike,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`triangulate` and :meth:`covariance` of the same points in one call:
+        ``(X (N, 3), C (N, 3, 3))`` (the live path's per-pair call)."""
+        rl = np.ascontiguousarray(rect_left, np.float64).reshape(-1, 2)
+        rr = np.ascontiguousarray(rect_right, np.float64).reshape(-1, 2)
+        n = len(rl)
+        s2 = np.asarray(sigma_px, np.float64) ** 2  # () or (n,)
+        s2 = np.full(n, float(s2)) if s2.ndim == 0 else np.ascontiguousarray(s2.reshape(n))
+        JL = self._jacobians_cached(raw_left, "left")
+        JR = self._jacobians_cached(raw_right, "right")
+        return _triangulate_cov_kernel(rl, rr, JL, JR, s2, self._K5T, self._RQ, self._q3)
 
     def covariance(
         self,
@@ -164,29 +253,10 @@ class SparseStereo:
         (2, 2) rectification Jacobian of view V at the raw pixel and M_V the (3, 2)
         derivative of the frame-L point with respect to that view's rectified pixel,
         ``M = dX_L/d(x, y, d) · d(x, y, d)/d(x_L', y_L', x_R', y_R')`` with
-        ``dX_L/d(x, y, d) = (R1ᵀ Q[:3, :3] - X_L Q[3, :3]) / w``.
+        ``dX_L/d(x, y, d) = (R1ᵀ Q[:3, :3] - X_L Q[3, :3]) / w``; ``d(x, y, d) /
+        d(x_L', y_L') = [[1, 0], [0, 1/2], [1, 0]]``, ``/ d(x_R', y_R') = [[0, 0], [0,
+        1/2], [-1, 0]]`` (compiled: :func:`_triangulate_cov_kernel`).
         """
-        rl = np.asarray(rect_left, np.float64).reshape(-1, 2)
-        rr = np.asarray(rect_right, np.float64).reshape(-1, 2)
-        n = len(rl)
-        s2 = np.asarray(sigma_px, np.float64) ** 2  # () or (n,)
-        JL = self._jacobians_cached(raw_left, "left")
-        JR = self._jacobians_cached(raw_right, "right")
-        hq = self._homog(rl, rr)
-        w = hq[:, 3]
-        X = hq[:, :3] / w[:, None]
-        B = (self._RQ[None] - X[:, :, None] * self._q3[None, None, :]) / w[:, None, None]
-        # d(x, y, d) / d(x_L', y_L') = [[1, 0], [0, 1/2], [1, 0]]; / d(x_R', y_R') =
-        # [[0, 0], [0, 1/2], [-1, 0]]
-        ML = np.empty((n, 3, 2))
-        ML[:, :, 0] = B[:, :, 0] + B[:, :, 2]
-        ML[:, :, 1] = 0.5 * B[:, :, 1]
-        MR = np.empty((n, 3, 2))
-        MR[:, :, 0] = -B[:, :, 2]
-        MR[:, :, 1] = ML[:, :, 1]
-        GL = ML @ JL
-        GR = MR @ JR
-        cov = GL @ GL.transpose(0, 2, 1)
-        cov += GR @ GR.transpose(0, 2, 1)
-        cov *= s2 if s2.ndim == 0 else s2.reshape(n, 1, 1)
-        return cov
+        return self.triangulate_with_covariance(
+            raw_left, raw_right, rect_left, rect_right, sigma_px
+        )[1]
