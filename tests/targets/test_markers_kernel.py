@@ -208,3 +208,35 @@ def test_marker_checks_failure_codes():
     assert code(ref, s=sides * 1.3) == 4
     assert code(ref, image=np.full_like(img, 128)) == 6
     assert code(ref, c=det._cell_classes(7)) == 7  # another marker's pattern
+
+
+def test_diagonal_crossings_match_numpy():
+    """The compiled crossings of the diagonals (many quads, four quads per call) and
+    the one-quad Python path give the numpy formula's numbers bit for bit (the same
+    IEEE operations in the same order), NaN for parallel diagonals; and the exact
+    centre of a square seen in perspective (truth: the projected centre, 1e-9 px)."""
+    from stereodist.targets.markers import _four_crossings, diagonal_intersection
+
+    rng = np.random.default_rng(11)
+    q = rng.uniform(0, 640, (200, 4, 2))
+    c0, c1, c2, c3 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    d1, d2, e = c2 - c0, c3 - c1, c1 - c0
+    den = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    ref = c0 + ((e[:, 0] * d2[:, 1] - e[:, 1] * d2[:, 0]) / den)[:, None] * d1
+    np.testing.assert_array_equal(diagonal_intersection(q), ref)
+    np.testing.assert_array_equal(
+        diagonal_intersection(q.reshape(4, 50, 4, 2)), ref.reshape(4, 50, 2)
+    )
+    for k in range(0, 200, 4):
+        np.testing.assert_array_equal(_four_crossings(*q[k : k + 4]), ref[k : k + 4])
+        np.testing.assert_array_equal(diagonal_intersection(q[k]), ref[k])
+    flat = np.array([[0.0, 0], [1, 0], [2, 0], [3, 0]])  # parallel (collinear) diagonals
+    assert np.isnan(diagonal_intersection(flat)).all()
+    assert np.isnan(diagonal_intersection(flat[None])).all()
+    K = np.array([[350.0, 0, 320], [0, 350, 240], [0, 0, 1]])
+    a = 0.7
+    R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    sq = np.array([[-8.0, -8, 0], [8, -8, 0], [8, 8, 0], [-8, 8, 0], [0, 0, 0]]) @ R.T + [3, 2, 90]
+    p = sq @ K.T
+    p = p[:, :2] / p[:, 2:]
+    assert np.abs(_four_crossings(p[:4], p[:4], p[:4], p[:4]) - p[4]).max() < 1e-9

@@ -75,29 +75,62 @@ _FD_STEP_PX = 0.01  # central-difference step for the corner Jacobian (px)
 MAX_CORNER_DEVIATION_PX = 0.5
 
 
+@kernel
+def _crossing(q: NDArray[np.float64], out: NDArray[np.float64], i: int) -> None:
+    """``out[i]`` = the crossing of the diagonals (c0, c2) and (c1, c3) of the (4, 2)
+    quad ``q`` (NaN when they are parallel)."""
+    x0, y0, x1, y1 = q[0, 0], q[0, 1], q[1, 0], q[1, 1]
+    d1x, d1y, d2x, d2y = q[2, 0] - x0, q[2, 1] - y0, q[3, 0] - x1, q[3, 1] - y1
+    ex, ey = x1 - x0, y1 - y0
+    den = d1x * d2y - d1y * d2x
+    t = (ex * d2y - ey * d2x) / den if den != 0.0 else np.nan
+    out[i, 0] = x0 + t * d1x
+    out[i, 1] = y0 + t * d1y
+
+
+@kernel
+def _diagonal_intersections(quads: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(K, 4, 2) quads -> (K, 2) crossings of their diagonals (:func:`_crossing`)."""
+    out = np.empty((quads.shape[0], 2))
+    for k in range(quads.shape[0]):
+        _crossing(quads[k], out, k)
+    return out
+
+
+@kernel
+def _four_crossings(
+    a: NDArray[np.float64], b: NDArray[np.float64], c: NDArray[np.float64], d: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Four (4, 2) quads -> (4, 2) crossings of their diagonals, one call (a marker's
+    rectified and raw corners in both views, every pair)."""
+    out = np.empty((4, 2))
+    _crossing(a, out, 0)
+    _crossing(b, out, 1)
+    _crossing(c, out, 2)
+    _crossing(d, out, 3)
+    return out
+
+
 def diagonal_intersection(corners: ArrayLike) -> NDArray[np.float64]:
-    """Intersection of the diagonals (c0, c2) and (c1, c3) of (..., 4, 2) quads -> (..., 2).
+    """Intersection of the diagonals (c0, c2) and (c1, c3) of (..., 4, 2) quads -> (..., 2)
+    (NaN where they are parallel).
 
     >>> diagonal_intersection(np.array([[0.0, 0], [4, 0], [4, 2], [0, 2]])).tolist()
     [2.0, 1.0]
     """
     if isinstance(corners, np.ndarray) and corners.shape == (4, 2):
-        # one quad (the live path, 4 calls per marker and pair): the same arithmetic
-        # on Python floats, bit-identical and ~10x cheaper than numpy on 8 numbers
+        # one quad: the same arithmetic on Python floats, bit-identical to the kernel
+        # and cheaper than any call on 8 numbers (~2 us; a kernel call costs ~1.7 us)
         (x0, y0), (x1, y1), (x2, y2), (x3, y3) = corners.tolist()
         d1x, d1y, d2x, d2y = x2 - x0, y2 - y0, x3 - x1, y3 - y1
         ex, ey = x1 - x0, y1 - y0
         den = d1x * d2y - d1y * d2x
         t = (ex * d2y - ey * d2x) / den if den != 0.0 else math.nan
         return np.array([x0 + t * d1x, y0 + t * d1y])
-    c = np.asarray(corners, np.float64)
-    c0, c1, c2, c3 = c[..., 0, :], c[..., 1, :], c[..., 2, :], c[..., 3, :]
-    d1 = c2 - c0
-    d2 = c3 - c1
-    e = c1 - c0
-    den = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
-    t = (e[..., 0] * d2[..., 1] - e[..., 1] * d2[..., 0]) / den
-    return c0 + t[..., None] * d1
+    c = np.ascontiguousarray(corners, np.float64)
+    if c.shape[-2:] != (4, 2):
+        raise InputError(f"diagonal_intersection: expected (..., 4, 2) corners, got {c.shape}")
+    return _diagonal_intersections(c.reshape(-1, 4, 2)).reshape((*c.shape[:-2], 2))
 
 
 def fit_marker_frame(
@@ -453,6 +486,9 @@ class MarkerDetector:
         cells = np.zeros((self._n, self._n), np.uint8)
         example = (np.zeros((8, 8), np.uint8), 0, 0, 8, 8, f32, f32, 1, np.ones(4), cells, 0.5)
         warm(_marker_checks, *example)
+        q = np.zeros((4, 2))
+        warm(_four_crossings, q, q, q, q)
+        warm(_diagonal_intersections, q[None])
 
     def detect_all(self, image: NDArray[np.uint8]) -> dict[int, NDArray[np.float64]]:
         """All markers of the whole image: {id: corners (4, 2)} (ids seen once only)."""
@@ -720,15 +756,12 @@ class MarkerTarget:
             obs.right_px = None if cr is None else cr.mean(axis=0)
             obs.note = "marker not detected"
             return [obs]
-        rl = stereo.rectify_left(cl)
-        rr = stereo.rectify_right(cr)
-        obs.rect_left = diagonal_intersection(rl)
-        obs.rect_right = diagonal_intersection(rr)
-        # raw pixel of the centre, for the message and the error propagation: the raw
-        # diagonals' intersection (within ~0.01 px of the exact unrectified centre, the
-        # distortion being smooth over a marker; the 3D point uses the exact one)
-        obs.left_px = diagonal_intersection(cl)
-        obs.right_px = diagonal_intersection(cr)
+        # the centre in the rectified views; and its raw pixel, for the message and the
+        # error propagation: the raw diagonals' intersection (within ~0.01 px of the
+        # exact unrectified centre, the distortion being smooth over a marker; the 3D
+        # point uses the exact one)
+        m = _four_crossings(stereo.rectify_left(cl), stereo.rectify_right(cr), cl, cr)
+        obs.rect_left, obs.rect_right, obs.left_px, obs.right_px = m
         obs.extra = {"corners_left": cl, "corners_right": cr}
         if self.offset_mm is not None:
             p, cov, side = offset_point(stereo, cl, cr, self.offset_mm)
