@@ -35,3 +35,27 @@ def test_fast_round_is_round_on_random_values_and_ties():
         )
         bad = [x for x in xs.tolist() if not _same(fast_round(x, nd), round(x, nd))]
         assert not bad, (nd, bad[:5])
+
+
+def test_target_entry_rounds_a_points_position_once():
+    """A point target's ``xyz_mm`` and its primitive's position are the same numbers:
+    rounded once, the entry equals the one with the primitive rounded on its own
+    (``primitive_entry``), and the two lists are separate objects (a reader that
+    edits one does not edit the other). Non-finite positions give null for both."""
+    from stereodist.geometry.primitives import Point3D
+    from stereodist.live.measurement import primitive_entry, target_entry
+
+    rng = np.random.default_rng(1)
+    for k in range(50):
+        x = rng.normal(0, 100, 3)
+        if k == 0:
+            x[1] = np.nan
+        p = Point3D(x, np.diag(rng.uniform(0, 0.01, 3)))
+        e = target_entry("a", kind="point", xyz_mm=p.xyz, primitive=p)
+        assert e["primitive"] == primitive_entry(p)
+        if k == 0:
+            assert e["xyz_mm"] is None and e["primitive"] is None
+        else:
+            assert e["xyz_mm"] == [round(v, 4) for v in x.tolist()]
+            assert e["primitive"]["xyz_mm"] == e["xyz_mm"]
+            assert e["primitive"]["xyz_mm"] is not e["xyz_mm"]

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from stereodist.errors import InputError
-from stereodist.geometry.primitives import Circle3D, Primitive
+from stereodist.geometry.primitives import Circle3D, Point3D, Primitive
 from stereodist.live.filter import Closing
 from stereodist.live.safety import STATES
 from stereodist.outputs.schema import SCHEMA_NAME as SCHEMA
@@ -115,6 +115,14 @@ def primitive_entry(prim: Primitive | None) -> dict[str, Any] | None:
     >>> primitive_entry(Point3D(np.array([1.0, 2, 3]), np.eye(3) * 0.04))
     {'type': 'point', 'xyz_mm': [1.0, 2.0, 3.0], 'sigma_mm': [0.2, 0.2, 0.2]}
     """
+    return _primitive_entry(prim)
+
+
+def _primitive_entry(
+    prim: Primitive | None, xyz: list[float] | None = None
+) -> dict[str, Any] | None:
+    """:func:`primitive_entry`; ``xyz``: a point's position already rounded (the
+    target entry's ``xyz_mm``, the same numbers)."""
     if prim is None:
         return None
     if isinstance(prim, Circle3D):
@@ -130,7 +138,7 @@ def primitive_entry(prim: Primitive | None) -> dict[str, Any] | None:
             "normal_sigma": _diag_sigma(prim.cov, slice(3, 6), 6),
             "radius_sigma_mm": _num(np.sqrt(max(float(prim.cov[6, 6]), 0.0)), 5),
         }
-    xyz = _vec(prim.xyz)
+    xyz = _vec(prim.xyz) if xyz is None else list(xyz)
     if xyz is None:
         return None
     return {"type": "point", "xyz_mm": xyz, "sigma_mm": _diag_sigma(prim.cov, slice(0, 3))}
@@ -156,9 +164,10 @@ def target_entry(
     not empty; ``extra`` (the observation's kind-specific details) as
     :func:`extra_entry`, when anything of it is kept.
     """
+    xyz = _vec(xyz_mm)
     out: dict[str, Any] = {
         "name": name,
-        "xyz_mm": _vec(xyz_mm),
+        "xyz_mm": xyz,
         "left_px": _vec(left_px),
         "right_px": _vec(right_px),
         "disparity_px": _num(disparity_px),
@@ -166,7 +175,9 @@ def target_entry(
     }
     if kind is not None:
         out["kind"] = kind
-        out["primitive"] = primitive_entry(primitive)
+        # a point's position is the entry's xyz_mm: rounded once
+        same = xyz is not None and isinstance(primitive, Point3D) and primitive.xyz is xyz_mm
+        out["primitive"] = _primitive_entry(primitive, xyz if same else None)
     if note:
         out["note"] = str(note)
     ex = extra_entry(extra)
