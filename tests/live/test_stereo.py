@@ -110,3 +110,38 @@ def test_compiled_triangulation_matches_the_numpy_reference(setup):
     # zero disparity: no exception, non-finite points (as numpy's division gave)
     zero = st.triangulate(rl[:1], rl[:1] * [1.0, 1.0])
     assert not np.isfinite(zero).all()
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        [],  # the seed rig's 5 coefficients
+        [0.01, -0.02, 0.005],  # rational model (8)
+        [0.01, -0.02, 0.005, 1e-3, -2e-4, 5e-4, 1e-4],  # thin prism (12)
+        [0.01, -0.02, 0.005, 1e-3, -2e-4, 5e-4, 1e-4, 0.01, -0.015],  # tilted sensor (14)
+    ],
+)
+def test_compiled_rectification_matches_opencv(extra):
+    """SparseStereo's compiled point rectification against ``rectify_points``
+    (cv2.undistortPoints with the same criteria) on 3000 pixels over both sensors,
+    for each distortion model OpenCV has: the same iteration, so the same pixel to
+    1e-12 px (measured ~2e-13 px, a few ulps of 640, on the seed rig)."""
+    from stereodist.geometry.triangulation import rectify_points
+    from stereodist.rig import Camera, StereoRig
+    from stereodist.sim import seed_rig
+
+    base = seed_rig()
+    cams = [
+        Camera(K=c.K, dist=np.concatenate([c.dist, extra]), image_size=c.image_size)
+        for c in (base.left, base.right)
+    ]
+    rig = StereoRig(left=cams[0], right=cams[1], R=base.R, T=base.T)
+    st = SparseStereo(rig)
+    rng = np.random.default_rng(2)
+    px = rng.uniform([0, 0], [639, 479], (3000, 2))
+    for got, cam, R, P in (
+        (st.rectify_left(px), rig.left, st.rect.R1, st.rect.P1),
+        (st.rectify_right(px), rig.right, st.rect.R2, st.rect.P2),
+    ):
+        ref = rectify_points(px, cam, R, P)
+        assert np.abs(got - ref).max() < 1e-12, np.abs(got - ref).max()

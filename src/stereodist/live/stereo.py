@@ -21,16 +21,126 @@ SYNOPSIS
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from stereodist.geometry.triangulation import rectification_of, rectify_points
+from stereodist.geometry.triangulation import FAST_UNDISTORT_CRITERIA, rectification_of
 from stereodist.jit import kernel, warm
 from stereodist.live.safety import disparity_range
 from stereodist.rig import StereoRig
 
 # Grid (px) on which rectification Jacobians are cached for the error propagation.
 JACOBIAN_GRID_PX = 4.0
+
+
+@kernel
+def _rectify_kernel(
+    px: NDArray[np.float64],
+    cam: NDArray[np.float64],
+    k: NDArray[np.float64],
+    tilt: NDArray[np.float64],
+    RR: NDArray[np.float64],
+    max_iter: int,
+    eps: float,
+) -> NDArray[np.float64]:
+    """(N, 2) raw pixels -> (N, 2) rectified pixels: ``cv2.undistortPoints(px, K, dist,
+    R=R, P=P, criteria=(COUNT | EPS, max_iter, eps))``'s algorithm, compiled.
+
+    ARGUMENTS
+        px: (N, 2) raw pixels. cam: (4,) ``fx, fy, cx, cy``. k: (14,) distortion
+        coefficients (zero-padded). tilt, inverse tilt: (2, 3, 3) the tilted-sensor
+        matrices (identity without tilt). RR: (3, 3) ``P[:, :3] @ R``.
+
+    The same iteration as OpenCV's: undo the tilt, then ``x = (x0 - delta(x)) *
+    icdist(x)`` until the reprojection error is below ``eps`` px or ``max_iter``
+    iterations (the undistorted point stays at the normalised pixel when the radial
+    factor turns negative), then ``RR`` and the perspective division.
+    tests/live/test_stereo.py checks it against cv2.undistortPoints (1e-12 px).
+    """
+    fx, fy, cx, cy = cam[0], cam[1], cam[2], cam[3]
+    ifx = 1.0 / fx
+    ify = 1.0 / fy
+    T = tilt[0]
+    iT = tilt[1]
+    n = px.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        u = px[i, 0]
+        v = px[i, 1]
+        x = (u - cx) * ifx
+        y = (v - cy) * ify
+        ux = iT[0, 0] * x + iT[0, 1] * y + iT[0, 2]
+        uy = iT[1, 0] * x + iT[1, 1] * y + iT[1, 2]
+        uz = iT[2, 0] * x + iT[2, 1] * y + iT[2, 2]
+        ip = 1.0 / uz if uz != 0.0 else 1.0
+        x = ip * ux
+        y = ip * uy
+        x0 = x
+        y0 = y
+        error = np.inf
+        j = 0
+        while True:
+            if j >= max_iter or error < eps:
+                break
+            j += 1
+            r2 = x * x + y * y
+            icdist = (1.0 + ((k[7] * r2 + k[6]) * r2 + k[5]) * r2) / (
+                1.0 + ((k[4] * r2 + k[1]) * r2 + k[0]) * r2
+            )
+            if icdist < 0.0:  # the model does not invert here: the normalised pixel
+                x = (u - cx) * ifx
+                y = (v - cy) * ify
+                break
+            dx = 2.0 * k[2] * x * y + k[3] * (r2 + 2.0 * x * x) + k[8] * r2 + k[9] * r2 * r2
+            dy = k[2] * (r2 + 2.0 * y * y) + 2.0 * k[3] * x * y + k[10] * r2 + k[11] * r2 * r2
+            x = (x0 - dx) * icdist
+            y = (y0 - dy) * icdist
+            # the reprojection error of this estimate (px)
+            r2 = x * x + y * y
+            r4 = r2 * r2
+            r6 = r4 * r2
+            a1 = 2.0 * x * y
+            a2 = r2 + 2.0 * x * x
+            a3 = r2 + 2.0 * y * y
+            cdist = 1.0 + k[0] * r2 + k[1] * r4 + k[4] * r6
+            icdist2 = 1.0 / (1.0 + k[5] * r2 + k[6] * r4 + k[7] * r6)
+            xd0 = x * cdist * icdist2 + k[2] * a1 + k[3] * a2 + k[8] * r2 + k[9] * r4
+            yd0 = y * cdist * icdist2 + k[2] * a3 + k[3] * a1 + k[10] * r2 + k[11] * r4
+            tx = T[0, 0] * xd0 + T[0, 1] * yd0 + T[0, 2]
+            ty = T[1, 0] * xd0 + T[1, 1] * yd0 + T[1, 2]
+            tz = T[2, 0] * xd0 + T[2, 1] * yd0 + T[2, 2]
+            ip = 1.0 / tz if tz != 0.0 else 1.0
+            ex = (ip * tx) * fx + cx - u
+            ey = (ip * ty) * fy + cy - v
+            error = math.sqrt(ex * ex + ey * ey)
+        xx = RR[0, 0] * x + RR[0, 1] * y + RR[0, 2]
+        yy = RR[1, 0] * x + RR[1, 1] * y + RR[1, 2]
+        ww = 1.0 / (RR[2, 0] * x + RR[2, 1] * y + RR[2, 2])
+        out[i, 0] = xx * ww
+        out[i, 1] = yy * ww
+    return out
+
+
+def _tilt_matrices(tau_x: float, tau_y: float) -> NDArray[np.float64]:
+    """(2, 3, 3) OpenCV's tilted-sensor projection matrix and its inverse
+    (``computeTiltProjectionMatrix``; the identity for a sensor without tilt)."""
+    if tau_x == 0.0 and tau_y == 0.0:
+        return np.stack([np.eye(3), np.eye(3)])
+    cx, sx, cy, sy = math.cos(tau_x), math.sin(tau_x), math.cos(tau_y), math.sin(tau_y)
+    rot_x = np.array([[1.0, 0, 0], [0, cx, sx], [0, -sx, cx]])
+    rot_y = np.array([[cy, 0, -sy], [0, 1.0, 0], [sy, 0, cy]])
+    rxy = rot_y @ rot_x
+    proj_z = np.array([[rxy[2, 2], 0, -rxy[0, 2]], [0, rxy[2, 2], -rxy[1, 2]], [0, 0, 1.0]])
+    inv_proj_z = np.array(
+        [
+            [1.0 / rxy[2, 2], 0, rxy[0, 2] / rxy[2, 2]],
+            [0, 1.0 / rxy[2, 2], rxy[1, 2] / rxy[2, 2]],
+            [0, 0, 1.0],
+        ]
+    )
+    return np.stack([proj_z @ rxy, rxy.T @ inv_proj_z])
 
 
 @kernel
@@ -144,7 +254,25 @@ class SparseStereo:
         self._K5T = np.ascontiguousarray((Qh @ C).T)  # (5, 4)
         self._RQ = np.ascontiguousarray(self._R1T @ r.Q[:3, :3])
         self._q3 = r.Q[3, :3].copy()
+        # rectification of points (_rectify_kernel): per view, (fx, fy, cx, cy), the 14
+        # distortion coefficients, the tilt matrices and RR = P[:, :3] @ R (as OpenCV)
+        self._rect_args = []
+        for cam, R, P in ((rig.left, r.R1, r.P1), (rig.right, r.R2, r.P2)):
+            K = np.asarray(cam.K, np.float64)
+            k = np.zeros(14)
+            d = np.asarray(cam.dist, np.float64).ravel()
+            k[: d.size] = d
+            P3 = np.asarray(P, np.float64)[:, :3]
+            R3 = np.asarray(R, np.float64)
+            RR = np.array(
+                [[sum(P3[a, c] * R3[c, b] for c in range(3)) for b in range(3)] for a in range(3)]
+            )
+            cam4 = np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2]])
+            self._rect_args.append((cam4, k, _tilt_matrices(k[12], k[13]), RR))
+        _type, count, eps = FAST_UNDISTORT_CRITERIA
+        self._crit = (int(count), float(eps))
         # compile the kernels now, not on the first pair
+        warm(_rectify_kernel, np.zeros((1, 2)), *self._rect_args[0], *self._crit)
         one = np.ones((1, 2))
         warm(_triangulate_kernel, one, one, self._K5T)
         J = np.ones((1, 2, 2))
@@ -153,15 +281,20 @@ class SparseStereo:
     # -- raw <-> rectified ------------------------------------------------------------
     def rectify_left(self, px: ArrayLike) -> NDArray[np.float64]:
         """(N, 2) raw left pixels -> (N, 2) rectified left pixels."""
-        return rectify_points(
-            np.asarray(px, np.float64).reshape(-1, 2), self.rig.left, self.rect.R1, self.rect.P1
-        )
+        return self._rectify(px, 0)
 
     def rectify_right(self, px: ArrayLike) -> NDArray[np.float64]:
         """(N, 2) raw right pixels -> (N, 2) rectified right pixels."""
-        return rectify_points(
-            np.asarray(px, np.float64).reshape(-1, 2), self.rig.right, self.rect.R2, self.rect.P2
-        )
+        return self._rectify(px, 1)
+
+    def _rectify(self, px: ArrayLike, i: int) -> NDArray[np.float64]:
+        """Raw pixels of view ``i`` (0 left, 1 right) -> rectified: what
+        :func:`~stereodist.geometry.triangulation.rectify_points` gives
+        (``cv2.undistortPoints`` with ``FAST_UNDISTORT_CRITERIA``), compiled
+        (:func:`_rectify_kernel`: the same iteration, ~1 µs instead of ~12 µs)."""
+        p = np.ascontiguousarray(px, np.float64).reshape(-1, 2)
+        cam, k, tilt, RR = self._rect_args[i]
+        return _rectify_kernel(p, cam, k, tilt, RR, self._crit[0], self._crit[1])
 
     def unrectify(self, uv: ArrayLike, *, side: str) -> NDArray[np.float64]:
         """(..., 2) rectified pixels -> (..., 2) raw (distorted) pixels of ``side``.
