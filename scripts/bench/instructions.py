@@ -25,7 +25,8 @@ Method (docs/live.md, "Instruction budget"):
   publisher on ``/dev/null``), every pair measured; the naive path reads the same
   source and runs ``stereodist.bench.live.NaivePath``'s recipe. Per pair = the
   difference of an N-pair and an M-pair run divided by N - M (start-up, imports, the
-  first full-image search cancel).
+  first full-image search cancel). A plain run first fills numba's cache of the
+  compiled kernels, so no counted run includes the compiler.
 - Stages: Python functions are invisible to callgrind, so in the instrumented runs
   each stage function is called through a C trampoline (``sd__OUTER__STAGE(cb)``,
   compiled here with gcc, called with ctypes): callgrind's inclusive cost of the
@@ -519,6 +520,18 @@ def run_one(
     return {"total": total, "incl": incl, "info": info}
 
 
+def warm_cache(kind: str, path: str, *, videos: Path, lib: Path) -> None:
+    """One short plain run (no valgrind, instrumented and not) of the child: fills
+    numba's cache of the compiled kernels (``stereodist.jit``) before the counted runs."""
+    for instrumented in (True, False):
+        cmd = [sys.executable, os.path.abspath(__file__), "--child", "--kind", kind]
+        cmd += ["--path", path, "--n", "3", "--videos", str(videos), "--lib", str(lib)]
+        cmd += ["--calib-calls", "1"] + (["--instrumented"] if instrumented else [])
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            raise RuntimeError(f"warm-up {kind} {path}: exit {r.returncode}\n{r.stderr[-3000:]}")
+
+
 def exclusive(incl: dict[tuple[str, str], int]) -> dict[str, float]:
     """Exclusive cost of each stage: its trampolines' inclusive cost, minus its direct
     children's (see the module docstring)."""
@@ -588,6 +601,10 @@ def main(argv: list[str] | None = None) -> int:
                 calib_calls=args.calib_calls,
                 switch_interval=args.switch_interval,
             )
+            # compiled kernels (stereodist.jit, numba) are compiled on a machine's first
+            # run and loaded from numba's cache afterwards: a plain run first fills the
+            # cache, else the first callgrind run alone would count the compiler
+            warm_cache(kind, path, videos=videos, lib=lib)
             print(f"instructions.py: {kind} {path}: callgrind runs", file=sys.stderr)
             iN = run_one(kind, path, N, True, **kw)
             iM = run_one(kind, path, M, True, **kw)
