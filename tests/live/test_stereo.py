@@ -47,18 +47,36 @@ def test_covariance_matches_monte_carlo(setup):
 
 
 def test_cached_jacobians_are_within_one_percent(setup):
-    rig, st, _X, pl, pr = setup
+    """Jacobians at the nearest 4 px grid point vs at the pixel itself."""
+    _rig, st, _X, pl, pr = setup
     rl, rr = st.rectify_left(pl), st.rectify_right(pr)
     cached = st.covariance(pl, pr, rl, rr, 0.1)
-    exact = SparseStereo(rig)
-    exact._jacobians_cached = lambda px, side: exact.rectify_jacobians(px, side=side)
-    ref = exact.covariance(pl, pr, rl, rr, 0.1)
+    exact = (st.rectify_jacobians(pl, side="left"), st.rectify_jacobians(pr, side="right"))
+    ref = _reference_triangulate_cov(st, pl, pr, rl, rr, 0.1, jacobians=exact)[1]
     r = np.sqrt(np.diagonal(cached, axis1=1, axis2=2) / np.diagonal(ref, axis1=1, axis2=2))
     assert np.abs(r - 1).max() < 0.01
 
 
-def _reference_triangulate_cov(st, raw_l, raw_r, rl, rr, sigma):
-    """The numpy implementation the compiled kernels replaced (a reference copy)."""
+def _grid_jacobians(st, px, side):
+    """The Jacobians the pipeline cached: central differences (h = 0.5 px) of
+    OpenCV's rectification (``rectify_points``) at the nearest 4 px grid point
+    (``round`` half to even, as the cache keys were)."""
+    from stereodist.geometry.triangulation import rectify_points
+
+    g = np.array([[round(x / 4.0), round(y / 4.0)] for x, y in np.asarray(px).tolist()]) * 4.0
+    cam, R, P = (
+        (st.rig.left, st.rect.R1, st.rect.P1)
+        if side == "left"
+        else (st.rig.right, st.rect.R2, st.rect.P2)
+    )
+    offs = np.array([[0.5, 0], [-0.5, 0], [0, 0.5], [0, -0.5]])
+    r = rectify_points((g[:, None] + offs).reshape(-1, 2), cam, R, P).reshape(-1, 4, 2)
+    return np.stack([r[:, 0] - r[:, 1], r[:, 2] - r[:, 3]], axis=-1)  # (N, 2, 2), h = 0.5
+
+
+def _reference_triangulate_cov(st, raw_l, raw_r, rl, rr, sigma, jacobians=None):
+    """The numpy implementation the compiled kernels replaced (a reference copy), with
+    the grid Jacobians of the cache it used (or the given ones)."""
     n = len(rl)
     v = np.ones((n, 5))
     v[:, 0:2] = rl
@@ -67,8 +85,10 @@ def _reference_triangulate_cov(st, raw_l, raw_r, rl, rr, sigma):
     w = hq[:, 3]
     with np.errstate(divide="ignore", invalid="ignore"):
         X = hq[:, :3] / w[:, None]
-        JL = st._jacobians_cached(raw_l, "left")
-        JR = st._jacobians_cached(raw_r, "right")
+        if jacobians is None:
+            JL, JR = _grid_jacobians(st, raw_l, "left"), _grid_jacobians(st, raw_r, "right")
+        else:
+            JL, JR = jacobians
         B = (st._RQ[None] - X[:, :, None] * st._q3[None, None, :]) / w[:, None, None]
     ML = np.empty((n, 3, 2))
     ML[:, :, 0] = B[:, :, 0] + B[:, :, 2]

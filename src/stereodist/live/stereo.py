@@ -22,6 +22,7 @@ SYNOPSIS
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -31,96 +32,116 @@ from stereodist.jit import kernel, warm
 from stereodist.live.safety import disparity_range
 from stereodist.rig import StereoRig
 
-# Grid (px) on which rectification Jacobians are cached for the error propagation.
+# Grid (px) on which rectification Jacobians are evaluated for the error propagation
+# (the grid point nearest each pixel: _grid_jacobian).
 JACOBIAN_GRID_PX = 4.0
 
 
 @kernel
-def _rectify_kernel(
-    px: NDArray[np.float64],
-    cam: NDArray[np.float64],
-    k: NDArray[np.float64],
-    tilt: NDArray[np.float64],
-    RR: NDArray[np.float64],
-    max_iter: int,
-    eps: float,
-) -> NDArray[np.float64]:
-    """(N, 2) raw pixels -> (N, 2) rectified pixels: ``cv2.undistortPoints(px, K, dist,
-    R=R, P=P, criteria=(COUNT | EPS, max_iter, eps))``'s algorithm, compiled.
+def _rectify_point(u: float, v: float, rp: NDArray[np.float64], max_iter: int, eps: float):
+    """One raw pixel ``(u, v)`` -> its rectified pixel ``(x, y)``: the algorithm of
+    ``cv2.undistortPoints(px, K, dist, R=R, P=P, criteria=(COUNT | EPS, max_iter,
+    eps))``, compiled.
 
-    ARGUMENTS
-        px: (N, 2) raw pixels. cam: (4,) ``fx, fy, cx, cy``. k: (14,) distortion
-        coefficients (zero-padded). tilt, inverse tilt: (2, 3, 3) the tilted-sensor
-        matrices (identity without tilt). RR: (3, 3) ``P[:, :3] @ R``.
+    ``rp``: (45,) the view's packed parameters (:meth:`SparseStereo._pack`): ``fx, fy,
+    cx, cy``, the 14 distortion coefficients (zero-padded), the tilted-sensor matrix
+    and its inverse (3 x 3 each, row-major; the identity without tilt) and ``RR = P[:,
+    :3] @ R`` (row-major).
 
     The same iteration as OpenCV's: undo the tilt, then ``x = (x0 - delta(x)) *
     icdist(x)`` until the reprojection error is below ``eps`` px or ``max_iter``
-    iterations (the undistorted point stays at the normalised pixel when the radial
-    factor turns negative), then ``RR`` and the perspective division.
-    tests/live/test_stereo.py checks it against cv2.undistortPoints (1e-12 px).
+    iterations (the point stays at the normalised pixel when the radial factor turns
+    negative), then ``RR`` and the perspective division. tests/live/test_stereo.py
+    checks it against cv2.undistortPoints (1e-12 px).
     """
-    fx, fy, cx, cy = cam[0], cam[1], cam[2], cam[3]
+    fx, fy, cx, cy = rp[0], rp[1], rp[2], rp[3]
+    k = rp[4:18]
+    T = rp[18:27]
+    iT = rp[27:36]
+    RR = rp[36:45]
     ifx = 1.0 / fx
     ify = 1.0 / fy
-    T = tilt[0]
-    iT = tilt[1]
-    n = px.shape[0]
-    out = np.empty((n, 2))
-    for i in range(n):
-        u = px[i, 0]
-        v = px[i, 1]
-        x = (u - cx) * ifx
-        y = (v - cy) * ify
-        ux = iT[0, 0] * x + iT[0, 1] * y + iT[0, 2]
-        uy = iT[1, 0] * x + iT[1, 1] * y + iT[1, 2]
-        uz = iT[2, 0] * x + iT[2, 1] * y + iT[2, 2]
-        ip = 1.0 / uz if uz != 0.0 else 1.0
-        x = ip * ux
-        y = ip * uy
-        x0 = x
-        y0 = y
-        error = np.inf
-        j = 0
-        while True:
-            if j >= max_iter or error < eps:
-                break
-            j += 1
-            r2 = x * x + y * y
-            icdist = (1.0 + ((k[7] * r2 + k[6]) * r2 + k[5]) * r2) / (
-                1.0 + ((k[4] * r2 + k[1]) * r2 + k[0]) * r2
-            )
-            if icdist < 0.0:  # the model does not invert here: the normalised pixel
-                x = (u - cx) * ifx
-                y = (v - cy) * ify
-                break
-            dx = 2.0 * k[2] * x * y + k[3] * (r2 + 2.0 * x * x) + k[8] * r2 + k[9] * r2 * r2
-            dy = k[2] * (r2 + 2.0 * y * y) + 2.0 * k[3] * x * y + k[10] * r2 + k[11] * r2 * r2
-            x = (x0 - dx) * icdist
-            y = (y0 - dy) * icdist
-            # the reprojection error of this estimate (px)
-            r2 = x * x + y * y
-            r4 = r2 * r2
-            r6 = r4 * r2
-            a1 = 2.0 * x * y
-            a2 = r2 + 2.0 * x * x
-            a3 = r2 + 2.0 * y * y
-            cdist = 1.0 + k[0] * r2 + k[1] * r4 + k[4] * r6
-            icdist2 = 1.0 / (1.0 + k[5] * r2 + k[6] * r4 + k[7] * r6)
-            xd0 = x * cdist * icdist2 + k[2] * a1 + k[3] * a2 + k[8] * r2 + k[9] * r4
-            yd0 = y * cdist * icdist2 + k[2] * a3 + k[3] * a1 + k[10] * r2 + k[11] * r4
-            tx = T[0, 0] * xd0 + T[0, 1] * yd0 + T[0, 2]
-            ty = T[1, 0] * xd0 + T[1, 1] * yd0 + T[1, 2]
-            tz = T[2, 0] * xd0 + T[2, 1] * yd0 + T[2, 2]
-            ip = 1.0 / tz if tz != 0.0 else 1.0
-            ex = (ip * tx) * fx + cx - u
-            ey = (ip * ty) * fy + cy - v
-            error = math.sqrt(ex * ex + ey * ey)
-        xx = RR[0, 0] * x + RR[0, 1] * y + RR[0, 2]
-        yy = RR[1, 0] * x + RR[1, 1] * y + RR[1, 2]
-        ww = 1.0 / (RR[2, 0] * x + RR[2, 1] * y + RR[2, 2])
-        out[i, 0] = xx * ww
-        out[i, 1] = yy * ww
+    x = (u - cx) * ifx
+    y = (v - cy) * ify
+    ux = iT[0] * x + iT[1] * y + iT[2]
+    uy = iT[3] * x + iT[4] * y + iT[5]
+    uz = iT[6] * x + iT[7] * y + iT[8]
+    ip = 1.0 / uz if uz != 0.0 else 1.0
+    x = ip * ux
+    y = ip * uy
+    x0 = x
+    y0 = y
+    error = np.inf
+    j = 0
+    while j < max_iter and not error < eps:
+        j += 1
+        r2 = x * x + y * y
+        icdist = (1.0 + ((k[7] * r2 + k[6]) * r2 + k[5]) * r2) / (
+            1.0 + ((k[4] * r2 + k[1]) * r2 + k[0]) * r2
+        )
+        if icdist < 0.0:  # the model does not invert here: the normalised pixel
+            x = (u - cx) * ifx
+            y = (v - cy) * ify
+            break
+        dx = 2.0 * k[2] * x * y + k[3] * (r2 + 2.0 * x * x) + k[8] * r2 + k[9] * r2 * r2
+        dy = k[2] * (r2 + 2.0 * y * y) + 2.0 * k[3] * x * y + k[10] * r2 + k[11] * r2 * r2
+        x = (x0 - dx) * icdist
+        y = (y0 - dy) * icdist
+        # the reprojection error of this estimate (px)
+        r2 = x * x + y * y
+        r4 = r2 * r2
+        r6 = r4 * r2
+        a1 = 2.0 * x * y
+        a2 = r2 + 2.0 * x * x
+        a3 = r2 + 2.0 * y * y
+        cdist = 1.0 + k[0] * r2 + k[1] * r4 + k[4] * r6
+        icdist2 = 1.0 / (1.0 + k[5] * r2 + k[6] * r4 + k[7] * r6)
+        xd0 = x * cdist * icdist2 + k[2] * a1 + k[3] * a2 + k[8] * r2 + k[9] * r4
+        yd0 = y * cdist * icdist2 + k[2] * a3 + k[3] * a1 + k[10] * r2 + k[11] * r4
+        tx = T[0] * xd0 + T[1] * yd0 + T[2]
+        ty = T[3] * xd0 + T[4] * yd0 + T[5]
+        tz = T[6] * xd0 + T[7] * yd0 + T[8]
+        ip = 1.0 / tz if tz != 0.0 else 1.0
+        ex = (ip * tx) * fx + cx - u
+        ey = (ip * ty) * fy + cy - v
+        error = math.sqrt(ex * ex + ey * ey)
+    xx = RR[0] * x + RR[1] * y + RR[2]
+    yy = RR[3] * x + RR[4] * y + RR[5]
+    ww = 1.0 / (RR[6] * x + RR[7] * y + RR[8])
+    return xx * ww, yy * ww
+
+
+@kernel
+def _rectify_kernel(
+    px: NDArray[np.float64], rp: NDArray[np.float64], max_iter: int, eps: float
+) -> NDArray[np.float64]:
+    """(N, 2) raw pixels -> (N, 2) rectified pixels (:func:`_rectify_point`)."""
+    out = np.empty((px.shape[0], 2))
+    for i in range(px.shape[0]):
+        out[i, 0], out[i, 1] = _rectify_point(px[i, 0], px[i, 1], rp, max_iter, eps)
     return out
+
+
+@kernel
+def _grid_jacobian(
+    u: float, v: float, rp: NDArray[np.float64], max_iter: int, eps: float, J: NDArray[np.float64]
+) -> None:
+    """``J`` (2, 2) = d(rectified)/d(raw) at the grid point (``JACOBIAN_GRID_PX``) nearest
+    the raw pixel ``(u, v)``: :meth:`SparseStereo.rectify_jacobians` there (central
+    differences, h = 0.5 px): the Jacobian changes by < 1 % over 4 px, far below what
+    matters for a σ, and a grid point's Jacobian is the same number pair after pair."""
+    g = JACOBIAN_GRID_PX
+    h = 0.5
+    gx = np.rint(u / g) * g  # (half to even, as Python's round)
+    gy = np.rint(v / g) * g
+    ax, ay = _rectify_point(gx + h, gy + 0.0, rp, max_iter, eps)
+    bx, by = _rectify_point(gx - h, gy + 0.0, rp, max_iter, eps)
+    cx, cy = _rectify_point(gx + 0.0, gy + h, rp, max_iter, eps)
+    dx, dy = _rectify_point(gx + 0.0, gy - h, rp, max_iter, eps)
+    J[0, 0] = (ax - bx) / (2 * h)
+    J[1, 0] = (ay - by) / (2 * h)
+    J[0, 1] = (cx - dx) / (2 * h)
+    J[1, 1] = (cy - dy) / (2 * h)
 
 
 def _tilt_matrices(tau_x: float, tau_y: float) -> NDArray[np.float64]:
@@ -141,6 +162,20 @@ def _tilt_matrices(tau_x: float, tau_y: float) -> NDArray[np.float64]:
         ]
     )
     return np.stack([proj_z @ rxy, rxy.T @ inv_proj_z])
+
+
+def _pack_view(cam: Any, R: ArrayLike, P: ArrayLike) -> NDArray[np.float64]:
+    """(45,) one view's parameters for :func:`_rectify_point`."""
+    K = np.asarray(cam.K, np.float64)
+    k = np.zeros(14)
+    d = np.asarray(cam.dist, np.float64).ravel()
+    k[: d.size] = d
+    P3 = np.asarray(P, np.float64)[:, :3]
+    R3 = np.asarray(R, np.float64)
+    # RR = P3 @ R3 summed in OpenCV's order (plain loops)
+    RR = [sum(P3[a, c] * R3[c, b] for c in range(3)) for a in range(3) for b in range(3)]
+    tilt = _tilt_matrices(k[12], k[13])
+    return np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], k, tilt.ravel(), RR])
 
 
 @kernel
@@ -164,27 +199,34 @@ def _triangulate_kernel(
 
 @kernel
 def _triangulate_cov_kernel(
+    raw_l: NDArray[np.float64],
+    raw_r: NDArray[np.float64],
     rl: NDArray[np.float64],
     rr: NDArray[np.float64],
-    JL: NDArray[np.float64],
-    JR: NDArray[np.float64],
     s2: NDArray[np.float64],
-    K5T: NDArray[np.float64],
-    RQ: NDArray[np.float64],
-    q3: NDArray[np.float64],
+    consts: NDArray[np.float64],
+    max_iter: int,
+    eps: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Points and their covariances (:meth:`SparseStereo.triangulate_with_covariance`).
 
     ARGUMENTS
-        rl, rr: (N, 2) rectified pixels. JL, JR: (N, 2, 2) rectification Jacobians
-        at the raw pixels. s2: (N,) pixel variances (px²). K5T: (5, 4), RQ: (3, 3), q3:
-        (3,) :class:`SparseStereo`'s constants.
+        raw_l, raw_r: (N, 2) raw pixels; rl, rr: (N, 2) their rectified pixels. s2:
+        (N,) pixel variances (px²). consts: (122,) :class:`SparseStereo`'s constants
+        packed: K5T (5, 4), RQ (3, 3), q3 (3,), then each view's rectification
+        parameters (45,) (:func:`_rectify_point`). max_iter, eps: the undistortion's
+        criteria.
 
     RETURNED VALUE
         ``(X (N, 3), C (N, 3, 3))``: :func:`_triangulate_kernel`'s points, and
         ``s2 (G_L G_Lᵀ + G_R G_Rᵀ)`` with ``G_V = M_V J_V`` (the covariance method's
-        docstring).
+        docstring), J_V at the grid point nearest the raw pixel (:func:`_grid_jacobian`).
     """
+    K5T = consts[0:20].reshape(5, 4)
+    RQ = consts[20:29].reshape(3, 3)
+    q3 = consts[29:32]
+    rpl = consts[32:77]
+    rpr = consts[77:122]
     n = rl.shape[0]
     X = _triangulate_kernel(rl, rr, K5T)
     C = np.empty((n, 3, 3))
@@ -192,7 +234,11 @@ def _triangulate_cov_kernel(
     MR = np.empty((3, 2))
     GL = np.empty((3, 2))
     GR = np.empty((3, 2))
+    JL = np.empty((2, 2))
+    JR = np.empty((2, 2))
     for i in range(n):
+        _grid_jacobian(raw_l[i, 0], raw_l[i, 1], rpl, max_iter, eps, JL)
+        _grid_jacobian(raw_r[i, 0], raw_r[i, 1], rpr, max_iter, eps, JR)
         a, b, c, d = rl[i, 0], rl[i, 1], rr[i, 0], rr[i, 1]
         w = a * K5T[0, 3] + b * K5T[1, 3] + c * K5T[2, 3] + d * K5T[3, 3] + K5T[4, 3]
         for r in range(3):
@@ -206,8 +252,8 @@ def _triangulate_cov_kernel(
             MR[r, 1] = ML[r, 1]
         for r in range(3):
             for k in range(2):
-                GL[r, k] = ML[r, 0] * JL[i, 0, k] + ML[r, 1] * JL[i, 1, k]
-                GR[r, k] = MR[r, 0] * JR[i, 0, k] + MR[r, 1] * JR[i, 1, k]
+                GL[r, k] = ML[r, 0] * JL[0, k] + ML[r, 1] * JL[1, k]
+                GR[r, k] = MR[r, 0] * JR[0, k] + MR[r, 1] * JR[1, k]
         for r in range(3):
             for k in range(3):
                 v = GL[r, 0] * GL[k, 0] + GL[r, 1] * GL[k, 1]
@@ -239,7 +285,6 @@ class SparseStereo:
         self.f_px = r.f_px
         self.baseline_mm = abs(r.baseline_mm)
         self._R1T = r.R1.T
-        self._jcache: dict[tuple[str, int, int], NDArray[np.float64]] = {}
         self.disparity_px_range = disparity_range(self.f_px, self.baseline_mm, depth_range_mm)
         self._Pinv = [np.linalg.inv(r.P1[:, :3]), np.linalg.inv(r.P2[:, :3])]
         # Triangulation as one (4, 5) matrix on [x_L', y_L', x_R', y_R', 1]: the
@@ -254,29 +299,21 @@ class SparseStereo:
         self._K5T = np.ascontiguousarray((Qh @ C).T)  # (5, 4)
         self._RQ = np.ascontiguousarray(self._R1T @ r.Q[:3, :3])
         self._q3 = r.Q[3, :3].copy()
-        # rectification of points (_rectify_kernel): per view, (fx, fy, cx, cy), the 14
-        # distortion coefficients, the tilt matrices and RR = P[:, :3] @ R (as OpenCV)
-        self._rect_args = []
-        for cam, R, P in ((rig.left, r.R1, r.P1), (rig.right, r.R2, r.P2)):
-            K = np.asarray(cam.K, np.float64)
-            k = np.zeros(14)
-            d = np.asarray(cam.dist, np.float64).ravel()
-            k[: d.size] = d
-            P3 = np.asarray(P, np.float64)[:, :3]
-            R3 = np.asarray(R, np.float64)
-            RR = np.array(
-                [[sum(P3[a, c] * R3[c, b] for c in range(3)) for b in range(3)] for a in range(3)]
-            )
-            cam4 = np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2]])
-            self._rect_args.append((cam4, k, _tilt_matrices(k[12], k[13]), RR))
+        # rectification of points (_rectify_point): per view, (fx, fy, cx, cy), the 14
+        # distortion coefficients, the tilt matrices and RR = P[:, :3] @ R (as OpenCV
+        # computes it), packed in one (45,) array
+        self._rect_pack = [
+            _pack_view(rig.left, r.R1, r.P1),
+            _pack_view(rig.right, r.R2, r.P2),
+        ]
         _type, count, eps = FAST_UNDISTORT_CRITERIA
         self._crit = (int(count), float(eps))
+        self._tc = np.concatenate([self._K5T.ravel(), self._RQ.ravel(), self._q3, *self._rect_pack])
         # compile the kernels now, not on the first pair
-        warm(_rectify_kernel, np.zeros((1, 2)), *self._rect_args[0], *self._crit)
+        warm(_rectify_kernel, np.zeros((1, 2)), self._rect_pack[0], *self._crit)
         one = np.ones((1, 2))
         warm(_triangulate_kernel, one, one, self._K5T)
-        J = np.ones((1, 2, 2))
-        warm(_triangulate_cov_kernel, one, one, J, J, np.ones(1), self._K5T, self._RQ, self._q3)
+        warm(_triangulate_cov_kernel, one, one, one, one, np.ones(1), self._tc, *self._crit)
 
     # -- raw <-> rectified ------------------------------------------------------------
     def rectify_left(self, px: ArrayLike) -> NDArray[np.float64]:
@@ -293,8 +330,7 @@ class SparseStereo:
         (``cv2.undistortPoints`` with ``FAST_UNDISTORT_CRITERIA``), compiled
         (:func:`_rectify_kernel`: the same iteration, ~1 µs instead of ~12 µs)."""
         p = np.ascontiguousarray(px, np.float64).reshape(-1, 2)
-        cam, k, tilt, RR = self._rect_args[i]
-        return _rectify_kernel(p, cam, k, tilt, RR, self._crit[0], self._crit[1])
+        return _rectify_kernel(p, self._rect_pack[i], self._crit[0], self._crit[1])
 
     def unrectify(self, uv: ArrayLike, *, side: str) -> NDArray[np.float64]:
         """(..., 2) rectified pixels -> (..., 2) raw (distorted) pixels of ``side``.
@@ -323,23 +359,6 @@ class SparseStereo:
         J[:, :, 1] = (r[:, 2] - r[:, 3]) / (2 * h)
         return J
 
-    def _jacobians_cached(self, px: ArrayLike, side: str) -> NDArray[np.float64]:
-        """:meth:`rectify_jacobians` on a 4 px grid, cached: the lens's Jacobian changes
-        by < 1 % over 4 px, far below what matters for a σ, and the live path asks for
-        the same places pair after pair."""
-        p = np.asarray(px, np.float64).reshape(-1, 2)
-        keys = [
-            (side, round(x / JACOBIAN_GRID_PX), round(y / JACOBIAN_GRID_PX)) for x, y in p.tolist()
-        ]
-        missing = [k for k in dict.fromkeys(keys) if k not in self._jcache]
-        if missing:
-            if len(self._jcache) > 20000:
-                self._jcache.clear()
-            g = np.array([[k[1], k[2]] for k in missing], np.float64) * JACOBIAN_GRID_PX
-            for k, J in zip(missing, self.rectify_jacobians(g, side=side), strict=True):
-                self._jcache[k] = J
-        return np.array([self._jcache[k] for k in keys])
-
     # -- rectified -> 3D ----------------------------------------------------------------
     def triangulate(self, rect_left: ArrayLike, rect_right: ArrayLike) -> NDArray[np.float64]:
         """(N, 2) rectified left and right pixels -> (N, 3) points in frame L (mm).
@@ -366,9 +385,9 @@ class SparseStereo:
         n = len(rl)
         s2 = np.asarray(sigma_px, np.float64) ** 2  # () or (n,)
         s2 = np.full(n, float(s2)) if s2.ndim == 0 else np.ascontiguousarray(s2.reshape(n))
-        JL = self._jacobians_cached(raw_left, "left")
-        JR = self._jacobians_cached(raw_right, "right")
-        return _triangulate_cov_kernel(rl, rr, JL, JR, s2, self._K5T, self._RQ, self._q3)
+        pl = np.ascontiguousarray(raw_left, np.float64).reshape(-1, 2)
+        pr = np.ascontiguousarray(raw_right, np.float64).reshape(-1, 2)
+        return _triangulate_cov_kernel(pl, pr, rl, rr, s2, self._tc, *self._crit)
 
     def covariance(
         self,
