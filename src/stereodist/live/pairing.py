@@ -212,8 +212,8 @@ class PairingMonitor:
                 self._tracks.pop(name, None)  # the motion must be seen on consecutive pairs
                 continue
             seen.add(name)
-            lx, ly = np.asarray(lp, np.float64).reshape(2).tolist()
-            rx, ry = np.asarray(rp, np.float64).reshape(2).tolist()
+            lx, ly = _xy(lp)
+            rx, ry = _xy(rp)
             tr = self._tracks.get(name)
             self._tracks[name] = _Track(index, (lx, ly), (rx, ry))
             if tr is None or index <= tr.index or not all(map(math.isfinite, (lx, ly, rx, ry))):
@@ -282,6 +282,14 @@ class PairingMonitor:
         if math.hypot(*v) < self.config.min_motion_px:
             return None
         return _steps2(v, v_ref)
+
+
+def _xy(p: Any) -> list[float]:
+    """A pixel (2,) as two Python floats (a float array's own ``tolist``: ~5x cheaper
+    than converting it first)."""
+    if type(p) is np.ndarray and p.shape == (2,) and p.dtype.kind == "f":
+        return p.tolist()
+    return np.asarray(p, np.float64).reshape(2).tolist()
 
 
 def _driver_skew_ms(meta: dict[str, Any] | None) -> float | None:
