@@ -25,8 +25,9 @@ Method (docs/live.md, "Instruction budget"):
   publisher on ``/dev/null``), every pair measured; the naive path reads the same
   source and runs ``stereodist.bench.live.NaivePath``'s recipe. Per pair = the
   difference of an N-pair and an M-pair run divided by N - M (start-up, imports, the
-  first full-image search cancel). A plain run first fills numba's cache of the
-  compiled kernels, so no counted run includes the compiler.
+  first full-image search cancel). A short run under ``valgrind --tool=none`` first
+  fills numba's cache of the compiled kernels (per CPU: valgrind's emulated CPU is
+  not the host's), so no counted run includes the compiler.
 - Stages: Python functions are invisible to callgrind, so in the instrumented runs
   each stage function is called through a C trampoline (``sd__OUTER__STAGE(cb)``,
   compiled here with gcc, called with ctypes): callgrind's inclusive cost of the
@@ -521,13 +522,17 @@ def run_one(
 
 
 def warm_cache(kind: str, path: str, *, videos: Path, lib: Path) -> None:
-    """One short plain run (no valgrind, instrumented and not) of the child: fills
-    numba's cache of the compiled kernels (``stereodist.jit``) before the counted runs."""
+    """One short run of the child under ``valgrind --tool=none`` (no counting, ~5x
+    faster than callgrind): fills numba's cache of the compiled kernels
+    (``stereodist.jit``) before the counted runs. Under valgrind, not natively:
+    numba's cache is per CPU and valgrind's emulated CPU is not the host's."""
     for instrumented in (True, False):
-        cmd = [sys.executable, os.path.abspath(__file__), "--child", "--kind", kind]
-        cmd += ["--path", path, "--n", "3", "--videos", str(videos), "--lib", str(lib)]
-        cmd += ["--calib-calls", "1"] + (["--instrumented"] if instrumented else [])
-        r = subprocess.run(cmd, capture_output=True, text=True)
+        cmd = ["valgrind", "--tool=none", sys.executable, os.path.abspath(__file__)]
+        cmd += ["--child", "--kind", kind, "--path", path, "--n", "3"]
+        cmd += ["--videos", str(videos), "--lib", str(lib), "--calib-calls", "1"]
+        cmd += ["--instrumented"] if instrumented else []
+        env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+        r = subprocess.run(cmd, capture_output=True, text=True, env=env)
         if r.returncode != 0:
             raise RuntimeError(f"warm-up {kind} {path}: exit {r.returncode}\n{r.stderr[-3000:]}")
 
@@ -601,9 +606,9 @@ def main(argv: list[str] | None = None) -> int:
                 calib_calls=args.calib_calls,
                 switch_interval=args.switch_interval,
             )
-            # compiled kernels (stereodist.jit, numba) are compiled on a machine's first
-            # run and loaded from numba's cache afterwards: a plain run first fills the
-            # cache, else the first callgrind run alone would count the compiler
+            # compiled kernels (stereodist.jit, numba) are compiled on a CPU's first run
+            # and loaded from numba's cache afterwards: a run under valgrind first fills
+            # the cache, else the first callgrind run alone would count the compiler
             warm_cache(kind, path, videos=videos, lib=lib)
             print(f"instructions.py: {kind} {path}: callgrind runs", file=sys.stderr)
             iN = run_one(kind, path, N, True, **kw)
