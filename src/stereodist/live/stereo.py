@@ -21,15 +21,245 @@ SYNOPSIS
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from stereodist.geometry.triangulation import rectification_of, rectify_points
+from stereodist.geometry.triangulation import FAST_UNDISTORT_CRITERIA, rectification_of
+from stereodist.jit import kernel, warm
 from stereodist.live.safety import disparity_range
 from stereodist.rig import StereoRig
 
-# Grid (px) on which rectification Jacobians are cached for the error propagation.
+# Grid (px) on which rectification Jacobians are evaluated for the error propagation
+# (the grid point nearest each pixel: _grid_jacobian).
 JACOBIAN_GRID_PX = 4.0
+
+
+@kernel
+def _rectify_point(u: float, v: float, rp: NDArray[np.float64], max_iter: int, eps: float):
+    """One raw pixel ``(u, v)`` -> its rectified pixel ``(x, y)``: the algorithm of
+    ``cv2.undistortPoints(px, K, dist, R=R, P=P, criteria=(COUNT | EPS, max_iter,
+    eps))``, compiled.
+
+    ``rp``: (45,) the view's packed parameters (:meth:`SparseStereo._pack`): ``fx, fy,
+    cx, cy``, the 14 distortion coefficients (zero-padded), the tilted-sensor matrix
+    and its inverse (3 x 3 each, row-major; the identity without tilt) and ``RR = P[:,
+    :3] @ R`` (row-major).
+
+    The same iteration as OpenCV's: undo the tilt, then ``x = (x0 - delta(x)) *
+    icdist(x)`` until the reprojection error is below ``eps`` px or ``max_iter``
+    iterations (the point stays at the normalised pixel when the radial factor turns
+    negative), then ``RR`` and the perspective division. tests/live/test_stereo.py
+    checks it against cv2.undistortPoints (1e-12 px).
+    """
+    fx, fy, cx, cy = rp[0], rp[1], rp[2], rp[3]
+    k = rp[4:18]
+    T = rp[18:27]
+    iT = rp[27:36]
+    RR = rp[36:45]
+    ifx = 1.0 / fx
+    ify = 1.0 / fy
+    x = (u - cx) * ifx
+    y = (v - cy) * ify
+    ux = iT[0] * x + iT[1] * y + iT[2]
+    uy = iT[3] * x + iT[4] * y + iT[5]
+    uz = iT[6] * x + iT[7] * y + iT[8]
+    ip = 1.0 / uz if uz != 0.0 else 1.0
+    x = ip * ux
+    y = ip * uy
+    x0 = x
+    y0 = y
+    error = np.inf
+    j = 0
+    while j < max_iter and not error < eps:
+        j += 1
+        r2 = x * x + y * y
+        icdist = (1.0 + ((k[7] * r2 + k[6]) * r2 + k[5]) * r2) / (
+            1.0 + ((k[4] * r2 + k[1]) * r2 + k[0]) * r2
+        )
+        if icdist < 0.0:  # the model does not invert here: the normalised pixel
+            x = (u - cx) * ifx
+            y = (v - cy) * ify
+            break
+        dx = 2.0 * k[2] * x * y + k[3] * (r2 + 2.0 * x * x) + k[8] * r2 + k[9] * r2 * r2
+        dy = k[2] * (r2 + 2.0 * y * y) + 2.0 * k[3] * x * y + k[10] * r2 + k[11] * r2 * r2
+        x = (x0 - dx) * icdist
+        y = (y0 - dy) * icdist
+        # the reprojection error of this estimate (px)
+        r2 = x * x + y * y
+        r4 = r2 * r2
+        r6 = r4 * r2
+        a1 = 2.0 * x * y
+        a2 = r2 + 2.0 * x * x
+        a3 = r2 + 2.0 * y * y
+        cdist = 1.0 + k[0] * r2 + k[1] * r4 + k[4] * r6
+        icdist2 = 1.0 / (1.0 + k[5] * r2 + k[6] * r4 + k[7] * r6)
+        xd0 = x * cdist * icdist2 + k[2] * a1 + k[3] * a2 + k[8] * r2 + k[9] * r4
+        yd0 = y * cdist * icdist2 + k[2] * a3 + k[3] * a1 + k[10] * r2 + k[11] * r4
+        tx = T[0] * xd0 + T[1] * yd0 + T[2]
+        ty = T[3] * xd0 + T[4] * yd0 + T[5]
+        tz = T[6] * xd0 + T[7] * yd0 + T[8]
+        ip = 1.0 / tz if tz != 0.0 else 1.0
+        ex = (ip * tx) * fx + cx - u
+        ey = (ip * ty) * fy + cy - v
+        error = math.sqrt(ex * ex + ey * ey)
+    xx = RR[0] * x + RR[1] * y + RR[2]
+    yy = RR[3] * x + RR[4] * y + RR[5]
+    ww = 1.0 / (RR[6] * x + RR[7] * y + RR[8])
+    return xx * ww, yy * ww
+
+
+@kernel
+def _rectify_kernel(
+    px: NDArray[np.float64], rp: NDArray[np.float64], max_iter: int, eps: float
+) -> NDArray[np.float64]:
+    """(N, 2) raw pixels -> (N, 2) rectified pixels (:func:`_rectify_point`)."""
+    out = np.empty((px.shape[0], 2))
+    for i in range(px.shape[0]):
+        out[i, 0], out[i, 1] = _rectify_point(px[i, 0], px[i, 1], rp, max_iter, eps)
+    return out
+
+
+@kernel
+def _grid_jacobian(
+    u: float, v: float, rp: NDArray[np.float64], max_iter: int, eps: float, J: NDArray[np.float64]
+) -> None:
+    """``J`` (2, 2) = d(rectified)/d(raw) at the grid point (``JACOBIAN_GRID_PX``) nearest
+    the raw pixel ``(u, v)``: :meth:`SparseStereo.rectify_jacobians` there (central
+    differences, h = 0.5 px): the Jacobian changes by < 1 % over 4 px, far below what
+    matters for a σ, and a grid point's Jacobian is the same number pair after pair."""
+    g = JACOBIAN_GRID_PX
+    h = 0.5
+    gx = np.rint(u / g) * g  # (half to even, as Python's round)
+    gy = np.rint(v / g) * g
+    ax, ay = _rectify_point(gx + h, gy + 0.0, rp, max_iter, eps)
+    bx, by = _rectify_point(gx - h, gy + 0.0, rp, max_iter, eps)
+    cx, cy = _rectify_point(gx + 0.0, gy + h, rp, max_iter, eps)
+    dx, dy = _rectify_point(gx + 0.0, gy - h, rp, max_iter, eps)
+    J[0, 0] = (ax - bx) / (2 * h)
+    J[1, 0] = (ay - by) / (2 * h)
+    J[0, 1] = (cx - dx) / (2 * h)
+    J[1, 1] = (cy - dy) / (2 * h)
+
+
+def _tilt_matrices(tau_x: float, tau_y: float) -> NDArray[np.float64]:
+    """(2, 3, 3) OpenCV's tilted-sensor projection matrix and its inverse
+    (``computeTiltProjectionMatrix``; the identity for a sensor without tilt)."""
+    if tau_x == 0.0 and tau_y == 0.0:
+        return np.stack([np.eye(3), np.eye(3)])
+    cx, sx, cy, sy = math.cos(tau_x), math.sin(tau_x), math.cos(tau_y), math.sin(tau_y)
+    rot_x = np.array([[1.0, 0, 0], [0, cx, sx], [0, -sx, cx]])
+    rot_y = np.array([[cy, 0, -sy], [0, 1.0, 0], [sy, 0, cy]])
+    rxy = rot_y @ rot_x
+    proj_z = np.array([[rxy[2, 2], 0, -rxy[0, 2]], [0, rxy[2, 2], -rxy[1, 2]], [0, 0, 1.0]])
+    inv_proj_z = np.array(
+        [
+            [1.0 / rxy[2, 2], 0, rxy[0, 2] / rxy[2, 2]],
+            [0, 1.0 / rxy[2, 2], rxy[1, 2] / rxy[2, 2]],
+            [0, 0, 1.0],
+        ]
+    )
+    return np.stack([proj_z @ rxy, rxy.T @ inv_proj_z])
+
+
+def _pack_view(cam: Any, R: ArrayLike, P: ArrayLike) -> NDArray[np.float64]:
+    """(45,) one view's parameters for :func:`_rectify_point`."""
+    K = np.asarray(cam.K, np.float64)
+    k = np.zeros(14)
+    d = np.asarray(cam.dist, np.float64).ravel()
+    k[: d.size] = d
+    P3 = np.asarray(P, np.float64)[:, :3]
+    R3 = np.asarray(R, np.float64)
+    # RR = P3 @ R3 summed in OpenCV's order (plain loops)
+    RR = [sum(P3[a, c] * R3[c, b] for c in range(3)) for a in range(3) for b in range(3)]
+    tilt = _tilt_matrices(k[12], k[13])
+    return np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], k, tilt.ravel(), RR])
+
+
+@kernel
+def _triangulate_kernel(
+    rl: NDArray[np.float64], rr: NDArray[np.float64], K5T: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(N, 2) rectified left and right pixels -> (N, 3) points: the homogeneous point
+    ``[x_L', y_L', x_R', y_R', 1] @ K5T`` (:class:`SparseStereo`'s (5, 4) matrix),
+    divided by its last coordinate (zero disparity: infinities or NaN)."""
+    n = rl.shape[0]
+    X = np.empty((n, 3))
+    for i in range(n):
+        a, b, c, d = rl[i, 0], rl[i, 1], rr[i, 0], rr[i, 1]
+        w = a * K5T[0, 3] + b * K5T[1, 3] + c * K5T[2, 3] + d * K5T[3, 3] + K5T[4, 3]
+        for j in range(3):
+            X[i, j] = (
+                a * K5T[0, j] + b * K5T[1, j] + c * K5T[2, j] + d * K5T[3, j] + K5T[4, j]
+            ) / w
+    return X
+
+
+@kernel
+def _triangulate_cov_kernel(
+    raw_l: NDArray[np.float64],
+    raw_r: NDArray[np.float64],
+    rl: NDArray[np.float64],
+    rr: NDArray[np.float64],
+    s2: NDArray[np.float64],
+    consts: NDArray[np.float64],
+    max_iter: int,
+    eps: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Points and their covariances (:meth:`SparseStereo.triangulate_with_covariance`).
+
+    ARGUMENTS
+        raw_l, raw_r: (N, 2) raw pixels; rl, rr: (N, 2) their rectified pixels. s2:
+        (N,) pixel variances (px²). consts: (122,) :class:`SparseStereo`'s constants
+        packed: K5T (5, 4), RQ (3, 3), q3 (3,), then each view's rectification
+        parameters (45,) (:func:`_rectify_point`). max_iter, eps: the undistortion's
+        criteria.
+
+    RETURNED VALUE
+        ``(X (N, 3), C (N, 3, 3))``: :func:`_triangulate_kernel`'s points, and
+        ``s2 (G_L G_Lᵀ + G_R G_Rᵀ)`` with ``G_V = M_V J_V`` (the covariance method's
+        docstring), J_V at the grid point nearest the raw pixel (:func:`_grid_jacobian`).
+    """
+    K5T = consts[0:20].reshape(5, 4)
+    RQ = consts[20:29].reshape(3, 3)
+    q3 = consts[29:32]
+    rpl = consts[32:77]
+    rpr = consts[77:122]
+    n = rl.shape[0]
+    X = _triangulate_kernel(rl, rr, K5T)
+    C = np.empty((n, 3, 3))
+    ML = np.empty((3, 2))
+    MR = np.empty((3, 2))
+    GL = np.empty((3, 2))
+    GR = np.empty((3, 2))
+    JL = np.empty((2, 2))
+    JR = np.empty((2, 2))
+    for i in range(n):
+        _grid_jacobian(raw_l[i, 0], raw_l[i, 1], rpl, max_iter, eps, JL)
+        _grid_jacobian(raw_r[i, 0], raw_r[i, 1], rpr, max_iter, eps, JR)
+        a, b, c, d = rl[i, 0], rl[i, 1], rr[i, 0], rr[i, 1]
+        w = a * K5T[0, 3] + b * K5T[1, 3] + c * K5T[2, 3] + d * K5T[3, 3] + K5T[4, 3]
+        for r in range(3):
+            # B = dX_L / d(x, y, d) = (R1ᵀ Q[:3, :3] - X_L Q[3, :3]) / w
+            b0 = (RQ[r, 0] - X[i, r] * q3[0]) / w
+            b1 = (RQ[r, 1] - X[i, r] * q3[1]) / w
+            b2 = (RQ[r, 2] - X[i, r] * q3[2]) / w
+            ML[r, 0] = b0 + b2
+            ML[r, 1] = 0.5 * b1
+            MR[r, 0] = -b2
+            MR[r, 1] = ML[r, 1]
+        for r in range(3):
+            for k in range(2):
+                GL[r, k] = ML[r, 0] * JL[0, k] + ML[r, 1] * JL[1, k]
+                GR[r, k] = MR[r, 0] * JR[0, k] + MR[r, 1] * JR[1, k]
+        for r in range(3):
+            for k in range(3):
+                v = GL[r, 0] * GL[k, 0] + GL[r, 1] * GL[k, 1]
+                v += GR[r, 0] * GR[k, 0] + GR[r, 1] * GR[k, 1]
+                C[i, r, k] = v * s2[i]
+    return X, C
 
 
 class SparseStereo:
@@ -55,7 +285,6 @@ class SparseStereo:
         self.f_px = r.f_px
         self.baseline_mm = abs(r.baseline_mm)
         self._R1T = r.R1.T
-        self._jcache: dict[tuple[str, int, int], NDArray[np.float64]] = {}
         self.disparity_px_range = disparity_range(self.f_px, self.baseline_mm, depth_range_mm)
         self._Pinv = [np.linalg.inv(r.P1[:, :3]), np.linalg.inv(r.P2[:, :3])]
         # Triangulation as one (4, 5) matrix on [x_L', y_L', x_R', y_R', 1]: the
@@ -68,21 +297,40 @@ class SparseStereo:
         Qh = r.Q.copy()
         Qh[:3] = self._R1T @ Qh[:3]
         self._K5T = np.ascontiguousarray((Qh @ C).T)  # (5, 4)
-        self._RQ = self._R1T @ r.Q[:3, :3]
+        self._RQ = np.ascontiguousarray(self._R1T @ r.Q[:3, :3])
         self._q3 = r.Q[3, :3].copy()
+        # rectification of points (_rectify_point): per view, (fx, fy, cx, cy), the 14
+        # distortion coefficients, the tilt matrices and RR = P[:, :3] @ R (as OpenCV
+        # computes it), packed in one (45,) array
+        self._rect_pack = [
+            _pack_view(rig.left, r.R1, r.P1),
+            _pack_view(rig.right, r.R2, r.P2),
+        ]
+        _type, count, eps = FAST_UNDISTORT_CRITERIA
+        self._crit = (int(count), float(eps))
+        self._tc = np.concatenate([self._K5T.ravel(), self._RQ.ravel(), self._q3, *self._rect_pack])
+        # compile the kernels now, not on the first pair
+        warm(_rectify_kernel, np.zeros((1, 2)), self._rect_pack[0], *self._crit)
+        one = np.ones((1, 2))
+        warm(_triangulate_kernel, one, one, self._K5T)
+        warm(_triangulate_cov_kernel, one, one, one, one, np.ones(1), self._tc, *self._crit)
 
     # -- raw <-> rectified ------------------------------------------------------------
     def rectify_left(self, px: ArrayLike) -> NDArray[np.float64]:
         """(N, 2) raw left pixels -> (N, 2) rectified left pixels."""
-        return rectify_points(
-            np.asarray(px, np.float64).reshape(-1, 2), self.rig.left, self.rect.R1, self.rect.P1
-        )
+        return self._rectify(px, 0)
 
     def rectify_right(self, px: ArrayLike) -> NDArray[np.float64]:
         """(N, 2) raw right pixels -> (N, 2) rectified right pixels."""
-        return rectify_points(
-            np.asarray(px, np.float64).reshape(-1, 2), self.rig.right, self.rect.R2, self.rect.P2
-        )
+        return self._rectify(px, 1)
+
+    def _rectify(self, px: ArrayLike, i: int) -> NDArray[np.float64]:
+        """Raw pixels of view ``i`` (0 left, 1 right) -> rectified: what
+        :func:`~stereodist.geometry.triangulation.rectify_points` gives
+        (``cv2.undistortPoints`` with ``FAST_UNDISTORT_CRITERIA``), compiled
+        (:func:`_rectify_kernel`: the same iteration, ~1 µs instead of ~12 µs)."""
+        p = np.ascontiguousarray(px, np.float64).reshape(-1, 2)
+        return _rectify_kernel(p, self._rect_pack[i], self._crit[0], self._crit[1])
 
     def unrectify(self, uv: ArrayLike, *, side: str) -> NDArray[np.float64]:
         """(..., 2) rectified pixels -> (..., 2) raw (distorted) pixels of ``side``.
@@ -111,42 +359,35 @@ class SparseStereo:
         J[:, :, 1] = (r[:, 2] - r[:, 3]) / (2 * h)
         return J
 
-    def _jacobians_cached(self, px: ArrayLike, side: str) -> NDArray[np.float64]:
-        """:meth:`rectify_jacobians` on a 4 px grid, cached: the lens's Jacobian changes
-        by < 1 % over 4 px, far below what matters for a σ, and the live path asks for
-        the same places pair after pair."""
-        p = np.asarray(px, np.float64).reshape(-1, 2)
-        keys = [
-            (side, round(x / JACOBIAN_GRID_PX), round(y / JACOBIAN_GRID_PX)) for x, y in p.tolist()
-        ]
-        missing = [k for k in dict.fromkeys(keys) if k not in self._jcache]
-        if missing:
-            if len(self._jcache) > 20000:
-                self._jcache.clear()
-            g = np.array([[k[1], k[2]] for k in missing], np.float64) * JACOBIAN_GRID_PX
-            for k, J in zip(missing, self.rectify_jacobians(g, side=side), strict=True):
-                self._jcache[k] = J
-        return np.array([self._jcache[k] for k in keys])
-
     # -- rectified -> 3D ----------------------------------------------------------------
-    def _homog(self, rl: NDArray[np.float64], rr: NDArray[np.float64]) -> NDArray[np.float64]:
-        """(N, 4) homogeneous points: first three coordinates in frame L (see __init__)."""
-        v = np.ones((len(rl), 5))
-        v[:, 0:2] = rl
-        v[:, 2:4] = rr
-        return v @ self._K5T
-
     def triangulate(self, rect_left: ArrayLike, rect_right: ArrayLike) -> NDArray[np.float64]:
         """(N, 2) rectified left and right pixels -> (N, 3) points in frame L (mm).
 
         The rectified y of the two views is averaged; the disparity is
         ``x_L' - x_R'``. Points with zero disparity give infinities.
         """
-        rl = np.asarray(rect_left, np.float64).reshape(-1, 2)
-        rr = np.asarray(rect_right, np.float64).reshape(-1, 2)
-        hq = self._homog(rl, rr)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return hq[:, :3] / hq[:, 3:4]
+        rl = np.ascontiguousarray(rect_left, np.float64).reshape(-1, 2)
+        rr = np.ascontiguousarray(rect_right, np.float64).reshape(-1, 2)
+        return _triangulate_kernel(rl, rr, self._K5T)
+
+    def triangulate_with_covariance(
+        self,
+        raw_left: ArrayLike,
+        raw_right: ArrayLike,
+        rect_left: ArrayLike,
+        rect_right: ArrayLike,
+        sigma_px: ArrayLike,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`triangulate` and :meth:`covariance` of the same points in one call:
+        ``(X (N, 3), C (N, 3, 3))`` (the live path's per-pair call)."""
+        rl = np.ascontiguousarray(rect_left, np.float64).reshape(-1, 2)
+        rr = np.ascontiguousarray(rect_right, np.float64).reshape(-1, 2)
+        n = len(rl)
+        s2 = np.asarray(sigma_px, np.float64) ** 2  # () or (n,)
+        s2 = np.full(n, float(s2)) if s2.ndim == 0 else np.ascontiguousarray(s2.reshape(n))
+        pl = np.ascontiguousarray(raw_left, np.float64).reshape(-1, 2)
+        pr = np.ascontiguousarray(raw_right, np.float64).reshape(-1, 2)
+        return _triangulate_cov_kernel(pl, pr, rl, rr, s2, self._tc, *self._crit)
 
     def covariance(
         self,
@@ -164,29 +405,10 @@ class SparseStereo:
         (2, 2) rectification Jacobian of view V at the raw pixel and M_V the (3, 2)
         derivative of the frame-L point with respect to that view's rectified pixel,
         ``M = dX_L/d(x, y, d) · d(x, y, d)/d(x_L', y_L', x_R', y_R')`` with
-        ``dX_L/d(x, y, d) = (R1ᵀ Q[:3, :3] - X_L Q[3, :3]) / w``.
+        ``dX_L/d(x, y, d) = (R1ᵀ Q[:3, :3] - X_L Q[3, :3]) / w``; ``d(x, y, d) /
+        d(x_L', y_L') = [[1, 0], [0, 1/2], [1, 0]]``, ``/ d(x_R', y_R') = [[0, 0], [0,
+        1/2], [-1, 0]]`` (compiled: :func:`_triangulate_cov_kernel`).
         """
-        rl = np.asarray(rect_left, np.float64).reshape(-1, 2)
-        rr = np.asarray(rect_right, np.float64).reshape(-1, 2)
-        n = len(rl)
-        s2 = np.asarray(sigma_px, np.float64) ** 2  # () or (n,)
-        JL = self._jacobians_cached(raw_left, "left")
-        JR = self._jacobians_cached(raw_right, "right")
-        hq = self._homog(rl, rr)
-        w = hq[:, 3]
-        X = hq[:, :3] / w[:, None]
-        B = (self._RQ[None] - X[:, :, None] * self._q3[None, None, :]) / w[:, None, None]
-        # d(x, y, d) / d(x_L', y_L') = [[1, 0], [0, 1/2], [1, 0]]; / d(x_R', y_R') =
-        # [[0, 0], [0, 1/2], [-1, 0]]
-        ML = np.empty((n, 3, 2))
-        ML[:, :, 0] = B[:, :, 0] + B[:, :, 2]
-        ML[:, :, 1] = 0.5 * B[:, :, 1]
-        MR = np.empty((n, 3, 2))
-        MR[:, :, 0] = -B[:, :, 2]
-        MR[:, :, 1] = ML[:, :, 1]
-        GL = ML @ JL
-        GR = MR @ JR
-        cov = GL @ GL.transpose(0, 2, 1)
-        cov += GR @ GR.transpose(0, 2, 1)
-        cov *= s2 if s2.ndim == 0 else s2.reshape(n, 1, 1)
-        return cov
+        return self.triangulate_with_covariance(
+            raw_left, raw_right, rect_left, rect_right, sigma_px
+        )[1]
