@@ -43,17 +43,20 @@ from numpy.typing import NDArray
 
 from stereodist.errors import InputError
 from stereodist.geometry.conic import (
+    _hf_fit,
     disc_conic,
     disc_normals,
     fit_ellipse,
     true_centre_pixels,
 )
+from stereodist.geometry.conic import warm_kernels as conic_warm_kernels
 from stereodist.geometry.triangulation import (
     rectification_of,
     rectify_points,
     triangulate,
 )
 from stereodist.geometry.uncertainty import distance_sigma
+from stereodist.jit import kernel, warm
 from stereodist.rig import StereoRig
 from stereodist.sources.ycbcr import YCbCrImage, bgr_pixel, bgr_window
 
@@ -168,172 +171,323 @@ def _guesses_blobs(mask: NDArray[np.uint8], min_r: float, max_r: float) -> list[
 
 
 # ----------------------------------------------------------------------------- refinement
-# Per-disc work is on ~60 rays of 25 samples: numpy's per-call overhead, not arithmetic,
-# dominates, so the hot path below keeps the number of array operations small (one
-# cv2.remap for all rays, cached ray directions, sort-based medians, OpenCV's direct
-# ellipse fit) while computing exactly what the original formulation computed.
+# Per disc and view: ~60 radial profiles of 25 bilinear samples, the 50 % crossings,
+# an outlier-rejecting direct ellipse fit, one or two passes. In numpy each of its
+# few hundred small operations cost its call overhead; here the whole refinement is
+# one compiled call (stereodist.jit): _refine_k.
 _N_SAMPLES = 25
 _K_LEVEL = 4
-_SAMPLE_IDX = np.arange(_N_SAMPLES, dtype=np.float64)
-_CROSS_DIST = np.abs(np.arange(_N_SAMPLES - 1) + 0.5 - (_N_SAMPLES - 1) / 2)
-_CROSS_SCORE = (2 * _N_SAMPLES - 2 * _CROSS_DIST).astype(np.int8)  # > 0, falls with distance
-_LEVEL_WEIGHTS = np.zeros((_N_SAMPLES, 2), np.float32)
-_LEVEL_WEIGHTS[:_K_LEVEL, 0] = _LEVEL_WEIGHTS[-_K_LEVEL:, 1] = 1.0 / _K_LEVEL
-_RAY_CACHE: dict[int, tuple[NDArray, ...]] = {}
-# the window of a ray is ±0.45 of the guess's radius r in its direction, at least
-# ±2.5 px, at most ±0.85 r: proportional (t = r * _UNIT_T) whenever 0.45 r >= 2.5
-_UNIT_T = 0.55 + (0.9 / (_N_SAMPLES - 1)) * _SAMPLE_IDX
+_MAX_RAYS = 256
 
 
-def _rays(n_rays: int) -> tuple[NDArray, ...]:
-    """(angles, cos, sin, indices, cos 2θ, sin 2θ, cos and sin as (n, 1) columns) of
-    ``n_rays`` equally spaced directions (cached)."""
-    r = _RAY_CACHE.get(n_rays)
-    if r is None:
-        th = np.arange(n_rays) * (2 * np.pi / n_rays)
-        ct, st = np.cos(th), np.sin(th)
-        r = _RAY_CACHE[n_rays] = (
-            th,
-            ct,
-            st,
-            np.arange(n_rays),
-            np.cos(2 * th),
-            np.sin(2 * th),
-            ct[:, None],
-            st[:, None],
-        )
-    return r
+@kernel
+def _sample(img: NDArray, wx0: int, wy0: int, w: int, h: int, x: float, y: float) -> float:
+    """Bilinear sample of the window [wy0:wy0+h, wx0:wx0+w] of ``img`` at window
+    coordinates (x, y), the border replicated (``cv2.remap(INTER_LINEAR,
+    BORDER_REPLICATE)`` in double precision)."""
+    fx = math.floor(x)
+    fy = math.floor(y)
+    ax = x - fx
+    ay = y - fy
+    ix0 = int(fx)
+    iy0 = int(fy)
+    ix1 = min(max(ix0 + 1, 0), w - 1)
+    iy1 = min(max(iy0 + 1, 0), h - 1)
+    ix0 = min(max(ix0, 0), w - 1)
+    iy0 = min(max(iy0, 0), h - 1)
+    p00 = float(img[wy0 + iy0, wx0 + ix0])
+    p01 = float(img[wy0 + iy0, wx0 + ix1])
+    p10 = float(img[wy0 + iy1, wx0 + ix0])
+    p11 = float(img[wy0 + iy1, wx0 + ix1])
+    return (1.0 - ay) * ((1.0 - ax) * p00 + ax * p01) + ay * ((1.0 - ax) * p10 + ax * p11)
 
 
-def _median(v: NDArray[np.float64]) -> float:
-    """np.median of a 1-D array without its per-call overhead."""
-    s = np.sort(v)
-    n = s.shape[0]
-    h = n // 2
-    return float(s[h]) if n % 2 else 0.5 * (float(s[h - 1]) + float(s[h]))
-
-
-def _edge_points(
-    gray: NDArray[np.float32],
-    guess: tuple[float, float, float, float, float],
-    *,
+@kernel
+def _edge_points_k(
+    img: NDArray,
+    wx0: int,
+    wy0: int,
+    w: int,
+    h: int,
+    cx: float,
+    cy: float,
+    ea: float,
+    eb: float,
+    phi: float,
     min_contrast: float,
-) -> tuple[NDArray[np.float64], int]:
-    """Subpixel edge points along radial profiles around an ellipse guess
-    (x, y, a, b, angle_rad); returns ((M, 2) edge points, number of profiles)."""
-    cx, cy, ea, eb, phi = guess
-    h, w = gray.shape
-    n_rays = min(max(int(math.pi * (ea + eb)), 24), 256)
+    pts: NDArray,
+) -> tuple:
+    """Subpixel edge points along radial profiles around the ellipse guess
+    (cx, cy, ea, eb, phi) in window coordinates, written to ``pts`` ((_MAX_RAYS, 2));
+    returns (number of points, number of profiles).
+
+    Each profile runs along the ray at θ_i = 2π i / n from ±0.45 of the guess's
+    radius r(θ_i) (at least ±2.5 px, at most ±0.85 r) around r(θ_i); its inner / outer
+    level is the mean of its first / last 4 samples; the edge is the 50 % crossing
+    nearest to the window's middle, linearly interpolated. Profiles with a sample
+    outside the window, too little contrast (or the majority's opposite sign) or no
+    crossing give no point."""
     n_s = _N_SAMPLES
-    _th, ct, st, rows, c2t, s2t, ctc, stc = _rays(n_rays)
-    # the guess ellipse's radius in each direction: 1 / r² = cos²(θ-φ) / a² +
-    # sin²(θ-φ) / b², written with cos 2θ and sin 2θ (cached) and scalars
-    ia, ib = 1.0 / (ea * ea), 1.0 / (eb * eb)
+    n_rays = min(max(int(math.pi * (ea + eb)), 24), _MAX_RAYS)
+    ia = 1.0 / (ea * ea)
+    ib = 1.0 / (eb * eb)
     k = 0.5 * (ia - ib)
-    inv_r2 = (k * math.cos(2 * phi)) * c2t + (k * math.sin(2 * phi)) * s2t
-    inv_r2 += 0.5 * (ia + ib)
-    r_th = inv_r2**-0.5
-    if 0.45 * float(r_th.min()) >= 2.5:  # the usual case: windows proportional to r
-        t = np.multiply.outer(r_th, _UNIT_T)
-        step = r_th * (0.9 / (n_s - 1))
-    else:
-        half = np.minimum(np.maximum(2.5, 0.45 * r_th), 0.85 * r_th)
-        step = 2 * half / (n_s - 1)
-        t = (r_th - half)[:, None] + step[:, None] * _SAMPLE_IDX[None, :]
-    # two 2-D maps (a (n, n_s, 2) map broadcasts over an inner axis of 2: ~3x slower)
-    mx = t * ctc
-    mx += cx
-    my = t * stc
-    my += cy
-    mx32, my32 = mx.astype(np.float32), my.astype(np.float32)
-    prof = cv2.remap(gray, mx32, my32, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    # rays with a sample outside the image are unusable (BORDER_REPLICATE made them
-    # up); usually the whole fan, within R of the centre, is inside: one reduction
-    # instead of a per-ray test (the margin covers the float32 rounding of the maps)
-    R = float(t[:, -1].max()) + 1e-3
-    if cx - R >= 0 and cx + R <= w - 1 and cy - R >= 0 and cy + R <= h - 1:
-        ok_ray = np.ones(n_rays, bool)
-    else:
-        ok_ray = ((mx32 >= 0) & (mx32 <= w - 1) & (my32 >= 0) & (my32 <= h - 1)).all(axis=1)
-    # inner / outer level: the mean of the first / last _K_LEVEL samples (one matmul)
-    io = prof @ _LEVEL_WEIGHTS
-    inner, outer = io[:, 0], io[:, 1]
-    contrast = outer - inner  # red disc darker than paper in luminance
-    sign = np.sign(_median(contrast))
+    kc = k * math.cos(2 * phi)
+    ks = k * math.sin(2 * phi)
+    k0 = 0.5 * (ia + ib)
+    dth = 2 * math.pi / n_rays
+    ct = np.empty(n_rays)
+    st = np.empty(n_rays)
+    r_th = np.empty(n_rays)
+    r_min = np.inf
+    for i in range(n_rays):
+        th = i * dth
+        ct[i] = math.cos(th)
+        st[i] = math.sin(th)
+        # 1 / r² = cos²(θ-φ) / a² + sin²(θ-φ) / b²
+        inv_r2 = kc * math.cos(2 * th) + ks * math.sin(2 * th) + k0
+        r_th[i] = inv_r2**-0.5
+        r_min = min(r_min, r_th[i])
+    usual = 0.45 * r_min >= 2.5  # windows proportional to r
+    prof = np.empty((n_rays, n_s))
+    t0 = np.empty(n_rays)
+    step = np.empty(n_rays)
+    ok = np.ones(n_rays, np.bool_)
+    inner = np.empty(n_rays)
+    outer = np.empty(n_rays)
+    contrast = np.empty(n_rays)
+    xmax = w - 1.0
+    ymax = h - 1.0
+    for i in range(n_rays):
+        r = r_th[i]
+        if usual:
+            t0[i] = 0.55 * r
+            step[i] = r * (0.9 / (n_s - 1))
+        else:
+            half = min(max(2.5, 0.45 * r), 0.85 * r)
+            step[i] = 2 * half / (n_s - 1)
+            t0[i] = r - half
+        for j in range(n_s):
+            t = (0.55 + (0.9 / (n_s - 1)) * j) * r if usual else t0[i] + step[i] * j
+            x = t * ct[i] + cx
+            y = t * st[i] + cy
+            if not (x >= 0 and x <= xmax and y >= 0 and y <= ymax):
+                ok[i] = False  # the border made it up
+            prof[i, j] = _sample(img, wx0, wy0, w, h, x, y)
+        inner[i] = (prof[i, 0] + prof[i, 1] + prof[i, 2] + prof[i, 3]) * (1.0 / _K_LEVEL)
+        outer[i] = (prof[i, -4] + prof[i, -3] + prof[i, -2] + prof[i, -1]) * (1.0 / _K_LEVEL)
+        contrast[i] = outer[i] - inner[i]  # red disc darker than paper in luminance
+    med = np.median(contrast)
+    sign = 1.0 if med > 0 else (-1.0 if med < 0 else 0.0)
     if sign == 0:
-        return np.zeros((0, 2)), n_rays
-    ok_ray &= contrast * sign >= min_contrast
-    level = 0.5 * (inner + outer)
-    # negative inside, positive outside; float32 like the profiles (the sign flip is
-    # exact), so no float64 cast of the whole (n_rays, n_s) array
-    sgn = prof - level[:, None]
-    if sign < 0:
-        np.negative(sgn, out=sgn)
-    cross = (sgn[:, :-1] < 0) & (sgn[:, 1:] >= 0)
-    # the crossing nearest to the guessed edge (the window's middle): the largest
-    # int8 score (_CROSS_SCORE falls with the distance from the middle; ties go to
-    # the first, as argmin of the distance did)
-    score = cross.view(np.int8) * _CROSS_SCORE
-    j = np.argmax(score, axis=1)
-    ok_ray &= score[rows, j] > 0  # a crossing exists
-    s0 = sgn[rows, j].astype(np.float64)
-    s1 = sgn[rows, j + 1].astype(np.float64)
-    den = s0 - s1  # < 0 on every ray with a crossing; rays without one are dropped
-    frac = np.divide(s0, den, out=np.zeros_like(den), where=den != 0)
-    tc = t[rows, j] + frac * step
-    ok_ray &= np.isfinite(tc)
-    if ok_ray.all():
-        ck, sk, tk = ct, st, tc
-    else:
-        ck, sk, tk = ct[ok_ray], st[ok_ray], tc[ok_ray]
-    pts = np.empty((tk.shape[0], 2))
-    x, y = pts[:, 0], pts[:, 1]
-    np.multiply(ck, tk, out=x)
-    x += cx
-    np.multiply(sk, tk, out=y)
-    y += cy
-    return pts, n_rays
+        return 0, n_rays
+    m = 0
+    mid = 0.5 * (n_s - 2)  # the window's middle between samples j and j + 1
+    for i in range(n_rays):
+        if not (ok[i] and contrast[i] * sign >= min_contrast):
+            continue
+        level = 0.5 * (inner[i] + outer[i])
+        # negative inside, positive outside; the crossing nearest to the middle (the
+        # first of equally near ones)
+        best = -1
+        bd = np.inf
+        for j in range(n_s - 1):
+            s0 = (prof[i, j] - level) * sign
+            s1 = (prof[i, j + 1] - level) * sign
+            if s0 < 0 and s1 >= 0:
+                d = abs(j - mid)
+                if d < bd:
+                    bd = d
+                    best = j
+        if best < 0:
+            continue
+        s0 = (prof[i, best] - level) * sign
+        s1 = (prof[i, best + 1] - level) * sign
+        den = s0 - s1
+        frac = s0 / den if den != 0 else 0.0
+        tb = (0.55 + (0.9 / (n_s - 1)) * best) * r_th[i] if usual else t0[i] + step[i] * best
+        tc = tb + frac * step[i]
+        if not math.isfinite(tc):
+            continue
+        pts[m, 0] = ct[i] * tc + cx
+        pts[m, 1] = st[i] * tc + cy
+        m += 1
+    return m, n_rays
 
 
-def _fit_ellipse_px(p: NDArray[np.float64]) -> tuple[float, float, float, float, float] | None:
-    """(cx, cy, a, b, angle_rad) of the direct least-squares ellipse through (N, 2)
-    pixel points (``cv2.fitEllipseDirect``, Fitzgibbon's fit as :func:`fit_ellipse`),
-    a >= b, the angle that of the a axis; None when no ellipse fits.
+@kernel
+def _ellipse_k(p: NDArray, keep: NDArray) -> tuple:
+    """(ok, cx, cy, a, b, phi): the direct least-squares ellipse (Fitzgibbon / Halir &
+    Flusser, :func:`~stereodist.geometry.conic._hf_fit`) through ``p[keep]``, a >= b,
+    phi in [0, π) the angle of the a axis."""
+    ok, mx, my, s, A, B, C, D, E, F = _hf_fit(p, keep)
+    nan = np.nan
+    if not ok:
+        return False, nan, nan, nan, nan, nan
+    det = 4 * A * C - B * B
+    if not det > 0:
+        return False, nan, nan, nan, nan, nan
+    if A + C < 0:
+        A, B, C, D, E, F = -A, -B, -C, -D, -E, -F
+    xc = (B * E - 2 * C * D) / det
+    yc = (B * D - 2 * A * E) / det
+    f0 = F + 0.5 * (D * xc + E * yc)  # the conic's value at the centre (< 0)
+    hs = 0.5 * (A + C)
+    hd = math.hypot(0.5 * (A - C), 0.5 * B)
+    l_small, l_big = hs - hd, hs + hd
+    if not (l_small > 0 and f0 < 0):
+        return False, nan, nan, nan, nan, nan
+    a = math.sqrt(-f0 / l_small) * s
+    b = math.sqrt(-f0 / l_big) * s
+    # the eigenvector of l_big is at 0.5 atan2(B, A - C): the minor axis
+    phi = 0.5 * math.atan2(B, A - C) + 0.5 * math.pi
+    if phi >= math.pi:
+        phi -= math.pi
+    if not (a > 0 and b > 0 and math.isfinite(a) and math.isfinite(xc + yc)):
+        return False, nan, nan, nan, nan, nan
+    return True, xc * s + mx, yc * s + my, a, b, phi
 
-    The points are centred first so the float32 interface of OpenCV loses nothing
-    (measured against :func:`fit_ellipse`: centre and axes agree to < 1e-6 px).
-    """
-    n = p.shape[0]
-    if n < 5:
-        return None
-    mx, my = (p.sum(axis=0) * (1.0 / n)).tolist()
-    q = p - (mx, my)
-    try:
-        (ex, ey), (w, h), ang = cv2.fitEllipseDirect(q.astype(np.float32))
-    except cv2.error:
-        return None
-    if not (w > 0 and h > 0 and math.isfinite(w) and math.isfinite(h) and math.isfinite(ex + ey)):
-        return None
-    if w >= h:
-        return ex + mx, ey + my, 0.5 * w, 0.5 * h, math.radians(ang)
-    return ex + mx, ey + my, 0.5 * h, 0.5 * w, math.radians(ang + 90.0)
+
+@kernel
+def _sampson_k(cx: float, cy: float, a: float, b: float, phi: float, p: NDArray, n: int) -> NDArray:
+    """(n,) |Sampson distance| (px) of the points ``p[:n]`` to the ellipse."""
+    c = math.cos(phi)
+    s = math.sin(phi)
+    ia = 1.0 / (a * a)
+    ib = 1.0 / (b * b)
+    out = np.empty(n)
+    for i in range(n):
+        dx = p[i, 0] - cx
+        dy = p[i, 1] - cy
+        u = (c * dx + s * dy) * ia
+        v = (c * dy - s * dx) * ib
+        # f = u'² / a² + v'² / b² - 1 with u' = u a², v' = v b²; |∇f| = 2 |(u, v)|
+        f = u * u * (a * a) + v * v * (b * b) - 1.0
+        out[i] = abs(f / max(2.0 * math.sqrt(u * u + v * v), 1e-300))
+    return out
 
 
-def _sampson_ellipse(
-    e: tuple[float, float, float, float, float], p: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """Sampson distance (px) of (N, 2) points to the ellipse (cx, cy, a, b, angle_rad):
-    the same value as :func:`_sampson` on its conic (the distance is scale-free)."""
-    cx, cy, a, b, phi = e
-    c, s = math.cos(phi), math.sin(phi)
-    ia, ib = 1.0 / (a * a), 1.0 / (b * b)
-    # (u, v) = ((c dx + s dy) / a², (c dy - s dx) / b²): one 2x2 product
-    uv = (p - (cx, cy)) @ np.array([[c * ia, -s * ib], [s * ia, c * ib]])
-    uv2 = uv * uv
-    # f = u'² / a² + v'² / b² - 1 with u' = u a², v' = v b²; |∇f| = 2 |(u, v)|
-    fg = uv2 @ np.array([[a * a, 1.0], [b * b, 1.0]])
-    f = fg[:, 0] - 1.0
-    return f / np.maximum(2.0 * np.sqrt(fg[:, 1]), 1e-300)
+@kernel
+def _refine_pass_k(
+    img: NDArray,
+    wx0: int,
+    wy0: int,
+    w: int,
+    h: int,
+    g: NDArray,
+    min_contrast: float,
+    iterations: int,
+    res: NDArray,
+    edge: NDArray,
+) -> int:
+    """:func:`refine_circle`'s passes from the guess ``g`` (5,) (window coordinates):
+    writes the last good pass to ``res`` (ex, ey, a, b, phi, score, sigma) and its
+    inlier edge points to ``edge``; returns their number (0: none)."""
+    pts = np.empty((_MAX_RAYS, 2))
+    n_best = 0
+    gx, gy, ga, gb, gphi = g[0], g[1], g[2], g[3], g[4]
+    for _it in range(max(1, iterations)):
+        cx, cy, ea = gx, gy, ga
+        npts, n_rays = _edge_points_k(img, wx0, wy0, w, h, gx, gy, ga, gb, gphi, min_contrast, pts)
+        n_min = max(8, n_rays // 2)
+        if npts < n_min:
+            return n_best
+        p = pts[:npts]
+        keep = np.ones(npts, np.bool_)
+        new = np.empty(npts, np.bool_)
+        ares = np.empty(npts)
+        ex = ey = a = b = phi = 0.0
+        for _k in range(3):
+            okf, ex, ey, a, b, phi = _ellipse_k(p, keep)
+            if not okf:
+                return n_best
+            ares = _sampson_k(ex, ey, a, b, phi, p, npts)
+            sig = 1.4826 * np.median(ares[keep]) + 1e-4
+            thr = max(3.5 * sig, 0.05)
+            n_new = 0
+            same = True
+            for i in range(npts):
+                new[i] = ares[i] < thr
+                n_new += new[i]
+                same = same and (new[i] == keep[i])
+            if n_new < n_min:
+                return n_best
+            keep[:] = new
+            if same:
+                break
+        if not (b > 0.2 * a and math.hypot(ex - cx, ey - cy) < max(ea, 2.0)):
+            return n_best
+        n_in = 0
+        ss = 0.0
+        for i in range(npts):
+            if keep[i]:
+                edge[n_in, 0] = p[i, 0]
+                edge[n_in, 1] = p[i, 1]
+                ss += ares[i] * ares[i]
+                n_in += 1
+        sig_edge = math.sqrt(ss / max(n_in - 5, 1))
+        # centre of a fitted circle: σ per axis = σ_edge sqrt(2 / N); neighbouring
+        # profiles (1 px apart at the edge) share pixels through bilinear sampling,
+        # so about half of them are independent: sqrt(4 / N). Checked against the
+        # scatter of 40 noisy renders per case (docs/measurement.md).
+        sig_c = math.hypot(sig_edge * math.sqrt(4.0 / n_in), CENTRE_SIGMA_FLOOR_PX)
+        res[0], res[1], res[2], res[3], res[4] = ex, ey, a, b, phi
+        res[5] = n_in / n_rays
+        res[6] = sig_c
+        n_best = n_in
+        gx, gy, ga, gb, gphi = ex, ey, a, b, phi
+    return n_best
+
+
+@kernel
+def _refine_k(img: NDArray, par: NDArray) -> tuple:
+    """One disc in one view, refined (:func:`refine_circle`, and
+    :func:`track_red_circle`'s re-centring passes).
+
+    img: (H, W) uint8 or float32 luminance. par: (14,) float64: the window wx0, wy0,
+    w, h in ``img``; the guess x, y, a, b, angle_rad in window coordinates;
+    min_contrast; iterations; recentre_px (< 0: none; else when the fit lands farther
+    than that from the guess, one more pass, two when farther than 0.1 radius, kept
+    unless it fails); the output offset ox, oy (added to the results).
+
+    Returns (res (8,): ok, x, y, a, b, phi, score, sigma_px; edge (N, 2) inliers),
+    in window coordinates + (ox, oy)."""
+    wx0, wy0, w, h = int(par[0]), int(par[1]), int(par[2]), int(par[3])
+    g = par[4:9].copy()
+    min_contrast, iterations, recentre = par[9], int(par[10]), par[11]
+    ox, oy = par[12], par[13]
+    res = np.zeros(8)
+    r7 = np.zeros(7)
+    edge = np.empty((_MAX_RAYS, 2))
+    n = 0
+    ok = True
+    for v in g:
+        ok = ok and math.isfinite(v)
+    if ok and g[2] > 0 and g[3] > 0:
+        n = _refine_pass_k(img, wx0, wy0, w, h, g, min_contrast, iterations, r7, edge)
+    if n > 0 and recentre >= 0:
+        moved = math.hypot(r7[0] - g[0], r7[1] - g[1])
+        if moved > recentre:
+            # a poor guess (the disc moved unpredictably): the profiles' window is
+            # ±0.45 radius, so more passes re-centred on the fit remove what is left
+            # of the offset
+            more = 2 if moved > 0.1 * math.sqrt(r7[2] * r7[3]) else 1
+            r2 = np.zeros(7)
+            e2 = np.empty((_MAX_RAYS, 2))
+            n2 = _refine_pass_k(img, wx0, wy0, w, h, r7[:5].copy(), min_contrast, more, r2, e2)
+            if n2 > 0:
+                n, r7, edge = n2, r2, e2
+    if n == 0:
+        return res, edge[:0]
+    res[0] = 1.0
+    res[1] = r7[0] + ox
+    res[2] = r7[1] + oy
+    res[3:8] = r7[2:7]
+    out = edge[:n].copy()
+    for i in range(n):
+        out[i, 0] += ox
+        out[i, 1] += oy
+    return res, out
 
 
 def refine_circle(
@@ -356,56 +510,52 @@ def refine_circle(
         A :class:`Circle` (edge_px in ``gray``'s coordinates), or None if fewer than
         half of the profiles gave an edge or no ellipse fits.
     """
-    g = tuple(float(v) for v in guess)
+    g = [float(v) for v in guess]
     if len(g) == 3:
-        g = (g[0], g[1], g[2], g[2], 0.0)
-    best = None
-    for _ in range(max(1, iterations)):
-        cx, cy, ea, _eb, _phi = g
-        pts, n_rays = _edge_points(gray, g, min_contrast=min_contrast)
-        n_min = max(8, n_rays // 2)
-        if pts.shape[0] < n_min:
-            return best
-        keep = None  # all points
-        ell = None
-        for _ in range(3):
-            ell = _fit_ellipse_px(pts if keep is None else pts[keep])
-            if ell is None:
-                return best
-            ares = np.abs(_sampson_ellipse(ell, pts))
-            sig = 1.4826 * _median(ares if keep is None else ares[keep]) + 1e-4
-            new = ares < max(3.5 * sig, 0.05)
-            n_new = int(np.count_nonzero(new))
-            if n_new < n_min:
-                return best
-            if (n_new == pts.shape[0]) if keep is None else np.array_equal(new, keep):
-                keep = new
-                break
-            keep = new
-        ex, ey, a, b, phi = ell
-        if not (b > 0.2 * a and math.hypot(ex - cx, ey - cy) < max(ea, 2.0)):
-            return best
-        n_in = int(np.count_nonzero(keep))
-        edge = pts[keep]
-        res_in = ares[keep]  # the residuals of the final ellipse, computed above
-        sig_edge = math.sqrt(float(np.dot(res_in, res_in)) / max(n_in - 5, 1))
-        # centre of a fitted circle: σ per axis = σ_edge sqrt(2 / N); neighbouring
-        # profiles (1 px apart at the edge) share pixels through bilinear sampling,
-        # so about half of them are independent: sqrt(4 / N). Checked against the
-        # scatter of 40 noisy renders per case (docs/measurement.md).
-        sig_c = math.hypot(sig_edge * math.sqrt(4.0 / n_in), CENTRE_SIGMA_FLOOR_PX)
-        best = Circle(
-            x=ex,
-            y=ey,
-            radius=math.sqrt(a * b),
-            score=n_in / n_rays,
-            sigma_px=sig_c,
-            axes=(a, b),
-            angle_deg=math.degrees(phi) % 180.0,
-            edge_px=edge,
-        )
-        g = (ex, ey, a, b, phi)
-    return best
+        g = [g[0], g[1], g[2], g[2], 0.0]
+    img = gray if gray.dtype == np.uint8 else np.asarray(gray, np.float32)
+    h, w = img.shape
+    return _refined(img, (0, 0, w, h), g, (0.0, 0.0), min_contrast, iterations, -1.0)
+
+
+def _refined(
+    img: NDArray,
+    window: tuple[int, int, int, int],
+    guess: Sequence[float],
+    offset: tuple[float, float],
+    min_contrast: float,
+    iterations: int,
+    recentre_px: float,
+) -> Circle | None:
+    """:func:`_refine_k` on the window (x0, y0, w, h) of ``img`` ((H, W) uint8 or
+    float32, C-contiguous rows) from ``guess`` (x, y, a, b, angle_rad) in window
+    coordinates; the Circle in window coordinates + ``offset``, or None."""
+    par = np.array([*window, *guess, min_contrast, iterations, recentre_px, *offset], np.float64)
+    res, edge = _refine_k(img, par)
+    if res[0] != 1.0:
+        return None
+    _ok, x, y, a, b, phi, score, sig = res.tolist()
+    return Circle(
+        x=x,
+        y=y,
+        radius=math.sqrt(a * b),
+        score=score,
+        sigma_px=sig,
+        axes=(a, b),
+        angle_deg=math.degrees(phi) % 180.0,
+        edge_px=edge,
+    )
+
+
+def warm_kernels() -> None:
+    """Compile (or load from the cache) the refinement's and the true centres' kernels
+    now (:func:`stereodist.jit.warm`), for uint8 luminance: call from the code that
+    builds a target using them, before a source starts."""
+    yy, xx = np.mgrid[0:40, 0:40]
+    img = np.where((xx - 20.3) ** 2 + (yy - 19.6) ** 2 < 64, 60, 220).astype(np.uint8)
+    par = np.array([0, 0, 40, 40, 20, 20, 8, 8, 0, 15, 1, 0.25, 0, 0], np.float64)
+    warm(_refine_k, img, par)
+    conic_warm_kernels()
 
 
 def find_red_circles(
@@ -462,11 +612,11 @@ def find_red_circles(
         x1, y1 = min(rx + rw, W), min(ry + rh, H)
         if x1 - x0 < 4 or y1 - y0 < 4:
             return []
-    lum = None
+    plane = None
     if isinstance(image, YCbCrImage) and image.planes is not None:
         # planes of the JPEG (sources.ycbcr): colour of the window only; the edge fit
-        # runs on the stored luma
-        lum = image.planes[0][y0:y1, x0:x1]
+        # runs on the stored luma (the window of the whole plane)
+        plane = image.planes[0]
         image = bgr_window(image, x0, y0, x1, y1)
     elif roi is not None:
         image = image[y0:y1, x0:x1]
@@ -478,13 +628,17 @@ def find_red_circles(
     )
     if not guesses:
         return []
-    gray = (lum if lum is not None else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)).astype(np.float32)
+    if plane is not None:
+        gray, window = plane, (x0, y0, x1 - x0, y1 - y0)
+    else:
+        gray, window = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), (0, 0, x1 - x0, y1 - y0)
     found: list[Circle] = []
     for g in guesses:
         # Hough returns several circles per disc: refine each disc once
         if any(np.hypot(g[0] - o.x, g[1] - o.y) < o.radius for o in found):
             continue
-        c = refine_circle(gray, g, iterations=refine_iterations)
+        gg = (g[0], g[1], g[2], g[2], 0.0) if len(g) == 3 else g
+        c = _refined(gray, window, gg, (0.0, 0.0), 15.0, refine_iterations, -1.0)
         if c is None or c.score < min_score:
             continue
         if not (min_radius_px <= c.radius <= max_radius_px):
@@ -566,48 +720,40 @@ def track_red_circle(
     if x1 - x0 < 4 or y1 - y0 < 4:
         return None
     ycc = image if isinstance(image, YCbCrImage) and image.planes is not None else None
-    if ycc is not None:  # JPEG planes (sources.ycbcr): the stored luma
+    gx, gy, ga, gb, gphi = guess
+    if ycc is not None:  # JPEG planes (sources.ycbcr): the stored luma, its window
         crop = None
-        gray = ycc.planes[0][y0:y1, x0:x1].astype(np.float32)
+        gray, window = ycc.planes[0], (x0, y0, x1 - x0, y1 - y0)
     else:
         crop = image[y0:y1, x0:x1]
-        gray = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY).astype(np.float32)
-    gx, gy, ga, gb, gphi = guess
-    c = refine_circle(gray, (gx - x0, gy - y0, ga, gb, gphi), iterations=refine_iterations)
-    moved = math.hypot(c.x + x0 - gx, c.y + y0 - gy) if c is not None else 0.0
-    if c is not None and moved > TRACK_RECENTRE_PX:
-        # a poor guess (the disc moved unpredictably): the profiles' window is ±0.45
-        # radius, so more passes re-centred on the fit remove what is left of the
-        # offset: one more (as the search's second pass), two when the guess was off
-        # by more than 0.1 radius (measured at r = 5 px, 1.5 px off: 0.012 -> 0.008 px
-        # rms, the floor; tests/targets/test_circles.py: within 0.01 px of the search)
-        more = 2 if moved > 0.1 * c.radius else 1
-        c = (
-            refine_circle(gray, (c.x, c.y, *c.axes, math.radians(c.angle_deg)), iterations=more)
-            or c
-        )
+        gray, window = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY), (0, 0, x1 - x0, y1 - y0)
+    # refine_iterations passes; when the fit is farther than TRACK_RECENTRE_PX from the
+    # guess (the disc moved unpredictably), one more pass re-centred on the fit, two
+    # when farther than 0.1 radius (the profiles' window is ±0.45 radius; measured at
+    # r = 5 px, 1.5 px off: 0.012 -> 0.008 px rms, the floor;
+    # tests/targets/test_circles.py: within 0.01 px of the search): in the kernel
+    c = _refined(
+        gray,
+        window,
+        (gx - x0, gy - y0, ga, gb, gphi),
+        (float(x0), float(y0)),
+        15.0,
+        refine_iterations,
+        TRACK_RECENTRE_PX,
+    )
     if c is None or c.score < min_score or not (min_radius_px <= c.radius <= max_radius_px):
         return None
     ix, iy = round(c.x), round(c.y)
-    if not (0 <= iy < gray.shape[0] and 0 <= ix < gray.shape[1]):
+    if not (0 <= iy - y0 < y1 - y0 and 0 <= ix - x0 < x1 - x0):
         return None
     if crop is None:
-        b_, g_, r_ = bgr_pixel(ycc, ix + x0, iy + y0)  # type: ignore[arg-type]
+        b_, g_, r_ = bgr_pixel(ycc, ix, iy)  # type: ignore[arg-type]
     else:
-        b_, g_, r_ = (int(v) for v in crop[iy, ix])
-    gb = max(g_, b_)
-    if not (r_ - gb >= min_redness and r_ >= 1.5 * gb):  # red_mask's test, one pixel
+        b_, g_, r_ = (int(v) for v in crop[iy - y0, ix - x0])
+    gb_ = max(g_, b_)
+    if not (r_ - gb_ >= min_redness and r_ >= 1.5 * gb_):  # red_mask's test, one pixel
         return None  # not red inside (e.g. a dark ring next to a disc)
-    return Circle(
-        x=c.x + x0,
-        y=c.y + y0,
-        radius=c.radius,
-        score=c.score,
-        sigma_px=c.sigma_px,
-        axes=c.axes,
-        angle_deg=c.angle_deg,
-        edge_px=c.edge_px + np.array([x0, y0], np.float64),
-    )
+    return c
 
 
 # ----------------------------------------------------------------------------- matching

@@ -32,6 +32,7 @@ from stereodist.targets.circles import (
     match_circles,
     track_red_circle,
     true_centre_pixels,
+    warm_kernels,
 )
 
 NAMES = ("red-circle-1", "red-circle-2")
@@ -95,6 +96,8 @@ class RedCirclePair:
         self.stats = {"roi_searches": 0, "full_searches": 0, "tracked": 0}
         self._rig_for: Any = None
         self._rig: Any = None
+        # the compiled refinement and true-centre kernels, before a source starts
+        warm_kernels()
 
     @classmethod
     def from_spec(cls, arg: str | None, **options: Any) -> RedCirclePair:
