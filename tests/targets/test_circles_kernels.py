@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 import pytest
 
-from stereodist.geometry import conic
+from stereodist.geometry import conic, conic_kernels
 from stereodist.geometry.triangulation import FAST_UNDISTORT_CRITERIA
 from stereodist.rig import Camera
 from stereodist.targets.circles import (
@@ -376,7 +376,7 @@ class TestTrueCentreKernel:
         v = conic.camera_vector(cam)
         rng = np.random.default_rng(n_coef)
         q = np.stack([rng.uniform(0, 640, 300), rng.uniform(0, 480, 300)], 1)
-        ours = conic._undistort_k(q, v, 40)
+        ours = conic_kernels._undistort_k(q, v, 40)
         cv = cv2.undistortPoints(q.reshape(-1, 1, 2), K, d, criteria=FAST_UNDISTORT_CRITERIA)
         cv = cv.reshape(-1, 2)
         # where the iteration converges (OpenCV's reprojection within 1e-6 px; the
@@ -387,5 +387,5 @@ class TestTrueCentreKernel:
         assert good.mean() > 0.8
         np.testing.assert_allclose(ours[good], cv[good], rtol=0, atol=1e-13)
         # projection: OpenCV's projectPoints on the same normalised points
-        pr = np.array([conic._project_k(v, *u) for u in cv])
+        pr = np.array([conic_kernels._project_k(v, *u) for u in cv])
         np.testing.assert_allclose(pr, back.reshape(-1, 2), rtol=0, atol=1e-9)

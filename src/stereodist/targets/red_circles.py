@@ -19,6 +19,7 @@ distance needs. ``sigma_px`` of an observation is the larger of the two views' c
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import numpy as np
@@ -126,8 +127,8 @@ class RedCirclePair:
 
     def _roi(self, x: float, y: float, radius: float) -> tuple[int, int, int, int]:
         h = self.roi_scale * max(radius, 2.0) + self.roi_pad
-        x0, y0 = int(np.floor(x - h)), int(np.floor(y - h))
-        n = int(np.ceil(2 * h)) + 1
+        x0, y0 = math.floor(x - h), math.floor(y - h)
+        n = math.ceil(2 * h) + 1
         return x0, y0, n, n
 
     def _find(self, image: NDArray[np.uint8], side: str) -> list[Circle]:
@@ -146,7 +147,7 @@ class RedCirclePair:
                 k = None
                 if self.track:
                     a, b = c.axes if c.axes[0] > 0 else (c.radius, c.radius)
-                    guess = (px, py, a, b, float(np.radians(c.angle_deg)))
+                    guess = (px, py, a, b, math.radians(c.angle_deg))
                     k = track_red_circle(image, guess, roi=roi, **self._track_options)
                     # a disc does not change size much between two pairs
                     if k is not None and abs(k.radius - c.radius) > 0.25 * c.radius + 1.0:
@@ -184,7 +185,7 @@ class RedCirclePair:
             for m in matched:
                 c = cl[m.left]
                 d = [(c.x - p.x) ** 2 + (c.y - p.y) ** 2 for p in prev]
-                order.append(int(np.argmin(d)))
+                order.append(min(range(len(d)), key=d.__getitem__))  # the first nearest
             if len(set(order)) != len(order):
                 order = list(range(len(matched)))
         else:
