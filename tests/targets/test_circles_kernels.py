@@ -383,9 +383,25 @@ class TestTrueCentreKernel:
         # model's inverse can diverge far outside the calibrated field), the same
         # fixed point
         back, _ = cv2.projectPoints(np.c_[cv, np.ones(len(cv))], np.zeros(3), np.zeros(3), K, d)
-        good = np.abs(back.reshape(-1, 2) - q).max(axis=1) < 1e-6
-        assert good.mean() > 0.8
-        np.testing.assert_allclose(ours[good], cv[good], rtol=0, atol=1e-13)
+        err_cv = np.abs(back.reshape(-1, 2) - q).max(axis=1)
+        ours_back, _ = cv2.projectPoints(
+            np.c_[ours, np.ones(len(ours))], np.zeros(3), np.zeros(3), K, d
+        )
+        err_ours = np.abs(ours_back.reshape(-1, 2) - q).max(axis=1)
+        # where OpenCV's 40 steps converged (reprojection < 1e-10 px), the same fixed
+        # point (1e-12 = 4e-10 px: at the corners of the strong lens, r² ~ 1.4, the
+        # distortion's slope is small, so 1e-10 px of reprojection leaves 3e-13)
+        conv = err_cv < 1e-10
+        assert conv.mean() > 0.5
+        np.testing.assert_allclose(ours[conv], cv[conv], rtol=0, atol=1e-12)
+        # where they did not quite (up to 1e-3 px left, the corners of a strong lens;
+        # the model's inverse can diverge far outside the calibrated field), the
+        # kernel is at the fixed point itself (or, where Newton's steps do not converge
+        # either, where OpenCV's steps end)
+        near = err_cv < 1e-3
+        assert near.mean() > 0.8
+        assert (err_ours[near] <= err_cv[near] + 1e-9).all()
+        assert (err_ours[near] < 1e-9).mean() > 0.97
         # projection: OpenCV's projectPoints on the same normalised points
         pr = np.array([conic_kernels._project_k(v, *u) for u in cv])
         np.testing.assert_allclose(pr, back.reshape(-1, 2), rtol=0, atol=1e-9)

@@ -85,8 +85,14 @@ def _hf_fit(p: NDArray, keep: NDArray) -> tuple:
     S3i, ok = _inv3(S3)
     if not ok:
         return False, nan, nan, nan, nan, nan, nan, nan, nan, nan
-    T = -(S3i @ S2.T)
-    M = S1 + S2 @ T
+    T = np.empty((3, 3))  # -S3⁻¹ S2ᵀ
+    for i in range(3):
+        for j in range(3):
+            T[i, j] = -(S3i[i, 0] * S2[j, 0] + S3i[i, 1] * S2[j, 1] + S3i[i, 2] * S2[j, 2])
+    M = np.empty((3, 3))  # S1 + S2 T
+    for i in range(3):
+        for j in range(3):
+            M[i, j] = S1[i, j] + (S2[i, 0] * T[0, j] + S2[i, 1] * T[1, j] + S2[i, 2] * T[2, j])
     Mp = np.empty((3, 3))
     for k in range(3):
         Mp[0, k] = 0.5 * M[2, k]
@@ -359,11 +365,54 @@ def _project_k(cam: NDArray, x: float, y: float) -> tuple:
 
 
 @kernel
+def _newton_inverse(x0: float, y0: float, k: NDArray) -> tuple:
+    """(x, y, ok): the normalised point whose distortion (radial, rational,
+    tangential, thin prism; coefficients ``k`` (14,)) is (x0, y0), by Newton's method
+    from (x0, y0) (quadratic convergence: 3-5 steps to rounding); ok False when it
+    does not converge in 8 steps."""
+    x, y = x0, y0
+    for _it in range(8):
+        r2 = x * x + y * y
+        cd = 1 + ((k[4] * r2 + k[1]) * r2 + k[0]) * r2
+        den = 1 + ((k[7] * r2 + k[6]) * r2 + k[5]) * r2
+        dcd = k[0] + (2 * k[1] + 3 * k[4] * r2) * r2
+        dden = k[5] + (2 * k[6] + 3 * k[7] * r2) * r2
+        if not (den != 0 and cd / den > 0):
+            return x0, y0, False
+        R = cd / den
+        dR = (dcd * den - cd * dden) / (den * den)
+        px = k[8] + 2 * k[9] * r2
+        py = k[10] + 2 * k[11] * r2
+        fx = x * R + 2 * k[2] * x * y + k[3] * (r2 + 2 * x * x) + (k[8] + k[9] * r2) * r2 - x0
+        fy = y * R + k[2] * (r2 + 2 * y * y) + 2 * k[3] * x * y + (k[10] + k[11] * r2) * r2 - y0
+        j00 = R + 2 * x * x * dR + 2 * k[2] * y + 6 * k[3] * x + 2 * x * px
+        j01 = 2 * x * y * dR + 2 * k[2] * x + 2 * k[3] * y + 2 * y * px
+        j10 = 2 * x * y * dR + 2 * k[2] * x + 2 * k[3] * y + 2 * x * py
+        j11 = R + 2 * y * y * dR + 6 * k[2] * y + 2 * k[3] * x + 2 * y * py
+        det = j00 * j11 - j01 * j10
+        if not (det != 0 and math.isfinite(det)):
+            return x0, y0, False
+        dx = (j11 * fx - j01 * fy) / det
+        dy = (j00 * fy - j10 * fx) / det
+        x -= dx
+        y -= dy
+        if abs(dx) + abs(dy) <= 1e-15 * (1.0 + abs(x) + abs(y)):
+            return x, y, True
+    return x0, y0, False
+
+
+@kernel
 def _undistort_k(q: NDArray, cam: NDArray, max_iter: int) -> NDArray:
     """(N, 2) normalised coordinates of the (N, 2) raw pixels ``q``: OpenCV's iterative
-    ``undistortPoints`` (the same fixed-point iteration, ``max_iter`` steps; it stops
-    early once an iterate repeats exactly, where the remaining steps would not change
-    it)."""
+    ``undistortPoints`` (its fixed-point iteration, at most ``max_iter`` steps).
+
+    The iteration's fixed point is the exact inverse of the distortion, which
+    Newton's method (:func:`_newton_inverse`) reaches in a few steps; the fixed-point
+    steps then start there and stop once an iterate repeats (exactly, or alternating
+    between two neighbouring floats), where more steps would not change it. Where
+    OpenCV's ``max_iter`` steps converge this is its result to rounding (1e-16);
+    where Newton fails (far outside the calibrated field, where the model's inverse
+    is not unique) the steps start from the distorted point, as OpenCV's."""
     fx, fy, cx, cy = cam[0], cam[1], cam[2], cam[3]
     k = cam[4:18]
     ifx, ify = 1.0 / fx, 1.0 / fy
@@ -381,6 +430,8 @@ def _undistort_k(q: NDArray, cam: NDArray, max_iter: int) -> NDArray:
             ip = 1.0 / vz if vz != 0 else 1.0
             x, y = ip * vx, ip * vy
         x0, y0 = x, y
+        x, y, _ok = _newton_inverse(x0, y0, k)
+        xp, yp = np.nan, np.nan  # the iterate before the last
         for _j in range(max_iter):
             r2 = x * x + y * y
             icdist = (1 + ((k[7] * r2 + k[6]) * r2 + k[5]) * r2) / (
@@ -394,8 +445,9 @@ def _undistort_k(q: NDArray, cam: NDArray, max_iter: int) -> NDArray:
             dy = k[2] * (r2 + 2 * y * y) + 2 * k[3] * x * y + k[10] * r2 + k[11] * r2 * r2
             xn = (x0 - dx) * icdist
             yn = (y0 - dy) * icdist
-            if xn == x and yn == y:
+            if (xn == x and yn == y) or (xn == xp and yn == yp):
                 break
+            xp, yp = x, y
             x, y = xn, yn
         out[i, 0] = x
         out[i, 1] = y
@@ -427,7 +479,10 @@ def _true_centre_k(
     if not (okL and okR):
         return out
     # the pair of candidates that agree best once the right one is rotated into L (Rᵀ n)
-    nRL = nR @ R
+    nRL = np.empty((2, 3))
+    for a in range(2):
+        for k in range(3):
+            nRL[a, k] = nR[a, 0] * R[0, k] + nR[a, 1] * R[1, k] + nR[a, 2] * R[2, k]
     best, bi, bj = -np.inf, 0, 0
     for a in range(2):
         for b in range(2):

@@ -88,11 +88,13 @@ def _edge_points_k(
     r_min = np.inf
     for i in range(n_rays):
         th = i * dth
-        ct[i] = math.cos(th)
-        st[i] = math.sin(th)
-        # 1 / r² = cos²(θ-φ) / a² + sin²(θ-φ) / b²
-        inv_r2 = kc * math.cos(2 * th) + ks * math.sin(2 * th) + k0
-        r_th[i] = inv_r2**-0.5
+        c = math.cos(th)
+        s = math.sin(th)
+        ct[i] = c
+        st[i] = s
+        # 1 / r² = cos²(θ-φ) / a² + sin²(θ-φ) / b² (cos 2θ, sin 2θ from cos θ, sin θ)
+        inv_r2 = kc * (c * c - s * s) + ks * (2.0 * c * s) + k0
+        r_th[i] = 1.0 / math.sqrt(inv_r2)
         r_min = min(r_min, r_th[i])
     usual = 0.45 * r_min >= 2.5  # windows proportional to r
     prof = np.empty((n_rays, n_s))
@@ -113,38 +115,60 @@ def _edge_points_k(
             half = min(max(2.5, 0.45 * r), 0.85 * r)
             step[i] = 2 * half / (n_s - 1)
             t0[i] = r - half
+        c, s = ct[i], st[i]
+        # the samples lie on a segment: its ends are its extremes
+        ta = t0[i]
+        tb = (0.55 + 0.9) * r if usual else t0[i] + step[i] * (n_s - 1)
+        xa, ya, xb, yb = ta * c + cx, ta * s + cy, tb * c + cx, tb * s + cy
+        lo_x, hi_x = min(xa, xb), max(xa, xb)
+        lo_y, hi_y = min(ya, yb), max(ya, yb)
+        ok[i] = lo_x >= 0 and hi_x <= xmax and lo_y >= 0 and hi_y <= ymax
+        inside = lo_x >= 0 and hi_x < xmax and lo_y >= 0 and hi_y < ymax
         for j in range(n_s):
             t = (0.55 + (0.9 / (n_s - 1)) * j) * r if usual else t0[i] + step[i] * j
-            x = t * ct[i] + cx
-            y = t * st[i] + cy
-            if not (x >= 0 and x <= xmax and y >= 0 and y <= ymax):
-                ok[i] = False  # the border made it up
-            prof[i, j] = _sample(img, wx0, wy0, w, h, x, y)
+            x = t * c + cx
+            y = t * s + cy
+            if inside:  # all four neighbours inside the window: no clamping
+                fx = math.floor(x)
+                fy = math.floor(y)
+                ax = x - fx
+                ay = y - fy
+                ix = wx0 + int(fx)
+                iy = wy0 + int(fy)
+                p00 = float(img[iy, ix])
+                p01 = float(img[iy, ix + 1])
+                p10 = float(img[iy + 1, ix])
+                p11 = float(img[iy + 1, ix + 1])
+                prof[i, j] = (1.0 - ay) * ((1.0 - ax) * p00 + ax * p01) + ay * (
+                    (1.0 - ax) * p10 + ax * p11
+                )
+            else:
+                prof[i, j] = _sample(img, wx0, wy0, w, h, x, y)
         inner[i] = (prof[i, 0] + prof[i, 1] + prof[i, 2] + prof[i, 3]) * (1.0 / _K_LEVEL)
-        outer[i] = (prof[i, -4] + prof[i, -3] + prof[i, -2] + prof[i, -1]) * (1.0 / _K_LEVEL)
+        outer[i] = (prof[i, n_s - 4] + prof[i, n_s - 3] + prof[i, n_s - 2] + prof[i, n_s - 1]) * (
+            1.0 / _K_LEVEL
+        )
         contrast[i] = outer[i] - inner[i]  # red disc darker than paper in luminance
     med = np.median(contrast)
     sign = 1.0 if med > 0 else (-1.0 if med < 0 else 0.0)
     if sign == 0:
         return 0, n_rays
     m = 0
-    mid = 0.5 * (n_s - 2)  # the window's middle between samples j and j + 1
+    lo0 = (n_s - 2) // 2  # the crossings nearest to the window's middle: j = lo0, lo0 + 1
     for i in range(n_rays):
         if not (ok[i] and contrast[i] * sign >= min_contrast):
             continue
         level = 0.5 * (inner[i] + outer[i])
         # negative inside, positive outside; the crossing nearest to the middle (the
-        # first of equally near ones)
+        # first of equally near ones): j = lo0, lo0 + 1, lo0 - 1, lo0 + 2, ...
         best = -1
-        bd = np.inf
-        for j in range(n_s - 1):
-            s0 = (prof[i, j] - level) * sign
-            s1 = (prof[i, j + 1] - level) * sign
-            if s0 < 0 and s1 >= 0:
-                d = abs(j - mid)
-                if d < bd:
-                    bd = d
-                    best = j
+        for d in range(n_s - 1):
+            j = lo0 - d // 2 if d % 2 == 0 else lo0 + 1 + d // 2
+            if j < 0 or j > n_s - 2:
+                continue
+            if (prof[i, j] - level) * sign < 0 and (prof[i, j + 1] - level) * sign >= 0:
+                best = j
+                break
         if best < 0:
             continue
         s0 = (prof[i, best] - level) * sign
