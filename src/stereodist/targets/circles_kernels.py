@@ -68,7 +68,8 @@ def _edge_points_k(
     returns (number of points, number of profiles).
 
     Each profile runs along the ray at θ_i = 2π i / n from ±0.45 of the guess's
-    radius r(θ_i) (at least ±2.5 px, at most ±0.85 r) around r(θ_i); its inner / outer
+    radius r(θ_i) (at least ±2.5 px, at most ±0.85 r) around r(θ_i), 25 samples at
+    t_j = t_0 + j step; its inner / outer
     level is the mean of its first / last 4 samples; the edge is the 50 % crossing
     nearest to the window's middle, linearly interpolated. Profiles with a sample
     outside the window, too little contrast (or the majority's opposite sign) or no
@@ -106,6 +107,7 @@ def _edge_points_k(
     contrast = np.empty(n_rays)
     xmax = w - 1.0
     ymax = h - 1.0
+    one = np.uint64(1)
     for i in range(n_rays):
         r = r_th[i]
         if usual:
@@ -118,32 +120,37 @@ def _edge_points_k(
         c, s = ct[i], st[i]
         # the samples lie on a segment: its ends are its extremes
         ta = t0[i]
-        tb = (0.55 + 0.9) * r if usual else t0[i] + step[i] * (n_s - 1)
+        tb = t0[i] + step[i] * (n_s - 1)
         xa, ya, xb, yb = ta * c + cx, ta * s + cy, tb * c + cx, tb * s + cy
         lo_x, hi_x = min(xa, xb), max(xa, xb)
         lo_y, hi_y = min(ya, yb), max(ya, yb)
         ok[i] = lo_x >= 0 and hi_x <= xmax and lo_y >= 0 and hi_y <= ymax
         inside = lo_x >= 0 and hi_x < xmax and lo_y >= 0 and hi_y < ymax
-        for j in range(n_s):
-            t = (0.55 + (0.9 / (n_s - 1)) * j) * r if usual else t0[i] + step[i] * j
-            x = t * c + cx
-            y = t * s + cy
-            if inside:  # all four neighbours inside the window: no clamping
+        pr = prof[i]
+        ti, dt = t0[i], step[i]
+        if inside:  # all four neighbours inside the window: no clamping
+            for j in range(n_s):
+                t = ti + dt * j
+                x = t * c + cx
+                y = t * s + cy
                 fx = math.floor(x)
                 fy = math.floor(y)
                 ax = x - fx
                 ay = y - fy
-                ix = wx0 + int(fx)
-                iy = wy0 + int(fy)
+                # unsigned indices (>= 0 here): no negative-index wraparound
+                ix = np.uint64(wx0 + int(fx))
+                iy = np.uint64(wy0 + int(fy))
                 p00 = float(img[iy, ix])
-                p01 = float(img[iy, ix + 1])
-                p10 = float(img[iy + 1, ix])
-                p11 = float(img[iy + 1, ix + 1])
-                prof[i, j] = (1.0 - ay) * ((1.0 - ax) * p00 + ax * p01) + ay * (
+                p01 = float(img[iy, ix + one])
+                p10 = float(img[iy + one, ix])
+                p11 = float(img[iy + one, ix + one])
+                pr[np.uint64(j)] = (1.0 - ay) * ((1.0 - ax) * p00 + ax * p01) + ay * (
                     (1.0 - ax) * p10 + ax * p11
                 )
-            else:
-                prof[i, j] = _sample(img, wx0, wy0, w, h, x, y)
+        else:
+            for j in range(n_s):
+                t = ti + dt * j
+                pr[j] = _sample(img, wx0, wy0, w, h, t * c + cx, t * s + cy)
         inner[i] = (prof[i, 0] + prof[i, 1] + prof[i, 2] + prof[i, 3]) * (1.0 / _K_LEVEL)
         outer[i] = (prof[i, n_s - 4] + prof[i, n_s - 3] + prof[i, n_s - 2] + prof[i, n_s - 1]) * (
             1.0 / _K_LEVEL
@@ -175,8 +182,7 @@ def _edge_points_k(
         s1 = (prof[i, best + 1] - level) * sign
         den = s0 - s1
         frac = s0 / den if den != 0 else 0.0
-        tb = (0.55 + (0.9 / (n_s - 1)) * best) * r_th[i] if usual else t0[i] + step[i] * best
-        tc = tb + frac * step[i]
+        tc = (t0[i] + step[i] * best) + frac * step[i]
         if not math.isfinite(tc):
             continue
         pts[m, 0] = ct[i] * tc + cx
