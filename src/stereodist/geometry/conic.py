@@ -37,7 +37,16 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from stereodist.geometry.conic_kernels import (
+    _CAM_LEN,
+    _conic6,
+    _disc_conic_k,
+    _normals_k,
+    _project_k,
+    _true_centre_k,
+)
 from stereodist.geometry.triangulation import FAST_UNDISTORT_CRITERIA
+from stereodist.jit import warm
 from stereodist.rig import Camera, StereoRig
 
 __all__ = [
@@ -59,49 +68,13 @@ def fit_ellipse(points: ArrayLike) -> NDArray[np.float64]:
 
     points: (N, 2), N >= 5. Returns the conic (6,) ``(A, B, C, D, E, F)`` of
     ``A x² + B x y + C y² + D x + E y + F = 0`` in the input coordinates, normalised
-    to unit norm, or NaNs when no ellipse fits.
+    to unit norm, or NaNs when no ellipse fits. (The compiled :func:`_hf_fit`, on
+    coordinates centred and scaled to unit rms.)
     """
     p = np.asarray(points, np.float64)
     if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 5:
         return np.full(6, np.nan)
-    n = p.shape[0]
-    m = p.sum(axis=0) / n
-    d = p - m
-    s = float(np.sqrt(np.vdot(d, d) / n)) or 1.0
-    d *= 1.0 / s
-    x, y = d[:, 0], d[:, 1]
-    # design matrix [x², xy, y², x, y, 1]: one product gives S1, S2, S3
-    Dm = np.empty((n, 6))
-    Dm[:, 0] = x * x
-    Dm[:, 1] = x * y
-    Dm[:, 2] = y * y
-    Dm[:, 3:5] = d
-    Dm[:, 5] = 1.0
-    S = Dm.T @ Dm
-    S1, S2 = S[:3, :3], S[:3, 3:]
-    # 3x3 linear algebra through OpenCV (LU inverse, Hessenberg-QR eigenvectors, both
-    # in double): the same results as numpy.linalg at a fifth of the call overhead
-    ok, S3i = cv2.invert(S[3:, 3:].copy())
-    if not ok:
-        return np.full(6, np.nan)
-    T = -(S3i @ S2.T)
-    M = S1 + S2 @ T
-    M = np.array([M[2] / 2, -M[1], M[0] / 2])
-    _w, vr = cv2.eigenNonSymmetric(M)  # eigenvectors as rows
-    cond = 4 * vr[:, 0] * vr[:, 2] - vr[:, 1] ** 2
-    idx = np.flatnonzero(cond > 0)
-    if idx.size == 0:
-        return np.full(6, np.nan)
-    a1 = vr[idx[0]]
-    A, B, C = a1.tolist()
-    D, E, F = (T @ a1).tolist()
-    # undo the normalisation x' = (x - m) / s
-    mx, my = m.tolist()
-    A2, B2, C2 = A / s**2, B / s**2, C / s**2
-    D2_ = D / s - 2 * A2 * mx - B2 * my
-    E2_ = E / s - 2 * C2 * my - B2 * mx
-    F2_ = A2 * mx**2 + B2 * mx * my + C2 * my**2 - D / s * mx - E / s * my + F
-    out = np.array([A2, B2, C2, D2_, E2_, F2_])
+    out = _conic6(np.ascontiguousarray(p), np.ones(p.shape[0], np.bool_))
     return out / np.sqrt(np.dot(out, out))
 
 
@@ -147,64 +120,17 @@ def disc_conic(edge_px: ArrayLike, camera: Camera) -> NDArray[np.float64]:
         camera: the camera that saw them.
 
     RETURNED VALUE
-        (3, 3) symmetric ``C`` with ``[u, v, 1] C [u, v, 1]ᵀ = 0`` for normalised
-        coordinates (u, v) = (x/z, y/z) of the outline; the viewing cone of the disc
-        is ``Xᵀ C X = 0``. Lens distortion is removed exactly (iterative undistortion),
-        so ``C`` is the exact perspective image of a circle. NaNs when no ellipse fits.
+        (3, 3) symmetric ``C`` (unit Frobenius norm, negative inside) with
+        ``[u, v, 1] C [u, v, 1]ᵀ = 0`` for normalised coordinates (u, v) = (x/z, y/z)
+        of the outline; the viewing cone of the disc is ``Xᵀ C X = 0``. Lens
+        distortion is removed exactly (OpenCV's iterative undistortion, compiled:
+        :func:`_undistort_k`), so ``C`` is the exact perspective image of a circle.
+        NaNs when no ellipse fits.
     """
-    q = np.asarray(edge_px, np.float64).reshape(-1, 1, 2)
+    q = _points(edge_px)
     if q.shape[0] < 5:
         return np.full((3, 3), np.nan)
-    n = cv2.undistortPoints(q, camera.K, camera.dist, criteria=FAST_UNDISTORT_CRITERIA)
-    C = _fast_ellipse_conic(n.reshape(-1, 2))
-    return C if C is not None else conic_matrix(fit_ellipse(n.reshape(-1, 2)))
-
-
-def _fast_ellipse_conic(p: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """(3, 3) conic matrix (unit Frobenius norm, negative inside) of the direct
-    least-squares ellipse through (N, 2) points, or None when OpenCV finds none.
-
-    The same fit as :func:`fit_ellipse` (Fitzgibbon's direct fit) through
-    ``cv2.fitEllipseDirect`` at a fraction of the numpy call overhead: the points are
-    centred and scaled to unit rms first, so OpenCV's float32 interface (points in,
-    centre, axes and angle out) keeps ~1e-7 of the ellipse's size (measured against
-    :func:`fit_ellipse` on disc outlines: conic matrices agree to ~1e-7 of their norm,
-    centre pixels to < 1e-5 px, tests/geometry/test_conic.py).
-    """
-    n = p.shape[0]
-    m = p.sum(axis=0) / n
-    d = p - m
-    s = float(np.sqrt(np.vdot(d, d) / n))
-    if not s > 0:
-        return None
-    try:
-        (ex, ey), (w, h), ang = cv2.fitEllipseDirect((d * (1.0 / s)).astype(np.float32))
-    except cv2.error:
-        return None
-    if not (w > 0 and h > 0 and np.isfinite(w) and np.isfinite(h) and np.isfinite(ex + ey)):
-        return None
-    return ellipse_conic_fast(ex * s + m[0], ey * s + m[1], 0.5 * w * s, 0.5 * h * s, ang)
-
-
-def ellipse_conic_fast(cx: float, cy: float, a: float, b: float, angle_deg: float) -> NDArray:
-    """:func:`ellipse_conic` of (cx, cy, a, b) with the a axis at ``angle_deg`` degrees,
-    computed on Python floats (one small array at the end): (3, 3), unit Frobenius
-    norm, negative inside."""
-    t = np.radians(float(angle_deg))
-    c, s = float(np.cos(t)), float(np.sin(t))
-    ia, ib = 1.0 / (float(a) * float(a)), 1.0 / (float(b) * float(b))
-    qxx = c * c * ia + s * s * ib
-    qxy = c * s * (ia - ib)
-    qyy = s * s * ia + c * c * ib
-    cx, cy = float(cx), float(cy)
-    dx = -(qxx * cx + qxy * cy)
-    dy = -(qxy * cx + qyy * cy)
-    f = qxx * cx * cx + 2.0 * qxy * cx * cy + qyy * cy * cy - 1.0
-    nrm = (qxx * qxx + 2.0 * qxy * qxy + qyy * qyy + 2.0 * dx * dx + 2.0 * dy * dy + f * f) ** 0.5
-    k = 1.0 / nrm
-    return np.array(
-        [[qxx * k, qxy * k, dx * k], [qxy * k, qyy * k, dy * k], [dx * k, dy * k, f * k]]
-    )
+    return _disc_conic_k(q, camera_vector(camera), _UNDISTORT_ITER)
 
 
 def disc_normals(C: ArrayLike) -> NDArray[np.float64]:
@@ -217,38 +143,64 @@ def disc_normals(C: ArrayLike) -> NDArray[np.float64]:
         (2, 3) unit normals in the camera frame, oriented towards the camera
         (``n_z < 0``). The true plane is one of the two; a second view tells which
         (:func:`true_centre_pixels`). For a disc facing the camera they coincide.
+        NaNs for a degenerate cone.
     """
-    n = _normals(C)
-    return np.full((2, 3), np.nan) if n is None else np.array(n)
+    C = np.ascontiguousarray(C, np.float64).reshape(3, 3)
+    if not np.isfinite(C).all():
+        return np.full((2, 3), np.nan)
+    n, ok = _normals_k(C)
+    return n if ok else np.full((2, 3), np.nan)
 
 
-def _normals(C: ArrayLike) -> list[list[float]] | None:
-    """:func:`disc_normals` as two Python lists (None where it gives NaNs): one
-    ``cv2.eigen`` and float arithmetic (the per-call overhead of a dozen small numpy
-    operations was most of its cost)."""
-    ok, wd, Vr = cv2.eigen(np.ascontiguousarray(C, np.float64))
-    if not ok:  # symmetric (Jacobi): eigenvalues descending, vectors as rows
-        return None
-    w = wd.ravel().tolist()
-    V = Vr.tolist()
-    if (w[0] > 0) + (w[1] > 0) + (w[2] > 0) == 1:  # make two eigenvalues positive
-        w = [-w[0], -w[1], -w[2]]
-    else:
-        w, V = w[::-1], V[::-1]
-    # w ascending: w[0] < 0 < w[1] <= w[2]; name them l3 < 0 < l2 <= l1
-    l3, l2, l1 = w
-    e3, e1 = V[0], V[2]
-    a = math.sqrt(max(l1 - l2, 0.0) / (l1 - l3))
-    b = math.sqrt(max(l2 - l3, 0.0) / (l1 - l3))
-    out = []
-    for sa in (a, -a):
-        v = [sa * e1[k] + b * e3[k] for k in range(3)]
-        nv = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-        if not nv > 0:
-            return None
-        sg = -1.0 / nv if v[2] > 0 else 1.0 / nv
-        out.append([v[0] * sg, v[1] * sg, v[2] * sg])
-    return out
+def _points(a: ArrayLike) -> NDArray[np.float64]:
+    """(N, 2) C-contiguous float64 of a point array (no copy when it already is)."""
+    q = np.asarray(a, np.float64)
+    if q.ndim != 2 or q.shape[-1] != 2 or not q.flags.c_contiguous:
+        q = np.ascontiguousarray(q.reshape(-1, 2))
+    return q
+
+
+_UNDISTORT_ITER = int(FAST_UNDISTORT_CRITERIA[1])
+_CAM_CACHE: dict[int, tuple[Camera, NDArray[np.float64]]] = {}
+
+
+def camera_vector(camera: Camera) -> NDArray[np.float64]:
+    """(37,) float64 of ``camera`` for the kernels (cached per camera object): fx, fy,
+    cx, cy, the 14 OpenCV distortion coefficients (zero-padded), a sensor-tilt flag,
+    the tilt matrix and its inverse (row-major; OpenCV's
+    ``computeTiltProjectionMatrix`` of tauX = k[12], tauY = k[13])."""
+    hit = _CAM_CACHE.get(id(camera))
+    if hit is not None and hit[0] is camera:
+        return hit[1]
+    v = np.zeros(_CAM_LEN)
+    K = camera.K
+    v[0:4] = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    d = np.asarray(camera.dist, np.float64).ravel()
+    v[4 : 4 + d.size] = d
+    tilt = np.eye(3)
+    itilt = np.eye(3)
+    if d.size == 14 and (d[12] != 0 or d[13] != 0):
+        tilt, itilt = _tilt_matrices(float(d[12]), float(d[13]))
+        v[18] = 1.0
+    v[19:28] = tilt.ravel()
+    v[28:37] = itilt.ravel()
+    v.setflags(write=False)
+    if len(_CAM_CACHE) > 64:
+        _CAM_CACHE.clear()
+    _CAM_CACHE[id(camera)] = (camera, v)
+    return v
+
+
+def _tilt_matrices(tau_x: float, tau_y: float) -> tuple[NDArray, NDArray]:
+    """OpenCV's ``computeTiltProjectionMatrix``: (3, 3) tilt matrix and its inverse."""
+    cx, sx, cy, sy = math.cos(tau_x), math.sin(tau_x), math.cos(tau_y), math.sin(tau_y)
+    rot_x = np.array([[1, 0, 0], [0, cx, sx], [0, -sx, cx]])
+    rot_y = np.array([[cy, 0, -sy], [0, 1, 0], [sy, 0, cy]])
+    rxy = rot_y @ rot_x
+    proj_z = np.array([[rxy[2, 2], 0, -rxy[0, 2]], [0, rxy[2, 2], -rxy[1, 2]], [0, 0, 1]])
+    inv = 1.0 / rxy[2, 2]
+    inv_proj_z = np.array([[inv, 0, inv * rxy[0, 2]], [0, inv, inv * rxy[1, 2]], [0, 0, 1]])
+    return proj_z @ rxy, rxy.T @ inv_proj_z
 
 
 def centre_image(C: ArrayLike, n: ArrayLike) -> NDArray[np.float64]:
@@ -267,17 +219,11 @@ def centre_image(C: ArrayLike, n: ArrayLike) -> NDArray[np.float64]:
     return c[:2] / c[2]
 
 
-_ZERO3 = np.zeros(3)
-
-
 def project_normalised(camera: Camera, uv: ArrayLike) -> NDArray[np.float64]:
     """(2,) raw (distorted) pixel of the normalised image point (u, v) (2,) of ``camera``
-    (z = 1: in front, so ``Camera.project``'s behind-the-camera test is not needed)."""
-    uv = np.asarray(uv, np.float64).reshape(2)
-    q, _ = cv2.projectPoints(
-        np.array([[[uv[0], uv[1], 1.0]]]), _ZERO3, _ZERO3, camera.K, camera.dist
-    )
-    return q.reshape(2)
+    (z = 1: in front; OpenCV's ``projectPoints`` model, compiled: :func:`_project_k`)."""
+    u, v = np.asarray(uv, np.float64).reshape(2).tolist()
+    return np.array(_project_k(camera_vector(camera), u, v))
 
 
 def true_centre_pixels(
@@ -298,58 +244,53 @@ def true_centre_pixels(
         cameras). The two-fold normal ambiguity of each view is resolved by choosing
         the pair of candidates that agree best once the right one is rotated into L;
         the chosen normal is the mean of that pair. None when a conic is degenerate.
+
+    One compiled call (:func:`_true_centre_k`): both outlines undistorted
+    (:func:`disc_conic`), the conics' normals (:func:`disc_normals`), the poles
+    (:func:`centre_image`) and their projections (:func:`project_normalised`).
     """
-    CL = disc_conic(edge_left, rig.left)
-    CR = disc_conic(edge_right, rig.right)
-    if not (np.isfinite(CL).all() and np.isfinite(CR).all()):
+    out = _true_centre_k(
+        _points(edge_left),
+        _points(edge_right),
+        camera_vector(rig.left),
+        camera_vector(rig.right),
+        _rotation(rig),
+        _UNDISTORT_ITER,
+    )
+    if out[0] != 1.0:
         return None
-    nL = _normals(CL)
-    nR = _normals(CR)
-    if nL is None or nR is None:
-        return None
-    # float arithmetic on lists from here: a handful of 3-vectors (the per-call
-    # overhead of numpy on them was most of the cost)
-    R = rig.R.tolist()
-    nRL = [[sum(v[i] * R[i][k] for i in range(3)) for k in range(3)] for v in nR]  # Rᵀ n
-    best, i, j = -math.inf, 0, 0
-    for a in range(2):
-        for b in range(2):
-            d = sum(nL[a][k] * nRL[b][k] for k in range(3))
-            if d > best:
-                best, i, j = d, a, b
-    n = [nL[i][k] + nRL[j][k] for k in range(3)]
-    nn = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
-    if not nn > 0:
-        return None
-    n = [v / nn for v in n]
-    nRv = [sum(R[k][i] * n[i] for i in range(3)) for k in range(3)]  # R n
-    uL = _pole(CL.tolist(), n)
-    uR = _pole(CR.tolist(), nRv)
-    if uL is None or uR is None:
-        return None
-    qL = project_normalised(rig.left, uL)
-    qR = project_normalised(rig.right, uR)
-    if not (np.isfinite(qL).all() and np.isfinite(qR).all()):
-        return None
-    return qL, qR, np.array(n)
+    return out[1:3], out[3:5], out[5:8]
 
 
-def _pole(C: list[list[float]], n: list[float]) -> tuple[float, float] | None:
-    """:func:`centre_image` on lists: ``C⁻¹ n`` through the adjugate of the symmetric
-    (3, 3) ``C`` (the scale of ``C⁻¹`` cancels in the division by the third
-    coordinate); None for a singular conic."""
-    (a, b, d), (_, c, e), (_, _, f) = C
-    A00, A01, A02 = c * f - e * e, d * e - b * f, b * e - c * d
-    A11, A12, A22 = a * f - d * d, b * d - a * e, a * c - b * b
-    det = a * A00 + b * A01 + d * A02
-    if not (det != 0 and math.isfinite(det)):
-        return None
-    x = A00 * n[0] + A01 * n[1] + A02 * n[2]
-    y = A01 * n[0] + A11 * n[1] + A12 * n[2]
-    z = A02 * n[0] + A12 * n[1] + A22 * n[2]
-    if z == 0:
-        return None
-    return x / z, y / z
+_ROT_CACHE: dict[int, tuple[StereoRig, NDArray[np.float64]]] = {}
+
+
+def _rotation(rig: StereoRig) -> NDArray[np.float64]:
+    """``rig.R`` as a C-contiguous (3, 3) float64 (cached per rig object)."""
+    hit = _ROT_CACHE.get(id(rig))
+    if hit is not None and hit[0] is rig:
+        return hit[1]
+    R = np.ascontiguousarray(rig.R, np.float64)
+    if len(_ROT_CACHE) > 64:
+        _ROT_CACHE.clear()
+    _ROT_CACHE[id(rig)] = (rig, R)
+    return R
+
+
+def warm_kernels() -> None:
+    """Compile (or load from the cache) this module's kernels now (:func:`stereodist.jit.warm`):
+    call from the code that builds a target using them, before a source starts."""
+    K = np.array([[350.0, 0, 320], [0, 350, 240], [0, 0, 1]])
+    cam0 = Camera(K=K, dist=np.array([-0.2, 0.05, 0, 0, 0]), image_size=(640, 480))
+    rig = StereoRig(left=cam0, right=cam0, R=np.eye(3), T=np.array([-60.0, 0, 0]))
+    t = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    q = np.ascontiguousarray(np.stack([320 + 8 * np.cos(t), 240 + 6 * np.sin(t)], 1))
+    cam = camera_vector(rig.left)
+    warm(_true_centre_k, q, q, cam, camera_vector(rig.right), _rotation(rig), _UNDISTORT_ITER)
+    warm(_disc_conic_k, q, cam, _UNDISTORT_ITER)
+    warm(_conic6, q, np.ones(q.shape[0], np.bool_))
+    warm(_normals_k, np.diag([1.0, 1.0, -1.0]))
+    warm(_project_k, cam, 0.1, 0.1)
 
 
 def circle_centre_on_cone(C: ArrayLike, n: ArrayLike, radius: float) -> NDArray[np.float64]:

@@ -48,16 +48,24 @@ from stereodist.geometry.conic import (
     fit_ellipse,
     true_centre_pixels,
 )
+from stereodist.geometry.conic import warm_kernels as conic_warm_kernels
 from stereodist.geometry.triangulation import (
     rectification_of,
     rectify_points,
     triangulate,
 )
 from stereodist.geometry.uncertainty import distance_sigma
+from stereodist.jit import warm
 from stereodist.rig import StereoRig
 from stereodist.sources.ycbcr import YCbCrImage, bgr_pixel, bgr_window
+from stereodist.targets.circles_kernels import CENTRE_SIGMA_FLOOR_PX, _refine_k
+
+# CENTRE_SIGMA_FLOOR_PX: the model floor of a centre's σ (px per axis, in
+# circles_kernels, which adds it): 0.005 px rms edge-location error on noise-free
+# sharp discs (docs/measurement.md)
 
 __all__ = [
+    "CENTRE_SIGMA_FLOOR_PX",
     "Circle",
     "CircleMatch",
     "CircleMeasurement",
@@ -72,12 +80,6 @@ __all__ = [
     "track_red_circle",
     "true_centre_pixels",
 ]
-
-# Model floor of a centre's σ (px per axis), added in quadrature to the fit's own
-# σ: the residual error of edge location on noise-free area-sampled sharp discs
-# (blur + pixel integration + bilinear sampling) is 0.005 px rms per axis
-# (docs/measurement.md). Without it σ would claim ~0.001 px on clean images.
-CENTRE_SIGMA_FLOOR_PX = 0.006
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,172 +170,10 @@ def _guesses_blobs(mask: NDArray[np.uint8], min_r: float, max_r: float) -> list[
 
 
 # ----------------------------------------------------------------------------- refinement
-# Per-disc work is on ~60 rays of 25 samples: numpy's per-call overhead, not arithmetic,
-# dominates, so the hot path below keeps the number of array operations small (one
-# cv2.remap for all rays, cached ray directions, sort-based medians, OpenCV's direct
-# ellipse fit) while computing exactly what the original formulation computed.
-_N_SAMPLES = 25
-_K_LEVEL = 4
-_SAMPLE_IDX = np.arange(_N_SAMPLES, dtype=np.float64)
-_CROSS_DIST = np.abs(np.arange(_N_SAMPLES - 1) + 0.5 - (_N_SAMPLES - 1) / 2)
-_CROSS_SCORE = (2 * _N_SAMPLES - 2 * _CROSS_DIST).astype(np.int8)  # > 0, falls with distance
-_LEVEL_WEIGHTS = np.zeros((_N_SAMPLES, 2), np.float32)
-_LEVEL_WEIGHTS[:_K_LEVEL, 0] = _LEVEL_WEIGHTS[-_K_LEVEL:, 1] = 1.0 / _K_LEVEL
-_RAY_CACHE: dict[int, tuple[NDArray, ...]] = {}
-# the window of a ray is ±0.45 of the guess's radius r in its direction, at least
-# ±2.5 px, at most ±0.85 r: proportional (t = r * _UNIT_T) whenever 0.45 r >= 2.5
-_UNIT_T = 0.55 + (0.9 / (_N_SAMPLES - 1)) * _SAMPLE_IDX
-
-
-def _rays(n_rays: int) -> tuple[NDArray, ...]:
-    """(angles, cos, sin, indices, cos 2θ, sin 2θ, cos and sin as (n, 1) columns) of
-    ``n_rays`` equally spaced directions (cached)."""
-    r = _RAY_CACHE.get(n_rays)
-    if r is None:
-        th = np.arange(n_rays) * (2 * np.pi / n_rays)
-        ct, st = np.cos(th), np.sin(th)
-        r = _RAY_CACHE[n_rays] = (
-            th,
-            ct,
-            st,
-            np.arange(n_rays),
-            np.cos(2 * th),
-            np.sin(2 * th),
-            ct[:, None],
-            st[:, None],
-        )
-    return r
-
-
-def _median(v: NDArray[np.float64]) -> float:
-    """np.median of a 1-D array without its per-call overhead."""
-    s = np.sort(v)
-    n = s.shape[0]
-    h = n // 2
-    return float(s[h]) if n % 2 else 0.5 * (float(s[h - 1]) + float(s[h]))
-
-
-def _edge_points(
-    gray: NDArray[np.float32],
-    guess: tuple[float, float, float, float, float],
-    *,
-    min_contrast: float,
-) -> tuple[NDArray[np.float64], int]:
-    """Subpixel edge points along radial profiles around an ellipse guess
-    (x, y, a, b, angle_rad); returns ((M, 2) edge points, number of profiles)."""
-    cx, cy, ea, eb, phi = guess
-    h, w = gray.shape
-    n_rays = min(max(int(math.pi * (ea + eb)), 24), 256)
-    n_s = _N_SAMPLES
-    _th, ct, st, rows, c2t, s2t, ctc, stc = _rays(n_rays)
-    # the guess ellipse's radius in each direction: 1 / r² = cos²(θ-φ) / a² +
-    # sin²(θ-φ) / b², written with cos 2θ and sin 2θ (cached) and scalars
-    ia, ib = 1.0 / (ea * ea), 1.0 / (eb * eb)
-    k = 0.5 * (ia - ib)
-    inv_r2 = (k * math.cos(2 * phi)) * c2t + (k * math.sin(2 * phi)) * s2t
-    inv_r2 += 0.5 * (ia + ib)
-    r_th = inv_r2**-0.5
-    if 0.45 * float(r_th.min()) >= 2.5:  # the usual case: windows proportional to r
-        t = np.multiply.outer(r_th, _UNIT_T)
-        step = r_th * (0.9 / (n_s - 1))
-    else:
-        half = np.minimum(np.maximum(2.5, 0.45 * r_th), 0.85 * r_th)
-        step = 2 * half / (n_s - 1)
-        t = (r_th - half)[:, None] + step[:, None] * _SAMPLE_IDX[None, :]
-    # two 2-D maps (a (n, n_s, 2) map broadcasts over an inner axis of 2: ~3x slower)
-    mx = t * ctc
-    mx += cx
-    my = t * stc
-    my += cy
-    mx32, my32 = mx.astype(np.float32), my.astype(np.float32)
-    prof = cv2.remap(gray, mx32, my32, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    # rays with a sample outside the image are unusable (BORDER_REPLICATE made them
-    # up); usually the whole fan, within R of the centre, is inside: one reduction
-    # instead of a per-ray test (the margin covers the float32 rounding of the maps)
-    R = float(t[:, -1].max()) + 1e-3
-    if cx - R >= 0 and cx + R <= w - 1 and cy - R >= 0 and cy + R <= h - 1:
-        ok_ray = np.ones(n_rays, bool)
-    else:
-        ok_ray = ((mx32 >= 0) & (mx32 <= w - 1) & (my32 >= 0) & (my32 <= h - 1)).all(axis=1)
-    # inner / outer level: the mean of the first / last _K_LEVEL samples (one matmul)
-    io = prof @ _LEVEL_WEIGHTS
-    inner, outer = io[:, 0], io[:, 1]
-    contrast = outer - inner  # red disc darker than paper in luminance
-    sign = np.sign(_median(contrast))
-    if sign == 0:
-        return np.zeros((0, 2)), n_rays
-    ok_ray &= contrast * sign >= min_contrast
-    level = 0.5 * (inner + outer)
-    # negative inside, positive outside; float32 like the profiles (the sign flip is
-    # exact), so no float64 cast of the whole (n_rays, n_s) array
-    sgn = prof - level[:, None]
-    if sign < 0:
-        np.negative(sgn, out=sgn)
-    cross = (sgn[:, :-1] < 0) & (sgn[:, 1:] >= 0)
-    # the crossing nearest to the guessed edge (the window's middle): the largest
-    # int8 score (_CROSS_SCORE falls with the distance from the middle; ties go to
-    # the first, as argmin of the distance did)
-    score = cross.view(np.int8) * _CROSS_SCORE
-    j = np.argmax(score, axis=1)
-    ok_ray &= score[rows, j] > 0  # a crossing exists
-    s0 = sgn[rows, j].astype(np.float64)
-    s1 = sgn[rows, j + 1].astype(np.float64)
-    den = s0 - s1  # < 0 on every ray with a crossing; rays without one are dropped
-    frac = np.divide(s0, den, out=np.zeros_like(den), where=den != 0)
-    tc = t[rows, j] + frac * step
-    ok_ray &= np.isfinite(tc)
-    if ok_ray.all():
-        ck, sk, tk = ct, st, tc
-    else:
-        ck, sk, tk = ct[ok_ray], st[ok_ray], tc[ok_ray]
-    pts = np.empty((tk.shape[0], 2))
-    x, y = pts[:, 0], pts[:, 1]
-    np.multiply(ck, tk, out=x)
-    x += cx
-    np.multiply(sk, tk, out=y)
-    y += cy
-    return pts, n_rays
-
-
-def _fit_ellipse_px(p: NDArray[np.float64]) -> tuple[float, float, float, float, float] | None:
-    """(cx, cy, a, b, angle_rad) of the direct least-squares ellipse through (N, 2)
-    pixel points (``cv2.fitEllipseDirect``, Fitzgibbon's fit as :func:`fit_ellipse`),
-    a >= b, the angle that of the a axis; None when no ellipse fits.
-
-    The points are centred first so the float32 interface of OpenCV loses nothing
-    (measured against :func:`fit_ellipse`: centre and axes agree to < 1e-6 px).
-    """
-    n = p.shape[0]
-    if n < 5:
-        return None
-    mx, my = (p.sum(axis=0) * (1.0 / n)).tolist()
-    q = p - (mx, my)
-    try:
-        (ex, ey), (w, h), ang = cv2.fitEllipseDirect(q.astype(np.float32))
-    except cv2.error:
-        return None
-    if not (w > 0 and h > 0 and math.isfinite(w) and math.isfinite(h) and math.isfinite(ex + ey)):
-        return None
-    if w >= h:
-        return ex + mx, ey + my, 0.5 * w, 0.5 * h, math.radians(ang)
-    return ex + mx, ey + my, 0.5 * h, 0.5 * w, math.radians(ang + 90.0)
-
-
-def _sampson_ellipse(
-    e: tuple[float, float, float, float, float], p: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """Sampson distance (px) of (N, 2) points to the ellipse (cx, cy, a, b, angle_rad):
-    the same value as :func:`_sampson` on its conic (the distance is scale-free)."""
-    cx, cy, a, b, phi = e
-    c, s = math.cos(phi), math.sin(phi)
-    ia, ib = 1.0 / (a * a), 1.0 / (b * b)
-    # (u, v) = ((c dx + s dy) / a², (c dy - s dx) / b²): one 2x2 product
-    uv = (p - (cx, cy)) @ np.array([[c * ia, -s * ib], [s * ia, c * ib]])
-    uv2 = uv * uv
-    # f = u'² / a² + v'² / b² - 1 with u' = u a², v' = v b²; |∇f| = 2 |(u, v)|
-    fg = uv2 @ np.array([[a * a, 1.0], [b * b, 1.0]])
-    f = fg[:, 0] - 1.0
-    return f / np.maximum(2.0 * np.sqrt(fg[:, 1]), 1e-300)
+# Per disc and view: ~60 radial profiles of 25 bilinear samples, the 50 % crossings,
+# an outlier-rejecting direct ellipse fit, one or two passes: one compiled call
+# (circles_kernels._refine_k; in numpy each of its few hundred small operations cost
+# its call overhead).
 
 
 def refine_circle(
@@ -356,56 +196,52 @@ def refine_circle(
         A :class:`Circle` (edge_px in ``gray``'s coordinates), or None if fewer than
         half of the profiles gave an edge or no ellipse fits.
     """
-    g = tuple(float(v) for v in guess)
+    g = [float(v) for v in guess]
     if len(g) == 3:
-        g = (g[0], g[1], g[2], g[2], 0.0)
-    best = None
-    for _ in range(max(1, iterations)):
-        cx, cy, ea, _eb, _phi = g
-        pts, n_rays = _edge_points(gray, g, min_contrast=min_contrast)
-        n_min = max(8, n_rays // 2)
-        if pts.shape[0] < n_min:
-            return best
-        keep = None  # all points
-        ell = None
-        for _ in range(3):
-            ell = _fit_ellipse_px(pts if keep is None else pts[keep])
-            if ell is None:
-                return best
-            ares = np.abs(_sampson_ellipse(ell, pts))
-            sig = 1.4826 * _median(ares if keep is None else ares[keep]) + 1e-4
-            new = ares < max(3.5 * sig, 0.05)
-            n_new = int(np.count_nonzero(new))
-            if n_new < n_min:
-                return best
-            if (n_new == pts.shape[0]) if keep is None else np.array_equal(new, keep):
-                keep = new
-                break
-            keep = new
-        ex, ey, a, b, phi = ell
-        if not (b > 0.2 * a and math.hypot(ex - cx, ey - cy) < max(ea, 2.0)):
-            return best
-        n_in = int(np.count_nonzero(keep))
-        edge = pts[keep]
-        res_in = ares[keep]  # the residuals of the final ellipse, computed above
-        sig_edge = math.sqrt(float(np.dot(res_in, res_in)) / max(n_in - 5, 1))
-        # centre of a fitted circle: σ per axis = σ_edge sqrt(2 / N); neighbouring
-        # profiles (1 px apart at the edge) share pixels through bilinear sampling,
-        # so about half of them are independent: sqrt(4 / N). Checked against the
-        # scatter of 40 noisy renders per case (docs/measurement.md).
-        sig_c = math.hypot(sig_edge * math.sqrt(4.0 / n_in), CENTRE_SIGMA_FLOOR_PX)
-        best = Circle(
-            x=ex,
-            y=ey,
-            radius=math.sqrt(a * b),
-            score=n_in / n_rays,
-            sigma_px=sig_c,
-            axes=(a, b),
-            angle_deg=math.degrees(phi) % 180.0,
-            edge_px=edge,
-        )
-        g = (ex, ey, a, b, phi)
-    return best
+        g = [g[0], g[1], g[2], g[2], 0.0]
+    img = gray if gray.dtype == np.uint8 else np.asarray(gray, np.float32)
+    h, w = img.shape
+    return _refined(img, (0, 0, w, h), g, (0.0, 0.0), min_contrast, iterations, -1.0)
+
+
+def _refined(
+    img: NDArray,
+    window: tuple[int, int, int, int],
+    guess: Sequence[float],
+    offset: tuple[float, float],
+    min_contrast: float,
+    iterations: int,
+    recentre_px: float,
+) -> Circle | None:
+    """:func:`_refine_k` on the window (x0, y0, w, h) of ``img`` ((H, W) uint8 or
+    float32, C-contiguous rows) from ``guess`` (x, y, a, b, angle_rad) in window
+    coordinates; the Circle in window coordinates + ``offset``, or None."""
+    par = np.array([*window, *guess, min_contrast, iterations, recentre_px, *offset], np.float64)
+    res, edge = _refine_k(img, par)
+    if res[0] != 1.0:
+        return None
+    _ok, x, y, a, b, phi, score, sig = res.tolist()
+    return Circle(
+        x=x,
+        y=y,
+        radius=math.sqrt(a * b),
+        score=score,
+        sigma_px=sig,
+        axes=(a, b),
+        angle_deg=math.degrees(phi) % 180.0,
+        edge_px=edge,
+    )
+
+
+def warm_kernels() -> None:
+    """Compile (or load from the cache) the refinement's and the true centres' kernels
+    now (:func:`stereodist.jit.warm`), for uint8 luminance: call from the code that
+    builds a target using them, before a source starts."""
+    yy, xx = np.mgrid[0:40, 0:40]
+    img = np.where((xx - 20.3) ** 2 + (yy - 19.6) ** 2 < 64, 60, 220).astype(np.uint8)
+    par = np.array([0, 0, 40, 40, 20, 20, 8, 8, 0, 15, 1, 0.25, 0, 0], np.float64)
+    warm(_refine_k, img, par)
+    conic_warm_kernels()
 
 
 def find_red_circles(
@@ -462,11 +298,11 @@ def find_red_circles(
         x1, y1 = min(rx + rw, W), min(ry + rh, H)
         if x1 - x0 < 4 or y1 - y0 < 4:
             return []
-    lum = None
+    plane = None
     if isinstance(image, YCbCrImage) and image.planes is not None:
         # planes of the JPEG (sources.ycbcr): colour of the window only; the edge fit
-        # runs on the stored luma
-        lum = image.planes[0][y0:y1, x0:x1]
+        # runs on the stored luma (the window of the whole plane)
+        plane = image.planes[0]
         image = bgr_window(image, x0, y0, x1, y1)
     elif roi is not None:
         image = image[y0:y1, x0:x1]
@@ -478,13 +314,17 @@ def find_red_circles(
     )
     if not guesses:
         return []
-    gray = (lum if lum is not None else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)).astype(np.float32)
+    if plane is not None:
+        gray, window = plane, (x0, y0, x1 - x0, y1 - y0)
+    else:
+        gray, window = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), (0, 0, x1 - x0, y1 - y0)
     found: list[Circle] = []
     for g in guesses:
         # Hough returns several circles per disc: refine each disc once
         if any(np.hypot(g[0] - o.x, g[1] - o.y) < o.radius for o in found):
             continue
-        c = refine_circle(gray, g, iterations=refine_iterations)
+        gg = (g[0], g[1], g[2], g[2], 0.0) if len(g) == 3 else g
+        c = _refined(gray, window, gg, (0.0, 0.0), 15.0, refine_iterations, -1.0)
         if c is None or c.score < min_score:
             continue
         if not (min_radius_px <= c.radius <= max_radius_px):
@@ -566,48 +406,40 @@ def track_red_circle(
     if x1 - x0 < 4 or y1 - y0 < 4:
         return None
     ycc = image if isinstance(image, YCbCrImage) and image.planes is not None else None
-    if ycc is not None:  # JPEG planes (sources.ycbcr): the stored luma
+    gx, gy, ga, gb, gphi = guess
+    if ycc is not None:  # JPEG planes (sources.ycbcr): the stored luma, its window
         crop = None
-        gray = ycc.planes[0][y0:y1, x0:x1].astype(np.float32)
+        gray, window = ycc.planes[0], (x0, y0, x1 - x0, y1 - y0)
     else:
         crop = image[y0:y1, x0:x1]
-        gray = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY).astype(np.float32)
-    gx, gy, ga, gb, gphi = guess
-    c = refine_circle(gray, (gx - x0, gy - y0, ga, gb, gphi), iterations=refine_iterations)
-    moved = math.hypot(c.x + x0 - gx, c.y + y0 - gy) if c is not None else 0.0
-    if c is not None and moved > TRACK_RECENTRE_PX:
-        # a poor guess (the disc moved unpredictably): the profiles' window is ±0.45
-        # radius, so more passes re-centred on the fit remove what is left of the
-        # offset: one more (as the search's second pass), two when the guess was off
-        # by more than 0.1 radius (measured at r = 5 px, 1.5 px off: 0.012 -> 0.008 px
-        # rms, the floor; tests/targets/test_circles.py: within 0.01 px of the search)
-        more = 2 if moved > 0.1 * c.radius else 1
-        c = (
-            refine_circle(gray, (c.x, c.y, *c.axes, math.radians(c.angle_deg)), iterations=more)
-            or c
-        )
+        gray, window = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY), (0, 0, x1 - x0, y1 - y0)
+    # refine_iterations passes; when the fit is farther than TRACK_RECENTRE_PX from the
+    # guess (the disc moved unpredictably), one more pass re-centred on the fit, two
+    # when farther than 0.1 radius (the profiles' window is ±0.45 radius; measured at
+    # r = 5 px, 1.5 px off: 0.012 -> 0.008 px rms, the floor;
+    # tests/targets/test_circles.py: within 0.01 px of the search): in the kernel
+    c = _refined(
+        gray,
+        window,
+        (gx - x0, gy - y0, ga, gb, gphi),
+        (float(x0), float(y0)),
+        15.0,
+        refine_iterations,
+        TRACK_RECENTRE_PX,
+    )
     if c is None or c.score < min_score or not (min_radius_px <= c.radius <= max_radius_px):
         return None
     ix, iy = round(c.x), round(c.y)
-    if not (0 <= iy < gray.shape[0] and 0 <= ix < gray.shape[1]):
+    if not (0 <= iy - y0 < y1 - y0 and 0 <= ix - x0 < x1 - x0):
         return None
     if crop is None:
-        b_, g_, r_ = bgr_pixel(ycc, ix + x0, iy + y0)  # type: ignore[arg-type]
+        b_, g_, r_ = bgr_pixel(ycc, ix, iy)  # type: ignore[arg-type]
     else:
-        b_, g_, r_ = (int(v) for v in crop[iy, ix])
-    gb = max(g_, b_)
-    if not (r_ - gb >= min_redness and r_ >= 1.5 * gb):  # red_mask's test, one pixel
+        b_, g_, r_ = (int(v) for v in crop[iy - y0, ix - x0])
+    gb_ = max(g_, b_)
+    if not (r_ - gb_ >= min_redness and r_ >= 1.5 * gb_):  # red_mask's test, one pixel
         return None  # not red inside (e.g. a dark ring next to a disc)
-    return Circle(
-        x=c.x + x0,
-        y=c.y + y0,
-        radius=c.radius,
-        score=c.score,
-        sigma_px=c.sigma_px,
-        axes=c.axes,
-        angle_deg=c.angle_deg,
-        edge_px=c.edge_px + np.array([x0, y0], np.float64),
-    )
+    return c
 
 
 # ----------------------------------------------------------------------------- matching
@@ -653,10 +485,13 @@ def match_circles(
         return [], []
     rect = rectification_of(rig)
     rl = rectify_points(
-        np.array([c.centre for c in left]).reshape(-1, 2), rig.left, rect.R1, rect.P1
+        np.array([(c.x, c.y) for c in left], np.float64).reshape(-1, 2), rig.left, rect.R1, rect.P1
     )
     rr = rectify_points(
-        np.array([c.centre for c in right]).reshape(-1, 2), rig.right, rect.R2, rect.P2
+        np.array([(c.x, c.y) for c in right], np.float64).reshape(-1, 2),
+        rig.right,
+        rect.R2,
+        rect.P2,
     )
     fB = rect.f_px * abs(rect.baseline_mm)
     d_min, d_max = fB / depth_range_mm[1], fB / depth_range_mm[0]
