@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from stereodist.geometry import conic, conic_kernels
+from stereodist.geometry.lens_kernels import lens_vector
 from stereodist.geometry.triangulation import FAST_UNDISTORT_CRITERIA
 from stereodist.rig import Camera
 from stereodist.targets.circles import (
@@ -373,7 +374,7 @@ class TestTrueCentreKernel:
                       1e-3, -5e-4, 7e-4, 2e-4, 0.01, -0.02])[:n_coef]  # fmt: skip
         K = np.array([[360.0, 0.3, 322.1], [0, 358.0, 241.7], [0, 0, 1]])
         cam = Camera(K=K, dist=d, image_size=(640, 480))
-        v = conic.camera_vector(cam)
+        v = lens_vector(cam)
         rng = np.random.default_rng(n_coef)
         q = np.stack([rng.uniform(0, 640, 300), rng.uniform(0, 480, 300)], 1)
         ours = conic_kernels._undistort_k(q, v, 40)

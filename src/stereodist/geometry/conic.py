@@ -31,20 +31,18 @@ SYNOPSIS
 
 from __future__ import annotations
 
-import math
-
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stereodist.geometry.conic_kernels import (
-    _CAM_LEN,
     _conic6,
     _disc_conic_k,
     _normals_k,
     _project_k,
     _true_centre_k,
 )
+from stereodist.geometry.lens_kernels import lens_vector
 from stereodist.geometry.triangulation import FAST_UNDISTORT_CRITERIA
 from stereodist.jit import warm
 from stereodist.rig import Camera, StereoRig
@@ -130,7 +128,7 @@ def disc_conic(edge_px: ArrayLike, camera: Camera) -> NDArray[np.float64]:
     q = _points(edge_px)
     if q.shape[0] < 5:
         return np.full((3, 3), np.nan)
-    return _disc_conic_k(q, camera_vector(camera), _UNDISTORT_ITER)
+    return _disc_conic_k(q, lens_vector(camera), _UNDISTORT_ITER)
 
 
 def disc_normals(C: ArrayLike) -> NDArray[np.float64]:
@@ -161,46 +159,6 @@ def _points(a: ArrayLike) -> NDArray[np.float64]:
 
 
 _UNDISTORT_ITER = int(FAST_UNDISTORT_CRITERIA[1])
-_CAM_CACHE: dict[int, tuple[Camera, NDArray[np.float64]]] = {}
-
-
-def camera_vector(camera: Camera) -> NDArray[np.float64]:
-    """(37,) float64 of ``camera`` for the kernels (cached per camera object): fx, fy,
-    cx, cy, the 14 OpenCV distortion coefficients (zero-padded), a sensor-tilt flag,
-    the tilt matrix and its inverse (row-major; OpenCV's
-    ``computeTiltProjectionMatrix`` of tauX = k[12], tauY = k[13])."""
-    hit = _CAM_CACHE.get(id(camera))
-    if hit is not None and hit[0] is camera:
-        return hit[1]
-    v = np.zeros(_CAM_LEN)
-    K = camera.K
-    v[0:4] = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    d = np.asarray(camera.dist, np.float64).ravel()
-    v[4 : 4 + d.size] = d
-    tilt = np.eye(3)
-    itilt = np.eye(3)
-    if d.size == 14 and (d[12] != 0 or d[13] != 0):
-        tilt, itilt = _tilt_matrices(float(d[12]), float(d[13]))
-        v[18] = 1.0
-    v[19:28] = tilt.ravel()
-    v[28:37] = itilt.ravel()
-    v.setflags(write=False)
-    if len(_CAM_CACHE) > 64:
-        _CAM_CACHE.clear()
-    _CAM_CACHE[id(camera)] = (camera, v)
-    return v
-
-
-def _tilt_matrices(tau_x: float, tau_y: float) -> tuple[NDArray, NDArray]:
-    """OpenCV's ``computeTiltProjectionMatrix``: (3, 3) tilt matrix and its inverse."""
-    cx, sx, cy, sy = math.cos(tau_x), math.sin(tau_x), math.cos(tau_y), math.sin(tau_y)
-    rot_x = np.array([[1, 0, 0], [0, cx, sx], [0, -sx, cx]])
-    rot_y = np.array([[cy, 0, -sy], [0, 1, 0], [sy, 0, cy]])
-    rxy = rot_y @ rot_x
-    proj_z = np.array([[rxy[2, 2], 0, -rxy[0, 2]], [0, rxy[2, 2], -rxy[1, 2]], [0, 0, 1]])
-    inv = 1.0 / rxy[2, 2]
-    inv_proj_z = np.array([[inv, 0, inv * rxy[0, 2]], [0, inv, inv * rxy[1, 2]], [0, 0, 1]])
-    return proj_z @ rxy, rxy.T @ inv_proj_z
 
 
 def centre_image(C: ArrayLike, n: ArrayLike) -> NDArray[np.float64]:
@@ -223,7 +181,7 @@ def project_normalised(camera: Camera, uv: ArrayLike) -> NDArray[np.float64]:
     """(2,) raw (distorted) pixel of the normalised image point (u, v) (2,) of ``camera``
     (z = 1: in front; OpenCV's ``projectPoints`` model, compiled: :func:`_project_k`)."""
     u, v = np.asarray(uv, np.float64).reshape(2).tolist()
-    return np.array(_project_k(camera_vector(camera), u, v))
+    return np.array(_project_k(lens_vector(camera), u, v))
 
 
 def true_centre_pixels(
@@ -252,8 +210,8 @@ def true_centre_pixels(
     out = _true_centre_k(
         _points(edge_left),
         _points(edge_right),
-        camera_vector(rig.left),
-        camera_vector(rig.right),
+        lens_vector(rig.left),
+        lens_vector(rig.right),
         _rotation(rig),
         _UNDISTORT_ITER,
     )
@@ -285,8 +243,8 @@ def warm_kernels() -> None:
     rig = StereoRig(left=cam0, right=cam0, R=np.eye(3), T=np.array([-60.0, 0, 0]))
     t = np.linspace(0, 2 * np.pi, 24, endpoint=False)
     q = np.ascontiguousarray(np.stack([320 + 8 * np.cos(t), 240 + 6 * np.sin(t)], 1))
-    cam = camera_vector(rig.left)
-    warm(_true_centre_k, q, q, cam, camera_vector(rig.right), _rotation(rig), _UNDISTORT_ITER)
+    cam = lens_vector(rig.left)
+    warm(_true_centre_k, q, q, cam, lens_vector(rig.right), _rotation(rig), _UNDISTORT_ITER)
     warm(_disc_conic_k, q, cam, _UNDISTORT_ITER)
     warm(_conic6, q, np.ones(q.shape[0], np.bool_))
     warm(_normals_k, np.diag([1.0, 1.0, -1.0]))

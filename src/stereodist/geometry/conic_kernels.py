@@ -20,6 +20,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from stereodist.geometry.lens_kernels import homography, project_normalised_k, undistort_step
 from stereodist.jit import kernel
 
 
@@ -333,35 +334,11 @@ def _pole_k(C: NDArray, nx: float, ny: float, nz: float) -> tuple:
     return x / z, y / z, True
 
 
-# a camera as one float64 vector for the kernels: fx, fy, cx, cy, k[0..13] (OpenCV's
-# order, zero-padded), tilt flag, the sensor-tilt matrix and its inverse (row-major)
-_CAM_LEN = 37
-
-
 @kernel
 def _project_k(cam: NDArray, x: float, y: float) -> tuple:
-    """(px, py): the raw pixel of the normalised point (x, y) (z = 1) through the
-    camera vector ``cam`` (OpenCV's projectPoints model: radial, rational, tangential,
-    thin prism, sensor tilt)."""
-    k = cam[4:18]
-    r2 = x * x + y * y
-    r4 = r2 * r2
-    r6 = r4 * r2
-    a1 = 2 * x * y
-    a2 = r2 + 2 * x * x
-    a3 = r2 + 2 * y * y
-    cdist = 1 + k[0] * r2 + k[1] * r4 + k[4] * r6
-    icdist2 = 1.0 / (1 + k[5] * r2 + k[6] * r4 + k[7] * r6)
-    xd = x * cdist * icdist2 + k[2] * a1 + k[3] * a2 + k[8] * r2 + k[9] * r4
-    yd = y * cdist * icdist2 + k[2] * a3 + k[3] * a1 + k[10] * r2 + k[11] * r4
-    if cam[18] != 0:
-        t = cam[19:28]
-        vx = t[0] * xd + t[1] * yd + t[2]
-        vy = t[3] * xd + t[4] * yd + t[5]
-        vz = t[6] * xd + t[7] * yd + t[8]
-        ip = 1.0 / vz if vz != 0 else 1.0
-        xd, yd = ip * vx, ip * vy
-    return xd * cam[0] + cam[2], yd * cam[1] + cam[3]
+    """(px, py): the raw pixel of the normalised point (x, y) (z = 1) through the lens
+    vector ``cam`` (:func:`stereodist.geometry.lens_kernels.lens_vector`)."""
+    return project_normalised_k(cam, x, y)
 
 
 @kernel
@@ -416,35 +393,24 @@ def _undistort_k(q: NDArray, cam: NDArray, max_iter: int) -> NDArray:
     fx, fy, cx, cy = cam[0], cam[1], cam[2], cam[3]
     k = cam[4:18]
     ifx, ify = 1.0 / fx, 1.0 / fy
-    tilt = cam[18] != 0
-    it = cam[28:37]
+    tilt = cam[36] != 0
+    it = cam[27:36]
     out = np.empty((q.shape[0], 2))
     for i in range(q.shape[0]):
         u, v = q[i, 0], q[i, 1]
         x = (u - cx) * ifx
         y = (v - cy) * ify
         if tilt:
-            vx = it[0] * x + it[1] * y + it[2]
-            vy = it[3] * x + it[4] * y + it[5]
-            vz = it[6] * x + it[7] * y + it[8]
-            ip = 1.0 / vz if vz != 0 else 1.0
-            x, y = ip * vx, ip * vy
+            x, y = homography(it, x, y)
         x0, y0 = x, y
         x, y, _ok = _newton_inverse(x0, y0, k)
         xp, yp = np.nan, np.nan  # the iterate before the last
         for _j in range(max_iter):
-            r2 = x * x + y * y
-            icdist = (1 + ((k[7] * r2 + k[6]) * r2 + k[5]) * r2) / (
-                1 + ((k[4] * r2 + k[1]) * r2 + k[0]) * r2
-            )
-            if icdist < 0:
+            xn, yn, ok = undistort_step(k, x, y, x0, y0)
+            if not ok:
                 x = (u - cx) * ifx
                 y = (v - cy) * ify
                 break
-            dx = 2 * k[2] * x * y + k[3] * (r2 + 2 * x * x) + k[8] * r2 + k[9] * r2 * r2
-            dy = k[2] * (r2 + 2 * y * y) + 2 * k[3] * x * y + k[10] * r2 + k[11] * r2 * r2
-            xn = (x0 - dx) * icdist
-            yn = (y0 - dy) * icdist
             if (xn == x and yn == y) or (xn == xp and yn == yp):
                 break
             xp, yp = x, y

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from stereodist.geometry.lens_kernels import distort, homography, lens_vector, undistort_step
 from stereodist.geometry.triangulation import FAST_UNDISTORT_CRITERIA, rectification_of
 from stereodist.jit import kernel, warm
 from stereodist.live.safety import disparity_range
@@ -43,9 +44,8 @@ def _rectify_point(u: float, v: float, rp: NDArray[np.float64], max_iter: int, e
     ``cv2.undistortPoints(px, K, dist, R=R, P=P, criteria=(COUNT | EPS, max_iter,
     eps))``, compiled.
 
-    ``rp``: (45,) the view's packed parameters (:meth:`SparseStereo._pack`): ``fx, fy,
-    cx, cy``, the 14 distortion coefficients (zero-padded), the tilted-sensor matrix
-    and its inverse (3 x 3 each, row-major; the identity without tilt) and ``RR = P[:,
+    ``rp``: (46,) the view's packed parameters (:func:`_pack_view`): the camera's lens
+    vector (37,) (:func:`stereodist.geometry.lens_kernels.lens_vector`) and ``RR = P[:,
     :3] @ R`` (row-major).
 
     The same iteration as OpenCV's: undo the tilt, then ``x = (x0 - delta(x)) *
@@ -57,53 +57,26 @@ def _rectify_point(u: float, v: float, rp: NDArray[np.float64], max_iter: int, e
     fx, fy, cx, cy = rp[0], rp[1], rp[2], rp[3]
     k = rp[4:18]
     T = rp[18:27]
-    iT = rp[27:36]
-    RR = rp[36:45]
+    RR = rp[37:46]
     ifx = 1.0 / fx
     ify = 1.0 / fy
-    x = (u - cx) * ifx
-    y = (v - cy) * ify
-    ux = iT[0] * x + iT[1] * y + iT[2]
-    uy = iT[3] * x + iT[4] * y + iT[5]
-    uz = iT[6] * x + iT[7] * y + iT[8]
-    ip = 1.0 / uz if uz != 0.0 else 1.0
-    x = ip * ux
-    y = ip * uy
+    x, y = homography(rp[27:36], (u - cx) * ifx, (v - cy) * ify)
     x0 = x
     y0 = y
     error = np.inf
     j = 0
     while j < max_iter and not error < eps:
         j += 1
-        r2 = x * x + y * y
-        icdist = (1.0 + ((k[7] * r2 + k[6]) * r2 + k[5]) * r2) / (
-            1.0 + ((k[4] * r2 + k[1]) * r2 + k[0]) * r2
-        )
-        if icdist < 0.0:  # the model does not invert here: the normalised pixel
+        x, y, ok = undistort_step(k, x, y, x0, y0)
+        if not ok:  # the model does not invert here: the normalised pixel
             x = (u - cx) * ifx
             y = (v - cy) * ify
             break
-        dx = 2.0 * k[2] * x * y + k[3] * (r2 + 2.0 * x * x) + k[8] * r2 + k[9] * r2 * r2
-        dy = k[2] * (r2 + 2.0 * y * y) + 2.0 * k[3] * x * y + k[10] * r2 + k[11] * r2 * r2
-        x = (x0 - dx) * icdist
-        y = (y0 - dy) * icdist
         # the reprojection error of this estimate (px)
-        r2 = x * x + y * y
-        r4 = r2 * r2
-        r6 = r4 * r2
-        a1 = 2.0 * x * y
-        a2 = r2 + 2.0 * x * x
-        a3 = r2 + 2.0 * y * y
-        cdist = 1.0 + k[0] * r2 + k[1] * r4 + k[4] * r6
-        icdist2 = 1.0 / (1.0 + k[5] * r2 + k[6] * r4 + k[7] * r6)
-        xd0 = x * cdist * icdist2 + k[2] * a1 + k[3] * a2 + k[8] * r2 + k[9] * r4
-        yd0 = y * cdist * icdist2 + k[2] * a3 + k[3] * a1 + k[10] * r2 + k[11] * r4
-        tx = T[0] * xd0 + T[1] * yd0 + T[2]
-        ty = T[3] * xd0 + T[4] * yd0 + T[5]
-        tz = T[6] * xd0 + T[7] * yd0 + T[8]
-        ip = 1.0 / tz if tz != 0.0 else 1.0
-        ex = (ip * tx) * fx + cx - u
-        ey = (ip * ty) * fy + cy - v
+        xd, yd = distort(k, x, y)
+        xd0, yd0 = homography(T, xd, yd)
+        ex = xd0 * fx + cx - u
+        ey = yd0 * fy + cy - v
         error = math.sqrt(ex * ex + ey * ey)
     xx = RR[0] * x + RR[1] * y + RR[2]
     yy = RR[3] * x + RR[4] * y + RR[5]
@@ -144,38 +117,13 @@ def _grid_jacobian(
     J[1, 1] = (cy - dy) / (2 * h)
 
 
-def _tilt_matrices(tau_x: float, tau_y: float) -> NDArray[np.float64]:
-    """(2, 3, 3) OpenCV's tilted-sensor projection matrix and its inverse
-    (``computeTiltProjectionMatrix``; the identity for a sensor without tilt)."""
-    if tau_x == 0.0 and tau_y == 0.0:
-        return np.stack([np.eye(3), np.eye(3)])
-    cx, sx, cy, sy = math.cos(tau_x), math.sin(tau_x), math.cos(tau_y), math.sin(tau_y)
-    rot_x = np.array([[1.0, 0, 0], [0, cx, sx], [0, -sx, cx]])
-    rot_y = np.array([[cy, 0, -sy], [0, 1.0, 0], [sy, 0, cy]])
-    rxy = rot_y @ rot_x
-    proj_z = np.array([[rxy[2, 2], 0, -rxy[0, 2]], [0, rxy[2, 2], -rxy[1, 2]], [0, 0, 1.0]])
-    inv_proj_z = np.array(
-        [
-            [1.0 / rxy[2, 2], 0, rxy[0, 2] / rxy[2, 2]],
-            [0, 1.0 / rxy[2, 2], rxy[1, 2] / rxy[2, 2]],
-            [0, 0, 1.0],
-        ]
-    )
-    return np.stack([proj_z @ rxy, rxy.T @ inv_proj_z])
-
-
 def _pack_view(cam: Any, R: ArrayLike, P: ArrayLike) -> NDArray[np.float64]:
-    """(45,) one view's parameters for :func:`_rectify_point`."""
-    K = np.asarray(cam.K, np.float64)
-    k = np.zeros(14)
-    d = np.asarray(cam.dist, np.float64).ravel()
-    k[: d.size] = d
+    """(46,) one view's parameters for :func:`_rectify_point`: the lens vector and RR."""
     P3 = np.asarray(P, np.float64)[:, :3]
     R3 = np.asarray(R, np.float64)
     # RR = P3 @ R3 summed in OpenCV's order (plain loops)
     RR = [sum(P3[a, c] * R3[c, b] for c in range(3)) for a in range(3) for b in range(3)]
-    tilt = _tilt_matrices(k[12], k[13])
-    return np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], k, tilt.ravel(), RR])
+    return np.concatenate([lens_vector(cam), RR])
 
 
 @kernel
@@ -212,9 +160,9 @@ def _triangulate_cov_kernel(
 
     ARGUMENTS
         raw_l, raw_r: (N, 2) raw pixels; rl, rr: (N, 2) their rectified pixels. s2:
-        (N,) pixel variances (px²). consts: (122,) :class:`SparseStereo`'s constants
+        (N,) pixel variances (px²). consts: (124,) :class:`SparseStereo`'s constants
         packed: K5T (5, 4), RQ (3, 3), q3 (3,), then each view's rectification
-        parameters (45,) (:func:`_rectify_point`). max_iter, eps: the undistortion's
+        parameters (46,) (:func:`_rectify_point`). max_iter, eps: the undistortion's
         criteria.
 
     RETURNED VALUE
@@ -225,8 +173,8 @@ def _triangulate_cov_kernel(
     K5T = consts[0:20].reshape(5, 4)
     RQ = consts[20:29].reshape(3, 3)
     q3 = consts[29:32]
-    rpl = consts[32:77]
-    rpr = consts[77:122]
+    rpl = consts[32:78]
+    rpr = consts[78:124]
     n = rl.shape[0]
     X = _triangulate_kernel(rl, rr, K5T)
     C = np.empty((n, 3, 3))
@@ -299,9 +247,8 @@ class SparseStereo:
         self._K5T = np.ascontiguousarray((Qh @ C).T)  # (5, 4)
         self._RQ = np.ascontiguousarray(self._R1T @ r.Q[:3, :3])
         self._q3 = r.Q[3, :3].copy()
-        # rectification of points (_rectify_point): per view, (fx, fy, cx, cy), the 14
-        # distortion coefficients, the tilt matrices and RR = P[:, :3] @ R (as OpenCV
-        # computes it), packed in one (45,) array
+        # rectification of points (_rectify_point): per view, the lens vector and RR =
+        # P[:, :3] @ R (as OpenCV computes it), packed in one (46,) array
         self._rect_pack = [
             _pack_view(rig.left, r.R1, r.P1),
             _pack_view(rig.right, r.R2, r.P2),
