@@ -47,13 +47,13 @@ SYNOPSIS
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import pairwise
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stereodist.geometry.conic import disc_normals, fit_ellipse
+from stereodist.jit import kernel, warm
 
 __all__ = [
     "RimFit",
@@ -66,6 +66,7 @@ __all__ = [
     "plane_basis",
     "project_rect",
     "ray_angles",
+    "warm_kernels",
 ]
 
 # Smallest edge noise (raw px, along the profile) the covariance assumes: the edge
@@ -84,12 +85,10 @@ def circle_points(
 ) -> NDArray[np.float64]:
     """(N, 3) points ``c + r (cos θ a + sin θ b)`` of a 3D circle at angles ``θ`` (N,)
     (``a``, ``b`` from :func:`plane_basis`)."""
-    a, b = plane_basis(normal)
-    th = np.asarray(theta, np.float64)
-    return (
-        np.asarray(centre, np.float64)
-        + radius * np.cos(th)[:, None] * a
-        + radius * np.sin(th)[:, None] * b
+    n = np.asarray(normal, np.float64)
+    th = np.ascontiguousarray(theta, np.float64).reshape(-1)
+    return _circle_points_k(
+        np.asarray(centre, np.float64), n / np.linalg.norm(n), float(radius), th
     )
 
 
@@ -234,55 +233,283 @@ def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64
 
 
 def _basis(n: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    h = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    a = h - (h @ n) * n
-    a /= np.sqrt(a @ a)
-    return a, _cross(n, a)
+    return _basis_k(n)
 
 
-def _rotate(n: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``n`` rotated by the rotation vector ``w`` (Rodrigues)."""
-    t = float(np.sqrt(w @ w))
+# ------------------------------------------------------------------ compiled kernels
+# The joint fit's per-pair work (residuals, Jacobian, Levenberg steps, covariance) as
+# one compiled call (stereodist.jit): in numpy it was ~30 small calls per evaluation.
+
+
+@kernel
+def _basis_k(n):
+    """(a, b) of :func:`plane_basis` for a unit ``n`` (3,)."""
+    h = np.zeros(3)
+    if abs(n[0]) < 0.9:
+        h[0] = 1.0
+    else:
+        h[1] = 1.0
+    hn = h[0] * n[0] + h[1] * n[1] + h[2] * n[2]
+    a = h - hn * n
+    a /= np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    b = np.empty(3)
+    b[0] = n[1] * a[2] - n[2] * a[1]
+    b[1] = n[2] * a[0] - n[0] * a[2]
+    b[2] = n[0] * a[1] - n[1] * a[0]
+    return a, b
+
+
+@kernel
+def _circle_points_k(c, n, r, th):
+    """(N, 3) points of the circle (c (3,), unit n (3,), r) at angles th (N,)."""
+    a, b = _basis_k(n)
+    out = np.empty((len(th), 3))
+    for i in range(len(th)):
+        ct = r * np.cos(th[i])
+        st = r * np.sin(th[i])
+        for k in range(3):
+            out[i, k] = c[k] + ct * a[k] + st * b[k]
+    return out
+
+
+@kernel
+def _rotate_k(n, w):
+    """``n`` (3,) rotated by the rotation vector ``w`` (3,) (Rodrigues)."""
+    t = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     if t < 1e-15:
-        return n
+        return n.copy()
     k = w / t
-    return n * np.cos(t) + _cross(k, n) * np.sin(t) + k * (k @ n) * (1 - np.cos(t))
+    kn = k[0] * n[0] + k[1] * n[1] + k[2] * n[2]
+    ct, st = np.cos(t), np.sin(t)
+    x = np.empty(3)
+    x[0] = k[1] * n[2] - k[2] * n[1]
+    x[1] = k[2] * n[0] - k[0] * n[2]
+    x[2] = k[0] * n[1] - k[1] * n[0]
+    return n * ct + x * st + k * kn * (1 - ct)
 
 
-def _residuals_jac(sv, c, n, r, want_jac: bool):
-    """Residuals (M,), Jacobian (M, 6) (or None) and in-plane unit directions (M, 3) of
-    the edge points' circle points, all views stacked: ``sv`` from :func:`_stack_views`
-    (per point its rectified pixel ``u``, residual gradient ``g``, view index, camera
-    centre ``C`` and ray ``d``; per view the projection's (3, 3) part, stacked
-    ``A (3, 3 V)``; per point the projection's 4th column ``P4`` and the constant parts
-    of the Jacobian ``gᵀ P[:2, :3]`` and ``P[2, :3]``)."""
-    u, g, rows, C, d, A, P4, gP, P2r, nv = sv
-    a, b = _basis(n)
-    dn = d @ n
-    dn[np.abs(dn) <= 1e-12] = 1e-12
-    s = (c @ n - C @ n) / dn
-    v = C - c
-    v += s[:, None] * d
-    ln = np.sqrt(np.einsum("ij,ij->i", v, v))
-    ln[ln <= 0] = 1.0
-    w = v / ln[:, None]
-    X = c + r * w
-    # h = P_view[:, :3] X + P_view[:, 3] of each point's own view
-    h = (X @ A).reshape(len(u), nv, 3)[rows] + P4 if nv > 1 else X @ A + P4
-    p = h[:, :2] / h[:, 2:3]
-    rv = np.einsum("ij,ij->i", g, p - u)
-    if not want_jac:
-        return rv, None, w, (a, b)
-    # dp/dX = (P[:2, :3] - p ⊗ P[2, :3]) / h_z ; row vector gᵀ dp/dX: (M, 3)
-    gz = np.einsum("ij,ij->i", g, p)
-    gX = gP - gz[:, None] * P2r
-    gX /= h[:, 2:3]
-    J = np.empty((len(u), 6))
-    J[:, :3] = gX
-    # rotations about a and b: dX = r sinθ n and -r cosθ n
-    J[:, 3:5] = (r * (gX @ n))[:, None] * (w @ np.array([b, -a]).T)
-    J[:, 5] = np.einsum("ij,ij->i", gX, w)
-    return rv, J, w, (a, b)
+@kernel
+def _cholesky_k(A):
+    """(L with 1/L_ii on the diagonal, ok) of a symmetric (k, k) ``A`` (OpenCV's
+    ``DECOMP_CHOLESKY``: not positive definite when a pivot is below DBL_EPSILON)."""
+    m = A.shape[0]
+    L = np.zeros((m, m))
+    for i in range(m):
+        for j in range(i):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s * L[j, j]
+        s = A[i, i]
+        for k in range(i):
+            s -= L[i, k] * L[i, k]
+        if not s >= 2.220446049250313e-16:
+            return L, False
+        L[i, i] = 1.0 / np.sqrt(s)
+    return L, True
+
+
+@kernel
+def _cholesky_solve_k(L, b):
+    """x (k,) of ``L Lᵀ x = b`` with ``L`` from :func:`_cholesky_k`."""
+    m = len(b)
+    y = np.empty(m)
+    for i in range(m):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * y[k]
+        y[i] = s * L[i, i]
+    x = np.empty(m)
+    for i in range(m - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, m):
+            s -= L[k, i] * x[k]
+        x[i] = s * L[i, i]
+    return x
+
+
+@kernel
+def _residuals_jac_k(u, g, view, Ps, c, n, r, J):
+    """Residuals (M,) and in-plane unit directions (M, 3) of the edge points' circle
+    points, the Jacobian (M, 6) written into ``J`` (see :func:`fit_circle_two_views`):
+    ``u``, ``g`` (M, 2), ``view`` (M,) the view of each point, ``Ps`` (V, 3, 4)."""
+    m = len(u)
+    rv = np.empty(m)
+    w = np.empty((m, 3))
+    a, b = _basis_k(n)
+    cn = c[0] * n[0] + c[1] * n[1] + c[2] * n[2]
+    for i in range(m):
+        P = Ps[view[i]]
+        C0 = -P[0, 3] / P[0, 0]
+        C1 = -P[1, 3] / P[1, 1]
+        d0 = (u[i, 0] - P[0, 2]) / P[0, 0]
+        d1 = (u[i, 1] - P[1, 2]) / P[1, 1]
+        dn = d0 * n[0] + d1 * n[1] + n[2]
+        if abs(dn) <= 1e-12:
+            dn = 1e-12
+        s = (cn - (C0 * n[0] + C1 * n[1])) / dn
+        v0 = C0 - c[0] + s * d0
+        v1 = C1 - c[1] + s * d1
+        v2 = -c[2] + s
+        ln = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        if ln <= 0:
+            ln = 1.0
+        w0, w1, w2 = v0 / ln, v1 / ln, v2 / ln
+        w[i, 0], w[i, 1], w[i, 2] = w0, w1, w2
+        X0, X1, X2 = c[0] + r * w0, c[1] + r * w1, c[2] + r * w2
+        h0 = X0 * P[0, 0] + X1 * P[0, 1] + X2 * P[0, 2] + P[0, 3]
+        h1 = X0 * P[1, 0] + X1 * P[1, 1] + X2 * P[1, 2] + P[1, 3]
+        h2 = X0 * P[2, 0] + X1 * P[2, 1] + X2 * P[2, 2] + P[2, 3]
+        p0, p1 = h0 / h2, h1 / h2
+        g0, g1 = g[i, 0], g[i, 1]
+        rv[i] = g0 * (p0 - u[i, 0]) + g1 * (p1 - u[i, 1])
+        # dp/dX = (P[:2, :3] - p ⊗ P[2, :3]) / h_z; the row gᵀ dp/dX
+        gz = g0 * p0 + g1 * p1
+        gX0 = (g0 * P[0, 0] + g1 * P[1, 0] - gz * P[2, 0]) / h2
+        gX1 = (g0 * P[0, 1] + g1 * P[1, 1] - gz * P[2, 1]) / h2
+        gX2 = (g0 * P[0, 2] + g1 * P[1, 2] - gz * P[2, 2]) / h2
+        J[i, 0], J[i, 1], J[i, 2] = gX0, gX1, gX2
+        # rotations about a and b: dX = r sinθ n and -r cosθ n
+        rg = r * (gX0 * n[0] + gX1 * n[1] + gX2 * n[2])
+        J[i, 3] = rg * (w0 * b[0] + w1 * b[1] + w2 * b[2])
+        J[i, 4] = rg * -(w0 * a[0] + w1 * a[1] + w2 * a[2])
+        J[i, 5] = gX0 * w0 + gX1 * w1 + gX2 * w2
+    return rv, w
+
+
+@kernel
+def _jtj_k(J, rv):
+    """(JᵀJ (6, 6), Jᵀrv (6,))."""
+    H = np.zeros((6, 6))
+    gr = np.zeros(6)
+    for i in range(J.shape[0]):
+        for p in range(6):
+            jp = J[i, p]
+            gr[p] += jp * rv[i]
+            for q in range(p, 6):
+                H[p, q] += jp * J[i, q]
+    for p in range(6):
+        for q in range(p):
+            H[p, q] = H[q, p]
+    return H, gr
+
+
+@kernel
+def _arc_inflation_k(rv, th, view, nv, sigma, bins):
+    """:func:`arc_inflation` of stacked views (``view`` (M,) the view of each point)."""
+    k = np.zeros(nv * bins)
+    ssum = np.zeros(nv * bins)
+    two_pi = 2 * np.pi
+    for i in range(len(rv)):
+        bi = int(np.floor(np.mod(th[i], two_pi) / two_pi * bins)) % bins + view[i] * bins
+        k[bi] += 1.0
+        ssum[bi] += rv[i]
+    num, cnt = 0.0, 0
+    for bi in range(nv * bins):
+        if k[bi] >= 3:
+            num += ssum[bi] ** 2 / k[bi]
+            cnt += 1
+    if cnt == 0 or sigma <= 0:
+        return 1.0
+    return max(1.0, num / cnt / sigma**2)
+
+
+@kernel
+def _fit_k(
+    u, g, view, Ps, c0, n0, r0, has_prior, rp, sr, iterations, floor, correlation, tol, arc_bins
+):
+    """The joint fit (:func:`fit_circle_two_views`) on stacked views. Returns (ok,
+    centre (3,), normal (3,), radius, cov6 (6, 6), residuals (M,), angles (M,),
+    σ_edge, rms, iterations)."""
+    m = len(u)
+    nv = Ps.shape[0]
+    cov6 = np.zeros((6, 6))
+    c = c0.copy()
+    n = n0 / np.sqrt(n0[0] * n0[0] + n0[1] * n0[1] + n0[2] * n0[2])
+    if n[0] * c[0] + n[1] * c[1] + n[2] * c[2] > 0:  # towards the cameras
+        n = -n
+    r = r0
+    lam = 1e-6
+    it = 0
+    J = np.empty((m, 6))
+    J2 = np.empty((m, 6))
+    rv, w = _residuals_jac_k(u, g, view, Ps, c, n, r, J)
+    a, b = _basis_k(n)
+    ss = rv @ rv
+    dof = max(m - 6, 1)
+    sig = max(np.sqrt(ss / dof), floor)
+    w_prior = 1.0 / sr**2 if has_prior else 0.0
+    cost = ss / sig**2 + (((r - rp) / sr) ** 2 if has_prior else 0.0)
+    d = np.zeros(6)
+    for it in range(1, iterations + 1):  # noqa: B007
+        s2 = sig**2
+        H, grad = _jtj_k(J, rv)
+        H /= s2
+        grad /= s2
+        if has_prior:
+            H[5, 5] += w_prior
+            grad[5] += (r - rp) * w_prior
+        accepted = False
+        for _ in range(8):
+            A = H.copy()
+            for k in range(6):
+                A[k, k] += lam * (H[k, k] + 1e-12)
+            L, ok = _cholesky_k(A)
+            if not ok:
+                return False, c, n, r, cov6, rv, rv, 0.0, 0.0, it
+            d = _cholesky_solve_k(L, -grad)
+            # converged: the step is tiny, or it would lower χ² by < 1e-3
+            if np.abs(d).max() < tol or 0.5 * (d @ (H @ d)) < 1e-3:
+                break
+            c2 = c + d[:3]
+            n2 = _rotate_k(n, d[3] * a + d[4] * b)
+            r2 = r + d[5]
+            rv2, w2 = _residuals_jac_k(u, g, view, Ps, c2, n2, r2, J2)
+            ss2 = rv2 @ rv2
+            cost2 = ss2 / s2 + (((r2 - rp) / sr) ** 2 if has_prior else 0.0)
+            if cost2 <= cost * (1 + 1e-12):
+                accepted = True
+                c, n, r = c2, n2, r2
+                rv, w, ss = rv2, w2, ss2
+                J, J2 = J2, J
+                a, b = _basis_k(n)
+                lam = max(lam / 10, 1e-9)
+                break
+            lam *= 10
+        if not accepted:
+            break
+        sig = max(np.sqrt(ss / dof), floor)
+        cost = ss / sig**2 + (((r - rp) / sr) ** 2 if has_prior else 0.0)
+        if np.abs(d).max() < tol:
+            break
+    th = np.empty(m)
+    for i in range(m):
+        th[i] = np.arctan2(
+            w[i, 0] * b[0] + w[i, 1] * b[1] + w[i, 2] * b[2],
+            w[i, 0] * a[0] + w[i, 1] * a[1] + w[i, 2] * a[2],
+        )
+    if not (c[2] > 0 and r > 0):
+        return False, c, n, r, cov6, rv, th, 0.0, 0.0, it
+    rms = np.sqrt(ss / m)
+    sig = max(np.sqrt(ss / dof), floor)
+    vif = correlation
+    if arc_bins > 0:
+        vif = max(vif, _arc_inflation_k(rv, th, view, nv, sig, arc_bins))
+    H, _ = _jtj_k(J, rv)
+    H /= sig**2 * vif
+    if has_prior:
+        H[5, 5] += w_prior
+    L, ok = _cholesky_k(H)
+    if not ok:
+        return False, c, n, r, cov6, rv, th, 0.0, 0.0, it
+    e = np.zeros(6)
+    for k in range(6):
+        e[k] = 1.0
+        cov6[:, k] = _cholesky_solve_k(L, e)
+        e[k] = 0.0
+    if not np.all(np.isfinite(cov6)):
+        return False, c, n, r, cov6, rv, th, 0.0, 0.0, it
+    return True, c, n, r, cov6, rv, th, sig * np.sqrt(vif), rms, it
 
 
 class StackedViews:
@@ -292,52 +519,70 @@ class StackedViews:
     ARGUMENTS
         views: per view ``(u (M, 2), g (M, 2), P (3, 4))`` as for
             :func:`fit_circle_two_views`.
+
+    Attributes: ``u``, ``g`` (M, 2) stacked, ``view`` (M,) the view of each point,
+    ``Ps`` (V, 3, 4), ``nv`` = V, ``sizes`` (points per view).
     """
 
     def __init__(self, views) -> None:
-        us, gs, Cs, ds, P4s, gPs, P2s, idx, As, sizes = [], [], [], [], [], [], [], [], [], []
+        us, gs, idx, Ps = [], [], [], []
         for k, (u, g, P) in enumerate(views):
             u = np.asarray(u, np.float64).reshape(-1, 2)
-            g = np.asarray(g, np.float64).reshape(-1, 2)
-            P = np.asarray(P, np.float64)
-            m = len(u)
             us.append(u)
-            gs.append(g)
-            Cs.append(np.broadcast_to(_camera_centre(P), (m, 3)))
-            ds.append(_rays(P, u))
-            P4s.append(np.broadcast_to(P[:, 3], (m, 3)))
-            gPs.append(g @ P[:2, :3])
-            P2s.append(np.broadcast_to(P[2, :3], (m, 3)))
-            idx.append(np.full(m, k, np.intp))
-            As.append(P[:, :3].T)
-            sizes.append(m)
+            gs.append(np.asarray(g, np.float64).reshape(-1, 2))
+            Ps.append(np.asarray(P, np.float64))
+            idx.append(np.full(len(u), k, np.intp))
         self.nv = len(views)
-        self.A = np.hstack(As)  # (3, 3 V): X @ A = every view's P[:, :3] X
-        self.sizes = sizes
+        self.Ps = np.ascontiguousarray(np.stack(Ps))
+        self.sizes = [len(u) for u in us]
         self.view = np.concatenate(idx)
-        cat = [np.concatenate(x) for x in (us, gs, Cs, ds, P4s, gPs, P2s)]
-        self.u, self.g, self.C, self.d, self.P4, self.gP, self.P2r = cat
+        self.u = np.ascontiguousarray(np.concatenate(us))
+        self.g = np.ascontiguousarray(np.concatenate(gs))
+
+    @classmethod
+    def stacked(
+        cls,
+        u: NDArray[np.float64],
+        g: NDArray[np.float64],
+        view: NDArray[np.intp],
+        Ps: NDArray[np.float64],
+        sizes: list[int],
+    ) -> StackedViews:
+        """From arrays already stacked (``view`` sorted; ``sizes`` its counts)."""
+        out = object.__new__(cls)
+        out.u, out.g, out.view, out.Ps, out.sizes = u, g, view, Ps, sizes
+        out.nv = len(Ps)
+        return out
 
     def subset(self, keep: NDArray[np.bool_]) -> StackedViews:
         """The points where ``keep`` (M,) is True, in the same views."""
-        out = object.__new__(StackedViews)
-        out.nv, out.A = self.nv, self.A
-        out.view = self.view[keep]
-        out.sizes = [int(k) for k in np.bincount(out.view, minlength=self.nv)]
-        for name in ("u", "g", "C", "d", "P4", "gP", "P2r"):
-            setattr(out, name, getattr(self, name)[keep])
-        return out
-
-    def arrays(self) -> tuple:
-        """The tuple :func:`_residuals_jac` takes."""
-        rows = np.arange(len(self.u)), self.view
-        return (self.u, self.g, rows, self.C, self.d, self.A, self.P4, self.gP, self.P2r, self.nv)
+        view = self.view[keep]
+        sizes = [int(k) for k in np.bincount(view, minlength=self.nv)]
+        return StackedViews.stacked(self.u[keep], self.g[keep], view, self.Ps, sizes)
 
 
-def _stack_views(views) -> tuple[tuple, list[int]]:
-    """The per-point arrays :func:`_residuals_jac` needs, and the views' sizes."""
-    sv = views if isinstance(views, StackedViews) else StackedViews(views)
-    return sv.arrays(), sv.sizes
+def _fit_result(sizes: list[int], out) -> RimFit | None:
+    """The :class:`RimFit` of :func:`_fit_k`'s output on stacked views of ``sizes``
+    points each (None if it failed)."""
+    ok, c, n, r, cov6, rv, th, sig, rms, it = out
+    if not ok:
+        return None
+    res, thetas, i = [], [], 0
+    for k in sizes:
+        res.append(rv[i : i + k])
+        thetas.append(th[i : i + k])
+        i += k
+    return RimFit(
+        centre=c,
+        normal=n,
+        radius=float(r),
+        cov6=cov6,
+        residuals_px=tuple(res),
+        theta=tuple(thetas),
+        sigma_edge_px=float(sig),
+        rms_px=float(rms),
+        iterations=int(it),
+    )
 
 
 def arc_inflation(
@@ -420,94 +665,40 @@ def fit_circle_two_views(
         :class:`RimFit`, or None (fewer than 6 points, a singular system, a circle
         behind the cameras).
     """
-    sv, sizes = _stack_views(views)
-    m = sum(sizes)
-    if m < 6:
+    sv = views if isinstance(views, StackedViews) else StackedViews(views)
+    if len(sv.u) < 6:
         return None
-    bounds = [0]
-    for k in sizes:
-        bounds.append(bounds[-1] + k)
-    c = np.asarray(init[0], np.float64).copy()
-    n = np.asarray(init[1], np.float64).copy()
-    n /= np.linalg.norm(n)
-    if n @ c > 0:  # towards the cameras; the rotation updates keep that side
-        n = -n
-    r = float(init[2])
-    lam = 1e-6
-    it = 0
-    rv, J, w_all, (a, b) = _residuals_jac(sv, c, n, r, True)
-    ss = float(rv @ rv)
-    sig = max(np.sqrt(ss / max(m - 6, 1)), sigma_floor_px)
-    if radius_prior is not None:
-        r0, sr = radius_prior
-        w_prior = 1.0 / sr**2
-    cost = ss / sig**2 + (0.0 if radius_prior is None else ((r - r0) / sr) ** 2)
-    for it in range(1, iterations + 1):  # noqa: B007
-        s2 = sig**2
-        H = J.T @ J
-        H /= s2
-        grad = J.T @ rv
-        grad /= s2
-        if radius_prior is not None:
-            H[5, 5] += w_prior
-            grad[5] += (r - r0) * w_prior
-        hd = H.diagonal() + 1e-12
-        step = None
-        for _ in range(8):
-            A = H.copy()
-            A.flat[::7] += lam * hd
-            ok, d = cv2.solve(A, -grad.reshape(6, 1), flags=cv2.DECOMP_CHOLESKY)
-            if not ok:
-                return None
-            d = d.ravel()
-            # converged: the step is tiny, or it would lower χ² by < 1e-3 (it moves the
-            # parameters by a few hundredths of their σ)
-            if np.abs(d).max() < step_tol or 0.5 * float(d @ H @ d) < 1e-3:
-                break
-            c2 = c + d[:3]
-            n2 = _rotate(n, d[3] * a + d[4] * b)
-            r2 = r + float(d[5])
-            rv2, J2, w2, ab2 = _residuals_jac(sv, c2, n2, r2, True)
-            ss2 = float(rv2 @ rv2)
-            cost2 = ss2 / s2 + (0.0 if radius_prior is None else ((r2 - r0) / sr) ** 2)
-            if cost2 <= cost * (1 + 1e-12):
-                step = d
-                c, n, r = c2, n2, r2
-                rv, J, w_all, (a, b), ss = rv2, J2, w2, ab2, ss2
-                lam = max(lam / 10, 1e-9)
-                break
-            lam *= 10
-        if step is None:
-            break
-        sig = max(np.sqrt(ss / max(m - 6, 1)), sigma_floor_px)
-        cost = ss / sig**2 + (0.0 if radius_prior is None else ((r - r0) / sr) ** 2)
-        if np.abs(step).max() < step_tol:
-            break
-    if not (c[2] > 0 and r > 0):
-        return None
-    rms = float(np.sqrt(ss / m))
-    sig = max(float(np.sqrt(ss / max(m - 6, 1))), sigma_floor_px)
-    th_all = np.arctan2(w_all @ b, w_all @ a)
-    res = tuple(rv[i:j] for i, j in pairwise(bounds))
-    thetas = tuple(th_all[i:j] for i, j in pairwise(bounds))
-    vif = correlation
-    if arc_bins:
-        vif = max(vif, arc_inflation(res, thetas, sig, bins=arc_bins))
-    H = J.T @ J
-    H /= sig**2 * vif
-    if radius_prior is not None:
-        H[5, 5] += w_prior
-    ok, cov6 = cv2.invert(H, flags=cv2.DECOMP_CHOLESKY)
-    if not ok or not np.isfinite(cov6).all():
-        return None
-    return RimFit(
-        centre=c,
-        normal=n,
-        radius=r,
-        cov6=cov6,
-        residuals_px=res,
-        theta=thetas,
-        sigma_edge_px=float(sig * np.sqrt(vif)),
-        rms_px=rms,
-        iterations=it,
+    r0, sr = (
+        (0.0, 1.0) if radius_prior is None else (float(radius_prior[0]), float(radius_prior[1]))
     )
+    c0 = np.asarray(init[0], np.float64)
+    n0 = np.asarray(init[1], np.float64)
+    out = _fit_k(
+        sv.u,
+        sv.g,
+        sv.view,
+        sv.Ps,
+        c0,
+        n0,
+        float(init[2]),
+        radius_prior is not None,
+        r0,
+        sr,
+        int(iterations),
+        float(sigma_floor_px),
+        float(correlation),
+        float(step_tol),
+        int(arc_bins or 0),
+    )
+    return _fit_result(sv.sizes, out)
+
+
+def warm_kernels() -> None:
+    """Compile this module's kernels now (:func:`stereodist.jit.warm`; the target
+    calls it when it is built, before a source starts)."""
+    c, n = np.array([0.0, 0.0, 150.0]), np.array([0.0, 0.0, -1.0])
+    warm(_circle_points_k, c, n, 40.0, np.zeros(3))
+    P = np.array([[350.0, 0, 320, 0], [0, 350, 240, 0], [0, 0, 1, 0]])
+    u = np.array([[320.0 + 90 * np.cos(t), 240.0 + 90 * np.sin(t)] for t in np.arange(8)])
+    sv = StackedViews([(u, np.ones((8, 2)), P)])
+    warm(_fit_k, sv.u, sv.g, sv.view, sv.Ps, c, n, 40.0, True, 40.0, 0.5, 2, 0.03, 1.0, 1e-5, 12)

@@ -66,14 +66,18 @@ from numpy.typing import NDArray
 from stereodist.errors import InputError
 from stereodist.geometry.primitives import Circle3D
 from stereodist.geometry.rim import (
+    EDGE_SIGMA_FLOOR_PX,
     RimFit,
     StackedViews,
+    _circle_points_k,
+    _fit_k,
+    _fit_result,
     circle_cov7,
-    circle_points,
     conic_pose,
-    fit_circle_two_views,
     project_rect,
+    warm_kernels,
 )
+from stereodist.jit import kernel, warm
 from stereodist.targets.base import DEGRADED, INVALID, Observation, register
 
 __all__ = ["CupRimTarget", "RectifyTable", "edge_profiles"]
@@ -134,9 +138,7 @@ class RectifyTable:
         f = stereo.rectify_left if side == "left" else stereo.rectify_right
         self.tab = f(np.stack([gx.ravel(), gy.ravel()], 1)).reshape(len(ys), len(xs), 2)
         self.shape = self.tab.shape[:2]
-        # the four cells around a point in one take from the flat table
-        self._flat = self.tab.reshape(-1, 2)
-        self._corners = np.array([0, 1, len(xs), len(xs) + 1], np.intp)
+        self._flat = np.ascontiguousarray(self.tab.reshape(-1, 2))
 
     def inside(self, p: NDArray[np.float64]) -> NDArray[np.bool_]:
         """(N,) whether raw pixels (N, 2) are inside the table."""
@@ -147,60 +149,86 @@ class RectifyTable:
 
     def __call__(self, p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(N, 2) raw pixels (inside) -> ((N, 2) rectified pixels, (N, 2, 2) Jacobians)."""
-        return _bilinear(self._flat, self.shape[1], self._corners, self.x0, self.y0, p)
+        p = np.ascontiguousarray(p, np.float64).reshape(-1, 2)
+        return _lookup_k(self._flat, self.shape[1], self.x0, self.y0, p)
 
 
-def _bilinear(flat, width, corners, x0, y0, p, offset=None):
-    """((N, 2) bilinear values, (N, 2, 2) their Jacobians) of the flat (H W, 2) table
-    at raw pixels ``p`` (N, 2) (inside it); ``offset`` (N,): added to the cell indices
-    (two tables stacked in one)."""
-    fx = p[:, 0] - x0
-    fy = p[:, 1] - y0
-    i = fx.astype(np.intp)
-    j = fy.astype(np.intp)
-    ax = (fx - i)[:, None]
-    ay = (fy - j)[:, None]
+@kernel
+def _lookup_k(flat, width, x0, y0, p):
+    """:func:`_bilinear_k` of raw pixels ``p`` (N, 2): ((N, 2), (N, 2, 2))."""
+    u = np.empty((p.shape[0], 2))
+    J = np.empty((p.shape[0], 2, 2))
+    for i in range(p.shape[0]):
+        _bilinear_k(flat, width, x0, y0, p[i, 0], p[i, 1], u[i], J[i])
+    return u, J
+
+
+@kernel
+def _bilinear_k(flat, width, x0, y0, px, py, out, J):
+    """The bilinear value (2,) of the flat (H W, 2) table at the raw pixel (px, py)
+    (inside it) into ``out``, its Jacobian d value / d (x, y) (2, 2) into ``J``."""
+    fx = px - x0
+    fy = py - y0
+    i = int(fx)
+    j = int(fy)
+    ax = fx - i
+    ay = fy - j
     cell = j * width + i
-    if offset is not None:
-        cell += offset
-    q = flat[cell[:, None] + corners]  # (N, 4, 2): the four cells around each point
-    t00, t01, t10, t11 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    d0 = t01 - t00
-    d1 = t11 - t10
-    top = t00 + d0 * ax
-    bot = t10 + d1 * ax
-    out = top + (bot - top) * ay
-    J = np.empty((len(p), 2, 2))
-    J[:, :, 0] = d0 + (d1 - d0) * ay
-    J[:, :, 1] = bot - top
-    return out, J
+    for k in range(2):
+        t00 = flat[cell, k]
+        t01 = flat[cell + 1, k]
+        t10 = flat[cell + width, k]
+        t11 = flat[cell + width + 1, k]
+        d0 = t01 - t00
+        d1 = t11 - t10
+        top = t00 + d0 * ax
+        bot = t10 + d1 * ax
+        out[k] = top + (bot - top) * ay
+        J[k, 0] = d0 + (d1 - d0) * ay
+        J[k, 1] = bot - top
 
 
-def _lookup_both(tables, p, n_left: int):
-    """:class:`RectifyTable` lookups of raw pixels ``p`` (N, 2), the first ``n_left``
-    left, the rest right, in one pass (both tables stacked, when of one size)."""
-    tl, tr = tables
-    if tl.shape != tr.shape or (tl.x0, tl.y0) != (tr.x0, tr.y0):
-        ul, Jl = tl(p[:n_left])
-        ur, Jr = tr(p[n_left:])
-        return np.concatenate([ul, ur]), np.concatenate([Jl, Jr])
-    flat = getattr(tl, "_both", None)
-    if flat is None:
-        flat = tl._both = np.concatenate([tl._flat, tr._flat])
-    off = np.zeros(len(p), np.intp)
-    off[n_left:] = len(tl._flat)
-    return _bilinear(flat, tl.shape[1], tl._corners, tl.x0, tl.y0, p, off)
+class _RigData:
+    """Per rig: the two :class:`RectifyTable` and the arrays the kernels take (the
+    cameras' intrinsics, distortion padded to 14 coefficients, the rotations)."""
+
+    def __init__(self, stereo: Any) -> None:
+        self.tables = (RectifyTable(stereo, "left"), RectifyTable(stereo, "right"))
+        rig = stereo.rig
+        d14 = []
+        for cam in (rig.left, rig.right):
+            d = np.zeros(14)
+            d[: cam.dist.size] = cam.dist
+            d14.append(d)
+        f = np.ascontiguousarray
+        self.cams = (
+            f(stereo.rect.R1, np.float64),
+            f(rig.R, np.float64),
+            f(np.asarray(rig.T, np.float64).reshape(3)),
+            f(rig.left.K, np.float64),
+            d14[0],
+            f(rig.right.K, np.float64),
+            d14[1],
+        )
+        self.Ps = f(np.stack([stereo.rect.P1, stereo.rect.P2]), np.float64)
+        tl, tr = self.tables
+        self.tabs = (
+            tl._flat,
+            tr._flat,
+            np.array([tl.x0, tl.y0, tl.shape[0], tl.shape[1]], np.float64),
+            np.array([tr.x0, tr.y0, tr.shape[0], tr.shape[1]], np.float64),
+        )
 
 
 _TABLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _tables(stereo: Any) -> tuple[RectifyTable, RectifyTable]:
+def _rig_data(stereo: Any) -> _RigData:
     try:
         return _TABLES[stereo]
     except (KeyError, TypeError):
         pass
-    t = (RectifyTable(stereo, "left"), RectifyTable(stereo, "right"))
+    t = _RigData(stereo)
     try:
         _TABLES[stereo] = t
     except TypeError:
@@ -208,18 +236,139 @@ def _tables(stereo: Any) -> tuple[RectifyTable, RectifyTable]:
     return t
 
 
-_ZERO3 = np.zeros(3)
+def _tables(stereo: Any) -> tuple[RectifyTable, RectifyTable]:
+    """The left and right :class:`RectifyTable` of a rig (built once per rig)."""
+    return _rig_data(stereo).tables
 
 
-def _project_cam(X: NDArray[np.float64], cam: Any) -> NDArray[np.float64]:
-    """(N, 3) points of a camera's frame -> (N, 2) distorted pixels, NaN at or behind
-    it (``geometry.projection.project`` without its argument checks: the hot path)."""
-    if len(X) == 0:
-        return np.zeros((0, 2))
-    q = cv2.projectPoints(X.reshape(-1, 1, 3), _ZERO3, _ZERO3, cam.K, cam.dist)[0]
-    q = q.reshape(-1, 2)
-    q[X[:, 2] <= 0] = np.nan
-    return q
+# ----------------------------------------------------------------------- projection
+@kernel
+def _project_k(X, K, dist, out, row):
+    """Distorted pixels of points ``X`` (N, 3) of a camera's frame into ``out[row:row
+    + N]`` (NaN at or behind the camera): ``cv2.projectPoints``' model (rvec = tvec =
+    0) with the 14 coefficients ``dist`` (k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4 τx τy;
+    fewer are zero-padded)."""
+    k = dist
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    tilt = k[12] != 0.0 or k[13] != 0.0
+    T = np.eye(3)
+    if tilt:  # OpenCV's computeTiltProjectionMatrix
+        ctx, stx, cty, sty = np.cos(k[12]), np.sin(k[12]), np.cos(k[13]), np.sin(k[13])
+        Rx = np.array([[1.0, 0.0, 0.0], [0.0, ctx, stx], [0.0, -stx, ctx]])
+        Ry = np.array([[cty, 0.0, -sty], [0.0, 1.0, 0.0], [sty, 0.0, cty]])
+        Rxy = Ry @ Rx
+        Pz = np.array([[Rxy[2, 2], 0.0, -Rxy[0, 2]], [0.0, Rxy[2, 2], -Rxy[1, 2]], [0.0, 0.0, 1.0]])
+        T = Pz @ Rxy
+    for i in range(X.shape[0]):
+        Z = X[i, 2]
+        if not Z > 0:
+            out[row + i, 0] = np.nan
+            out[row + i, 1] = np.nan
+            continue
+        z = 1.0 / Z
+        x = X[i, 0] * z
+        y = X[i, 1] * z
+        r2 = x * x + y * y
+        r4 = r2 * r2
+        r6 = r4 * r2
+        a1 = 2 * x * y
+        a2 = r2 + 2 * x * x
+        a3 = r2 + 2 * y * y
+        cdist = 1 + k[0] * r2 + k[1] * r4 + k[4] * r6
+        icdist2 = 1.0 / (1 + k[5] * r2 + k[6] * r4 + k[7] * r6)
+        xd = x * cdist * icdist2 + k[2] * a1 + k[3] * a2 + k[8] * r2 + k[9] * r4
+        yd = y * cdist * icdist2 + k[2] * a3 + k[3] * a1 + k[10] * r2 + k[11] * r4
+        if tilt:
+            v0 = T[0, 0] * xd + T[0, 1] * yd + T[0, 2]
+            v1 = T[1, 0] * xd + T[1, 1] * yd + T[1, 2]
+            v2 = T[2, 0] * xd + T[2, 1] * yd + T[2, 2]
+            ip = 1.0 / v2 if v2 != 0 else 1.0
+            xd, yd = ip * v0, ip * v1
+        out[row + i, 0] = xd * fx + cx
+        out[row + i, 1] = yd * fy + cy
+
+
+@kernel
+def _raw_k(Xp, cams):
+    """L' points (N, 3) -> raw pixels (N, 2) left, (N, 2) right (NaN behind a camera);
+    ``cams`` from :class:`_RigData`."""
+    R1, R, T, KL, dL, KR, dR = cams
+    n = Xp.shape[0]
+    XL = np.empty((n, 3))
+    XR = np.empty((n, 3))
+    for i in range(n):
+        for j in range(3):  # x_L = R1ᵀ x'
+            XL[i, j] = Xp[i, 0] * R1[0, j] + Xp[i, 1] * R1[1, j] + Xp[i, 2] * R1[2, j]
+        for j in range(3):
+            XR[i, j] = XL[i, 0] * R[j, 0] + XL[i, 1] * R[j, 1] + XL[i, 2] * R[j, 2] + T[j]
+    ql = np.empty((n, 2))
+    qr = np.empty((n, 2))
+    _project_k(XL, KL, dL, ql, 0)
+    _project_k(XR, KR, dR, qr, 0)
+    return ql, qr
+
+
+@kernel
+def _curve_normals_k(q):
+    """(N, 2) outward unit normals of a closed curve sampled in order (N, 2)."""
+    n = q.shape[0]
+    nrm = np.empty((n, 2))
+    if n == 0:
+        return nrm
+    mx = 0.0
+    my = 0.0
+    for i in range(n):
+        mx += q[i, 0]
+        my += q[i, 1]
+    mx /= n
+    my /= n
+    for i in range(n):
+        i1 = i + 1 if i + 1 < n else i + 1 - n
+        i0 = i - 1 if i >= 1 else i - 1 + n
+        tx = q[i1, 0] - q[i0, 0]
+        ty = q[i1, 1] - q[i0, 1]
+        nx, ny = ty, -tx
+        ln = np.sqrt(nx * nx + ny * ny)
+        if not ln > 0:
+            ln = 1.0 if ln <= 0 else ln
+        nx /= ln
+        ny /= ln
+        if nx * (q[i, 0] - mx) + ny * (q[i, 1] - my) < 0:
+            nx, ny = -nx, -ny
+        nrm[i, 0] = nx
+        nrm[i, 1] = ny
+    return nrm
+
+
+def _curve_normals(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(N, 2) outward unit normals of a closed curve sampled in order (N, 2)."""
+    return _curve_normals_k(np.ascontiguousarray(q, np.float64))
+
+
+@kernel
+def _curves_k(c, n, r, m, cams):
+    """The predicted rim in both raw views: (angles (m,), left (m, 2) and right (m, 2)
+    raw pixels, their outward normals (m, 2) each). ``m`` <= 0: one profile per ~3 px
+    of the left image's perimeter (:func:`_n_profiles`, from 16 points)."""
+    if m <= 0:
+        th16 = np.arange(16) * (2 * np.pi / 16)
+        nn = n / np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+        pl, _ = _raw_k(_circle_points_k(c, nn, r, th16), cams)
+        per = 0.0
+        for i in range(16):
+            j = i + 1 if i < 15 else 0
+            dx = pl[j, 0] - pl[i, 0]
+            dy = pl[j, 1] - pl[i, 1]
+            v = np.sqrt(dx * dx + dy * dy)
+            if not np.isnan(v):
+                per += v
+        if not np.isfinite(per):
+            per = 300.0
+        m = int(min(max(per / 3.0, 48.0), 100.0))
+    th = np.arange(m) * (2 * np.pi / m)
+    nn = n / np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    ql, qr = _raw_k(_circle_points_k(c, nn, r, th), cams)
+    return th, ql, qr, _curve_normals_k(ql), _curve_normals_k(qr)
 
 
 # ----------------------------------------------------------------------------- edges
@@ -248,164 +397,434 @@ def edge_profiles(
         found edges (0 where none)). On each profile the edge is the local maximum
         of the intensity gradient (either polarity) nearest to the curve whose levels
         :data:`LEVEL_OFFSET_PX` either side differ by at least ``min_contrast``, at the
-        50 % crossing of those levels (linear interpolation between samples).
+        sub-pixel position of its area (module docstring).
     """
     n = len(points)
     if n == 0:
         return np.full((0, 2), np.nan), np.zeros(0, bool), np.zeros(0, np.int8)
     geo = _profile_geometry(half_px)
-    prof, inside = _sample_profiles(image, points, normals, geo[3])
-    return _edges_of_profiles(prof, inside, points, normals, geo, min_contrast, polarity)
+    q = np.ascontiguousarray(points, np.float64)
+    m = np.ascontiguousarray(normals, np.float64)
+    pol = np.zeros(n, np.int8) if polarity is None else np.asarray(polarity, np.int8)
+    prof, inside, sel = _sample_view(image, q, m, geo[3], half_px)
+    e = np.full((n, 2), np.nan)
+    ok = np.zeros(n, bool)
+    sign = np.zeros(n, np.int8)
+    _edges_rows_k(
+        prof, inside, sel, q, m, pol, geo[0], geo[1], geo[2], geo[3], min_contrast, e, ok, sign
+    )
+    return e, ok, sign
 
 
 def _profile_geometry(half_px: float):
-    """(ns, k_lvl, k_flat, te, t): samples of the core profile, the level and flatness
-    offsets (samples), the extended and the core sample positions (px) of profiles
-    spanning ``±half_px``."""
+    """(ns, k_lvl, k_flat, te): samples of the core profile, the level and flatness
+    offsets (samples) and the extended sample positions (px) of profiles spanning
+    ``±half_px`` (the core's are ``te[k_lvl : k_lvl + ns]``)."""
     step = PROFILE_STEP_PX
     k_lvl = round(LEVEL_OFFSET_PX / step)
     ns = round(2 * half_px / step) + 1
-    t = (np.arange(ns) - (ns - 1) / 2) * step
     k_flat = round(FLAT_CHECK_PX / step)
     # profile samples, extended by the level offset on both sides (and outside by the
     # flatness check)
     te = (np.arange(ns + 2 * k_lvl + k_flat) - (ns - 1) / 2 - k_lvl) * step
-    return ns, k_lvl, k_flat, te, t
+    return ns, k_lvl, k_flat, te
 
 
-def _sample_profiles(image, points, normals, te):
-    """((N, L) float64 intensity samples at ``points + normals * te`` (bilinear, grey;
-    a BGR image is converted in the ROI only), (N,) whether every sample is inside
-    the image). Samples outside repeat the border; all NaN when the ROI is empty."""
+@kernel
+def _maps_k(q, m, te, w, h, band):
+    """The profiles of one view: which (those near the image, ``sel`` (K,)), their
+    sample maps (K, L) float32 relative to the ROI ``x0, y0, x1, y1`` of the image they
+    span (one pixel beyond, clipped), whether each is wholly inside the image (K,),
+    and whether the ROI is usable (>= 2 px each way)."""
+    n = q.shape[0]
+    L = te.shape[0]
+    keep = np.zeros(n, np.bool_)
+    for i in range(n):
+        keep[i] = (
+            q[i, 0] > -band
+            and q[i, 0] < w + band
+            and q[i, 1] > -band
+            and q[i, 1] < h + band
+            and abs(m[i, 0]) <= 1.0
+            and abs(m[i, 1]) <= 1.0
+        )
+    sel = np.flatnonzero(keep)
+    k = sel.shape[0]
+    mx = np.empty((k, L))
+    my = np.empty((k, L))
+    inside = np.ones(k, np.bool_)
+    xmin, ymin, xmax, ymax = np.inf, np.inf, -np.inf, -np.inf
+    for a in range(k):
+        i = sel[a]
+        for j in range(L):
+            x = q[i, 0] + m[i, 0] * te[j]
+            y = q[i, 1] + m[i, 1] * te[j]
+            mx[a, j] = x
+            my[a, j] = y
+            xmin, xmax = min(xmin, x), max(xmax, x)
+            ymin, ymax = min(ymin, y), max(ymax, y)
+            if not (x >= 0 and x <= w - 1 and y >= 0 and y <= h - 1):
+                inside[a] = False
+    mx32 = np.empty((k, L), np.float32)
+    my32 = np.empty((k, L), np.float32)
+    if k == 0:
+        return sel, mx32, my32, 0, 0, 0, 0, inside, False
+    x0 = max(int(np.floor(xmin)) - 1, 0)
+    y0 = max(int(np.floor(ymin)) - 1, 0)
+    x1 = min(int(np.ceil(xmax)) + 2, w)
+    y1 = min(int(np.ceil(ymax)) + 2, h)
+    for a in range(k):
+        for j in range(L):
+            mx32[a, j] = mx[a, j] - x0
+            my32[a, j] = my[a, j] - y0
+    return sel, mx32, my32, x0, y0, x1, y1, inside, x1 - x0 >= 2 and y1 - y0 >= 2
+
+
+def _sample_view(image, q, m, te, band):
+    """((K, L) float32 intensity samples at ``q + m * te`` (bilinear, ``cv2.remap``
+    of the ROI they span, grey; a BGR image is converted in the ROI only), (K,)
+    whether every sample is inside the image, (K,) which profiles: those whose point
+    is within ``band`` of the image). Samples outside repeat the border; NaN when the
+    ROI is empty."""
     h, w = image.shape[:2]
-    mx = points[:, 0:1] + normals[:, 0:1] * te[None]
-    my = points[:, 1:2] + normals[:, 1:2] * te[None]
-    x0 = max(int(np.floor(mx.min())) - 1, 0)
-    y0 = max(int(np.floor(my.min())) - 1, 0)
-    x1 = min(int(np.ceil(mx.max())) + 2, w)
-    y1 = min(int(np.ceil(my.max())) + 2, h)
-    if x1 - x0 < 2 or y1 - y0 < 2:
-        return np.full(mx.shape, np.nan), np.zeros(len(points), bool)
+    sel, mx, my, x0, y0, x1, y1, inside, usable = _maps_k(q, m, te, w, h, band)
+    if not usable:
+        return np.full(mx.shape, np.nan, np.float32), np.zeros(len(sel), bool), sel
     roi = image[y0:y1, x0:x1]
     if roi.ndim == 3:
         roi = cv2.cvtColor(roi, cv2.COLOR_BGR2GRAY)
-    roi = roi.astype(np.float32)
-    inside = ((mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)).all(axis=1)
-    mx -= x0
-    my -= y0
     prof = cv2.remap(
-        roi,
-        mx.astype(np.float32),
-        my.astype(np.float32),
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    ).astype(np.float64)
-    return prof, inside
+        roi.astype(np.float32), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    )
+    return prof, inside, sel
 
 
-def _edges_of_profiles(prof, inside, points, normals, geo, min_contrast, polarity):
-    """:func:`edge_profiles` on sampled profiles (N, L) (see :func:`_sample_profiles`)."""
-    ns, k_lvl, k_flat, te, t = geo
-    n = len(points)
+@kernel
+def _edges_rows_k(
+    prof, inside, sel, pts, nrm, pol, ns, k_lvl, k_flat, te, min_contrast, e, ok, sign
+):
+    """The edge on each sampled profile (K, L) of rows ``sel`` (K,) of the curve
+    ``pts``, ``nrm`` (N, 2) with the polarity asked per profile ``pol`` (N,), written
+    into rows ``sel`` of ``e`` (N, 2) (left NaN where none), ``ok`` (N,), ``sign``
+    (N,) (see :func:`edge_profiles`)."""
     step = PROFILE_STEP_PX
-    core = prof[:, k_lvl : k_lvl + ns]
-    g = core[:, 1:] - core[:, :-1]  # (N, ns - 1) at t + step / 2
-    ag = np.abs(g)
-    peak = np.zeros_like(ag, dtype=bool)
-    peak[:, 1:-1] = (ag[:, 1:-1] >= ag[:, :-2]) & (ag[:, 1:-1] > ag[:, 2:])
-    # contrast of the levels either side of each candidate (sample j, j + 1 straddle it)
-    lo = prof[:, : ns - 1]  # sample j - k_lvl of the core = extended j
-    hi = prof[:, 1 + 2 * k_lvl : ns + 2 * k_lvl]
-    contrast = hi - lo
-    peak &= np.abs(contrast) >= min_contrast
-    # the step itself, not a ripple beside it whose level window reaches the step:
-    # a blurred step of contrast C has a steepest sample difference of about
-    # C · step / (√(2π) σ), ≥ 0.1 C for a blur σ up to 2 px
-    peak &= ag >= 0.1 * np.abs(contrast)
-    peak &= contrast * g > 0  # the same sign (contrast is not 0 here)
-    # outside (away from the cup) the level must be flat a little further out: a step
-    # against the face's texture, a lip or a hand's edge is biased, not the rim's
-    far = prof[:, 1 + 2 * k_lvl + k_flat : ns + 2 * k_lvl + k_flat]
-    peak &= np.abs(far - hi) <= FLAT_TOL * np.abs(contrast)
-    if polarity is not None:
-        pol = np.asarray(polarity)[:, None]
-        peak &= (pol == 0) | (np.sign(g) == pol)
-    dist = np.where(peak, np.abs(t[:-1] + step / 2), np.inf)
-    j = np.argmin(dist, axis=1)
-    L = prof.shape[1]
-    base = np.arange(n) * L  # flat indices of the rows of prof
-    jf = np.arange(n) * (ns - 1) + j  # ... of (N, ns - 1) arrays at j
-    ok = np.isfinite(dist.ravel()[jf]) & inside
-    pf = prof.ravel()
-    # the edge by its area: between the levels lo (at t_a) and hi (at t_b) a step at
-    # t_e has ∫ (p - lo) / (hi - lo) dt = t_b - t_e. Pixel integration and a symmetric
-    # blur preserve that area, so unlike a 50 % crossing of interpolated samples this
-    # has no bias that depends on the edge's sub-pixel phase (measured: 0.12 px max,
-    # 0.02 px mean for the crossing on a blurred step; < 0.01 px for the area)
-    # the area in the window at the steepest interval, then twice more in a window
-    # centred exactly on the estimate (the profile interpolated linearly, ends
-    # included): a window off-centre by a fraction of a sample would cut the blurred
-    # step's tails unevenly
-    win = (base + j)[:, None] + np.arange(2 * k_lvl + 2)[None, :]  # t_a..t_b
-    pw = pf[win]
-    c_ = contrast.ravel()[jf]
-    den = np.where(c_ != 0, c_, 1.0)
-    frac = (pw - pw[:, :1]) / den[:, None]  # pw[:, 0] is lo at j
-    area = step * (frac[:, 1:-1].sum(axis=1) + 0.5 * (frac[:, 0] + frac[:, -1]))
-    tc = te[j + 2 * k_lvl + 1] - area
     half_w = (k_lvl + 0.5) * step
-    sub = (np.arange(_N_SUB) + 0.5) / _N_SUB * 2 - 1  # midpoints in (-1, 1)
-    last = len(te) - 1
-    for _ in range(RECENTRE_PASSES):
-        tc = np.clip(tc, te[0] + half_w, te[last] - half_w)
-        xs = tc[:, None] + half_w * np.concatenate([[-1.0], sub, [1.0]])[None, :]
-        fi = (xs - te[0]) / step
-        i0 = np.clip(np.floor(fi).astype(np.intp), 0, last - 1)
-        fr = fi - i0
-        i0 += base[:, None]
-        p0 = pf[i0]
-        pv = p0 + (pf[i0 + 1] - p0) * fr
-        lo_, hi_ = pv[:, 0], pv[:, -1]
-        d_ = np.where(hi_ - lo_ != 0, hi_ - lo_, 1.0)
-        area = (2 * half_w / _N_SUB) * ((pv[:, 1:-1] - lo_[:, None]) / d_[:, None]).sum(axis=1)
-        tc = tc + half_w - area
-    ok &= np.abs(tc - (t[j] + 0.5 * step)) < 1.0  # a clean step: the area agrees
-    edges = points + normals * tc[:, None]
-    edges[~ok] = np.nan
-    sign = np.where(ok, np.sign(g.ravel()[jf]), 0).astype(np.int8)
-    return edges, ok, sign
+    last = te.shape[0] - 1
+    nw = 2 * k_lvl + 2  # samples of the first area window, t_a .. t_b
+    off = np.empty(_N_SUB + 2)
+    off[0] = -1.0
+    off[_N_SUB + 1] = 1.0
+    for s in range(_N_SUB):
+        off[s + 1] = (s + 0.5) / _N_SUB * 2 - 1  # midpoints in (-1, 1)
+    off *= half_w
+    pv = np.empty(_N_SUB + 2)
+    for a in range(prof.shape[0]):
+        p = prof[a]
+        row = sel[a]
+        want = pol[row]
+        # candidates: local maxima of |gradient| (g_j = core_{j+1} - core_j at t_j +
+        # step / 2) with levels k_lvl samples either side that differ by >= min_contrast
+        best = np.inf
+        jb = -1
+        for j in range(1, ns - 2):
+            gj = np.float64(p[k_lvl + j + 1]) - np.float64(p[k_lvl + j])
+            ag = abs(gj)
+            agm = abs(np.float64(p[k_lvl + j]) - np.float64(p[k_lvl + j - 1]))
+            agp = abs(np.float64(p[k_lvl + j + 2]) - np.float64(p[k_lvl + j + 1]))
+            if not (ag >= agm and ag > agp):
+                continue
+            lo = np.float64(p[j])
+            hi = np.float64(p[j + 1 + 2 * k_lvl])
+            contrast = hi - lo
+            ac = abs(contrast)
+            if not ac >= min_contrast:
+                continue
+            # the step itself, not a ripple beside it whose level window reaches the
+            # step: a blurred step of contrast C has a steepest sample difference of
+            # about C · step / (√(2π) σ), ≥ 0.1 C for a blur σ up to 2 px
+            if not ag >= 0.1 * ac:
+                continue
+            if not contrast * gj > 0:  # the same sign (contrast is not 0 here)
+                continue
+            # outside (away from the cup) the level must be flat a little further
+            # out: a step against the face's texture, a lip or a hand's edge is
+            # biased, not the rim's
+            far = np.float64(p[j + 1 + 2 * k_lvl + k_flat])
+            if not abs(far - hi) <= FLAT_TOL * ac:
+                continue
+            if want != 0 and np.sign(gj) != want:
+                continue
+            dist = abs((j - (ns - 1) / 2) * step + step / 2)
+            if dist < best:
+                best = dist
+                jb = j
+        if jb < 0 or not inside[a]:
+            continue
+        j = jb
+        # the edge by its area: between the levels lo (at t_a) and hi (at t_b) a step
+        # at t_e has ∫ (p - lo) / (hi - lo) dt = t_b - t_e. Pixel integration and a
+        # symmetric blur preserve that area, so unlike a 50 % crossing of
+        # interpolated samples this has no bias that depends on the edge's sub-pixel
+        # phase (measured: 0.12 px max, 0.02 px mean for the crossing on a blurred
+        # step; < 0.01 px for the area). The area first in the window at the
+        # steepest interval, then in a window centred exactly on the estimate (the
+        # profile interpolated linearly, ends included): a window off-centre by a
+        # fraction of a sample would cut the blurred step's tails unevenly
+        lo = np.float64(p[j])
+        c_ = np.float64(p[j + 1 + 2 * k_lvl]) - lo
+        den = c_ if c_ != 0 else 1.0
+        acc = 0.0
+        for t in range(1, nw - 1):
+            acc += (np.float64(p[j + t]) - lo) / den
+        area = step * (acc + 0.5 * (0.0 + (np.float64(p[j + nw - 1]) - lo) / den))
+        tc = te[j + 2 * k_lvl + 1] - area
+        for _ in range(RECENTRE_PASSES):
+            tc = min(max(tc, te[0] + half_w), te[last] - half_w)
+            for t in range(_N_SUB + 2):
+                fi = (tc + off[t] - te[0]) / step
+                i0 = min(max(int(np.floor(fi)), 0), last - 1)
+                fr = fi - i0
+                p0 = np.float64(p[i0])
+                pv[t] = p0 + (np.float64(p[i0 + 1]) - p0) * fr
+            lo_, hi_ = pv[0], pv[_N_SUB + 1]
+            d_ = hi_ - lo_ if hi_ - lo_ != 0 else 1.0
+            acc = 0.0
+            for t in range(1, _N_SUB + 1):
+                acc += (pv[t] - lo_) / d_
+            area = (2 * half_w / _N_SUB) * acc
+            tc = tc + half_w - area
+        tj = (j - (ns - 1) / 2) * step
+        if not abs(tc - (tj + 0.5 * step)) < 1.0:  # a clean step: the area agrees
+            continue
+        e[row, 0] = pts[row, 0] + nrm[row, 0] * tc
+        e[row, 1] = pts[row, 1] + nrm[row, 1] * tc
+        ok[row] = True
+        gj = np.float64(p[k_lvl + j + 1]) - np.float64(p[k_lvl + j])
+        sign[row] = np.int8(np.sign(gj))
 
 
-def _curve_normals(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(N, 2) outward unit normals of a closed curve sampled in order (N, 2)."""
-    if len(q) < 3:
-        tng = np.roll(q, -1, axis=0) - np.roll(q, 1, axis=0)
-    else:
-        tng = np.empty_like(q)
-        np.subtract(q[2:], q[:-2], out=tng[1:-1])
-        tng[0] = q[1] - q[-1]
-        tng[-1] = q[0] - q[-2]
-    nrm = np.empty_like(q)
-    nrm[:, 0] = tng[:, 1]
-    nrm[:, 1] = -tng[:, 0]
-    ln = np.sqrt(nrm[:, 0] * nrm[:, 0] + nrm[:, 1] * nrm[:, 1])
-    ln[ln <= 0] = 1.0
-    nrm /= ln[:, None]
-    out = q - q.mean(axis=0)
-    flip = nrm[:, 0] * out[:, 0] + nrm[:, 1] * out[:, 1] < 0
-    nrm[flip] *= -1
-    return nrm
+@kernel
+def _trim_runs_k(ok, lo, hi, k):
+    """``ok[lo:hi]`` of a closed sequence, set False within ``k`` of a False one (in
+    place)."""
+    n = hi - lo
+    bad = np.zeros(n, np.bool_)
+    for i in range(n):
+        bad[i] = not ok[lo + i]
+    for i in range(n):
+        if bad[i]:
+            for d in range(-k, k + 1):
+                ok[lo + (i + d) % n] = False
 
 
-def _trim_runs(ok: NDArray[np.bool_], k: int) -> NDArray[np.bool_]:
-    """(N,) ``ok`` of a closed sequence, False within ``k`` of a False one."""
-    n = len(ok)
-    if n == 0 or ok.all():
-        return ok
-    bad = np.flatnonzero(~ok)
-    out = ok.copy()
-    out[(bad[:, None] + np.arange(-k, k + 1)[None, :]).ravel() % n] = False
+@kernel
+def _rectify_edges_k(e, ok, nq0, m_all, tabs, k_trim):
+    """Both views' edges (N, 2) (the first ``nq0`` left): those found (``ok`` (N,))
+    and inside the lookup tables, runs trimmed by ``k_trim`` (``ok`` updated in
+    place), rectified. Returns ((M, 2) rectified pixels, (M, 2) residual gradients
+    ``g = Dᵀ m`` with ``D = d raw / d rect`` and ``m`` the profile directions
+    ``m_all`` (N, 2), (M,) the view of each point, the number of left points)."""
+    fl, fr, gl, gr = tabs
+    n = e.shape[0]
+    for i in range(n):
+        if ok[i]:
+            gt = gl if i < nq0 else gr
+            fx = e[i, 0] - gt[0]
+            fy = e[i, 1] - gt[1]
+            ok[i] = fx >= 0 and fx < gt[3] - 1 and fy >= 0 and fy < gt[2] - 1
+    # the ends of a visible run sit next to an occluder's edge or the image border,
+    # whose blur biases them: keep points with found neighbours
+    _trim_runs_k(ok, 0, nq0, k_trim)
+    _trim_runs_k(ok, nq0, n, k_trim)
+    cnt = 0
+    n_left = 0
+    for i in range(n):
+        if ok[i]:
+            cnt += 1
+            if i < nq0:
+                n_left += 1
+    u = np.empty((cnt, 2))
+    g = np.empty((cnt, 2))
+    view = np.zeros(cnt, np.intp)
+    J = np.empty((2, 2))
+    a = 0
+    for i in range(n):
+        if not ok[i]:
+            continue
+        if i < nq0:
+            _bilinear_k(fl, int(gl[3]), gl[0], gl[1], e[i, 0], e[i, 1], u[a], J)
+        else:
+            _bilinear_k(fr, int(gr[3]), gr[0], gr[1], e[i, 0], e[i, 1], u[a], J)
+            view[a] = 1
+        # g = Dᵀ m with D = J⁻¹ (the 2x2 inverse written out)
+        det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
+        g[a, 0] = (J[1, 1] * m_all[i, 0] - J[1, 0] * m_all[i, 1]) / det
+        g[a, 1] = (-J[0, 1] * m_all[i, 0] + J[0, 0] * m_all[i, 1]) / det
+        a += 1
+    return u, g, view, n_left
+
+
+@kernel
+def _polarity_ask_k(theta, pol_l, pol_r, nq0, nq1):
+    """(nq0 + nq1,) the polarity asked of each profile of both views (at the angles
+    ``theta`` (nq0,) = (nq1,)) from the last pair's per-arc polarity (POLARITY_BINS,)
+    per view."""
+    out = np.zeros(nq0 + nq1, np.int8)
+    two_pi = 2 * np.pi
+    for i in range(nq0 + nq1):
+        k = i if i < nq0 else i - nq0
+        b = int(np.floor(np.mod(theta[k], two_pi) / two_pi * POLARITY_BINS)) % POLARITY_BINS
+        out[i] = pol_l[b] if i < nq0 else pol_r[b]
     return out
+
+
+@kernel
+def _fit_outliers_k(u, g, view, Ps, c0, n0, r0, has_prior, rp, sr):
+    """The target's fit of stacked edge points (``fit_circle_two_views``' kernel):
+    fit, drop outliers (> max(3.5 MAD σ, 0.3 px)) and whole arcs whose edges are all
+    shifted (the rim against a textured face or a lip: errors that do not average
+    out), and fit again from the first fit when an arc went or more than a few points
+    of a view (a lone outlier among ~200 moves the fit by < 0.1 σ). Returns (the fit's
+    output, the points per view it used (V,))."""
+    nv = Ps.shape[0]
+    out = _fit_k(
+        u, g, view, Ps, c0, n0, r0, has_prior, rp, sr, 10, EDGE_SIGMA_FLOOR_PX,
+        EDGE_CORRELATION, 1e-4, ARC_BINS,
+    )  # fmt: skip
+    sizes = np.zeros(nv, np.intp)
+    for i in range(len(view)):
+        sizes[view[i]] += 1
+    if not out[0]:
+        return out, sizes
+    res, th = out[5], out[6]
+    m = len(res)
+    mad = 1.4826 * np.median(np.abs(res))
+    thr = max(3.5 * mad, 0.3)
+    keep = np.abs(res) < thr
+    nb = ARC_BINS * nv
+    cnt = np.zeros(nb)
+    tot = np.zeros(nb)
+    b = np.empty(m, np.intp)
+    two_pi = 2 * np.pi
+    for i in range(m):
+        b[i] = int(np.floor(np.mod(th[i], two_pi) / two_pi * ARC_BINS)) % ARC_BINS
+        b[i] += view[i] * ARC_BINS
+        if keep[i]:
+            cnt[b[i]] += 1.0
+            tot[b[i]] += res[i]
+    bad_arc = np.zeros(nb, np.bool_)
+    any_bad = False
+    for k in range(nb):
+        mean = tot[k] / max(cnt[k], 1.0)
+        lim = max(ARC_BIAS_PX, 3.5 * mad / np.sqrt(max(cnt[k], 1.0)))
+        bad_arc[k] = cnt[k] >= 3 and abs(mean) > lim
+        any_bad = any_bad or bad_arc[k]
+    dropped = np.zeros(nv, np.intp)
+    for i in range(m):
+        if bad_arc[b[i]]:
+            keep[i] = False
+        if not keep[i]:
+            dropped[view[i]] += 1
+    changed = any_bad
+    for k in range(nv):
+        changed = changed or dropped[k] > max(2.0, 0.02 * sizes[k])
+    if not changed:
+        return out, sizes
+    idx = np.flatnonzero(keep)
+    out2 = _fit_k(
+        u[idx], g[idx], view[idx], Ps, out[1], out[2], out[3], has_prior, rp, sr, 10,
+        EDGE_SIGMA_FLOOR_PX, EDGE_CORRELATION, 1e-5, ARC_BINS,
+    )  # fmt: skip
+    if not out2[0]:
+        return out, sizes
+    return out2, sizes - dropped
+
+
+@kernel
+def _info_k(th_l, th_r, e_l, e_r, n_l, n_r, s_l, s_r, theta, use_theta):
+    """Per view: the visible share (2,), the largest unseen arc (2,) (degrees), the
+    rim image's perimeter (2,) (px, from the found edges; -1 when fewer than half
+    were found), and with ``use_theta`` the edge polarity per arc (2, POLARITY_BINS)
+    for the next pair (+1 / -1, 0 unknown or mixed: the next pair's profiles accept
+    only edges of that polarity, so the rim's inner edge, the opposite step, is not
+    taken for it) from the profiles' angles ``theta`` and their edges' polarity."""
+    vis = np.zeros(2)
+    gaps = np.zeros(2)
+    per = np.full(2, -1.0)
+    pol = np.zeros((2, POLARITY_BINS), np.int8)
+    two_pi = 2 * np.pi
+    for v in range(2):
+        th = th_l if v == 0 else th_r
+        e = e_l if v == 0 else e_r
+        n_prof = n_l if v == 0 else n_r
+        sg = s_l if v == 0 else s_r
+        # the rim image's perimeter: the polygon of the found edges, scaled
+        nf = 0
+        for i in range(e.shape[0]):
+            if not np.isnan(e[i, 0]):
+                nf += 1
+        if nf > 0.5 * n_prof:
+            acc = 0.0
+            first, prev = -1, -1
+            for i in range(e.shape[0]):
+                if np.isnan(e[i, 0]):
+                    continue
+                if prev >= 0:
+                    dx, dy = e[i, 0] - e[prev, 0], e[i, 1] - e[prev, 1]
+                    acc += np.sqrt(dx * dx + dy * dy)
+                else:
+                    first = i
+                prev = i
+            dx, dy = e[first, 0] - e[prev, 0], e[first, 1] - e[prev, 1]
+            acc += np.sqrt(dx * dx + dy * dy)
+            per[v] = acc * n_prof / nf
+        vis[v] = min(1.0, len(th) / max(n_prof, 1))
+        if len(th) < 2:
+            gaps[v] = 360.0
+        else:
+            srt = np.sort(np.mod(th, two_pi))
+            d = srt[0] + two_pi - srt[-1]
+            for i in range(1, len(srt)):
+                d = max(d, srt[i] - srt[i - 1])
+            gaps[v] = np.degrees(d)
+        if use_theta:
+            tot = np.zeros(POLARITY_BINS)
+            cnt = np.zeros(POLARITY_BINS)
+            for i in range(len(sg)):
+                b = int(np.floor(np.mod(theta[i], two_pi) / two_pi * POLARITY_BINS))
+                b %= POLARITY_BINS
+                tot[b] += sg[i]
+                cnt[b] += abs(sg[i])
+            for b in range(POLARITY_BINS):
+                if cnt[b] > 0 and abs(tot[b]) >= 0.6 * max(cnt[b], 1.0):
+                    pol[v, b] = np.int8(np.sign(tot[b]))
+    return vis, gaps, per, pol
+
+
+@kernel
+def _shift_k(c, n, r, th, cams, ql, ml, qr, mr, okl, okr):
+    """How far the fitted rim (c, n, r) moved from the predicted curves ``ql``,
+    ``qr`` (N, 2) along their normals ``ml``, ``mr`` at the profiles that found the
+    rim (``okl``, ``okr``) (px, the largest of both views; NaN ignored), and the raw
+    pixels (1, 2) of its centre in each view."""
+    nn = n / np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    X = np.empty((len(th) + 1, 3))
+    X[: len(th)] = _circle_points_k(c, nn, r, th)
+    X[len(th)] = c
+    fl, fr = _raw_k(X, cams)
+    shift = 0.0
+    for v in range(2):
+        f = fl if v == 0 else fr
+        q = ql if v == 0 else qr
+        m = ml if v == 0 else mr
+        ok = okl if v == 0 else okr
+        for i in range(len(th)):
+            if ok[i]:
+                d = abs((f[i, 0] - q[i, 0]) * m[i, 0] + (f[i, 1] - q[i, 1]) * m[i, 1])
+                if d > shift:
+                    shift = d
+    k = len(th)
+    return shift, fl[k : k + 1].copy(), fr[k : k + 1].copy()
 
 
 def _ellipse_curve(e: NDArray[np.float64], n: int) -> NDArray[np.float64]:
@@ -486,6 +905,7 @@ class CupRimTarget:
         self._polarity: tuple[NDArray[np.int8], NDArray[np.int8]] | None = None
         self._n_prof: int | None = None  # profiles per view of the last pair
         self._shift = TRACK_BAND_PX  # last prediction error (px)
+        warm_cup_rim_kernels()
 
     @classmethod
     def from_spec(cls, arg: str | None, **options: Any) -> CupRimTarget:
@@ -510,15 +930,15 @@ class CupRimTarget:
         self, left: NDArray[np.uint8], right: NDArray[np.uint8], stereo: Any
     ) -> list[Observation]:
         """One observation of the rim (see the module docstring)."""
-        tables = _tables(stereo)
+        rd = _rig_data(stereo)
         result = None
         search = "track"
         if self._last is not None:
-            result = self._track(left, right, stereo, tables)
+            result = self._track(left, right, stereo, rd)
         if result is None:
             search = "full"
             self._prev = None
-            result = self._full_search(left, right, stereo, tables)
+            result = self._full_search(left, right, stereo, rd)
         if result is None:
             self.reset()
             obs = Observation(name=self._name, kind=NAME, note="rim: not found")
@@ -536,277 +956,130 @@ class CupRimTarget:
     # -------------------------------------------------------------------- internals
     def _project_raw(self, stereo: Any, Xp: NDArray[np.float64]):
         """L' points (N, 3) -> raw (N, 2) left, right pixels (NaN behind a camera)."""
-        rig = stereo.rig
-        XL = Xp @ stereo.rect.R1  # R1.T @ x'
-        XR = XL @ rig.R.T + rig.T
-        return _project_cam(XL, rig.left), _project_cam(XR, rig.right)
+        return _raw_k(np.ascontiguousarray(Xp, np.float64), _rig_data(stereo).cams)
 
-    def _predicted_curves(self, stereo: Any, c, n, r, *, every: int = 1, m: int | None = None):
-        if m is None:  # the number of profiles from the projected size
-            Xs = circle_points(c, n, r, np.linspace(0, 2 * np.pi, 16, endpoint=False))
-            pl, _ = self._project_raw(stereo, Xs)
-            per = float(np.nansum(np.linalg.norm(np.diff(pl, axis=0, append=pl[:1]), axis=1)))
-            m = _n_profiles(per if np.isfinite(per) else 300.0) // every
-        th = np.arange(m) * (2 * np.pi / m)  # (np.linspace without its overhead)
-        X = circle_points(c, n, r, th)
-        ql, qr = self._project_raw(stereo, X)
-        return th, ql, qr
+    @staticmethod
+    def _predicted_curves(rd: _RigData, c, n, r, *, m: int | None = None):
+        """The rim (c, n, r) projected: (angles (m,), [(left raw (m, 2), normals),
+        (right ...)]); ``m`` None: from the rim image's size."""
+        th, ql, qr, ml, mr = _curves_k(c, n, float(r), m or 0, rd.cams)
+        return th, [(ql, ml), (qr, mr)]
 
-    def _edges_views(self, left, right, stereo, tables, curves, band, theta=None):
+    def _edges_views(self, left, right, rd, curves, band, theta=None):
         """Edge points of both views along ``curves`` [(q (N, 2) raw, m (N, 2))];
         ``theta`` (N,): the profiles' angles on the last circle, to ask for the
-        polarity its edges had there. Returns (views for the fit, per view (edges
-        (N, 2), used (N,), N, polarity of the found edges (N,)))."""
-        P = (stereo.rect.P1, stereo.rect.P2)
-        geo = _profile_geometry(band)
-        # both views' profiles are sampled apart (one ROI each) and searched together
-        sel_v, profs, ins, pols, pts, nrms = [], [], [], [], [], []
-        pol_bins = None
+        polarity its edges had there. Returns (the points for the fit,
+        :class:`StackedViews`; per view (edges (N, 2), used (N,), N, polarity of the
+        found edges (N,)))."""
+        ns, k_lvl, k_flat, te = _profile_geometry(band)
+        nq0, nq1 = len(curves[0][0]), len(curves[1][0])
+        e = np.full((nq0 + nq1, 2), np.nan)
+        ok = np.zeros(nq0 + nq1, bool)
+        sign = np.zeros(nq0 + nq1, np.int8)
         if theta is not None and self._polarity is not None:
-            pol_bins = np.floor(np.mod(theta, 2 * np.pi) / (2 * np.pi) * POLARITY_BINS)
-            pol_bins = pol_bins.astype(np.intp) % POLARITY_BINS
-        for side, (img, (q, m)) in enumerate(zip((left, right), curves, strict=True)):
-            # profiles on the image only (points far outside would widen the ROI)
-            w, h = img.shape[1], img.shape[0]
-            ok0 = (q[:, 0] > -band) & (q[:, 0] < w + band) & (q[:, 1] > -band)
-            ok0 &= (q[:, 1] < h + band) & (np.abs(m[:, 0]) <= 1.0) & (np.abs(m[:, 1]) <= 1.0)
-            if ok0.all():  # (NaN fails every comparison)
-                sel, qs, ms = np.arange(len(q)), q, m
-            else:
-                sel = np.flatnonzero(ok0)
-                qs, ms = q[sel], m[sel]
-            sel_v.append(sel)
-            if sel.size:
-                pr, inside = _sample_profiles(img, qs, ms, geo[3])
-                profs.append(pr)
-                ins.append(inside)
-                pts.append(qs)
-                nrms.append(ms)
-                if pol_bins is None:
-                    pols.append(np.zeros(len(sel), np.int8))
-                else:
-                    pols.append(self._polarity[side][pol_bins[sel]])
-        if profs:
-            pts = np.concatenate(pts)
-            nrm = np.concatenate(nrms)
-            e_all, ok_all, s_all = _edges_of_profiles(
-                np.concatenate(profs),
-                np.concatenate(ins),
-                pts,
-                nrm,
-                geo,
-                MIN_CONTRAST_DN,
-                np.concatenate(pols),
-            )
-        # both views' edges: inside the tables, runs trimmed, rectified, in one pass
-        nq = [len(c[0]) for c in curves]
-        e = np.full((nq[0] + nq[1], 2), np.nan)
-        ok = np.zeros(len(e), bool)
-        sign = np.zeros(len(e), np.int8)
-        if profs:
-            sel_all = np.concatenate([sel_v[0], sel_v[1] + nq[0]])
-            e[sel_all], ok[sel_all], sign[sel_all] = e_all, ok_all, s_all
-        if tables[0].shape == tables[1].shape:  # (and their margin)
-            ok[ok] = tables[0].inside(e[ok])
+            pol = _polarity_ask_k(theta, self._polarity[0], self._polarity[1], nq0, nq1)
         else:
-            for tab, sl in zip(tables, (slice(0, nq[0]), slice(nq[0], None)), strict=True):
-                o = ok[sl]
-                o[o] = tab.inside(e[sl][o])
-        # the ends of a visible run sit next to an occluder's edge or the image
-        # border, whose blur biases them: keep points with found neighbours
-        okl = _trim_runs(ok[: nq[0]], RUN_TRIM)
-        okr = _trim_runs(ok[nq[0] :], RUN_TRIM)
-        ok = np.concatenate([okl, okr])
-        n_left = int(okl.sum())
-        u, J = _lookup_both(tables, e[ok], n_left)
-        # g = Dᵀ m with D = J⁻¹ = d raw / d rect (2x2 inverse written out)
-        det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
-        m_ok = np.concatenate([curves[0][1], curves[1][1]])[ok]
-        g = np.empty_like(m_ok)
-        g[:, 0] = (J[:, 1, 1] * m_ok[:, 0] - J[:, 1, 0] * m_ok[:, 1]) / det
-        g[:, 1] = (-J[:, 0, 1] * m_ok[:, 0] + J[:, 0, 0] * m_ok[:, 1]) / det
-        views = [(u[:n_left], g[:n_left], P[0]), (u[n_left:], g[n_left:], P[1])]
+            pol = np.zeros(nq0 + nq1, np.int8)
+        q_all = np.concatenate([curves[0][0], curves[1][0]])
+        m_all = np.concatenate([curves[0][1], curves[1][1]])
+        for side, img in enumerate((left, right)):
+            sl = slice(0, nq0) if side == 0 else slice(nq0, None)
+            q, m = q_all[sl], m_all[sl]
+            prof, inside, sel = _sample_view(img, q, m, te, band)
+            if len(sel):
+                _edges_rows_k(
+                    prof, inside, sel, q, m, pol[sl], ns, k_lvl, k_flat, te,
+                    MIN_CONTRAST_DN, e[sl], ok[sl], sign[sl],
+                )  # fmt: skip
+        # both views' edges: inside the tables, runs trimmed, rectified, in one pass
+        u, g, view, n_left = _rectify_edges_k(e, ok, nq0, m_all, rd.tabs, RUN_TRIM)
+        sv = StackedViews.stacked(u, g, view, rd.Ps, [n_left, len(u) - n_left])
         raw = [
-            (e[: nq[0]], okl, nq[0], sign[: nq[0]]),
-            (e[nq[0] :], okr, nq[1], sign[nq[0] :]),
+            (e[:nq0], ok[:nq0], nq0, sign[:nq0]),
+            (e[nq0:], ok[nq0:], nq1, sign[nq0:]),
         ]
-        return views, raw
+        return sv, raw
 
-    def _fit(self, views, init, *, quick: bool = False):
-        """Fit, drop outliers, fit again; ``quick``: one fit of a few steps (a first
-        pass whose only use is to place the final profiles). Returns (fit or None,
-        the edge points it used, :class:`StackedViews`)."""
-        prior = None if self.radius_mm is None else (self.radius_mm, self.radius_sigma_mm)
-        sv = StackedViews(views)
-        fit = fit_circle_two_views(
-            sv,
-            init,
-            radius_prior=prior,
-            correlation=EDGE_CORRELATION,
-            arc_bins=ARC_BINS,
-            iterations=4 if quick else 10,
-            step_tol=1e-3 if quick else 1e-4,
-        )
-        if fit is None or quick:
-            return fit, sv
-        # drop outliers (an occluder's edge, a specular blob) and fit again (both
-        # views at once: arcs are binned per view)
-        res = np.concatenate(fit.residuals_px)
-        th = np.concatenate(fit.theta)
-        mad = 1.4826 * float(np.median(np.abs(res)))
-        thr = max(3.5 * mad, 0.3)
-        k = np.abs(res) < thr
-        # and whole arcs whose edges are all shifted (the rim against a textured
-        # face or a lip: errors that do not average out)
-        nb = ARC_BINS * sv.nv
-        b = (np.floor(np.mod(th, 2 * np.pi) / (2 * np.pi) * ARC_BINS)).astype(np.intp)
-        b %= ARC_BINS
-        b += sv.view * ARC_BINS
-        cnt = np.bincount(b, weights=k.astype(np.float64), minlength=nb)
-        mean = np.bincount(b, weights=np.where(k, res, 0.0), minlength=nb) / np.maximum(cnt, 1)
-        bad_arc = (cnt >= 3) & (
-            np.abs(mean) > np.maximum(ARC_BIAS_PX, 3.5 * mad / np.sqrt(np.maximum(cnt, 1)))
-        )
-        k &= ~bad_arc[b]
-        # refit when an arc went or more than a few points of a view (a lone outlier
-        # among ~200 moves the fit by < 0.1 σ: not worth a second fit per pair)
-        dropped = np.bincount(sv.view[~k], minlength=sv.nv)
-        sizes = np.asarray(sv.sizes)
-        changed = bool(bad_arc.any()) or bool((dropped > np.maximum(2, 0.02 * sizes)).any())
-        if changed:
-            kept = sv.subset(k)
-            fit2 = fit_circle_two_views(
-                kept,
-                (fit.centre, fit.normal, fit.radius),
-                radius_prior=prior,
-                correlation=EDGE_CORRELATION,
-                arc_bins=ARC_BINS,
-            )
-            if fit2 is not None:
-                return fit2, kept
-        return fit, sv
+    def _fit(self, sv: StackedViews, init):
+        """Fit, drop outliers (an occluder's edge, a specular blob, whole arcs whose
+        edges are all shifted), fit again (:func:`_fit_outliers_k`). Returns the fit
+        or None."""
+        has_prior = self.radius_mm is not None
+        out, sizes = _fit_outliers_k(
+            sv.u, sv.g, sv.view, sv.Ps,
+            np.asarray(init[0], np.float64), np.asarray(init[1], np.float64), float(init[2]),
+            has_prior, float(self.radius_mm or 0.0), self.radius_sigma_mm,
+        )  # fmt: skip
+        return _fit_result(list(sizes), out)
 
-    def _refine(self, left, right, stereo, tables, fit: RimFit, *, polarity: bool = True):
+    def _refine(self, left, right, rd, fit: RimFit, *, polarity: bool = True):
         """Profiles around a fitted circle (±REFINE_BAND_PX), then the final fit."""
-        th, ql, qr = self._predicted_curves(stereo, fit.centre, fit.normal, fit.radius)
-        curves = [(ql, _curve_normals(ql)), (qr, _curve_normals(qr))]
-        views, raw = self._edges_views(
-            left, right, stereo, tables, curves, REFINE_BAND_PX, th if polarity else None
+        th, curves = self._predicted_curves(rd, fit.centre, fit.normal, fit.radius)
+        sv, raw = self._edges_views(
+            left, right, rd, curves, REFINE_BAND_PX, th if polarity else None
         )
-        if min(len(v[0]) for v in views) < 6:
+        if min(sv.sizes) < 6:
             return None
-        fit2, used = self._fit(views, (fit.centre, fit.normal, fit.radius))
+        fit2 = self._fit(sv, (fit.centre, fit.normal, fit.radius))
         if fit2 is None:
             return None
-        return fit2, self._info(fit2, used, raw, th)
+        return fit2, self._info(fit2, raw, th)
 
-    def _info(self, fit: RimFit, used, raw, theta=None) -> dict[str, Any]:
+    @staticmethod
+    def _info(fit: RimFit, raw, theta=None) -> dict[str, Any]:
         """Visible share and largest gap per view; with ``theta`` (the profiles'
-        angles), the edge polarity per arc for the next pair (see
-        :meth:`_polarity_of`)."""
-        vis, gaps, per = [], [], []
-        for th, (e, _ok, n_prof, _s) in zip(fit.theta, raw, strict=True):
-            found = ~np.isnan(e[:, 0])  # (an edge is NaN in both coordinates or none)
-            nf = int(found.sum())
-            if nf > 0.5 * n_prof:  # the rim image's perimeter (px)
-                q = e[found]
-                dq = np.empty_like(q)
-                np.subtract(q[1:], q[:-1], out=dq[:-1])
-                dq[-1] = q[0] - q[-1]
-                dq *= dq
-                per.append(float(np.sqrt(dq[:, 0] + dq[:, 1]).sum()) * n_prof / nf)
-            vis.append(min(1.0, len(th) / max(n_prof, 1)))
-            if len(th) < 2:
-                gaps.append(360.0)
-                continue
-            s = np.sort(np.mod(th, 2 * np.pi))
-            d = max(float((s[1:] - s[:-1]).max()), float(s[0] + 2 * np.pi - s[-1]))
-            gaps.append(float(np.degrees(d)))
-        pol = None if theta is None else self._polarity_both(theta, raw[0][3], raw[1][3])
+        angles), the edge polarity per arc for the next pair (:func:`_info_k`)."""
+        (e0, _o0, n0, s0), (e1, _o1, n1, s1) = raw
+        use = theta is not None
+        vis, gaps, per, pol = _info_k(
+            fit.theta[0], fit.theta[1], e0, e1, n0, n1, s0, s1,
+            theta if use else np.zeros(0), use,
+        )  # fmt: skip
+        per = [float(p) for p in per if p >= 0]
         return {
-            "visible": vis,
-            "gap_deg": gaps,
+            "visible": [float(vis[0]), float(vis[1])],
+            "gap_deg": [float(gaps[0]), float(gaps[1])],
             "edges": int(sum(len(r) for r in fit.residuals_px)),
-            "polarity": pol,
+            "polarity": (pol[0], pol[1]) if use else None,
             "n_profiles": _n_profiles(float(np.mean(per))) if per else None,
         }
 
-    @staticmethod
-    def _polarity_of(theta: NDArray[np.float64], sign: NDArray[np.int8]) -> NDArray[np.int8]:
-        """(POLARITY_BINS,) the rim edge's polarity per arc (+1 / -1, 0 unknown or
-        mixed) from the profiles' angles (N,) and their edges' polarity (N,): the next
-        pair's profiles accept only edges of that polarity, so the inner edge of the
-        rim (the opposite step) is not taken for it."""
-        b = (np.floor(np.mod(theta, 2 * np.pi) / (2 * np.pi) * POLARITY_BINS)).astype(np.intp)
-        b %= POLARITY_BINS
-        tot = np.bincount(b, weights=sign.astype(np.float64), minlength=POLARITY_BINS)
-        cnt = np.bincount(b, weights=(sign != 0).astype(np.float64), minlength=POLARITY_BINS)
-        out = np.zeros(POLARITY_BINS, np.int8)
-        clear = np.abs(tot) >= 0.6 * np.maximum(cnt, 1)
-        out[clear & (cnt > 0)] = np.sign(tot[clear & (cnt > 0)]).astype(np.int8)
-        return out
-
-    @staticmethod
-    def _polarity_both(theta, sign_l, sign_r) -> tuple[NDArray[np.int8], NDArray[np.int8]]:
-        """:meth:`_polarity_of` of both views (profiles at the same angles ``theta``)
-        in one pass."""
-        if len(sign_l) != len(theta) or len(sign_r) != len(theta):
-            return (
-                CupRimTarget._polarity_of(theta, sign_l),
-                CupRimTarget._polarity_of(theta, sign_r),
-            )
-        b = (np.floor(np.mod(theta, 2 * np.pi) / (2 * np.pi) * POLARITY_BINS)).astype(np.intp)
-        b %= POLARITY_BINS
-        bb = np.concatenate([b, b + POLARITY_BINS])
-        sg = np.concatenate([sign_l, sign_r]).astype(np.float64)
-        tot = np.bincount(bb, weights=sg, minlength=2 * POLARITY_BINS)
-        cnt = np.bincount(bb, weights=np.abs(sg), minlength=2 * POLARITY_BINS)
-        out = np.zeros(2 * POLARITY_BINS, np.int8)
-        use = (np.abs(tot) >= 0.6 * np.maximum(cnt, 1)) & (cnt > 0)
-        out[use] = np.sign(tot[use])
-        return out[:POLARITY_BINS], out[POLARITY_BINS:]
-
-    def _track(self, left, right, stereo, tables):
+    def _track(self, left, right, stereo, rd):
         c, n, r = self._last
         if self._prev is not None:
             c = c + (c - self._prev)  # constant velocity
         # profiles: as many as the last pair's rim image needed (its perimeter changes
         # by a few % per pair); the band: wide enough for the last prediction error
-        th, ql, qr = self._predicted_curves(stereo, c, n, r, m=self._n_prof)
-        curves = [(ql, _curve_normals(ql)), (qr, _curve_normals(qr))]
+        th, curves = self._predicted_curves(rd, c, n, r, m=self._n_prof)
         band = float(np.clip(3.0 + 2.0 * self._shift, TRACK_BAND_MIN_PX, TRACK_BAND_PX))
-        views, raw = self._edges_views(left, right, stereo, tables, curves, band, th)
-        if min(len(v[0]) for v in views) < 12:
+        sv, raw = self._edges_views(left, right, rd, curves, band, th)
+        if min(sv.sizes) < 12:
             return None
-        fit, used = self._fit(views, (c, n, r))
+        fit = self._fit(sv, (c, n, r))
         if fit is None or fit.rms_px > 4 * MAX_RESIDUAL_PX:
             return None
         # profiles placed within REFINE_SHIFT_PX of the fitted rim find the same edges
         # as profiles placed on it: refine only when the prediction was off
         # (measured along the profiles that found the rim: a shift along the rim, or
         # where the rim is out of the image, moves no edge)
-        Xf = np.vstack([circle_points(fit.centre, fit.normal, fit.radius, th), fit.centre])
-        fl, fr = self._project_raw(stereo, Xf)  # the last row: the centre (observation)
-        centre_raw = fl[-1:], fr[-1:]
-        fl, fr = fl[:-1], fr[:-1]
-        shift = 0.0
-        for f_, (q_, m_), (_e, ok_, _n, _s) in zip((fl, fr), curves, raw, strict=True):
-            if ok_.any():
-                d_ = np.abs(np.einsum("ij,ij->i", f_[ok_] - q_[ok_], m_[ok_]))
-                shift = max(shift, float(np.fmax.reduce(d_)))  # (NaN: behind a camera)
+        (ql, ml), (qr, mr) = curves
+        shift, cl, cr = _shift_k(
+            fit.centre, fit.normal, fit.radius, th, rd.cams, ql, ml, qr, mr, raw[0][1], raw[1][1]
+        )
         self._shift = shift
         if shift < REFINE_SHIFT_PX:
-            out = fit, self._info(fit, used, raw, th)
-            out[1]["centre_raw"] = centre_raw
+            out = fit, self._info(fit, raw, th)
+            out[1]["centre_raw"] = cl, cr  # the centre's raw pixels (observation)
         else:
-            out = self._refine(left, right, stereo, tables, fit)
+            out = self._refine(left, right, rd, fit)
         if out is None:
             return None
         if min(out[1]["visible"]) < MIN_VISIBLE:
             return None  # lost (or mostly hidden): let the full search decide
         return out
 
-    def _full_search(self, left, right, stereo, tables):
+    def _full_search(self, left, right, stereo, rd):
+        tables = rd.tables
         cands = []
         for img in (left, right):
             g = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
@@ -853,31 +1126,32 @@ class CupRimTarget:
         # every plausible pair is fitted (up to MAX_PAIRS_TRIED, largest first)
         outs = []
         for _size, _dy, i, j in pairs[:MAX_PAIRS_TRIED]:
-            out = self._try_pair(left, right, stereo, tables, cands[0][i], cands[1][j])
+            out = self._try_pair(left, right, stereo, rd, cands[0][i], cands[1][j])
             if out is not None:
                 outs.append(out)
         return _pick_rim(outs)
 
-    def _try_pair(self, left, right, stereo, tables, el, er):
+    def _try_pair(self, left, right, stereo, rd, el, er):
         curves = []
         for e in (el, er):
             a, b = (e[2], e[2]) if e[2] > 0 else (e[3], e[4])
             q = _ellipse_curve(e, _n_profiles(np.pi * (a + b)))
             curves.append((q, _curve_normals(q)))
-        views, _raw = self._edges_views(left, right, stereo, tables, curves, ED_BAND_PX)
-        if min(len(v[0]) for v in views) < 12:
+        sv, _raw = self._edges_views(left, right, rd, curves, ED_BAND_PX)
+        if min(sv.sizes) < 12:
             return None
-        init = conic_pose(views[0][0], views[1][0], stereo.rect.P1, stereo.rect.P2)
+        n_left = sv.sizes[0]
+        init = conic_pose(sv.u[:n_left], sv.u[n_left:], stereo.rect.P1, stereo.rect.P2)
         if init is None:
             return None
-        fit, _used = self._fit(views, init)
+        fit = self._fit(sv, init)
         # a loose first test: the band around EdgeDrawing's ellipse may hold two edges
         # (the rim's inner and outer one); the refinements settle on one
         if fit is None or fit.rms_px > 3.0:
             return None
         out = None
         for _ in range(3):
-            out = self._refine(left, right, stereo, tables, fit, polarity=False)
+            out = self._refine(left, right, rd, fit, polarity=False)
             if out is None or out[0].rms_px <= MAX_RESIDUAL_PX:
                 break
             fit = out[0]
@@ -886,13 +1160,13 @@ class CupRimTarget:
         # the inner edge of the rim (or the liquid's) was found? (a rough fit too: the
         # rim's inner edge is not one circle in the image, its front is hidden)
         for _ in range(2):
-            outer = self._outer(left, right, stereo, tables, out[0])
+            outer = self._outer(left, right, stereo, rd, out[0])
             if outer is None:
                 break
             out = outer
         return out if out[0].rms_px <= MAX_RESIDUAL_PX else None
 
-    def _outer(self, left, right, stereo, tables, fit: RimFit):
+    def _outer(self, left, right, stereo, rd, fit: RimFit):
         """A concentric circle just outside ``fit`` (within OUTER_SEARCH of its
         radius, in the same plane), seen in both views with a good fit, or None:
         the rim is the outermost edge of the cup's top, and EdgeDrawing may have
@@ -904,13 +1178,12 @@ class CupRimTarget:
         if half_px < 2.0:
             return None
         r_mid = r * (1.0 + 0.5 * OUTER_SEARCH) + z / stereo.f_px
-        th, ql, qr = self._predicted_curves(stereo, c, n, r_mid)
-        curves = [(ql, _curve_normals(ql)), (qr, _curve_normals(qr))]
-        views, _raw = self._edges_views(left, right, stereo, tables, curves, half_px)
+        th, curves = self._predicted_curves(rd, c, n, r_mid)
+        sv, _raw = self._edges_views(left, right, rd, curves, half_px)
         m = len(th)
-        if min(len(v[0]) for v in views) < 0.25 * m:
+        if min(sv.sizes) < 0.25 * m:
             return None
-        f2, _ = self._fit(views, (c, n, r_mid))
+        f2 = self._fit(sv, (c, n, r_mid))
         if f2 is None or f2.rms_px > 2 * MAX_RESIDUAL_PX or not (r * 1.02 < f2.radius < r * 1.3):
             return None
         if abs(float(f2.normal @ n)) < np.cos(np.radians(10.0)):
@@ -919,7 +1192,7 @@ class CupRimTarget:
             return None
         out = None
         for _ in range(2):
-            out = self._refine(left, right, stereo, tables, f2, polarity=False)
+            out = self._refine(left, right, rd, f2, polarity=False)
             if out is None:
                 return None
             f2 = out[0]
@@ -993,3 +1266,56 @@ class CupRimTarget:
                 f"rim: {vmin:.0%} of the rim visible (gap {gmax:.0f}°), centre σ {sig_c:.2f} mm",
             )
         return obs
+
+
+def warm_cup_rim_kernels() -> None:
+    """Compile the target's kernels (:func:`stereodist.jit.warm`) on a small synthetic
+    pair, a bright square's outline tracked (called when a target is built, before a
+    source starts; later processes load numba's cache)."""
+    global _warm_done
+    warm_kernels()
+    if _warm_done:
+        return
+    from types import SimpleNamespace
+
+    K = np.array([[300.0, 0, 40], [0, 300, 30], [0, 0, 1]])
+    d = np.zeros(14)
+    d[0] = -0.3
+    cams = (np.eye(3), np.eye(3), np.array([-60.0, 0, 0]), K, d, K, d)
+    P = np.array([[300.0, 0, 40, 0], [0, 300, 30, 0], [0, 0, 1, 0]])
+    P2 = P.copy()
+    P2[0, 3] = -300.0 * 60
+    flat = np.zeros((86 * 66, 2))
+    tabs = (flat, flat, np.array([-3.0, -3, 66, 86]), np.array([-3.0, -3, 66, 86]))
+    rd = SimpleNamespace(cams=cams, Ps=np.stack([P, P2]), tabs=tabs)
+    img = np.zeros((60, 80), np.uint8)
+    img[20:40, 30:50] = 200
+    t = object.__new__(CupRimTarget)
+    t._polarity = (np.ones(POLARITY_BINS, np.int8),) * 2
+    c, n = np.array([0.0, 0, 600]), np.array([0.0, 0, -1])
+    th, curves = CupRimTarget._predicted_curves(rd, c, n, 20.0)
+    sv, raw = t._edges_views(img, img, rd, curves, 4.0, th)
+    warm(_fit_outliers_k, sv.u, sv.g, sv.view, sv.Ps, c, n, 20.0, True, 20.0, 0.5)
+    fit = SimpleNamespace(theta=(th, th), residuals_px=(th, th))
+    CupRimTarget._info(fit, raw, th)
+    ok = raw[0][1]
+    warm(
+        _shift_k,
+        c,
+        n,
+        20.0,
+        th,
+        cams,
+        curves[0][0],
+        curves[0][1],
+        curves[1][0],
+        curves[1][1],
+        ok,
+        ok,
+    )
+    warm(_lookup_k, flat, 86, -3.0, -3.0, np.zeros((1, 2)))
+    _curve_normals(curves[0][0])
+    _warm_done = True
+
+
+_warm_done = False

@@ -1,0 +1,345 @@
+"""geometry/rim.py's compiled joint fit against the numpy implementation it replaced.
+
+The reference below is that implementation (stereodist before the numba kernels,
+commit d203620), copied verbatim but for names: the kernel must give the same fit
+(same iterations, centre, normal, radius, covariance, residuals) to rounding, and the
+fit itself is checked against the exact truth of synthetic views in test_rim.py.
+"""
+
+from __future__ import annotations
+
+from itertools import pairwise
+
+import cv2
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from stereodist.geometry.rim import (
+    EDGE_SIGMA_FLOOR_PX,
+    StackedViews,
+    _camera_centre,
+    _rays,
+    arc_inflation,
+    circle_points,
+    fit_circle_two_views,
+    plane_basis,
+)
+from tests.geometry.test_rim import C0, N0, P1, P2, R0, _normal, _views
+
+# ----------------------------------------------------------------- the numpy reference
+def _ref_cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Cross product of two (3,) vectors (np.cross costs ~20x more at this size)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def _ref_basis(n: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    h = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    a = h - (h @ n) * n
+    a /= np.sqrt(a @ a)
+    return a, _ref_cross(n, a)
+
+
+def _ref_rotate(n: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``n`` rotated by the rotation vector ``w`` (Rodrigues)."""
+    t = float(np.sqrt(w @ w))
+    if t < 1e-15:
+        return n
+    k = w / t
+    return n * np.cos(t) + _ref_cross(k, n) * np.sin(t) + k * (k @ n) * (1 - np.cos(t))
+
+
+def _ref_residuals_jac(sv, c, n, r, want_jac: bool):
+    """Residuals (M,), Jacobian (M, 6) (or None) and in-plane unit directions (M, 3) of
+    the edge points' circle points, all views stacked: ``sv`` from :func:`_stack_views`
+    (per point its rectified pixel ``u``, residual gradient ``g``, view index, camera
+    centre ``C`` and ray ``d``; per view the projection's (3, 3) part, stacked
+    ``A (3, 3 V)``; per point the projection's 4th column ``P4`` and the constant parts
+    of the Jacobian ``gᵀ P[:2, :3]`` and ``P[2, :3]``)."""
+    u, g, rows, C, d, A, P4, gP, P2r, nv = sv
+    a, b = _ref_basis(n)
+    dn = d @ n
+    dn[np.abs(dn) <= 1e-12] = 1e-12
+    s = (c @ n - C @ n) / dn
+    v = C - c
+    v += s[:, None] * d
+    ln = np.sqrt(np.einsum("ij,ij->i", v, v))
+    ln[ln <= 0] = 1.0
+    w = v / ln[:, None]
+    X = c + r * w
+    # h = P_view[:, :3] X + P_view[:, 3] of each point's own view
+    h = (X @ A).reshape(len(u), nv, 3)[rows] + P4 if nv > 1 else X @ A + P4
+    p = h[:, :2] / h[:, 2:3]
+    rv = np.einsum("ij,ij->i", g, p - u)
+    if not want_jac:
+        return rv, None, w, (a, b)
+    # dp/dX = (P[:2, :3] - p ⊗ P[2, :3]) / h_z ; row vector gᵀ dp/dX: (M, 3)
+    gz = np.einsum("ij,ij->i", g, p)
+    gX = gP - gz[:, None] * P2r
+    gX /= h[:, 2:3]
+    J = np.empty((len(u), 6))
+    J[:, :3] = gX
+    # rotations about a and b: dX = r sinθ n and -r cosθ n
+    J[:, 3:5] = (r * (gX @ n))[:, None] * (w @ np.array([b, -a]).T)
+    J[:, 5] = np.einsum("ij,ij->i", gX, w)
+    return rv, J, w, (a, b)
+
+
+class RefStackedViews:
+    """The edge points of several views stacked as :func:`fit_circle_two_views` needs
+    them (built once; :meth:`subset` for a refit without some points).
+
+    ARGUMENTS
+        views: per view ``(u (M, 2), g (M, 2), P (3, 4))`` as for
+            :func:`fit_circle_two_views`.
+    """
+
+    def __init__(self, views) -> None:
+        us, gs, Cs, ds, P4s, gPs, P2s, idx, As, sizes = [], [], [], [], [], [], [], [], [], []
+        for k, (u, g, P) in enumerate(views):
+            u = np.asarray(u, np.float64).reshape(-1, 2)
+            g = np.asarray(g, np.float64).reshape(-1, 2)
+            P = np.asarray(P, np.float64)
+            m = len(u)
+            us.append(u)
+            gs.append(g)
+            Cs.append(np.broadcast_to(_camera_centre(P), (m, 3)))
+            ds.append(_rays(P, u))
+            P4s.append(np.broadcast_to(P[:, 3], (m, 3)))
+            gPs.append(g @ P[:2, :3])
+            P2s.append(np.broadcast_to(P[2, :3], (m, 3)))
+            idx.append(np.full(m, k, np.intp))
+            As.append(P[:, :3].T)
+            sizes.append(m)
+        self.nv = len(views)
+        self.A = np.hstack(As)  # (3, 3 V): X @ A = every view's P[:, :3] X
+        self.sizes = sizes
+        self.view = np.concatenate(idx)
+        cat = [np.concatenate(x) for x in (us, gs, Cs, ds, P4s, gPs, P2s)]
+        self.u, self.g, self.C, self.d, self.P4, self.gP, self.P2r = cat
+
+    def subset(self, keep: NDArray[np.bool_]) -> RefStackedViews:
+        """The points where ``keep`` (M,) is True, in the same views."""
+        out = object.__new__(RefStackedViews)
+        out.nv, out.A = self.nv, self.A
+        out.view = self.view[keep]
+        out.sizes = [int(k) for k in np.bincount(out.view, minlength=self.nv)]
+        for name in ("u", "g", "C", "d", "P4", "gP", "P2r"):
+            setattr(out, name, getattr(self, name)[keep])
+        return out
+
+    def arrays(self) -> tuple:
+        """The tuple :func:`_residuals_jac` takes."""
+        rows = np.arange(len(self.u)), self.view
+        return (self.u, self.g, rows, self.C, self.d, self.A, self.P4, self.gP, self.P2r, self.nv)
+
+
+def _ref_stack_views(views) -> tuple[tuple, list[int]]:
+    """The per-point arrays :func:`_residuals_jac` needs, and the views' sizes."""
+    sv = views if isinstance(views, RefStackedViews) else RefStackedViews(views)
+    return sv.arrays(), sv.sizes
+
+
+def ref_fit_circle_two_views(
+    views,
+    init: tuple[ArrayLike, ArrayLike, float],
+    *,
+    radius_prior: tuple[float, float] | None = None,
+    iterations: int = 10,
+    sigma_floor_px: float = EDGE_SIGMA_FLOOR_PX,
+    correlation: float = 1.0,
+    step_tol: float = 1e-5,
+    arc_bins: int | None = None,
+) -> dict | None:
+    """Joint fit of a 3D circle to edge points in two (or more) rectified views.
+
+    ARGUMENTS
+        views: per view ``(u (M, 2) rectified edge pixels, g (M, 2) residual gradients
+            (raw px per rectified px along each profile, see the module docstring),
+            P (3, 4) rectified projection)``, or those stacked (:class:`StackedViews`).
+        init: (centre (3,), normal (3,), radius) in ``L'`` (:func:`conic_pose`).
+        radius_prior: (R, σ_R) mm, or None.
+        iterations: at most this many Gauss-Newton steps (stops when every
+            parameter's step is below ``step_tol``, mm / rad).
+        sigma_floor_px: smallest edge noise assumed (raw px).
+        correlation: variance inflation for correlated neighbouring edge points
+            (1: independent).
+        arc_bins: if given, the inflation is at least :func:`arc_inflation` over that
+            many arcs per view (errors shared along an arc: the rim against a
+            textured face, a shadow), so σ stays honest when they do not average out.
+
+    RETURNED VALUE
+        :class:`RimFit`, or None (fewer than 6 points, a singular system, a circle
+        behind the cameras).
+    """
+    sv, sizes = _ref_stack_views(views)
+    m = sum(sizes)
+    if m < 6:
+        return None
+    bounds = [0]
+    for k in sizes:
+        bounds.append(bounds[-1] + k)
+    c = np.asarray(init[0], np.float64).copy()
+    n = np.asarray(init[1], np.float64).copy()
+    n /= np.linalg.norm(n)
+    if n @ c > 0:  # towards the cameras; the rotation updates keep that side
+        n = -n
+    r = float(init[2])
+    lam = 1e-6
+    it = 0
+    rv, J, w_all, (a, b) = _ref_residuals_jac(sv, c, n, r, True)
+    ss = float(rv @ rv)
+    sig = max(np.sqrt(ss / max(m - 6, 1)), sigma_floor_px)
+    if radius_prior is not None:
+        r0, sr = radius_prior
+        w_prior = 1.0 / sr**2
+    cost = ss / sig**2 + (0.0 if radius_prior is None else ((r - r0) / sr) ** 2)
+    for it in range(1, iterations + 1):  # noqa: B007
+        s2 = sig**2
+        H = J.T @ J
+        H /= s2
+        grad = J.T @ rv
+        grad /= s2
+        if radius_prior is not None:
+            H[5, 5] += w_prior
+            grad[5] += (r - r0) * w_prior
+        hd = H.diagonal() + 1e-12
+        step = None
+        for _ in range(8):
+            A = H.copy()
+            A.flat[::7] += lam * hd
+            ok, d = cv2.solve(A, -grad.reshape(6, 1), flags=cv2.DECOMP_CHOLESKY)
+            if not ok:
+                return None
+            d = d.ravel()
+            # converged: the step is tiny, or it would lower χ² by < 1e-3 (it moves the
+            # parameters by a few hundredths of their σ)
+            if np.abs(d).max() < step_tol or 0.5 * float(d @ H @ d) < 1e-3:
+                break
+            c2 = c + d[:3]
+            n2 = _ref_rotate(n, d[3] * a + d[4] * b)
+            r2 = r + float(d[5])
+            rv2, J2, w2, ab2 = _ref_residuals_jac(sv, c2, n2, r2, True)
+            ss2 = float(rv2 @ rv2)
+            cost2 = ss2 / s2 + (0.0 if radius_prior is None else ((r2 - r0) / sr) ** 2)
+            if cost2 <= cost * (1 + 1e-12):
+                step = d
+                c, n, r = c2, n2, r2
+                rv, J, w_all, (a, b), ss = rv2, J2, w2, ab2, ss2
+                lam = max(lam / 10, 1e-9)
+                break
+            lam *= 10
+        if step is None:
+            break
+        sig = max(np.sqrt(ss / max(m - 6, 1)), sigma_floor_px)
+        cost = ss / sig**2 + (0.0 if radius_prior is None else ((r - r0) / sr) ** 2)
+        if np.abs(step).max() < step_tol:
+            break
+    if not (c[2] > 0 and r > 0):
+        return None
+    rms = float(np.sqrt(ss / m))
+    sig = max(float(np.sqrt(ss / max(m - 6, 1))), sigma_floor_px)
+    th_all = np.arctan2(w_all @ b, w_all @ a)
+    res = tuple(rv[i:j] for i, j in pairwise(bounds))
+    thetas = tuple(th_all[i:j] for i, j in pairwise(bounds))
+    vif = correlation
+    if arc_bins:
+        vif = max(vif, arc_inflation(res, thetas, sig, bins=arc_bins))
+    H = J.T @ J
+    H /= sig**2 * vif
+    if radius_prior is not None:
+        H[5, 5] += w_prior
+    ok, cov6 = cv2.invert(H, flags=cv2.DECOMP_CHOLESKY)
+    if not ok or not np.isfinite(cov6).all():
+        return None
+    return dict(
+        centre=c,
+        normal=n,
+        radius=r,
+        cov6=cov6,
+        residuals_px=res,
+        theta=thetas,
+        sigma_edge_px=float(sig * np.sqrt(vif)),
+        rms_px=rms,
+        iterations=it,
+    )
+
+
+# ---------------------------------------------------------------------------- tests
+def _lens_views(seed: int, *, m: int = 90, noise_px: float = 0.15, tilt: float = 25.0):
+    """Views like the target's: points of a partial arc, noisy, with profile gradients
+    ``g`` that are not the exact image normals (a raw -> rectified Jacobian)."""
+    rng = np.random.default_rng(seed)
+    views = _views(C0, _normal(tilt), R0, noise_px=noise_px, m=m, seed=seed)
+    out = []
+    for u, g, P in views:
+        D = np.eye(2) + rng.normal(0, 0.05, (2, 2))
+        out.append((u, g @ D, P))
+    return out
+
+
+CASES = [
+    dict(),
+    dict(radius_prior=(R0 + 0.3, 0.5)),
+    dict(correlation=2.0, arc_bins=12),
+    dict(correlation=2.0, arc_bins=12, radius_prior=(R0, 0.5), step_tol=1e-4),
+    dict(iterations=3, step_tol=1e-3),
+]
+
+
+@pytest.mark.parametrize("case", range(len(CASES)))
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_kernel_fit_is_the_numpy_fit(case, seed):
+    """Same fit as the numpy implementation from a start 2 mm / 3° / 1 mm off: every
+    number to 1e-9 (mm, rad, px; only the order of sums differs, ~1e-13), the same
+    iterations; and within 4 σ of the truth (a sanity check: test_rim.py has the
+    statistics)."""
+    kw = CASES[case]
+    views = _lens_views(seed)
+    init = (C0 + [2.0, -1.0, 1.5], _normal(28.0), R0 + 1.0)
+    ref = ref_fit_circle_two_views(views, init, **kw)
+    new = fit_circle_two_views(StackedViews(views), init, **kw)
+    assert ref is not None and new is not None
+    assert new.iterations == ref["iterations"]
+    np.testing.assert_allclose(new.centre, ref["centre"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(new.normal, ref["normal"], rtol=0, atol=1e-9)
+    assert new.radius == pytest.approx(ref["radius"], abs=1e-9)
+    np.testing.assert_allclose(new.cov6, ref["cov6"], rtol=1e-7, atol=1e-12)
+    for a, b in zip(new.residuals_px, ref["residuals_px"], strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    for a, b in zip(new.theta, ref["theta"], strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    assert new.sigma_edge_px == pytest.approx(ref["sigma_edge_px"], rel=1e-9)
+    assert new.rms_px == pytest.approx(ref["rms_px"], rel=1e-9)
+    if kw.get("iterations", 10) >= 10:
+        sig = np.sqrt(np.diag(new.cov6[:3, :3]))
+        assert np.all(np.abs(new.centre - C0) < 4 * sig + 1e-6)
+
+
+def test_kernel_fit_fails_where_the_numpy_fit_fails():
+    """Degenerate input: fewer than 6 points, and every point at one pixel (a
+    singular system) -> None from both."""
+    views = _lens_views(0, m=2)
+    assert fit_circle_two_views(views, (C0, N0, R0)) is None
+    assert ref_fit_circle_two_views(views, (C0, N0, R0)) is None
+    u = np.full((40, 2), 320.0)
+    g = np.tile([1.0, 0.0], (40, 1))
+    same = [(u, g, P1), (u, g, P2)]
+    assert ref_fit_circle_two_views(same, (C0, N0, R0)) is None
+    assert fit_circle_two_views(same, (C0, N0, R0)) is None
+
+
+def test_circle_points_and_basis():
+    """The compiled circle points are the formula's (c + r (cos θ a + sin θ b)), a and
+    b orthonormal, to 1e-12 mm."""
+    th = np.linspace(0, 2 * np.pi, 17)
+    for n in (N0, np.array([0.95, 0.1, -0.3]), -N0):
+        a, b = plane_basis(n)
+        nn = n / np.linalg.norm(n)
+        np.testing.assert_allclose(np.cross(a, b), nn, atol=1e-12)
+        X = circle_points(C0, n, R0, th)
+        ref = C0 + R0 * np.cos(th)[:, None] * a + R0 * np.sin(th)[:, None] * b
+        np.testing.assert_allclose(X, ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(X - C0, axis=1), R0, atol=1e-12)
