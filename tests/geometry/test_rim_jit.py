@@ -13,7 +13,7 @@ from itertools import pairwise
 import cv2
 import numpy as np
 import pytest
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from stereodist.geometry.rim import (
     EDGE_SIGMA_FLOOR_PX,
@@ -26,6 +26,7 @@ from stereodist.geometry.rim import (
     plane_basis,
 )
 from tests.geometry.test_rim import C0, N0, P1, P2, R0, _normal, _views
+
 
 # ----------------------------------------------------------------- the numpy reference
 def _ref_cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -298,7 +299,7 @@ def test_kernel_fit_is_the_numpy_fit(case, seed):
     statistics)."""
     kw = CASES[case]
     views = _lens_views(seed)
-    init = (C0 + [2.0, -1.0, 1.5], _normal(28.0), R0 + 1.0)
+    init = (C0 + np.array([2.0, -1.0, 1.5]), _normal(28.0), R0 + 1.0)
     ref = ref_fit_circle_two_views(views, init, **kw)
     new = fit_circle_two_views(StackedViews(views), init, **kw)
     assert ref is not None and new is not None

@@ -441,7 +441,7 @@ def _fit_k(
     w_prior = 1.0 / sr**2 if has_prior else 0.0
     cost = ss / sig**2 + (((r - rp) / sr) ** 2 if has_prior else 0.0)
     d = np.zeros(6)
-    for it in range(1, iterations + 1):  # noqa: B007
+    for it in range(1, iterations + 1):
         s2 = sig**2
         H, grad = _jtj_k(J, rv)
         H /= s2
