@@ -697,6 +697,7 @@ def warm_kernels() -> None:
     """Compile this module's kernels now (:func:`stereodist.jit.warm`; the target
     calls it when it is built, before a source starts)."""
     c, n = np.array([0.0, 0.0, 150.0]), np.array([0.0, 0.0, -1.0])
+    warm(_basis_k, n)
     warm(_circle_points_k, c, n, 40.0, np.zeros(3))
     P = np.array([[350.0, 0, 320, 0], [0, 350, 240, 0], [0, 0, 1, 0]])
     u = np.array([[320.0 + 90 * np.cos(t), 240.0 + 90 * np.sin(t)] for t in np.arange(8)])

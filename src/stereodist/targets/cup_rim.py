@@ -200,7 +200,9 @@ class _RigData:
             d = np.zeros(14)
             d[: cam.dist.size] = cam.dist
             d14.append(d)
-        f = np.ascontiguousarray
+        def f(a, dtype=np.float64):  # writeable copies: the kernels' warmed-up types
+            return np.array(a, dtype, order="C", copy=True)
+
         self.cams = (
             f(stereo.rect.R1, np.float64),
             f(rig.R, np.float64),
@@ -1314,6 +1316,7 @@ def warm_cup_rim_kernels() -> None:
         ok,
     )
     warm(_lookup_k, flat, 86, -3.0, -3.0, np.zeros((1, 2)))
+    warm(_raw_k, np.zeros((1, 3)), cams)
     _curve_normals(curves[0][0])
     _warm_done = True
 
