@@ -539,7 +539,8 @@ class RefTarget:
 
 # ---------------------------------------------------------------------------- tests
 def _cam(dist):
-    K = np.array([[410.0, 0.0, 322.5], [0.0, 405.0, 238.0], [0.0, 0.0, 1.0]])
+    # (a skew K[0, 1]: cv2.projectPoints ignores it, and so must the kernel)
+    K = np.array([[410.0, 0.7, 322.5], [0.0, 405.0, 238.0], [0.0, 0.0, 1.0]])
     return SimpleNamespace(K=K, dist=np.asarray(dist, np.float64))
 
 

@@ -622,14 +622,24 @@ def circle_cov7(
     (centre, rotation about ``a``, rotation about ``b``, radius), ``a``, ``b`` from
     :func:`plane_basis` of ``normal``; ``rotation`` (3, 3) maps the result into
     another frame (``R1.T`` for frame L)."""
-    a, b = _basis(np.asarray(normal, np.float64) / np.linalg.norm(normal))
-    R = np.eye(3) if rotation is None else np.asarray(rotation, np.float64)
+    n = np.asarray(normal, np.float64)
+    R = np.eye(3) if rotation is None else np.ascontiguousarray(rotation, np.float64)
+    return _circle_cov7_k(np.ascontiguousarray(cov6, np.float64), n / np.linalg.norm(n), R)
+
+
+@kernel
+def _circle_cov7_k(cov6, n, R):
+    """:func:`circle_cov7` of a unit normal ``n`` (3,) and a rotation ``R`` (3, 3)."""
+    a, b = _basis_k(n)
     G = np.zeros((7, 6))
-    G[:3, :3] = R
-    G[3:6, 3] = -(R @ b)  # d n / d(rotation about a) = a × n
-    G[3:6, 4] = R @ a  # d n / d(rotation about b) = b × n
+    for i in range(3):
+        for j in range(3):
+            G[i, j] = R[i, j]
+        # d n / d(rotation about a) = a × n = -b; about b: b × n = a
+        G[3 + i, 3] = -(R[i, 0] * b[0] + R[i, 1] * b[1] + R[i, 2] * b[2])
+        G[3 + i, 4] = R[i, 0] * a[0] + R[i, 1] * a[1] + R[i, 2] * a[2]
     G[6, 5] = 1.0
-    C = G @ np.asarray(cov6, np.float64) @ G.T
+    C = G @ cov6 @ G.T
     return 0.5 * (C + C.T)
 
 
@@ -698,6 +708,7 @@ def warm_kernels() -> None:
     calls it when it is built, before a source starts)."""
     c, n = np.array([0.0, 0.0, 150.0]), np.array([0.0, 0.0, -1.0])
     warm(_basis_k, n)
+    warm(_circle_cov7_k, np.eye(6), n, np.eye(3))
     warm(_circle_points_k, c, n, 40.0, np.zeros(3))
     P = np.array([[350.0, 0, 320, 0], [0, 350, 240, 0], [0, 0, 1, 0]])
     u = np.array([[320.0 + 90 * np.cos(t), 240.0 + 90 * np.sin(t)] for t in np.arange(8)])

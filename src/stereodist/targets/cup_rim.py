@@ -69,12 +69,11 @@ from stereodist.geometry.rim import (
     EDGE_SIGMA_FLOOR_PX,
     RimFit,
     StackedViews,
+    _circle_cov7_k,
     _circle_points_k,
     _fit_k,
     _fit_result,
-    circle_cov7,
     conic_pose,
-    project_rect,
     warm_kernels,
 )
 from stereodist.jit import kernel, warm
@@ -200,6 +199,7 @@ class _RigData:
             d = np.zeros(14)
             d[: cam.dist.size] = cam.dist
             d14.append(d)
+
         def f(a, dtype=np.float64):  # writeable copies: the kernels' warmed-up types
             return np.array(a, dtype, order="C", copy=True)
 
@@ -829,6 +829,47 @@ def _shift_k(c, n, r, th, cams, ql, ml, qr, mr, okl, okr):
     return shift, fl[k : k + 1].copy(), fr[k : k + 1].copy()
 
 
+@kernel
+def _observation_k(c, n, cov6, R1, Ps, f, b, bias):
+    """The observation's numbers from a fit in L' (centre c (3,), normal n (3,),
+    cov6 (6, 6)): (centre (3,) and normal (3,) in frame L, the (7, 7) covariance
+    over (centre, normal, radius) in frame L with the floor of the edge locator's
+    systematic error added, the centre's rectified pixels (2,) in each view, the
+    centre's lateral σ in px, its 3D σ in mm).
+
+    The floor: an edge bias of ``bias`` px (EDGE_BIAS_PX) that does not average out
+    over the rim (a thin rim whose inner edge is within the level window, a weak
+    step against the cup's own wall) moves the centre by ``b Z / f`` sideways and
+    ``b Z² / (f B)`` in depth and the radius by ``b Z / f``. Measured on the
+    simulator's ray-cast cup (docs/cup-rim.md): without it the centre's σ was 1.5-2x
+    too small at 200-250 mm."""
+    R1T = np.ascontiguousarray(R1.T)
+    cL = R1T @ c
+    nL = R1T @ n
+    nn = n / np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    cov7 = _circle_cov7_k(cov6, nn, R1T)
+    z = max(c[2], 1.0)
+    lat = bias * z / f
+    dep = bias * z * z / (f * b)
+    D = np.zeros((3, 3))
+    D[0, 0] = lat * lat
+    D[1, 1] = lat * lat
+    D[2, 2] = dep * dep
+    cov7[:3, :3] += R1T @ D @ R1T.T
+    cov7[6, 6] += lat * lat
+    rect = np.empty((2, 2))
+    for v in range(2):
+        P = Ps[v]
+        h0 = P[0, 0] * c[0] + P[0, 1] * c[1] + P[0, 2] * c[2] + P[0, 3]
+        h1 = P[1, 0] * c[0] + P[1, 1] * c[1] + P[1, 2] * c[2] + P[1, 3]
+        h2 = P[2, 0] * c[0] + P[2, 1] * c[1] + P[2, 2] * c[2] + P[2, 3]
+        rect[v, 0] = h0 / h2
+        rect[v, 1] = h1 / h2
+    s_c = np.sqrt(max(cov7[0, 0] + cov7[1, 1], 0.0) / 2)
+    sig_c = np.sqrt(max(cov7[0, 0] + cov7[1, 1] + cov7[2, 2], 0.0))
+    return cL, nL, cov7, rect[0].copy(), rect[1].copy(), f * s_c / max(c[2], 1e-9), sig_c
+
+
 def _ellipse_curve(e: NDArray[np.float64], n: int) -> NDArray[np.float64]:
     """(n, 2) points of an EdgeDrawing ellipse (cx, cy, r, a, b, angle_deg)."""
     cx, cy, rc, a, b, ang = (float(v) for v in e)
@@ -1202,37 +1243,14 @@ class CupRimTarget:
             return None
         return out
 
-    @staticmethod
-    def _model_floor(fit: RimFit, stereo: Any) -> NDArray[np.float64]:
-        """(7, 7) covariance of the edge locator's systematic error (frame L): an edge
-        bias of EDGE_BIAS_PX that does not average out over the rim (a thin rim whose
-        inner edge is within the level window, a weak step against the cup's own
-        wall) moves the centre by ``b Z / f`` sideways and ``b Z² / (f B)`` in depth
-        and the radius by ``b Z / f``. Measured on the simulator's ray-cast cup
-        (docs/cup-rim.md): without it the centre's σ was 1.5-2x too small at 200-250
-        mm."""
-        z = max(float(fit.centre[2]), 1.0)
-        f, b = stereo.f_px, stereo.baseline_mm
-        lat = EDGE_BIAS_PX * z / f
-        dep = EDGE_BIAS_PX * z * z / (f * b)
-        C = np.zeros((7, 7))
-        R1T = stereo.rect.R1.T
-        C[:3, :3] = R1T @ np.diag([lat * lat, lat * lat, dep * dep]) @ R1T.T
-        C[6, 6] = lat * lat
-        return C
-
     def _observation(self, fit: RimFit, info, stereo, search: str) -> Observation:
-        R1 = stereo.rect.R1
-        cL = R1.T @ fit.centre
-        nL = R1.T @ fit.normal
-        cov7 = circle_cov7(fit.cov6, fit.normal, R1.T)
-        cov7 += self._model_floor(fit, stereo)
+        rd = _rig_data(stereo)
+        cL, nL, cov7, rl, rr, sigma_px, sig_c = _observation_k(
+            fit.centre, fit.normal, fit.cov6, rd.cams[0], rd.Ps, stereo.f_px,
+            stereo.baseline_mm, EDGE_BIAS_PX,
+        )  # fmt: skip
         circle = Circle3D(centre=cL, normal=nL, radius=float(fit.radius), cov=cov7)
         ql, qr = info.get("centre_raw") or self._project_raw(stereo, fit.centre[None])
-        rl = project_rect(stereo.rect.P1, fit.centre[None])[0]
-        rr = project_rect(stereo.rect.P2, fit.centre[None])[0]
-        z = float(fit.centre[2])
-        s_c = float(np.sqrt(max(np.trace(cov7[:2, :2]), 0.0) / 2))
         obs = Observation(
             name=self._name,
             kind=NAME,
@@ -1241,7 +1259,7 @@ class CupRimTarget:
             rect_left=rl,
             rect_right=rr,
             circle=circle,
-            sigma_px=float(stereo.f_px * s_c / max(z, 1e-9)),
+            sigma_px=float(sigma_px),
         )
         vl, vr = info["visible"]
         obs.extra.update(
@@ -1255,7 +1273,6 @@ class CupRimTarget:
             edges=info["edges"],
             search=search,
         )
-        sig_c = float(np.sqrt(max(np.trace(cov7[:3, :3]), 0.0)))
         vmin = min(vl, vr)
         gmax = max(info["gap_deg"])
         if vmin < MIN_VISIBLE:
@@ -1317,6 +1334,7 @@ def warm_cup_rim_kernels() -> None:
     )
     warm(_lookup_k, flat, 86, -3.0, -3.0, np.zeros((1, 2)))
     warm(_raw_k, np.zeros((1, 3)), cams)
+    warm(_observation_k, c, n, np.eye(6), np.eye(3), rd.Ps, 300.0, 60.0, EDGE_BIAS_PX)
     _curve_normals(curves[0][0])
     _warm_done = True
 
