@@ -30,7 +30,11 @@ Two steps:
    carries.
 
 Degenerate input (too few points, a conic that is not an ellipse, a plane seen
-edge-on) returns None; no exception in the hot path.
+edge-on) returns None; no exception in the hot path. The joint fit, the circle points
+and the covariance mapping are compiled kernels (:mod:`stereodist.jit`; ``_fit_k``,
+``_circle_points_k``, ``_circle_cov7_k``: one call per fit instead of ~30 numpy calls
+per evaluation), checked against the numpy implementation they replaced in
+tests/geometry/test_rim_jit.py; :func:`warm_kernels` compiles them.
 
 SYNOPSIS
     >>> import numpy as np

@@ -29,6 +29,12 @@ The rim is the cup's outer top edge, a 3D circle. Per pair (docs/cup-rim.md):
    radius) comes from the fit's Jacobian, the edge noise measured by its residuals
    (inflated for errors shared along arcs) and a floor for systematic edge error.
 
+Speed (issue 13): the per-pair work is compiled (:mod:`stereodist.jit` kernels, the
+``_k`` functions below; ~12 calls and two ``cv2.remap`` per tracked pair, ~1.9 M x86
+instructions, docs/cup-rim.md "Speed"), compiled or loaded from numba's cache when a
+target is built (:func:`warm_cup_rim_kernels`). The lens projection is
+``cv2.projectPoints``' model (every distortion model a Camera can have).
+
 Observation (``kind="cup-rim"``, one name ``cup-rim``): ``circle`` in frame L;
 ``left_px``/``right_px`` the raw projections of the circle's 3D centre (not the
 ellipse centres), ``rect_left``/``rect_right`` their rectified positions; ``extra``:
