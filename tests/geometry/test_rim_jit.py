@@ -154,27 +154,7 @@ def ref_fit_circle_two_views(
     step_tol: float = 1e-5,
     arc_bins: int | None = None,
 ) -> dict | None:
-    """Joint fit of a 3D circle to edge points in two (or more) rectified views.
-
-    ARGUMENTS
-        views: per view ``(u (M, 2) rectified edge pixels, g (M, 2) residual gradients
-            (raw px per rectified px along each profile, see the module docstring),
-            P (3, 4) rectified projection)``, or those stacked (:class:`StackedViews`).
-        init: (centre (3,), normal (3,), radius) in ``L'`` (:func:`conic_pose`).
-        radius_prior: (R, σ_R) mm, or None.
-        iterations: at most this many Gauss-Newton steps (stops when every
-            parameter's step is below ``step_tol``, mm / rad).
-        sigma_floor_px: smallest edge noise assumed (raw px).
-        correlation: variance inflation for correlated neighbouring edge points
-            (1: independent).
-        arc_bins: if given, the inflation is at least :func:`arc_inflation` over that
-            many arcs per view (errors shared along an arc: the rim against a
-            textured face, a shadow), so σ stays honest when they do not average out.
-
-    RETURNED VALUE
-        :class:`RimFit`, or None (fewer than 6 points, a singular system, a circle
-        behind the cameras).
-    """
+    """The numpy implementation (d203620), its docstring left out."""
     sv, sizes = _ref_stack_views(views)
     m = sum(sizes)
     if m < 6:

@@ -93,24 +93,7 @@ def ref_edge_profiles(
     min_contrast: float = MIN_CONTRAST_DN,
     polarity: NDArray[np.int8] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.int8]]:
-    """Sub-pixel edges along profiles across a predicted curve in a raw image.
-
-    ARGUMENTS
-        image: (H, W, 3) BGR or (H, W) grey uint8 raw image.
-        points: (N, 2) finite raw pixels on the predicted curve; normals: (N, 2) unit
-            profile directions there.
-        half_px: the profiles span ``±half_px`` around the curve.
-        min_contrast: smallest level difference across an edge (DN).
-        polarity: (N,) per profile +1 (only edges getting brighter along the
-            normal), -1 (darker), 0 (either); None: either everywhere.
-
-    RETURNED VALUE
-        ((N, 2) edge pixels (NaN where not found), (N,) found, (N,) polarity of the
-        found edges (0 where none)). On each profile the edge is the local maximum
-        of the intensity gradient (either polarity) nearest to the curve whose levels
-        :data:`LEVEL_OFFSET_PX` either side differ by at least ``min_contrast``, at the
-        50 % crossing of those levels (linear interpolation between samples).
-    """
+    """The numpy implementation (d203620), its docstring left out."""
     n = len(points)
     if n == 0:
         return np.full((0, 2), np.nan), np.zeros(0, bool), np.zeros(0, np.int8)
