@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
+from stereodist.geometry.lens_kernels import lens_vector
 from stereodist.geometry.rim import circle_points
 from stereodist.targets import cup_rim as cr
 from stereodist.targets.cup_rim import (
@@ -548,10 +549,8 @@ def test_lens_projection_is_opencvs(dist):
     X[:5, 2] = [0.0, -10.0, -1e-9, 1e-9, 2.0]
     cam = _cam(dist)
     ref = _ref_project_cam(X, cam)
-    d14 = np.zeros(14)
-    d14[: len(dist)] = dist
     out = np.empty((len(X), 2))
-    cr._project_k(X, cam.K, d14, out, 0)
+    cr._project_k(X, np.array(lens_vector(cam)), out, 0)
     np.testing.assert_allclose(out, ref, rtol=0, atol=1e-9)
     assert np.isnan(out[:3]).all() and np.isfinite(out[3:]).all()
 

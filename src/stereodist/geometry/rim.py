@@ -57,6 +57,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from stereodist.geometry.conic import disc_normals, fit_ellipse
+from stereodist.geometry.conic import warm_kernels as conic_warm_kernels
 from stereodist.jit import kernel, warm
 
 __all__ = [
@@ -709,7 +710,9 @@ def fit_circle_two_views(
 
 def warm_kernels() -> None:
     """Compile this module's kernels now (:func:`stereodist.jit.warm`; the target
-    calls it when it is built, before a source starts)."""
+    calls it when it is built, before a source starts), with those of
+    :mod:`stereodist.geometry.conic` that the starting pose uses."""
+    conic_warm_kernels()
     c, n = np.array([0.0, 0.0, 150.0]), np.array([0.0, 0.0, -1.0])
     warm(_basis_k, n)
     warm(_circle_cov7_k, np.eye(6), n, np.eye(3))

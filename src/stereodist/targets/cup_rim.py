@@ -70,6 +70,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereodist.errors import InputError
+from stereodist.geometry.lens_kernels import lens_vector, project_normalised_k
 from stereodist.geometry.primitives import Circle3D
 from stereodist.geometry.rim import (
     EDGE_SIGMA_FLOOR_PX,
@@ -195,16 +196,11 @@ def _bilinear_k(flat, width, x0, y0, px, py, out, J):
 
 class _RigData:
     """Per rig: the two :class:`RectifyTable` and the arrays the kernels take (the
-    cameras' intrinsics, distortion padded to 14 coefficients, the rotations)."""
+    cameras' lens vectors, the rotations)."""
 
     def __init__(self, stereo: Any) -> None:
         self.tables = (RectifyTable(stereo, "left"), RectifyTable(stereo, "right"))
         rig = stereo.rig
-        d14 = []
-        for cam in (rig.left, rig.right):
-            d = np.zeros(14)
-            d[: cam.dist.size] = cam.dist
-            d14.append(d)
 
         def f(a, dtype=np.float64):  # writeable copies: the kernels' warmed-up types
             return np.array(a, dtype, order="C", copy=True)
@@ -213,10 +209,8 @@ class _RigData:
             f(stereo.rect.R1, np.float64),
             f(rig.R, np.float64),
             f(np.asarray(rig.T, np.float64).reshape(3)),
-            f(rig.left.K, np.float64),
-            d14[0],
-            f(rig.right.K, np.float64),
-            d14[1],
+            f(lens_vector(rig.left)),
+            f(lens_vector(rig.right)),
         )
         self.Ps = f(np.stack([stereo.rect.P1, stereo.rect.P2]), np.float64)
         tl, tr = self.tables
@@ -251,22 +245,11 @@ def _tables(stereo: Any) -> tuple[RectifyTable, RectifyTable]:
 
 # ----------------------------------------------------------------------- projection
 @kernel
-def _project_k(X, K, dist, out, row):
+def _project_k(X, lens, out, row):
     """Distorted pixels of points ``X`` (N, 3) of a camera's frame into ``out[row:row
     + N]`` (NaN at or behind the camera): ``cv2.projectPoints``' model (rvec = tvec =
-    0) with the 14 coefficients ``dist`` (k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4 τx τy;
-    fewer are zero-padded)."""
-    k = dist
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    tilt = k[12] != 0.0 or k[13] != 0.0
-    T = np.eye(3)
-    if tilt:  # OpenCV's computeTiltProjectionMatrix
-        ctx, stx, cty, sty = np.cos(k[12]), np.sin(k[12]), np.cos(k[13]), np.sin(k[13])
-        Rx = np.array([[1.0, 0.0, 0.0], [0.0, ctx, stx], [0.0, -stx, ctx]])
-        Ry = np.array([[cty, 0.0, -sty], [0.0, 1.0, 0.0], [sty, 0.0, cty]])
-        Rxy = Ry @ Rx
-        Pz = np.array([[Rxy[2, 2], 0.0, -Rxy[0, 2]], [0.0, Rxy[2, 2], -Rxy[1, 2]], [0.0, 0.0, 1.0]])
-        T = Pz @ Rxy
+    0) through the camera's lens vector ``lens`` (37,)
+    (:func:`stereodist.geometry.lens_kernels.lens_vector`)."""
     for i in range(X.shape[0]):
         Z = X[i, 2]
         if not Z > 0:
@@ -274,33 +257,14 @@ def _project_k(X, K, dist, out, row):
             out[row + i, 1] = np.nan
             continue
         z = 1.0 / Z
-        x = X[i, 0] * z
-        y = X[i, 1] * z
-        r2 = x * x + y * y
-        r4 = r2 * r2
-        r6 = r4 * r2
-        a1 = 2 * x * y
-        a2 = r2 + 2 * x * x
-        a3 = r2 + 2 * y * y
-        cdist = 1 + k[0] * r2 + k[1] * r4 + k[4] * r6
-        icdist2 = 1.0 / (1 + k[5] * r2 + k[6] * r4 + k[7] * r6)
-        xd = x * cdist * icdist2 + k[2] * a1 + k[3] * a2 + k[8] * r2 + k[9] * r4
-        yd = y * cdist * icdist2 + k[2] * a3 + k[3] * a1 + k[10] * r2 + k[11] * r4
-        if tilt:
-            v0 = T[0, 0] * xd + T[0, 1] * yd + T[0, 2]
-            v1 = T[1, 0] * xd + T[1, 1] * yd + T[1, 2]
-            v2 = T[2, 0] * xd + T[2, 1] * yd + T[2, 2]
-            ip = 1.0 / v2 if v2 != 0 else 1.0
-            xd, yd = ip * v0, ip * v1
-        out[row + i, 0] = xd * fx + cx
-        out[row + i, 1] = yd * fy + cy
+        out[row + i, 0], out[row + i, 1] = project_normalised_k(lens, X[i, 0] * z, X[i, 1] * z)
 
 
 @kernel
 def _raw_k(Xp, cams):
     """L' points (N, 3) -> raw pixels (N, 2) left, (N, 2) right (NaN behind a camera);
     ``cams`` from :class:`_RigData`."""
-    R1, R, T, KL, dL, KR, dR = cams
+    R1, R, T, lens_l, lens_r = cams
     n = Xp.shape[0]
     XL = np.empty((n, 3))
     XR = np.empty((n, 3))
@@ -311,8 +275,8 @@ def _raw_k(Xp, cams):
             XR[i, j] = XL[i, 0] * R[j, 0] + XL[i, 1] * R[j, 1] + XL[i, 2] * R[j, 2] + T[j]
     ql = np.empty((n, 2))
     qr = np.empty((n, 2))
-    _project_k(XL, KL, dL, ql, 0)
-    _project_k(XR, KR, dR, qr, 0)
+    _project_k(XL, lens_l, ql, 0)
+    _project_k(XR, lens_r, qr, 0)
     return ql, qr
 
 
@@ -1306,7 +1270,8 @@ def warm_cup_rim_kernels() -> None:
     K = np.array([[300.0, 0, 40], [0, 300, 30], [0, 0, 1]])
     d = np.zeros(14)
     d[0] = -0.3
-    cams = (np.eye(3), np.eye(3), np.array([-60.0, 0, 0]), K, d, K, d)
+    lens = np.array(lens_vector(SimpleNamespace(K=K, dist=d)))
+    cams = (np.eye(3), np.eye(3), np.array([-60.0, 0, 0]), lens, lens)
     P = np.array([[300.0, 0, 40, 0], [0, 300, 30, 0], [0, 0, 1, 0]])
     P2 = P.copy()
     P2[0, 3] = -300.0 * 60
