@@ -24,6 +24,8 @@ TESTS=(
   tests/live/test_measurement.py
   tests/sources/test_decode_grey.py
   tests/targets/test_markers.py
+  tests/targets/test_circles_kernels.py
+  tests/geometry/test_rim_jit.py
 )
 # the tests that render scenes with the ray-caster are left to the host: rendering is
 # not what runs on the Pi, and under emulation one such test ran > 40 min; what they
