@@ -144,6 +144,24 @@ child_env=(
   PYTHONDONTWRITEBYTECODE=1 OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 )
 
+# warm KIND: one uncounted guest run (and, with --x86, one under valgrind --tool=none): fills
+# numba's kernel cache for this CPU (stereodist.jit; the cache is per CPU model, and
+# valgrind's and QEMU's CPUs are not the host's), so no counted run includes the compiler
+warm() {
+  local kind="$1"
+  "${child_env[@]}" "$QEMU" -cpu "$CPU" -L "$ROOT" "${ARGV0[@]}" \
+    "$ROOT$GUEST_PY" "$REPO/scripts/bench/instructions.py" --child --kind "$kind" \
+    --path sparse --n "$M" --videos "$WORK/$kind" 2>"$WORK/stderr.warm.$kind" ||
+    { tail -20 "$WORK/stderr.warm.$kind" >&2; die "$kind: the warm-up guest run failed"; }
+  if [ "$X86" = 1 ]; then
+    env PYTHONPATH="$REPO/src" PYTHONDONTWRITEBYTECODE=1 OMP_NUM_THREADS=1 \
+      OPENBLAS_NUM_THREADS=1 valgrind --tool=none \
+      "$HOST_PYTHON" "$REPO/scripts/bench/instructions.py" --child --kind "$kind" \
+      --path sparse --n "$M" --videos "$WORK/$kind" 2>"$WORK/stderr.warm.x86.$kind" ||
+      { tail -20 "$WORK/stderr.warm.x86.$kind" >&2; die "$kind: the warm-up valgrind run failed"; }
+  fi
+}
+
 # count KIND N: one guest run, prints its instruction count
 count() {
   local kind="$1" n="$2" out="$WORK/count.$1.$2"
@@ -185,6 +203,7 @@ report=()
 IFS=, read -r -a kind_list <<<"$KINDS"
 for kind in "${kind_list[@]}"; do
   log "$kind: $N and $M pairs under $QEMU -cpu $CPU -plugin (emulated: ~10-30 s per run)"
+  warm "$kind"
   cN="$(count "$kind" "$N")"
   cM="$(count "$kind" "$M")"
   line="$kind $cN $cM"
