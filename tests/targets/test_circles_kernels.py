@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from stereodist.geometry import conic, conic_kernels
-from stereodist.geometry.lens_kernels import lens_vector
+from stereodist.geometry.lens_kernels import lens_vector, project_normalised_k
 from stereodist.geometry.triangulation import FAST_UNDISTORT_CRITERIA
 from stereodist.rig import Camera
 from stereodist.targets.circles import (
@@ -404,5 +404,5 @@ class TestTrueCentreKernel:
         assert (err_ours[near] <= err_cv[near] + 1e-9).all()
         assert (err_ours[near] < 1e-9).mean() > 0.97
         # projection: OpenCV's projectPoints on the same normalised points
-        pr = np.array([conic_kernels._project_k(v, *u) for u in cv])
+        pr = np.array([project_normalised_k(v, *u) for u in cv])
         np.testing.assert_allclose(pr, back.reshape(-1, 2), rtol=0, atol=1e-9)

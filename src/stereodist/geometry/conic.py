@@ -39,10 +39,9 @@ from stereodist.geometry.conic_kernels import (
     _conic6,
     _disc_conic_k,
     _normals_k,
-    _project_k,
     _true_centre_k,
 )
-from stereodist.geometry.lens_kernels import lens_vector
+from stereodist.geometry.lens_kernels import lens_vector, project_normalised_k
 from stereodist.geometry.triangulation import FAST_UNDISTORT_CRITERIA
 from stereodist.jit import warm
 from stereodist.rig import Camera, StereoRig
@@ -179,9 +178,9 @@ def centre_image(C: ArrayLike, n: ArrayLike) -> NDArray[np.float64]:
 
 def project_normalised(camera: Camera, uv: ArrayLike) -> NDArray[np.float64]:
     """(2,) raw (distorted) pixel of the normalised image point (u, v) (2,) of ``camera``
-    (z = 1: in front; OpenCV's ``projectPoints`` model, compiled: :func:`_project_k`)."""
+    (z = 1: in front; OpenCV's ``projectPoints`` model, compiled: ``lens_kernels.project_normalised_k``)."""
     u, v = np.asarray(uv, np.float64).reshape(2).tolist()
-    return np.array(_project_k(lens_vector(camera), u, v))
+    return np.array(project_normalised_k(lens_vector(camera), u, v))
 
 
 def true_centre_pixels(
@@ -248,7 +247,7 @@ def warm_kernels() -> None:
     warm(_disc_conic_k, q, cam, _UNDISTORT_ITER)
     warm(_conic6, q, np.ones(q.shape[0], np.bool_))
     warm(_normals_k, np.diag([1.0, 1.0, -1.0]))
-    warm(_project_k, cam, 0.1, 0.1)
+    warm(project_normalised_k, cam, 0.1, 0.1)
 
 
 def circle_centre_on_cone(C: ArrayLike, n: ArrayLike, radius: float) -> NDArray[np.float64]:

@@ -335,13 +335,6 @@ def _pole_k(C: NDArray, nx: float, ny: float, nz: float) -> tuple:
 
 
 @kernel
-def _project_k(cam: NDArray, x: float, y: float) -> tuple:
-    """(px, py): the raw pixel of the normalised point (x, y) (z = 1) through the lens
-    vector ``cam`` (:func:`stereodist.geometry.lens_kernels.lens_vector`)."""
-    return project_normalised_k(cam, x, y)
-
-
-@kernel
 def _newton_inverse(x0: float, y0: float, k: NDArray) -> tuple:
     """(x, y, ok): the normalised point whose distortion (radial, rational,
     tangential, thin prism; coefficients ``k`` (14,)) is (x0, y0), by Newton's method
@@ -469,8 +462,8 @@ def _true_centre_k(
     uRx, uRy, ok2 = _pole_k(CR, m0, m1, m2)
     if not (ok1 and ok2):
         return out
-    qLx, qLy = _project_k(camL, uLx, uLy)
-    qRx, qRy = _project_k(camR, uRx, uRy)
+    qLx, qLy = project_normalised_k(camL, uLx, uLy)
+    qRx, qRy = project_normalised_k(camR, uRx, uRy)
     if not (
         math.isfinite(qLx) and math.isfinite(qLy) and math.isfinite(qRx) and math.isfinite(qRy)
     ):
