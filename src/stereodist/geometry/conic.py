@@ -211,27 +211,12 @@ def true_centre_pixels(
         _points(edge_right),
         lens_vector(rig.left),
         lens_vector(rig.right),
-        _rotation(rig),
+        rig.R,
         _UNDISTORT_ITER,
     )
     if out[0] != 1.0:
         return None
     return out[1:3], out[3:5], out[5:8]
-
-
-_ROT_CACHE: dict[int, tuple[StereoRig, NDArray[np.float64]]] = {}
-
-
-def _rotation(rig: StereoRig) -> NDArray[np.float64]:
-    """``rig.R`` as a C-contiguous (3, 3) float64 (cached per rig object)."""
-    hit = _ROT_CACHE.get(id(rig))
-    if hit is not None and hit[0] is rig:
-        return hit[1]
-    R = np.ascontiguousarray(rig.R, np.float64)
-    if len(_ROT_CACHE) > 64:
-        _ROT_CACHE.clear()
-    _ROT_CACHE[id(rig)] = (rig, R)
-    return R
 
 
 def warm_kernels() -> None:
@@ -243,7 +228,7 @@ def warm_kernels() -> None:
     t = np.linspace(0, 2 * np.pi, 24, endpoint=False)
     q = np.ascontiguousarray(np.stack([320 + 8 * np.cos(t), 240 + 6 * np.sin(t)], 1))
     cam = lens_vector(rig.left)
-    warm(_true_centre_k, q, q, cam, lens_vector(rig.right), _rotation(rig), _UNDISTORT_ITER)
+    warm(_true_centre_k, q, q, cam, lens_vector(rig.right), rig.R, _UNDISTORT_ITER)
     warm(_disc_conic_k, q, cam, _UNDISTORT_ITER)
     warm(_conic6, q, np.ones(q.shape[0], np.bool_))
     warm(_normals_k, np.diag([1.0, 1.0, -1.0]))

@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["YCbCrImage", "available", "bgr_window", "decode_ycbcr", "luma", "ycbcr_image"]
+__all__ = ["YCbCrImage", "available", "bgr_window", "decode_ycbcr", "ycbcr_image"]
 
 _TJ: Any = None
 _TJ_ERROR: str | None = None
@@ -118,14 +118,6 @@ def decode_ycbcr(buf: NDArray[np.uint8] | bytes) -> YCbCrImage | None:
     if y.size == 0 or cb.size == 0:
         return None
     return ycbcr_image(y, cb, cr)
-
-
-def luma(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
-    """(H, W) uint8 grey of a :class:`YCbCrImage` (its Y plane, no copy) or of a BGR
-    image (``cv2.cvtColor``)."""
-    if isinstance(image, YCbCrImage) and image.planes is not None:
-        return image.planes[0]
-    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
 
 
 def bgr_window(image: YCbCrImage, x0: int, y0: int, x1: int, y1: int) -> NDArray[np.uint8]:

@@ -60,10 +60,6 @@ from stereodist.rig import StereoRig
 from stereodist.sources.ycbcr import YCbCrImage, bgr_pixel, bgr_window
 from stereodist.targets.circles_kernels import CENTRE_SIGMA_FLOOR_PX, _refine_k
 
-# CENTRE_SIGMA_FLOOR_PX: the model floor of a centre's σ (px per axis, in
-# circles_kernels, which adds it): 0.005 px rms edge-location error on noise-free
-# sharp discs (docs/measurement.md)
-
 __all__ = [
     "CENTRE_SIGMA_FLOOR_PX",
     "Circle",
