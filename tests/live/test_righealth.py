@@ -102,10 +102,14 @@ def _marker_corners(scene, t_s):
     return np.c_[kp, np.zeros(4)] @ R.T + t
 
 
-def _exact_size_run(knocks, *, n=60, seed=0, sigma_mm=0.03, noise_px=0.05):
+def _exact_size_run(
+    knocks, *, n=60, seed=0, sigma_mm=0.03, noise_px=0.05, m7_until=None, m9_from=None
+):
     """As :func:`_exact_run`, without a reference: the marker's exact corners (+ seeded
     ``noise_px`` noise, the detector's random corner error CORNER_SIGMA_PX) are the
-    only witness (known size). Returns (errors, flags, monitor)."""
+    only witness (known size). ``m7_until``: marker 7 leaves the view from that pair;
+    ``m9_from``: a second marker (9, the same size, 25 mm to the side of 7) comes into
+    view from that pair. Returns (errors, flags, monitor)."""
     from stereodist.targets.base import Observation
 
     rig = seed_rig()
@@ -121,9 +125,21 @@ def _exact_size_run(knocks, *, n=60, seed=0, sigma_mm=0.03, noise_px=0.05):
         P = np.vstack([X, _marker_corners(scene, i / FPS)])
         pl = true.left.project(P) + rng.normal(0, noise_px, (6, 2))
         pr = true.right.project(P @ true.R.T + true.T) + rng.normal(0, noise_px, (6, 2))
-        o = Observation("marker:7", kind="marker", left_px=pl[2:].mean(0), right_px=pr[2:].mean(0))
-        o.extra = {"corners_left": pl[2:], "corners_right": pr[2:]}
-        st = h.update(SimpleNamespace(index=i), [o], (pl[:2], pr[:2]), sigma_mm)
+        obs = []
+        if m7_until is None or i < m7_until:
+            o = Observation(
+                "marker:7", kind="marker", left_px=pl[2:].mean(0), right_px=pr[2:].mean(0)
+            )
+            o.extra = {"corners_left": pl[2:], "corners_right": pr[2:]}
+            obs.append(o)
+        if m9_from is not None and i >= m9_from:
+            C9 = _marker_corners(scene, i / FPS) + np.array([25.0, 0.0, 0.0])
+            ql = true.left.project(C9) + rng.normal(0, noise_px, (4, 2))
+            qr = true.right.project(C9 @ true.R.T + true.T) + rng.normal(0, noise_px, (4, 2))
+            o9 = Observation("marker:9", kind="marker", left_px=ql.mean(0), right_px=qr.mean(0))
+            o9.extra = {"corners_left": ql, "corners_right": qr}
+            obs.append(o9)
+        st = h.update(SimpleNamespace(index=i), obs, (pl[:2], pr[:2]), sigma_mm)
         Y = triangulate_midpoint(h.rig, pl[:2], pr[:2])
         errs.append(np.linalg.norm(Y[0] - Y[1]) - np.linalg.norm(X[0] - X[1]))
         flags.append(st.flags)
@@ -148,6 +164,23 @@ def test_exact_yaw_knock_detected_from_a_known_size(deg):
         # noise on a ~28 px marker, the taught σ's 95 % upper bound; 0.1° ≈ 3σ)
         yaw = float(r.split("yaw ")[1].split("±")[0])
         assert yaw == pytest.approx(deg, abs=0.1), r
+
+
+def test_a_marker_first_seen_after_a_knock_does_not_clear_it():
+    """Marker 7 finds a 0.5° yaw knock and leaves the view; marker 9, first seen after
+    the knock, must not be taught on the knocked rig (its checks would then pass and
+    clear the alarm: VALID readings with the knock's ~5 mm bias). Every pair from 3
+    after the knock stays INVALID naming the rig, and no reading off by more than
+    0.3 mm is unflagged (the bar of the known-size test above)."""
+    errs, flags, h = _exact_size_run(
+        [Knock("knock", start=KNOCK_AT, yaw=0.5)], n=80, m9_from=KNOCK_AT + 5,
+        m7_until=KNOCK_AT + 15,
+    )  # fmt: skip
+    unflagged = np.array([not f for f in flags])
+    assert not np.any((np.abs(errs) > 0.3) & unflagged), errs.round(3)
+    for f in flags[KNOCK_AT + 3 :]:
+        assert f and f[0][0] == "INVALID" and f[0][1].startswith("rig: right camera turned"), f
+    assert "marker:9" not in h.size_taught
 
 
 def test_exact_known_size_no_false_alarm():

@@ -1057,6 +1057,11 @@ class RigHealth:
                 continue
             side, spx = _RigArrays.of(rig).side(cl, cr)
             taught = self.size_taught.get(o.name)
+            if taught is None and self._size_alarm is not None:
+                # no teaching on a rig with a change held: a marker taught now would
+                # learn the changed rig as healthy, and its checks would clear the alarm
+                msg[o.name] = {"phase": "not taught while a rig change is held"}
+                continue
             if taught is None:
                 got = self._size_teach.setdefault(o.name, [])
                 got.append((side, spx))
