@@ -241,6 +241,10 @@ def list_source():
             self.frames, self.fps = frames, fps
             self.stall_at, self.stall_s = stall_at, stall_s
 
+        @property
+        def is_live(self):
+            return False  # an in-memory replay: every pair measured, no deadline
+
         def _open(self):
             pass
 

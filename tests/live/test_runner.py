@@ -58,7 +58,7 @@ def test_publishers_get_the_measured_pair_and_only_recorders_get_every_pair(clip
 
 
 def test_a_source_that_is_not_live_has_every_pair_measured(clip, list_source):
-    src = list_source(_frames(clip, 6) * 5, fps=3000.0)  # default: is_live False
+    src = list_source(_frames(clip, 6) * 5, fps=3000.0)  # declared not live (a replay)
     out = Collect()
     summary = run_live(src, clip.rig, "red-circles", publishers=[out])
     assert summary.dropped == 0 and [m["frame"] for m in out.msgs] == list(range(30))

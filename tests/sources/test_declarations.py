@@ -27,3 +27,33 @@ from stereodist.sources import open_source
 def test_declared_clock_liveness_and_deadline(spec, clock, live, deadline):
     src = open_source(spec)  # declarations need no open device or file
     assert (src.clock, src.is_live, src.has_deadline) == (clock, live, deadline)
+
+
+def test_a_backend_that_does_not_declare_liveness_keeps_the_watchdog():
+    """A new camera backend that forgets ``is_live`` must not silently lose the
+    watchdog (a stalled camera would leave its last VALID reading standing): the
+    deadline then applies. Declaring ``is_live`` (either way) decides it."""
+    from stereodist.sources.base import Source
+
+    class Undeclared(Source):
+        kind = "undeclared"
+
+        def _open(self) -> None:
+            pass
+
+        def _close(self) -> None:
+            pass
+
+        def _read(self, index):
+            raise NotImplementedError
+
+        def _properties(self):
+            return {}
+
+    class Replay(Undeclared):
+        @property
+        def is_live(self) -> bool:
+            return False
+
+    assert (Undeclared().is_live, Undeclared().has_deadline) == (False, True)
+    assert (Replay().is_live, Replay().has_deadline) == (False, False)

@@ -210,7 +210,11 @@ class Source(ABC):
         fault: by default, exactly when the source is live (``is_live``: a camera, the
         simulator paced to real time). Files and recordings are read as fast as the
         machine goes, so a wall-clock deadline there measures the machine's load, not
-        the rig: a replay gives the same states on a busy and on a quiet machine."""
+        the rig: a replay gives the same states on a busy and on a quiet machine.
+        A backend that does not declare ``is_live`` at all keeps the watchdog (an
+        undeclared camera must not lose it)."""
+        if type(self).is_live is Source.is_live:
+            return True
         return bool(self.is_live)
 
     def __init__(self) -> None:

@@ -82,6 +82,10 @@ class ImageListPairSource(Source):
     def clock(self) -> Clock:
         return "stream"  # index / fps: image files carry no capture clock
 
+    @property
+    def is_live(self) -> bool:
+        return False  # files: every pair measured, no wall-clock deadline
+
     def describe(self) -> str:
         def name(p: str | list[str | Path]) -> str:
             return p if isinstance(p, str) else f"{len(p)} files"

@@ -74,6 +74,10 @@ class McapSource(Source):
     def clock(self) -> Clock:
         return "recorded"
 
+    @property
+    def is_live(self) -> bool:
+        return False  # a recording: every pair measured, no wall-clock deadline
+
     def describe(self) -> str:
         return f"mcap source ({self.path})"
 
