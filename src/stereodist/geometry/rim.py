@@ -82,7 +82,7 @@ EDGE_SIGMA_FLOOR_PX = 0.03
 def plane_basis(n: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Two unit vectors ``a``, ``b`` with ``a × b = n`` spanning the plane ⊥ ``n`` (3,)."""
     n = np.asarray(n, np.float64)
-    return _basis(n / np.linalg.norm(n))
+    return _basis_k(n / np.linalg.norm(n))
 
 
 def circle_points(
@@ -228,17 +228,6 @@ class RimFit:
         """(7, 7) covariance over (centre, normal, radius) in ``L'`` (computed on use:
         most fits of a pair are intermediate)."""
         return circle_cov7(self.cov6, self.normal)
-
-
-def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Cross product of two (3,) vectors (np.cross costs ~20x more at this size)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
-
-
-def _basis(n: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    return _basis_k(n)
 
 
 # ------------------------------------------------------------------ compiled kernels

@@ -136,19 +136,16 @@ def check_pairing(facts: PairingFacts, config: PairingConfig) -> list[str]:
     return out
 
 
-def view_steps(v: np.ndarray, v_ref: np.ndarray) -> float:
+def view_steps(v: Sequence[float], v_ref: Sequence[float]) -> float:
     """Frames a view advanced: the projection of its motion ``v`` (2,) on its last
-    consistent per-frame motion ``v_ref`` (2,), ``v · v_ref / |v_ref|²``.
+    consistent per-frame motion ``v_ref`` (2,), ``v · v_ref / |v_ref|²`` (plain float
+    arithmetic: the per-pair path calls it on (x, y) tuples).
 
     >>> round(view_steps(np.array([10.0, 0.0]), np.array([5.0, 0.1])), 3)
     1.999
     """
-    return float(v @ v_ref) / float(v_ref @ v_ref)
-
-
-def _steps2(v: tuple[float, float], v_ref: tuple[float, float]) -> float:
-    """:func:`view_steps` on plain (x, y) floats (the per-pair path: no array calls)."""
-    return (v[0] * v_ref[0] + v[1] * v_ref[1]) / (v_ref[0] * v_ref[0] + v_ref[1] * v_ref[1])
+    d = (v[0] * v_ref[0] + v[1] * v_ref[1]) / (v_ref[0] * v_ref[0] + v_ref[1] * v_ref[1])
+    return float(d)
 
 
 _Vec = tuple[float, float]
@@ -228,7 +225,7 @@ class PairingMonitor:
                 # a reference must be steady: the next pair advances both views by one
                 # of its frames (a catch-up jump or a slipped pair is never adopted)
                 if tr.cand is not None:
-                    nl, nr = _steps2(vl, tr.cand[0]), _steps2(vr, tr.cand[1])
+                    nl, nr = view_steps(vl, tr.cand[0]), view_steps(vr, tr.cand[1])
                     if moving and abs(nl - 1) <= cfg.tolerance and abs(nr - 1) <= cfg.tolerance:
                         new.v_ref = (vl, vr)
                 new.cand = (vl, vr) if moving else None
@@ -281,7 +278,7 @@ class PairingMonitor:
             return 0.0
         if math.hypot(*v) < self.config.min_motion_px:
             return None
-        return _steps2(v, v_ref)
+        return view_steps(v, v_ref)
 
 
 def _xy(p: Any) -> list[float]:

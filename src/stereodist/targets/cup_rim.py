@@ -301,8 +301,8 @@ def _curve_normals_k(q):
         ty = q[i1, 1] - q[i0, 1]
         nx, ny = ty, -tx
         ln = np.sqrt(nx * nx + ny * ny)
-        if not ln > 0:
-            ln = 1.0 if ln <= 0 else ln
+        if ln <= 0:  # (NaN stays NaN)
+            ln = 1.0
         nx /= ln
         ny /= ln
         if nx * (q[i, 0] - mx) + ny * (q[i, 1] - my) < 0:

@@ -244,10 +244,10 @@ def measure_pair(
     lo, hi = stereo.disparity_px_range
     if not lo <= d <= hi:
         return PairPosition(None, name=o.name, why=f"disparity {d:.1f} px out of range")
-    X = stereo.triangulate(rl, rr)[0]
+    Xs, covs = stereo.triangulate_with_covariance(o.left_px, o.right_px, rl, rr, o.sigma_px)
+    X, cov = Xs[0], covs[0]
     if o.xyz_mm is not None:
         X = np.asarray(o.xyz_mm, float)
-    cov = stereo.covariance(o.left_px, o.right_px, rl, rr, o.sigma_px)[0]
     return PairPosition(
         X,
         cov,
