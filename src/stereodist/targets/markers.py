@@ -536,8 +536,7 @@ class MarkerDetector:
         dictionary's marker size, the border included)."""
         got = self._cells.get(marker_id)
         if got is None:
-            n = int(self._dict.markerSize) + 2
-            img = cv2.aruco.generateImageMarker(self._dict, marker_id, n)
+            img = cv2.aruco.generateImageMarker(self._dict, marker_id, self._n)
             got = self._cells[marker_id] = (img > 127).astype(np.uint8)
         return got
 
