@@ -24,8 +24,8 @@ import cv2
 import numpy as np
 import pytest
 
-from stereodist.geometry import conic, conic_kernels
-from stereodist.geometry.lens_kernels import lens_vector, project_normalised_k
+from stereodist.geometry import conic
+from stereodist.geometry.lens_kernels import lens_vector, project_normalised_k, undistort_exact_k
 from stereodist.geometry.triangulation import FAST_UNDISTORT_CRITERIA
 from stereodist.rig import Camera
 from stereodist.targets.circles import (
@@ -377,7 +377,7 @@ class TestTrueCentreKernel:
         v = lens_vector(cam)
         rng = np.random.default_rng(n_coef)
         q = np.stack([rng.uniform(0, 640, 300), rng.uniform(0, 480, 300)], 1)
-        ours = conic_kernels._undistort_k(q, v, 40)
+        ours = undistort_exact_k(q, v, 40)
         cv = cv2.undistortPoints(q.reshape(-1, 1, 2), K, d, criteria=FAST_UNDISTORT_CRITERIA)
         cv = cv.reshape(-1, 2)
         # where the iteration converges (OpenCV's reprojection within 1e-6 px; the

@@ -1,4 +1,4 @@
-"""The compiled checks of ``MarkerDetector.track`` (``_cell_sums``, ``_marker_checks``)
+"""The compiled checks of ``MarkerDetector.track`` (``cell_sums_k``, ``marker_checks_k``)
 against OpenCV's own sampling and against the plain Python/OpenCV implementation they
 replaced (a reference copy below), on the benchmark's simulated moving markers."""
 
@@ -14,9 +14,8 @@ from stereodist.targets.markers import (
     CORNER_WINDOW_REL,
     MAX_CORNER_DEVIATION_PX,
     MarkerDetector,
-    _cell_sums,
-    _marker_checks,
 )
+from stereodist.targets.markers_kernels import cell_sums_k, marker_checks_k
 
 
 @pytest.fixture(scope="module")
@@ -128,7 +127,7 @@ def test_cell_sums_are_opencv_samples(frames):
                 patch = img[y0:y1, x0:x1]
                 for _ in range(40):
                     q = (c - [x0, y0] + rng.uniform(-2, 2, (4, 2))).astype(np.float32)
-                    got = _cell_sums(img, int(x0), int(y0), int(x1), int(y1), q, n)
+                    got = cell_sums_k(img, int(x0), int(y0), int(x1), int(y1), q, n)
                     np.testing.assert_array_equal(got, _opencv_cell_sums(patch, q, n))
                     checked += 1
     for _ in range(300):
@@ -138,7 +137,7 @@ def test_cell_sums_are_opencv_samples(frames):
         half = rng.uniform(6, 0.6 * min(h, w))
         sq = np.array([[-1.0, -1], [1, -1], [1, 1], [-1, 1]]) * half
         q = (centre + sq + rng.uniform(-3, 3, (4, 2))).astype(np.float32)
-        got = _cell_sums(tex, 0, 0, int(w), int(h), q, n)
+        got = cell_sums_k(tex, 0, 0, int(w), int(h), q, n)
         np.testing.assert_array_equal(got, _opencv_cell_sums(tex, q, n))
         checked += 1
     assert checked == 3 * 2 * 2 * 40 + 300
@@ -182,7 +181,7 @@ def test_track_agrees_with_the_reference(frames):
 
 
 def test_marker_checks_failure_codes():
-    """Each check of ``_marker_checks`` on hand-made corners: a true 6 x 6-cell marker
+    """Each check of ``marker_checks_k`` on hand-made corners: a true 6 x 6-cell marker
     image (module 6 px) passes; the failures return their documented codes."""
     det = MarkerDetector()
     cells = det._cell_classes(3)
@@ -194,7 +193,7 @@ def test_marker_checks_failure_codes():
 
     def code(r, start=None, s=sides, c=cells, image=img):
         st = r if start is None else start
-        return _marker_checks(image, 0, 0, 60, 60, st, r, 4, s, c, MAX_CORNER_DEVIATION_PX)
+        return marker_checks_k(image, 0, 0, 60, 60, st, r, 4, s, c, MAX_CORNER_DEVIATION_PX)
 
     assert code(ref) == 0
     assert code(ref, start=ref + 5.0) == 1  # beyond the window
@@ -215,7 +214,8 @@ def test_diagonal_crossings_match_numpy():
     the one-quad Python path give the numpy formula's numbers bit for bit (the same
     IEEE operations in the same order), NaN for parallel diagonals; and the exact
     centre of a square seen in perspective (truth: the projected centre, 1e-9 px)."""
-    from stereodist.targets.markers import _four_crossings, diagonal_intersection
+    from stereodist.targets.markers import diagonal_intersection
+    from stereodist.targets.markers_kernels import four_crossings_k
 
     rng = np.random.default_rng(11)
     q = rng.uniform(0, 640, (200, 4, 2))
@@ -228,7 +228,7 @@ def test_diagonal_crossings_match_numpy():
         diagonal_intersection(q.reshape(4, 50, 4, 2)), ref.reshape(4, 50, 2)
     )
     for k in range(0, 200, 4):
-        np.testing.assert_array_equal(_four_crossings(*q[k : k + 4]), ref[k : k + 4])
+        np.testing.assert_array_equal(four_crossings_k(*q[k : k + 4]), ref[k : k + 4])
         np.testing.assert_array_equal(diagonal_intersection(q[k]), ref[k])
     flat = np.array([[0.0, 0], [1, 0], [2, 0], [3, 0]])  # parallel (collinear) diagonals
     assert np.isnan(diagonal_intersection(flat)).all()
@@ -239,4 +239,4 @@ def test_diagonal_crossings_match_numpy():
     sq = np.array([[-8.0, -8, 0], [8, -8, 0], [8, 8, 0], [-8, 8, 0], [0, 0, 0]]) @ R.T + [3, 2, 90]
     p = sq @ K.T
     p = p[:, :2] / p[:, 2:]
-    assert np.abs(_four_crossings(p[:4], p[:4], p[:4], p[:4]) - p[4]).max() < 1e-9
+    assert np.abs(four_crossings_k(p[:4], p[:4], p[:4], p[:4]) - p[4]).max() < 1e-9

@@ -6,8 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
+from stereodist.geometry.image_kernels import bilinear
 from stereodist.geometry.sparse_stereo import SparseStereo
-from stereodist.targets.point import PointTarget, bilinear, quadratic_peak
+from stereodist.targets.point import PointTarget, quadratic_peak
 
 
 def test_quadratic_peak_is_exact_on_a_quadratic():

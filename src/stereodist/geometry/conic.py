@@ -121,7 +121,7 @@ def disc_conic(edge_px: ArrayLike, camera: Camera) -> NDArray[np.float64]:
         ``[u, v, 1] C [u, v, 1]ᵀ = 0`` for normalised coordinates (u, v) = (x/z, y/z)
         of the outline; the viewing cone of the disc is ``Xᵀ C X = 0``. Lens
         distortion is removed exactly (OpenCV's iterative undistortion, compiled:
-        :func:`_undistort_k`), so ``C`` is the exact perspective image of a circle.
+        :func:`~stereodist.geometry.lens_kernels.undistort_exact_k`), so ``C`` is the exact perspective image of a circle.
         NaNs when no ellipse fits.
     """
     q = _points(edge_px)

@@ -20,7 +20,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from stereodist.geometry.lens_kernels import homography, project_normalised_k, undistort_step
+from stereodist.geometry.lens_kernels import project_normalised_k, undistort_exact_k
 from stereodist.jit import kernel
 
 
@@ -335,90 +335,11 @@ def _pole_k(C: NDArray, nx: float, ny: float, nz: float) -> tuple:
 
 
 @kernel
-def _newton_inverse(x0: float, y0: float, k: NDArray) -> tuple:
-    """(x, y, ok): the normalised point whose distortion (radial, rational,
-    tangential, thin prism; coefficients ``k`` (14,)) is (x0, y0), by Newton's method
-    from (x0, y0) (quadratic convergence: 3-5 steps to rounding); ok False when it
-    does not converge in 8 steps."""
-    x, y = x0, y0
-    for _it in range(8):
-        r2 = x * x + y * y
-        cd = 1 + ((k[4] * r2 + k[1]) * r2 + k[0]) * r2
-        den = 1 + ((k[7] * r2 + k[6]) * r2 + k[5]) * r2
-        dcd = k[0] + (2 * k[1] + 3 * k[4] * r2) * r2
-        dden = k[5] + (2 * k[6] + 3 * k[7] * r2) * r2
-        if not (den != 0 and cd / den > 0):
-            return x0, y0, False
-        R = cd / den
-        dR = (dcd * den - cd * dden) / (den * den)
-        px = k[8] + 2 * k[9] * r2
-        py = k[10] + 2 * k[11] * r2
-        fx = x * R + 2 * k[2] * x * y + k[3] * (r2 + 2 * x * x) + (k[8] + k[9] * r2) * r2 - x0
-        fy = y * R + k[2] * (r2 + 2 * y * y) + 2 * k[3] * x * y + (k[10] + k[11] * r2) * r2 - y0
-        j00 = R + 2 * x * x * dR + 2 * k[2] * y + 6 * k[3] * x + 2 * x * px
-        j01 = 2 * x * y * dR + 2 * k[2] * x + 2 * k[3] * y + 2 * y * px
-        j10 = 2 * x * y * dR + 2 * k[2] * x + 2 * k[3] * y + 2 * x * py
-        j11 = R + 2 * y * y * dR + 6 * k[2] * y + 2 * k[3] * x + 2 * y * py
-        det = j00 * j11 - j01 * j10
-        if not (det != 0 and math.isfinite(det)):
-            return x0, y0, False
-        dx = (j11 * fx - j01 * fy) / det
-        dy = (j00 * fy - j10 * fx) / det
-        x -= dx
-        y -= dy
-        if abs(dx) + abs(dy) <= 1e-15 * (1.0 + abs(x) + abs(y)):
-            return x, y, True
-    return x0, y0, False
-
-
-@kernel
-def _undistort_k(q: NDArray, cam: NDArray, max_iter: int) -> NDArray:
-    """(N, 2) normalised coordinates of the (N, 2) raw pixels ``q``: OpenCV's iterative
-    ``undistortPoints`` (its fixed-point iteration, at most ``max_iter`` steps).
-
-    The iteration's fixed point is the exact inverse of the distortion, which
-    Newton's method (:func:`_newton_inverse`) reaches in a few steps; the fixed-point
-    steps then start there and stop once an iterate repeats (exactly, or alternating
-    between two neighbouring floats), where more steps would not change it. Where
-    OpenCV's ``max_iter`` steps converge this is its result to rounding (1e-16);
-    where Newton fails (far outside the calibrated field, where the model's inverse
-    is not unique) the steps start from the distorted point, as OpenCV's."""
-    fx, fy, cx, cy = cam[0], cam[1], cam[2], cam[3]
-    k = cam[4:18]
-    ifx, ify = 1.0 / fx, 1.0 / fy
-    tilt = cam[36] != 0
-    it = cam[27:36]
-    out = np.empty((q.shape[0], 2))
-    for i in range(q.shape[0]):
-        u, v = q[i, 0], q[i, 1]
-        x = (u - cx) * ifx
-        y = (v - cy) * ify
-        if tilt:
-            x, y = homography(it, x, y)
-        x0, y0 = x, y
-        x, y, _ok = _newton_inverse(x0, y0, k)
-        xp, yp = np.nan, np.nan  # the iterate before the last
-        for _j in range(max_iter):
-            xn, yn, ok = undistort_step(k, x, y, x0, y0)
-            if not ok:
-                x = (u - cx) * ifx
-                y = (v - cy) * ify
-                break
-            if (xn == x and yn == y) or (xn == xp and yn == yp):
-                break
-            xp, yp = x, y
-            x, y = xn, yn
-        out[i, 0] = x
-        out[i, 1] = y
-    return out
-
-
-@kernel
 def disc_conic_k(q: NDArray, cam: NDArray, max_iter: int) -> NDArray:
     """:func:`disc_conic` on a camera vector: (3, 3), NaNs when no ellipse fits."""
     if q.shape[0] < 5:
         return np.full((3, 3), np.nan)
-    u = _undistort_k(q, cam, max_iter)
+    u = undistort_exact_k(q, cam, max_iter)
     return _conic_of(u, np.ones(q.shape[0], np.bool_))
 
 

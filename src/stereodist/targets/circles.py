@@ -57,7 +57,7 @@ from stereodist.geometry.triangulation import (
 from stereodist.geometry.uncertainty import distance_sigma
 from stereodist.jit import warm
 from stereodist.rig import StereoRig
-from stereodist.targets.circles_kernels import CENTRE_SIGMA_FLOOR_PX, _refine_k
+from stereodist.targets.circles_kernels import CENTRE_SIGMA_FLOOR_PX, refine_k
 from stereodist.ycbcr import bgr_pixel, bgr_window, luma_plane
 
 __all__ = [
@@ -169,7 +169,7 @@ def _guesses_blobs(mask: NDArray[np.uint8], min_r: float, max_r: float) -> list[
 # ----------------------------------------------------------------------------- refinement
 # Per disc and view: ~60 radial profiles of 25 bilinear samples, the 50 % crossings,
 # an outlier-rejecting direct ellipse fit, one or two passes: one compiled call
-# (circles_kernels._refine_k; in numpy each of its few hundred small operations cost
+# (circles_kernels.refine_k; in numpy each of its few hundred small operations cost
 # its call overhead).
 
 
@@ -210,11 +210,11 @@ def _refined(
     iterations: int,
     recentre_px: float,
 ) -> Circle | None:
-    """:func:`_refine_k` on the window (x0, y0, w, h) of ``img`` ((H, W) uint8 or
+    """:func:`refine_k` on the window (x0, y0, w, h) of ``img`` ((H, W) uint8 or
     float32, C-contiguous rows) from ``guess`` (x, y, a, b, angle_rad) in window
     coordinates; the Circle in window coordinates + ``offset``, or None."""
     par = np.array([*window, *guess, min_contrast, iterations, recentre_px, *offset], np.float64)
-    res, edge = _refine_k(img, par)
+    res, edge = refine_k(img, par)
     if res[0] != 1.0:
         return None
     _ok, x, y, a, b, phi, score, sig = res.tolist()
@@ -237,7 +237,7 @@ def warm_kernels() -> None:
     yy, xx = np.mgrid[0:40, 0:40]
     img = np.where((xx - 20.3) ** 2 + (yy - 19.6) ** 2 < 64, 60, 220).astype(np.uint8)
     par = np.array([0, 0, 40, 40, 20, 20, 8, 8, 0, 15, 1, 0.25, 0, 0], np.float64)
-    warm(_refine_k, img, par)
+    warm(refine_k, img, par)
     conic_warm_kernels()
 
 

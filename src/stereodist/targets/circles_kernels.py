@@ -1,8 +1,10 @@
 """Compiled kernels of :mod:`stereodist.targets.circles` (:mod:`stereodist.jit`): the
-subpixel refinement of one red disc in one view as one call (:func:`_refine_k`).
+subpixel refinement of one red disc in one view as one call (:func:`refine_k`).
 
 Kept apart from the Python code that calls them: numba's on-disk cache is keyed by
 this file's modification time, so editing the callers does not recompile these.
+The bilinear samples are :mod:`stereodist.geometry.image_kernels`'. Checked against
+the float64 numpy reference in tests/targets/test_circles_kernels.py.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereodist.geometry.conic_kernels import hf_fit
+from stereodist.geometry.image_kernels import sample_inside_k, sample_replicate_k
 from stereodist.jit import kernel
 
 # Model floor of a centre's σ (px per axis), added in quadrature to the fit's own
@@ -24,28 +27,6 @@ CENTRE_SIGMA_FLOOR_PX = 0.006
 _N_SAMPLES = 25
 _K_LEVEL = 4
 _MAX_RAYS = 256
-
-
-@kernel
-def _sample(img: NDArray, wx0: int, wy0: int, w: int, h: int, x: float, y: float) -> float:
-    """Bilinear sample of the window [wy0:wy0+h, wx0:wx0+w] of ``img`` at window
-    coordinates (x, y), the border replicated (``cv2.remap(INTER_LINEAR,
-    BORDER_REPLICATE)`` in double precision)."""
-    fx = math.floor(x)
-    fy = math.floor(y)
-    ax = x - fx
-    ay = y - fy
-    ix0 = int(fx)
-    iy0 = int(fy)
-    ix1 = min(max(ix0 + 1, 0), w - 1)
-    iy1 = min(max(iy0 + 1, 0), h - 1)
-    ix0 = min(max(ix0, 0), w - 1)
-    iy0 = min(max(iy0, 0), h - 1)
-    p00 = float(img[wy0 + iy0, wx0 + ix0])
-    p01 = float(img[wy0 + iy0, wx0 + ix1])
-    p10 = float(img[wy0 + iy1, wx0 + ix0])
-    p11 = float(img[wy0 + iy1, wx0 + ix1])
-    return (1.0 - ay) * ((1.0 - ax) * p00 + ax * p01) + ay * ((1.0 - ax) * p10 + ax * p11)
 
 
 @kernel
@@ -107,7 +88,6 @@ def _edge_points_k(
     contrast = np.empty(n_rays)
     xmax = w - 1.0
     ymax = h - 1.0
-    one = np.uint64(1)
     for i in range(n_rays):
         r = r_th[i]
         if usual:
@@ -131,26 +111,11 @@ def _edge_points_k(
         if inside:  # all four neighbours inside the window: no clamping
             for j in range(n_s):
                 t = ti + dt * j
-                x = t * c + cx
-                y = t * s + cy
-                fx = math.floor(x)
-                fy = math.floor(y)
-                ax = x - fx
-                ay = y - fy
-                # unsigned indices (>= 0 here): no negative-index wraparound
-                ix = np.uint64(wx0 + int(fx))
-                iy = np.uint64(wy0 + int(fy))
-                p00 = float(img[iy, ix])
-                p01 = float(img[iy, ix + one])
-                p10 = float(img[iy + one, ix])
-                p11 = float(img[iy + one, ix + one])
-                pr[np.uint64(j)] = (1.0 - ay) * ((1.0 - ax) * p00 + ax * p01) + ay * (
-                    (1.0 - ax) * p10 + ax * p11
-                )
+                pr[np.uint64(j)] = sample_inside_k(img, wx0, wy0, t * c + cx, t * s + cy)
         else:
             for j in range(n_s):
                 t = ti + dt * j
-                pr[j] = _sample(img, wx0, wy0, w, h, t * c + cx, t * s + cy)
+                pr[j] = sample_replicate_k(img, wx0, wy0, w, h, t * c + cx, t * s + cy)
         inner[i] = (prof[i, 0] + prof[i, 1] + prof[i, 2] + prof[i, 3]) * (1.0 / _K_LEVEL)
         outer[i] = (prof[i, n_s - 4] + prof[i, n_s - 3] + prof[i, n_s - 2] + prof[i, n_s - 1]) * (
             1.0 / _K_LEVEL
@@ -316,7 +281,7 @@ def _refine_pass_k(
 
 
 @kernel
-def _refine_k(img: NDArray, par: NDArray) -> tuple:
+def refine_k(img: NDArray, par: NDArray) -> tuple:
     """One disc in one view, refined (:func:`refine_circle`, and
     :func:`track_red_circle`'s re-centring passes).
 

@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereodist.errors import InputError
+from stereodist.geometry.image_kernels import bilinear
 from stereodist.targets.base import Observation, register
 
 if TYPE_CHECKING:
@@ -67,33 +68,6 @@ def quadratic_peak(values: NDArray[np.float64]) -> tuple[float, float]:
         dx = 0.5 * (m[1, 0] - m[1, 2]) / den_x if den_x < 0 else 0.0
         dy = 0.5 * (m[0, 1] - m[2, 1]) / den_y if den_y < 0 else 0.0
     return round(float(np.clip(dy, -1, 1)), 12), round(float(np.clip(dx, -1, 1)), 12)
-
-
-def bilinear(
-    gray: NDArray[np.float32], xy: NDArray[np.float64]
-) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
-    """Sample a (H, W) float image at (..., 2) raw pixels (x, y) bilinearly.
-
-    Returns (values (...), inside (...)); samples outside the image are 0 and flagged.
-    """
-    H, W = gray.shape
-    x = xy[..., 0]
-    y = xy[..., 1]
-    inside = (x >= 0) & (y >= 0) & (x <= W - 1) & (y <= H - 1) & np.isfinite(x) & np.isfinite(y)
-    xc = np.clip(np.nan_to_num(x), 0, W - 1.001)
-    yc = np.clip(np.nan_to_num(y), 0, H - 1.001)
-    x0 = xc.astype(np.intp)
-    y0 = yc.astype(np.intp)
-    fx = (xc - x0).astype(np.float32)
-    fy = (yc - y0).astype(np.float32)
-    a = gray[y0, x0]
-    b = gray[y0, x0 + 1]
-    c = gray[y0 + 1, x0]
-    d = gray[y0 + 1, x0 + 1]
-    top = a + (b - a) * fx
-    bot = c + (d - c) * fx
-    out = top + (bot - top) * fy
-    return np.where(inside, out, 0).astype(np.float32), inside
 
 
 def _gray(
