@@ -22,6 +22,18 @@ class UsageError(InputError):
     check alone. The CLI reports it as argparse reports its own errors (exit 2)."""
 
 
+class DataFileError(InputError):
+    """A data file of stereodist (a taught point, a face surface, a cup) is missing, not
+    JSON, of another schema or malformed: ``"<file>: <problem>"``. One subclass per kind
+    of file (``TaughtPointFileError``, ``FaceSurfaceFileError``, ``CupFileError``);
+    :func:`stereodist.fileio.read_json_object` raises them."""
+
+    def __init__(self, path: object, problem: str) -> None:
+        self.path = str(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")
+
+
 class RigFileError(StereodistError):
     """A rig/calibration file is missing, truncated, inconsistent or of an unknown version."""
 

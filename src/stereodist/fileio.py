@@ -31,6 +31,7 @@ SYNOPSIS
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import re
 import secrets
@@ -38,7 +39,18 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["atomic_path", "atomic_write", "final_name", "imwrite", "write_bytes", "write_text"]
+from stereodist.errors import DataFileError
+
+__all__ = [
+    "atomic_path",
+    "atomic_write",
+    "check_header",
+    "final_name",
+    "imwrite",
+    "read_json_object",
+    "write_bytes",
+    "write_text",
+]
 
 _TEMP = re.compile(r"^\.(?P<stem>.*)\.tmp-[0-9a-f]+(?P<suffix>\.[^.]*)?$")
 
@@ -150,3 +162,65 @@ def imwrite(path: str | os.PathLike[str], image: Any, params: list[int] | None =
 
 class _NotWritten(Exception):
     pass
+
+
+# ---------------------------------------------------------------------------- reading
+def read_json_object(
+    path: str | os.PathLike[str], error: type[DataFileError], *, hint: str
+) -> dict:
+    """The JSON object of a UTF-8 file, or ``error(path, problem)`` naming the defect.
+
+    SYNOPSIS
+        doc = read_json_object(path, TaughtPointFileError, hint="teach one with ...")
+
+    ARGUMENTS
+        path: the file. error: the file kind's error class (a :class:`~stereodist.errors.DataFileError`).
+        hint: what to do when the file is missing (``"no such file (<hint>)"``).
+
+    RETURNED VALUE
+        The decoded object (a ``dict``). Raises ``error`` with one of: ``no such file
+        (<hint>)``, ``not a text file``, ``not JSON (<reason>, line <n>)``, ``expected a
+        JSON object, got <type>``.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise error(p, f"no such file ({hint})")
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise error(p, "not a text file") from exc
+    except json.JSONDecodeError as exc:
+        raise error(p, f"not JSON ({exc.msg}, line {exc.lineno})") from exc
+    if not isinstance(doc, dict):
+        raise error(p, f"expected a JSON object, got {type(doc).__name__}")
+    return doc
+
+
+def check_header(
+    doc: dict,
+    path: str | os.PathLike[str],
+    error: type[DataFileError],
+    *,
+    schema: str,
+    reads: str = "reads",
+) -> None:
+    """The header of a stereodist JSON file: ``schema`` (``"<name>/<version>"``),
+    ``units`` ``"mm"``, ``frame`` ``"L"``; else ``error(path, problem)``.
+
+    ARGUMENTS
+        doc: the file's object (:func:`read_json_object`). path, error: as there.
+        schema: the one version this reader reads. reads: the words before it in the
+            message about another version (``"schema version '…/2' not supported
+            (<reads> '…/1')"``).
+    """
+    p = Path(path)
+    name = schema.rsplit("/", 1)[0]
+    got = doc.get("schema")
+    if not isinstance(got, str) or not got.startswith(name + "/"):
+        raise error(p, f"schema is {got!r}, expected {schema!r}")
+    if got != schema:
+        raise error(p, f"schema version {got!r} not supported ({reads} {schema!r})")
+    if doc.get("units") != "mm":
+        raise error(p, f"units is {doc.get('units')!r}, expected 'mm'")
+    if doc.get("frame") != "L":
+        raise error(p, f"frame is {doc.get('frame')!r}, expected 'L'")

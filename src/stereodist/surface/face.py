@@ -60,8 +60,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from stereodist.errors import InputError
-from stereodist.fileio import write_text
+from stereodist.errors import DataFileError, InputError
+from stereodist.fileio import check_header, read_json_object, write_text
 
 SCHEMA_NAME = "stereodist.face_surface"
 SCHEMA = f"{SCHEMA_NAME}/1"
@@ -70,13 +70,8 @@ LIPS, CHIN, NOSE, CHEEK = range(4)
 AXES_RADIUS_MM = 40.0
 
 
-class FaceSurfaceFileError(InputError):
+class FaceSurfaceFileError(DataFileError):
     """A face-surface file is missing, not JSON, of another schema or malformed."""
-
-    def __init__(self, path: object, problem: str) -> None:
-        self.path = str(path)
-        self.problem = problem
-        super().__init__(f"{self.path}: {problem}")
 
 
 @dataclass(frozen=True)
@@ -273,25 +268,8 @@ def read_face_surface(path: str | Path) -> TaughtFace:
     """Read a face-surface file (docs/clearance.md). Raises FaceSurfaceFileError naming
     the file and the defect."""
     p = Path(path)
-    if not p.is_file():
-        raise FaceSurfaceFileError(p, "no such file (teach one with 'stereodist teach face')")
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except UnicodeDecodeError as exc:
-        raise FaceSurfaceFileError(p, "not a text file") from exc
-    except json.JSONDecodeError as exc:
-        raise FaceSurfaceFileError(p, f"not JSON ({exc.msg}, line {exc.lineno})") from exc
-    if not isinstance(doc, dict):
-        raise FaceSurfaceFileError(p, f"expected a JSON object, got {type(doc).__name__}")
-    schema = doc.get("schema")
-    if not isinstance(schema, str) or not schema.startswith(SCHEMA_NAME + "/"):
-        raise FaceSurfaceFileError(p, f"schema is {schema!r}, expected {SCHEMA!r}")
-    if schema != SCHEMA:
-        raise FaceSurfaceFileError(p, f"schema version {schema!r} not supported (reads {SCHEMA!r})")
-    if doc.get("units") != "mm":
-        raise FaceSurfaceFileError(p, f"units is {doc.get('units')!r}, expected 'mm'")
-    if doc.get("frame") != "L":
-        raise FaceSurfaceFileError(p, f"frame is {doc.get('frame')!r}, expected 'L'")
+    doc = read_json_object(p, FaceSurfaceFileError, hint="teach one with 'stereodist teach face'")
+    check_header(doc, p, FaceSurfaceFileError, schema=SCHEMA)
     P = _arr(doc, "points_mm", (-1, 3), p)
     n = len(P)
     if n < 10:

@@ -54,7 +54,8 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from stereodist.errors import InputError
+from stereodist.errors import DataFileError, InputError
+from stereodist.fileio import check_header, read_json_object
 from stereodist.targets.base import DEGRADED, ImageNeeds, Observation, Target, register
 
 if TYPE_CHECKING:
@@ -70,13 +71,8 @@ CHECK_K = 3.0
 CHECK_TIMEOUT_S = 5.0
 
 
-class TaughtPointFileError(InputError):
+class TaughtPointFileError(DataFileError):
     """A taught-point file is missing, not JSON, of another schema or malformed."""
-
-    def __init__(self, path: object, problem: str) -> None:
-        self.path = str(path)
-        self.problem = problem
-        super().__init__(f"{self.path}: {problem}")
 
 
 @dataclass(frozen=True)
@@ -165,27 +161,8 @@ def load_taught_point(path: str | Path) -> TaughtPoint:
     file and the defect (missing, not JSON, wrong schema, wrong units/frame, wrong shape,
     bad covariance)."""
     p = Path(path)
-    if not p.is_file():
-        raise TaughtPointFileError(p, "no such file (teach one with 'stereodist teach mouth')")
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except UnicodeDecodeError as exc:
-        raise TaughtPointFileError(p, "not a text file") from exc
-    except json.JSONDecodeError as exc:
-        raise TaughtPointFileError(p, f"not JSON ({exc.msg}, line {exc.lineno})") from exc
-    if not isinstance(doc, dict):
-        raise TaughtPointFileError(p, f"expected a JSON object, got {type(doc).__name__}")
-    schema = doc.get("schema")
-    if not isinstance(schema, str) or not schema.startswith(SCHEMA_NAME + "/"):
-        raise TaughtPointFileError(p, f"schema is {schema!r}, expected {SCHEMA!r}")
-    if schema != SCHEMA:
-        raise TaughtPointFileError(
-            p, f"schema version {schema!r} not supported (this stereodist reads {SCHEMA!r})"
-        )
-    if doc.get("units") != "mm":
-        raise TaughtPointFileError(p, f"units is {doc.get('units')!r}, expected 'mm'")
-    if doc.get("frame") != "L":
-        raise TaughtPointFileError(p, f"frame is {doc.get('frame')!r}, expected 'L'")
+    doc = read_json_object(p, TaughtPointFileError, hint="teach one with 'stereodist teach mouth'")
+    check_header(doc, p, TaughtPointFileError, schema=SCHEMA, reads="this stereodist reads")
     for key in ("point_mm", "cov_mm2"):
         if key not in doc:
             raise TaughtPointFileError(p, f"missing {key!r}")
