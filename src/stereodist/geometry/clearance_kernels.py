@@ -13,6 +13,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from stereodist.geometry.plane_kernels import plane_basis_k
 from stereodist.jit import kernel
 
 
@@ -41,16 +42,8 @@ def cup_distances_k(
     d = np.empty(m)
     Q = np.empty((m, 3))
     # a fixed in-plane unit vector for points on the axis
-    ax = 1.0 if abs(n[0]) < 0.9 else 0.0
-    ay = 0.0 if abs(n[0]) < 0.9 else 1.0
-    t = ax * n[0] + ay * n[1]
-    e0 = ax - t * n[0]
-    e1 = ay - t * n[1]
-    e2 = -t * n[2]
-    en = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-    e0 /= en
-    e1 /= en
-    e2 /= en
+    e = plane_basis_k(n)[0]
+    e0, e1, e2 = e[0], e[1], e[2]
     for i in range(m):
         vx = P[i, 0] - c[0]
         vy = P[i, 1] - c[1]

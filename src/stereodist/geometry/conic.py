@@ -42,6 +42,7 @@ from stereodist.geometry.conic_kernels import (
     true_centre_k,
 )
 from stereodist.geometry.lens_kernels import lens_vector, project_normalised_k
+from stereodist.geometry.plane_kernels import plane_basis_k
 from stereodist.geometry.triangulation import FAST_UNDISTORT_CRITERIA
 from stereodist.jit import warm
 from stereodist.rig import Camera, StereoRig
@@ -254,9 +255,7 @@ def circle_centre_on_cone(C: ArrayLike, n: ArrayLike, radius: float) -> NDArray[
     u = centre_image(C, n)
     c1 = np.array([u[0], u[1], 1.0])  # a point on the centre's ray, at z = 1
     # an in-plane unit direction w (w·n = 0); the cut circle's point c1 + t w on the cone
-    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    w = a - (a @ n) * n
-    w /= np.linalg.norm(w)
+    w = plane_basis_k(n)[0]
     qa, qb, qc = w @ C @ w, 2.0 * (c1 @ C @ w), c1 @ C @ c1
     disc = qb * qb - 4 * qa * qc
     if not (qa != 0 and disc > 0):

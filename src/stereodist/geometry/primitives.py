@@ -27,6 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from stereodist.geometry.plane_kernels import plane_basis_k
+
 
 @dataclass(frozen=True)
 class Point3D:
@@ -83,9 +85,7 @@ def point_circle_distance(
     w = v - h * n
     rho = float(np.linalg.norm(w))
     if rho < 1e-12:  # on the axis: pick any in-plane direction
-        a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        w = a - (a @ n) * n
-        rho_u = w / np.linalg.norm(w)
+        rho_u = plane_basis_k(n)[0]
     else:
         rho_u = w / rho
     q = c + float(radius) * rho_u
@@ -139,11 +139,11 @@ def primitive_distance(a: Primitive, b: Primitive) -> tuple[float, float]:
         diff = a.xyz - b.xyz
         d = float(np.linalg.norm(diff))
         g = diff / max(d, 1e-12)
-        var = g @ (a.cov + b.cov) @ g
+        var = float(g @ (a.cov + b.cov) @ g)
         return d, float(np.sqrt(max(var, 0.0)))
     if isinstance(a, Point3D) and isinstance(b, Circle3D):
         d, _ = point_circle_distance(a.xyz, b.centre, b.normal, b.radius)
         gp, gc = _point_circle_gradient(np.asarray(a.xyz, np.float64), b)
-        var = gp @ a.cov @ gp + gc @ b.cov @ gc
+        var = float(gp @ a.cov @ gp + gc @ b.cov @ gc)
         return d, float(np.sqrt(max(var, 0.0)))
     raise ValueError("the distance between two circles is not defined")

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from stereodist.geometry.lens_kernels import project_normalised_k
+from stereodist.geometry.plane_kernels import plane_basis_k as basis_k  # (its callers' name)
 from stereodist.jit import kernel
 
 __all__ = [
@@ -63,24 +64,6 @@ ARC_BIAS_PX = 0.12  # an arc whose residuals' mean exceeds this (and 3.5 σ/√k
 # ------------------------------------------------------------------------- the fit
 # The joint fit's per-pair work (residuals, Jacobian, Levenberg steps, covariance) as
 # one compiled call: in numpy it was ~30 small calls per evaluation.
-
-
-@kernel
-def basis_k(n):
-    """(a, b) of :func:`stereodist.geometry.rim.plane_basis` for a unit ``n`` (3,)."""
-    h = np.zeros(3)
-    if abs(n[0]) < 0.9:
-        h[0] = 1.0
-    else:
-        h[1] = 1.0
-    hn = h[0] * n[0] + h[1] * n[1] + h[2] * n[2]
-    a = h - hn * n
-    a /= np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-    b = np.empty(3)
-    b[0] = n[1] * a[2] - n[2] * a[1]
-    b[1] = n[2] * a[0] - n[0] * a[2]
-    b[2] = n[0] * a[1] - n[1] * a[0]
-    return a, b
 
 
 @kernel

@@ -76,6 +76,7 @@ import cv2
 import numpy as np
 
 from stereodist.errors import InputError
+from stereodist.geometry.plane_kernels import plane_basis_k
 from stereodist.outputs.base import Latest, PublisherBase, image_limits, rate_limited_loop
 from stereodist.outputs.guard import GuardedServer, RateLimiter, server_token
 from stereodist.outputs.net import is_loopback
@@ -160,10 +161,7 @@ def ring_points(centre_mm: Any, normal: Any, radius_mm: float, n: int = 48) -> n
     c = np.asarray(centre_mm, dtype=np.float64)
     nrm = np.asarray(normal, dtype=np.float64)
     nrm = nrm / max(np.linalg.norm(nrm), 1e-12)
-    a = np.array([1.0, 0.0, 0.0]) if abs(nrm[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = np.cross(nrm, a)
-    u /= np.linalg.norm(u)
-    v = np.cross(nrm, u)
+    u, v = plane_basis_k(nrm)
     t = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
     return c + float(radius_mm) * (np.cos(t)[:, None] * u + np.sin(t)[:, None] * v)
 
