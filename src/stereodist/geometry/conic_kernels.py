@@ -193,8 +193,8 @@ def _eigvec3(A: NDArray, lam: float) -> tuple:
             best[0], best[1], best[2] = x, y, z
     if not (bn > 0 and math.isfinite(bn)):
         return best, False
-    k = 1.0 / math.sqrt(bn)
-    best *= k
+    scale = 1.0 / math.sqrt(bn)
+    best *= scale
     return best, True
 
 

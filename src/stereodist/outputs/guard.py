@@ -74,7 +74,8 @@ def token_matches(presented: str | None, token: str) -> bool:
 
 def query_token(path: str) -> str | None:
     """The ``token`` query parameter of a request path, or None."""
-    return (parse_qs(urlsplit(path).query).get("token") or [None])[0]
+    values = parse_qs(urlsplit(path).query).get("token")
+    return values[0] if values else None
 
 
 class RateLimiter:

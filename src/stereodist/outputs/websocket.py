@@ -222,7 +222,8 @@ class WebSocketPublisher(ServerThread, PublisherBase):
         if self._token is None:
             return True
         query = parse_qs(urlsplit(conn.request.path).query) if conn.request else {}
-        presented = (query.get("token") or [None])[0]
+        tokens = query.get("token")
+        presented = tokens[0] if tokens else None
         if presented is None:
             try:
                 first = await asyncio.wait_for(conn.recv(), self._auth_timeout_s)

@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import cast
 
 import cv2
 import numpy as np
@@ -58,7 +59,7 @@ from stereodist.geometry.uncertainty import distance_sigma
 from stereodist.jit import warm
 from stereodist.rig import StereoRig
 from stereodist.targets.circles_kernels import CENTRE_SIGMA_FLOOR_PX, refine_k
-from stereodist.ycbcr import bgr_pixel, bgr_window, luma_plane
+from stereodist.ycbcr import YCbCrImage, bgr_pixel, bgr_window, luma_plane
 
 __all__ = [
     "CENTRE_SIGMA_FLOOR_PX",
@@ -299,7 +300,7 @@ def find_red_circles(
     if plane is not None:
         # a JPEG's planes or its luma with colour on demand (stereodist.ycbcr): colour of
         # the window only; the edge fit runs on the stored luma (the whole plane's window)
-        image = bgr_window(image, x0, y0, x1, y1)
+        image = bgr_window(cast(YCbCrImage, image), x0, y0, x1, y1)
     elif roi is not None:
         image = image[y0:y1, x0:x1]
     mask = red_mask(image, min_redness=min_redness)

@@ -49,7 +49,7 @@ _A = np.stack(
 _PINV = np.linalg.pinv(_A)
 
 
-def quadratic_peak(values: NDArray[np.float64]) -> tuple[float, float]:
+def quadratic_peak(values: NDArray[np.floating]) -> tuple[float, float]:
     """Sub-pixel offset (dy, dx) of the extremum of a 2D quadratic fitted to (3, 3) values.
 
     The offset is relative to the centre sample, clipped to ±1 px (rows first, like
