@@ -31,55 +31,14 @@ import threading
 import time
 from pathlib import Path
 
-import cv2
-
-from stereodist.errors import EndOfStreamError
 from stereodist.live.runner import run_live
 from stereodist.outputs.dashboard import DashboardPublisher
+from stereodist.outputs.dashboard.headless import LAPTOP, PHONE, launch, open_page
 from stereodist.rig import StereoRig
-from stereodist.sources.base import FramePair, Source
+from stereodist.sources.memory import PlayedPairs, decode_video_pairs
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
 FPS = 15.0
 HAND = (20, 36)
-
-
-class Player(Source):
-    """Pairs played at ``fps`` on the monotonic clock, in ``order`` (indices into
-    ``frames``), until stopped."""
-
-    kind = "screenshot-player"
-
-    def __init__(self, frames, order, fps):
-        super().__init__()
-        self.frames, self.order, self.period = frames, order, 1.0 / fps
-        self.stop = threading.Event()
-
-    @property
-    def clock(self):
-        return "monotonic"
-
-    @property
-    def is_live(self):
-        return True
-
-    def _open(self):
-        self._t0 = time.monotonic()
-
-    def _close(self):
-        pass
-
-    def _properties(self):
-        return {"width": 640, "height": 480, "fps": 1.0 / self.period}
-
-    def _read(self, index):
-        if self.stop.is_set():
-            raise EndOfStreamError("stopped")
-        t = self._t0 + index * self.period
-        time.sleep(max(0.0, t - time.monotonic()))
-        left, right = self.frames[self.order[index % len(self.order)]]
-        return FramePair(index=index, left=left, right=right, t_left_s=t, t_right_s=t)
 
 
 def drinking_frames(cache: Path):
@@ -92,13 +51,7 @@ def drinking_frames(cache: Path):
             cache, 61, scene=still, fps=FPS, faults=f"hand:left:{HAND[0]}-{HAND[1]}", seed=13
         )
     truth = json.loads((cache / "truth.json").read_text())
-    caps = [cv2.VideoCapture(str(cache / f"{s}.avi")) for s in ("left", "right")]
-    frames = []
-    while True:
-        got = [c.read() for c in caps]
-        if not all(ok for ok, _ in got):
-            break
-        frames.append((got[0][1], got[1][1]))
+    frames = decode_video_pairs(cache / "left.avi", cache / "right.avi")
     return StereoRig.load(cache / "rig_truth.yaml"), frames, truth
 
 
@@ -135,7 +88,7 @@ def main(out: Path, cache: Path) -> None:
     hand = [*range(HAND[0] + 1, HAND[1] - 1), *range(HAND[1] - 2, HAND[0], -1)]
     order = cycle * 2 + hand * 4
     x, y, z = truth["mouth_rest_mm"]
-    src = Player(frames, order, FPS)
+    src = PlayedPairs(frames, fps=FPS, order=order)
     dash = DashboardPublisher("127.0.0.1", 0, rig)
     th = threading.Thread(
         target=run_live,
@@ -148,9 +101,8 @@ def main(out: Path, cache: Path) -> None:
     try:
         time.sleep(12.0)  # history for the chart, kept by the server
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-            laptop = browser.new_page(viewport={"width": 1280, "height": 800})
-            laptop.goto(dash.url)
+            browser = launch(p)
+            laptop = open_page(browser, dash.url, **LAPTOP)
             laptop.wait_for_selector('#banner[data-state="VALID"]', timeout=30000)
 
             def close(s: dict) -> bool:
@@ -159,10 +111,7 @@ def main(out: Path, cache: Path) -> None:
             wait_for(laptop, close)
             laptop.screenshot(path=str(out / "dashboard-laptop.png"))
             laptop.close()  # one page at a time: a page in the background is throttled
-            phone = browser.new_page(
-                viewport={"width": 390, "height": 844}, device_scale_factor=2, is_mobile=True
-            )
-            phone.goto(dash.url)
+            phone = open_page(browser, dash.url, **PHONE)
             phone.wait_for_selector('#banner[data-state="VALID"]', timeout=30000)
             wait_for(phone, close)
             phone.screenshot(path=str(out / "dashboard.png"))

@@ -21,18 +21,10 @@ from stereodist.calib.report import (
     verdict,
     write_report,
 )
+from stereodist.outputs.dashboard.headless import CHROMIUM, launch
 from stereodist.rig import Camera, StereoRig
 
 BOARD = Chessboard(inner=(9, 6), square_mm=10.0)
-CHROMIUM = "/usr/bin/chromium"
-BROWSER_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 
 
 @pytest.fixture(scope="module")
@@ -146,7 +138,7 @@ def test_report_renders_in_headless_chromium(calibrated, tmp_path) -> None:
     res, cs = calibrated
     path = write_report(res, tmp_path, images=(cs.pairs[0].left, cs.pairs[0].right))
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=BROWSER_ARGS)
+        browser = launch(p)
         try:
             page = browser.new_page(viewport={"width": 1100, "height": 900})
             errors: list[str] = []

@@ -14,21 +14,11 @@ from pathlib import Path
 
 import pytest
 
-from stereodist.errors import EndOfStreamError
 from stereodist.live.runner import run_live
 from stereodist.outputs.dashboard import DashboardPublisher
-from stereodist.sources.base import FramePair, Source
+from stereodist.outputs.dashboard.headless import CHROMIUM, PHONE, launch, open_page
+from stereodist.sources.memory import PlayedPairs
 
-CHROMIUM = "/usr/bin/chromium"
-BROWSER_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 COLOURS = {  # style.css: --valid, --degraded, --invalid (computed as rgb())
     "VALID": "rgb(41, 166, 69)",
     "DEGRADED": "rgb(245, 158, 11)",
@@ -36,52 +26,10 @@ COLOURS = {  # style.css: --valid, --degraded, --invalid (computed as rgb())
 }
 
 
-class FreezableSource(Source):
-    """A 30 fps live source cycling one period of the marker clip (a seamless loop);
-    while ``freeze`` is set it repeats the left camera's last image, exactly what the
-    simulator's ``freeze:left`` fault does, but at a wall-clock instant the test picks."""
-
-    kind = "test-freezable"
-
-    def __init__(self, frames, fps=30.0):
-        super().__init__()
-        self.frames, self.period = frames, 1.0 / fps
-        self.freeze, self.stop = threading.Event(), threading.Event()
-        self._last_left = None
-
-    @property
-    def clock(self):
-        return "monotonic"
-
-    @property
-    def is_live(self):
-        return True
-
-    def _open(self):
-        self._t0 = time.monotonic()
-
-    def _close(self):
-        pass
-
-    def _properties(self):
-        return {"width": 640, "height": 480, "fps": 1.0 / self.period}
-
-    def _read(self, index):
-        if self.stop.is_set():
-            raise EndOfStreamError("test source stopped")
-        t = self._t0 + index * self.period
-        time.sleep(max(0.0, t - time.monotonic()))
-        left, right = self.frames[index % len(self.frames)]
-        if self.freeze.is_set() and self._last_left is not None:
-            left = self._last_left
-        self._last_left = left
-        return FramePair(index=index, left=left, right=right, t_left_s=t, t_right_s=t)
-
-
 @pytest.fixture()
 def live_dashboard(marker_clip):
     """run_live on the freezable source with a dashboard; records (time.time(), msg)."""
-    src = FreezableSource(marker_clip.frames)
+    src = PlayedPairs(marker_clip.frames, fps=30.0)
     dash = DashboardPublisher("127.0.0.1", 0, marker_clip.rig)
     records: list[tuple[float, dict]] = []
     th = threading.Thread(
@@ -125,12 +73,11 @@ def test_dashboard_in_headless_chromium_on_a_phone(live_dashboard, tmp_path):
     dash, records, src = live_dashboard
     errors: list[str] = []
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=BROWSER_ARGS)
+        browser = launch(p)
         try:
-            page = browser.new_page(viewport={"width": 390, "height": 844}, device_scale_factor=2)
-            page.on("console", lambda m: m.type == "error" and errors.append(m.text))
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.goto(dash.url)
+            page = open_page(
+                browser, dash.url, errors=errors, viewport=PHONE["viewport"], device_scale_factor=2
+            )
             # selector waits: the page's CSP forbids eval, which wait_for_function needs
             page.wait_for_selector('#banner[data-state="VALID"]', timeout=15000)
             page.wait_for_timeout(1000)  # past the page's first layout and image decode
@@ -337,10 +284,9 @@ def test_page_shows_motion_fields_and_reasons_in_words(marker_clip):
         "fps": 30.0,
     }
     with DashboardPublisher("127.0.0.1", 0, marker_clip.rig) as dash, sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=BROWSER_ARGS)
+        browser = launch(p)
         try:
-            page = browser.new_page(viewport={"width": 390, "height": 844})
-            page.goto(dash.url)
+            page = open_page(browser, dash.url, viewport=PHONE["viewport"])
             assert dash.wait_for_clients(1, timeout_s=10)
             dash.publish(
                 dict(

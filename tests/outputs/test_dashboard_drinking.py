@@ -31,65 +31,22 @@ import cv2
 import numpy as np
 import pytest
 
-from stereodist.errors import EndOfStreamError
 from stereodist.live.runner import run_live
 from stereodist.outputs.dashboard import DRAW_BGR, DashboardPublisher
+from stereodist.outputs.dashboard.headless import PHONE, launch, open_page
 from stereodist.rig import StereoRig
-from stereodist.sources.base import FramePair, Source
+from stereodist.sources.base import FramePair
+from stereodist.sources.memory import PlayedPairs, decode_video_pairs
 from tests.live.test_drinking import drinking_root  # noqa: F401  (session fixture)
-from tests.outputs.test_dashboard import BROWSER_ARGS, CHROMIUM, _browser
+from tests.outputs.test_dashboard import _browser
 
 FPS = 15.0
-
-
-class Player(Source):
-    """The approach's pairs at ``fps`` on the monotonic clock, looped, until stopped."""
-
-    kind = "test-player"
-
-    def __init__(self, frames, fps=FPS):
-        super().__init__()
-        self.frames, self.period = frames, 1.0 / fps
-        self.stop = threading.Event()
-
-    @property
-    def clock(self):
-        return "monotonic"
-
-    @property
-    def is_live(self):
-        return True
-
-    def _open(self):
-        self._t0 = time.monotonic()
-
-    def _close(self):
-        pass
-
-    def _properties(self):
-        return {"width": 640, "height": 480, "fps": 1.0 / self.period}
-
-    def _read(self, index):
-        if self.stop.is_set():
-            raise EndOfStreamError("test player stopped")
-        t = self._t0 + index * self.period
-        time.sleep(max(0.0, t - time.monotonic()))
-        left, right = self.frames[index % len(self.frames)]
-        return FramePair(index=index, left=left, right=right, t_left_s=t, t_right_s=t)
 
 
 @pytest.fixture(scope="module")
 def approach(drinking_root):  # noqa: F811
     d = drinking_root / "clean"
-    caps = [cv2.VideoCapture(str(d / f"{s}.avi")) for s in ("left", "right")]
-    frames = []
-    while True:
-        got = [c.read() for c in caps]
-        if not all(ok for ok, _ in got):
-            break
-        frames.append((got[0][1], got[1][1]))
-    for c in caps:
-        c.release()
+    frames = decode_video_pairs(d / "left.avi", d / "right.avi")
     truth = json.loads((d / "truth.json").read_text())
     rig = StereoRig.load(drinking_root / "rig.yaml")
     x, y, z = truth["mouth_rest_mm"]
@@ -131,7 +88,7 @@ BAND_PIXELS = """() => {
 def test_drinking_scene_as_a_carer_sees_it(approach):
     sync_playwright = _browser()
     rig, frames, _truth, targets = approach
-    src = Player(frames)
+    src = PlayedPairs(frames, fps=FPS)
     dash = DashboardPublisher("127.0.0.1", 0, rig)
     th = threading.Thread(
         target=run_live,
@@ -143,14 +100,9 @@ def test_drinking_scene_as_a_carer_sees_it(approach):
     errors: list[str] = []
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=BROWSER_ARGS)
+            browser = launch(p)
             try:
-                page = browser.new_page(
-                    viewport={"width": 390, "height": 844}, device_scale_factor=2, is_mobile=True
-                )
-                page.on("console", lambda m: m.type == "error" and errors.append(m.text))
-                page.on("pageerror", lambda e: errors.append(str(e)))
-                page.goto(dash.url)
+                page = open_page(browser, dash.url, errors=errors, **PHONE)
                 page.wait_for_selector('#banner[data-state="VALID"]', timeout=60000)
                 # from the second approach on (the first one starts the tracker cold)
                 n = len(frames)

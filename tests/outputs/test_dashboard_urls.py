@@ -15,8 +15,9 @@ import time
 import cv2
 import numpy as np
 
+from stereodist.outputs.dashboard.headless import launch
 from stereodist.outputs.dashboard.urls import qr_text, reachable_hosts
-from tests.outputs.test_dashboard import BROWSER_ARGS, CHROMIUM, _browser
+from tests.outputs.test_dashboard import _browser
 
 
 def qr_image(text: str, scale: int = 8) -> np.ndarray:
@@ -108,7 +109,7 @@ def test_cli_prints_reachable_urls_and_a_qr_and_the_token_works_from_a_phone(tmp
         host, port = re.match(r"http://([^/:]+):(\d+)/", urls[0]).groups()
         local = urls[0].replace(f"http://{host}:", "http://127.0.0.1:", 1)
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=BROWSER_ARGS)
+            browser = launch(p)
             try:
                 ctx = browser.new_context(
                     viewport={"width": 390, "height": 844}, is_mobile=True, has_touch=True

@@ -50,7 +50,8 @@ import cv2
 import numpy as np
 
 from stereodist.errors import InputError
-from stereodist.sources.base import Clock, FramePair, Source
+from stereodist.sources.base import FramePair
+from stereodist.sources.memory import PlayedPairs
 
 KINDS = ("markers", "circles", "drinking", "face-mouth")
 DRINKING_KINDS = ("drinking", "face-mouth")
@@ -587,48 +588,6 @@ def rss_mb() -> float:
         return 0.0
 
 
-class CyclingSource(Source):
-    """A paced source (``fps``) cycling through pre-rendered pairs (one motion
-    period); timestamps are ``time.monotonic()`` at the scheduled capture time, so
-    it behaves like a live camera (``clock="monotonic"``, ``is_live``)."""
-
-    kind = "bench"
-
-    def __init__(self, frames: Sequence[tuple[np.ndarray, np.ndarray]], *, fps: float) -> None:
-        super().__init__()
-        self.frames = frames
-        self.period = 1.0 / float(fps)
-        self.fps = float(fps)
-        self._t0: float | None = None
-
-    @property
-    def clock(self) -> Clock:
-        return "monotonic"
-
-    @property
-    def is_live(self) -> bool:
-        return True
-
-    def _open(self) -> None:
-        self._t0 = time.monotonic()
-
-    def _close(self) -> None:
-        pass
-
-    def _properties(self) -> dict[str, Any]:
-        h, w = self.frames[0][0].shape[:2]
-        return {"width": w, "height": h, "fps": self.fps, "clock": "monotonic"}
-
-    def _read(self, index: int) -> FramePair:
-        assert self._t0 is not None
-        t = self._t0 + index * self.period
-        wait = t - time.monotonic()
-        if wait > 0:
-            time.sleep(wait)
-        left, right = self.frames[index % len(self.frames)]
-        return FramePair(index=index, left=left, right=right, t_left_s=t, t_right_s=t)
-
-
 @dataclass
 class SoakResult:
     """Samples of a soak run: ``t_s``, ``rss_mb``, ``traced_mb``, ``latency_ms`` (each a
@@ -753,7 +712,7 @@ def soak(
 
     # warm-up (ray tables, first full-image searches) outside the measurement
     run_live(
-        CyclingSource(frames, fps=max(fps, 60.0)),
+        PlayedPairs(frames, fps=max(fps, 60.0)),
         rig,
         target_spec(kind),
         max_pairs=20,
@@ -763,7 +722,7 @@ def soak(
     try:
         on_message.start()
         summary = run_live(
-            CyclingSource(frames, fps=fps),
+            PlayedPairs(frames, fps=fps),
             rig,
             target_spec(kind),
             duration_s=seconds,

@@ -37,11 +37,11 @@ from typing import Any
 
 from stereodist.bench.live import (
     TARGET_SPECS,
-    CyclingSource,
     SoakResult,
     SoakSampler,
     frames_cached,
 )
+from stereodist.sources.memory import PlayedPairs
 
 
 # ------------------------------------------------------------------------------ clients
@@ -269,7 +269,7 @@ def slow_client(
         spec = TARGET_SPECS["markers"]
         # warm-up: ray tables, first full-image searches, the servers' first images
         run_live(
-            CyclingSource(frames, fps=1e6),
+            PlayedPairs(frames, fps=1e6),
             rig,
             spec,
             publishers=servers.publishers,
@@ -290,7 +290,7 @@ def slow_client(
                     _settle(readers)  # the readers got the fill too: let them finish it
                     before = _drops(servers)
                 s = run_live(
-                    CyclingSource(frames, fps=1e6),
+                    PlayedPairs(frames, fps=1e6),
                     rig,
                     spec,
                     publishers=servers.publishers,
@@ -390,7 +390,7 @@ def soak(
             r.ready.wait(10)
         spec = TARGET_SPECS["markers"]
         run_live(
-            CyclingSource(frames, fps=max(fps, 60.0)),
+            PlayedPairs(frames, fps=max(fps, 60.0)),
             rig,
             spec,
             publishers=servers.publishers,
@@ -403,7 +403,7 @@ def soak(
         try:
             on_message.start()
             summary = run_live(
-                CyclingSource(frames, fps=fps),
+                PlayedPairs(frames, fps=fps),
                 rig,
                 spec,
                 publishers=servers.publishers,
