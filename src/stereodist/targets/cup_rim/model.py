@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from stereodist.errors import InputError
+from stereodist.errors import DataFileError, InputError
 from stereodist.fileio import write_text
 
 __all__ = [
@@ -66,13 +66,8 @@ LEARNT_GATE_MM = 1.0  # a learnt or taught cup: the gate's floor
 WALL_GATE_MM = 1.0  # the wall of the lip seen within this of the model's
 
 
-class CupFileError(InputError):
+class CupFileError(DataFileError):
     """A cup file is missing, not JSON, of another schema or malformed."""
-
-    def __init__(self, path: object, problem: str) -> None:
-        self.path = str(path)
-        self.problem = problem
-        super().__init__(f"{self.path}: {problem}")
 
 
 @dataclass(frozen=True)
