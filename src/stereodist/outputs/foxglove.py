@@ -348,24 +348,22 @@ def _stamp(t_ns: int) -> Any:
 class FoxglovePublisher(PublisherBase):
     """Serve the live view to Foxglove (see the module docstring).
 
-    Parameters
-    ----------
-    host, port : str, int
-        Where to listen (``port=0``: a free port, see :attr:`port`).
-    rig : StereoRig
-        The rig measured with (frames, calibration).
-    token : str, optional
-        Required from clients when ``host`` is not loopback (made up when not given:
-        :attr:`token`, and in :attr:`url`).
-    image_fps, image_max_width, jpeg_quality
-        Image rate and size limits (both cameras).
-    backlog : int
-        Per-client message queue of the SDK server (oldest dropped beyond it).
+    ARGUMENTS
+        host, port: (str, int)
+            Where to listen (``port=0``: a free port, see :attr:`port`).
+        rig: (StereoRig)
+            The rig measured with (frames, calibration).
+        token: (str, optional)
+            Required from clients when ``host`` is not loopback (made up when not given:
+            :attr:`token`, and in :attr:`url`).
+        image_fps, image_max_width, jpeg_quality
+            Image rate and size limits (both cameras).
+        backlog: (int)
+            Per-client message queue of the SDK server (oldest dropped beyond it).
 
-    Raises
-    ------
-    InputError
-        Bad limits, or the address cannot be bound.
+    RAISES
+        InputError
+            Bad limits, or the address cannot be bound.
     """
 
     def __init__(

@@ -178,10 +178,9 @@ class GuardedServer(ServerThread):
     server starts in the constructor; :attr:`port` is the bound port (``port=0``
     picks a free one).
 
-    Raises
-    ------
-    InputError
-        The address cannot be bound, or the server did not start within 10 s.
+    RAISES
+        InputError
+            The address cannot be bound, or the server did not start within 10 s.
     """
 
     what = "server"

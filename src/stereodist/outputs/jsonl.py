@@ -27,12 +27,11 @@ if TYPE_CHECKING:
 class JsonLinesPublisher(PublisherBase):
     """Write each message as one compact JSON line, flushed at once (a pipe sees it live).
 
-    Parameters
-    ----------
-    target : "-", path or text stream
-        ``"-"`` is standard output; a path is created/truncated (``append=True`` to
-        append; ``exclusive=True``: created only if it does not exist); a stream is
-        written to and not closed.
+    ARGUMENTS
+        target: ("-", path or text stream)
+            ``"-"`` is standard output; a path is created/truncated (``append=True`` to
+            append; ``exclusive=True``: created only if it does not exist); a stream is
+            written to and not closed.
     """
 
     #: only the messages: the runner may decode grey images for grey-only targets

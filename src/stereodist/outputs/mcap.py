@@ -137,30 +137,28 @@ def encode_image(image: Any, fmt: str, *, jpeg_quality: int = 90) -> bytes:
 class McapRecorder(PublisherBase):
     """Record frame pairs and measurement messages to an MCAP file.
 
-    Parameters
-    ----------
-    path : path
-        The ``.mcap`` file (created / truncated).
-    image_format : {"jpeg", "png"}
-        JPEG (small, lossy) or PNG (lossless, ~5x larger, slower to encode).
-    jpeg_quality : int
-        1-100.
-    source_properties : dict, optional
-        Stored as MCAP metadata ``stereodist.source``.
-    rig : StereoRig, optional
-        The rig the run measures with, stored as metadata ``stereodist.rig`` (the text
-        of its rig file): a replay then needs no ``--calib``.
-    exclusive : bool
-        Create the file only if it does not exist (``open(path, "xb")``); default:
-        create or truncate.
-    chunk_size : int
-        Bytes of (uncompressed) messages per chunk before it is written.
-    flush_s : float
-        Longest time (s, wall clock) a message waits in memory before its chunk is
-        written and flushed: what a crash can lose.
+    ARGUMENTS
+        path: (path)
+            The ``.mcap`` file (created / truncated).
+        image_format: ({"jpeg", "png"})
+            JPEG (small, lossy) or PNG (lossless, ~5x larger, slower to encode).
+        jpeg_quality: (int)
+            1-100.
+        source_properties: (dict, optional)
+            Stored as MCAP metadata ``stereodist.source``.
+        rig: (StereoRig, optional)
+            The rig the run measures with, stored as metadata ``stereodist.rig`` (the text
+            of its rig file): a replay then needs no ``--calib``.
+        exclusive: (bool)
+            Create the file only if it does not exist (``open(path, "xb")``); default:
+            create or truncate.
+        chunk_size: (int)
+            Bytes of (uncompressed) messages per chunk before it is written.
+        flush_s: (float)
+            Longest time (s, wall clock) a message waits in memory before its chunk is
+            written and flushed: what a crash can lose.
 
-    Notes
-    -----
+    NOTES
     Thread-safe: ``record`` (capture side) and ``publish`` (measurement side) may be
     called from different threads.
     """

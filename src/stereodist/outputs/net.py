@@ -52,10 +52,9 @@ def is_loopback(host: str) -> bool:
 def check_exposure(host: str, token: str | None, *, what: str) -> None:
     """Refuse a non-loopback address without a token of at least 16 characters.
 
-    Raises
-    ------
-    InputError
-        Naming the option (``what``) and the address.
+    RAISES
+        InputError
+            Naming the option (``what``) and the address.
     """
     if token is not None and len(token) < MIN_TOKEN_LENGTH:
         raise InputError(
@@ -98,10 +97,9 @@ def seal(payload: str, token: str) -> str:
 def open_envelope(data: str | bytes, token: str) -> str:
     """Check a signed envelope and return the payload text.
 
-    Raises
-    ------
-    InputError
-        Not an envelope, or the MAC does not match (wrong token or tampered payload).
+    RAISES
+        InputError
+            Not an envelope, or the MAC does not match (wrong token or tampered payload).
     """
     try:
         env = json.loads(data)

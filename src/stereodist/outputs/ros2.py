@@ -236,10 +236,9 @@ def camera_info_messages(rig: StereoRig) -> dict[str, dict[str, Any]]:
         ``{"left": {...}, "right": {...}}`` with ``k`` (9), ``d``, ``r`` (9), ``p`` (12,
         translation in metres), ``distortion_model``, ``width``, ``height``.
 
-    Raises
-    ------
-    InputError
-        A distortion model ROS cannot carry (not 4, 5 or 8 coefficients).
+    RAISES
+        InputError
+            A distortion model ROS cannot carry (not 4, 5 or 8 coefficients).
     """
     from stereodist.rigio.ros import rig_camera_infos
 
@@ -336,21 +335,19 @@ def distance_message(msg: dict[str, Any], names: tuple[str, str]) -> dict[str, A
 class Ros2McapRecorder(PublisherBase):
     """Record a live run as a ROS 2 MCAP file (see the module docstring).
 
-    Parameters
-    ----------
-    path : path
-        The ``.mcap`` file (created / truncated).
-    rig : StereoRig
-        The rig measured with (CameraInfo, tf).
-    image_format : {"jpeg", "png"}
-        ``sensor_msgs/CompressedImage`` format.
-    jpeg_quality : int
-        1-100.
-    exclusive : bool
-        Create the file only if it does not exist (default: create or truncate).
+    ARGUMENTS
+        path: (path)
+            The ``.mcap`` file (created / truncated).
+        rig: (StereoRig)
+            The rig measured with (CameraInfo, tf).
+        image_format: ({"jpeg", "png"})
+            ``sensor_msgs/CompressedImage`` format.
+        jpeg_quality: (int)
+            1-100.
+        exclusive: (bool)
+            Create the file only if it does not exist (default: create or truncate).
 
-    Notes
-    -----
+    NOTES
     Thread-safe: ``record`` (capture thread) and ``publish`` (measurement thread).
     """
 

@@ -362,12 +362,11 @@ def schema_errors(msg: Any, schema: dict[str, Any] = MEASUREMENT_SCHEMA) -> list
 def validate(msg: Any, schema: dict[str, Any] = MEASUREMENT_SCHEMA) -> None:
     """Raise :class:`SchemaError` naming the first problems when ``msg`` is not valid.
 
-    Parameters
-    ----------
-    msg : dict
-        A decoded message (e.g. ``json.loads`` of a JSON line or datagram).
-    schema : dict
-        Default :data:`MEASUREMENT_SCHEMA`.
+    ARGUMENTS
+        msg: (dict)
+            A decoded message (e.g. ``json.loads`` of a JSON line or datagram).
+        schema: (dict)
+            Default :data:`MEASUREMENT_SCHEMA`.
     """
     errs = schema_errors(msg, schema)
     if errs:
@@ -393,11 +392,10 @@ _ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=_def
 def to_json(msg: dict[str, Any]) -> str:
     """Compact JSON text of a message (numpy scalars/arrays converted).
 
-    Raises
-    ------
-    InputError
-        A value is NaN or infinite (JSON cannot carry it; a message would be silently
-        wrong), or not serialisable.
+    RAISES
+        InputError
+            A value is NaN or infinite (JSON cannot carry it; a message would be silently
+            wrong), or not serialisable.
     """
     try:
         return _ENCODER.encode(msg)

@@ -37,13 +37,12 @@ MAX_DATAGRAM = 65507
 class UdpPublisher(PublisherBase):
     """Send each message as one UDP datagram to ``host:port``.
 
-    Parameters
-    ----------
-    host : str
-        Destination; non-loopback only with ``token``.
-    port : int
-    token : str, optional
-        Shared secret: datagrams become signed envelopes.
+    ARGUMENTS
+        host: (str)
+            Destination; non-loopback only with ``token``.
+        port: (int)
+        token: (str, optional)
+            Shared secret: datagrams become signed envelopes.
     """
 
     #: only the messages: the runner may decode grey images for grey-only targets

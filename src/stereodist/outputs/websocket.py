@@ -71,23 +71,21 @@ class _Client:
 class WebSocketPublisher(ServerThread, PublisherBase):
     """A WebSocket server that broadcasts every published message.
 
-    Parameters
-    ----------
-    host : str
-        Address to bind (default loopback). A non-loopback address needs ``token``.
-    port : int
-        Port; 0 picks a free one (see :attr:`port`).
-    token : str, optional
-        Shared secret every client must present.
-    queue_size : int
-        Per-client queue length; older messages are dropped beyond it.
-    auth_timeout_s : float
-        How long a client has to send the token as its first message.
+    ARGUMENTS
+        host: (str)
+            Address to bind (default loopback). A non-loopback address needs ``token``.
+        port: (int)
+            Port; 0 picks a free one (see :attr:`port`).
+        token: (str, optional)
+            Shared secret every client must present.
+        queue_size: (int)
+            Per-client queue length; older messages are dropped beyond it.
+        auth_timeout_s: (float)
+            How long a client has to send the token as its first message.
 
-    Raises
-    ------
-    InputError
-        Non-loopback address without a token, or the address cannot be bound.
+    RAISES
+        InputError
+            Non-loopback address without a token, or the address cannot be bound.
     """
 
     #: only the messages: the runner may decode grey images for grey-only targets

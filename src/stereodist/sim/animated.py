@@ -93,22 +93,21 @@ def _unit(v: Sequence[float]) -> NDArray[np.float64]:
 class AnimatedScene:
     """Configuration of the animated scene (keyword-only, validated, frozen).
 
-    Parameters
-    ----------
-    speed_mm_s : float
-        Speed of every moving object along its line toward the goal, mm/s.
-    goal_mm : (3,)
-        The fixed point (the mouth's centre) in L, mm.
-    start_distance_mm, stop_distance_mm : float
-        Each moving object goes back and forth between these distances from the goal.
-    disc_directions, cup_direction : (3,) vectors
-        From the goal toward each object's start (normalised here).
-    marker_id, marker_size_mm : the cup's ArUco marker (DICT_4X4_50).
-    disc_radius_mm : float
-    cup_tilt_deg : (tilt_x, tilt_y) of the marker plane, degrees.
-    mouth_size_mm : (w, h) of the mouth patch.
-    texture_seed : int
-        Seed of the mouth texture.
+    ARGUMENTS
+        speed_mm_s: (float)
+            Speed of every moving object along its line toward the goal, mm/s.
+        goal_mm: ((3,))
+            The fixed point (the mouth's centre) in L, mm.
+        start_distance_mm, stop_distance_mm: (float)
+            Each moving object goes back and forth between these distances from the goal.
+        disc_directions, cup_direction: ((3,) vectors)
+            From the goal toward each object's start (normalised here).
+        marker_id, marker_size_mm: (the cup's ArUco marker (DICT_4X4_50).)
+        disc_radius_mm: (float)
+        cup_tilt_deg: ((tilt_x, tilt_y) of the marker plane, degrees.)
+        mouth_size_mm: ((w, h) of the mouth patch.)
+        texture_seed: (int)
+            Seed of the mouth texture.
     """
 
     speed_mm_s: float = 20.0
@@ -282,13 +281,12 @@ def build_scene(
 ) -> list[tuple[Any, Any]]:
     """The renderable scene at time ``t_s`` (SIM's ``list[(object, Pose)]``).
 
-    Parameters
-    ----------
-    rig : StereoRig
-        The rig (only needed to place an occluder in front of the right camera).
-    occlude : [(side, target name)]
-        Add, per item, an occluder in front of that camera on its line of sight to the
-        target (module docstring).
+    ARGUMENTS
+        rig: (StereoRig)
+            The rig (only needed to place an occluder in front of the right camera).
+        occlude: ([(side, target name)])
+            Add, per item, an occluder in front of that camera on its line of sight to the
+            target (module docstring).
     """
     pos = scene.positions(t_s)
     r = scene.disc_radius_mm
@@ -601,12 +599,11 @@ def write_videos(
     ``skew`` cannot be represented in video files (their clock is the frame index) and
     is refused: inject it in the sim source.
 
-    Returns
-    -------
-    (left.avi, right.avi, truth.json) paths. ``truth.json``: ``{"schema":
-    "stereodist.sim_animation/1", "fps", "n_frames", "scene", "effects", "faults",
-    "rig": "rig.yaml", "frames": [per-frame truth + "left_frame"/"right_frame": what each
-    video shows at that index ("rendered", "frozen", or null past its end)]}``.
+    RETURNED VALUE
+        (left.avi, right.avi, truth.json) paths. ``truth.json``: ``{"schema":
+        "stereodist.sim_animation/1", "fps", "n_frames", "scene", "effects", "faults",
+        "rig": "rig.yaml", "frames": [per-frame truth + "left_frame"/"right_frame": what each
+        video shows at that index ("rendered", "frozen", or null past its end)]}``.
     """
     from stereodist.rigio.opencv import write_rig
 

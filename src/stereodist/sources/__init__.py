@@ -204,20 +204,18 @@ def _build(cls: type, spec: str, args: tuple, kw: dict[str, Any]) -> Source:
 def open_source(spec: str, **kw: Any) -> Source:
     """Build the source a ``--source`` spec names (closed; use ``with`` or ``.open()``).
 
-    Parameters
-    ----------
-    spec : str
-        One of the forms in the module docstring (``SPEC_HELP``); options as
-        ``KIND:ITEMS,KEY=VALUE,...`` are typed and range-checked by the declarations in
-        :data:`SOURCE_KINDS` (``source_help()`` lists them).
-    **kw
-        Keyword options for the source class (e.g. ``fps=30``), taking precedence over
-        options in the spec.
+    ARGUMENTS
+        spec: (str)
+            One of the forms in the module docstring (``SPEC_HELP``); options as
+            ``KIND:ITEMS,KEY=VALUE,...`` are typed and range-checked by the declarations in
+            :data:`SOURCE_KINDS` (``source_help()`` lists them).
+        **kw
+            Keyword options for the source class (e.g. ``fps=30``), taking precedence over
+            options in the spec.
 
-    Raises
-    ------
-    InputError
-        A malformed spec or option value (one line naming what is wrong).
+    RAISES
+        InputError
+            A malformed spec or option value (one line naming what is wrong).
     """
     spec = spec.strip()
     kind, _sep, rest = spec.partition(":")

@@ -63,14 +63,12 @@ def frame_digest(image: NDArray[np.uint8]) -> str:
     Two decodes of the same frame give the same digest; any changed pixel changes it
     (with overwhelming probability). ~0.25 ms for a 640x480 BGR frame.
 
-    Parameters
-    ----------
-    image : ndarray of shape (H, W) or (H, W, 3), uint8
+    ARGUMENTS
+        image: (ndarray of shape (H, W) or (H, W, 3), uint8)
 
-    Returns
-    -------
-    str
-        ``"HxWxC-xxxxxxxx"`` (CRC-32 in hex).
+    RETURNED VALUE
+        str
+            ``"HxWxC-xxxxxxxx"`` (CRC-32 in hex).
     """
     arr = np.ascontiguousarray(image)
     shape = "x".join(str(s) for s in arr.shape)
@@ -81,12 +79,11 @@ def frame_digest(image: NDArray[np.uint8]) -> str:
 class SideLostError(StreamLostError):
     """One camera of a stereo source stopped delivering while the other still does.
 
-    Attributes
-    ----------
-    side : {"left", "right"}
-        The camera that stopped.
-    index : int
-        The index the pair would have had.
+    ATTRIBUTES
+        side: ({"left", "right"})
+            The camera that stopped.
+        index: (int)
+            The index the pair would have had.
     """
 
     def __init__(self, message: str, *, side: Side, index: int) -> None:
@@ -99,23 +96,21 @@ class SideLostError(StreamLostError):
 class FramePair:
     """One synchronised stereo pair as a source delivered it.
 
-    Attributes
-    ----------
-    index : int
-        Position in the stream, from 0, counting delivered pairs.
-    left, right : ndarray of shape (H, W, 3), uint8
-        BGR images as OpenCV delivers them.
-    t_left_s, t_right_s : float
-        Capture time of each image, seconds (the source's clock: ``time.monotonic()``
-        for live cameras, the file's clock for files, the simulated clock for the sim).
-    truth : dict or None
-        Simulator ground truth for this pair (see ``stereodist.sim.animated``), else None.
-    meta : dict
-        Backend-specific extras (e.g. ``grab_ms`` durations for USB), never needed to
-        measure.
+    ATTRIBUTES
+        index: (int)
+            Position in the stream, from 0, counting delivered pairs.
+        left, right: (ndarray of shape (H, W, 3), uint8)
+            BGR images as OpenCV delivers them.
+        t_left_s, t_right_s: (float)
+            Capture time of each image, seconds (the source's clock: ``time.monotonic()``
+            for live cameras, the file's clock for files, the simulated clock for the sim).
+        truth: (dict or None)
+            Simulator ground truth for this pair (see ``stereodist.sim.animated``), else None.
+        meta: (dict)
+            Backend-specific extras (e.g. ``grab_ms`` durations for USB), never needed to
+            measure.
 
-    Notes
-    -----
+    NOTES
     ``left_hash`` / ``right_hash`` are content digests (:func:`frame_digest`),
     computed lazily on first access and cached: a camera that repeats a frozen frame
     gives the same digest twice in a row.
@@ -234,14 +229,13 @@ class Source(ABC):
     def read(self) -> FramePair:
         """Read the next synchronised pair.
 
-        Raises
-        ------
-        SideLostError (a StreamLostError)
-            One camera stopped delivering; the other still does.
-        StreamLostError
-            Both cameras stopped (a live device), or the source failed while open.
-        EndOfStreamError
-            A finite source has no more frames.
+        RAISES
+            SideLostError (a StreamLostError)
+                One camera stopped delivering; the other still does.
+            StreamLostError
+                Both cameras stopped (a live device), or the source failed while open.
+            EndOfStreamError
+                A finite source has no more frames.
         """
         if not self._opened:
             raise StreamLostError(f"{self.describe()}: read() before open() or after close()")

@@ -119,19 +119,17 @@ def grab_retrieve(
 ) -> tuple[list[NDArray[np.uint8] | None], list[float], list[float]]:
     """Grab both captures back to back, then retrieve (decode) both.
 
-    Parameters
-    ----------
-    caps : (left, right) open ``cv2.VideoCapture``
-    clock : callable returning seconds
-    decode : "bgr" or "grey" (module docstring)
-    raw : per capture, whether it delivers raw MJPG packets (decoded here to grey)
+    ARGUMENTS
+        caps: ((left, right) open ``cv2.VideoCapture``)
+        clock: (callable returning seconds)
+        decode: ("bgr" or "grey" (module docstring))
+        raw: (per capture, whether it delivers raw MJPG packets (decoded here to grey))
 
-    Returns
-    -------
-    images : [left, right], each (H, W, 3) uint8 ((H, W) for ``decode="grey"``) or
-        None when that side failed
-    t_mid_s : [left, right] midpoint of each ``grab()`` call on ``clock`` (seconds)
-    grab_ms : [left, right] duration of each ``grab()`` call (milliseconds)
+    RETURNED VALUE
+        images: ([left, right], each (H, W, 3) uint8 ((H, W) for ``decode="grey"``) or)
+            None when that side failed
+        t_mid_s: ([left, right] midpoint of each ``grab()`` call on ``clock`` (seconds))
+        grab_ms: ([left, right] duration of each ``grab()`` call (milliseconds))
     """
     t0 = clock()
     ok_l = caps[0].grab()
@@ -154,28 +152,26 @@ def grab_retrieve(
 class CapturePairSource(Source):
     """A stereo source on two already-created ``cv2.VideoCapture`` objects.
 
-    Parameters
-    ----------
-    left, right : cv2.VideoCapture
-        Captures this source takes ownership of (released on close).
-    clock : {"monotonic", "stream"}
-        Where timestamps come from (module docstring).
-    finite : bool
-        True for files: both sides failing to grab is the end of the stream
-        (EndOfStreamError). False for devices: it is a lost stream (StreamLostError).
-    names : (str, str)
-        What each capture is (device or file), for messages.
-    fps : float or None
-        Frame rate used for ``index / fps`` timestamps when the stream has no clock
-        (default: the capture's own ``CAP_PROP_FPS``, else 30).
-    kind : str
-        Backend name reported in ``properties``.
-    decode : {"bgr", "grey", "ycbcr"}
-        What ``read()`` delivers (module docstring); :meth:`set_decode` changes it
-        before ``open()``.
+    ARGUMENTS
+        left, right: (cv2.VideoCapture)
+            Captures this source takes ownership of (released on close).
+        clock: ({"monotonic", "stream"})
+            Where timestamps come from (module docstring).
+        finite: (bool)
+            True for files: both sides failing to grab is the end of the stream
+            (EndOfStreamError). False for devices: it is a lost stream (StreamLostError).
+        names: ((str, str))
+            What each capture is (device or file), for messages.
+        fps: (float or None)
+            Frame rate used for ``index / fps`` timestamps when the stream has no clock
+            (default: the capture's own ``CAP_PROP_FPS``, else 30).
+        kind: (str)
+            Backend name reported in ``properties``.
+        decode: ({"bgr", "grey", "ycbcr"})
+            What ``read()`` delivers (module docstring); :meth:`set_decode` changes it
+            before ``open()``.
 
-    Notes
-    -----
+    NOTES
     One side failing while the other still delivers raises
     :class:`~stereodist.sources.base.SideLostError` naming that side; the pair index
     still advances, so a replayed file keeps its frame numbering.

@@ -57,12 +57,11 @@ def is_printf_pattern(pattern: str) -> bool:
 class ImageListPairSource(Source):
     """Two glob patterns (or two explicit lists of files), read with ``cv2.imread``.
 
-    Parameters
-    ----------
-    left, right : str or list of paths
-        A glob pattern or an explicit list of image files.
-    fps : float
-        Frame rate of the ``index / fps`` timestamps.
+    ARGUMENTS
+        left, right: (str or list of paths)
+            A glob pattern or an explicit list of image files.
+        fps: (float)
+            Frame rate of the ``index / fps`` timestamps.
     """
 
     kind = "images"

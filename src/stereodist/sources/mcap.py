@@ -67,12 +67,11 @@ def _decode(image_msg: dict[str, Any], where: str) -> np.ndarray:
 class McapSource(Source):
     """Replay the frame pairs of a recording.
 
-    Parameters
-    ----------
-    path : path
-        A ``.mcap`` file written by :class:`stereodist.outputs.mcap.McapRecorder`.
-    realtime : bool
-        Sleep so that pairs come at the recorded rate.
+    ARGUMENTS
+        path: (path)
+            A ``.mcap`` file written by :class:`stereodist.outputs.mcap.McapRecorder`.
+        realtime: (bool)
+            Sleep so that pairs come at the recorded rate.
     """
 
     kind = "mcap"
@@ -190,10 +189,9 @@ def iter_records(path: str | Path, topics: list[str] | None = None):
     A recording whose writer was killed (no summary, no footer) is read in recovery
     mode: record by record from the start, up to the last complete chunk
 
-    Raises
-    ------
-    SourceOpenError
-        The file is missing or not a readable MCAP file.
+    RAISES
+        SourceOpenError
+            The file is missing or not a readable MCAP file.
     """
     p = Path(path)
     if not p.is_file():

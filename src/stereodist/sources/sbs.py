@@ -30,10 +30,9 @@ def split_side_by_side(
 ) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
     """Split a side-by-side frame ``(H, 2W, 3)`` into contiguous ``(H, W, 3)`` halves.
 
-    Raises
-    ------
-    StreamLostError
-        When the width is odd (not a side-by-side frame).
+    RAISES
+        StreamLostError
+            When the width is odd (not a side-by-side frame).
     """
     w2 = frame.shape[1]
     if w2 % 2:
@@ -45,16 +44,15 @@ def split_side_by_side(
 class SideBySideCaptureSource(Source):
     """A side-by-side stereo source on one ``cv2.VideoCapture`` (device or file).
 
-    Parameters
-    ----------
-    capture : cv2.VideoCapture or None
-        The capture this source takes ownership of; subclasses create it in ``_open``.
-    finite : bool
-        True for a file (no frame = end of stream), False for a device (stream lost).
-    clock : {"monotonic", "stream"}
-        ``time.monotonic()`` at the grab (devices) or the file's ``CAP_PROP_POS_MSEC``.
-    name : str
-        What the capture is, for messages.
+    ARGUMENTS
+        capture: (cv2.VideoCapture or None)
+            The capture this source takes ownership of; subclasses create it in ``_open``.
+        finite: (bool)
+            True for a file (no frame = end of stream), False for a device (stream lost).
+        clock: ({"monotonic", "stream"})
+            ``time.monotonic()`` at the grab (devices) or the file's ``CAP_PROP_POS_MSEC``.
+        name: (str)
+            What the capture is, for messages.
     """
 
     kind = "sbs"

@@ -71,24 +71,23 @@ def _effects(value: Effects | str | None) -> Effects:
 class SimSource(Source):
     """The animated simulated scene as a stereo source (module docstring).
 
-    Parameters
-    ----------
-    fps : float
-        Simulated frame rate.
-    speed_mm_s : float, optional
-        Speed of the moving targets (overrides ``scene.speed_mm_s``).
-    n_frames : int, optional
-        Number of pairs (None: endless).
-    faults : str or list of Fault/str
-        ``"freeze:right:30-33+skew:12:50-60"`` or a list.
-    effects : Effects, "default" or "none"
-    seed : int
-        Noise seed (frame i uses ``frame_seed(seed, i)``).
-    rig : StereoRig, optional
-        The true rig (default ``seed_rig()``); also available as ``.rig``.
-    scene : AnimatedScene, optional
-    realtime, prerender, loop, workers, cache_dir, progress
-        See the module docstring.
+    ARGUMENTS
+        fps: (float)
+            Simulated frame rate.
+        speed_mm_s: (float, optional)
+            Speed of the moving targets (overrides ``scene.speed_mm_s``).
+        n_frames: (int, optional)
+            Number of pairs (None: endless).
+        faults: (str or list of Fault/str)
+            ``"freeze:right:30-33+skew:12:50-60"`` or a list.
+        effects: (Effects, "default" or "none")
+        seed: (int)
+            Noise seed (frame i uses ``frame_seed(seed, i)``).
+        rig: (StereoRig, optional)
+            The true rig (default ``seed_rig()``); also available as ``.rig``.
+        scene: (AnimatedScene, optional)
+        realtime, prerender, loop, workers, cache_dir, progress
+            See the module docstring.
     """
 
     kind = "sim"

@@ -68,27 +68,25 @@ def configure_v4l2(
 ) -> dict[str, dict[str, Any]]:
     """Set capture controls on an open capture, read each back, report what stuck.
 
-    Parameters
-    ----------
-    cap : cv2.VideoCapture
-        An open capture (any backend; on a video file nothing sticks, which is reported).
-    width, height, fps, fourcc
-        Requested format.
-    lock_exposure : bool
-        Switch auto-exposure off (manual exposure). ``exposure`` sets the value (driver
-        units) if given, else the current value is kept.
-    lock_focus, lock_white_balance : bool
-        Switch autofocus / auto white balance off.
-    buffer_size : int or None
-        Driver buffer count (1: always the latest frame).
+    ARGUMENTS
+        cap: (cv2.VideoCapture)
+            An open capture (any backend; on a video file nothing sticks, which is reported).
+        width, height, fps, fourcc
+            Requested format.
+        lock_exposure: (bool)
+            Switch auto-exposure off (manual exposure). ``exposure`` sets the value (driver
+            units) if given, else the current value is kept.
+        lock_focus, lock_white_balance: (bool)
+            Switch autofocus / auto white balance off.
+        buffer_size: (int or None)
+            Driver buffer count (1: always the latest frame).
 
-    Returns
-    -------
-    dict
-        ``{control: {"requested", "actual", "accepted", "ok"}}``: ``accepted`` is what
-        ``set()`` returned, ``ok`` whether the value read back equals the request (the
-        truth; some drivers apply a control and still return False). Fourcc values are
-        text.
+    RETURNED VALUE
+        dict
+            ``{control: {"requested", "actual", "accepted", "ok"}}``: ``accepted`` is what
+            ``set()`` returned, ``ok`` whether the value read back equals the request (the
+            truth; some drivers apply a control and still return False). Fourcc values are
+            text.
     """
     controls: dict[str, dict[str, Any]] = {}
     code = cv2.VideoWriter_fourcc(*fourcc)
@@ -138,16 +136,15 @@ def open_v4l2(device: int | str, *, role: str) -> cv2.VideoCapture:
 class UsbStereoSource(CapturePairSource):
     """Two USB cameras (V4L2), MJPG, synchronised grab-then-retrieve.
 
-    Parameters
-    ----------
-    left, right : int or str
-        Device index (``0`` for ``/dev/video0``) or path.
-    width, height, fps, fourcc : requested format (default 640x480 MJPG at 30 fps)
-    lock_exposure, exposure, lock_focus, lock_white_balance, buffer_size
-        See :func:`configure_v4l2`.
-    decode : {"bgr", "grey", "ycbcr"}
-        What ``read()`` delivers (:mod:`stereodist.sources.capture`): ``"grey"`` takes the
-        MJPG buffers undecoded (``CAP_PROP_CONVERT_RGB = 0``) and decodes their luma only.
+    ARGUMENTS
+        left, right: (int or str)
+            Device index (``0`` for ``/dev/video0``) or path.
+        width, height, fps, fourcc: (requested format (default 640x480 MJPG at 30 fps))
+        lock_exposure, exposure, lock_focus, lock_white_balance, buffer_size
+            See :func:`configure_v4l2`.
+        decode: ({"bgr", "grey", "ycbcr"})
+            What ``read()`` delivers (:mod:`stereodist.sources.capture`): ``"grey"`` takes the
+            MJPG buffers undecoded (``CAP_PROP_CONVERT_RGB = 0``) and decodes their luma only.
     """
 
     kind = "usb"

@@ -33,18 +33,17 @@ from stereodist.sources.pacing import Pacer
 class VideoPairSource(CapturePairSource):
     """Two video files (any container/codec OpenCV's FFMPEG backend decodes).
 
-    Parameters
-    ----------
-    left, right : path
-        The two files.
-    fps : float, optional
-        Overrides the files' frame rate for timestamps when a file has no clock.
-    decode : {"bgr", "grey", "ycbcr"}
-        What ``read()`` delivers (:mod:`stereodist.sources.capture`): ``"grey"`` decodes
-        only the luma of MJPG files.
-    realtime : bool
-        Deliver the pairs at the files' pace (module docstring); settable before
-        ``open()``.
+    ARGUMENTS
+        left, right: (path)
+            The two files.
+        fps: (float, optional)
+            Overrides the files' frame rate for timestamps when a file has no clock.
+        decode: ({"bgr", "grey", "ycbcr"})
+            What ``read()`` delivers (:mod:`stereodist.sources.capture`): ``"grey"`` decodes
+            only the luma of MJPG files.
+        realtime: (bool)
+            Deliver the pairs at the files' pace (module docstring); settable before
+            ``open()``.
     """
 
     kind = "video"

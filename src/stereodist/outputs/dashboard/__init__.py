@@ -259,27 +259,25 @@ class _DashboardServer(GuardedServer):
 class DashboardPublisher(PublisherBase):
     """Serve the dashboard page and stream to it (see the module docstring).
 
-    Parameters
-    ----------
-    host, port : str, int
-        Where to listen (``port=0``: a free port; see :attr:`port`).
-    rig : StereoRig
-        The rig measured with (its calibration verdict is shown; its left camera
-        projects the targets into the picture).
-    token : str, optional
-        Required from clients when ``host`` is not loopback (generated when not given).
-    image_fps, image_max_width, jpeg_quality
-        The pictures' rate (at most; a picture goes with every message while the
-        worker keeps up), size and quality.
-    queue_size, max_clients
-        Per-client message queue (oldest dropped) and the number of pages at once.
-    history_s
-        How much of the past a page gets when it connects (s; the chart's span).
+    ARGUMENTS
+        host, port: (str, int)
+            Where to listen (``port=0``: a free port; see :attr:`port`).
+        rig: (StereoRig)
+            The rig measured with (its calibration verdict is shown; its left camera
+            projects the targets into the picture).
+        token: (str, optional)
+            Required from clients when ``host`` is not loopback (generated when not given).
+        image_fps, image_max_width, jpeg_quality
+            The pictures' rate (at most; a picture goes with every message while the
+            worker keeps up), size and quality.
+        queue_size, max_clients
+            Per-client message queue (oldest dropped) and the number of pages at once.
+        history_s
+            How much of the past a page gets when it connects (s; the chart's span).
 
-    Raises
-    ------
-    InputError
-        Bad limits, a bad token, or the address cannot be bound.
+    RAISES
+        InputError
+            Bad limits, a bad token, or the address cannot be bound.
     """
 
     def __init__(
