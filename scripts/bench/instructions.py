@@ -37,7 +37,11 @@ Method (docs/live.md, "Instruction budget"):
   (uninstrumented) ``run_live`` runs, printed apart;
   ``other`` is the total minus the stages (loop, Python glue). The plain runs
   set the watchdog's timeout out of reach (valgrind runs ~50x slower than the CPU:
-  every pair would be ``stale`` and restart the full-image searches). The
+  every pair would be ``stale`` and restart the full-image searches), and their
+  source ends after the run's N (M) pairs, so the capture thread decodes exactly those:
+  reading ahead it decoded 1 or 2 pairs more, as the threads' timing fell, which moved
+  the per-pair figure by a few per cent from run to run. Every counted run has
+  ``PYTHONHASHSEED=0`` (string hashing decides dict and set layouts). The
   instrumented runs read and measure on one thread (``source.read()`` then
   ``MeasurementPipeline.process``, what ``run_live`` does on two): callgrind's inclusive
   cost of a call would otherwise include the capture thread's decoding that ran
@@ -286,8 +290,22 @@ def child(args: argparse.Namespace) -> None:
         if args.kind == "markers":
             _calibrate_marker_refine(st, rig, root, args.calib_calls)
     elif args.path == "sparse":
+        from stereodist.errors import EndOfStreamError
         from stereodist.live.runner import run_live
         from stereodist.live.safety import SafetyConfig
+
+        class Exactly(VideoPairSource):
+            """The video's first n pairs, then its end: the capture thread decodes n
+            pairs whatever the threads' timing (reading ahead, it decoded n + 1 or n + 2
+            before the run stopped: one pair's decode more or less in a run)."""
+
+            def _read(self, index: int) -> Any:
+                if index >= args.n:
+                    raise EndOfStreamError("the run's pairs are read")
+                return super()._read(index)
+
+        src.close()
+        src = Exactly(root / "left.avi", root / "right.avi")
 
         # the watchdog is a wall-clock rule: under valgrind (~50x slower than the CPU)
         # every pair would be "stale" and restart the targets' full-image search
@@ -516,7 +534,7 @@ def run_one(
         cmd += ["--switch-interval", str(switch_interval)]
     if instrumented:
         cmd.append("--instrumented")
-    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", PYTHONHASHSEED="0")
     r = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if r.returncode != 0:
         raise RuntimeError(f"{tag}: exit {r.returncode}\n{r.stderr[-3000:]}")
