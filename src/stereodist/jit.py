@@ -45,6 +45,14 @@ def kernel(fn: F) -> F:
     return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)  # type: ignore[return-value]
 
 
+def inline_kernel(fn: F) -> F:
+    """:func:`kernel` inlined into the kernels that call it (numba's ``inline="always"``:
+    its body is compiled into each caller, no call per use). For the few-line helpers a
+    kernel calls in its inner loop (a bilinear sample, an undistortion): as a call they
+    cost ~5-10 % of the loop. Called from Python it is an ordinary kernel."""
+    return numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(fn)  # type: ignore[return-value]
+
+
 def warm(fn: Callable[..., Any], *example: Any) -> None:
     """Compile ``fn`` (a :func:`kernel`) for the argument types of ``example`` now,
     by calling it once (once per process and kernel; later calls return at once)."""

@@ -44,7 +44,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from stereodist.jit import kernel
+from stereodist.jit import inline_kernel, kernel
 
 __all__ = [
     "bilinear",
@@ -117,7 +117,7 @@ def sample_replicate_k(
     return (1.0 - ay) * ((1.0 - ax) * p00 + ax * p01) + ay * ((1.0 - ax) * p10 + ax * p11)
 
 
-@kernel
+@inline_kernel
 def sample_inside_k(img: NDArray, wx0: int, wy0: int, x: float, y: float) -> float:
     """:func:`sample_replicate_k` at window coordinates (x, y) >= 0 whose four
     neighbours lie inside the window (the caller checked: no clamping; unsigned
@@ -136,7 +136,7 @@ def sample_inside_k(img: NDArray, wx0: int, wy0: int, x: float, y: float) -> flo
     return (1.0 - ay) * ((1.0 - ax) * p00 + ax * p01) + ay * ((1.0 - ax) * p10 + ax * p11)
 
 
-@kernel
+@inline_kernel
 def sample_u8_cv_k(
     image: NDArray[np.uint8], x0: int, y0: int, w: int, h: int, px: np.float32, py: np.float32
 ) -> int:

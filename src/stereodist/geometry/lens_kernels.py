@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from stereodist.jit import kernel
+from stereodist.jit import inline_kernel, kernel
 
 LENS_LEN = 37
 _CACHE: dict[int, tuple[Any, NDArray[np.float64]]] = {}
@@ -146,7 +146,7 @@ def project_normalised_k(lens: NDArray[np.float64], x: float, y: float) -> tuple
     return xd * lens[0] + lens[2], yd * lens[1] + lens[3]
 
 
-@kernel
+@inline_kernel
 def undistort_point_k(
     u: float, v: float, lens: NDArray[np.float64], max_iter: int, eps: float
 ) -> tuple[float, float]:
