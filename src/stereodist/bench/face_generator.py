@@ -316,23 +316,47 @@ def opening_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:  # pragma: no cover - a benchmark script
-    import sys
+def main(argv: list[str] | None = None) -> None:  # pragma: no cover - a benchmark script
+    """``python -m stereodist.bench.face_generator [coverage|occlusion|opening] [PHOTOS]``."""
+    import argparse
 
+    ap = argparse.ArgumentParser(
+        prog="python -m stereodist.bench.face_generator",
+        description="face-mouth over the face-appearance generator (stereodist.sim.faces):"
+        " a Markdown table and a summary line (docs/mouth.md)",
+    )
+    ap.add_argument(
+        "figure",
+        nargs="?",
+        default="coverage",
+        choices=("coverage", "occlusion", "opening"),
+        help="coverage: VALID within 2σ, lips confirmed; occlusion: a hand, cup, straw in"
+        " front of the lips; opening: mouth_open_mm on rendered open mouths",
+    )
+    ap.add_argument(
+        "photos",
+        nargs="?",
+        default=None,
+        help="comma-separated photos of stereodist.sim.faces.PHOTOS (default: the figure's)",
+    )
+    a = ap.parse_args(argv)
     from stereodist.sim import seed_rig
+    from stereodist.sim.faces import PHOTOS
 
-    what = sys.argv[1] if len(sys.argv) > 1 else "coverage"
-    photos = tuple(sys.argv[2].split(",")) if len(sys.argv) > 2 else None
+    kw: dict[str, Any] = {}
+    if a.photos:
+        photos = tuple(p.strip() for p in a.photos.split(",") if p.strip())
+        unknown = [p for p in photos if p not in PHOTOS]
+        if unknown or not photos:
+            ap.error(f"unknown photo(s) {unknown} (known: {', '.join(PHOTOS)})")
+        kw["photos"] = photos
     rig = seed_rig()
-    kw = {} if photos is None else {"photos": photos}
-    if what == "coverage":
+    if a.figure == "coverage":
         print(coverage_table(coverage(rig, **kw)))
-    elif what == "occlusion":
+    elif a.figure == "occlusion":
         print(occlusion_table(occlusion(rig, **kw)))
-    elif what == "opening":
-        print(opening_table(opening(rig, **kw)))
     else:
-        raise SystemExit(f"unknown figure {what!r} (coverage, occlusion, opening)")
+        print(opening_table(opening(rig, **kw)))
 
 
 if __name__ == "__main__":  # pragma: no cover

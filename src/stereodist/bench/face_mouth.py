@@ -293,9 +293,12 @@ def accuracy_grid(
 
 
 def speed(rig: StereoRig, *, pairs: int = 60, models_dir: str | None = None) -> dict[str, float]:
-    """Pairs per second of ``face-mouth`` (tracked crop, one thread) on one rendered
-    head-on pair at 15 cm, against the same pairs' two landmark-model runs alone (the
-    floor the target cannot beat)."""
+    """Pairs per second by CPU time (``time.process_time``: other processes on the
+    machine do not count) of ``face-mouth`` (tracked crop, one OpenCV thread) on one
+    rendered head-on pair at 15 cm, against the same pairs' two landmark-model runs
+    alone; ``load``: the machine's 1-minute load average meanwhile."""
+    import os
+
     from stereodist.geometry.sparse_stereo import SparseStereo
     from stereodist.targets.face_mouth import FaceMouthTarget
 
@@ -305,17 +308,19 @@ def speed(rig: StereoRig, *, pairs: int = 60, models_dir: str | None = None) -> 
         st = SparseStereo(rig)
         t = FaceMouthTarget(models_dir=models_dir)
         left, right = render_face(rig, FaceScene((30.0, 15.0, 150.0)))
-        t.locate(left, right, st)
-        t0 = time.perf_counter()
+        for _ in range(3):
+            t.locate(left, right, st)
+        t0 = time.process_time()
         for _ in range(pairs):
             t.locate(left, right, st)
-        full = (time.perf_counter() - t0) / pairs
-        crops = [t._crop["left"], t._crop["right"]]
-        t0 = time.perf_counter()
+        full = (time.process_time() - t0) / pairs
+        crops = [t.crops["left"], t.crops["right"]]
+        assert crops[0] is not None and crops[1] is not None
+        t0 = time.process_time()
         for _ in range(pairs):
             t.models.landmarks(left, crops[0])
             t.models.landmarks(right, crops[1])
-        lm = (time.perf_counter() - t0) / pairs
+        lm = (time.process_time() - t0) / pairs
     finally:
         cv2.setNumThreads(prev)
     return {
@@ -323,6 +328,7 @@ def speed(rig: StereoRig, *, pairs: int = 60, models_dir: str | None = None) -> 
         "ms_per_pair": 1000 * full,
         "landmarks_only_ms": 1000 * lm,
         "overhead_ratio": full / lm,
+        "load": os.getloadavg()[0],
     }
 
 
@@ -396,26 +402,52 @@ def occlusion_table(
     return "\n".join(lines)
 
 
-def main() -> None:  # pragma: no cover - a benchmark script
-    """``python -m stereodist.bench.face_mouth [curved|flat|occlusion]``: print the
-    grid table and the speed (or the occlusion table)."""
-    import sys
+def main(argv: list[str] | None = None) -> None:  # pragma: no cover - a benchmark script
+    """``python -m stereodist.bench.face_mouth [curved|flat|occlusion] [--pairs N]
+    [--no-speed | --speed-only]``: the grid table and the speed (or the occlusion
+    table). ``--help`` says so."""
+    import argparse
+
+    ap = argparse.ArgumentParser(
+        prog="python -m stereodist.bench.face_mouth",
+        description="face-mouth on a rendered astronaut face: the accuracy grid (yaw 0-50°,"
+        " pitch 30/50°, 80-250 mm) against the exact truth, then the speed (CPU time per"
+        " pair of FaceMouthTarget.locate on one thread, tracked, against the two"
+        " landmark-model runs alone); or the occlusion table.",
+    )
+    ap.add_argument(
+        "surface",
+        nargs="?",
+        default="curved",
+        choices=("curved", "flat", "occlusion"),
+        help="curved: the simulator's curved face (hand-marked mouth); flat: the photo on a"
+        " plane (the model's own mouth); occlusion: a 40 mm square in front of the lips",
+    )
+    ap.add_argument("--pairs", type=int, default=60, help="pairs timed for the speed (60)")
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--no-speed", action="store_true", help="the grid only")
+    g.add_argument("--speed-only", action="store_true", help="the speed only")
+    a = ap.parse_args(argv)
+    if a.pairs < 1:
+        ap.error(f"--pairs must be >= 1, got {a.pairs}")
 
     from stereodist.sim import seed_rig
 
     rig = seed_rig()
-    surface = sys.argv[1] if len(sys.argv) > 1 else "curved"
-    if surface == "occlusion":
+    if a.surface == "occlusion":
         print(occlusion_table(rig))
         return
-    rows = accuracy_grid(rig, pitches_deg=(30, 50), surface=surface)
-    print(f"surface: {surface}\n")
-    print(grid_table(rows), flush=True)
-    s = speed(rig)
+    if not a.speed_only:
+        rows = accuracy_grid(rig, pitches_deg=(30, 50), surface=a.surface)
+        print(f"surface: {a.surface}\n")
+        print(grid_table(rows), flush=True)
+    if a.no_speed:
+        return
+    s = speed(rig, pairs=a.pairs)
     print(
-        f"\nface-mouth: {s['pairs_per_s']:.1f} pairs/s ({s['ms_per_pair']:.1f} ms per pair, one"
-        f" thread); the two landmark-model runs alone: {s['landmarks_only_ms']:.1f} ms"
-        f" (target / models = {s['overhead_ratio']:.2f})"
+        f"\nface-mouth: {s['pairs_per_s']:.1f} pairs/s by CPU time ({s['ms_per_pair']:.1f} ms"
+        f" per pair, one thread, load {s['load']:.1f}); the landmark-model runs alone:"
+        f" {s['landmarks_only_ms']:.1f} ms (target / models = {s['overhead_ratio']:.2f})"
     )
 
 

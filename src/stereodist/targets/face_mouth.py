@@ -189,6 +189,11 @@ class FaceMouthTarget:
         self._seen = None
 
     @property
+    def crops(self) -> dict[str, FaceCrop | None]:
+        """The face crop each view carries to the next pair (None: none yet)."""
+        return dict(self._crop)
+
+    @property
     def mouth_state(self) -> str | None:
         """The hysteresis state (``"open"``, ``"closed"`` or None) as last updated."""
         return self.state.state
