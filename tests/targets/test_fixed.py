@@ -165,3 +165,36 @@ def test_cross_check_flags_only_a_trusted_disagreeing_face():
     v = cross_check(taught, cov_t, hidden)
     assert v.flag is None and v.summary["state"] == "unavailable"
     assert cross_check(taught, cov_t, Observation("face-mouth")).summary["state"] == "unavailable"
+
+
+def test_cross_check_sees_a_slip_across_a_thin_covariance():
+    """A face ± thin along one axis (stereo depth across the face) and long along the
+    others: a 3 mm difference along the thin axis is 1.4 σ along the difference when
+    it also has a 6 mm part along a long axis, but far outside the ellipsoid."""
+    from stereodist.targets.fixed import CHECK_K, CHECK_K_3D
+
+    taught = np.array([0.0, 50.0, 150.0])
+    cov_t = np.eye(3) * 0.1**2
+    cov_f = np.diag([0.5, 5.0, 5.0]) ** 2  # thin along x
+    off = np.array([3.0, 6.0, 0.0])
+    face = Observation("face-mouth", xyz_mm=taught + off, cov_mm=cov_f)
+    v = cross_check(taught, cov_t, face)
+    C = cov_t + cov_f
+    u = off / np.linalg.norm(off)
+    assert np.linalg.norm(off) / np.sqrt(u @ C @ u) < CHECK_K  # the 1D test alone: agree
+    m = np.sqrt(off @ np.linalg.solve(C, off))
+    assert v.summary["mahalanobis"] == pytest.approx(m, abs=0.01) and m > CHECK_K_3D
+    assert v.flag is not None and "Mahalanobis" in v.flag
+    # the same size along the long axes only: inside the ellipsoid, agree
+    ok = Observation("face-mouth", xyz_mm=taught + np.array([0.0, 6.0, 6.0]), cov_mm=cov_f)
+    assert cross_check(taught, cov_t, ok).flag is None
+
+
+def test_the_ellipsoid_threshold_has_the_one_dimensional_tail():
+    """CHECK_K_3D: the χ² (3 dof) quantile whose tail equals CHECK_K σ's two-sided one."""
+    from scipy.stats import chi2, norm
+
+    from stereodist.targets.fixed import CHECK_K, CHECK_K_3D
+
+    p = 2 * norm.sf(CHECK_K)
+    assert CHECK_K_3D == pytest.approx(np.sqrt(chi2.isf(p, 3)), abs=0.005)

@@ -66,6 +66,14 @@ SCHEMA_NAME = SCHEMA.split("/")[0]
 # combined σ apart (along their difference). 3 keeps false alarms rare (a Gaussian's
 # 3σ tail is 0.3 %) while a 10 mm slip is far outside the head-on landmark ± (docs/mouth.md).
 CHECK_K = 3.0
+# ... or when the difference lies outside their combined covariance ellipsoid: the
+# Mahalanobis distance beyond CHECK_K_3D, the χ² (3 degrees of freedom) quantile with
+# the same tail as CHECK_K σ in one dimension (0.27 %: sqrt(14.16) = 3.76). The face's
+# ± is thin across the face (stereo depth) and long along it (where the model puts
+# the mouth): a slip across the face is caught there even when the σ along the
+# difference is long. Over the face generator's 186 VALID readings the true mouth's
+# Mahalanobis distance was at most 3.10 (median 0.47; docs/mouth.md)
+CHECK_K_3D = 3.76
 # the face check unavailable for this long (s, source clock) is itself a reason
 CHECK_TIMEOUT_S = 5.0
 
@@ -463,6 +471,7 @@ def cross_check(
     face: Observation,
     *,
     k: float = CHECK_K,
+    k_3d: float = CHECK_K_3D,
     name: str = "mouth",
 ) -> CheckVerdict:
     """Compare a taught point with a face-mouth observation.
@@ -470,13 +479,15 @@ def cross_check(
     The check speaks only when the face mouth is found (``xyz_mm`` set) and carries no
     flag of its own (an occluded or untrusted landmark mouth proves nothing). The
     disagreement is the distance |a - b| against the σ of that distance along the
-    difference, ``σ_d = sqrt(uᵀ (C_a + C_b) u)``; it is flagged beyond ``k σ_d``.
+    difference, ``σ_d = sqrt(uᵀ (C_a + C_b) u)``; it is flagged beyond ``k σ_d``, or
+    when its Mahalanobis distance ``sqrt(dᵀ (C_a + C_b)⁻¹ d)`` exceeds ``k_3d`` (the
+    covariance is thin across the face, long along it: :data:`CHECK_K_3D`).
 
     name: the taught point's name (in the reason ``mouth:<name>: ...``).
 
     RETURNED VALUE
         CheckVerdict with summary ``{"state": "agree"|"disagree"|"unavailable",
-        "distance_mm", "sigma_mm", "why"}``.
+        "distance_mm", "sigma_mm", "mahalanobis", "why"}``.
     """
     if face.xyz_mm is None or face.cov_mm is None:
         return CheckVerdict({"state": "unavailable", "why": face.note or "no face"}, None)
@@ -488,11 +499,20 @@ def cross_check(
     C = np.asarray(taught_cov, np.float64) + np.asarray(face.cov_mm, np.float64)
     u = diff / d if d > 0 else np.array([0.0, 0.0, 1.0])
     s = float(np.sqrt(max(u @ C @ u, 1e-12)))
-    summary = {"distance_mm": round(d, 3), "sigma_mm": round(s, 3)}
-    if d > k * s:
+    try:
+        m = float(np.sqrt(max(float(diff @ np.linalg.solve(C, diff)), 0.0)))
+    except np.linalg.LinAlgError:  # a singular combined covariance: no ellipsoid test
+        m = 0.0
+    summary = {"distance_mm": round(d, 3), "sigma_mm": round(s, 3), "mahalanobis": round(m, 2)}
+    if d > k * s or m > k_3d:
+        why = (
+            f"more than {k:g} x its σ {s:.1f} mm"
+            if d > k * s
+            else f"outside the ± ellipsoid: Mahalanobis {m:.1f} > {k_3d:g}; σ along it {s:.1f} mm"
+        )
         return CheckVerdict(
             {"state": "disagree", **summary},
             f"mouth:{name}: the face landmarks put the mouth {d:.1f} mm from the taught point"
-            f" (more than {k:g} x its σ {s:.1f} mm): helmet slipped or head moved",
+            f" ({why}): helmet slipped or head moved",
         )
     return CheckVerdict({"state": "agree", **summary}, None)
