@@ -54,15 +54,25 @@ def test_a_taught_point_10_mm_off_is_caught_within_1_s(scene):
     states = [o.extra["check"]["state"] for _, o in res]
     assert "agree" in states and "disagree" not in states, states
     assert not any(f[1].startswith("mouth:") for _, o in res for f in o.flags)
-    # the helmet slipped 10 mm sideways (across the line of sight: the face's σ there is
-    # ~3 mm at this 56° view; 10 mm down-forward, along the receding face, it is ~5.5 mm
-    # and a 3σ check does not catch it: docs/mouth.md)
-    off = m + np.array([10.0, 0.0, 0.0])
-    slipped = FixedTarget.from_spec(f"{off[0]},{off[1]},{off[2]},sigma=0.3,check=face")
-    res = _run(slipped, start, st)
-    caught = [t["t_left_s"] for t, o in res if o.extra["check"]["state"] == "disagree"]
-    assert caught and caught[0] <= 1.0, [o.extra["check"] for _, o in res]
-    first = next(o for t, o in res if t["t_left_s"] == caught[0])
+    # the helmet slipped 10 mm: sideways (across the line of sight, the face's σ there
+    # ~3 mm at this 56-63° view), down-forward and up-back (along the receding face:
+    # σ ~5.5 mm along the difference, but outside the ± ellipsoid, which is thin across
+    # the face), caught on the first pair. Not caught: 10 mm along the camera's axis
+    # (0, 0, ±10): Mahalanobis 2.2-2.4 < 3.76 (docs/mouth.md, Limitations)
+    firsts = {}
+    for name, dv in {
+        "+x": (10.0, 0.0, 0.0),
+        "-x": (-10.0, 0.0, 0.0),
+        "down-forward": (0.0, 7.07, 7.07),
+        "up-back": (0.0, -7.07, -7.07),
+    }.items():
+        off = m + np.array(dv)
+        slipped = FixedTarget.from_spec(f"{off[0]},{off[1]},{off[2]},sigma=0.3,check=face")
+        res = _run(slipped, start, st)
+        caught = [t["t_left_s"] for t, o in res if o.extra["check"]["state"] == "disagree"]
+        assert caught and caught[0] <= 1.0, (name, [o.extra["check"] for _, o in res])
+        firsts[name] = next(o for t, o in res if t["t_left_s"] == caught[0])
+    first = firsts["+x"]
     assert any("the face landmarks put the mouth" in r for _, r in first.flags)
     # the share of pairs where the check could speak is in every message
     share = res[-1][1].extra["check"]["available_share"]

@@ -227,6 +227,42 @@ def test_occluders_10_to_30_mm_in_front_are_never_valid_far_off(setup, z):
                 assert np.linalg.norm(o.xyz_mm - r.mouth) <= 2.0, (kind, gap)
 
 
+def test_a_steady_face_runs_the_model_in_one_view_and_still_sees_occluders(setup):
+    """After STEADY_PAIRS tracked pairs with the lips seen, the landmark model runs in
+    one view a pair (the other's landmarks moved by its motion): the readings stay
+    within 2σ of the true mouth (σ along the error, 3D), and a hand, a cup or a straw
+    arriving 10-30 mm in front of the lips then is never VALID more than 2 mm off (the
+    images are matched both ways every pair; the model's second view is no part of
+    the visibility check)."""
+    from stereodist.targets.face_mouth import STEADY_PAIRS
+
+    rig, st = setup
+    face = make_face((*_photos("qian"), "astronaut")[0])
+    m = np.array([25.0, 20.0, 150.0])
+    clean = [render_face(rig, face, m, seed=10 + k) for k in range(STEADY_PAIRS + 3)]
+
+    def steady() -> tuple[FaceMouthTarget, list]:
+        t = FaceMouthTarget()
+        return t, [t.locate(r.left, r.right, st)[0] for r in clean]
+
+    t, obs = steady()
+    assert t.stats["one_view"] >= 2, t.stats
+    assert [o.extra["model_views"] for o in obs[-2:]] != ["both", "both"]
+    for r, o in zip(clean, obs, strict=True):
+        assert o.xyz_mm is not None and not o.flags, o.flags
+        e = o.xyz_mm - r.mouth
+        s = np.sqrt(e @ o.cov_mm @ e) / np.linalg.norm(e)
+        assert np.linalg.norm(e) <= 2.0 * s, (np.linalg.norm(e), s)
+    for kind in ("hand", "cup", "straw"):
+        for gap in (10.0, 30.0):
+            t, _ = steady()
+            occ = occluder(rig, kind, m, gap_mm=gap, seed=int(gap))
+            r = render_face(rig, face, m, occluders=(occ,), seed=2)
+            o = t.locate(r.left, r.right, st)[0]
+            if o.xyz_mm is not None and not o.flags:
+                assert np.linalg.norm(o.xyz_mm - r.mouth) <= 2.0, (kind, gap)
+
+
 def test_mouth_open_mm_and_state_on_rendered_mouths(setup):
     """Rendered open mouths (the generator's exact inner-lip gap), 150 and 250 mm,
     head-on: mouth_open_mm within 2 mm of the truth for 10-40 mm gaps; open/closed right
@@ -245,6 +281,24 @@ def test_mouth_open_mm_and_state_on_rendered_mouths(setup):
             if gap > 0:
                 assert abs(msg["mouth_open_mm"] - face.open_mm) <= 2.0, (gap, z, msg)
                 assert msg["mouth_open_sigma_mm"] > 0
+
+
+def test_two_views_that_disagree_on_the_gap_give_no_number(setup):
+    """The astronaut (pink lips on pale skin) opened 20 mm at 150 mm: one view finds
+    the opening's lower edge 5-6 mm short (15.1 mm against the true 20.7), the other
+    does not (21.2). The gap is then unknown with the reason, not a wrong number (it
+    read 14.7 mm "open" when one view a pair was measured)."""
+    rig, st = setup
+    face = make_face("astronaut", open_mm=20.0)
+    r = render_face(rig, face, (20.0, 10.0, 150.0), seed=170)
+    o = FaceMouthTarget().locate(r.left, r.right, st)[0]
+    views = o.extra["gap_views_mm"]
+    assert isinstance(views["left"], float) and isinstance(views["right"], float), views
+    assert abs(views["left"] - views["right"]) > 2.0, views
+    assert o.message["mouth_open_mm"] is None and o.message["mouth_state"] is None
+    assert o.extra["gap_from"].startswith("views disagree"), o.extra["gap_from"]
+    # one view was right: the gate costs that reading rather than risk the other
+    assert min(abs(v - face.open_mm) for v in views.values()) <= 2.0
 
 
 def test_a_close_tilted_face_is_found_from_scratch(setup):

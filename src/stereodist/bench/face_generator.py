@@ -51,6 +51,13 @@ class CoverageRow:
     valid: bool
     lips: float
     note: str = ""
+    # the mouth's own 3D error (mm) and its error / σ along it (the distance to a cup
+    # out along the normal hardly sees a lateral error: these do)
+    error_3d_mm: float | None = None
+    k_3d: float | None = None
+    # the Mahalanobis distance of the error (what check=face's test of a taught point
+    # at the true mouth, σ 0.3 mm, would see)
+    m_3d: float | None = None
 
 
 def coverage(
@@ -92,6 +99,10 @@ def coverage(
                     u = dv / dist
                     s = float(np.sqrt(u @ o.cov_mm @ u))
                     e = dist - CUP_OUT_MM
+                    e3 = o.xyz_mm - r.mouth
+                    n3 = float(np.linalg.norm(e3))
+                    k3 = n3 / float(np.sqrt(e3 @ o.cov_mm @ e3 / max(n3, 1e-9) ** 2))
+                    m3 = float(np.sqrt(e3 @ np.linalg.solve(o.cov_mm + 0.09 * np.eye(3), e3)))
                     rows.append(
                         CoverageRow(
                             photo,
@@ -105,6 +116,9 @@ def coverage(
                             not o.flags,
                             float(o.extra.get("lips_confirmed", 0.0)),
                             "; ".join(f for _, f in o.flags),
+                            n3,
+                            k3,
+                            m3,
                         )
                     )
     return rows
@@ -127,6 +141,17 @@ def coverage_summary(rows: list[CoverageRow]) -> dict[str, Any]:
         if valid
         else math.nan,
         "lips_confirmed_clean": float(np.mean([r.valid for r in clean])) if clean else math.nan,
+        "within_2sigma_3d": float(np.mean([r.k_3d <= 2 for r in valid if r.k_3d is not None]))
+        if valid
+        else math.nan,
+        "worst_k_3d": max((r.k_3d for r in valid if r.k_3d is not None), default=math.nan),
+        "worst_m_3d": max((r.m_3d for r in valid if r.m_3d is not None), default=math.nan),
+        "m_3d_beyond_3_76": sum(r.m_3d > 3.76 for r in valid if r.m_3d is not None),
+        "median_error_3d_mm": float(
+            np.median([r.error_3d_mm for r in valid if r.error_3d_mm is not None])
+        )
+        if valid
+        else math.nan,
     }
 
 
@@ -152,6 +177,10 @@ def coverage_table(rows: list[CoverageRow]) -> str:
         f" within 2σ, {s['beyond_4sigma']} beyond 4σ (worst {s['worst_k']:.2f}σ), median"
         f" |error| {s['median_abs_error_mm']:.2f} mm; lips confirmed on"
         f" {100 * s['lips_confirmed_clean']:.1f} % of clean frames at 100-250 mm, tilt <= 20°",
+        f"the mouth in 3D (VALID): {100 * s['within_2sigma_3d']:.1f} % within 2σ along its"
+        f" error, worst {s['worst_k_3d']:.2f}σ, median |error| {s['median_error_3d_mm']:.2f} mm;"
+        f" Mahalanobis distance worst {s['worst_m_3d']:.2f}, beyond 3.76 (check=face's"
+        f" threshold) on {s['m_3d_beyond_3_76']}",
     ]
     return "\n".join(lines)
 
@@ -163,9 +192,12 @@ def occlusion(
     distances_mm: tuple[float, ...] = (250.0, 180.0, 120.0, 90.0),
     kinds: tuple[str, ...] = ("hand", "cup", "straw"),
     gaps_mm: tuple[float, ...] = (3.0, 5.0, 8.0, 10.0, 15.0, 20.0, 30.0),
+    clean_pairs: int = 1,
     models_dir: str | None = None,
 ) -> list[dict[str, Any]]:
-    """One clean pair, then the occluded one (module docstring): rows of photo, z,
+    """``clean_pairs`` clean pairs (each with its own noise; from
+    :data:`~stereodist.targets.face_mouth.STEADY_PAIRS` + 1 on, the landmark model runs
+    in one view a pair), then the occluded one (module docstring): rows of photo, z,
     kind, gap, ``valid``, ``error_mm`` (None: no reading)."""
     from stereodist.geometry.sparse_stereo import SparseStereo
     from stereodist.sim.faces import make_face, occluder, render_face
@@ -177,13 +209,14 @@ def occlusion(
         face = make_face(photo, models_dir=models_dir)
         for z in distances_mm:
             m = np.array([20.0, 10.0, z])
-            clean = render_face(rig, face, m, seed=1)
+            clean = [render_face(rig, face, m, seed=1 + k) for k in range(max(clean_pairs, 1))]
             for kind in kinds:
                 for gap in gaps_mm:
                     t = FaceMouthTarget(models_dir=models_dir)
-                    t.locate(clean.left, clean.right, st)
+                    for c in clean:
+                        t.locate(c.left, c.right, st)
                     occ = occluder(rig, kind, m, gap_mm=gap, seed=int(gap))
-                    r = render_face(rig, face, m, occluders=(occ,), seed=2)
+                    r = render_face(rig, face, m, occluders=(occ,), seed=1 + len(clean))
                     o = t.locate(r.left, r.right, st)[0]
                     err = None if o.xyz_mm is None else float(np.linalg.norm(o.xyz_mm - r.mouth))
                     out.append(
@@ -339,7 +372,16 @@ def main(argv: list[str] | None = None) -> None:  # pragma: no cover - a benchma
         default=None,
         help="comma-separated photos of stereodist.sim.faces.PHOTOS (default: the figure's)",
     )
+    ap.add_argument(
+        "--clean-pairs",
+        type=int,
+        default=1,
+        help="occlusion: clean pairs before the occluded one (1; 5: the steady face, the"
+        " landmark model in one view a pair)",
+    )
     a = ap.parse_args(argv)
+    if a.clean_pairs < 1:
+        ap.error(f"--clean-pairs must be >= 1, got {a.clean_pairs}")
     from stereodist.sim import seed_rig
     from stereodist.sim.faces import PHOTOS
 
@@ -354,7 +396,7 @@ def main(argv: list[str] | None = None) -> None:  # pragma: no cover - a benchma
     if a.figure == "coverage":
         print(coverage_table(coverage(rig, **kw)))
     elif a.figure == "occlusion":
-        print(occlusion_table(occlusion(rig, **kw)))
+        print(occlusion_table(occlusion(rig, clean_pairs=a.clean_pairs, **kw)))
     else:
         print(opening_table(opening(rig, **kw)))
 

@@ -14,13 +14,13 @@ distortion inverted exactly) meets the plane at a texture point, sampled bilinea
 hit wins), then Gaussian noise. The truth is exact: the mouth's 3D point is where the
 texture's mouth pixel is placed.
 
-The texture's mouth pixel, :data:`MOUTH_TEXEL`, is the mean of the midline lip
-landmarks :data:`stereodist.targets.face_mouth.MOUTH_CENTRE` found by the landmark
-model on the flat photo itself (detector crop, then one landmark crop); 30 jittered
-crops (±4 px, ±10 % size, ±3° roll) move it by 0.40 / 0.29 px rms (0.6 mm on the
-face): the definition of "the mouth" is the model's own on a frontal view, to that
-tolerance. (The simulator's curved face, :mod:`stereodist.sim.face`, marks the mouth
-by hand at texel (223.0, 145.5): 1.5 texels = 2 mm higher.)
+The texture's mouth pixel, :data:`MOUTH_TEXEL`, is the mean of the inner midline lip
+landmarks :data:`stereodist.targets.face_mouth.MOUTH_CENTRE` (13, 14: where the lips
+meet) found by the landmark model on the flat photo itself, the mean over 24 jittered
+crops (``sim.faces.photo_marks("astronaut")``; before 24 Dec the four midline points'
+mean, (222.80, 146.95) from one crop): the definition of "the mouth" is the model's
+own on a frontal view. (The simulator's curved face, :mod:`stereodist.sim.face`,
+marks the mouth by hand at texel (223.0, 145.5): 0.6 texels = 0.9 mm higher.)
 
 SYNOPSIS
     from stereodist.bench.face_mouth import FaceScene, render_face, accuracy_grid
@@ -40,8 +40,8 @@ from numpy.typing import NDArray
 
 from stereodist.rig import StereoRig
 
-# the lip landmarks' mean on astronaut() (512 x 512), texel coordinates (x, y)
-MOUTH_TEXEL = (222.80, 146.95)
+# the inner midline lip landmarks' mean on astronaut() (512 x 512), texels (x, y)
+MOUTH_TEXEL = (223.05, 146.11)
 EYE_CORNERS_TEXEL_PX = 62.25  # landmarks 33-263 on the same photo
 EYE_CORNERS_MM = 90.0  # an adult's outer eye corner distance
 MM_PER_TEXEL = EYE_CORNERS_MM / EYE_CORNERS_TEXEL_PX

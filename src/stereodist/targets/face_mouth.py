@@ -13,8 +13,8 @@ MediaPipe's own models (Apache-2.0, installed by ``stereodist models install``, 
    (outer and inner midline, outer and inner corners).
 3. **Depth from the images, not the model** (:mod:`stereodist.targets.face_depth`).
    Each lip point's disparity is measured by NCC along its rectified row, both ways;
-   so are 30 reference points on the face around the mouth. The mouth centre is the
-   mean of the four midline lip points :data:`MOUTH_CENTRE`.
+   so are 30 reference points on the face around the mouth. The mouth centre is
+   where the lips meet: the mean of the inner midline lip points :data:`MOUTH_CENTRE`.
 4. **Visibility by depth continuity.** The landmark model invents lips under
    occlusion (a cup in front still gives 0.99 face presence). A smooth surface is
    fitted to the reference points' matched disparities; a lip point is *seen* when its
@@ -28,16 +28,19 @@ MediaPipe's own models (Apache-2.0, installed by ``stereodist models install``, 
    σ ``RELIEF_MM`` (how far real lips stand off a smooth surface through the face
    around them) with the fit's own rms. Neither: the landmarks' disparity corrected by
    the median matched-minus-landmark offset of the reference points, σ their measured
-   spread. The mouth centre's depth σ is the mean of its four points' (their errors
+   spread. The mouth centre's depth σ is the mean of its two points' (their errors
    are not independent). Its lateral σ: where on the face the model puts the mouth, a
    per-view ``SIGMA0_CROP_PX + SIGMA_YAW_CROP_PX sin²(yaw)`` pixels of the 192 px crop
    scaled to the image, as a displacement along the face's surface.
 6. **Tilt and yaw** of the face against the viewing direction of the mouth from the
    rig's midline (the midpoint of the two optical centres), from the fitted surface's
    normal at the mouth.
-7. **The mouth's state**: ``mouth_open_mm``, the inner-lip gap (landmarks 13 and 14,
-   each view's model averaged, their rays cut with the face's tangent plane at the
-   mouth), with σ ``GAP_SIGMA_CROP_PX`` crop pixels per view and the tilt's; and
+7. **The mouth's state**: ``mouth_open_mm``, the inner-lip gap measured in both
+   images (:mod:`stereodist.targets.face_open`; each view's edges cut with the face's
+   tangent plane at the mouth); the two views must agree (``GAP_AGREE_MM`` or 3 σ),
+   else it is unknown (``extra["gap_from"]``: ``views disagree ...``); with no opening
+   in either view the landmarks' own gap (13-14), σ ``GAP_SIGMA_CROP_PX`` crop pixels
+   per view (:func:`_mouth_gap`); the tilt's share on top; and
    ``open`` / ``closed`` with hysteresis (open at >= ``OPEN_MM``, closed at <=
    ``CLOSED_MM``, else unchanged; unknown while the lips are not seen). They are
    top-level fields of the measurement message (``Observation.message``).
@@ -50,7 +53,7 @@ rms, the crop size and the lip points (mm).
 
 SYNOPSIS
     >>> len(MOUTH), MOUTH_CENTRE, OPEN_MM > CLOSED_MM
-    (8, (0, 13, 14, 17), True)
+    (8, (13, 14), True)
 """
 
 from __future__ import annotations
@@ -85,9 +88,14 @@ from stereodist.targets.face_open import MouthState, gap_on_plane, measure_openi
 # midline (13, 14), outer corners (61, 291), inner corners (78, 308). Symmetric, so
 # their mean is on the face's midline between the lips.
 MOUTH = (0, 13, 14, 17, 61, 78, 291, 308)
-# the mouth centre: the mean of the midline points (the first four of MOUTH): midway
-# between the lips' outer edges and between their inner edges, on the face's midline
-MOUTH_CENTRE = MOUTH[:4]
+# the mouth centre: where the lips meet, the mean of the inner midline points (13, 14)
+# on the face's midline. The mean of all four midline points (0, 13, 14, 17) was the
+# centre before 24 Dec: at a steep view (the drinking scene, 56-63°) the model puts
+# the lower lip's outer point 17 on the chin (9 px below the lip's edge), which moved
+# that centre 4 px down the face, ~5 mm along the line of sight; the inner points
+# stayed within 0.1 px of the hand-marked mouth there
+MOUTH_CENTRE = (13, 14)
+CENTRE_AT = [MOUTH.index(i) for i in MOUTH_CENTRE]  # their positions in MOUTH
 INNER = (1, 2)  # positions of 13 (upper inner) and 14 (lower inner) in MOUTH
 RECROP = 0.05  # a carried crop off by more (size ratio, centre / size): run the model again
 # the landmark model's per-view error, in pixels of its 192x192 crop:
@@ -103,6 +111,7 @@ TOL_MM = 5.0  # a lip point is seen within this of the face's surface (mm)
 GAP_SIGMA_PX = 1.0  # per-view σ of the inner-lip gap measured in the image, px
 GAP_SIGMA_CROP_PX = 1.5  # ... of the landmarks' gap (no opening seen), crop pixels
 GAP_TILT_SHARE = 0.1  # the tangent plane's error: this share of gap x tan(tilt)
+GAP_AGREE_MM = 2.0  # the two views' gaps agree within this (mm) or 3 of their σ
 OPEN_MM = 8.0  # the mouth turns "open" at this inner-lip gap or more ...
 CLOSED_MM = 5.0  # ... and "closed" at this or less (hysteresis between)
 STATE_FORGET_PAIRS = 15  # the state is forgotten after this many pairs without a reading
@@ -111,6 +120,12 @@ LR_TOL_PX = 1.0  # the two views' matches of a lip point agree within this (px) 
 ONE_VIEW_NCC = 0.95  # the least NCC peak of a lip point matched from one view only
 FACE_STEP_MM = 5.0  # the face's depth change per pair the jump check believes
 MOUTH_FIELDS = ("mouth_open_mm", "mouth_open_sigma_mm", "mouth_state")
+# after this many consecutive pairs with the lips seen on a tracked, continuous face,
+# the landmark model runs in one view a pair, in turn; the other view's landmarks are
+# its last ones moved by this view's (median) motion. Any pair not seen, not tracked
+# or without a face runs both again. (The lips' depth, visibility and the two views'
+# consistency are measured in both images every pair either way.)
+STEADY_PAIRS = 3
 
 
 def _radius(scale: float, k: float, lo: int, hi: int) -> int:
@@ -159,13 +174,24 @@ class FaceMouthTarget:
         self.tol_mm = float(tol_mm)
         self.sigma_ncc_px = float(sigma_ncc_px)
         self._crop: dict[str, FaceCrop | None] = {"left": None, "right": None}
-        self.stats = {"detections": 0, "carried": 0, "recropped": 0, "searched": 0}
+        self.stats = {
+            "detections": 0,
+            "carried": 0,
+            "recropped": 0,
+            "searched": 0,
+            "one_view": 0,
+        }
+        # each view's last landmarks and presence, the steady pairs so far, the view
+        # whose model ran last on a one-view pair
+        self._last_pts: dict[str, NDArray[np.float64] | None] = {"left": None, "right": None}
+        self._last_pres = {"left": 0.0, "right": 0.0}
+        self._steady = 0
+        self._model_side = 0
         self._maps: RectMaps | None = None
         self._maps_for: Any = None
         # the last pair's face surface (disparity surface, the lips' mean rectified
         # pixel, the landmarks' median lip disparity, the crop's scale), or None
         self._track: tuple[Any, NDArray[np.float64], float, float] | None = None
-        self._gap_side = 1
         # the last pair where the lips were seen: the matched disparities of the lips
         # and the references (left view; NaN: not matched), the crop scale, pairs since
         self._seen: tuple[NDArray[np.float64], float, int] | None = None
@@ -187,6 +213,8 @@ class FaceMouthTarget:
         self._crop = {"left": None, "right": None}
         self._track = None
         self._seen = None
+        self._last_pts = {"left": None, "right": None}
+        self._steady = 0
 
     @property
     def crops(self) -> dict[str, FaceCrop | None]:
@@ -237,6 +265,46 @@ class FaceMouthTarget:
         pts, pres = self.models.landmarks(image, crop)
         self._crop[side] = crop_from_points(pts, pts[EYE_LEFT], pts[EYE_RIGHT])
         return pts, pres
+
+    def _both_or_one(self, left: NDArray[np.uint8], right: NDArray[np.uint8]) -> str:
+        """The landmarks of this pair into ``_last_pts`` / ``_last_pres`` (None: no
+        face in that view): the model in both views, or, on a steady face
+        (:data:`STEADY_PAIRS`), in one view a pair in turn, the other view's last
+        landmarks and crop moved by this view's median motion. Returns ``"both"`` or
+        the view whose model ran."""
+        sides = ("left", "right")
+        images = {"left": left, "right": right}
+        if (
+            self._steady >= STEADY_PAIRS
+            and all(self._last_pts[v] is not None for v in sides)
+            and all(self._crop[v] is not None for v in sides)
+        ):
+            self._model_side = 1 - self._model_side
+            run, other = sides[self._model_side], sides[1 - self._model_side]
+            before = self._last_pts[run]
+            pts, pres = self._landmarks(images[run], run, self._crop[other])
+            if pts is not None and before is not None:
+                idx = list(MOUTH) + list(REFERENCE)
+                delta = np.median(pts[idx] - before[idx], axis=0)
+                last = self._last_pts[other]
+                c = self._crop[other]
+                assert last is not None and c is not None
+                self._last_pts[run], self._last_pres[run] = pts, pres
+                self._last_pts[other] = last + delta
+                self._crop[other] = FaceCrop(c.cx + delta[0], c.cy + delta[1], c.size, c.roll)
+                self.stats["one_view"] += 1
+                return run
+            # the face lost in the view that ran: both views as on any other pair
+            self._last_pts[run], self._last_pres[run] = pts, pres
+            self._steady = 0
+            o_side = other
+            p2, r2 = self._landmarks(images[o_side], o_side, self._crop[run])
+            self._last_pts[o_side], self._last_pres[o_side] = p2, r2
+            return "both"
+        for v, w in (("left", "right"), ("right", "left")):
+            pts, pres = self._landmarks(images[v], v, self._crop[w])
+            self._last_pts[v], self._last_pres[v] = pts, pres
+        return "both"
 
     def _refine(
         self,
@@ -308,6 +376,7 @@ class FaceMouthTarget:
 
     def _no_reading(self, o: Observation) -> list[Observation]:
         self._track = None
+        self._steady = 0
         self.state.update(None)
         o.message.update(dict.fromkeys(MOUTH_FIELDS))
         return [o]
@@ -317,9 +386,11 @@ class FaceMouthTarget:
     ) -> list[Observation]:
         """One observation: the mouth centre with its covariance, or why not."""
         o = Observation(self.name, kind=self.kind)
-        pl, pres_l = self._landmarks(left, "left", self._crop["right"])
-        pr, pres_r = self._landmarks(right, "right", self._crop["left"])
+        ran = self._both_or_one(left, right)
+        pl, pr = self._last_pts["left"], self._last_pts["right"]
+        pres_l, pres_r = self._last_pres["left"], self._last_pres["right"]
         o.extra["presence"] = [round(pres_l, 3), round(pres_r, 3)]
+        o.extra["model_views"] = ran
         if pl is None or pr is None:
             o.note = f"no face in the {'left' if pl is None else 'right'} view"
             return self._no_reading(o)
@@ -347,6 +418,7 @@ class FaceMouthTarget:
         lip_c = rl.mean(0)
         d_lm_c = float(np.median(d_lm))
         cont = mA = mB = mR = None
+        tracked = False
         tr = self._track
         if tr is not None and abs(scale / tr[3] - 1) < 0.1:
             # tracked: last pair's surface, moved with the lips in the image and in
@@ -357,6 +429,7 @@ class FaceMouthTarget:
             got = self._refine(vw, guide, d_typ, mm_per_px, extra_px=2.0)
             if got[0].continuous:
                 cont, mA, mB, mR = got
+                tracked = True
         if cont is None:
             # pass 1: the lips along a window around the landmarks' disparity (off by up
             # to ~10 crop px: their idea of a face's relief), then the references around
@@ -422,6 +495,7 @@ class FaceMouthTarget:
             o.extra["lips_jump_mm"] = np.round(np.nan_to_num(jump, nan=99.0), 1)
         share = float(ok.mean())
         seen = share >= self.min_visible
+        self._steady = self._steady + 1 if (seen and tracked and cont.continuous) else 0
         if seen:
             keep = d_all
             if self._seen is not None:  # points not matched now keep their last value
@@ -483,8 +557,7 @@ class FaceMouthTarget:
             )
         xl = 0.5 * (rl[:, 0] + rr[:, 0] + d)
         X = stereo.triangulate(np.stack([xl, ym], 1), np.stack([xl - d, ym], 1))
-        k = len(MOUTH_CENTRE)
-        mouth = X[:k].mean(0)
+        mouth = X[CENTRE_AT].mean(0)
         normal = _surface_normal(stereo, cont, mouth)
         if normal is None:
             normal = _plane_normal(X)
@@ -494,7 +567,7 @@ class FaceMouthTarget:
         tilt = math.acos(min(abs(float(normal @ view)), 1.0))
         yaw = _yaw(normal, view)
         sigma_lm = scale * (SIGMA0_CROP_PX + SIGMA_YAW_CROP_PX * math.sin(yaw) ** 2)
-        sigma_d = float(sig[:k].mean())
+        sigma_d = float(sig[CENTRE_AT].mean())
         from stereodist.targets.face_landmarks import project_rectified
 
         cl, cr = project_rectified(stereo, mouth)
@@ -512,25 +585,9 @@ class FaceMouthTarget:
         # inner-lip points sit on the dark, untextured opening: they rarely match)
         outer = [i for i in range(n) if i not in INNER]
         if seen or (cont.continuous and ok[outer].mean() >= 0.66):
-            # one view a pair, in turn (the gap changes slowly; half the cost)
-            self._gap_side = 1 - self._gap_side
-            side = ("left", "right")[self._gap_side]
-            img, lm = (left, pl) if side == "left" else (right, pr)
-            e = measure_opening(img, lm)
-            if e.state == "hidden":
-                # an opening without a lower lip below it (a cup's rim at the lips and
-                # its dark inside): the mouth's state is not known, not "open"
-                o.extra["gap_from"] = f"lower lip not seen ({side})"
-            elif e.state == "open":
-                gap, per_px = gap_on_plane(stereo, {side: e.upper}, {side: e.lower}, mouth, normal)
-                gap_sigma = GAP_SIGMA_PX * per_px
-                o.extra["gap_from"] = f"image ({side})"
-            else:  # no opening seen in a view: the landmarks' own gap
-                up = {"left": pl[MOUTH[INNER[0]]], "right": pr[MOUTH[INNER[0]]]}
-                lo = {"left": pl[MOUTH[INNER[1]]], "right": pr[MOUTH[INNER[1]]]}
-                gap, per_px = gap_on_plane(stereo, up, lo, mouth, normal)
-                gap_sigma = GAP_SIGMA_CROP_PX * scale * per_px / math.sqrt(2)
-                o.extra["gap_from"] = "landmarks"
+            gap, gap_sigma, o.extra["gap_from"], o.extra["gap_views_mm"] = _mouth_gap(
+                stereo, left, right, pl, pr, mouth, normal, scale
+            )
             if gap is not None and gap_sigma is not None:
                 gap_sigma = math.hypot(gap_sigma, GAP_TILT_SHARE * gap * math.tan(tilt))
         state = self.state.update(gap)
@@ -585,6 +642,61 @@ def _grey(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
     import cv2
 
     return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+
+
+def _mouth_gap(
+    stereo: Any,
+    left: NDArray[np.uint8],
+    right: NDArray[np.uint8],
+    pl: NDArray[np.float64],
+    pr: NDArray[np.float64],
+    mouth: NDArray[np.float64],
+    normal: NDArray[np.float64],
+    scale: float,
+) -> tuple[float | None, float | None, str, dict[str, float | str]]:
+    """The inner-lip gap (mm), its σ (mm), where it came from, and each view's reading
+    (``{"left": mm or "none"/"hidden", ...}``).
+
+    Measured in both images (:func:`~stereodist.targets.face_open.measure_opening`),
+    each view's edges cut with the face's tangent plane at the mouth. Both views see
+    an opening: they must agree within ``GAP_AGREE_MM`` or 3 of their combined σ, the
+    gap their mean; else it is unknown (``views disagree``: over the generator's open
+    mouths two thirds of the readings more than 2 mm off disagreed, 25 of 91). One view
+    only sees an opening: a thin line (``CLOSED_MM`` or less: closed either way) stands,
+    a wider one is unknown. A view whose opening has no lower lip after it (a cup's rim
+    at the lips): unknown (``lower lip not seen``). Neither: the landmarks' own gap
+    (13-14; a closed mouth without a dark line), σ ``GAP_SIGMA_CROP_PX`` crop px per view.
+    """
+    views = {"left": (left, pl), "right": (right, pr)}
+    got: dict[str, tuple[float, float]] = {}
+    each: dict[str, float | str] = {}
+    for side, (img, lm) in views.items():
+        e = measure_opening(img, lm)
+        if e.state == "open" and e.upper is not None and e.lower is not None:
+            g, per_px = gap_on_plane(stereo, {side: e.upper}, {side: e.lower}, mouth, normal)
+            got[side] = (g, GAP_SIGMA_PX * per_px)
+            each[side] = round(g, 2)
+        else:
+            each[side] = e.state
+    hidden = [v for v in views if each[v] == "hidden"]
+    if hidden:
+        # an opening without a lower lip below it (a cup's rim at the lips and its
+        # dark inside): the mouth's state is not known, not "open"
+        return None, None, f"lower lip not seen ({hidden[0]})", each
+    if len(got) == 2:
+        (gl, sl), (gr, sr) = got["left"], got["right"]
+        if abs(gl - gr) <= max(GAP_AGREE_MM, 3.0 * math.hypot(sl, sr)):
+            return 0.5 * (gl + gr), max(sl, sr), "image (both views)", each
+        return None, None, f"views disagree (left {gl:.1f} mm, right {gr:.1f} mm)", each
+    if len(got) == 1:
+        side, (g, sg) = next(iter(got.items()))
+        if g <= CLOSED_MM:
+            return g, sg, f"image ({side} only; a thin line)", each
+        return None, None, f"views disagree ({g:.1f} mm in the {side} view only)", each
+    up = {"left": pl[MOUTH[INNER[0]]], "right": pr[MOUTH[INNER[0]]]}
+    lo = {"left": pl[MOUTH[INNER[1]]], "right": pr[MOUTH[INNER[1]]]}
+    g, per_px = gap_on_plane(stereo, up, lo, mouth, normal)
+    return g, GAP_SIGMA_CROP_PX * scale * per_px / math.sqrt(2), "landmarks", each
 
 
 def _residual_other_view(cont: Continuity, m: Any, mm_per_px: float) -> NDArray[np.float64]:
