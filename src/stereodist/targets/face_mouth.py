@@ -661,9 +661,8 @@ def _mouth_gap(
     each view's edges cut with the face's tangent plane at the mouth. Both views see
     an opening: they must agree within ``GAP_AGREE_MM`` or 3 of their combined σ, the
     gap their mean; else it is unknown (``views disagree``: over the generator's open
-    mouths two thirds of the readings more than 2 mm off disagreed, 25 of 91). One view
-    only sees an opening: a thin line (``CLOSED_MM`` or less: closed either way) stands,
-    a wider one is unknown. A view whose opening has no lower lip after it (a cup's rim
+    mouths 11 of the 20 readings more than 2 mm off disagreed, and 14 of 71 within).
+    One view only sees an opening: unknown too. A view whose opening has no lower lip after it (a cup's rim
     at the lips): unknown (``lower lip not seen``). Neither: the landmarks' own gap
     (13-14; a closed mouth without a dark line), σ ``GAP_SIGMA_CROP_PX`` crop px per view.
     """
@@ -689,9 +688,9 @@ def _mouth_gap(
             return 0.5 * (gl + gr), max(sl, sr), "image (both views)", each
         return None, None, f"views disagree (left {gl:.1f} mm, right {gr:.1f} mm)", each
     if len(got) == 1:
-        side, (g, sg) = next(iter(got.items()))
-        if g <= CLOSED_MM:
-            return g, sg, f"image ({side} only; a thin line)", each
+        # (a thin line in one view only was taken as closed: the astronaut opened
+        # 20 mm at 100 mm read 4.3 mm "closed" that way)
+        side, (g, _) = next(iter(got.items()))
         return None, None, f"views disagree ({g:.1f} mm in the {side} view only)", each
     up = {"left": pl[MOUTH[INNER[0]]], "right": pr[MOUTH[INNER[0]]]}
     lo = {"left": pl[MOUTH[INNER[1]]], "right": pr[MOUTH[INNER[1]]]}
