@@ -664,7 +664,8 @@ def _mouth_gap(
     mouths 11 of the 20 readings more than 2 mm off disagreed, and 14 of 71 within).
     One view only sees an opening: unknown too. A view whose opening has no lower lip after it (a cup's rim
     at the lips): unknown (``lower lip not seen``). Neither: the landmarks' own gap
-    (13-14; a closed mouth without a dark line), σ ``GAP_SIGMA_CROP_PX`` crop px per view.
+    (13-14; a closed mouth without a dark line), σ ``GAP_SIGMA_CROP_PX`` crop px per
+    view, when it is a closed mouth's (``CLOSED_MM`` or less), else unknown.
     """
     views = {"left": (left, pl), "right": (right, pr)}
     got: dict[str, tuple[float, float]] = {}
@@ -695,6 +696,11 @@ def _mouth_gap(
     up = {"left": pl[MOUTH[INNER[0]]], "right": pr[MOUTH[INNER[0]]]}
     lo = {"left": pl[MOUTH[INNER[1]]], "right": pr[MOUTH[INNER[1]]]}
     g, per_px = gap_on_plane(stereo, up, lo, mouth, normal)
+    if g > CLOSED_MM:
+        # the model's inner-lip points lag an opening (6-36 mm short of 20-40 mm): more
+        # than a closed mouth's gap from them is no measurement (the astronaut opened
+        # 30 mm at 100 mm, no opening found in either view, read 5.5 mm that way)
+        return None, None, f"no opening seen; the landmarks' gap {g:.1f} mm", each
     return g, GAP_SIGMA_CROP_PX * scale * per_px / math.sqrt(2), "landmarks", each
 
 
