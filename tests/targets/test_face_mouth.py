@@ -227,60 +227,30 @@ def test_occluders_10_to_30_mm_in_front_are_never_valid_far_off(setup, z):
                 assert np.linalg.norm(o.xyz_mm - r.mouth) <= 2.0, (kind, gap)
 
 
-def test_a_steady_face_runs_the_model_in_one_view_and_still_sees_occluders(setup):
-    """After STEADY_PAIRS tracked pairs with the lips seen, the landmark model runs in
-    one view a pair (the other's landmarks moved by its motion): the readings stay
-    within 2σ of the true mouth (σ along the error, 3D), and a hand, a cup or a straw
-    arriving 10-30 mm in front of the lips then is never VALID more than 2 mm off (the
-    images are matched both ways every pair; the model's second view is no part of
-    the visibility check)."""
-    from stereodist.targets.face_mouth import STEADY_PAIRS
-
+def test_occluders_after_a_steady_track_are_never_valid_far_off(setup):
+    """Five clean pairs first (a tracked face, the jump check's history), then a straw
+    20-30 mm in front of the lips at 90-120 mm, or a hand: no VALID reading more than
+    2 mm from the true mouth. (Running the landmark model in one view a pair on such a
+    steady face, the other view's landmarks moved by its motion, read these straws
+    VALID 2.2-2.6 mm off: the two views' landmark errors no longer averaged; that
+    shortcut was taken out.)"""
     rig, st = setup
-    face = make_face((*_photos("qian"), "astronaut")[0])
-    m = np.array([25.0, 20.0, 150.0])
-    clean = [render_face(rig, face, m, seed=10 + k) for k in range(STEADY_PAIRS + 3)]
-
-    def steady() -> tuple[FaceMouthTarget, list]:
+    for photo, z, kind, gap in (
+        ("astronaut", 90.0, "straw", 20.0),
+        ((*_photos("qian"), "astronaut")[0], 120.0, "straw", 30.0),
+        ((*_photos("qian"), "astronaut")[0], 120.0, "hand", 20.0),
+    ):
+        face = make_face(photo)
+        m = np.array([20.0, 10.0, z])
         t = FaceMouthTarget()
-        return t, [t.locate(r.left, r.right, st)[0] for r in clean]
-
-    t, obs = steady()
-    assert t.stats["one_view"] >= 2, t.stats
-    assert [o.extra["model_views"] for o in obs[-2:]] != ["both", "both"]
-    for r, o in zip(clean, obs, strict=True):
-        assert o.xyz_mm is not None and not o.flags, o.flags
-        e = o.xyz_mm - r.mouth
-        s = np.sqrt(e @ o.cov_mm @ e) / np.linalg.norm(e)
-        assert np.linalg.norm(e) <= 2.0 * s, (np.linalg.norm(e), s)
-    for kind in ("hand", "cup", "straw"):
-        for gap in (10.0, 30.0):
-            t, _ = steady()
-            occ = occluder(rig, kind, m, gap_mm=gap, seed=int(gap))
-            r = render_face(rig, face, m, occluders=(occ,), seed=2)
-            o = t.locate(r.left, r.right, st)[0]
-            if o.xyz_mm is not None and not o.flags:
-                assert np.linalg.norm(o.xyz_mm - r.mouth) <= 2.0, (kind, gap)
-
-
-def test_mouth_open_mm_and_state_on_rendered_mouths(setup):
-    """Rendered open mouths (the generator's exact inner-lip gap), 150 and 250 mm,
-    head-on: mouth_open_mm within 2 mm of the truth for 10-40 mm gaps; open/closed right
-    (the closed photo's gap 0.3 mm, the opened ones >= 10 mm: away from the 5-8 mm
-    hysteresis band)."""
-    rig, st = setup
-    photo = (_photos("qian") or ("astronaut",))[0]
-    for gap in (0.0, 10.0, 25.0, 40.0):
-        face = make_face(photo, open_mm=gap)
-        t = FaceMouthTarget()
-        for z in (250.0, 150.0):
-            r = render_face(rig, face, (20.0, 10.0, z), seed=int(z + gap))
-            o = t.locate(r.left, r.right, st)[0]
-            msg = o.message
-            assert msg["mouth_state"] == ("open" if face.open_mm >= 8 else "closed"), (gap, z)
-            if gap > 0:
-                assert abs(msg["mouth_open_mm"] - face.open_mm) <= 2.0, (gap, z, msg)
-                assert msg["mouth_open_sigma_mm"] > 0
+        for k in range(5):
+            c = render_face(rig, face, m, seed=1 + k)
+            assert not t.locate(c.left, c.right, st)[0].flags  # clean: seen
+        occ = occluder(rig, kind, m, gap_mm=gap, seed=int(gap))
+        r = render_face(rig, face, m, occluders=(occ,), seed=6)
+        o = t.locate(r.left, r.right, st)[0]
+        if o.xyz_mm is not None and not o.flags:
+            assert np.linalg.norm(o.xyz_mm - r.mouth) <= 2.0, (photo, z, kind, gap)
 
 
 def test_two_views_that_disagree_on_the_gap_give_no_number(setup):

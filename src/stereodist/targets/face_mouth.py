@@ -120,12 +120,6 @@ LR_TOL_PX = 1.0  # the two views' matches of a lip point agree within this (px) 
 ONE_VIEW_NCC = 0.95  # the least NCC peak of a lip point matched from one view only
 FACE_STEP_MM = 5.0  # the face's depth change per pair the jump check believes
 MOUTH_FIELDS = ("mouth_open_mm", "mouth_open_sigma_mm", "mouth_state")
-# after this many consecutive pairs with the lips seen on a tracked, continuous face,
-# the landmark model runs in one view a pair, in turn; the other view's landmarks are
-# its last ones moved by this view's (median) motion. Any pair not seen, not tracked
-# or without a face runs both again. (The lips' depth, visibility and the two views'
-# consistency are measured in both images every pair either way.)
-STEADY_PAIRS = 3
 
 
 def _radius(scale: float, k: float, lo: int, hi: int) -> int:
@@ -179,14 +173,7 @@ class FaceMouthTarget:
             "carried": 0,
             "recropped": 0,
             "searched": 0,
-            "one_view": 0,
         }
-        # each view's last landmarks and presence, the steady pairs so far, the view
-        # whose model ran last on a one-view pair
-        self._last_pts: dict[str, NDArray[np.float64] | None] = {"left": None, "right": None}
-        self._last_pres = {"left": 0.0, "right": 0.0}
-        self._steady = 0
-        self._model_side = 0
         self._maps: RectMaps | None = None
         self._maps_for: Any = None
         # the last pair's face surface (disparity surface, the lips' mean rectified
@@ -213,8 +200,6 @@ class FaceMouthTarget:
         self._crop = {"left": None, "right": None}
         self._track = None
         self._seen = None
-        self._last_pts = {"left": None, "right": None}
-        self._steady = 0
 
     @property
     def crops(self) -> dict[str, FaceCrop | None]:
@@ -266,46 +251,6 @@ class FaceMouthTarget:
         self._crop[side] = crop_from_points(pts, pts[EYE_LEFT], pts[EYE_RIGHT])
         return pts, pres
 
-    def _both_or_one(self, left: NDArray[np.uint8], right: NDArray[np.uint8]) -> str:
-        """The landmarks of this pair into ``_last_pts`` / ``_last_pres`` (None: no
-        face in that view): the model in both views, or, on a steady face
-        (:data:`STEADY_PAIRS`), in one view a pair in turn, the other view's last
-        landmarks and crop moved by this view's median motion. Returns ``"both"`` or
-        the view whose model ran."""
-        sides = ("left", "right")
-        images = {"left": left, "right": right}
-        if (
-            self._steady >= STEADY_PAIRS
-            and all(self._last_pts[v] is not None for v in sides)
-            and all(self._crop[v] is not None for v in sides)
-        ):
-            self._model_side = 1 - self._model_side
-            run, other = sides[self._model_side], sides[1 - self._model_side]
-            before = self._last_pts[run]
-            pts, pres = self._landmarks(images[run], run, self._crop[other])
-            if pts is not None and before is not None:
-                idx = list(MOUTH) + list(REFERENCE)
-                delta = np.median(pts[idx] - before[idx], axis=0)
-                last = self._last_pts[other]
-                c = self._crop[other]
-                assert last is not None and c is not None
-                self._last_pts[run], self._last_pres[run] = pts, pres
-                self._last_pts[other] = last + delta
-                self._crop[other] = FaceCrop(c.cx + delta[0], c.cy + delta[1], c.size, c.roll)
-                self.stats["one_view"] += 1
-                return run
-            # the face lost in the view that ran: both views as on any other pair
-            self._last_pts[run], self._last_pres[run] = pts, pres
-            self._steady = 0
-            o_side = other
-            p2, r2 = self._landmarks(images[o_side], o_side, self._crop[run])
-            self._last_pts[o_side], self._last_pres[o_side] = p2, r2
-            return "both"
-        for v, w in (("left", "right"), ("right", "left")):
-            pts, pres = self._landmarks(images[v], v, self._crop[w])
-            self._last_pts[v], self._last_pres[v] = pts, pres
-        return "both"
-
     def _refine(
         self,
         v: _Views,
@@ -347,16 +292,31 @@ class FaceMouthTarget:
     ) -> NDArray[np.float64] | None:
         """Each lip point's matched depth change since the last pair where the lips
         were seen, less the face's own, mm (None: no recent seen pair, or the face's
-        size changed > 10 %). ``d_all``: this pair's matched disparities of the lips
+        size changed > 10 % with its references' disparity in the same ratio: a move). ``d_all``: this pair's matched disparities of the lips
         and the references (NaN: not matched). The face's change: the median change of
         the references above the mouth (FAR, UPPER), else the farther third of all
         references' changes (an occluder is in front: its points' disparity grows)."""
         if self._seen is None:
             return None
         d0, sc0, age = self._seen
-        if abs(scale / sc0 - 1) > 0.1:
-            return None
         n = len(MOUTH)
+        if abs(scale / sc0 - 1) > 0.1:
+            # the face's size changed: a move in depth changes the references'
+            # disparity likewise (then there is no history to compare with);
+            # a crop that changed while the face's disparity did not is the model's
+            # reaction to something in front (a hand 20 mm in front at 120 mm after a
+            # steady track shrank the crop by 12 %: the check was skipped and the hand
+            # read VALID 23.7 mm off)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = d_all[n:] / d0[n:]
+            ratio = ratio[np.isfinite(ratio)]
+            # (the same direction and at least half the crop's change, in log ratio:
+            # disparity carries the rectification's offset, so not the exact ratio)
+            ls = math.log(scale / sc0)
+            med = float(np.median(ratio)) if len(ratio) >= 3 else math.nan
+            ld = math.log(med) if med > 0 else ls
+            if ld * ls > 0 and abs(ld) >= 0.5 * abs(ls):
+                return None
         c = d_all - d0
         ref_c = c[n:]
         upper = ref_c[len(NEAR) :]
@@ -376,7 +336,6 @@ class FaceMouthTarget:
 
     def _no_reading(self, o: Observation) -> list[Observation]:
         self._track = None
-        self._steady = 0
         self.state.update(None)
         o.message.update(dict.fromkeys(MOUTH_FIELDS))
         return [o]
@@ -386,11 +345,9 @@ class FaceMouthTarget:
     ) -> list[Observation]:
         """One observation: the mouth centre with its covariance, or why not."""
         o = Observation(self.name, kind=self.kind)
-        ran = self._both_or_one(left, right)
-        pl, pr = self._last_pts["left"], self._last_pts["right"]
-        pres_l, pres_r = self._last_pres["left"], self._last_pres["right"]
+        pl, pres_l = self._landmarks(left, "left", self._crop["right"])
+        pr, pres_r = self._landmarks(right, "right", self._crop["left"])
         o.extra["presence"] = [round(pres_l, 3), round(pres_r, 3)]
-        o.extra["model_views"] = ran
         if pl is None or pr is None:
             o.note = f"no face in the {'left' if pl is None else 'right'} view"
             return self._no_reading(o)
@@ -418,7 +375,6 @@ class FaceMouthTarget:
         lip_c = rl.mean(0)
         d_lm_c = float(np.median(d_lm))
         cont = mA = mB = mR = None
-        tracked = False
         tr = self._track
         if tr is not None and abs(scale / tr[3] - 1) < 0.1:
             # tracked: last pair's surface, moved with the lips in the image and in
@@ -429,7 +385,6 @@ class FaceMouthTarget:
             got = self._refine(vw, guide, d_typ, mm_per_px, extra_px=2.0)
             if got[0].continuous:
                 cont, mA, mB, mR = got
-                tracked = True
         if cont is None:
             # pass 1: the lips along a window around the landmarks' disparity (off by up
             # to ~10 crop px: their idea of a face's relief), then the references around
@@ -495,7 +450,6 @@ class FaceMouthTarget:
             o.extra["lips_jump_mm"] = np.round(np.nan_to_num(jump, nan=99.0), 1)
         share = float(ok.mean())
         seen = share >= self.min_visible
-        self._steady = self._steady + 1 if (seen and tracked and cont.continuous) else 0
         if seen:
             keep = d_all
             if self._seen is not None:  # points not matched now keep their last value
