@@ -227,24 +227,48 @@ def test_occluders_10_to_30_mm_in_front_are_never_valid_far_off(setup, z):
                 assert np.linalg.norm(o.xyz_mm - r.mouth) <= 2.0, (kind, gap)
 
 
-def test_mouth_open_mm_and_state_on_rendered_mouths(setup):
-    """Rendered open mouths (the generator's exact inner-lip gap), 150 and 250 mm,
-    head-on: mouth_open_mm within 2 mm of the truth for 10-40 mm gaps; open/closed right
-    (the closed photo's gap 0.3 mm, the opened ones >= 10 mm: away from the 5-8 mm
-    hysteresis band)."""
+def test_occluders_after_a_steady_track_are_never_valid_far_off(setup):
+    """Five clean pairs first (a tracked face, the jump check's history), then a straw
+    20-30 mm in front of the lips at 90-120 mm, or a hand: no VALID reading more than
+    2 mm from the true mouth. (Running the landmark model in one view a pair on such a
+    steady face, the other view's landmarks moved by its motion, read these straws
+    VALID 2.2-2.6 mm off: the two views' landmark errors no longer averaged; that
+    shortcut was taken out.)"""
     rig, st = setup
-    photo = (_photos("qian") or ("astronaut",))[0]
-    for gap in (0.0, 10.0, 25.0, 40.0):
-        face = make_face(photo, open_mm=gap)
+    for photo, z, kind, gap in (
+        ("astronaut", 90.0, "straw", 20.0),
+        ((*_photos("qian"), "astronaut")[0], 120.0, "straw", 30.0),
+        ((*_photos("qian"), "astronaut")[0], 120.0, "hand", 20.0),
+    ):
+        face = make_face(photo)
+        m = np.array([20.0, 10.0, z])
         t = FaceMouthTarget()
-        for z in (250.0, 150.0):
-            r = render_face(rig, face, (20.0, 10.0, z), seed=int(z + gap))
-            o = t.locate(r.left, r.right, st)[0]
-            msg = o.message
-            assert msg["mouth_state"] == ("open" if face.open_mm >= 8 else "closed"), (gap, z)
-            if gap > 0:
-                assert abs(msg["mouth_open_mm"] - face.open_mm) <= 2.0, (gap, z, msg)
-                assert msg["mouth_open_sigma_mm"] > 0
+        for k in range(5):
+            c = render_face(rig, face, m, seed=1 + k)
+            assert not t.locate(c.left, c.right, st)[0].flags  # clean: seen
+        occ = occluder(rig, kind, m, gap_mm=gap, seed=int(gap))
+        r = render_face(rig, face, m, occluders=(occ,), seed=6)
+        o = t.locate(r.left, r.right, st)[0]
+        if o.xyz_mm is not None and not o.flags:
+            assert np.linalg.norm(o.xyz_mm - r.mouth) <= 2.0, (photo, z, kind, gap)
+
+
+def test_two_views_that_disagree_on_the_gap_give_no_number(setup):
+    """The astronaut (pink lips on pale skin) opened 20 mm at 150 mm: one view finds
+    the opening's lower edge 5-6 mm short (15.1 mm against the true 20.7), the other
+    does not (21.2). The gap is then unknown with the reason, not a wrong number (it
+    read 14.7 mm "open" when one view a pair was measured)."""
+    rig, st = setup
+    face = make_face("astronaut", open_mm=20.0)
+    r = render_face(rig, face, (20.0, 10.0, 150.0), seed=170)
+    o = FaceMouthTarget().locate(r.left, r.right, st)[0]
+    views = o.extra["gap_views_mm"]
+    assert isinstance(views["left"], float) and isinstance(views["right"], float), views
+    assert abs(views["left"] - views["right"]) > 2.0, views
+    assert o.message["mouth_open_mm"] is None and o.message["mouth_state"] is None
+    assert o.extra["gap_from"].startswith("views disagree"), o.extra["gap_from"]
+    # one view was right: the gate costs that reading rather than risk the other
+    assert min(abs(v - face.open_mm) for v in views.values()) <= 2.0
 
 
 def test_a_close_tilted_face_is_found_from_scratch(setup):

@@ -13,8 +13,8 @@ MediaPipe's own models (Apache-2.0, installed by ``stereodist models install``, 
    (outer and inner midline, outer and inner corners).
 3. **Depth from the images, not the model** (:mod:`stereodist.targets.face_depth`).
    Each lip point's disparity is measured by NCC along its rectified row, both ways;
-   so are 30 reference points on the face around the mouth. The mouth centre is the
-   mean of the four midline lip points :data:`MOUTH_CENTRE`.
+   so are 30 reference points on the face around the mouth. The mouth centre is
+   where the lips meet: the mean of the inner midline lip points :data:`MOUTH_CENTRE`.
 4. **Visibility by depth continuity.** The landmark model invents lips under
    occlusion (a cup in front still gives 0.99 face presence). A smooth surface is
    fitted to the reference points' matched disparities; a lip point is *seen* when its
@@ -28,16 +28,19 @@ MediaPipe's own models (Apache-2.0, installed by ``stereodist models install``, 
    σ ``RELIEF_MM`` (how far real lips stand off a smooth surface through the face
    around them) with the fit's own rms. Neither: the landmarks' disparity corrected by
    the median matched-minus-landmark offset of the reference points, σ their measured
-   spread. The mouth centre's depth σ is the mean of its four points' (their errors
+   spread. The mouth centre's depth σ is the mean of its two points' (their errors
    are not independent). Its lateral σ: where on the face the model puts the mouth, a
    per-view ``SIGMA0_CROP_PX + SIGMA_YAW_CROP_PX sin²(yaw)`` pixels of the 192 px crop
    scaled to the image, as a displacement along the face's surface.
 6. **Tilt and yaw** of the face against the viewing direction of the mouth from the
    rig's midline (the midpoint of the two optical centres), from the fitted surface's
    normal at the mouth.
-7. **The mouth's state**: ``mouth_open_mm``, the inner-lip gap (landmarks 13 and 14,
-   each view's model averaged, their rays cut with the face's tangent plane at the
-   mouth), with σ ``GAP_SIGMA_CROP_PX`` crop pixels per view and the tilt's; and
+7. **The mouth's state**: ``mouth_open_mm``, the inner-lip gap measured in both
+   images (:mod:`stereodist.targets.face_open`; each view's edges cut with the face's
+   tangent plane at the mouth); the two views must agree (``GAP_AGREE_MM`` or 3 σ),
+   else it is unknown (``extra["gap_from"]``: ``views disagree ...``); with no opening
+   in either view the landmarks' own gap (13-14), σ ``GAP_SIGMA_CROP_PX`` crop pixels
+   per view (:func:`_mouth_gap`); the tilt's share on top; and
    ``open`` / ``closed`` with hysteresis (open at >= ``OPEN_MM``, closed at <=
    ``CLOSED_MM``, else unchanged; unknown while the lips are not seen). They are
    top-level fields of the measurement message (``Observation.message``).
@@ -50,7 +53,7 @@ rms, the crop size and the lip points (mm).
 
 SYNOPSIS
     >>> len(MOUTH), MOUTH_CENTRE, OPEN_MM > CLOSED_MM
-    (8, (0, 13, 14, 17), True)
+    (8, (13, 14), True)
 """
 
 from __future__ import annotations
@@ -85,9 +88,14 @@ from stereodist.targets.face_open import MouthState, gap_on_plane, measure_openi
 # midline (13, 14), outer corners (61, 291), inner corners (78, 308). Symmetric, so
 # their mean is on the face's midline between the lips.
 MOUTH = (0, 13, 14, 17, 61, 78, 291, 308)
-# the mouth centre: the mean of the midline points (the first four of MOUTH): midway
-# between the lips' outer edges and between their inner edges, on the face's midline
-MOUTH_CENTRE = MOUTH[:4]
+# the mouth centre: where the lips meet, the mean of the inner midline points (13, 14)
+# on the face's midline. The mean of all four midline points (0, 13, 14, 17) was the
+# centre before 24 Dec: at a steep view (the drinking scene, 56-63°) the model puts
+# the lower lip's outer point 17 on the chin (9 px below the lip's edge), which moved
+# that centre 4 px down the face, ~5 mm along the line of sight; the inner points
+# stayed within 0.1 px of the hand-marked mouth there
+MOUTH_CENTRE = (13, 14)
+CENTRE_AT = [MOUTH.index(i) for i in MOUTH_CENTRE]  # their positions in MOUTH
 INNER = (1, 2)  # positions of 13 (upper inner) and 14 (lower inner) in MOUTH
 RECROP = 0.05  # a carried crop off by more (size ratio, centre / size): run the model again
 # the landmark model's per-view error, in pixels of its 192x192 crop:
@@ -103,6 +111,7 @@ TOL_MM = 5.0  # a lip point is seen within this of the face's surface (mm)
 GAP_SIGMA_PX = 1.0  # per-view σ of the inner-lip gap measured in the image, px
 GAP_SIGMA_CROP_PX = 1.5  # ... of the landmarks' gap (no opening seen), crop pixels
 GAP_TILT_SHARE = 0.1  # the tangent plane's error: this share of gap x tan(tilt)
+GAP_AGREE_MM = 2.0  # the two views' gaps agree within this (mm) or 3 of their σ
 OPEN_MM = 8.0  # the mouth turns "open" at this inner-lip gap or more ...
 CLOSED_MM = 5.0  # ... and "closed" at this or less (hysteresis between)
 STATE_FORGET_PAIRS = 15  # the state is forgotten after this many pairs without a reading
@@ -159,13 +168,17 @@ class FaceMouthTarget:
         self.tol_mm = float(tol_mm)
         self.sigma_ncc_px = float(sigma_ncc_px)
         self._crop: dict[str, FaceCrop | None] = {"left": None, "right": None}
-        self.stats = {"detections": 0, "carried": 0, "recropped": 0, "searched": 0}
+        self.stats = {
+            "detections": 0,
+            "carried": 0,
+            "recropped": 0,
+            "searched": 0,
+        }
         self._maps: RectMaps | None = None
         self._maps_for: Any = None
         # the last pair's face surface (disparity surface, the lips' mean rectified
         # pixel, the landmarks' median lip disparity, the crop's scale), or None
         self._track: tuple[Any, NDArray[np.float64], float, float] | None = None
-        self._gap_side = 1
         # the last pair where the lips were seen: the matched disparities of the lips
         # and the references (left view; NaN: not matched), the crop scale, pairs since
         self._seen: tuple[NDArray[np.float64], float, int] | None = None
@@ -187,6 +200,11 @@ class FaceMouthTarget:
         self._crop = {"left": None, "right": None}
         self._track = None
         self._seen = None
+
+    @property
+    def crops(self) -> dict[str, FaceCrop | None]:
+        """The face crop each view carries to the next pair (None: none yet)."""
+        return dict(self._crop)
 
     @property
     def mouth_state(self) -> str | None:
@@ -274,16 +292,31 @@ class FaceMouthTarget:
     ) -> NDArray[np.float64] | None:
         """Each lip point's matched depth change since the last pair where the lips
         were seen, less the face's own, mm (None: no recent seen pair, or the face's
-        size changed > 10 %). ``d_all``: this pair's matched disparities of the lips
+        size changed > 10 % with its references' disparity in the same ratio: a move). ``d_all``: this pair's matched disparities of the lips
         and the references (NaN: not matched). The face's change: the median change of
         the references above the mouth (FAR, UPPER), else the farther third of all
         references' changes (an occluder is in front: its points' disparity grows)."""
         if self._seen is None:
             return None
         d0, sc0, age = self._seen
-        if abs(scale / sc0 - 1) > 0.1:
-            return None
         n = len(MOUTH)
+        if abs(scale / sc0 - 1) > 0.1:
+            # the face's size changed: a move in depth changes the references'
+            # disparity likewise (then there is no history to compare with);
+            # a crop that changed while the face's disparity did not is the model's
+            # reaction to something in front (a hand 20 mm in front at 120 mm after a
+            # steady track shrank the crop by 12 %: the check was skipped and the hand
+            # read VALID 23.7 mm off)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = d_all[n:] / d0[n:]
+            ratio = ratio[np.isfinite(ratio)]
+            # (the same direction and at least half the crop's change, in log ratio:
+            # disparity carries the rectification's offset, so not the exact ratio)
+            ls = math.log(scale / sc0)
+            med = float(np.median(ratio)) if len(ratio) >= 3 else math.nan
+            ld = math.log(med) if med > 0 else ls
+            if ld * ls > 0 and abs(ld) >= 0.5 * abs(ls):
+                return None
         c = d_all - d0
         ref_c = c[n:]
         upper = ref_c[len(NEAR) :]
@@ -478,8 +511,7 @@ class FaceMouthTarget:
             )
         xl = 0.5 * (rl[:, 0] + rr[:, 0] + d)
         X = stereo.triangulate(np.stack([xl, ym], 1), np.stack([xl - d, ym], 1))
-        k = len(MOUTH_CENTRE)
-        mouth = X[:k].mean(0)
+        mouth = X[CENTRE_AT].mean(0)
         normal = _surface_normal(stereo, cont, mouth)
         if normal is None:
             normal = _plane_normal(X)
@@ -489,7 +521,7 @@ class FaceMouthTarget:
         tilt = math.acos(min(abs(float(normal @ view)), 1.0))
         yaw = _yaw(normal, view)
         sigma_lm = scale * (SIGMA0_CROP_PX + SIGMA_YAW_CROP_PX * math.sin(yaw) ** 2)
-        sigma_d = float(sig[:k].mean())
+        sigma_d = float(sig[CENTRE_AT].mean())
         from stereodist.targets.face_landmarks import project_rectified
 
         cl, cr = project_rectified(stereo, mouth)
@@ -507,25 +539,9 @@ class FaceMouthTarget:
         # inner-lip points sit on the dark, untextured opening: they rarely match)
         outer = [i for i in range(n) if i not in INNER]
         if seen or (cont.continuous and ok[outer].mean() >= 0.66):
-            # one view a pair, in turn (the gap changes slowly; half the cost)
-            self._gap_side = 1 - self._gap_side
-            side = ("left", "right")[self._gap_side]
-            img, lm = (left, pl) if side == "left" else (right, pr)
-            e = measure_opening(img, lm)
-            if e.state == "hidden":
-                # an opening without a lower lip below it (a cup's rim at the lips and
-                # its dark inside): the mouth's state is not known, not "open"
-                o.extra["gap_from"] = f"lower lip not seen ({side})"
-            elif e.state == "open":
-                gap, per_px = gap_on_plane(stereo, {side: e.upper}, {side: e.lower}, mouth, normal)
-                gap_sigma = GAP_SIGMA_PX * per_px
-                o.extra["gap_from"] = f"image ({side})"
-            else:  # no opening seen in a view: the landmarks' own gap
-                up = {"left": pl[MOUTH[INNER[0]]], "right": pr[MOUTH[INNER[0]]]}
-                lo = {"left": pl[MOUTH[INNER[1]]], "right": pr[MOUTH[INNER[1]]]}
-                gap, per_px = gap_on_plane(stereo, up, lo, mouth, normal)
-                gap_sigma = GAP_SIGMA_CROP_PX * scale * per_px / math.sqrt(2)
-                o.extra["gap_from"] = "landmarks"
+            gap, gap_sigma, o.extra["gap_from"], o.extra["gap_views_mm"] = _mouth_gap(
+                stereo, left, right, pl, pr, mouth, normal, scale
+            )
             if gap is not None and gap_sigma is not None:
                 gap_sigma = math.hypot(gap_sigma, GAP_TILT_SHARE * gap * math.tan(tilt))
         state = self.state.update(gap)
@@ -580,6 +596,66 @@ def _grey(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
     import cv2
 
     return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+
+
+def _mouth_gap(
+    stereo: Any,
+    left: NDArray[np.uint8],
+    right: NDArray[np.uint8],
+    pl: NDArray[np.float64],
+    pr: NDArray[np.float64],
+    mouth: NDArray[np.float64],
+    normal: NDArray[np.float64],
+    scale: float,
+) -> tuple[float | None, float | None, str, dict[str, float | str]]:
+    """The inner-lip gap (mm), its σ (mm), where it came from, and each view's reading
+    (``{"left": mm or "none"/"hidden", ...}``).
+
+    Measured in both images (:func:`~stereodist.targets.face_open.measure_opening`),
+    each view's edges cut with the face's tangent plane at the mouth. Both views see
+    an opening: they must agree within ``GAP_AGREE_MM`` or 3 of their combined σ, the
+    gap their mean; else it is unknown (``views disagree``: over the generator's open
+    mouths 11 of the 20 readings more than 2 mm off disagreed, and 14 of 71 within).
+    One view only sees an opening: unknown too. A view whose opening has no lower lip after it (a cup's rim
+    at the lips): unknown (``lower lip not seen``). Neither: the landmarks' own gap
+    (13-14; a closed mouth without a dark line), σ ``GAP_SIGMA_CROP_PX`` crop px per
+    view, when it is a closed mouth's (``CLOSED_MM`` or less), else unknown.
+    """
+    views = {"left": (left, pl), "right": (right, pr)}
+    got: dict[str, tuple[float, float]] = {}
+    each: dict[str, float | str] = {}
+    for side, (img, lm) in views.items():
+        e = measure_opening(img, lm)
+        if e.state == "open" and e.upper is not None and e.lower is not None:
+            g, per_px = gap_on_plane(stereo, {side: e.upper}, {side: e.lower}, mouth, normal)
+            got[side] = (g, GAP_SIGMA_PX * per_px)
+            each[side] = round(g, 2)
+        else:
+            each[side] = e.state
+    hidden = [v for v in views if each[v] == "hidden"]
+    if hidden:
+        # an opening without a lower lip below it (a cup's rim at the lips and its
+        # dark inside): the mouth's state is not known, not "open"
+        return None, None, f"lower lip not seen ({hidden[0]})", each
+    if len(got) == 2:
+        (gl, sl), (gr, sr) = got["left"], got["right"]
+        if abs(gl - gr) <= max(GAP_AGREE_MM, 3.0 * math.hypot(sl, sr)):
+            return 0.5 * (gl + gr), max(sl, sr), "image (both views)", each
+        return None, None, f"views disagree (left {gl:.1f} mm, right {gr:.1f} mm)", each
+    if len(got) == 1:
+        # (a thin line in one view only was taken as closed: the astronaut opened
+        # 20 mm at 100 mm read 4.3 mm "closed" that way)
+        side, (g, _) = next(iter(got.items()))
+        return None, None, f"views disagree ({g:.1f} mm in the {side} view only)", each
+    up = {"left": pl[MOUTH[INNER[0]]], "right": pr[MOUTH[INNER[0]]]}
+    lo = {"left": pl[MOUTH[INNER[1]]], "right": pr[MOUTH[INNER[1]]]}
+    g, per_px = gap_on_plane(stereo, up, lo, mouth, normal)
+    if g > CLOSED_MM:
+        # the model's inner-lip points lag an opening (6-36 mm short of 20-40 mm): more
+        # than a closed mouth's gap from them is no measurement (the astronaut opened
+        # 30 mm at 100 mm, no opening found in either view, read 5.5 mm that way)
+        return None, None, f"no opening seen; the landmarks' gap {g:.1f} mm", each
+    return g, GAP_SIGMA_CROP_PX * scale * per_px / math.sqrt(2), "landmarks", each
 
 
 def _residual_other_view(cont: Continuity, m: Any, mm_per_px: float) -> NDArray[np.float64]:
