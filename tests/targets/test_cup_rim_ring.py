@@ -32,6 +32,8 @@ from stereodist.targets.cup_rim.ring import (
     ring_evidence,
 )
 from stereodist.targets.cup_rim.ring_kernels import (
+    bins_sign_k,
+    edge_levels_k,
     outer_steps_k,
     radial_maps_k,
     ring_steps_k,
@@ -295,3 +297,54 @@ def test_line_by_line_kernels_are_the_references():
         new = rival_steps_k(prof, inside[v], STEP_HALF, j0, 3, win, 6.0, edge)
         ref = _ref_rival_steps(prof, inside[v], STEP_HALF, j0, 3, win, 6.0, edge)
         np.testing.assert_array_equal(new, ref)
+
+
+def _ref_edge_levels(prof, usable, j, near_lo, near_hi):
+    """ring_evidence's numpy code before the kernel (docs/cup-rim.md, "Speed")."""
+    if j - near_hi < 0 or j + near_hi >= prof.shape[1] or not usable.any():
+        return None
+    p = prof[usable].astype(np.float64)
+    lo = np.median(p[:, j - near_hi : j - near_lo + 1], axis=1)
+    hi = np.median(p[:, j + near_lo : j + near_hi + 1], axis=1)
+    return abs(float(np.median(hi - lo)))
+
+
+def _ref_bins_sign(bins, sgn, n_bins):
+    tot = np.bincount(bins, weights=np.sign(sgn), minlength=n_bins)
+    cnt = np.bincount(bins, weights=np.abs(np.sign(sgn)), minlength=n_bins)
+    pb = np.zeros(n_bins, np.int8)
+    clear = (cnt > 0) & (np.abs(tot) >= 0.6 * np.maximum(cnt, 1))
+    pb[clear] = np.sign(tot[clear]).astype(np.int8)
+    return pb
+
+
+def test_edge_levels_and_arc_signs_are_the_references():
+    """The level difference across a step (the ridge test) and the per-arc sign of
+    the steps: the numpy references' numbers bit for bit, on the cup's radial lines
+    (every sample as the step, windows of 1-4 samples, odd and even line counts) and
+    on random steps; the true rim's outer edge separates two levels (> 20 DN)."""
+    st = _stereo()
+    pair, (c, n, r) = _cup(0)
+    d_lo, d_hi = RING_SPAN_MM
+    J = round((d_hi - d_lo) / RING_STEP_MM) + 1
+    maps, _scale, inside, _front, theta = radial_maps_k(
+        c, n, r, d_lo, d_hi, 48, J, rim_rig(st).cams, 640, 480
+    )
+    rng = np.random.default_rng(3)
+    for v, img in enumerate((pair.left, pair.right)):
+        prof = remap_roi(img, maps[v, 0], maps[v, 1])
+        odd = inside[v].copy()
+        odd[np.flatnonzero(odd)[0]] = not (odd.sum() % 2)  # the other parity of lines
+        for usable in (inside[v], odd, np.zeros(len(prof), bool)):
+            for near_lo, near_hi in ((3, 5), (0, 0), (1, 4), (2, 3)):
+                for j in range(-1, J + 1):
+                    ref = _ref_edge_levels(prof, usable, j, near_lo, near_hi)
+                    new = edge_levels_k(prof, usable, j, near_lo, near_hi)
+                    assert new == (-1.0 if ref is None else ref), (j, near_lo, near_hi)
+        j0 = round(-d_lo / RING_STEP_MM)
+        assert edge_levels_k(prof, inside[v], j0, 3, 5) > 20.0
+        bins = (np.floor(theta / (2 * np.pi) * 36).astype(np.intp)) % 36
+        sgn, _at = steps_near_k(prof, inside[v], STEP_HALF, j0, 2, 4.0)
+        for s in (sgn, rng.normal(size=len(sgn)) * (rng.random(len(sgn)) < 0.7), 0 * sgn):
+            np.testing.assert_array_equal(bins_sign_k(bins, s, 36), _ref_bins_sign(bins, s, 36))
+        assert (bins_sign_k(bins, sgn, 36) != 0).mean() > 0.5  # the rim's edge: a clear sign

@@ -41,6 +41,8 @@ from numpy.typing import NDArray
 from stereodist.targets.cup_rim.edges import RimRig, remap_roi
 from stereodist.targets.cup_rim.edges_kernels import POLARITY_BINS
 from stereodist.targets.cup_rim.ring_kernels import (
+    bins_sign_k,
+    edge_levels_k,
     outer_steps_k,
     radial_maps_k,
     ring_steps_k,
@@ -149,12 +151,7 @@ class RingEvidence:
 def _bins_sign(bins: NDArray[np.intp], sgn: NDArray[np.float64]) -> NDArray[np.int8]:
     """(POLARITY_BINS,) the clear sign (+1 / -1; 0 mixed or none) of the steps ``sgn``
     (lines,) per arc (``bins``: each line's arc)."""
-    tot = np.bincount(bins, weights=np.sign(sgn), minlength=POLARITY_BINS)
-    cnt = np.bincount(bins, weights=np.abs(np.sign(sgn)), minlength=POLARITY_BINS)
-    pb = np.zeros(POLARITY_BINS, np.int8)
-    clear = (cnt > 0) & (np.abs(tot) >= 0.6 * np.maximum(cnt, 1))
-    pb[clear] = np.sign(tot[clear]).astype(np.int8)
-    return pb
+    return bins_sign_k(bins, sgn, POLARITY_BINS)
 
 
 def _floor(s: NDArray[np.float64], j: int, sep: int) -> float:
@@ -248,15 +245,11 @@ def ring_evidence(
         pol = int(np.sign(sg)) if abs(sg) >= 0.3 * en * sup[j] else 0
         # an edge separates two levels; a highlight line or a thin print line has the
         # same level on both sides (a ridge): the levels 0.6-1.0 mm either side
-        levels = []
-        for v in range(2):
-            prof, usable = profs[v]
-            if j - near_hi < 0 or j + near_hi >= prof.shape[1] or not usable.any():
-                continue
-            p = prof[usable].astype(np.float64)
-            lo = np.median(p[:, j - near_hi : j - near_lo + 1], axis=1)
-            hi = np.median(p[:, j + near_lo : j + near_hi + 1], axis=1)
-            levels.append(abs(float(np.median(hi - lo))))
+        levels = [
+            lv
+            for prof, usable in profs
+            if (lv := edge_levels_k(prof, usable, j, near_lo, near_hi)) >= 0.0
+        ]
         if levels and max(levels) < RIDGE_SHARE * en:
             continue
         kept.append(j)

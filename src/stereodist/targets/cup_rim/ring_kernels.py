@@ -19,6 +19,8 @@ from stereodist.jit import kernel
 
 __all__ = [
     "RING_NODES",
+    "bins_sign_k",
+    "edge_levels_k",
     "outer_steps_k",
     "radial_maps_k",
     "ring_steps_k",
@@ -261,4 +263,60 @@ def outer_steps_k(prof, usable, half, j_lo, j_hi, thr, pol):
             off = 0.5 * (dm - dp) / den if den < 0 else 0.0
             out[k] = j + min(max(off, -0.5), 0.5)
             break
+    return out
+
+
+@kernel
+def edge_levels_k(prof, usable, j, near_lo, near_hi):
+    """The level difference across a step at sample ``j`` of one view's lines (DN):
+    per usable line the median of the samples ``j + near_lo .. j + near_hi`` minus the
+    median of ``j - near_hi .. j - near_lo``, and |the median of those over the lines|
+    (an edge separates two levels; a highlight or a thin print line, a ridge, has the
+    same level on both sides). -1 when the window leaves the lines or no line is
+    usable.
+
+    ARGUMENTS
+        prof (K, J) float32: the samples; usable (K,) bool; j: the step's sample;
+        0 <= near_lo <= near_hi: the levels' window (samples either side).
+
+    RETURNED VALUE
+        float: ``|median_k(median(hi_k) - median(lo_k))|`` (float64 arithmetic, the
+        medians numpy's: the middle value, or the mean of the two middle ones).
+    """
+    K, J = prof.shape
+    if j - near_hi < 0 or j + near_hi >= J:
+        return -1.0
+    nw = near_hi - near_lo + 1
+    lo = np.empty(nw)
+    hi = np.empty(nw)
+    diff = np.empty(K)
+    n = 0
+    for k in range(K):
+        if not usable[k]:
+            continue
+        for i in range(nw):
+            lo[i] = np.float64(prof[k, j - near_hi + i])
+            hi[i] = np.float64(prof[k, j + near_lo + i])
+        diff[n] = np.median(hi) - np.median(lo)
+        n += 1
+    if n == 0:
+        return -1.0
+    return abs(np.median(diff[:n]))
+
+
+@kernel
+def bins_sign_k(bins, sgn, n_bins):
+    """(n_bins,) int8 the clear sign per arc of the steps ``sgn`` (K,) (+1 / -1 where
+    at least 0.6 of the arc's lines with a step agree; 0 mixed or none); ``bins``
+    (K,): each line's arc (0 <= bins < n_bins)."""
+    tot = np.zeros(n_bins)
+    cnt = np.zeros(n_bins)
+    for k in range(bins.shape[0]):
+        s = np.sign(sgn[k])
+        tot[bins[k]] += s
+        cnt[bins[k]] += abs(s)
+    out = np.zeros(n_bins, np.int8)
+    for b in range(n_bins):
+        if cnt[b] > 0 and abs(tot[b]) >= 0.6 * max(cnt[b], 1.0):
+            out[b] = np.int8(np.sign(tot[b]))
     return out
