@@ -27,6 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from stereodist.geometry.primitives_kernels import point_circle_gradient_k
+from stereodist.jit import warm
+
 
 @dataclass(frozen=True)
 class Point3D:
@@ -128,6 +131,23 @@ def _point_circle_gradient(
     return g[:3], g[3:]
 
 
+def _f64(a: ArrayLike) -> NDArray[np.float64]:
+    """``a`` as a C-contiguous writeable float64 array (the kernels' compiled type)."""
+    if (
+        type(a) is np.ndarray
+        and a.dtype == np.float64
+        and a.flags.c_contiguous
+        and a.flags.writeable
+    ):
+        return a
+    return np.array(a, np.float64, order="C")
+
+
+def warm_primitive_kernels() -> None:
+    """Compile (or load) the distance kernel now (before a source starts)."""
+    warm(point_circle_gradient_k, np.zeros(3), np.ones(3), np.ones(3), 1.0, _PERTURB, _STEPS)
+
+
 def primitive_distance(a: Primitive, b: Primitive) -> tuple[float, float]:
     """Distance between two primitives (point-point or point-circle) and its 1-σ (mm).
 
@@ -142,8 +162,11 @@ def primitive_distance(a: Primitive, b: Primitive) -> tuple[float, float]:
         var = g @ (a.cov + b.cov) @ g
         return d, float(np.sqrt(max(var, 0.0)))
     if isinstance(a, Point3D) and isinstance(b, Circle3D):
-        d, _ = point_circle_distance(a.xyz, b.centre, b.normal, b.radius)
-        gp, gc = _point_circle_gradient(np.asarray(a.xyz, np.float64), b)
+        # point_circle_distance and _point_circle_gradient in one compiled call (the
+        # same numbers: tests/geometry/test_primitives_kernels.py)
+        d, gp, gc = point_circle_gradient_k(
+            _f64(a.xyz), _f64(b.centre), _f64(b.normal), float(b.radius), _PERTURB, _STEPS
+        )
         var = gp @ a.cov @ gp + gc @ b.cov @ gc
         return d, float(np.sqrt(max(var, 0.0)))
     raise ValueError("the distance between two circles is not defined")

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 
 from stereodist.errors import InputError
 from stereodist.geometry.lens_kernels import lens_vector
-from stereodist.geometry.primitives import Circle3D
+from stereodist.geometry.primitives import Circle3D, warm_primitive_kernels
 from stereodist.geometry.rectify_table_kernels import table_lookup_k
 from stereodist.geometry.rim import (
     RimFit,
@@ -893,6 +893,7 @@ def warm_cup_rim_kernels() -> None:
     curve_normals(curves[0][0])
     warm(edge_levels_k, np.zeros((2, 12), np.float32), np.ones(2, bool), 6, 3, 5)
     warm(bins_sign_k, np.zeros(4, np.intp), np.zeros(4), POLARITY_BINS)
+    warm_primitive_kernels()  # (the distance of the rim to a point)
     _warm_done = True
 
 
