@@ -59,3 +59,78 @@ def test_target_entry_rounds_a_points_position_once():
             assert e["xyz_mm"] == [round(v, 4) for v in x.tolist()]
             assert e["primitive"]["xyz_mm"] == e["xyz_mm"]
             assert e["primitive"]["xyz_mm"] is not e["xyz_mm"]
+
+
+def _ref_extra_entry(extra, depth=0):
+    """extra_entry's rules as written before its fast paths (Python's round)."""
+    out = {}
+    for k, v in (extra or {}).items():
+        if type(v) is np.ndarray and v.ndim != 1:
+            continue
+        if isinstance(v, str | bool | np.bool_):
+            out[str(k)] = v if isinstance(v, str) else bool(v)
+        elif isinstance(v, int | float | np.integer | np.floating):
+            f = float(v)
+            if math.isfinite(f):
+                out[str(k)] = int(v) if isinstance(v, int | np.integer) else round(f, 4)
+        elif isinstance(v, dict):
+            if depth < 3:
+                sub = _ref_extra_entry(v, depth + 1)
+                if sub:
+                    out[str(k)] = sub
+        elif isinstance(v, list | tuple | np.ndarray):
+            if len(v) > 8:
+                continue
+            if all(isinstance(x, str) for x in v) and len(v):
+                out[str(k)] = [str(x) for x in v]
+                continue
+            a = np.asarray(v)
+            if a.ndim == 1 and a.dtype.kind in "iuf":
+                vals = a.astype(np.float64).tolist()
+                if all(math.isfinite(x) for x in vals):
+                    out[str(k)] = [round(x, 4) for x in vals]
+    return out
+
+
+def test_extra_entry_is_its_rules_bit_for_bit():
+    """The ``extra`` of a target entry with its fast paths for plain floats, strings
+    and ints: the same JSON-safe dict (values, their types, the sign of zero, the key
+    order) as the general rules, on random extras of every kind of value."""
+    from stereodist.live.measurement import extra_entry
+
+    rng = np.random.default_rng(5)
+    kinds = [
+        lambda: float(rng.normal() * 10.0 ** rng.integers(-6, 5)),
+        lambda: float(rng.choice([np.nan, np.inf, -0.0, 0.0, -0.00004, 0.00125])),
+        lambda: int(rng.integers(-1000, 1000)),
+        lambda: bool(rng.random() < 0.5),
+        lambda: "track",
+        lambda: None,
+        lambda: np.float64(rng.normal()),
+        lambda: np.float32(rng.normal()),
+        lambda: np.int64(rng.integers(0, 99)),
+        lambda: np.bool_(True),
+        lambda: rng.normal(size=int(rng.integers(1, 10))),
+        lambda: np.zeros((3, 2)),
+        lambda: [0.1234567, 2],
+        lambda: ("a", "b"),
+        lambda: {"d": float(rng.normal()), "n": None, "s": "x"},
+        lambda: 10**400,
+    ]
+    for _ in range(400):
+        ex = {f"k{i}": kinds[int(rng.integers(len(kinds)))]() for i in range(12)}
+        try:
+            ref = _ref_extra_entry(ex)
+        except OverflowError:  # (an int too large for a float: both raise)
+            with np.testing.assert_raises(OverflowError):
+                extra_entry(ex)
+            continue
+        new = extra_entry(ex)
+        assert list(new) == list(ref)
+        for k in ref:
+            a, b = new[k], ref[k]
+            assert type(a) is type(b), k
+            if isinstance(b, float):
+                assert _same(a, b), (k, a, b)
+            else:
+                assert a == b, k

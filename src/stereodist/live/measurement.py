@@ -171,8 +171,22 @@ def extra_entry(extra: dict[str, Any] | None, *, _depth: int = 0) -> dict[str, A
     """
     out: dict[str, Any] = {}
     for k, v in (extra or {}).items():
-        if type(v) is np.ndarray and v.ndim != 1:
-            continue  # corner arrays, edge points (the common case: checked first)
+        t = type(v)
+        # the common exact types first (the same results as the general rules below;
+        # fast_round is round bit for bit)
+        if t is float:
+            if math.isfinite(v):
+                out[str(k)] = fast_round(v, 4)
+            continue
+        if t is str:
+            out[str(k)] = v
+            continue
+        if t is int:
+            if math.isfinite(float(v)):
+                out[str(k)] = v
+            continue
+        if t is np.ndarray and v.ndim != 1:
+            continue  # corner arrays, edge points
         if isinstance(v, str | bool | np.bool_):
             out[str(k)] = v if isinstance(v, str) else bool(v)
         elif isinstance(v, int | float | np.integer | np.floating):
