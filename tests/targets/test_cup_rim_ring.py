@@ -348,3 +348,57 @@ def test_edge_levels_and_arc_signs_are_the_references():
         for s in (sgn, rng.normal(size=len(sgn)) * (rng.random(len(sgn)) < 0.7), 0 * sgn):
             np.testing.assert_array_equal(bins_sign_k(bins, s, 36), _ref_bins_sign(bins, s, 36))
         assert (bins_sign_k(bins, sgn, 36) != 0).mean() > 0.5  # the rim's edge: a clear sign
+
+
+def _ref_remap_roi(image, mx, my):
+    """remap_roi's numpy code before its ROI kernel (docs/cup-rim.md, "Speed")."""
+    import cv2
+
+    ok = np.isfinite(mx) & np.isfinite(my)
+    if not ok.any():
+        return np.zeros(mx.shape, np.float32)
+    h, w = image.shape[:2]
+    x0 = max(int(np.floor(mx[ok].min())) - 1, 0)
+    y0 = max(int(np.floor(my[ok].min())) - 1, 0)
+    x1 = min(int(np.ceil(mx[ok].max())) + 2, w)
+    y1 = min(int(np.ceil(my[ok].max())) + 2, h)
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        return np.zeros(mx.shape, np.float32)
+    roi = image[y0:y1, x0:x1]
+    if roi.ndim == 3:
+        roi = cv2.cvtColor(roi, cv2.COLOR_BGR2GRAY)
+    fx = np.where(ok, mx - x0, -1e4).astype(np.float32)
+    fy = np.where(ok, my - y0, -1e4).astype(np.float32)
+    return cv2.remap(
+        roi.astype(np.float32), fx, fy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    )
+
+
+def test_remap_roi_is_the_reference():
+    """The radial lines' samples (the ROI and maps compiled): the numpy code's samples
+    bit for bit, on the cup's lines in both views (grey and BGR), with lines partly
+    outside the image, NaN positions, all NaN, and a ROI of one pixel; the samples on
+    the true rim's inside and outside differ (the lip is seen)."""
+    st = _stereo()
+    pair, (c, n, r) = _cup(1)
+    d_lo, d_hi = RING_SPAN_MM
+    J = round((d_hi - d_lo) / RING_STEP_MM) + 1
+    maps, _scale, _inside, _front, _th = radial_maps_k(
+        c, n, r, d_lo, d_hi, 48, J, rim_rig(st).cams, 640, 480
+    )
+    rng = np.random.default_rng(2)
+    for v, img in enumerate((pair.left, pair.right)):
+        mx, my = maps[v, 0].copy(), maps[v, 1].copy()
+        grey = img if img.ndim == 2 else img[:, :, 1].copy()
+        variants = [(mx, my), (mx + 250.0, my - 200.0)]  # (partly outside the image)
+        nan = mx.copy()
+        nan[rng.random(mx.shape) < 0.2] = np.nan
+        variants.append((nan, my))
+        variants.append((np.full_like(mx, np.nan), my))
+        variants.append((np.full_like(mx, 10.2), np.full_like(my, 700.0)))  # below it
+        for x, y in variants:
+            for im in (img, grey):
+                np.testing.assert_array_equal(remap_roi(im, x, y), _ref_remap_roi(im, x, y))
+        prof = remap_roi(img, mx, my)
+        j0 = round(-d_lo / RING_STEP_MM)
+        assert np.median(np.abs(prof[:, j0 + 5] - prof[:, j0 - 5])) > 10.0

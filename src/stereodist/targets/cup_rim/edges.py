@@ -37,6 +37,7 @@ from stereodist.targets.cup_rim.edges_kernels import (
     maps_k,
     polarity_ask_k,
     rectify_edges_k,
+    roi_maps_k,
 )
 
 __all__ = [
@@ -208,25 +209,25 @@ def sample_view(image, q, m, te, band):
     return prof, inside, sel
 
 
+def _f64c(a: NDArray) -> NDArray[np.float64]:
+    """``a`` as a C-contiguous float64 array (the compiled kernels' type; no copy when
+    it is one)."""
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(a, np.float64)
+
+
 def remap_roi(image: NDArray[np.uint8], mx: NDArray, my: NDArray) -> NDArray[np.float32]:
     """(K, J) float32 grey samples of ``image`` at raw pixels (``mx``, ``my``) (K, J)
     (bilinear: ``cv2.remap`` of the ROI they span; a BGR ROI is converted to grey;
     samples outside repeat the border; NaN maps give 0)."""
-    ok = np.isfinite(mx) & np.isfinite(my)
-    if not ok.any():
-        return np.zeros(mx.shape, np.float32)
     h, w = image.shape[:2]
-    x0 = max(int(np.floor(mx[ok].min())) - 1, 0)
-    y0 = max(int(np.floor(my[ok].min())) - 1, 0)
-    x1 = min(int(np.ceil(mx[ok].max())) + 2, w)
-    y1 = min(int(np.ceil(my[ok].max())) + 2, h)
-    if x1 - x0 < 2 or y1 - y0 < 2:
+    usable, x0, y0, x1, y1, fx, fy = roi_maps_k(_f64c(mx), _f64c(my), w, h)
+    if not usable:
         return np.zeros(mx.shape, np.float32)
     roi = image[y0:y1, x0:x1]
     if roi.ndim == 3:
         roi = cv2.cvtColor(roi, cv2.COLOR_BGR2GRAY)
-    fx = np.where(ok, mx - x0, -1e4).astype(np.float32)
-    fy = np.where(ok, my - y0, -1e4).astype(np.float32)
     return cv2.remap(
         roi.astype(np.float32), fx, fy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
     )
@@ -302,7 +303,8 @@ def rim_info(fit: RimFit, raw, theta=None) -> dict[str, Any]:
         "gap_deg": [float(gaps[0]), float(gaps[1])],
         "edges": int(sum(len(r) for r in fit.residuals_px)),
         "polarity": (pol[0], pol[1]) if use else None,
-        "n_profiles": n_profiles(float(np.mean(per))) if per else None,
+        # (the mean of one or two numbers: numpy's sum and division, without its call)
+        "n_profiles": n_profiles(sum(per) / len(per)) if per else None,
     }
 
 
@@ -323,4 +325,4 @@ def ellipse_curve(e: NDArray[np.float64], n: int) -> NDArray[np.float64]:
 def n_profiles(perimeter_px: float) -> int:
     """Profiles per view: one per ~3 px of the rim's image (independent samples),
     48 to 100 (the centre's σ falls as 1/√N; the cost is mostly per call, not per profile)."""
-    return int(np.clip(perimeter_px / 3.0, 48, 100))
+    return int(min(max(perimeter_px / 3.0, 48.0), 100.0))  # (np.clip's result, scalar)

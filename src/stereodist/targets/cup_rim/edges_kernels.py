@@ -31,6 +31,7 @@ __all__ = [
     "maps_k",
     "polarity_ask_k",
     "rectify_edges_k",
+    "roi_maps_k",
     "shift_k",
     "trim_runs_k",
 ]
@@ -426,3 +427,49 @@ def shift_k(c, n, r, th, cams, ql, ml, qr, mr, okl, okr):
                     shift = d
     k = len(th)
     return shift, fl[k : k + 1].copy(), fr[k : k + 1].copy()
+
+
+@kernel
+def roi_maps_k(mx, my, w, h):
+    """The ROI and the maps of :func:`.edges.remap_roi`: the box of the finite sample
+    positions (``mx``, ``my``) (K, J) raw pixels, one pixel beyond (two after the
+    ceiling), clipped to the image (w, h), and the positions relative to it as float32
+    (-1e4 where not finite: a border sample).
+
+    RETURNED VALUE
+        (usable: some position finite and the ROI >= 2 px each way; x0, y0, x1, y1;
+        fx (K, J) float32, fy (K, J) float32 (empty when not usable)).
+    """
+    K, J = mx.shape
+    xmin, ymin, xmax, ymax = np.inf, np.inf, -np.inf, -np.inf
+    for k in range(K):
+        for j in range(J):
+            x = mx[k, j]
+            y = my[k, j]
+            if np.isfinite(x) and np.isfinite(y):
+                xmin = min(xmin, x)
+                xmax = max(xmax, x)
+                ymin = min(ymin, y)
+                ymax = max(ymax, y)
+    empty = np.empty((0, 0), np.float32)
+    if not xmin <= xmax:  # no finite position
+        return False, 0, 0, 0, 0, empty, empty
+    x0 = max(int(np.floor(xmin)) - 1, 0)
+    y0 = max(int(np.floor(ymin)) - 1, 0)
+    x1 = min(int(np.ceil(xmax)) + 2, w)
+    y1 = min(int(np.ceil(ymax)) + 2, h)
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        return False, x0, y0, x1, y1, empty, empty
+    fx = np.empty((K, J), np.float32)
+    fy = np.empty((K, J), np.float32)
+    for k in range(K):
+        for j in range(J):
+            x = mx[k, j]
+            y = my[k, j]
+            if np.isfinite(x) and np.isfinite(y):
+                fx[k, j] = np.float32(x - x0)
+                fy[k, j] = np.float32(y - y0)
+            else:
+                fx[k, j] = np.float32(-1e4)
+                fy[k, j] = np.float32(-1e4)
+    return True, x0, y0, x1, y1, fx, fy
