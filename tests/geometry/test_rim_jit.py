@@ -422,3 +422,83 @@ def test_halves_check_is_the_numpy_one_and_sees_two_circles(tilted_half):
     assert hv == pytest.approx(ref_hv, rel=1e-9)
     np.testing.assert_allclose(d, ref_d, rtol=1e-9, atol=1e-12)
     assert (hv > 9) if tilted_half else (hv < 3), hv
+
+
+def _two_pass_halves(u, g, view, Ps, c, n, r, sig, has_prior, sr, min_points):
+    """``halves_k`` as written before its one-pass form (each half a pass over the
+    points, the whole JᵀJ summed), in plain Python floats: the reference of the
+    one-pass kernel's numbers bit for bit."""
+    from stereodist.geometry.rim_kernels import cholesky_k, cholesky_solve_k, ring_residuals_jac_k
+
+    def inverse(H):
+        L, ok = cholesky_k(H)
+        out = np.zeros((6, 6))
+        for k in range(6):
+            e = np.zeros(6)
+            e[k] = 1.0
+            out[:, k] = cholesky_solve_k(L, e)
+        return out, ok
+
+    m = len(u)
+    J = np.empty((m, 6))
+    rv, wd = ring_residuals_jac_k(u, g, view, np.zeros(m, np.intp), Ps, c, n, r, 0.0, J)
+    thr = max(3.5 * (1.4826 * np.median(np.abs(rv))), 0.3)
+    s2 = max(sig, 1e-3) ** 2
+    steps, covs = np.zeros((2, 6)), np.zeros((2, 6, 6))
+    for h in range(2):
+        H, gr, cnt = np.zeros((6, 6)), np.zeros(6), 0
+        for i in range(m):
+            if not abs(rv[i]) < thr:
+                continue
+            P = Ps[view[i]]
+            C0_, C1_ = -P[0, 3] / P[0, 0], -P[1, 3] / P[1, 1]
+            near = (C0_ - c[0]) * wd[i, 0] + (C1_ - c[1]) * wd[i, 1] - c[2] * wd[i, 2] > 0
+            if near != (h == 0):
+                continue
+            cnt += 1
+            for p in range(6):
+                gr[p] += J[i, p] * rv[i] / s2
+                for q in range(6):
+                    H[p, q] += J[i, p] * J[i, q] / s2
+        if cnt < min_points:
+            return False, 0.0, np.zeros(6)
+        if has_prior:
+            H[5, 5] += 1.0 / sr**2
+        Hi, ok = inverse(H)
+        if not ok:
+            return False, 0.0, np.zeros(6)
+        covs[h] = Hi
+        for p in range(6):
+            acc = 0.0
+            for q in range(6):
+                acc -= Hi[p, q] * gr[q]
+            steps[h, p] = acc
+    d6 = steps[0] - steps[1]
+    S = covs[0] + covs[1]
+    Si, ok = inverse(0.5 * (S + S.T))
+    if not ok:
+        return False, 0.0, d6
+    m2 = 0.0
+    for p in range(6):
+        for q in range(6):
+            m2 += d6[p] * Si[p, q] * d6[q]
+    return True, m2 / 6.0, d6
+
+
+@pytest.mark.parametrize("seed", [5, 8])
+def test_halves_check_one_pass_is_the_two_pass_numbers(seed):
+    """The one-pass halves' check gives the two-pass form's numbers bit for bit
+    (with and without the radius prior; and refuses as it did when a half has too
+    few points)."""
+    from stereodist.geometry.rim_kernels import halves_k
+
+    views = _lens_views(seed, noise_px=0.1)
+    fit = fit_circle_two_views(views, (C0, N0, R0))
+    sv = StackedViews.from_views(views)
+    for has_prior, sr, mp in ((False, 1.0, 12), (True, 0.3, 12), (False, 1.0, 10**6)):
+        args = (sv.u, sv.g, sv.view, sv.Ps, fit.centre, fit.normal, fit.radius)
+        new = halves_k(*args, fit.sigma_edge_px, has_prior, sr, mp)
+        ref = _two_pass_halves(*args, fit.sigma_edge_px, has_prior, sr, mp)
+        assert new[0] == ref[0] and new[1] == ref[1], (new[:2], ref[:2])
+        np.testing.assert_array_equal(new[2], ref[2])
+        assert new[0] == (mp < 10**6)

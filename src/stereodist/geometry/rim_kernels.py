@@ -506,27 +506,34 @@ def halves_k(u, g, view, Ps, c, n, r, sig, has_prior, sr, min_points):
     s2 = max(sig, 1e-3) ** 2
     steps = np.zeros((2, 6))
     covs = np.zeros((2, 6, 6))
+    # both halves in one pass over the points (each half's sums in the points' order;
+    # JᵀJ's upper triangle, mirrored: the same products, so the same numbers)
+    Hs = np.zeros((2, 6, 6))
+    grs = np.zeros((2, 6))
+    cnts = np.zeros(2, np.intp)
+    for i in range(m):
+        if not abs(rv[i]) < thr:
+            continue
+        P = Ps[view[i]]
+        C0 = -P[0, 3] / P[0, 0]
+        C1 = -P[1, 3] / P[1, 1]
+        near = (C0 - c[0]) * wd[i, 0] + (C1 - c[1]) * wd[i, 1] - c[2] * wd[i, 2] > 0
+        h = 0 if near else 1
+        cnts[h] += 1
+        for p in range(6):
+            jp = J[i, p]
+            grs[h, p] += jp * rv[i] / s2
+            for q in range(p, 6):
+                Hs[h, p, q] += jp * J[i, q] / s2
     for h in range(2):
-        H = np.zeros((6, 6))
-        gr = np.zeros(6)
-        cnt = 0
-        for i in range(m):
-            if not abs(rv[i]) < thr:
-                continue
-            P = Ps[view[i]]
-            C0 = -P[0, 3] / P[0, 0]
-            C1 = -P[1, 3] / P[1, 1]
-            near = (C0 - c[0]) * wd[i, 0] + (C1 - c[1]) * wd[i, 1] - c[2] * wd[i, 2] > 0
-            if near != (h == 0):
-                continue
-            cnt += 1
-            for p in range(6):
-                jp = J[i, p]
-                gr[p] += jp * rv[i] / s2
-                for q in range(6):
-                    H[p, q] += jp * J[i, q] / s2
-        if cnt < min_points:
+        if cnts[h] < min_points:
             return False, 0.0, d6
+    for h in range(2):
+        H = Hs[h]
+        for p in range(6):
+            for q in range(p):
+                H[p, q] = H[q, p]
+        gr = grs[h]
         if has_prior:
             H[5, 5] += 1.0 / sr**2
         Hi, ok = _inverse_k(H)
