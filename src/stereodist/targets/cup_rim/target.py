@@ -4,6 +4,7 @@ cup model, the observation and its flags (the package docstring,
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -638,7 +639,7 @@ class CupRimTarget(FullSearch):
         # profiles: as many as the last pair's rim image needed (its perimeter changes
         # by a few % per pair); the band: wide enough for the last prediction error
         th, curves = predicted_curves(rr, c, n, r, m=self._n_prof)
-        band = float(np.clip(3.0 + 2.0 * self._shift, TRACK_BAND_MIN_PX, TRACK_BAND_PX))
+        band = float(min(max(3.0 + 2.0 * self._shift, TRACK_BAND_MIN_PX), TRACK_BAND_PX))
         flat = self._flat_sides(rr, c, n, r, th, curves, self._wall_known())
         sv, raw = self._edges(left, right, rr, curves, band, self._polarity, th, flat)
         if min(sv.sizes) < 12:
@@ -815,7 +816,7 @@ class CupRimTarget(FullSearch):
         )
         vmin = min(vl, vr)
         gmax = max(info["gap_deg"])
-        sig_fit = float(np.sqrt(max(np.trace(cov6[:3, :3]), 0.0)))
+        sig_fit = math.sqrt(max(float(cov6[0, 0] + cov6[1, 1] + cov6[2, 2]), 0.0))  # (its trace)
         if vmin < MIN_VISIBLE:
             obs.flag(State.INVALID, f"rim: only {vmin:.0%} of the rim visible in a view")
         elif fit.rms_px > MAX_RESIDUAL_PX:
