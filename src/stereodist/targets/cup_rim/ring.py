@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from stereodist.jit import warm
 from stereodist.targets.cup_rim.edges import RimRig, remap_roi
 from stereodist.targets.cup_rim.edges_kernels import POLARITY_BINS
 from stereodist.targets.cup_rim.ring_kernels import (
@@ -60,6 +61,7 @@ __all__ = [
     "RingEdge",
     "RingEvidence",
     "ring_evidence",
+    "warm_ring_kernels",
 ]
 
 RING_LINES = 48  # radial lines around the hypothesis
@@ -146,6 +148,13 @@ class RingEvidence:
             ds = ", ".join(f"{e.d_mm:+.1f}" for e in self.edges)
             return f"the lip is ambiguous: {len(self.edges)} concentric edges ({ds} mm)"
         return "no edge of the lip's plane around the circle"
+
+
+def warm_ring_kernels() -> None:
+    """Compile (or load) the kernels of the ring analysis that a warm-up pair may not
+    reach (a step's levels, the per-arc signs)."""
+    warm(edge_levels_k, np.zeros((2, 12), np.float32), np.ones(2, bool), 6, 3, 5)
+    warm(bins_sign_k, np.zeros(4, np.intp), np.zeros(4), POLARITY_BINS)
 
 
 def _bins_sign(bins: NDArray[np.intp], sgn: NDArray[np.float64]) -> NDArray[np.int8]:

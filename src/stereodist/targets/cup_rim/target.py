@@ -84,8 +84,7 @@ from stereodist.targets.cup_rim.params import (
     WEAK_CONTRAST_DN,
     WEAK_K_NOISE,
 )
-from stereodist.targets.cup_rim.ring import RingEvidence, ring_evidence
-from stereodist.targets.cup_rim.ring_kernels import bins_sign_k, edge_levels_k
+from stereodist.targets.cup_rim.ring import RingEvidence, ring_evidence, warm_ring_kernels
 
 __all__ = ["CupRimTarget", "warm_cup_rim_kernels"]
 
@@ -892,8 +891,7 @@ def warm_cup_rim_kernels() -> None:
     warm(raw_pixels_k, np.zeros((1, 3)), cams)
     warm(circle_to_frame_l_k, c, n, np.eye(6), np.eye(3), rr.Ps, 300.0, 60.0, EDGE_BIAS_PX)
     curve_normals(curves[0][0])
-    warm(edge_levels_k, np.zeros((2, 12), np.float32), np.ones(2, bool), 6, 3, 5)
-    warm(bins_sign_k, np.zeros(4, np.intp), np.zeros(4), POLARITY_BINS)
+    warm_ring_kernels()
     warm_primitive_kernels()  # (the distance of the rim to a point)
     _warm_done = True
 
