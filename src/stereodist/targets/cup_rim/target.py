@@ -4,6 +4,7 @@ cup model, the observation and its flags (the package docstring,
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -12,7 +13,7 @@ from numpy.typing import NDArray
 
 from stereodist.errors import InputError
 from stereodist.geometry.lens_kernels import lens_vector
-from stereodist.geometry.primitives import Circle3D
+from stereodist.geometry.primitives import Circle3D, warm_primitive_kernels
 from stereodist.geometry.rectify_table_kernels import table_lookup_k
 from stereodist.geometry.rim import (
     RimFit,
@@ -83,7 +84,7 @@ from stereodist.targets.cup_rim.params import (
     WEAK_CONTRAST_DN,
     WEAK_K_NOISE,
 )
-from stereodist.targets.cup_rim.ring import RingEvidence, ring_evidence
+from stereodist.targets.cup_rim.ring import RingEvidence, ring_evidence, warm_ring_kernels
 
 __all__ = ["CupRimTarget", "warm_cup_rim_kernels"]
 
@@ -637,7 +638,7 @@ class CupRimTarget(FullSearch):
         # profiles: as many as the last pair's rim image needed (its perimeter changes
         # by a few % per pair); the band: wide enough for the last prediction error
         th, curves = predicted_curves(rr, c, n, r, m=self._n_prof)
-        band = float(np.clip(3.0 + 2.0 * self._shift, TRACK_BAND_MIN_PX, TRACK_BAND_PX))
+        band = float(min(max(3.0 + 2.0 * self._shift, TRACK_BAND_MIN_PX), TRACK_BAND_PX))
         flat = self._flat_sides(rr, c, n, r, th, curves, self._wall_known())
         sv, raw = self._edges(left, right, rr, curves, band, self._polarity, th, flat)
         if min(sv.sizes) < 12:
@@ -814,7 +815,7 @@ class CupRimTarget(FullSearch):
         )
         vmin = min(vl, vr)
         gmax = max(info["gap_deg"])
-        sig_fit = float(np.sqrt(max(np.trace(cov6[:3, :3]), 0.0)))
+        sig_fit = math.sqrt(max(float(cov6[0, 0] + cov6[1, 1] + cov6[2, 2]), 0.0))  # (its trace)
         if vmin < MIN_VISIBLE:
             obs.flag(State.INVALID, f"rim: only {vmin:.0%} of the rim visible in a view")
         elif fit.rms_px > MAX_RESIDUAL_PX:
@@ -890,6 +891,8 @@ def warm_cup_rim_kernels() -> None:
     warm(raw_pixels_k, np.zeros((1, 3)), cams)
     warm(circle_to_frame_l_k, c, n, np.eye(6), np.eye(3), rr.Ps, 300.0, 60.0, EDGE_BIAS_PX)
     curve_normals(curves[0][0])
+    warm_ring_kernels()
+    warm_primitive_kernels()  # (the distance of the rim to a point)
     _warm_done = True
 
 
