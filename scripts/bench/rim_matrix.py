@@ -22,7 +22,13 @@ import time
 
 
 def main(argv: list[str] | None = None) -> int:
-    from stereodist.bench.rim_matrix import PAIRS, format_table, rim_matrix
+    from stereodist.bench.rim_matrix import (
+        PAIRS,
+        format_summary,
+        format_table,
+        rim_matrix,
+        summary,
+    )
     from stereodist.errors import InputError
     from stereodist.sim.looks import FIRST_LOOKS, look_names
 
@@ -37,7 +43,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", default="/tmp/stereodist_rim_matrix")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=None, metavar="FILE")
+    ap.add_argument(
+        "--from-json", default=None, metavar="FILE", help="print a saved run's table and totals"
+    )
     a = ap.parse_args(argv)
+    if a.from_json:
+        try:
+            with open(a.from_json) as f:
+                saved = json.load(f)
+        except (OSError, ValueError) as exc:
+            print(f"rim_matrix: {a.from_json}: {exc}", file=sys.stderr)
+            return 1
+        print(format_table(saved))
+        print()
+        print(format_summary(summary(saved)))
+        return 0
     looks = look_names() if a.looks == "all" else [s for s in a.looks.split(",") if s]
     looks += [f"random-{k}" for k in range(a.random_start, a.random_start + a.random)]
     flags: tuple[bool, ...] = (False, True)
@@ -60,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rim_matrix: {exc}", file=sys.stderr)
         return 1
     print(format_table(rows))
+    print()
+    print(format_summary(summary(rows)))
     print(f"\n{len(rows)} rows in {time.perf_counter() - t0:.0f} s wall", file=sys.stderr)
     if a.json:
         with open(a.json, "w") as f:

@@ -56,11 +56,17 @@ def test_rows_follow_from_their_readings(matrix):
 
 
 def test_white_cup_is_measured_as_today(matrix):
-    """The white cup (the look the detector was built on): every pair VALID, within
-    0.3 mm (the issue's white-cup bound), its cold start right."""
+    """The white cup (the look the detector was built on): every pair VALID but the
+    first (a whole-image search's first sight: DEGRADED, for that reason only), within
+    0.3 mm (the issue's white-cup bound), its cold start right and the pair after it,
+    tracked from it, VALID."""
+    from stereodist.targets.cup_rim.params import FIRST_SIGHT
+
     _, rows = matrix
     for r in rows[:2]:
-        assert r["valid_share"] == 1.0
+        assert r["states"] == "D" + "V" * (PAIRS - 1), r["states"]
+        assert r["reasons"] == [f"{FIRST_SIGHT} (1)"], r["reasons"]
+        assert r["cold_next"] == r["cold_next_valid"] == 1 and r["cold_next_wrong_valid"] == 0
         assert r["worst_err_mm"] < 0.3
         assert r["cold_right"] == 1
         assert r["radius_mm"] == pytest.approx(40.0, abs=0.3)

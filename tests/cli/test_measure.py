@@ -158,3 +158,42 @@ def test_wrong_size_and_missing_file(files, capsys) -> None:
         capsys, "--calib", d / "rig.yaml", "--left", d / "nope.png", "--right", d / "R.png"
     )
     assert code == 1 and "not found" in err and len(err.strip().splitlines()) == 1
+
+
+def test_cup_rim_on_one_pair_is_first_sight_degraded(tmp_path, capsys) -> None:
+    """``measure`` with ``cup-rim`` (one pair: a whole-image search, nothing tracked):
+    the distance and σ are given and right (within 0.5 mm and 3σ of the exact truth
+    of a rendered 40 mm cup; measured ~0.05 mm), the state DEGRADED with the single
+    reason ``rim: first sight ...``: a circle found on one pair is confirmed only by a
+    tracked pair (docs/cup-rim.md, "First sight"), which one pair cannot give."""
+    from stereodist.geometry.primitives import point_circle_distance
+    from stereodist.sim import Effects, render_pair, seed_rig
+    from stereodist.sim.cup import Cup, cup_pose, rim_truth
+    from stereodist.targets.cup_rim.params import FIRST_SIGHT
+
+    rig = seed_rig()
+    rig.save(tmp_path / "rig.yaml")
+    scene = [(Cup(radius_mm=40.0), cup_pose((0.0, 60.0, 200.0), (0.0, -1.0, -0.6)))]
+    rp = render_pair(rig, scene, effects=Effects(noise_sigma_dn=1.0, jpeg_quality=90))
+    cv2.imwrite(str(tmp_path / "L.png"), rp.left)
+    cv2.imwrite(str(tmp_path / "R.png"), rp.right)
+    t = rim_truth(rig, scene)
+    mouth = np.asarray(t.centre_L) + np.array([0.0, -20.0, -30.0])
+    true, _ = point_circle_distance(mouth, t.centre_L, t.normal_L, t.radius_mm)
+    code, out, _err = _run(
+        capsys,
+        "--calib",
+        tmp_path / "rig.yaml",
+        "--left",
+        tmp_path / "L.png",
+        "--right",
+        tmp_path / "R.png",
+        "--targets",
+        "cup-rim,fixed:{:.3f},{:.3f},{:.3f}".format(*mouth),
+        "--json",
+    )
+    assert code == 0
+    obj = json.loads(out)
+    assert obj["state"] == "DEGRADED" and obj["reasons"] == [FIRST_SIGHT], obj["reasons"]
+    err = abs(obj["distance_mm"] - true)
+    assert err < min(0.5, 3 * obj["sigma_mm"]), (err, obj["sigma_mm"])

@@ -21,8 +21,9 @@ from stereodist.errors import InputError
 from stereodist.geometry.primitives import Point3D, point_circle_distance, primitive_distance
 from stereodist.geometry.sparse_stereo import SparseStereo
 from stereodist.sim import Effects, render_pair, seed_rig
-from stereodist.targets.base import INVALID, Target, split_specs
+from stereodist.targets.base import DEGRADED, INVALID, Target, split_specs
 from stereodist.targets.cup_rim import CupRimTarget, edge_profiles
+from stereodist.targets.cup_rim.params import FIRST_SIGHT
 
 R_MM = 40.0
 
@@ -82,10 +83,17 @@ class TestAccuracy:
         """Centre, normal and radius vs truth, from a full search. Bounds: 10x the
         median errors measured over depth 80-250 mm and tilt 0-40° (0.002-0.02 mm,
         0.005-0.08°, docs/cup-rim.md), far below the 0.5 mm the drinking task needs;
-        the outer edge, not the inner one 4 mm inside, is the rim (radius within 0.2)."""
+        the outer edge, not the inner one 4 mm inside, is the rim (radius within 0.2).
+        A whole-image search's circle is DEGRADED on its own pair (first sight) and
+        nothing else; the next pair, tracked from it, is unflagged."""
         pair, truth = _render(centre, tilt)
-        obs = _locate(CupRimTarget(), pair, 0)
-        assert obs.kind == "cup-rim" and obs.name == "cup-rim" and not obs.flags
+        t = CupRimTarget()
+        obs = _locate(t, pair, 0)
+        assert obs.kind == "cup-rim" and obs.name == "cup-rim"
+        assert obs.flags == [(DEGRADED, FIRST_SIGHT)], obs.flags
+        nxt = _locate(t, pair, 1)
+        assert nxt.extra["search"] == "track" and not nxt.flags, nxt.flags
+        assert _errors(nxt, truth)[0] < 0.2
         ce, ne, re_ = _errors(obs, truth)
         assert ce < 0.2 and ne < 0.8 and re_ < 0.2, (ce, ne, re_)
         assert obs.extra["search"] == "full"
@@ -312,7 +320,7 @@ class TestRealCup:
         0.2 mm (measured 0.02-0.23 mm, docs/cup-rim.md)."""
         pair, truth = _cup_pair(base, axis)
         [obs] = CupRimTarget().locate(pair.left, pair.right, _stereo())
-        assert not obs.flags, obs.flags
+        assert obs.flags == [(DEGRADED, FIRST_SIGHT)], obs.flags
         ce, ne, re_ = _errors(obs, truth)
         s = np.sqrt(np.trace(obs.circle.cov[:3, :3]))
         assert ce < min(3 * s + 0.05, 0.5) and re_ < 0.2 and ne < 1.0, (ce, s, ne, re_)
@@ -320,8 +328,11 @@ class TestRealCup:
     def test_drinking_pipeline_end_to_end(self):
         """MeasurementPipeline with cup-rim and a fixed mouth on three pairs of the
         drinking sequence (80 mm, 40 mm and ~3 mm from the lips; the face right behind
-        the rim at the end): VALID, the rim-to-mouth distance within 0.5 mm and 3σ of
-        the truth (measured on 56 pairs: ≤ 0.15 mm, ≤ 2.5σ)."""
+        the rim at the end), each pair given twice to a new pipeline (the second copy
+        with 1 DN of noise: not a repeated frame): the first DEGRADED ``first sight``
+        (a whole-image search's circle, not yet confirmed), the second, tracked from
+        it, VALID, the rim-to-mouth distance within 0.5 mm and 3σ of the truth on both
+        (measured on 56 pairs: ≤ 0.15 mm, ≤ 2.5σ)."""
         from stereodist.live.filter import FilterConfig
         from stereodist.live.pipeline import MeasurementPipeline
         from stereodist.sources.base import FramePair
@@ -332,12 +343,23 @@ class TestRealCup:
             pipe = MeasurementPipeline(
                 seed_rig(), [CupRimTarget(), _Fixed(mouth)], filter=FilterConfig(enabled=False)
             )
+            first = pipe.process(
+                FramePair(index=0, left=left, right=right, t_left_s=0.0, t_right_s=0.0)
+            )
+            assert first["state"] == "DEGRADED" and first["reasons"] == [FIRST_SIGHT], first
             m = pipe.process(
-                FramePair(index=k, left=left, right=right, t_left_s=0.1 * k, t_right_s=0.1 * k)
+                FramePair(
+                    index=1,
+                    left=noisy(left, 1.0, 2 * k),
+                    right=noisy(right, 1.0, 2 * k + 1),
+                    t_left_s=1 / 15,
+                    t_right_s=1 / 15,
+                )
             )
             assert m["state"] == "VALID", m["reasons"]
-            err = abs(m["distance_mm"] - tr["distance_mm"])
-            assert err < min(0.5, 3 * m["sigma_mm"]), (err, m["sigma_mm"], tr["distance_mm"])
+            for msg in (first, m):
+                err = abs(msg["distance_mm"] - tr["distance_mm"])
+                assert err < min(0.5, 3 * msg["sigma_mm"]), (err, msg["sigma_mm"], tr)
 
     def test_hand_over_the_rim_is_not_valid_and_wrong(self):
         """A hand hides ~75 % of the rim in the left view (pairs 8-): tracked into it,

@@ -21,7 +21,7 @@ from stereodist.errors import InputError
 from stereodist.geometry.sparse_stereo import SparseStereo
 from stereodist.sim import Effects, render_pair, seed_rig
 from stereodist.sim.cup import Cup, cup_pose, rim_truth
-from stereodist.targets.base import INVALID
+from stereodist.targets.base import DEGRADED, INVALID
 from stereodist.targets.cup_rim import CupRimTarget
 from stereodist.targets.cup_rim.model import (
     LEARN_PAIRS,
@@ -30,6 +30,7 @@ from stereodist.targets.cup_rim.model import (
     load_cup_model,
     write_cup_model,
 )
+from stereodist.targets.cup_rim.params import FIRST_SIGHT
 
 BASE, AXIS = (0.0, 80.0, 150.0), (0.0, -1.0, -0.6)
 
@@ -76,7 +77,8 @@ class TestGivenRadius:
         pair, truth = _cup(38.0)
         given = _locate(CupRimTarget.from_spec("38"), pair)
         free = _locate(CupRimTarget(), pair)
-        assert not given.flags and not free.flags, (given.flags, free.flags)
+        # (a whole-image search's circle: first sight, DEGRADED on its own pair)
+        assert given.flags == free.flags == [(DEGRADED, FIRST_SIGHT)], (given.flags, free.flags)
         assert abs(given.circle.radius - truth[2]) < 0.1
         assert given.circle.cov[6, 6] < free.circle.cov[6, 6]
         assert given.extra["lip"] == "ring" and given.extra["cup"] == "spec"
@@ -86,7 +88,7 @@ class TestGivenRadius:
         the fit stays on the data (radius within 0.15 mm of the truth, not of R)."""
         pair, truth = _cup(38.0)
         obs = _locate(CupRimTarget(39.0), pair)
-        assert not obs.flags, obs.flags
+        assert obs.flags == [(DEGRADED, FIRST_SIGHT)], obs.flags
         assert abs(obs.circle.radius - truth[2]) < 0.15
 
 
@@ -115,9 +117,9 @@ class TestLearnt:
         follows takes it as a new cup (the model dropped, learnt again: no drift)."""
         pair, truth = _cup(40.0)
         t = CupRimTarget()
-        for k in range(LEARN_PAIRS):
+        for k in range(LEARN_PAIRS + 1):  # (the first: first sight, flagged, not learnt)
             obs = _locate(t, pair, k)
-            assert not obs.flags, obs.flags
+            assert obs.flags == ([(DEGRADED, FIRST_SIGHT)] if k == 0 else []), obs.flags
         m = t.model
         assert m is not None and m.source == "learnt"
         assert abs(m.radius_mm - truth[2]) < 0.1 and abs(m.wall_mm - 3.5) < 0.3

@@ -22,6 +22,7 @@ from stereodist.sim.cup import Cup, cup_pose
 from stereodist.sim.cup import rim_truth as cup_rim_truth
 from stereodist.targets.cup_rim import CupRimTarget, rim_rig
 from stereodist.targets.cup_rim.edges import remap_roi
+from stereodist.targets.cup_rim.params import FIRST_SIGHT
 from stereodist.targets.cup_rim.ring import (
     MIN_STEP_DN,
     RING_SPAN_MM,
@@ -205,7 +206,10 @@ def test_one_edge_is_undecidable_without_a_model_and_identified_with_one():
     assert obs.circle is not None and obs.extra["lip"] == "single"
     assert any(s == "DEGRADED" and "one edge of the lip" in r for s, r in obs.flags), obs.flags
     model = CupModel(40.0, 0.1, wall_mm=4.0, source="file", gate_floor_mm=1.0)
-    [obs] = CupRimTarget(model=model).locate(pair.left, pair.right, _stereo())
+    t = CupRimTarget(model=model)
+    [obs] = t.locate(pair.left, pair.right, _stereo())
+    assert obs.flags == [("DEGRADED", FIRST_SIGHT)] and obs.extra["lip"] == "model", obs.flags
+    [obs] = t.locate(pair.left, pair.right, _stereo())  # tracked from it: confirmed
     assert not obs.flags and obs.extra["lip"] == "model", obs.flags
     assert abs(obs.circle.radius - truth[2]) < 0.2
 

@@ -22,7 +22,9 @@ Per look and per ``cup-rim`` / ``cup-rim:R`` (R the true radius) a row:
     whole-image search on cold starts: a new pipeline on one pair (frames spread over
     the approach), its cup-rim primitive against the true rim: right (centre and
     radius within 1 mm), none (no circle), wrong (a circle, not the rim);
-    ``cold_wrong_valid``: of the wrong ones, how many were VALID.
+    ``cold_wrong_valid``: of the wrong ones, how many were VALID;
+    ``cold_next_valid``, ``cold_next_wrong_valid``: the same pipeline's next pair
+    (tracked from the first sight): VALID, and VALID with a circle not the rim.
 ``ttc_share``
     of the VALID pairs closer than 30 mm (true distance), the share with a time to
     contact (``time_to_contact_s`` not null); ``ttc_pairs`` how many there were.
@@ -259,30 +261,48 @@ def cold_start_search(
     rig: Any, targets: str, pairs: Sequence[Any], frames: Sequence[dict], n: int
 ) -> dict[str, Any]:
     """Whole-image searches: a new pipeline (cold: nothing tracked) on each of ``n``
-    pairs spread over the sequence; its cup-rim primitive against the true rim.
+    pairs spread over the sequence; its cup-rim primitive against the true rim; then
+    the same pipeline on the next pair (tracked from that circle: the pair that may
+    confirm a first sight, docs/cup-rim.md).
 
     RETURNED VALUE
         ``cold_starts``, ``cold_right`` (centre and radius within 1 mm), ``cold_none``
         (no circle), ``cold_wrong`` (a circle, not the rim), ``cold_wrong_valid``
-        (wrong and VALID), ``cold_frames``.
+        (wrong and VALID), ``cold_frames``; of the next pairs (``cold_next``: how many
+        there were, none after the last pair): ``cold_next_valid`` (VALID),
+        ``cold_next_wrong_valid`` (VALID with a circle not the rim).
     """
     idx = sorted({round(float(v)) for v in np.linspace(0, len(pairs) - 1, n)}) if n else []
     right = none = wrong = wrong_valid = 0
-    for k in idx:
-        m = _pipeline(rig, targets).process(pairs[k])
+    n_next = next_valid = next_wrong_valid = 0
+
+    def _wrong(m: dict, k: int) -> bool | None:
         e = _rim_entry(m)
         prim = e.get("primitive") if e else None
         if not prim or prim.get("centre_mm") is None:
-            none += 1
-            continue
+            return None
         rim = frames[k]["rim"]
         dc = float(np.linalg.norm(np.subtract(prim["centre_mm"], rim["centre_mm"])))
         dr = abs(float(prim["radius_mm"]) - rim["radius_mm"])
-        if dc <= COLD_TOL_MM and dr <= COLD_TOL_MM:
-            right += 1
-        else:
+        return not (dc <= COLD_TOL_MM and dr <= COLD_TOL_MM)
+
+    for k in idx:
+        pipe = _pipeline(rig, targets)
+        m = pipe.process(pairs[k])
+        w = _wrong(m, k)
+        if w is None:
+            none += 1
+        elif w:
             wrong += 1
             wrong_valid += m["state"] == "VALID"
+        else:
+            right += 1
+        if k + 1 < len(pairs):
+            n_next += 1
+            m2 = pipe.process(pairs[k + 1])
+            if m2["state"] == "VALID":
+                next_valid += 1
+                next_wrong_valid += bool(_wrong(m2, k + 1))
     return {
         "cold_starts": len(idx),
         "cold_right": right,
@@ -290,6 +310,9 @@ def cold_start_search(
         "cold_wrong": wrong,
         "cold_wrong_valid": wrong_valid,
         "cold_frames": idx,
+        "cold_next": n_next,
+        "cold_next_valid": next_valid,
+        "cold_next_wrong_valid": next_wrong_valid,
     }
 
 
@@ -396,6 +419,11 @@ def format_row(r: dict[str, Any]) -> str:
         f"| {r['off']} ({100 * r['off_share']:.0f} %) "
         f"| {r['cold_right']}/{r['cold_none']}/{r['cold_wrong']}"
         + (f" ({r['cold_wrong_valid']} VALID)" if r["cold_wrong_valid"] else "")
+        + (
+            f" [next {r['cold_next_valid']} VALID, {r['cold_next_wrong_valid']} wrong]"
+            if "cold_next" in r
+            else ""
+        )
         + f" | {_f(r['ttc_share'] if r['ttc_share'] is None else 100 * r['ttc_share'], '.0f')}"
         + (f" % of {r['ttc_pairs']}" if r["ttc_share"] is not None else "")
         + f" | {_f(r['radius_mm'], '.2f')} | {'; '.join(short_reasons(r['reasons'])) or '-'} |"
@@ -412,3 +440,86 @@ TABLE_HEADER = (
 def format_table(rows: Sequence[dict[str, Any]]) -> str:
     """The matrix as a Markdown table."""
     return "\n".join([TABLE_HEADER, *(format_row(r) for r in rows)])
+
+
+def summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The matrix's totals against issue 17's "Done when" (docs/rim-matrix.md): over
+    the opaque rows (a look not ``transparent``) the VALID readings off by > 0.5 mm or
+    4σ and the rows VALID on < 80 % of the approach; over all rows the cold starts
+    right, wrong and VALID, the next pairs VALID and wrong, the clear rows' off
+    readings, time to contact on the VALID pairs closer than 30 mm; the white rows.
+
+    RETURNED VALUE
+        dict of counts (``rows``, ``opaque_rows``, ``off_opaque``, ``low_rows`` (list of
+        (look, targets, valid, pairs)), ``off_clear``, ``cold``, ``cold_right``,
+        ``cold_wrong_valid``, ``cold_next``, ``cold_next_valid``,
+        ``cold_next_wrong_valid``, ``ttc``, ``ttc_pairs``, ``white`` (list of (targets,
+        valid, pairs, worst mm)))."""
+    from stereodist.sim.looks import look as look_of
+
+    out: dict[str, Any] = {
+        "rows": len(rows),
+        "opaque_rows": 0,
+        "off_opaque": 0,
+        "low_rows": [],
+        "off_clear": 0,
+        "white": [],
+    }
+    for k in (
+        "cold",
+        "cold_right",
+        "cold_wrong_valid",
+        "cold_next",
+        "cold_next_valid",
+        "cold_next_wrong_valid",
+        "ttc",
+        "ttc_pairs",
+    ):
+        out[k] = 0
+    for r in rows:
+        clear = bool(look_of(r["look"]).transparent)
+        if clear:
+            out["off_clear"] += r["off"]
+        else:
+            out["opaque_rows"] += 1
+            out["off_opaque"] += r["off"]
+            if r["valid_share"] < 0.8:
+                out["low_rows"].append((r["look"], r["targets"], r["valid"], r["pairs"]))
+        out["cold"] += r["cold_starts"]
+        out["cold_right"] += r["cold_right"]
+        out["cold_wrong_valid"] += r["cold_wrong_valid"]
+        for k in ("cold_next", "cold_next_valid", "cold_next_wrong_valid"):
+            out[k] += r.get(k, 0)
+        out["ttc_pairs"] += r["ttc_pairs"]
+        out["ttc"] += round((r["ttc_share"] or 0.0) * r["ttc_pairs"])
+        if r["look"] == "white":
+            out["white"].append((r["targets"], r["valid"], r["pairs"], r["worst_err_mm"]))
+    return out
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    """:func:`summary` as Markdown bullets."""
+
+    def pct(a: int, b: int) -> str:
+        return f"{a}/{b} ({100 * a / b:.0f} %)" if b else "-"
+
+    low = ", ".join(f"{lk} {t} {v}/{n}" for lk, t, v, n in s["low_rows"]) or "none"
+    white = ", ".join(
+        f"{t} {v}/{n} VALID, worst {'-' if w is None else f'{w:.2f}'} mm"
+        for t, v, n, w in s["white"]
+    )
+    return "\n".join(
+        [
+            f"* **VALID and off by > 0.5 mm or 4σ**: {s['off_opaque']} readings on the"
+            f" {s['opaque_rows']} opaque rows; the clear cups' rows: {s['off_clear']}.",
+            f"* **VALID on < 80 % of the approach**: {len(s['low_rows'])} of the"
+            f" {s['opaque_rows']} opaque rows ({low}).",
+            f"* **Cold starts right**: {pct(s['cold_right'], s['cold'])}; wrong and VALID:"
+            f" {s['cold_wrong_valid']}; the pair after (tracked from the first sight):"
+            f" {s['cold_next_valid']} of {s['cold_next']} VALID,"
+            f" {s['cold_next_wrong_valid']} of them with a wrong circle.",
+            f"* **Time to contact** on the VALID pairs closer than 30 mm:"
+            f" {pct(s['ttc'], s['ttc_pairs'])}.",
+            f"* **White cup**: {white or '-'}.",
+        ]
+    )

@@ -41,6 +41,10 @@ HALVES_GROSS = 9.0  # above this once, the cup's lip is suspect (a rolled or cle
 HALVES_SUSPECT = 4.0  # ... its bound then ...
 SUSPECT_AGREE_PAIRS = 3  # ... and VALID only after this many pairs in a row within it
 HALVES_FULL = 4.0  # ... of a whole-image search's circle (no track behind it)
+#: a whole-image search's circle is never VALID on its own pair: one pair with no track
+#: behind it found a wrong circle that passed every check (a bull-nosed white rim whose
+#: front shows no step, a photo printed 6 mm below it: 1.7 mm off, the halves at 4.0)
+FIRST_SIGHT = "rim: first sight (a whole-image search), not yet confirmed by a tracked pair"
 OUTER_FROM_INNER_SIGMA_MM = 0.15  # the width's σ when the outer edge is placed from the inner
 GUIDE_MM = 0.25  # the ring's outer edge this far from the fit on a line ...
 GUIDE_SHARE = 0.15  # ... on this share of the lines: the fit is guided to it

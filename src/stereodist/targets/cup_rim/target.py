@@ -51,6 +51,7 @@ from stereodist.targets.cup_rim.model import (
 )
 from stereodist.targets.cup_rim.params import (
     EDGE_BIAS_PX,
+    FIRST_SIGHT,
     FLAT_FALLBACK_SHARE,
     FLAT_KNOWN,
     GOOD_VISIBLE,
@@ -849,6 +850,10 @@ class CupRimTarget(FullSearch):
                 f"rim: this cup's near and far halves disagreed: {self._agree} of"
                 f" {SUSPECT_AGREE_PAIRS} pairs in a row agree since (a rolled or see-through lip?)",
             )
+        if search == "full":
+            # no track behind it: the next pair, tracked from this circle and passing
+            # every check again, confirms it (docs/cup-rim.md, "First sight")
+            obs.flag(State.DEGRADED, FIRST_SIGHT)
         return obs
 
 
