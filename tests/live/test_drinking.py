@@ -170,8 +170,12 @@ def test_faults_give_no_valid_reading_off_by_half_a_millimetre(fault_run):
     bad = [(k, round(e, 3), frames[k]["faults"]) for k, e, _ in errs if e > 0.5]
     assert not bad, f"VALID readings off by > 0.5 mm: {bad}"
     # and the faults' pairs are not VALID-and-wrong because they are all VALID-less:
-    # the clean pairs before the first fault are measured
-    assert all(by[k]["state"] == "VALID" for k in range(HAND[0]))
+    # the clean pairs before the first fault are measured (the first: a whole-image
+    # search's first sight, DEGRADED until the next pair, tracked, confirms it)
+    from stereodist.targets.cup_rim.params import FIRST_SIGHT
+
+    assert by[0]["state"] == "DEGRADED" and FIRST_SIGHT in by[0]["reasons"], by[0]["reasons"]
+    assert all(by[k]["state"] == "VALID" for k in range(1, HAND[0]))
 
 
 def test_cup_out_of_one_view_is_invalid_within_two_pairs(fault_run):

@@ -189,11 +189,16 @@ def ring_evidence(
     *,
     lines: int = RING_LINES,
     wall_hint: float | None = None,
+    earlier: list | None = None,
 ) -> RingEvidence:
     """The ring analysis of the circle (centre (3,), normal (3,), radius) of ``L'``
     (module docstring) on raw images ``left``, ``right`` (grey or BGR); ``wall_hint``:
     the lip's width (mm) when known from before (the cup model), used line by line
-    when this pair shows one edge only."""
+    when this pair shows one edge only; ``earlier``: the samples of earlier pairs of
+    the same track, each ``info["profiles"]`` of their evidence (per view ``(prof
+    (K, J) float32, usable (K,))``, the same lines of the same circle's plane, as the
+    track carried it), averaged with this pair's (a weak edge in a noisy, dim image:
+    the noise falls as √N, the lip does not move in its own plane)."""
     d_lo, d_hi = RING_SPAN_MM
     n_rho = round((d_hi - d_lo) / RING_STEP_MM) + 1
     step = (d_hi - d_lo) / (n_rho - 1)
@@ -205,9 +210,17 @@ def ring_evidence(
         c, nn, float(radius), d_lo, d_hi, lines, n_rho, rr.cams, w, h
     )
     profs, res = [], []
+    own = []
     for v, img in enumerate((left, right)):
         prof = remap_roi(img, maps[v, 0], maps[v, 1])
         usable = inside[v] & (scale[v] > 0.3)
+        own.append((prof, usable))
+        if earlier:
+            stack = [prof] + [e[v][0] for e in earlier if e[v][0].shape == prof.shape]
+            for e in earlier:
+                if e[v][0].shape == prof.shape:
+                    usable = usable & e[v][1]
+            prof = np.mean(np.stack(stack), axis=0).astype(np.float32)
         profs.append((prof, usable))
         res.append(
             ring_steps_k(
@@ -355,5 +368,11 @@ def ring_evidence(
         outer_at=outer_at,
         inner_polarity=inner_pol,
         lines=n_lines,
-        info={"support": sup, "step_mm": step, "d_lo": d_lo, "noise": (res[0][4], res[1][4])},
+        info={
+            "support": sup,
+            "step_mm": step,
+            "d_lo": d_lo,
+            "noise": (res[0][4], res[1][4]),
+            "profiles": (own[0], own[1]),
+        },
     )
