@@ -57,6 +57,7 @@ __all__ = [
     "W_MIN_MM",
     "RingEdge",
     "RingEvidence",
+    "RingHistory",
     "ring_evidence",
 ]
 
@@ -376,3 +377,58 @@ def ring_evidence(
             "profiles": (own[0], own[1]),
         },
     )
+
+
+class RingHistory:
+    """The ring analysis over several pairs of one track (docs/cup-rim.md, "How it
+    works" 2): the samples of the track's last ``pairs - 1`` pairs, averaged with a
+    pair's own when that pair alone shows one edge of the lip or none (a dim, noisy
+    image: the lip's other edge a few DN high, the noise 2 DN; over 6 pairs the noise
+    halves and the inner edge of a white cup at a quarter of the light is seen on
+    38-85 % of the lines, on 14-34 % alone). Only samples of consecutive pairs around
+    a circle of the same radius (within ``radius_mm``) are averaged: the same radial
+    lines of the same tracked circle's plane, on which the lip does not move.
+
+    SYNOPSIS
+        hist = RingHistory(6, 0.5)
+        hist.next_pair()                       # once per pair located
+        ring = hist.evidence(left, right, rr, fit, ring_evidence(...), wall_hint)
+        hist.clear()                           # the track lost
+    """
+
+    def __init__(self, pairs: int, radius_mm: float) -> None:
+        self.pairs = int(pairs)
+        self.radius_mm = float(radius_mm)
+        self._n = 0
+        self._hist: list[tuple[int, float, Any]] = []
+
+    def next_pair(self) -> None:
+        self._n += 1
+
+    def clear(self) -> None:
+        self._hist = []
+
+    def evidence(
+        self, left, right, rr: RimRig, fit: Any, ring: RingEvidence, wall_hint: float | None
+    ) -> RingEvidence:
+        """``ring`` (this pair's analysis of ``fit``, a RimFit), or when it is
+        ``single`` or ``none`` and the last ``pairs - 1`` pairs of this track were
+        analysed at this radius, the analysis with their samples averaged in if it
+        shows the lip (``ring``; ``info["averaged"]``: the pairs). Stores this pair's
+        samples."""
+        n, r = self._n, float(fit.radius)
+        hist = [h for h in self._hist if n - h[0] < self.pairs and abs(h[1] - r) <= self.radius_mm]
+        out = ring
+        if ring.kind in ("single", "none") and len(hist) >= self.pairs - 1:
+            avg = ring_evidence(
+                left, right, rr, fit.centre, fit.normal, fit.radius,
+                wall_hint=wall_hint, earlier=[h[2] for h in hist],
+            )  # fmt: skip
+            if avg.kind == "ring":
+                out = RingEvidence(
+                    **{**avg.__dict__, "info": {**avg.info, "averaged": len(hist) + 1}}
+                )
+        if not hist or hist[-1][0] != n:
+            hist.append((n, r, ring.info["profiles"]))
+        self._hist = hist[-(self.pairs - 1) :]
+        return out

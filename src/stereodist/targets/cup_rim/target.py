@@ -86,7 +86,7 @@ from stereodist.targets.cup_rim.params import (
     WEAK_CONTRAST_DN,
     WEAK_K_NOISE,
 )
-from stereodist.targets.cup_rim.ring import RingEvidence, ring_evidence
+from stereodist.targets.cup_rim.ring import RingEvidence, RingHistory, ring_evidence
 
 __all__ = ["CupRimTarget", "warm_cup_rim_kernels"]
 
@@ -182,10 +182,8 @@ class CupRimTarget(FullSearch):
         self._flat_cache: tuple | None = None  # the last profiles' flat sides
         self._halves_last: tuple | None = None  # the last halves' check
         self._wall: float | None = None  # the lip's width on the last pair (mm)
-        self._pair_no = 0  # pairs located (the ring samples' age)
-        #: the ring analysis' samples of the track's last pairs: (pair number, radius,
-        #: the samples), averaged when a pair alone shows one edge (see _settle)
-        self._ring_hist: list[tuple[int, float, Any]] = []
+        #: the ring analysis' samples of the track's last pairs (see _settle)
+        self._ring_hist = RingHistory(RING_AVERAGE_PAIRS, RING_AVERAGE_RADIUS_MM)
         #: the rim top's grey level per view on the last pair (NaN: not measured)
         self.last_rim_dn: tuple[float, float] = (float("nan"), float("nan"))
         warm_cup_rim_kernels()
@@ -223,7 +221,7 @@ class CupRimTarget(FullSearch):
         self._polarity = None
         self._n_prof = None
         self._shift = TRACK_BAND_PX
-        self._ring_hist = []
+        self._ring_hist.clear()
 
     def forget_cup(self) -> None:
         """Drop a learnt cup (the given one stays) and learn again."""
@@ -240,7 +238,7 @@ class CupRimTarget(FullSearch):
         rr = rim_rig(stereo)
         cand = None
         search = "track"
-        self._pair_no += 1
+        self._ring_hist.next_pair()
         if self._last is not None:
             cand = self._track(left, right, stereo, rr)
         if cand is not None and not cand.identified:
@@ -464,7 +462,8 @@ class CupRimTarget(FullSearch):
         ring = ring_evidence(
             left, right, rr, fit.centre, fit.normal, fit.radius, wall_hint=self._wall_known()
         )
-        ring = self._ring_over_pairs(left, right, rr, fit, ring)
+        if not self._searching:  # (a whole-image search has no track: no earlier pairs)
+            ring = self._ring_hist.evidence(left, right, rr, fit, ring, self._wall_known())
         move = None
         if ring.kind == "ring" and abs(ring.outer_mm or 0.0) > SETTLE_MM:
             move = ring.outer_mm
@@ -516,39 +515,6 @@ class CupRimTarget(FullSearch):
             fit, info = masked
         identity = self._identity(fit, ring)
         return _Candidate(fit, info, ring, identity, self._prior())
-
-    def _ring_over_pairs(self, left, right, rr, fit: RimFit, ring: RingEvidence) -> RingEvidence:
-        """While tracking: the ring analysis of this pair with the samples of the
-        track's last RING_AVERAGE_PAIRS - 1 pairs averaged in (:func:`.ring.ring_evidence`
-        ``earlier``) when this pair alone shows one edge of the lip or none (a dim,
-        noisy image: the lip's other edge a few DN high, the noise 2 DN; averaged over
-        6 pairs the noise halves and the lip's inner edge of a white cup at a quarter
-        of the light is seen on 40-85 % of the lines, on < 35 % alone), else
-        ``ring``. Only samples of consecutive pairs of this track around a circle of
-        this radius (±RING_AVERAGE_RADIUS_MM) are averaged; a whole-image search
-        uses none (no track). Stores this pair's samples."""
-        if self._searching:
-            return ring
-        n, r = self._pair_no, float(fit.radius)
-        hist = [
-            h
-            for h in self._ring_hist
-            if n - h[0] < RING_AVERAGE_PAIRS and abs(h[1] - r) <= RING_AVERAGE_RADIUS_MM
-        ]
-        out = ring
-        if ring.kind in ("single", "none") and len(hist) >= RING_AVERAGE_PAIRS - 1:
-            avg = ring_evidence(
-                left, right, rr, fit.centre, fit.normal, fit.radius,
-                wall_hint=self._wall_known(), earlier=[h[2] for h in hist],
-            )  # fmt: skip
-            if avg.kind == "ring":
-                out = RingEvidence(
-                    **{**avg.__dict__, "info": {**avg.info, "averaged": len(hist) + 1}}
-                )
-        if not hist or hist[-1][0] != n:
-            hist.append((n, r, ring.info["profiles"]))
-        self._ring_hist = hist[-(RING_AVERAGE_PAIRS - 1) :]
-        return out
 
     def _guided(self, left, right, rr, fit: RimFit, ring: RingEvidence):
         """Where the ring's outer edge, line by line (:attr:`.ring.RingEvidence.outer_at`:
