@@ -56,6 +56,7 @@ __all__ = [
     "rim_info",
     "rim_rig",
     "sample_view",
+    "systematic_residual_px",
 ]
 
 MIN_CONTRAST_DN = 12.0  # smallest step between the levels either side of an edge
@@ -284,6 +285,29 @@ def edges_views(
         (e[nq0:], ok[nq0:], nq1, sign[nq0:]),
     ]
     return sv, raw
+
+
+SMOOTH_EDGES = 7  # the running mean's length along the rim (systematic_residual_px)
+
+
+def systematic_residual_px(fit: RimFit) -> float:
+    """The part of a fit's residuals that is smooth along the rim (px): per view, the
+    edge points in order of their angle, the rms of the running mean over
+    SMOOTH_EDGES neighbours, less what the edge noise leaves in it (the noise from
+    neighbours' differences, ``mean(diff²) / 2``, over SMOOTH_EDGES); the larger of the
+    two views (0 for a view with fewer than 3 x SMOOTH_EDGES points). One circle fits a
+    rim's edges to their noise: a smooth misfit means they are not one circle (a fit
+    mixing the lip's edge on one arc with a print's or a shading's on another)."""
+    worst = 0.0
+    k = SMOOTH_EDGES
+    for rv, th in zip(fit.residuals_px, fit.theta, strict=True):
+        r = np.asarray(rv, np.float64)[np.argsort(np.mod(th, 2 * np.pi))]
+        if len(r) < 3 * k:
+            continue
+        sm = np.convolve(r, np.full(k, 1.0 / k), mode="valid")
+        noise2 = 0.5 * float(np.mean(np.diff(r) ** 2))
+        worst = max(worst, float(np.mean(sm**2)) - noise2 / k)
+    return float(np.sqrt(max(worst, 0.0)))
 
 
 def rim_info(fit: RimFit, raw, theta=None) -> dict[str, Any]:

@@ -40,6 +40,7 @@ from stereodist.targets.cup_rim.edges import (
     predicted_curves,
     rim_info,
     rim_rig,
+    systematic_residual_px,
 )
 from stereodist.targets.cup_rim.edges_kernels import POLARITY_BINS, shift_k
 from stereodist.targets.cup_rim.full_search import FullSearch
@@ -285,7 +286,7 @@ class CupRimTarget(FullSearch):
         self._last_identified = cand.identified and not any(
             st == State.INVALID for st, _ in obs.flags
         )
-        if obs.flags:
+        if _flagged(obs):
             self._since_ring = RING_EVERY  # anything flagged: the next pair is analysed
         return [obs]
 
@@ -351,7 +352,7 @@ class CupRimTarget(FullSearch):
     def _learn(self, cand: _Candidate, obs: Observation) -> None:
         """A confident pair (the lip's two edges seen, nothing flagged) teaches the
         cup: its radius when none is given, its wall and look in any case."""
-        if cand.identity != "ring" or obs.flags:
+        if cand.identity != "ring" or _flagged(obs):
             return
         m = self.model
         if m is not None and m.source == "learnt":
@@ -835,6 +836,16 @@ class CupRimTarget(FullSearch):
                 State.DEGRADED,
                 f"rim: {vmin:.0%} of the rim visible (gap {gmax:.0f}°), centre σ {sig_fit:.2f} mm",
             )
+        smooth = systematic_residual_px(fit)
+        obs.extra["systematic_px"] = round(smooth, 3)
+        if smooth > EDGE_BIAS_PX:
+            # (the covariance allows EDGE_BIAS_PX of systematic edge error: beyond it
+            # the edges are not one circle, σ does not cover the reading)
+            obs.flag(
+                State.DEGRADED,
+                f"rim: the edges are not one circle: {smooth:.2f} px of smooth residual along"
+                f" the rim (σ allows {EDGE_BIAS_PX:g})",
+            )
         if not cand.identified:
             obs.flag(State.DEGRADED, f"rim: {ring.reason()}")
         elif hv is None:
@@ -863,6 +874,12 @@ class CupRimTarget(FullSearch):
             # every check again, confirms it (docs/cup-rim.md, "First sight")
             obs.flag(State.DEGRADED, FIRST_SIGHT)
         return obs
+
+
+def _flagged(obs: Observation) -> bool:
+    """Flagged for what the pair's evidence says (first sight says nothing about it: a
+    whole-image search's pair is analysed and teaches the cup as any other)."""
+    return any(why != FIRST_SIGHT for _, why in obs.flags)
 
 
 def warm_cup_rim_kernels() -> None:
