@@ -74,7 +74,7 @@ def test_smooth_residual_separates_a_misfit_from_edge_noise():
     in a 7-edge mean: σ/√7, removed); noise plus a misfit on half the rim (a bump of
     0.4 px, what a fit mixing two curves leaves: measured 0.17-0.35 px on photo-print)
     gives its rms (0.20) within 0.05 px, above the bound (the covariance's systematic
-    floor, 0.15 px)."""
+    floor, 0.15 px); ``only_above`` skips only what cannot exceed it."""
     rng = np.random.default_rng(3)
     th = np.linspace(0, 2 * np.pi, 200, endpoint=False)
     bump = np.where(th < np.pi, 0.4 * np.sin(th), 0.0)
@@ -84,6 +84,11 @@ def test_smooth_residual_separates_a_misfit_from_edge_noise():
         got = systematic_residual_px(_fit(noise + bump, th))
         want = float(np.sqrt(np.mean(bump**2)))
         assert abs(got - want) < 0.05, (s, got, want)
+        # the shortcut (a bound from sum(r²)) never hides a value above its bound ...
+        assert systematic_residual_px(_fit(noise + bump, th), only_above=EDGE_BIAS_PX) == got
+        # ... and skips the clean rim's (noise 0.05-0.1 px: the bound is below 0.15)
+        if s <= 0.1:
+            assert systematic_residual_px(_fit(noise, th), only_above=EDGE_BIAS_PX) is None
     assert want > EDGE_BIAS_PX
     # (shuffled order: the edges are sorted by their angle first)
     perm = rng.permutation(th.size)

@@ -388,6 +388,10 @@ _SHORT = (
     (r"rim: fit residual [\d.]+ px", "rim: fit residual"),
     (r"rim: only \d+% of the rim visible in a view", "rim: too little of the rim"),
     (r"pairing: .* since pair \d+ .*", "pairing: views mis-paired"),
+    (r"rim: first sight \(.*", "rim: first sight"),
+    (r"rim: the edges are not one circle: .*", "rim: not one circle"),
+    (r"rim: the near and far halves of the rim disagree .*", "rim: halves disagree"),
+    (r"rim: this cup's near and far halves disagreed: .*", "rim: halves disagreed before"),
 )
 
 

@@ -290,20 +290,32 @@ def edges_views(
 SMOOTH_EDGES = 7  # the running mean's length along the rim (systematic_residual_px)
 
 
-def systematic_residual_px(fit: RimFit) -> float:
+def systematic_residual_px(fit: RimFit, only_above: float | None = None) -> float | None:
     """The part of a fit's residuals that is smooth along the rim (px): per view, the
     edge points in order of their angle, the rms of the running mean over
     SMOOTH_EDGES neighbours, less what the edge noise leaves in it (the noise from
     neighbours' differences, ``mean(diff²) / 2``, over SMOOTH_EDGES); the larger of the
     two views (0 for a view with fewer than 3 x SMOOTH_EDGES points). One circle fits a
     rim's edges to their noise: a smooth misfit means they are not one circle (a fit
-    mixing the lip's edge on one arc with a print's or a shading's on another)."""
-    worst = 0.0
+    mixing the lip's edge on one arc with a print's or a shading's on another).
+
+    ``only_above``: None (not computed) when no view's can exceed it: a running mean's
+    mean square is at most ``sum(r²) / (N - SMOOTH_EDGES + 1)`` (each residual is in at
+    most SMOOTH_EDGES windows; Cauchy-Schwarz), one dot product per view instead of the
+    sort and the mean (a clean rim: ~3 k instructions instead of ~0.3 M)."""
     k = SMOOTH_EDGES
-    for rv, th in zip(fit.residuals_px, fit.theta, strict=True):
-        r = np.asarray(rv, np.float64)[np.argsort(np.mod(th, 2 * np.pi))]
-        if len(r) < 3 * k:
-            continue
+    views = [
+        (np.asarray(rv, np.float64), th)
+        for rv, th in zip(fit.residuals_px, fit.theta, strict=True)
+        if len(rv) >= 3 * k
+    ]
+    if only_above is not None and all(
+        float(r @ r) / (len(r) - k + 1) <= only_above**2 for r, _ in views
+    ):
+        return None
+    worst = 0.0
+    for r0, th in views:
+        r = r0[np.argsort(np.mod(th, 2 * np.pi))]
         sm = np.convolve(r, np.full(k, 1.0 / k), mode="valid")
         noise2 = 0.5 * float(np.mean(np.diff(r) ** 2))
         worst = max(worst, float(np.mean(sm**2)) - noise2 / k)

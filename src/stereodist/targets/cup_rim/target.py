@@ -836,9 +836,9 @@ class CupRimTarget(FullSearch):
                 State.DEGRADED,
                 f"rim: {vmin:.0%} of the rim visible (gap {gmax:.0f}°), centre σ {sig_fit:.2f} mm",
             )
-        smooth = systematic_residual_px(fit)
-        obs.extra["systematic_px"] = round(smooth, 3)
-        if smooth > EDGE_BIAS_PX:
+        smooth = systematic_residual_px(fit, only_above=EDGE_BIAS_PX)
+        obs.extra["systematic_px"] = None if smooth is None else round(smooth, 3)
+        if smooth is not None and smooth > EDGE_BIAS_PX:
             # (the covariance allows EDGE_BIAS_PX of systematic edge error: beyond it
             # the edges are not one circle, σ does not cover the reading)
             obs.flag(
