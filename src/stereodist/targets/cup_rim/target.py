@@ -183,6 +183,8 @@ class CupRimTarget(FullSearch):
         self._flat_cache: tuple | None = None  # the last profiles' flat sides
         self._halves_last: tuple | None = None  # the last halves' check
         self._wall: float | None = None  # the lip's width on the last pair (mm)
+        self._last_search: str | None = None  # the last pair's search (track/full)
+        self._confirming = False  # this pair tracked from a first sight
         #: the ring analysis' samples of the track's last pairs (see _settle)
         self._ring_hist = RingHistory(RING_AVERAGE_PAIRS, RING_AVERAGE_RADIUS_MM)
         #: the rim top's grey level per view on the last pair (NaN: not measured)
@@ -223,6 +225,7 @@ class CupRimTarget(FullSearch):
         self._n_prof = None
         self._shift = TRACK_BAND_PX
         self._ring_hist.clear()
+        self._last_search = None
 
     def forget_cup(self) -> None:
         """Drop a learnt cup (the given one stays) and learn again."""
@@ -280,6 +283,9 @@ class CupRimTarget(FullSearch):
             self._wall = self.model.wall_mm
         self._n_prof = info["n_profiles"]
         self.last_rim_dn = (float(cand.ring.rim_dn[0]), float(cand.ring.rim_dn[1]))
+        # the pair tracked from a first sight confirms it: the search's bound on the halves
+        self._confirming = search == "track" and self._last_search == "full"
+        self._last_search = search
         obs = self._observation(cand, stereo, search)
         self._learn(cand, obs)
         self._last_ring = cand.ring
@@ -853,7 +859,7 @@ class CupRimTarget(FullSearch):
         elif hv > (
             HALVES_SUSPECT
             if self._lip_suspect
-            else (HALVES_FULL if search == "full" else HALVES_MAX)
+            else (HALVES_FULL if search == "full" or self._confirming else HALVES_MAX)
         ):
             # (a whole-image search's circle has no track behind it: a stricter bound;
             # a true cup seen from one pair shows up to ~4, the glazed and 75 %-full
