@@ -66,10 +66,15 @@ def test_no_valid_reading_is_wrong(rows, look, known):
 @pytest.mark.parametrize("known", [False, True], ids=["cup-rim", "cup-rim:R"])
 @pytest.mark.parametrize("look", OPAQUE)
 def test_opaque_cups_are_measured(rows, look, known):
-    """VALID on at least 80 % of the approach, the radius of the VALID readings the
-    outer rim's (not the inner edge 3.5 mm inside: within 0.2 mm of 40)."""
+    """VALID on at least 80 % of the approach after its first pair (a whole-image
+    search's first sight, DEGRADED until the next pair confirms it: one pair of the
+    session, 1/16 of this short piece, 1/61 of the matrix's approach), the radius of
+    the VALID readings the outer rim's (not the inner edge 3.5 mm inside: within
+    0.2 mm of 40)."""
     r = rows[look, known]
-    assert r["valid_share"] >= 0.8, (look, r["targets"], r["states"], r["reasons"])
+    after = r["states"][1:]
+    assert r["states"][0] == "D", r["states"]
+    assert after.count("V") >= 0.8 * len(after), (look, r["targets"], r["states"], r["reasons"])
     assert abs(r["radius_mm"] - r["true_radius_mm"]) < 0.2, r["radius_mm"]
 
 
