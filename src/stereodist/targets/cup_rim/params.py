@@ -29,6 +29,8 @@ SEED_ELLIPSES = 2  # per view, the largest ellipses seeded alone when no pair ga
 SEED_POINTS = 48  # points of each scale's circle scored in the other view
 SEED_RADII_MM = np.arange(22.0, 56.0, 0.25)  # the scales tried (a cup's rim radius)
 RING_EVERY = 16  # a sound track with a known cup: the lip's structure every this many pairs
+RING_AVERAGE_PAIRS = 6  # a tracked pair showing one edge: the ring over this many pairs ...
+RING_AVERAGE_RADIUS_MM = 0.5  # ... tracked at this radius (the same edge)
 RESEARCH_EVERY = 3  # a tracked circle not identified as the lip: a whole-image search this often
 OUTER_SEARCH = 0.2  # look this far (share of the radius) outside a found circle first
 SETTLE_MM = 0.5  # the ring's outer edge this far from the fit: the fit is moved there
@@ -41,6 +43,10 @@ HALVES_GROSS = 9.0  # above this once, the cup's lip is suspect (a rolled or cle
 HALVES_SUSPECT = 4.0  # ... its bound then ...
 SUSPECT_AGREE_PAIRS = 3  # ... and VALID only after this many pairs in a row within it
 HALVES_FULL = 4.0  # ... of a whole-image search's circle (no track behind it)
+#: a whole-image search's circle is never VALID on its own pair: one pair with no track
+#: behind it found a wrong circle that passed every check (a bull-nosed white rim whose
+#: front shows no step, a photo printed 6 mm below it: 1.7 mm off, the halves at 4.0)
+FIRST_SIGHT = "rim: first sight (a whole-image search), not yet confirmed by a tracked pair"
 OUTER_FROM_INNER_SIGMA_MM = 0.15  # the width's σ when the outer edge is placed from the inner
 GUIDE_MM = 0.25  # the ring's outer edge this far from the fit on a line ...
 GUIDE_SHARE = 0.15  # ... on this share of the lines: the fit is guided to it

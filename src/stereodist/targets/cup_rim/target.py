@@ -4,7 +4,6 @@ cup model, the observation and its flags (the package docstring,
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -52,6 +51,7 @@ from stereodist.targets.cup_rim.model import (
 )
 from stereodist.targets.cup_rim.params import (
     EDGE_BIAS_PX,
+    FIRST_SIGHT,
     FLAT_FALLBACK_SHARE,
     FLAT_KNOWN,
     GOOD_VISIBLE,
@@ -59,32 +59,36 @@ from stereodist.targets.cup_rim.params import (
     GUIDE_MM,
     GUIDE_SHARE,
     HALF_MIN_POINTS,
-    HALVES_FULL,
     HALVES_GROSS,
     HALVES_MAX,
     HALVES_SUSPECT,
     INSIDE_FLAT_MIN_PX,
     LEARNT_PRIOR_FLOOR_MM,
-    MAX_GAP_DEG,
     MAX_RESIDUAL_PX,
     MIN_VISIBLE,
     MODEL_ID_SHARE,
     NAME,
     OUTER_FROM_INNER_SIGMA_MM,
-    PARTIAL_OK_SIGMA_MM,
     RADIUS_PRIOR_SIGMA_MM,
     REFINE_BAND_PX,
     REFINE_SHIFT_PX,
     RESEARCH_EVERY,
+    RING_AVERAGE_PAIRS,
+    RING_AVERAGE_RADIUS_MM,
     RING_EVERY,
     SETTLE_MM,
-    SUSPECT_AGREE_PAIRS,
     TRACK_BAND_MIN_PX,
     TRACK_BAND_PX,
     WEAK_CONTRAST_DN,
     WEAK_K_NOISE,
 )
-from stereodist.targets.cup_rim.ring import RingEvidence, ring_evidence, warm_ring_kernels
+from stereodist.targets.cup_rim.ring import (
+    RingEvidence,
+    RingHistory,
+    ring_evidence,
+    warm_ring_kernels,
+)
+from stereodist.targets.cup_rim.verdict import rim_flags
 
 __all__ = ["CupRimTarget", "warm_cup_rim_kernels"]
 
@@ -180,6 +184,10 @@ class CupRimTarget(FullSearch):
         self._flat_cache: tuple | None = None  # the last profiles' flat sides
         self._halves_last: tuple | None = None  # the last halves' check
         self._wall: float | None = None  # the lip's width on the last pair (mm)
+        self._last_search: str | None = None  # the last pair's search (track/full)
+        self._confirming = False  # this pair tracked from a first sight
+        #: the ring analysis' samples of the track's last pairs (see _settle)
+        self._ring_hist = RingHistory(RING_AVERAGE_PAIRS, RING_AVERAGE_RADIUS_MM)
         #: the rim top's grey level per view on the last pair (NaN: not measured)
         self.last_rim_dn: tuple[float, float] = (float("nan"), float("nan"))
         warm_cup_rim_kernels()
@@ -217,6 +225,8 @@ class CupRimTarget(FullSearch):
         self._polarity = None
         self._n_prof = None
         self._shift = TRACK_BAND_PX
+        self._ring_hist.clear()
+        self._last_search = None
 
     def forget_cup(self) -> None:
         """Drop a learnt cup (the given one stays) and learn again."""
@@ -233,6 +243,7 @@ class CupRimTarget(FullSearch):
         rr = rim_rig(stereo)
         cand = None
         search = "track"
+        self._ring_hist.next_pair()
         if self._last is not None:
             cand = self._track(left, right, stereo, rr)
         if cand is not None and not cand.identified:
@@ -273,13 +284,16 @@ class CupRimTarget(FullSearch):
             self._wall = self.model.wall_mm
         self._n_prof = info["n_profiles"]
         self.last_rim_dn = (float(cand.ring.rim_dn[0]), float(cand.ring.rim_dn[1]))
+        # the pair tracked from a first sight confirms it: the search's bound on the halves
+        self._confirming = search == "track" and self._last_search == "full"
+        self._last_search = search
         obs = self._observation(cand, stereo, search)
         self._learn(cand, obs)
         self._last_ring = cand.ring
         self._last_identified = cand.identified and not any(
             st == State.INVALID for st, _ in obs.flags
         )
-        if obs.flags:
+        if _flagged(obs):
             self._since_ring = RING_EVERY  # anything flagged: the next pair is analysed
         return [obs]
 
@@ -345,7 +359,7 @@ class CupRimTarget(FullSearch):
     def _learn(self, cand: _Candidate, obs: Observation) -> None:
         """A confident pair (the lip's two edges seen, nothing flagged) teaches the
         cup: its radius when none is given, its wall and look in any case."""
-        if cand.identity != "ring" or obs.flags:
+        if cand.identity != "ring" or _flagged(obs):
             return
         m = self.model
         if m is not None and m.source == "learnt":
@@ -456,6 +470,8 @@ class CupRimTarget(FullSearch):
         ring = ring_evidence(
             left, right, rr, fit.centre, fit.normal, fit.radius, wall_hint=self._wall_known()
         )
+        if not self._searching:  # (a whole-image search has no track: no earlier pairs)
+            ring = self._ring_hist.evidence(left, right, rr, fit, ring, self._wall_known())
         move = None
         if ring.kind == "ring" and abs(ring.outer_mm or 0.0) > SETTLE_MM:
             move = ring.outer_mm
@@ -813,44 +829,20 @@ class CupRimTarget(FullSearch):
             cup=None if m is None else m.source,
             cup_radius_mm=None if m is None else round(float(m.radius_mm), 2),
         )
-        vmin = min(vl, vr)
-        gmax = max(info["gap_deg"])
-        sig_fit = math.sqrt(max(float(cov6[0, 0] + cov6[1, 1] + cov6[2, 2]), 0.0))  # (its trace)
-        if vmin < MIN_VISIBLE:
-            obs.flag(State.INVALID, f"rim: only {vmin:.0%} of the rim visible in a view")
-        elif fit.rms_px > MAX_RESIDUAL_PX:
-            obs.flag(State.INVALID, f"rim: fit residual {fit.rms_px:.2f} px")
-        elif (vmin < GOOD_VISIBLE or gmax > MAX_GAP_DEG) and sig_fit > PARTIAL_OK_SIGMA_MM:
-            # (the fit's own σ: what a partial rim leaves undetermined; the systematic
-            # floor added after it is the same for a whole rim)
-            obs.flag(
-                State.DEGRADED,
-                f"rim: {vmin:.0%} of the rim visible (gap {gmax:.0f}°), centre σ {sig_fit:.2f} mm",
-            )
-        if not cand.identified:
-            obs.flag(State.DEGRADED, f"rim: {ring.reason()}")
-        elif hv is None:
-            obs.flag(State.DEGRADED, "rim: one half of the rim unseen: the fit has no check")
-        elif hv > (
-            HALVES_SUSPECT
-            if self._lip_suspect
-            else (HALVES_FULL if search == "full" else HALVES_MAX)
-        ):
-            # (a whole-image search's circle has no track behind it: a stricter bound;
-            # a true cup seen from one pair shows up to ~4, the glazed and 75 %-full
-            # white cups 4.4 and 4.1 when tracked, a paper cup or a band 3-5)
-            obs.flag(
-                State.DEGRADED,
-                f"rim: the near and far halves of the rim disagree ({np.sqrt(hv):.1f}σ):"
-                " not one flat circle (a rolled or see-through lip?)",
-            )
-        elif self._lip_suspect and self._agree < SUSPECT_AGREE_PAIRS:
-            obs.flag(
-                State.DEGRADED,
-                f"rim: this cup's near and far halves disagreed: {self._agree} of"
-                f" {SUSPECT_AGREE_PAIRS} pairs in a row agree since (a rolled or see-through lip?)",
-            )
+        flags, smooth = rim_flags(
+            fit, info, ring, cov6, hv, search=search, identified=cand.identified,
+            lip_suspect=self._lip_suspect, agree=self._agree, confirming=self._confirming,
+        )  # fmt: skip
+        obs.extra["systematic_px"] = None if smooth is None else round(smooth, 3)
+        for state, why in flags:
+            obs.flag(state, why)
         return obs
+
+
+def _flagged(obs: Observation) -> bool:
+    """Flagged for what the pair's evidence says (first sight says nothing about it: a
+    whole-image search's pair is analysed and teaches the cup as any other)."""
+    return any(why != FIRST_SIGHT for _, why in obs.flags)
 
 
 def warm_cup_rim_kernels() -> None:

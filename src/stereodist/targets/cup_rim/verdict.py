@@ -1,0 +1,139 @@
+"""The cup rim's verdict on one fitted circle: the reasons a reading is not VALID.
+
+Pure: from the fit, its edge information, the lip's ring evidence and the halves'
+check (Birge's ratio), the flags in the order the target applies them (visibility and
+residual, the smooth residual along the rim, the lip's identity, the halves, first
+sight). The target (:mod:`stereodist.targets.cup_rim.target`) keeps the state that
+feeds it (a suspect lip, the pairs in a row whose halves agree, a confirming pair).
+docs/cup-rim.md explains each bound; the values are in
+:mod:`stereodist.targets.cup_rim.params`.
+
+SYNOPSIS
+    flags, smooth = rim_flags(fit, info, ring, cov6, hv, search="tracked",
+                              identified=True, lip_suspect=False, agree=0,
+                              confirming=False)
+    for state, why in flags:
+        obs.flag(state, why)
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stereodist.geometry.rim import RimFit
+from stereodist.state import State
+from stereodist.targets.cup_rim.edges import systematic_residual_px
+from stereodist.targets.cup_rim.params import (
+    EDGE_BIAS_PX,
+    FIRST_SIGHT,
+    GOOD_VISIBLE,
+    HALVES_FULL,
+    HALVES_MAX,
+    HALVES_SUSPECT,
+    MAX_GAP_DEG,
+    MAX_RESIDUAL_PX,
+    MIN_VISIBLE,
+    PARTIAL_OK_SIGMA_MM,
+    SUSPECT_AGREE_PAIRS,
+)
+from stereodist.targets.cup_rim.ring import RingEvidence
+
+__all__ = ["rim_flags"]
+
+
+def rim_flags(
+    fit: RimFit,
+    info: dict[str, Any],
+    ring: RingEvidence,
+    cov6: NDArray[np.float64],
+    hv: float | None,
+    *,
+    search: str,
+    identified: bool,
+    lip_suspect: bool,
+    agree: int,
+    confirming: bool,
+) -> tuple[list[tuple[State, str]], float | None]:
+    """The flags of one rim reading, in order, and the smooth residual along the rim.
+
+    ARGUMENTS
+        fit: the circle fitted to both views' edges.
+        info: the edges' information (``visible`` (2,) share per view, ``gap_deg``
+            (2,) largest angular gap per view).
+        ring: the lip's evidence (its ``reason()`` when the lip is not identified).
+        cov6: (6, 6) the fit's covariance after Birge's ratio.
+        hv: the halves' Birge ratio, ``None`` when one half is unseen.
+        search: ``"full"`` for a whole-image search's circle, else the track's kind.
+        identified: whether the fitted edge is known to be the lip's outer one.
+        lip_suspect, agree: the cup's halves disagreed once; pairs in a row agreeing since.
+        confirming: the pair tracked from a first sight (held to the search's bound).
+
+    RETURNED VALUE
+        ``(flags, smooth)``: ``flags`` a list of ``(State, reason)``; ``smooth`` the
+        smooth residual in px (``None`` when it could not exceed its bound).
+    """
+    flags: list[tuple[State, str]] = []
+    vl, vr = info["visible"]
+    vmin = min(vl, vr)
+    gmax = max(info["gap_deg"])
+    sig_fit = math.sqrt(max(float(cov6[0, 0] + cov6[1, 1] + cov6[2, 2]), 0.0))  # (its trace)
+    if vmin < MIN_VISIBLE:
+        flags.append((State.INVALID, f"rim: only {vmin:.0%} of the rim visible in a view"))
+    elif fit.rms_px > MAX_RESIDUAL_PX:
+        flags.append((State.INVALID, f"rim: fit residual {fit.rms_px:.2f} px"))
+    elif (vmin < GOOD_VISIBLE or gmax > MAX_GAP_DEG) and sig_fit > PARTIAL_OK_SIGMA_MM:
+        # (the fit's own σ: what a partial rim leaves undetermined; the systematic
+        # floor added after it is the same for a whole rim)
+        flags.append(
+            (
+                State.DEGRADED,
+                f"rim: {vmin:.0%} of the rim visible (gap {gmax:.0f}°), centre σ {sig_fit:.2f} mm",
+            )
+        )
+    smooth = systematic_residual_px(fit, only_above=EDGE_BIAS_PX)
+    if smooth is not None and smooth > EDGE_BIAS_PX:
+        # (the covariance allows EDGE_BIAS_PX of systematic edge error: beyond it
+        # the edges are not one circle, σ does not cover the reading)
+        flags.append(
+            (
+                State.DEGRADED,
+                f"rim: the edges are not one circle: {smooth:.2f} px of smooth residual along"
+                f" the rim (σ allows {EDGE_BIAS_PX:g})",
+            )
+        )
+    if not identified:
+        flags.append((State.DEGRADED, f"rim: {ring.reason()}"))
+    elif hv is None:
+        flags.append((State.DEGRADED, "rim: one half of the rim unseen: the fit has no check"))
+    elif hv > (
+        HALVES_SUSPECT
+        if lip_suspect
+        else (HALVES_FULL if search == "full" or confirming else HALVES_MAX)
+    ):
+        # (a whole-image search's circle has no track behind it: a stricter bound;
+        # a true cup seen from one pair shows up to ~4, the glazed and 75 %-full
+        # white cups 4.4 and 4.1 when tracked, a paper cup or a band 3-5)
+        flags.append(
+            (
+                State.DEGRADED,
+                f"rim: the near and far halves of the rim disagree ({np.sqrt(hv):.1f}σ):"
+                " not one flat circle (a rolled or see-through lip?)",
+            )
+        )
+    elif lip_suspect and agree < SUSPECT_AGREE_PAIRS:
+        flags.append(
+            (
+                State.DEGRADED,
+                f"rim: this cup's near and far halves disagreed: {agree} of"
+                f" {SUSPECT_AGREE_PAIRS} pairs in a row agree since (a rolled or see-through lip?)",
+            )
+        )
+    if search == "full":
+        # no track behind it: the next pair, tracked from this circle and passing
+        # every check again, confirms it (docs/cup-rim.md, "First sight")
+        flags.append((State.DEGRADED, FIRST_SIGHT))
+    return flags, smooth
