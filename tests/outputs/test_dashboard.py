@@ -149,9 +149,15 @@ def test_dashboard_in_headless_chromium_on_a_phone(live_dashboard, tmp_path):
             # a picture follows its message when the picture worker is idle: under load
             # the latest one may still be decoding, so wait for one (at most 5 s)
             # (the picture as the dashboard sends it, 480 px wide: a wrong one never passes)
-            page.wait_for_function(
-                "document.getElementById('image').naturalWidth === 480", timeout=5000
-            )
+            # (polled from here: wait_for_function evaluates its string with the page's
+            # eval, which the page's CSP forbids; page.evaluate goes through CDP)
+            width = 0
+            for _ in range(50):
+                width = page.evaluate("document.getElementById('image').naturalWidth")
+                if width == 480:
+                    break
+                page.wait_for_timeout(100)
+            assert width == 480
             assert errors == []
         finally:
             browser.close()
