@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from stereodist.geometry.plane_kernels import plane_basis_k
-from stereodist.jit import kernel
+from stereodist.jit import inline_kernel, kernel
 
 __all__ = ["point_circle_distance_k", "point_circle_gradient_k"]
 
@@ -25,6 +25,23 @@ __all__ = ["point_circle_distance_k", "point_circle_gradient_k"]
 @kernel
 def _dot3(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@inline_kernel
+def _in_plane(p, c, n):
+    """The unit normal ``nn`` (3,), the in-plane part ``w`` (3,) of ``p - c`` and its
+    length ``rho`` (the same operations, in the same order, as the numpy code)."""
+    nl = np.sqrt(_dot3(n, n))
+    nn = np.empty(3)
+    v = np.empty(3)
+    for i in range(3):
+        nn[i] = n[i] / nl
+        v[i] = p[i] - c[i]
+    h = _dot3(v, nn)
+    w = np.empty(3)
+    for i in range(3):
+        w[i] = v[i] - h * nn[i]
+    return nn, w, np.sqrt(_dot3(w, w))
 
 
 @kernel
@@ -37,17 +54,7 @@ def point_circle_distance_k(p, c, n, r):
     RETURNED VALUE
         (distance mm, nearest point (3,) mm).
     """
-    nl = np.sqrt(_dot3(n, n))
-    nn = np.empty(3)
-    v = np.empty(3)
-    for i in range(3):
-        nn[i] = n[i] / nl
-        v[i] = p[i] - c[i]
-    h = _dot3(v, nn)
-    w = np.empty(3)
-    for i in range(3):
-        w[i] = v[i] - h * nn[i]
-    rho = np.sqrt(_dot3(w, w))
+    nn, w, rho = _in_plane(p, c, n)
     u = np.empty(3)
     if rho < 1e-12:  # on the axis: any in-plane direction (the plane basis' first)
         u[:] = plane_basis_k(nn)[0]
@@ -86,18 +93,8 @@ def point_circle_gradient_k(p, c, n, r, perturb, steps):
     for k in range(K):
         for j in range(10):
             X[k, j] = x0[j] + perturb[k, j]
-    nl = np.sqrt(_dot3(n, n))
-    nn = np.empty(3)
-    v = np.empty(3)
-    for i in range(3):
-        nn[i] = n[i] / nl
-        v[i] = p[i] - c[i]
-    vn = _dot3(v, nn)
-    w = np.empty(3)
-    for i in range(3):
-        w[i] = v[i] - vn * nn[i]
     f = np.empty(K)
-    if np.sqrt(_dot3(w, w)) < 1e-3:  # within a µm of the axis: the per-call formula
+    if _in_plane(p, c, n)[2] < 1e-3:  # within a µm of the axis: the per-call formula
         for k in range(K):
             f[k], _q = point_circle_distance_k(X[k, 0:3], X[k, 3:6], X[k, 6:9], X[k, 9])
     else:
