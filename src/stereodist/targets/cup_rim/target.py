@@ -185,7 +185,6 @@ class CupRimTarget(FullSearch):
         self._halves_last: tuple | None = None  # the last halves' check
         self._wall: float | None = None  # the lip's width on the last pair (mm)
         self._last_search: str | None = None  # the last pair's search (track/full)
-        self._confirming = False  # this pair tracked from a first sight
         #: the ring analysis' samples of the track's last pairs (see _settle)
         self._ring_hist = RingHistory(RING_AVERAGE_PAIRS, RING_AVERAGE_RADIUS_MM)
         #: the rim top's grey level per view on the last pair (NaN: not measured)
@@ -285,9 +284,9 @@ class CupRimTarget(FullSearch):
         self._n_prof = info["n_profiles"]
         self.last_rim_dn = (float(cand.ring.rim_dn[0]), float(cand.ring.rim_dn[1]))
         # the pair tracked from a first sight confirms it: the search's bound on the halves
-        self._confirming = search == "track" and self._last_search == "full"
+        confirming = search == "track" and self._last_search == "full"
         self._last_search = search
-        obs = self._observation(cand, stereo, search)
+        obs = self._observation(cand, stereo, search, confirming)
         self._learn(cand, obs)
         self._last_ring = cand.ring
         self._last_identified = cand.identified and not any(
@@ -770,7 +769,9 @@ class CupRimTarget(FullSearch):
         )  # fmt: skip
         return (float(hv), d) if ok else None
 
-    def _observation(self, cand: _Candidate, stereo, search: str) -> Observation:
+    def _observation(
+        self, cand: _Candidate, stereo, search: str, confirming: bool = False
+    ) -> Observation:
         fit, info, ring = cand.fit, cand.info, cand.ring
         rr = rim_rig(stereo)
         # σ that covers the model: when the near and far halves of the rim tell
@@ -831,7 +832,7 @@ class CupRimTarget(FullSearch):
         )
         flags, smooth = rim_flags(
             fit, info, ring, cov6, hv, search=search, identified=cand.identified,
-            lip_suspect=self._lip_suspect, agree=self._agree, confirming=self._confirming,
+            lip_suspect=self._lip_suspect, agree=self._agree, confirming=confirming,
         )  # fmt: skip
         obs.extra["systematic_px"] = None if smooth is None else round(smooth, 3)
         for state, why in flags:
