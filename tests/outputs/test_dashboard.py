@@ -292,8 +292,14 @@ def test_page_shows_motion_fields_and_reasons_in_words(marker_clip):
     with DashboardPublisher("127.0.0.1", 0, marker_clip.rig) as dash, sync_playwright() as p:
         browser = launch(p)
         try:
-            page = open_page(browser, dash.url, viewport=PHONE["viewport"])
+            # the page's clock is Playwright's and stands still between our steps: the
+            # 1 s no-data timer fires only when the test says (on a machine at load 36
+            # it fired between frame 3 and reading its reasons, and cleared them)
+            page = browser.new_page(viewport=PHONE["viewport"])
+            page.clock.install()
+            page.goto(dash.url)
             assert dash.wait_for_clients(1, timeout_s=10)
+            page.clock.pause_at(time.time() * 1000 + 1000)
             dash.publish(
                 dict(
                     base,
@@ -388,6 +394,9 @@ def test_page_shows_motion_fields_and_reasons_in_words(marker_clip):
             )
             page.wait_for_selector('#distance[data-frame="4"]', timeout=5000)
             assert page.inner_text("#speed") == "approaching"
+            page.clock.run_for(800)  # 0.8 s without a message: still the last one
+            assert page.get_attribute("#banner", "data-state") == "VALID"
+            page.clock.run_for(700)  # 1.5 s: no data
             page.wait_for_selector('#banner[data-state="NODATA"]', timeout=3000)
             assert "No measurement for over 1 s" in page.inner_text("#say")
             assert page.inner_text("#speed") == "—" and page.inner_text("#distance") == "—"

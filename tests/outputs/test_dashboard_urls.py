@@ -36,6 +36,17 @@ def qr_image(text: str, scale: int = 8) -> np.ndarray:
     return cv2.resize(m, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
 
 
+def decode_qr(image: np.ndarray) -> str:
+    """The QR code's text, by OpenCV's classic detector or, where that misses a valid code
+    (OpenCV 5.1 reads ``http://192.0.2.2:34573/?token=1Pc83EjJ...`` as '' at every
+    scale: a decoder miss, not a bad code; CI saw it once), by its ArUco-based one."""
+    for detector in (cv2.QRCodeDetector(), cv2.QRCodeDetectorAruco()):
+        got, _, _ = detector.detectAndDecode(image)
+        if got:
+            return got
+    return ""
+
+
 def test_wildcard_bind_lists_this_machines_addresses_not_0_0_0_0():
     hosts = reachable_hosts("0.0.0.0")
     assert "0.0.0.0" not in hosts and not any(h.startswith("127.") for h in hosts)
@@ -45,8 +56,12 @@ def test_wildcard_bind_lists_this_machines_addresses_not_0_0_0_0():
 
 def test_qr_code_decodes_to_the_url():
     url = "http://192.168.1.20:8080/?token=Jx2abcdefghijklmnopqrstuvwxyz0123"
-    got, _, _ = cv2.QRCodeDetector().detectAndDecode(qr_image(qr_text(url)))
-    assert got == url
+    assert decode_qr(qr_image(qr_text(url))) == url
+
+
+def test_a_code_the_classic_detector_misses_still_decodes():
+    url = "http://192.0.2.2:34573/?token=1Pc83EjJIFaP6h5evGDfv-eqQ-h9f1uf"
+    assert decode_qr(qr_image(qr_text(url))) == url
 
 
 def test_cli_prints_reachable_urls_and_a_qr_and_the_token_works_from_a_phone(tmp_path):
@@ -96,7 +111,7 @@ def test_cli_prints_reachable_urls_and_a_qr_and_the_token_works_from_a_phone(tmp
             time.sleep(0.5)
             qr = "\n".join(line for line in list(lines) if line and set(line) <= set("█▀▄ "))
             if qr:
-                got, _, _ = cv2.QRCodeDetector().detectAndDecode(qr_image(qr))
+                got = decode_qr(qr_image(qr))
         text = "\n".join(lines)
         urls = re.findall(r"stereodist live: dashboard: (http://\S+)", text)
         assert urls, text
@@ -119,7 +134,8 @@ def test_cli_prints_reachable_urls_and_a_qr_and_the_token_works_from_a_phone(tmp
                 page.on("console", lambda m: m.type == "error" and errors.append(m.text))
                 resp = page.goto(local)
                 assert resp is not None and resp.status == 200
-                page.wait_for_selector("#distance[data-frame]", timeout=30000)
+                # the live process renders and measures on a shared machine: up to 60 s
+                page.wait_for_selector("#distance[data-frame]", timeout=60000)
                 assert page.inner_text("#pair") == "red disc 1 → red disc 2"
                 assert errors == []
                 # without the token: refused
