@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -55,6 +56,18 @@ def _frames(n: int, seed: int) -> tuple[list, Any, Any]:
         for a, b, _ in render_clearance(jobs, progress=True)
     ]
     return grey, still, rig
+
+
+@dataclass
+class _Counts:
+    """One pipeline's running figures: CPU and wall seconds, pairs timed, pairs not
+    INVALID, and the next pair's index ``k``."""
+
+    cpu: float = 0.0
+    wall: float = 0.0
+    n: int = 0
+    valid: int = 0
+    k: int = 0
 
 
 def bench_clearance(
@@ -81,38 +94,36 @@ def bench_clearance(
         "with": MeasurementPipeline(rig, spec, clearance=step),
     }
     order = list(range(frames)) + list(range(frames - 2, 0, -1))
-    counters = {k: {"cpu": 0.0, "wall": 0.0, "n": 0, "valid": 0, "k": 0} for k in pipes}
+    counters = {k: _Counts() for k in pipes}
     rois: list[tuple[int, int, int]] = []
     # warm-up: one pass each (first full search, tables, kernels)
     for name, pipe in pipes.items():
         for i in order[:4]:
-            pipe.process(FramePair(index=counters[name]["k"], left=grey[i][0], right=grey[i][1],
-                                   t_left_s=counters[name]["k"] / 15.0, t_right_s=counters[name]["k"] / 15.0))  # fmt: skip
-            counters[name]["k"] += 1
+            pipe.process(FramePair(index=counters[name].k, left=grey[i][0], right=grey[i][1],
+                                   t_left_s=counters[name].k / 15.0, t_right_s=counters[name].k / 15.0))  # fmt: skip
+            counters[name].k += 1
     step.timing_ms = {"clearance": 0.0, "intrusion": 0.0}
     step.pairs = 0
-    while min(c["n"] for c in counters.values()) < pairs:
+    while min(c.n for c in counters.values()) < pairs:
         for name, pipe in pipes.items():
             c = counters[name]
             c0, w0 = time.process_time(), time.perf_counter()
             for _ in range(chunk):
-                i = order[c["k"] % len(order)]
-                t = c["k"] / 15.0
+                i = order[c.k % len(order)]
+                t = c.k / 15.0
                 msg = pipe.process(
-                    FramePair(
-                        index=c["k"], left=grey[i][0], right=grey[i][1], t_left_s=t, t_right_s=t
-                    )
+                    FramePair(index=c.k, left=grey[i][0], right=grey[i][1], t_left_s=t, t_right_s=t)
                 )
-                c["k"] += 1
-                c["valid"] += msg["state"] != "INVALID"
+                c.k += 1
+                c.valid += msg["state"] != "INVALID"
                 if name == "with" and msg.get("clearance") and msg["clearance"].get("roi"):
                     x0, y0, x1, y1 = msg["clearance"]["roi"]
                     rois.append((x1 - x0, y1 - y0, msg["clearance"]["scale"]))
-            c["cpu"] += time.process_time() - c0
-            c["wall"] += time.perf_counter() - w0
-            c["n"] += chunk
-    per = {k: 1000.0 * c["cpu"] / c["n"] for k, c in counters.items()}
-    wall = {k: 1000.0 * c["wall"] / c["n"] for k, c in counters.items()}
+            c.cpu += time.process_time() - c0
+            c.wall += time.perf_counter() - w0
+            c.n += chunk
+    per = {k: 1000.0 * c.cpu / c.n for k, c in counters.items()}
+    wall = {k: 1000.0 * c.wall / c.n for k, c in counters.items()}
     split = {k: v / max(step.pairs, 1) for k, v in step.timing_ms.items()}
     r = np.array(rois) if rois else np.zeros((1, 3))
     return {
@@ -129,7 +140,7 @@ def bench_clearance(
         "step_split_cpu_ms": {k: round(v, 3) for k, v in split.items()},
         "roi_px_median": [int(np.median(r[:, 0])), int(np.median(r[:, 1]))],
         "roi_scale_median": int(np.median(r[:, 2])),
-        "not_invalid": {k: round(c["valid"] / c["n"], 3) for k, c in counters.items()},
+        "not_invalid": {k: round(c.valid / c.n, 3) for k, c in counters.items()},
     }
 
 

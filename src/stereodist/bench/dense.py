@@ -36,6 +36,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -188,7 +189,7 @@ def compare(scenes: Sequence[StereoScene], *, repeats: int = 1) -> list[dict[str
     rows = []
     for sc in scenes:
         for name, fn in methods:
-            d, secs = _timed(lambda fn=fn, sc=sc: fn(sc), repeats)
+            d, secs = _timed(partial(fn, sc), repeats)
             rows.append({"scene": sc.name, "method": name, "seconds": secs, "scores": score(d, sc)})
             rows.append(
                 {

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -252,7 +252,7 @@ def bench_drinking(
     scene: str = "drinking",
     start: int = 40,
     decode: str | None = None,
-) -> dict[str, float]:
+) -> DrinkingBench:
     """Pairs per second of ``cup-rim`` + a fixed mouth point, tracked vs a naive
     full search every pair, on one core, from decoded frames.
 
@@ -293,11 +293,13 @@ def bench_drinking(
         rig = seed_rig()
         stereo = SparseStereo(rig)
         rim_rig(stereo)  # the one-time lookup tables, not timed
+        rendered: list[_Pair] = []
+        seq: list[dict[str, Any]] = []  # {"truth": (centre, normal, radius), ...}
+        mouth_xyz: NDArray[np.float64]
         if scene == "drinking":
             from stereodist.sim.drinking import drinking_jobs, render_drinking
 
             jobs = drinking_jobs(start + frames, fps=30.0, effects=Effects(jpeg_quality=80))
-            rendered, seq = [], []
             for left, right, tr in render_drinking(jobs[start:], workers=2):
                 rendered.append(_Pair(left, right))
                 rim = tr["rim"]
@@ -307,10 +309,11 @@ def bench_drinking(
         elif scene == "sheet":
             seq = rim_sequence(frames)
             sheet = RimSheet()
-            rendered = [
-                render_pair(rig, [(sheet, s["pose"])], effects=Effects(jpeg_quality=80), seed=k)
-                for k, s in enumerate(seq)
-            ]
+            for k, s in enumerate(seq):
+                rp = render_pair(
+                    rig, [(sheet, s["pose"])], effects=Effects(jpeg_quality=80), seed=k
+                )
+                rendered.append(_Pair(rp.left, rp.right))
             mouth_xyz = np.array([0.0, -40.0, 60.0])
         else:
             raise InputError(f"bench_drinking: scene must be 'drinking' or 'sheet', got {scene!r}")
@@ -354,7 +357,7 @@ def bench_drinking(
                     for i, obs, dist in results:
                         stats["n"] += 1
                         stats["tracked"] += obs.extra.get("search") == "track"
-                        if obs.circle is None:
+                        if obs.circle is None or dist is None:
                             continue
                         truth = seq[i]["truth"]
                         d_true, _ = point_circle_distance(mouth.xyz, *truth)
@@ -384,13 +387,31 @@ def bench_drinking(
     }
 
 
+class DrinkingBench(TypedDict):
+    """:func:`bench_drinking`'s figures (its RETURNED VALUE)."""
+
+    scene: str
+    decode: str
+    tracked_ms: float
+    naive_ms: float
+    tracked_cpu_ms: float
+    naive_cpu_ms: float
+    tracked_pairs_per_s: float
+    naive_pairs_per_s: float
+    speedup: float
+    tracked_share: float
+    valid_share: float
+    max_centre_err_mm: float
+    max_dist_err_mm: float
+
+
 @dataclass(frozen=True)
 class _Pair:
     left: NDArray[np.uint8]
     right: NDArray[np.uint8]
 
 
-def format_report(r: dict[str, float]) -> str:
+def format_report(r: DrinkingBench) -> str:
     """Human-readable lines of :func:`bench_drinking`'s result."""
     return "\n".join(
         [

@@ -44,7 +44,7 @@ import tracemalloc
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -52,6 +52,9 @@ import numpy as np
 from stereodist.errors import InputError
 from stereodist.sources.base import FramePair
 from stereodist.sources.memory import PlayedPairs
+
+if TYPE_CHECKING:
+    from stereodist.bench.drinking import DrinkingBench
 
 KINDS = ("markers", "circles", "drinking", "face-mouth")
 DRINKING_KINDS = ("drinking", "face-mouth")
@@ -87,8 +90,10 @@ def frame_order(kind: str, n: int, count: int) -> list[int]:
 
 # --------------------------------------------------------------------------- test scenes
 def _scene(kind: str, k: int, n: int):
-    from stereodist.sim import DiscSheet, aruco_marker_plane, pose_facing
+    from stereodist.sim import DiscSheet, TexturedPlane, aruco_marker_plane, pose_facing
 
+    a: TexturedPlane | DiscSheet
+    b: TexturedPlane | DiscSheet
     # one period of a smooth back-and-forth motion over the n frames, so cycling
     # through them (k mod n) is a continuous motion with accelerations < 600 mm/s²
     s = 0.5 - 0.5 * np.cos(2 * np.pi * k / n)
@@ -328,10 +333,10 @@ class NaivePath:
         from stereodist.targets.markers import diagonal_intersection
 
         if self.kind == "markers":
-            fl, fr = self.det.detect_all(rl), self.det.detect_all(rr)
-            cl = [fl.get(m) for m in (3, 7)]
-            cr = [fr.get(m) for m in (3, 7)]
-            if any(c is None for c in cl + cr):
+            ml, mr = self.det.detect_all(rl), self.det.detect_all(rr)
+            cl = [ml[m] for m in (3, 7) if m in ml]
+            cr = [mr[m] for m in (3, 7) if m in mr]
+            if len(cl) < 2 or len(cr) < 2:
                 return None
             return np.array([diagonal_intersection(c) for c in cl]), np.array(
                 [diagonal_intersection(c) for c in cr]
@@ -438,7 +443,7 @@ class BenchResult:
     sparse: PathResult
     naive: PathResult
     two_core_pairs_per_s: float | None = None
-    target_only: dict[str, Any] | None = None  # bench.drinking.bench_drinking (drinking)
+    target_only: DrinkingBench | None = None  # bench.drinking.bench_drinking (drinking)
     decode_grey: PathResult | None = None  # luma only: what the live path decodes for markers
     decode_live: PathResult | None = None  # the packet decoder the live path runs (decoder)
     decoder: str = ""

@@ -89,9 +89,9 @@ def split_z(
         st = stereo_solve(
             v, full.size, full.K1, full.D1, full.K2, full.D2, full.R, full.T, opt, start="half"
         )
-        add_covariance(st, opt)
+        cov = add_covariance(st, opt)
         vals.append(_values(st))
-        sig.append(st.cov.sigma)
+        sig.append(cov.sigma)
     keys = [k for k in vals[0] if k in sig[0] and k in sig[1]]
     diff = {k: vals[0][k] - vals[1][k] for k in keys}
     pred = {k: float(np.hypot(sig[0][k], sig[1][k])) for k in keys}
@@ -123,9 +123,9 @@ def cross_validate(
     out["difference"], out["predicted_sigma"], out["z"] = diff, pred, z
     worst = max(z, key=lambda k: abs(z[k]))
     out["worst"] = {"parameter": worst, "z": z[worst]}
-    cov = result.rig.covariance
-    if cov is not None:
-        f = float(np.max(cov.factors))
+    rig_cov = result.rig.covariance
+    if rig_cov is not None and rig_cov.factors is not None:  # factors: set when built
+        f = float(np.max(rig_cov.factors))
         out["factor"] = f
         out["z_inflated"] = {k: v / f for k, v in z.items()}
         # the parameters (baseline_mm is derived from tx, ty, tz: reported, not counted)

@@ -285,7 +285,9 @@ def edge_width(
     blur of σ px this is ``σ·sqrt(2π) ≈ 2.5σ`` (plus the pixel's own width).
     """
     pos = {int(i): k for k, i in enumerate(ids)}
-    mids, normals, lengths = [], [], []
+    mid_list: list[NDArray] = []
+    normal_list: list[NDArray] = []
+    length_list: list[float] = []
     for k, i in enumerate(ids):
         r, c = divmod(int(i), cols)
         for rr, cc in ((r, c + 1), (r + 1, c)):
@@ -299,12 +301,12 @@ def edge_width(
             L = float(np.linalg.norm(d))
             if L < 4:
                 continue
-            mids.append((a + b) / 2)
-            normals.append(np.array([-d[1], d[0]]) / L)
-            lengths.append(L)
-    if not mids:
+            mid_list.append((a + b) / 2)
+            normal_list.append(np.array([-d[1], d[0]]) / L)
+            length_list.append(L)
+    if not mid_list:
         return float("nan")
-    mids, normals, lengths = np.array(mids), np.array(normals), np.array(lengths)
+    mids, normals, lengths = np.array(mid_list), np.array(normal_list), np.array(length_list)
     t = np.linspace(-0.3, 0.3, 25)  # in units of the corner spacing
     xy = mids[:, None, :] + (t[None, :, None] * lengths[:, None, None]) * normals[:, None, :]
     prof = cv2.remap(

@@ -205,9 +205,9 @@ def held_out(
             obj = views.obj[i].reshape(-1, 3).astype(np.float64)
             ql = views.left[i].reshape(-1, 2).astype(np.float64)
             qr = views.right[i].reshape(-1, 2).astype(np.float64)
-            e, sc, da = evaluate_view(st, obj, ql, qr, rect)
+            e, view_scale, da = evaluate_view(st, obj, ql, qr, rect)
             reproj.append(e)
-            scale.append(sc)
+            scale.append(view_scale)
             adj.append(da)
     rp = np.asarray(reproj, np.float64)
     if not np.all(np.isfinite(rp)):

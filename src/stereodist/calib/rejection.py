@@ -44,8 +44,9 @@ class Rejection(str):
         obj.kind = RejectKind(kind)
         return obj
 
-    def __getnewargs__(self) -> tuple[RejectKind, str]:  # pickling across worker processes
-        return (self.kind, str(self))
+    def __reduce__(self) -> tuple[type[Rejection], tuple[RejectKind, str]]:
+        # pickling across worker processes: rebuilt from its kind and text
+        return (Rejection, (self.kind, str(self)))
 
     @property
     def text(self) -> str:

@@ -33,7 +33,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NotRequired, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -601,7 +601,16 @@ def _template():
     return env.get_template("report.html")
 
 
-def _param_rows(rig: StereoRig) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+class ParamRow(TypedDict):
+    """One row of a parameter table: its name, value ± 1-σ per camera, unit, bold."""
+
+    name: str
+    cells: list[str]
+    unit: str
+    bold: NotRequired[bool]
+
+
+def _param_rows(rig: StereoRig) -> tuple[list[ParamRow], list[ParamRow]]:
     """(intrinsics rows, extrinsics rows) of the parameter tables, values ± 1-σ as text."""
     import cv2
 
@@ -612,7 +621,7 @@ def _param_rows(rig: StereoRig) -> tuple[list[dict[str, Any]], list[dict[str, An
         return f"{format(v, fmt)}{sd}"
 
     names = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4", "tx", "ty")
-    intr = [
+    intr: list[ParamRow] = [
         {
             "name": k,
             "cells": [
@@ -630,7 +639,7 @@ def _param_rows(rig: StereoRig) -> tuple[list[dict[str, Any]], list[dict[str, An
         ]
         intr.append({"name": names[i], "cells": cells, "unit": ""})
     om = np.degrees(cv2.Rodrigues(rig.R)[0].ravel())
-    ext = [
+    ext: list[ParamRow] = [
         {"name": f"rotation {k}", "cells": [cell(v, k, ".4f", math.degrees(1.0))], "unit": "deg"}
         for k, v in zip(("rx", "ry", "rz"), om, strict=True)
     ]

@@ -107,8 +107,8 @@ def select_diverse(
 
     def sharpest_near(k: int) -> int:
         # of near-duplicates of view k (the same pose, a slow hand), keep the sharpest
-        near = np.flatnonzero(np.linalg.norm(F - F[k], axis=1) <= duplicate_radius)
-        near = [j for j in near if j not in chosen_set]
+        close = np.flatnonzero(np.linalg.norm(F - F[k], axis=1) <= duplicate_radius)
+        near = [j for j in close if j not in chosen_set]
         return int(max(near, key=lambda j: sharp_keep[j])) if near else k
 
     centre = np.linalg.norm(F - F.mean(axis=0), axis=1)

@@ -140,7 +140,7 @@ def solve_pairs(
     plain_opt = with_model(options, "plumb_bob")
     # 1. blur
     if options.reject and len(usable) >= 8:
-        ew = np.array([max(d.left.edge_width_px, d.right.edge_width_px) for d in usable])
+        ew = np.array([_edge_width(d) for d in usable])
         # edge widths of sharp views vary by a few tenths of a px with the view angle
         bad = robust_outliers(ew, k=options.k_mad, ratio=options.ratio, excess=1.0)
         med = float(np.nanmedian(ew))
@@ -290,6 +290,12 @@ def solve_pairs(
     add_covariance(st, final_opt)
     timing["covariance_s"] = time.perf_counter() - t0
     return st, rejected, timing
+
+
+def _edge_width(d: PairDetection) -> float:
+    """The blurrier view's edge width (px) of a usable pair (``ok``: both detected)."""
+    assert d.left is not None and d.right is not None
+    return max(d.left.edge_width_px, d.right.edge_width_px)
 
 
 def _result(

@@ -535,12 +535,12 @@ def solve_seeded(
     return best
 
 
-def add_covariance(st: StereoSolution, options: SolveOptions) -> None:
+def add_covariance(st: StereoSolution, options: SolveOptions) -> StereoCovariance:
     """Set ``st.cov``: the joint problem's covariance at the solution
     (:func:`stereodist.calib.uncertainty.stereo_covariance`; coefficients held fixed by
-    ``options`` are not parameters). In place."""
+    ``options`` are not parameters). In place; returns it."""
     views = st.views
-    st.cov = stereo_covariance(
+    cov = st.cov = stereo_covariance(
         [o.reshape(-1, 3) for o in views.obj],
         [p.reshape(-1, 2) for p in views.left],
         [p.reshape(-1, 2) for p in views.right],
@@ -554,6 +554,7 @@ def add_covariance(st: StereoSolution, options: SolveOptions) -> None:
         st.tvecs,
         fixed_dist=options.fixed_dist,
     )
+    return cov
 
 
 def with_model(options: SolveOptions, model: str) -> SolveOptions:

@@ -67,8 +67,8 @@ def stereo_covariance(
     D2: NDArray,
     R: NDArray,
     T: NDArray,
-    rvecs: Sequence[NDArray],
-    tvecs: Sequence[NDArray],
+    rvecs: Sequence[NDArray] | NDArray,
+    tvecs: Sequence[NDArray] | NDArray,
     *,
     fixed_dist: Sequence[int] = (),
 ) -> StereoCovariance:
@@ -78,7 +78,8 @@ def stereo_covariance(
         object_points: per view (N_i, 3) board points (mm).
         image_points_left, image_points_right: per view (N_i, 2) detected corners (px).
         K1, D1, K2, D2, R, T: the solution (``x_R = R x_L + T``, mm).
-        rvecs, tvecs: per view board pose in the left camera (the solution's).
+        rvecs, tvecs: per view board pose in the left camera (the solution's): V
+            vectors of 3, or (V, 3).
         fixed_dist: indices of distortion coefficients held fixed in the solve (e.g.
             (4,) for a fixed k3); they are not parameters.
 

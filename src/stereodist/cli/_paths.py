@@ -82,13 +82,14 @@ def check_pixel_targets(spec: str | None, image_size: tuple[int, int], *, option
     if not spec:
         return
     from stereodist.errors import InputError
-    from stereodist.targets.base import kinds, split_specs
+    from stereodist.targets.base import split_specs
+    from stereodist.targets.point import PointTarget
 
     w, h = image_size
     for s in split_specs(spec):
         if s.kind != "point":
             continue
-        x, y = kinds()["point"].from_spec(s.arg).start
+        x, y = PointTarget.from_spec(s.arg).start
         if not (0 <= x <= w - 1 and 0 <= y <= h - 1):
             raise InputError(
                 f"{option} {s.text}: pixel ({x:g}, {y:g}) is outside the {w}x{h} image "

@@ -118,8 +118,8 @@ def run(args: argparse.Namespace) -> int:
     if args.drinking:
         from stereodist.bench import drinking
 
-        r = drinking.bench_drinking(frames=args.frames, pairs=args.pairs)
-        print(json.dumps(r) if args.json else drinking.format_report(r))
+        drink = drinking.bench_drinking(frames=args.frames, pairs=args.pairs)
+        print(json.dumps(drink) if args.json else drinking.format_report(drink))
         return 0
     if args.clearance:
         from stereodist.bench import clearance
@@ -187,8 +187,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(live.to_json(results))
     else:
-        for r in results:
-            print(r.table())
+        for result in results:
+            print(result.table())
             print()
     return 0
 
@@ -203,7 +203,7 @@ def _views(args: argparse.Namespace) -> int:
     if args.slow_client is not None:
         if args.slow_client < 1:
             raise InputError("--slow-client: need at least 1 round")
-        res = views.slow_client(
+        slow = views.slow_client(
             pairs=args.pairs,
             rounds=args.slow_client,
             n_frames=args.frames,
@@ -213,7 +213,7 @@ def _views(args: argparse.Namespace) -> int:
             f"slow client: markers, 640x480, {args.pairs} pairs per chunk, as fast as the loop "
             "goes; dashboard + Foxglove + WebSocket servers, one reading client each"
         )
-        print(res.table())
+        print(slow.table())
         return 0
     if not args.views_soak > 0 or not args.fps > 0 or not args.churn_s > 0:
         raise InputError("--views-soak, --fps and --churn-s must be positive")

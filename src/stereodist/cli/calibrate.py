@@ -151,8 +151,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             from stereodist.calib import report as report_mod
         except ImportError:
-            report_mod = None
-        if report_mod is None or not hasattr(report_mod, "write_report"):
+            raise InputError("report not available") from None
+        if not hasattr(report_mod, "write_report"):
             raise InputError("report not available")
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")

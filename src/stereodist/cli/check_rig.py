@@ -135,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
     if args.teach:
         from stereodist.geometry.sparse_stereo import SparseStereo
 
+        assert health is not None  # --teach needs --rig-reference (refused above)
         try:
             health.teach_from(pairs, SparseStereo(rig), min_pairs=3)
         except InputError as exc:
@@ -153,6 +154,7 @@ def run(args: argparse.Namespace) -> int:
     out = res.to_dict()
     if verdict == "correctable":
         if args.out:
+            assert res.estimate is not None  # a correctable verdict has its estimate
             rotate_right(rig, res.estimate.w).save(args.out)
             verdict = "corrected"
             out["written"] = args.out

@@ -610,8 +610,8 @@ class _Tally:
             f"{states}; stopped: {self.end_reason}"
         )
         for name, rec in self.checks.items():
-            rec = {**rec, "available_share": rec["available"] / max(rec["pairs"], 1)}
-            line += check_line(name, rec)
+            shown = {**rec, "available_share": rec["available"] / max(rec["pairs"], 1)}
+            line += check_line(name, shown)
         return line
 
 

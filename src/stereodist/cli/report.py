@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from stereodist.cli._paths import add_overwrite
 from stereodist.cli._types import positive_float
 from stereodist.outputpaths import Output, Plan
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
 
 HELP = "write a self-contained HTML report (verdict good/usable/redo and why) for a rig file"
 DESCRIPTION = """Write DIR/report.html for a rig file: a verdict (good / usable / redo) with the
@@ -56,13 +60,13 @@ def run(args: argparse.Namespace) -> int:
     from stereodist.rig import StereoRig
 
     rig = StereoRig.load(args.calib)
-    images = None
+    images: tuple[NDArray, NDArray] | None = None
     if (args.left is None) != (args.right is None):
         raise InputError("--left and --right go together")
     if args.left is not None:
         import cv2
 
-        images = []
+        read: list[NDArray] = []
         for side, path in (("left", args.left), ("right", args.right)):
             img = cv2.imread(path)
             if img is None:
@@ -72,8 +76,8 @@ def run(args: argparse.Namespace) -> int:
                     f"{side} image {path} is {img.shape[1]}x{img.shape[0]}, the rig is "
                     f"{rig.image_size[0]}x{rig.image_size[1]}"
                 )
-            images.append(img)
-        images = tuple(images)
+            read.append(img)
+        images = (read[0], read[1])
     if not args.target_mm > 0 or not args.depth_mm > 0:
         raise InputError("--target-mm and --depth-mm must be positive")
     targets = Targets(target_sigma_mm=args.target_mm, depth_mm=args.depth_mm)

@@ -210,17 +210,20 @@ def run(args: argparse.Namespace) -> int:
             for i in sorted(chosen)
         ]
     cov_all = coverage_summary([q for q in qualities if q is not None])
-    cov_sel = coverage_summary([qualities[i] for i in chosen])
+    # select_diverse chooses detected pairs only (a quality each)
+    picked = {i: q for i in chosen if (q := qualities[i]) is not None}
+    cov_sel = coverage_summary(list(picked.values()))
+    with_board = sum(q is not None for q in qualities)
     report = {
         "board": board.describe(),
         "pairs_read": len(dets),
-        "pairs_with_board": sum(q is not None for q in qualities),
+        "pairs_with_board": with_board,
         "selected": [
             {
                 "pair": list(names[i]),
                 "written": w,
-                "left": qualities[i].left.to_dict(),
-                "right": qualities[i].right.to_dict(),
+                "left": picked[i].left.to_dict(),
+                "right": picked[i].right.to_dict(),
             }
             for i, w in zip(sorted(chosen), written, strict=True)
         ],
@@ -236,7 +239,7 @@ def run(args: argparse.Namespace) -> int:
     fileio.write_text(out / "selection.json", json.dumps(report, indent=1))
     n_blur = sum(kind_of(r) is RejectKind.BLURRED for r in reasons.values())
     n_inc = sum(kind_of(r) is RejectKind.INCOMPLETE for r in reasons.values())
-    n_none = len(dets) - report["pairs_with_board"]
+    n_none = len(dets) - with_board
     print(
         f"{len(dets)} pairs read{note}; board in both images in {report['pairs_with_board']}; "
         f"skipped {n_blur} blurred, {n_inc} incomplete, {n_none} without the board"

@@ -134,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         inner = parse_grid(args.inner)
         if not args.square_mm > 0:
             raise InputError(f"--square-mm must be positive, got {args.square_mm}")
+        board: Chessboard | CharucoBoard
         if args.scene == "calibration":
             board = Chessboard(inner=inner, square_mm=args.square_mm)
             full_view = True

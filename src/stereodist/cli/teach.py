@@ -240,7 +240,7 @@ def run(args: argparse.Namespace) -> int:
                 continue
             xyz.append(pos.xyz_mm)
             covs.append(pos.cov_mm)
-            if pos.left_px is not None:
+            if pos.left_px is not None and pos.right_px is not None:  # set together
                 pl.append(pos.left_px)
                 pr.append(pos.right_px)
     try:
@@ -259,7 +259,7 @@ def run(args: argparse.Namespace) -> int:
             max_drift_mm=args.max_drift_mm or MAX_DRIFT_MM,
         )
     except TeachRefused as exc:
-        worst = max(whys, key=whys.get) if whys else ""
+        worst = max(whys, key=lambda why: whys[why]) if whys else ""
         extra = f" ({whys[worst]} of {seen} pairs: {worst})" if worst else ""
         raise TeachRefused(f"{exc}{extra}; nothing written") from None
     point = TaughtPoint(

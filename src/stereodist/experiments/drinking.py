@@ -143,7 +143,10 @@ def summarize(rows: Sequence[DrinkingRow]) -> dict[str, Any]:
     and the INVALID reasons (by prefix)."""
     valid = [r for r in rows if r.state == "VALID"]
     clean = [r for r in rows if not r.faults]
-    errs = np.array([abs(r.error_mm) for r in valid]) if valid else np.zeros(0)
+    # a VALID reading has an error against the truth
+    errs = (
+        np.array([abs(e) for r in valid if (e := r.error_mm) is not None]) if valid else np.zeros(0)
+    )
     sig = np.array([r.sigma_mm for r in valid]) if valid else np.zeros(0)
     reasons: dict[str, int] = {}
     for r in rows:

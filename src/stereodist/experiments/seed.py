@@ -492,7 +492,7 @@ def summarize(rows: Sequence[Row]) -> list[dict[str, Any]]:
         if not rs:
             continue
         ok = [r for r in rs if r.valid and r.error_mm is not None]
-        err = np.array([abs(r.error_mm) for r in ok]) if ok else np.zeros(0)
+        err = np.array([abs(e) for r in ok if (e := r.error_mm) is not None]) if ok else np.zeros(0)
         sig = np.array([r.sigma_mm for r in ok]) if ok else np.zeros(0)
 
         def mx(vals):

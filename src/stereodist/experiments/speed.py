@@ -19,7 +19,7 @@ import numpy as np
 
 def _median_ms(fn: Callable[[], object], *, repeat: int, min_time_s: float = 0.3) -> float:
     fn()
-    times = []
+    times: list[float] = []
     t_end = time.perf_counter() + min_time_s
     while len(times) < repeat or time.perf_counter() < t_end:
         t = time.process_time()
@@ -104,7 +104,11 @@ def speed_table(*, variant: int = 3, repeat: int = 30) -> list[dict]:
             a = [c for r in rois_l for c in find_red_circles(L, roi=r)[:1]]
             b = [c for r in rois_r for c in find_red_circles(R, roi=r)[:1]]
             mm, _ = match_circles(rig, a, b)
-            t = [true_centre_pixels(rig, a[m.left].edge_px, b[m.right].edge_px) for m in mm]
+            t = [
+                c
+                for m in mm
+                if (c := true_centre_pixels(rig, a[m.left].edge_px, b[m.right].edge_px)) is not None
+            ]
             pl = np.array([x[0] for x in t])
             pr = np.array([x[1] for x in t])
             triangulate(rig, pl, pr)

@@ -336,6 +336,8 @@ class LagMeter:
         res: dict[int, float] = {}
         step: dict[int, float] = {}
         spread = 0.0
+        lp: tuple[float, float] | None
+        rp: tuple[float, float] | None
         for s in range(lo, hi + 1):
             if s <= 0:
                 lp, rp, prev = left_at(index + s), (now[2], now[3]), left_at(index + s - 1)

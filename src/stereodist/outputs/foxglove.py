@@ -160,7 +160,7 @@ def ring_points(centre_mm: Any, normal: Any, radius_mm: float, n: int = 48) -> n
     """
     c = np.asarray(centre_mm, dtype=np.float64)
     nrm = np.asarray(normal, dtype=np.float64)
-    nrm = nrm / max(np.linalg.norm(nrm), 1e-12)
+    nrm = nrm / max(float(np.linalg.norm(nrm)), 1e-12)
     u, v = plane_basis_k(nrm)
     t = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
     return c + float(radius_mm) * (np.cos(t)[:, None] * u + np.sin(t)[:, None] * v)
@@ -183,13 +183,12 @@ def distance_message(msg: dict[str, Any]) -> dict[str, Any]:
     """The ``/stereodist/distance`` message: distance and the ±2σ band, mm (None when
     not measured)."""
     d, s = msg.get("distance_mm"), msg.get("sigma_mm")
-    both = d is not None and s is not None
     return {
         "frame": int(msg.get("frame", -1)),
         "distance_mm": d,
         "sigma_mm": s,
-        "minus_2sigma_mm": d - 2 * s if both else None,
-        "plus_2sigma_mm": d + 2 * s if both else None,
+        "minus_2sigma_mm": d - 2 * s if d is not None and s is not None else None,
+        "plus_2sigma_mm": d + 2 * s if d is not None and s is not None else None,
         "state": msg["state"],
     }
 
@@ -215,14 +214,13 @@ def mouth_message(msg: dict[str, Any]) -> dict[str, Any] | None:
     if "mouth_state" not in msg:
         return None
     g, s = msg.get("mouth_open_mm"), msg.get("mouth_open_sigma_mm")
-    both = g is not None and s is not None
     st = msg.get("mouth_state")
     return {
         "frame": int(msg.get("frame", -1)),
         "mouth_open_mm": g,
         "mouth_open_sigma_mm": s,
-        "minus_2sigma_mm": g - 2 * s if both else None,
-        "plus_2sigma_mm": g + 2 * s if both else None,
+        "minus_2sigma_mm": g - 2 * s if g is not None and s is not None else None,
+        "plus_2sigma_mm": g + 2 * s if g is not None and s is not None else None,
         "mouth_state": st,
         "open": None if st is None else int(st == "open"),
     }
@@ -453,8 +451,11 @@ class FoxglovePublisher(PublisherBase):
             self._safety.log(json.dumps(safety_message(msg)), log_time=now)
         if self._distance.has_sinks():
             self._distance.log(to_json(distance_message(msg)), log_time=now)
-        if "mouth_state" in msg and self._mouth.has_sinks():
-            mouth = mouth_message(msg)
+        if (
+            "mouth_state" in msg
+            and self._mouth.has_sinks()
+            and (mouth := mouth_message(msg)) is not None  # not None: mouth_state is there
+        ):
             self._mouth.log(to_json(mouth), log_time=now)
         if self._scene.has_sinks():
             self._scene.log(self._scene_update(msg, now), log_time=now)

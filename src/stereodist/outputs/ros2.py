@@ -463,8 +463,8 @@ class Ros2McapRecorder(PublisherBase):
     def publish(self, msg: dict[str, Any], *, pair: FramePair | None = None) -> None:
         """A PointStamped per triangulated target and the Distance of one message."""
         targets = msg.get("targets", [])
-        names = tuple(str(t["name"]) for t in targets[:2])
-        names = (*names, "", "")[:2]
+        got = [str(t["name"]) for t in targets[:2]] + ["", ""]
+        names = (got[0], got[1])
         t_s = msg.get("t_capture_s")
         with self._lock:
             self._check_open()

@@ -55,7 +55,7 @@ from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from itertools import combinations
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -73,6 +73,9 @@ from stereodist.sim import (
     render_pair,
     seed_rig,
 )
+
+if TYPE_CHECKING:
+    from stereodist.sim.knock import Knock  # rig knocks: imported when a fault needs them
 
 SIDES = ("left", "right")
 FAULT_KINDS = ("skew", "freeze", "stop", "occlude")
@@ -248,7 +251,9 @@ class Fault:
         return cls(kind, start, stop, side=side)
 
 
-def parse_faults(text: str | Iterable[Fault | str] | None) -> tuple[Fault, ...]:
+def parse_faults(
+    text: str | Iterable[Fault | Knock | str] | None,
+) -> tuple[Fault | Knock, ...]:
     """Faults from ``"freeze:right:30-33+skew:12:50-60"`` (``+`` separated) or a list."""
     if text is None or text == "":
         return ()
@@ -324,8 +329,8 @@ def build_scene(
         if side == "left":
             origin = np.zeros(3)
         else:
-            r = rig if rig is not None else seed_rig()
-            origin = -r.R.T @ r.T  # the right camera's centre in L
+            cam_rig = rig if rig is not None else seed_rig()
+            origin = -cam_rig.R.T @ cam_rig.T  # the right camera's centre in L
         objects.append(_occluder(side, origin, pos[target], j))
     return objects
 
@@ -347,7 +352,7 @@ def frame_truth(
     index: int,
     t_left_s: float,
     t_right_s: float,
-    faults: Sequence[Fault] = (),
+    faults: Sequence[Fault | Knock] = (),
 ) -> dict[str, Any]:
     """JSON-ready truth of one frame (module docstring), from the renderer's exact truth.
 
@@ -411,7 +416,7 @@ class FrameJob:
     fps: float
     effects: Effects
     seed: int
-    faults: tuple[Fault, ...] = field(default=())
+    faults: tuple[Fault | Knock, ...] = field(default=())
 
     @property
     def t_left_s(self) -> float:
@@ -438,7 +443,9 @@ class FrameJob:
     @property
     def t_right_s(self) -> float:
         skew = sum(
-            f.value_ms or 0.0 for f in self.faults if f.kind == "skew" and f.active(self.index)
+            f.value_ms or 0.0
+            for f in self.faults
+            if isinstance(f, Fault) and f.kind == "skew" and f.active(self.index)
         )
         return self.t_left_s + skew / 1000.0
 
@@ -449,7 +456,8 @@ def render_frame(job: FrameJob) -> tuple[NDArray[np.uint8], NDArray[np.uint8], d
     occ = [
         (f.side, f.target)
         for f in job.faults
-        if f.kind == "occlude" and f.active(job.index) and f.side and f.target
+        if isinstance(f, Fault) and f.kind == "occlude" and f.active(job.index)
+        if f.side and f.target
     ]
     seed = frame_seed(job.seed, job.index)
     rig, scene = job.render_rig, job.render_scene  # knocks and jaw: sim/knock.py
@@ -536,7 +544,7 @@ def open_mjpg_writer(
 def _write_frames(
     jobs: Sequence[FrameJob],
     writers: Sequence[Any],
-    fl: Sequence[Fault],
+    fl: Sequence[Fault | Knock],
     frames: list[dict[str, Any]],
     *,
     workers: int,

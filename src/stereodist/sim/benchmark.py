@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import time
 from collections.abc import Sequence
+from functools import partial
 
 import numpy as np
 
@@ -37,6 +38,7 @@ def run_benchmark(*, pairs: int = 40, repeat: int = 8) -> list[str]:
     from stereodist.sim.discs import disc_pair_scenes
     from stereodist.sim.drinking import DrinkingScene, build_state
     from stereodist.sim.render import ray_table, ray_table_cached
+    from stereodist.sim.scene import Pose
 
     rig = seed_rig()
     lines = []
@@ -49,7 +51,7 @@ def run_benchmark(*, pairs: int = 40, repeat: int = 8) -> list[str]:
     cposes = calibration_poses(rig, charuco, n=repeat, full_view=False)
     discs, _ = disc_pair_scenes(rig, n=repeat)
     drink = DrinkingScene()
-    cases = {
+    cases: dict[str, list[list[tuple[object, Pose]]]] = {
         "chessboard 9x6, Effects()": [[(ChessboardTarget(board), p)] for p in poses],
         "chessboard 9x6, Effects.none()": [[(ChessboardTarget(board), p)] for p in poses],
         "ChArUco 10x7, Effects()": [[(CharucoTarget(charuco), p)] for p in cposes],
@@ -63,7 +65,7 @@ def run_benchmark(*, pairs: int = 40, repeat: int = 8) -> list[str]:
     }
     for name, scenes in cases.items():
         fx = Effects.none() if "none" in name else Effects()
-        t = np.array([_time(lambda s=s, fx=fx: render_pair(rig, s, effects=fx)) for s in scenes])
+        t = np.array([_time(partial(render_pair, rig, s, effects=fx)) for s in scenes])
         med = np.median(t, axis=0)
         lines.append(
             f"{name}: {med[0] * 1e3:.0f} ms/pair wall, {med[1] * 1e3:.0f} ms/pair cpu "

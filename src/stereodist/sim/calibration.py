@@ -43,7 +43,7 @@ def _in_image(camera: Camera, X: NDArray) -> NDArray[np.bool_]:
     w, h = camera.image_size
     q = project(X, camera.K, camera.dist)
     m = EDGE_MARGIN_PX
-    ok = np.isfinite(q).all(axis=1)
+    ok: NDArray[np.bool_] = np.all(np.isfinite(q), axis=1)
     q0 = np.where(ok[:, None], q, 0.0)
     ok &= (q0[:, 0] >= m - 0.5) & (q0[:, 0] <= w - 0.5 - m)
     ok &= (q0[:, 1] >= m - 0.5) & (q0[:, 1] <= h - 0.5 - m)

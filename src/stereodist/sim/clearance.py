@@ -40,7 +40,7 @@ import dataclasses
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import cv2
 import numpy as np
@@ -63,7 +63,15 @@ from stereodist.sim.render import VISIBLE, point_states, render_image
 from stereodist.sim.rigs import seed_rig
 from stereodist.sim.scene import TexturedPlane
 
-STILL = dict(head_motion_mm=(0.0, 0.0, 0.0), head_motion_deg=(0.0, 0.0, 0.0))
+
+class StillHead(TypedDict):
+    """DrinkingScene options of a head that does not move."""
+
+    head_motion_mm: tuple[float, float, float]
+    head_motion_deg: tuple[float, float, float]
+
+
+STILL: StillHead = {"head_motion_mm": (0.0, 0.0, 0.0), "head_motion_deg": (0.0, 0.0, 0.0)}
 
 APPROACHES: dict[str, dict[str, Any]] = {
     "lips": {**STILL},
@@ -74,7 +82,17 @@ APPROACHES: dict[str, dict[str, Any]] = {
 
 _MOUTH_U, _MOUTH_V = LIP_POINTS_TEXEL["mouth"]
 _TEXEL_MM = 1.3
-PART_TEXELS = {
+
+
+class PartTexels(TypedDict):
+    """The lip box (u0, v0, u1, v1) and the nose's and chin's half widths (texels)."""
+
+    lips: tuple[float, float, float, float]
+    nose_half_width: float
+    chin_half_width: float
+
+
+PART_TEXELS: PartTexels = {
     "lips": LIP_BOX_TEXEL,
     "nose_half_width": 25.0 / _TEXEL_MM,
     "chin_half_width": 37.0 / _TEXEL_MM,
@@ -400,7 +418,8 @@ def still_face_jobs(
     scene = DrinkingScene(**STILL)
     rig = rig or seed_rig()
     eff = effects if effects is not None else Effects()
-    d = tuple(float(v) for v in drift_mm_s)
+    dx, dy, dz = (float(v) for v in drift_mm_s)
+    d = (dx, dy, dz)
     return [
         ClearanceJob(scene, rig, i, float(fps), eff, int(seed), no_cup=True, drift_mm_s=d)
         for i in range(n_pairs)

@@ -56,7 +56,9 @@ def write_dataset(
         raise InputError(f"{out}: cannot create the output directory ({exc.strerror})") from exc
     if extra is not None and len(extra) != len(pairs):
         raise InputError(f"extra: {len(extra)} entries for {len(pairs)} pairs")
-    lefts, rights, entries = [], [], []
+    lefts: list[Path] = []
+    rights: list[Path] = []
+    entries = []
     for i, ((ln, rn), pair) in enumerate(zip(pair_names(len(pairs)), pairs, strict=True)):
         for name, img, acc in ((ln, pair.left, lefts), (rn, pair.right, rights)):
             path = out / name

@@ -193,10 +193,16 @@ class DrinkingScene:
         return _face()
 
     @property
+    def cup_look(self) -> CupLook | None:
+        """``look`` as built (a catalogue name or ``random-N`` became its CupLook)."""
+        assert not isinstance(self.look, str)  # resolved in __post_init__
+        return self.look
+
+    @property
     def cup(self) -> Cup:
-        if self.look is not None:
+        if self.cup_look is not None:
             return cup_for(
-                self.look,  # type: ignore[arg-type]
+                self.cup_look,
                 radius_mm=self.cup_radius_mm,
                 height_mm=self.cup_height_mm,
                 wall_mm=self.cup_wall_mm,
@@ -432,8 +438,8 @@ def build_state(
     for j, f in enumerate(faults):
         if f.kind == "hand" and f.active(index) and f.side:
             objects.append(_hand(rig, cup, (R_cup, t_cup), f.side, j))
-    if scene.look is not None:
-        bd = backdrop(scene.look)  # type: ignore[arg-type]
+    if scene.cup_look is not None:
+        bd = backdrop(scene.cup_look)
         if bd is not None:
             objects.append(bd)
     return DrinkingState(t_s, (R_H, t_H), (R_cup, t_cup), cup, objects, shift)
@@ -599,7 +605,7 @@ def frame_truth(job: DrinkingJob) -> dict[str, Any]:
 
 def render_drinking_frame(
     job: DrinkingJob,
-) -> tuple[NDArray[np.uint8], NDArray[np.uint8], dict[str, Any]]:
+) -> tuple[NDArray[np.uint8] | None, NDArray[np.uint8] | None, dict[str, Any]]:
     """Render pair ``job.index``: ``(left, right, truth)``; each side at its own time
     (a dropped frame or a skew), its noise seeded by its scene frame; a side whose
     scene frame is at or past ``job.n_scene_frames`` gives None (its video has ended)."""
@@ -612,8 +618,8 @@ def render_drinking_frame(
         if job.n_scene_frames is not None and k >= job.n_scene_frames:
             images.append(None)
             continue
-        lk = job.scene.look
-        if lk is not None and not lk.is_default:  # type: ignore[union-attr]
+        lk = job.scene.cup_look
+        if lk is not None and not lk.is_default:
             images.append(_render_look(job, side, t, k, amp))
             continue
         st = build_state(
@@ -634,7 +640,8 @@ def _render_look(job: DrinkingJob, side: str, t: float, k: int, amp: dict) -> ND
     """One side's image with the scene's look: its effects (light, noise, blur), its
     uneven light and, for an exposure time, the mean radiance of instants spread over
     it (motion blur; the truth is the exposure's middle)."""
-    lk: CupLook = job.scene.look  # type: ignore[assignment]
+    lk = job.scene.cup_look
+    assert lk is not None  # called for a scene with a look
     eff = look_effects(lk, job.effects)
     n = lk.motion_samples if lk.exposure_s > 0 else 1
     times = [t + lk.exposure_s * ((i + 0.5) / n - 0.5) for i in range(n)] if n > 1 else [t]
@@ -807,7 +814,7 @@ def write_drinking(
         "seed": int(seed),
         "quality": int(quality),
         "scene": _scene_doc(scene),
-        "effects": asdict(look_effects(scene.look, effects) if scene.look else effects),
+        "effects": asdict(look_effects(scene.cup_look, effects) if scene.cup_look else effects),
         "faults": [asdict(f) for f in fl],
         "rig": "rig_truth.yaml",
         "mouth_rest_mm": (R0 @ scene.face.lip_points()["mouth"] + t0).tolist(),

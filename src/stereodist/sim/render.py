@@ -46,6 +46,7 @@ SYNOPSIS
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -94,7 +95,7 @@ def _junctions(sig: NDArray) -> NDArray[np.bool_]:
     pad = np.pad(sig, 1, mode="edge")
     ring = [pad[1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w] for dy, dx in _RING]
     changes = sum((ring[k] != ring[(k + 1) % 8]).astype(np.uint8) for k in range(8))
-    return changes >= 4
+    return np.asarray(changes >= 4)  # (an array: asarray only types it)
 
 
 @dataclass(frozen=True)
@@ -261,11 +262,14 @@ def _place_all(scene) -> tuple[list[_Placed], list[_Solid]]:
         if shape:
             solids.append((obj, R, t))
         else:
-            placed.append(_Placed(obj, R, t, tuple(float(v) for v in obj.extent_mm)))
+            x0, y0, x1, y1 = obj.extent_mm
+            placed.append(_Placed(obj, R, t, (float(x0), float(y0), float(x1), float(y1))))
     return placed, [_Solid(o, R, t, len(placed) + j) for j, (o, R, t) in enumerate(solids)]
 
 
-def _plane_maps(origin: NDArray, R_L_cam: NDArray, placed: list[_Placed]) -> list[NDArray]:
+def _plane_maps(
+    origin: NDArray, R_L_cam: NDArray, placed: list[_Placed]
+) -> list[tuple[NDArray, float]]:
     """Per plane, the (3, 3) map from a camera's normalised (x, y, 1) to (u*w, v*w, w).
 
     For the ray ``origin + s * R_L_cam @ (x, y, 1)`` and a plane with object-frame
@@ -315,7 +319,7 @@ def _cast_xy(
     return idx, uv, best, front
 
 
-def _channels(placed: list[_Placed], solids: list[_Solid] = ()) -> int:
+def _channels(placed: list[_Placed], solids: Sequence[_Solid] = ()) -> int:
     """1 if every object is grey (``channels == 1``: albedo (N,)), else 3."""
     objs = [p.obj for p in placed] + [q.obj for q in solids]
     return 1 if all(getattr(o, "channels", 3) == 1 for o in objs) else 3
@@ -414,6 +418,8 @@ def _cull(xy: NDArray, o: NDArray, G: NDArray, obj: Any) -> NDArray:
     ``_Solid.local_rays``.
     """
     everything = np.arange(len(xy))
+    rx: tuple[float, float] | None  # the bounds in x/z and y/z
+    ry: tuple[float, float] | None
     box = getattr(obj, "bounding_box", None)
     if box is not None:
         lo, hi = (np.asarray(v, np.float64) for v in box)
@@ -459,7 +465,7 @@ def _shade_solids(
     win_part = np.zeros(n, np.int64)
     best_planes, best = best, best.copy()
     layered = any(getattr(q.obj, "transparent", False) for q, _, _ in solid_rays)
-    first_hits = [] if layered else None
+    first_hits: list[tuple[NDArray, NDArray]] | None = [] if layered else None
     for j, (solid, o, G) in enumerate(solid_rays):
         ids = _cull(xy, o, G, solid.obj)
         if first_hits is not None:
@@ -476,7 +482,8 @@ def _shade_solids(
         best[ids] = s[closer]
     if not (win >= 0).any():
         return albedo, sig, light
-    behind = (albedo, light) if layered else None  # what the planes show behind the shapes
+    # what the planes show behind the shapes
+    behind: tuple[NDArray, NDArray | None] | None = (albedo, light) if layered else None
     albedo = albedo.copy()
     sig = sig.astype(np.float64)
     if illumination > 0 and light is None:
@@ -505,7 +512,7 @@ def _shade_solids(
         sig[sel] = 1e4 * solid.index + part
         if light is not None:
             light[sel] = lambert_light(pts, np.asarray(nrm, np.float64), lamp, illumination)
-    if layered:
+    if first_hits is not None and behind is not None:  # layered
         from stereodist.sim.layers import composite_transparent
 
         lamps = [q.R.T @ (LIGHT_POS_L - q.t) for q, _, _ in solid_rays]
@@ -542,7 +549,7 @@ def _render_camera(
     R_L_cam: NDArray,
     placed: list[_Placed],
     illumination: float,
-    solids: list[_Solid] = (),
+    solids: Sequence[_Solid] = (),
 ) -> NDArray[np.float32]:
     """(H, W, 3) float32 radiance of one camera (antialiased)."""
     h, w = table.n.shape[:2]
@@ -579,7 +586,7 @@ def _cast(
     *,
     skip: int = -1,
     s_max: float = np.inf,
-    solids: list[_Solid] = (),
+    solids: Sequence[_Solid] = (),
 ) -> NDArray:
     """Index of the nearest object hit by rays ``origin + s dirs``, 0 < s < s_max (-1: none).
 
@@ -641,7 +648,7 @@ def _visible(
     points_L: NDArray,
     placed: list[_Placed],
     k: int,
-    solids: list[_Solid] = (),
+    solids: Sequence[_Solid] = (),
 ) -> NDArray[np.bool_]:
     ok = _in_image(camera, px, points_cam)
     if ok.any():
@@ -660,7 +667,7 @@ def _states(
     points_cam: NDArray,
     points_L: NDArray,
     placed: list[_Placed],
-    solids: list[_Solid],
+    solids: Sequence[_Solid],
 ) -> NDArray[np.int8]:
     """(N,) VISIBLE / OCCLUDED / OUTSIDE of 3D points (on any surface) in one camera."""
     inside = _in_image(camera, px, points_cam)
@@ -703,7 +710,7 @@ def point_states(rig: StereoRig, scene, points_L: ArrayLike) -> tuple[NDArray, N
 
 
 def _truth(
-    rig: StereoRig, placed: list[_Placed], origin_R: NDArray, solids: list[_Solid] = ()
+    rig: StereoRig, placed: list[_Placed], origin_R: NDArray, solids: Sequence[_Solid] = ()
 ) -> dict[str, ObjectTruth]:
     out = {}
     items = [(p, k, None) for k, p in enumerate(placed)] + [(q, -1, q) for q in solids]

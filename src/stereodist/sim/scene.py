@@ -147,14 +147,15 @@ class ChessboardTarget:
             raise InputError(
                 f"ChessboardTarget needs a Chessboard, got {type(self.board).__name__}"
             )
-        if self.margin_mm is None:
-            object.__setattr__(self, "margin_mm", self.board.square_mm)
-        if not self.margin_mm >= 0:
-            raise InputError(f"margin_mm must be >= 0, got {self.margin_mm}")
+        margin = self.board.square_mm if self.margin_mm is None else self.margin_mm
+        object.__setattr__(self, "margin_mm", margin)
+        if not margin >= 0:
+            raise InputError(f"margin_mm must be >= 0, got {margin}")
 
     @property
     def extent_mm(self) -> tuple[float, float, float, float]:
         w, h = self.board.size_mm
+        assert self.margin_mm is not None  # set in __post_init__
         m = float(self.margin_mm)
         return -m, -m, w + m, h + m
 
@@ -198,8 +199,8 @@ class CharucoTarget:
     def __post_init__(self) -> None:
         if not isinstance(self.board, CharucoBoard):
             raise InputError(f"CharucoTarget needs a CharucoBoard, got {type(self.board).__name__}")
-        if self.margin_mm is None:
-            object.__setattr__(self, "margin_mm", self.board.square_mm / 2)
+        margin = self.board.square_mm / 2 if self.margin_mm is None else self.margin_mm
+        object.__setattr__(self, "margin_mm", margin)
         b = self.board
         cols, rows = b.squares
         s, mk = b.square_mm, b.marker_mm
@@ -225,7 +226,7 @@ class CharucoTarget:
         object.__setattr__(self, "_white", white)
         object.__setattr__(self, "_bits", bits)
         object.__setattr__(self, "_geom", (s, gap, cell, nb, cols, rows))
-        m = float(self.margin_mm)
+        m = float(margin)
         object.__setattr__(self, "_extent", (-m, -m, cols * s + m, rows * s + m))
 
     @property

@@ -189,7 +189,7 @@ def _device(item: str) -> int | str:
     return int(item) if item.isdigit() else item
 
 
-def _build(cls: type, spec: str, args: tuple, kw: dict[str, Any]) -> Source:
+def _build(cls: type[Source], spec: str, args: tuple, kw: dict[str, Any]) -> Source:
     params = inspect.signature(cls.__init__).parameters
     accepts_var_kw = any(p.kind is p.VAR_KEYWORD for p in params.values())
     unknown = [k for k in kw if k not in params and not accepts_var_kw]

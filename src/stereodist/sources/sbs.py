@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from stereodist.errors import EndOfStreamError, SourceOpenError, StreamLostError
 from stereodist.sources.base import Clock, FramePair, Source
 from stereodist.sources.capture import capture_properties, open_file_capture
-from stereodist.sources.usb import configure_v4l2, device_path, open_v4l2
+from stereodist.sources.usb import V4l2Settings, configure_v4l2, device_path, open_v4l2
 
 
 def split_side_by_side(
@@ -159,7 +159,7 @@ class SideBySideUsbSource(SideBySideCaptureSource):
     ) -> None:
         super().__init__(None, finite=False, clock="monotonic", name=device_path(device))
         self.device = device
-        self._config = dict(
+        self._config = V4l2Settings(
             width=width,
             height=height,
             fps=fps,

@@ -126,7 +126,7 @@ class SimSource(Source):
         self.scene = replace(scene, speed_mm_s=float(speed_mm_s)) if speed_mm_s else scene
         self.faults = parse_faults(faults)
         for f in self.faults:
-            if f.kind == "occlude" and f.target not in self.scene.names:
+            if isinstance(f, Fault) and f.kind == "occlude" and f.target not in self.scene.names:
                 raise InputError(
                     f"sim fault occlude: unknown target {f.target!r} (targets: {self.scene.names})"
                 )
@@ -282,7 +282,10 @@ class SimSource(Source):
             else:
                 delivered[side] = "rendered"
             self._last[k] = images[k]
-        skew_s = sum(f.value_ms or 0.0 for f in active if f.kind == "skew") / 1000.0
+        skew_s = (
+            sum(f.value_ms or 0.0 for f in active if isinstance(f, Fault) and f.kind == "skew")
+            / 1000.0
+        )
         t_left = index / self.fps
         if self.realtime:
             self._pacer.wait(t_left)

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import cv2
 
@@ -51,6 +51,20 @@ def _set_and_check(
         "accepted": accepted,
         "ok": abs(actual - value) <= tol * max(1.0, abs(value)),
     }
+
+
+class V4l2Settings(TypedDict):
+    """The capture controls a USB source asks for (:func:`configure_v4l2`'s options)."""
+
+    width: int
+    height: int
+    fps: float
+    fourcc: str
+    lock_exposure: bool
+    exposure: float | None
+    lock_focus: bool
+    lock_white_balance: bool
+    buffer_size: int | None
 
 
 def configure_v4l2(
@@ -177,7 +191,7 @@ class UsbStereoSource(CapturePairSource):
         if left == right:
             raise SourceOpenError(f"usb: left and right are the same device {left!r}")
         self.devices = (left, right)
-        self._config = dict(
+        self._config = V4l2Settings(
             width=width,
             height=height,
             fps=fps,

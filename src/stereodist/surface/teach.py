@@ -237,8 +237,9 @@ def teach_face(
     M = np.column_stack([mot[:, 0] * px_mm, mot[:, 1] * px_mm, -mot[:, 2] * disp_mm])
     idx, spread, drift = _still_pairs(M, cfg)
     # 3. the surface
-    Lm = np.mean([lefts[i] for i in idx], axis=0, dtype=np.float32)
-    Rm = np.mean([rights[i] for i in idx], axis=0, dtype=np.float32)
+    # (an array: asarray only types it)
+    Lm = np.asarray(np.mean([lefts[i] for i in idx], axis=0, dtype=np.float32))
+    Rm = np.asarray(np.mean([rights[i] for i in idx], axis=0, dtype=np.float32))
     diffs = [lefts[a].astype(np.float32) - lefts[b] for a, b in pairwise(idx)]
     noise = float(1.4826 * np.median(np.abs(np.concatenate([d.ravel() for d in diffs]))))
     noise /= np.sqrt(2)
@@ -437,7 +438,7 @@ def _slant(d: NDArray[np.float32], k: int) -> tuple[NDArray, NDArray, NDArray]:
     return np.nan_to_num(gx), np.nan_to_num(gy), sw
 
 
-def _largest_piece_at(mask: NDArray[np.bool_], at: NDArray) -> NDArray[np.bool_]:
+def _largest_piece_at(mask: NDArray[np.bool_], at: ArrayLike) -> NDArray[np.bool_]:
     """The 4-connected piece of ``mask`` holding grid node ``at`` (or, when that node
     left the mask, the piece nearest to it)."""
     _, lab = cv2.connectedComponents(mask.astype(np.uint8), connectivity=4)

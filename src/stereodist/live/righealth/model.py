@@ -136,7 +136,7 @@ def solve_rotation(
     b = np.asarray(b, np.float64).ravel()
     pr = np.broadcast_to(np.asarray(prior_rad, np.float64), (3,))
     H = A.T @ A + np.diag(1.0 / pr**2)
-    cov = np.linalg.inv(H)
+    cov = np.asarray(np.linalg.inv(H), np.float64)  # float64 already: no copy
     w = cov @ (A.T @ b)
     det = np.sqrt(np.diag(cov)) < 0.5 * pr
     r = A @ w - b

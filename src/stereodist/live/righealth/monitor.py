@@ -331,13 +331,9 @@ class RigHealth:
                 p = np.radians([cfg.prior_deg, cfg.prior_deg, cfg.roll_prior_deg])
                 if self._fe_info is None or self._fe_info[0] is not fe:
                     self._fe_info = (fe, FeatureInformation.of(fe, p))
-                est = combine_rows(
-                    *self._sizes.rows,
-                    est,  # type: ignore[misc]
-                    fe,
-                    p,
-                    info=self._fe_info[1],
-                )
+                rows = self._sizes.rows
+                assert rows is not None  # a marker side's estimate comes with its rows
+                est = combine_rows(rows[0], rows[1], est, fe, p, info=self._fe_info[1])
             self._recent.append(est.w.copy())  # corrections: reference + features' roll
         elif est is None:
             est = fe

@@ -280,14 +280,16 @@ class ReferenceWitness:
         """
         cfg = self.config
         name = self.name
-        seen = obs is not None and obs.left_px is not None and obs.right_px is not None
-        if seen and getattr(obs, "ambiguous", False):
-            seen = False
+        # the reference's raw pixels (left, right) when seen in both views, unambiguous
+        px = None
+        if obs is not None and obs.left_px is not None and obs.right_px is not None:
+            if not getattr(obs, "ambiguous", False):
+                px = (obs.left_px, obs.right_px)
         if self.taught is None:
             self._checked += 1
-            if seen:
-                self._teach_l.append(np.asarray(obs.left_px, float))
-                self._teach_r.append(np.asarray(obs.right_px, float))
+            if px is not None:
+                self._teach_l.append(np.asarray(px[0], float))
+                self._teach_r.append(np.asarray(px[1], float))
             k = len(self._teach_l)
             if k >= cfg.teach_pairs:
                 self.teach(self._teach_l, self._teach_r)
@@ -305,14 +307,14 @@ class ReferenceWitness:
                 f"{self._checked} pairs ({cfg.teach_pairs} needed); rig unchecked",
             )
             return None, [flag], msg
-        if not seen:
+        if px is None:
             flag = (State.DEGRADED, f"rig-ref:{name}: not seen in both views; rig unchecked")
             return None, [flag], {"name": name, "phase": "not-seen"}
         solver, (l0x, l0y, ilx, ily), s = self.solver(rig0, applied)
-        lx, ly = (float(v) for v in np.asarray(obs.left_px, np.float64).reshape(2))
+        lx, ly = (float(v) for v in np.asarray(px[0], np.float64).reshape(2))
         dlx, dly = lx - l0x, ly - l0y
         chi_l = (dlx * ilx) ** 2 + (dly * ily) ** 2
-        msg: dict[str, Any] = {"name": name, "left_shift_px": [round(dlx, 3), round(dly, 3)]}
+        msg = {"name": name, "left_shift_px": [round(dlx, 3), round(dly, 3)]}
         if chi_l > cfg.chi2:
             flag = (
                 State.DEGRADED,
@@ -321,7 +323,7 @@ class ReferenceWitness:
             )
             msg["phase"] = "moved"
             return None, [flag], msg
-        est, (b0, b1) = solver.estimate(obs.right_px)
+        est, (b0, b1) = solver.estimate(px[1])
         msg["phase"] = "checked"
         msg["right_shift_px"] = [round(b0 * s, 3), round(b1 * s, 3)]
         return est, [], msg
