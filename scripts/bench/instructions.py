@@ -41,7 +41,15 @@ Method (docs/live.md, "Instruction budget"):
   source ends after the run's N (M) pairs, so the capture thread decodes exactly those:
   reading ahead it decoded 1 or 2 pairs more, as the threads' timing fell, which moved
   the per-pair figure by a few per cent from run to run. Every counted run has
-  ``PYTHONHASHSEED=0`` (string hashing decides dict and set layouts). The
+  ``PYTHONHASHSEED=0`` (string hashing decides dict and set layouts), and its counted
+  pairs start after a ``gc.collect()``: Python's cyclic garbage collector runs when
+  its generations' allocation counts reach their thresholds, so without it whether a
+  generation-1 collection (~1.9 M instructions with the markers' heap, a generation-0
+  one ~0.17 M) fell into the N - M counted pairs depended on how much the start-up
+  (imports) had allocated: on the markers, 9bbc03d's stage runs had a generation-0
+  collection there and 9b25748's a generation-1 one, +89 k per pair (+1.3 %) that no
+  pair's code costs. The collections of the counted pairs are printed (``gc``, per
+  generation). The
   instrumented runs read and measure on one thread (``source.read()`` then
   ``MeasurementPipeline.process``, what ``run_live`` does on two): callgrind's inclusive
   cost of a call would otherwise include the capture thread's decoding that ran
@@ -233,6 +241,22 @@ def instrument(st: Stages) -> None:
 
 
 # ---------------------------------------------------------------------------------- child
+def gc_reset() -> dict[str, int]:
+    """``gc.collect()`` now, then count the collections per generation from here on
+    (module docstring: the counted pairs start from empty generations)."""
+    import gc
+
+    counts = {"0": 0, "1": 0, "2": 0}
+
+    def count(phase: str, info: dict[str, Any]) -> None:
+        if phase == "start":
+            counts[str(info["generation"])] += 1
+
+    gc.collect()
+    gc.callbacks.append(count)
+    return counts
+
+
 def child(args: argparse.Namespace) -> None:
     import cv2
 
@@ -264,6 +288,7 @@ def child(args: argparse.Namespace) -> None:
         states: dict[str, int] = {}
         with open(os.devnull, "w") as sink, src:
             pub = JsonLinesPublisher(sink)
+            collections = gc_reset()
             for _ in range(args.n):
                 msg = pipe.process(src.read())
                 pub.publish(msg)
@@ -283,6 +308,7 @@ def child(args: argparse.Namespace) -> None:
                     "states": states,
                     "marker_detections": detections,
                     "decoder": decoder,
+                    "gc": dict(collections),
                 }
             ),
             file=sys.stderr,
@@ -313,6 +339,7 @@ def child(args: argparse.Namespace) -> None:
 
         with open(os.devnull, "w") as sink:
             pub = JsonLinesPublisher(sink)
+            collections = gc_reset()
             s = run_live(
                 src,
                 rig,
@@ -323,7 +350,12 @@ def child(args: argparse.Namespace) -> None:
                 safety=safety,
             )
         src.close()
-        info = {"pairs": s.pairs, "states": dict(s.states), "decoder": s.source.get("decoder")}
+        info = {
+            "pairs": s.pairs,
+            "states": dict(s.states),
+            "decoder": s.source.get("decoder"),
+            "gc": dict(collections),
+        }
         print(json.dumps(info), file=sys.stderr)
     else:
         _naive(src, rig, args.kind, args.n, st)
@@ -576,6 +608,16 @@ def exclusive(incl: dict[tuple[str, str], int]) -> dict[str, float]:
     return out
 
 
+def _gc_between(run_n: dict[str, Any], run_m: dict[str, Any]) -> dict[str, int]:
+    """Garbage collections per generation of an N-pair run minus an M-pair run's."""
+
+    def of(run: dict[str, Any]) -> dict[str, int]:
+        return next((i["gc"] for i in run["info"] if "gc" in i), {})
+
+    n, m = of(run_n), of(run_m)
+    return {g: n.get(g, 0) - m.get(g, 0) for g in ("0", "1", "2")}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--kinds", default="circles,markers")
@@ -662,6 +704,10 @@ def main(argv: list[str] | None = None) -> int:
                 "empty_trampoline": eN["cal_empty"] / args.calib_calls,
                 "stages": per,
                 "info": iN["info"],
+                # collections in the N - M counted pairs, per generation (stage runs;
+                # the plain runs' with "runner")
+                "gc": _gc_between(iN, iM),
+                "gc_runner": _gc_between(pN, pM),
             }
             if kind == "markers" and path == "sparse":
                 # both runs did the same calibration: one run's figure
@@ -709,6 +755,13 @@ def format_report(report: list[dict[str, Any]]) -> str:
             lines.append(
                 f"  {'runner':<12}{row['total'] / 1e6:>9.2f}   (run_live, two threads, plain)"
             )
+        for key, what in (("gc", "stage runs"), ("gc_runner", "runner")):
+            if key in row and (key == "gc" or row["total"] != row["total_instrumented"]):
+                g = row[key]
+                lines.append(
+                    f"  gc collections in the {row['pairs'][0] - row['pairs'][1]} counted "
+                    f"pairs ({what}): generation 0: {g['0']}, 1: {g['1']}, 2: {g['2']}"
+                )
         lines.append("")
     return "\n".join(lines)
 

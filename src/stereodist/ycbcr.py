@@ -26,6 +26,12 @@ JPEG packet kept, and BGR decoded from it only when a target asks for colour
 does with planes). :func:`luma_plane`, :func:`bgr_window` and :func:`bgr_pixel` take
 either kind; :func:`colour_is_cheap` says whether asking for colour costs a decode.
 
+A :class:`GreyFrame` is what ``decode="grey"`` delivers from MJPG packets: the (H, W)
+luma as a plain 2D array that keeps its packet, so a target measuring on luma can ask
+for the frame's chroma on the pairs that need it (:func:`chroma_full`: the cup rim on a
+cup whose rim has no luma contrast); a :class:`ColourDemand` shared with the source
+lets it ask for luma and chroma decoded together while it needs colour on every frame.
+
 SYNOPSIS
     >>> import numpy as np
     >>> y = np.full((4, 4), 76, np.uint8)
@@ -47,11 +53,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "ColourDemand",
+    "GreyFrame",
     "LumaImage",
     "YCbCrImage",
     "bgr_pixel",
     "bgr_window",
+    "chroma_full",
     "colour_is_cheap",
+    "grey_frame",
     "luma_image",
     "luma_plane",
     "ycbcr_image",
@@ -179,6 +189,7 @@ def bgr_window(image: YCbCrImage, x0: int, y0: int, x1: int, y1: int) -> NDArray
         full = image.bgr()
         src = full if full is not None else np.asarray(image)
         return src[y0:y1, x0:x1]
+    assert image.planes is not None  # a YCbCrImage other than a LumaImage has its planes
     y, cb, cr = image.planes
     sy, sx = image.subsampling
     cy0, cx0 = y0 // sy, x0 // sx
@@ -200,8 +211,98 @@ def bgr_pixel(image: YCbCrImage, x: int, y: int) -> tuple[int, int, int]:
         src = full if full is not None else np.asarray(image)
         b, g, r = (int(v) for v in src[y, x])
         return b, g, r
+    assert image.planes is not None  # a YCbCrImage other than a LumaImage has its planes
     Y, cb, cr = image.planes
     sy, sx = image.subsampling
     ycc = np.array([[[Y[y, x], cr[y // sy, x // sx], cb[y // sy, x // sx]]]], np.uint8)
     b, g, r = cv2.cvtColor(ycc, cv2.COLOR_YCrCb2BGR)[0, 0].tolist()
     return b, g, r
+
+
+class ColourDemand:
+    """Shared by a capture source and the :class:`GreyFrame` s it makes: a target that
+    will read colour on the coming frames sets ``colour`` (the source then decodes each
+    packet once, luma and chroma together, instead of the luma now and the chroma again
+    on demand); it clears it when luma suffices again."""
+
+    __slots__ = ("colour",)
+
+    def __init__(self) -> None:
+        self.colour = False
+
+
+class GreyFrame(np.ndarray):
+    """(H, W) uint8 luma of one JPEG frame (what ``decode="grey"`` delivers from raw
+    MJPG packets), with the ``packet`` it came from so that a target that needs colour
+    on some frames can have it (:func:`chroma_full`) without every frame paying for it.
+    ``chroma``: the (Cb, Cr) planes (h, w) uint8 when decoded (by the source when its
+    ``demand`` asked for colour, else on the first :func:`chroma_full`). A slice or any
+    array made from it is a plain grey array (the class defaults below: None)."""
+
+    packet: Any = None
+    demand: ColourDemand | None = None
+    chroma: tuple[NDArray[np.uint8], NDArray[np.uint8]] | None = None
+    decode_chroma: Callable[[Any], tuple[NDArray[np.uint8], NDArray[np.uint8]] | None] | None = None
+
+
+def grey_frame(
+    y: NDArray[np.uint8],
+    packet: Any,
+    decode_chroma: Callable[[Any], tuple[NDArray[np.uint8], NDArray[np.uint8]] | None],
+    *,
+    demand: ColourDemand | None = None,
+    chroma: tuple[NDArray[np.uint8], NDArray[np.uint8]] | None = None,
+) -> GreyFrame:
+    """Wrap a decoded (H, W) luma plane and its JPEG ``packet`` as a :class:`GreyFrame`;
+    ``decode_chroma(packet)`` gives its (Cb, Cr) planes (or None) when asked for;
+    ``chroma``: those planes already decoded (one decode gave all three)."""
+    g = y.view(GreyFrame)
+    g.packet = packet
+    g.decode_chroma = decode_chroma
+    g.demand = demand
+    g.chroma = chroma
+    return g
+
+
+def _upsample(c: NDArray[np.uint8], H: int, W: int) -> NDArray[np.float32]:
+    """A chroma plane (h, w) at the luma's (H, W), bilinear with JFIF's centred siting
+    (chroma sample j covers luma pixels sj .. sj + s - 1: OpenCV's resize maps the same
+    way), float32."""
+    f = c.astype(np.float32)
+    if f.shape == (H, W):
+        return f
+    return cv2.resize(f, (W, H), interpolation=cv2.INTER_LINEAR)
+
+
+def chroma_full(
+    image: Any,
+) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]] | None:
+    """(Y, Cb, Cr) of a whole frame at the luma's resolution, float32 (H, W) each (Cb,
+    Cr upsampled bilinearly from their planes), or None when the frame has no colour (a
+    plain grey array, a grey JPEG). Takes a :class:`GreyFrame` (its chroma decoded once
+    from the packet when not yet), a :class:`YCbCrImage` with planes, a
+    :class:`LumaImage` (its BGR decode) or a BGR array (converted)."""
+    if isinstance(image, GreyFrame):
+        if image.chroma is None and image.decode_chroma is not None and image.packet is not None:
+            image.chroma = image.decode_chroma(image.packet)
+        if image.chroma is None:
+            return None
+        H, W = image.shape
+        cb, cr = image.chroma
+        return np.asarray(image, np.float32), _upsample(cb, H, W), _upsample(cr, H, W)
+    if isinstance(image, YCbCrImage) and not isinstance(image, LumaImage):
+        if image.planes is None:
+            return None
+        y, cb, cr = image.planes
+        H, W = y.shape
+        return y.astype(np.float32), _upsample(cb, H, W), _upsample(cr, H, W)
+    if isinstance(image, LumaImage):
+        bgr = image.bgr()
+        if bgr is None:
+            return None
+        image = bgr
+    a = np.asarray(image)
+    if a.ndim != 3 or a.shape[2] != 3:
+        return None
+    ycc = cv2.cvtColor(np.ascontiguousarray(a), cv2.COLOR_BGR2YCrCb).astype(np.float32)
+    return ycc[:, :, 0], ycc[:, :, 2], ycc[:, :, 1]

@@ -27,6 +27,10 @@ Decoding (``decode=``, or :meth:`CapturePairSource.set_decode` before ``open()``
   (:func:`stereodist.sources.jpeg.decode_grey`: simplejpeg, else OpenCV): no chroma
   upsampling, no colour conversion (docs/live.md, "Instruction budget"). Any other
   stream (or a backend refusing raw packets) is decoded to BGR and converted.
+  Each frame is a :class:`~stereodist.ycbcr.GreyFrame` that keeps its packet: a
+  target that needs colour on some frames decodes the chroma from it
+  (:func:`stereodist.ycbcr.chroma_full`); while a target sets the source's
+  ``colour_demand``, luma and chroma are decoded together (one decode: the planes).
   The Y plane differs from ``cvtColor(BGR2GRAY)`` of the BGR decode by at most 2 grey
   levels (rounding of the two colour conversions).
 - ``"ycbcr"``: a :class:`~stereodist.ycbcr.YCbCrImage` per frame, for targets
@@ -59,23 +63,29 @@ from stereodist.sources.base import Clock, FramePair, SideLostError, Source
 from stereodist.sources.jpeg import (
     decode_bgr_replicated,
     decode_grey,
+    decode_grey_frame,
     decode_luma,
     decode_planes,
     decoder,
     simplejpeg_available,
 )
 from stereodist.sources.jpeg import planes_available as ycbcr_available
+from stereodist.ycbcr import ColourDemand
 
 SIDES = ("left", "right")
 DECODES = ("bgr", "grey", "ycbcr")
 __all__ = ["DECODES", "SIDES", "CapturePairSource", "decode_grey", "grab_retrieve"]
 
 
-def _to_mode(img: NDArray[np.uint8], decode: str, raw: bool) -> NDArray[np.uint8] | None:
-    """A retrieved frame in the source's decode mode (``raw``: the capture gives packets)."""
+def _to_mode(
+    img: NDArray[np.uint8], decode: str, raw: bool, demand: ColourDemand | None = None
+) -> NDArray[np.uint8] | None:
+    """A retrieved frame in the source's decode mode (``raw``: the capture gives packets;
+    ``demand``: the source's colour demand, for grey frames that may need colour)."""
     if raw:
         if decode != "ycbcr":
-            return decode_grey(img)
+            # the luma, with its packet: colour on demand (GreyFrame)
+            return decode_grey_frame(img, demand)
         # the planes; without their decoder (or a grey JPEG) the luma with colour on
         # demand; without simplejpeg BGR (OpenCV)
         y = decode_planes(img)
@@ -116,6 +126,7 @@ def grab_retrieve(
     clock: Callable[[], float] = time.monotonic,
     decode: str = "bgr",
     raw: tuple[bool, bool] = (False, False),
+    demand: ColourDemand | None = None,
 ) -> tuple[list[NDArray[np.uint8] | None], list[float], list[float]]:
     """Grab both captures back to back, then retrieve (decode) both.
 
@@ -124,6 +135,9 @@ def grab_retrieve(
         clock: (callable returning seconds)
         decode: ("bgr" or "grey" (module docstring))
         raw: (per capture, whether it delivers raw MJPG packets (decoded here to grey))
+        demand: (the source's :class:`~stereodist.ycbcr.ColourDemand` or None: grey
+            frames from packets carry it; when a target set it, luma and chroma are
+            decoded together)
 
     RETURNED VALUE
         images: ([left, right], each (H, W, 3) uint8 ((H, W) for ``decode="grey"``) or)
@@ -144,7 +158,7 @@ def grab_retrieve(
             if not ok2 or img is None or img.size == 0:
                 img = None
             else:
-                img = _to_mode(img, decode, r)
+                img = _to_mode(img, decode, r, demand)
         images.append(img)
     return images, [0.5 * (t0 + t1), 0.5 * (t1 + t2)], [(t1 - t0) * 1e3, (t2 - t1) * 1e3]
 
@@ -204,6 +218,10 @@ class CapturePairSource(Source):
         self.kind = kind
         self._ended = [False, False]
         self._grabbed = [0, 0]
+        #: set by a target that reads colour from the grey frames (the cup rim on a cup
+        #: whose rim has no luma contrast): each packet is then decoded once, luma and
+        #: chroma together (module docstring)
+        self.colour_demand = ColourDemand()
 
     def describe(self) -> str:
         return f"{self.kind} source ({self.names[0]}, {self.names[1]})"
@@ -287,7 +305,9 @@ class CapturePairSource(Source):
         if not any(live):
             raise self._both_failed(index)
         if all(live):
-            images, t_mid, grab_ms = grab_retrieve(caps, decode=self.decode, raw=self._raw)
+            images, t_mid, grab_ms = grab_retrieve(
+                caps, decode=self.decode, raw=self._raw, demand=self.colour_demand
+            )
         else:
             k = live.index(True)
             t0 = time.monotonic()
@@ -298,7 +318,7 @@ class CapturePairSource(Source):
                 ok2, img = caps[k].retrieve()
                 img = img if ok2 and img is not None and img.size else None
                 if img is not None:
-                    img = _to_mode(img, self.decode, self._raw[k])
+                    img = _to_mode(img, self.decode, self._raw[k], self.colour_demand)
             images = [None, None]
             images[k] = img
             t_mid, grab_ms = [0.5 * (t0 + t1)] * 2, [(t1 - t0) * 1e3] * 2

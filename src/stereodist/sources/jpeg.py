@@ -49,11 +49,21 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from stereodist.ycbcr import LumaImage, YCbCrImage, luma_image, ycbcr_image
+from stereodist.ycbcr import (
+    ColourDemand,
+    GreyFrame,
+    LumaImage,
+    YCbCrImage,
+    grey_frame,
+    luma_image,
+    ycbcr_image,
+)
 
 __all__ = [
     "decode_bgr_replicated",
+    "decode_chroma",
     "decode_grey",
+    "decode_grey_frame",
     "decode_luma",
     "decode_planes",
     "decoder",
@@ -133,6 +143,56 @@ def decode_grey(buf: NDArray[np.uint8] | bytes) -> NDArray[np.uint8] | None:
         return img[:, :, 0] if img.ndim == 3 else img
     img = cv2.imdecode(b, cv2.IMREAD_GRAYSCALE)
     return img if img is not None and img.size else None
+
+
+def decode_chroma(
+    buf: NDArray[np.uint8] | bytes,
+) -> tuple[NDArray[np.uint8], NDArray[np.uint8]] | None:
+    """The (Cb, Cr) planes of one colour JPEG at their stored resolution, (h, w) uint8
+    each, or None (a grey JPEG, not decodable). With the planes decoder
+    (:func:`decode_planes`) they are the stored planes; without it, simplejpeg's BGR
+    decode with replicated chroma converted back and taken at one pixel per chroma
+    sample (within ~1 DN of the stored planes; saturated colours clipped by the BGR
+    round trip)."""
+    ycc = decode_planes(buf)
+    if ycc is not None and ycc.planes is not None:
+        return ycc.planes[1], ycc.planes[2]
+    b = _flat(buf)
+    sj = _simplejpeg()
+    if sj is None or not is_jpeg(b):
+        return None
+    try:
+        _, _, colourspace, sub = sj.decode_jpeg_header(b)
+        if colourspace == "Gray":
+            return None
+        bgr = sj.decode_jpeg(b, "BGR", fastupsample=True)
+    except ValueError:
+        return None
+    sy, sx = {"420": (2, 2), "422": (1, 2), "440": (2, 1), "411": (1, 4)}.get(str(sub), (1, 1))
+    ycc = cv2.cvtColor(bgr, cv2.COLOR_BGR2YCrCb)
+    return (
+        np.ascontiguousarray(ycc[::sy, ::sx, 2]),
+        np.ascontiguousarray(ycc[::sy, ::sx, 1]),
+    )
+
+
+def decode_grey_frame(
+    buf: NDArray[np.uint8] | bytes, demand: ColourDemand | None = None
+) -> GreyFrame | None:
+    """:func:`decode_grey` as a :class:`~stereodist.ycbcr.GreyFrame` (the packet kept,
+    colour decoded from it when a target asks, :func:`decode_chroma`); when ``demand``
+    asks for colour and the planes decoder is installed, one decode gives the luma and
+    the chroma together (the same luma pixels). None as :func:`decode_grey`."""
+    b = _flat(buf)
+    if demand is not None and demand.colour:
+        ycc = decode_planes(b)
+        if ycc is not None and ycc.planes is not None:
+            y0, cb, cr = ycc.planes
+            return grey_frame(y0, b, decode_chroma, demand=demand, chroma=(cb, cr))
+    y = decode_grey(b)
+    if y is None:
+        return None
+    return grey_frame(y, b, decode_chroma, demand=demand)
 
 
 def decode_planes(buf: NDArray[np.uint8] | bytes) -> YCbCrImage | None:

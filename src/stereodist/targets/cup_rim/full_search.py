@@ -30,6 +30,7 @@ from stereodist.targets.cup_rim.edges import (
 )
 from stereodist.targets.cup_rim.params import (
     ED_BAND_PX,
+    FLAT_FALLBACK_SHARE,
     FULL_MIN_VISIBLE,
     GOOD_VISIBLE,
     MAX_PAIRS_SENSITIVE,
@@ -40,10 +41,29 @@ from stereodist.targets.cup_rim.params import (
     SEED_ELLIPSES,
     SEED_POINTS,
     SEED_RADII_MM,
+    SETTLE_MM,
+    WEAK_CONTRAST_DN,
+    WEAK_K_NOISE,
 )
-from stereodist.targets.cup_rim.search import ellipse_pairs, ellipses
+from stereodist.targets.cup_rim.ring import ring_evidence
+from stereodist.targets.cup_rim.search import ImageEdges, ellipse_pairs
+from stereodist.targets.cup_rim.verdict import not_one_circle
+
+FAINT_MIN_VISIBLE = 0.25  # a circle seen less than this is not given a weak step (_faint)
+FAINT_MOVE_MM = 1.0  # ... nor kept if its weak-step refit moved further than this
 
 __all__ = ["FullSearch"]
+
+
+def _gradient(cache: dict[int, NDArray[np.float32]], images, side: int) -> NDArray[np.float32]:
+    """The image gradient's magnitude (Sobel, float32) of ``images[side]``, computed once
+    per search (``cache``): the one-view seeds score their scales in it."""
+    if side not in cache:
+        img = images[side]
+        g = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        g = g.astype(np.float32)
+        cache[side] = cv2.magnitude(cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1))
+    return cache[side]
 
 
 class FullSearch:
@@ -53,11 +73,16 @@ class FullSearch:
 
     # (the target's, typed here for the checker)
     _searching: bool
+    _wall: float | None
+    _flat_cache: tuple | None
     _edges: Callable[..., Any]
     _fit: Callable[..., Any]
     _refine: Callable[..., Any]
     _settle: Callable[..., Any]
     _plausible: Callable[..., str | None]
+    _fitting_inner: bool
+    _since_ring: int
+    _outer_from_inner: Callable[..., Any]
 
     def _search(self, left, right, stereo, rr) -> Any:
         """:meth:`_full_search` with the fits free of a learnt cup's prior."""
@@ -71,12 +96,15 @@ class FullSearch:
         """EdgeDrawing ellipse pairs (:func:`.search.ellipse_pairs`), each fitted and
         settled on the lip's outer edge; the rim is the best of those (:meth:`_pick`)."""
         dr = getattr(stereo, "disparity_px_range", (1.0, 1e9))
+        # EdgeDrawing once per image and threshold set, whatever asks for it below
+        views = (ImageEdges(left), ImageEdges(right))
+        grads: dict[int, NDArray[np.float32]] = {}
         cands: list[Any] = []
         tried: list[NDArray] = []
         # EdgeDrawing's defaults first; its sensitive pass when they gave no lip
         for sensitive, most in ((False, MAX_PAIRS_TRIED), (True, MAX_PAIRS_SENSITIVE)):
             n = 0
-            for el, er in ellipse_pairs(left, right, rr, dr, sensitive=sensitive):
+            for el, er in ellipse_pairs(*views, rr, dr, sensitive=sensitive):
                 key = np.concatenate([el[:2], er[:2]])
                 if any(np.abs(key - k).max() < 3.0 for k in tried):
                     continue  # (the same pair as before)
@@ -95,13 +123,21 @@ class FullSearch:
                 break
         if not any(c.identified and self._plausible(*c.data_radius) is None for c in cands):
             # one view's ellipse with no partner in the other: seed from that view
-            for side, img in enumerate((left, right)):
-                other = right if side == 0 else left
-                g = other if other.ndim == 2 else cv2.cvtColor(other, cv2.COLOR_BGR2GRAY)
-                g = g.astype(np.float32)
-                grad = cv2.magnitude(cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1))
-                es = sorted(ellipses(img, sensitive=True), key=lambda e: -max(e[2], e[3], e[4]))
+            for side in (0, 1):
+                grad = _gradient(grads, (left, right), 1 - side)
+                es = views[side].ellipses(sensitive=True)
+                es = sorted(es, key=lambda e: -max(e[2], e[3], e[4]))
                 for e in es[:SEED_ELLIPSES]:
+                    cand = self._try_seed(left, right, stereo, rr, e, side, grad)
+                    if cand is not None:
+                        cands.append(cand)
+                        if cand.identified and self._plausible(*cand.data_radius) is None:
+                            return self._pick(cands)
+            # no closed ellipse is the lip (near the lips the far arc merges with the
+            # face's outline): ellipses fitted to each view's longest edge arcs, seeded
+            for side in (0, 1):
+                grad = _gradient(grads, (left, right), 1 - side)
+                for e in views[side].arcs():
                     cand = self._try_seed(left, right, stereo, rr, e, side, grad)
                     if cand is not None:
                         cands.append(cand)
@@ -163,6 +199,14 @@ class FullSearch:
         mine = (q, curve_normals(q))
         curves = [mine, empty] if side == 0 else [empty, mine]
         sv, _raw = self._edges(left, right, rr, curves, ED_BAND_PX, None, None, None)
+        if sv.sizes[side] < FLAT_FALLBACK_SHARE * len(q):
+            # (the target's fallback compares both views' edges, and the other view
+            # has none here: no side checked flat, as it would do with two views; near
+            # contact the far arc borders the face, the front arc the cup's own wall)
+            flat0 = np.zeros(len(q), np.int8)
+            sv0, raw0 = self._edges(left, right, rr, curves, ED_BAND_PX, None, None, flat0)
+            if sv0.sizes[side] > sv.sizes[side]:
+                sv, _raw = sv0, raw0
         if sv.sizes[side] < 12:
             return None
         P = rr.Ps[side]
@@ -235,7 +279,124 @@ class FullSearch:
         cand = self._settle(left, right, rr, out[0], out[1])
         if cand is None or cand.fit.rms_px > MAX_RESIDUAL_PX:
             return None
-        return cand
+        polished = self._polish(left, right, rr, cand)
+        if polished is None:
+            polished = self._faint(left, right, rr, cand)
+        return cand if polished is None else polished
+
+    def _faint(self, left, right, rr, cand):
+        """A circle the ring could not place (no lip seen: a dim room, a dark rim's
+        edges a few DN high) seen on too little of the rim for :meth:`_pick` (<
+        FULL_MIN_VISIBLE in a view): its profiles laid again with each arc's polarity
+        and a weak step (WEAK_CONTRAST_DN, or WEAK_K_NOISE x the ring's step noise),
+        settled again; the result if it is now seen on FULL_MIN_VISIBLE of the rim in
+        both views (or identified) with a usable fit and stayed where it was (within
+        FAINT_MOVE_MM), else None. It stays unidentified unless the ring now sees the
+        lip: DEGRADED, and a track from it looks for the lip again."""
+        if cand.identified or min(cand.info["visible"]) >= FULL_MIN_VISIBLE:
+            return None
+        if min(cand.info["visible"]) < FAINT_MIN_VISIBLE:
+            return None
+        f = cand.fit
+        noise = max(cand.ring.info.get("noise", (0.0, 0.0)))
+        weak = max(WEAK_CONTRAST_DN, WEAK_K_NOISE * noise)
+        pol = cand.info.get("polarity")
+        out = self._refine(left, right, rr, (f.centre, f.normal, f.radius), pol, contrast=weak)
+        if out is None or out[0].rms_px > MAX_RESIDUAL_PX:
+            return None
+        if np.linalg.norm(out[0].centre - f.centre) > FAINT_MOVE_MM:
+            return None
+        if abs(out[0].radius - f.radius) > FAINT_MOVE_MM:
+            return None
+        new = self._settle(left, right, rr, out[0], out[1])
+        if new is None or new.fit.rms_px > MAX_RESIDUAL_PX:
+            return None
+        need = MIN_VISIBLE if new.identity == "ring" else FULL_MIN_VISIBLE
+        if min(new.info["visible"]) < need:
+            return None
+        return new
+
+    def _polish(self, left, right, rr, cand):
+        """A lip the ring identified but whose fit is poor (seen on < GOOD_VISIBLE of
+        the rim in a view, or its edges not one circle, :func:`.edges.
+        systematic_residual_px`): the profiles laid again as a track would lay them
+        from this circle (the lip's width known: the rim's top checked flat inside;
+        each arc's polarity), with a weak step where they still miss it (a dim room, a
+        grey cup: the ring saw the edge), settled again; kept if the ring still sees the
+        lip with the fit on its outer edge and it is better seen or one circle where it
+        was not. Still mixed (a print or a band just below a white lip's front, whose
+        own step there is faint) or too little seen: the outer edge placed from the
+        lip's inner edge (:meth:`_outer_via_inner`) if that is one circle. None when
+        nothing better was found. (The search's first profiles know neither the width
+        nor the polarity: they check the outside flat, which the face behind the far
+        arc near contact and the wall's shading in front fail.)"""
+        if cand.identity != "ring" or cand.ring.wall_mm is None:
+            return None
+        if min(cand.info["visible"]) >= GOOD_VISIBLE and not not_one_circle(cand.fit):
+            return None
+        wall = float(cand.ring.wall_mm)
+        f = cand.fit
+        circle = (f.centre, f.normal, f.radius)
+        saved = (self._wall, self._flat_cache)
+        self._wall = wall
+        best = None
+        try:
+            out = self._refine(left, right, rr, circle, cand.ring.polarity)
+            if out is None or min(out[1]["visible"]) < GOOD_VISIBLE:
+                noise = max(cand.ring.info.get("noise", (0.0, 0.0)))
+                weak = max(WEAK_CONTRAST_DN, WEAK_K_NOISE * noise)
+                out2 = self._refine(left, right, rr, circle, cand.ring.polarity, contrast=weak)
+                if out2 is not None and (out is None or out2[1]["edges"] > out[1]["edges"]):
+                    out = out2
+            if out is not None and out[0].rms_px <= MAX_RESIDUAL_PX:
+                new = self._settle(left, right, rr, out[0], out[1])
+                if new is not None and new.identity == "ring" and new.fit.rms_px <= MAX_RESIDUAL_PX:
+                    vis, vis2 = min(cand.info["visible"]), min(new.info["visible"])
+                    if vis2 > vis or (
+                        not_one_circle(f)
+                        and not not_one_circle(new.fit)
+                        and vis2 >= min(vis, GOOD_VISIBLE)
+                    ):
+                        best = new
+            cur = best or cand
+            if (
+                min(cur.info["visible"]) < MIN_VISIBLE or not_one_circle(cur.fit)
+            ) and cand.ring.inner_polarity is not None:
+                via = self._outer_via_inner(left, right, rr, circle, wall, cand.ring.inner_polarity)
+                if via is not None and not not_one_circle(via.fit):
+                    best = via
+        finally:
+            self._wall, self._flat_cache = saved
+        return best
+
+    def _outer_via_inner(
+        self, left, right, rr, predicted, w: float, inner_polarity, tracked: bool = False
+    ) -> Any:
+        """The lip's outer edge placed from its inner edge (:meth:`_track_inner`, and
+        the whole-image search's lip whose outer edge is faint or mixed with a print's):
+        the circle ``w`` mm inside ``predicted`` (centre, normal, outer radius) fitted
+        with the inner edge's polarity per arc (``inner_polarity``, per view) and no
+        radius prior, confirmed by the ring analysis (the lip, this fit on its inner
+        edge), then :meth:`_outer_from_inner`; None when any of it fails. ``tracked``:
+        the track's pair (its ring analysis then counts as the lip's structure)."""
+        c, n, r = predicted
+        self._fitting_inner = True  # (the cup's radius is not this edge's: no prior)
+        try:
+            inner = self._refine(left, right, rr, (c, n, r - w), inner_polarity)
+        finally:
+            self._fitting_inner = False
+        if inner is None or inner[0].rms_px > MAX_RESIDUAL_PX:
+            return None
+        if min(inner[1]["visible"]) < GOOD_VISIBLE:
+            return None
+        fit, info = inner
+        ring = ring_evidence(left, right, rr, fit.centre, fit.normal, fit.radius, wall_hint=w)
+        if tracked:
+            self._since_ring = 0
+        # the ring analysis must see the lip with this fit on its inner edge
+        if ring.kind != "ring" or ring.inner_mm is None or abs(ring.inner_mm) > SETTLE_MM:
+            return None
+        return self._outer_from_inner(fit, info, ring)
 
     def _outer(self, left, right, stereo, rr, fit: RimFit):
         """A concentric circle just outside ``fit`` (within OUTER_SEARCH of its

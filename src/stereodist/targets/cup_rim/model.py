@@ -52,6 +52,7 @@ __all__ = [
     "CupFileError",
     "CupLearner",
     "CupModel",
+    "implausible",
     "load_cup_model",
     "write_cup_model",
 ]
@@ -142,6 +143,38 @@ class CupModel:
             "rim_dn": None if self.rim_dn is None else [round(float(v), 1) for v in self.rim_dn],
             "taught": self.info,
         }
+
+
+def implausible(model: CupModel | None, r: float, sigma_r: float) -> str | None:
+    """Why a circle of radius ``r`` (σ ``sigma_r``, mm) is not the cup: outside the
+    model's gate (a given, taught or learnt cup), or with no cup known outside the
+    plausible radii (:data:`PLAUSIBLE_RADIUS_MM`); None when it may be the cup."""
+    m = model
+    if m is None:
+        lo, hi = PLAUSIBLE_RADIUS_MM
+        if not lo <= r <= hi:
+            return (
+                f"rim: a {r:.1f} mm circle is not a cup ({lo:g}-{hi:g} mm unless"
+                " cup-rim:R says otherwise)"
+            )
+        return None
+    if m.accepts(r, sigma_r):
+        return None
+    gate = m.gate_mm(sigma_r)
+    if m.source == "spec":
+        return (
+            f"rim: the cup seen has a {r:.1f} mm rim, not cup-rim:{m.radius_mm:g}"
+            f" (±{gate:.1f} mm): refused"
+        )
+    if m.source == "file":
+        return (
+            f"rim: the cup seen has a {r:.1f} mm rim, not the taught cup's"
+            f" {m.radius_mm:.1f} mm (±{gate:.1f}): refused"
+        )
+    return (
+        f"rim: radius {r:.1f} mm, the cup's is {m.radius_mm:.1f} mm (learnt, ±{gate:.1f}):"
+        " not this cup's rim"
+    )
 
 
 def wall_estimate(walls: list[float]) -> tuple[float | None, float | None]:

@@ -7,11 +7,15 @@ rectification), a plausible disparity and a similar width; the target fits each 
 and tells the lip's edges apart (:mod:`.ring`).
 
 SYNOPSIS
-    pairs = ellipse_pairs(left, right, rim_rig(stereo), stereo.disparity_px_range)
+    views = ImageEdges(left), ImageEdges(right)     # EdgeDrawing once per image and setting
+    pairs = ellipse_pairs(*views, rim_rig(stereo), stereo.disparity_px_range)
     for el, er in pairs[:4]: ...
+    views[0].ellipses(sensitive=True), views[0].arcs()   # the same detection again
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import cv2
 import numpy as np
@@ -19,7 +23,14 @@ from numpy.typing import NDArray
 
 from stereodist.targets.cup_rim.edges import RimRig, ellipse_curve
 
-__all__ = ["MAX_AXIS_RATIO", "MIN_AXIS_PX", "ellipse_pairs", "ellipses"]
+__all__ = [
+    "MAX_AXIS_RATIO",
+    "MIN_AXIS_PX",
+    "ImageEdges",
+    "arc_ellipses",
+    "ellipse_pairs",
+    "ellipses",
+]
 
 MAX_AXIS_RATIO = 8.0  # flattest rim ellipse searched for (a rim seen 83° off its axis)
 MIN_AXIS_PX = 5.0  # smallest semi-axis
@@ -27,13 +38,16 @@ MIN_AXIS_PX = 5.0  # smallest semi-axis
 # room: its defaults, 20 and 0, miss the rim's ellipse in one view or both)
 SENSITIVE_GRADIENT = 8
 SENSITIVE_ANCHOR = 4
+# an arc (one EdgeDrawing segment) this long may be part of the rim's ellipse: near the
+# lips the far arc merges with the face's outline and EdgeDrawing closes no ellipse,
+# while the front arc (the rim's top against the wall or the drink) is one long segment
+ARC_MIN_POINTS = 120
+ARCS = 3  # per view, the longest arcs tried
 
 
-def ellipses(image: NDArray[np.uint8], *, sensitive: bool = False) -> list[NDArray[np.float64]]:
-    """EdgeDrawing's ellipses of a raw image (grey or BGR), each (6,) ``(cx, cy, r, a,
-    b, angle_deg)`` (r > 0 for a circle), of semi-axes >= :data:`MIN_AXIS_PX` and an
-    axis ratio <= :data:`MAX_AXIS_RATIO`; ``sensitive``: with the lower thresholds
-    :data:`SENSITIVE_GRADIENT`, :data:`SENSITIVE_ANCHOR` (more edges: weak rims)."""
+def _edge_drawing(image: NDArray[np.uint8], sensitive: bool) -> tuple[NDArray[np.uint8], Any]:
+    """The grey image and EdgeDrawing with its edges detected on it (``sensitive``: the
+    lower thresholds :data:`SENSITIVE_GRADIENT`, :data:`SENSITIVE_ANCHOR`)."""
     g = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
     ed = cv2.ximgproc.createEdgeDrawing()
     if sensitive:
@@ -42,27 +56,107 @@ def ellipses(image: NDArray[np.uint8], *, sensitive: bool = False) -> list[NDArr
         prm.AnchorThresholdValue = SENSITIVE_ANCHOR
         ed.setParams(prm)
     ed.detectEdges(g)
+    return g, ed
+
+
+class ImageEdges:
+    """EdgeDrawing of one raw image (grey or BGR), run at most once per threshold set
+    (the defaults, the sensitive ones) however often a whole-image search asks for its
+    ellipses or its arcs: the search's ellipse pairs, its sensitive pass, the one-view
+    seeds and the arcs all read the same detection of one image (they ran it up to
+    three times per image and pass before).
+
+    SYNOPSIS
+        im = ImageEdges(left)
+        im.ellipses()                 # EdgeDrawing's defaults
+        im.ellipses(sensitive=True)   # the sensitive thresholds (detected once) ...
+        im.arcs()                     # ... whose longest segments give these
+    """
+
+    def __init__(self, image: NDArray[np.uint8]) -> None:
+        self.image = image
+        self._ed: dict[bool, tuple[NDArray[np.uint8], Any]] = {}
+        self._ellipses: dict[bool, list[NDArray[np.float64]]] = {}
+        self._arcs: dict[int, list[NDArray[np.float64]]] = {}
+
+    def _detected(self, sensitive: bool) -> tuple[NDArray[np.uint8], Any]:
+        if sensitive not in self._ed:
+            self._ed[sensitive] = _edge_drawing(self.image, sensitive)
+        return self._ed[sensitive]
+
+    def ellipses(self, sensitive: bool = False) -> list[NDArray[np.float64]]:
+        """:func:`ellipses` of the image (computed once per ``sensitive``)."""
+        if sensitive not in self._ellipses:
+            self._ellipses[sensitive] = _kept_ellipses(self._detected(sensitive)[1])
+        return self._ellipses[sensitive]
+
+    def arcs(self, n: int = ARCS) -> list[NDArray[np.float64]]:
+        """:func:`arc_ellipses` of the image (the sensitive detection; once per ``n``)."""
+        if n not in self._arcs:
+            g, ed = self._detected(True)
+            self._arcs[n] = _arc_fits(g, ed, n)
+        return self._arcs[n]
+
+
+def _axes_ok(row: NDArray[np.float64], min_axis: float = MIN_AXIS_PX) -> bool:
+    a, b = (row[2], row[2]) if row[2] > 0 else (row[3], row[4])
+    return bool(min(a, b) >= min_axis and max(a, b) <= MAX_AXIS_RATIO * min(a, b) + 1)
+
+
+def _kept_ellipses(ed: Any, min_axis: float = MIN_AXIS_PX) -> list[NDArray[np.float64]]:
     e = ed.detectEllipses()
     e = np.zeros((0, 6)) if e is None else e.reshape(-1, 6)
-    keep = []
-    for row in e:
-        a, b = (row[2], row[2]) if row[2] > 0 else (row[3], row[4])
-        if min(a, b) >= MIN_AXIS_PX and max(a, b) <= MAX_AXIS_RATIO * min(a, b) + 1:
-            keep.append(row)
-    return keep
+    return [row for row in e if _axes_ok(row, min_axis)]
+
+
+def _arc_fits(g: NDArray[np.uint8], ed: Any, n: int) -> list[NDArray[np.float64]]:
+    segs = sorted((s for s in ed.getSegments() if len(s) >= ARC_MIN_POINTS), key=len, reverse=True)
+    h, w = g.shape[:2]
+    out = []
+    for seg in segs[:n]:
+        (cx, cy), (da, db), ang = cv2.fitEllipse(seg.reshape(-1, 2).astype(np.float32))
+        a, b = 0.5 * da, 0.5 * db
+        if not (np.isfinite(a) and np.isfinite(b) and 0 <= cx < w and 0 <= cy < h):
+            continue
+        if min(a, b) < MIN_AXIS_PX or max(a, b) > MAX_AXIS_RATIO * min(a, b) + 1 or max(a, b) > w:
+            continue
+        out.append(np.array([cx, cy, 0.0, a, b, ang]))
+    return out
+
+
+def ellipses(image: NDArray[np.uint8], *, sensitive: bool = False) -> list[NDArray[np.float64]]:
+    """EdgeDrawing's ellipses of a raw image (grey or BGR), each (6,) ``(cx, cy, r, a,
+    b, angle_deg)`` (r > 0 for a circle), of semi-axes >= :data:`MIN_AXIS_PX` and an
+    axis ratio <= :data:`MAX_AXIS_RATIO`; ``sensitive``: with the lower thresholds
+    :data:`SENSITIVE_GRADIENT`, :data:`SENSITIVE_ANCHOR` (more edges: weak rims)."""
+    return ImageEdges(image).ellipses(sensitive)
+
+
+def arc_ellipses(
+    image: NDArray[np.uint8], *, sensitive: bool = True, n: int = ARCS
+) -> list[NDArray[np.float64]]:
+    """Ellipses fitted (``cv2.fitEllipse``, algebraic) to the ``n`` longest EdgeDrawing
+    segments of at least :data:`ARC_MIN_POINTS` px of a raw image, in
+    :func:`ellipses`' format ``(cx, cy, 0, a, b, angle_deg)``, with its size and axis
+    bounds and the centre inside the image: seeds for a rim whose ellipse EdgeDrawing
+    did not close (a partial arc gives a rough ellipse; the seed's fit settles it)."""
+    g, ed = _edge_drawing(image, sensitive)
+    return _arc_fits(g, ed, n)
 
 
 def ellipse_pairs(
-    left: NDArray[np.uint8],
-    right: NDArray[np.uint8],
+    left: NDArray[np.uint8] | ImageEdges,
+    right: NDArray[np.uint8] | ImageEdges,
     rr: RimRig,
     disparity_px_range: tuple[float, float] = (1.0, 1e9),
     *,
     sensitive: bool = False,
 ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
     """Left/right ellipse pairs that may be one circle, the largest first (module
-    docstring); ``sensitive``: see :func:`ellipses`."""
-    cands = [ellipses(left, sensitive=sensitive), ellipses(right, sensitive=sensitive)]
+    docstring); ``left``, ``right``: the raw images or their :class:`ImageEdges` (the
+    detection shared with the rest of a search); ``sensitive``: see :func:`ellipses`."""
+    views = [v if isinstance(v, ImageEdges) else ImageEdges(v) for v in (left, right)]
+    cands = [views[0].ellipses(sensitive), views[1].ellipses(sensitive)]
     if not cands[0] or not cands[1]:
         return []
     tables = rr.tables

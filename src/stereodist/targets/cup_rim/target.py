@@ -32,6 +32,7 @@ from stereodist.geometry.rim_kernels import (
 from stereodist.jit import warm
 from stereodist.state import State
 from stereodist.targets.base import Observation, register
+from stereodist.targets.cup_rim.colour import COLOUR_EDGE_BIAS_PX, ColourChannel
 from stereodist.targets.cup_rim.edges import (
     MIN_CONTRAST_DN,
     RimRig,
@@ -43,12 +44,7 @@ from stereodist.targets.cup_rim.edges import (
 )
 from stereodist.targets.cup_rim.edges_kernels import POLARITY_BINS, shift_k
 from stereodist.targets.cup_rim.full_search import FullSearch
-from stereodist.targets.cup_rim.model import (
-    PLAUSIBLE_RADIUS_MM,
-    CupLearner,
-    CupModel,
-    load_cup_model,
-)
+from stereodist.targets.cup_rim.model import CupLearner, CupModel, implausible, load_cup_model
 from stereodist.targets.cup_rim.params import (
     EDGE_BIAS_PX,
     FIRST_SIGHT,
@@ -88,7 +84,7 @@ from stereodist.targets.cup_rim.ring import (
     ring_evidence,
     warm_ring_kernels,
 )
-from stereodist.targets.cup_rim.verdict import rim_flags
+from stereodist.targets.cup_rim.verdict import not_one_circle, rim_flags
 
 __all__ = ["CupRimTarget", "warm_cup_rim_kernels"]
 
@@ -130,7 +126,7 @@ class _Candidate:
     syntax="cup-rim[:R|:CUP.json]",
     help="a cup's rim without a marker (R: its outer radius in mm, or a taught cup file)",
 )
-class CupRimTarget(FullSearch):
+class CupRimTarget(ColourChannel, FullSearch):
     """The markerless cup rim (see the package docstring).
 
     ARGUMENTS
@@ -176,6 +172,7 @@ class CupRimTarget(FullSearch):
         self._searching = False  # in a whole-image search (see _prior)
         self._fitting_inner = False  # fitting the lip's inner edge (see _track_inner)
         self._unidentified = 0  # pairs tracked on a circle not identified as the lip
+        self._mixed = 0  # pairs in a row tracked on a lip whose edges are not one circle
         self._lip_suspect = False  # this cup's halves disagreed grossly once
         self._agree = 0  # pairs in a row since, whose halves agreed (within HALVES_SUSPECT)
         self._since_ring = 0  # tracked pairs since the last ring analysis
@@ -189,6 +186,10 @@ class CupRimTarget(FullSearch):
         self._ring_hist = RingHistory(RING_AVERAGE_PAIRS, RING_AVERAGE_RADIUS_MM)
         #: the rim top's grey level per view on the last pair (NaN: not measured)
         self.last_rim_dn: tuple[float, float] = (float("nan"), float("nan"))
+        #: the channel this cup is measured on: 0 the luma, +1 / -1 a colour channel
+        #: (:mod:`.colour`), and the pairs in a row on it without an identified lip
+        self._colour = 0
+        self._colour_miss = 0
         warm_cup_rim_kernels()
 
     @property
@@ -240,6 +241,8 @@ class CupRimTarget(FullSearch):
     ) -> list[Observation]:
         """One observation of the rim (see the package docstring)."""
         rr = rim_rig(stereo)
+        frames = (left, right)  # as given: their colour, if the channel needs it
+        left, right = self._channel_views(left, right)
         cand = None
         search = "track"
         self._ring_hist.next_pair()
@@ -251,14 +254,24 @@ class CupRimTarget(FullSearch):
             # over the whole image every few pairs
             self._unidentified += 1
             if self._unidentified % RESEARCH_EVERY == 0:
-                other = self._search(left, right, stereo, rr)
+                other = self._search_channels(frames, left, right, stereo, rr)
                 if other is not None and other.identified:
                     cand, search = other, "full"
                     self._prev = None
+        # a tracked lip whose edges are not one circle (an arc on a print's edge: the
+        # track drifts with it): a whole-image search every few pairs, kept if one circle
+        mixed = cand is not None and cand.identified and not_one_circle(cand.fit)
+        self._mixed = self._mixed + 1 if mixed else 0
+        if self._mixed and self._mixed % RESEARCH_EVERY == 0:
+            other = self._search_channels(frames, left, right, stereo, rr)
+            if other is not None and other.identified and not not_one_circle(other.fit):
+                cand, search = other, "full"
+                self._prev = None
         if cand is None:
             search = "full"
             self._prev = None
-            cand = self._search(left, right, stereo, rr)
+            cand = self._search_channels(frames, left, right, stereo, rr, spare=True)
+        self._colour_seen(cand, frames)
         if cand is None or cand.identified:
             self._unidentified = 0
         if cand is None:
@@ -287,6 +300,8 @@ class CupRimTarget(FullSearch):
         confirming = search == "track" and self._last_search == "full"
         self._last_search = search
         obs = self._observation(cand, stereo, search, confirming)
+        if self._colour:
+            self._colour_note(obs, cand, frames, rr)
         self._learn(cand, obs)
         self._last_ring = cand.ring
         self._last_identified = cand.identified and not any(
@@ -298,34 +313,8 @@ class CupRimTarget(FullSearch):
 
     # -------------------------------------------------------------------- the cup
     def _plausible(self, r: float, sigma_r: float) -> str | None:
-        """Why a circle of radius ``r`` is not the cup (the model's gate, or the
-        plausible radii when no cup is known), or None."""
-        m = self.model
-        if m is None:
-            lo, hi = PLAUSIBLE_RADIUS_MM
-            if not lo <= r <= hi:
-                return (
-                    f"rim: a {r:.1f} mm circle is not a cup ({lo:g}-{hi:g} mm unless"
-                    " cup-rim:R says otherwise)"
-                )
-            return None
-        if m.accepts(r, sigma_r):
-            return None
-        gate = m.gate_mm(sigma_r)
-        if m.source == "spec":
-            return (
-                f"rim: the cup seen has a {r:.1f} mm rim, not cup-rim:{m.radius_mm:g}"
-                f" (±{gate:.1f} mm): refused"
-            )
-        if m.source == "file":
-            return (
-                f"rim: the cup seen has a {r:.1f} mm rim, not the taught cup's"
-                f" {m.radius_mm:.1f} mm (±{gate:.1f}): refused"
-            )
-        return (
-            f"rim: radius {r:.1f} mm, the cup's is {m.radius_mm:.1f} mm (learnt, ±{gate:.1f}):"
-            " not this cup's rim"
-        )
+        """Why a circle of radius ``r`` is not the cup (:func:`.model.implausible`)."""
+        return implausible(self.model, r, sigma_r)
 
     def _refusal(self, cand: _Candidate, search: str) -> str | None:
         """Why ``cand`` is not this cup's rim (and is not measured), or None. A lip of
@@ -590,7 +579,20 @@ class CupRimTarget(FullSearch):
         )  # fmt: skip
         info2 = {**info, "outer_from_inner": True}
         info2.pop("centre_raw", None)
+        if "halves" not in info2:
+            info2["halves"] = self._inner_halves(fit, info, ring)
         return _Candidate(outer, info2, ring2, "ring", self._prior())
+
+    def _inner_halves(self, fit: RimFit, info, ring: RingEvidence):
+        """The halves' check (:meth:`_halves`) of the lip's fitted inner edge, on its own
+        circle, no radius prior: against the outer circle placed from it every edge is a
+        wall's width off (the halves read 40-95 for a circle 0.05 mm from the truth)."""
+        saved = self._fitting_inner
+        self._fitting_inner = True  # (no prior: _prior)
+        try:
+            return self._halves(_Candidate(fit, info, ring, "ring", None))
+        finally:
+            self._fitting_inner = saved
 
     def _mask_by_ring(self, fit: RimFit, info, ring: RingEvidence):
         """Both views together: an edge the fit used on a radial line where that view
@@ -701,6 +703,14 @@ class CupRimTarget(FullSearch):
             del out[1]["halves"]
         cand = self._settle(left, right, rr, out[0], out[1])
         self._since_ring = 0
+        if cand is not None:
+            # a lip seen on little of the rim or mixed: polished as the search's is (the
+            # width known, each arc's polarity, a weak step), unless that mixes its edges
+            polished = self._polish(left, right, rr, cand)
+            if polished is not None and (
+                not_one_circle(cand.fit) or not not_one_circle(polished.fit)
+            ):
+                cand = polished
         if cand is None or min(cand.info["visible"]) < MIN_VISIBLE:
             return None
         return cand
@@ -715,23 +725,7 @@ class CupRimTarget(FullSearch):
         ring = self._last_ring
         if w is None or ring is None or ring.inner_polarity is None:
             return None
-        c, n, r = predicted
-        self._fitting_inner = True  # (the cup's radius is not this edge's: no prior)
-        try:
-            inner = self._refine(left, right, rr, (c, n, r - w), ring.inner_polarity)
-        finally:
-            self._fitting_inner = False
-        if inner is None or inner[0].rms_px > MAX_RESIDUAL_PX:
-            return None
-        if min(inner[1]["visible"]) < GOOD_VISIBLE:
-            return None
-        fit, info = inner
-        ring = ring_evidence(left, right, rr, fit.centre, fit.normal, fit.radius, wall_hint=w)
-        self._since_ring = 0
-        # the ring analysis must see the lip with this fit on its inner edge
-        if ring.kind != "ring" or ring.inner_mm is None or abs(ring.inner_mm) > SETTLE_MM:
-            return None
-        return self._outer_from_inner(fit, info, ring)
+        return self._outer_via_inner(left, right, rr, predicted, w, ring.inner_polarity, True)
 
     def _held_identity(self, fit: RimFit) -> RingEvidence | None:
         """The last pair's ring when the track may skip this pair's: the cup model
@@ -791,7 +785,7 @@ class CupRimTarget(FullSearch):
             self._agree = self._agree + 1 if hv is not None and hv <= HALVES_SUSPECT else 0
         cL, nL, cov7, rl, rrect, sigma_px, _sig_c = circle_to_frame_l_k(
             fit.centre, fit.normal, fit.cov6, rr.cams[0], rr.Ps, stereo.f_px,
-            stereo.baseline_mm, EDGE_BIAS_PX,
+            stereo.baseline_mm, COLOUR_EDGE_BIAS_PX if self._colour else EDGE_BIAS_PX,
         )  # fmt: skip
         if hv is not None and hv > 1.0:
             # Birge's ratio on the whole covariance, the systematic edge floor included:

@@ -42,7 +42,7 @@ from stereodist.targets.cup_rim.params import (
 )
 from stereodist.targets.cup_rim.ring import RingEvidence
 
-__all__ = ["rim_flags"]
+__all__ = ["not_one_circle", "rim_flags"]
 
 
 def rim_flags(
@@ -137,3 +137,12 @@ def rim_flags(
         # every check again, confirms it (docs/cup-rim.md, "First sight")
         flags.append((State.DEGRADED, FIRST_SIGHT))
     return flags, smooth
+
+
+def not_one_circle(fit: RimFit) -> bool:
+    """Whether the fit's edges are not one circle: their residual smooth along the rim
+    (:func:`.edges.systematic_residual_px`) above the systematic edge error the
+    covariance allows (``EDGE_BIAS_PX``), the test of :func:`rim_flags`' "the edges are
+    not one circle" (docs/cup-rim.md, "How it works" 9)."""
+    smooth = systematic_residual_px(fit, only_above=EDGE_BIAS_PX)
+    return smooth is not None and smooth > EDGE_BIAS_PX

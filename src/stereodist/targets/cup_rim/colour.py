@@ -1,0 +1,286 @@
+"""Colour evidence for the rim: an edge channel for cups whose rim has no luma contrast.
+
+The rim is measured on one channel of the image. For most cups that is the luma (a
+white, navy, black or skin-coloured cup stands out in grey against the background and
+the lip's two edges are steps of the luma). A cup whose colour has the background's
+grey level (a red glazed mug, BGR 50/45/180: luma 86 DN against the plain wall's 90) has
+an outer edge of 0-4 DN in luma, but a step of ~65 DN in the JPEG's red-difference
+chroma. The **colour channel** of this module is one grey image per view:
+
+    C = clip(Y + s * COLOUR_GAIN * (Cr - Cb), 0, 255)          (uint8, (H, W))
+
+the luma plus the warm-cool chroma difference (Cr - Cb: red, orange, skin, brown
+positive; blue, navy, green negative), signed ``s = +1`` or ``-1``. Where the luma has
+contrast it keeps it (the chroma is added, not substituted: the lip's inner edge
+against a white inside is a luma step and stays one); where it has none, the chroma
+step is the edge. Which channel a cup is measured on is **chosen from the evidence,
+per cup**, by the target (``CupRimTarget``, docs/cup-rim.md "Colour"): the luma unless
+a whole-image search there finds no identified lip (both edges of the ring seen in
+both views, the ring analysis of :mod:`.ring`) and one in a colour channel does; the
+choice is then held while the track holds (a learnt appearance, not a per-scene
+setting), and dropped after :data:`COLOUR_MISSES` pairs in a row without an identified
+lip in it.
+
+Chroma comes from the frame (:func:`stereodist.ycbcr.chroma_full`): a grey frame from
+MJPG packets keeps its packet and its chroma is decoded only when this module asks
+(the source then decodes luma and chroma together while the target demands colour,
+:class:`stereodist.ycbcr.ColourDemand`: one decode per frame); JPEG planes and BGR
+images have it already. The chroma planes are half the luma's resolution (4:2:0) and
+upsampled bilinearly: a chroma edge is blurred over ~2 px, which the edge locator's
+area window (±2.25 px) spans.
+
+SYNOPSIS
+    >>> import numpy as np
+    >>> bgr = np.zeros((8, 8, 3), np.uint8); bgr[:, :4] = (50, 45, 180); bgr[:, 4:] = 90
+    >>> c = colour_channel(bgr, -1)
+    >>> int(c[0, 7]) - int(c[0, 0]) > 40          # grey vs red: a step of ~47 DN in C
+    True
+    >>> y = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+    >>> abs(int(y[0, 7]) - int(y[0, 0])) < 8      # and ~4 DN in luma
+    True
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from stereodist.state import State
+from stereodist.targets.cup_rim.params import GOOD_VISIBLE, MIN_VISIBLE, SETTLE_MM
+from stereodist.targets.cup_rim.ring import ring_evidence
+from stereodist.ycbcr import GreyFrame, LumaImage, chroma_full
+
+__all__ = [
+    "CHANNEL_MARGIN",
+    "COLOUR_EDGE_BIAS_PX",
+    "COLOUR_GAIN",
+    "COLOUR_MISSES",
+    "COLOUR_SIGNS",
+    "ColourChannel",
+    "colour_channel",
+    "demand_colour",
+    "has_colour",
+    "plain_grey",
+]
+
+COLOUR_GAIN = 0.5
+"""Weight of the chroma difference (Cr - Cb) against the luma in the colour channel.
+On the red glazed mug (rim BGR 50/45/180: Y 86, Cr - Cb +87) with ``s = -1``: the rim's
+top 43 DN against the wall's 90 and the white inside's 219, and the shading between the
+rim's top and the outer wall (Y 86 vs 76) kept as 43 vs 32 DN; at gain 1 both were
+~0 (the luma and the chroma cancel on that red: Y - (Cr - Cb) = -1) and the front arc's
+outer edge was lost (a fit 0.3 mm off, biased to the back arc)."""
+
+COLOUR_EDGE_BIAS_PX = 0.30
+"""The systematic edge error the covariance allows on a colour channel (the luma's
+:data:`.params.EDGE_BIAS_PX` is 0.15): the chroma planes have half the luma's
+resolution (4:2:0) and JPEG quantizes them more coarsely, so a chroma edge's position
+errs up to twice as far. Measured on the red glazed mug (issue 17's matrix, ``red``):
+its colour-channel rim 0.05-0.14 mm (0.1-0.3 px) large in radius, distances 0.15-0.32
+mm short; with the luma's floor that was up to 4.1σ."""
+
+COLOUR_SIGNS = (1, -1)
+"""The colour channels tried, in order (``s`` above): warm cups first."""
+
+CHANNEL_MARGIN = 0.1
+"""How much more of the rim (share of it, in the worse view) another channel's lip must
+show to replace a partly seen one of the current channel in a whole-image search."""
+
+COLOUR_MISSES = 8
+"""Pairs in a row measured on a colour channel without an identified lip after which
+the cup is measured on the luma again."""
+
+
+def colour_channel(image: Any, sign: int) -> NDArray[np.uint8] | None:
+    """(H, W) uint8 colour channel ``clip(Y + sign * COLOUR_GAIN * (Cr - Cb))`` of a raw
+    frame (module docstring), or None when the frame has no colour (a plain grey
+    array). ``image``: a :class:`~stereodist.ycbcr.GreyFrame` (its chroma decoded from
+    its packet if not yet), JPEG planes, or (H, W, 3) BGR."""
+    ycc = chroma_full(image)
+    if ycc is None:
+        return None
+    y, cb, cr = ycc
+    c = cv2.addWeighted(cr, sign * COLOUR_GAIN, cb, -sign * COLOUR_GAIN, 0.0)
+    c = cv2.add(c, y)
+    return np.clip(c + 0.5, 0.0, 255.0).astype(np.uint8)
+
+
+def has_colour(image: Any) -> bool:
+    """Can :func:`colour_channel` be asked of this frame (without decoding it)?"""
+    if isinstance(image, GreyFrame):
+        return image.chroma is not None or image.packet is not None
+    if isinstance(image, LumaImage):
+        return image.packet is not None
+    a = np.asarray(image)
+    return a.ndim == 3 and a.shape[2] == 3 and getattr(image, "planes", 1) is not None
+
+
+def plain_grey(image: Any) -> Any:
+    """A :class:`~stereodist.ycbcr.GreyFrame` as a plain (H, W) ndarray view (the
+    compiled kernels and OpenCV see the type they were warmed with); anything else as
+    given."""
+    if isinstance(image, GreyFrame):
+        return image.view(np.ndarray)
+    return image
+
+
+def demand_colour(image: Any, on: bool) -> None:
+    """Tell the frame's source (its :class:`~stereodist.ycbcr.ColourDemand`) whether
+    the coming frames will be read in colour (then it decodes luma and chroma together)."""
+    d = getattr(image, "demand", None)
+    if d is not None and d.colour != on:
+        d.colour = on
+
+
+class ColourChannel:
+    """The choice of the channel a cup is measured on (module docstring), a mixin of
+    the cup-rim target: ``_colour`` (0 the luma, +1 / -1 a colour channel) and
+    ``_colour_miss`` are set in its ``__init__``."""
+
+    _colour: int
+    _colour_miss: int
+    _polarity: Any
+    _ring_hist: Any
+    _search: Callable[..., Any]
+    _plausible: Callable[..., str | None]
+
+    def _channel_views(self, left, right):
+        """The images this pair is measured on: the luma (as given; a grey frame as a
+        plain array), or this cup's colour channel (:func:`.colour.colour_channel`)
+        when it was chosen and the frames have colour (else back to the luma)."""
+        if self._colour:
+            cl = colour_channel(left, self._colour)
+            cr = colour_channel(right, self._colour) if cl is not None else None
+            if cl is not None and cr is not None:
+                return cl, cr
+            self._set_channel(0)
+        return plain_grey(left), plain_grey(right)
+
+    def _usable(self, cand: Any) -> bool:
+        """A whole-image search's candidate that settles the channel: an identified,
+        plausible lip (this cup's, when one is known)."""
+        return (
+            cand is not None
+            and cand.identified
+            and self._plausible(*cand.data_radius) is None
+            and min(cand.info["visible"]) >= MIN_VISIBLE
+        )
+
+    def _search_channels(self, frames, left, right, stereo, rr, spare: bool = False) -> Any:
+        """The whole-image search on this pair's channel (``left``, ``right``); when it
+        gives no identified, plausible lip seen on :data:`.params.GOOD_VISIBLE` of the
+        rim in both views and the frames have colour, on the other channels too (luma,
+        then the colour ones): the best of those lips (the most of the rim seen, by a
+        margin of :data:`CHANNEL_MARGIN`; a well-seen one ends the trial) becomes this
+        cup's channel (learnt appearance: docs/cup-rim.md "Colour"); none: this
+        channel's result as before, or, with ``spare`` (the search whose result is
+        measured: nothing tracked, or the track lost) when this channel found no
+        circle at all, the best plausible circle of another channel (:meth:`_spare`;
+        not identified, so DEGRADED), whose channel becomes the cup's: an orange cup
+        whose inner edge no single pair shows (``random-5``) is tracked there and its
+        lip may be identified over several pairs (the ring's average, docs/cup-rim.md
+        "How it works" 2). (A search while a circle is tracked, the target's look for
+        the lip every few pairs, changes the channel only for an identified lip.)"""
+        cand = self._search(left, right, stereo, rr)
+        if not (has_colour(frames[0]) and has_colour(frames[1])):
+            return cand
+        best = cand if self._usable(cand) else None
+        if best is not None and min(best.info["visible"]) >= GOOD_VISIBLE:
+            return cand
+        best_ch = self._colour
+        # nothing at all on this channel: another channel's plausible circle, even one
+        # the ring does not identify (one edge of the lip seen: DEGRADED, and the track
+        # from it, on that channel, looks for the lip's other edge over several pairs)
+        spare_c, spare_ch = None, self._colour
+        for ch in (0, *COLOUR_SIGNS):
+            if ch == self._colour:
+                continue
+            if ch == 0:
+                views = plain_grey(frames[0]), plain_grey(frames[1])
+            else:
+                views = colour_channel(frames[0], ch), colour_channel(frames[1], ch)
+                if views[0] is None or views[1] is None:
+                    continue
+            other = self._search(views[0], views[1], stereo, rr)
+            if not self._usable(other):
+                if spare and cand is None and self._spare(other, spare_c, stereo):
+                    spare_c, spare_ch = other, ch
+                continue
+            seen = min(other.info["visible"])
+            if best is None or seen > min(best.info["visible"]) + CHANNEL_MARGIN:
+                best, best_ch = other, ch
+                if seen >= GOOD_VISIBLE:
+                    break
+        if best is None:
+            if spare_c is not None:
+                self._set_channel(spare_ch)
+                return spare_c
+            return cand
+        self._set_channel(best_ch)
+        return best
+
+    def _spare(self, other: Any, spare: Any, stereo: Any) -> bool:
+        """Is ``other`` (a whole-image search's candidate on another channel, not an
+        identified lip) a better stand-in than ``spare`` when this channel found no
+        circle: a plausible one (a cup's radius, in the working depth range: a ring of
+        a busy background 470 mm away is not a cup), seen on more of the rim?"""
+        if other is None or self._plausible(*other.data_radius) is not None:
+            return False
+        z = float(other.fit.centre[2])
+        lo, hi = getattr(stereo, "disparity_px_range", (0.0, np.inf))
+        if not (z > 0 and lo <= stereo.f_px * stereo.baseline_mm / z <= hi):
+            return False
+        return spare is None or min(other.info["visible"]) > min(spare.info["visible"])
+
+    def _set_channel(self, ch: int) -> None:
+        if ch != self._colour:
+            self._colour = ch
+            self._ring_hist.clear()  # (samples of another channel)
+            self._polarity = None
+        self._colour_miss = 0
+
+    def _colour_seen(self, cand: Any, frames) -> None:
+        """A colour channel not giving an identified lip for COLOUR_MISSES pairs in a
+        row is dropped (the luma again); the frames' source is told whether colour is
+        wanted on the next ones."""
+        if self._colour:
+            if cand is not None and cand.identified:
+                self._colour_miss = 0
+            else:
+                self._colour_miss += 1
+                if self._colour_miss >= COLOUR_MISSES:
+                    self._set_channel(0)
+        if self._colour or getattr(frames[0], "demand", None) is not None:
+            demand_colour(frames[0], bool(self._colour))
+
+    def _colour_note(self, obs: Any, cand: Any, frames, rr) -> None:
+        """A reading measured on a colour channel says so (``extra["channel"]``); on
+        the pairs whose lip structure was analysed in colour (``lip: ring``) the luma's
+        ring analysis of the same circle must not contradict it: a luma lip whose
+        outer edge is elsewhere (more than SETTLE_MM from the colour fit) makes the
+        reading DEGRADED (``rim: colour and luma disagree ...``): the two channels
+        tell two rims, and which is the cup's is not known."""
+        obs.extra["channel"] = "colour+" if self._colour > 0 else "colour-"
+        if cand.identity != "ring":
+            return
+        fit = cand.fit
+        ring = ring_evidence(
+            plain_grey(frames[0]), plain_grey(frames[1]), rr, fit.centre, fit.normal, fit.radius
+        )
+        if ring.kind == "many":
+            obs.flag(
+                State.DEGRADED,
+                "rim: the colour's lip is not the luma's: the luma shows"
+                f" {len(ring.edges)} concentric edges there (which is the cup's outer edge"
+                " is unknown)",
+            )
+        elif ring.kind == "ring" and abs(ring.outer_mm or 0.0) > SETTLE_MM:
+            obs.flag(
+                State.DEGRADED,
+                f"rim: colour and luma disagree on the lip's outer edge (luma's"
+                f" {ring.outer_mm:+.1f} mm from the colour fit): which is the cup's is unknown",
+            )

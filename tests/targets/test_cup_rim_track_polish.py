@@ -1,0 +1,62 @@
+"""The tracked lip polished as the whole-image search's is (targets/cup_rim/target.py
+``_track``: :meth:`.full_search.FullSearch._polish` on the track's settled lip), against
+the simulator's truth.
+
+Scene: the matrix's ``white-checker`` look (a white cup in front of a checkerboard:
+behind the rim's far arc the white squares leave the lip's outer edge no step), the
+drinking approach's first 16 pairs at 15 fps (81.5 -> ~70 mm from the lips), MJPG q95
+through the ``video:`` source, rendered once per module (~8 s CPU).
+
+Before: the track laid its profiles with the outer side checked flat and found the lip
+on 32-59 % of the rim; with the lip's centre σ at 0.15-0.30 mm those pairs were
+DEGRADED (`rim: N% of the rim visible ...`) with circles 0.06-0.46 mm from the truth
+and distances within 0.18 mm (0.8σ): 6 of the 16 pairs VALID (pairs 2-5, 10, 14).
+The search polished the same lip (the lip's width known, the rim's top checked flat
+inside, each arc's polarity, a weak step) and saw more of it; the track now does too.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from stereodist.bench.rim_matrix import _pipeline, _read_pairs, _rim_entry, render_look
+from stereodist.rigio.opencv import read_rig
+
+PAIRS = 16
+OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
+CENTRE_MM = 1.0  # the matrix's "right circle": centre within 1 mm
+
+
+@pytest.fixture(scope="module")
+def checker(tmp_path_factory):
+    root = render_look("white-checker", tmp_path_factory.mktemp("rim_checker"), pairs=PAIRS)
+    rig = read_rig(root / "rig_truth.yaml")
+    truth = json.loads((root / "truth.json").read_text())
+    x, y, z = truth["mouth_rest_mm"]
+    pipe = _pipeline(rig, f"cup-rim,fixed:{x:.4f},{y:.4f},{z:.4f}")
+    out = []
+    for k, p in enumerate(_read_pairs(root, "grey")):
+        m = pipe.process(p)
+        prim = (_rim_entry(m) or {}).get("primitive") or {}
+        out.append((m, prim, truth["frames"][k]))
+    return out
+
+
+def test_the_tracked_lip_behind_a_checkerboard_is_valid_and_right(checker):
+    """VALID on at least 10 of the 16 pairs (measured: 11, pairs 2-5, 8 and 10-15; the
+    old track 6: the first sight, its confirming pair and the partial arcs are
+    DEGRADED), every VALID reading within 0.5 mm and 4σ of the true distance and its
+    circle's centre within 1 mm of the true rim's (measured: ≤ 0.34 mm, ≤ 1.9σ)."""
+    valid = 0
+    for m, prim, fr in checker:
+        if m["state"] != "VALID":
+            continue
+        valid += 1
+        err = abs(m["distance_mm"] - fr["distance_mm"])
+        assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
+        dc = float(np.linalg.norm(np.subtract(prim["centre_mm"], fr["rim"]["centre_mm"])))
+        assert dc <= CENTRE_MM, (fr["index"], dc)
+    assert valid >= 10, [m["state"] for m, _, _ in checker]
