@@ -8,8 +8,10 @@ from stereodist.outputpaths import Output, Plan
 
 HELP = "install or list the face models (MediaPipe's, Apache-2.0) that face-mouth runs"
 DESCRIPTION = """\
-face-mouth runs MediaPipe's face detector and face landmark models with OpenCV.
-'install' fetches the mediapipe==0.10.21 wheel with pip (--no-deps, nothing else is
+face-mouth runs MediaPipe's face detector and face landmark models with LiteRT
+(pip install ai-edge-litert: the landmark model ~2.5x faster) when it is installed,
+else with OpenCV's dnn ($STEREODIST_FACE_RUNTIME=opencv|litert|auto chooses); 'list'
+says which. 'install' fetches the mediapipe==0.10.21 wheel with pip (--no-deps, nothing else is
 installed), extracts the two model files into the model folder and checks their
 sizes and sha256. The folder is $STEREODIST_MODELS, else ~/.cache/stereodist/models.
 """
@@ -53,11 +55,19 @@ def run(args: argparse.Namespace) -> int:
         for p in install(d, wheel=args.wheel):
             print(f"{p} ({p.stat().st_size} bytes, sha256 ok)")
         return 0
+    from stereodist.targets.face_landmarks import choose_runtime
+
     bad = 0
     for m in MODELS.values():
         why = check_file(d / m.name, m)
         print(f"{d / m.name}: {'ok' if why is None else why}")
         bad += why is not None
+    runtime = choose_runtime()
+    print(
+        "runtime: LiteRT (ai_edge_litert)"
+        if runtime == "litert"
+        else "runtime: OpenCV dnn (pip install ai-edge-litert: the landmark model ~2.5x faster)"
+    )
     if bad:
         from stereodist.errors import InputError
 

@@ -1,8 +1,9 @@
 """Model files stereodist runs but does not ship: MediaPipe's face models.
 
 ``face-mouth`` (:mod:`stereodist.targets.face_mouth`) runs two Apache-2.0 models of
-Google's MediaPipe with OpenCV's own TFLite reader (``cv2.dnn.readNetFromTFLite``), not
-the mediapipe runtime (which pins numpy < 2):
+Google's MediaPipe with LiteRT (``ai_edge_litert``, when installed) or OpenCV's own
+TFLite reader (``cv2.dnn.readNetFromTFLite``; :mod:`stereodist.targets.face_landmarks`
+chooses), not the mediapipe runtime (which pins numpy < 2):
 
 - ``face_detection_short_range.tflite`` (BlazeFace, 229,714 bytes): face boxes;
 - ``face_landmark.tflite`` (FaceMesh, 1,242,398 bytes): 468 landmarks on a 192x192 crop.

@@ -9,6 +9,15 @@ box). :meth:`FaceModels.detect` finds the most confident face of a view;
 the image, close and tilted: square crops over the image at a few sizes, the best
 face presence wins).
 
+**The runtime** (:data:`RUNTIMES`): the same model files run either by LiteRT
+(``ai_edge_litert``, Google's TFLite runtime with its XNNPACK CPU kernels, Apache-2.0,
+from PyPI) when it is installed, or by OpenCV's dnn. Same landmarks within 1e-4 crop
+px (``tests/targets/test_face_landmarks.py``); the landmark model's forward pass takes
+0.8 ms with LiteRT against 2.1-2.3 ms with OpenCV on one core of this machine (docs/
+mouth.md, "Speed"). ``FaceModels(runtime=...)`` or ``$STEREODIST_FACE_RUNTIME``
+(``auto``, ``litert``, ``opencv``) chooses; ``auto`` takes LiteRT when it imports.
+Both run on one thread.
+
 SYNOPSIS
     >>> len(ANCHORS), LM_SIZE
     (896, 192)
@@ -17,6 +26,10 @@ SYNOPSIS
 from __future__ import annotations
 
 import math
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -76,26 +89,135 @@ def crop_from_points(pts: NDArray[np.float64], left_eye: Any, right_eye: Any) ->
     roll = math.atan2(-d[1], d[0])
     c, s = math.cos(roll), math.sin(roll)
     R = np.array([[c, -s], [s, c]])  # raw -> rolled (level eyes)
-    q = pts @ R.T
-    lo, hi = q.min(0), q.max(0)
+    q = np.ascontiguousarray((pts @ R.T).T)  # (2, N): a row's min is ~10x a column's speed
+    lo, hi = q.min(1), q.max(1)
     centre = R.T @ (0.5 * (lo + hi))
     return FaceCrop(float(centre[0]), float(centre[1]), float(max(hi - lo) * CROP_SCALE), roll)
 
 
-class FaceModels:
-    """The two networks, loaded once (``models_dir``: the model folder)."""
+RUNTIMES = ("auto", "litert", "opencv")
+RUNTIME_ENV = "STEREODIST_FACE_RUNTIME"
 
-    def __init__(self, models_dir: str | None = None) -> None:
+
+def litert_available() -> bool:
+    """Whether LiteRT (``ai_edge_litert``) imports."""
+    try:
+        from ai_edge_litert.interpreter import Interpreter  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def choose_runtime(runtime: str | None = None) -> str:
+    """``"litert"`` or ``"opencv"``: ``runtime`` (else ``$STEREODIST_FACE_RUNTIME``,
+    else ``auto``); ``auto`` is LiteRT when it imports. Raises InputError for an
+    unknown name or ``litert`` without the package."""
+    from stereodist.errors import InputError
+
+    name = runtime or os.environ.get(RUNTIME_ENV) or "auto"
+    if name not in RUNTIMES:
+        src = "runtime" if runtime else f"${RUNTIME_ENV}"
+        raise InputError(f"{src} {name!r}: the face models' runtime is one of {RUNTIMES}")
+    if name == "auto":
+        return "litert" if litert_available() else "opencv"
+    if name == "litert" and not litert_available():
+        raise InputError(
+            "face models' runtime 'litert' asked for, but ai_edge_litert is not installed"
+            " (pip install ai-edge-litert)"
+        )
+    return name
+
+
+class _OpenCVNet:
+    """A TFLite model run by OpenCV's dnn: ``run(image, size, scale, mean)`` -> its
+    outputs by name (``blobFromImage``: resized, RGB, ``(x - mean) * scale``, NCHW)."""
+
+    def __init__(self, path: str) -> None:
+        self.net = cv2.dnn.readNetFromTFLite(path)
+        self.names = list(self.net.getUnconnectedOutLayersNames())
+
+    def run(
+        self, image: NDArray[np.uint8], size: int, scale: float, mean: float
+    ) -> dict[str, NDArray[np.float32]]:
+        blob = cv2.dnn.blobFromImage(image, scale, (size, size), (mean, mean, mean), swapRB=True)
+        self.net.setInput(blob)
+        return dict(zip(self.names, self.net.forward(self.names), strict=True))
+
+
+_litert_built = False  # LiteRT prints one INFO line when its first interpreter is built
+
+
+@contextmanager
+def _stderr_silenced(silence: bool) -> Iterator[None]:
+    """File descriptor 2 pointed at /dev/null meanwhile (when ``silence``)."""
+    try:
+        saved = os.dup(2) if silence else -1
+    except OSError:  # no stderr to silence
+        saved = -1
+    if saved < 0:
+        yield
+        return
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        sys.stderr.flush()  # (what Python holds goes out before, not into /dev/null)
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+
+
+class _LiteRTNet:
+    """The same model run by LiteRT (XNNPACK, one thread): the same ``run`` (NHWC)."""
+
+    def __init__(self, path: str) -> None:
+        global _litert_built
+        from ai_edge_litert.interpreter import Interpreter
+
+        # "INFO: Created TensorFlow Lite XNNPACK delegate for CPU." goes to stderr on
+        # the first interpreter's allocation (a TFLite log with no switch): library
+        # code does not print, so stderr is silenced for that moment only
+        with _stderr_silenced(not _litert_built):
+            self.it = Interpreter(model_path=path, num_threads=1)
+            self.it.allocate_tensors()
+        _litert_built = True
+        inp = self.it.get_input_details()[0]
+        self.input = int(inp["index"])
+        self.input_size = int(inp["shape"][1])
+        self.outputs = {d["name"]: int(d["index"]) for d in self.it.get_output_details()}
+
+    def run(
+        self, image: NDArray[np.uint8], size: int, scale: float, mean: float
+    ) -> dict[str, NDArray[np.float32]]:
+        if image.shape[0] != size or image.shape[1] != size:
+            image = cv2.resize(image, (size, size), interpolation=cv2.INTER_LINEAR)
+        # BGR -> RGB, (x - mean) * scale in float32, as blobFromImage does, written
+        # into the input tensor itself (its view is dropped before invoke, which
+        # refuses to run while one is held)
+        rgb = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+        x = self.it.tensor(self.input)()[0]
+        if mean:
+            np.subtract(rgb, np.float32(mean), out=x, dtype=np.float32)
+            x *= np.float32(scale)
+        else:
+            np.multiply(rgb, np.float32(scale), out=x, dtype=np.float32)
+        del x
+        self.it.invoke()
+        return {n: self.it.get_tensor(i) for n, i in self.outputs.items()}
+
+
+class FaceModels:
+    """The two networks, loaded once (``models_dir``: the model folder; ``runtime``:
+    one of :data:`RUNTIMES`, default ``$STEREODIST_FACE_RUNTIME`` or ``auto``)."""
+
+    def __init__(self, models_dir: str | None = None, *, runtime: str | None = None) -> None:
         from stereodist.models import model_path
 
-        self.detector = cv2.dnn.readNetFromTFLite(
-            str(model_path("face_detection_short_range.tflite", models_dir))
-        )
-        self.landmarker = cv2.dnn.readNetFromTFLite(
-            str(model_path("face_landmark.tflite", models_dir))
-        )
-        self._det_out = list(self.detector.getUnconnectedOutLayersNames())
-        self._lm_out = list(self.landmarker.getUnconnectedOutLayersNames())
+        self.runtime = choose_runtime(runtime)
+        net = _LiteRTNet if self.runtime == "litert" else _OpenCVNet
+        self.detector = net(str(model_path("face_detection_short_range.tflite", models_dir)))
+        self.landmarker = net(str(model_path("face_landmark.tflite", models_dir)))
 
     def detect(self, image: NDArray[np.uint8], *, min_score: float = 0.5) -> FaceCrop | None:
         """The most confident face of a raw BGR view as a landmark crop, or None."""
@@ -111,11 +233,7 @@ class FaceModels:
             cv2.BORDER_CONSTANT,
             value=(0, 0, 0),
         )
-        blob = cv2.dnn.blobFromImage(
-            sq, 1 / 127.5, (DET_SIZE, DET_SIZE), (127.5, 127.5, 127.5), swapRB=True
-        )
-        self.detector.setInput(blob)
-        outs = dict(zip(self._det_out, self.detector.forward(self._det_out), strict=True))
+        outs = self.detector.run(sq, DET_SIZE, 1 / 127.5, 127.5)
         reg = outs["regressors"].reshape(-1, 16)
         score = _sigmoid(outs["classificators"].reshape(-1))
         i = int(np.argmax(score))
@@ -143,9 +261,7 @@ class FaceModels:
         patch = cv2.warpAffine(
             image, M, (LM_SIZE, LM_SIZE), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
         )
-        blob = cv2.dnn.blobFromImage(patch, 1 / 255.0, swapRB=True)
-        self.landmarker.setInput(blob)
-        outs = self.landmarker.forward(self._lm_out)
+        outs = list(self.landmarker.run(patch, LM_SIZE, 1 / 255.0, 0.0).values())
         lm = next(o for o in outs if o.size == 468 * 3).reshape(468, 3)[:, :2].astype(np.float64)
         flag = next(o for o in outs if o.size == 1)
         Minv = cv2.invertAffineTransform(M)
