@@ -45,26 +45,46 @@ def _run(target, frames, st):
 
 
 def test_a_taught_point_10_mm_off_is_caught_within_1_s(scene):
+    from stereodist.sim.drinking import DrinkingScene
     from stereodist.targets.fixed import FixedTarget
 
     st, start, _ = scene
-    m = np.array(start[0][2]["mouth"]["xyz_mm"])
-    good = FixedTarget.from_spec(f"{m[0]},{m[1]},{m[2]},sigma=0.3,check=face")
-    res = _run(good, start, st)
-    states = [o.extra["check"]["state"] for _, o in res]
-    assert "agree" in states and "disagree" not in states, states
-    assert not any(f[1].startswith("mouth:") for _, o in res for f in o.flags)
+    truth = start[0][2]
+    m = np.array(truth["mouth"]["xyz_mm"])
+    # the face's outward normal at the mouth (toward the rig), from the scene's surface
+    face = DrinkingScene().face
+    _, n = face.shade(face.lip_points()["mouth"][None], np.zeros(1, np.int64))
+    n = np.array(truth["head_pose"]["R"]) @ n[0]
+    n = -n / np.linalg.norm(n) if n @ m > 0 else n / np.linalg.norm(n)
+    # the right point, and the point a teaching disc gives (its card 1 mm in front of
+    # the lips): neither is flagged
+    for name, p in {"at the lips": m, "the disc's card": m + 1.0 * n}.items():
+        good = FixedTarget.from_spec(f"{p[0]},{p[1]},{p[2]},sigma=0.3,check=face")
+        res = _run(good, start, st)
+        states = [o.extra["check"]["state"] for _, o in res]
+        assert "agree" in states and "disagree" not in states, (name, states)
+        assert not any(f[1].startswith("mouth:") for _, o in res for f in o.flags)
     # the helmet slipped 10 mm: sideways (across the line of sight, the face's σ there
     # ~3 mm at this 56-63° view), down-forward and up-back (along the receding face:
     # σ ~5.5 mm along the difference, but outside the ± ellipsoid, which is thin across
-    # the face), caught on the first pair. Not caught: 10 mm along the camera's axis
-    # (0, 0, ±10): Mahalanobis 2.2-2.4 < 3.76 (docs/mouth.md, Limitations)
+    # the face), along the mouth's line of sight (inside the ellipsoid; 10 mm behind
+    # or in front of the lips' stereo depth along the taught point's ray), and 10 mm
+    # along the camera's axis away from the rig (4.3-5.2 mm behind the lips along the
+    # ray, σ 1.3-1.4 mm: the lips' depth σ 1.1 mm, no card's relief behind them; on
+    # main 9b25748's σ of 3.0-3.4 mm it was never caught), caught on the first pair.
+    # Not caught: 10 mm toward the rig, (0, 0, -10): 4.0-4.4 mm in front of the lips
+    # along the ray, where a correct disc's card (1 mm along the normal, 2 mm along this
+    # ray) and the normal's tilt error over the 8 mm lever (1.6 mm) allow it: 1.4-1.8σ
+    los = m / np.linalg.norm(m)
     firsts = {}
     for name, dv in {
         "+x": (10.0, 0.0, 0.0),
         "-x": (-10.0, 0.0, 0.0),
         "down-forward": (0.0, 7.07, 7.07),
         "up-back": (0.0, -7.07, -7.07),
+        "behind, on the line of sight": tuple(10.0 * los),
+        "in front, on the line of sight": tuple(-10.0 * los),
+        "away from the rig along the camera's axis": (0.0, 0.0, 10.0),
     }.items():
         off = m + np.array(dv)
         slipped = FixedTarget.from_spec(f"{off[0]},{off[1]},{off[2]},sigma=0.3,check=face")
@@ -74,6 +94,11 @@ def test_a_taught_point_10_mm_off_is_caught_within_1_s(scene):
         firsts[name] = next(o for t, o in res if t["t_left_s"] == caught[0])
     first = firsts["+x"]
     assert any("the face landmarks put the mouth" in r for _, r in first.flags)
+    # (10 mm along the line of sight is now outside the ellipsoid too, thinner along it
+    # with the lips' depth σ of 1.1 mm; along the camera's axis it is not: Mahalanobis
+    # 2.1-2.7, the line-of-sight test alone catches it)
+    behind = firsts["away from the rig along the camera's axis"]
+    assert any("behind the lips along its line of sight" in r for _, r in behind.flags)
     # the share of pairs where the check could speak is in every message
     share = res[-1][1].extra["check"]["available_share"]
     assert 0.5 <= share <= 1.0 and res[-1][1].extra["check"]["pairs"] == len(start)
@@ -124,3 +149,31 @@ def test_the_check_says_when_it_cannot_see(scene):
     late = [any("face check unavailable for" in x for _, x in o.flags) for o in out]
     assert late == [False, False, False, True]  # 0, 0.1, 0.2 s: not yet; 0.3 s: said
     assert out[-1].message["mouth_state"] is None  # unknown, not guessed
+
+
+def test_the_lips_depth_sigma_is_honest_and_small(scene):
+    """The σ of the lips' depth at the mouth (``extra["lip_depth_sigma_mm"]``, what
+    check=face's line-of-sight test uses) against the scene's exact face surface on
+    the reading's ray: the error within 2σ on every pair, and σ at most 1.5 mm at this
+    56-63° view (slope 0.55-0.66 px/px; the depth itself is 0.0-0.4 mm off). On main
+    9b25748 σ was 2.4-2.6 mm (2.5 x the slope), which kept a slip along the camera's
+    axis inside it."""
+    from stereodist.bench.face_generator import lip_depth_error
+    from stereodist.sim.drinking import DrinkingScene
+    from stereodist.targets.face_mouth import FaceMouthTarget
+
+    st, start, _ = scene
+    face = DrinkingScene().face
+    t = FaceMouthTarget()
+    got = []
+    for left, right, truth in start:
+        o = t.locate(left, right, st)[0]
+        if o.flags or o.xyz_mm is None:
+            continue
+        pose = (np.array(truth["head_pose"]["R"]), np.array(truth["head_pose"]["t_mm"]))
+        dz = lip_depth_error(st, face, pose, o.xyz_mm)
+        assert dz is not None
+        got.append((dz, o.extra["lip_depth_sigma_mm"]))
+    assert len(got) >= 6, got
+    assert all(abs(dz) <= 2 * s for dz, s in got), got
+    assert all(s <= 1.5 for _, s in got), got

@@ -204,6 +204,30 @@ def test_generator_faces_valid_distances_are_honest(coverage_rows):
     assert s["lips_confirmed_clean"] >= 0.9, s
 
 
+def test_the_lips_depth_sigma_is_honest_on_steep_faces(setup):
+    """The lips' depth at the mouth (check=face's line-of-sight test) on steep faces
+    (50-55°, outside the envelope; the drinking scene's mouth is seen at 56-63°)
+    against the exact surface on the reading's ray: within 2σ on every VALID reading.
+    The astronaut on a plane at 55°/-10° at 140 mm keeps the first pass's square-patch
+    matches (the refined surface does not hold together there): 2.85 mm off, which the
+    slanted patches' σ (1.0 x the slope: 0.95 mm, 3.0σ) would not cover; the square
+    patches' σ (2.5 x the slope: 2.2 mm) does."""
+    from stereodist.bench.face_generator import coverage
+
+    rig, _ = setup
+    rows = coverage(
+        rig,
+        photos=("astronaut",),
+        shapes=("plane", "ellipsoid"),
+        poses=((55.0, -10.0), (50.0, 0.0)),
+        distances_mm=(200.0, 160.0, 140.0),
+    )
+    got = [(r.lip_dz_mm, r.lip_dz_sigma_mm) for r in rows if r.valid and r.lip_dz_mm is not None]
+    assert len(got) >= 4, rows  # not vacuous (5 VALID of 12)
+    assert all(abs(dz) <= 2 * s for dz, s in got), got
+    assert any(abs(dz) > 2.0 for dz, _ in got), got  # the square-patch case is in it
+
+
 @pytest.mark.parametrize("z", [250.0, 150.0, 90.0])
 def test_occluders_10_to_30_mm_in_front_are_never_valid_far_off(setup, z):
     """A hand, a cup's printed side and a straw 10-30 mm in front of the lips (after
@@ -253,15 +277,47 @@ def test_occluders_after_a_steady_track_are_never_valid_far_off(setup):
             assert np.linalg.norm(o.xyz_mm - r.mouth) <= 2.0, (photo, z, kind, gap)
 
 
+@pytest.mark.parametrize("z", [180.0, 120.0])
+def test_a_hand_3_mm_in_front_does_not_move_a_valid_mouth(setup, z):
+    """A hand 3 mm in front of the lips (qian, after one clean pair) is within the
+    depth checks' 5 mm, but the landmark model puts the lips on the hand's texture,
+    6.4-6.8 mm up the face against its cheekbones and brows: that read VALID 10.4 mm
+    (180 mm) and 11.0 mm (120 mm) off, 3.6-4.1 of its σ along the error. Now: flagged
+    with the reason, or right within 2σ along its error (the coverage bound)."""
+    rig, st = setup
+    photo = (*_photos("qian"), "astronaut")[0]
+    if photo != "qian":
+        pytest.skip("the qian photo is not reachable (PyPI)")
+    face = make_face(photo)
+    m = np.array([20.0, 10.0, z])
+    t = FaceMouthTarget()
+    c = render_face(rig, face, m, seed=1)
+    assert not t.locate(c.left, c.right, st)[0].flags  # clean: seen (the history)
+    occ = occluder(rig, "hand", m, gap_mm=3.0, seed=3)
+    r = render_face(rig, face, m, occluders=(occ,), seed=2)
+    o = t.locate(r.left, r.right, st)[0]
+    assert o.xyz_mm is not None and o.cov_mm is not None
+    if o.flags:
+        assert "lips not visible" in o.flags[0][1], o.flags
+    else:
+        e = o.xyz_mm - r.mouth
+        u = e / np.linalg.norm(e)
+        assert np.linalg.norm(e) <= 2.0 * float(np.sqrt(u @ o.cov_mm @ u)), (z, e)
+
+
 def test_two_views_that_disagree_on_the_gap_give_no_number(setup):
-    """The astronaut (pink lips on pale skin) opened 20 mm at 150 mm: one view finds
-    the opening's lower edge 5-6 mm short (15.1 mm against the true 20.7), the other
-    does not (21.2). The gap is then unknown with the reason, not a wrong number (it
-    read 14.7 mm "open" when one view a pair was measured)."""
+    """The astronaut (pink lips on pale skin) opened 20 mm, approached from 250 to
+    150 mm (the opening bench's): at 150 mm the right view's landmark 0 sits in the
+    opening and its gap reads ~15 mm short, the left's is right. The gap is then
+    unknown with the reason, not a wrong number. (Before 24 Dec the same case from
+    scratch, seed 170, disagreed, 15.1 against 21.2 mm: one view's upper lip colour
+    was her skin's; both views now read 21.2 mm, the truth 20.7.)"""
     rig, st = setup
     face = make_face("astronaut", open_mm=20.0)
-    r = render_face(rig, face, (20.0, 10.0, 150.0), seed=170)
-    o = FaceMouthTarget().locate(r.left, r.right, st)[0]
+    t = FaceMouthTarget()
+    for z in (250.0, 150.0):
+        r = render_face(rig, face, (20.0, 10.0, z), seed=int(z + 20.0))
+        o = t.locate(r.left, r.right, st)[0]
     views = o.extra["gap_views_mm"]
     assert isinstance(views["left"], float) and isinstance(views["right"], float), views
     assert abs(views["left"] - views["right"]) > 2.0, views

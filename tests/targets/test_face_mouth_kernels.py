@@ -74,3 +74,29 @@ def test_quadratic_fit_is_exact_and_robust():
     few = fit_quadratic(x[8:16], y[8:16], 5 + 0.1 * x[8:16] - 0.2 * y[8:16])
     np.testing.assert_allclose(few.coef[3:], 0.0, atol=1e-12)
     np.testing.assert_allclose(few.predict(xq, yq), 5 + 0.1 * xq - 0.2 * yq, atol=1e-9)
+
+
+def test_map_windows_equal_the_maps_remapped_at_integer_pixels():
+    """map_windows_k against its readable reference, the two cv2.remap(INTER_NEAREST)
+    of the maps at integer pixels (border -1e6) that RectMaps.blocks ran before:
+    windows inside, across the edges and wholly outside."""
+    from stereodist.targets.face_mouth_kernels import map_windows_k
+
+    rng = np.random.default_rng(7)
+    mx = rng.uniform(-50, 700, (90, 120)).astype(np.float32)
+    my = rng.uniform(-50, 500, (90, 120)).astype(np.float32)
+    i = np.concatenate([rng.integers(-10, 85, 40), [-20, 95]]).astype(np.int64)
+    j = np.concatenate([rng.integers(-10, 115, 40), [130, -30]]).astype(np.int64)
+    K = len(i)
+    for h, w in ((7, 7), (13, 51)):
+        bx = np.empty((K * h, w), np.float32)
+        by = np.empty((K * h, w), np.float32)
+        map_windows_k(mx, my, i, j, h, w, bx, by)
+        qx = (j[:, None, None] + np.arange(w, dtype=np.float32)[None, None, :]).astype(np.float32)
+        qy = (i[:, None, None] + np.arange(h, dtype=np.float32)[None, :, None]).astype(np.float32)
+        qx = np.broadcast_to(qx, (K, h, w)).reshape(K * h, w)
+        qy = np.broadcast_to(qy, (K, h, w)).reshape(K * h, w)
+        kw = {"borderMode": cv2.BORDER_CONSTANT, "borderValue": -1e6}
+        assert np.array_equal(bx, cv2.remap(mx, qx, qy, cv2.INTER_NEAREST, **kw))
+        assert np.array_equal(by, cv2.remap(my, qx, qy, cv2.INTER_NEAREST, **kw))
+        assert (bx == -1e6).any() and (bx != -1e6).any()

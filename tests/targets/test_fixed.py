@@ -198,3 +198,88 @@ def test_the_ellipsoid_threshold_has_the_one_dimensional_tail():
 
     p = 2 * norm.sf(CHECK_K)
     assert CHECK_K_3D == pytest.approx(np.sqrt(chi2.isf(p, 3)), abs=0.005)
+
+
+def test_line_of_sight_offset_is_along_the_taught_points_own_ray():
+    """The taught point against the lips' tangent plane along its own line of sight:
+    the offset is exact for a plane, its σ the plane's depth σ, the taught point's σ
+    along the ray, and the tilt term along the normal, with the card's relief in front
+    of the lips only, divided by the cosine of the ray against it (a grazing ray sees a
+    normal offset long)."""
+    from stereodist.targets.fixed import (
+        CHECK_MAX_GRAZING_DEG,
+        CHECK_NORMAL_SIGMA_RAD,
+        CHECK_RELIEF_MM,
+        line_of_sight_offset,
+    )
+
+    lips = np.array([0.0, 0.0, 150.0])
+    n = np.array([0.0, -np.sin(np.radians(60.0)), -np.cos(np.radians(60.0))])  # 60° tilt
+    # a point 10 mm behind the lips on the mouth's own ray: +10, lever 0, no relief (a
+    # taught disc is in front of the lips, never behind them)
+    r, s = line_of_sight_offset(lips * (160 / 150), np.zeros((3, 3)), lips, n, 2.0)
+    assert r == pytest.approx(10.0)
+    assert s == pytest.approx(2.0)
+    # ... 10 mm in front: the card's relief along the normal, 2x along this 60° ray
+    r, s = line_of_sight_offset(lips * (140 / 150), np.zeros((3, 3)), lips, n, 2.0)
+    assert r == pytest.approx(-10.0)
+    assert s == pytest.approx(np.hypot(2.0, CHECK_RELIEF_MM / np.cos(np.radians(60.0))))
+    # another ray: exact against the plane (the hit point S solves n·(S - lips) = 0)
+    T = np.array([5.0, -8.0, 140.0])
+    r, s = line_of_sight_offset(T, np.eye(3) * 0.09, lips, n, 2.0)
+    u = T / np.linalg.norm(T)
+    hit = (n @ lips) / (n @ u) * u
+    assert n @ (hit - lips) == pytest.approx(0.0, abs=1e-9)
+    assert r == pytest.approx(np.linalg.norm(T) - np.linalg.norm(hit))
+    lever = np.linalg.norm(hit - lips)
+    cos_n = abs(n @ u)
+    relief = CHECK_RELIEF_MM if r < 0 else 0.0
+    want = np.sqrt(4.0 + 0.09 + (relief**2 + (CHECK_NORMAL_SIGMA_RAD * lever) ** 2) / cos_n**2)
+    assert s == pytest.approx(want)
+    # a ray grazing the plane says nothing
+    side = np.array([0.0, -np.sin(np.radians(89.0)), -np.cos(np.radians(89.0))])
+    assert CHECK_MAX_GRAZING_DEG < 89.0
+    assert line_of_sight_offset(lips, np.zeros((3, 3)), lips, side, 2.0) is None
+
+
+def _steep_face(offset):
+    """A face seen at 60° (the drinking scene's view): the landmark mouth's ± long
+    along the receding face (5 mm), 2 mm across, the lips' depth ±2 mm along the line
+    of sight; its tangent plane in ``extra``."""
+    lips = np.array([30.0, -50.0, 158.0])
+    v = lips / np.linalg.norm(lips)
+    n = -v * np.cos(np.radians(60.0)) + np.cross(v, [1.0, 0.0, 0.0]) * np.sin(np.radians(60.0))
+    n /= np.linalg.norm(n)
+    t1 = v - (v @ n) * n
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+    cov = 5.0**2 * np.outer(t1, t1) + 2.0**2 * np.outer(t2, t2) + 2.0**2 * np.outer(v, v)
+    face = Observation(
+        "face-mouth",
+        xyz_mm=lips.copy(),
+        cov_mm=cov,
+        extra={"lip_normal": n, "lip_depth_sigma_mm": 2.0},
+    )
+    return lips + offset(v, n, t1), face
+
+
+def test_cross_check_catches_a_slip_along_the_line_of_sight_at_a_steep_view():
+    """10 mm along the line of sight at a 60° view: inside the landmark mouth's ±
+    ellipsoid (long along the receding face), but 10 mm behind the lips along the
+    taught point's own ray, where only the lips' stereo depth (±2 mm) and a card's
+    thickness along the normal count. A taught point 1 mm in front of the lips (the
+    teaching disc's card) and one slid 5 mm along the face agree."""
+    from stereodist.targets.fixed import CHECK_K_3D
+
+    cov_t = np.eye(3) * 0.3**2
+    for sign in (1.0, -1.0):
+        taught, face = _steep_face(lambda v, n, t1, s=sign: s * 10.0 * v)
+        v = cross_check(taught, cov_t, face)
+        assert v.summary["mahalanobis"] < CHECK_K_3D  # the ellipsoid alone: agree
+        assert v.summary["state"] == "disagree", v.summary
+        assert "along its line of sight" in v.flag
+        assert ("behind" in v.flag) == (sign > 0)
+    for ok in (lambda v, n, t1: 1.0 * n, lambda v, n, t1: 5.0 * t1):
+        taught, face = _steep_face(ok)
+        v = cross_check(taught, cov_t, face)
+        assert v.summary["state"] == "agree", v.summary

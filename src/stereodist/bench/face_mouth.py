@@ -267,7 +267,7 @@ def accuracy_grid(
                 left, right = pair.left, pair.right
                 m = pair.truth["face"].points_L[0]
             o = target.locate(left, right, st)[0]
-            if o.xyz_mm is None:
+            if o.xyz_mm is None or o.cov_mm is None:  # no reading (both or none)
                 rows.append(GridRow(z, yaw, pitch, None, None, math.nan, False, o.note))
                 continue
             e = o.xyz_mm - m
@@ -292,44 +292,106 @@ def accuracy_grid(
     return rows
 
 
-def speed(rig: StereoRig, *, pairs: int = 60, models_dir: str | None = None) -> dict[str, float]:
+def speed(
+    rig: StereoRig,
+    *,
+    pairs: int = 60,
+    models_dir: str | None = None,
+    runtimes: tuple[str, ...] | None = None,
+    rounds: int = 5,
+) -> dict[str, Any]:
     """Pairs per second by CPU time (``time.process_time``: other processes on the
     machine do not count) of ``face-mouth`` (tracked crop, one OpenCV thread) on one
-    rendered head-on pair at 15 cm, against the same pairs' two landmark-model runs
-    alone; ``load``: the machine's 1-minute load average meanwhile."""
+    rendered head-on pair at 15 cm, per runtime of the face models (default: OpenCV's
+    dnn, and LiteRT when installed), the runtimes alternated in ``rounds`` chunks of
+    ``pairs`` pairs so both see the same machine load; medians over the rounds.
+
+    RETURNED VALUE
+        ``{"runtimes": {name: {"ms_per_pair", "pairs_per_s", "landmarks_ms" (both
+        views: crop warp, model, back to raw pixels), "model_ms" (the two forward
+        passes alone), "rest_ms" (locate less the landmarks)}}, "load": (1-minute load
+        average at the start and the end)}``; with two runtimes also ``"ratio"``
+        (OpenCV's ms per pair / LiteRT's).
+    """
     import os
 
     from stereodist.geometry.sparse_stereo import SparseStereo
+    from stereodist.targets.face_landmarks import LM_SIZE, FaceModels, litert_available
     from stereodist.targets.face_mouth import FaceMouthTarget
 
+    if runtimes is None:
+        runtimes = ("opencv", "litert") if litert_available() else ("opencv",)
+    load0 = os.getloadavg()[0]
     prev = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
         st = SparseStereo(rig)
-        t = FaceMouthTarget(models_dir=models_dir)
         left, right = render_face(rig, FaceScene((30.0, 15.0, 150.0)))
-        for _ in range(3):
-            t.locate(left, right, st)
-        t0 = time.process_time()
-        for _ in range(pairs):
-            t.locate(left, right, st)
-        full = (time.process_time() - t0) / pairs
-        crops = [t.crops["left"], t.crops["right"]]
-        assert crops[0] is not None and crops[1] is not None
-        t0 = time.process_time()
-        for _ in range(pairs):
-            t.models.landmarks(left, crops[0])
-            t.models.landmarks(right, crops[1])
-        lm = (time.process_time() - t0) / pairs
+        targets = {}
+        for r in runtimes:
+            t = FaceMouthTarget(models_dir=models_dir)
+            t.models = FaceModels(models_dir, runtime=r)
+            for _ in range(3):
+                t.locate(left, right, st)
+            targets[r] = t
+        times: dict[str, dict[str, list[float]]] = {
+            r: {"full": [], "lm": [], "model": []} for r in runtimes
+        }
+        for _ in range(rounds):
+            for r, t in targets.items():
+                t0 = time.process_time()
+                for _ in range(pairs):
+                    t.locate(left, right, st)
+                times[r]["full"].append((time.process_time() - t0) / pairs)
+                crops = [t.crops["left"], t.crops["right"]]
+                assert crops[0] is not None and crops[1] is not None
+                t0 = time.process_time()
+                for _ in range(pairs):
+                    t.models.landmarks(left, crops[0])
+                    t.models.landmarks(right, crops[1])
+                times[r]["lm"].append((time.process_time() - t0) / pairs)
+                patches = [
+                    cv2.warpAffine(img, c.affine(), (LM_SIZE, LM_SIZE))
+                    for img, c in ((left, crops[0]), (right, crops[1]))
+                ]
+                t0 = time.process_time()
+                for _ in range(pairs):
+                    for p in patches:
+                        t.models.landmarker.run(p, LM_SIZE, 1 / 255.0, 0.0)
+                times[r]["model"].append((time.process_time() - t0) / pairs)
     finally:
         cv2.setNumThreads(prev)
-    return {
-        "pairs_per_s": 1.0 / full,
-        "ms_per_pair": 1000 * full,
-        "landmarks_only_ms": 1000 * lm,
-        "overhead_ratio": full / lm,
-        "load": os.getloadavg()[0],
-    }
+    out: dict[str, Any] = {"runtimes": {}, "load": (load0, os.getloadavg()[0])}
+    for r, tm in times.items():
+        full, lm, model = (float(np.median(tm[k])) for k in ("full", "lm", "model"))
+        out["runtimes"][r] = {
+            "ms_per_pair": 1000 * full,
+            "pairs_per_s": 1.0 / full,
+            "landmarks_ms": 1000 * lm,
+            "model_ms": 1000 * model,
+            "rest_ms": 1000 * (full - lm),
+        }
+    if len(times) == 2 and "opencv" in times and "litert" in times:
+        rt = out["runtimes"]
+        out["ratio"] = rt["opencv"]["ms_per_pair"] / rt["litert"]["ms_per_pair"]
+    return out
+
+
+def speed_report(s: dict[str, Any]) -> str:
+    """The lines :func:`main` prints for :func:`speed`'s result."""
+    lines = []
+    for r, v in s["runtimes"].items():
+        lines.append(
+            f"face-mouth, runtime {r}: {v['pairs_per_s']:.1f} pairs/s by CPU time"
+            f" ({v['ms_per_pair']:.2f} ms per pair, one thread): landmarks of both views"
+            f" {v['landmarks_ms']:.2f} ms (the two forward passes {v['model_ms']:.2f} ms),"
+            f" the rest {v['rest_ms']:.2f} ms"
+        )
+    if "ratio" in s:
+        lines.append(f"LiteRT / OpenCV dnn, same run: {s['ratio']:.2f}x the pairs per second")
+    lo, hi = s["load"]
+    lines.append(f"(medians of alternated rounds; load average {lo:.1f} -> {hi:.1f})")
+    return "\n".join(lines)
 
 
 def grid_table(rows: list[GridRow]) -> str:
@@ -412,8 +474,9 @@ def main(argv: list[str] | None = None) -> None:  # pragma: no cover - a benchma
         prog="python -m stereodist.bench.face_mouth",
         description="face-mouth on a rendered astronaut face: the accuracy grid (yaw 0-50°,"
         " pitch 30/50°, 80-250 mm) against the exact truth, then the speed (CPU time per"
-        " pair of FaceMouthTarget.locate on one thread, tracked, against the two"
-        " landmark-model runs alone); or the occlusion table.",
+        " pair of FaceMouthTarget.locate on one thread, tracked, per runtime of the face"
+        " models: OpenCV's dnn and LiteRT when installed, alternated; the landmarks and"
+        " the two forward passes alone); or the occlusion table.",
     )
     ap.add_argument(
         "surface",
@@ -423,7 +486,9 @@ def main(argv: list[str] | None = None) -> None:  # pragma: no cover - a benchma
         help="curved: the simulator's curved face (hand-marked mouth); flat: the photo on a"
         " plane (the model's own mouth); occlusion: a 40 mm square in front of the lips",
     )
-    ap.add_argument("--pairs", type=int, default=60, help="pairs timed for the speed (60)")
+    ap.add_argument(
+        "--pairs", type=int, default=60, help="pairs per round timed for the speed (60, 5 rounds)"
+    )
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--no-speed", action="store_true", help="the grid only")
     g.add_argument("--speed-only", action="store_true", help="the speed only")
@@ -443,12 +508,7 @@ def main(argv: list[str] | None = None) -> None:  # pragma: no cover - a benchma
         print(grid_table(rows), flush=True)
     if a.no_speed:
         return
-    s = speed(rig, pairs=a.pairs)
-    print(
-        f"\nface-mouth: {s['pairs_per_s']:.1f} pairs/s by CPU time ({s['ms_per_pair']:.1f} ms"
-        f" per pair, one thread, load {s['load']:.1f}); the landmark-model runs alone:"
-        f" {s['landmarks_only_ms']:.1f} ms (target / models = {s['overhead_ratio']:.2f})"
-    )
+    print("\n" + speed_report(speed(rig, pairs=a.pairs)))
 
 
 if __name__ == "__main__":  # pragma: no cover

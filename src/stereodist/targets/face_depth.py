@@ -40,7 +40,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from stereodist.targets.face_mouth_kernels import ncc_rows
+from stereodist.targets.face_fit_kernels import fit_quadratic_k
+from stereodist.targets.face_mouth_kernels import map_windows_k, ncc_rows
 
 # reference landmarks of MediaPipe's FaceMesh, chosen on four frontal photos by their
 # distance from the mouth centre in mouth widths (corner to corner), spread evenly,
@@ -54,6 +55,9 @@ REFERENCE = NEAR + FAR + UPPER
 # through the face around the mouth misses its relief (folds, chin) by a few mm
 SMOOTH_MM = 3.0
 SMOOTH_PX = 1.2  # ... and at least this (px: the matching noise far away, 4 mm at 25 cm)
+# the slant a patch is sampled along is cut at this (px/px, each axis): beyond it the
+# match keeps a square patch's bias for the rest (docs/mouth.md, "The lips' depth σ")
+SLANT_CLIP = 0.6
 
 
 class RectMaps:
@@ -96,16 +100,11 @@ class RectMaps:
         i = np.asarray(y0, np.int64) + self.margin
         j = np.asarray(x0, np.int64) + self.margin
         ok = (i >= 0) & (j >= 0) & (i + h <= mx.shape[0]) & (j + w <= mx.shape[1])
-        # the maps at the blocks' integer pixels, by remapping the maps themselves
-        # (exact at integer positions; much cheaper than fancy indexing)
-        qx = (j[:, None, None] + np.arange(w, dtype=np.float32)[None, None, :]).astype(np.float32)
-        qy = (i[:, None, None] + np.arange(h, dtype=np.float32)[None, :, None]).astype(np.float32)
-        qx = np.broadcast_to(qx, (K, h, w)).reshape(K * h, w)
-        qy = np.broadcast_to(qy, (K, h, w)).reshape(K * h, w)
-        bx = cv2.remap(mx, qx, qy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
-                       borderValue=-1e6)  # fmt: skip
-        by = cv2.remap(my, qx, qy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
-                       borderValue=-1e6)  # fmt: skip
+        # the maps at the blocks' integer pixels: their windows, copied (one compiled
+        # call; border -1e6, as remapping the maps at integer positions gave)
+        bx = np.empty((K * h, w), np.float32)
+        by = np.empty((K * h, w), np.float32)
+        map_windows_k(mx, my, i, j, h, w, bx, by)
         out = cv2.remap(image, bx, by, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
         if out.ndim == 3:
             out = cv2.cvtColor(out, cv2.COLOR_BGR2GRAY)
@@ -195,8 +194,8 @@ def match_points(
     if slope is None:
         patches, ok_a = maps.blocks(src, src_side, xs - radius, ys - radius, P, P)
     else:
-        gx = np.clip(np.nan_to_num(slope[:, 0]), -0.6, 0.6)[:, None, None]
-        gy = np.clip(np.nan_to_num(slope[:, 1]), -0.6, 0.6)[:, None, None]
+        gx = np.clip(np.nan_to_num(slope[:, 0]), -SLANT_CLIP, SLANT_CLIP)[:, None, None]
+        gy = np.clip(np.nan_to_num(slope[:, 1]), -SLANT_CLIP, SLANT_CLIP)[:, None, None]
         jj = np.arange(-radius, radius + 1, dtype=np.float64)[None, None, :]
         ii = np.arange(-radius, radius + 1, dtype=np.float64)[None, :, None]
         if src_side == "left":  # j = (1 - gx) dx - gy i  =>  dx = (j + gy i) / (1 - gx)
@@ -251,36 +250,19 @@ def fit_quadratic(
     points extrapolate badly): ordinary least squares, then ``passes`` re-weightings
     with Tukey's biweight at 4.7 x the robust scale (1.4826 MAD, at least
     ``floor_px``); inliers: within 3 x that scale, or within ``inlier_px`` when
-    given (an absolute tolerance: scattered residuals must not widen it)."""
-    x = np.asarray(x, np.float64)
-    y = np.asarray(y, np.float64)
-    d = np.asarray(d, np.float64)
-    ox, oy = float(x.mean()), float(y.mean())
-    s = max(float(np.hypot(x - ox, y - oy).max()), 1.0)
-    u, v = (x - ox) / s, (y - oy) / s
-    A = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], -1)
-    wgt = np.ones(len(d))
-    coef = np.zeros(6)
-    scale = floor_px
-    k = 6 if len(d) >= min_quadratic else 3
-    Ak = A[:, :k]
-    for _ in range(passes + 1):
-        # weighted normal equations (6 x 6; a tiny ridge keeps a degenerate set solvable)
-        M = Ak.T @ (Ak * wgt[:, None]) + 1e-9 * np.eye(k)
-        try:
-            coef[:k] = np.linalg.solve(M, Ak.T @ (wgt * d))
-        except np.linalg.LinAlgError:
-            break
-        r = d - Ak @ coef[:k]
-        scale = max(1.4826 * float(np.median(np.abs(r - np.median(r)))), floor_px)
-        t = r / (4.685 * scale)
-        wgt = np.where(np.abs(t) < 1, (1 - t * t) ** 2, 0.0)
-        if wgt.sum() < 4:
-            break
-    r = d - A @ coef
-    inl = np.abs(r) <= (3 * scale if inlier_px is None else inlier_px)
-    rms = float(np.sqrt(np.mean(r[inl] ** 2))) if inl.any() else math.inf
-    return Quadratic(coef, (ox, oy), s, rms, inl)
+    given (an absolute tolerance: scattered residuals must not widen it). Compiled
+    (:func:`.face_fit_kernels.fit_quadratic_k`; its readable numpy reference is in
+    tests/targets/test_face_fit_kernels.py)."""
+    coef, origin, scale, rms, inl = fit_quadratic_k(
+        np.asarray(x, np.float64),
+        np.asarray(y, np.float64),
+        np.asarray(d, np.float64),
+        floor_px,
+        passes,
+        min_quadratic,
+        -1.0 if inlier_px is None else inlier_px,
+    )
+    return Quadratic(coef, origin, scale, rms, inl)
 
 
 @dataclass(frozen=True)

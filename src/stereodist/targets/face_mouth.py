@@ -40,7 +40,7 @@ MediaPipe's own models (Apache-2.0, installed by ``stereodist models install``, 
    tangent plane at the mouth); the two views must agree (``GAP_AGREE_MM`` or 3 σ),
    else it is unknown (``extra["gap_from"]``: ``views disagree ...``); with no opening
    in either view the landmarks' own gap (13-14), σ ``GAP_SIGMA_CROP_PX`` crop pixels
-   per view (:func:`_mouth_gap`); the tilt's share on top; and
+   per view (:func:`_mouth_gap`); the tangent plane's pitch error in the σ; and
    ``open`` / ``closed`` with hysteresis (open at >= ``OPEN_MM``, closed at <=
    ``CLOSED_MM``, else unchanged; unknown while the lips are not seen). They are
    top-level fields of the measurement message (``Observation.message``).
@@ -66,8 +66,10 @@ from numpy.typing import NDArray
 
 from stereodist.targets.base import DEGRADED, ImageNeeds, Observation, register
 from stereodist.targets.face_depth import (
+    FAR,
     NEAR,
     REFERENCE,
+    SLANT_CLIP,
     Continuity,
     RectMaps,
     continuity,
@@ -82,7 +84,13 @@ from stereodist.targets.face_landmarks import (
     FaceModels,
     crop_from_points,
 )
-from stereodist.targets.face_open import MouthState, gap_on_plane, measure_opening
+from stereodist.targets.face_open import (
+    MouthState,
+    gap_on_plane,
+    gap_pitch_sigma,
+    measure_opening,
+)
+from stereodist.targets.face_small import median
 
 # Lip landmarks of MediaPipe's FaceMesh: upper/lower lip outer midline (0, 17), inner
 # midline (13, 14), outer corners (61, 291), inner corners (78, 308). Symmetric, so
@@ -96,6 +104,7 @@ MOUTH = (0, 13, 14, 17, 61, 78, 291, 308)
 # stayed within 0.1 px of the hand-marked mouth there
 MOUTH_CENTRE = (13, 14)
 CENTRE_AT = [MOUTH.index(i) for i in MOUTH_CENTRE]  # their positions in MOUTH
+LIPS_AND_REFERENCE = np.array(MOUTH + REFERENCE)  # the landmarks matched each pair
 INNER = (1, 2)  # positions of 13 (upper inner) and 14 (lower inner) in MOUTH
 RECROP = 0.05  # a carried crop off by more (size ratio, centre / size): run the model again
 # the landmark model's per-view error, in pixels of its 192x192 crop:
@@ -103,14 +112,23 @@ RECROP = 0.05  # a carried crop off by more (size ratio, centre / size): run the
 SIGMA0_CROP_PX = 2.2
 SIGMA_YAW_CROP_PX = 14.0
 SIGMA_NCC_PX = 0.3  # disparity σ of a stereo-matched lip point (px) ...
-# ... and what a slant leaves after the compensation: SLANT_SIGMA x the disparity's
-# slope (px per px; 0.4 at 8 cm and 40°: ~1 px), measured on slanted planes
-SLANT_SIGMA = 2.5
+# ... and what a slant leaves: SLANT_SIGMA x the disparity's slope (px per px; 0.6 at
+# the drinking scene's 60° view) for a patch sampled along the slant (the refined
+# pass), UNSLANTED_SIGMA x it for the first pass's square patches (kept where the
+# refined surface does not hold together). Measured against the generator's exact
+# depth (docs/mouth.md, "The lips' depth σ"): slanted, the mouth centre's points
+# 13/14 were at most 0.3 px + 0.76 x the slope off; square, 2.3 px at 0.63 (the
+# astronaut on a plane at 55°/-10°, 140 mm), where 2.5 x the slope was set from. A
+# slope beyond the patches' slant (face_depth.SLANT_CLIP) adds the square patches' term
+# for the rest
+SLANT_SIGMA = 1.0
+UNSLANTED_SIGMA = 2.5
+LR_SLANT = 2.5  # the two views' matches agree within 3 x hypot(σ, LR_SLANT x slope)
 RELIEF_MM = 2.5  # depth σ of a lip point taken from the face's surface around the mouth
 TOL_MM = 5.0  # a lip point is seen within this of the face's surface (mm)
 GAP_SIGMA_PX = 1.0  # per-view σ of the inner-lip gap measured in the image, px
 GAP_SIGMA_CROP_PX = 1.5  # ... of the landmarks' gap (no opening seen), crop pixels
-GAP_TILT_SHARE = 0.1  # the tangent plane's error: this share of gap x tan(tilt)
+GAP_PITCH_RAD = math.radians(4.0)  # the tangent plane's normal: its pitch error's σ
 GAP_AGREE_MM = 2.0  # the two views' gaps agree within this (mm) or 3 of their σ
 OPEN_MM = 8.0  # the mouth turns "open" at this inner-lip gap or more ...
 CLOSED_MM = 5.0  # ... and "closed" at this or less (hysteresis between)
@@ -118,12 +136,16 @@ STATE_FORGET_PAIRS = 15  # the state is forgotten after this many pairs without 
 SEEN_FORGET_PAIRS = 60  # the last seen lips are forgotten after this many pairs
 LR_TOL_PX = 1.0  # the two views' matches of a lip point agree within this (px) or 3 σ
 ONE_VIEW_NCC = 0.95  # the least NCC peak of a lip point matched from one view only
+# the mouth centre's move on the face (against the cheekbones and brows, UPPER, in the
+# image) per pair the check believes (mm): the landmark model puts lips on an occluder
+# that covers them (a hand 3 mm in front: 6.6-7.0 mm up the face; clean pairs 0.04-4.3)
+SHIFT_MM = 5.0
 FACE_STEP_MM = 5.0  # the face's depth change per pair the jump check believes
 MOUTH_FIELDS = ("mouth_open_mm", "mouth_open_sigma_mm", "mouth_state")
 
 
 def _radius(scale: float, k: float, lo: int, hi: int) -> int:
-    return int(np.clip(round(k * scale), lo, hi))
+    return min(max(round(k * scale), lo), hi)
 
 
 @register(
@@ -157,6 +179,7 @@ class FaceMouthTarget:
         tol_mm: float = TOL_MM,
         sigma_ncc_px: float = SIGMA_NCC_PX,
     ) -> None:
+        from stereodist.targets.face_fit_kernels import warm_kernels as warm_fit
         from stereodist.targets.face_mouth_kernels import warm_kernels
 
         self.name = name
@@ -182,10 +205,14 @@ class FaceMouthTarget:
         # the last pair where the lips were seen: the matched disparities of the lips
         # and the references (left view; NaN: not matched), the crop scale, pairs since
         self._seen: tuple[NDArray[np.float64], float, int] | None = None
+        # ... and there the mouth centre's and the UPPER references' landmarks
+        # (rectified px, the two views' mean)
+        self._seen_px: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         self.state = MouthState(
             open_mm=OPEN_MM, closed_mm=CLOSED_MM, forget_pairs=STATE_FORGET_PAIRS
         )
         warm_kernels()
+        warm_fit()
 
     @classmethod
     def from_spec(cls, arg: str | None, **options: Any) -> FaceMouthTarget:
@@ -200,6 +227,7 @@ class FaceMouthTarget:
         self._crop = {"left": None, "right": None}
         self._track = None
         self._seen = None
+        self._seen_px = None
 
     @property
     def crops(self) -> dict[str, FaceCrop | None]:
@@ -268,10 +296,17 @@ class FaceMouthTarget:
         every lip point, references)``."""
         n = len(v.rl)
         pts = np.concatenate([v.rl, v.ref])
+        k = len(pts)
+        rr = v.rr
         w_on = max(self.tol_mm / mm_per_px + 3.0, 3.0 + 0.05 * d_typ) + extra_px
+        # the guide at the lips and references, and at the right lips' left x (each
+        # surface call serves both views' points: the same numbers, fewer calls)
+        g = guide.predict(np.r_[pts[:, 0], rr[:, 0] + d_typ], np.r_[pts[:, 1], rr[:, 1]])
+        xr_l = rr[:, 0] + g[k:]  # right points, left x
+        slope = surface_slope(guide, np.r_[pts[:, 0], xr_l], np.r_[pts[:, 1], rr[:, 1]])
         m2 = match_points(
-            v.gl, v.gr, v.maps, "left", pts, guide.predict(pts[:, 0], pts[:, 1]),
-            radius=v.radius, window_px=w_on, slope=surface_slope(guide, pts[:, 0], pts[:, 1]),
+            v.gl, v.gr, v.maps, "left", pts, g[:k],
+            radius=v.radius, window_px=w_on, slope=slope[:k],
         )  # fmt: skip
         mA, mR = m2.part(slice(0, n)), m2.part(slice(n, None))
         cont = continuity(mR, mA, mm_per_px=mm_per_px, min_ncc=self.min_ncc)
@@ -279,11 +314,9 @@ class FaceMouthTarget:
         # and the two views' matches checked against each other (a patch that holds
         # an occluder's edge matches off; the other view's patch, seen past the
         # occluder at another angle, does not agree)
-        rr = v.rr
-        xr_l = rr[:, 0] + guide.predict(rr[:, 0] + d_typ, rr[:, 1])  # right points, left x
         mB = match_points(
             v.gr, v.gl, v.maps, "right", rr, guide.predict(xr_l, rr[:, 1]),
-            radius=v.radius, window_px=w_on, slope=surface_slope(guide, xr_l, rr[:, 1]),
+            radius=v.radius, window_px=w_on, slope=slope[k:],
         )  # fmt: skip
         return cont, mA, mB, mR
 
@@ -313,7 +346,7 @@ class FaceMouthTarget:
             # (the same direction and at least half the crop's change, in log ratio:
             # disparity carries the rectification's offset, so not the exact ratio)
             ls = math.log(scale / sc0)
-            med = float(np.median(ratio)) if len(ratio) >= 3 else math.nan
+            med = median(ratio) if len(ratio) >= 3 else math.nan
             ld = math.log(med) if med > 0 else ls
             if ld * ls > 0 and abs(ld) >= 0.5 * abs(ls):
                 return None
@@ -322,7 +355,7 @@ class FaceMouthTarget:
         upper = ref_c[len(NEAR) :]
         upper = upper[np.isfinite(upper)]
         if len(upper) >= 3:
-            face = float(np.median(upper))
+            face = median(upper)
         else:
             allc = ref_c[np.isfinite(ref_c)]
             if len(allc) < 3:
@@ -351,9 +384,8 @@ class FaceMouthTarget:
         if pl is None or pr is None:
             o.note = f"no face in the {'left' if pl is None else 'right'} view"
             return self._no_reading(o)
-        idx = list(MOUTH) + list(REFERENCE)
-        rl_all = stereo.rectify_left(pl[idx])
-        rr_all = stereo.rectify_right(pr[idx])
+        rl_all = stereo.rectify_left(pl[LIPS_AND_REFERENCE])
+        rr_all = stereo.rectify_right(pr[LIPS_AND_REFERENCE])
         n = len(MOUTH)
         rl, rr = rl_all[:n], rr_all[:n]
         d_lm_all = rl_all[:, 0] - rr_all[:, 0]
@@ -362,7 +394,7 @@ class FaceMouthTarget:
             o.note = "lip landmarks do not triangulate in front of the rig"
             return self._no_reading(o)
         crops = [c for c in (self._crop["left"], self._crop["right"]) if c is not None]
-        scale = float(np.mean([c.size for c in crops])) / LM_SIZE  # raw px per crop px
+        scale = sum(c.size for c in crops) / len(crops) / LM_SIZE  # raw px per crop px
         if self._maps_for is not stereo:
             self._maps, self._maps_for = RectMaps(stereo), stereo
         maps = self._maps
@@ -373,14 +405,14 @@ class FaceMouthTarget:
         r_lip = _radius(scale, 3.0, 5, 12)
         vw = _Views(gl, gr, maps, rl, rr, rl_all[n:], r_lip)
         lip_c = rl.mean(0)
-        d_lm_c = float(np.median(d_lm))
+        d_lm_c = median(d_lm)
         cont = mA = mB = mR = None
         tr = self._track
         if tr is not None and abs(scale / tr[3] - 1) < 0.1:
             # tracked: last pair's surface, moved with the lips in the image and in
             # disparity (the landmarks' own change), guides the refined pass at once
             guide = _Moved(tr[0], lip_c - tr[1], d_lm_c - tr[2])
-            d_typ = float(np.median(guide.predict(rl[:, 0], rl[:, 1])))
+            d_typ = median(guide.predict(rl[:, 0], rl[:, 1]))
             mm_per_px = f * B / max(d_typ, 1e-3) ** 2
             got = self._refine(vw, guide, d_typ, mm_per_px, extra_px=2.0)
             if got[0].continuous:
@@ -393,7 +425,7 @@ class FaceMouthTarget:
             w_lip = 8.0 + 8.0 * scale
             mA = match_points(gl, gr, maps, "left", rl, d_lm, radius=r_lip, window_px=w_lip)
             good = mA.d[(mA.peak >= self.min_ncc) & np.isfinite(mA.d)]
-            d_typ = float(np.median(good)) if len(good) else float(np.median(d_lm))
+            d_typ = median(good) if len(good) else median(d_lm)
             mR = match_points(
                 gl, gr, maps, "left", rl_all[n:], np.full(len(REFERENCE), d_typ),
                 radius=_radius(scale, 2.0, 4, 7), window_px=6.0 + 0.15 * d_typ,
@@ -416,19 +448,26 @@ class FaceMouthTarget:
             else None
         )
         okA = (mA.peak >= self.min_ncc) & (np.abs(cont.residual_mm) <= self.tol_mm)
+        # the surface's disparity at the left lip patches and at the right ones carried
+        # to the left view, once for the checks below (None: no surface)
+        sA = sB = None
+        if cont.surface is not None:
+            sA = cont.surface.predict(mA.x, mA.y)
+            if mB is not None:
+                sB = cont.surface.predict(mB.x + mB.d, mB.y)
         if mB is not None:
-            resB = _residual_other_view(cont, mB, mm_per_px)
+            resB = _residual_other_view(mB, sB, mm_per_px)
             okB = (mB.peak >= self.min_ncc) & (np.abs(resB) <= self.tol_mm)
             # both views matched: they must agree once carried to one point along the
             # surface (the disparity less the surface's at each view's patch centre)
-            lr = _lr_disagreement(cont, mA, mB)
+            lr = _lr_disagreement(mA, mB, sA, sB)
             o.extra["lips_lr_px"] = np.round(np.nan_to_num(lr, nan=99.0), 2)
             # (within 1.5 px, or 3 of a slanted match's σ: the slant compensation's
             # residual differs between the two views' patches)
             tol = np.full(n, LR_TOL_PX)
             if cont.surface is not None:
                 sl = np.hypot(*surface_slope(cont.surface, mA.x, mA.y).T)
-                tol = np.maximum(tol, 3.0 * np.hypot(self.sigma_ncc_px, SLANT_SIGMA * sl))
+                tol = np.maximum(tol, 3.0 * np.hypot(self.sigma_ncc_px, LR_SLANT * sl))
             bad = okA & okB & (np.abs(lr) > tol)
             # a point seen by one view only (the other's patch is occluded: a straw
             # in front of it from that side) needs a clean match of its own: a patch
@@ -443,14 +482,32 @@ class FaceMouthTarget:
         # ring around them makes this pair's surface its own, but the lips' matched
         # depth jumps by its gap while the face above the mouth stays
         ref_ok = np.isfinite(mR.d) & (mR.peak >= self.min_ncc)
-        d_all = np.concatenate([np.where(okA, mA.d, np.nan), np.where(ref_ok, mR.d, np.nan)])
+        d_lips = _lips_now(mA, mB, okA, okB, sA, sB)
+        d_all = np.concatenate([d_lips, np.where(ref_ok, mR.d, np.nan)])
         jump = self._off_last_seen(d_all, scale, mm_per_px)
         if jump is not None:
             ok &= ~(np.abs(jump) > self.tol_mm)  # a point not matched now stays as it is
             o.extra["lips_jump_mm"] = np.round(np.nan_to_num(jump, nan=99.0), 1)
+        # where the landmarks put the mouth on the face against the last seen pair: a
+        # hand within tol_mm of the lips passes the depth checks, but the model puts
+        # its lips on the hand's texture (3 mm in front, qian at 180 and 120 mm: 6.6-7
+        # mm up the face, read VALID 10.4 and 11.0 mm off)
+        mid_px = 0.5 * (rl_all + rr_all)
+        cen_px, up_px = mid_px[CENTRE_AT].mean(0), mid_px[n + len(NEAR) + len(FAR) :]
+        shift, moved = None, False
+        # (not across a move in depth, where the jump check has no history either: the
+        # references' parallax against the lips moved the mouth by more at 250 -> 80 mm
+        # and cost 19 of the coverage bench's 186 VALID readings)
+        if jump is not None and self._seen_px is not None and self._seen is not None:
+            shift = _mouth_shift_px(*self._seen_px, cen_px, up_px) * B / max(d_typ, 1e-3)
+            o.extra["mouth_shift_mm"] = round(shift, 2)
+            moved = shift > SHIFT_MM * (self._seen[2] + 1)
+            if moved:
+                ok[:] = False
         share = float(ok.mean())
         seen = share >= self.min_visible
         if seen:
+            self._seen_px = (cen_px, up_px)
             keep = d_all
             if self._seen is not None:  # points not matched now keep their last value
                 keep = np.where(np.isfinite(keep), keep, self._seen[0])
@@ -462,8 +519,8 @@ class FaceMouthTarget:
         ref_ok = np.isfinite(mR.d) & (mR.peak >= self.min_ncc)
         off = mR.d[ref_ok] - d_lm_all[n:][ref_ok]
         if len(off) >= 3:
-            off_med = float(np.median(off))
-            off_sig = max(1.4826 * float(np.median(np.abs(off - off_med))), 1.0 * scale)
+            off_med = median(off)
+            off_sig = max(1.4826 * median(np.abs(off - off_med)), 1.0 * scale)
         else:
             off_med, off_sig = 0.0, 6.0 * scale
         # a lip point is placed at the mean of the two views' landmarks, in the left
@@ -477,9 +534,9 @@ class FaceMouthTarget:
         d_match = np.where(okA & okB, 0.5 * (dA + dB), np.where(okA, dA, dB))
         d_surf = np.full(n, np.nan)
         xm = 0.5 * (rl[:, 0] + rr[:, 0] + np.where(ok, d_match, d_lm))
-        if surf is not None:
-            sA = surf.predict(mA.x, mA.y)
-            sB = surf.predict(mB.x + mB.d, mB.y) if mB is not None else np.zeros(n)
+        if surf is not None:  # (the surface of sA, sB)
+            if sB is None:
+                sB = np.zeros(n)
             for _ in range(3):
                 at = surf.predict(xm, ym)
                 cA, cB = dA + at - sA, dB + at - sB
@@ -489,11 +546,19 @@ class FaceMouthTarget:
         d = np.empty(n)
         sig = np.empty(n)
         how = np.empty(n, dtype=object)
-        slope = np.hypot(*surface_slope(surf, xm, ym).T) if surf is not None else np.zeros(n)
+        g = surface_slope(surf, xm, ym) if surf is not None else np.zeros((n, 2))
+        slope = np.hypot(*g.T)
+        # (the refined pass matched both views with slanted patches, cut at SLANT_CLIP;
+        # the first, kept where the refined surface did not hold together, square ones)
+        if mB is not None:
+            sl_px = np.hypot(SLANT_SIGMA * slope, UNSLANTED_SIGMA * np.hypot(
+                *np.clip(np.abs(g) - SLANT_CLIP, 0.0, None).T))  # fmt: skip
+        else:
+            sl_px = UNSLANTED_SIGMA * slope
         for i in range(n):
             if ok[i]:
                 # a steep slant leaves some bias after the compensation: σ grows with it
-                sig_i = math.hypot(self.sigma_ncc_px, SLANT_SIGMA * slope[i])
+                sig_i = math.hypot(self.sigma_ncc_px, sl_px[i])
                 d[i], sig[i], how[i] = d_match[i], sig_i, "match"
             elif surf is not None:
                 d[i] = float(d_surf[i])
@@ -504,6 +569,8 @@ class FaceMouthTarget:
                 d[i], sig[i], how[i] = d_lm[i] + off_med, off_sig, "landmarks"
         if not seen:
             why = "" if cont.continuous else "; the face around the mouth is not one surface"
+            if moved:
+                why += f"; the mouth moved {shift:.1f} mm on the face since the lips were seen"
             o.flag(
                 DEGRADED,
                 f"mouth:{self.name}: lips not visible ({int(ok.sum())} of {n} lip points on"
@@ -512,7 +579,10 @@ class FaceMouthTarget:
         xl = 0.5 * (rl[:, 0] + rr[:, 0] + d)
         X = stereo.triangulate(np.stack([xl, ym], 1), np.stack([xl - d, ym], 1))
         mouth = X[CENTRE_AT].mean(0)
-        normal = _surface_normal(stereo, cont, mouth)
+        from stereodist.targets.face_landmarks import project_rectified
+
+        cl, cr = project_rectified(stereo, mouth)
+        normal = _surface_normal(stereo, cont, cl)
         if normal is None:
             normal = _plane_normal(X)
         if normal @ mouth > 0:
@@ -522,15 +592,13 @@ class FaceMouthTarget:
         yaw = _yaw(normal, view)
         sigma_lm = scale * (SIGMA0_CROP_PX + SIGMA_YAW_CROP_PX * math.sin(yaw) ** 2)
         sigma_d = float(sig[CENTRE_AT].mean())
-        from stereodist.targets.face_landmarks import project_rectified
-
-        cl, cr = project_rectified(stereo, mouth)
         o.rect_left, o.rect_right = cl, cr
         o.left_px = stereo.unrectify(cl, side="left")
         o.right_px = stereo.unrectify(cr, side="right")
         o.xyz_mm = mouth
         o.cov_mm = mouth_covariance(stereo, mouth, normal, sigma_lm, sigma_d)
         o.sigma_px = float(sigma_lm)
+        o.extra.update(lip_plane(stereo, mouth, normal, sigma_d))
         # the mouth's state: the inner-lip gap, measured in both images (face_open),
         # on the face's tangent plane at the mouth
         gap = gap_sigma = None
@@ -542,8 +610,6 @@ class FaceMouthTarget:
             gap, gap_sigma, o.extra["gap_from"], o.extra["gap_views_mm"] = _mouth_gap(
                 stereo, left, right, pl, pr, mouth, normal, scale
             )
-            if gap is not None and gap_sigma is not None:
-                gap_sigma = math.hypot(gap_sigma, GAP_TILT_SHARE * gap * math.tan(tilt))
         state = self.state.update(gap)
         o.message.update(
             {
@@ -552,7 +618,8 @@ class FaceMouthTarget:
                 "mouth_state": state,
             }
         )
-        counts = {m: int(np.sum(how == m)) for m in ("match", "surface", "landmarks")}
+        hows = how.tolist()
+        counts = {m: hows.count(m) for m in ("match", "surface", "landmarks")}
         o.extra.update(
             {
                 "tilt_deg": round(math.degrees(tilt), 1),
@@ -614,7 +681,12 @@ def _mouth_gap(
     Measured in both images (:func:`~stereodist.targets.face_open.measure_opening`),
     each view's edges cut with the face's tangent plane at the mouth. Both views see
     an opening: they must agree within ``GAP_AGREE_MM`` or 3 of their combined σ, the
-    gap their mean; else it is unknown (``views disagree``: over the generator's open
+    gap their mean, its σ the larger view's (``GAP_SIGMA_PX``) ⊕ the plane's: the gap's
+    change when the normal turns by ``GAP_PITCH_RAD`` about the axis across the mouth
+    (:func:`~stereodist.targets.face_open.gap_pitch_sigma`; on the generator's open
+    mouths the surface normal's pitch at the mouth is off by 3.0° rms, 7.7° at worst,
+    the mouth centre 10-23 mm above a wide opening's middle: up to 4 mm on 40 mm at
+    20° tilt); else it is unknown (``views disagree``: over the generator's open
     mouths 11 of the 20 readings more than 2 mm off disagreed, and 14 of 71 within).
     One view only sees an opening: unknown too. A view whose opening has no lower lip after it (a cup's rim
     at the lips): unknown (``lower lip not seen``). Neither: the landmarks' own gap
@@ -624,11 +696,13 @@ def _mouth_gap(
     views = {"left": (left, pl), "right": (right, pr)}
     got: dict[str, tuple[float, float]] = {}
     each: dict[str, float | str] = {}
+    ups, los = {}, {}
     for side, (img, lm) in views.items():
         e = measure_opening(img, lm)
         if e.state == "open" and e.upper is not None and e.lower is not None:
             g, per_px = gap_on_plane(stereo, {side: e.upper}, {side: e.lower}, mouth, normal)
             got[side] = (g, GAP_SIGMA_PX * per_px)
+            ups[side], los[side] = e.upper, e.lower
             each[side] = round(g, 2)
         else:
             each[side] = e.state
@@ -637,10 +711,15 @@ def _mouth_gap(
         # an opening without a lower lip below it (a cup's rim at the lips and its
         # dark inside): the mouth's state is not known, not "open"
         return None, None, f"lower lip not seen ({hidden[0]})", each
+    unclear = [v for v in views if each[v] == "unclear"]
+    if unclear:
+        # no lip colour where the upper lip should be (the model's point on the teeth)
+        return None, None, f"upper lip not told from the teeth ({unclear[0]})", each
     if len(got) == 2:
         (gl, sl), (gr, sr) = got["left"], got["right"]
         if abs(gl - gr) <= max(GAP_AGREE_MM, 3.0 * math.hypot(sl, sr)):
-            return 0.5 * (gl + gr), max(sl, sr), "image (both views)", each
+            s_plane = gap_pitch_sigma(stereo, ups, los, mouth, normal, GAP_PITCH_RAD)
+            return 0.5 * (gl + gr), math.hypot(max(sl, sr), s_plane), "image (both views)", each
         return None, None, f"views disagree (left {gl:.1f} mm, right {gr:.1f} mm)", each
     if len(got) == 1:
         # (a thin line in one view only was taken as closed: the astronaut opened
@@ -658,26 +737,59 @@ def _mouth_gap(
     return g, GAP_SIGMA_CROP_PX * scale * per_px / math.sqrt(2), "landmarks", each
 
 
-def _residual_other_view(cont: Continuity, m: Any, mm_per_px: float) -> NDArray[np.float64]:
+def _mouth_shift_px(
+    c0: NDArray[np.float64],
+    up0: NDArray[np.float64],
+    c1: NDArray[np.float64],
+    up1: NDArray[np.float64],
+) -> float:
+    """How far (px) the mouth centre ``c1`` (2,) is from where ``c0`` (2,) is carried
+    by the move and scaling that takes the reference pixels ``up0`` (N, 2) to ``up1``
+    (N, 2) (their centroids and rms spread)."""
+    a, b = up0.mean(0), up1.mean(0)
+    s0 = float(np.sqrt(((up0 - a) ** 2).sum()))
+    sc = float(np.sqrt(((up1 - b) ** 2).sum())) / max(s0, 1e-9)
+    return float(np.hypot(*(c1 - (b + sc * (c0 - a)))))
+
+
+def _residual_other_view(m: Any, sB: Any, mm_per_px: float) -> NDArray[np.float64]:
     """Depth of right-view lip matches against the surface (fitted in left rectified
-    pixels): the right patch centre ``x`` is at ``x + d`` in the left view."""
-    if cont.surface is None:
+    pixels; ``sB`` (K,): its disparity at the right patch centres ``x`` carried to
+    ``x + d`` in the left view, or None without a surface: NaN)."""
+    if sB is None:
         return np.full(len(m.d), np.nan)
-    pred = cont.surface.predict(m.x + m.d, m.y)
-    return -(m.d - pred) * mm_per_px
+    return -(m.d - sB) * mm_per_px
 
 
-def _lr_disagreement(cont: Continuity, mA: Any, mB: Any) -> NDArray[np.float64]:
+def _lr_disagreement(mA: Any, mB: Any, sA: Any, sB: Any) -> NDArray[np.float64]:
     """(K,) left-to-right minus right-to-left matched disparity of the same lip points
-    (px), each less the surface's disparity at its own patch centre (the two patches
-    sit at each view's landmark, a few px apart on a slanted face); NaN where either
-    is not matched."""
+    (px), each less the surface's disparity at its own patch centre (``sA``, ``sB``
+    (K,), None without a surface; the two patches sit at each view's landmark, a few
+    px apart on a slanted face); NaN where either is not matched."""
     dA, dB = mA.d, mB.d
-    if cont.surface is None:
+    if sA is None or sB is None:
         return dA - dB
-    sA = cont.surface.predict(mA.x, mA.y)
-    sB = cont.surface.predict(mB.x + mB.d, mB.y)
     return (dA - sA) - (dB - sB)
+
+
+def _lips_now(
+    mA: Any, mB: Any, okA: NDArray[np.bool_], okB: NDArray[np.bool_], sA: Any, sB: Any
+) -> NDArray[np.float64]:
+    """(K,) each lip point's matched disparity this pair, for the jump check and the
+    history (at the left patch, px): the left-to-right match where it counts, else the
+    right-to-left match where that counts, carried to the left patch along the surface
+    (less the surface's disparity at its own patch centre ``sB``, plus at the left one
+    ``sA``; None: no surface), else NaN. Without the right view's, a point seen by the right view only escaped the jump
+    check: a straw 10 mm in front at 250 mm (qian, after 5 clean pairs) read VALID
+    9.6 mm off when its inner upper lip point's left match fell 5.1 mm off the surface
+    (not counted, so not checked) and its right match 4 mm (counted)."""
+    d = np.where(okA, mA.d, np.nan)
+    if mB is None:
+        return d
+    dB = mB.d
+    if sA is not None and sB is not None:
+        dB = dB - sB + sA
+    return np.where(okA, d, np.where(okB, dB, np.nan))
 
 
 def _view_direction(stereo: Any, X: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -690,15 +802,12 @@ def _view_direction(stereo: Any, X: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def _surface_normal(
-    stereo: Any, cont: Continuity, X: NDArray[np.float64]
+    stereo: Any, cont: Continuity, c: NDArray[np.float64]
 ) -> NDArray[np.float64] | None:
-    """Unit normal of the fitted face surface at the point ``X`` (frame L), from three
-    surface points around its rectified pixel; None without a surface."""
-    from stereodist.targets.face_landmarks import project_rectified
-
+    """Unit normal of the fitted face surface (frame L) at the rectified left pixel
+    ``c`` (2,), from three surface points around it; None without a surface."""
     if cont.surface is None or not cont.continuous:
         return None
-    c, _ = project_rectified(stereo, X)
     h = 15.0
     xs = np.array([c[0], c[0] + h, c[0]])
     ys = np.array([c[1], c[1], c[1] + h])
@@ -706,9 +815,17 @@ def _surface_normal(
     if not np.all(np.isfinite(dd)) or np.any(dd <= 0):
         return None
     P = stereo.triangulate(np.stack([xs, ys], 1), np.stack([xs - dd, ys], 1))
-    nrm = np.cross(P[1] - P[0], P[2] - P[0])
+    nrm = _cross(P[1] - P[0], P[2] - P[0])
     ln = float(np.linalg.norm(nrm))
     return nrm / ln if ln > 0 else None
+
+
+def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.cross`` of two (3,) vectors, the same products and differences (without
+    its ~20 µs of broadcasting)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def _yaw(normal: NDArray[np.float64], view: NDArray[np.float64]) -> float:
@@ -724,6 +841,20 @@ def _plane_normal(points: NDArray[np.float64]) -> NDArray[np.float64]:
     """Unit normal of the least-squares plane through (N, 3) points."""
     _, _, vt = np.linalg.svd(points - points.mean(0))
     return vt[2]
+
+
+def lip_plane(
+    stereo: Any, X: NDArray[np.float64], normal: NDArray[np.float64], sigma_d_px: float
+) -> dict[str, Any]:
+    """The lips' tangent plane for ``check=face``'s line-of-sight test
+    (:func:`stereodist.targets.fixed.cross_check`): ``{"lip_normal": (3,) unit normal
+    toward the rig, "lip_depth_sigma_mm": the σ of the plane's depth along the line of
+    sight}``. The plane passes through the mouth centre ``X`` (frame L, mm), whose depth
+    is the lips' matched disparity (σ ``sigma_d_px``), not the landmarks' (where on the
+    face the model puts the mouth moves ``X`` *in* the plane, not off it)."""
+    Z = float(X[2])
+    s_dep = sigma_d_px * Z * Z / (stereo.f_px * stereo.baseline_mm)
+    return {"lip_normal": np.round(normal, 5), "lip_depth_sigma_mm": round(float(s_dep), 3)}
 
 
 def mouth_covariance(
@@ -752,7 +883,7 @@ def mouth_covariance(
     if np.linalg.norm(t1) < 1e-6:
         t1 = np.cross(n, [1.0, 0.0, 0.0])
     t1 /= np.linalg.norm(t1)
-    t2 = np.cross(n, t1)
+    t2 = _cross(n, t1)
     cos_t = max(abs(float(n @ v)), 0.2)
     s_across = sigma_lm_px * Z / f
     s_along = s_across / cos_t

@@ -1,4 +1,5 @@
-"""Compiled kernels of ``face-mouth``: NCC of many small patches along their rows.
+"""Compiled kernels of ``face-mouth``: NCC of many small patches along their rows, and
+the windows of the rectification maps those patches are cut through.
 
 :func:`ncc_rows` matches K rectified (P, P) patches of one view along (P, S) strips
 of the other (the same rows, S >= P columns), all in one call: the normalised
@@ -6,6 +7,12 @@ cross-correlation at each of the ``S - P + 1`` offsets, its peak and a sub-pixel
 offset (a parabola through the peak and its neighbours). tests/targets/
 test_face_mouth_kernels.py checks it against OpenCV's ``matchTemplate``
 (``TM_CCOEFF_NORMED``) and a parabola in numpy.
+
+:func:`map_windows_k` copies K windows of a pair of per-pixel maps (rectified -> raw,
+:class:`stereodist.targets.face_depth.RectMaps`) into the two (K h, w) maps one
+``cv2.remap`` of the raw view takes: what two ``cv2.remap(INTER_NEAREST)`` of the maps
+at integer pixels gave (border -1e6), without their per-pixel cost (tests/targets/
+test_face_mouth_kernels.py checks the two equal).
 
 SYNOPSIS
     >>> import numpy as np
@@ -23,6 +30,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereodist.jit import kernel, warm
+
+MAP_BORDER = -1e6  # the maps' value outside them (a raw pixel far outside any image)
 
 
 @kernel
@@ -119,6 +128,43 @@ def ncc_rows(
     return _ncc_rows(s, d)
 
 
+@kernel
+def map_windows_k(
+    mx: NDArray[np.float32],
+    my: NDArray[np.float32],
+    i0: NDArray[np.int64],
+    j0: NDArray[np.int64],
+    h: int,
+    w: int,
+    bx: NDArray[np.float32],
+    by: NDArray[np.float32],
+) -> None:
+    """The windows ``[i0, i0 + h) x [j0, j0 + w)`` of the maps ``mx``, ``my`` into ``bx``,
+    ``by``, stacked: window k is rows ``k h .. k h + h - 1``; MAP_BORDER outside the maps.
+
+    ARGUMENTS
+        mx, my: (Hm, Wm) float32 maps. i0, j0: (K,) int64 window corners (map rows,
+        columns). h, w: window size. bx, by: (K h, w) float32, filled.
+    """
+    Hm, Wm = mx.shape
+    border = np.float32(MAP_BORDER)
+    for k in range(len(i0)):
+        for r in range(h):
+            ii = i0[k] + r
+            row = k * h + r
+            for c in range(w):
+                jj = j0[k] + c
+                if 0 <= ii < Hm and 0 <= jj < Wm:
+                    bx[row, c] = mx[ii, jj]
+                    by[row, c] = my[ii, jj]
+                else:
+                    bx[row, c] = border
+                    by[row, c] = border
+
+
 def warm_kernels() -> None:
     """Compile the kernels now (before a source starts: :mod:`stereodist.jit`)."""
     warm(_ncc_rows, np.zeros((1, 3, 3), np.float32), np.zeros((1, 3, 5), np.float32))
+    m = np.zeros((2, 2), np.float32)
+    idx = np.zeros(1, np.int64)
+    warm(map_windows_k, m, m, idx, idx, 1, 1, np.zeros((1, 1), np.float32), m[:1, :1].copy())

@@ -10,10 +10,21 @@ is classified lip-or-skin against *opening* (much darker than the upper lip:
 the mouth cavity; or brighter and much less saturated than it: teeth); the run of opening that holds
 the model's inner-lip midpoint is the gap, its ends the inner edges of the two lips
 (each refined to the steepest change of luminance within 5 % of the mouth's width:
-the lip's edge, which a blur widens around but does not move; sub-pixel). A closed mouth leaves a thin dark
+the lip's edge, which a blur widens around but does not move; sub-pixel; a run that
+ends dark ends at a rise, dark to lip). Runs a few samples apart are one (a blurred
+band between teeth and cavity), unless the band between them is brighter than both
+ends (``LIP_BUMP``): a lower lip's lit inner rim before its darker body is lip, not
+opening. A closed mouth leaves a thin dark
 line (a gap of a pixel or two), or none (the model's own gap then). An opening not
 followed by a lower lip (:func:`measure_opening`: a cup's rim at the lips and its dark
-inside below) is ``"hidden"``: the state is then unknown, not open.
+inside below) is ``"hidden"``: the state is then unknown, not open. No lip colour past
+the model's upper lip point on a coloured face, and brighter than the skin (the point
+sits in a wide opening, on the teeth), is ``"unclear"``: unknown too.
+
+The reading of the profile is one compiled call
+(:func:`stereodist.targets.face_open_kernels.opening_profile_k`; 0.1 ms per view, the
+numpy it replaced 0.6 ms, the same states and edges: tests/targets/
+test_face_open_kernels.py); the two ``cv2.remap`` calls that sample it stay here.
 
 The state (:class:`MouthState`): ``open`` at a gap of ``open_mm`` or more, ``closed``
 at ``closed_mm`` or less, unchanged in between (hysteresis); unknown (None) on a pair
@@ -34,19 +45,19 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from stereodist.targets.face_open_kernels import (
+    GREY_LIP_WINDOW,
+    LIP_SKIN_SAT,
+    NONE,
+    PHOTO_LIP_SKIN_SAT,
+    STATES,
+    UNCLEAR,
+    opening_profile_k,
+)
+
 LM_UPPER_OUTER, LM_UPPER_INNER, LM_LOWER_INNER, LM_LOWER_OUTER = 0, 13, 14, 17
 LM_CORNERS = (61, 291)
-DARK = 0.62  # opening: darker than this share of the upper lip's luminance ...
-BRIGHT = 1.05  # ... or brighter than this share and less saturated (teeth) ...
-TEETH_SAT = 0.6  # ... than this share of the upper lip's saturation ((max - min) / max)
-LIP_SKIN_SAT = 0.6  # the upper lip's first samples are skin when less saturated than this share
-GREY_TEETH = 1.25  # a grey photo's teeth: brighter than this share of the lips' luminance
-LOWER_LIP_SHARE = 0.06  # the lower lip checked over this share of the mouth's width ...
-LIP_RED_SHARE = 0.4  # ... at least this share of the face's red excess ((R / sum) - 1/3) ...
-LIP_Y_MAX = (
-    2.5  # ... and at most this times its luminance (a lit lower lip under a shaded upper one)
-)
-GREY_RED = 0.025  # a face redder than grey by less than this: a grey photo
+_ACROSS = np.arange(-2.0, 2.5, 1.0)[None, :, None]  # samples across the midline (px)
 
 
 @dataclass
@@ -58,6 +69,13 @@ class MouthState:
     forget_pairs: int = 15
     state: str | None = None
     unseen: int = 0
+
+    def __post_init__(self) -> None:
+        # the target that keeps this state measures openings: compile the kernel now,
+        # before a source starts (stereodist.jit)
+        from stereodist.targets.face_open_kernels import warm_kernels
+
+        warm_kernels()
 
     def update(self, gap_mm: float | None) -> str | None:
         """The state after a pair's gap (None: no reading; the state is then unknown
@@ -85,7 +103,9 @@ class Opening:
     (2,)), ``"none"`` (no opening: a closed mouth without a dark line, or no lip colour
     to compare with) or ``"hidden"`` (an opening whose lower edge is not followed by a
     lower lip: something in front of the lower lip, e.g. a cup's rim and its dark
-    inside; the mouth's state is then unknown).
+    inside; the mouth's state is then unknown) or ``"unclear"`` (no lip colour where
+    the upper lip should be on a coloured face: the model's upper lip point is in the
+    opening, on the teeth; unknown too).
     """
 
     state: str
@@ -94,24 +114,43 @@ class Opening:
 
 
 def opening_edges(
-    image: NDArray[np.uint8], landmarks: NDArray[np.float64]
+    image: NDArray[np.uint8],
+    landmarks: NDArray[np.float64],
+    *,
+    lip_skin_sat: float = PHOTO_LIP_SKIN_SAT,
+    grey_lip_window: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
     """The inner edges of the upper and the lower lip on the mouth's midline, raw
     pixels ``(upper (2,), lower (2,))``, or None (no lip colour to compare with, or
     no opening: a closed mouth without a dark line). The lower lip is not checked
-    (:func:`measure_opening` does): for a photo known to show a face.
+    (:func:`measure_opening` does): for a photo known to show a face. The upper lip's
+    colour is told from the skin with ``lip_skin_sat`` and a grey photo's with
+    ``grey_lip_window`` (:func:`measure_opening`; the defaults,
+    :data:`~stereodist.targets.face_open_kernels.PHOTO_LIP_SKIN_SAT` and 0, are what
+    the face generator's truth is found with: the reading's tuning does not move it).
 
     ARGUMENTS
         image: (H, W, 3) BGR raw view. landmarks: (468, 2) the model's points in it.
     """
-    o = measure_opening(image, landmarks, check_lower_lip=False)
+    o = measure_opening(
+        image,
+        landmarks,
+        check_lower_lip=False,
+        lip_skin_sat=lip_skin_sat,
+        grey_lip_window=grey_lip_window,
+    )
     if o.upper is None or o.lower is None:
         return None
     return o.upper, o.lower
 
 
 def measure_opening(
-    image: NDArray[np.uint8], landmarks: NDArray[np.float64], *, check_lower_lip: bool = True
+    image: NDArray[np.uint8],
+    landmarks: NDArray[np.float64],
+    *,
+    check_lower_lip: bool = True,
+    lip_skin_sat: float = LIP_SKIN_SAT,
+    grey_lip_window: float = GREY_LIP_WINDOW,
 ) -> Opening:
     """The opening between the lips on the mouth's midline (:class:`Opening`).
 
@@ -144,143 +183,27 @@ def measure_opening(
     t_mid = float((0.5 * (p13 + p14) - p0) @ u)
     # from just above the upper lip's outer edge down past the lower lip, one pixel a step
     t = np.arange(-0.1 * ln, ln + 1.2 * width, 1.0)
-    across = np.arange(-2.0, 2.5, 1.0)
-    P = p0[None, None, :] + t[:, None, None] * u + across[None, :, None] * nrm
+    P = p0 + t[:, None, None] * u + _ACROSS * nrm
     mx = P[..., 0].astype(np.float32)
     my = P[..., 1].astype(np.float32)
-    prof = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-    prof = prof.astype(np.float64).mean(axis=1)  # (T, 3) BGR
-    inside = (mx >= 0).all(1) & (my >= 0).all(1)
-    inside &= (mx <= image.shape[1] - 1).all(1) & (my <= image.shape[0] - 1).all(1)
-    Y = prof @ np.array([0.114, 0.587, 0.299])
-    hi = prof.max(1)
-    sat = (hi - prof.min(1)) / np.maximum(hi, 1.0)
-    # the upper lip's colour: just inside its outer edge (1-4 mm of a 50 mm mouth; the
-    # model's inner-lip point 13 is no ruler on an open mouth: it drifts into it) ...
-    lip = (t > 0.02 * width) & (t < max(min(0.08 * width, 0.8 * t13), 0.03 * width)) & inside
-    if lip.sum() < 1:
-        lip = (np.abs(t - 0.5 * t13) <= 1.0) & inside
-    # ... or, when those are skin (darker and much more saturated), the most
-    # saturated part (not dark: the cavity is saturated too) from there to the model's
-    # inner-lip midpoint: on an open mouth the model's landmark 0 can sit on the skin
-    # above a lip it has lost. A grey photo (under a
-    # tinted lamp: no redder than grey) has no saturation to go by.
-    upper = (t > 0.02 * width) & (t < max(t_mid, 0.06 * width)) & inside
-    grey = upper.sum() >= 1 and _red_excess(np.median(prof[upper], 0)) < GREY_RED
-    if upper.sum() >= 3 and not grey:
-        cand = upper & (Y >= 0.5 * float(Y[upper].max()))
-        sat_lip2 = cand & (sat >= np.percentile(sat[cand], 70))
-        # (the skin is much less saturated than the lip; a lip's own darker, more
-        # saturated lower part is no reason to move: LIP_SKIN_SAT)
-        if lip.sum() < 1 or (
-            float(np.median(Y[sat_lip2])) < float(np.median(Y[lip]))
-            and float(np.median(sat[lip])) < LIP_SKIN_SAT * float(np.median(sat[sat_lip2]))
-        ):
-            lip = sat_lip2
-    if lip.sum() < 1:
+    samples = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    # the skin above the upper lip's outer edge (the lower lip's check compares with it)
+    s_ = np.arange(0.1 * ln, 0.3 * ln + 1.0, 1.0)
+    Ps = p0 - s_[:, None] * u
+    skin = cv2.remap(
+        image, Ps[:, 0:1].astype(np.float32), Ps[:, 1:2].astype(np.float32),
+        cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE,
+    )  # fmt: skip
+    code, ta, tb = opening_profile_k(
+        samples, mx, my, image.shape[1], image.shape[0], t,
+        skin.reshape(-1, 3).astype(np.float64), width, t13, t_mid, check_lower_lip,
+        lip_skin_sat, grey_lip_window,
+    )  # fmt: skip
+    if code == NONE:
         return none
-    y_lip = float(np.median(Y[lip]))
-    if not y_lip > 5:
-        return none
-    sat_lip = float(np.median(sat[lip]))
-    dark = Y < DARK * y_lip
-    if not grey:
-        teeth = (Y > BRIGHT * y_lip) & (sat < TEETH_SAT * sat_lip)
-    else:  # a grey photo's lips are unsaturated: teeth are only much brighter
-        teeth = Y > GREY_TEETH * y_lip
-    # (the opening is below the upper lip: pale skin above it is no teeth)
-    opening = (dark | teeth) & inside & (t > float(t[lip].min()))
-    if not opening.any():
-        return none
-    # the run of opening (gaps of <= 2 samples closed) nearest the model's midpoint
-    idx = np.nonzero(opening)[0]
-    # (teeth and cavity touch through a blurred band that is neither: closed up)
-    runs = np.split(idx, np.nonzero(np.diff(idx) > max(3.0, 0.05 * width))[0] + 1)
-    k_mid = int(np.argmin(np.abs(t - t_mid)))
-
-    def miss(r: NDArray[np.intp]) -> int:
-        return 0 if r[0] <= k_mid <= r[-1] else int(min(abs(r[0] - k_mid), abs(r[-1] - k_mid)))
-
-    run = min(runs, key=miss)
-    if miss(run) > 0.25 * width:
-        return none
-    a, b = int(run[0]), int(run[-1])
-    # teeth hang from the upper lip: bright samples after the run's last dark one are
-    # the lower lip's skin (a grey photo's skin is unsaturated too), not the opening
-    dk = np.nonzero(dark[a : b + 1])[0]
-    if len(dk):
-        b = a + int(dk[-1])
-    # each end refined to the steepest change of luminance near it (the lip's edge: a
-    # blur widens a dark line but does not move its edges' steepest points)
-    reach = max(3, round(0.05 * width))
-    sm = max(0.7, 0.008 * width)
-    k = np.arange(-math.ceil(3 * sm), math.ceil(3 * sm) + 1)
-    g = np.exp(-0.5 * (k / sm) ** 2)
-    Ys = np.convolve(np.pad(Y, len(k) // 2, mode="edge"), g / g.sum(), mode="valid")
-    grad = np.gradient(Ys)
-    # the upper edge outside the run (at most 2 samples into it: an edge inside the
-    # run, teeth against the dark cavity, is often stronger), the lower likewise
-    mid = 0.5 * (a + b)
-    ta = _steepest(t, grad, a - 0.5, reach, hi_limit=min(a + 2.0, mid))
-    tb = _steepest(t, grad, b + 0.5, reach, lo_limit=max(b - 2.0, mid))
-    if not tb > ta:
-        return none
-    if check_lower_lip:
-        # the lower lip past the lower edge: red like the skin above the upper lip (a
-        # cup's rim and wall are grey or white; a grey photo cannot tell: not checked)
-        after = (t > tb + 1.0) & (t <= tb + 1.0 + max(3.0, LOWER_LIP_SHARE * width)) & inside
-        s_ = np.arange(0.1 * ln, 0.3 * ln + 1.0, 1.0)
-        Ps = p0[None, :] - s_[:, None] * u
-        skin = cv2.remap(
-            image, Ps[:, 0:1].astype(np.float32), Ps[:, 1:2].astype(np.float32),
-            cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE,
-        ).reshape(-1, 3).astype(np.float64)  # fmt: skip
-        ref = np.median(np.concatenate([skin, prof[lip]]), 0)
-        if after.sum() < 2 or not _lip_coloured(np.median(prof[after], 0), ref):
-            return Opening("hidden", p0 + ta * u, p0 + tb * u)
-    return Opening("open", p0 + ta * u, p0 + tb * u)
-
-
-def _red_excess(c: NDArray[np.float64]) -> float:
-    """How much redder than grey a BGR colour is: its red chromaticity less 1/3."""
-    return float(c[2]) / max(float(c.sum()), 1.0) - 1.0 / 3.0
-
-
-def _lip_coloured(c: NDArray[np.float64], ref: NDArray[np.float64]) -> bool:
-    """Whether the BGR colour ``c`` (3,) can be a lower lip where the face around the
-    mouth is ``ref`` (3,): at least ``LIP_RED_SHARE`` of its red excess (unless the
-    face is nearly grey: a grey photo) and at most ``LIP_Y_MAX`` times its luminance."""
-    w = np.array([0.114, 0.587, 0.299])
-    if float(c @ w) > LIP_Y_MAX * float(ref @ w):
-        return False
-    r_ref = _red_excess(ref)
-    return r_ref < GREY_RED or _red_excess(c) >= LIP_RED_SHARE * r_ref
-
-
-def _steepest(
-    t: NDArray,
-    grad: NDArray,
-    k: float,
-    reach: int,
-    *,
-    lo_limit: float = -math.inf,
-    hi_limit: float = math.inf,
-) -> float:
-    """The profile position of the largest |gradient| within ``reach`` samples of
-    sample position ``k`` and within ``[lo_limit, hi_limit]`` (sub-sample: a parabola
-    through the peak)."""
-    n = len(t)
-    lo = max(0, math.floor(max(k - reach, lo_limit)))
-    hi = min(n - 1, math.ceil(min(k + reach, hi_limit)))
-    if hi <= lo:
-        return float(t[0] + k * (t[1] - t[0]))
-    seg = np.abs(grad[lo : hi + 1])
-    i = int(np.argmax(seg))
-    sub = 0.0
-    if 0 < i < len(seg) - 1:
-        den = seg[i - 1] - 2 * seg[i] + seg[i + 1]
-        sub = 0.5 * (seg[i - 1] - seg[i + 1]) / den if den < 0 else 0.0
-    return float(t[0] + (lo + i + sub) * (t[1] - t[0]))
+    if code == UNCLEAR:
+        return Opening("unclear")
+    return Opening(STATES[code], p0 + ta * u, p0 + tb * u)
 
 
 def gap_on_plane(
@@ -318,6 +241,16 @@ def _rays_on_plane(
     normal: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """(N, 3) where the rays of raw pixels (N, 2) of one view meet a plane (frame L)."""
+    centre, d_L = _rays(stereo, px, side)
+    s = ((plane_point - centre) @ normal) / (d_L @ normal)
+    return centre + s[:, None] * d_L
+
+
+def _rays(
+    stereo: object, px: NDArray[np.float64], side: str
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The rays of raw pixels (N, 2) of one view: the camera's centre (3,) and the
+    rays' directions (N, 3), frame L."""
     r = stereo.rect  # type: ignore[attr-defined]
     rig = stereo.rig  # type: ignore[attr-defined]
     if side == "left":
@@ -331,5 +264,44 @@ def _rays_on_plane(
     d_cam = np.stack([(q[:, 0] - cx) / f, (q[:, 1] - cy) / f, np.ones(len(q))], 1)
     # rectified camera frame -> that camera's frame (Rr.T) -> L
     d_L = d_cam @ Rr if side == "left" else (d_cam @ Rr) @ rig.R
-    s = ((plane_point - centre) @ normal) / (d_L @ normal)
-    return centre + s[:, None] * d_L
+    return centre, d_L
+
+
+def gap_pitch_sigma(
+    stereo: object,
+    upper: dict[str, NDArray[np.float64]],
+    lower: dict[str, NDArray[np.float64]],
+    plane_point: NDArray[np.float64],
+    normal: NDArray[np.float64],
+    pitch_rad: float,
+) -> float:
+    """How much the gap of :func:`gap_on_plane` changes (mm) when the plane's normal
+    is off by ``pitch_rad`` in the direction that matters: turned about the axis across
+    the mouth (the normal x the gap's direction on the plane), both ways, the larger
+    change (the views' mean gap each time). Its share of the gap grows with the tilt,
+    with the lever from ``plane_point`` to the opening and with the view's perspective.
+    """
+    rays = [
+        _rays(stereo, np.array([upper[side], lower[side]]), side) for side in upper
+    ]  # (the rays do not depend on the plane: undistorted once)
+
+    def gap(n: NDArray[np.float64]) -> float:
+        out = []
+        for c, d in rays:
+            X = c + (((plane_point - c) @ n) / (d @ n))[:, None] * d
+            out.append(float(np.linalg.norm(X[1] - X[0])))
+        return float(np.mean(out))
+
+    c, d = rays[0]
+    X = c + (((plane_point - c) @ normal) / (d @ normal))[:, None] * d
+    axis = np.cross(normal, X[1] - X[0])
+    na = float(np.linalg.norm(axis))
+    if not na > 1e-9:
+        return 0.0
+    axis /= na
+    g0 = gap(normal)
+    # Rodrigues: the normal turned by +-pitch about the axis (normal to it)
+    turned = (
+        normal * math.cos(a) + np.cross(axis, normal) * math.sin(a) for a in (pitch_rad, -pitch_rad)
+    )
+    return max(abs(gap(n2) - g0) for n2 in turned)

@@ -17,7 +17,9 @@ Spec syntax (items after the first comma that are ``key=value`` are options):
 
 With ``check=face`` the landmark mouth is located each pair; when it is found and
 trusted (its own flags empty) and differs from the taught point by more than
-``CHECK_K`` times the combined σ along the difference, the observation gets the flag
+``CHECK_K`` times the combined σ along the difference, or lies outside their combined
+± ellipsoid, or the taught point is off the lips' stereo depth along its own line of
+sight (:func:`cross_check`), the observation gets the flag
 ``(DEGRADED, "mouth:<name>: ...")`` (the helmet slipped, or the head is not where it was
 taught). When the landmark mouth is unavailable (a cup over the lips, no face) the
 taught point stands without a flag, for a while: the cross-check only speaks when it
@@ -75,6 +77,20 @@ CHECK_K = 3.0
 # difference is long. Over the face generator's 186 VALID readings the true mouth's
 # Mahalanobis distance was at most 3.10 (median 0.47; docs/mouth.md)
 CHECK_K_3D = 3.76
+# ... or when the taught point is off the lips' surface along its own line of sight
+# (:func:`line_of_sight_offset`) by more than CHECK_K of that offset's σ: the lips'
+# matched depth (σ of the stereo match) and the face's tangent plane at the mouth,
+# without the landmarks' ± along the face (where on the face the model puts the
+# mouth moves the landmark mouth in that plane, not off it). A correct taught point
+# stands in front of the lips by up to CHECK_RELIEF_MM (σ along the normal: the teaching
+# disc sits on a card 1 mm in front of the lips, and is held there by hand); never
+# behind them (a disc held at the lips touches their front, in front of where they
+# meet): behind the lips the offset's σ has no relief term. The plane's tilt is
+# known to CHECK_NORMAL_SIGMA_RAD (its error times the lever from the mouth); the ray
+# must meet the plane at less than CHECK_MAX_GRAZING_DEG from its normal
+CHECK_RELIEF_MM = 1.0
+CHECK_NORMAL_SIGMA_RAD = 0.1
+CHECK_MAX_GRAZING_DEG = 78.0
 # the face check unavailable for this long (s, source clock) is itself a reason
 CHECK_TIMEOUT_S = 5.0
 
@@ -456,15 +472,23 @@ def cross_check(
     The check speaks only when the face mouth is found (``xyz_mm`` set) and carries no
     flag of its own (an occluded or untrusted landmark mouth proves nothing). The
     disagreement is the distance |a - b| against the σ of that distance along the
-    difference, ``σ_d = sqrt(uᵀ (C_a + C_b) u)``; it is flagged beyond ``k σ_d``, or
-    when its Mahalanobis distance ``sqrt(dᵀ (C_a + C_b)⁻¹ d)`` exceeds ``k_3d`` (the
-    covariance is thin across the face, long along it: :data:`CHECK_K_3D`).
+    difference, ``σ_d = sqrt(uᵀ C u)``; it is flagged beyond ``k σ_d``, or when its
+    Mahalanobis distance ``sqrt(dᵀ C⁻¹ d)`` exceeds ``k_3d`` (the covariance is thin
+    across the face, long along it: :data:`CHECK_K_3D`), ``C = C_a + C_b`` plus, when
+    the face gives its lips' tangent plane (``extra["lip_normal"]``,
+    ``extra["lip_depth_sigma_mm"]``, face-mouth's :func:`~stereodist.targets.face_mouth.lip_plane`),
+    :data:`CHECK_RELIEF_MM`² along its normal (a taught disc's card in front of the
+    lips). With that plane it is also flagged when the taught point is off the lips
+    along its own line of sight by more than ``k`` of that offset's σ
+    (:func:`line_of_sight_offset`): a slip along the line of sight at a steep view,
+    inside the ellipsoid (long along the receding face), off the lips' stereo depth.
 
     name: the taught point's name (in the reason ``mouth:<name>: ...``).
 
     RETURNED VALUE
         CheckVerdict with summary ``{"state": "agree"|"disagree"|"unavailable",
-        "distance_mm", "sigma_mm", "mahalanobis", "why"}``.
+        "distance_mm", "sigma_mm", "mahalanobis", "why"}``, with the plane also
+        ``"los_offset_mm"`` (+: the taught point behind the lips) and ``"los_sigma_mm"``.
     """
     if face.xyz_mm is None or face.cov_mm is None:
         return CheckVerdict({"state": "unavailable", "why": face.note or "no face"}, None)
@@ -474,6 +498,12 @@ def cross_check(
     diff = np.asarray(face.xyz_mm, np.float64) - a
     d = float(np.linalg.norm(diff))
     C = np.asarray(taught_cov, np.float64) + np.asarray(face.cov_mm, np.float64)
+    normal = face.extra.get("lip_normal")
+    s_dep = face.extra.get("lip_depth_sigma_mm")
+    if normal is not None:
+        # a correct taught point stands off the lips by up to a card's thickness
+        n = np.asarray(normal, np.float64)
+        C = C + CHECK_RELIEF_MM**2 * np.outer(n, n)
     u = diff / d if d > 0 else np.array([0.0, 0.0, 1.0])
     s = float(np.sqrt(max(u @ C @ u, 1e-12)))
     try:
@@ -481,6 +511,14 @@ def cross_check(
     except np.linalg.LinAlgError:  # a singular combined covariance: no ellipsoid test
         m = 0.0
     summary = {"distance_mm": round(d, 3), "sigma_mm": round(s, 3), "mahalanobis": round(m, 2)}
+    los = None
+    if normal is not None and s_dep is not None:
+        los = line_of_sight_offset(
+            a, np.asarray(taught_cov, np.float64), np.asarray(face.xyz_mm, np.float64),
+            np.asarray(normal, np.float64), float(s_dep),
+        )  # fmt: skip
+    if los is not None:
+        summary.update({"los_offset_mm": round(los[0], 2), "los_sigma_mm": round(los[1], 2)})
     if d > k * s or m > k_3d:
         why = (
             f"more than {k:g} x its σ {s:.1f} mm"
@@ -492,4 +530,65 @@ def cross_check(
             f"mouth:{name}: the face landmarks put the mouth {d:.1f} mm from the taught point"
             f" ({why}): helmet slipped or head moved",
         )
+    if los is not None and abs(los[0]) > k * los[1]:
+        side = "behind" if los[0] > 0 else "in front of"
+        return CheckVerdict(
+            {"state": "disagree", **summary},
+            f"mouth:{name}: the taught point is {abs(los[0]):.1f} mm {side} the lips along its"
+            f" line of sight (more than {k:g} x its σ {los[1]:.1f} mm): helmet slipped or head"
+            " moved",
+        )
     return CheckVerdict({"state": "agree", **summary}, None)
+
+
+def line_of_sight_offset(
+    taught_xyz: NDArray[np.float64],
+    taught_cov: NDArray[np.float64],
+    lip_xyz: NDArray[np.float64],
+    normal: NDArray[np.float64],
+    depth_sigma_mm: float,
+) -> tuple[float, float] | None:
+    """How far a taught point is behind (+) or in front of (-) the lips' tangent plane
+    along its own line of sight from the left camera, and the σ of that offset.
+
+    SYNOPSIS
+        >>> lips, n = np.array([0.0, 0.0, 100.0]), np.array([0.0, 0.0, -1.0])
+        >>> r, s = line_of_sight_offset(np.array([0.0, 0.0, 110.0]), np.zeros((3, 3)), lips, n, 0.5)
+        >>> round(r, 3), round(s, 3)  # behind the lips: the depth σ alone here
+        (10.0, 0.5)
+        >>> r, s = line_of_sight_offset(np.array([0.0, 0.0, 90.0]), np.zeros((3, 3)), lips, n, 0.5)
+        >>> round(r, 3), round(s, 3)  # in front: and a card's relief
+        (-10.0, 1.118)
+
+    ARGUMENTS
+        taught_xyz: (3,) the taught point, frame L (mm); taught_cov: its (3, 3)
+        covariance (mm²). lip_xyz: (3,) the lips' mouth centre (its depth matched in
+        the images), normal: (3,) the face's unit normal there (the plane through
+        ``lip_xyz``). depth_sigma_mm: the σ of the plane's depth along the line of sight.
+
+    RETURNED VALUE
+        ``(offset_mm, sigma_mm)``: the offset ``|T| - |S|`` (``S`` where the ray of ``T``
+        meets the plane) and its σ on that side: the plane's depth σ, the taught point's
+        σ along the ray, and, along the normal (divided by the cosine of the ray against
+        it), the plane's tilt error :data:`CHECK_NORMAL_SIGMA_RAD` times the lever
+        ``|S - lip_xyz|`` and, in front of the lips only (offset < 0),
+        :data:`CHECK_RELIEF_MM` (a taught disc's card: in front, never behind). None
+        when the ray meets the plane more steeply than :data:`CHECK_MAX_GRAZING_DEG` or
+        behind the camera.
+    """
+    rng = float(np.linalg.norm(taught_xyz))
+    if not rng > 0:
+        return None
+    u = taught_xyz / rng
+    cos_n = abs(float(normal @ u))
+    if cos_n < math.cos(math.radians(CHECK_MAX_GRAZING_DEG)):
+        return None
+    s_hit = float(normal @ lip_xyz) / float(normal @ u)
+    if not s_hit > 0:
+        return None
+    lever = float(np.linalg.norm(s_hit * u - lip_xyz))
+    offset = rng - s_hit
+    relief = CHECK_RELIEF_MM if offset < 0 else 0.0
+    off_normal = math.hypot(relief, CHECK_NORMAL_SIGMA_RAD * lever) / cos_n
+    var = depth_sigma_mm**2 + float(u @ taught_cov @ u) + off_normal**2
+    return offset, math.sqrt(var)
