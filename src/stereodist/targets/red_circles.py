@@ -156,6 +156,7 @@ class RedCirclePair:
             if rig.rectification is None and rect is not None:
                 rig = rig.with_rectification(rect)
             self._rig_for, self._rig = stereo, rig
+        assert self._rig is not None  # set with _rig_for
         return self._rig
 
     def reset(self) -> None:
@@ -279,7 +280,7 @@ class RedCirclePair:
             return [obs[n] for n in NAMES]
         used_l = {m.left for m in matched}
         used_r = {m.right for m in matched}
-        new_last: dict[str, list[Circle]] = {"left": [None, None], "right": [None, None]}  # type: ignore[dict-item]
+        new_last: dict[str, list[Circle | None]] = {"left": [None, None], "right": [None, None]}
         for k, m in zip(order, matched, strict=True):
             o = obs[NAMES[k]]
             a, b = cl[m.left], cr[m.right]
@@ -303,18 +304,19 @@ class RedCirclePair:
             else:
                 obs[n].right_px = c.centre
             obs[n].note = f"seen in the {side} image only"
-        if all(v is not None for v in new_last["left"]):
+        if all(v is not None for v in new_last["left"]):  # both named: the right side too
+            full = {s: [c for c in new_last[s] if c is not None] for s in ("left", "right")}
             for side in ("left", "right"):
                 old = self._last[side]
                 self._vel[side] = (
-                    [(n.x - o.x, n.y - o.y) for n, o in zip(new_last[side], old, strict=True)]
-                    if old is not None and len(old) == len(new_last[side])
+                    [(n.x - o.x, n.y - o.y) for n, o in zip(full[side], old, strict=True)]
+                    if old is not None and len(old) == len(full[side])
                     else None
                 )
-            self._last = new_last  # type: ignore[assignment]
+            self._last = {"left": full["left"], "right": full["right"]}
             for side in ("left", "right"):
                 got = self._luma_new[side]
-                refs = [got.get(id(c)) for c in new_last[side]]
+                refs = [got.get(id(c)) for c in full[side]]
                 self._luma_ref[side] = refs if got else None
         else:
             self.reset()
