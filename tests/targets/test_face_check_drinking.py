@@ -70,11 +70,11 @@ def test_a_taught_point_10_mm_off_is_caught_within_1_s(scene):
     # the face), along the mouth's line of sight (inside the ellipsoid; 10 mm behind
     # or in front of the lips' stereo depth along the taught point's ray), and 10 mm
     # along the camera's axis away from the rig (4.3-5.2 mm behind the lips along the
-    # ray, σ 1.3-1.4 mm: the lips' depth σ 1.1 mm, no card's relief behind them; on
+    # ray, σ 1.4-1.5 mm: the lips' depth σ 1.1 mm, no card's relief behind them; on
     # main 9b25748's σ of 3.0-3.4 mm it was never caught), caught on the first pair.
-    # Not caught: 10 mm toward the rig, (0, 0, -10): 4.0-4.4 mm in front of the lips
-    # along the ray, where a correct disc's card (1 mm along the normal, 2 mm along this
-    # ray) and the normal's tilt error over the 8 mm lever (1.6 mm) allow it: 1.4-1.8σ
+    # Toward the rig along the camera's axis 15 mm is caught (outside the ellipsoid:
+    # Mahalanobis 4.2-4.6; 13 mm on 4 of the first second's 15 pairs, 14 mm on 12);
+    # 10 mm is not, and cannot be at this view (the test below)
     los = m / np.linalg.norm(m)
     firsts = {}
     for name, dv in {
@@ -85,6 +85,7 @@ def test_a_taught_point_10_mm_off_is_caught_within_1_s(scene):
         "behind, on the line of sight": tuple(10.0 * los),
         "in front, on the line of sight": tuple(-10.0 * los),
         "away from the rig along the camera's axis": (0.0, 0.0, 10.0),
+        "15 mm toward the rig along the camera's axis": (0.0, 0.0, -15.0),
     }.items():
         off = m + np.array(dv)
         slipped = FixedTarget.from_spec(f"{off[0]},{off[1]},{off[2]},sigma=0.3,check=face")
@@ -103,6 +104,50 @@ def test_a_taught_point_10_mm_off_is_caught_within_1_s(scene):
     share = res[-1][1].extra["check"]["available_share"]
     assert 0.5 <= share <= 1.0 and res[-1][1].extra["check"]["pairs"] == len(start)
     assert set(first.message) == {"mouth_open_mm", "mouth_open_sigma_mm", "mouth_state"}
+
+
+def test_a_10_mm_slip_toward_the_rig_is_where_a_correct_disc_can_be(scene):
+    """Why check=face cannot honestly catch (0, 0, -10) at this view (docs/mouth.md,
+    "Slips caught"): the camera's axis is ~73° from the face's normal at the mouth, so
+    the slip moves the taught point only 2.9-3.0 mm off the lips along the normal (9.5
+    mm along the face, where the landmarks' ± is ~4-5 mm). A correct teaching disc sits
+    up to 1 mm in front of the lips (its card); what tells a point off the lips is the
+    lips' depth along the ray (the reading's σ, 1.0-1.1 mm, 0.6 mm of it along the
+    normal at this 55° ray) and the taught point's own 0.3 mm. 3 of that noise past the
+    card reaches beyond the slip on every pair, even with the scene's exact normal (the
+    check's estimated one is 2.6-5.7° off here, and its tilt σ adds 1.4-1.6 mm along the
+    ray): no 3σ check separates the slip from a correct disc. Its exact offset along
+    its ray is 5.3 mm in front of the lips' surface; the card's 1 mm along the normal is
+    1.7 mm along it."""
+    from stereodist.sim.drinking import DrinkingScene
+    from stereodist.targets.face_mouth import FaceMouthTarget
+
+    st, start, _ = scene
+    face = DrinkingScene().face
+    m_face = face.lip_points()["mouth"]
+    t = FaceMouthTarget()
+    seen = 0
+    for left, right, truth in start:
+        o = t.locate(left, right, st)[0]
+        if o.flags or o.xyz_mm is None:
+            continue
+        seen += 1
+        m = np.array(truth["mouth"]["xyz_mm"])
+        R, t_mm = (np.array(truth["head_pose"][k]) for k in ("R", "t_mm"))
+        n = R @ face.shade(m_face[None], np.zeros(1, np.int64))[1][0]
+        n = -n / np.linalg.norm(n) if n @ m > 0 else n / np.linalg.norm(n)
+        slip = m + np.array([0.0, 0.0, -10.0])
+        u = slip / np.linalg.norm(slip)
+        cos = float(n @ -u)
+        assert 0.55 < cos < 0.6  # the slip's ray 54-56° from the face's normal
+        along_n = float(n @ (slip - m))
+        assert 2.8 < along_n < 3.1
+        # the slip's exact offset from the face's surface along its own ray
+        s_hit = face.intersect(R.T @ -t_mm, (R.T @ u)[None])[0][0]
+        assert -5.5 < np.linalg.norm(slip) - s_hit < -5.2
+        noise_n = np.hypot(o.extra["lip_depth_sigma_mm"] * cos, 0.3)
+        assert along_n < 1.0 + 3.0 * noise_n, (along_n, noise_n)
+    assert seen >= 6
 
 
 def test_the_check_says_when_it_cannot_see(scene):

@@ -202,10 +202,10 @@ def test_the_ellipsoid_threshold_has_the_one_dimensional_tail():
 
 def test_line_of_sight_offset_is_along_the_taught_points_own_ray():
     """The taught point against the lips' tangent plane along its own line of sight:
-    the offset is exact for a plane, its σ the plane's depth σ, the taught point's σ
-    along the ray, and the tilt term along the normal, with the card's relief in front
-    of the lips only, divided by the cosine of the ray against it (a grazing ray sees a
-    normal offset long)."""
+    the offset is exact for a plane, its σ the plane's depth σ and, along the normal,
+    the taught point's σ and the tilt term, with the card's relief in front of the lips
+    only, divided by the cosine of the ray against it (a grazing ray sees a normal
+    offset long)."""
     from stereodist.targets.fixed import (
         CHECK_MAX_GRAZING_DEG,
         CHECK_NORMAL_SIGMA_RAD,
@@ -234,12 +234,32 @@ def test_line_of_sight_offset_is_along_the_taught_points_own_ray():
     lever = np.linalg.norm(hit - lips)
     cos_n = abs(n @ u)
     relief = CHECK_RELIEF_MM if r < 0 else 0.0
-    want = np.sqrt(4.0 + 0.09 + (relief**2 + (CHECK_NORMAL_SIGMA_RAD * lever) ** 2) / cos_n**2)
+    want = np.sqrt(4.0 + (0.09 + relief**2 + (CHECK_NORMAL_SIGMA_RAD * lever) ** 2) / cos_n**2)
     assert s == pytest.approx(want)
     # a ray grazing the plane says nothing
     side = np.array([0.0, -np.sin(np.radians(89.0)), -np.cos(np.radians(89.0))])
     assert CHECK_MAX_GRAZING_DEG < 89.0
     assert line_of_sight_offset(lips, np.zeros((3, 3)), lips, side, 2.0) is None
+
+
+def test_the_taught_points_own_sigma_counts_along_the_normal():
+    """The taught point's error moves its offset from the lips' plane by its component
+    along the normal over the cosine (across the ray it moves the ray, whose hit on
+    the plane slides): at a 55° view an isotropic 0.3 mm is 0.52 mm of offset, not the
+    0.3 mm along the ray (Monte Carlo, 20000 draws, within 3 %)."""
+    from stereodist.targets.fixed import line_of_sight_offset
+
+    lips = np.array([30.0, -50.0, 158.0])
+    v = lips / np.linalg.norm(lips)
+    w = np.cross(v, [1.0, 0.0, 0.0])
+    n = -v * np.cos(np.radians(55.0)) + w / np.linalg.norm(w) * np.sin(np.radians(55.0))
+    T = lips + 6.0 * v  # behind the lips on the mouth's own ray: no card, no lever
+    cov = np.eye(3) * 0.3**2
+    r, s = line_of_sight_offset(T, cov, lips, n, 0.0)
+    assert r == pytest.approx(6.0) and s == pytest.approx(0.3 / np.cos(np.radians(55.0)))
+    draws = np.random.default_rng(5).normal(0.0, 0.3, (20000, 3)) + T
+    got = [line_of_sight_offset(p, cov, lips, n, 0.0)[0] for p in draws]
+    assert np.std(got) == pytest.approx(s, rel=0.03)
 
 
 def _steep_face(offset):

@@ -568,9 +568,9 @@ def line_of_sight_offset(
 
     RETURNED VALUE
         ``(offset_mm, sigma_mm)``: the offset ``|T| - |S|`` (``S`` where the ray of ``T``
-        meets the plane) and its σ on that side: the plane's depth σ, the taught point's
-        σ along the ray, and, along the normal (divided by the cosine of the ray against
-        it), the plane's tilt error :data:`CHECK_NORMAL_SIGMA_RAD` times the lever
+        meets the plane) and its σ on that side: the plane's depth σ and, along the
+        normal (divided by the cosine of the ray against it), the taught point's σ, the
+        plane's tilt error :data:`CHECK_NORMAL_SIGMA_RAD` times the lever
         ``|S - lip_xyz|`` and, in front of the lips only (offset < 0),
         :data:`CHECK_RELIEF_MM` (a taught disc's card: in front, never behind). None
         when the ray meets the plane more steeply than :data:`CHECK_MAX_GRAZING_DEG` or
@@ -589,6 +589,9 @@ def line_of_sight_offset(
     lever = float(np.linalg.norm(s_hit * u - lip_xyz))
     offset = rng - s_hit
     relief = CHECK_RELIEF_MM if offset < 0 else 0.0
+    # the taught point's own error moves the offset along the normal too: across the
+    # ray it moves the ray, whose hit on the plane slides by tan(angle) of it (the
+    # offset is n·(T - lips) / cos: its gradient in T is n / cos)
     off_normal = math.hypot(relief, CHECK_NORMAL_SIGMA_RAD * lever) / cos_n
-    var = depth_sigma_mm**2 + float(u @ taught_cov @ u) + off_normal**2
+    var = depth_sigma_mm**2 + float(normal @ taught_cov @ normal) / cos_n**2 + off_normal**2
     return offset, math.sqrt(var)
