@@ -1,0 +1,224 @@
+"""The cup rim's tracking (docs/cup-rim.md "How it works" 5), the part of
+:class:`.target.CupRimTarget` that follows a found rim from pair to pair: the last
+circle moved by its velocity, profiles across its projection, the fit, the lip's
+structure every few pairs (the cup model naming the edge in between), the lip's inner
+edge when the outer one is too faint, and the halves' check. A mixin: the search, the
+lip's structure (``_settle``), the fits and the observation are the target's.
+
+:class:`Candidate` is a fitted circle with what is known of it (which edge it is).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stereodist.geometry.rim import RimFit, data_radius
+from stereodist.geometry.rim_kernels import halves_k
+from stereodist.targets.cup_rim.edges import predicted_curves, rim_info
+from stereodist.targets.cup_rim.edges_kernels import shift_k
+from stereodist.targets.cup_rim.model import CupModel
+from stereodist.targets.cup_rim.params import (
+    HALF_MIN_POINTS,
+    HALVES_MAX,
+    MAX_RESIDUAL_PX,
+    MIN_VISIBLE,
+    MODEL_ID_SHARE,
+    REFINE_SHIFT_PX,
+    RING_EVERY,
+    TRACK_BAND_MIN_PX,
+    TRACK_BAND_PX,
+)
+from stereodist.targets.cup_rim.ring import RingEvidence
+from stereodist.targets.cup_rim.verdict import not_one_circle
+
+__all__ = ["Candidate", "Tracking"]
+
+
+@dataclass
+class Candidate:
+    """A fitted circle with what is known of it: ``identity`` ``ring`` (the lip's two
+    edges seen, this the outer), ``model`` (one edge, the cup model's outer radius),
+    ``single`` / ``many`` / ``none`` (:class:`.ring.RingEvidence` kinds: not
+    identified)."""
+
+    fit: RimFit
+    info: dict[str, Any]
+    ring: RingEvidence
+    identity: str
+    prior: tuple[float, float] | None = None
+
+    @property
+    def identified(self) -> bool:
+        return self.identity in ("ring", "model")
+
+    @property
+    def sigma_r(self) -> float:
+        return float(np.sqrt(max(self.fit.cov6[5, 5], 0.0)))
+
+    @property
+    def data_radius(self) -> tuple[float, float]:
+        """(radius, σ) the edges alone say: the fit without its radius prior (for a
+        Gaussian the prior adds its precision to the radius' marginal one, so the
+        data's estimate is recovered exactly to first order). A check of the radius
+        against the cup must use these: a strong prior pulls the fitted radius toward
+        R, the edges do not."""
+        return data_radius(self.fit, self.prior)
+
+
+class Tracking:
+    """The tracking of :class:`.target.CupRimTarget` (a mixin: it uses the target's
+    ``_edges``, ``_fit``, ``_refine``, ``_settle``, ``_polish``, ``_outer_via_inner``,
+    ``_flat_sides``, ``_wall_known`` and ``_prior`` and its track state)."""
+
+    # (the target's, typed here for the checker)
+    model: CupModel | None
+    _last: tuple[NDArray, NDArray, float] | None
+    _prev: NDArray | None
+    _polarity: tuple[NDArray[np.int8], NDArray[np.int8]] | None
+    _n_prof: int | None
+    _shift: float
+    _fitting_inner: bool
+    _lip_suspect: bool
+    _since_ring: int
+    _last_ring: RingEvidence | None
+    _last_identified: bool
+    _edges: Callable[..., Any]
+    _fit: Callable[..., Any]
+    _refine: Callable[..., Any]
+    _settle: Callable[..., Any]
+    _polish: Callable[..., Any]
+    _outer_via_inner: Callable[..., Any]
+    _flat_sides: Callable[..., Any]
+    _wall_known: Callable[[], float | None]
+    _prior: Callable[[], tuple[float, float] | None]
+
+    def _inner_halves(self, fit: RimFit, info, ring: RingEvidence):
+        """The halves' check (:meth:`_halves`) of the lip's fitted inner edge, on its own
+        circle, no radius prior: against the outer circle placed from it every edge is a
+        wall's width off (the halves read 40-95 for a circle 0.05 mm from the truth)."""
+        saved = self._fitting_inner
+        self._fitting_inner = True  # (no prior: _prior)
+        try:
+            return self._halves(Candidate(fit, info, ring, "ring", None))
+        finally:
+            self._fitting_inner = saved
+
+    def _track(self, left, right, stereo, rr):
+        c, n, r = self._last
+        if self._prev is not None:
+            c = c + (c - self._prev)  # constant velocity
+        # profiles: as many as the last pair's rim image needed (its perimeter changes
+        # by a few % per pair); the band: wide enough for the last prediction error
+        th, curves = predicted_curves(rr, c, n, r, m=self._n_prof)
+        band = float(min(max(3.0 + 2.0 * self._shift, TRACK_BAND_MIN_PX), TRACK_BAND_PX))
+        flat = self._flat_sides(rr, c, n, r, th, curves, self._wall_known())
+        sv, raw = self._edges(left, right, rr, curves, band, self._polarity, th, flat)
+        if min(sv.sizes) < 12:
+            return None
+        fit = self._fit(sv, (c, n, r))
+        if fit is None or fit.rms_px > 4 * MAX_RESIDUAL_PX:
+            return None
+        # profiles placed within REFINE_SHIFT_PX of the fitted rim find the same edges
+        # as profiles placed on it: refine only when the prediction was off
+        # (measured along the profiles that found the rim: a shift along the rim, or
+        # where the rim is out of the image, moves no edge)
+        (ql, ml), (qr, mr) = curves
+        shift, cl, cr = shift_k(
+            fit.centre, fit.normal, fit.radius, th, rr.cams, ql, ml, qr, mr, raw[0][1], raw[1][1]
+        )
+        self._shift = shift
+        if shift < REFINE_SHIFT_PX:
+            out = fit, rim_info(fit, raw, th)
+            out[1]["centre_raw"] = cl, cr  # the centre's raw pixels (observation)
+            out[1]["edges_used"] = (sv, raw, th)
+        else:
+            out = self._refine(
+                left, right, rr, (fit.centre, fit.normal, fit.radius), self._polarity
+            )
+        if out is None:
+            return None
+        if min(out[1]["visible"]) < MIN_VISIBLE:
+            # mostly hidden, or only the lip's inner edge seen well; else lost (the
+            # full search decides)
+            return self._track_inner(left, right, rr, (c, n, r))
+        # the lip's structure (the ring analysis, the guided and masked refits, both
+        # edges fitted) every RING_EVERY pairs while the cup is known and the track is
+        # sound; in between the cup model says which edge this is
+        held = self._held_identity(out[0])
+        if held is not None and self._since_ring < RING_EVERY - 1:
+            cand = Candidate(out[0], out[1], held, "model", self._prior())
+            cand.info["halves"] = self._halves(cand)
+            hv = cand.info["halves"]
+            if hv is None or hv[0] <= HALVES_MAX:
+                self._since_ring += 1
+                return cand
+            # the halves disagree: the lip's structure on this pair (a band's or a
+            # print's edges on one arc are masked by it; at 6 fps a red band's took
+            # the near half 2.6σ off between ring pairs)
+            del out[1]["halves"]
+        cand = self._settle(left, right, rr, out[0], out[1])
+        self._since_ring = 0
+        if cand is not None:
+            # a lip seen on little of the rim or mixed: polished as the search's is (the
+            # width known, each arc's polarity, a weak step), unless that mixes its edges
+            polished = self._polish(left, right, rr, cand)
+            if polished is not None and (
+                not_one_circle(cand.fit) or not not_one_circle(polished.fit)
+            ):
+                cand = polished
+        if cand is None or min(cand.info["visible"]) < MIN_VISIBLE:
+            return None
+        return cand
+
+    def _track_inner(self, left, right, rr, predicted) -> Candidate | None:
+        """The tracked outer edge too faint on this pair (a dark wall beside a dark
+        face): the lip's inner edge, the known wall inside it, fitted (its own polarity,
+        no radius prior), confirmed by the ring analysis (the lip, this fit on its inner
+        edge) and the outer edge placed from it (:meth:`_outer_from_inner`), or None.
+        ``predicted``: the track's (centre, normal, radius) for this pair."""
+        w = self._wall_known()
+        ring = self._last_ring
+        if w is None or ring is None or ring.inner_polarity is None:
+            return None
+        return self._outer_via_inner(left, right, rr, predicted, w, ring.inner_polarity, True)
+
+    def _held_identity(self, fit: RimFit) -> RingEvidence | None:
+        """The last pair's ring when the track may skip this pair's: the cup model
+        with its wall is held, the last pair was identified, the lip is not suspect,
+        and this fit's radius is the model's outer one (:meth:`_identity`)."""
+        ring = self._last_ring
+        m = self.model
+        if ring is None or m is None or m.wall_mm is None or self._lip_suspect:
+            return None
+        if not self._last_identified:
+            return None
+        r, s = data_radius(fit, self._prior())
+        if abs(r - m.radius_mm) > min(m.gate_mm(s), MODEL_ID_SHARE * m.wall_mm):
+            return None
+        return ring
+
+    def _halves(self, cand: Candidate) -> tuple[float, NDArray[np.float64]] | None:
+        """Do the rim's near and far halves (toward the camera, where the outer wall and
+        what is printed on it or rolled below the lip face it; away from it, where the
+        background or the face is behind) tell the same circle? Each half's fit, to
+        first order from the joint one (a Gauss-Newton step of its points alone); the
+        Mahalanobis distance² of their difference over the sum of their covariances,
+        per parameter (~1 when one flat circle explains both: a rolled or a clear lip,
+        a band or the face taken for the rim on one side make it large), and that
+        difference (6,). None when a half has too few points."""
+        used = cand.info.get("edges_used")
+        if used is None:
+            return None
+        sv = used[0]
+        fit = cand.fit
+        pr = self._prior()
+        ok, hv, d = halves_k(
+            sv.u, sv.g, sv.view, sv.Ps, fit.centre, fit.normal, fit.radius,
+            fit.sigma_edge_px, pr is not None, 1.0 if pr is None else pr[1], HALF_MIN_POINTS,
+        )  # fmt: skip
+        return (float(hv), d) if ok else None
