@@ -370,7 +370,15 @@ class FullSearch:
         return best
 
     def _outer_via_inner(
-        self, left, right, rr, predicted, w: float, inner_polarity, tracked: bool = False
+        self,
+        left,
+        right,
+        rr,
+        predicted,
+        w: float,
+        inner_polarity,
+        tracked: bool = False,
+        min_visible: float = GOOD_VISIBLE,
     ) -> Any:
         """The lip's outer edge placed from its inner edge (:meth:`_track_inner`, and
         the whole-image search's lip whose outer edge is faint or mixed with a print's):
@@ -387,7 +395,7 @@ class FullSearch:
             self._fitting_inner = False
         if inner is None or inner[0].rms_px > MAX_RESIDUAL_PX:
             return None
-        if min(inner[1]["visible"]) < GOOD_VISIBLE:
+        if min(inner[1]["visible"]) < min_visible:
             return None
         fit, info = inner
         ring = ring_evidence(left, right, rr, fit.centre, fit.normal, fit.radius, wall_hint=w)

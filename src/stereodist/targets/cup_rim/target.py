@@ -146,6 +146,7 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         self._halves_last: tuple | None = None  # the last halves' check
         self._wall: float | None = None  # the lip's width on the last pair (mm)
         self._last_search: str | None = None  # the last pair's search (track/full)
+        self._via_inner = False
         #: the ring analysis' samples of the track's last pairs (see _settle)
         self._ring_hist = RingHistory(RING_AVERAGE_PAIRS, RING_AVERAGE_RADIUS_MM)
         #: the rim top's grey level per view on the last pair (NaN: not measured)
@@ -271,6 +272,10 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         self._last_identified = cand.identified and not any(
             st == State.INVALID for st, _ in obs.flags
         )
+        # a lip placed from its inner edge (the outer one too faint) and nothing flagged:
+        # the next pair tracks the inner edge first (the outer one's profiles would
+        # find an arc of it, the shaded front, and drift)
+        self._via_inner = bool(info.get("outer_from_inner")) and not _flagged(obs)
         if _flagged(obs):
             self._since_ring = RING_EVERY  # anything flagged: the next pair is analysed
         return [obs]
@@ -545,7 +550,8 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         info2.pop("centre_raw", None)
         if "halves" not in info2:
             info2["halves"] = self._inner_halves(fit, info, ring)
-        return Candidate(outer, info2, ring2, "ring", self._prior())
+        # (the inner edge was fitted with no radius prior: its radius is the edges' own)
+        return Candidate(outer, info2, ring2, "ring", None)
 
     def _mask_by_ring(self, fit: RimFit, info, ring: RingEvidence):
         """Both views together: an edge the fit used on a radial line where that view

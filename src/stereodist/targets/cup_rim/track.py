@@ -23,6 +23,7 @@ from stereodist.targets.cup_rim.edges import predicted_curves, rim_info
 from stereodist.targets.cup_rim.edges_kernels import shift_k
 from stereodist.targets.cup_rim.model import CupModel
 from stereodist.targets.cup_rim.params import (
+    GOOD_VISIBLE,
     HALF_MIN_POINTS,
     HALVES_MAX,
     MAX_RESIDUAL_PX,
@@ -87,6 +88,7 @@ class Tracking:
     _since_ring: int
     _last_ring: RingEvidence | None
     _last_identified: bool
+    _via_inner: bool
     _edges: Callable[..., Any]
     _fit: Callable[..., Any]
     _refine: Callable[..., Any]
@@ -112,6 +114,14 @@ class Tracking:
         c, n, r = self._last
         if self._prev is not None:
             c = c + (c - self._prev)  # constant velocity
+        if self._via_inner:
+            # the last lip was placed from its inner edge (its outer edge too faint for
+            # the profiles: a grey rim on a grey wall): that edge tracked first, seen on
+            # MIN_VISIBLE of the rim (the outer edge's profiles find the shaded front's
+            # arc alone and drift with it: grey 1 VALID of 61 -> 33)
+            got = self._track_inner(left, right, rr, (c, n, r), MIN_VISIBLE)
+            if got is not None:
+                return got
         # profiles: as many as the last pair's rim image needed (its perimeter changes
         # by a few % per pair); the band: wide enough for the last prediction error
         th, curves = predicted_curves(rr, c, n, r, m=self._n_prof)
@@ -175,7 +185,9 @@ class Tracking:
             return None
         return cand
 
-    def _track_inner(self, left, right, rr, predicted) -> Candidate | None:
+    def _track_inner(
+        self, left, right, rr, predicted, min_visible: float = GOOD_VISIBLE
+    ) -> Candidate | None:
         """The tracked outer edge too faint on this pair (a dark wall beside a dark
         face): the lip's inner edge, the known wall inside it, fitted (its own polarity,
         no radius prior), confirmed by the ring analysis (the lip, this fit on its inner
@@ -185,7 +197,9 @@ class Tracking:
         ring = self._last_ring
         if w is None or ring is None or ring.inner_polarity is None:
             return None
-        return self._outer_via_inner(left, right, rr, predicted, w, ring.inner_polarity, True)
+        return self._outer_via_inner(
+            left, right, rr, predicted, w, ring.inner_polarity, True, min_visible
+        )
 
     def _held_identity(self, fit: RimFit) -> RingEvidence | None:
         """The last pair's ring when the track may skip this pair's: the cup model
