@@ -110,9 +110,11 @@ def _run(look, *, luma_only=False, spec="cup-rim"):
 
 def test_the_red_mug_is_measured_on_colour_within_the_bound(red):
     """On luma alone the red mug's rim is mostly the lip's inner edge (`the lip is
-    ambiguous`, `one edge of the lip seen`): the luma is VALID on at most 1 of these 8
-    pairs (the whole-image search's lip placed from its inner edge, branch rimcold),
-    every VALID reading within the issue's bound (0.5 mm and 4σ). With the frames'
+    ambiguous`, `one edge of the lip seen`): the luma is VALID on at most 2 of these 8
+    pairs (pair 3, the whole-image search's lip placed from its inner edge, branch
+    rimcold; pair 6, the search's lip of pair 5 placed from its inner edge and tracked
+    by it, branch rimtrack: 0.18 mm, 1.1σ), every VALID reading within the issue's
+    bound (0.5 mm and 4σ). With the frames'
     colour the whole-image search finds the lip on the colour channel
     ``Y - 0.5 (Cr - Cb)``, held for the cup: VALID on the last 3 of the 8 pairs
     (measured on merged main: pairs 5-7, 0.12-0.20 mm at 0.5-0.8σ; the earlier pairs
@@ -121,7 +123,7 @@ def test_the_red_mug_is_measured_on_colour_within_the_bound(red):
     rimcolour alone had 7 of 8; the merged search's first circles differ: the
     matrix's red row 42 -> 30 of 61, docs/rim-matrix.md.)"""
     luma = _run(red, luma_only=True)
-    assert sum(s == "VALID" for s, *_ in luma) <= 1, [s for s, *_ in luma]
+    assert sum(s == "VALID" for s, *_ in luma) <= 2, [s for s, *_ in luma]
     for s, err, sig, _ex, _r in luma:
         if s == "VALID":
             assert abs(err) <= 0.5 and abs(err) <= 4 * sig, (err, sig)

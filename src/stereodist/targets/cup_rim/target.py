@@ -275,8 +275,9 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         # a lip placed from its inner edge (the outer one too faint) and nothing flagged:
         # the next pair tracks the inner edge first (the outer one's profiles would
         # find an arc of it, the shaded front, and drift)
-        self._via_inner = bool(info.get("outer_from_inner")) and not _flagged(obs)
-        if _flagged(obs):
+        flagged = _flagged(obs)
+        self._via_inner = bool(info.get("outer_from_inner")) and not flagged
+        if flagged:
             self._since_ring = RING_EVERY  # anything flagged: the next pair is analysed
         return [obs]
 
