@@ -176,3 +176,47 @@ def test_while_the_cup_is_on_colour_its_source_decodes_each_frame_once(red):
     assert src.colour_demand.colour
     assert not decoded_with_chroma[0] and all(decoded_with_chroma[1:]), decoded_with_chroma
     assert states == [s for s, *_ in _run(red)]
+
+
+def test_a_cold_start_on_the_red_mug_takes_the_outer_lip_of_the_channels(red):
+    """The red mug is bull-nosed and glazed: in ``Y + 0.5 (Cr - Cb)`` (colour+) the ring
+    identifies a lip 1.2 mm inside the rim (a shading step on the rounded top, well
+    seen: 73-81 % of the rim), in ``Y - 0.5 (Cr - Cb)`` (colour-) the lip at the true
+    outer radius (38-45 % seen). A cold start (a new pipeline on pair 0, nothing
+    tracked) tries every channel and takes the outer one of two concentric lips (the
+    rim is the outermost edge of the cup's top, :func:`.colour.outside_lip`): its
+    circle within 1 mm of the truth's centre and 0.3 mm of its radius (was 1.24 mm
+    small), on colour-, DEGRADED (first sight), with and without ``:40``."""
+    _root, rig, pairs, truth = red
+    x, y, z = truth["mouth_rest_mm"]
+    rim = truth["frames"][0]["rim"]
+    for spec in ("cup-rim", "cup-rim:40"):
+        pipe = _pipeline(rig, f"{spec},fixed:{x:.4f},{y:.4f},{z:.4f}")
+        m = pipe.process(pairs[0])
+        e = next(t for t in m["targets"] if t.get("kind") == "cup-rim")
+        prim = e["primitive"]
+        assert np.linalg.norm(np.subtract(prim["centre_mm"], rim["centre_mm"])) <= 1.0
+        assert abs(prim["radius_mm"] - rim["radius_mm"]) <= 0.3, prim["radius_mm"]
+        assert m["state"] == "DEGRADED" and e["extra"]["channel"] == "colour-"
+        assert any("first sight" in r for r in m["reasons"])
+
+
+def test_outside_lip_is_concentric_and_larger_within_a_lip_width():
+    """:func:`.colour.outside_lip`: a circle 1.2 mm larger about the same centre and
+    axis is outside; the same circle, a smaller one, one 2 mm off-centre, one tilted
+    15°, one 7 mm larger (beyond 15 % of 40 mm) are not."""
+    from types import SimpleNamespace as NS
+
+    from stereodist.targets.cup_rim.colour import outside_lip
+
+    def cand(c, n, r):
+        n = np.asarray(n, float)
+        return NS(fit=NS(centre=np.asarray(c, float), normal=n / np.linalg.norm(n), radius=r))
+
+    b = cand((0, 0, 150), (0, 0, 1), 38.8)
+    assert outside_lip(cand((0.3, 0, 150), (0, 0, 1), 40.0), b)
+    assert not outside_lip(cand((0, 0, 150), (0, 0, 1), 38.8), b)
+    assert not outside_lip(b, cand((0, 0, 150), (0, 0, 1), 40.0))
+    assert not outside_lip(cand((2.0, 0, 150), (0, 0, 1), 40.0), b)
+    assert not outside_lip(cand((0, 0, 150), (0, np.tan(np.radians(15)), 1), 40.0), b)
+    assert not outside_lip(cand((0, 0, 150), (0, 0, 1), 45.8), b)

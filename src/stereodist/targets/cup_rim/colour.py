@@ -94,6 +94,10 @@ COLOUR_MISSES = 8
 """Pairs in a row measured on a colour channel without an identified lip after which
 the cup is measured on the luma again."""
 
+OUTSIDE_CENTRE_MM = 1.5  # another channel's lip this close to the best one's centre ...
+OUTSIDE_NORMAL_DEG = 10.0  # ... and normal, larger by 0.5 mm to this share of its radius,
+OUTSIDE_SHARE = 0.15  # ... is the cup's outer edge (:func:`outside_lip`)
+
 
 def colour_channel(image: Any, sign: int) -> NDArray[np.uint8] | None:
     """(H, W) uint8 colour channel ``clip(Y + sign * COLOUR_GAIN * (Cr - Cb))`` of a raw
@@ -134,6 +138,20 @@ def demand_colour(image: Any, on: bool) -> None:
     d = getattr(image, "demand", None)
     if d is not None and d.colour != on:
         d.colour = on
+
+
+def outside_lip(a: Any, b: Any) -> bool:
+    """Is candidate ``a``'s circle concentric with ``b``'s (centres within
+    OUTSIDE_CENTRE_MM, normals within OUTSIDE_NORMAL_DEG) and larger by more than
+    :data:`.params.SETTLE_MM` but less than OUTSIDE_SHARE of ``b``'s radius: ``b``'s
+    lip seen inside the cup's outer edge (another channel's lip, the same cup)?"""
+    fa, fb = a.fit, b.fit
+    if float(np.linalg.norm(fa.centre - fb.centre)) > OUTSIDE_CENTRE_MM:
+        return False
+    if abs(float(fa.normal @ fb.normal)) < np.cos(np.radians(OUTSIDE_NORMAL_DEG)):
+        return False
+    d = float(fa.radius - fb.radius)
+    return bool(SETTLE_MM < d < OUTSIDE_SHARE * float(fb.radius))
 
 
 class ColourChannel:
@@ -184,7 +202,13 @@ class ColourChannel:
         whose inner edge no single pair shows (``random-5``) is tracked there and its
         lip may be identified over several pairs (the ring's average, docs/cup-rim.md
         "How it works" 2). (A search while a circle is tracked, the target's look for
-        the lip every few pairs, changes the channel only for an identified lip.)"""
+        the lip every few pairs, changes the channel only for an identified lip.)
+        Two channels' lips of one cup, concentric (:func:`outside_lip`): the inner one
+        is never taken (a shading step on a bull-nosed top, not the outer edge); with
+        ``spare`` (a cold start) a well-seen colour lip does not end the trial, the
+        remaining colour channel is searched too and its lip outside the best one
+        replaces it (the rim is the outermost edge of the cup's top: the red glazed
+        mug's colour+ lip is 1.2 mm inside the rim, its colour- lip the rim)."""
         cand = self._search(left, right, stereo, rr)
         if not (has_colour(frames[0]) and has_colour(frames[1])):
             return cand
@@ -196,6 +220,7 @@ class ColourChannel:
         # the ring does not identify (one edge of the lip seen: DEGRADED, and the track
         # from it, on that channel, looks for the lip's other edge over several pairs)
         spare_c, spare_ch = None, self._colour
+        lips = [] if best is None else [best]  # the identified lips seen, any channel
         for ch in (0, *COLOUR_SIGNS):
             if ch == self._colour:
                 continue
@@ -211,9 +236,17 @@ class ColourChannel:
                     spare_c, spare_ch = other, ch
                 continue
             seen = min(other.info["visible"])
+            if any(outside_lip(lip, other) for lip in lips):
+                continue  # inside another channel's lip of this cup: not its outer edge
+            lips.append(other)
+            if spare and best is not None and outside_lip(other, best):
+                # the same cup's lip, larger: the rim is the outermost edge of the cup's
+                # top (a bull-nosed red rim: colour+ shows a shading step 1.2 mm inside)
+                best, best_ch = other, ch
+                continue
             if best is None or seen > min(best.info["visible"]) + CHANNEL_MARGIN:
                 best, best_ch = other, ch
-                if seen >= GOOD_VISIBLE:
+                if seen >= GOOD_VISIBLE and (ch == 0 or not spare):
                     break
         if best is None:
             if spare_c is not None:
