@@ -80,3 +80,36 @@ def test_arc_ellipses_recovers_an_ellipse_from_its_front_arc():
     assert abs(axes[1] - a) <= 3.0 and abs(axes[0] - b) <= 3.0, best
     assert all(min(e[3], e[4]) >= MIN_AXIS_PX for e in found)
     assert arc_ellipses(np.full((480, 640), 60, np.uint8)) == []
+
+
+@pytest.fixture(scope="module")
+def paper(tmp_path_factory):
+    """The matrix's ``paper`` look (a white paper cup, 0.4 mm wall, 1.8 mm rolled lip),
+    its approach's first 27 pairs at 15 fps (the matrix's frames, noise seeded per
+    frame: pair 26 is the matrix's), MJPG q95 (~10 s CPU)."""
+    root = render_look("paper", tmp_path_factory.mktemp("rim_paper"), pairs=27)
+    truth = json.loads((root / "truth.json").read_text())
+    return read_rig(root / "rig_truth.yaml"), _read_pairs(root, "grey"), truth
+
+
+@pytest.mark.parametrize("spec", ["cup-rim", "cup-rim:40"])
+def test_a_first_lip_whose_halves_disagree_does_not_end_the_search(paper, spec):
+    """The paper cup's pair 26: the search's first well-seen identified lip is a fit
+    1.15 mm off the rim (one circle, 0.23 px residual, but its near and far halves at
+    2.1-2.6σ, above a first sight's bound), and it ended the search (main at 670d737:
+    that circle, DEGRADED). Now a well-seen lip ends it only when sound
+    (``FullSearch._sound``: one circle, halves within HALVES_FULL), the pick prefers a
+    sound lip (and of two fits of one rim the tighter): the cold start's circle is the
+    rim (measured 0.03 mm, radius 0.02 mm off), DEGRADED (first sight)."""
+    rig, pairs, truth = paper
+    x, y, z = truth["mouth_rest_mm"]
+    pipe = _pipeline(rig, f"{spec},fixed:{x:.4f},{y:.4f},{z:.4f}")
+    m = pipe.process(pairs[26])
+    prim = (_rim_entry(m) or {}).get("primitive") or {}
+    assert prim.get("centre_mm") is not None, m["reasons"]
+    rim = truth["frames"][26]["rim"]
+    dc = float(np.linalg.norm(np.subtract(prim["centre_mm"], rim["centre_mm"])))
+    dr = abs(float(prim["radius_mm"]) - rim["radius_mm"])
+    assert dc <= 0.3 and dr <= 0.3, (dc, dr)
+    assert m["state"] == "DEGRADED"
+    assert any(r.startswith("rim: first sight") for r in m["reasons"]), m["reasons"]

@@ -154,6 +154,15 @@ def outside_lip(a: Any, b: Any) -> bool:
     return bool(SETTLE_MM < d < OUTSIDE_SHARE * float(fb.radius))
 
 
+def _better(other: Any, best: Any, other_sound: bool, best_sound: bool) -> bool:
+    """Does another channel's lip ``other`` replace ``best``: a sound one (its edges
+    one circle, its halves agreeing: ``FullSearch._sound``) before one that is not,
+    else the one seen on more of the rim by CHANNEL_MARGIN."""
+    if other_sound != best_sound:
+        return other_sound
+    return min(other.info["visible"]) > min(best.info["visible"]) + CHANNEL_MARGIN
+
+
 class ColourChannel:
     """The choice of the channel a cup is measured on (module docstring), a mixin of
     the cup-rim target: ``_colour`` (0 the luma, +1 / -1 a colour channel) and
@@ -165,6 +174,7 @@ class ColourChannel:
     _ring_hist: Any
     _search: Callable[..., Any]
     _plausible: Callable[..., str | None]
+    _sound: Callable[..., bool]
 
     def _channel_views(self, left, right):
         """The images this pair is measured on: the luma (as given; a grey frame as a
@@ -244,7 +254,7 @@ class ColourChannel:
                 # top (a bull-nosed red rim: colour+ shows a shading step 1.2 mm inside)
                 best, best_ch = other, ch
                 continue
-            if best is None or seen > min(best.info["visible"]) + CHANNEL_MARGIN:
+            if best is None or _better(other, best, self._sound(other), self._sound(best)):
                 best, best_ch = other, ch
                 if seen >= GOOD_VISIBLE and (ch == 0 or not spare):
                     break

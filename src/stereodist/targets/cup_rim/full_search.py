@@ -33,6 +33,7 @@ from stereodist.targets.cup_rim.params import (
     FLAT_FALLBACK_SHARE,
     FULL_MIN_VISIBLE,
     GOOD_VISIBLE,
+    HALVES_FULL,
     MAX_PAIRS_SENSITIVE,
     MAX_PAIRS_TRIED,
     MAX_RESIDUAL_PX,
@@ -51,6 +52,8 @@ from stereodist.targets.cup_rim.verdict import not_one_circle
 
 FAINT_MIN_VISIBLE = 0.25  # a circle seen less than this is not given a weak step (_faint)
 FAINT_MOVE_MM = 1.0  # ... nor kept if its weak-step refit moved further than this
+
+SAME_RIM_SHARE = 0.1  # candidates' centres this close (share of the radius): one rim's fits
 
 __all__ = ["FullSearch"]
 
@@ -83,6 +86,7 @@ class FullSearch:
     _fitting_inner: bool
     _since_ring: int
     _outer_from_inner: Callable[..., Any]
+    _halves: Callable[..., Any]
 
     def _search(self, left, right, stereo, rr) -> Any:
         """:meth:`_full_search` with the fits free of a learnt cup's prior."""
@@ -117,8 +121,11 @@ class FullSearch:
                     continue
                 cands.append(cand)
                 if cand.identified and self._plausible(*cand.data_radius) is None:
-                    if min(cand.info["visible"]) >= GOOD_VISIBLE:
-                        return cand  # the lip, identified, well seen: no need to try more
+                    if min(cand.info["visible"]) >= GOOD_VISIBLE and self._sound(cand):
+                        # the lip, identified, well seen, sound: no need to try more (a
+                        # fit mixing the lip with a print's edge is not: the next pairs
+                        # may hold the lip's own circle, :meth:`_pick`)
+                        return cand
             if any(c.identified and self._plausible(*c.data_radius) is None for c in cands):
                 break
         if not any(c.identified and self._plausible(*c.data_radius) is None for c in cands):
@@ -166,11 +173,30 @@ class FullSearch:
         pool = ok or good
         ident = [c for c in pool if c.identified]
         pool = ident or pool
+        sound = [c for c in pool if self._sound(c)]
+        pool = sound or pool
         rmax = max(c.fit.radius for c in pool)
         big = [c for c in pool if c.fit.radius >= 0.95 * rmax]
         vmax = max(min(c.info["visible"]) for c in big)
         seen = [c for c in big if min(c.info["visible"]) >= vmax - 0.15]
-        return min(seen, key=lambda c: float(c.fit.centre[2]))
+        near = min(seen, key=lambda c: float(c.fit.centre[2]))
+        # two fits of that one rim (within SAME_RIM_SHARE of its radius): the tighter
+        same = [
+            c
+            for c in seen
+            if float(np.linalg.norm(c.fit.centre - near.fit.centre))
+            <= SAME_RIM_SHARE * float(near.fit.radius)
+        ]
+        return min(same, key=lambda c: float(c.fit.rms_px))
+
+    def _sound(self, cand: Any) -> bool:
+        """A candidate whose checks a first sight is held to pass: its edges one circle
+        (:func:`.verdict.not_one_circle`) and its near and far halves agreeing within
+        HALVES_FULL (:meth:`_halves`; both halves seen)."""
+        if not_one_circle(cand.fit):
+            return False
+        h = self._halves(cand)
+        return h is not None and h[0] <= HALVES_FULL
 
     def _try_pair(self, left, right, stereo, rr, el, er):
         curves = []
