@@ -219,7 +219,7 @@ class ColourChannel:
         remaining colour channel is searched too and its lip outside the best one
         replaces it (the rim is the outermost edge of the cup's top: the red glazed
         mug's colour+ lip is 1.2 mm inside the rim, its colour- lip the rim)."""
-        cand = self._search(left, right, stereo, rr)
+        cand = self._search(left, right, stereo, rr, spare)
         if not (has_colour(frames[0]) and has_colour(frames[1])):
             return cand
         best = cand if self._usable(cand) else None
@@ -240,7 +240,7 @@ class ColourChannel:
                 views = colour_channel(frames[0], ch), colour_channel(frames[1], ch)
                 if views[0] is None or views[1] is None:
                     continue
-            other = self._search(views[0], views[1], stereo, rr)
+            other = self._search(views[0], views[1], stereo, rr, spare)
             if not self._usable(other):
                 if spare and cand is None and self._spare(other, spare_c, stereo):
                     spare_c, spare_ch = other, ch
@@ -254,7 +254,11 @@ class ColourChannel:
                 # top (a bull-nosed red rim: colour+ shows a shading step 1.2 mm inside)
                 best, best_ch = other, ch
                 continue
-            if best is None or _better(other, best, self._sound(other), self._sound(best)):
+            if best is None or (
+                _better(other, best, self._sound(other), self._sound(best))
+                if spare
+                else _better(other, best, True, True)
+            ):
                 best, best_ch = other, ch
                 if seen >= GOOD_VISIBLE and (ch == 0 or not spare):
                     break

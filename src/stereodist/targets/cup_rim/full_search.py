@@ -88,15 +88,17 @@ class FullSearch:
     _outer_from_inner: Callable[..., Any]
     _halves: Callable[..., Any]
 
-    def _search(self, left, right, stereo, rr) -> Any:
-        """:meth:`_full_search` with the fits free of a learnt cup's prior."""
+    def _search(self, left, right, stereo, rr, cold: bool = False) -> Any:
+        """:meth:`_full_search` with the fits free of a learnt cup's prior; ``cold``:
+        nothing tracked (a cold start, a lost track), the search held to sound lips
+        (:meth:`_sound`)."""
         self._searching = True
         try:
-            return self._full_search(left, right, stereo, rr)
+            return self._full_search(left, right, stereo, rr, cold)
         finally:
             self._searching = False
 
-    def _full_search(self, left, right, stereo, rr):
+    def _full_search(self, left, right, stereo, rr, cold: bool = False):
         """EdgeDrawing ellipse pairs (:func:`.search.ellipse_pairs`), each fitted and
         settled on the lip's outer edge; the rim is the best of those (:meth:`_pick`)."""
         dr = getattr(stereo, "disparity_px_range", (1.0, 1e9))
@@ -121,7 +123,9 @@ class FullSearch:
                     continue
                 cands.append(cand)
                 if cand.identified and self._plausible(*cand.data_radius) is None:
-                    if min(cand.info["visible"]) >= GOOD_VISIBLE and self._sound(cand):
+                    if min(cand.info["visible"]) >= GOOD_VISIBLE and (
+                        not cold or self._sound(cand)
+                    ):
                         # the lip, identified, well seen, sound: no need to try more (a
                         # fit mixing the lip with a print's edge is not: the next pairs
                         # may hold the lip's own circle, :meth:`_pick`)
@@ -139,7 +143,7 @@ class FullSearch:
                     if cand is not None:
                         cands.append(cand)
                         if cand.identified and self._plausible(*cand.data_radius) is None:
-                            return self._pick(cands)
+                            return self._pick(cands, cold)
             # no closed ellipse is the lip (near the lips the far arc merges with the
             # face's outline): ellipses fitted to each view's longest edge arcs, seeded
             for side in (0, 1):
@@ -149,10 +153,10 @@ class FullSearch:
                     if cand is not None:
                         cands.append(cand)
                         if cand.identified and self._plausible(*cand.data_radius) is None:
-                            return self._pick(cands)
-        return self._pick(cands)
+                            return self._pick(cands, cold)
+        return self._pick(cands, cold)
 
-    def _pick(self, cands: list[Any]) -> Any:
+    def _pick(self, cands: list[Any], cold: bool = False) -> Any:
         """The rim among candidates: of those seen at least FULL_MIN_VISIBLE in both
         views (a full search takes no half circle: with the rim hidden by a hand or out
         of a view it would find the cup's base, the front half of a circle of the rim's
@@ -173,8 +177,9 @@ class FullSearch:
         pool = ok or good
         ident = [c for c in pool if c.identified]
         pool = ident or pool
-        sound = [c for c in pool if self._sound(c)]
-        pool = sound or pool
+        if cold:
+            sound = [c for c in pool if self._sound(c)]
+            pool = sound or pool
         rmax = max(c.fit.radius for c in pool)
         big = [c for c in pool if c.fit.radius >= 0.95 * rmax]
         vmax = max(min(c.info["visible"]) for c in big)
@@ -187,7 +192,7 @@ class FullSearch:
             if float(np.linalg.norm(c.fit.centre - near.fit.centre))
             <= SAME_RIM_SHARE * float(near.fit.radius)
         ]
-        return min(same, key=lambda c: float(c.fit.rms_px))
+        return min(same, key=lambda c: float(c.fit.rms_px)) if cold else near
 
     def _sound(self, cand: Any) -> bool:
         """A candidate whose checks a first sight is held to pass: its edges one circle
