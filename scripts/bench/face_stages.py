@@ -28,9 +28,11 @@ import numpy as np
 STAGES = (
     # (module, owner or None, function, label)
     ("stereodist.targets.face_mouth", "FaceMouthTarget", "locate", "locate (all)"),
-    ("stereodist.targets.face_mouth", "FaceMouthTarget", "_landmarks", "landmarks, both views"),
+    ("stereodist.targets.face_track", "FaceTracker", "landmarks", "landmarks, both views"),
     ("stereodist.targets.face_landmarks", "FaceModels", "landmarks", "  model calls (warp, run)"),
-    ("stereodist.targets.face_mouth", None, "crop_from_points", "  next crop"),
+    ("stereodist.targets.face_track", None, "crop_from_points", "  next crop"),
+    ("stereodist.targets.face_track", None, "still_shift", "  still test"),
+    ("stereodist.targets.face_track", None, "still_view", "  still record"),
     ("stereodist.targets.face_mouth", None, "_grey", "grey views"),
     ("stereodist.targets.face_mouth", "FaceMouthTarget", "_refine", "lip + reference matching"),
     ("stereodist.targets.face_mouth", None, "match_points", "  match_points (2 calls)"),
@@ -103,6 +105,8 @@ def main() -> None:
     for _, _, _, label in STAGES:
         cells = [f"{float(np.median(per[r][label])):.2f}" for r in runtimes]
         print(f"| {label} | " + " | ".join(cells) + " |")
+    for r, t in targets.items():
+        print(f"\n{r}: {t.stats} (still: a view's model run reused)")
 
 
 if __name__ == "__main__":

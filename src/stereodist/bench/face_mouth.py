@@ -329,7 +329,9 @@ def speed(
         left, right = render_face(rig, FaceScene((30.0, 15.0, 150.0)))
         targets = {}
         for r in runtimes:
-            t = FaceMouthTarget(models_dir=models_dir)
+            # (one pair over and over is a still face: the model's run would be reused,
+            # face_track; this figure times the full path)
+            t = FaceMouthTarget(models_dir=models_dir, reuse_still=False)
             t.models = FaceModels(models_dir, runtime=r)
             for _ in range(3):
                 t.locate(left, right, st)

@@ -3,12 +3,10 @@
 MediaPipe's own models (Apache-2.0, installed by ``stereodist models install``, see
 :mod:`stereodist.models`) run in OpenCV (:mod:`stereodist.targets.face_landmarks`):
 
-1. **Face crop, tracked.** Each view keeps the crop derived from the last pair's
-   landmarks; the face detector runs only when there is no crop or the face presence
-   on the carried crop falls below ``min_presence``; where the detector finds nothing
-   (a face larger than the image, close and tilted) :meth:`FaceModels.search` tries
-   crops over the image and the other view's crop. A carried crop that differs from
-   the one the new landmarks give by more than ``RECROP`` (5 %) runs the model again.
+1. **Face crop, tracked** (:mod:`stereodist.targets.face_track`): each view carries
+   the crop of the last pair's landmarks (the detector only without one, or when the
+   face presence on it drops); a view whose face did not change since the model last
+   ran on it (its pixels inside the face, block-averaged) reuses that run.
 2. **Landmarks** (468 points) in each raw view; the eight lip points :data:`MOUTH`
    (outer and inner midline, outer and inner corners).
 3. **Depth from the images, not the model** (:mod:`stereodist.targets.face_depth`).
@@ -76,14 +74,7 @@ from stereodist.targets.face_depth import (
     match_points,
     surface_slope,
 )
-from stereodist.targets.face_landmarks import (
-    EYE_LEFT,
-    EYE_RIGHT,
-    LM_SIZE,
-    FaceCrop,
-    FaceModels,
-    crop_from_points,
-)
+from stereodist.targets.face_landmarks import LM_SIZE, FaceCrop, FaceModels
 from stereodist.targets.face_open import (
     MouthState,
     gap_on_plane,
@@ -91,6 +82,7 @@ from stereodist.targets.face_open import (
     measure_opening,
 )
 from stereodist.targets.face_small import median
+from stereodist.targets.face_track import FaceTracker
 
 # Lip landmarks of MediaPipe's FaceMesh: upper/lower lip outer midline (0, 17), inner
 # midline (13, 14), outer corners (61, 291), inner corners (78, 308). Symmetric, so
@@ -106,7 +98,6 @@ MOUTH_CENTRE = (13, 14)
 CENTRE_AT = [MOUTH.index(i) for i in MOUTH_CENTRE]  # their positions in MOUTH
 LIPS_AND_REFERENCE = np.array(MOUTH + REFERENCE)  # the landmarks matched each pair
 INNER = (1, 2)  # positions of 13 (upper inner) and 14 (lower inner) in MOUTH
-RECROP = 0.05  # a carried crop off by more (size ratio, centre / size): run the model again
 # the landmark model's per-view error, in pixels of its 192x192 crop:
 # SIGMA0_CROP_PX + SIGMA_YAW_CROP_PX * sin(yaw)² (fitted on the accuracy grid, docs/mouth.md)
 SIGMA0_CROP_PX = 2.2
@@ -162,7 +153,9 @@ class FaceMouthTarget:
         min_visible: share of the lip points the images must confirm.
         min_ncc: the least NCC peak of a match that counts.
         tol_mm: a lip point within this of the face's surface is seen.
-        sigma_ncc_px: disparity σ of a matched point.
+        sigma_ncc_px: disparity σ of a matched point. reuse_still: a view whose face
+        did not change since the model last ran on it reuses that run
+        (:mod:`stereodist.targets.face_track`).
     """
 
     kind: ClassVar[str] = "face-mouth"
@@ -178,25 +171,22 @@ class FaceMouthTarget:
         min_ncc: float = 0.8,
         tol_mm: float = TOL_MM,
         sigma_ncc_px: float = SIGMA_NCC_PX,
+        reuse_still: bool = True,
     ) -> None:
         from stereodist.targets.face_fit_kernels import warm_kernels as warm_fit
         from stereodist.targets.face_mouth_kernels import warm_kernels
 
         self.name = name
         self.names: tuple[str, ...] = (name,)
-        self.models = FaceModels(models_dir)
         self.min_presence = float(min_presence)
+        self.tracker = FaceTracker(
+            FaceModels(models_dir), min_presence=self.min_presence, reuse_still=reuse_still
+        )
         self.min_visible = float(min_visible)
         self.min_ncc = float(min_ncc)
         self.tol_mm = float(tol_mm)
         self.sigma_ncc_px = float(sigma_ncc_px)
-        self._crop: dict[str, FaceCrop | None] = {"left": None, "right": None}
-        self.stats = {
-            "detections": 0,
-            "carried": 0,
-            "recropped": 0,
-            "searched": 0,
-        }
+        self.stats = self.tracker.stats
         self._maps: RectMaps | None = None
         self._maps_for: Any = None
         # the last pair's face surface (disparity surface, the lips' mean rectified
@@ -224,60 +214,29 @@ class FaceMouthTarget:
         return cls(models_dir=options.get("models_dir"))
 
     def reset(self) -> None:
-        self._crop = {"left": None, "right": None}
+        self.tracker.reset()
         self._track = None
         self._seen = None
         self._seen_px = None
 
     @property
+    def models(self) -> FaceModels:
+        """The face models (:class:`~stereodist.targets.face_landmarks.FaceModels`)."""
+        return self.tracker.models
+
+    @models.setter
+    def models(self, models: FaceModels) -> None:
+        self.tracker.models = models
+
+    @property
     def crops(self) -> dict[str, FaceCrop | None]:
         """The face crop each view carries to the next pair (None: none yet)."""
-        return dict(self._crop)
+        return dict(self.tracker.crops)
 
     @property
     def mouth_state(self) -> str | None:
         """The hysteresis state (``"open"``, ``"closed"`` or None) as last updated."""
         return self.state.state
-
-    def _landmarks(
-        self, image: NDArray[np.uint8], side: str, hint: FaceCrop | None
-    ) -> tuple[NDArray | None, float]:
-        """Landmarks of one view (tracked crop, else the detector, else a search) and
-        the presence."""
-        crop = self._crop[side]
-        if crop is not None:
-            pts, pres = self.models.landmarks(image, crop)
-            if pres >= self.min_presence:
-                self.stats["carried"] += 1
-                new = crop_from_points(pts, pts[EYE_LEFT], pts[EYE_RIGHT])
-                moved = math.hypot(new.cx - crop.cx, new.cy - crop.cy) / crop.size
-                if abs(new.size / crop.size - 1) > RECROP or moved > RECROP:
-                    # the face moved or grew since the last pair: the landmarks depend
-                    # on the crop, so run them again on the crop they give
-                    self.stats["recropped"] += 1
-                    pts2, pres2 = self.models.landmarks(image, new)
-                    if pres2 >= self.min_presence:
-                        pts, pres = pts2, pres2
-                        new = crop_from_points(pts, pts[EYE_LEFT], pts[EYE_RIGHT])
-                self._crop[side] = new
-                return pts, pres
-        found = self.models.detect(image)
-        self.stats["detections"] += 1
-        if found is None:
-            self.stats["searched"] += 1
-            found = self.models.search(image, hint=hint, min_presence=self.min_presence)
-        if found is None:
-            self._crop[side] = None
-            return None, 0.0
-        pts, pres = self.models.landmarks(image, found)
-        if pres < self.min_presence:
-            self._crop[side] = None
-            return None, pres
-        # one refinement: the landmark crop is tighter than the detector's
-        crop = crop_from_points(pts, pts[EYE_LEFT], pts[EYE_RIGHT])
-        pts, pres = self.models.landmarks(image, crop)
-        self._crop[side] = crop_from_points(pts, pts[EYE_LEFT], pts[EYE_RIGHT])
-        return pts, pres
 
     def _refine(
         self,
@@ -378,8 +337,11 @@ class FaceMouthTarget:
     ) -> list[Observation]:
         """One observation: the mouth centre with its covariance, or why not."""
         o = Observation(self.name, kind=self.kind)
-        pl, pres_l = self._landmarks(left, "left", self._crop["right"])
-        pr, pres_r = self._landmarks(right, "right", self._crop["left"])
+        # grey once per view (the matches look at luminance only; the still-face test)
+        gl, gr = _grey(left), _grey(right)
+        tr = self.tracker
+        pl, pres_l = tr.landmarks(left, "left", tr.crops["right"], gl)
+        pr, pres_r = tr.landmarks(right, "right", tr.crops["left"], gr)
         o.extra["presence"] = [round(pres_l, 3), round(pres_r, 3)]
         if pl is None or pr is None:
             o.note = f"no face in the {'left' if pl is None else 'right'} view"
@@ -393,25 +355,23 @@ class FaceMouthTarget:
         if not (np.all(np.isfinite(d_lm)) and np.all(d_lm > 0)):
             o.note = "lip landmarks do not triangulate in front of the rig"
             return self._no_reading(o)
-        crops = [c for c in (self._crop["left"], self._crop["right"]) if c is not None]
+        crops = [c for c in (tr.crops["left"], tr.crops["right"]) if c is not None]
         scale = sum(c.size for c in crops) / len(crops) / LM_SIZE  # raw px per crop px
         if self._maps_for is not stereo:
             self._maps, self._maps_for = RectMaps(stereo), stereo
         maps = self._maps
         assert maps is not None
-        # grey once per view (the matches look at luminance only)
-        gl, gr = _grey(left), _grey(right)
         f, B = stereo.f_px, stereo.baseline_mm
         r_lip = _radius(scale, 3.0, 5, 12)
         vw = _Views(gl, gr, maps, rl, rr, rl_all[n:], r_lip)
         lip_c = rl.mean(0)
         d_lm_c = median(d_lm)
         cont = mA = mB = mR = None
-        tr = self._track
-        if tr is not None and abs(scale / tr[3] - 1) < 0.1:
+        last = self._track
+        if last is not None and abs(scale / last[3] - 1) < 0.1:
             # tracked: last pair's surface, moved with the lips in the image and in
             # disparity (the landmarks' own change), guides the refined pass at once
-            guide = _Moved(tr[0], lip_c - tr[1], d_lm_c - tr[2])
+            guide = _Moved(last[0], lip_c - last[1], d_lm_c - last[2])
             d_typ = median(guide.predict(rl[:, 0], rl[:, 1]))
             mm_per_px = f * B / max(d_typ, 1e-3) ** 2
             got = self._refine(vw, guide, d_typ, mm_per_px, extra_px=2.0)
