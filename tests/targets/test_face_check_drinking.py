@@ -129,8 +129,12 @@ def test_the_check_says_when_it_cannot_see(scene):
     assert sum(g is not None and g.startswith("lower lip not seen") for *_, g in res) >= 2
     res = [r[:2] for r in res]
     states = [o.extra["check"]["state"] for _, o in res]
-    assert "unavailable" in states, states
-    assert res[-1][1].extra["check"]["available_share"] < 1.0
+    # (where the lips are seen past the rim the check speaks, and agrees with the
+    # taught mouth: since the landmark model's run is reused on a still face
+    # (face_track), all five hold pairs are read within 2.1 mm of the mouth; before,
+    # the model's jitter under the rim hid the lips on one pair, the "unavailable"
+    # this test waited for, and read another 5.3 mm off)
+    assert "disagree" not in states, states
     assert t.check_summary["pairs"] == len(hold)
     # a hand 20 mm in front of the lips on 4 pairs 0.1 s apart, check_timeout 0.25 s
     rig = st.rig
@@ -146,6 +150,7 @@ def test_the_check_says_when_it_cannot_see(scene):
         h.observe_time(0.1 * k)
         out.append(h.locate(r.left, r.right, st)[0])
     assert all(o.extra["check"]["state"] == "unavailable" for o in out)
+    assert out[-1].extra["check"]["available_share"] < 1.0
     late = [any("face check unavailable for" in x for _, x in o.flags) for o in out]
     assert late == [False, False, False, True]  # 0, 0.1, 0.2 s: not yet; 0.3 s: said
     assert out[-1].message["mouth_state"] is None  # unknown, not guessed

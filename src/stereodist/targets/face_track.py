@@ -69,8 +69,9 @@ STILL_SHIFT_PX = 1.0  # ... for a face moved by at most this (raw px) since that
 class StillView:
     """A view's face as the model last saw it: the block means (float32) of the grey
     view over the face's bounding box from raw pixel ``(x0, y0)``, their gradients
-    (per block), the cells inside the face (bool) and the blocks inside it, the
-    inverse of the shift's normal matrix, and how many pairs reused the run since."""
+    (the block means of the full resolution's central differences, DN per raw px),
+    the cells inside the face (bool) and the flat indices of the blocks inside it,
+    the inverse of the shift's normal matrix, and how many pairs reused the run since."""
 
     x0: int
     y0: int
@@ -78,7 +79,7 @@ class StillView:
     gx: NDArray[np.float32]
     gy: NDArray[np.float32]
     inside: NDArray[np.bool_]
-    in_blocks: NDArray[np.bool_]
+    in_blocks: NDArray[np.intp]
     normal_inv: NDArray[np.float64]
     reused: int = 0
 
@@ -92,20 +93,24 @@ def _block_means(grey: NDArray[np.uint8], x0: int, y0: int, w: int, h: int) -> N
 def _blocks_and_gradient(
     grey: NDArray[np.uint8], x0: int, y0: int, w: int, h: int
 ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
-    """The block means of a window of ``grey`` and of its x and y gradients (central
-    differences at full resolution, DN per raw px: the block means' change per raw px
-    of shift)."""
+    """The block means of the window ``[y0, y0 + h) x [x0, x0 + w)`` of ``grey`` (one
+    pixel of the image around it is read) and those of its x and y central differences
+    (DN per raw px: the block means' change per raw px of shift). A block's sum of
+    central differences telescopes to its two edge columns (rows) and their outer
+    neighbours: only the window's row-block and column-block means are needed."""
     b = STILL_BLOCK_PX
-    roi = grey[y0 : y0 + h, x0 : x0 + w].astype(np.float32)
-    size = (w // b, h // b)
-    gx = cv2.Sobel(roi, cv2.CV_32F, 1, 0, ksize=1, scale=0.5, borderType=cv2.BORDER_REPLICATE)
-    gy = cv2.Sobel(roi, cv2.CV_32F, 0, 1, ksize=1, scale=0.5, borderType=cv2.BORDER_REPLICATE)
+    nbh, nbw = h // b, w // b
+    p = grey[y0 - 1 : y0 + h + 1, x0 - 1 : x0 + w + 1].astype(np.float32)
     area = cv2.INTER_AREA
-    return (
-        cv2.resize(roi, size, interpolation=area),
-        cv2.resize(gx, size, interpolation=area),
-        cv2.resize(gy, size, interpolation=area),
-    )
+    rows = cv2.resize(p[1:-1], (w + 2, nbh), interpolation=area)  # (nbh, w + 2)
+    cols = cv2.resize(p[:, 1:-1], (nbw, h + 2), interpolation=area)  # (h + 2, nbw)
+    blocks = cv2.resize(rows[:, 1:-1], (nbw, nbh), interpolation=area)
+    k = 1.0 / (2 * b)
+    gx = (rows[:, b + 1 :: b] + rows[:, b::b][:, :nbw] - rows[:, 1::b][:, :nbw]) - rows[:, 0::b][
+        :, :nbw
+    ]
+    gy = (cols[b + 1 :: b] + cols[b::b][:nbh] - cols[1::b][:nbh]) - cols[0::b][:nbh]
+    return blocks, (gx * k).astype(np.float32), (gy * k).astype(np.float32)
 
 
 def still_view(grey: NDArray[np.uint8], pts: NDArray[np.float64]) -> StillView | None:
@@ -113,29 +118,31 @@ def still_view(grey: NDArray[np.uint8], pts: NDArray[np.float64]) -> StillView |
     ``pts`` (N, 2, raw px); None when too little of the face is in the image."""
     cell = STILL_BLOCK_PX * STILL_CELL_BLOCKS
     H, W = grey.shape[:2]
-    lo = np.floor(pts.min(0)).astype(int)
-    hi = np.ceil(pts.max(0)).astype(int)
-    x0, y0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
-    nw = (min(int(hi[0]), W) - x0) // cell
-    nh = (min(int(hi[1]), H) - y0) // cell
+    hull = cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2)
+    bx, by, bw, bh = cv2.boundingRect(hull)  # (integer: the hull's pixels)
+    # (a pixel of the image all around the window: its central differences)
+    x0, y0 = max(bx, 1), max(by, 1)
+    nw = (min(bx + bw, W - 1) - x0) // cell
+    nh = (min(by + bh, H - 1) - y0) // cell
     if nw < 2 or nh < 2:
         return None
     # the cells whose centre is inside the landmarks' hull (the hull in cell units,
     # drawn with 4 bits of sub-cell precision)
-    hull = cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2)
     q = np.round(((hull - [x0, y0]) / cell - 0.5) * 16).astype(np.int32)
     inside = np.zeros((nh, nw), np.uint8)
     cv2.fillConvexPoly(inside, q, 1, lineType=cv2.LINE_8, shift=4)
-    if inside.sum() < 4:
+    k = STILL_CELL_BLOCKS
+    idx = np.flatnonzero(np.repeat(np.repeat(inside, k, 0), k, 1))
+    if len(idx) < 4 * k * k:
         return None
     blocks, gx, gy = _blocks_and_gradient(grey, x0, y0, nw * cell, nh * cell)
-    k = STILL_CELL_BLOCKS
-    in_blocks = np.repeat(np.repeat(inside.astype(bool), k, 0), k, 1)
-    a, c = gx[in_blocks].astype(np.float64), gy[in_blocks].astype(np.float64)
-    normal = np.array([[a @ a, a @ c], [a @ c, c @ c]])
-    if not np.linalg.det(normal) > 1e-9 * max(float(np.trace(normal)), 1.0) ** 2:
+    a, c = gx.ravel()[idx].astype(np.float64), gy.ravel()[idx].astype(np.float64)
+    sxx, sxy, syy = float(a @ a), float(a @ c), float(c @ c)
+    det = sxx * syy - sxy * sxy
+    if not det > 1e-9 * max(sxx + syy, 1.0) ** 2:
         return None  # (no texture: a shift cannot be told)
-    return StillView(x0, y0, blocks, gx, gy, inside.astype(bool), in_blocks, np.linalg.inv(normal))
+    inv = np.array([[syy, -sxy], [-sxy, sxx]]) / det
+    return StillView(x0, y0, blocks, gx, gy, inside.astype(bool), idx, inv)
 
 
 def still_shift(view: StillView, grey: NDArray[np.uint8]) -> NDArray[np.float64] | None:
@@ -146,13 +153,13 @@ def still_shift(view: StillView, grey: NDArray[np.uint8]) -> NDArray[np.float64]
     nh, nw = view.inside.shape
     b = STILL_BLOCK_PX
     h, w = view.blocks.shape
+    if grey.shape[0] < view.y0 + h * b or grey.shape[1] < view.x0 + w * b:
+        return None  # (another image size)
     now = _block_means(grey, view.x0, view.y0, w * b, h * b)
-    if now.shape != view.blocks.shape:  # (another image size)
-        return None
     d = now - view.blocks
-    m = view.in_blocks
-    dm = d[m].astype(np.float64)
-    g = np.array([view.gx[m] @ dm, view.gy[m] @ dm])
+    i = view.in_blocks
+    di = d.ravel()[i].astype(np.float64)
+    g = np.array([view.gx.ravel()[i] @ di, view.gy.ravel()[i] @ di])
     delta = -(view.normal_inv @ g)  # raw px: now(x) = then(x - delta)
     if float(np.hypot(*delta)) > STILL_SHIFT_PX:
         return None
