@@ -131,7 +131,7 @@ def test_the_check_says_when_it_cannot_see(scene):
     states = [o.extra["check"]["state"] for _, o in res]
     # (where the lips are seen past the rim the check speaks, and agrees with the
     # taught mouth: since the landmark model's run is reused on a still face
-    # (face_track), all five hold pairs are read within 2.1 mm of the mouth; before,
+    # (face_track), all five hold pairs are read within 2.2 mm of the mouth; before,
     # the model's jitter under the rim hid the lips on one pair, the "unavailable"
     # this test waited for, and read another 5.3 mm off)
     assert "disagree" not in states, states
