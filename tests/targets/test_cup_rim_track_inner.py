@@ -18,13 +18,12 @@ placed from it, as the search did: VALID from pair 17 on.
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
 import pytest
 
-from stereodist.bench.rim_matrix import _pipeline, _read_pairs, _rim_entry, render_look
+from stereodist.bench.rim_matrix import _pipeline, _rim_entry, rendered_pairs
 from stereodist.geometry.rim import RimFit
 from stereodist.rigio.opencv import read_rig
 from stereodist.targets.cup_rim.model import CupModel
@@ -38,11 +37,9 @@ CENTRE_MM = 1.0  # the matrix's "right circle": centre within 1 mm
 
 @pytest.fixture(scope="module")
 def grey(tmp_path_factory):
-    root = render_look("grey", tmp_path_factory.mktemp("rim_grey"), pairs=PAIRS)
+    pairs, truth, root = rendered_pairs("grey", tmp_path_factory.mktemp("rim_grey"), pairs=PAIRS)
     rig = read_rig(root / "rig_truth.yaml")
-    truth = json.loads((root / "truth.json").read_text())
     x, y, z = truth["mouth_rest_mm"]
-    pairs = _read_pairs(root, "grey")
     out = {}
     for spec in ("cup-rim", "cup-rim:40"):
         pipe = _pipeline(rig, f"{spec},fixed:{x:.4f},{y:.4f},{z:.4f}")

@@ -17,12 +17,10 @@ inside, each arc's polarity, a weak step) and saw more of it; the track now does
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
-from stereodist.bench.rim_matrix import _pipeline, _read_pairs, _rim_entry, render_look
+from stereodist.bench.rim_matrix import _pipeline, _rim_entry, rendered_pairs
 from stereodist.rigio.opencv import read_rig
 
 PAIRS = 16
@@ -32,13 +30,14 @@ CENTRE_MM = 1.0  # the matrix's "right circle": centre within 1 mm
 
 @pytest.fixture(scope="module")
 def checker(tmp_path_factory):
-    root = render_look("white-checker", tmp_path_factory.mktemp("rim_checker"), pairs=PAIRS)
+    pairs, truth, root = rendered_pairs(
+        "white-checker", tmp_path_factory.mktemp("rim_checker"), pairs=PAIRS
+    )
     rig = read_rig(root / "rig_truth.yaml")
-    truth = json.loads((root / "truth.json").read_text())
     x, y, z = truth["mouth_rest_mm"]
     pipe = _pipeline(rig, f"cup-rim,fixed:{x:.4f},{y:.4f},{z:.4f}")
     out = []
-    for k, p in enumerate(_read_pairs(root, "grey")):
+    for k, p in enumerate(pairs):
         m = pipe.process(p)
         prim = (_rim_entry(m) or {}).get("primitive") or {}
         out.append((m, prim, truth["frames"][k]))
