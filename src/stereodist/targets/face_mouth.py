@@ -401,7 +401,7 @@ class FaceMouthTarget:
                 # scatter the references, the slanted ones of the second do not
                 if got[0].continuous:
                     cont, mA, mB, mR = got
-        assert cont is not None and mA is not None
+        assert cont is not None and mA is not None and mR is not None
         self._track = (
             (cont.surface, lip_c, d_lm_c, scale)
             if cont.continuous and cont.surface is not None
@@ -494,12 +494,11 @@ class FaceMouthTarget:
         d_match = np.where(okA & okB, 0.5 * (dA + dB), np.where(okA, dA, dB))
         d_surf = np.full(n, np.nan)
         xm = 0.5 * (rl[:, 0] + rr[:, 0] + np.where(ok, d_match, d_lm))
-        if surf is not None:  # (the surface of sA, sB)
-            if sB is None:
-                sB = np.zeros(n)
+        if surf is not None and sA is not None:  # (the surface of sA, sB; sA: with it)
+            sB_at = np.zeros(n) if sB is None else sB
             for _ in range(3):
                 at = surf.predict(xm, ym)
-                cA, cB = dA + at - sA, dB + at - sB
+                cA, cB = dA + at - sA, dB + at - sB_at
                 d_match = np.where(okA & okB, 0.5 * (cA + cB), np.where(okA, cA, cB))
                 d_surf = at
                 xm = 0.5 * (rl[:, 0] + rr[:, 0] + np.where(ok, d_match, d_surf))
