@@ -140,3 +140,41 @@ def test_teach_on_the_simulators_teaching_sequence(tmp_path, capsys):
     assert main([*args, "--source", f"video:{left},{right}", "--out", str(out2)]) == 1
     assert "nothing written" in capsys.readouterr().err
     assert not out2.exists()
+
+
+@pytest.mark.slow
+def test_teach_records_the_lips_after_the_disc_is_taken_away(tmp_path, capsys):
+    """The teaching sequence with the disc taken away after 20 pairs (the head still):
+    teach mouth writes the lips record, face-mouth's lips point against the taught
+    point. The disc sits 1 mm in front of the mouth along the face's normal, so along
+    that normal the record is -1 mm plus the lips' depth error (0.0-0.4 mm at this
+    view), and the readings of the still face repeat to a few tenths. ~50 s of
+    rendering; needs the face models."""
+    from stereodist.cli.teach_lips import face_models_missing
+    from stereodist.sim.teach import TeachScene, write_teach
+
+    if face_models_missing():
+        pytest.skip(face_models_missing() or "")
+    fps = 15.0
+    left, right, truth_path = write_teach(
+        tmp_path, 28, scene=TeachScene(removed_s=20 / fps), fps=fps, workers=1
+    )
+    truth = json.loads(truth_path.read_text())
+    assert truth["lips_frames"] == 8
+    out = tmp_path / "mouth.json"
+    args = ["teach", "mouth", "--calib", str(tmp_path / "rig_truth.yaml"), "--seconds", "1.3"]
+    args += ["--targets", "red-circles", "--source", f"video:{left},{right}", "--out", str(out)]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "lips record: face-mouth's lips at" in err, err
+    p = load_taught_point(out)
+    assert p.lips is not None and p.lips.pairs_used >= 6
+    assert np.linalg.norm(p.xyz_mm - truth["disc_mean_mm"]) < 0.2
+    n = np.subtract(truth["disc_mean_mm"], truth["mouth_rest_mm"])
+    n /= np.linalg.norm(n)  # the face's outward normal at the mouth
+    assert abs(float(n @ p.lips.offset_mm) + 1.0) < 0.6, p.lips.offset_mm
+    assert p.lips.spread_mm < 0.6
+    # the same sequence with --lips-seconds 0: no record, said so
+    assert main([*args, "--lips-seconds", "0", "--overwrite"]) == 0
+    assert "no lips record (--lips-seconds 0)" in capsys.readouterr().err
+    assert load_taught_point(out).lips is None

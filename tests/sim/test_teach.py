@@ -62,3 +62,15 @@ def test_write_teach(tmp_path, rig):
         cap.release()
         assert n == 3
     assert (tmp_path / "rig_truth.yaml").exists()
+
+
+def test_the_disc_is_taken_away_at_removed_s():
+    """From ``removed_s`` on the card is not in the scene (the lips in view, the head
+    unmoved: teach mouth's lips record) and the frame's truth has no disc."""
+    scene = TeachScene(removed_s=1.0)
+    held, _, mouth_a = scene.scene_at(0.5)
+    gone, _, mouth_b = scene.scene_at(1.0)
+    assert len(held) == 2 and len(gone) == 1 and gone[0][0] is scene.drinking.face
+    np.testing.assert_allclose(mouth_a, mouth_b)  # the head did not move
+    assert scene.disc_in_view(0.99) and not scene.disc_in_view(1.0)
+    assert TeachScene().disc_in_view(1e6)

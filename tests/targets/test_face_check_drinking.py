@@ -227,3 +227,87 @@ def test_the_lips_depth_sigma_is_honest_and_small(scene):
     assert len(got) >= 6, got
     assert all(abs(dz) <= 2 * s for dz, s in got), got
     assert all(s <= 1.5 for _, s in got), got
+
+
+@pytest.fixture(scope="module")
+def record(scene):
+    """The mouth taught as 'teach mouth' does on the simulator's teaching sequence: the
+    disc's centre (1 mm in front of the lips, the head at rest) and the lips record of
+    6 pairs after the disc is taken away (bench.face_slips.teach_record)."""
+    from stereodist.bench.face_slips import teach_record
+
+    st = scene[0]
+    return teach_record(st.rig, lips_pairs=6)
+
+
+def test_with_a_lips_record_every_slip_is_caught_within_1_s(scene, record):
+    """With the record the taught file's check=face compares the live lips with where
+    they were at teaching time, in 3D: (0, 0, -10), which the along-normal check misses
+    on every pair here (test above), is caught on the first pair, as are the other
+    slips; the un-slipped point (moved with the head, which moves against the rig) is
+    not flagged, neither over the approach's first half second nor with the rim at the
+    lower lip (the hold). (Over the whole 70-pair approach: docs/mouth.md, "The lips
+    record", python -m stereodist.bench.face_slips.)"""
+    from stereodist.bench.face_slips import SLIPS, slip_offset, taught_at
+    from stereodist.targets.face_mouth import FaceMouthTarget
+    from stereodist.targets.fixed import cross_check
+
+    st, start, hold = scene
+    rec, taught = record
+    assert rec.pairs_used >= 5 and rec.spread_mm < 0.6
+    face = FaceMouthTarget()
+    names = [k for k in SLIPS if k in {"un-slipped", "-10 z", "+10 z"} or " x" in k or " y" in k]
+    names += [k for k in SLIPS if "line of sight" in k]
+    caught: dict[str, list[float]] = {k: [] for k in names}
+    without: list[str] = []
+    spoke = 0
+    for left, right, truth in start:
+        o = face.locate(left, right, st)[0]
+        base = taught_at(taught, truth["head_pose"])
+        m = np.array(truth["mouth"]["xyz_mm"])
+        for k in names:
+            v = cross_check(base + slip_offset(SLIPS[k], m), 0.09 * np.eye(3), o, record=rec)
+            if v.summary["state"] == "disagree":
+                caught[k].append(truth["t_left_s"])
+            if k == "-10 z":
+                spoke += v.summary["state"] != "unavailable"
+                w = cross_check(base + slip_offset(SLIPS[k], m), 0.09 * np.eye(3), o)
+                without.append(w.summary["state"])
+                assert v.summary["state"] == "unavailable" or v.summary["test"] == "lips record"
+    assert spoke >= 6
+    assert caught["un-slipped"] == []
+    for k in names[1:]:
+        assert caught[k] and caught[k][0] <= 1.0, (k, caught[k])
+    assert len(caught["-10 z"]) == spoke  # on every pair it could speak
+    assert "disagree" not in without  # the along-normal check alone: never
+    # the rim at the lower lip: the check may not speak, but never alarms
+    face = FaceMouthTarget()
+    for left, right, truth in hold:
+        o = face.locate(left, right, st)[0]
+        base = taught_at(taught, truth["head_pose"])
+        v = cross_check(base, 0.09 * np.eye(3), o, record=rec)
+        assert v.summary["state"] != "disagree", v.summary
+
+
+def test_a_taught_file_with_the_record_flags_the_slip(scene, record, tmp_path):
+    """End to end: a taught file with the record, 10 mm toward the rig (the helmet
+    slipped), read by fixed:FILE,check=face: DEGRADED with the record's reason, and
+    extra["check"]["test"] says which check ran."""
+    from stereodist.bench.face_slips import taught_at
+    from stereodist.targets.fixed import FixedTarget, TaughtPoint, write_taught_point
+
+    st, start, _ = scene
+    rec, taught = record
+    # (the scene's head is not at rest at t = 0: the taught point as the head carries it)
+    at = taught_at(taught, start[0][2]["head_pose"])
+    p = write_taught_point(
+        TaughtPoint(at + np.array([0.0, 0.0, -10.0]), 0.01 * np.eye(3), lips=rec),
+        tmp_path / "mouth.json",
+    )
+    t = FixedTarget.from_spec(f"{p},check=face")
+    res = _run(t, start[:4], st)
+    checks = [o.extra["check"] for _, o in res]
+    assert all(c["test"] == "lips record" for c in checks if c["state"] != "unavailable")
+    assert any(c["state"] == "disagree" for c in checks), checks
+    flagged = next(o for _, o in res if o.extra["check"]["state"] == "disagree")
+    assert any("when the mouth was taught" in r for _, r in flagged.flags)

@@ -169,18 +169,26 @@ def _live_step(args: argparse.Namespace, rig, rig_true, out, steps: int) -> None
 
 def _teach_mouth(args: argparse.Namespace, rig_true, out) -> tuple[str, list[float] | None]:
     """Teach the mouth on the simulated teaching sequence (a red disc held at the lips
-    with hand tremor) with 'stereodist teach mouth'; (the fixed: spec, the taught
-    point's true position) or, when teaching is refused, the head's rest mouth."""
+    with hand tremor, then taken away: the lips record) with 'stereodist teach mouth';
+    (the fixed: spec, the taught point's true position) or, when teaching is refused,
+    the head's rest mouth."""
     import json
 
     from stereodist.cli.main import main as cli_main
-    from stereodist.sim.teach import write_teach
+    from stereodist.sim.teach import TeachScene, write_teach
 
     fps = 15.0
     n = 15 if args.quick else 30
+    n_lips = 8 if args.quick else 15  # then the disc taken away: the lips record
     d = out / "teach"
     _, _, truth_path = write_teach(
-        d, n, rig=rig_true, fps=fps, seed=args.seed + 11, workers=args.workers
+        d,
+        n + n_lips,
+        scene=TeachScene(removed_s=n / fps),
+        rig=rig_true,
+        fps=fps,
+        seed=args.seed + 11,
+        workers=args.workers,
     )
     truth = json.loads(truth_path.read_text())
     mouth = out / "mouth.json"

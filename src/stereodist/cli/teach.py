@@ -29,7 +29,11 @@ marker:ID@DX,DY,DZ for a point offset from it) or a textured point (point:X,Y). 
 3D position is measured on every pair; the median, outliers and motion are checked
 (spread and drift limits), and the mean with its σ is written as a taught-point file
 (docs/mouth.md) for --targets fixed:mouth.json. A moving target is refused with the
-reason; nothing is written then.
+reason; nothing is written then. Then take the target away, the head unmoved, the lips
+in view for --lips-seconds (default 1 s; within 5 s): face-mouth's lips point is read
+and its offset from the taught point stored as the file's lips record, which
+fixed:mouth.json,check=face checks in 3D (without it, or without the face models, the
+file has no record and check=face checks along the lips' normal only).
 
 teach cup: the cup (no marker) in view of both cameras, its top visible, for a few
 seconds; its rim's outer radius (with σ), the lip's width and the rim top's look are
@@ -47,6 +51,8 @@ examples:
 output (stderr): one line, e.g.
   stereodist teach: mouth at (3.02, 52.47, 141.13) mm, σ (0.05, 0.04, 0.11) mm from 88 of 90
   pairs (spread 0.21 mm, drift 0.05 mm) -> mouth.json
+  stereodist teach: lips record: face-mouth's lips at (0.62, -0.55, 1.58) mm from the taught
+  point, spread 0.20 mm, from 15 pairs (check=face checks it in 3D)
   stereodist teach: cup rim radius 40.00 ± 0.05 mm, lip 3.5 mm, from 30 of 31 pairs
   (spread 0.03 mm) -> cup.json
 
@@ -71,6 +77,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="taught-point or cup file to write (JSON)")
     p.add_argument("--seconds", type=float, default=3.0, help="how long to record (default 3 s)")
     p.add_argument("--name", default="mouth", help="the taught point's target name")
+    p.add_argument(
+        "--lips-seconds",
+        type=float,
+        default=1.0,
+        help="mouth: then read face-mouth's lips this long, the target taken away, the head"
+        " unmoved (the lips record; default 1 s, 0: none)",
+    )
     p.add_argument(
         "--max-spread-mm",
         type=float,
@@ -207,8 +220,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("teach mouth needs --targets (the held target, e.g. red-circles)")
     if not args.seconds > 0:
         raise InputError(f"--seconds must be positive, got {args.seconds}")
-    if not args.targets:
-        raise InputError("teach mouth: --targets is required (the held target)")
+    if not args.lips_seconds >= 0:
+        raise InputError(f"--lips-seconds must be >= 0, got {args.lips_seconds}")
     if "," in args.name or not args.name:
         raise InputError(f"--name {args.name!r}: a non-empty name without commas")
     rig = StereoRig.load(args.calib)
@@ -243,25 +256,37 @@ def run(args: argparse.Namespace) -> int:
             if pos.left_px is not None and pos.right_px is not None:  # set together
                 pl.append(pos.left_px)
                 pr.append(pos.right_px)
-    try:
-        if len(xyz) < 1:
-            raise TeachRefused("no pair measured the target")
-        import numpy as np
+        try:
+            if len(xyz) < 1:
+                raise TeachRefused("no pair measured the target")
+            import numpy as np
 
-        cal = None
-        if pl:
-            cal = calibration_point_covariance(rig, np.mean(pl, 0), np.mean(pr, 0))
-        res = teach_point(
-            np.array(xyz),
-            np.array(covs),
-            calibration_cov_mm=cal,
-            max_spread_mm=args.max_spread_mm or MAX_SPREAD_MM,
-            max_drift_mm=args.max_drift_mm or MAX_DRIFT_MM,
-        )
-    except TeachRefused as exc:
-        worst = max(whys, key=lambda why: whys[why]) if whys else ""
-        extra = f" ({whys[worst]} of {seen} pairs: {worst})" if worst else ""
-        raise TeachRefused(f"{exc}{extra}; nothing written") from None
+            cal = None
+            if pl:
+                cal = calibration_point_covariance(rig, np.mean(pl, 0), np.mean(pr, 0))
+            res = teach_point(
+                np.array(xyz),
+                np.array(covs),
+                calibration_cov_mm=cal,
+                max_spread_mm=args.max_spread_mm or MAX_SPREAD_MM,
+                max_drift_mm=args.max_drift_mm or MAX_DRIFT_MM,
+            )
+        except TeachRefused as exc:
+            worst = max(whys, key=lambda why: whys[why]) if whys else ""
+            extra = f" ({whys[worst]} of {seen} pairs: {worst})" if worst else ""
+            raise TeachRefused(f"{exc}{extra}; nothing written") from None
+        lips, no_lips = None, "--lips-seconds 0"
+        if args.lips_seconds > 0:
+            from stereodist.cli.teach_lips import record_lips_from_source
+
+            print(
+                f"stereodist teach: {args.name} recorded; take the target away, keep the head"
+                f" still: the lips for {args.lips_seconds:g} s",
+                file=sys.stderr,
+            )
+            lips, no_lips = record_lips_from_source(
+                source, targets, stereo, res.xyz_mm, seconds=args.lips_seconds
+            )
     point = TaughtPoint(
         res.xyz_mm,
         res.cov_mm,
@@ -276,6 +301,7 @@ def run(args: argparse.Namespace) -> int:
             **res.summary(),
         },
         rig={"file": str(args.calib), "sha256": file_sha256(args.calib)},
+        lips=lips,
     )
     from pathlib import Path
 
@@ -288,4 +314,18 @@ def run(args: argparse.Namespace) -> int:
         f"(spread {res.spread_mm:.2f} mm, drift {res.drift_mm:.2f} mm) -> {args.out}",
         file=sys.stderr,
     )
+    if lips is not None:
+        o = lips.offset_mm
+        print(
+            f"stereodist teach: lips record: face-mouth's lips at ({o[0]:.2f}, {o[1]:.2f},"
+            f" {o[2]:.2f}) mm from the taught point, spread {lips.spread_mm:.2f} mm, from"
+            f" {lips.pairs_used} pairs (check=face checks it in 3D)",
+            file=sys.stderr,
+        )
+    else:
+        print(
+            f"stereodist teach: no lips record ({no_lips}): check=face checks along the lips'"
+            " normal only",
+            file=sys.stderr,
+        )
     return 0

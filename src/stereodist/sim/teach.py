@@ -6,13 +6,17 @@ a red disc (radius ``disc_radius_mm``, on a white card tangent to the face) with
 centre ``offset_mm`` in front of the mouth centre, along the face's outward normal. The
 hand trembles: per axis of the face frame a sum of three sinusoids (3.1, 5.3, 8.7 Hz,
 seeded phases) scaled to ``tremor_mm`` RMS. ``drift_mm_s`` (face frame) adds a steady
-motion: a target that is *not* held still (``teach`` must refuse it).
+motion: a target that is *not* held still (``teach`` must refuse it). From
+``removed_s`` on (None: never) the disc and its card are taken away, the head unmoved:
+the lips in view, for ``teach mouth``'s record of the face-mouth lips point against the
+taught point (docs/mouth.md, "The lips record").
 
 Truth per frame (JSON-ready): ``disc`` (its centre: ``xyz_mm`` in L, exact ``left_px``/
-``right_px``, ``in_left``/``in_right``), ``mouth`` (same keys), ``t_s``; the header of
+``right_px``, ``in_left``/``in_right``; None once the disc is taken away), ``mouth``
+(same keys), ``t_s``; the header of
 ``truth.json`` (schema ``stereodist.sim_teach/1``) adds ``disc_mean_mm`` (the mean
-disc centre over the written frames: what a taught point should be), ``mouth_rest_mm``
-and ``moving``.
+disc centre over the written frames with the disc: what a taught point should be),
+``mouth_rest_mm``, ``moving`` and ``lips_frames`` (the frames without the disc).
 
 SYNOPSIS
     >>> import numpy as np
@@ -63,6 +67,7 @@ class TeachScene:
     tremor_mm: float = 0.3
     drift_mm_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     tremor_seed: int = 0
+    removed_s: float | None = None
 
     def __post_init__(self) -> None:
         if not 0 < 2 * self.disc_radius_mm < self.card_mm:
@@ -71,6 +76,12 @@ class TeachScene:
             )
         if not (self.tremor_mm >= 0 and self.offset_mm >= 0):
             raise InputError("tremor_mm and offset_mm must be >= 0")
+        if self.removed_s is not None and not self.removed_s >= 0:
+            raise InputError(f"removed_s must be >= 0 or None, got {self.removed_s}")
+
+    def disc_in_view(self, t_s: float) -> bool:
+        """Whether the disc is held at the lips at ``t_s`` (not yet taken away)."""
+        return self.removed_s is None or t_s < self.removed_s
 
     @property
     def moving(self) -> bool:
@@ -110,7 +121,10 @@ class TeachScene:
         c_L = R_H @ c + t_H
         t_card = c_L - R_card @ np.array([h, h, 0.0])
         face = self.drinking.face
-        return [(face, (R_H, t_H)), (card, (R_card, t_card))], c_L, R_H @ m + t_H
+        objects: list[tuple[Any, Any]] = [(face, (R_H, t_H))]
+        if self.disc_in_view(t_s):
+            objects.append((card, (R_card, t_card)))
+        return objects, c_L, R_H @ m + t_H
 
 
 def _point(rig: StereoRig, scene, X: NDArray) -> dict[str, Any]:
@@ -146,7 +160,7 @@ def render_teach_frame(job: TeachJob) -> tuple[NDArray[np.uint8], NDArray[np.uin
     truth = {
         "index": int(job.index),
         "t_s": float(t),
-        "disc": _point(job.rig, objects, disc_L),
+        "disc": _point(job.rig, objects, disc_L) if job.scene.disc_in_view(t) else None,
         "mouth": _point(job.rig, objects, mouth_L),
     }
     return left, right, truth
@@ -217,7 +231,12 @@ def write_teach(
         "effects": asdict(effects),
         "rig": "rig_truth.yaml",
         "moving": scene.moving,
-        "disc_mean_mm": np.mean([f["disc"]["xyz_mm"] for f in frames], axis=0).tolist(),
+        "disc_mean_mm": np.mean(
+            [f["disc"]["xyz_mm"] for f in frames if f["disc"] is not None], axis=0
+        ).tolist()
+        if any(f["disc"] is not None for f in frames)
+        else None,
+        "lips_frames": sum(f["disc"] is None for f in frames),
         "mouth_rest_mm": (R0 @ scene.drinking.face.lip_points()["mouth"] + t0).tolist(),
         "frames": frames,
     }

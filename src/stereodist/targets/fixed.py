@@ -59,6 +59,7 @@ from numpy.typing import ArrayLike, NDArray
 from stereodist.errors import DataFileError, InputError
 from stereodist.fileio import check_header, read_json_object
 from stereodist.targets.base import DEGRADED, ImageNeeds, Observation, Target, register
+from stereodist.targets.lips_record import LipsRecord, record_check
 
 if TYPE_CHECKING:
     from stereodist.geometry.sparse_stereo import SparseStereo
@@ -105,7 +106,9 @@ class TaughtPoint:
 
     name: the target name. taught: free-form facts of the teaching (method, time,
     target, pairs used, spread, ...; JSON-ready). rig: identity of the calibration it
-    was taught with (``{"file", "sha256"}``) or None.
+    was taught with (``{"file", "sha256"}``) or None. lips: the face-mouth lips point
+    against this point at teaching time (:mod:`stereodist.targets.lips_record`), or
+    None (``check=face`` then checks along the lips' normal only).
     """
 
     xyz_mm: NDArray[np.float64]
@@ -113,6 +116,7 @@ class TaughtPoint:
     name: str = "mouth"
     taught: dict[str, Any] = field(default_factory=dict)
     rig: dict[str, Any] | None = None
+    lips: LipsRecord | None = None
 
     def __post_init__(self) -> None:
         x = np.asarray(self.xyz_mm, np.float64).reshape(-1)
@@ -130,7 +134,7 @@ class TaughtPoint:
 
     def to_json(self) -> dict[str, Any]:
         """The file's content (schema ``stereodist.taught_point/1``)."""
-        return {
+        doc = {
             "schema": SCHEMA,
             "units": "mm",
             "frame": "L",
@@ -141,6 +145,9 @@ class TaughtPoint:
             "taught": self.taught,
             "rig": self.rig,
         }
+        if self.lips is not None:
+            doc["lips_record"] = self.lips.to_json()
+        return doc
 
 
 def check_covariance(c: NDArray[np.float64], what: str) -> None:
@@ -165,7 +172,7 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def _numbers(v: Any, shape: tuple[int, ...], path: object, key: str) -> NDArray[np.float64]:
+def numbers(v: Any, shape: tuple[int, ...], path: object, key: str) -> NDArray[np.float64]:
     try:
         a = np.array(v, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -190,8 +197,8 @@ def load_taught_point(path: str | Path) -> TaughtPoint:
     for key in ("point_mm", "cov_mm2"):
         if key not in doc:
             raise TaughtPointFileError(p, f"missing {key!r}")
-    xyz = _numbers(doc["point_mm"], (3,), p, "point_mm")
-    cov = _numbers(doc["cov_mm2"], (3, 3), p, "cov_mm2")
+    xyz = numbers(doc["point_mm"], (3,), p, "point_mm")
+    cov = numbers(doc["cov_mm2"], (3, 3), p, "cov_mm2")
     try:
         check_covariance(cov, "'cov_mm2'")
     except InputError as exc:
@@ -203,7 +210,46 @@ def load_taught_point(path: str | Path) -> TaughtPoint:
     rig = doc.get("rig")
     if not isinstance(taught, dict) or not (rig is None or isinstance(rig, dict)):
         raise TaughtPointFileError(p, "'taught' and 'rig' must be JSON objects (or null)")
-    return TaughtPoint(xyz, cov, name=name, taught=taught, rig=rig)
+    lips = doc.get("lips_record")
+    return TaughtPoint(
+        xyz, cov, name=name, taught=taught, rig=rig,
+        lips=None if lips is None else read_lips_record(lips, p),
+    )  # fmt: skip
+
+
+def read_lips_record(doc: Any, path: Path) -> LipsRecord:
+    """The ``lips_record`` object of a taught-point file (docs/mouth.md); raises
+    TaughtPointFileError naming the file and the defect."""
+    if not isinstance(doc, dict):
+        raise TaughtPointFileError(path, "'lips_record' must be a JSON object (or null)")
+    for key in ("offset_mm", "cov_mm2", "pairs_used"):
+        if key not in doc:
+            raise TaughtPointFileError(path, f"'lips_record' is missing {key!r}")
+    off = numbers(doc["offset_mm"], (3,), path, "lips_record.offset_mm")
+    cov = numbers(doc["cov_mm2"], (3, 3), path, "lips_record.cov_mm2")
+    try:
+        check_covariance(cov, "'lips_record.cov_mm2'")
+    except InputError as exc:
+        raise TaughtPointFileError(path, str(exc)) from exc
+    n = doc["pairs_used"]
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise TaughtPointFileError(path, f"'lips_record.pairs_used' must be >= 1, got {n!r}")
+    known = {"method", "offset_mm", "cov_mm2", "pairs_used", "pairs_rejected"}
+    known |= {"spread_mm", "drift_mm", "sd_mm"}
+    try:
+        sd = numbers(doc.get("sd_mm", [0.0, 0.0, 0.0]), (3,), path, "lips_record.sd_mm")
+        return LipsRecord(
+            off,
+            0.5 * (cov + cov.T),
+            pairs_used=n,
+            pairs_rejected=int(doc.get("pairs_rejected", 0)),
+            spread_mm=float(doc.get("spread_mm", 0.0)),
+            drift_mm=float(doc.get("drift_mm", 0.0)),
+            sd_mm=(float(sd[0]), float(sd[1]), float(sd[2])),
+            info={k: v for k, v in doc.items() if k not in known},
+        )
+    except (TypeError, ValueError) as exc:
+        raise TaughtPointFileError(path, f"'lips_record': {exc}") from exc
 
 
 def write_taught_point(point: TaughtPoint, path: str | Path) -> Path:
@@ -334,6 +380,7 @@ class FixedTarget:
                     name=opts["name"],
                     taught=point.taught,
                     rig=point.rig,
+                    lips=point.lips,
                 )
             calib = options.get("calib")
             taught_sha = (point.rig or {}).get("sha256")
@@ -388,7 +435,9 @@ class FixedTarget:
             self._t_s = None
             face = self.check.locate(left, right, stereo)[0]
             self.last_check = face
-            verdict = cross_check(p.xyz_mm, p.cov_mm, face, k=self.check_k, name=p.name)
+            verdict = cross_check(
+                p.xyz_mm, p.cov_mm, face, k=self.check_k, name=p.name, record=p.lips
+            )
             rec = self.check_record
             rec.add(verdict.summary["state"], t)
             o.extra["check"] = {**verdict.summary, **rec.running(t)}
@@ -466,8 +515,17 @@ def cross_check(
     k: float = CHECK_K,
     k_3d: float = CHECK_K_3D,
     name: str = "mouth",
+    record: LipsRecord | None = None,
 ) -> CheckVerdict:
     """Compare a taught point with a face-mouth observation.
+
+    With a lips ``record`` (the taught file's ``lips_record``: where face-mouth put the
+    lips against the taught point at teaching time) the live lips point is compared in
+    3D with ``taught + offset`` (:func:`~stereodist.targets.lips_record.record_check`:
+    ``C`` the live reading's covariance plus the record's), flagged beyond ``k σ_d``
+    along the difference or a Mahalanobis distance beyond ``k_3d``; the summary's
+    ``"test"`` is ``"lips record"``. Without one (``"test"``: ``"along the normal"``),
+    as follows.
 
     The check speaks only when the face mouth is found (``xyz_mm`` set) and carries no
     flag of its own (an occluded or untrusted landmark mouth proves nothing). The
@@ -494,6 +552,27 @@ def cross_check(
         return CheckVerdict({"state": "unavailable", "why": face.note or "no face"}, None)
     if face.flags:
         return CheckVerdict({"state": "unavailable", "why": face.flags[0][1]}, None)
+    if record is not None:
+        r = record_check(taught_xyz, record, face.xyz_mm, face.cov_mm)
+        d, s, m = r["distance_mm"], r["sigma_mm"], r["mahalanobis"]
+        summary = {
+            "test": "lips record",
+            "distance_mm": round(d, 3),
+            "sigma_mm": round(s, 3),
+            "mahalanobis": round(m, 2),
+        }
+        if d > k * s or m > k_3d:
+            why = (
+                f"more than {k:g} x its σ {s:.1f} mm"
+                if d > k * s
+                else f"Mahalanobis {m:.1f} > {k_3d:g}; σ along it {s:.1f} mm"
+            )
+            return CheckVerdict(
+                {"state": "disagree", **summary},
+                f"mouth:{name}: the face landmarks put the lips {d:.1f} mm from where they"
+                f" were when the mouth was taught ({why}): helmet slipped or head moved",
+            )
+        return CheckVerdict({"state": "agree", **summary}, None)
     a = np.asarray(taught_xyz, np.float64)
     diff = np.asarray(face.xyz_mm, np.float64) - a
     d = float(np.linalg.norm(diff))
@@ -510,7 +589,12 @@ def cross_check(
         m = float(np.sqrt(max(float(diff @ np.linalg.solve(C, diff)), 0.0)))
     except np.linalg.LinAlgError:  # a singular combined covariance: no ellipsoid test
         m = 0.0
-    summary = {"distance_mm": round(d, 3), "sigma_mm": round(s, 3), "mahalanobis": round(m, 2)}
+    summary = {
+        "test": "along the normal",
+        "distance_mm": round(d, 3),
+        "sigma_mm": round(s, 3),
+        "mahalanobis": round(m, 2),
+    }
     los = None
     if normal is not None and s_dep is not None:
         los = line_of_sight_offset(
