@@ -74,7 +74,8 @@ def test_a_taught_point_10_mm_off_is_caught_within_1_s(scene):
     # main 9b25748's σ of 3.0-3.4 mm it was never caught), caught on the first pair.
     # Toward the rig along the camera's axis 15 mm is caught (outside the ellipsoid:
     # Mahalanobis 4.2-4.6; 13 mm on 4 of the first second's 15 pairs, 14 mm on 12);
-    # 10 mm is not, and cannot be at this view (the test below)
+    # 10 mm is not, and cannot be at this view without the lips record (the test below;
+    # with it: test_with_a_lips_record_every_slip_is_caught_within_1_s)
     los = m / np.linalg.norm(m)
     firsts = {}
     for name, dv in {

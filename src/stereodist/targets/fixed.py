@@ -21,7 +21,10 @@ trusted (its own flags empty) and differs from the taught point by more than
 ± ellipsoid, or the taught point is off the lips' stereo depth along its own line of
 sight (:func:`cross_check`), the observation gets the flag
 ``(DEGRADED, "mouth:<name>: ...")`` (the helmet slipped, or the head is not where it was
-taught). When the landmark mouth is unavailable (a cup over the lips, no face) the
+taught). A file with a lips record (``lips_record``: where face-mouth put the lips
+against the taught point at teaching time, :mod:`stereodist.targets.lips_record`) is
+checked in 3D instead: the live lips against the taught point plus the recorded offset
+(``extra["check"]["test"]``: ``"lips record"``, else ``"along the normal"``). When the landmark mouth is unavailable (a cup over the lips, no face) the
 taught point stands without a flag, for a while: the cross-check only speaks when it
 can see, and says when it cannot. Once it has been unavailable for ``check_timeout_s``
 (default :data:`CHECK_TIMEOUT_S`, 5 s of the source's clock; option
