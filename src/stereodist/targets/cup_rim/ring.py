@@ -50,6 +50,7 @@ from stereodist.targets.cup_rim.ring_kernels import (
     rival_steps_k,
     steps_near_k,
 )
+from stereodist.ycbcr import chroma_full
 
 __all__ = [
     "RING_LINES",
@@ -61,7 +62,9 @@ __all__ = [
     "RingEdge",
     "RingEvidence",
     "RingHistory",
+    "ring_across",
     "ring_evidence",
+    "ring_in_chroma",
     "warm_ring_kernels",
 ]
 
@@ -379,6 +382,75 @@ def ring_evidence(
             "profiles": (own[0], own[1]),
         },
     )
+
+
+CHROMA_PLANES = ((1, "Cb"), (2, "Cr"))  # the planes of chroma_full's (Y, Cb, Cr) tried
+
+
+def ring_across(ring: RingEvidence, others: list[tuple[str, RingEvidence]]) -> RingEvidence:
+    """``ring`` (one edge of the plane seen in the channel measured, ``single``) with
+    the lip's other edge from other channels of the same pair (``others``: (name,
+    evidence) of the same circle, the same radial lines: a chroma plane, where a cup's
+    rim top and its inside differ in colour but not in luma): the edge seen is the
+    outer one when another channel shows a clear edge of the plane (support >=
+    :data:`SUPPORT_MIN`) :data:`W_MIN_MM`-:data:`W_MAX_MM` inside it and none shows an
+    edge :data:`W_MIN_MM` or more outside it (it could then be the inner edge). The
+    same evidence as a ring in one channel: two concentric edges of the plane, each
+    seen in both views on a third of the lines or more, the outer one outermost.
+    Returns ``ring`` unchanged when that is not so; else a ``ring`` evidence, the
+    partner's channel in ``info["across"]`` (its rim-top level unknown: NaN)."""
+    if ring.kind != "single" or ring.here_mm is None:
+        return ring
+    here = float(ring.here_mm)
+    partners = []
+    for name, ev in others:
+        for e in ev.edges:
+            dd = e.d_mm - here
+            if dd >= W_MIN_MM:
+                return ring  # an edge outside: the one seen may be the inner edge
+            if W_MIN_MM <= -dd <= W_MAX_MM and e.support >= SUPPORT_MIN:
+                partners.append((name, e))
+    if not partners:
+        return ring
+    name, inner = max(partners, key=lambda p: p[1].support)
+    return RingEvidence(
+        **{
+            **ring.__dict__,
+            "kind": "ring",
+            "outer_mm": here,
+            "inner_mm": inner.d_mm,
+            "wall_mm": here - inner.d_mm,
+            "edges": tuple(sorted((*ring.edges, inner), key=lambda e: e.d_mm)),
+            "info": {**ring.info, "across": name},
+        }
+    )
+
+
+def ring_in_chroma(
+    ring: RingEvidence,
+    frames: tuple[Any, Any],
+    rr: RimRig,
+    centre: NDArray[np.float64],
+    normal: NDArray[np.float64],
+    radius: float,
+) -> RingEvidence:
+    """:func:`ring_across` with the chroma planes (Cb, Cr) of the raw ``frames`` (left,
+    right; :func:`stereodist.ycbcr.chroma_full`: a grey frame's chroma decoded from its
+    packet) when ``ring`` is ``single``; ``ring`` unchanged when it is not or the frames
+    have no colour. The edge fitted and measured stays the channel's own: the chroma
+    planes (half resolution, blurred over ~2 px) only say that the lip's inner edge is
+    there, inside it (random-5 of the matrix: a brown cup whose rim top has the luma of
+    its teal inside, the inner edge 0.5-1 DN in luma, 7-22 DN in Cr)."""
+    if ring.kind != "single" or ring.here_mm is None:
+        return ring
+    yl, yr = chroma_full(frames[0]), chroma_full(frames[1])
+    if yl is None or yr is None:
+        return ring
+    others = []
+    for i, name in CHROMA_PLANES:
+        ev = ring_evidence(yl[i], yr[i], rr, centre, normal, radius)  # type: ignore[arg-type]
+        others.append((name, ev))
+    return ring_across(ring, others)
 
 
 class RingHistory:

@@ -76,6 +76,7 @@ from stereodist.targets.cup_rim.ring import (
     RingEvidence,
     RingHistory,
     ring_evidence,
+    ring_in_chroma,
     warm_ring_kernels,
 )
 from stereodist.targets.cup_rim.track import Candidate, Tracking
@@ -134,6 +135,7 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         self._n_prof: int | None = None  # profiles per view of the last pair
         self._shift = TRACK_BAND_PX  # last prediction error (px)
         self._searching = False  # in a whole-image search (see _prior)
+        self._frames: tuple[Any, Any] | None = None  # this pair's raw frames (see _settle)
         self._fitting_inner = False  # fitting the lip's inner edge (see _track_inner)
         self._unidentified = 0  # pairs tracked on a circle not identified as the lip
         self._mixed = 0  # pairs in a row tracked on a lip whose edges are not one circle
@@ -207,6 +209,7 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         """One observation of the rim (see the package docstring)."""
         rr = rim_rig(stereo)
         frames = (left, right)  # as given: their colour, if the channel needs it
+        self._frames = frames  # (the ring's chroma planes, when one edge is seen)
         left, right = self._channel_views(left, right)
         cand = None
         search = "track"
@@ -430,6 +433,9 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         )
         if not self._searching:  # (a whole-image search has no track: no earlier pairs)
             ring = self._ring_hist.evidence(left, right, rr, fit, ring, self._wall_known())
+        if ring.kind == "single" and self._frames is not None:
+            # the lip's other edge in colour (a rim top of its inside's luma)
+            ring = ring_in_chroma(ring, self._frames, rr, fit.centre, fit.normal, fit.radius)
         move = None
         if ring.kind == "ring" and abs(ring.outer_mm or 0.0) > SETTLE_MM:
             move = ring.outer_mm
