@@ -8,18 +8,23 @@ of the light, 3.1 DN noise, 0.9 px blur, plain background), the drinking approac
 first 24 pairs at 15 fps, MJPG q95 through the ``video:`` source (~10 s CPU). The rim
 top and the inside have the same luma: at the true rim the lip's inner edge is a step
 of 0.5-1 DN in luma (and none in the warm colour channel the cup is tracked on), of
-7-22 DN in Cr. Before: every pair one edge seen, "inner or outer edge undecidable",
-0 of 61 VALID with and without ``cup-rim:40``.
+5-8 DN in Cr (per line, at 1.2-1.5 DN of noise). Before: every pair one edge seen,
+"inner or outer edge undecidable", 0 of 61 VALID with and without ``cup-rim:40``.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pytest
 
+from stereodist.bench.drinking import RimSheet
 from stereodist.bench.rim_matrix import _pipeline, rendered_pairs
+from stereodist.geometry.sparse_stereo import SparseStereo
 from stereodist.rigio.opencv import read_rig
-from stereodist.targets.cup_rim import rim_rig
+from stereodist.sim import Effects, pose_facing, render_pair, seed_rig
+from stereodist.targets.cup_rim import CupRimTarget, rim_rig
 from stereodist.targets.cup_rim.colour import colour_channel
 from stereodist.targets.cup_rim.ring import (
     SUPPORT_MIN,
@@ -127,3 +132,44 @@ def test_a_radius_given_as_the_lips_inner_one_is_refused(look):
     outer edge at 40 mm, not that cup: never VALID."""
     rows = _run(look, "cup-rim:35.1")
     assert not [r for r in rows if r[0] == "VALID"], rows
+
+
+@dataclass(frozen=True)
+class _EdgeSheet(RimSheet):
+    """A planar cup top with one edge of the plane at 40 mm, 70 DN outside, 200 inside
+    (the liquid 60 DN from 28 mm): ``radius_mm`` 40, the rim top (40 - 4 mm) of the
+    inside's grey (the edge is the outer one), or ``radius_mm`` 44, a 4 mm rim top of
+    the surround's grey (the edge is the inner one). Both have the same albedo."""
+
+    def albedo(self, uv):
+        r = np.hypot(uv[:, 0], uv[:, 1])
+        out = np.full(len(uv), 70.0, np.float32)
+        out[r < 40.0] = 200.0
+        out[r < 28.0] = 60.0
+        return out
+
+
+def test_one_edge_and_a_radius_alone_are_two_cups_in_the_same_pixels():
+    """Why ``cup-rim:R`` alone cannot make one edge VALID: a 40 mm cup whose rim top
+    has its inside's grey and a 44 mm cup (4 mm wall) whose rim top has the surround's
+    grey make the same pair; ``cup-rim:40`` is right for the first and the inner radius
+    of the second (a VALID reading there: 4 mm off in radius, the wrong R absorbed).
+    The pixels cannot tell them apart, so both are refused as the issue asks: DEGRADED
+    ``one edge of the lip seen`` on the first pair and the one tracked from it, never
+    VALID. (A taught or learnt wall decides it: the cup model's own measurement of
+    that cup, tests/targets/test_cup_rim_ring.py; the chroma's partner edge above.)"""
+    stereo = SparseStereo(seed_rig())
+    pose = pose_facing((0.0, 10.0, 150.0), tilt_x_deg=20.0)
+    a = render_pair(seed_rig(), [(_EdgeSheet(radius_mm=40.0), pose)], effects=Effects())
+    b = render_pair(
+        seed_rig(),
+        [(_EdgeSheet(radius_mm=44.0, margin=60.0 / 44.0), pose)],
+        effects=Effects(),
+    )
+    assert np.array_equal(a.left, b.left) and np.array_equal(a.right, b.right)
+    t = CupRimTarget(radius_mm=40.0)
+    for _ in range(2):
+        [obs] = t.locate(a.left, a.right, stereo)
+        assert obs.circle is not None and abs(obs.circle.radius - 40.0) < 0.3
+        assert obs.extra["lip"] == "single", obs.extra["lip"]
+        assert any(s == "DEGRADED" and "one edge of the lip" in r for s, r in obs.flags)

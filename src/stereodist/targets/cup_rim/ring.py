@@ -440,7 +440,8 @@ def ring_in_chroma(
     have no colour. The edge fitted and measured stays the channel's own: the chroma
     planes (half resolution, blurred over ~2 px) only say that the lip's inner edge is
     there, inside it (random-5 of the matrix: a brown cup whose rim top has the luma of
-    its teal inside, the inner edge 0.5-1 DN in luma, 7-22 DN in Cr)."""
+    its teal inside, the inner edge 0.5-1 DN in luma, 5-8 DN in Cr at 1.2-1.5 DN of
+    noise)."""
     if ring.kind != "single" or ring.here_mm is None:
         return ring
     yl, yr = chroma_full(frames[0]), chroma_full(frames[1])
