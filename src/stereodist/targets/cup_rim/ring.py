@@ -53,6 +53,7 @@ from stereodist.targets.cup_rim.ring_kernels import (
 from stereodist.ycbcr import chroma_full
 
 __all__ = [
+    "MIN_STEP_LOW_DN",
     "RING_LINES",
     "RING_SPAN_MM",
     "RING_STEP_MM",
@@ -72,8 +73,9 @@ RING_LINES = 48  # radial lines around the hypothesis
 RING_SPAN_MM = (-9.0, 9.0)  # their span about its radius (the other edge may be either side)
 RING_STEP_MM = 0.2  # samples along a line
 STEP_HALF = 2  # a step's levels are taken this many samples either side (±0.4 mm)
-MIN_STEP_DN = 4.0  # smallest level difference of a step ...
-STEP_K_NOISE = 4.0  # ... and in units of the differences' noise
+MIN_STEP_DN = 4.0  # smallest level difference of a step line by line at an edge found
+MIN_STEP_LOW_DN = 2.5  # ... of the steps sought around the circle (an edge of the plane) ...
+STEP_K_NOISE = 4.0  # ... and in units of the differences' noise (binds above 0.63 DN)
 PRESENT_K_NOISE = 3.0  # a line shows the outer edge: a step there of this many noise σ
 RIVAL_WINDOW_PX = 4.0  # ... and no other step outside it within this (the locator's window)
 RIVAL_GAP = 3  # samples (0.6 mm) from the edge where a rival step may start
@@ -239,7 +241,7 @@ def ring_evidence(
                 scale[v],
                 step,
                 STEP_HALF,
-                MIN_STEP_DN,
+                MIN_STEP_LOW_DN,
                 STEP_K_NOISE,
                 S_REF_PX_PER_MM,
             )
