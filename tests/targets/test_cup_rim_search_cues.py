@@ -26,6 +26,7 @@ from stereodist.bench.rim_matrix import _pipeline, _read_pairs, _rim_entry, rend
 from stereodist.rigio.opencv import read_rig
 from stereodist.sim.looks import sample_look
 from stereodist.targets.cup_rim import search
+from stereodist.targets.cup_rim import target as target_module
 from stereodist.targets.cup_rim.search import ImageEdges, arc_ellipses, ellipses
 
 PAIRS, FPS = 4, 0.75
@@ -82,6 +83,9 @@ def test_the_search_runs_edge_drawing_once_per_image_and_setting(orange, monkeyp
         return real(image, sensitive)
 
     monkeypatch.setattr(search, "_edge_drawing", counted)
+    # (the lip's inner edge in the chroma planes identifies the colour channel's lip
+    # early, targets/cup_rim/ring.py ring_in_chroma: without it, every stage runs)
+    monkeypatch.setattr(target_module, "ring_in_chroma", lambda ring, *_a: ring)
     m = _cold(rig, truth, pairs[0])
     assert (_rim_entry(m) or {}).get("primitive"), m["reasons"]
     assert calls, "no EdgeDrawing at all"
