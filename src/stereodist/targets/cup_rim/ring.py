@@ -17,8 +17,10 @@ concentric: on a 3D circle of the plane, the two views agree; off the plane they
 not, and a non-concentric curve is at a different radius on each line). Two such edges
 ``W_MIN_MM``-``W_MAX_MM`` apart are the lip: the outer one is the rim, whichever edge
 the hypothesis was fitted to and whatever the contrast of either; one edge alone
-cannot say whether it is the outer or the inner one (unless the cup's radius is known:
-:mod:`.model`); more than two make the lip ambiguous.
+cannot say whether it is the outer or the inner one (unless a chroma plane shows the
+other, :func:`ring_in_chroma`, or the cup's radius *and wall* are known, :mod:`.model`:
+a radius alone is also the inner radius of a larger cup); more than two make the lip
+ambiguous.
 
 Polarity is measured per arc (it may differ around the rim: a white rim is darker than
 a white wall's shaded front and brighter than a dark background behind), as is the
