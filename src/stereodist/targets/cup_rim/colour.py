@@ -51,7 +51,13 @@ from numpy.typing import NDArray
 
 from stereodist.state import State
 from stereodist.targets.cup_rim.params import GOOD_VISIBLE, MIN_VISIBLE, SETTLE_MM
-from stereodist.targets.cup_rim.ring import ring_evidence
+from stereodist.targets.cup_rim.ring import (
+    PEAK_SEP_MM,
+    SUPPORT_PARTNER,
+    W_MAX_MM,
+    RingEvidence,
+    ring_evidence,
+)
 from stereodist.ycbcr import GreyFrame, LumaImage, chroma_full
 
 __all__ = [
@@ -64,6 +70,7 @@ __all__ = [
     "colour_channel",
     "demand_colour",
     "has_colour",
+    "luma_within_lip",
     "plain_grey",
 ]
 
@@ -152,6 +159,63 @@ def outside_lip(a: Any, b: Any) -> bool:
         return False
     d = float(fa.radius - fb.radius)
     return bool(SETTLE_MM < d < OUTSIDE_SHARE * float(fb.radius))
+
+
+def _support_peaks(ring: RingEvidence, lo_mm: float, hi_mm: float) -> list[float]:
+    """The radii (mm from the hypothesis) in ``(lo_mm, hi_mm]`` where the ring
+    analysis' support (``ring.info["support"]``, both views' share of lines with a step)
+    has a local maximum (over ±PEAK_SEP_MM) of at least SUPPORT_PARTNER: the weak
+    concentric edges the analysis did not list (a red lip's outer edge in the luma)."""
+    sup = ring.info.get("support")
+    if sup is None:
+        return []
+    step, d_lo = float(ring.info["step_mm"]), float(ring.info["d_lo"])
+    sep = max(round(PEAK_SEP_MM / step), 1)
+    out = []
+    for j in range(len(sup)):
+        d = d_lo + j * step
+        if not (lo_mm < d <= hi_mm) or sup[j] < SUPPORT_PARTNER:
+            continue
+        if sup[j] >= sup[max(j - sep, 0) : j + sep + 1].max():
+            out.append(d)
+    return out
+
+
+def luma_within_lip(luma: RingEvidence, lip: RingEvidence) -> bool:
+    """Do the luma's concentric edges (``luma``: its ring analysis of a colour lip's
+    circle, ``many``) lie on the colour's lip (``lip``: the colour channel's ring, the
+    fit its outer edge): the luma's innermost edge the lip's inner edge (within
+    SETTLE_MM), every other edge between the two, a weak luma edge (a support peak)
+    at the lip's outer edge and none outside it (up to W_MAX_MM)? Then the luma's
+    extra edges are marks on the rim's top (the red glazed mug's bull-nose: a
+    shading step 1.2-1.4 mm inside the rim's outer edge, whose own luma step is 5-6
+    DN) and the luma does not tell another outer edge: it agrees with the colour.
+
+    >>> import numpy as np
+    >>> from stereodist.targets.cup_rim.ring import RingEdge
+    >>> def ev(kind, edges, outer=None, inner=None, sup=None):
+    ...     info = {} if sup is None else {"support": sup, "step_mm": 0.2, "d_lo": -9.0}
+    ...     return RingEvidence(kind, outer, inner, None, None, tuple(edges),
+    ...                         np.full(2, np.nan), None, (0, 0), None, None, None,
+    ...                         (48, 48), info)
+    >>> lip = ev("ring", [], outer=0.0, inner=-3.8)
+    >>> sup = np.zeros(91); sup[[26, 38, 45]] = (0.8, 0.4, 0.3)   # -3.8, -1.4, 0.0 mm
+    >>> luma = ev("many", [RingEdge(-3.8, 0.8, 43, -1), RingEdge(-1.4, 0.4, 6, -1)], sup=sup)
+    >>> luma_within_lip(luma, lip)
+    True
+    >>> sup[52] = 0.3                                    # a weak edge 1.4 mm outside
+    >>> luma_within_lip(luma, lip)
+    False
+    """
+    if lip.kind != "ring" or lip.outer_mm is None or lip.inner_mm is None or not luma.edges:
+        return False
+    o, i = float(lip.outer_mm), float(lip.inner_mm)
+    ds = [e.d_mm for e in luma.edges]
+    if abs(min(ds) - i) > SETTLE_MM or max(ds) > o + SETTLE_MM:
+        return False
+    if not _support_peaks(luma, o - SETTLE_MM - 1e-9, o + SETTLE_MM):
+        return False
+    return not _support_peaks(luma, o + SETTLE_MM, o + W_MAX_MM)
 
 
 def _better(other: Any, best: Any, other_sound: bool, best_sound: bool) -> bool:
@@ -310,7 +374,10 @@ class ColourChannel:
         ring analysis of the same circle must not contradict it: a luma lip whose
         outer edge is elsewhere (more than SETTLE_MM from the colour fit) makes the
         reading DEGRADED (``rim: colour and luma disagree ...``): the two channels
-        tell two rims, and which is the cup's is not known."""
+        tell two rims, and which is the cup's is not known; so does a luma showing
+        several concentric edges there (``many``) unless they all lie on the colour's
+        lip (:func:`luma_within_lip`: marks on the rim's top; the reading then stands,
+        ``extra["luma_marks"]``, and the track treats the pair as flagged)."""
         obs.extra["channel"] = "colour+" if self._colour > 0 else "colour-"
         if cand.identity != "ring":
             return
@@ -318,7 +385,12 @@ class ColourChannel:
         ring = ring_evidence(
             plain_grey(frames[0]), plain_grey(frames[1]), rr, fit.centre, fit.normal, fit.radius
         )
-        if ring.kind == "many":
+        if ring.kind == "many" and luma_within_lip(ring, cand.ring):
+            # the luma's extra edges lie on the lip's top: the reading stands, the
+            # track treats the pair as a flagged one (the next pair analysed, nothing
+            # learnt from it: target._flagged)
+            obs.extra["luma_marks"] = [round(e.d_mm, 1) for e in ring.edges]
+        elif ring.kind == "many":
             obs.flag(
                 State.DEGRADED,
                 "rim: the colour's lip is not the luma's: the luma shows"

@@ -681,8 +681,10 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
 
 def _flagged(obs: Observation) -> bool:
     """Flagged for what the pair's evidence says (first sight says nothing about it: a
-    whole-image search's pair is analysed and teaches the cup as any other)."""
-    return any(why != FIRST_SIGHT for _, why in obs.flags)
+    whole-image search's pair is analysed and teaches the cup as any other); a colour
+    lip whose luma shows marks on its top (``luma_marks``, :func:`.colour.luma_within_lip`)
+    counts as flagged for the track, its reading unflagged."""
+    return any(why != FIRST_SIGHT for _, why in obs.flags) or "luma_marks" in obs.extra
 
 
 def warm_cup_rim_kernels() -> None:
