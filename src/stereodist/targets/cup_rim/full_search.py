@@ -53,6 +53,13 @@ from stereodist.targets.cup_rim.verdict import not_one_circle
 FAINT_MIN_VISIBLE = 0.25  # a circle seen less than this is not given a weak step (_faint)
 FAINT_MOVE_MM = 1.0  # ... nor kept if its weak-step refit moved further than this
 
+LOST_NEAR_MM = 3.0  # a lost track's lip: a candidate's centre this close to the track's ...
+LOST_NORMAL_DEG = 10.0  # ... and its normal within this (FullSearch._continued)
+
+BELOW_MM = 8.0  # a circle this far down another's axis (more than a lip's width) ...
+BELOW_NORMAL_DEG = 10.0  # ... parallel to it ...
+BELOW_SHARE = 0.05  # ... and not larger by more than this share: under it (_below)
+
 SAME_RIM_SHARE = 0.1  # candidates' centres this close (share of the radius): one rim's fits
 
 __all__ = ["FullSearch"]
@@ -67,6 +74,28 @@ def _gradient(cache: dict[int, NDArray[np.float32]], images, side: int) -> NDArr
         g = g.astype(np.float32)
         cache[side] = cv2.magnitude(cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1))
     return cache[side]
+
+
+def _below(c: Any, d: Any) -> bool:
+    """Is candidate ``c``'s circle on ``d``'s axis, below it (further from the camera,
+    by more than BELOW_MM) and no larger than ``d``'s by BELOW_SHARE: the liquid's
+    surface or the cup's base under the rim (the camera looks into the cup)? Their
+    normals within BELOW_NORMAL_DEG, ``c``'s centre within SAME_RIM_SHARE of ``d``'s
+    radius of ``d``'s axis."""
+    fc, fd = c.fit, d.fit
+    n = np.asarray(fd.normal, np.float64)
+    if abs(float(fc.normal @ n)) < np.cos(np.radians(BELOW_NORMAL_DEG)):
+        return False
+    if float(n @ fd.centre) > 0:  # the normal toward the camera (L''s origin)
+        n = -n
+    dv = np.asarray(fd.centre - fc.centre, np.float64)
+    up = float(dv @ n)
+    lateral = float(np.linalg.norm(dv - up * n))
+    return (
+        up > BELOW_MM
+        and lateral <= SAME_RIM_SHARE * float(fd.radius)
+        and float(fc.radius) <= (1.0 + BELOW_SHARE) * float(fd.radius)
+    )
 
 
 class FullSearch:
@@ -87,6 +116,7 @@ class FullSearch:
     _since_ring: int
     _outer_from_inner: Callable[..., Any]
     _halves: Callable[..., Any]
+    _lost: tuple | None
 
     def _search(self, left, right, stereo, rr, cold: bool = False) -> Any:
         """:meth:`_full_search` with the fits free of a learnt cup's prior; ``cold``:
@@ -172,7 +202,7 @@ class FullSearch:
             if min(c.info["visible"]) >= (MIN_VISIBLE if c.identity == "ring" else FULL_MIN_VISIBLE)
         ]
         if not good:
-            return None
+            return self._continued(cands)
         ok = [c for c in good if self._plausible(*c.data_radius) is None]
         pool = ok or good
         ident = [c for c in pool if c.identified]
@@ -180,6 +210,7 @@ class FullSearch:
         if cold:
             sound = [c for c in pool if self._sound(c)]
             pool = sound or pool
+        pool = [c for c in pool if not any(_below(c, d) for d in pool)] or pool
         rmax = max(c.fit.radius for c in pool)
         big = [c for c in pool if c.fit.radius >= 0.95 * rmax]
         vmax = max(min(c.info["visible"]) for c in big)
@@ -193,6 +224,32 @@ class FullSearch:
             <= SAME_RIM_SHARE * float(near.fit.radius)
         ]
         return min(same, key=lambda c: float(c.fit.rms_px)) if cold else near
+
+    def _continued(self, cands: list[Any]) -> Any:
+        """A lost track's lip (``_lost``: the track's last circle): of the identified
+        candidates seen on MIN_VISIBLE of the rim in both views (under the pick's
+        FULL_MIN_VISIBLE), the one most seen whose centre is within LOST_NEAR_MM of the
+        track's and normal within LOST_NORMAL_DEG (the lip where the track left it, not
+        a cup's base: that is the rim's radius too, but a cup's height away); None
+        without a track or such a candidate."""
+        lost = self._lost
+        if lost is None:
+            return None
+        c0, n0, _r0 = lost
+        near = [
+            c
+            for c in cands
+            if c.identified
+            and min(c.info["visible"]) >= MIN_VISIBLE
+            and float(np.linalg.norm(c.fit.centre - c0)) <= LOST_NEAR_MM
+            and abs(float(c.fit.normal @ n0)) >= np.cos(np.radians(LOST_NORMAL_DEG))
+            and self._plausible(*c.data_radius) is None
+        ]
+        if not near:
+            return None
+        best = max(near, key=lambda c: min(c.info["visible"]))
+        best.info["continued"] = True
+        return best
 
     def _sound(self, cand: Any) -> bool:
         """A candidate whose checks a first sight is held to pass: its edges one circle

@@ -147,6 +147,7 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         self._wall: float | None = None  # the lip's width on the last pair (mm)
         self._last_search: str | None = None  # the last pair's search (track/full)
         self._via_inner = False
+        self._lost: tuple[NDArray, NDArray, float] | None = None  # a lost track's circle
         #: the ring analysis' samples of the track's last pairs (see _settle)
         self._ring_hist = RingHistory(RING_AVERAGE_PAIRS, RING_AVERAGE_RADIUS_MM)
         #: the rim top's grey level per view on the last pair (NaN: not measured)
@@ -234,8 +235,16 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
                 self._prev = None
         if cand is None:
             search = "full"
+            # a lost track: the whole-image search may take the lip seen on less of the
+            # rim where the track left it (FullSearch._pick, ``_lost``)
+            self._lost = self._last
             self._prev = None
-            cand = self._search_channels(frames, left, right, stereo, rr, spare=True)
+            try:
+                cand = self._search_channels(frames, left, right, stereo, rr, spare=True)
+            finally:
+                self._lost = None
+            if cand is not None and cand.info.get("continued"):
+                search = "track"
         self._colour_seen(cand, frames)
         if cand is None or cand.identified:
             self._unidentified = 0
