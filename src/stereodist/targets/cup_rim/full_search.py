@@ -117,6 +117,7 @@ class FullSearch:
     _outer_from_inner: Callable[..., Any]
     _halves: Callable[..., Any]
     _lost: tuple | None
+    _ring_hist: Any
 
     def _search(self, left, right, stereo, rr, cold: bool = False) -> Any:
         """:meth:`_full_search` with the fits free of a learnt cup's prior; ``cold``:
@@ -488,6 +489,9 @@ class FullSearch:
         fit, info = inner
         ring = ring_evidence(left, right, rr, fit.centre, fit.normal, fit.radius, wall_hint=w)
         if tracked:
+            # the track's earlier pairs at this edge (a faint outer edge, seen over
+            # several: :class:`.history.LipHistory`)
+            ring = self._ring_hist.evidence(left, right, rr, fit, ring, w)
             self._since_ring = 0
         # the ring analysis must see the lip with this fit on its inner edge
         if ring.kind != "ring" or ring.inner_mm is None or abs(ring.inner_mm) > SETTLE_MM:

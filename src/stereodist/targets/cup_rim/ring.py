@@ -197,6 +197,7 @@ def ring_evidence(
     lines: int = RING_LINES,
     wall_hint: float | None = None,
     earlier: list | None = None,
+    min_step_dn: float = MIN_STEP_DN,
 ) -> RingEvidence:
     """The ring analysis of the circle (centre (3,), normal (3,), radius) of ``L'``
     (module docstring) on raw images ``left``, ``right`` (grey or BGR); ``wall_hint``:
@@ -205,7 +206,8 @@ def ring_evidence(
     the same track, each ``info["profiles"]`` of their evidence (per view ``(prof
     (K, J) float32, usable (K,))``, the same lines of the same circle's plane, as the
     track carried it), averaged with this pair's (a weak edge in a noisy, dim image:
-    the noise falls as √N, the lip does not move in its own plane)."""
+    the noise falls as √N, the lip does not move in its own plane); ``min_step_dn``: the
+    smallest step (MIN_STEP_DN unless a caller of averaged samples asks less)."""
     d_lo, d_hi = RING_SPAN_MM
     n_rho = round((d_hi - d_lo) / RING_STEP_MM) + 1
     step = (d_hi - d_lo) / (n_rho - 1)
@@ -236,7 +238,7 @@ def ring_evidence(
                 scale[v],
                 step,
                 STEP_HALF,
-                MIN_STEP_DN,
+                min_step_dn,
                 STEP_K_NOISE,
                 S_REF_PX_PER_MM,
             )
@@ -326,8 +328,8 @@ def ring_evidence(
         bins = (np.floor(theta / (2 * np.pi) * POLARITY_BINS).astype(np.intp)) % POLARITY_BINS
         for v in range(2):
             prof, usable = profs[v]
-            sgn, _at = steps_near_k(prof, usable, STEP_HALF, j0, 2, MIN_STEP_DN)
-            thr = max(MIN_STEP_DN, PRESENT_K_NOISE * res[v][4])
+            sgn, _at = steps_near_k(prof, usable, STEP_HALF, j0, 2, min_step_dn)
+            thr = max(min_step_dn, PRESENT_K_NOISE * res[v][4])
             near, _ = steps_near_k(prof, usable, STEP_HALF, j0, 1, thr)
             # the outer edge line by line: the first step outward from the rim top,
             # within 0.4 of the lip's width of the edge found around the circle
@@ -342,7 +344,7 @@ def ring_evidence(
             presents.append((near != 0) & ~rival)
             pol_bins_v.append(_bins_sign(bins, sgn))
             if inner is not None:
-                si, _ = steps_near_k(prof, usable, STEP_HALF, j_of[inner.d_mm], 2, MIN_STEP_DN)
+                si, _ = steps_near_k(prof, usable, STEP_HALF, j_of[inner.d_mm], 2, min_step_dn)
                 inner_pol_v.append(_bins_sign(bins, si))
             bk = usable & ~front[v]
             backs.append(float(np.mean(sgn[bk] != 0)) if bk.any() else 0.0)

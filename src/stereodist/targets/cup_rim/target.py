@@ -42,6 +42,7 @@ from stereodist.targets.cup_rim.edges import (
 )
 from stereodist.targets.cup_rim.edges_kernels import POLARITY_BINS, shift_k
 from stereodist.targets.cup_rim.full_search import FullSearch
+from stereodist.targets.cup_rim.history import LipHistory
 from stereodist.targets.cup_rim.model import CupLearner, CupModel, implausible, load_cup_model
 from stereodist.targets.cup_rim.params import (
     EDGE_BIAS_PX,
@@ -74,7 +75,6 @@ from stereodist.targets.cup_rim.params import (
 )
 from stereodist.targets.cup_rim.ring import (
     RingEvidence,
-    RingHistory,
     ring_evidence,
     warm_ring_kernels,
 )
@@ -149,7 +149,7 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         self._via_inner = False
         self._lost: tuple[NDArray, NDArray, float] | None = None  # a lost track's circle
         #: the ring analysis' samples of the track's last pairs (see _settle)
-        self._ring_hist = RingHistory(RING_AVERAGE_PAIRS, RING_AVERAGE_RADIUS_MM)
+        self._ring_hist = LipHistory(RING_AVERAGE_PAIRS, RING_AVERAGE_RADIUS_MM)
         #: the rim top's grey level per view on the last pair (NaN: not measured)
         self.last_rim_dn: tuple[float, float] = (float("nan"), float("nan"))
         #: the channel this cup is measured on: 0 the luma, +1 / -1 a colour channel

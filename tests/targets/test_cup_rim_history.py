@@ -1,0 +1,63 @@
+"""The ring analysis over a track's pairs for a faint outer edge (targets/cup_rim/
+history.py ``LipHistory``), against the simulator's truth.
+
+Scene: the matrix's ``grey`` look (a grey cup as dim as the 90 DN wall: its lip's outer
+edge ~2 DN, its inner edge against the coffee ~11 DN), the drinking approach's first 20
+pairs at 15 fps (81.5 -> ~65 mm from the lips), MJPG q95 through the ``video:`` source,
+rendered once per module (~7 s CPU).
+
+Before: the track held the lip's inner edge (after the cold start's fix; on main the
+coffee's surface) as one edge of the lip, DEGRADED ~2.8 mm off, until pair 15: one pair
+shows the outer edge on 8-19 % of the ring's lines (20 % needed), six pairs averaged
+show it nowhere above the 4 DN floor (its mean step 2.1-2.5 DN). Now the averaged
+samples are analysed at 2.5 DN too and the lip is seen from pair 6: VALID on pairs 6-16.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stereodist.bench.rim_matrix import _pipeline, _rim_entry, rendered_pairs
+from stereodist.rigio.opencv import read_rig
+
+PAIRS = 20
+OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
+CENTRE_MM = 1.0  # the matrix's "right circle": centre within 1 mm
+
+
+@pytest.fixture(scope="module")
+def grey(tmp_path_factory):
+    pairs, truth, root = rendered_pairs("grey", tmp_path_factory.mktemp("rim_grey_h"), pairs=PAIRS)
+    rig = read_rig(root / "rig_truth.yaml")
+    x, y, z = truth["mouth_rest_mm"]
+    pipe = _pipeline(rig, f"cup-rim,fixed:{x:.4f},{y:.4f},{z:.4f}")
+    rows = []
+    for k, p in enumerate(pairs):
+        m = pipe.process(p)
+        prim = (_rim_entry(m) or {}).get("primitive") or {}
+        rows.append((m, prim, truth["frames"][k]))
+    return rows
+
+
+def test_the_grey_lip_is_seen_over_several_pairs_valid_and_right(grey):
+    """VALID on at least 10 of the 20 pairs (measured: 14, pairs 6-19; main 2, the branch before it 3), every
+    VALID reading within 0.5 mm and 4σ of the true distance and its circle's centre
+    within 1 mm of the true rim's (measured: <= 0.18 mm, <= 1.1σ); the first 5 pairs
+    (too few to average) not VALID."""
+    valid = 0
+    for m, prim, fr in grey:
+        if m["state"] != "VALID":
+            continue
+        valid += 1
+        err = abs(m["distance_mm"] - fr["distance_mm"])
+        assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
+        dc = float(np.linalg.norm(np.subtract(prim["centre_mm"], rim_centre(fr))))
+        assert dc <= CENTRE_MM, (fr["index"], dc)
+    states = "".join(m["state"][0] for m, _, _ in grey)
+    assert "V" not in states[:5], states
+    assert valid >= 10, states
+
+
+def rim_centre(fr: dict) -> list[float]:
+    return fr["rim"]["centre_mm"]
