@@ -31,22 +31,29 @@ def grey(tmp_path_factory):
     pairs, truth, root = rendered_pairs("grey", tmp_path_factory.mktemp("rim_grey_h"), pairs=PAIRS)
     rig = read_rig(root / "rig_truth.yaml")
     x, y, z = truth["mouth_rest_mm"]
-    pipe = _pipeline(rig, f"cup-rim,fixed:{x:.4f},{y:.4f},{z:.4f}")
-    rows = []
-    for k, p in enumerate(pairs):
-        m = pipe.process(p)
-        prim = (_rim_entry(m) or {}).get("primitive") or {}
-        rows.append((m, prim, truth["frames"][k]))
-    return rows
+    out = {}
+    for spec in ("cup-rim", "cup-rim:40"):
+        pipe = _pipeline(rig, f"{spec},fixed:{x:.4f},{y:.4f},{z:.4f}")
+        rows = []
+        for k, p in enumerate(pairs):
+            m = pipe.process(p)
+            prim = (_rim_entry(m) or {}).get("primitive") or {}
+            rows.append((m, prim, truth["frames"][k]))
+        out[spec] = rows
+    return out
 
 
-def test_the_grey_lip_is_seen_over_several_pairs_valid_and_right(grey):
-    """VALID on at least 10 of the 20 pairs (measured: 14, pairs 6-19; main 2, the branch before it 3), every
-    VALID reading within 0.5 mm and 4σ of the true distance and its circle's centre
-    within 1 mm of the true rim's (measured: <= 0.18 mm, <= 1.1σ); the first 5 pairs
-    (too few to average) not VALID."""
+@pytest.mark.parametrize("spec", ["cup-rim", "cup-rim:40"])
+def test_the_grey_lip_is_seen_over_several_pairs_valid_and_right(grey, spec):
+    """VALID on at least 10 of the 20 pairs with and without the radius (measured: 14
+    and 14, pairs 6-19; main 2 and 2), every VALID reading within 0.5 mm and 4σ of the
+    true distance and its circle's centre within 1 mm of the true rim's (measured:
+    <= 0.20 mm, <= 1.4σ); the first 5 pairs (too few to average) not VALID. With
+    ``:40`` the inner edge (36.4 mm, one edge seen) is tracked, not refused as "not
+    cup-rim:40" (``CupRimTarget._inner_of_given``: a lip's width inside the given
+    radius), DEGRADED until the ring over six pairs sees the lip."""
     valid = 0
-    for m, prim, fr in grey:
+    for m, prim, fr in grey[spec]:
         if m["state"] != "VALID":
             continue
         valid += 1
@@ -54,7 +61,7 @@ def test_the_grey_lip_is_seen_over_several_pairs_valid_and_right(grey):
         assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
         dc = float(np.linalg.norm(np.subtract(prim["centre_mm"], rim_centre(fr))))
         assert dc <= CENTRE_MM, (fr["index"], dc)
-    states = "".join(m["state"][0] for m, _, _ in grey)
+    states = "".join(m["state"][0] for m, _, _ in grey[spec])
     assert "V" not in states[:5], states
     assert valid >= 10, states
 

@@ -74,6 +74,8 @@ from stereodist.targets.cup_rim.params import (
     WEAK_K_NOISE,
 )
 from stereodist.targets.cup_rim.ring import (
+    W_MAX_MM,
+    W_MIN_MM,
     RingEvidence,
     ring_evidence,
     warm_ring_kernels,
@@ -309,7 +311,21 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         ):
             self.forget_cup()
             return self._plausible(*data_radius(cand.fit, cand.prior))
+        if why is not None and self._inner_of_given(cand):
+            return None
         return why
+
+    def _inner_of_given(self, cand: Candidate) -> bool:
+        """One edge of a lip (``single``) inside the given cup's radius by a lip's
+        width (W_MIN_MM-W_MAX_MM): maybe its inner edge, whose outer partner is too
+        faint for one pair (a grey rim on a grey wall). Tracked, not refused: DEGRADED
+        as one edge, and the ring over several pairs (:class:`.history.LipHistory`)
+        may see the lip."""
+        m = self.model
+        if m is None or m.source != "spec" or cand.identity != "single":
+            return False
+        d = float(m.radius_mm) - float(cand.data_radius[0])
+        return W_MIN_MM <= d <= W_MAX_MM
 
     def _refused(self, cand: Candidate, why: str, search: str) -> Observation:
         obs = Observation(name=self._name, kind=NAME, note=why)
