@@ -42,6 +42,7 @@ from stereodist.targets.cup_rim.edges import (
 )
 from stereodist.targets.cup_rim.edges_kernels import POLARITY_BINS, shift_k
 from stereodist.targets.cup_rim.full_search import FullSearch
+from stereodist.targets.cup_rim.history import LipHistory
 from stereodist.targets.cup_rim.model import CupLearner, CupModel, implausible, load_cup_model
 from stereodist.targets.cup_rim.params import (
     EDGE_BIAS_PX,
@@ -73,8 +74,9 @@ from stereodist.targets.cup_rim.params import (
     WEAK_K_NOISE,
 )
 from stereodist.targets.cup_rim.ring import (
+    W_MAX_MM,
+    W_MIN_MM,
     RingEvidence,
-    RingHistory,
     ring_evidence,
     ring_in_chroma,
     warm_ring_kernels,
@@ -149,8 +151,9 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         self._wall: float | None = None  # the lip's width on the last pair (mm)
         self._last_search: str | None = None  # the last pair's search (track/full)
         self._via_inner = False
+        self._lost: tuple[NDArray, NDArray, float] | None = None  # a lost track's circle
         #: the ring analysis' samples of the track's last pairs (see _settle)
-        self._ring_hist = RingHistory(RING_AVERAGE_PAIRS, RING_AVERAGE_RADIUS_MM)
+        self._ring_hist = LipHistory(RING_AVERAGE_PAIRS, RING_AVERAGE_RADIUS_MM)
         #: the rim top's grey level per view on the last pair (NaN: not measured)
         self.last_rim_dn: tuple[float, float] = (float("nan"), float("nan"))
         #: the channel this cup is measured on: 0 the luma, +1 / -1 a colour channel
@@ -237,8 +240,16 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
                 self._prev = None
         if cand is None:
             search = "full"
+            # a lost track: the whole-image search may take the lip seen on less of the
+            # rim where the track left it (FullSearch._pick, ``_lost``)
+            self._lost = self._last
             self._prev = None
-            cand = self._search_channels(frames, left, right, stereo, rr, spare=True)
+            try:
+                cand = self._search_channels(frames, left, right, stereo, rr, spare=True)
+            finally:
+                self._lost = None
+            if cand is not None and cand.info.get("continued"):
+                search = "track"
         self._colour_seen(cand, frames)
         if cand is None or cand.identified:
             self._unidentified = 0
@@ -303,7 +314,21 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         ):
             self.forget_cup()
             return self._plausible(*data_radius(cand.fit, cand.prior))
+        if why is not None and self._inner_of_given(cand):
+            return None
         return why
+
+    def _inner_of_given(self, cand: Candidate) -> bool:
+        """One edge of a lip (``single``) inside the given cup's radius by a lip's
+        width (W_MIN_MM-W_MAX_MM): maybe its inner edge, whose outer partner is too
+        faint for one pair (a grey rim on a grey wall). Tracked, not refused: DEGRADED
+        as one edge, and the ring over several pairs (:class:`.history.LipHistory`)
+        may see the lip."""
+        m = self.model
+        if m is None or m.source != "spec" or cand.identity != "single":
+            return False
+        d = float(m.radius_mm) - float(cand.data_radius[0])
+        return W_MIN_MM <= d <= W_MAX_MM
 
     def _refused(self, cand: Candidate, why: str, search: str) -> Observation:
         obs = Observation(name=self._name, kind=NAME, note=why)
@@ -687,8 +712,10 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
 
 def _flagged(obs: Observation) -> bool:
     """Flagged for what the pair's evidence says (first sight says nothing about it: a
-    whole-image search's pair is analysed and teaches the cup as any other)."""
-    return any(why != FIRST_SIGHT for _, why in obs.flags)
+    whole-image search's pair is analysed and teaches the cup as any other); a colour
+    lip whose luma shows marks on its top (``luma_marks``, :func:`.colour.luma_within_lip`)
+    counts as flagged for the track, its reading unflagged."""
+    return any(why != FIRST_SIGHT for _, why in obs.flags) or "luma_marks" in obs.extra
 
 
 def warm_cup_rim_kernels() -> None:
