@@ -392,6 +392,7 @@ _SHORT = (
     (r"rim: the edges are not one circle: .*", "rim: not one circle"),
     (r"rim: the near and far halves of the rim disagree .*", "rim: halves disagree"),
     (r"rim: this cup's near and far halves disagreed: .*", "rim: halves disagreed before"),
+    (r"rim: the near half's edges are another edge .*", "rim: far half only"),
 )
 
 

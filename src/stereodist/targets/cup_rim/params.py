@@ -43,6 +43,8 @@ HALVES_GROSS = 9.0  # above this once, the cup's lip is suspect (a rolled or cle
 HALVES_SUSPECT = 4.0  # ... its bound then ...
 SUSPECT_AGREE_PAIRS = 3  # ... and VALID only after this many pairs in a row within it
 HALVES_FULL = 4.0  # ... of a whole-image search's circle (no track behind it)
+FAR_HALF_RADIUS_MM = 0.3  # a troubled track re-seated on its far half: that circle's radius
+# (the edges' own) this close to the cup's (track.Tracking._far_half)
 #: a whole-image search's circle is never VALID on its own pair: one pair with no track
 #: behind it found a wrong circle that passed every check (a bull-nosed white rim whose
 #: front shows no step, a photo printed 6 mm below it: 1.7 mm off, the halves at 4.0)

@@ -17,15 +17,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from stereodist.geometry.rim import RimFit, data_radius
-from stereodist.geometry.rim_kernels import halves_k
+from stereodist.geometry.rim import RimFit, StackedViews, data_radius
+from stereodist.geometry.rim_kernels import halves_k, ring_residuals_jac_k
 from stereodist.targets.cup_rim.edges import predicted_curves, rim_info
 from stereodist.targets.cup_rim.edges_kernels import shift_k
 from stereodist.targets.cup_rim.model import CupModel
 from stereodist.targets.cup_rim.params import (
+    FAR_HALF_RADIUS_MM,
     GOOD_VISIBLE,
     HALF_MIN_POINTS,
     HALVES_MAX,
+    HALVES_SUSPECT,
     MAX_RESIDUAL_PX,
     MIN_VISIBLE,
     MODEL_ID_SHARE,
@@ -37,7 +39,7 @@ from stereodist.targets.cup_rim.params import (
 from stereodist.targets.cup_rim.ring import RingEvidence
 from stereodist.targets.cup_rim.verdict import not_one_circle
 
-__all__ = ["Candidate", "Tracking"]
+__all__ = ["Candidate", "Tracking", "near_half"]
 
 
 @dataclass
@@ -111,6 +113,57 @@ class Tracking:
             self._fitting_inner = saved
 
     def _track(self, left, right, stereo, rr):
+        cand = self._track_outer(left, right, stereo, rr)
+        if cand is None or not self._troubled(cand):
+            return cand
+        far = self._far_half(cand)
+        return cand if far is None else far
+
+    def _troubled(self, cand: Candidate) -> bool:
+        """Whether a tracked lip of a known cup (its radius and wall) shows what a track
+        drifting onto another edge below the rim on its near half shows (a print's top,
+        a rolled lip's shaded front: the lip's outer step there has no contrast): its
+        halves disagree, its edges are not one circle, or its residual is too large.
+        (The halves' check is kept in ``cand.info`` for the observation.)"""
+        m = self.model
+        if m is None or m.wall_mm is None or cand.info.get("outer_from_inner"):
+            return False
+        if cand.fit.rms_px > MAX_RESIDUAL_PX or not_one_circle(cand.fit):
+            return True
+        if "halves" not in cand.info:
+            cand.info["halves"] = self._halves(cand)
+        hv = cand.info["halves"]
+        return hv is not None and hv[0] > (HALVES_SUSPECT if self._lip_suspect else HALVES_MAX)
+
+    def _far_half(self, cand: Candidate) -> Candidate | None:
+        """The troubled lip (:meth:`_troubled`) re-seated on its far half: the edges on
+        the half of the rim away from the cameras (the background behind the lip's
+        outer edge there, no print, no shaded front) fitted alone with the cup's
+        radius prior, kept when that circle is one circle of the cup's radius; else
+        None. Its observation says so (never VALID: it has no halves' check)."""
+        used = cand.info.get("edges_used")
+        m = self.model
+        if used is None or m is None or m.wall_mm is None:
+            return None
+        sv, raw, th = used
+        fit = cand.fit
+        far = ~near_half(sv, fit.centre, fit.normal, fit.radius)
+        sub = sv.subset(far)
+        if min(sub.sizes) < HALF_MIN_POINTS:
+            return None
+        fit2 = self._fit(sub, (fit.centre, fit.normal, fit.radius))
+        if fit2 is None or fit2.rms_px > MAX_RESIDUAL_PX or not_one_circle(fit2):
+            return None
+        r, s = data_radius(fit2, self._prior())
+        if abs(r - m.radius_mm) > min(m.gate_mm(s), MODEL_ID_SHARE * m.wall_mm, FAR_HALF_RADIUS_MM):
+            return None
+        info = rim_info(fit2, raw, th)
+        info["edges_used"] = (sub, raw, th)
+        info["halves"] = None
+        info["far_half"] = True
+        return Candidate(fit2, info, cand.ring, cand.identity, self._prior())
+
+    def _track_outer(self, left, right, stereo, rr):
         c, n, r = self._last
         if self._prev is not None:
             c = c + (c - self._prev)  # constant velocity
@@ -236,3 +289,18 @@ class Tracking:
             fit.sigma_edge_px, pr is not None, 1.0 if pr is None else pr[1], HALF_MIN_POINTS,
         )  # fmt: skip
         return (float(hv), d) if ok else None
+
+
+def near_half(sv: StackedViews, c: NDArray, n: NDArray, r: float) -> NDArray[np.bool_]:
+    """(M,) whether each edge point of ``sv`` lies on the near half of the circle
+    (c, n, r) as its view's camera sees it (the split of :func:`.rim_kernels.halves_k`:
+    its circle point on the camera's side of the centre)."""
+    m = len(sv.u)
+    J = np.empty((m, 6))
+    _rv, wd = ring_residuals_jac_k(
+        sv.u, sv.g, sv.view, np.zeros(m, np.intp), sv.Ps, c, n, r, 0.0, J
+    )
+    P = sv.Ps[sv.view]
+    cx = -P[:, 0, 3] / P[:, 0, 0]
+    cy = -P[:, 1, 3] / P[:, 1, 1]
+    return (cx - c[0]) * wd[:, 0] + (cy - c[1]) * wd[:, 1] - c[2] * wd[:, 2] > 0

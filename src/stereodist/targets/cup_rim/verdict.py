@@ -42,7 +42,13 @@ from stereodist.targets.cup_rim.params import (
 )
 from stereodist.targets.cup_rim.ring import RingEvidence
 
-__all__ = ["not_one_circle", "rim_flags"]
+__all__ = ["FAR_HALF", "not_one_circle", "rim_flags"]
+
+#: a tracked lip re-seated on its far half (:meth:`.track.Tracking._far_half`)
+FAR_HALF = (
+    "rim: the near half's edges are another edge (a print or a rolled lip's front below"
+    " the rim?): placed by the far half and the cup's radius, no check between halves"
+)
 
 
 def rim_flags(
@@ -94,7 +100,7 @@ def rim_flags(
                 f"rim: {vmin:.0%} of the rim visible (gap {gmax:.0f}°), centre σ {sig_fit:.2f} mm",
             )
         )
-    smooth = systematic_residual_px(fit, only_above=EDGE_BIAS_PX)
+    smooth = _smooth(fit)
     if smooth is not None and smooth > EDGE_BIAS_PX:
         # (the covariance allows EDGE_BIAS_PX of systematic edge error: beyond it
         # the edges are not one circle, σ does not cover the reading)
@@ -107,6 +113,8 @@ def rim_flags(
         )
     if not identified:
         flags.append((State.DEGRADED, f"rim: {ring.reason()}"))
+    elif info.get("far_half"):
+        flags.append((State.DEGRADED, FAR_HALF))
     elif hv is None:
         flags.append((State.DEGRADED, "rim: one half of the rim unseen: the fit has no check"))
     elif hv > (
@@ -144,5 +152,20 @@ def not_one_circle(fit: RimFit) -> bool:
     (:func:`.edges.systematic_residual_px`) above the systematic edge error the
     covariance allows (``EDGE_BIAS_PX``), the test of :func:`rim_flags`' "the edges are
     not one circle" (docs/cup-rim.md, "How it works" 9)."""
-    smooth = systematic_residual_px(fit, only_above=EDGE_BIAS_PX)
+    smooth = _smooth(fit)
     return smooth is not None and smooth > EDGE_BIAS_PX
+
+
+def _smooth(fit: RimFit) -> float | None:
+    """:func:`.edges.systematic_residual_px` above ``EDGE_BIAS_PX`` of ``fit``, the last
+    fit's kept (the track, the target and the verdict ask it of the same fit)."""
+    global _smooth_last
+    last = _smooth_last
+    if last is not None and last[0] is fit:
+        return last[1]
+    smooth = systematic_residual_px(fit, only_above=EDGE_BIAS_PX)
+    _smooth_last = (fit, smooth)
+    return smooth
+
+
+_smooth_last: tuple[RimFit, float | None] | None = None

@@ -1,0 +1,63 @@
+"""The tracked lip re-seated on its far half (issue 17; docs/cup-rim.md "How it works"
+5): on the photo-printed white cup (a bull-nosed rim, the photo 6 mm below it) the lip's
+outer step on the near half loses its contrast as the cup comes closer (the rim's
+rounded front and the wall below it shaded alike) and the old track drifted onto the
+edge below it, 1-3.3 mm off by pair 24 (refused, DEGRADED, then lost). The far half
+(the background behind the outer edge) fitted alone with the cup's radius holds it.
+
+The render (30 pairs of the matrix's approach) is made once per session in a temporary
+directory (about a minute)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stereodist.bench.rim_matrix import _pipeline, _rim_entry, rendered_pairs
+from stereodist.rigio.opencv import read_rig
+
+PAIRS = 30
+OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
+CENTRE_MM = 1.0  # the matrix's "right circle": centre within 1 mm
+
+
+@pytest.fixture(scope="module")
+def photo(tmp_path_factory):
+    pairs, truth, root = rendered_pairs(
+        "photo-print", tmp_path_factory.mktemp("rim_photo"), pairs=PAIRS
+    )
+    rig = read_rig(root / "rig_truth.yaml")
+    x, y, z = truth["mouth_rest_mm"]
+    pipe = _pipeline(rig, f"cup-rim,fixed:{x:.4f},{y:.4f},{z:.4f}")
+    out = []
+    for k, p in enumerate(pairs):
+        m = pipe.process(p)
+        prim = (_rim_entry(m) or {}).get("primitive") or {}
+        out.append((m, prim, truth["frames"][k]))
+    return out
+
+
+def test_the_track_stays_on_a_printed_cups_rim(photo):
+    """Every circle the track reports is within 1 mm of the true rim's centre (measured:
+    <= 0.59 mm; main 1.04-3.31 mm on pairs 19-28, then lost), VALID on at least 18 of
+    the 30 pairs (measured 20, main 16), each within 0.5 mm and 4σ of the true distance."""
+    valid = 0
+    for m, prim, fr in photo:
+        assert prim, (fr["index"], m["reasons"])
+        dc = float(np.linalg.norm(np.subtract(prim["centre_mm"], fr["rim"]["centre_mm"])))
+        assert dc <= CENTRE_MM, (fr["index"], dc)
+        if m["state"] == "VALID":
+            valid += 1
+            err = abs(m["distance_mm"] - fr["distance_mm"])
+            assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
+    assert valid >= 18, "".join(m["state"][0] for m, _, _ in photo)
+
+
+def test_a_lip_placed_by_its_far_half_is_never_valid(photo):
+    """The re-seated pairs (measured: 6 of 30) say so and are DEGRADED: the far half
+    alone has no check between halves."""
+    from stereodist.targets.cup_rim.verdict import FAR_HALF
+
+    seated = [m for m, _, _ in photo if FAR_HALF in m["reasons"]]
+    assert len(seated) >= 3
+    assert all(m["state"] == "DEGRADED" for m in seated)
