@@ -18,8 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereodist.bench.rim_matrix import _pipeline, _rim_entry, rendered_pairs
-from stereodist.rigio.opencv import read_rig
+from stereodist.bench.rim_matrix import approach_rows
 
 PAIRS = 40
 OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
@@ -28,19 +27,7 @@ CENTRE_MM = 1.0  # the matrix's "right circle": centre within 1 mm
 
 @pytest.fixture(scope="module")
 def red(tmp_path_factory):
-    pairs, truth, root = rendered_pairs("red", tmp_path_factory.mktemp("rim_red"), pairs=PAIRS)
-    rig = read_rig(root / "rig_truth.yaml")
-    x, y, z = truth["mouth_rest_mm"]
-    out = {}
-    for spec in ("cup-rim", "cup-rim:40"):
-        pipe = _pipeline(rig, f"{spec},fixed:{x:.4f},{y:.4f},{z:.4f}")
-        rows = []
-        for k, p in enumerate(pairs):
-            m = pipe.process(p)
-            prim = (_rim_entry(m) or {}).get("primitive") or {}
-            rows.append((m, prim, truth["frames"][k]))
-        out[spec] = rows
-    return out
+    return approach_rows("red", tmp_path_factory.mktemp("rim_red"), pairs=PAIRS)
 
 
 @pytest.mark.parametrize("spec", ["cup-rim", "cup-rim:40"])

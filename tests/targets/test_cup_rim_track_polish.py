@@ -20,8 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereodist.bench.rim_matrix import _pipeline, _rim_entry, rendered_pairs
-from stereodist.rigio.opencv import read_rig
+from stereodist.bench.rim_matrix import approach_rows
 
 PAIRS = 16
 OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
@@ -30,18 +29,8 @@ CENTRE_MM = 1.0  # the matrix's "right circle": centre within 1 mm
 
 @pytest.fixture(scope="module")
 def checker(tmp_path_factory):
-    pairs, truth, root = rendered_pairs(
-        "white-checker", tmp_path_factory.mktemp("rim_checker"), pairs=PAIRS
-    )
-    rig = read_rig(root / "rig_truth.yaml")
-    x, y, z = truth["mouth_rest_mm"]
-    pipe = _pipeline(rig, f"cup-rim,fixed:{x:.4f},{y:.4f},{z:.4f}")
-    out = []
-    for k, p in enumerate(pairs):
-        m = pipe.process(p)
-        prim = (_rim_entry(m) or {}).get("primitive") or {}
-        out.append((m, prim, truth["frames"][k]))
-    return out
+    folder = tmp_path_factory.mktemp("rim_checker")
+    return approach_rows("white-checker", folder, pairs=PAIRS, specs=("cup-rim",))["cup-rim"]
 
 
 def test_the_tracked_lip_behind_a_checkerboard_is_valid_and_right(checker):

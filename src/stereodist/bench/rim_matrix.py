@@ -172,6 +172,34 @@ def _rim_entry(msg: dict) -> dict | None:
     return None
 
 
+def approach_rows(
+    look: Any,
+    cache_dir: str | Path,
+    *,
+    pairs: int = PAIRS,
+    specs: Sequence[str] = ("cup-rim", "cup-rim:40"),
+) -> dict[str, list[tuple[dict, dict, dict]]]:
+    """The look's approach (:func:`rendered_pairs`, grey) measured by a fresh pipeline
+    per cup-rim spec in ``specs`` with the scene's resting mouth as the fixed point:
+    per spec, per pair ``(message, the cup-rim entry's primitive ({} when none), the
+    pair's truth frame)``. For the detector's approach tests."""
+    frames, truth, root = rendered_pairs(look, cache_dir, pairs=pairs)
+    from stereodist.rigio.opencv import read_rig
+
+    rig = read_rig(root / "rig_truth.yaml")
+    x, y, z = truth["mouth_rest_mm"]
+    out: dict[str, list[tuple[dict, dict, dict]]] = {}
+    for spec in specs:
+        pipe = _pipeline(rig, f"{spec},fixed:{x:.4f},{y:.4f},{z:.4f}")
+        rows = []
+        for k, p in enumerate(frames):
+            m = pipe.process(p)
+            prim = (_rim_entry(m) or {}).get("primitive") or {}
+            rows.append((m, prim, truth["frames"][k]))
+        out[spec] = rows
+    return out
+
+
 def measure_look(
     root: str | Path,
     *,
