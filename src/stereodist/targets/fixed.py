@@ -62,7 +62,7 @@ from numpy.typing import ArrayLike, NDArray
 from stereodist.errors import DataFileError, InputError
 from stereodist.fileio import check_header, read_json_object
 from stereodist.targets.base import DEGRADED, ImageNeeds, Observation, Target, register
-from stereodist.targets.lips_record import LipsRecord, record_check
+from stereodist.targets.lips_record import LipsRecord, record_check, separation
 
 if TYPE_CHECKING:
     from stereodist.geometry.sparse_stereo import SparseStereo
@@ -578,7 +578,6 @@ def cross_check(
         return CheckVerdict({"state": "agree", **summary}, None)
     a = np.asarray(taught_xyz, np.float64)
     diff = np.asarray(face.xyz_mm, np.float64) - a
-    d = float(np.linalg.norm(diff))
     C = np.asarray(taught_cov, np.float64) + np.asarray(face.cov_mm, np.float64)
     normal = face.extra.get("lip_normal")
     s_dep = face.extra.get("lip_depth_sigma_mm")
@@ -586,12 +585,7 @@ def cross_check(
         # a correct taught point stands off the lips by up to a card's thickness
         n = np.asarray(normal, np.float64)
         C = C + CHECK_RELIEF_MM**2 * np.outer(n, n)
-    u = diff / d if d > 0 else np.array([0.0, 0.0, 1.0])
-    s = float(np.sqrt(max(u @ C @ u, 1e-12)))
-    try:
-        m = float(np.sqrt(max(float(diff @ np.linalg.solve(C, diff)), 0.0)))
-    except np.linalg.LinAlgError:  # a singular combined covariance: no ellipsoid test
-        m = 0.0
+    d, s, m = separation(diff, C)
     summary = {
         "test": "along the normal",
         "distance_mm": round(d, 3),

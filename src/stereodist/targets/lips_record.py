@@ -134,12 +134,25 @@ def record_check(
     """
     expected = np.asarray(taught_xyz, np.float64) + record.offset_mm
     diff = np.asarray(lips_xyz, np.float64) - expected
-    C = np.asarray(lips_cov, np.float64) + record.cov_mm
+    d, s, m = separation(diff, np.asarray(lips_cov, np.float64) + record.cov_mm)
+    return {"distance_mm": d, "sigma_mm": s, "mahalanobis": m}
+
+
+def separation(diff: ArrayLike, cov: ArrayLike) -> tuple[float, float, float]:
+    """A 3D difference ``diff`` (3,) (mm) under its covariance ``cov`` (3, 3) (mm²):
+    ``(|diff|, σ along diff, Mahalanobis sqrt(diffᵀ cov⁻¹ diff))``; along +z when
+    ``diff`` is zero; Mahalanobis 0 when ``cov`` is singular (no ellipsoid test).
+
+    >>> tuple(round(v, 3) for v in separation([3.0, 0.0, 4.0], np.diag([1.0, 1.0, 4.0])))
+    (5.0, 1.709, 3.606)
+    """
+    diff = np.asarray(diff, np.float64)
+    C = np.asarray(cov, np.float64)
     d = float(np.linalg.norm(diff))
     u = diff / d if d > 0 else np.array([0.0, 0.0, 1.0])
     s = float(np.sqrt(max(u @ C @ u, 1e-12)))
     try:
         m = float(np.sqrt(max(float(diff @ np.linalg.solve(C, diff)), 0.0)))
-    except np.linalg.LinAlgError:
+    except np.linalg.LinAlgError:  # a singular covariance: no ellipsoid test
         m = 0.0
-    return {"distance_mm": d, "sigma_mm": s, "mahalanobis": m}
+    return d, s, m
