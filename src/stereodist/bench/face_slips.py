@@ -29,21 +29,17 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from stereodist.bench.face_generator import SLIPS_MM
+
 if TYPE_CHECKING:
     from stereodist.rig import StereoRig
     from stereodist.targets.lips_record import LipsRecord
 
 # slips of the taught point (frame L, mm); "±los": 10 mm along the mouth's line of sight
+# (the generator's 10 mm slips, less its taught point at the mouth and 1 mm in front)
 SLIPS: dict[str, tuple[float, float, float] | str] = {
     "un-slipped": (0.0, 0.0, 0.0),
-    "+10 x": (10.0, 0.0, 0.0),
-    "-10 x": (-10.0, 0.0, 0.0),
-    "+10 y": (0.0, 10.0, 0.0),
-    "-10 y": (0.0, -10.0, 0.0),
-    "+10 z": (0.0, 0.0, 10.0),
-    "-10 z": (0.0, 0.0, -10.0),
-    "10 behind (line of sight)": "+los",
-    "10 in front (line of sight)": "-los",
+    **{k: v for k, v in SLIPS_MM.items() if k.startswith(("+10", "-10", "10 "))},
     **{f"{z:+d} z": (0.0, 0.0, float(z)) for z in (-9, -8, -7, -5, -3, 3, 5, 7, 8, 9)},
 }
 
