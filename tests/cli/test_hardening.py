@@ -239,6 +239,13 @@ def test_calibrate_into_a_closed_pipe_exits_quietly_and_writes_the_rig(shared_da
     assert abs(StereoRig.load(tmp_path / "rig.yaml").baseline_mm - 99.81) < 0.5
 
 
+def _signals_as_at_a_terminal() -> None:
+    # A shell without job control starts a background job (`pytest ... &`) with SIGINT
+    # ignored, and live keeps an ignored signal ignored (as under nohup): the child here
+    # gets the default a command typed at a terminal has.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_live_prints_its_summary_on_sigterm_and_ctrl_c(tmp_path, sig, code):
     out = tmp_path / "m.jsonl"
@@ -246,6 +253,7 @@ def test_live_prints_its_summary_on_sigterm_and_ctrl_c(tmp_path, sig, code):
     p = _popen(
         ["live", "--source", "sim:n_frames=50", "--json-lines", out, "--quiet"],
         stdout=subprocess.DEVNULL,
+        preexec_fn=_signals_as_at_a_terminal,
     )
     t0 = time.monotonic()
     while not (out.exists() and out.read_text().count("\n") >= 1):
@@ -260,6 +268,30 @@ def test_live_prints_its_summary_on_sigterm_and_ctrl_c(tmp_path, sig, code):
     lines = out.read_text().splitlines()
     assert all(json.loads(line)["schema"] == "stereodist.measurement/1" for line in lines)
     assert f"{len(lines)} pairs in" in summary  # no half-written line, the count matches
+
+
+def test_live_started_with_ctrl_c_ignored_keeps_it_ignored(tmp_path):
+    # `nohup stereodist live ... &`: a Ctrl-C meant for the shell does not end the run;
+    # SIGTERM still does, with its summary
+    out = tmp_path / "m.jsonl"
+    p = _popen(
+        ["live", "--source", "sim:n_frames=50", "--json-lines", out, "--quiet"],
+        stdout=subprocess.DEVNULL,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
+    t0 = time.monotonic()
+    while not (out.exists() and out.read_text().count("\n") >= 1):
+        assert time.monotonic() - t0 < 60 and p.poll() is None
+        time.sleep(0.1)
+    p.send_signal(signal.SIGINT)
+    n = out.read_text().count("\n")
+    while out.read_text().count("\n") < n + 2:  # two more pairs: it went on
+        assert time.monotonic() - t0 < 120 and p.poll() is None, p.stderr.read()
+        time.sleep(0.1)
+    p.send_signal(signal.SIGTERM)
+    err = p.stderr.read()
+    assert p.wait(timeout=30) == 143, err
+    assert "stopped: SIGTERM" in err.strip().splitlines()[-1]
 
 
 # -- fps of a slow source ------------------------------------------------------------------
