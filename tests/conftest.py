@@ -9,11 +9,20 @@ which skips with a clear reason when it is absent. Override the location with
 from __future__ import annotations
 
 import os
+import signal
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+
+# A shell without job control starts a background job (`pytest ... &`) with Ctrl-C
+# ignored, and every process it starts inherits that; ``stereodist live`` then rightly
+# keeps it ignored (as under nohup), and the tests that stop it with SIGINT would wait for
+# the end of its stream. Here the tests, and the commands they start, get a terminal's
+# Ctrl-C (a Python handler is reset to the default in a started program).
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _shared_data_dir() -> Path:

@@ -239,13 +239,6 @@ def test_calibrate_into_a_closed_pipe_exits_quietly_and_writes_the_rig(shared_da
     assert abs(StereoRig.load(tmp_path / "rig.yaml").baseline_mm - 99.81) < 0.5
 
 
-def _signals_as_at_a_terminal() -> None:
-    # A shell without job control starts a background job (`pytest ... &`) with SIGINT
-    # ignored, and live keeps an ignored signal ignored (as under nohup): the child here
-    # gets the default a command typed at a terminal has.
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_live_prints_its_summary_on_sigterm_and_ctrl_c(tmp_path, sig, code):
     out = tmp_path / "m.jsonl"
@@ -253,7 +246,6 @@ def test_live_prints_its_summary_on_sigterm_and_ctrl_c(tmp_path, sig, code):
     p = _popen(
         ["live", "--source", "sim:n_frames=50", "--json-lines", out, "--quiet"],
         stdout=subprocess.DEVNULL,
-        preexec_fn=_signals_as_at_a_terminal,
     )
     t0 = time.monotonic()
     while not (out.exists() and out.read_text().count("\n") >= 1):
