@@ -11,7 +11,12 @@ NAME = "cup-rim"
 MIN_VISIBLE = 0.30  # below: INVALID
 GOOD_VISIBLE = 0.60  # below: DEGRADED unless the fit is tight
 MAX_GAP_DEG = 150.0  # largest unseen arc of a VALID reading (unless tight)
-PARTIAL_OK_SIGMA_MM = 0.15  # a partial rim whose centre σ is below this stays VALID
+PARTIAL_OK_SIGMA_MM = 0.15  # a partial rim whose centre σ is below this stays VALID ...
+PARTIAL_NEAR_SIGMA_MM = 0.20  # ... and up to this, VALID too, the track treating the pair as
+# flagged (its next pair's lip analysed, as before): measured on the 74 matrix rows, such
+# pairs read within 0.28 mm and 2.2σ up to 0.20 mm (96 pairs), within 0.35 mm but up to
+# 3.1σ at 0.20-0.25 (20); the wrong partial arcs (white-dark's far arc against the face,
+# 0.55-1.16 mm off) at 0.33-0.51 (docs/rim-matrix.md, "rimlips")
 MAX_RESIDUAL_PX = 0.5  # rms residual (px) of a usable fit (clean 0.03-0.06, MJPG 0.06-0.4)
 EDGE_BIAS_PX = 0.15  # systematic edge error the covariance allows (circle_to_frame_l_k);
 # 0.08 before the matrix: a glaze's rounded rim showed 0.25-0.5 px of radius bias at 4-5 σ
@@ -45,6 +50,10 @@ SUSPECT_AGREE_PAIRS = 3  # ... and VALID only after this many pairs in a row wit
 HALVES_FULL = 4.0  # ... of a whole-image search's circle (no track behind it)
 FAR_HALF_RADIUS_MM = 0.3  # a troubled track re-seated on its far half: that circle's radius
 # (the edges' own) this close to the cup's (track.Tracking._far_half)
+WHOLE_FROM_FAR_VISIBLE = 0.45  # the far half seen on < MIN_VISIBLE: the whole rim sought
+# around its circle is kept when seen on this much (track.Tracking._whole_from_far; near
+# the lips white-dark's at 31-34 % were 0.27-0.49 mm short, white-stripes' and
+# photo-print's at 46-64 % within 0.17 mm)
 #: a whole-image search's circle is never VALID on its own pair: one pair with no track
 #: behind it found a wrong circle that passed every check (a bull-nosed white rim whose
 #: front shows no step, a photo printed 6 mm below it: 1.7 mm off, the halves at 4.0)

@@ -703,6 +703,7 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         flags, smooth = rim_flags(
             fit, info, ring, cov6, hv, search=search, identified=cand.identified,
             lip_suspect=self._lip_suspect, agree=self._agree, confirming=confirming,
+            marks=obs.extra,
         )  # fmt: skip
         obs.extra["systematic_px"] = None if smooth is None else round(smooth, 3)
         for state, why in flags:
@@ -715,7 +716,11 @@ def _flagged(obs: Observation) -> bool:
     whole-image search's pair is analysed and teaches the cup as any other); a colour
     lip whose luma shows marks on its top (``luma_marks``, :func:`.colour.luma_within_lip`)
     counts as flagged for the track, its reading unflagged."""
-    return any(why != FIRST_SIGHT for _, why in obs.flags) or "luma_marks" in obs.extra
+    return (
+        any(why != FIRST_SIGHT for _, why in obs.flags)
+        or "luma_marks" in obs.extra
+        or "partial_arc" in obs.extra  # (a partial rim VALID by its σ: verdict.rim_flags)
+    )
 
 
 def warm_cup_rim_kernels() -> None:

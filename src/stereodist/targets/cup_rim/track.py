@@ -35,6 +35,7 @@ from stereodist.targets.cup_rim.params import (
     RING_EVERY,
     TRACK_BAND_MIN_PX,
     TRACK_BAND_PX,
+    WHOLE_FROM_FAR_VISIBLE,
 )
 from stereodist.targets.cup_rim.ring import RingEvidence
 from stereodist.targets.cup_rim.verdict import not_one_circle
@@ -117,6 +118,13 @@ class Tracking:
         if cand is None or not self._troubled(cand):
             return cand
         far = self._far_half(cand)
+        if far is not None and min(far.info["visible"]) < MIN_VISIBLE:
+            # near the lips the far half alone is seen on too little of the rim for a
+            # reading (INVALID, and the pairs after it recovering): its circle seats
+            # the whole rim's profiles instead (:meth:`_whole_from_far`)
+            whole = self._whole_from_far(left, right, rr, far)
+            if whole is not None:
+                return whole
         return cand if far is None else far
 
     def _troubled(self, cand: Candidate) -> bool:
@@ -162,6 +170,32 @@ class Tracking:
         info["halves"] = None
         info["far_half"] = True
         return Candidate(fit2, info, cand.ring, cand.identity, self._prior())
+
+    def _whole_from_far(self, left, right, rr, far: Candidate) -> Candidate | None:
+        """The whole rim's edges sought around the far half's circle (``far``, from
+        :meth:`_far_half`: the track's near half was on another edge), kept when they
+        are seen on WHOLE_FROM_FAR_VISIBLE of the rim, are one circle of the cup's
+        radius (FAR_HALF_RADIUS_MM) and the track would not be troubled on them
+        (:meth:`_troubled`); else None (the far half stands). The pair's reading is then
+        the whole rim's, with its own checks (the halves' among them): near the lips
+        the far half alone is seen on too little of the rim (white-stripes pair 52: 25
+        %, INVALID, then two pairs recovering; its whole rim here 64 %, 0.15 mm off)."""
+        m = self.model
+        if m is None or m.wall_mm is None:
+            return None
+        f = far.fit
+        out = self._refine(left, right, rr, (f.centre, f.normal, f.radius), self._polarity)
+        if out is None or min(out[1]["visible"]) < WHOLE_FROM_FAR_VISIBLE:
+            return None
+        fit, info = out
+        r, s = data_radius(fit, self._prior())
+        if abs(r - m.radius_mm) > min(m.gate_mm(s), MODEL_ID_SHARE * m.wall_mm, FAR_HALF_RADIUS_MM):
+            return None
+        cand = Candidate(fit, info, far.ring, far.identity, self._prior())
+        if self._troubled(cand):
+            return None
+        cand.info["from_far_half"] = True
+        return cand
 
     def _track_outer(self, left, right, stereo, rr):
         c, n, r = self._last

@@ -37,6 +37,7 @@ from stereodist.targets.cup_rim.params import (
     MAX_GAP_DEG,
     MAX_RESIDUAL_PX,
     MIN_VISIBLE,
+    PARTIAL_NEAR_SIGMA_MM,
     PARTIAL_OK_SIGMA_MM,
     SUSPECT_AGREE_PAIRS,
 )
@@ -63,6 +64,7 @@ def rim_flags(
     lip_suspect: bool,
     agree: int,
     confirming: bool,
+    marks: dict[str, Any] | None = None,
 ) -> tuple[list[tuple[State, str]], float | None]:
     """The flags of one rim reading, in order, and the smooth residual along the rim.
 
@@ -77,6 +79,9 @@ def rim_flags(
         identified: whether the fitted edge is known to be the lip's outer one.
         lip_suspect, agree: the cup's halves disagreed once; pairs in a row agreeing since.
         confirming: the pair tracked from a first sight (held to the search's bound).
+        marks: if given, ``marks["partial_arc"]`` is set to the fit's centre σ (mm) when
+            a partial rim is left VALID by PARTIAL_NEAR_SIGMA_MM only (above
+            PARTIAL_OK_SIGMA_MM): the track treats that pair as flagged.
 
     RETURNED VALUE
         ``(flags, smooth)``: ``flags`` a list of ``(State, reason)``; ``smooth`` the
@@ -91,7 +96,7 @@ def rim_flags(
         flags.append((State.INVALID, f"rim: only {vmin:.0%} of the rim visible in a view"))
     elif fit.rms_px > MAX_RESIDUAL_PX:
         flags.append((State.INVALID, f"rim: fit residual {fit.rms_px:.2f} px"))
-    elif (vmin < GOOD_VISIBLE or gmax > MAX_GAP_DEG) and sig_fit > PARTIAL_OK_SIGMA_MM:
+    elif (vmin < GOOD_VISIBLE or gmax > MAX_GAP_DEG) and sig_fit > PARTIAL_NEAR_SIGMA_MM:
         # (the fit's own σ: what a partial rim leaves undetermined; the systematic
         # floor added after it is the same for a whole rim)
         flags.append(
@@ -100,6 +105,10 @@ def rim_flags(
                 f"rim: {vmin:.0%} of the rim visible (gap {gmax:.0f}°), centre σ {sig_fit:.2f} mm",
             )
         )
+    elif (vmin < GOOD_VISIBLE or gmax > MAX_GAP_DEG) and sig_fit > PARTIAL_OK_SIGMA_MM:
+        # a partial rim near the lips (docs/cup-rim.md, "Flags"): VALID, its σ covers it
+        if marks is not None:
+            marks["partial_arc"] = round(sig_fit, 3)
     smooth = _smooth(fit)
     if smooth is not None and smooth > EDGE_BIAS_PX:
         # (the covariance allows EDGE_BIAS_PX of systematic edge error: beyond it

@@ -1,0 +1,86 @@
+"""The rim close to the lips (issue 17; docs/cup-rim.md "Flags" and "How it works" 5):
+the matrix's approach (61 pairs at 15 fps, 80 mm to the lips, MJPG q95 through the
+``video:`` source), rendered once per module (about a minute per look), the last 17
+pairs (pairs 44-60, under 15 mm from the lips: the face behind and against the rim).
+
+* ``random-5`` (a blue cup, tea, plain background): there the rim is seen on 32-58 %
+  of the rim per view; main left every such pair whose centre σ was over 0.15 mm
+  DEGRADED (`rim: N% of the rim visible ...`, centre σ 0.15-0.23 mm), though its
+  distances were within 0.26 mm (0.9σ): 2 of the 17 VALID. A partial rim whose centre
+  σ is up to PARTIAL_NEAR_SIGMA_MM (0.20 mm) is VALID now, the track treating that
+  pair as flagged (the lip analysed on the next pair).
+* ``white-stripes`` (a striped white cup): at pair 52 the track's near half took a
+  stripe's edge (its edges not one circle), the far half alone was seen on 25 % of the
+  rim (INVALID, two pairs recovering); its circle now seats the whole rim's profiles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stereodist.bench.rim_matrix import approach_rows
+
+NEAR = 44  # pairs from here on: under 15 mm from the lips
+OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
+CENTRE_MM = 1.0  # the matrix's "right circle": centre within 1 mm
+
+
+def _near(rows):
+    return rows[NEAR:]
+
+
+def _check_valid(rows) -> int:
+    """Every VALID reading within 0.5 mm and 4σ of the true distance and its circle
+    within 1 mm of the true rim's centre; returns how many were VALID."""
+    valid = 0
+    for m, prim, fr in rows:
+        if m["state"] != "VALID":
+            continue
+        valid += 1
+        err = abs(m["distance_mm"] - fr["distance_mm"])
+        assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
+        dc = float(np.linalg.norm(np.subtract(prim["centre_mm"], fr["rim"]["centre_mm"])))
+        assert dc <= CENTRE_MM, (fr["index"], dc)
+    return valid
+
+
+@pytest.fixture(scope="module")
+def blue(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("rim_random5")
+    return approach_rows("random-5", folder, specs=("cup-rim",))["cup-rim"]
+
+
+@pytest.fixture(scope="module")
+def stripes(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("rim_stripes")
+    return approach_rows("white-stripes", folder, specs=("cup-rim",))["cup-rim"]
+
+
+def _rim_extra(m: dict) -> dict:
+    for t in m.get("targets", []):
+        if t.get("kind") == "cup-rim":
+            return t.get("extra") or {}
+    return {}
+
+
+def test_a_partial_rim_near_the_lips_is_valid_and_right(blue):
+    """random-5's last 17 pairs: VALID on at least 8 (measured 10; main 2), each within
+    0.5 mm and 4σ (measured: ≤ 0.26 mm, ≤ 0.9σ), at least 5 of them partial rims VALID
+    by their σ (``partial_arc`` in the rim's extras: measured 8). The whole approach:
+    every VALID reading right."""
+    _check_valid(blue)
+    near = _near(blue)
+    assert _check_valid(near) >= 8, "".join(m["state"][0] for m, _, _ in near)
+    partial = [m for m, _, _ in near if m["state"] == "VALID" and "partial_arc" in _rim_extra(m)]
+    assert len(partial) >= 5
+    assert all(0.15 < _rim_extra(m)["partial_arc"] <= 0.20 for m in partial)
+
+
+def test_a_striped_cups_rim_at_the_lips_is_not_lost(stripes):
+    """white-stripes' last 17 pairs: none INVALID (main: pair 52, the far half on 25 %
+    of the rim, then two pairs recovering), VALID on at least 16 (measured 17; main 14),
+    each within 0.5 mm and 4σ (measured ≤ 0.20 mm, 1.6σ)."""
+    near = _near(stripes)
+    assert all(m["state"] != "INVALID" for m, _, _ in near)
+    assert _check_valid(near) >= 16, "".join(m["state"][0] for m, _, _ in near)
