@@ -50,3 +50,38 @@ def test_a_lip_placed_by_its_far_half_is_never_valid(photo):
     seated = [m for m, _, _ in photo if FAR_HALF in m["reasons"]]
     assert len(seated) >= 3
     assert all(m["state"] == "DEGRADED" for m in seated)
+
+
+def _rim_extra(m: dict) -> dict:
+    for t in m.get("targets", []):
+        if t.get("kind") == "cup-rim":
+            return t.get("extra") or {}
+    return {}
+
+
+@pytest.fixture(scope="module")
+def paper(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("rim_paper_print")
+    return approach_rows("paper-print", folder, pairs=36, specs=("cup-rim",))["cup-rim"]
+
+
+@pytest.mark.parametrize("look", ["photo", "paper"])
+def test_a_far_half_checked_by_its_near_half_may_be_valid(look, request):
+    """A re-seated lip whose near half's edges are one circle on the far circle's axis,
+    below it (the print's top or the rolled front: cup_rim/rolled.py), has its check
+    between halves again: VALID when nothing else is flagged (measured: photo-print
+    pairs 16, 18, 20 of 30; paper-print 32, 33, 35 of 36; main: none), each within
+    0.5 mm and 4σ of the true distance (measured <= 0.12 mm, <= 1.1σ). The pairs whose
+    near half does not check it keep the far-half reason."""
+    from stereodist.targets.cup_rim.verdict import FAR_HALF
+
+    rows = request.getfixturevalue(look)
+    checked = [(m, fr) for m, _, fr in rows if _rim_extra(m).get("far_half") == "coaxial"]
+    valid = [(m, fr) for m, fr in checked if m["state"] == "VALID"]
+    assert len(valid) >= 2, [fr["index"] for _, fr in checked]
+    for m, fr in valid:
+        err = abs(m["distance_mm"] - fr["distance_mm"])
+        assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
+        assert FAR_HALF not in m["reasons"]
+    alone = [m for m, _, _ in rows if _rim_extra(m).get("far_half") == "alone"]
+    assert all(FAR_HALF in m["reasons"] and m["state"] != "VALID" for m in alone)

@@ -705,6 +705,8 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
             lip_suspect=self._lip_suspect, agree=self._agree, confirming=confirming,
         )  # fmt: skip
         obs.extra["systematic_px"] = None if smooth is None else round(smooth, 3)
+        if info.get("far_half"):  # (placed by its far half: the track treats it as flagged)
+            obs.extra["far_half"] = "coaxial" if "coaxial" in info else "alone"
         for state, why in flags:
             obs.flag(state, why)
         return obs
@@ -714,8 +716,13 @@ def _flagged(obs: Observation) -> bool:
     """Flagged for what the pair's evidence says (first sight says nothing about it: a
     whole-image search's pair is analysed and teaches the cup as any other); a colour
     lip whose luma shows marks on its top (``luma_marks``, :func:`.colour.luma_within_lip`)
-    counts as flagged for the track, its reading unflagged."""
-    return any(why != FIRST_SIGHT for _, why in obs.flags) or "luma_marks" in obs.extra
+    counts as flagged for the track, its reading unflagged; so does a lip placed by its
+    far half (``far_half``: the next pair is analysed as after a flagged one)."""
+    return (
+        any(why != FIRST_SIGHT for _, why in obs.flags)
+        or "luma_marks" in obs.extra
+        or "far_half" in obs.extra
+    )
 
 
 def warm_cup_rim_kernels() -> None:

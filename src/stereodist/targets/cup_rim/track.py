@@ -37,6 +37,7 @@ from stereodist.targets.cup_rim.params import (
     TRACK_BAND_PX,
 )
 from stereodist.targets.cup_rim.ring import RingEvidence
+from stereodist.targets.cup_rim.rolled import COAXIAL_EDGE_PX, coaxial_ok, near_check
 from stereodist.targets.cup_rim.verdict import not_one_circle
 
 __all__ = ["Candidate", "Tracking", "near_half"]
@@ -161,6 +162,20 @@ class Tracking:
         info["edges_used"] = (sub, raw, th)
         info["halves"] = None
         info["far_half"] = True
+        # the check between halves again: the near half's edges one circle on the far
+        # circle's axis, below it (rolled.py); its ratio then is the halves' (Birge's)
+        chk = near_check(sv.subset(~far), fit2)
+        info["near_check"] = chk
+        if (
+            chk is not None
+            and not self._lip_suspect
+            and fit2.sigma_edge_px <= COAXIAL_EDGE_PX
+            and coaxial_ok(chk, m.wall_mm)
+        ):
+            # (not a suspect lip, its halves once grossly apart; the far half's edges
+            # sharp: a see-through lip's soft far edges shift its centre unseen)
+            info["halves"] = (chk.ratio, chk.d4)
+            info["coaxial"] = chk
         return Candidate(fit2, info, cand.ring, cand.identity, self._prior())
 
     def _track_outer(self, left, right, stereo, rr):

@@ -113,7 +113,9 @@ def rim_flags(
         )
     if not identified:
         flags.append((State.DEGRADED, f"rim: {ring.reason()}"))
-    elif info.get("far_half"):
+    elif info.get("far_half") and "coaxial" not in info:
+        # (a far-half circle whose near half's edges are one circle on its axis below
+        # it, :mod:`.rolled`, has its check: the halves' bound below)
         flags.append((State.DEGRADED, FAR_HALF))
     elif hv is None:
         flags.append((State.DEGRADED, "rim: one half of the rim unseen: the fit has no check"))
