@@ -21,6 +21,11 @@ choice is then held while the track holds (a learnt appearance, not a per-scene
 setting), and dropped after :data:`COLOUR_MISSES` pairs in a row without an identified
 lip in it.
 
+A **last resort** (:data:`LAST_RESORT`): when no channel found any circle, the search
+tries the frame's blue (:data:`BLUE`: B of the frame, smoothed, at mid-grey), where a
+dim blue cup against a textured background shows its outer edge 2-4x its luma step
+(``random-2``). It is not looked at on any pair where another channel found a circle.
+
 Chroma comes from the frame (:func:`stereodist.ycbcr.chroma_full`): a grey frame from
 MJPG packets keeps its packet and its chroma is decoded only when this module asks
 (the source then decodes luma and chroma together while the target demands colour,
@@ -61,11 +66,16 @@ from stereodist.targets.cup_rim.ring import (
 from stereodist.ycbcr import GreyFrame, LumaImage, chroma_full
 
 __all__ = [
+    "BLUE",
+    "BLUE_GAIN",
+    "BLUE_SMOOTH_PX",
     "CHANNEL_MARGIN",
+    "CHANNEL_NAMES",
     "COLOUR_EDGE_BIAS_PX",
     "COLOUR_GAIN",
     "COLOUR_MISSES",
     "COLOUR_SIGNS",
+    "LAST_RESORT",
     "ColourChannel",
     "colour_channel",
     "demand_colour",
@@ -93,6 +103,39 @@ mm short; with the luma's floor that was up to 4.1σ."""
 COLOUR_SIGNS = (1, -1)
 """The colour channels tried, in order (``s`` above): warm cups first."""
 
+BLUE = 2
+"""The blue channel's code (``_colour`` of the target, :func:`colour_channel`'s
+``sign``): the frame's blue ``Y + BLUE_GAIN * (Cb - 128)`` (the B of its BGR decode),
+smoothed (:data:`BLUE_SMOOTH_PX`), its mean moved to 128. Searched last, only when no
+other channel found a circle (:data:`LAST_RESORT`)."""
+
+BLUE_GAIN = 1.772
+"""Cb's weight in the blue channel (JFIF: B = Y + 1.772 (Cb - 128)). On a dim blue-violet
+cup against gravel (the matrix's ``random-2``: BGR 219/136/110 at a third of the light),
+at the true rim, line by line: the lip's outer edge +1 to +3 DN in luma, +5 to +12 in
+the blue (line-to-line spread 2.3-3.1 and 5-5.6 DN); EdgeDrawing closes the rim's
+ellipse in no view in luma or the colour channels, in both views in the blue on the
+early pairs (docs/rim-matrix.md, rimblue)."""
+
+BLUE_SMOOTH_PX = 1.0
+"""The blue channel's Gaussian smoothing (σ, px): Cb carries JPEG's coarser chroma noise,
+amplified 1.77x. ``random-2``'s cold starts on every third pair (21): the raw blue 3
+right and 1 wrong; smoothed with σ 1 px, at mid-grey, 10 right and none wrong (at the
+blue's own level, 0-80 DN, 8 right and 3 wrong, 1.3-1.7 mm off; σ 1.5 px or a 2x
+stretch took the lip's inner edge, 2.5 mm small, on some). A symmetric blur does not
+move a step edge: the right ones' radii within 0.15 mm of the truth."""
+
+CHANNEL_NAMES = {0: "luma", 1: "colour+", -1: "colour-", BLUE: "blue"}
+"""A reading's ``extra["channel"]`` per channel code."""
+
+LAST_RESORT = (BLUE,)
+"""Channels searched only when the luma and :data:`COLOUR_SIGNS` found no circle at all
+(not even an unidentified one, any channel): nothing changes, and nothing is computed,
+for a cup another channel shows. Their circle is kept only if the ring analysis sees an
+edge of the lip's plane at it (one edge or the lip; not ``none``): ``random-2``'s cold
+starts of the matrix gave 3 + 3 right and 2 + 1 wrong (1.8-2.3 mm off, DEGRADED, all
+``none``) without that; with it 2 + 2 right and none wrong."""
+
 CHANNEL_MARGIN = 0.1
 """How much more of the rim (share of it, in the worse view) another channel's lip must
 show to replace a partly seen one of the current channel in a whole-image search."""
@@ -108,13 +151,19 @@ OUTSIDE_SHARE = 0.15  # ... is the cup's outer edge (:func:`outside_lip`)
 
 def colour_channel(image: Any, sign: int) -> NDArray[np.uint8] | None:
     """(H, W) uint8 colour channel ``clip(Y + sign * COLOUR_GAIN * (Cr - Cb))`` of a raw
-    frame (module docstring), or None when the frame has no colour (a plain grey
-    array). ``image``: a :class:`~stereodist.ycbcr.GreyFrame` (its chroma decoded from
-    its packet if not yet), JPEG planes, or (H, W, 3) BGR."""
+    frame (module docstring; ``sign`` :data:`BLUE`: the blue channel), or None when the
+    frame has no colour (a plain grey array). ``image``: a
+    :class:`~stereodist.ycbcr.GreyFrame` (its chroma decoded from its packet if not
+    yet), JPEG planes, or (H, W, 3) BGR."""
     ycc = chroma_full(image)
     if ycc is None:
         return None
     y, cb, cr = ycc
+    if sign == BLUE:
+        c = cv2.addWeighted(cb, BLUE_GAIN, y, 1.0, -128.0 * BLUE_GAIN)
+        c = cv2.GaussianBlur(c, (0, 0), BLUE_SMOOTH_PX)
+        # (its mean at mid-grey: a dim frame's blue is 0-80 DN, its darks clipped at 0)
+        return np.clip(c + (128.5 - cv2.mean(c)[0]), 0.0, 255.0).astype(np.uint8)
     c = cv2.addWeighted(cr, sign * COLOUR_GAIN, cb, -sign * COLOUR_GAIN, 0.0)
     c = cv2.add(c, y)
     return np.clip(c + 0.5, 0.0, 255.0).astype(np.uint8)
@@ -295,9 +344,11 @@ class ColourChannel:
         # from it, on that channel, looks for the lip's other edge over several pairs)
         spare_c, spare_ch = None, self._colour
         lips = [] if best is None else [best]  # the identified lips seen, any channel
-        for ch in (0, *COLOUR_SIGNS):
+        for ch in (0, *COLOUR_SIGNS, *LAST_RESORT):
             if ch == self._colour:
                 continue
+            if ch in LAST_RESORT and (cand is not None or best is not None or spare_c is not None):
+                break  # (a last resort: only when no channel found a circle)
             if ch == 0:
                 views = plain_grey(frames[0]), plain_grey(frames[1])
             else:
@@ -305,6 +356,8 @@ class ColourChannel:
                 if views[0] is None or views[1] is None:
                     continue
             other = self._search(views[0], views[1], stereo, rr, spare)
+            if ch in LAST_RESORT and other is not None and other.ring.kind == "none":
+                other = None  # (a last resort's circle must show an edge of the lip's plane)
             if not self._usable(other):
                 if spare and cand is None and self._spare(other, spare_c, stereo):
                     spare_c, spare_ch = other, ch
@@ -378,7 +431,7 @@ class ColourChannel:
         several concentric edges there (``many``) unless they all lie on the colour's
         lip (:func:`luma_within_lip`: marks on the rim's top; the reading then stands,
         ``extra["luma_marks"]``, and the track treats the pair as flagged)."""
-        obs.extra["channel"] = "colour+" if self._colour > 0 else "colour-"
+        obs.extra["channel"] = CHANNEL_NAMES[self._colour]
         if cand.identity != "ring":
             return
         fit = cand.fit
