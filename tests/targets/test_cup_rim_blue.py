@@ -5,9 +5,10 @@ Scene: the matrix's ``random-2`` look (``sample_look(2)``: a blue-violet cup, BG
 219/136/110, rim top 235/145/116, a 2.5 mm wall, water, on a gravel photo, a third of
 the light, 2.4 DN noise, 1.2 px blur), the first three pairs of the 4 s approach at 1.5
 fps (t = 0, 0.67, 1.33 s), MJPG q95 (~2 s CPU to render). At the true rim (docs/rim-matrix.md,
-rimblue) the lip's outer edge is a step of 1-3 DN in luma and 5-12 DN in the blue, its
-inner edge 2-3 DN in either at 1.4-1.6 DN of line-to-line spread: EdgeDrawing closes no
-ellipse on the rim in luma or in the colour channels. Before (main 2b447ce) every cold
+rimblue) the lip's outer edge is a step of 1-3 DN in luma and 5-12 DN in the blue (at a
+line-to-line spread of 2-3 and 5 DN), its inner edge 2-3 DN in luma at 1.4-1.6 DN (2-7 in
+the blue at 3-5): EdgeDrawing closes no ellipse on the rim in both views in luma or in
+the colour channels, in the blue it does on the early pairs. Before (main 2b447ce) every cold
 start of the matrix's row was "no consistent rim ellipse in both views" (0 of 16).
 """
 
