@@ -21,6 +21,7 @@ from stereodist.geometry.rim import RimFit, StackedViews, data_radius
 from stereodist.geometry.rim_kernels import halves_k, ring_residuals_jac_k
 from stereodist.targets.cup_rim.edges import predicted_curves, rim_info
 from stereodist.targets.cup_rim.edges_kernels import shift_k
+from stereodist.targets.cup_rim.flicker import holds, polished
 from stereodist.targets.cup_rim.model import CupModel
 from stereodist.targets.cup_rim.params import (
     FAR_HALF_RADIUS_MM,
@@ -219,6 +220,10 @@ class Tracking:
             hv = cand.info["halves"]
             if hv is None or hv[0] <= HALVES_MAX:
                 self._since_ring += 1
+                if not holds(cand.fit.cov6, cand.info, hv):
+                    # partly seen and loose: the profiles polished (.flicker)
+                    better = self._held_polished(left, right, rr, cand)
+                    return cand if better is None else better
                 return cand
             # the halves disagree: the lip's structure on this pair (a band's or a
             # print's edges on one arc are masked by it; at 6 fps a red band's took
@@ -237,6 +242,18 @@ class Tracking:
         if cand is None or min(cand.info["visible"]) < MIN_VISIBLE:
             return None
         return cand
+
+    def _held_polished(self, left, right, rr, cand: Candidate) -> Candidate | None:
+        """A held pair partly seen and loose, polished (:func:`.flicker.polished`):
+        kept when better seen, one circle, of the model's radius, its halves within
+        HALVES_MAX; else None."""
+        out = polished(self._refine, left, right, rr, cand.fit, cand.ring, cand.info)
+        if out is None or self._held_identity(out[0]) is None:
+            return None
+        new = Candidate(out[0], out[1], cand.ring, "model", self._prior())
+        new.info["halves"] = self._halves(new)
+        hv = new.info["halves"]
+        return new if hv is None or hv[0] <= HALVES_MAX else None
 
     def _track_inner(
         self, left, right, rr, predicted, min_visible: float = GOOD_VISIBLE

@@ -1,0 +1,109 @@
+"""The held pairs' rule of the cup rim's track (targets/cup_rim/flicker.py ``holds``;
+track.py ``_track_outer``) against the simulator's truth, and one edge with a known
+radius but no wall (never decided).
+
+Scene: the matrix's ``random-5`` look (``sim.looks.sample_look(5)``: a brown cup, a
+teal inside, a 4.87 mm wall, 60 % of the light, 3.1 DN noise), the drinking approach's
+first 42 pairs at 15 fps, MJPG q95 through the ``video:`` source. Its outer edge is
+3-5 DN on the front arc: between two ring analyses the track holds the last pair's
+identification (``lip: model``, the learnt wall naming the edge) and sees the rim on
+37-59 % of its profiles, the centre σ 0.15-0.24 mm: DEGRADED; the next pair (flagged:
+the lip's structure analysed, the profiles polished with the lip's width) VALID.
+Before: pairs 20-41 alternated DEGRADED / VALID (29 VALID of 42 without the radius,
+main 2b447ce); now a partly seen, loose held pair is analysed at once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from stereodist.bench.drinking import RimSheet
+from stereodist.bench.rim_matrix import approach_rows
+from stereodist.geometry.sparse_stereo import SparseStereo
+from stereodist.sim import Effects, pose_facing, render_pair, seed_rig
+from stereodist.targets.cup_rim import CupRimTarget
+from stereodist.targets.cup_rim.flicker import holds
+from stereodist.targets.cup_rim.model import LEARNT_GATE_MM, CupModel
+
+PAIRS = 42
+OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
+
+
+def test_a_held_pair_is_analysed_when_the_verdict_would_flag_it_partial():
+    """Well seen: held; partly seen (< 60 % or a gap > 150°) with a loose centre (σ >
+    0.15 mm, grown by the halves' ratio as the observation's): not held; partly seen
+    with a tight centre (the white cup near the lips, VALID): held."""
+    cov = np.diag([0.01, 0.01, 0.01, 1e-4, 1e-4, 0.01])  # centre σ 0.173 mm
+    seen = {"visible": (0.9, 0.8), "gap_deg": (40.0, 60.0)}
+    partial = {"visible": (0.9, 0.45), "gap_deg": (40.0, 120.0)}
+    gap = {"visible": (0.9, 0.8), "gap_deg": (40.0, 160.0)}
+    assert holds(cov, seen, None)
+    assert not holds(cov, partial, None) and not holds(cov, gap, None)
+    tight = cov / 2.0  # 0.122 mm
+    assert holds(tight, partial, None) and holds(tight, partial, (1.4, None))
+    assert not holds(tight, partial, (1.6, None))  # 0.155 mm with the halves' ratio
+
+
+@pytest.fixture(scope="module")
+def brown(tmp_path_factory):
+    return approach_rows("random-5", tmp_path_factory.mktemp("rim_r5_flick"), pairs=PAIRS)
+
+
+@pytest.mark.parametrize("spec", ["cup-rim", "cup-rim:40"])
+def test_the_brown_cups_held_pairs_no_longer_flicker(brown, spec):
+    """VALID on at least 37 of the 42 pairs with and without the radius (main: 29 and
+    ~30, every other pair of 20-41 DEGRADED "% of the rim visible"), every VALID reading
+    within 0.5 mm and 4σ of the true distance; pairs 20-39 without a DEGRADED pair
+    whose lip the cup model named."""
+    rows = brown[spec]
+    states = "".join(m["state"][0] for m, _, _ in rows)
+    valid = 0
+    for m, _prim, fr in rows:
+        if m["state"] != "VALID":
+            continue
+        valid += 1
+        err = abs(m["distance_mm"] - fr["distance_mm"])
+        assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
+    assert valid >= 37, states
+    assert states[20:40].count("D") <= 2, states
+
+
+@dataclass(frozen=True)
+class _EdgeSheet(RimSheet):
+    """A planar cup top with one edge of the plane at 40 mm, 70 DN outside, 200 inside
+    (the liquid 60 DN from 28 mm): a 40 mm cup whose rim top has its inside's grey, or a
+    44 mm cup (4 mm wall) whose rim top has the surround's grey: the same pixels."""
+
+    def albedo(self, uv):
+        r = np.hypot(uv[:, 0], uv[:, 1])
+        out = np.full(len(uv), 70.0, np.float32)
+        out[r < 40.0] = 200.0
+        out[r < 28.0] = 60.0
+        return out
+
+
+def test_one_edge_at_a_known_radius_is_decided_only_by_a_known_wall():
+    """A taught cup of 40 mm with no wall: the one edge at 40 mm is not decided (lip
+    ``single``, DEGRADED "one edge of the lip seen", never VALID), on the first pair
+    and the one tracked from it: the same pixels are a 44 mm cup's inner edge. With
+    the cup's wall (4 mm) taught, the edge at 40 mm is that cup's outer one (``model``:
+    its inner edge would lie 4 mm inside, where the pixels show none)."""
+    stereo = SparseStereo(seed_rig())
+    pose = pose_facing((0.0, 10.0, 150.0), tilt_x_deg=20.0)
+    a = render_pair(seed_rig(), [(_EdgeSheet(radius_mm=40.0), pose)], effects=Effects())
+    no_wall = CupModel(40.0, 0.1, source="file", gate_floor_mm=LEARNT_GATE_MM)
+    t = CupRimTarget(model=no_wall)
+    for _ in range(2):
+        [obs] = t.locate(a.left, a.right, stereo)
+        assert obs.circle is not None and abs(obs.circle.radius - 40.0) < 0.3
+        assert obs.extra["lip"] == "single", obs.extra["lip"]
+        assert any(s == "DEGRADED" and "one edge of the lip" in r for s, r in obs.flags)
+    walled = CupModel(
+        40.0, 0.1, wall_mm=4.0, wall_sigma_mm=0.1, source="file", gate_floor_mm=LEARNT_GATE_MM
+    )
+    [obs] = CupRimTarget(model=walled).locate(a.left, a.right, stereo)
+    assert obs.circle is not None and abs(obs.circle.radius - 40.0) < 0.3
+    assert obs.extra["lip"] == "model", obs.extra["lip"]
