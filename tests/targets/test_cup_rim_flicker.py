@@ -9,8 +9,8 @@ first 42 pairs at 15 fps, MJPG q95 through the ``video:`` source. Its outer edge
 identification (``lip: model``, the learnt wall naming the edge) and sees the rim on
 37-59 % of its profiles, the centre σ 0.15-0.24 mm: DEGRADED; the next pair (flagged:
 the lip's structure analysed, the profiles polished with the lip's width) VALID.
-Before: pairs 20-41 alternated DEGRADED / VALID (29 VALID of 42 without the radius,
-main 2b447ce); now a partly seen, loose held pair is analysed at once.
+Before (main 2b447ce): pairs 20-41 alternated DEGRADED / VALID (28 and 29 VALID of
+42); now such a held pair has its profiles laid again (``flicker.polished``).
 """
 
 from __future__ import annotations
@@ -54,10 +54,10 @@ def brown(tmp_path_factory):
 
 @pytest.mark.parametrize("spec", ["cup-rim", "cup-rim:40"])
 def test_the_brown_cups_held_pairs_no_longer_flicker(brown, spec):
-    """VALID on at least 37 of the 42 pairs with and without the radius (main: 29 and
-    ~30, every other pair of 20-41 DEGRADED "% of the rim visible"), every VALID reading
-    within 0.5 mm and 4σ of the true distance; pairs 20-39 without a DEGRADED pair
-    whose lip the cup model named."""
+    """VALID on at least 37 of the 42 pairs with and without the radius (measured 40
+    and 39; main 28 and 29), every VALID reading within 0.5 mm and 4σ of the true
+    distance (measured <= 0.13 mm, <= 0.71σ); at most 2 of pairs 20-39 DEGRADED
+    (measured 0 and 1; main 11 and 11, every other one "% of the rim visible")."""
     rows = brown[spec]
     states = "".join(m["state"][0] for m, _, _ in rows)
     valid = 0
