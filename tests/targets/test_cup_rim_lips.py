@@ -48,7 +48,7 @@ def _check_valid(rows) -> int:
 @pytest.fixture(scope="module")
 def blue(tmp_path_factory):
     folder = tmp_path_factory.mktemp("rim_random5")
-    return approach_rows("random-5", folder, specs=("cup-rim",))["cup-rim"]
+    return approach_rows("random-5", folder, specs=("cup-rim", "cup-rim:40"))
 
 
 @pytest.fixture(scope="module")
@@ -65,15 +65,18 @@ def _rim_extra(m: dict) -> dict:
 
 
 def test_a_partial_rim_near_the_lips_is_valid_and_right(blue):
-    """random-5's last 17 pairs: VALID on at least 8 (measured 10; main 2), each within
-    0.5 mm and 4σ (measured: ≤ 0.26 mm, ≤ 0.9σ), at least 5 of them partial rims VALID
-    by their σ (``partial_arc`` in the rim's extras: measured 8). The whole approach:
-    every VALID reading right."""
-    _check_valid(blue)
-    near = _near(blue)
+    """random-5's last 17 pairs: VALID on at least 8 (main 2; measured 17 since the held
+    pairs are polished too, ``flicker``), each within 0.5 mm and 4σ. With ``:40`` some
+    stay partial rims VALID by their σ (``partial_arc`` in the rim's extras, 0.15-0.20
+    mm): at least 4 (measured 6 on merged main; none before the bound), every one right.
+    The whole approach, both specs: every VALID reading right."""
+    for spec in ("cup-rim", "cup-rim:40"):
+        _check_valid(blue[spec])
+    near = _near(blue["cup-rim"])
     assert _check_valid(near) >= 8, "".join(m["state"][0] for m, _, _ in near)
-    partial = [m for m, _, _ in near if m["state"] == "VALID" and "partial_arc" in _rim_extra(m)]
-    assert len(partial) >= 5
+    near40 = _near(blue["cup-rim:40"])
+    partial = [m for m, _, _ in near40 if m["state"] == "VALID" and "partial_arc" in _rim_extra(m)]
+    assert len(partial) >= 4, "".join(m["state"][0] for m, _, _ in near40)
     assert all(0.15 < _rim_extra(m)["partial_arc"] <= 0.20 for m in partial)
 
 
