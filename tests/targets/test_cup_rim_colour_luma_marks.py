@@ -15,14 +15,12 @@ same (the pair still counts as flagged for it).
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from stereodist.bench.rim_matrix import approach_rows
+from tests.targets.rim_rows import valid_right
 
 PAIRS = 40
-OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
-CENTRE_MM = 1.0  # the matrix's "right circle": centre within 1 mm
 
 
 @pytest.fixture(scope="module")
@@ -36,13 +34,5 @@ def test_a_red_lip_with_luma_marks_on_its_top_is_valid_and_right(red, spec):
     and 35; main 32 and 31), every VALID reading within 0.5 mm and 4σ of the true
     distance and its circle's centre within 1 mm of the true rim's (measured: <= 0.31
     mm, <= 1.7σ)."""
-    valid = 0
-    for m, prim, fr in red[spec]:
-        if m["state"] != "VALID":
-            continue
-        valid += 1
-        err = abs(m["distance_mm"] - fr["distance_mm"])
-        assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
-        dc = float(np.linalg.norm(np.subtract(prim["centre_mm"], fr["rim"]["centre_mm"])))
-        assert dc <= CENTRE_MM, (fr["index"], dc)
+    valid = valid_right(red[spec])
     assert valid >= 34, "".join(m["state"][0] for m, _, _ in red[spec])

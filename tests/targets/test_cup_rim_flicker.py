@@ -27,9 +27,9 @@ from stereodist.sim import Effects, pose_facing, render_pair, seed_rig
 from stereodist.targets.cup_rim import CupRimTarget
 from stereodist.targets.cup_rim.flicker import holds
 from stereodist.targets.cup_rim.model import LEARNT_GATE_MM, CupModel
+from tests.targets.rim_rows import valid_right
 
 PAIRS = 42
-OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
 
 
 def test_a_held_pair_is_analysed_when_the_verdict_would_flag_it_partial():
@@ -60,13 +60,7 @@ def test_the_brown_cups_held_pairs_no_longer_flicker(brown, spec):
     (measured 0 and 1; main 11 and 11, every other one "% of the rim visible")."""
     rows = brown[spec]
     states = "".join(m["state"][0] for m, _, _ in rows)
-    valid = 0
-    for m, _prim, fr in rows:
-        if m["state"] != "VALID":
-            continue
-        valid += 1
-        err = abs(m["distance_mm"] - fr["distance_mm"])
-        assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
+    valid = valid_right(rows, centre=False)
     assert valid >= 37, states
     assert states[20:40].count("D") <= 2, states
 

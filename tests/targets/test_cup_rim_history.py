@@ -15,14 +15,12 @@ samples are analysed at 2.5 DN too and the lip is seen from pair 6: VALID on pai
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from stereodist.bench.rim_matrix import approach_rows
+from tests.targets.rim_rows import valid_right
 
 PAIRS = 20
-OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
-CENTRE_MM = 1.0  # the matrix's "right circle": centre within 1 mm
 
 
 @pytest.fixture(scope="module")
@@ -39,19 +37,7 @@ def test_the_grey_lip_is_seen_over_several_pairs_valid_and_right(grey, spec):
     ``:40`` the inner edge (36.4 mm, one edge seen) is tracked, not refused as "not
     cup-rim:40" (``CupRimTarget._inner_of_given``: a lip's width inside the given
     radius), DEGRADED until the ring over six pairs sees the lip."""
-    valid = 0
-    for m, prim, fr in grey[spec]:
-        if m["state"] != "VALID":
-            continue
-        valid += 1
-        err = abs(m["distance_mm"] - fr["distance_mm"])
-        assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
-        dc = float(np.linalg.norm(np.subtract(prim["centre_mm"], rim_centre(fr))))
-        assert dc <= CENTRE_MM, (fr["index"], dc)
+    valid = valid_right(grey[spec])
     states = "".join(m["state"][0] for m, _, _ in grey[spec])
     assert "V" not in states[:5], states
     assert valid >= 10, states
-
-
-def rim_centre(fr: dict) -> list[float]:
-    return fr["rim"]["centre_mm"]

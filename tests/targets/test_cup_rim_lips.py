@@ -16,33 +16,16 @@ pairs (pairs 44-60, under 15 mm from the lips: the face behind and against the r
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from stereodist.bench.rim_matrix import approach_rows
+from tests.targets.rim_rows import rim_extra, valid_right
 
 NEAR = 44  # pairs from here on: under 15 mm from the lips
-OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
-CENTRE_MM = 1.0  # the matrix's "right circle": centre within 1 mm
 
 
 def _near(rows):
     return rows[NEAR:]
-
-
-def _check_valid(rows) -> int:
-    """Every VALID reading within 0.5 mm and 4σ of the true distance and its circle
-    within 1 mm of the true rim's centre; returns how many were VALID."""
-    valid = 0
-    for m, prim, fr in rows:
-        if m["state"] != "VALID":
-            continue
-        valid += 1
-        err = abs(m["distance_mm"] - fr["distance_mm"])
-        assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
-        dc = float(np.linalg.norm(np.subtract(prim["centre_mm"], fr["rim"]["centre_mm"])))
-        assert dc <= CENTRE_MM, (fr["index"], dc)
-    return valid
 
 
 @pytest.fixture(scope="module")
@@ -57,13 +40,6 @@ def stripes(tmp_path_factory):
     return approach_rows("white-stripes", folder, specs=("cup-rim",))["cup-rim"]
 
 
-def _rim_extra(m: dict) -> dict:
-    for t in m.get("targets", []):
-        if t.get("kind") == "cup-rim":
-            return t.get("extra") or {}
-    return {}
-
-
 def test_a_partial_rim_near_the_lips_is_valid_and_right(blue):
     """random-5's last 17 pairs: VALID on at least 8 (main 2; measured 17 since the held
     pairs are polished too, ``flicker``), each within 0.5 mm and 4σ. With ``:40`` some
@@ -71,13 +47,13 @@ def test_a_partial_rim_near_the_lips_is_valid_and_right(blue):
     mm): at least 4 (measured 6 on merged main; none before the bound), every one right.
     The whole approach, both specs: every VALID reading right."""
     for spec in ("cup-rim", "cup-rim:40"):
-        _check_valid(blue[spec])
+        valid_right(blue[spec])
     near = _near(blue["cup-rim"])
-    assert _check_valid(near) >= 8, "".join(m["state"][0] for m, _, _ in near)
+    assert valid_right(near) >= 8, "".join(m["state"][0] for m, _, _ in near)
     near40 = _near(blue["cup-rim:40"])
-    partial = [m for m, _, _ in near40 if m["state"] == "VALID" and "partial_arc" in _rim_extra(m)]
+    partial = [m for m, _, _ in near40 if m["state"] == "VALID" and "partial_arc" in rim_extra(m)]
     assert len(partial) >= 4, "".join(m["state"][0] for m, _, _ in near40)
-    assert all(0.15 < _rim_extra(m)["partial_arc"] <= 0.20 for m in partial)
+    assert all(0.15 < rim_extra(m)["partial_arc"] <= 0.20 for m in partial)
 
 
 def test_a_striped_cups_rim_at_the_lips_is_not_lost(stripes):
@@ -86,4 +62,4 @@ def test_a_striped_cups_rim_at_the_lips_is_not_lost(stripes):
     each within 0.5 mm and 4σ (measured ≤ 0.20 mm, 1.6σ)."""
     near = _near(stripes)
     assert all(m["state"] != "INVALID" for m, _, _ in near)
-    assert _check_valid(near) >= 16, "".join(m["state"][0] for m, _, _ in near)
+    assert valid_right(near) >= 16, "".join(m["state"][0] for m, _, _ in near)

@@ -32,8 +32,7 @@ from stereodist.bench.rim_matrix import (
 )
 from stereodist.rigio.opencv import read_rig
 from stereodist.targets.cup_rim.full_search import _below
-
-OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
+from tests.targets.rim_rows import valid_right
 
 
 def _cand(centre, normal, radius):
@@ -107,13 +106,7 @@ def test_a_lost_track_s_lip_is_taken_where_the_track_left_it(white_dark):
     right (measured -0.19 mm, 1.9σ); pairs 52 on: circles 0.65-1.44 mm off the rim (the
     far arc against the face), DEGRADED (partial, not one circle), none VALID. Every
     VALID reading of the 53 pairs within 0.5 mm and 4σ; VALID on 45 (main 44)."""
-    valid = 0
-    for m, _prim, fr in white_dark:
-        if m["state"] != "VALID":
-            continue
-        valid += 1
-        err = abs(m["distance_mm"] - fr["distance_mm"])
-        assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
+    valid = valid_right(white_dark, centre=False)
     states = "".join(m["state"][0] for m, _, _ in white_dark)
     assert states[51] == "V", states
     assert valid >= 45, states

@@ -14,10 +14,9 @@ import numpy as np
 import pytest
 
 from stereodist.bench.rim_matrix import approach_rows
+from tests.targets.rim_rows import CENTRE_MM, OFF_MM, OFF_SIGMA, rim_extra
 
 PAIRS = 30
-OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
-CENTRE_MM = 1.0  # the matrix's "right circle": centre within 1 mm
 
 
 @pytest.fixture(scope="module")
@@ -52,13 +51,6 @@ def test_a_lip_placed_by_its_far_half_is_never_valid(photo):
     assert all(m["state"] == "DEGRADED" for m in seated)
 
 
-def _rim_extra(m: dict) -> dict:
-    for t in m.get("targets", []):
-        if t.get("kind") == "cup-rim":
-            return t.get("extra") or {}
-    return {}
-
-
 @pytest.fixture(scope="module")
 def paper(tmp_path_factory):
     folder = tmp_path_factory.mktemp("rim_paper_print")
@@ -76,12 +68,12 @@ def test_a_far_half_checked_by_its_near_half_may_be_valid(look, request):
     from stereodist.targets.cup_rim.verdict import FAR_HALF
 
     rows = request.getfixturevalue(look)
-    checked = [(m, fr) for m, _, fr in rows if _rim_extra(m).get("far_half") == "coaxial"]
+    checked = [(m, fr) for m, _, fr in rows if rim_extra(m).get("far_half") == "coaxial"]
     valid = [(m, fr) for m, fr in checked if m["state"] == "VALID"]
     assert len(valid) >= 2, [fr["index"] for _, fr in checked]
     for m, fr in valid:
         err = abs(m["distance_mm"] - fr["distance_mm"])
         assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
         assert FAR_HALF not in m["reasons"]
-    alone = [m for m, _, _ in rows if _rim_extra(m).get("far_half") == "alone"]
+    alone = [m for m, _, _ in rows if rim_extra(m).get("far_half") == "alone"]
     assert all(FAR_HALF in m["reasons"] and m["state"] != "VALID" for m in alone)

@@ -28,10 +28,9 @@ from stereodist.geometry.rim import RimFit
 from stereodist.targets.cup_rim.model import CupModel
 from stereodist.targets.cup_rim.ring import RingEvidence
 from stereodist.targets.cup_rim.target import CupRimTarget
+from tests.targets.rim_rows import valid_right
 
 PAIRS = 36
-OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
-CENTRE_MM = 1.0  # the matrix's "right circle": centre within 1 mm
 
 
 @pytest.fixture(scope="module")
@@ -45,15 +44,7 @@ def test_the_grey_cup_is_tracked_by_its_inner_edge_valid_and_right(grey, spec):
     17, pairs 17-35; main 0 and 9), every VALID reading within 0.5 mm and 4σ of the true
     distance and its circle's centre within 1 mm of the true rim's (measured: <= 0.12
     mm, <= 0.55σ)."""
-    valid = 0
-    for m, prim, fr in grey[spec]:
-        if m["state"] != "VALID":
-            continue
-        valid += 1
-        err = abs(m["distance_mm"] - fr["distance_mm"])
-        assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
-        dc = float(np.linalg.norm(np.subtract(prim["centre_mm"], fr["rim"]["centre_mm"])))
-        assert dc <= CENTRE_MM, (fr["index"], dc)
+    valid = valid_right(grey[spec])
     assert valid >= 14, "".join(m["state"][0] for m, _, _ in grey[spec])
 
 

@@ -17,14 +17,12 @@ inside, each arc's polarity, a weak step) and saw more of it; the track now does
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from stereodist.bench.rim_matrix import approach_rows
+from tests.targets.rim_rows import valid_right
 
 PAIRS = 16
-OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
-CENTRE_MM = 1.0  # the matrix's "right circle": centre within 1 mm
 
 
 @pytest.fixture(scope="module")
@@ -38,13 +36,5 @@ def test_the_tracked_lip_behind_a_checkerboard_is_valid_and_right(checker):
     old track 6: the first sight, its confirming pair and the partial arcs are
     DEGRADED), every VALID reading within 0.5 mm and 4σ of the true distance and its
     circle's centre within 1 mm of the true rim's (measured: ≤ 0.34 mm, ≤ 1.9σ)."""
-    valid = 0
-    for m, prim, fr in checker:
-        if m["state"] != "VALID":
-            continue
-        valid += 1
-        err = abs(m["distance_mm"] - fr["distance_mm"])
-        assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
-        dc = float(np.linalg.norm(np.subtract(prim["centre_mm"], fr["rim"]["centre_mm"])))
-        assert dc <= CENTRE_MM, (fr["index"], dc)
+    valid = valid_right(checker)
     assert valid >= 10, [m["state"] for m, _, _ in checker]
