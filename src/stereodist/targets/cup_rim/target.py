@@ -73,6 +73,7 @@ from stereodist.targets.cup_rim.params import (
     WEAK_CONTRAST_DN,
     WEAK_K_NOISE,
 )
+from stereodist.targets.cup_rim.research import inner_fallback, keeps_track
 from stereodist.targets.cup_rim.ring import (
     W_MAX_MM,
     W_MIN_MM,
@@ -151,6 +152,7 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         self._wall: float | None = None  # the lip's width on the last pair (mm)
         self._last_search: str | None = None  # the last pair's search (track/full)
         self._via_inner = False
+        self._from_inner = False
         self._lost: tuple[NDArray, NDArray, float] | None = None  # a lost track's circle
         #: the ring analysis' samples of the track's last pairs (see _settle)
         self._ring_hist = LipHistory(RING_AVERAGE_PAIRS, RING_AVERAGE_RADIUS_MM)
@@ -219,6 +221,8 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         self._ring_hist.next_pair()
         if self._last is not None:
             cand = self._track(left, right, stereo, rr)
+            if cand is None:
+                cand = inner_fallback(self, left, right, rr)
         if cand is not None and not cand.identified:
             # tracking a circle not known to be a lip's outer edge (the face's outline,
             # a ring in the background, a lip seen with one edge): look for the lip
@@ -226,7 +230,7 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
             self._unidentified += 1
             if self._unidentified % RESEARCH_EVERY == 0:
                 other = self._search_channels(frames, left, right, stereo, rr)
-                if other is not None and other.identified:
+                if other is not None and other.identified and not keeps_track(cand, other):
                     cand, search = other, "full"
                     self._prev = None
         # a tracked lip whose edges are not one circle (an arc on a print's edge: the
@@ -290,7 +294,8 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         # the next pair tracks the inner edge first (the outer one's profiles would
         # find an arc of it, the shaded front, and drift)
         flagged = _flagged(obs)
-        self._via_inner = bool(info.get("outer_from_inner")) and not flagged
+        self._from_inner = bool(info.get("outer_from_inner"))
+        self._via_inner = self._from_inner and not flagged
         if flagged:
             self._since_ring = RING_EVERY  # anything flagged: the next pair is analysed
         return [obs]

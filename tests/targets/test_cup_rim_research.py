@@ -1,0 +1,41 @@
+"""The re-search of an unidentified track (targets/cup_rim/research.py) against the
+simulator's truth.
+
+Scene: the matrix's ``grey`` look (a grey cup as dim as the wall behind it: the lip's
+inner edge ~11 DN against the coffee, its outer edge ~2 DN), the drinking approach's
+first 12 pairs at 15 fps. The track holds the inner edge (one edge, DEGRADED) until the
+lip history has five earlier samples of it. Before (trymerge 8123566): pair 3's
+whole-image re-search took the lip's outer circle seen on half the rim (not one circle,
+DEGRADED), the track lost it on pair 4 and the history restarted: pairs 0-9 DEGRADED
+with and without ``:40``. Now the inner-edge track is kept (``keeps_track``) and a lost
+lip placed from its inner edge is tracked by that edge (``inner_fallback``).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from stereodist.bench.rim_matrix import approach_rows
+
+PAIRS = 12
+OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
+
+
+@pytest.fixture(scope="module")
+def grey(tmp_path_factory):
+    return approach_rows("grey", tmp_path_factory.mktemp("rim_grey2"), pairs=PAIRS)
+
+
+@pytest.mark.parametrize("spec", ["cup-rim", "cup-rim:40"])
+def test_the_grey_cups_lip_is_read_from_pair_six(grey, spec):
+    """VALID on at least 4 of pairs 5-11 (measured 6 and 5; before 2 and 2), every VALID
+    reading within 0.5 mm and 4σ of the true distance (measured <= 0.25 mm, <= 1.7σ);
+    pairs 0-4 (fewer than five earlier samples, no wall known) never VALID."""
+    rows = grey[spec]
+    states = "".join(m["state"][0] for m, _, _ in rows)
+    for m, _prim, fr in rows:
+        if m["state"] == "VALID":
+            err = abs(m["distance_mm"] - fr["distance_mm"])
+            assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
+    assert "V" not in states[:5], states
+    assert states[5:].count("V") >= 4, states
