@@ -16,9 +16,9 @@ from __future__ import annotations
 import pytest
 
 from stereodist.bench.rim_matrix import approach_rows
+from tests.targets.rim_rows import states, valid_right
 
 PAIRS = 12
-OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
 
 
 @pytest.fixture(scope="module")
@@ -32,10 +32,7 @@ def test_the_grey_cups_lip_is_read_from_pair_six(grey, spec):
     reading within 0.5 mm and 4σ of the true distance (measured <= 0.25 mm, <= 1.7σ);
     pairs 0-4 (fewer than five earlier samples, no wall known) never VALID."""
     rows = grey[spec]
-    states = "".join(m["state"][0] for m, _, _ in rows)
-    for m, _prim, fr in rows:
-        if m["state"] == "VALID":
-            err = abs(m["distance_mm"] - fr["distance_mm"])
-            assert err <= OFF_MM and err <= OFF_SIGMA * m["sigma_mm"], (fr["index"], err)
-    assert "V" not in states[:5], states
-    assert states[5:].count("V") >= 4, states
+    valid_right(rows, centre=False)
+    seen = states(rows)
+    assert "V" not in seen[:5], seen
+    assert seen[5:].count("V") >= 4, seen
