@@ -135,7 +135,7 @@ def test_a_radius_given_as_the_lips_inner_one_is_refused(look):
 
 
 @dataclass(frozen=True)
-class _EdgeSheet(RimSheet):
+class EdgeSheet(RimSheet):
     """A planar cup top with one edge of the plane at 40 mm, 70 DN outside, 200 inside
     (the liquid 60 DN from 28 mm): ``radius_mm`` 40, the rim top (40 - 4 mm) of the
     inside's grey (the edge is the outer one), or ``radius_mm`` 44, a 4 mm rim top of
@@ -160,10 +160,10 @@ def test_one_edge_and_a_radius_alone_are_two_cups_in_the_same_pixels():
     that cup, tests/targets/test_cup_rim_ring.py; the chroma's partner edge above.)"""
     stereo = SparseStereo(seed_rig())
     pose = pose_facing((0.0, 10.0, 150.0), tilt_x_deg=20.0)
-    a = render_pair(seed_rig(), [(_EdgeSheet(radius_mm=40.0), pose)], effects=Effects())
+    a = render_pair(seed_rig(), [(EdgeSheet(radius_mm=40.0), pose)], effects=Effects())
     b = render_pair(
         seed_rig(),
-        [(_EdgeSheet(radius_mm=44.0, margin=60.0 / 44.0), pose)],
+        [(EdgeSheet(radius_mm=44.0, margin=60.0 / 44.0), pose)],
         effects=Effects(),
     )
     assert np.array_equal(a.left, b.left) and np.array_equal(a.right, b.right)

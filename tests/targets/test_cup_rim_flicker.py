@@ -15,12 +15,9 @@ Before (main 2b447ce): pairs 20-41 alternated DEGRADED / VALID (28 and 29 VALID 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
 
-from stereodist.bench.drinking import RimSheet
 from stereodist.bench.rim_matrix import approach_rows
 from stereodist.geometry.sparse_stereo import SparseStereo
 from stereodist.sim import Effects, pose_facing, render_pair, seed_rig
@@ -28,6 +25,7 @@ from stereodist.targets.cup_rim import CupRimTarget
 from stereodist.targets.cup_rim.flicker import holds
 from stereodist.targets.cup_rim.model import LEARNT_GATE_MM, CupModel
 from tests.targets.rim_rows import valid_right
+from tests.targets.test_cup_rim_chroma_lip import EdgeSheet  # one edge at 40 mm, two cups
 
 PAIRS = 42
 
@@ -65,20 +63,6 @@ def test_the_brown_cups_held_pairs_no_longer_flicker(brown, spec):
     assert states[20:40].count("D") <= 2, states
 
 
-@dataclass(frozen=True)
-class _EdgeSheet(RimSheet):
-    """A planar cup top with one edge of the plane at 40 mm, 70 DN outside, 200 inside
-    (the liquid 60 DN from 28 mm): a 40 mm cup whose rim top has its inside's grey, or a
-    44 mm cup (4 mm wall) whose rim top has the surround's grey: the same pixels."""
-
-    def albedo(self, uv):
-        r = np.hypot(uv[:, 0], uv[:, 1])
-        out = np.full(len(uv), 70.0, np.float32)
-        out[r < 40.0] = 200.0
-        out[r < 28.0] = 60.0
-        return out
-
-
 def test_one_edge_at_a_known_radius_is_decided_only_by_a_known_wall():
     """A taught cup of 40 mm with no wall: the one edge at 40 mm is not decided (lip
     ``single``, DEGRADED "one edge of the lip seen", never VALID), on the first pair
@@ -87,7 +71,7 @@ def test_one_edge_at_a_known_radius_is_decided_only_by_a_known_wall():
     its inner edge would lie 4 mm inside, where the pixels show none)."""
     stereo = SparseStereo(seed_rig())
     pose = pose_facing((0.0, 10.0, 150.0), tilt_x_deg=20.0)
-    a = render_pair(seed_rig(), [(_EdgeSheet(radius_mm=40.0), pose)], effects=Effects())
+    a = render_pair(seed_rig(), [(EdgeSheet(radius_mm=40.0), pose)], effects=Effects())
     no_wall = CupModel(40.0, 0.1, source="file", gate_floor_mm=LEARNT_GATE_MM)
     t = CupRimTarget(model=no_wall)
     for _ in range(2):
