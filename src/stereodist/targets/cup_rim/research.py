@@ -5,7 +5,8 @@ first pairs; the re-search every ``RESEARCH_EVERY`` unidentified pairs may see t
 outer circle on half the rim (its outer edge ~2 DN) as a ring whose edges are not one
 circle (DEGRADED). Taking it loses the inner-edge track and its history's samples: the
 next pair's track loses that faint circle and the search falls back to the inner edge.
-:func:`keeps_track` keeps the tracked inner edge then.
+:func:`keeps_track` keeps the tracked inner edge then. (A lost track whose last lip was
+placed from its inner edge is tracked by that edge first: ``Tracking._inner_fallback``.)
 
 SYNOPSIS
     if other.identified and not keeps_track(cand, other):
@@ -14,15 +15,12 @@ SYNOPSIS
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
-from stereodist.targets.cup_rim.params import MIN_VISIBLE
 from stereodist.targets.cup_rim.track import Candidate
 from stereodist.targets.cup_rim.verdict import not_one_circle
 
-__all__ = ["CONCENTRIC_MM", "inner_fallback", "keeps_track"]
+__all__ = ["CONCENTRIC_MM", "keeps_track"]
 
 CONCENTRIC_MM = 3.0
 """How far apart the two circles' centres may be for the track to be the same lip's
@@ -32,28 +30,8 @@ inner edge (a lip's wall is 3-6 mm; the centres of its two edges agree to < 1 mm
 def keeps_track(cand: Candidate, other: Candidate) -> bool:
     """Whether the tracked, unidentified ``cand`` is kept over the re-search's ``other``:
     ``other`` a lip whose edges are not one circle (:func:`.verdict.not_one_circle`) and
-    ``cand`` a smaller circle about the same centre (the same lip's inner edge).
-
-    >>> keeps_track.__name__
-    'keeps_track'
-    """
+    ``cand`` a smaller circle about the same centre (the same lip's inner edge)."""
     if cand.identified or not not_one_circle(other.fit):
         return False
     gap = float(np.linalg.norm(np.asarray(other.fit.centre) - np.asarray(cand.fit.centre)))
     return gap <= CONCENTRIC_MM and float(cand.fit.radius) < float(other.fit.radius)
-
-
-def inner_fallback(target: Any, left, right, rr) -> Candidate | None:
-    """The lost track's lip by its inner edge: when the last lip was placed from its
-    inner edge (``outer_from_inner``) but flagged (a partial arc: the next pair tracks
-    its outer circle, too faint for the profiles, and loses it), the inner edge tracked
-    as after an unflagged one (:meth:`.track.Tracking._track_inner`, seen on
-    MIN_VISIBLE of the rim). None when that was not the case or the inner edge is not
-    found (the whole-image search then decides, as before). Only on a lost pair: the
-    white cup's tracked pairs do not run it."""
-    if target._last is None or target._via_inner or not target._from_inner:
-        return None
-    c, n, r = target._last
-    if target._prev is not None:
-        c = c + (c - target._prev)  # constant velocity, as the track
-    return target._track_inner(left, right, rr, (c, n, r), MIN_VISIBLE)

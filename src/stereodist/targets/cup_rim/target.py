@@ -73,7 +73,7 @@ from stereodist.targets.cup_rim.params import (
     WEAK_CONTRAST_DN,
     WEAK_K_NOISE,
 )
-from stereodist.targets.cup_rim.research import inner_fallback, keeps_track
+from stereodist.targets.cup_rim.research import keeps_track
 from stereodist.targets.cup_rim.ring import (
     W_MAX_MM,
     W_MIN_MM,
@@ -222,7 +222,7 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         if self._last is not None:
             cand = self._track(left, right, stereo, rr)
             if cand is None:
-                cand = inner_fallback(self, left, right, rr)
+                cand = self._inner_fallback(left, right, rr)
         if cand is not None and not cand.identified:
             # tracking a circle not known to be a lip's outer edge (the face's outline,
             # a ring in the background, a lip seen with one edge): look for the lip

@@ -94,6 +94,7 @@ class Tracking:
     _last_ring: RingEvidence | None
     _last_identified: bool
     _via_inner: bool
+    _from_inner: bool
     _edges: Callable[..., Any]
     _fit: Callable[..., Any]
     _refine: Callable[..., Any]
@@ -213,10 +214,28 @@ class Tracking:
         cand.info["from_far_half"] = True
         return cand
 
-    def _track_outer(self, left, right, stereo, rr):
+    def _predicted(self) -> tuple[Any, Any, float]:
+        """The last circle ``(centre, normal, radius)`` moved on at constant velocity."""
+        assert self._last is not None  # (called only while a track is held)
         c, n, r = self._last
         if self._prev is not None:
             c = c + (c - self._prev)  # constant velocity
+        return c, n, r
+
+    def _inner_fallback(self, left, right, rr) -> Candidate | None:
+        """The lost track's lip by its inner edge (grey2): when the last lip was placed
+        from its inner edge (``outer_from_inner``) but flagged (a partial arc: the next
+        pair tracks its outer circle, too faint for the profiles, and loses it), the
+        inner edge tracked as after an unflagged one (:meth:`_track_inner`, seen on
+        MIN_VISIBLE of the rim). None when that was not the case or the inner edge is
+        not found (the whole-image search then decides, as before). Only on a lost
+        pair: the white cup's tracked pairs do not run it."""
+        if self._last is None or self._via_inner or not self._from_inner:
+            return None
+        return self._track_inner(left, right, rr, self._predicted(), MIN_VISIBLE)
+
+    def _track_outer(self, left, right, stereo, rr):
+        c, n, r = self._predicted()
         if self._via_inner:
             # the last lip was placed from its inner edge (its outer edge too faint for
             # the profiles: a grey rim on a grey wall): that edge tracked first, seen on
