@@ -32,7 +32,6 @@ SYNOPSIS
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -40,13 +39,12 @@ from numpy.typing import NDArray
 
 from stereodist.targets.cup_rim.params import (
     GOOD_VISIBLE,
-    MAX_GAP_DEG,
     MAX_RESIDUAL_PX,
     PARTIAL_OK_SIGMA_MM,
     WEAK_CONTRAST_DN,
     WEAK_K_NOISE,
 )
-from stereodist.targets.cup_rim.verdict import not_one_circle
+from stereodist.targets.cup_rim.verdict import centre_sigma, not_one_circle, partial_rim
 
 __all__ = ["holds", "polished"]
 
@@ -56,12 +54,10 @@ def holds(cov6: NDArray, info: dict[str, Any], hv: tuple[float, Any] | None) -> 
     :func:`.edges.rim_info`, and its halves' check ``hv``) may hold the last pair's
     identification: not the partial, loose rim :func:`.verdict.rim_flags` DEGRADES
     (the centre σ from ``cov6`` grown by the halves' ratio, as the observation's)."""
-    partial = min(info["visible"]) < GOOD_VISIBLE or max(info["gap_deg"]) > MAX_GAP_DEG
-    if not partial:
+    if not partial_rim(info):
         return True
     k = max(1.0, hv[0]) if hv is not None else 1.0
-    sig = math.sqrt(max(float(cov6[0, 0] + cov6[1, 1] + cov6[2, 2]) * k, 0.0))
-    return sig <= PARTIAL_OK_SIGMA_MM
+    return centre_sigma(cov6, k) <= PARTIAL_OK_SIGMA_MM
 
 
 def polished(

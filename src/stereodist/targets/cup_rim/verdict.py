@@ -43,7 +43,7 @@ from stereodist.targets.cup_rim.params import (
 )
 from stereodist.targets.cup_rim.ring import RingEvidence
 
-__all__ = ["FAR_HALF", "not_one_circle", "rim_flags"]
+__all__ = ["FAR_HALF", "centre_sigma", "not_one_circle", "partial_rim", "rim_flags"]
 
 #: a tracked lip re-seated on its far half (:meth:`.track.Tracking._far_half`)
 FAR_HALF = (
@@ -88,15 +88,15 @@ def rim_flags(
         smooth residual in px (``None`` when it could not exceed its bound).
     """
     flags: list[tuple[State, str]] = []
-    vl, vr = info["visible"]
-    vmin = min(vl, vr)
+    vmin = min(info["visible"])
     gmax = max(info["gap_deg"])
-    sig_fit = math.sqrt(max(float(cov6[0, 0] + cov6[1, 1] + cov6[2, 2]), 0.0))  # (its trace)
+    sig_fit = centre_sigma(cov6)
+    partial = partial_rim(info)
     if vmin < MIN_VISIBLE:
         flags.append((State.INVALID, f"rim: only {vmin:.0%} of the rim visible in a view"))
     elif fit.rms_px > MAX_RESIDUAL_PX:
         flags.append((State.INVALID, f"rim: fit residual {fit.rms_px:.2f} px"))
-    elif (vmin < GOOD_VISIBLE or gmax > MAX_GAP_DEG) and sig_fit > PARTIAL_NEAR_SIGMA_MM:
+    elif partial and sig_fit > PARTIAL_NEAR_SIGMA_MM:
         # (the fit's own σ: what a partial rim leaves undetermined; the systematic
         # floor added after it is the same for a whole rim)
         flags.append(
@@ -105,7 +105,7 @@ def rim_flags(
                 f"rim: {vmin:.0%} of the rim visible (gap {gmax:.0f}°), centre σ {sig_fit:.2f} mm",
             )
         )
-    elif (vmin < GOOD_VISIBLE or gmax > MAX_GAP_DEG) and sig_fit > PARTIAL_OK_SIGMA_MM:
+    elif partial and sig_fit > PARTIAL_OK_SIGMA_MM:
         # a partial rim near the lips (docs/cup-rim.md, "Flags"): VALID, its σ covers it
         if marks is not None:
             marks["partial_arc"] = round(sig_fit, 3)
@@ -156,6 +156,26 @@ def rim_flags(
         # every check again, confirms it (docs/cup-rim.md, "First sight")
         flags.append((State.DEGRADED, FIRST_SIGHT))
     return flags, smooth
+
+
+def partial_rim(info: dict[str, Any]) -> bool:
+    """Whether the edges' ``info`` (``visible`` (2,) share per view, ``gap_deg`` (2,)
+    largest angular gap per view) is a partial rim: under GOOD_VISIBLE seen in a view,
+    or a gap over MAX_GAP_DEG. Its centre is then held to PARTIAL_OK_SIGMA_MM
+    (PARTIAL_NEAR_SIGMA_MM near the lips) by :func:`rim_flags`.
+
+    >>> partial_rim({"visible": (0.9, 0.55), "gap_deg": (20.0, 40.0)})
+    True
+    >>> partial_rim({"visible": (0.9, 0.8), "gap_deg": (20.0, 40.0)})
+    False
+    """
+    return min(info["visible"]) < GOOD_VISIBLE or max(info["gap_deg"]) > MAX_GAP_DEG
+
+
+def centre_sigma(cov6: NDArray, k: float = 1.0) -> float:
+    """The centre's σ in mm: the square root of the trace of ``cov6``'s (3, 3) centre
+    block (mm²), grown by the variance ratio ``k`` (≥ 0)."""
+    return math.sqrt(max(float(cov6[0, 0] + cov6[1, 1] + cov6[2, 2]) * k, 0.0))
 
 
 def not_one_circle(fit: RimFit) -> bool:
