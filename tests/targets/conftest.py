@@ -1,4 +1,5 @@
-"""Fixtures for the target tests: an independent 2D disc renderer and simulator scenes."""
+"""Fixtures for the target tests: an independent 2D disc renderer, simulator scenes and
+the rim tests' shared approaches."""
 
 from __future__ import annotations
 
@@ -45,6 +46,16 @@ def _render_disc(
         _ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, jpeg])
         out = cv2.imdecode(buf, cv2.IMREAD_COLOR)
     return out
+
+
+@pytest.fixture(scope="session")
+def approaches(tmp_path_factory):
+    """The looks' approaches rendered and measured once per session, for every xdist
+    worker (tests/targets/approaches.py): ``approaches.rows(look, pairs, specs)``,
+    ``approaches.pairs(look, pairs)``."""
+    from tests.targets.approaches import Approaches, shared_folder
+
+    return Approaches(shared_folder(tmp_path_factory))
 
 
 @pytest.fixture(scope="session")

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from stereodist.bench.drinking import RimSheet
-from stereodist.bench.rim_matrix import _pipeline, rendered_pairs
+from stereodist.bench.rim_matrix import _pipeline
 from stereodist.geometry.sparse_stereo import SparseStereo
 from stereodist.rigio.opencv import read_rig
 from stereodist.sim import Effects, pose_facing, render_pair, seed_rig
@@ -74,8 +74,8 @@ def test_one_edge_with_a_clear_partner_inside_in_another_channel_is_the_outer_on
 
 
 @pytest.fixture(scope="module")
-def look(tmp_path_factory):
-    pairs, truth, root = rendered_pairs("random-5", tmp_path_factory.mktemp("rim_r5"), pairs=PAIRS)
+def look(approaches):
+    pairs, truth, root = approaches.pairs("random-5", PAIRS)
     return pairs, truth, read_rig(root / "rig_truth.yaml")
 
 

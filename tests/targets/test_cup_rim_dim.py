@@ -13,12 +13,10 @@ out (docs/cup-rim.md, "How it works" 2).
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
-from stereodist.bench.rim_matrix import _pipeline, _read_pairs, measure_look, render_look
+from stereodist.bench.rim_matrix import _pipeline, measure_look
 from stereodist.rigio.opencv import read_rig
 from stereodist.targets.cup_rim import rim_rig
 from stereodist.targets.cup_rim.params import RING_AVERAGE_PAIRS
@@ -29,12 +27,9 @@ WALL_MM = 3.5  # the look's wall (sim.looks: the default cup)
 
 
 @pytest.fixture(scope="module")
-def look(tmp_path_factory):
-    root = render_look("white-dark", tmp_path_factory.mktemp("rim_dim"), pairs=PAIRS)
-    rig = read_rig(root / "rig_truth.yaml")
-    pairs = _read_pairs(root, "grey")
-    truth = json.loads((root / "truth.json").read_text())
-    return root, rig, pairs, truth
+def look(approaches):
+    pairs, truth, root = approaches.pairs("white-dark", PAIRS)
+    return root, read_rig(root / "rig_truth.yaml"), pairs, truth
 
 
 def _truth_circle(stereo, frame):
@@ -82,8 +77,8 @@ def test_the_dim_cup_is_valid_once_the_lip_is_seen_and_never_wrong(look):
     0.5 mm or 4σ (the issue's bound), and VALID on at least 4 of the 14 pairs (measured
     6: pairs 6-10 and 13, the lip seen over the track; before the averaging, 0: every
     pair `one edge of the lip seen`); the VALID readings are of the identified lip."""
-    root, _rig, _pairs, _truth = look
-    row = measure_look(root, radius_known=False, cold_starts=0)
+    root, _rig, pairs, _truth = look
+    row = measure_look(root, radius_known=False, cold_starts=0, pairs_cache=pairs)
     valid = [p for p in row["per_pair"] if p[0] == "VALID"]
     bad = [p[:3] for p in valid if abs(p[1]) > 0.5 or abs(p[1]) > 4 * p[2]]
     assert not bad, bad

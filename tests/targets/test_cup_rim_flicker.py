@@ -18,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereodist.bench.rim_matrix import approach_rows
 from stereodist.geometry.sparse_stereo import SparseStereo
 from stereodist.sim import Effects, pose_facing, render_pair, seed_rig
 from stereodist.targets.cup_rim import CupRimTarget
@@ -46,8 +45,8 @@ def test_a_held_pair_is_analysed_when_the_verdict_would_flag_it_partial():
 
 
 @pytest.fixture(scope="module")
-def brown(tmp_path_factory):
-    return approach_rows("random-5", tmp_path_factory.mktemp("rim_r5_flick"), pairs=PAIRS)
+def brown(approaches):
+    return approaches.rows("random-5", PAIRS)
 
 
 @pytest.mark.parametrize("spec", ["cup-rim", "cup-rim:40"])

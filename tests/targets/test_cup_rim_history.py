@@ -17,15 +17,14 @@ from __future__ import annotations
 
 import pytest
 
-from stereodist.bench.rim_matrix import approach_rows
 from tests.targets.rim_rows import valid_right
 
 PAIRS = 20
 
 
 @pytest.fixture(scope="module")
-def grey(tmp_path_factory):
-    return approach_rows("grey", tmp_path_factory.mktemp("rim_grey_h"), pairs=PAIRS)
+def grey(approaches):
+    return approaches.rows("grey", PAIRS)
 
 
 @pytest.mark.parametrize("spec", ["cup-rim", "cup-rim:40"])

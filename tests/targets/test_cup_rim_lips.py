@@ -29,9 +29,8 @@ def _near(rows):
 
 
 @pytest.fixture(scope="module")
-def blue(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("rim_random5")
-    return approach_rows("random-5", folder, specs=("cup-rim", "cup-rim:40"))
+def blue(approaches):
+    return approaches.rows("random-5", 61, specs=("cup-rim", "cup-rim:40"))
 
 
 @pytest.fixture(scope="module")

@@ -28,7 +28,6 @@ from stereodist.bench.rim_matrix import (
     _read_pairs,
     _rim_entry,
     render_look,
-    rendered_pairs,
 )
 from stereodist.rigio.opencv import read_rig
 from stereodist.targets.cup_rim.full_search import _below
@@ -87,17 +86,8 @@ def test_the_grey_cold_start_takes_the_lip_not_the_coffee(grey):
 
 
 @pytest.fixture(scope="module")
-def white_dark(tmp_path_factory):
-    pairs, truth, root = rendered_pairs("white-dark", tmp_path_factory.mktemp("rim_wd"), pairs=53)
-    rig = read_rig(root / "rig_truth.yaml")
-    x, y, z = truth["mouth_rest_mm"]
-    pipe = _pipeline(rig, f"cup-rim,fixed:{x:.4f},{y:.4f},{z:.4f}")
-    rows = []
-    for k, p in enumerate(pairs):
-        m = pipe.process(p)
-        prim = (_rim_entry(m) or {}).get("primitive") or {}
-        rows.append((m, prim, truth["frames"][k]))
-    return rows
+def white_dark(approaches):
+    return approaches.rows("white-dark", 53, specs=("cup-rim",))["cup-rim"]
 
 
 def test_a_lost_track_s_lip_is_taken_where_the_track_left_it(white_dark):

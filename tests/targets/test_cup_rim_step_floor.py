@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import stereodist.targets.cup_rim.ring as ring_module
-from stereodist.bench.rim_matrix import _pipeline, rendered_pairs
+from stereodist.bench.rim_matrix import _pipeline
 from stereodist.rigio.opencv import read_rig
 from stereodist.targets.cup_rim import rim_rig
 from stereodist.targets.cup_rim.ring import ring_evidence
@@ -28,8 +28,8 @@ OFF_MM, OFF_SIGMA = 0.5, 4.0  # issue 17's bound on a VALID reading
 
 
 @pytest.fixture(scope="module")
-def look(tmp_path_factory):
-    pairs, truth, root = rendered_pairs("grey", tmp_path_factory.mktemp("rim_grey"), pairs=PAIRS)
+def look(approaches):
+    pairs, truth, root = approaches.pairs("grey", PAIRS)
     return pairs, truth, read_rig(root / "rig_truth.yaml")
 
 

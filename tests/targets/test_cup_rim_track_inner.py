@@ -23,7 +23,6 @@ import math
 import numpy as np
 import pytest
 
-from stereodist.bench.rim_matrix import approach_rows
 from stereodist.geometry.rim import RimFit
 from stereodist.targets.cup_rim.model import CupModel
 from stereodist.targets.cup_rim.ring import RingEvidence
@@ -34,8 +33,8 @@ PAIRS = 36
 
 
 @pytest.fixture(scope="module")
-def grey(tmp_path_factory):
-    return approach_rows("grey", tmp_path_factory.mktemp("rim_grey"), pairs=PAIRS)
+def grey(approaches):
+    return approaches.rows("grey", PAIRS)
 
 
 @pytest.mark.parametrize("spec", ["cup-rim", "cup-rim:40"])
