@@ -9,7 +9,9 @@ made it fit the lip's inner edge, a red band printed below the rim that pulled i
 dark navy mug it was blind to, a clear plastic cup), with and without ``:R``, 16 pairs
 at 6 fps (the first 2.5 s of the approach: the rim from 81 mm to ~20 mm of the lips,
 the cup tilting toward the face) and 3 cold starts (a new pipeline on one pair) each;
-renders cached per module (~30 s CPU). The whole matrix's figures (28 looks and random
+the clear cup, whose refracting walls take ~8 s of CPU a pair to render (the opaque
+looks ~1 s), over the same 2.5 s at half the rate (8 pairs at 3 fps); renders cached
+per module (~110 s CPU). The whole matrix's figures (28 looks and random
 ones, 61 pairs, 8 cold starts per row) are in docs/cup-rim.md
 (``scripts/bench/rim_matrix.py``).
 
@@ -30,6 +32,7 @@ OPAQUE = ("white-busy", "red-band", "navy")
 LOOKS = (*OPAQUE, "clear")
 PAIRS = 16
 FPS = 6.0
+CLEAR_PAIRS, CLEAR_FPS = 8, 3.0  # the same 2.5 s of the approach
 COLD = 3
 
 
@@ -40,7 +43,8 @@ def rows(tmp_path_factory):
     cache = tmp_path_factory.mktemp("rim_matrix_ci")
     out = {}
     for look in LOOKS:
-        root = render_look(look, cache, pairs=PAIRS, fps=FPS, workers=2)
+        n, fps = (CLEAR_PAIRS, CLEAR_FPS) if look == "clear" else (PAIRS, FPS)
+        root = render_look(look, cache, pairs=n, fps=fps, workers=2)
         rig = read_rig(root / "rig_truth.yaml")
         pairs = _read_pairs(root, auto_decode(_pipeline(rig, "cup-rim,fixed:0,0,100")))
         for known in (False, True):
