@@ -254,6 +254,7 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
                 self._lost = None
             if cand is not None and cand.info.get("continued"):
                 search = "track"
+                cand = self._learnt_continued(cand)  # (a given cup: .learnt)
         self._colour_seen(cand, frames)
         if cand is None or cand.identified:
             self._unidentified = 0
@@ -713,6 +714,8 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         obs.extra["systematic_px"] = None if smooth is None else round(smooth, 3)
         if info.get("far_half"):  # (placed by its far half: the track treats it as flagged)
             obs.extra["far_half"] = "coaxial" if "coaxial" in info else "alone"
+        if "learnt_radius" in info:  # (a given cup's rim decided by its learnt radius)
+            obs.extra["learnt_radius"] = info["learnt_radius"]
         for state, why in flags:
             obs.flag(state, why)
         return obs

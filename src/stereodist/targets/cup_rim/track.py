@@ -22,6 +22,7 @@ from stereodist.geometry.rim_kernels import halves_k, ring_residuals_jac_k
 from stereodist.targets.cup_rim.edges import predicted_curves, rim_info
 from stereodist.targets.cup_rim.edges_kernels import shift_k
 from stereodist.targets.cup_rim.flicker import holds, polished
+from stereodist.targets.cup_rim.learnt import LearntRadius
 from stereodist.targets.cup_rim.model import CupModel
 from stereodist.targets.cup_rim.params import (
     FAR_HALF_RADIUS_MM,
@@ -76,10 +77,11 @@ class Candidate:
         return data_radius(self.fit, self.prior)
 
 
-class Tracking:
+class Tracking(LearntRadius):
     """The tracking of :class:`.target.CupRimTarget` (a mixin: it uses the target's
     ``_edges``, ``_fit``, ``_refine``, ``_settle``, ``_polish``, ``_outer_via_inner``,
-    ``_flat_sides``, ``_wall_known`` and ``_prior`` and its track state)."""
+    ``_flat_sides``, ``_wall_known`` and ``_prior`` and its track state; a given cup's
+    learnt radius: :class:`.learnt.LearntRadius`)."""
 
     # (the target's, typed here for the checker)
     model: CupModel | None
@@ -120,6 +122,11 @@ class Tracking:
         cand = self._track_outer(left, right, stereo, rr)
         if cand is None or not self._troubled(cand):
             return cand
+        # a given cup's radius as its confident pairs measured it decides the rim's
+        # edges (.learnt: paper-print's near half slid onto the print's top)
+        alt = self._learnt_edges(cand)
+        if alt is not None:
+            return alt
         far = self._far_half(cand)
         if far is not None and min(far.info["visible"]) < MIN_VISIBLE:
             # near the lips the far half alone is seen on too little of the rim for a
@@ -354,7 +361,9 @@ class Tracking:
             return None
         return ring
 
-    def _halves(self, cand: Candidate) -> tuple[float, NDArray[np.float64]] | None:
+    def _halves(
+        self, cand: Candidate, own_prior: bool = False
+    ) -> tuple[float, NDArray[np.float64]] | None:
         """Do the rim's near and far halves (toward the camera, where the outer wall and
         what is printed on it or rolled below the lip face it; away from it, where the
         background or the face is behind) tell the same circle? Each half's fit, to
@@ -362,13 +371,15 @@ class Tracking:
         Mahalanobis distance² of their difference over the sum of their covariances,
         per parameter (~1 when one flat circle explains both: a rolled or a clear lip,
         a band or the face taken for the rim on one side make it large), and that
-        difference (6,). None when a half has too few points."""
+        difference (6,). None when a half has too few points. The radius prior is the
+        target's (:meth:`_prior`), with ``own_prior`` the one ``cand`` was fitted with
+        (a given cup's learnt radius: :mod:`.learnt`)."""
         used = cand.info.get("edges_used")
         if used is None:
             return None
         sv = used[0]
         fit = cand.fit
-        pr = self._prior()
+        pr = cand.prior if own_prior else self._prior()
         ok, hv, d = halves_k(
             sv.u, sv.g, sv.view, sv.Ps, fit.centre, fit.normal, fit.radius,
             fit.sigma_edge_px, pr is not None, 1.0 if pr is None else pr[1], HALF_MIN_POINTS,
