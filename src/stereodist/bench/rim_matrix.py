@@ -81,12 +81,15 @@ def render_look(
     seed: int = 0,
     workers: int = 2,
     progress: bool = False,
+    first: int = 0,
 ) -> Path:
     """The look's clean approach as MJPG videos + truth in ``cache_dir`` (rendered once:
     the directory is named by the look's name and a hash of every parameter of the
     render, and a look with the same parameters under another name reuses it: its
     truth.json then carries the first name; ``render_wall_s`` in its ``render.json`` is
-    the time it took).
+    the time it took); ``first``: only the pairs from that one on (their images and
+    truth as in the whole approach but for the MJPG coding of the first:
+    ``sim.drinking.write_drinking``).
 
     RETURNED VALUE
         the directory (``left.avi``, ``right.avi``, ``truth.json``, ``rig_truth.yaml``,
@@ -108,6 +111,8 @@ def render_look(
         "seed": seed,
         "version": RENDER_VERSION,
     }
+    if first:
+        key["first"] = first  # (the whole approach's key, as before)
     h = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:12]
     out = Path(cache_dir) / f"{lk.name}-{h}"
     done = out / "render.json"
@@ -126,6 +131,7 @@ def render_look(
         seed=seed,
         workers=workers,
         progress=progress,
+        first=first,
     )
     info = {
         "look": lk.to_dict(),
@@ -153,14 +159,15 @@ def _read_pairs(root: Path, decode: str) -> list[Any]:
 
 
 def rendered_pairs(
-    look: Any, cache_dir: str | Path, *, pairs: int = PAIRS, decode: str = "grey"
+    look: Any, cache_dir: str | Path, *, pairs: int = PAIRS, decode: str = "grey", first: int = 0
 ) -> tuple[list[Any], dict[str, Any], Path]:
     """The look's approach as the ``video:`` source delivers it (rendered once into
     ``cache_dir`` by :func:`render_look`): ``(frame pairs, truth.json as a dict, the
     directory)``; ``decode``: ``"grey"`` (what ``live`` decodes for cup-rim) or
     ``"bgr"``. For a detector's tests on single pairs: ``pairs[k].left`` / ``.right``
-    with ``truth["frames"][k]["rim"]``."""
-    root = render_look(look, cache_dir, pairs=pairs)
+    with ``truth["frames"][k]["rim"]``; ``first``: from that pair of the approach on
+    (``pairs[0]`` is it)."""
+    root = render_look(look, cache_dir, pairs=pairs, first=first)
     truth = json.loads((root / "truth.json").read_text())
     return _read_pairs(root, decode), truth, root
 
@@ -178,12 +185,14 @@ def approach_rows(
     *,
     pairs: int = PAIRS,
     specs: Sequence[str] = ("cup-rim", "cup-rim:40"),
+    first: int = 0,
 ) -> dict[str, list[tuple[dict, dict, dict]]]:
     """The look's approach (:func:`rendered_pairs`, grey) measured by a fresh pipeline
     per cup-rim spec in ``specs`` with the scene's resting mouth as the fixed point:
     per spec, per pair ``(message, the cup-rim entry's primitive ({} when none), the
-    pair's truth frame)``. For the detector's approach tests."""
-    frames, truth, root = rendered_pairs(look, cache_dir, pairs=pairs)
+    pair's truth frame)``; ``first``: the approach from that pair on (a cold start
+    there). For the detector's approach tests."""
+    frames, truth, root = rendered_pairs(look, cache_dir, pairs=pairs, first=first)
     from stereodist.rigio.opencv import read_rig
 
     rig = read_rig(root / "rig_truth.yaml")

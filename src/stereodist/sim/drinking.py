@@ -736,6 +736,7 @@ def write_drinking(
     workers: int = 2,
     progress: bool = False,
     rim_samples: bool = False,
+    first: int = 0,
 ) -> tuple[Path, Path, Path]:
     """Render a drinking sequence as two MJPG videos plus per-pair truth.
 
@@ -745,7 +746,10 @@ def write_drinking(
     video (so only ``n_pairs = n_frames - drops`` pairs have a frame in both videos;
     the truth lists every index of the longer video, the shorter's frame null there);
     ``freeze`` repeats that side's previous image; ``stop`` must run to the end (that
-    video ends); ``skew`` is refused (a video's clock is its frame index).
+    video ends); ``skew`` is refused (a video's clock is its frame index). ``first``:
+    the videos start at that pair (its images and truth as in the whole sequence, but
+    for the MJPG coding of a video's first frame: up to ~30 DN on some % of the pixels,
+    < 0.5 DN mean; no faults): a test of the approach's end renders only that.
 
     RETURNED VALUE
         (left.avi, right.avi, truth.json). ``truth.json``: ``{"schema":
@@ -764,6 +768,8 @@ def write_drinking(
         raise InputError(f"n_frames must be >= 1, got {n_frames}")
     if not 1 <= quality <= 100:
         raise InputError(f"quality must be 1-100, got {quality}")
+    if not 0 <= first < n_frames or (first and fl):
+        raise InputError(f"write_drinking: first must be 0-{n_frames - 1}, with no faults")
     for f in fl:
         if f.kind == "skew":
             raise InputError(
@@ -795,7 +801,8 @@ def write_drinking(
         seed=seed,
         n_scene_frames=n_frames,
         rim_samples=rim_samples,
-    )
+    )[first:]
+    n_pairs -= first
     frames: list[dict[str, Any]] = []
     try:
         write_frame_pairs(
