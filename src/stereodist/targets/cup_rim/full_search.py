@@ -116,6 +116,7 @@ class FullSearch:
     _since_ring: int
     _outer_from_inner: Callable[..., Any]
     _halves: Callable[..., Any]
+    _unmerged_edges: Callable[..., Any]
     _lost: tuple | None
     _ring_hist: Any
 
@@ -482,6 +483,9 @@ class FullSearch:
             inner = self._refine(left, right, rr, (c, n, r - w), inner_polarity)
         finally:
             self._fitting_inner = False
+        if tracked and inner is not None:
+            # (near the lips the lip's two edges merge on its far side: grey3, .narrow)
+            inner = self._unmerged_edges(inner, w, True)
         if inner is None or inner[0].rms_px > MAX_RESIDUAL_PX:
             return None
         if min(inner[1]["visible"]) < min_visible:

@@ -711,6 +711,8 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
             marks=obs.extra,
         )  # fmt: skip
         obs.extra["systematic_px"] = None if smooth is None else round(smooth, 3)
+        if info.get("unmerged"):  # (edges dropped where the lip's two merge: .narrow)
+            obs.extra["unmerged"] = info["unmerged"]
         if info.get("far_half"):  # (placed by its far half: the track treats it as flagged)
             obs.extra["far_half"] = "coaxial" if "coaxial" in info else "alone"
         for state, why in flags:

@@ -11,7 +11,7 @@ lip's structure (``_settle``), the fits and the observation are the target's.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -23,6 +23,7 @@ from stereodist.targets.cup_rim.edges import predicted_curves, rim_info
 from stereodist.targets.cup_rim.edges_kernels import shift_k
 from stereodist.targets.cup_rim.flicker import holds, polished
 from stereodist.targets.cup_rim.model import CupModel
+from stereodist.targets.cup_rim.narrow import narrow_mask
 from stereodist.targets.cup_rim.params import (
     FAR_HALF_RADIUS_MM,
     GOOD_VISIBLE,
@@ -104,6 +105,7 @@ class Tracking:
     _flat_sides: Callable[..., Any]
     _wall_known: Callable[[], float | None]
     _prior: Callable[[], tuple[float, float] | None]
+    _outer_from_inner: Callable[..., Any]
 
     def _inner_halves(self, fit: RimFit, info, ring: RingEvidence):
         """The halves' check (:meth:`_halves`) of the lip's fitted inner edge, on its own
@@ -118,8 +120,13 @@ class Tracking:
 
     def _track(self, left, right, stereo, rr):
         cand = self._track_outer(left, right, stereo, rr)
+        if cand is not None and cand.info.get("outer_from_inner"):
+            return self._unmerged(cand)
         if cand is None or not self._troubled(cand):
             return cand
+        unmerged = self._unmerged(cand)
+        if unmerged is not cand:
+            return unmerged
         far = self._far_half(cand)
         if far is not None and min(far.info["visible"]) < MIN_VISIBLE:
             # near the lips the far half alone is seen on too little of the rim for a
@@ -213,6 +220,76 @@ class Tracking:
             return None
         cand.info["from_far_half"] = True
         return cand
+
+    def _unmerged(self, cand: Candidate) -> Candidate:
+        """A tracked lip whose edges are not one circle or whose halves disagree, fitted
+        again without the edges where the lip's image is narrower than
+        :data:`.narrow.NARROW_LIP_PX` (:meth:`_unmerged_edges`); kept when its halves
+        then agree, else ``cand``. An inner edge's track (``outer_from_inner``) refits
+        the inner edge (no radius prior) and places the outer one from it again."""
+        w = self._wall_known()
+        if w is None or cand.info.get("edges_used") is None:
+            return cand
+        if not not_one_circle(cand.fit):
+            hv = cand.info.get("halves")
+            if hv is None or hv[0] <= HALVES_MAX:
+                return cand
+        inner = bool(cand.info.get("outer_from_inner"))
+        fit = cand.fit
+        if inner:
+            fit = replace(fit, radius=fit.radius - float(cand.ring.wall_mm or w))
+        out = self._unmerged_edges((fit, cand.info), w, inner, force=True)
+        if out[0] is fit:
+            return cand
+        if inner:
+            new = self._outer_from_inner(out[0], out[1], cand.ring)
+        else:
+            new = Candidate(out[0], out[1], cand.ring, cand.identity, self._prior())
+            new.info["halves"] = self._halves(new)
+        hv = new.info.get("halves")
+        if hv is not None and hv[0] > (HALVES_SUSPECT if self._lip_suspect else HALVES_MAX):
+            return cand
+        return new
+
+    def _unmerged_edges(self, out, w: float, inner: bool, force: bool = False):
+        """``out`` = (fit, info) of one edge of the lip (its inner one if ``inner``; the
+        lip's width ``w``): when its residual is over
+        MAX_RESIDUAL_PX or its edges are not one circle (or ``force``), fitted again
+        without the edges where the lip's image is narrower than
+        :data:`.narrow.NARROW_LIP_PX` (its two edges merged there: near the lips the far
+        side against the face, grey pairs 49-60: 0-2 of 20-40 such edges on the edge
+        tracked); that fit ``(fit, info)`` when it is one circle with a residual under
+        MAX_RESIDUAL_PX, seen on MIN_VISIBLE of the rim, else ``out``."""
+        fit, info = out
+        used = info.get("edges_used")
+        if used is None:
+            return out
+        if not force and fit.rms_px <= MAX_RESIDUAL_PX and not not_one_circle(fit):
+            return out
+        if self._lip_suspect:
+            return out  # (a lip whose halves once disagreed grossly: a see-through lip's)
+        sv, raw, th = used
+        keep = narrow_mask(sv, fit.centre, fit.normal, fit.radius + (w if inner else 0.0), w)
+        if keep is None:
+            return out  # (a thin lip, narrow all round, or most of it narrow)
+        dropped = int((~keep).sum())
+        if dropped == 0 or min(np.bincount(sv.view[keep], minlength=sv.nv)) < 12:
+            return out
+        sub = sv.subset(keep)
+        saved = self._fitting_inner
+        self._fitting_inner = inner  # (an inner edge: no radius prior)
+        try:
+            fit2 = self._fit(sub, (fit.centre, fit.normal, fit.radius))
+        finally:
+            self._fitting_inner = saved
+        if fit2 is None or fit2.rms_px > MAX_RESIDUAL_PX or not_one_circle(fit2):
+            return out
+        info2 = rim_info(fit2, raw, th)
+        if min(info2["visible"]) < MIN_VISIBLE:
+            return out
+        info2["edges_used"] = (sub, raw, th)
+        info2["unmerged"] = dropped
+        return fit2, info2
 
     def _predicted(self) -> tuple[Any, Any, float]:
         """The last circle ``(centre, normal, radius)`` moved on at constant velocity."""
