@@ -82,6 +82,7 @@ from stereodist.targets.cup_rim.ring import (
     ring_in_chroma,
     warm_ring_kernels,
 )
+from stereodist.targets.cup_rim.stack import LipStack, with_wall
 from stereodist.targets.cup_rim.track import Candidate, Tracking
 from stereodist.targets.cup_rim.verdict import not_one_circle, rim_flags
 
@@ -156,6 +157,8 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         self._lost: tuple[NDArray, NDArray, float] | None = None  # a lost track's circle
         #: the ring analysis' samples of the track's last pairs (see _settle)
         self._ring_hist = LipHistory(RING_AVERAGE_PAIRS, RING_AVERAGE_RADIUS_MM)
+        #: the one-edge pairs' samples of the track, stacked (:mod:`.stack`: the wall)
+        self._lip_stack = LipStack()
         #: the rim top's grey level per view on the last pair (NaN: not measured)
         self.last_rim_dn: tuple[float, float] = (float("nan"), float("nan"))
         #: the channel this cup is measured on: 0 the luma, +1 / -1 a colour channel
@@ -198,6 +201,7 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         self._n_prof = None
         self._shift = TRACK_BAND_PX
         self._ring_hist.clear()
+        self._lip_stack.clear()
         self._last_search = None
 
     def forget_cup(self) -> None:
@@ -286,6 +290,10 @@ class CupRimTarget(Tracking, ColourChannel, FullSearch):
         if self._colour:
             self._colour_note(obs, cand, frames, rr)
         self._learn(cand, obs)
+        if cand.identity == "single" and search == "track":
+            dec = self._lip_stack.add(cand.fit.radius, cand.sigma_r, cand.ring)
+            if dec is not None:
+                self.model = with_wall(self.model, self._lip_stack, dec)
         self._last_ring = cand.ring
         self._last_identified = cand.identified and not any(
             st == State.INVALID for st, _ in obs.flags
