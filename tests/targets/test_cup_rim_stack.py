@@ -21,7 +21,14 @@ from stereodist.bench.rim_matrix import approach_rows
 from stereodist.geometry.sparse_stereo import SparseStereo
 from stereodist.sim import Effects, pose_facing, render_pair, seed_rig
 from stereodist.targets.cup_rim import CupRimTarget
-from stereodist.targets.cup_rim.stack import STACK_MIN_PAIRS, decide
+from stereodist.targets.cup_rim.model import CupModel
+from stereodist.targets.cup_rim.stack import (
+    STACK_MIN_PAIRS,
+    LipStack,
+    StackDecision,
+    decide,
+    with_wall,
+)
 from tests.targets.rim_rows import rim_extra, states, valid_right
 from tests.targets.test_cup_rim_chroma_lip import EdgeSheet  # one edge at 40 mm
 
@@ -73,18 +80,35 @@ def test_one_edge_alone_is_never_decided_by_the_stack():
     assert t.model is None
 
 
+def test_the_stacked_wall_goes_to_the_cup_model():
+    """A given radius keeps its R and gains the wall; no cup known: the stacked pairs'
+    median radius with the wall, learnt; a model with a wall already: unchanged."""
+    st = LipStack()
+    st._samples = [(40.0 + 0.01 * k, 0.1, None) for k in range(10)]
+    dec = StackDecision(3.4, 8.0, 3.0, 10)
+    given = with_wall(CupModel.from_radius(40.0), st, dec)
+    assert given is not None and given.source == "spec"
+    assert (given.radius_mm, given.wall_mm) == (40.0, 3.4)
+    learnt = with_wall(None, st, dec)
+    assert learnt is not None and learnt.source == "learnt" and learnt.wall_mm == 3.4
+    assert abs(learnt.radius_mm - 40.045) < 1e-9
+    walled = CupModel(40.0, 0.1, wall_mm=4.0, source="file")
+    assert with_wall(walled, st, dec) is walled
+
+
 @pytest.fixture(scope="module")
 def navy(tmp_path_factory):
-    return approach_rows("navy-dim-busy", tmp_path_factory.mktemp("rim_ndb"), pairs=PAIRS)
+    tmp = tmp_path_factory.mktemp("rim_ndb")
+    return approach_rows("navy-dim-busy", tmp, pairs=PAIRS, specs=("cup-rim",))["cup-rim"]
 
 
-@pytest.mark.parametrize("spec", ["cup-rim", "cup-rim:40"])
-def test_the_dim_navy_mugs_wall_is_learnt_from_the_stack(navy, spec):
-    """VALID on at least 4 of the 26 pairs (measured 6 and 8; main 0 and 0), every
-    VALID reading within 0.5 mm and 4σ of the true distance and its centre within 1 mm
-    (measured <= 0.13 mm, <= 0.8σ); none before the stack's first decision (pair 10:
-    the first 10 one-edge pairs), the edge named by the learnt wall after it."""
-    rows = navy[spec]
+def test_the_dim_navy_mugs_wall_is_learnt_from_the_stack(navy):
+    """VALID on at least 4 of the 26 pairs (measured 6; main 0; ``cup-rim:40`` over the
+    61 pairs 0 -> 26, docs/rim-matrix.md), every VALID reading within 0.5 mm and 4σ of
+    the true distance and its centre within 1 mm (measured <= 0.13 mm, <= 0.7σ); none
+    before the stack's first decision (pair 10: the first 10 one-edge pairs), the edge
+    named by the learnt wall after it."""
+    rows = navy
     st = states(rows)
     assert valid_right(rows) >= 4, st
     assert "V" not in st[:STACK_MIN_PAIRS], st

@@ -22,9 +22,9 @@ the cup model decide the later pairs' one edge (``lip: model``, :mod:`.model`).
 Measured on the matrix's navy-dim-busy (navy mug, a third of the light, 3 DN noise,
 busy background): the inner edge is +1.1-1.5 DN, ~1.2x the line-to-line noise of one
 pair and ~3x over 20-30 pairs per line (under the ring's 4x and its 2.5 DN floor),
-but the mean over the 42-48 lines of both views is 4-7 standard errors on one pair
-and 6-9 over 10-20 pairs, the only structure inside the tracked edge at 3.4 mm (true
-3.5); docs/rim-matrix.md "rimstack".
+but the mean over the 42-48 lines of each view is 3-7 standard errors on one pair
+and 5-8 over 10-20 pairs, the only structure inside the tracked edge, at 3.2-3.6 mm
+(true 3.5); docs/rim-matrix.md "rimstack".
 
 SYNOPSIS
     st = LipStack()
