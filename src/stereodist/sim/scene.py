@@ -112,20 +112,10 @@ class Texture:
 
     def __call__(self, uv: NDArray) -> NDArray[np.float32]:
         """(N, 2) mm -> (N,) for a one-channel texture, else (N, 3)."""
-        h, w = self.img.shape[:2]
-        # texel (i, j) covers [i, i+1) / sx mm: its centre is at integer coordinate i
-        x = (uv[:, 0] - self.x0) * self.sx - 0.5
-        y = (uv[:, 1] - self.y0) * self.sy - 0.5
-        x = np.clip(x, 0.0, w - 1.000001)
-        y = np.clip(y, 0.0, h - 1.000001)
-        i = x.astype(np.intp)
-        j = y.astype(np.intp)
-        fx = (x - i).astype(np.float32)[:, None]
-        fy = (y - j).astype(np.float32)[:, None]
-        im = self.img
-        top = im[j, i] * (1 - fx) + im[j, i + 1] * fx
-        bot = im[j + 1, i] * (1 - fx) + im[j + 1, i + 1] * fx
-        out = top * (1 - fy) + bot * fy
+        from stereodist.sim.scene_kernels import bilinear  # (one compiled pass)
+
+        uv = np.ascontiguousarray(uv, dtype=np.float64)
+        out = bilinear(self.img, uv, float(self.x0), float(self.y0), float(self.sx), float(self.sy))
         return out[:, 0] if out.shape[1] == 1 else out
 
 
