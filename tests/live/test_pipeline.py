@@ -142,3 +142,40 @@ def test_two_target_points_required(clip):
 
     with pytest.raises(InputError, match="exactly two"):
         MeasurementPipeline(clip.rig, [MarkerTarget(3)])
+
+
+def test_a_target_that_raises_makes_its_pair_invalid_and_the_next_pair_measures(sim_source, capsys):
+    """A target's bug (here OpenCV's real error on an empty image, as a cup-rim ring
+    outside the frame raised once) does not end the run: that pair is INVALID with the
+    error as its reason (the message valid against the schema), the traceback goes to
+    stderr once, the target is reset, and the next pair is measured again."""
+    import numpy as np
+
+    from stereodist.sources.base import FramePair
+
+    src = sim_source()
+    src.open()
+    frames = src._frames
+    pipe = MeasurementPipeline(src.rig, "red-circles")
+    target = pipe.targets[0]
+    real = target.locate
+
+    def broken(left, right, stereo):
+        cv2.remap(np.empty((0, 0), np.uint8), np.zeros((1, 1), np.float32), None, cv2.INTER_LINEAR)
+        return real(left, right, stereo)
+
+    msgs = []
+    for k in range(3):
+        target.locate = broken if k == 1 else real
+        left, right, _ = frames[k]
+        pair = FramePair(index=k, left=left, right=right, t_left_s=k / 30, t_right_s=k / 30)
+        msgs.append(pipe.process(pair))
+        validate(msgs[-1])
+    src.close()
+    assert msgs[0]["state"] in ("VALID", "DEGRADED"), msgs[0]["reasons"]
+    assert msgs[1]["state"] == "INVALID" and msgs[1]["distance_mm"] is None
+    assert any("internal error" in r and "error" in r for r in msgs[1]["reasons"]), msgs[1]
+    assert msgs[2]["state"] in ("VALID", "DEGRADED") and msgs[2]["distance_mm"] is not None
+    assert pipe.target_errors == {target.kind: 1}
+    err = capsys.readouterr().err
+    assert err.count("Traceback") == 1 and "cv2.error" in err

@@ -23,6 +23,7 @@ never the reverse).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -164,6 +165,8 @@ class MeasurementPipeline:
             clearance.prepare(self.stereo)
         self._prev_hash: tuple[Any, Any] = (None, None)
         self._found_last = dict.fromkeys(self.names, True)  # no "recovered" on the first pair
+        #: per target kind, the pairs on which it raised (see _target_failed)
+        self.target_errors: dict[str, int] = {}
         self._stale = threading.Event()
         from stereodist.geometry.uncertainty import calibration_covariance
 
@@ -327,6 +330,43 @@ class MeasurementPipeline:
             out[i] = obs[i].rectified(rect_l[i], rect_r[i])
         return out
 
+    def _target_failed(self, t: Target, exc: Exception) -> list[Observation]:
+        """A target that raised on this pair (a bug, not the scene): each of its names
+        INVALID with the error as the reason, the target reset (it starts over from a
+        whole-image search on the next pair), the traceback on stderr the first time
+        (then one line per pair), counted in :attr:`target_errors`."""
+        import sys
+        import traceback
+
+        kind = getattr(t, "kind", type(t).__name__)
+        n = self.target_errors.get(kind, 0) + 1
+        self.target_errors[kind] = n
+        cls, text = type(exc), str(exc).strip()
+        qual = (
+            cls.__qualname__
+            if cls.__module__ == "builtins"
+            else f"{cls.__module__}.{cls.__qualname__}"
+        )
+        what = f"{qual}: {text.splitlines()[-1] if text else ''}"
+        if n == 1:
+            print(f"stereodist: target {kind} failed on pair {self.last_frame}:", file=sys.stderr)
+            traceback.print_exception(exc, file=sys.stderr)
+        else:
+            print(
+                f"stereodist: target {kind} failed again on pair {self.last_frame} ({n} times): {what}",
+                file=sys.stderr,
+            )
+        reset = getattr(t, "reset", None)
+        if reset is not None:
+            # (a reset that fails too: the next pair's locate reports the target again)
+            with contextlib.suppress(Exception):
+                reset()
+        reason = f"{kind}: internal error on this pair ({what[:160]}); the target restarts"
+        return [
+            Observation(name=name, kind=kind, note=reason, flags=[(State.INVALID, reason)])
+            for name in t.names
+        ]
+
     def primitive_of(self, obs: list[Observation]) -> tuple[dict[str, Primitive], list[str]]:
         """4. The 3D primitive (frame L, with covariance) of each observation found, by
         name (see the class docstring), and the ``primitive:`` reasons of those found
@@ -465,7 +505,10 @@ class MeasurementPipeline:
             timed = getattr(t, "observe_time", None)  # a target that times itself
             if timed is not None:
                 timed(float(pair.t_left_s))
-            obs += t.locate(pair.left, pair.right, self.stereo)
+            try:
+                obs += t.locate(pair.left, pair.right, self.stereo)
+            except Exception as exc:  # a target's bug must not end the safety channel
+                obs += self._target_failed(t, exc)
         t1 = clock()
         obs = self._rectify(obs)  # 3. the detected points only
         t2 = clock()
