@@ -406,3 +406,26 @@ def test_remap_roi_is_the_reference():
         prof = remap_roi(img, mx, my)
         j0 = round(-d_lo / RING_STEP_MM)
         assert np.median(np.abs(prof[:, j0 + 5] - prof[:, j0 - 5])) > 10.0
+
+
+def test_remap_roi_of_a_ring_far_outside_the_image_is_its_border():
+    """A ring that projects near a camera's plane (random-8's lost-track search: one
+    sample at x 5e20, y -4e22 px) gave an empty ROI (the integer box overflowed:
+    ``cv2.remap``'s ``!_src.empty()``); its samples are now those of the positions
+    clamped to the image's border (what BORDER_REPLICATE gives), and a ring wholly
+    outside gives zeros, never an exception."""
+    img = np.random.default_rng(3).integers(0, 255, (480, 640, 3)).astype(np.uint8)
+    grey = img[:, :, 1].copy()
+    mx = np.tile(np.linspace(72.0, 300.0, 20), (8, 1))
+    my = np.tile(np.linspace(100.0, 400.0, 8)[:, None], (1, 20))
+    for big_x, big_y in ((5.159e20, -4.03e22), (-5.159e20, 2.9e15), (1e300, 1e300)):
+        x, y = mx.copy(), my.copy()
+        x[0, -1], y[0, -1] = big_x, big_y
+        x[3, 5] = big_x
+        for im in (img, grey):
+            got = remap_roi(im, x, y)
+            want = _ref_remap_roi(im, np.clip(x, -1, 640), np.clip(y, -1, 480))
+            np.testing.assert_array_equal(got, want)
+    for far in (1e21, -1e21):  # wholly outside: nothing here
+        z = remap_roi(img, np.full_like(mx, far), my)
+        assert z.shape == mx.shape and not z.any()

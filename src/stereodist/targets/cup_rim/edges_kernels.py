@@ -434,7 +434,10 @@ def roi_maps_k(mx, my, w, h):
     """The ROI and the maps of :func:`.edges.remap_roi`: the box of the finite sample
     positions (``mx``, ``my``) (K, J) raw pixels, one pixel beyond (two after the
     ceiling), clipped to the image (w, h), and the positions relative to it as float32
-    (-1e4 where not finite: a border sample).
+    (-1e4 where not finite: a border sample). Each coordinate is first clamped to
+    [-1, w] (x) and [-1, h] (y): a sample outside repeats the border either way, and a
+    ring that projects near a camera's plane (1e20 px) must not overflow the integer
+    box (which gave an empty ROI: ``cv2.remap``'s ``!_src.empty()``, random-8).
 
     RETURNED VALUE
         (usable: some position finite and the ROI >= 2 px each way; x0, y0, x1, y1;
@@ -447,6 +450,8 @@ def roi_maps_k(mx, my, w, h):
             x = mx[k, j]
             y = my[k, j]
             if np.isfinite(x) and np.isfinite(y):
+                x = min(max(x, -1.0), float(w))
+                y = min(max(y, -1.0), float(h))
                 xmin = min(xmin, x)
                 xmax = max(xmax, x)
                 ymin = min(ymin, y)
@@ -467,8 +472,8 @@ def roi_maps_k(mx, my, w, h):
             x = mx[k, j]
             y = my[k, j]
             if np.isfinite(x) and np.isfinite(y):
-                fx[k, j] = np.float32(x - x0)
-                fy[k, j] = np.float32(y - y0)
+                fx[k, j] = np.float32(min(max(x, -1.0), float(w)) - x0)
+                fy[k, j] = np.float32(min(max(y, -1.0), float(h)) - y0)
             else:
                 fx[k, j] = np.float32(-1e4)
                 fy[k, j] = np.float32(-1e4)
