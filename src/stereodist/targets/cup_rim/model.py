@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,7 +54,9 @@ __all__ = [
     "CupLearner",
     "CupModel",
     "implausible",
+    "learnt_radius",
     "load_cup_model",
+    "median_spread",
     "write_cup_model",
 ]
 
@@ -177,14 +180,34 @@ def implausible(model: CupModel | None, r: float, sigma_r: float) -> str | None:
     )
 
 
+def median_spread(values: Sequence[float]) -> tuple[float, float]:
+    """(median, robust σ: 1.4826 x the median absolute deviation) of ``values`` (N,),
+    N >= 1: the radii or lip widths of a cup's pairs (mm).
+
+    >>> med, spread = median_spread([40.0, 40.1, 39.9, 40.0, 45.0])  # (45: an outlier)
+    >>> med, round(spread, 5)
+    (40.0, 0.14826)
+    """
+    v = np.asarray(values, np.float64)
+    med = float(np.median(v))
+    return med, 1.4826 * float(np.median(np.abs(v - med)))
+
+
+def learnt_radius(radii: Sequence[float], sigmas: Sequence[float]) -> tuple[float, float, float]:
+    """A learnt cup's radius from its pairs' ``radii`` and their ``sigmas`` (mm):
+    ``(median, its σ, the radii's robust spread)``, the σ the larger of that spread, the
+    pairs' median σ and 0.05 mm (:class:`CupLearner`, :func:`.stack.with_wall`)."""
+    med, spread = median_spread(radii)
+    return med, max(spread, float(np.median(sigmas)), 0.05), spread
+
+
 def wall_estimate(walls: list[float]) -> tuple[float | None, float | None]:
     """(median, robust σ) of the lip widths seen (mm): σ from the median absolute
     deviation, at least 0.1 mm; (None, None) when none was seen."""
     if not walls:
         return None, None
-    w = np.asarray(walls, np.float64)
-    med = float(np.median(w))
-    return med, max(1.4826 * float(np.median(np.abs(w - med))), 0.1)
+    med, spread = median_spread(walls)
+    return med, max(spread, 0.1)
 
 
 def _number(d: dict, key: str, path: object, *, optional: bool = False) -> float | None:
@@ -278,17 +301,10 @@ class CupLearner:
         """The learnt cup, or None (not enough agreeing pairs yet)."""
         if len(self.radii) < self.pairs:
             return None
-        r = np.array(self.radii[-self.pairs :])
-        med = float(np.median(r))
-        spread = 1.4826 * float(np.median(np.abs(r - med)))
+        med, sig, spread = learnt_radius(self.radii[-self.pairs :], self.sigmas[-self.pairs :])
         if spread > LEARN_MAX_SPREAD_MM:
             del self.radii[0], self.sigmas[0]
             return None
-        sig = max(
-            spread,
-            float(np.median(self.sigmas[-self.pairs :])),
-            0.05,
-        )
         wall, wall_sigma = wall_estimate(self.walls[-self.pairs :])
         dn = np.median(np.array(self.rim_dn), axis=0) if self.rim_dn else None
         return CupModel(

@@ -41,7 +41,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from stereodist.targets.cup_rim.model import LEARN_MAX_SPREAD_MM, LEARNT_GATE_MM, CupModel
+from stereodist.targets.cup_rim.model import (
+    LEARN_MAX_SPREAD_MM,
+    LEARNT_GATE_MM,
+    CupModel,
+    learnt_radius,
+)
 from stereodist.targets.cup_rim.ring import RING_SPAN_MM, RING_STEP_MM, W_MAX_MM, W_MIN_MM
 
 __all__ = [
@@ -175,15 +180,9 @@ class LipStack:
         self._samples = []
         self._last = None
 
-    def radii(self) -> tuple[float, float]:
-        """(median, robust σ) of the stacked pairs' radii (mm)."""
-        r = np.array([s[0] for s in self._samples])
-        med = float(np.median(r))
-        return med, 1.4826 * float(np.median(np.abs(r - med)))
-
-    def sigmas(self) -> float:
-        """The stacked pairs' median radius σ (mm)."""
-        return float(np.median([s[1] for s in self._samples]))
+    def radii(self) -> tuple[list[float], list[float]]:
+        """The stacked pairs' radii and their σ (mm)."""
+        return [s[0] for s in self._samples], [s[1] for s in self._samples]
 
     def add(self, radius_mm: float, sigma_mm: float, ring: Any) -> StackDecision | None:
         """Stack a tracked pair's ``ring`` (a :class:`.ring.RingEvidence` of kind
@@ -214,7 +213,7 @@ class LipStack:
 def with_wall(model: CupModel | None, stack: LipStack, dec: StackDecision) -> CupModel | None:
     """The cup model once the stack decided (``dec``): a given radius (``cup-rim:R``)
     with the stack's wall; without one, the stacked pairs' radius (their median; σ from
-    their spread, as :class:`.model.CupLearner`) with it; ``model`` unchanged when it
+    their spread, as :class:`.model.CupLearner`) with it (:func:`.model.learnt_radius`); ``model`` unchanged when it
     knows a wall already or the radii spread more than a learnt cup's may."""
     if model is not None and model.wall_mm is not None:
         return model
@@ -224,12 +223,12 @@ def with_wall(model: CupModel | None, stack: LipStack, dec: StackDecision) -> Cu
             model, wall_mm=dec.wall_mm, wall_sigma_mm=STACK_WALL_SIGMA_MM,
             info={**model.info, **info},
         )  # fmt: skip
-    med, spread = stack.radii()
+    med, sigma, spread = learnt_radius(*stack.radii())
     if spread > LEARN_MAX_SPREAD_MM:
         return model
     return CupModel(
         med,
-        max(spread, stack.sigmas(), 0.05),
+        sigma,
         wall_mm=dec.wall_mm,
         wall_sigma_mm=STACK_WALL_SIGMA_MM,
         source="learnt",

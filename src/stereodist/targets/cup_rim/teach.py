@@ -29,6 +29,7 @@ from stereodist.targets.cup_rim.model import (
     LEARNT_GATE_MM,
     PLAUSIBLE_RADIUS_MM,
     CupModel,
+    median_spread,
     wall_estimate,
 )
 from stereodist.targets.cup_rim.target import CupRimTarget
@@ -78,9 +79,7 @@ def teach_cup(
             f"the cup's lip (both its edges) was measured on {n} of {seen} pairs, need"
             f" {min_pairs}: hold the cup so that both cameras see its whole top{extra}"
         )
-    r = np.array(radii)
-    med = float(np.median(r))
-    spread = 1.4826 * float(np.median(np.abs(r - med)))
+    med, spread = median_spread(radii)
     if spread > MAX_SPREAD_MM:
         raise CupTeachRefused(
             f"the rim's radius varied by {spread:.2f} mm (robust σ) over {n} pairs (limit"
