@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereodist.geometry.rim import RimFit, StackedViews, data_radius, fit_circle_robust
-from stereodist.geometry.rim_kernels import ring_residuals_jac_k
+from stereodist.geometry.rim_kernels import residuals_jac_k
 from stereodist.targets.cup_rim.edges import rim_info
 from stereodist.targets.cup_rim.model import CupLearner, CupModel
 from stereodist.targets.cup_rim.params import (
@@ -92,12 +92,8 @@ def learnt_prior(model: CupModel | None, learner: CupLearner) -> tuple[float, fl
 def rim_edges(sv: StackedViews, fit: RimFit) -> NDArray[np.bool_]:
     """(M,) whether each edge point of ``sv`` is on the circle ``fit``: its residual
     within max(LEARNT_OUTLIER_K x the fit's edge σ, LEARNT_OUTLIER_MIN_PX)."""
-    m = len(sv.u)
-    J = np.empty((m, 6))
-    rv, _wd = ring_residuals_jac_k(
-        sv.u, sv.g, sv.view, np.zeros(m, np.intp), sv.Ps, fit.centre, fit.normal, fit.radius,
-        0.0, J,
-    )  # fmt: skip
+    J = np.empty((len(sv.u), 6))
+    rv, _wd = residuals_jac_k(sv.u, sv.g, sv.view, sv.Ps, fit.centre, fit.normal, fit.radius, J)
     return np.abs(rv) <= max(LEARNT_OUTLIER_K * float(fit.sigma_edge_px), LEARNT_OUTLIER_MIN_PX)
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stereodist.geometry.rim import RimFit, StackedViews, data_radius
-from stereodist.geometry.rim_kernels import halves_k, ring_residuals_jac_k
+from stereodist.geometry.rim_kernels import halves_k, residuals_jac_k
 from stereodist.targets.cup_rim.edges import predicted_curves, rim_info
 from stereodist.targets.cup_rim.edges_kernels import shift_k
 from stereodist.targets.cup_rim.flicker import holds, polished
@@ -468,11 +468,8 @@ def near_half(sv: StackedViews, c: NDArray, n: NDArray, r: float) -> NDArray[np.
     """(M,) whether each edge point of ``sv`` lies on the near half of the circle
     (c, n, r) as its view's camera sees it (the split of :func:`.rim_kernels.halves_k`:
     its circle point on the camera's side of the centre)."""
-    m = len(sv.u)
-    J = np.empty((m, 6))
-    _rv, wd = ring_residuals_jac_k(
-        sv.u, sv.g, sv.view, np.zeros(m, np.intp), sv.Ps, c, n, r, 0.0, J
-    )
+    J = np.empty((len(sv.u), 6))
+    _rv, wd = residuals_jac_k(sv.u, sv.g, sv.view, sv.Ps, c, n, r, J)
     P = sv.Ps[sv.view]
     cx = -P[:, 0, 3] / P[:, 0, 0]
     cy = -P[:, 1, 3] / P[:, 1, 1]
